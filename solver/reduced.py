@@ -1,0 +1,256 @@
+"""Contact-reduced stiffness: forces and deformation from specified contact displacements.
+
+Thesis eqs. (3.8)–(3.10) (3D: 5.6–5.10). For m contact nodes with specified displacements δ̄
+(the other nodes force-free) the contact forces are f̄ = C δ̄ and the rigid-body part of the
+displacement field is β = Eᵀ δ̄, where C and E are blocks of M⁻¹, M = [[A, B], [Bᵀ, 0]],
+A = [K⁺]_cc the contact block of the pseudo-inverse of K and B the contact rows of the
+rigid modes (3.7). The whole field is δ = K⁺[:, c] f̄ + Q β.
+
+Two strategies (`method=`):
+- "spectral": the thesis literally — dense eigendecomposition K = VΛVᵀ (3.6), A = Σ v̄v̄ᵀ/λ,
+  then M inverted. O(N³) time and O(N²) memory: the reference, for small meshes.
+- "sparse" (default): K⁺ = P G P with G the inverse of K grounded on r well-chosen DOFs (factored
+  once by sparse Cholesky) and P = I − QQᵀ. K⁺ does not depend on the contact set, so its
+  columns at contact DOFs are computed once each (one solve per DOF) and cached; a contact set
+  that gains one node costs d new solves. C and E then follow from a Cholesky factor of the
+  small dense A (Schur complement), never forming an N×N dense matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from solver.factorization import Backend, factorize
+from solver.fem import rigid_modes
+
+Method = Literal["sparse", "spectral"]
+
+
+@dataclass(frozen=True, eq=False)
+class ContactBlocks:
+    """The blocks of M (3.8) and M⁻¹ (3.9) for one ordered contact set.
+
+    contact_nodes: (m,) int, in the order of the rows; contact DOFs are node-major, d per node.
+    A: (d·m, d·m) flexibility [K⁺]_cc, metres per newton
+    B: (d·m, r) contact rows of the orthonormal rigid modes
+    C: (d·m, d·m) reduced stiffness, newtons per metre: f̄ = C δ̄
+    E: (d·m, r) rigid-mode coefficients of the field: β = Eᵀ δ̄
+    """
+
+    contact_nodes: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    E: np.ndarray
+
+
+class ContactReduction:
+    """Factor-once map from contact-node displacements to contact forces and the displacement field.
+
+    K: (n·d, n·d) sparse or dense stiffness (DOFs node-major); nodes: (n, d) float, metres.
+    The object holds the factorisation and a cache of flexibility columns; results are returned,
+    never stored.
+    """
+
+    def __init__(
+        self,
+        K: sp.spmatrix | np.ndarray,
+        nodes: np.ndarray,
+        method: Method = "sparse",
+        factorization: Backend = "auto",
+    ) -> None:
+        nodes = np.asarray(nodes, dtype=float)
+        if nodes.ndim != 2 or nodes.shape[1] not in (2, 3):
+            raise ValueError(f"nodes must have shape (n, 2) or (n, 3), got {nodes.shape}")
+        if method not in ("sparse", "spectral"):
+            raise ValueError(f"method must be 'sparse' or 'spectral', got {method!r}")
+        n, d = nodes.shape
+        K = sp.csr_matrix(K, dtype=float)
+        if K.shape != (n * d, n * d):
+            raise ValueError(f"K must have shape ({n * d}, {n * d}) for {n} nodes in {d}D, got {K.shape}")
+        if not np.all(np.isfinite(K.data)):
+            raise ValueError("K: entries must be finite")
+        scale = abs(K).max()
+        if abs(K - K.T).max() > 1e-10 * scale:
+            raise ValueError("K must be symmetric")
+        self.nodes = nodes
+        self.dimension = d
+        self.n_nodes = n
+        self.method: Method = method
+        self.rigid_modes = rigid_modes(nodes)
+        self._slots: dict[int, int] = {}
+        self._columns = np.empty((n * d, 0))
+        if method == "spectral":
+            self._init_spectral(K)
+        else:
+            self._init_sparse(K, factorization)
+
+    # ----------------------------------------------------------------- construction
+    def _init_spectral(self, K: sp.csr_matrix) -> None:
+        eigenvalues, eigenvectors = np.linalg.eigh(K.toarray())
+        r = self.rigid_modes.shape[1]
+        # eigh sorts ascending: the r smallest are the rigid modes' zero eigenvalues (3.6).
+        self._eigenvalues = eigenvalues[r:]
+        self._eigenvectors = eigenvectors[:, r:]
+        if self._eigenvalues[0] <= 1e-9 * self._eigenvalues[-1]:
+            raise ValueError(f"K has more than {r} zero eigenvalues: the mesh is not connected or K is wrong")
+
+    def _init_sparse(self, K: sp.csr_matrix, factorization: Backend) -> None:
+        self._pinned = grounding_dofs(self.nodes, self.rigid_modes)
+        free = np.setdiff1d(np.arange(K.shape[0]), self._pinned)
+        self._free = free
+        self._solve_free = factorize(K[free][:, free], factorization)
+
+    # ----------------------------------------------------------------- flexibility
+    def flexibility(self, dofs: np.ndarray) -> np.ndarray:
+        """Columns K⁺[:, dofs] (n·d, k), metres per newton; new DOFs cost one solve each, then cached."""
+        dofs = np.asarray(dofs, dtype=np.int64)
+        new = [int(dof) for dof in dict.fromkeys(dofs.tolist()) if dof not in self._slots]
+        if new:
+            computed = self._pseudo_inverse_columns(np.asarray(new))
+            start = self._columns.shape[1]
+            self._columns = np.concatenate([self._columns, computed], axis=1)
+            self._slots.update({dof: start + k for k, dof in enumerate(new)})
+        return self._columns[:, [self._slots[int(dof)] for dof in dofs]]
+
+    def _pseudo_inverse_columns(self, dofs: np.ndarray) -> np.ndarray:
+        Q = self.rigid_modes
+        if self.method == "spectral":
+            V, inverse_eigenvalues = self._eigenvectors, 1.0 / self._eigenvalues
+            return V @ (inverse_eigenvalues[:, None] * V[dofs].T)
+        # K⁺ e = P G P e, with P = I − QQᵀ and G the grounded inverse padded with zeros.
+        projected = -Q @ Q[dofs].T
+        projected[dofs, np.arange(len(dofs))] += 1.0
+        grounded = np.zeros_like(projected)
+        grounded[self._free] = self._solve_free(projected[self._free])
+        return grounded - Q @ (Q.T @ grounded)
+
+    # ----------------------------------------------------------------- reduction
+    def contact_dofs(self, contact_nodes: np.ndarray) -> np.ndarray:
+        """DOF indices (d·m,) of the contact nodes, node-major."""
+        contact_nodes = check_contact_nodes(contact_nodes, self.n_nodes)
+        return (self.dimension * contact_nodes[:, None] + np.arange(self.dimension)).ravel()
+
+    def blocks(self, contact_nodes: np.ndarray) -> ContactBlocks:
+        """A, B, C, E of (3.8)–(3.9) for the contact nodes in the order given."""
+        contact_nodes = check_contact_nodes(contact_nodes, self.n_nodes)
+        dofs = self.contact_dofs(contact_nodes)
+        A = self.flexibility(dofs)[dofs]
+        A = 0.5 * (A + A.T)
+        B = self.rigid_modes[dofs]
+        r = B.shape[1]
+        singular = np.linalg.svd(B, compute_uv=False)
+        if singular[-1] <= 1e-10 * singular[0]:
+            raise ValueError(
+                "contact_nodes: the contact set does not fix the rigid motions "
+                f"(rank of B is {int(np.sum(singular > 1e-10 * singular[0]))} < {r}; "
+                "in 3D the contact nodes must not be collinear, Theorem 5.3.1)"
+            )
+        if self.method == "spectral":
+            C, E = _invert_bordered(A, B)
+        else:
+            C, E = _schur_reduce(A, B)
+        return ContactBlocks(contact_nodes=contact_nodes, A=A, B=B, C=C, E=E)
+
+    def reduced_stiffness(self, contact_nodes: np.ndarray) -> np.ndarray:
+        """The reduced stiffness C (d·m, d·m) of (3.9), N/m, rows in the order of `contact_nodes`."""
+        return self.blocks(contact_nodes).C
+
+    def solve(
+        self, contact_nodes: np.ndarray, contact_displacements: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Deformation under specified contact displacements (3.10).
+
+        contact_displacements: (m, d) float, metres. Returns `(displacements (n, d) metres,
+        contact_forces (m, d) newtons)`, the forces being those the fingers exert on the object.
+        """
+        blocks = self.blocks(contact_nodes)
+        m = len(blocks.contact_nodes)
+        delta = np.asarray(contact_displacements, dtype=float)
+        if delta.shape != (m, self.dimension):
+            raise ValueError(f"contact_displacements must have shape ({m}, {self.dimension}), got {delta.shape}")
+        if not np.all(np.isfinite(delta)):
+            raise ValueError("contact_displacements must be finite")
+        field, forces = self.deformation(blocks, delta.ravel())
+        return field, forces.reshape(m, self.dimension)
+
+    def deformation(self, blocks: ContactBlocks, contact_displacements: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Field (n, d) and contact forces (d·m,) for flat contact displacements δ̄ (d·m,), metres.
+
+        f̄ = C δ̄, β = Eᵀ δ̄ and δ = K⁺[:, c] f̄ + Q β (3.10).
+        """
+        forces = blocks.C @ contact_displacements
+        beta = blocks.E.T @ contact_displacements
+        flexibility = self.flexibility(self.contact_dofs(blocks.contact_nodes))
+        field = flexibility @ forces + self.rigid_modes @ beta
+        return field.reshape(self.n_nodes, self.dimension), forces
+
+
+def check_contact_nodes(contact_nodes: np.ndarray, n_nodes: int, minimum: int = 2) -> np.ndarray:
+    """Validated (m,) int64 contact node ids: at least `minimum`, no repeats, each in [0, n_nodes)."""
+    array = np.asarray(contact_nodes)
+    if array.ndim != 1:
+        raise ValueError(f"contact_nodes must be a 1-D list of node ids, got shape {array.shape}")
+    if len(array) < minimum:
+        raise ValueError(f"contact_nodes: need at least {minimum} contact nodes, got {len(array)}")
+    if not np.issubdtype(array.dtype, np.integer):
+        if not np.all(np.isfinite(array.astype(float))) or np.any(array != np.round(array)):
+            raise ValueError("contact_nodes must be integer node ids")
+        array = array.astype(np.int64)
+    array = array.astype(np.int64)
+    if array.min() < 0 or array.max() >= n_nodes:
+        bad = int(array[(array < 0) | (array >= n_nodes)][0])
+        raise ValueError(f"contact_nodes: node id {bad} is out of range [0, {n_nodes - 1}]")
+    unique, counts = np.unique(array, return_counts=True)
+    if np.any(counts > 1):
+        raise ValueError(f"contact_nodes: node {int(unique[counts > 1][0])} is repeated")
+    return array
+
+
+def grounding_dofs(nodes: np.ndarray, modes: np.ndarray) -> np.ndarray:
+    """r DOFs (sorted) whose pinning removes every rigid motion, chosen well-conditioned.
+
+    Candidates are the DOFs of a few mutually distant nodes; pivoted QR on their rigid-mode rows
+    picks r of them with Q[pinned] as well conditioned as possible, so K grounded there is
+    positive definite.
+    """
+    n, d = nodes.shape
+    centroid = nodes.mean(axis=0)
+    first = int(np.argmax(np.linalg.norm(nodes - centroid, axis=1)))
+    second = int(np.argmax(np.linalg.norm(nodes - nodes[first], axis=1)))
+    axis = nodes[second] - nodes[first]
+    offsets = nodes - nodes[first]
+    off_line = offsets - np.outer(offsets @ axis, axis) / (axis @ axis)
+    third = int(np.argmax(np.linalg.norm(off_line, axis=1)))
+    candidates = (d * np.array(sorted({first, second, third}))[:, None] + np.arange(d)).ravel()
+    _, _, pivots = sla.qr(modes[candidates].T, pivoting=True, mode="economic")
+    pinned = np.sort(candidates[pivots[: modes.shape[1]]])
+    singular = np.linalg.svd(modes[pinned], compute_uv=False)
+    if singular[-1] <= 1e-8 * singular[0]:
+        raise ValueError("nodes: cannot ground the rigid motions (are all nodes collinear?)")
+    return pinned
+
+
+def _invert_bordered(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """C and E as blocks of M⁻¹, M = [[A, B], [Bᵀ, 0]] inverted densely (3.8)–(3.9)."""
+    size, r = B.shape
+    M = np.block([[A, B], [B.T, np.zeros((r, r))]])
+    M_inverse = np.linalg.inv(M)
+    C = M_inverse[:size, :size]
+    return 0.5 * (C + C.T), M_inverse[:size, size:]
+
+
+def _schur_reduce(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """C = A⁻¹ − A⁻¹B S⁻¹BᵀA⁻¹ and E = A⁻¹B S⁻¹ with S = BᵀA⁻¹B: the same blocks, via Cholesky of A."""
+    factor = sla.cho_factor(A)
+    A_inverse_B = sla.cho_solve(factor, B)
+    S = B.T @ A_inverse_B
+    E = sla.solve(S, A_inverse_B.T, assume_a="pos").T
+    A_inverse = sla.cho_solve(factor, np.eye(len(A)))
+    C = A_inverse - A_inverse_B @ E.T
+    return 0.5 * (C + C.T), E
