@@ -37,3 +37,15 @@ def sparse(mesh, stiffness):
 @pytest.fixture(scope="session")
 def spectral(mesh, stiffness):
     return ContactReduction(stiffness, mesh.nodes, method="spectral")
+
+
+@pytest.fixture(scope="session")
+def ellipse_sparse(ellipse):
+    K = plane_stress_stiffness(ellipse.nodes, ellipse.triangles, **FOAM)
+    return ContactReduction(K, ellipse.nodes)
+
+
+@pytest.fixture(scope="session")
+def ellipse_spectral(ellipse):
+    K = plane_stress_stiffness(ellipse.nodes, ellipse.triangles, **FOAM)
+    return ContactReduction(K, ellipse.nodes, method="spectral")
