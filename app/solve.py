@@ -1,0 +1,101 @@
+"""Run a validated scenario through the solver and build the result document (JSON-ready dict)."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.scenario import EllipseObject, Finger, MeshObject, PolygonObject, Scenario, ScenarioError
+from solver.fem import plane_stress_stiffness
+from solver.mesh import Mesh2D, boundary_loop, ellipse_mesh, polygon_mesh
+from solver.reduced import ContactReduction
+from solver.resistance import optimal_resistance
+from solver.squeeze import pure_squeeze, stable_squeeze
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class Model:
+    """The discretised object of a scenario: its mesh and factored contact reduction."""
+
+    mesh: Mesh2D
+    reduction: ContactReduction
+
+
+def build_mesh(spec: EllipseObject | PolygonObject | MeshObject) -> Mesh2D:
+    try:
+        if isinstance(spec, EllipseObject):
+            return ellipse_mesh(spec.semi_axes, spec.edge_length, spec.center, np.radians(spec.rotation_deg))
+        if isinstance(spec, PolygonObject):
+            return polygon_mesh(np.array(spec.vertices), spec.edge_length)
+        triangles = np.array(spec.triangles)
+        return Mesh2D(np.array(spec.nodes), triangles, boundary_loop(triangles))
+    except ValueError as error:
+        raise ScenarioError(f"object: {error}") from None
+
+
+def build_model(scenario: Scenario) -> Model:
+    mesh = build_mesh(scenario.object)
+    material = scenario.material
+    K = plane_stress_stiffness(mesh.nodes, mesh.triangles, material.E, material.nu, material.thickness)
+    log.info("mesh: %d nodes, %d triangles", mesh.n_nodes, len(mesh.triangles))
+    return Model(mesh=mesh, reduction=ContactReduction(K, mesh.nodes))
+
+
+def contact_node(mesh: Mesh2D, finger: Finger, name: str) -> int:
+    """The boundary node where `finger` first touches: its `node`, or the boundary node nearest its `point`."""
+    if finger.node is not None:
+        if finger.node not in set(mesh.boundary.tolist()):
+            raise ScenarioError(f"fingers.{name}.node: node {finger.node} is not on the object's boundary")
+        return finger.node
+    loop = mesh.boundary
+    return int(loop[np.argmin(np.linalg.norm(mesh.nodes[loop] - np.array(finger.point), axis=1))])
+
+
+def solve_scenario(scenario: Scenario) -> dict:
+    """Fixed point contacts (thesis §3.3–3.4, §4.1): squeezes of F1–F2 and the optimal resistance to A."""
+    model = build_model(scenario)
+    mesh, red = model.mesh, model.reduction
+    i = contact_node(mesh, scenario.fingers.F1, "F1")
+    j = contact_node(mesh, scenario.fingers.F2, "F2")
+    if i == j:
+        raise ScenarioError("fingers: F1 and F2 touch the same boundary node")
+    squeezes = {}
+    for squeeze in (stable_squeeze(red, i, j), pure_squeeze(red, i, j)):
+        squeezes[squeeze.kind] = {
+            "direction": squeeze.direction.tolist(),
+            "energy_per_rho2": squeeze.energy_per_rho2,
+            "contact_forces_per_rho": {"F1": squeeze.contact_forces[0].tolist(), "F2": squeeze.contact_forces[1].tolist()},
+        }
+    result = {
+        "schema": 1,
+        "analysis": "fixed_contacts",
+        "name": scenario.name,
+        "mesh": {"nodes": mesh.n_nodes, "triangles": len(mesh.triangles), "boundary_nodes": len(mesh.boundary)},
+        "contacts": {"F1": {"node": i, "position": mesh.nodes[i].tolist()}, "F2": {"node": j, "position": mesh.nodes[j].tolist()}},
+        "squeeze": squeezes,
+        "status": "completed",
+    }
+    if scenario.adversary is not None:
+        k = contact_node(mesh, scenario.fingers.A, "A")
+        if k in (i, j):
+            raise ScenarioError("fingers.A: the adversary touches the same node as F1 or F2")
+        result["contacts"]["A"] = {"node": k, "position": mesh.nodes[k].tolist()}
+        resistance = optimal_resistance(red, [i], [j], [k], np.array(scenario.adversary.translation), scenario.adversary.kind)
+        if resistance.resistible:
+            result["status"] = "resisted"
+            result["resistance"] = {
+                "kind": resistance.kind,
+                "d1": resistance.d1.tolist(),
+                "d2": resistance.d2.tolist(),
+                "a": list(scenario.adversary.translation),
+                "work": resistance.work,
+                "work_per_finger": {"F1": resistance.work_per_finger[0], "F2": resistance.work_per_finger[1]},
+                "forces": {name: force.tolist() for name, force in zip(("F1", "F2", "A"), resistance.forces)},
+            }
+        else:
+            result["status"] = "not_resistible"
+    return result
