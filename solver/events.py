@@ -1,0 +1,669 @@
+"""Event-driven quasi-static frictional contact under displacement control (thesis §4.3).
+
+Rigid fingers translate with given velocities per unit parameter ρ. Each contact node either
+sticks (moves with its finger) or slides (stays on the tip surface at an unknown coordinate λ,
+its force on the Coulomb cone boundary opposite to its slip). Between events the contact sets and
+modes are fixed; the next event is located exactly:
+
+- **A** a free boundary node reaches a fingertip (new contact, sticking at first);
+- **B** a contact node's normal force reaches zero (contact breaks);
+- **C** a sticking node's force reaches the friction-cone boundary (stick → slip);
+- **D** a sliding node's slip rate dλ/dρ reaches zero (slip → stick).
+
+While every contact node sticks the contact displacements, forces and field are affine in ρ, so B
+and C have linear roots and A a closed-form quadratic root. With sliding nodes the slip equations
+f·(t̂ + sμn̂) = 0 are solved by Newton in λ (continuation in ρ, seeded from the previous sample),
+event functions are bracketed on samples of width `step_fraction`·length and refined by Brent.
+Events closer than `tie_fraction`·length are processed together in a fixed order (type, finger,
+node); transitions that are inconsistent as soon as they are made (a new contact that would pull,
+a stuck node whose force leaves the cone at once, a slip that would reverse) cascade at the same ρ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Callable, Literal, Sequence
+
+import numpy as np
+from scipy.optimize import brentq
+
+from solver.reduced import ContactBlocks, ContactReduction
+from solver.tips import TipShape
+
+EventType = Literal["A", "B", "C", "D"]
+EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3}
+Velocities = np.ndarray | Callable[["ContactState"], np.ndarray]
+
+
+class NonConvergenceError(RuntimeError):
+    """The event engine could not make progress; names the node and event involved."""
+
+    def __init__(self, message: str, node: int | None = None, event: str | None = None) -> None:
+        super().__init__(message)
+        self.node = node
+        self.event = event
+
+
+@dataclass(frozen=True)
+class FingerModel:
+    """A rigid finger: its tip shape and Coulomb friction coefficient μ (np.inf: never slides).
+
+    tip=None makes a bonded support: its nodes never slide and never release (glue).
+    """
+
+    name: str
+    tip: TipShape | None
+    mu: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.mu >= 0.0):  # also refuses NaN
+            raise ValueError(f"mu of finger {self.name} must be >= 0, got {self.mu}")
+
+    @property
+    def bonded(self) -> bool:
+        return self.tip is None
+
+
+@dataclass(frozen=True, eq=False)
+class ContactProblem:
+    """What stays fixed during a grasp: the factored object, candidate boundary nodes, the fingers."""
+
+    reduction: ContactReduction
+    boundary: np.ndarray
+    fingers: tuple[FingerModel, ...]
+
+    @property
+    def rest(self) -> np.ndarray:
+        return self.reduction.nodes
+
+    def finger_index(self, name: str) -> int:
+        return [finger.name for finger in self.fingers].index(name)
+
+
+@dataclass(frozen=True, eq=False)
+class ContactState:
+    """The grasp at one parameter value.
+
+    centers: (f, 2) tip centres (reference points), metres, scene frame
+    nodes: (m,) contact node ids; finger: (m,) index of the finger each touches
+    sliding: (m,) bool; slip_sign: (m,) ±1 for sliding nodes (sign of dλ/dρ), 0 when sticking
+    relative: (m, 2) position of each contact node relative to its finger's centre, metres
+    forces: (m, 2) force each finger exerts on each contact node, newtons
+    displacements: (n, 2) nodal displacement field, metres
+    """
+
+    parameter: float
+    centers: np.ndarray
+    nodes: np.ndarray
+    finger: np.ndarray
+    sliding: np.ndarray
+    slip_sign: np.ndarray
+    relative: np.ndarray
+    forces: np.ndarray
+    displacements: np.ndarray
+
+    def contacts_of(self, finger: int) -> np.ndarray:
+        return self.nodes[self.finger == finger]
+
+    def all_sliding(self, finger: int) -> bool:
+        """True when the finger touches the object and every one of its contact nodes slides."""
+        mine = self.finger == finger
+        return bool(np.any(mine) and np.all(self.sliding[mine]))
+
+    def finger_force(self, finger: int) -> np.ndarray:
+        """Total force (2,) the finger exerts on the object, newtons."""
+        return self.forces[self.finger == finger].sum(axis=0)
+
+
+@dataclass(frozen=True)
+class ContactEvent:
+    type: EventType
+    finger: str
+    node: int
+    parameter: float
+
+
+@dataclass(frozen=True, eq=False)
+class Advance:
+    """The outcome of `advance`: final state, events in order, frames (start, one per event, end)."""
+
+    state: ContactState
+    events: tuple[ContactEvent, ...]
+    frames: tuple[ContactState, ...]
+    frame_events: tuple[tuple[int, ...], ...]
+    work: np.ndarray
+    stopped: str | None
+
+
+def initial_state(problem: ContactProblem, centers: np.ndarray, contacts: Sequence[Sequence[int]]) -> ContactState:
+    """Undeformed object touching finger k at the nodes contacts[k], all sticking, no force."""
+    centers = np.asarray(centers, dtype=float)
+    if centers.shape != (len(problem.fingers), 2):
+        raise ValueError(f"centers must have shape ({len(problem.fingers)}, 2), got {centers.shape}")
+    nodes = np.concatenate([np.asarray(c, dtype=np.int64) for c in contacts])
+    finger = np.concatenate([np.full(len(c), k) for k, c in enumerate(contacts)]).astype(np.int64)
+    return ContactState(
+        parameter=0.0,
+        centers=centers,
+        nodes=nodes,
+        finger=finger,
+        sliding=np.zeros(len(nodes), bool),
+        slip_sign=np.zeros(len(nodes)),
+        relative=problem.rest[nodes] - centers[finger],
+        forces=np.zeros((len(nodes), 2)),
+        displacements=np.zeros_like(problem.rest),
+    )
+
+
+# --------------------------------------------------------------------------- one interval
+
+
+@dataclass(frozen=True, eq=False)
+class _Snapshot:
+    """Everything at one ρ inside an interval (fixed contact configuration)."""
+
+    rho: float
+    coordinates: np.ndarray  # (p,) λ of sliding nodes
+    positions: np.ndarray  # (m, 2) contact node positions
+    forces: np.ndarray  # (m, 2)
+    coordinate_rates: np.ndarray  # (p,) dλ/dρ
+    position_rates: np.ndarray  # (m, 2)
+    force_rates: np.ndarray  # (m, 2)
+
+
+class _Interval:
+    """The fixed contact configuration between two events, evaluated at any ρ."""
+
+    def __init__(self, problem: ContactProblem, state: ContactState, velocities: np.ndarray) -> None:
+        self.problem = problem
+        self.state = state
+        self.velocities = np.asarray(velocities, dtype=float)
+        self.blocks: ContactBlocks = problem.reduction.blocks(state.nodes)
+        m = len(state.nodes)
+        self.C4 = self.blocks.C.reshape(m, 2, m, 2)
+        self.rest = problem.rest[state.nodes]
+        self.node_velocity = self.velocities[state.finger]
+        self.slide = np.flatnonzero(state.sliding)
+        self.stick = np.flatnonzero(~state.sliding)
+        fingers = problem.fingers
+        self.tips = [fingers[k].tip for k in state.finger]
+        self.mu = np.array([fingers[k].mu for k in state.finger])
+        self.bonded = np.array([fingers[k].bonded for k in state.finger], dtype=bool)
+        self.stick_coordinates = np.array(
+            [self.tips[t].coordinate(state.relative[t]) if not self.bonded[t] else 0.0 for t in range(m)]
+        )
+        self.start_coordinates = self.stick_coordinates[self.slide]
+        dofs = problem.reduction.contact_dofs(state.nodes)
+        free = np.setdiff1d(problem.boundary, state.nodes)
+        self.free_boundary = free
+        flexibility = problem.reduction.flexibility(dofs)
+        boundary_dofs = (2 * free[:, None] + np.arange(2)).ravel()
+        self.boundary_flexibility = flexibility[boundary_dofs]
+        self.boundary_modes = problem.reduction.rigid_modes[boundary_dofs]
+        self.force_scale = 1.0
+        self.length = 1.0
+        self.size = float(np.ptp(problem.rest, axis=0).max())
+
+    # -- kinematics
+    def centers(self, rho: float) -> np.ndarray:
+        return self.state.centers + self.velocities * (rho - self.state.parameter)
+
+    def positions(self, rho: float, coordinates: np.ndarray) -> np.ndarray:
+        centers = self.centers(rho)
+        positions = centers[self.state.finger] + self.state.relative
+        for k, t in enumerate(self.slide):
+            positions[t] = centers[self.state.finger[t]] + self.tips[t].point(coordinates[k])
+        return positions
+
+    def forces(self, positions: np.ndarray) -> np.ndarray:
+        return (self.blocks.C @ (positions - self.rest).ravel()).reshape(-1, 2)
+
+    def normals_tangents(self, coordinates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(m, 2) outward tip normals and tangents at every contact node (zeros for bonded nodes)."""
+        lam = self.stick_coordinates.copy()
+        lam[self.slide] = coordinates
+        normals = np.zeros((len(lam), 2))
+        tangents = np.zeros((len(lam), 2))
+        for t, tip in enumerate(self.tips):
+            if tip is not None:
+                normals[t] = tip.normal(lam[t])
+                tangents[t] = tip.tangent(lam[t])
+        return normals, tangents
+
+    # -- sliding nodes
+    def _slide_residual_jacobian(self, forces: np.ndarray, coordinates: np.ndarray):
+        p = len(self.slide)
+        residual = np.empty(p)
+        jacobian = np.empty((p, p))
+        derivatives = []
+        weights = []
+        for k, t in enumerate(self.slide):
+            tip, lam, s, mu = self.tips[t], coordinates[k], self.state.slip_sign[t], self.mu[t]
+            w = tip.tangent(lam) + s * mu * tip.normal(lam)
+            weights.append(w)
+            derivatives.append(tip.point_derivative(lam))
+            residual[k] = forces[t] @ w
+        for k, t in enumerate(self.slide):
+            tip, lam, s, mu = self.tips[t], coordinates[k], self.state.slip_sign[t], self.mu[t]
+            for l, u in enumerate(self.slide):
+                jacobian[k, l] = (self.C4[t, :, u, :] @ derivatives[l]) @ weights[k]
+            jacobian[k, k] += forces[t] @ (tip.tangent_derivative(lam) + s * mu * tip.normal_derivative(lam))
+        return residual, jacobian, np.array(weights).reshape(p, 2), np.array(derivatives).reshape(p, 2)
+
+    def solve_sliding(self, rho: float, guess: np.ndarray) -> np.ndarray:
+        """λ of the sliding nodes at ρ: Newton on f·(t̂ + sμn̂) = 0 from `guess`."""
+        coordinates = np.array(guess, dtype=float)
+        if len(self.slide) == 0:
+            return coordinates
+        scale = max(self.force_scale, 1e-300)
+        for _ in range(60):
+            forces = self.forces(self.positions(rho, coordinates))
+            residual, jacobian, _, _ = self._slide_residual_jacobian(forces, coordinates)
+            if np.max(np.abs(residual)) <= 1e-11 * scale:
+                return coordinates
+            try:
+                step = np.linalg.solve(jacobian, -residual)
+            except np.linalg.LinAlgError:
+                break
+            shrink = 1.0
+            while shrink > 1e-4:
+                trial = coordinates + shrink * step
+                trial_residual = self._slide_residual_jacobian(self.forces(self.positions(rho, trial)), trial)[0]
+                if np.max(np.abs(trial_residual)) < np.max(np.abs(residual)) or shrink <= 1e-3:
+                    break
+                shrink *= 0.5
+            coordinates = trial
+            if np.max(np.abs(shrink * step)) < 1e-15:
+                forces = self.forces(self.positions(rho, coordinates))
+                residual = self._slide_residual_jacobian(forces, coordinates)[0]
+                if np.max(np.abs(residual)) <= 1e-8 * scale:
+                    return coordinates
+                break
+        worst = int(self.state.nodes[self.slide[int(np.argmax(np.abs(residual)))]])
+        raise NonConvergenceError(
+            f"slip equations did not converge at parameter {rho:.12g} (node {worst})", node=worst, event="slide"
+        )
+
+    def snapshot(self, rho: float, guess: np.ndarray) -> _Snapshot:
+        coordinates = self.solve_sliding(rho, guess)
+        positions = self.positions(rho, coordinates)
+        forces = self.forces(positions)
+        position_rates = self.node_velocity.copy()
+        coordinate_rates = np.zeros(len(self.slide))
+        if len(self.slide):
+            _, jacobian, weights, derivatives = self._slide_residual_jacobian(forces, coordinates)
+            base_force_rates = (self.blocks.C @ position_rates.ravel()).reshape(-1, 2)
+            residual_rates = np.einsum("kj,kj->k", base_force_rates[self.slide], weights)
+            coordinate_rates = np.linalg.solve(jacobian, -residual_rates)
+            position_rates[self.slide] += derivatives * coordinate_rates[:, None]
+        force_rates = (self.blocks.C @ position_rates.ravel()).reshape(-1, 2)
+        return _Snapshot(rho, coordinates, positions, forces, coordinate_rates, position_rates, force_rates)
+
+    def boundary_displacements(self, contact_displacements: np.ndarray) -> np.ndarray:
+        """Displacements (b, 2) of the free boundary nodes for contact displacements (m, 2): linear."""
+        delta = np.asarray(contact_displacements).ravel()
+        forces = self.blocks.C @ delta
+        beta = self.blocks.E.T @ delta
+        return (self.boundary_flexibility @ forces + self.boundary_modes @ beta).reshape(-1, 2)
+
+    def free_points(self, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (b, 2) of the free boundary nodes at the snapshot and their rates per unit ρ."""
+        points = self.problem.rest[self.free_boundary] + self.boundary_displacements(snap.positions - self.rest)
+        return points, self.boundary_displacements(snap.position_rates)
+
+    # -- event functions, dimensionless, positive while the configuration is valid
+    def event_values(self, snap: _Snapshot) -> tuple[np.ndarray, list[tuple[EventType, int, int]]]:
+        """B: f_n; C: μf_n − |f_t| (per force scale); D: s·slip rate (per size/length); A: gap (per size).
+
+        Labels are (type, node id, finger index).
+        """
+        normals, tangents = self.normals_tangents(snap.coordinates)
+        f_n = np.einsum("ij,ij->i", snap.forces, normals) / self.force_scale
+        f_t = np.einsum("ij,ij->i", snap.forces, tangents) / self.force_scale
+        values: list[float] = []
+        labels: list[tuple[EventType, int, int]] = []
+        nodes, fingers = self.state.nodes, self.state.finger
+        for t in range(len(nodes)):
+            if self.bonded[t]:
+                continue
+            values.append(f_n[t])
+            labels.append(("B", int(nodes[t]), int(fingers[t])))
+            if not self.state.sliding[t] and np.isfinite(self.mu[t]):
+                values.append(self.mu[t] * f_n[t] - abs(f_t[t]))
+                labels.append(("C", int(nodes[t]), int(fingers[t])))
+        for k, t in enumerate(self.slide):
+            if self.mu[t] > 0:
+                speed = np.linalg.norm(self.tips[t].point_derivative(snap.coordinates[k]))
+                values.append(self.state.slip_sign[t] * snap.coordinate_rates[k] * speed * self.length / self.size)
+                labels.append(("D", int(nodes[t]), int(fingers[t])))
+        if len(self.free_boundary):
+            points, _ = self.free_points(snap)
+            centers = self.centers(snap.rho)
+            for k, finger in enumerate(self.problem.fingers):
+                if finger.bonded:
+                    continue
+                values.extend((finger.tip.gap(points - centers[k]) / self.size).tolist())
+                labels.extend(("A", int(q), k) for q in self.free_boundary)
+        return np.array(values), labels
+
+    def affine_roots(self, snap: _Snapshot, horizon: float) -> list[tuple[float, EventType, int, int]]:
+        """Exact next roots (ρ, type, node, finger) when every contact node sticks.
+
+        Contact forces and free-node positions are affine in ρ: B and C have linear roots and A
+        the tip's closed-form entry root (a quadratic for a circular tip).
+        """
+        normals, tangents = self.normals_tangents(snap.coordinates)
+        roots: list[tuple[float, EventType, int, int]] = []
+        nodes, fingers = self.state.nodes, self.state.finger
+        for t in range(len(nodes)):
+            if self.bonded[t]:
+                continue
+            f_n, df_n = snap.forces[t] @ normals[t], snap.force_rates[t] @ normals[t]
+            if df_n < 0 and f_n > 0:
+                roots.append((-f_n / df_n, "B", int(nodes[t]), int(fingers[t])))
+            if np.isfinite(self.mu[t]):
+                f_t, df_t = snap.forces[t] @ tangents[t], snap.force_rates[t] @ tangents[t]
+                for sign in (1.0, -1.0):
+                    g, dg = self.mu[t] * f_n - sign * f_t, self.mu[t] * df_n - sign * df_t
+                    if dg < 0 and g > 0:
+                        roots.append((-g / dg, "C", int(nodes[t]), int(fingers[t])))
+        if len(self.free_boundary):
+            points, rates = self.free_points(snap)
+            centers = self.centers(snap.rho)
+            for k, finger in enumerate(self.problem.fingers):
+                if finger.bonded:
+                    continue
+                entry = finger.tip.entry_parameter(points - centers[k], rates - self.velocities[k])
+                for q in np.flatnonzero(entry <= horizon):
+                    roots.append((float(entry[q]), "A", int(self.free_boundary[q]), k))
+        return [(snap.rho + s, kind, node, finger) for s, kind, node, finger in roots if s <= horizon]
+
+
+# --------------------------------------------------------------------------- the engine
+
+
+def advance(
+    problem: ContactProblem,
+    state: ContactState,
+    length: float,
+    velocities: Velocities,
+    *,
+    step_fraction: float = 0.02,
+    tie_fraction: float = 1e-9,
+    stop: Callable[[ContactState], str | None] | None = None,
+    max_events: int = 5000,
+) -> Advance:
+    """Translate the fingers by velocities·ρ for ρ over [state.parameter, state.parameter + length].
+
+    velocities: (f, 2) metres per unit ρ, or a callable giving them from the state at the start of
+    each interval (Algorithm 1 recomputes the resisting fingers' directions after every event).
+    stop: called after every event; a returned string ends the run with that reason.
+    Returns the final state, the events, the frames and the work (4.12) done by each finger, J.
+    """
+    if not (np.isfinite(length) and length >= 0):
+        raise ValueError(f"length must be finite and >= 0, got {length}")
+    if not 0 < step_fraction <= 1:
+        raise ValueError(f"step_fraction must be in (0, 1], got {step_fraction}")
+    velocity_of = velocities if callable(velocities) else (lambda _state, v=np.asarray(velocities, float): v)
+    start_parameter = state.parameter
+    end = start_parameter + length
+    tolerance = 1e-12 * max(length, 1e-300)
+    tie = tie_fraction * max(length, 1e-300)
+    events: list[ContactEvent] = []
+    frames = [state]
+    frame_events: list[tuple[int, ...]] = [()]
+    work = np.zeros(len(problem.fingers))
+    stopped = None
+
+    state, cascade = _settle(problem, state, velocity_of, length)
+    events.extend(cascade)
+    if cascade:
+        frames.append(state)
+        frame_events.append(tuple(range(len(events) - len(cascade), len(events))))
+    while state.parameter < end - tolerance and length > 0:
+        if len(state.nodes) < 2:
+            stopped = "contact_lost"
+            break
+        interval = _make_interval(problem, state, velocity_of(state), length)
+        hit, final, interval_work = _next_event(interval, end, step_fraction * length, tie, tolerance)
+        work += interval_work
+        if hit is None:
+            state = _state_at(interval, final)
+            break
+        state = _state_at(interval, final)
+        new_events = [ContactEvent(kind, problem.fingers[finger].name, node, final.rho) for kind, node, finger in hit]
+        state = _apply(problem, interval, state, final, hit)
+        state, cascade = _settle(problem, state, velocity_of, length)
+        first = len(events)
+        events.extend(new_events + cascade)
+        frames.append(state)
+        frame_events.append(tuple(range(first, len(events))))
+        if len(events) > max_events:
+            last = events[-1]
+            raise NonConvergenceError(
+                f"more than {max_events} events (last: {last.type} at node {last.node}, parameter {last.parameter:.12g})",
+                node=last.node,
+                event=last.type,
+            )
+        if stop is not None and (reason := stop(state)) is not None:
+            stopped = reason
+            break
+    if frames[-1] is not state:
+        frames.append(state)
+        frame_events.append(())
+    return Advance(state, tuple(events), tuple(frames), tuple(frame_events), work, stopped)
+
+
+def _make_interval(problem, state, velocities, length) -> _Interval:
+    interval = _Interval(problem, state, velocities)
+    rates_scale = np.abs(interval.blocks.C).max() * max(np.abs(velocities).max(), 1e-300) * length
+    interval.force_scale = max(np.abs(state.forces).max() if len(state.forces) else 0.0, rates_scale, 1e-300)
+    interval.length = length
+    return interval
+
+
+def _next_event(interval: _Interval, end: float, step: float, tie: float, tolerance: float):
+    """Locate the first event in (ρ_l, end]; return (events or None, snapshot there, work per finger)."""
+    rho0 = interval.state.parameter
+    start = interval.snapshot(rho0, interval.start_coordinates)
+    fingers = len(interval.problem.fingers)
+    if len(interval.slide) == 0:
+        roots = [r for r in interval.affine_roots(start, end - rho0) if r[0] > rho0 + tolerance]
+        hit, rho_hit = _earliest(roots, tie)
+        rho_stop = rho_hit if hit else end
+        final = interval.snapshot(rho_stop, start.coordinates)
+        return hit, final, _trapezoid_work(interval, start, final, fingers)
+    values0, labels = interval.event_values(start)
+    armed = values0 > 1e-9
+    work = np.zeros(fingers)
+    previous, previous_values = start, values0
+    rho = rho0
+    while rho < end - tolerance:
+        rho_next = min(rho + step, end)
+        guess = previous.coordinates + previous.coordinate_rates * (rho_next - rho)
+        current = interval.snapshot(rho_next, guess)
+        values, _ = interval.event_values(current)
+        crossed = np.flatnonzero(armed & (values <= 0))
+        if len(crossed):
+            roots = []
+            for index in crossed:
+                function = _event_function(interval, previous, index)
+                root = brentq(function, previous.rho, current.rho, xtol=tolerance, rtol=4 * np.finfo(float).eps)
+                kind, node, finger = labels[index]
+                roots.append((root, kind, node, finger))
+            hit, rho_hit = _earliest(roots, tie)
+            guess = previous.coordinates + previous.coordinate_rates * (rho_hit - previous.rho)
+            final = interval.snapshot(rho_hit, guess)
+            work += _simpson_work(interval, previous, final, fingers)
+            return hit, final, work
+        work += _simpson_work(interval, previous, current, fingers)
+        armed |= values > 1e-9
+        previous, previous_values, rho = current, values, rho_next
+    return None, previous, work
+
+
+def _event_function(interval: _Interval, left: _Snapshot, index: int) -> Callable[[float], float]:
+    def value(rho: float) -> float:
+        guess = left.coordinates + left.coordinate_rates * (rho - left.rho)
+        return float(interval.event_values(interval.snapshot(rho, guess))[0][index])
+
+    return value
+
+
+def _earliest(roots, tie: float):
+    if not roots:
+        return None, None
+    first = min(root[0] for root in roots)
+    together = sorted(
+        {(kind, node, finger) for rho, kind, node, finger in roots if rho <= first + tie},
+        key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]),
+    )
+    return together, first
+
+
+def _trapezoid_work(interval: _Interval, a: _Snapshot, b: _Snapshot, fingers: int) -> np.ndarray:
+    """Σ_t ∫ f_t·dδ_t per finger; exact for an affine interval (eq. 4.12)."""
+    per_node = 0.5 * np.einsum("ij,ij->i", a.forces + b.forces, b.positions - a.positions)
+    return np.bincount(interval.state.finger, weights=per_node, minlength=fingers)
+
+
+def _simpson_work(interval: _Interval, a: _Snapshot, b: _Snapshot, fingers: int) -> np.ndarray:
+    mid_rho = 0.5 * (a.rho + b.rho)
+    mid = interval.snapshot(mid_rho, a.coordinates + a.coordinate_rates * (mid_rho - a.rho))
+    power = [np.einsum("ij,ij->i", s.forces, s.position_rates) for s in (a, mid, b)]
+    per_node = (b.rho - a.rho) / 6.0 * (power[0] + 4.0 * power[1] + power[2])
+    return np.bincount(interval.state.finger, weights=per_node, minlength=fingers)
+
+
+def _state_at(interval: _Interval, snap: _Snapshot) -> ContactState:
+    state = interval.state
+    relative = snap.positions - interval.centers(snap.rho)[state.finger]
+    red = interval.problem.reduction
+    field, _ = red.deformation(interval.blocks, (snap.positions - interval.rest).ravel())
+    return replace(
+        state,
+        parameter=snap.rho,
+        centers=interval.centers(snap.rho),
+        relative=relative,
+        forces=snap.forces,
+        displacements=field,
+    )
+
+
+def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, snap: _Snapshot, hit) -> ContactState:
+    """Make the transitions of simultaneous events; the field is continuous across them."""
+    nodes, finger = list(state.nodes), list(state.finger)
+    sliding, sign, relative = list(state.sliding), list(state.slip_sign), list(state.relative)
+    forces = list(state.forces)
+    normals, tangents = interval.normals_tangents(snap.coordinates)
+    remove = set()
+    for kind, node, k in hit:
+        if kind == "A":
+            continue
+        t = nodes.index(node)
+        if kind == "B":
+            remove.add(t)
+        elif kind == "C":
+            f_t = snap.forces[t] @ tangents[t]
+            rate = snap.force_rates[t] @ tangents[t]
+            sliding[t] = True
+            sign[t] = -np.sign(f_t if abs(f_t) > 1e-12 * interval.force_scale else rate) or -1.0
+        elif kind == "D":
+            sliding[t] = False
+            sign[t] = 0.0
+    for kind, node, k in hit:
+        if kind == "A":
+            tip = problem.fingers[k].tip
+            point = problem.rest[node] + state.displacements[node]
+            nodes.append(node)
+            finger.append(k)
+            sliding.append(False)
+            sign.append(0.0)
+            relative.append(tip.project(point - state.centers[k]))
+            forces.append(np.zeros(2))
+    keep = [t for t in range(len(nodes)) if t not in remove]
+    return _recompute(
+        problem,
+        replace(
+            state,
+            nodes=np.array([nodes[t] for t in keep], dtype=np.int64),
+            finger=np.array([finger[t] for t in keep], dtype=np.int64),
+            sliding=np.array([sliding[t] for t in keep], dtype=bool),
+            slip_sign=np.array([sign[t] for t in keep], dtype=float),
+            relative=np.array([relative[t] for t in keep]).reshape(-1, 2),
+            forces=np.array([forces[t] for t in keep]).reshape(-1, 2),
+        ),
+    )
+
+
+def _recompute(problem: ContactProblem, state: ContactState) -> ContactState:
+    """Forces and field of a state whose contact configuration just changed (same ρ, same positions)."""
+    if len(state.nodes) < 2:
+        return state
+    interval = _Interval(problem, state, np.zeros_like(state.centers))
+    interval.force_scale = max(np.abs(state.forces).max() if len(state.forces) else 0.0, 1e-300)
+    snap = interval.snapshot(state.parameter, interval.start_coordinates)
+    return _state_at(interval, snap)
+
+
+def _settle(problem, state, velocity_of, length, max_rounds: int | None = None):
+    """Cascade the zero-length transitions a new configuration needs at once; returns (state, events)."""
+    events: list[ContactEvent] = []
+    rounds = max_rounds or 4 * (len(state.nodes) + 5)
+    seen: dict[tuple[str, int], int] = {}
+    for _ in range(rounds):
+        if len(state.nodes) < 2:
+            return state, events
+        interval = _make_interval(problem, state, velocity_of(state), length)
+        snap = interval.snapshot(state.parameter, interval.start_coordinates)
+        hit = _immediate(interval, snap)
+        if not hit:
+            return state, events
+        for kind, node, finger in hit:
+            key = (kind, node)
+            seen[key] = seen.get(key, 0) + 1
+            if seen[key] > 2:
+                raise NonConvergenceError(
+                    f"event {kind} at node {node} repeats without progress at parameter {state.parameter:.12g}",
+                    node=node,
+                    event=kind,
+                )
+            events.append(ContactEvent(kind, problem.fingers[finger].name, node, state.parameter))
+        state = _apply(problem, interval, state, snap, hit)
+    raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
+
+
+def _immediate(interval: _Interval, snap: _Snapshot):
+    """Transitions inconsistent from the start: value at its limit and moving the wrong way."""
+    normals, tangents = interval.normals_tangents(snap.coordinates)
+    scale = interval.force_scale
+    hit = []
+    for t in range(len(interval.state.nodes)):
+        if interval.bonded[t]:
+            continue
+        node, finger = int(interval.state.nodes[t]), int(interval.state.finger[t])
+        f_n, df_n = snap.forces[t] @ normals[t], snap.force_rates[t] @ normals[t]
+        if f_n <= 1e-9 * scale and df_n < 0:
+            hit.append(("B", node, finger))
+            continue
+        if not interval.state.sliding[t] and np.isfinite(interval.mu[t]):
+            f_t, df_t = snap.forces[t] @ tangents[t], snap.force_rates[t] @ tangents[t]
+            g = interval.mu[t] * f_n - abs(f_t)
+            dg = interval.mu[t] * df_n - (np.sign(f_t) * df_t if abs(f_t) > 1e-12 * scale else abs(df_t))
+            if g <= 1e-9 * scale and dg < 0:
+                hit.append(("C", node, finger))
+    for k, t in enumerate(interval.slide):
+        if interval.mu[t] > 0 and interval.state.slip_sign[t] * snap.coordinate_rates[k] < 0:
+            hit.append(("D", int(interval.state.nodes[t]), int(interval.state.finger[t])))
+    if len(interval.free_boundary):
+        points, rates = interval.free_points(snap)
+        centers = interval.centers(snap.rho)
+        for k, finger in enumerate(interval.problem.fingers):
+            if finger.bonded:
+                continue
+            relative = points - centers[k]
+            gap = finger.tip.gap(relative)
+            gap_rate = finger.tip.gap_rate(relative, rates - interval.velocities[k])
+            touching = np.flatnonzero((gap <= 1e-9 * interval.size) & (gap_rate < 0))
+            hit.extend(("A", int(interval.free_boundary[q]), k) for q in touching)
+    return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))

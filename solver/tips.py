@@ -1,0 +1,135 @@
+"""Rigid fingertip shapes seen from their reference point (the tip centre), 2D.
+
+A contact node sliding on a tip stays on its surface at a scalar surface coordinate λ (the polar
+angle θ of thesis §4.3 for a circular tip, arc length for a flat platen). Every shape gives the
+surface point, the outward unit normal (pointing from the tip into the object) and the unit
+tangent (direction of increasing λ) as functions of λ, and their derivatives.
+All positions are relative to the tip centre, metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CircularTip:
+    """A semicircular (2D) fingertip of the given radius, metres; λ = polar angle θ, radians."""
+
+    radius: float
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"radius (m) must be positive and finite, got {self.radius}")
+
+    def gap(self, relative: np.ndarray) -> np.ndarray:
+        """Signed distance (k,) of points (k, 2) from the tip surface, positive outside."""
+        return np.linalg.norm(relative, axis=-1) - self.radius
+
+    def gap_rate(self, relative: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """d(gap)/dρ (k,) of points (k, 2) moving with `rate` (k, 2) relative to the tip."""
+        return np.einsum("ij,ij->i", relative, rate) / np.linalg.norm(relative, axis=-1)
+
+    def coordinate(self, relative: np.ndarray) -> np.ndarray:
+        return np.arctan2(relative[..., 1], relative[..., 0])
+
+    def point(self, coordinate: np.ndarray) -> np.ndarray:
+        return self.radius * self.normal(coordinate)
+
+    def point_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+        return self.radius * self.tangent(coordinate)
+
+    def normal(self, coordinate: np.ndarray) -> np.ndarray:
+        coordinate = np.asarray(coordinate, float)
+        return np.stack([np.cos(coordinate), np.sin(coordinate)], axis=-1)
+
+    def tangent(self, coordinate: np.ndarray) -> np.ndarray:
+        coordinate = np.asarray(coordinate, float)
+        return np.stack([-np.sin(coordinate), np.cos(coordinate)], axis=-1)
+
+    def normal_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+        return self.tangent(coordinate)
+
+    def tangent_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+        return -self.normal(coordinate)
+
+    def project(self, relative: np.ndarray) -> np.ndarray:
+        """The surface point nearest to `relative` (2,)."""
+        return self.radius * relative / np.linalg.norm(relative)
+
+    def entry_parameter(self, start: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """For points moving as start + rate·s (k, 2), the first s > 0 at which each enters the tip (inf if never).
+
+        ‖start + rate·s‖² = r² is a quadratic in s; the entering root is the smaller one.
+        """
+        a = np.einsum("ij,ij->i", rate, rate)
+        b = 2.0 * np.einsum("ij,ij->i", start, rate)
+        c = np.einsum("ij,ij->i", start, start) - self.radius**2
+        discriminant = b * b - 4.0 * a * c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = np.where(b < 0, (2.0 * c) / (-b + np.sqrt(np.maximum(discriminant, 0.0))), np.inf)
+        entering = (discriminant >= 0) & (b < 0) & (c > 0) & (a > 0)
+        return np.where(entering, root, np.inf)
+
+
+@dataclass(frozen=True)
+class FlatTip:
+    """A rigid flat platen (a half-plane) through the tip centre; `normal` points into the object."""
+
+    normal_vector: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        vector = np.asarray(self.normal_vector, float)
+        if vector.shape != (2,) or not np.all(np.isfinite(vector)) or np.linalg.norm(vector) == 0:
+            raise ValueError(f"normal_vector must be a finite non-zero 2-vector, got {self.normal_vector}")
+        object.__setattr__(self, "normal_vector", tuple(vector / np.linalg.norm(vector)))
+
+    @property
+    def _n(self) -> np.ndarray:
+        return np.asarray(self.normal_vector)
+
+    @property
+    def _t(self) -> np.ndarray:
+        n = self._n
+        return np.array([-n[1], n[0]])
+
+    def gap(self, relative: np.ndarray) -> np.ndarray:
+        return relative @ self._n
+
+    def gap_rate(self, relative: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        return rate @ self._n
+
+    def coordinate(self, relative: np.ndarray) -> np.ndarray:
+        return relative @ self._t
+
+    def point(self, coordinate: np.ndarray) -> np.ndarray:
+        return np.multiply.outer(np.asarray(coordinate, float), self._t)
+
+    def point_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self._t, np.shape(coordinate) + (2,)).copy()
+
+    def normal(self, coordinate: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self._n, np.shape(coordinate) + (2,)).copy()
+
+    def tangent(self, coordinate: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self._t, np.shape(coordinate) + (2,)).copy()
+
+    def normal_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+        return np.zeros(np.shape(coordinate) + (2,))
+
+    def tangent_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+        return np.zeros(np.shape(coordinate) + (2,))
+
+    def project(self, relative: np.ndarray) -> np.ndarray:
+        return relative - (relative @ self._n) * self._n
+
+    def entry_parameter(self, start: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """For points moving as start + rate·s (k, 2), the first s > 0 at which each crosses the platen."""
+        gap, gap_rate = start @ self._n, rate @ self._n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where((gap > 0) & (gap_rate < 0), -gap / gap_rate, np.inf)
+
+
+TipShape = CircularTip | FlatTip
