@@ -77,24 +77,73 @@ class Fingers(Strict):
 
 
 class Adversary(Strict):
+    """A's translation a (m) and how F1, F2 resist it: optimal stable or pure (Algorithm 1), or `arbitrary`
+    (F2 along `f2_direction`, F1 from the stable condition, §4.4 Table 4.2)."""
+
     translation: Point2
-    kind: Literal["stable", "pure"] = "stable"
+    kind: Literal["stable", "pure", "arbitrary"] = "stable"
+    f2_direction: Point2 | None = None
+
+    @model_validator(mode="after")
+    def _direction_for_arbitrary(self) -> "Adversary":
+        if self.translation[0] == 0.0 and self.translation[1] == 0.0:
+            raise ValueError("translation must be non-zero")
+        if (self.kind == "arbitrary") != (self.f2_direction is not None):
+            raise ValueError("f2_direction is required for kind 'arbitrary' and only allowed there")
+        if self.f2_direction is not None and self.f2_direction == (0.0, 0.0):
+            raise ValueError("f2_direction must be non-zero")
+        return self
+
+
+class Squeeze(Strict):
+    """The pre-grasp (§4.3): F1, F2 translate along the `stable` (3.14) or `pure` squeeze of their first
+    contacts by `depth` (m, the norm of (δ1, δ2)), or by the `given` translations F1, F2 (m)."""
+
+    kind: Literal["stable", "pure", "given"]
+    depth: PositiveLength | None = None
+    F1: Point2 | None = None
+    F2: Point2 | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Squeeze":
+        if self.kind == "given":
+            if self.F1 is None or self.F2 is None or self.depth is not None:
+                raise ValueError("a 'given' squeeze takes the translations F1 and F2 (m) and no depth")
+            if self.F1 == (0.0, 0.0) and self.F2 == (0.0, 0.0):
+                raise ValueError("a 'given' squeeze needs a non-zero translation")
+        elif self.depth is None or self.F1 is not None or self.F2 is not None:
+            raise ValueError(f"a '{self.kind}' squeeze takes a depth (m) and no translations")
+        return self
+
+
+class SolverSettings(Strict):
+    step_fraction: float = Field(default=0.02, gt=0.0, le=1.0, description="sampling step while nodes slide, per parameter range")
+    max_events: int = Field(default=5000, ge=1)
 
 
 class Scenario(Strict):
     schema_: Literal[1] = Field(alias="schema")
     name: str = ""
     description: str = ""
-    analysis: Literal["fixed_contacts"] = "fixed_contacts"
+    analysis: Literal["frictional", "fixed_contacts"] = "frictional"
     object: ObjectSpec
     material: Material
     fingers: Fingers
+    squeeze: Squeeze | None = None
     adversary: Adversary | None = None
+    solver: SolverSettings = SolverSettings()
 
     @model_validator(mode="after")
-    def _adversary_needs_finger(self) -> "Scenario":
+    def _consistent(self) -> "Scenario":
         if self.adversary is not None and self.fingers.A is None:
             raise ValueError("an adversary translation needs fingers.A")
+        if self.analysis == "fixed_contacts":
+            if self.squeeze is not None:
+                raise ValueError("squeeze: fixed point contacts take no squeeze")
+            if self.adversary is not None and self.adversary.kind == "arbitrary":
+                raise ValueError("adversary.kind: 'arbitrary' needs the frictional analysis")
+        elif self.squeeze is None and self.adversary is None:
+            raise ValueError("a frictional analysis needs a squeeze, an adversary or both")
         return self
 
 

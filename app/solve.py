@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from app.frictional import solve_frictional
 from app.scenario import EllipseObject, Finger, MeshObject, PolygonObject, Scenario, ScenarioError
 from solver.fem import plane_stress_stiffness
 from solver.mesh import Mesh2D, boundary_loop, ellipse_mesh, polygon_mesh
@@ -55,14 +56,32 @@ def contact_node(mesh: Mesh2D, finger: Finger, name: str) -> int:
     return int(loop[np.argmin(np.linalg.norm(mesh.nodes[loop] - np.array(finger.point), axis=1))])
 
 
+def first_contacts(scenario: Scenario, mesh: Mesh2D) -> dict[str, int]:
+    """Boundary node of each finger's first contact, checked distinct."""
+    nodes = {}
+    for name in ("F1", "F2", "A"):
+        finger = getattr(scenario.fingers, name)
+        if finger is None:
+            continue
+        nodes[name] = contact_node(mesh, finger, name)
+        for other, node in nodes.items():
+            if other != name and node == nodes[name]:
+                raise ScenarioError(f"fingers.{name}: touches the same boundary node ({node}) as {other}")
+    return nodes
+
+
 def solve_scenario(scenario: Scenario) -> dict:
-    """Fixed point contacts (thesis §3.3–3.4, §4.1): squeezes of F1–F2 and the optimal resistance to A."""
+    """Solve a validated scenario; returns the result document (see the README)."""
     model = build_model(scenario)
-    mesh, red = model.mesh, model.reduction
-    i = contact_node(mesh, scenario.fingers.F1, "F1")
-    j = contact_node(mesh, scenario.fingers.F2, "F2")
-    if i == j:
-        raise ScenarioError("fingers: F1 and F2 touch the same boundary node")
+    nodes = first_contacts(scenario, model.mesh)
+    if scenario.analysis == "frictional":
+        return solve_frictional(scenario, model.mesh, model.reduction, nodes)
+    return solve_fixed_contacts(scenario, model.mesh, model.reduction, nodes)
+
+
+def solve_fixed_contacts(scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int]) -> dict:
+    """Fixed point contacts (thesis §3.3–3.4, §4.1): squeezes of F1–F2 and the optimal resistance to A."""
+    i, j = nodes["F1"], nodes["F2"]
     squeezes = {}
     for squeeze in (stable_squeeze(red, i, j), pure_squeeze(red, i, j)):
         squeezes[squeeze.kind] = {
@@ -80,9 +99,7 @@ def solve_scenario(scenario: Scenario) -> dict:
         "status": "completed",
     }
     if scenario.adversary is not None:
-        k = contact_node(mesh, scenario.fingers.A, "A")
-        if k in (i, j):
-            raise ScenarioError("fingers.A: the adversary touches the same node as F1 or F2")
+        k = nodes["A"]
         result["contacts"]["A"] = {"node": k, "position": mesh.nodes[k].tolist()}
         resistance = optimal_resistance(red, [i], [j], [k], np.array(scenario.adversary.translation), scenario.adversary.kind)
         if resistance.resistible:

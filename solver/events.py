@@ -35,6 +35,10 @@ EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3}
 Velocities = np.ndarray | Callable[["ContactState"], np.ndarray]
 
 
+class AdvanceStopped(Exception):
+    """Raised by a velocity callback to end `advance` cleanly; its message becomes `stopped`."""
+
+
 class NonConvergenceError(RuntimeError):
     """The event engine could not make progress; names the node and event involved."""
 
@@ -415,42 +419,48 @@ def advance(
     work = np.zeros(len(problem.fingers))
     stopped = None
 
-    state, cascade = _settle(problem, state, velocity_of, length)
-    events.extend(cascade)
-    if cascade:
-        frames.append(state)
-        frame_events.append(tuple(range(len(events) - len(cascade), len(events))))
-    while state.parameter < end - tolerance and length > 0:
-        if len(state.nodes) < 2:
-            stopped = "contact_lost"
-            break
-        interval = _make_interval(problem, state, velocity_of(state), length)
-        hit, final, interval_work = _next_event(interval, end, step_fraction * length, tie, tolerance)
-        work += interval_work
-        if hit is None:
-            state = _state_at(interval, final)
-            break
-        state = _state_at(interval, final)
-        new_events = [ContactEvent(kind, problem.fingers[finger].name, node, final.rho) for kind, node, finger in hit]
-        state = _apply(problem, interval, state, final, hit)
+    framed = 0  # events up to this index belong to recorded frames
+
+    def record(current: ContactState) -> None:
+        nonlocal framed
+        frames.append(current)
+        frame_events.append(tuple(range(framed, len(events))))
+        framed = len(events)
+
+    try:
         state, cascade = _settle(problem, state, velocity_of, length)
-        first = len(events)
-        events.extend(new_events + cascade)
-        frames.append(state)
-        frame_events.append(tuple(range(first, len(events))))
-        if len(events) > max_events:
-            last = events[-1]
-            raise NonConvergenceError(
-                f"more than {max_events} events (last: {last.type} at node {last.node}, parameter {last.parameter:.12g})",
-                node=last.node,
-                event=last.type,
-            )
-        if stop is not None and (reason := stop(state)) is not None:
-            stopped = reason
-            break
-    if frames[-1] is not state:
-        frames.append(state)
-        frame_events.append(())
+        events.extend(cascade)
+        if cascade:
+            record(state)
+        while state.parameter < end - tolerance and length > 0:
+            if len(state.nodes) < 2:
+                stopped = "contact lost"
+                break
+            interval = _make_interval(problem, state, velocity_of(state), length)
+            hit, final, interval_work = _next_event(interval, end, step_fraction * length, tie, tolerance)
+            work += interval_work
+            state = _state_at(interval, final)
+            if hit is None:
+                break
+            events.extend(ContactEvent(kind, problem.fingers[finger].name, node, final.rho) for kind, node, finger in hit)
+            state = _apply(problem, interval, state, final, hit)
+            state, cascade = _settle(problem, state, velocity_of, length)
+            events.extend(cascade)
+            record(state)
+            if len(events) > max_events:
+                last = events[-1]
+                raise NonConvergenceError(
+                    f"more than {max_events} events (last: {last.type} at node {last.node}, parameter {last.parameter:.12g})",
+                    node=last.node,
+                    event=last.type,
+                )
+            if stop is not None and (reason := stop(state)) is not None:
+                stopped = reason
+                break
+    except AdvanceStopped as reason:
+        stopped = str(reason)
+    if frames[-1] is not state or framed < len(events):
+        record(state)
     return Advance(state, tuple(events), tuple(frames), tuple(frame_events), work, stopped)
 
 
@@ -584,6 +594,7 @@ def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, sn
     keep = [t for t in range(len(nodes)) if t not in remove]
     return _recompute(
         problem,
+        interval.force_scale,
         replace(
             state,
             nodes=np.array([nodes[t] for t in keep], dtype=np.int64),
@@ -596,12 +607,15 @@ def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, sn
     )
 
 
-def _recompute(problem: ContactProblem, state: ContactState) -> ContactState:
-    """Forces and field of a state whose contact configuration just changed (same ρ, same positions)."""
+def _recompute(problem: ContactProblem, force_scale: float, state: ContactState) -> ContactState:
+    """Forces and field of a state whose contact configuration just changed (same ρ, same positions).
+
+    force_scale (N) sets the slip equations' tolerance: forces below 1e-11 of it are round-off.
+    """
     if len(state.nodes) < 2:
         return state
     interval = _Interval(problem, state, np.zeros_like(state.centers))
-    interval.force_scale = max(np.abs(state.forces).max() if len(state.forces) else 0.0, 1e-300)
+    interval.force_scale = force_scale
     snap = interval.snapshot(state.parameter, interval.start_coordinates)
     return _state_at(interval, snap)
 

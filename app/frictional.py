@@ -1,0 +1,160 @@
+"""The frictional analysis of a 2D scenario: event-driven squeeze, then Algorithm 1 against the adversary."""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import replace
+
+import numpy as np
+
+from app.scenario import Scenario, ScenarioError
+from solver.events import Advance, ContactProblem, ContactState, FingerModel, NonConvergenceError, advance, initial_state
+from solver.grasp import ADVERSARY, F1, F2, resist_adversary, touching_center
+from solver.mesh import Mesh2D
+from solver.reduced import ContactReduction
+from solver.squeeze import pure_squeeze, stable_squeeze
+from solver.tips import CircularTip
+
+FINGER_NAMES = ("F1", "F2", "A")
+
+
+def squeeze_velocities(scenario: Scenario, red: ContactReduction, i: int, j: int) -> tuple[np.ndarray, float]:
+    """(2, 2) velocities of F1, F2 per unit parameter and the parameter length of the pre-grasp."""
+    squeeze = scenario.squeeze
+    if squeeze.kind == "given":
+        translations = np.array([squeeze.F1, squeeze.F2], dtype=float)
+        length = float(np.linalg.norm(translations))
+        return translations / length, length
+    direction = (stable_squeeze if squeeze.kind == "stable" else pure_squeeze)(red, i, j).direction
+    return direction.reshape(2, 2), float(squeeze.depth)
+
+
+def add_adversary(problem: ContactProblem, state: ContactState, mesh: Mesh2D, node: int, radius: float) -> ContactState:
+    """The state with A's tip touching `node` of the deformed object from outside (a new sticking contact)."""
+    if node in state.nodes.tolist():
+        raise ScenarioError(f"fingers.A: node {node} is already in contact with a grasping finger")
+    deformed = mesh.nodes + state.displacements
+    center = touching_center(deformed, mesh.boundary, node, radius)
+    return replace(
+        state,
+        centers=np.vstack([state.centers, center]),
+        nodes=np.append(state.nodes, node),
+        finger=np.append(state.finger, ADVERSARY),
+        sliding=np.append(state.sliding, False),
+        slip_sign=np.append(state.slip_sign, 0.0),
+        relative=np.vstack([state.relative, deformed[node] - center]),
+        forces=np.vstack([state.forces, np.zeros(2)]),
+    )
+
+
+def solve_frictional(scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int]) -> dict:
+    fingers = scenario.fingers
+    models = tuple(
+        FingerModel(name, CircularTip(getattr(fingers, name).tip_radius), getattr(fingers, name).mu)
+        for name in FINGER_NAMES
+        if getattr(fingers, name) is not None
+    )
+    grasping = ContactProblem(red, mesh.boundary, models[:2])
+    centers = np.array([touching_center(mesh.nodes, mesh.boundary, nodes[name], models[k].tip.radius) for k, name in enumerate(("F1", "F2"))])
+    state = initial_state(grasping, centers, [[nodes["F1"]], [nodes["F2"]]])
+    engine = dict(step_fraction=scenario.solver.step_fraction, max_events=scenario.solver.max_events)
+    phases: list[tuple[str, Advance]] = []
+    status, reason = "completed", "squeeze completed"
+    try:
+        if scenario.squeeze is not None:
+            velocities, length = squeeze_velocities(scenario, red, nodes["F1"], nodes["F2"])
+            squeeze = advance(grasping, state, length, velocities, **engine)
+            phases.append(("squeeze", squeeze))
+            state = squeeze.state
+            if squeeze.stopped is not None:
+                status, reason = "failed", f"squeeze stopped: {squeeze.stopped}"
+        if scenario.adversary is not None and status != "failed":
+            problem = ContactProblem(red, mesh.boundary, models)
+            start = add_adversary(problem, replace(state, parameter=0.0), mesh, nodes["A"], models[ADVERSARY].tip.radius)
+            adversary = scenario.adversary
+            run = resist_adversary(
+                problem, start, np.array(adversary.translation), adversary.kind,
+                None if adversary.f2_direction is None else np.array(adversary.f2_direction), **engine,
+            )
+            phases.append(("resistance", run.advance))
+            status, reason = run.status, run.reason
+    except NonConvergenceError as error:
+        raise ScenarioError(f"solver: {error}") from None
+    return result_document(scenario, mesh, nodes, models, phases, status, reason)
+
+
+def result_document(scenario, mesh, nodes, models, phases, status, reason) -> dict:
+    events, frames = [], []
+    for phase, run in phases:
+        offset = len(events)
+        events.extend(
+            {"type": e.type, "finger": e.finger, "node": e.node, "parameter": e.parameter, "phase": phase} for e in run.events
+        )
+        for frame, indices in zip(run.frames, run.frame_events):
+            frames.append(frame_document(frame, models, phase, [offset + k for k in indices]))
+    trajectories = {model.name: [f["fingers"][model.name]["position"] for f in frames if model.name in f["fingers"]] for model in models}
+    document = {
+        "schema": 1,
+        "analysis": "frictional",
+        "name": scenario.name,
+        "status": status,
+        "reason": reason,
+        "mesh": {"nodes": mesh.nodes.tolist(), "triangles": mesh.triangles.tolist(), "boundary": mesh.boundary.tolist()},
+        "material": scenario.material.model_dump(),
+        "fingers": {m.name: {"node": nodes[m.name], "tip_radius": m.tip.radius, "mu": m.mu} for m in models},
+        "events": events,
+        "frames": frames,
+        "trajectories": trajectories,
+        "phases": {},
+    }
+    for phase, run in phases:
+        first, last = run.frames[0], run.frames[-1]
+        summary = {
+            "parameter_range": [first.parameter, last.parameter],
+            "counts": {kind: Counter(e.type for e in run.events).get(kind, 0) for kind in "ABCD"},
+            "work": {m.name: float(run.work[k]) for k, m in enumerate(models[: len(run.work)])},
+            "translations": {},
+            "force_along_translation": {},
+        }
+        for k, model in enumerate(models[: len(first.centers)]):
+            translation = last.centers[k] - first.centers[k]
+            summary["translations"][model.name] = translation.tolist()
+            distance = np.linalg.norm(translation)
+            if distance > 0:
+                unit = translation / distance
+                summary["force_along_translation"][model.name] = {
+                    "start": float(first.finger_force(k) @ unit),
+                    "end": float(last.finger_force(k) @ unit),
+                }
+        document["phases"][phase] = summary
+    if "resistance" in document["phases"]:
+        resistance = document["phases"]["resistance"]
+        document["work"] = resistance["work"]
+        document["counts"] = resistance["counts"]
+        document["force_along_translation"] = resistance["force_along_translation"]
+    elif phases:
+        only = document["phases"][phases[0][0]]
+        document["work"], document["counts"] = only["work"], only["counts"]
+        document["force_along_translation"] = only["force_along_translation"]
+    return document
+
+
+def frame_document(state: ContactState, models, phase: str, event_indices: list[int]) -> dict:
+    fingers = {}
+    for k in range(len(state.centers)):
+        mine = np.flatnonzero(state.finger == k)
+        fingers[models[k].name] = {
+            "position": state.centers[k].tolist(),
+            "contacts": [
+                {"node": int(state.nodes[t]), "mode": "slide" if state.sliding[t] else "stick", "force": state.forces[t].tolist()}
+                for t in mine
+            ],
+            "force": state.finger_force(k).tolist(),
+        }
+    return {
+        "phase": phase,
+        "parameter": state.parameter,
+        "events": event_indices,
+        "fingers": fingers,
+        "displacements": state.displacements.tolist(),
+    }
