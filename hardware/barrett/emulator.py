@@ -1,0 +1,416 @@
+"""BH8-262 supervisory-mode emulator on a pseudo-terminal.
+
+The emulator owns the pty master; a driver opens the slave path through pyserial as it would the
+real port. It echoes every byte, answers on CR with ``\\n\\r<out>\\n\\r=> ``, keeps per-motor
+state (P, OT, CT, DP, DS, MCV, MOV, HSG, SG, S), blocks motion commands for as long as the motion
+takes at MCV/MOV (divided by ``time_scale``), stops a close at the strain limit when a contact
+position is configured, and honours ``<m>T`` typed during a move. Faults can be injected at once
+or after a number of commands: link drop, stall, garbage bytes, an ``ERR n`` reply.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import select
+import threading
+import time
+import tty
+from dataclasses import dataclass, field
+from enum import Enum
+
+from hardware.facts import BarrettFacts
+
+log = logging.getLogger(__name__)
+
+_LINE = re.compile(r"^([1-4GS]*)([A-Z?]+)(?:\s+(.*))?$")
+_READ_ONLY = {"P", "S", "SG", "BD", "BP"}
+_WRITABLE = {"MCV", "MOV", "HSG", "MSG", "OT", "CT", "DP", "DS"}
+_FINGER_MOTORS = ("1", "2", "3")
+_ERR_NOT_INITIALIZED = 4
+_ERR_UNKNOWN_COMMAND = 32
+_ERR_UNKNOWN_PROPERTY = 64
+_ERR_INVALID_VALUE = 128
+_ERR_READ_ONLY = 256
+_ERR_TOO_MANY_ARGUMENTS = 1024
+_ERR_BAD_PREFIX = 4096
+_GARBAGE = b"\x00\xfe#\x13\xff"
+
+
+class BarrettFault(Enum):
+    DROP = "drop"
+    STALL = "stall"
+    GARBAGE = "garbage"
+    ERROR = "error"
+
+
+@dataclass
+class _Motor:
+    counts_max: int
+    P: int = 0
+    OT: int = 0
+    CT: int = 0
+    DP: int = 0
+    DS: int = 2000
+    MCV: int = 100
+    MOV: int = 100
+    HSG: int = 256
+    S: int = 0
+    initialized: bool = False
+
+    def __post_init__(self) -> None:
+        self.CT = self.counts_max
+
+
+@dataclass
+class _Motion:
+    start_counts: dict[str, int]
+    target_counts: dict[str, int]
+    start_s: float
+    duration_s: float
+    deferred_lines: list[str] = field(default_factory=list)
+
+
+class _Reply(Exception):
+    """Raised inside a command handler to answer ``ERR code``."""
+
+    def __init__(self, code: int) -> None:
+        self.code = code
+
+
+class BarrettEmulator:
+    """Emulated BH8-262 on a pty. ``start()`` returns the slave path to open with pyserial."""
+
+    def __init__(
+        self,
+        facts: BarrettFacts,
+        *,
+        time_scale: float = 1.0,
+        contact_counts: int | None = None,
+        strain_per_count: float = 0.05,
+        hi_duration_s: float = 1.0,
+        initialized: bool = False,
+    ) -> None:
+        if time_scale <= 0:
+            raise ValueError("time_scale must be positive")
+        self.facts = facts
+        self.time_scale = time_scale
+        self.contact_counts = contact_counts
+        self.strain_per_count = strain_per_count
+        self.hi_duration_s = hi_duration_s
+        self.motors = {m: _Motor(facts.finger_counts_max) for m in _FINGER_MOTORS}
+        self.motors["4"] = _Motor(facts.spread_counts_max)
+        for motor in self.motors.values():
+            motor.initialized = initialized
+        self.received: list[tuple[float, str]] = []
+        self._lock = threading.Lock()
+        self._faults: list[tuple[int, BarrettFault, int]] = []
+        self._stalled = False
+        self._garbage_next = False
+        self._error_next: int | None = None
+        self._line = bytearray()
+        self._motion: _Motion | None = None
+        self._master: int | None = None
+        self._slave: int | None = None
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self.slave_path = ""
+
+    # --- lifecycle ----------------------------------------------------------------------------
+    def start(self) -> str:
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)
+        self.slave_path = os.ttyname(self._slave)
+        self._running.set()
+        self._thread = threading.Thread(target=self._serve, name="barrett-emulator", daemon=True)
+        self._thread.start()
+        log.info("barrett emulator on %s (time scale %g)", self.slave_path, self.time_scale)
+        return self.slave_path
+
+    def close(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
+
+    def __enter__(self) -> BarrettEmulator:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def wait(self) -> None:
+        """Block until the emulator stops (used by the command line)."""
+        if self._thread is not None:
+            while self._thread.is_alive():
+                self._thread.join(timeout=0.5)
+
+    # --- faults -------------------------------------------------------------------------------
+    def inject(self, fault: BarrettFault, *, after_commands: int = 0, code: int = 16) -> None:
+        """Trigger ``fault`` once ``after_commands`` more command lines have been received."""
+        with self._lock:
+            self._faults.append((len(self.received) + after_commands, fault, code))
+
+    def _arm_due_faults(self) -> None:
+        with self._lock:
+            due = [f for f in self._faults if f[0] <= len(self.received)]
+            self._faults = [f for f in self._faults if f[0] > len(self.received)]
+        for _, fault, code in due:
+            log.warning("barrett emulator: fault %s", fault.value)
+            if fault is BarrettFault.DROP:
+                self._drop()
+            elif fault is BarrettFault.STALL:
+                self._stalled = True
+            elif fault is BarrettFault.GARBAGE:
+                self._garbage_next = True
+            else:
+                self._error_next = code
+
+    def _drop(self) -> None:
+        self._running.clear()
+        for fd in (self._master, self._slave):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._master = self._slave = None
+
+    # --- serving ------------------------------------------------------------------------------
+    def _send(self, data: bytes) -> None:
+        if self._master is None or self._stalled:
+            return
+        try:
+            os.write(self._master, data)
+        except OSError:
+            self._running.clear()
+
+    def _serve(self) -> None:
+        while self._running.is_set():
+            if self._motion is not None and self._motion_elapsed():
+                self._finish_motion()
+                continue
+            master = self._master
+            if master is None:
+                return
+            try:
+                ready, _, _ = select.select([master], [], [], 0.005)
+                data = os.read(master, 4096) if ready else b""
+            except OSError:
+                return
+            for byte in data:
+                self._on_byte(byte)
+
+    def _on_byte(self, byte: int) -> None:
+        if byte == 0x0D:
+            line = self._line.decode("latin-1")
+            self._line.clear()
+            if self._motion is not None:
+                self._line_during_motion(line)
+            else:
+                self._on_line(line)
+            return
+        self._line.append(byte)
+        if self._motion is None and not self._stalled:
+            self._send(bytes([byte]))
+
+    def _line_during_motion(self, line: str) -> None:
+        motion = self._motion
+        assert motion is not None
+        motion.deferred_lines.append(line)
+        match = _LINE.match(line.strip())
+        if self.facts.stop_during_move and match and match.group(2) == "T":
+            self._finish_motion(stopped=True)
+
+    def _on_line(self, line: str) -> None:
+        if self._stalled:
+            return
+        text = line.strip()
+        if text:
+            self.received.append((time.monotonic(), text))
+            log.info("barrett emulator received %r", text)
+        self._arm_due_faults()
+        if self._stalled or not self._running.is_set():
+            return
+        try:
+            if self._error_next is not None and text:
+                code, self._error_next = self._error_next, None
+                raise _Reply(code)
+            output = self._execute(text)
+        except _Reply as reply:
+            output = f"ERR {reply.code}"
+        if self._motion is not None:
+            return
+        self._reply(output)
+
+    def _reply(self, output: str | None) -> None:
+        garbage = _GARBAGE if self._garbage_next else b""
+        self._garbage_next = False
+        body = garbage + (f"\n\r{output}" if output else "").encode("latin-1")
+        self._send(body + b"\n\r=> ")
+
+    # --- commands -----------------------------------------------------------------------------
+    def _motors_for(self, prefix: str) -> list[str]:
+        if not prefix:
+            return ["1", "2", "3", "4"]
+        chosen: list[str] = []
+        for char in prefix:
+            names = {"G": list(_FINGER_MOTORS), "S": ["4"], "4": ["4"]}.get(char, [char])
+            chosen += [n for n in names if n not in chosen]
+        return chosen
+
+    def _execute(self, text: str) -> str | None:
+        if not text:
+            return None
+        match = _LINE.match(text)
+        if match is None:
+            raise _Reply(_ERR_UNKNOWN_COMMAND)
+        prefix, name, args = match.group(1), match.group(2), (match.group(3) or "").split()
+        if len(set(prefix)) != len(prefix):
+            raise _Reply(_ERR_BAD_PREFIX)
+        motors = self._motors_for(prefix)
+        if name == "RESET":
+            for key, motor in list(self.motors.items()):
+                self.motors[key] = _Motor(motor.counts_max)
+            return f"{self.facts.reset_banner}\nVersion 4.4.3 (softgrasp emulator)"
+        if name in ("VERS", "?"):
+            return f"{self.facts.reset_banner}\nVersion 4.4.3 (softgrasp emulator)"
+        if name == "FSET":
+            return self._fset(motors, args)
+        if name == "FGET":
+            return self._fget(motors, args)
+        if name == "HI":
+            self._start_motion(motors, {m: 0 for m in motors}, self.hi_duration_s, initialize=True)
+            return None
+        if name == "T":
+            return None
+        if name in ("M", "C", "O", "IC", "IO"):
+            return self._move(name, motors, args)
+        raise _Reply(_ERR_UNKNOWN_COMMAND)
+
+    def _fset(self, motors: list[str], args: list[str]) -> None:
+        if len(args) != 2:
+            raise _Reply(_ERR_TOO_MANY_ARGUMENTS if len(args) > 2 else _ERR_INVALID_VALUE)
+        prop = "HSG" if args[0] == "MSG" else args[0]
+        if prop in _READ_ONLY:
+            raise _Reply(_ERR_READ_ONLY)
+        if prop not in _WRITABLE:
+            raise _Reply(_ERR_UNKNOWN_PROPERTY)
+        try:
+            value = int(args[1])
+        except ValueError:
+            raise _Reply(_ERR_INVALID_VALUE) from None
+        for key in motors:
+            motor = self.motors[key]
+            valid = {
+                "MCV": self.facts.velocity_min <= value <= self.facts.velocity_max,
+                "MOV": self.facts.velocity_min <= value <= self.facts.velocity_max,
+                "HSG": 0 <= value <= 256,
+            }.get(prop, 0 <= value <= motor.counts_max)
+            if not valid:
+                raise _Reply(_ERR_INVALID_VALUE)
+        for key in motors:
+            setattr(self.motors[key], prop, value)
+        return None
+
+    def _strain(self, motor: _Motor) -> int:
+        if self.contact_counts is None or motor.P <= self.contact_counts:
+            return 0
+        return min(255, round((motor.P - self.contact_counts) * self.strain_per_count))
+
+    def _fget(self, motors: list[str], args: list[str]) -> str:
+        if len(args) != 1:
+            raise _Reply(_ERR_TOO_MANY_ARGUMENTS if args else _ERR_INVALID_VALUE)
+        prop = "HSG" if args[0] == "MSG" else args[0]
+        values = []
+        for key in motors:
+            motor = self.motors[key]
+            if prop == "SG":
+                values.append(self._strain(motor))
+            elif prop in _WRITABLE or prop in ("P", "S"):
+                values.append(getattr(motor, prop))
+            else:
+                raise _Reply(_ERR_UNKNOWN_PROPERTY)
+        return " ".join(str(v) for v in values)
+
+    def _move(self, name: str, motors: list[str], args: list[str]) -> None:
+        if len(args) > 1:
+            raise _Reply(_ERR_TOO_MANY_ARGUMENTS)
+        if not all(self.motors[m].initialized for m in motors):
+            raise _Reply(_ERR_NOT_INITIALIZED)
+        try:
+            value = int(args[0]) if args else None
+        except ValueError:
+            raise _Reply(_ERR_INVALID_VALUE) from None
+        targets: dict[str, int] = {}
+        for key in motors:
+            motor = self.motors[key]
+            low, high = sorted((motor.OT, motor.CT))
+            target = {
+                "M": motor.DP if value is None else value,
+                "C": motor.CT,
+                "O": motor.OT,
+                "IC": motor.P + (motor.DS if value is None else value),
+                "IO": motor.P - (motor.DS if value is None else value),
+            }[name]
+            if name == "M" and not low <= target <= high:
+                raise _Reply(_ERR_INVALID_VALUE)
+            targets[key] = min(max(target, low), high)
+        durations = []
+        for key, target in targets.items():
+            motor = self.motors[key]
+            velocity = motor.MCV if target >= motor.P else motor.MOV
+            counts_per_s = velocity / self.facts.control_period_s
+            durations.append(abs(target - motor.P) / counts_per_s)
+        self._start_motion(motors, targets, max(durations, default=0.0))
+        return None
+
+    # --- motion -------------------------------------------------------------------------------
+    def _start_motion(self, motors: list[str], targets: dict[str, int], duration_s: float, initialize: bool = False) -> None:
+        for key in motors:
+            motor = self.motors[key]
+            if initialize:
+                motor.initialized = True
+            motor.S = 0
+            if self.contact_counts is not None and motor.HSG < self.facts.hsg_disable_min and targets[key] > motor.P:
+                trip = self.contact_counts + int(motor.HSG / self.strain_per_count)
+                if trip < targets[key]:
+                    full = targets[key] - motor.P
+                    targets[key] = max(motor.P, trip)
+                    duration_s = duration_s * (targets[key] - motor.P) / full if full else 0.0
+        self._motion = _Motion(
+            start_counts={k: self.motors[k].P for k in motors},
+            target_counts=targets,
+            start_s=time.monotonic(),
+            duration_s=duration_s / self.time_scale,
+        )
+
+    def _motion_elapsed(self) -> bool:
+        motion = self._motion
+        return motion is not None and time.monotonic() - motion.start_s >= motion.duration_s
+
+    def _finish_motion(self, stopped: bool = False) -> None:
+        motion = self._motion
+        assert motion is not None
+        fraction = 1.0
+        if stopped and motion.duration_s > 0:
+            fraction = min(1.0, (time.monotonic() - motion.start_s) / motion.duration_s)
+        for key, target in motion.target_counts.items():
+            start = motion.start_counts[key]
+            self.motors[key].P = round(start + (target - start) * fraction)
+        self._motion = None
+        self._reply(None)
+        for index, line in enumerate(motion.deferred_lines):
+            self._send(line.encode("latin-1"))
+            self._on_line(line)
+            if self._motion is not None:
+                self._motion.deferred_lines.extend(motion.deferred_lines[index + 1 :])
+                return
