@@ -67,6 +67,9 @@ class ExpectedProtocolTransport(Transport):
             deadline = 0.0  # a silent device: time out now rather than after the real timeout
         super()._fill(deadline, waiting_for)
 
+    def wait_for_data(self, timeout_s: float) -> bool:
+        return bool(self._pending or self._buffer)
+
     def _close(self) -> None:
         pass
 

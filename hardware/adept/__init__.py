@@ -1,0 +1,1 @@
+"""Adept Cobra 600: simple_message codec, TCP driver, emulator, SCARA kinematics, V+ server program."""
