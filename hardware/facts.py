@@ -41,6 +41,7 @@ class AdeptFacts:
     system_port: int
     byte_order: str
     cart_line_msg_type: int
+    cart_pose_msg_type: int
     heartbeat_period_s: float
     watchdog_timeout_s: float
     connect_timeout_s: float

@@ -56,7 +56,7 @@ class AdeptCobra:
         self.motion = motion
         self.system = system
         self.facts = facts
-        self.codec = Codec(facts.byte_order, facts.cart_line_msg_type)
+        self.codec = Codec(facts.byte_order, facts.cart_line_msg_type, facts.cart_pose_msg_type)
         self._seq = itertools.count()
         self._system_lock = threading.Lock()
         self._motion_lock = threading.Lock()
@@ -92,6 +92,13 @@ class AdeptCobra:
     def status(self) -> RobotStatus:
         reply = self._system_call(self.codec.status_request(), "STATUS")
         return self.codec.parse_status(reply.body)
+
+    def pose(self) -> CobraPose:
+        """The flange pose now (V+ ``HERE``), over SYSTEM so it also works during a move."""
+        reply = self._system_call(self.codec.cart_pose_request(), "CART_POSE")
+        if reply.reply_code != ReplyCode.SUCCESS:
+            raise AdeptFailure("CART_POSE", -1, "controller refused the pose query")
+        return self.codec.parse_pose(reply.body)
 
     def stop(self) -> None:
         """STOP_TRAJECTORY (seq -4) over SYSTEM: the V+ watchdog task brakes the arm at once."""

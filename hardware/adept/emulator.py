@@ -82,7 +82,7 @@ class AdeptEmulator:
             raise ValueError("time_scale must be positive")
         self.facts = facts
         self.limits = limits
-        self.codec = Codec(facts.byte_order, facts.cart_line_msg_type)
+        self.codec = Codec(facts.byte_order, facts.cart_line_msg_type, facts.cart_pose_msg_type)
         self.time_scale = time_scale
         self.elbow: Elbow = elbow
         self.pose = home or CobraPose(400.0, 0.0, 300.0, 0.0, facts.tool_pitch_deg, 0.0)
@@ -260,6 +260,8 @@ class AdeptEmulator:
             self._reply(client, MsgType.PING, ReplyCode.SUCCESS)
         elif frame.msg_type == MsgType.STATUS and not frame.body:
             self._reply(client, MsgType.STATUS, ReplyCode.SUCCESS, self.codec.status_body(self.status()))
+        elif frame.msg_type == self.facts.cart_pose_msg_type and not frame.body:
+            self._reply(client, frame.msg_type, ReplyCode.SUCCESS, self.codec.pose_body(self.pose))
         elif frame.msg_type == MsgType.JOINT_TRAJ_PT and len(frame.body) == 52:
             seq = self.codec.parse_joint_traj_pt_seq(frame.body)
             if seq == STOP_TRAJECTORY_SEQ:

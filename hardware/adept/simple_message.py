@@ -97,11 +97,12 @@ class RobotStatus:
 class Codec:
     """Packs and parses frames and bodies in one byte order."""
 
-    def __init__(self, byte_order: str, cart_line_msg_type: int) -> None:
+    def __init__(self, byte_order: str, cart_line_msg_type: int, cart_pose_msg_type: int) -> None:
         if byte_order not in ("little", "big"):
             raise ValueError(f"byte order must be 'little' or 'big', not {byte_order!r}")
         self.prefix = "<" if byte_order == "little" else ">"
         self.cart_line_msg_type = cart_line_msg_type
+        self.cart_pose_msg_type = cart_pose_msg_type
 
     def _pack(self, fmt: str, *values: float | int) -> bytes:
         return struct.pack(self.prefix + fmt, *values)
@@ -164,3 +165,12 @@ class Codec:
     def parse_cart_line_reply(self, body: bytes) -> CartLineReply:
         seq, result, *pose = self._unpack("ii6f", body, "CART_LINE reply")
         return CartLineReply(seq, result, CobraPose(*pose))
+
+    def cart_pose_request(self) -> Frame:
+        return Frame(self.cart_pose_msg_type, CommType.SERVICE_REQUEST, ReplyCode.INVALID)
+
+    def pose_body(self, pose: CobraPose) -> bytes:
+        return self._pack("6f", *pose.as_tuple())
+
+    def parse_pose(self, body: bytes) -> CobraPose:
+        return CobraPose(*self._unpack("6f", body, "CART_POSE reply"))

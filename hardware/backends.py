@@ -1,0 +1,64 @@
+"""Open a matched pair of devices (arm, finger): simulated (default), or drivers on real links.
+
+The emulators are reached as real devices: ``real_devices(adept_host="127.0.0.1", ...)`` with
+the emulator's ports and pty path. Every exit path closes both devices, which stops them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+
+from hardware.adept.driver import AdeptCobra
+from hardware.barrett.driver import BarrettHand
+from hardware.calibration import RigCalibration
+from hardware.errors import ConfigurationError
+from hardware.facts import DeviceFacts
+from hardware.recorder import Recorder
+from hardware.simulated import SimulatedBarrettFinger, SimulatedCobra
+from hardware.transport import SerialTransport, TcpTransport
+
+
+@contextmanager
+def simulated_devices(
+    calibration: RigCalibration, facts: DeviceFacts, recorder: Recorder, *, time_scale: float = 1.0,
+    contact_counts: int | None = None,
+) -> Iterator[tuple[SimulatedCobra, SimulatedBarrettFinger]]:
+    arm = SimulatedCobra(facts.adept, facts.cobra, recorder, time_scale=time_scale, elbow=calibration.cobra.elbow)
+    finger = SimulatedBarrettFinger(
+        facts.barrett, recorder, motor=calibration.barrett.motor, time_scale=time_scale, contact_counts=contact_counts,
+    )
+    try:
+        yield arm, finger
+    finally:
+        arm.close()
+        finger.close()
+
+
+@contextmanager
+def real_devices(
+    calibration: RigCalibration, facts: DeviceFacts, recorder: Recorder, *, adept_host: str, barrett_port: str,
+    motion_port: int | None = None, system_port: int | None = None, reset_hand: bool = True,
+) -> Iterator[tuple[AdeptCobra, BarrettHand]]:
+    """Connect to the Cobra's V+ server and the hand's serial port; both must be named explicitly."""
+    if not adept_host or not barrett_port:
+        raise ConfigurationError("real devices need an explicit Adept host and Barrett serial port")
+    adept = facts.adept
+    with ExitStack() as stack:
+        motion = stack.enter_context(TcpTransport(
+            adept_host, motion_port or adept.motion_port, connect_timeout_s=adept.connect_timeout_s,
+            device="adept.motion", recorder=recorder,
+        ))
+        system = stack.enter_context(TcpTransport(
+            adept_host, system_port or adept.system_port, connect_timeout_s=adept.connect_timeout_s,
+            device="adept.system", recorder=recorder,
+        ))
+        serial = stack.enter_context(SerialTransport(
+            barrett_port, baud=facts.barrett.baud, bytesize=facts.barrett.bytesize, parity=facts.barrett.parity,
+            stopbits=facts.barrett.stopbits, device="barrett", recorder=recorder,
+        ))
+        arm = stack.enter_context(AdeptCobra(motion, system, adept))
+        hand = stack.enter_context(BarrettHand(serial, facts.barrett, motor=calibration.barrett.motor))
+        if reset_hand:
+            hand.reset()
+        yield arm, hand

@@ -1,0 +1,39 @@
+"""The interfaces the executor drives; drivers and simulated devices both implement them."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+from hardware.adept.simple_message import CobraPose
+
+
+class ArmDevice(Protocol):
+    """The Cobra carrying F1 (``AdeptCobra`` or ``SimulatedCobra``)."""
+
+    def move_line(self, pose: CobraPose, speed_mm_s: float, accel_pct: float, timeout_s: float) -> CobraPose: ...
+
+    def pose(self) -> CobraPose: ...
+
+    def stop(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class FingerDevice(Protocol):
+    """The Barrett finger pushing F2 (``BarrettHand`` or ``SimulatedBarrettFinger``)."""
+
+    def read_limits(self) -> object: ...
+
+    def set_velocity(self, close_velocity: int, open_velocity: int) -> None: ...
+
+    def set_strain_limit(self, hsg: int) -> None: ...
+
+    def move_to(self, counts: int, timeout_s: float | None = None, tolerance_counts: int = 0) -> int: ...
+
+    def position_counts(self) -> int: ...
+
+    def strain(self) -> int: ...
+
+    def stop(self) -> None: ...
+
+    def close(self) -> None: ...

@@ -1,0 +1,207 @@
+"""Validation of a trajectory against the rig and compilation into device commands.
+
+``compile_plan`` checks every limit before anything is sent: Cobra reach, inner radius, Z stroke,
+joint limits and joint speeds at points sampled along every line (``line_sample_step_m``), speed
+and acceleration caps, Barrett targets inside [OT, CT] minus a margin, the Barrett velocity
+range, F2 segments along the mechanism axis, and a strain limit (HSG) that is actually set. It
+collects every violation and raises ``TrajectoryValidationError`` naming point and limit;
+otherwise it returns the ``ExecutionPlan`` in device units that the executor sends.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from hardware.adept.kinematics import CobraJoints, UnreachableError, inner_radius_mm, line_duration_s, solve_ik
+from hardware.adept.simple_message import CobraPose
+from hardware.calibration import RigCalibration, rotation_zyz
+from hardware.errors import TrajectoryValidationError, Violation
+from hardware.facts import DeviceFacts
+from hardware.trajectory import Point3, Trajectory
+
+
+@dataclass(frozen=True)
+class CobraMove:
+    target: CobraPose
+    speed_mm_s: float
+    accel_pct: float
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class BarrettMove:
+    counts: int
+    velocity: int
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class PlannedSegment:
+    """Segment ``index``: ``None`` for a finger that does not move in it."""
+
+    index: int
+    start_point: int
+    end_point: int
+    cobra: CobraMove | None
+    barrett: BarrettMove | None
+
+    @property
+    def duration_s(self) -> float:
+        return max(self.cobra.duration_s if self.cobra else 0.0, self.barrett.duration_s if self.barrett else 0.0)
+
+
+@dataclass(frozen=True)
+class ExecutionPlan:
+    trajectory_sha256: str
+    start_pose: CobraPose
+    start_counts: int
+    hsg: int
+    accel_pct: float
+    segments: tuple[PlannedSegment, ...]
+
+
+def flange_pose(point_scene_m: Point3, calibration: RigCalibration, facts: DeviceFacts) -> CobraPose:
+    """The flange pose that puts the F1 fingertip centre at ``point_scene_m``."""
+    cobra = calibration.cobra
+    position_base_m = (cobra.T_base_scene @ np.array([*point_scene_m, 1.0]))[:3]
+    R_base_flange = rotation_zyz(cobra.tool_yaw_deg, facts.adept.tool_pitch_deg, 0.0)
+    flange_base_m = position_base_m - R_base_flange @ np.asarray(cobra.fingertip_flange_m)
+    x, y, z = (float(v) * 1000.0 for v in flange_base_m)
+    return CobraPose(x, y, z, cobra.tool_yaw_deg, facts.adept.tool_pitch_deg, 0.0)
+
+
+def mechanism_mm(point_scene_m: Point3, calibration: RigCalibration) -> float:
+    offset = np.asarray(point_scene_m) - np.asarray(calibration.barrett.origin_scene_m)
+    return float(offset @ np.asarray(calibration.barrett.axis_scene)) * 1000.0
+
+
+def check_cobra_line(
+    start: CobraPose, end: CobraPose, speed_mm_s: float, calibration: RigCalibration, facts: DeviceFacts,
+    point_index: int, segment_index: int | None,
+) -> list[Violation]:
+    """Workspace, joint limits and joint speeds at points sampled along the flange line."""
+    limits = facts.cobra
+    margin_mm = calibration.limits.reach_margin_m * 1000.0
+    z_margin_mm = calibration.limits.z_margin_m * 1000.0
+    distance = math.dist(start.as_tuple()[:3], end.as_tuple()[:3])
+    step_mm = calibration.limits.line_sample_step_m * 1000.0
+    samples = max(1, math.ceil(distance / step_mm)) if distance > 0 else 0
+    found: dict[str, Violation] = {}
+    previous: CobraJoints | None = None
+
+    def flag(limit: str, detail: str) -> None:
+        found.setdefault(limit, Violation("F1", point_index, segment_index, limit, detail))
+
+    for i in range(samples + 1):
+        f = i / samples if samples else 0.0
+        x, y, z = (a + (b - a) * f for a, b in zip(start.as_tuple()[:3], end.as_tuple()[:3], strict=True))
+        where = f"flange ({x:.1f}, {y:.1f}, {z:.1f}) mm" + (f", {100 * f:.0f}% along the line" if samples else "")
+        radius = math.hypot(x, y)
+        if radius > limits.reach_mm - margin_mm:
+            flag("reach", f"{where}: radius {radius:.1f} mm > reach {limits.reach_mm:.1f} mm - margin {margin_mm:.1f} mm")
+        inner = inner_radius_mm(limits)
+        if radius < inner + margin_mm:
+            flag("inner radius", f"{where}: radius {radius:.1f} mm < inner radius {inner:.1f} mm + margin {margin_mm:.1f} mm")
+        low, high = limits.z_mm[0] + z_margin_mm, limits.z_mm[1] - z_margin_mm
+        if not low <= z <= high:
+            flag("Z stroke", f"{where}: z {z:.1f} mm outside [{low:.1f}, {high:.1f}] mm (stroke minus margin)")
+        try:
+            joints = solve_ik(x, y, z, start.yaw_deg + (end.yaw_deg - start.yaw_deg) * f, limits, calibration.cobra.elbow)
+        except UnreachableError as exc:
+            flag(exc.limit, f"{where}: {exc.detail}")
+            previous = None
+            continue
+        if previous is not None and speed_mm_s > 0:
+            dt = (distance / samples) / speed_mm_s
+            rates = (
+                ("joint 1 speed", abs(joints.joint1_deg - previous.joint1_deg) / dt, limits.joint1_speed_deg_s, "deg/s"),
+                ("joint 2 speed", abs(joints.joint2_deg - previous.joint2_deg) / dt, limits.joint2_speed_deg_s, "deg/s"),
+                ("joint 3 speed", abs(joints.joint3_mm - previous.joint3_mm) / dt, limits.joint3_speed_mm_s, "mm/s"),
+                ("joint 4 speed", abs(joints.joint4_deg - previous.joint4_deg) / dt, limits.joint4_speed_deg_s, "deg/s"),
+            )
+            for name, rate, cap, unit in rates:
+                if rate > cap:
+                    flag(name, f"{where}: {rate:.0f} {unit} > {cap:.0f} {unit}")
+        previous = joints
+    return list(found.values())
+
+
+def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: DeviceFacts) -> ExecutionPlan:
+    """Validate ``trajectory``; return its device commands or raise ``TrajectoryValidationError``."""
+    limits = calibration.limits
+    barrett = facts.barrett
+    violations: list[Violation] = []
+    accel_mm_s2 = trajectory.accel_m_s2 * 1000.0
+    accel_pct = 100.0 * accel_mm_s2 / facts.adept.accel_100pct_mm_s2
+    if trajectory.accel_m_s2 > limits.max_accel_m_s2:
+        violations.append(Violation("F1", 0, None, "acceleration cap", f"{trajectory.accel_m_s2:.3f} m/s^2 > {limits.max_accel_m_s2:.3f} m/s^2"))
+    if accel_pct > 100.0:
+        violations.append(Violation("F1", 0, None, "controller acceleration", f"ACCEL {accel_pct:.0f}% > 100%"))
+    if not 0 <= limits.hsg < barrett.hsg_disable_min:
+        violations.append(Violation("F2", 0, None, "strain limit (HSG)", f"HSG {limits.hsg} disables the strain stop (must be in [0, {barrett.hsg_disable_min - 1}])"))
+    low_counts = limits.barrett_open_counts + limits.barrett_margin_counts
+    high_counts = limits.barrett_close_counts - limits.barrett_margin_counts
+
+    def counts_at(point: Point3, point_index: int, segment_index: int | None) -> int:
+        counts = calibration.barrett.counts_from_mm(mechanism_mm(point, calibration))
+        if not low_counts <= counts <= high_counts:
+            violations.append(Violation(
+                "F2", point_index, segment_index, "Barrett range [OT, CT] minus margin",
+                f"target {counts:.0f} counts outside [{low_counts}, {high_counts}] "
+                f"(mechanism at {mechanism_mm(point, calibration):.2f} mm)",
+            ))
+        mm = mechanism_mm(point, calibration)
+        if not calibration.barrett.table_mm[0] <= mm <= calibration.barrett.table_mm[-1]:
+            violations.append(Violation(
+                "F2", point_index, segment_index, "mechanism calibration table",
+                f"mechanism at {mm:.2f} mm outside the table [{calibration.barrett.table_mm[0]}, {calibration.barrett.table_mm[-1]}] mm",
+            ))
+        return round(counts)
+
+    start_pose = flange_pose(trajectory.f1.start_scene_m, calibration, facts)
+    violations += check_cobra_line(start_pose, start_pose, 0.0, calibration, facts, 0, None)
+    start_counts = counts_at(trajectory.f2.start_scene_m, 0, None)
+    axis = np.asarray(calibration.barrett.axis_scene)
+    segments: list[PlannedSegment] = []
+    pose = start_pose
+    counts = start_counts
+    for index, (s1, s2) in enumerate(zip(trajectory.f1.segments, trajectory.f2.segments, strict=True)):
+        for finger, seg in (("F1", s1), ("F2", s2)):
+            if seg.speed_m_s > limits.max_speed_m_s:
+                violations.append(Violation(finger, seg.end_point, index, "speed cap", f"{seg.speed_m_s:.4f} m/s > {limits.max_speed_m_s:.4f} m/s"))
+        cobra_move = None
+        target = flange_pose(s1.end_scene_m, calibration, facts)
+        if s1.length_m > 0:
+            speed_mm_s = s1.speed_m_s * 1000.0
+            violations += check_cobra_line(pose, target, speed_mm_s, calibration, facts, s1.end_point, index)
+            distance = math.dist(pose.as_tuple()[:3], target.as_tuple()[:3])
+            cobra_move = CobraMove(target, speed_mm_s, accel_pct, line_duration_s(distance, speed_mm_s, accel_mm_s2))
+        pose = target
+        displacement = np.asarray(s2.end_scene_m) - np.asarray(s2.start_scene_m)
+        off_axis = float(np.linalg.norm(displacement - (displacement @ axis) * axis))
+        if off_axis > limits.off_axis_tolerance_m:
+            violations.append(Violation(
+                "F2", s2.end_point, index, "F2 along mechanism axis",
+                f"off-axis component {off_axis * 1000:.3f} mm > {limits.off_axis_tolerance_m * 1000:.3f} mm",
+            ))
+        target_counts = counts_at(s2.end_scene_m, s2.end_point, index)
+        barrett_move = None
+        if target_counts != counts:
+            start_mm, end_mm = mechanism_mm(s2.start_scene_m, calibration), mechanism_mm(s2.end_scene_m, calibration)
+            counts_per_s = s2.speed_m_s * 1000.0 * calibration.barrett.counts_per_mm_max(start_mm, end_mm)
+            velocity = max(barrett.velocity_min, math.ceil(counts_per_s * barrett.control_period_s))
+            if velocity > barrett.velocity_max:
+                violations.append(Violation(
+                    "F2", s2.end_point, index, "Barrett velocity",
+                    f"needs {velocity} counts/sample > MCV/MOV maximum {barrett.velocity_max}",
+                ))
+            duration = abs(target_counts - counts) / (velocity / barrett.control_period_s)
+            barrett_move = BarrettMove(target_counts, velocity, duration)
+        counts = target_counts
+        segments.append(PlannedSegment(index, s1.start_point, s1.end_point, cobra_move, barrett_move))
+    if violations:
+        raise TrajectoryValidationError(violations)
+    return ExecutionPlan(trajectory.sha256(), start_pose, start_counts, limits.hsg, accel_pct, tuple(segments))
