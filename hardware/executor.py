@@ -185,6 +185,8 @@ class Executor:
         self._parallel(segment.index, calls)
 
     def _parallel(self, segment_index: int | None, calls: dict[str, Callable[[], Any]]) -> None:
+        if not calls:
+            return
         errors: list[BaseException] = []
         finished = threading.Event()
         lock = threading.Lock()
