@@ -5,6 +5,7 @@ from collections.abc import Iterator
 import pytest
 
 from hardware.adept.emulator import AdeptEmulator
+from hardware.adept.simple_message import CobraPose
 from hardware.barrett.emulator import BarrettEmulator
 from hardware.calibration import RigCalibration, load_calibration
 from hardware.facts import DeviceFacts, load_facts
@@ -43,7 +44,8 @@ def small_result() -> dict:
 
 @pytest.fixture
 def adept_emulator(facts: DeviceFacts) -> Iterator[AdeptEmulator]:
-    with AdeptEmulator(facts.adept, facts.cobra, time_scale=TIME_SCALE) as emulator:
+    home = CobraPose(400.0, 0.0, 200.0, 0.0, 180.0, 0.0)  # the start of small_result()
+    with AdeptEmulator(facts.adept, facts.cobra, time_scale=TIME_SCALE, home=home) as emulator:
         yield emulator
 
 
