@@ -1,0 +1,76 @@
+from __future__ import annotations
+
+import ast
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import small_result
+from hardware.backends import simulated_devices
+from hardware.emulate import main
+from hardware.errors import ExecutionAborted
+from hardware.executor import Executor, ExecutorSettings
+from hardware.recorder import Recorder
+from hardware.trajectory import Trajectory
+
+HARDWARE = Path(__file__).resolve().parents[2] / "hardware"
+
+
+def test_simulated_run_ends_where_planned_and_records_commands(calibration, facts):
+    recorder = Recorder()
+    with simulated_devices(calibration, facts, recorder, time_scale=20.0) as (arm, finger):
+        report = Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0)).run(
+            Trajectory.from_result(small_result(), speed_m_s=0.01)
+        )
+    assert report.final_pose.x_mm == pytest.approx(404.0) and report.final_counts == 10950
+    sent = [r.data for r in recorder.records(device="barrett", direction="tx")]
+    assert b"2FSET HSG 180\r" in sent and b"2M 10950\r" in sent
+
+
+def test_simulated_stop_during_move(calibration, facts):
+    recorder = Recorder()
+    with simulated_devices(calibration, facts, recorder, time_scale=1.0) as (arm, finger):
+        executor = Executor(arm, finger, calibration, facts, recorder)
+        threading.Timer(0.2, executor.abort).start()
+        started = time.monotonic()
+        with pytest.raises(ExecutionAborted):
+            executor.run(Trajectory.from_result(small_result(), speed_m_s=0.001))
+        assert time.monotonic() - started < 1.0
+        assert arm.pose().x_mm < 402.0
+
+
+def test_simulated_strain_limit_ends_the_squeeze(calibration, facts):
+    recorder = Recorder()
+    with simulated_devices(calibration, facts, recorder, time_scale=20.0, contact_counts=6000) as (arm, finger):
+        with pytest.raises(ExecutionAborted, match="strain limit"):
+            Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0)).run(
+                Trajectory.from_result(small_result(), speed_m_s=0.01)
+            )
+
+
+def test_emulate_cli_runs_each_emulator(capsys):
+    assert main(["--duration-s", "0.2", "adept", "--motion-port", "0", "--system-port", "0"]) == 0
+    assert "adept emulator on 127.0.0.1: motion port" in capsys.readouterr().out
+    assert main(["--duration-s", "0.2", "--time-scale", "10", "barrett", "--initialized", "--fault", "stall"]) == 0
+    assert "barrett emulator serial port: /dev/pts/" in capsys.readouterr().out
+
+
+def test_every_driver_has_an_emulator_and_is_a_safe_context_manager():
+    """Contract: each device package ships driver.py and emulator.py; drivers stop on exit."""
+    from hardware.adept.driver import AdeptCobra
+    from hardware.barrett.driver import BarrettHand
+
+    for package in ("adept", "barrett"):
+        assert (HARDWARE / package / "driver.py").is_file() and (HARDWARE / package / "emulator.py").is_file()
+    for driver in (AdeptCobra, BarrettHand):
+        assert hasattr(driver, "__enter__") and hasattr(driver, "stop")
+        assert "stop" in ast.unparse(ast.parse(Path(__import__(driver.__module__, fromlist=["x"]).__file__).read_text()))
+
+
+def test_library_code_never_prints():
+    for path in HARDWARE.rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "print"]
+        assert not calls, f"print() in {path}"
