@@ -20,7 +20,6 @@ from hardware.adept.simple_message import (
     CobraPose,
     CommType,
     Frame,
-    MsgType,
     ReplyCode,
     RobotStatus,
 )
