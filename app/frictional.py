@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import replace
+from typing import Callable
 
 import numpy as np
 
@@ -16,6 +17,11 @@ from solver.squeeze import pure_squeeze, stable_squeeze
 from solver.tips import CircularTip
 
 FINGER_NAMES = ("F1", "F2", "A")
+Progress = Callable[[str, float], None]
+
+
+def _phase_progress(progress: Progress | None, phase: str) -> Callable[[float], None] | None:
+    return None if progress is None else (lambda fraction: progress(phase, fraction))
 
 
 def squeeze_velocities(scenario: Scenario, red: ContactReduction, i: int, j: int) -> tuple[np.ndarray, float]:
@@ -47,7 +53,10 @@ def add_adversary(problem: ContactProblem, state: ContactState, mesh: Mesh2D, no
     )
 
 
-def solve_frictional(scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int]) -> dict:
+def solve_frictional(
+    scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int], progress: Progress | None = None
+) -> dict:
+    """Pre-grasp squeeze then Algorithm 1. progress(phase, fraction) is called as the work goes on."""
     fingers = scenario.fingers
     models = tuple(
         FingerModel(name, CircularTip(getattr(fingers, name).tip_radius), getattr(fingers, name).mu)
@@ -63,7 +72,7 @@ def solve_frictional(scenario: Scenario, mesh: Mesh2D, red: ContactReduction, no
     try:
         if scenario.squeeze is not None:
             velocities, length = squeeze_velocities(scenario, red, nodes["F1"], nodes["F2"])
-            squeeze = advance(grasping, state, length, velocities, **engine)
+            squeeze = advance(grasping, state, length, velocities, progress=_phase_progress(progress, "squeeze"), **engine)
             phases.append(("squeeze", squeeze))
             state = squeeze.state
             if squeeze.stopped is not None:
@@ -74,7 +83,8 @@ def solve_frictional(scenario: Scenario, mesh: Mesh2D, red: ContactReduction, no
             adversary = scenario.adversary
             run = resist_adversary(
                 problem, start, np.array(adversary.translation), adversary.kind,
-                None if adversary.f2_direction is None else np.array(adversary.f2_direction), **engine,
+                None if adversary.f2_direction is None else np.array(adversary.f2_direction),
+                progress=_phase_progress(progress, "resistance"), **engine,
             )
             phases.append(("resistance", run.advance))
             status, reason = run.status, run.reason

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.frictional import solve_frictional
+from app.frictional import Progress, solve_frictional
 from app.scenario import EllipseObject, Finger, MeshObject, PolygonObject, Scenario, ScenarioError
 from solver.fem import plane_stress_stiffness
 from solver.mesh import Mesh2D, boundary_loop, ellipse_mesh, polygon_mesh
@@ -70,12 +70,16 @@ def first_contacts(scenario: Scenario, mesh: Mesh2D) -> dict[str, int]:
     return nodes
 
 
-def solve_scenario(scenario: Scenario) -> dict:
-    """Solve a validated scenario; returns the result document (see the README)."""
+def solve_scenario(scenario: Scenario, progress: Progress | None = None) -> dict:
+    """Solve a validated scenario; returns the result document (see the README).
+
+    progress(phase, fraction in [0, 1]) is called during the event-driven phases; it may raise
+    to cancel the solve (the exception propagates).
+    """
     model = build_model(scenario)
     nodes = first_contacts(scenario, model.mesh)
     if scenario.analysis == "frictional":
-        return solve_frictional(scenario, model.mesh, model.reduction, nodes)
+        return solve_frictional(scenario, model.mesh, model.reduction, nodes, progress)
     return solve_fixed_contacts(scenario, model.mesh, model.reduction, nodes)
 
 

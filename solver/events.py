@@ -396,12 +396,14 @@ def advance(
     tie_fraction: float = 1e-9,
     stop: Callable[[ContactState], str | None] | None = None,
     max_events: int = 5000,
+    progress: Callable[[float], None] | None = None,
 ) -> Advance:
     """Translate the fingers by velocities·ρ for ρ over [state.parameter, state.parameter + length].
 
     velocities: (f, 2) metres per unit ρ, or a callable giving them from the state at the start of
     each interval (Algorithm 1 recomputes the resisting fingers' directions after every event).
     stop: called after every event; a returned string ends the run with that reason.
+    progress: called with the fraction of `length` done after every interval (it may raise to cancel).
     Returns the final state, the events, the frames and the work (4.12) done by each finger, J.
     """
     if not (np.isfinite(length) and length >= 0):
@@ -440,6 +442,8 @@ def advance(
             hit, final, interval_work = _next_event(interval, end, step_fraction * length, tie, tolerance)
             work += interval_work
             state = _state_at(interval, final)
+            if progress is not None:
+                progress((state.parameter - start_parameter) / length)
             if hit is None:
                 break
             events.extend(ContactEvent(kind, problem.fingers[finger].name, node, final.rho) for kind, node, finger in hit)
