@@ -26,6 +26,7 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 from scipy.optimize import brentq
+from threadpoolctl import threadpool_limits
 
 from solver.reduced import ContactBlocks, ContactReduction
 from solver.tips import TipShape
@@ -193,16 +194,26 @@ class _Interval:
         self.tips = [fingers[k].tip for k in state.finger]
         self.mu = np.array([fingers[k].mu for k in state.finger])
         self.bonded = np.array([fingers[k].bonded for k in state.finger], dtype=bool)
-        self.stick_coordinates = np.array(
-            [self.tips[t].coordinate(state.relative[t]) if not self.bonded[t] else 0.0 for t in range(m)]
-        )
+        # Per finger with a tip: its contact rows, and the positions of its sliding rows in `slide`.
+        self.groups = []
+        for k, finger in enumerate(fingers):
+            rows = np.flatnonzero(state.finger == k)
+            if finger.tip is None or len(rows) == 0:
+                continue
+            sliding_positions = np.flatnonzero(state.finger[self.slide] == k)
+            self.groups.append((finger.tip, k, rows, sliding_positions))
+        self.stick_coordinates = np.zeros(m)
+        for tip, _, rows, _ in self.groups:
+            self.stick_coordinates[rows] = tip.coordinate(state.relative[rows])
         self.start_coordinates = self.stick_coordinates[self.slide]
+        self.slide_sign = state.slip_sign[self.slide]
+        self.slide_mu = self.mu[self.slide]
+        self.C_slide = self.C4[self.slide][:, :, self.slide, :]
         dofs = problem.reduction.contact_dofs(state.nodes)
         free = np.setdiff1d(problem.boundary, state.nodes)
         self.free_boundary = free
-        flexibility = problem.reduction.flexibility(dofs)
         boundary_dofs = (2 * free[:, None] + np.arange(2)).ravel()
-        self.boundary_flexibility = flexibility[boundary_dofs]
+        self.boundary_flexibility = problem.reduction.flexibility_block(boundary_dofs, dofs)
         self.boundary_modes = problem.reduction.rigid_modes[boundary_dofs]
         self.force_scale = 1.0
         self.length = 1.0
@@ -215,8 +226,9 @@ class _Interval:
     def positions(self, rho: float, coordinates: np.ndarray) -> np.ndarray:
         centers = self.centers(rho)
         positions = centers[self.state.finger] + self.state.relative
-        for k, t in enumerate(self.slide):
-            positions[t] = centers[self.state.finger[t]] + self.tips[t].point(coordinates[k])
+        for tip, k, _, sliding_positions in self.groups:
+            if len(sliding_positions):
+                positions[self.slide[sliding_positions]] = centers[k] + tip.point(coordinates[sliding_positions])
         return positions
 
     def forces(self, positions: np.ndarray) -> np.ndarray:
@@ -228,31 +240,35 @@ class _Interval:
         lam[self.slide] = coordinates
         normals = np.zeros((len(lam), 2))
         tangents = np.zeros((len(lam), 2))
-        for t, tip in enumerate(self.tips):
-            if tip is not None:
-                normals[t] = tip.normal(lam[t])
-                tangents[t] = tip.tangent(lam[t])
+        for tip, _, rows, _ in self.groups:
+            normals[rows] = tip.normal(lam[rows])
+            tangents[rows] = tip.tangent(lam[rows])
         return normals, tangents
+
+    def _sliding_geometry(self, coordinates: np.ndarray):
+        """Per sliding node (p, 2): normal, tangent, dpoint/dλ, dnormal/dλ, dtangent/dλ."""
+        p = len(self.slide)
+        arrays = [np.zeros((p, 2)) for _ in range(5)]
+        for tip, _, _, sliding_positions in self.groups:
+            if len(sliding_positions):
+                lam = coordinates[sliding_positions]
+                for array, function in zip(
+                    arrays, (tip.normal, tip.tangent, tip.point_derivative, tip.normal_derivative, tip.tangent_derivative)
+                ):
+                    array[sliding_positions] = function(lam)
+        return arrays
 
     # -- sliding nodes
     def _slide_residual_jacobian(self, forces: np.ndarray, coordinates: np.ndarray):
-        p = len(self.slide)
-        residual = np.empty(p)
-        jacobian = np.empty((p, p))
-        derivatives = []
-        weights = []
-        for k, t in enumerate(self.slide):
-            tip, lam, s, mu = self.tips[t], coordinates[k], self.state.slip_sign[t], self.mu[t]
-            w = tip.tangent(lam) + s * mu * tip.normal(lam)
-            weights.append(w)
-            derivatives.append(tip.point_derivative(lam))
-            residual[k] = forces[t] @ w
-        for k, t in enumerate(self.slide):
-            tip, lam, s, mu = self.tips[t], coordinates[k], self.state.slip_sign[t], self.mu[t]
-            for l, u in enumerate(self.slide):
-                jacobian[k, l] = (self.C4[t, :, u, :] @ derivatives[l]) @ weights[k]
-            jacobian[k, k] += forces[t] @ (tip.tangent_derivative(lam) + s * mu * tip.normal_derivative(lam))
-        return residual, jacobian, np.array(weights).reshape(p, 2), np.array(derivatives).reshape(p, 2)
+        """Slip equations R_k = f_k·(t̂ + sμn̂) (p,), their Jacobian in λ (p, p), weights and dpoint/dλ."""
+        normal, tangent, dpoint, dnormal, dtangent = self._sliding_geometry(coordinates)
+        s_mu = (self.slide_sign * self.slide_mu)[:, None]
+        weights = tangent + s_mu * normal
+        sliding_forces = forces[self.slide]
+        residual = np.einsum("ki,ki->k", sliding_forces, weights)
+        jacobian = np.einsum("ki,kilj,lj->kl", weights, self.C_slide, dpoint)
+        jacobian[np.diag_indices_from(jacobian)] += np.einsum("ki,ki->k", sliding_forces, dtangent + s_mu * dnormal)
+        return residual, jacobian, weights, dpoint
 
     def solve_sliding(self, rho: float, guess: np.ndarray) -> np.ndarray:
         """λ of the sliding nodes at ρ: Newton on f·(t̂ + sμn̂) = 0 from `guess`."""
@@ -406,6 +422,13 @@ def advance(
     progress: called with the fraction of `length` done after every interval (it may raise to cancel).
     Returns the final state, the events, the frames and the work (4.12) done by each finger, J.
     """
+    # Many small dense matrices: threaded BLAS only adds synchronisation (10× slower on a
+    # loaded 2-core machine), so the engine runs with one BLAS thread.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _advance(problem, state, length, velocities, step_fraction, tie_fraction, stop, max_events, progress)
+
+
+def _advance(problem, state, length, velocities, step_fraction, tie_fraction, stop, max_events, progress) -> Advance:
     if not (np.isfinite(length) and length >= 0):
         raise ValueError(f"length must be finite and >= 0, got {length}")
     if not 0 < step_fraction <= 1:

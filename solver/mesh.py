@@ -84,13 +84,15 @@ def polygon_mesh(
     vertices: np.ndarray,
     edge_length: float,
     min_angle_deg: float = DEFAULT_MIN_ANGLE_DEG,
+    interior_points: np.ndarray | None = None,
 ) -> Mesh2D:
     """Quality triangle mesh of the simple polygon `vertices` ((k, 2) float, metres, either orientation).
 
     Boundary edges longer than `edge_length` (metres) are split evenly, interior triangles are
     refined to about that edge length, and no angle is below `min_angle_deg` (Ruppert's
     guarantee holds for min_angle_deg <= 20.7 when no polygon corner is sharper than that).
-    Vertices spaced more finely than `edge_length` are kept, so the mesh grades from them.
+    Vertices spaced more finely than `edge_length` are kept, so the mesh grades from them;
+    `interior_points` ((p, 2), strictly inside) become nodes too, to refine a region.
     """
     vertices = _as_points(vertices, "vertices")
     edge_length = _positive_finite(edge_length, "edge_length")
@@ -113,6 +115,12 @@ def polygon_mesh(
     outline = _subdivide_closed_polyline(vertices, edge_length)
     k = len(outline)
     segments = np.column_stack([np.arange(k), (np.arange(k) + 1) % k])
+    if interior_points is not None:
+        interior_points = _as_points(interior_points, "interior_points")
+        outside = ~points_in_polygon(interior_points, vertices)
+        if np.any(outside):
+            raise ValueError(f"interior_points: point {int(np.flatnonzero(outside)[0])} is not inside the polygon")
+        outline = np.vstack([outline, interior_points])
     max_area = np.sqrt(3.0) / 4.0 * edge_length**2
     switches = f"pq{min_angle_deg:.6f}a{np.format_float_positional(max_area, precision=16, trim='-')}Q"
     result = triangle.triangulate({"vertices": outline, "segments": segments}, switches)
@@ -150,6 +158,18 @@ def ellipse_outline(semi_a: float, semi_b: float, spacing: float) -> np.ndarray:
     targets = np.linspace(0.0, arc[-1], count, endpoint=False)
     angles = np.interp(targets, arc, np.append(fine, 2.0 * np.pi))
     return np.column_stack([semi_a * np.cos(angles), semi_b * np.sin(angles)])
+
+
+def points_in_polygon(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(p,) bool: which points (p, 2) lie strictly inside the polygon (k, 2) (even–odd ray casting)."""
+    start, end = vertices, np.roll(vertices, -1, axis=0)
+    x, y = points[:, 0:1], points[:, 1:2]
+    straddles = (start[None, :, 1] > y) != (end[None, :, 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crossing_x = start[None, :, 0] + (y - start[None, :, 1]) * (end[None, :, 0] - start[None, :, 0]) / (
+            end[None, :, 1] - start[None, :, 1]
+        )
+    return np.count_nonzero(straddles & (x < crossing_x), axis=1) % 2 == 1
 
 
 def polygon_signed_area(vertices: np.ndarray) -> float:
@@ -252,7 +272,15 @@ def _check_simple_polygon(vertices: np.ndarray) -> None:
         return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
 
     o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
-    crossing = (o1 * o2 <= 0) & (o3 * o4 <= 0)
+    scale = np.ptp(vertices, axis=0).max() ** 2 * 1e-14
+    proper = (o1 * o2 < 0) & (o3 * o4 < 0) & (np.abs(o1) > scale) & (np.abs(o2) > scale)
+
+    def on_segment(p, q, r, o):
+        """r lies on segment pq (given orient(p, q, r) = o ≈ 0)."""
+        inside = np.all((np.minimum(p, q) - 1e-12 <= r) & (r <= np.maximum(p, q) + 1e-12), axis=-1)
+        return (np.abs(o) <= scale) & inside
+
+    crossing = proper | on_segment(a, b, c, o1) | on_segment(a, b, d, o2) | on_segment(c, d, a, o3) | on_segment(c, d, b, o4)
     index = np.arange(k)
     adjacent = (
         (index[:, None] == index[None, :])

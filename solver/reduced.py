@@ -84,6 +84,7 @@ class ContactReduction:
         self.method: Method = method
         self.rigid_modes = rigid_modes(nodes)
         self._slots: dict[int, int] = {}
+        self._recent_blocks: dict[bytes, ContactBlocks] = {}
         self._columns = np.empty((n * d, 0))
         if method == "spectral":
             self._init_spectral(K)
@@ -109,6 +110,22 @@ class ContactReduction:
     # ----------------------------------------------------------------- flexibility
     def flexibility(self, dofs: np.ndarray) -> np.ndarray:
         """Columns K⁺[:, dofs] (n·d, k), metres per newton; new DOFs cost one solve each, then cached."""
+        slots = self._cached_slots(dofs)
+        return self._columns[:, slots]
+
+    def flexibility_block(self, rows: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+        """K⁺[rows, dofs] (r, k) without forming the full columns."""
+        slots = self._cached_slots(dofs)
+        return self._columns[np.ix_(np.asarray(rows, dtype=np.int64), slots)]
+
+    def apply_flexibility(self, dofs: np.ndarray, forces: np.ndarray) -> np.ndarray:
+        """K⁺[:, dofs] @ forces (n·d,): the compliant part of the field for forces at `dofs`."""
+        slots = self._cached_slots(dofs)
+        weights = np.zeros(self._columns.shape[1])
+        np.add.at(weights, slots, forces)
+        return self._columns @ weights
+
+    def _cached_slots(self, dofs: np.ndarray) -> list[int]:
         dofs = np.asarray(dofs, dtype=np.int64)
         new = [int(dof) for dof in dict.fromkeys(dofs.tolist()) if dof not in self._slots]
         if new:
@@ -116,7 +133,7 @@ class ContactReduction:
             start = self._columns.shape[1]
             self._columns = np.concatenate([self._columns, computed], axis=1)
             self._slots.update({dof: start + k for k, dof in enumerate(new)})
-        return self._columns[:, [self._slots[int(dof)] for dof in dofs]]
+        return [self._slots[int(dof)] for dof in dofs]
 
     def _pseudo_inverse_columns(self, dofs: np.ndarray) -> np.ndarray:
         Q = self.rigid_modes
@@ -137,10 +154,20 @@ class ContactReduction:
         return (self.dimension * contact_nodes[:, None] + np.arange(self.dimension)).ravel()
 
     def blocks(self, contact_nodes: np.ndarray) -> ContactBlocks:
-        """A, B, C, E of (3.8)–(3.9) for the contact nodes in the order given."""
+        """A, B, C, E of (3.8)–(3.9) for the contact nodes in the order given (recent sets are cached)."""
         contact_nodes = check_contact_nodes(contact_nodes, self.n_nodes)
+        key = contact_nodes.tobytes()
+        if key in self._recent_blocks:
+            return self._recent_blocks[key]
+        blocks = self._reduce(contact_nodes)
+        self._recent_blocks[key] = blocks
+        if len(self._recent_blocks) > 16:
+            self._recent_blocks.pop(next(iter(self._recent_blocks)))
+        return blocks
+
+    def _reduce(self, contact_nodes: np.ndarray) -> ContactBlocks:
         dofs = self.contact_dofs(contact_nodes)
-        A = self.flexibility(dofs)[dofs]
+        A = self.flexibility_block(dofs, dofs)
         A = 0.5 * (A + A.T)
         B = self.rigid_modes[dofs]
         r = B.shape[1]
@@ -155,6 +182,8 @@ class ContactReduction:
             C, E = _invert_bordered(A, B)
         else:
             C, E = _schur_reduce(A, B)
+        for array in (contact_nodes, A, B, C, E):
+            array.setflags(write=False)
         return ContactBlocks(contact_nodes=contact_nodes, A=A, B=B, C=C, E=E)
 
     def reduced_stiffness(self, contact_nodes: np.ndarray) -> np.ndarray:
@@ -186,8 +215,7 @@ class ContactReduction:
         """
         forces = blocks.C @ contact_displacements
         beta = blocks.E.T @ contact_displacements
-        flexibility = self.flexibility(self.contact_dofs(blocks.contact_nodes))
-        field = flexibility @ forces + self.rigid_modes @ beta
+        field = self.apply_flexibility(self.contact_dofs(blocks.contact_nodes), forces) + self.rigid_modes @ beta
         return field.reshape(self.n_nodes, self.dimension), forces
 
 
