@@ -12,11 +12,11 @@ tip and graded away from it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from solver.events import ContactProblem, ContactState, FingerModel, initial_state
+from solver.events import ContactProblem, ContactState, FingerModel, advance, initial_state
 from solver.fem import plane_stress_stiffness
 from solver.mesh import Mesh2D, polygon_mesh
 from solver.reduced import ContactReduction
@@ -149,3 +149,129 @@ def platen_block(
     centers = np.array([[0.0, height / 2], [0.0, -height / 2], mesh.nodes[pin]])
     state = initial_state(problem, centers, [top.tolist(), bottom.tolist(), [pin]])
     return PlatenBlock(problem, state, width, height)
+
+
+def press_until_half_width(block: IndentationBlock, elements: int, depth_limit: float | None = None):
+    """Push the tip straight down until contact nodes at ±(elements·spacing) have joined; the run.
+
+    depth_limit (m) bounds the travel (default 20 b²/R, far beyond what Hertz needs).
+    """
+    x = block.mesh.nodes[:, 0]
+    edge = (elements + 0.5) * block.spacing
+    half_width = elements * block.spacing
+
+    def reached(state: ContactState) -> str | None:
+        touching = x[state.nodes[state.finger == 0]]
+        return "half-width reached" if touching.max() > edge and touching.min() < -edge else None
+
+    limit = depth_limit if depth_limit is not None else 20.0 * half_width**2 / block.radius
+    return advance(block.problem, block.state, limit, np.array([[0.0, -1.0], [0.0, 0.0]]), stop=reached)
+
+
+@dataclass(frozen=True)
+class HertzMeasurement:
+    """FE against Hertz at the instants the nodes at x = ±k·spacing join the contact.
+
+    Errors are relative, (FE − Hertz)/Hertz at the FE load, averaged over the two sides.
+    """
+
+    elements_per_half_width: int
+    nodes: int
+    half_width_error: float
+    peak_pressure_error: float
+
+
+def measure_hertz(elements: int, **block_options) -> HertzMeasurement:
+    """Half-width b (the joining node's |x|) and peak pressure (summit force / spacing / thickness)."""
+    block = indentation_block(elements, **block_options)
+    run = press_until_half_width(block, elements)
+    summit = int(block.state.nodes[0])
+    x = block.mesh.nodes[:, 0]
+    half_width_errors, pressure_errors = [], []
+    for frame, indices in zip(run.frames, run.frame_events):
+        for index in indices:
+            event = run.events[index]
+            if event.type != "A" or event.finger != "tip" or abs(abs(x[event.node]) - elements * block.spacing) > 1e-9 * block.spacing:
+                continue
+            load = -frame.finger_force(0)[1] / block.thickness
+            b = hertz_half_width(load, block.radius, block.E)
+            summit_force = -frame.forces[list(frame.nodes).index(summit)][1]
+            pressure = summit_force / (block.spacing * block.thickness)
+            half_width_errors.append(abs(x[event.node]) / b - 1.0)
+            pressure_errors.append(pressure / hertz_peak_pressure(load, block.radius, block.E) - 1.0)
+    if len(half_width_errors) != 2:
+        raise RuntimeError(f"expected both contact edges to reach ±{elements} spacings, saw {len(half_width_errors)}")
+    return HertzMeasurement(elements, block.mesh.n_nodes, float(np.mean(half_width_errors)), float(np.mean(pressure_errors)))
+
+
+@dataclass(frozen=True)
+class StickZone:
+    """The stick zone at a stick→slip event of the tangential phase, lengths per Hertz b."""
+
+    tangential_ratio: float  # Q/(μP)
+    half_width: float  # c/b, FE
+    expected: float  # √(1 − Q/(μP))
+    offset: float  # centre of the stick zone relative to the tip axis, per b
+    normal_load_ratio: float  # P/P0: the drop of P under displacement control
+    stick_nodes: frozenset  # the contiguous sticking run under the tip
+
+
+def cattaneo_stick_zones(elements: int = 16, mu: float = 0.5, final_ratio: float = 0.85, **block_options) -> list[StickZone]:
+    """Normal load (frictionless, as Cattaneo–Mindlin assume), then the tip moves sideways with μ.
+
+    Returns the stick zone at every frame of the tangential phase with a C event. At such a frame
+    the event's side of the stick zone is exactly the event node; the other side lies between its
+    outermost sticking node and the next sliding one, taken at the midpoint (error ≤ spacing/2).
+    """
+    block = indentation_block(elements, mu=0.0, **block_options)
+    normal = press_until_half_width(block, elements).state
+    fingers = (FingerModel("tip", block.problem.fingers[0].tip, mu), block.problem.fingers[1])
+    problem = ContactProblem(block.problem.reduction, block.problem.boundary, fingers)
+    start = replace(normal, sliding=np.zeros(len(normal.nodes), bool), slip_sign=np.zeros(len(normal.nodes)))
+    initial_load = -start.finger_force(0)[1]
+
+    def nearly_sliding(state: ContactState) -> str | None:
+        force = state.finger_force(0)
+        return "Q reached" if force[0] >= final_ratio * mu * -force[1] else None
+
+    run = advance(problem, start, 0.5 * block.spacing * elements, np.array([[1.0, 0.0], [0.0, 0.0]]), stop=nearly_sliding)
+    x = block.mesh.nodes[:, 0]
+    zones = []
+    for frame, indices in zip(run.frames, run.frame_events):
+        slips = [run.events[i] for i in indices if run.events[i].type == "C"]
+        if not slips:
+            continue
+        tip = frame.finger == 0
+        nodes, sliding = frame.nodes[tip], frame.sliding[tip]
+        order = np.argsort(x[nodes])
+        nodes, sliding, positions = nodes[order], sliding[order], x[nodes[order]]
+        axis = frame.centers[0, 0]
+        core = int(np.argmin(np.where(sliding, np.inf, np.abs(positions - axis))))
+        low = high = core
+        while low > 0 and not sliding[low - 1]:
+            low -= 1
+        while high < len(nodes) - 1 and not sliding[high + 1]:
+            high += 1
+        left = 0.5 * (positions[low] + positions[low - 1]) if low > 0 else positions[low]
+        right = 0.5 * (positions[high] + positions[high + 1]) if high < len(nodes) - 1 else positions[high]
+        for event in slips:
+            if event.node in (nodes[low - 1] if low > 0 else -1, nodes[high + 1] if high < len(nodes) - 1 else -1):
+                if x[event.node] < axis:
+                    left = x[event.node]
+                else:
+                    right = x[event.node]
+        force = frame.finger_force(0)
+        load = -force[1]
+        ratio = force[0] / (mu * load)
+        b = hertz_half_width(load / block.thickness, block.radius, block.E)
+        zones.append(
+            StickZone(
+                tangential_ratio=float(ratio),
+                half_width=float((right - left) / (2 * b)),
+                expected=cattaneo_stick_ratio(min(max(ratio, 0.0), 1.0)),
+                offset=float(((right + left) / 2 - axis) / b),
+                normal_load_ratio=float(load / initial_load),
+                stick_nodes=frozenset(nodes[low : high + 1].tolist()),
+            )
+        )
+    return zones
