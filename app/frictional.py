@@ -100,8 +100,10 @@ def result_document(scenario, mesh, nodes, models, phases, status, reason) -> di
         events.extend(
             {"type": e.type, "finger": e.finger, "node": e.node, "parameter": e.parameter, "phase": phase} for e in run.events
         )
-        for frame, indices in zip(run.frames, run.frame_events):
-            frames.append(frame_document(frame, models, phase, [offset + k for k in indices]))
+        for frame, indices, work in zip(run.frames, run.frame_events, run.frame_work):
+            record = frame_document(frame, models, phase, [offset + k for k in indices])
+            record["work"] = {m.name: float(work[k]) for k, m in enumerate(models[: len(work)])}
+            frames.append(record)
     trajectories = {model.name: [f["fingers"][model.name]["position"] for f in frames if model.name in f["fingers"]] for model in models}
     document = {
         "schema": 1,

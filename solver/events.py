@@ -130,12 +130,18 @@ class ContactEvent:
 
 @dataclass(frozen=True, eq=False)
 class Advance:
-    """The outcome of `advance`: final state, events in order, frames (start, one per event, end)."""
+    """The outcome of `advance`.
+
+    frames: the start, the state after each event time (simultaneous and cascading events share
+    one frame) and the end; frame_events[k]: indices into `events` of frame k; frame_work[k]: (f,)
+    work (4.12) done by each finger from the start up to frame k, J; work = frame_work[-1].
+    """
 
     state: ContactState
     events: tuple[ContactEvent, ...]
     frames: tuple[ContactState, ...]
     frame_events: tuple[tuple[int, ...], ...]
+    frame_work: tuple[np.ndarray, ...]
     work: np.ndarray
     stopped: str | None
 
@@ -442,6 +448,7 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
     frames = [state]
     frame_events: list[tuple[int, ...]] = [()]
     work = np.zeros(len(problem.fingers))
+    frame_work = [work.copy()]
     stopped = None
 
     framed = 0  # events up to this index belong to recorded frames
@@ -450,6 +457,7 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
         nonlocal framed
         frames.append(current)
         frame_events.append(tuple(range(framed, len(events))))
+        frame_work.append(work.copy())
         framed = len(events)
 
     try:
@@ -488,7 +496,7 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
         stopped = str(reason)
     if frames[-1] is not state or framed < len(events):
         record(state)
-    return Advance(state, tuple(events), tuple(frames), tuple(frame_events), work, stopped)
+    return Advance(state, tuple(events), tuple(frames), tuple(frame_events), tuple(frame_work), work, stopped)
 
 
 def _make_interval(problem, state, velocities, length) -> _Interval:

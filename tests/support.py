@@ -1,6 +1,7 @@
 """Shared test data and helpers."""
 
 import numpy as np
+import pytest
 
 FOAM = dict(E=2.0e5, nu=0.3, thickness=0.01)
 
@@ -15,3 +16,29 @@ def cross2(a, b):
     """z-component of the cross product of 2D vectors (..., 2)."""
     a, b = np.asarray(a), np.asarray(b)
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def check_mechanics(problem, frame, tolerance=1e-8):
+    """Equilibrium, Coulomb's law and non-penetration of one frame."""
+    rest = problem.rest
+    forces = frame.forces
+    scale = np.abs(forces).max()
+    assert np.abs(forces.sum(axis=0)).max() <= tolerance * scale
+    assert abs(cross2(rest[frame.nodes], forces).sum()) <= tolerance * scale * np.abs(rest).max()
+    for t, node in enumerate(frame.nodes):
+        finger = problem.fingers[frame.finger[t]]
+        tip = finger.tip
+        relative = frame.relative[t]
+        assert abs(tip.gap(relative[None])[0]) < 1e-12  # contact nodes lie on the tip surface
+        np.testing.assert_allclose(rest[node] + frame.displacements[node], frame.centers[frame.finger[t]] + relative, atol=1e-15)
+        normal, tangent = tip.normal(tip.coordinate(relative)), tip.tangent(tip.coordinate(relative))
+        f_n, f_t = forces[t] @ normal, forces[t] @ tangent
+        assert f_n >= -1e-9 * scale  # compressive
+        if frame.sliding[t]:  # on the cone, opposing the slip
+            assert f_t == pytest.approx(-frame.slip_sign[t] * finger.mu * f_n, abs=1e-9 * scale)
+        else:
+            assert abs(f_t) <= finger.mu * f_n + 1e-9 * scale
+    free = np.setdiff1d(problem.boundary, frame.nodes)
+    points = rest[free] + frame.displacements[free]
+    for k, finger in enumerate(problem.fingers):
+        assert finger.tip.gap(points - frame.centers[k]).min() > -1e-12

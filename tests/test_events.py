@@ -11,7 +11,7 @@ from solver.mesh import ellipse_mesh
 from solver.reduced import ContactReduction
 from solver.tips import CircularTip
 
-from tests.support import FOAM, boundary_node_near, cross2
+from tests.support import FOAM, boundary_node_near, check_mechanics
 
 RADIUS = 0.02
 
@@ -41,32 +41,6 @@ DEPTH = 0.006
 def oblique_run(disc):
     problem, state = squeeze_setup(disc, mu=0.1)
     return problem, state, advance(problem, state, DEPTH, OBLIQUE)
-
-
-def check_mechanics(problem, frame, tolerance=1e-8):
-    """Equilibrium, Coulomb's law and non-penetration of one frame."""
-    rest = problem.rest
-    forces = frame.forces
-    scale = np.abs(forces).max()
-    assert np.abs(forces.sum(axis=0)).max() <= tolerance * scale
-    assert abs(cross2(rest[frame.nodes], forces).sum()) <= tolerance * scale * np.abs(rest).max()
-    for t, node in enumerate(frame.nodes):
-        finger = problem.fingers[frame.finger[t]]
-        tip = finger.tip
-        relative = frame.relative[t]
-        assert abs(tip.gap(relative[None])[0]) < 1e-12  # contact nodes lie on the tip surface
-        np.testing.assert_allclose(rest[node] + frame.displacements[node], frame.centers[frame.finger[t]] + relative, atol=1e-15)
-        normal, tangent = tip.normal(tip.coordinate(relative)), tip.tangent(tip.coordinate(relative))
-        f_n, f_t = forces[t] @ normal, forces[t] @ tangent
-        assert f_n >= -1e-9 * scale  # compressive
-        if frame.sliding[t]:  # on the cone, opposing the slip
-            assert f_t == pytest.approx(-frame.slip_sign[t] * finger.mu * f_n, abs=1e-9 * scale)
-        else:
-            assert abs(f_t) <= finger.mu * f_n + 1e-9 * scale
-    free = np.setdiff1d(problem.boundary, frame.nodes)
-    points = rest[free] + frame.displacements[free]
-    for k, finger in enumerate(problem.fingers):
-        assert finger.tip.gap(points - frame.centers[k]).min() > -1e-12
 
 
 def test_every_frame_is_in_equilibrium_obeys_coulomb_and_has_no_penetration(oblique_run):
