@@ -1,4 +1,5 @@
-"""Linear finite elements: plane-stress constant-strain triangles (thesis eqs. 3.1–3.3, 3.6–3.7).
+"""Linear finite elements: plane-stress constant-strain triangles (thesis eqs. 3.1–3.3, 3.6–3.7)
+and linear (constant-strain) tetrahedra with lumped gravity for solids (eqs. 5.1–5.3, §5.2).
 
 DOF order everywhere is node-major: `[x0, y0, x1, y1, ...]` (3D: `[x0, y0, z0, ...]`).
 Units: metres, pascals, newtons, joules.
@@ -8,6 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+
+GRAVITY = 9.8
+"""Gravitational acceleration g, m/s², the thesis' value (§5.2); gravity acts along −z."""
+
+# Local faces (b, c, d), (a, d, c), (a, b, d), (a, c, b) of a positively oriented tetrahedron
+# (a, b, c, d): face k is opposite vertex k and its right-hand normal points out of the element.
+TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
 
 
 def check_material(E: float, nu: float, thickness: float | None = None) -> None:
@@ -122,3 +130,121 @@ def element_stresses(
     """Plane stresses (t, 3) = (σx, σy, τxy), Pa, of each CST element (eq. 3.2)."""
     check_material(E, nu)
     return element_strains(nodes, triangles, displacements) @ plane_stress_elasticity(E, nu).T
+
+
+def isotropic_elasticity(E: float, nu: float) -> np.ndarray:
+    """(6, 6) matrix D with σ = D ε for ε = (εx, εy, εz, γxy, γxz, γyz), the order of (5.1).
+
+    It is the Hessian of the strain-energy density of (5.2): with G = E / (2(1 + ν)) and
+    λ = 2Gν / (1 − 2ν), σ_ii = 2G ε_ii + λ(εx + εy + εz) and τ = G γ.
+    """
+    check_material(E, nu)
+    shear = E / (2.0 * (1.0 + nu))
+    lame = 2.0 * shear * nu / (1.0 - 2.0 * nu)
+    D = np.zeros((6, 6))
+    D[:3, :3] = lame
+    D[np.arange(3), np.arange(3)] += 2.0 * shear
+    D[np.arange(3, 6), np.arange(3, 6)] = shear
+    return D
+
+
+def tetrahedron_volumes(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Signed volumes (t,), m³, of tetrahedra (t, 4) over nodes (n, 3); positive when positively oriented.
+
+    Tetrahedron (a, b, c, d) is positively oriented when det[b − a, c − a, d − a] > 0.
+    """
+    corners = np.asarray(nodes, dtype=float)[np.asarray(tets, dtype=np.int64)]
+    return np.linalg.det(corners[:, 1:] - corners[:, :1]) / 6.0
+
+
+def tetrahedral_strain_operators(nodes: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Constant strain-displacement matrices of linear tetrahedra (eq. 5.1).
+
+    Returns `(B, volumes)`: B (t, 6, 12) maps an element's DOFs (x0, y0, z0, ..., z3), metres, to
+    its strain (εx, εy, εz, γxy, γxz, γyz); volumes (t,) m³, signed. A linear field u takes the
+    values u_k at the corners p_k, so (p_k − p_0)·∇u = u_k − u_0 for k = 1, 2, 3: the shape
+    function gradients are the columns of X⁻¹ (X's rows p_k − p_0) and ∇N_0 = −Σ ∇N_k.
+    """
+    corners = np.asarray(nodes, dtype=float)[np.asarray(tets, dtype=np.int64)]
+    edges = corners[:, 1:] - corners[:, :1]  # (t, 3, 3), rows p_k − p_0
+    volumes = np.linalg.det(edges) / 6.0
+    inverse = np.linalg.inv(edges)  # (t, 3 coords, 3 corners): column k is ∇N_{k+1}
+    gradients = np.concatenate([-inverse.sum(axis=2, keepdims=True), inverse], axis=2)  # (t, 3, 4)
+    dx, dy, dz = gradients[:, 0], gradients[:, 1], gradients[:, 2]
+    B = np.zeros((len(corners), 6, 12))
+    B[:, 0, 0::3] = dx
+    B[:, 1, 1::3] = dy
+    B[:, 2, 2::3] = dz
+    B[:, 3, 0::3], B[:, 3, 1::3] = dy, dx
+    B[:, 4, 0::3], B[:, 4, 2::3] = dz, dx
+    B[:, 5, 1::3], B[:, 5, 2::3] = dz, dy
+    return B, volumes
+
+
+def tetrahedral_stiffness(nodes: np.ndarray, tets: np.ndarray, E: float, nu: float) -> sp.csr_matrix:
+    """Stiffness K (3n, 3n) of a solid of linear tetrahedra: U = ½ ΔᵀKΔ equals the strain energy (5.2).
+
+    nodes: (n, 3) float, metres; tets: (t, 4) int, positively oriented; E in Pa. DOFs node-major.
+    """
+    check_material(E, nu)
+    nodes, tets = _check_tet_arrays(nodes, tets)
+    B, volumes = tetrahedral_strain_operators(nodes, tets)
+    _check_positive_volumes(volumes)
+    D = isotropic_elasticity(E, nu)
+    element_matrices = volumes[:, None, None] * np.einsum("eki,kl,elj->eij", B, D, B)
+    return assemble(element_matrices, tets, dofs_per_node=3, n_nodes=len(nodes))
+
+
+def gravity_loads(nodes: np.ndarray, tets: np.ndarray, mass: float) -> np.ndarray:
+    """Nodal gravity G (3n,), newtons, of a solid of uniform density (§5.2).
+
+    Each tetrahedron weighs m·g·V_e/V (V the total volume, g = `GRAVITY`) along −z, shared equally
+    by its four vertices. Hence t_z·G = −mg, and, the tetrahedron's centroid being the mean of its
+    vertices, r_x·G = −mg·y_c and r_y·G = mg·x_c with (x_c, y_c) the centre of mass: G is orthogonal
+    to t_x, t_y, r_z always, and to r_x, r_y when the origin lies on the vertical through the
+    centre of mass (the thesis puts the origin there).
+    """
+    if not (np.isfinite(mass) and mass > 0):
+        raise ValueError(f"mass (kg) must be positive and finite, got {mass}")
+    nodes, tets = _check_tet_arrays(nodes, tets)
+    volumes = tetrahedron_volumes(nodes, tets)
+    _check_positive_volumes(volumes)
+    element_weights = mass * GRAVITY * volumes / volumes.sum()
+    nodal_weights = np.bincount(tets.ravel(), weights=np.repeat(element_weights / 4.0, 4), minlength=len(nodes))
+    loads = np.zeros((len(nodes), 3))
+    loads[:, 2] = -nodal_weights
+    return loads.ravel()
+
+
+def tetrahedral_strains(nodes: np.ndarray, tets: np.ndarray, displacements: np.ndarray) -> np.ndarray:
+    """Strains (t, 6) = (εx, εy, εz, γxy, γxz, γyz) of each tetrahedron under displacements (n, 3), metres."""
+    nodes, tets = _check_tet_arrays(nodes, tets)
+    B, _ = tetrahedral_strain_operators(nodes, tets)
+    element_displacements = np.asarray(displacements, float)[tets].reshape(len(tets), 12)
+    return np.einsum("eij,ej->ei", B, element_displacements)
+
+
+def tetrahedral_stresses(
+    nodes: np.ndarray, tets: np.ndarray, displacements: np.ndarray, E: float, nu: float
+) -> np.ndarray:
+    """Stresses (t, 6) = (σx, σy, σz, τxy, τxz, τyz), Pa, of each tetrahedron (Hooke's law from 5.2)."""
+    return tetrahedral_strains(nodes, tets, displacements) @ isotropic_elasticity(E, nu).T
+
+
+def _check_tet_arrays(nodes: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    nodes = np.asarray(nodes, dtype=float)
+    tets = np.asarray(tets)
+    if nodes.ndim != 2 or nodes.shape[1] != 3:
+        raise ValueError(f"nodes must have shape (n, 3), got {nodes.shape}")
+    if tets.ndim != 2 or tets.shape[1] != 4 or len(tets) == 0:
+        raise ValueError(f"tets must have shape (t >= 1, 4), got {tets.shape}")
+    if not np.issubdtype(tets.dtype, np.integer):
+        raise ValueError(f"tets must hold integer node ids, got dtype {tets.dtype}")
+    if tets.min() < 0 or tets.max() >= len(nodes):
+        raise ValueError(f"tets: node ids must lie in [0, {len(nodes) - 1}]")
+    return nodes, tets.astype(np.int64)
+
+
+def _check_positive_volumes(volumes: np.ndarray) -> None:
+    if np.any(volumes <= 0):
+        raise ValueError(f"tets: tetrahedron {int(np.flatnonzero(volumes <= 0)[0])} is inverted or degenerate")
