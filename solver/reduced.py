@@ -6,11 +6,23 @@ displacement field is β = Eᵀ δ̄, where C and E are blocks of M⁻¹, M = [[
 A = [K⁺]_cc the contact block of the pseudo-inverse of K and B the contact rows of the
 rigid modes (3.7). The whole field is δ = K⁺[:, c] f̄ + Q β.
 
+With an external body load L (3D gravity G of §5.2, eqs. 5.4–5.10) the field is
+Δ = K⁺(F + L) + Q b with Qᵀ(F + L) = 0 (the rigid part of the load is balanced by the contacts),
+so Δ̄ = A F̄ + B b + D̄ with D = K⁺L (the deflection under the non-rigid part of the load) and
+Bᵀ F̄ = −QᵀL, i.e. M (F̄, b) = (Δ̄ − D̄, −QᵀL) (5.7) and
+F̄ = C(Δ̄ − D̄) − E QᵀL, b = Eᵀ(Δ̄ − D̄) − H QᵀL, Δ = K⁺[:, c] F̄ + D + Q b (5.10, 5.6).
+For gravity with the origin at the centre of mass −QᵀG is the thesis' (0, 0, mg/√n, 0, 0, 0)
+up to the rotation rows, which are zero only when the nodes' centroid is also on the vertical
+through the centre of mass (our rotation modes are orthogonalised against the translations, so
+they turn about the nodes' centroid); the general −QᵀL expresses force and moment balance for
+any origin and mesh. The thesis prints (5.10) as C(Δ̄ − D̄) − (mg/√n) e₃; block-multiplying
+(5.7) by (5.9) gives + (mg/√n) e₃, the only sign with Σ f_z = +mg, which is what is implemented.
+
 Two strategies (`method=`):
 - "spectral": the thesis literally — dense eigendecomposition K = VΛVᵀ (3.6), A = Σ v̄v̄ᵀ/λ,
   then M inverted. O(N³) time and O(N²) memory: the reference, for small meshes.
 - "sparse" (default): K⁺ = P G P with G the inverse of K grounded on r well-chosen DOFs (factored
-  once by sparse Cholesky) and P = I − QQᵀ. K⁺ does not depend on the contact set, so its
+  once by sparse Cholesky) and P = I − QQᵀ; a load's D = P G P L costs one solve, cached. K⁺ does not depend on the contact set, so its
   columns at contact DOFs are computed once each (one solve per DOF) and cached; a contact set
   that gains one node costs d new solves. C and E then follow from a Cholesky factor of the
   small dense A (Schur complement), never forming an N×N dense matrix.
@@ -18,6 +30,7 @@ Two strategies (`method=`):
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from typing import Literal
 
@@ -30,6 +43,9 @@ from solver.fem import rigid_modes
 
 Method = Literal["sparse", "spectral"]
 
+LOAD_CACHE_SIZE = 4
+"""Deflections D = K⁺L kept per ContactReduction (one per distinct load; gravity needs one)."""
+
 
 @dataclass(frozen=True, eq=False)
 class ContactBlocks:
@@ -40,6 +56,7 @@ class ContactBlocks:
     B: (d·m, r) contact rows of the orthonormal rigid modes
     C: (d·m, d·m) reduced stiffness, newtons per metre: f̄ = C δ̄
     E: (d·m, r) rigid-mode coefficients of the field: β = Eᵀ δ̄
+    H: (r, r) the remaining block of M⁻¹ (5.9), −(BᵀA⁻¹B)⁻¹ = −EᵀAE, metres per newton
     """
 
     contact_nodes: np.ndarray
@@ -47,6 +64,7 @@ class ContactBlocks:
     B: np.ndarray
     C: np.ndarray
     E: np.ndarray
+    H: np.ndarray
 
 
 class ContactReduction:
@@ -85,6 +103,7 @@ class ContactReduction:
         self.rigid_modes = rigid_modes(nodes)
         self._slots: dict[int, int] = {}
         self._columns = np.empty((n * d, 0))
+        self._deflections: dict[str, np.ndarray] = {}
         if method == "spectral":
             self._init_spectral(K)
         else:
@@ -130,6 +149,39 @@ class ContactReduction:
         grounded[self._free] = self._solve_free(projected[self._free])
         return grounded - Q @ (Q.T @ grounded)
 
+    def load_deflection(self, load: np.ndarray) -> np.ndarray:
+        """D = K⁺ L (n·d,), metres, for a body load L (n·d,), newtons: the D of (5.6).
+
+        The deflection of the free body under the self-equilibrated part P L of the load (K⁺ = K⁺P).
+        Sparse method: one solve per distinct load, cached (the last `LOAD_CACHE_SIZE` loads).
+        """
+        load = self.check_load(load)
+        key = hashlib.blake2b(load.tobytes(), digest_size=16).hexdigest()
+        if key not in self._deflections:
+            if self.method == "spectral":
+                V = self._eigenvectors
+                deflection = V @ ((V.T @ load) / self._eigenvalues)
+            else:
+                projected = load - self.rigid_modes @ (self.rigid_modes.T @ load)
+                grounded = np.zeros_like(projected)
+                grounded[self._free] = self._solve_free(projected[self._free])
+                deflection = grounded - self.rigid_modes @ (self.rigid_modes.T @ grounded)
+            if len(self._deflections) >= LOAD_CACHE_SIZE:
+                self._deflections.pop(next(iter(self._deflections)))
+            deflection.setflags(write=False)
+            self._deflections[key] = deflection
+        return self._deflections[key]
+
+    def check_load(self, load: np.ndarray) -> np.ndarray:
+        """Validated flat body load (n·d,) float, newtons, from an (n·d,) or (n, d) array."""
+        array = np.asarray(load, dtype=float)
+        size = self.n_nodes * self.dimension
+        if array.shape not in ((size,), (self.n_nodes, self.dimension)):
+            raise ValueError(f"load must have shape ({size},) or ({self.n_nodes}, {self.dimension}), got {array.shape}")
+        if not np.all(np.isfinite(array)):
+            raise ValueError("load: entries must be finite")
+        return array.ravel()
+
     # ----------------------------------------------------------------- reduction
     def contact_dofs(self, contact_nodes: np.ndarray) -> np.ndarray:
         """DOF indices (d·m,) of the contact nodes, node-major."""
@@ -152,22 +204,25 @@ class ContactReduction:
                 "in 3D the contact nodes must not be collinear, Theorem 5.3.1)"
             )
         if self.method == "spectral":
-            C, E = _invert_bordered(A, B)
+            C, E, H = _invert_bordered(A, B)
         else:
-            C, E = _schur_reduce(A, B)
-        return ContactBlocks(contact_nodes=contact_nodes, A=A, B=B, C=C, E=E)
+            C, E, H = _schur_reduce(A, B)
+        return ContactBlocks(contact_nodes=contact_nodes, A=A, B=B, C=C, E=E, H=H)
 
     def reduced_stiffness(self, contact_nodes: np.ndarray) -> np.ndarray:
         """The reduced stiffness C (d·m, d·m) of (3.9), N/m, rows in the order of `contact_nodes`."""
         return self.blocks(contact_nodes).C
 
     def solve(
-        self, contact_nodes: np.ndarray, contact_displacements: np.ndarray
+        self, contact_nodes: np.ndarray, contact_displacements: np.ndarray, load: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Deformation under specified contact displacements (3.10).
+        """Deformation under specified contact displacements (3.10; with a load, 5.6–5.10).
 
-        contact_displacements: (m, d) float, metres. Returns `(displacements (n, d) metres,
-        contact_forces (m, d) newtons)`, the forces being those the fingers exert on the object.
+        contact_displacements: (m, d) float, metres. load: optional external body force on the
+        nodes, (n·d,) or (n, d) float, newtons (e.g. `fem.gravity_loads`). Returns
+        `(displacements (n, d) metres, contact_forces (m, d) newtons)`, the forces being those the
+        fingers and supports exert on the object: with a load they balance it (Σ f̄ = −Σ L, and
+        the moments too) and K Δ = F + L.
         """
         blocks = self.blocks(contact_nodes)
         m = len(blocks.contact_nodes)
@@ -176,18 +231,32 @@ class ContactReduction:
             raise ValueError(f"contact_displacements must have shape ({m}, {self.dimension}), got {delta.shape}")
         if not np.all(np.isfinite(delta)):
             raise ValueError("contact_displacements must be finite")
-        field, forces = self.deformation(blocks, delta.ravel())
+        field, forces = self.deformation(blocks, delta.ravel(), load)
         return field, forces.reshape(m, self.dimension)
 
-    def deformation(self, blocks: ContactBlocks, contact_displacements: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def deformation(
+        self, blocks: ContactBlocks, contact_displacements: np.ndarray, load: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Field (n, d) and contact forces (d·m,) for flat contact displacements δ̄ (d·m,), metres.
 
-        f̄ = C δ̄, β = Eᵀ δ̄ and δ = K⁺[:, c] f̄ + Q β (3.10).
+        Without a load: f̄ = C δ̄, β = Eᵀ δ̄ and δ = K⁺[:, c] f̄ + Q β (3.10). With a body load L
+        (n·d,), newtons: f̄ = C(δ̄ − D̄) − E QᵀL, b = Eᵀ(δ̄ − D̄) − H QᵀL and
+        Δ = K⁺[:, c] f̄ + D + Q b with D = K⁺L (5.6–5.10; see the module docstring for the sign).
         """
-        forces = blocks.C @ contact_displacements
-        beta = blocks.E.T @ contact_displacements
-        flexibility = self.flexibility(self.contact_dofs(blocks.contact_nodes))
-        field = flexibility @ forces + self.rigid_modes @ beta
+        dofs = self.contact_dofs(blocks.contact_nodes)
+        flexibility = self.flexibility(dofs)
+        if load is None:
+            forces = blocks.C @ contact_displacements
+            beta = blocks.E.T @ contact_displacements
+            field = flexibility @ forces + self.rigid_modes @ beta
+            return field.reshape(self.n_nodes, self.dimension), forces
+        load = self.check_load(load)
+        deflection = self.load_deflection(load)
+        rigid_load = self.rigid_modes.T @ load
+        relative = contact_displacements - deflection[dofs]
+        forces = blocks.C @ relative - blocks.E @ rigid_load
+        beta = blocks.E.T @ relative - blocks.H @ rigid_load
+        field = flexibility @ forces + deflection + self.rigid_modes @ beta
         return field.reshape(self.n_nodes, self.dimension), forces
 
 
@@ -236,21 +305,23 @@ def grounding_dofs(nodes: np.ndarray, modes: np.ndarray) -> np.ndarray:
     return pinned
 
 
-def _invert_bordered(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """C and E as blocks of M⁻¹, M = [[A, B], [Bᵀ, 0]] inverted densely (3.8)–(3.9)."""
+def _invert_bordered(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """C, E and H as blocks of M⁻¹, M = [[A, B], [Bᵀ, 0]] inverted densely (3.8)–(3.9), (5.8)–(5.9)."""
     size, r = B.shape
     M = np.block([[A, B], [B.T, np.zeros((r, r))]])
     M_inverse = np.linalg.inv(M)
     C = M_inverse[:size, :size]
-    return 0.5 * (C + C.T), M_inverse[:size, size:]
+    H = M_inverse[size:, size:]
+    return 0.5 * (C + C.T), M_inverse[:size, size:], 0.5 * (H + H.T)
 
 
-def _schur_reduce(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """C = A⁻¹ − A⁻¹B S⁻¹BᵀA⁻¹ and E = A⁻¹B S⁻¹ with S = BᵀA⁻¹B: the same blocks, via Cholesky of A."""
+def _schur_reduce(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """C = A⁻¹ − A⁻¹B S⁻¹BᵀA⁻¹, E = A⁻¹B S⁻¹ and H = −S⁻¹ with S = BᵀA⁻¹B: the same blocks, via Cholesky of A."""
     factor = sla.cho_factor(A)
     A_inverse_B = sla.cho_solve(factor, B)
     S = B.T @ A_inverse_B
     E = sla.solve(S, A_inverse_B.T, assume_a="pos").T
     A_inverse = sla.cho_solve(factor, np.eye(len(A)))
     C = A_inverse - A_inverse_B @ E.T
-    return 0.5 * (C + C.T), E
+    H = -sla.solve(S, np.eye(len(S)), assume_a="pos")
+    return 0.5 * (C + C.T), E, 0.5 * (H + H.T)
