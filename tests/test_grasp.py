@@ -9,7 +9,7 @@ from solver.fem import plane_stress_stiffness
 from solver.grasp import ADVERSARY, F1, F2, resist_adversary, touching_center
 from solver.mesh import ellipse_mesh
 from solver.reduced import ContactReduction
-from solver.resistance import finger_selection
+from solver.resistance import resistance_work
 from solver.tips import CircularTip
 
 from tests.support import FOAM, boundary_node_near, check_mechanics, cross2
@@ -94,25 +94,27 @@ def test_the_adversary_moves_along_a_and_the_run_ends_by_the_rules(runs):
         assert run.status in ("resisted", "failed")
 
 
-def test_optimal_resistance_does_less_work_than_an_arbitrary_direction_for_f2(grasped, runs):
-    """§4.4, Table 4.2: the same travel of A, F2 driven along a direction 40° off its optimal one (the sense that keeps it feasible)."""
+def test_optimal_directions_do_less_interval_work_than_an_arbitrary_direction_for_f2(grasped, runs):
+    """Per interval Algorithm 1 minimises W̃ (eq. 4.13 with the fixed-segment work 4.2) among stable
+    resistances; an arbitrary F2 direction (§4.4, Table 4.2) with d1 from the stable condition does more."""
     _, problem, start = grasped
     optimal = runs["stable"]
     psi2 = optimal.advance.frames[1].centers[F2] - optimal.advance.frames[0].centers[F2]
-    angle = np.arctan2(psi2[1], psi2[0]) + np.radians(-40)
-    arbitrary = resist_adversary(problem, start, A_TRANSLATION, "arbitrary", np.array([np.cos(angle), np.sin(angle)]))
-    assert len(arbitrary.advance.frames) > 1
-    common = min(optimal.advance.state.parameter, arbitrary.advance.state.parameter)
-    assert common > 0
+    angle = np.arctan2(psi2[1], psi2[0]) - np.radians(40)
+    direction = np.array([np.cos(angle), np.sin(angle)])
+    arbitrary = resist_adversary(problem, start, A_TRANSLATION, "arbitrary", direction)
+    assert len(arbitrary.advance.frames) > 2
+    a_unit = A_TRANSLATION / np.linalg.norm(A_TRANSLATION)
+    I, J, K = (start.contacts_of(k).tolist() for k in (F1, F2, ADVERSARY))
 
-    def work_until(run, parameter):
-        parameters = [frame.parameter for frame in run.advance.frames]
-        totals = [work[F1] + work[F2] for work in run.advance.frame_work]
-        return np.interp(parameter, parameters, totals)
+    def first_interval_work(run):
+        before, after = intervals(run)[0]
+        moves = (after.centers - before.centers) / (after.parameter - before.parameter)
+        return resistance_work(problem.reduction, I, J, K, moves[F1], moves[F2], a_unit)
 
-    assert work_until(optimal, common) < work_until(arbitrary, common)
+    assert first_interval_work(optimal) < first_interval_work(arbitrary)
     for before, after in intervals(arbitrary):  # F2 keeps to its direction, forward
         move = after.centers[F2] - before.centers[F2]
         if np.linalg.norm(move) > 1e-15:
-            assert cross2(move, [np.cos(angle), np.sin(angle)]) == pytest.approx(0.0, abs=1e-15)
-            assert move @ [np.cos(angle), np.sin(angle)] > 0
+            assert cross2(move, direction) == pytest.approx(0.0, abs=1e-15)
+            assert move @ direction > 0
