@@ -6,6 +6,7 @@ import argparse
 import json
 import logging
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from app.scenario import ScenarioError, load_scenario
@@ -27,10 +28,18 @@ def main(argv: list[str] | None = None) -> int:
     solve.add_argument("scenario", type=Path)
     solve.add_argument("-o", "--output", type=Path, help="write the result here instead of standard output")
     commands.add_parser("emulate", help="run a protocol-faithful device emulator: softgrasp emulate -h")
+    view = commands.add_parser("view", help="serve the interactive viewer (edit scenarios, step through contact events)")
+    view.add_argument("scenario", type=Path, nargs="?", help="scenario to open (default: the first bundled example)")
+    view.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
+    view.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 = any free port; a busy port moves up)")
+    view.add_argument("--saved-dir", type=Path, help="directory of saved scenarios (default $XDG_DATA_HOME/softgrasp/scenarios)")
+    view.add_argument("--run", action="store_true", help="solve the scenario once the viewer is up")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.command == "solve":
         return run_solve(args.scenario, args.output)
+    if args.command == "view":
+        return run_view(args)
     return 2
 
 
@@ -46,6 +55,25 @@ def run_solve(scenario_path: Path, output: Path | None) -> int:
     else:
         output.write_text(text + "\n")
         log.info("result written to %s", output)
+    return 0
+
+
+def run_view(args: argparse.Namespace) -> int:
+    from app.viewer.server import ViewerApp, ViewerConfig
+
+    config = ViewerConfig(host=args.host, port=args.port, scenario=args.scenario, run_on_start=args.run)
+    if args.saved_dir is not None:
+        config = replace(config, saved_dir=args.saved_dir)
+    try:
+        app = ViewerApp(config)
+    except ScenarioError as error:
+        print(f"softgrasp: invalid scenario {args.scenario}: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"softgrasp: cannot serve the viewer on {args.host}:{args.port}: {error.strerror or error}", file=sys.stderr)
+        return 2
+    print(f"softgrasp viewer: {app.url}", flush=True)
+    app.serve_forever()
     return 0
 
 

@@ -1,0 +1,123 @@
+"""Commands from GUI callbacks, the solve worker and tests to the session's single writer thread.
+
+`client` is the browser tab that caused the command (None from Python), where refusals are shown.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import viser
+
+
+@dataclass(frozen=True)
+class SelectFrame:
+    index: int
+
+
+@dataclass(frozen=True)
+class StepEvent:
+    """Jump to the next (+1) or previous (-1) event or phase boundary."""
+
+    step: int
+
+
+@dataclass(frozen=True)
+class TogglePlay:
+    pass
+
+
+@dataclass(frozen=True)
+class SetView:
+    """Display options changed (force scale, outline, playback speed): re-read them from the GUI."""
+
+
+@dataclass(frozen=True)
+class PickOnSurface:
+    """A click on the object: a world-frame ray (origin in metres, direction) from the browser's camera."""
+
+    origin_m: np.ndarray
+    direction: np.ndarray
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
+class DragPlacement:
+    """A placement gizmo of `finger` moved to `position_m` (3,); applied when `phase` is "end"."""
+
+    finger: str
+    position_m: np.ndarray
+    phase: str
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
+class EditScenario:
+    """Replace the scenario field at `path` (e.g. ("material",) or ("fingers", "F1", "node")) with `value`
+    (None removes it); refused with a notification if the result is not a valid scenario."""
+
+    path: tuple[str, ...]
+    value: Any
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
+class LoadScenario:
+    """Load the library entry labelled `label`."""
+
+    label: str
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
+class SaveScenario:
+    name: str
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
+class Run:
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
+class Cancel:
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
+class RunProgress:
+    job: int
+    phase: str
+    fraction: float
+
+
+@dataclass(frozen=True)
+class RunFinished:
+    """The worker's outcome: exactly one of `result` (document), `error` (message) or `cancelled`."""
+
+    job: int
+    result: dict | None = None
+    error: str | None = None
+    cancelled: bool = False
+
+
+@dataclass(frozen=True)
+class Barrier:
+    """Set `done` once every earlier command has been handled."""
+
+    done: threading.Event = field(default_factory=threading.Event)
+
+
+@dataclass(frozen=True)
+class Stop:
+    pass
+
+
+Command = (
+    SelectFrame | StepEvent | TogglePlay | SetView | PickOnSurface | DragPlacement | EditScenario | LoadScenario
+    | SaveScenario | Run | Cancel | RunProgress | RunFinished | Barrier | Stop
+)

@@ -1,0 +1,252 @@
+"""The GUI panels: handles created once; callbacks only read widgets and submit commands.
+
+Shared `server.gui`, so every browser tab sees the same controls. Writes made by the session's writer
+thread fire `on_update` synchronously in that thread; `is_writer()` filters those echoes out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import viser
+
+from app.scenario import Scenario
+from app.viewer.commands import (
+    Cancel, Command, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, SetView, StepEvent, TogglePlay,
+)
+from app.viewer.planar import FINGER_ORDER
+from app.viewer.scene import ARROW_RGB, FINGER_RGB, SLIDE_RGB, STICK_RGB, ViewOptions
+from app.viewer.scene_data import SceneModel
+
+EVENT_ROWS_SHOWN = 200
+SQUEEZE_KINDS = ("none", "stable", "pure", "given")
+ADVERSARY_KINDS = ("none", "stable", "pure", "arbitrary")
+
+
+def css(rgb: tuple[int, int, int]) -> str:
+    return f"rgb({rgb[0]},{rgb[1]},{rgb[2]})"
+
+
+def legend_html() -> str:
+    def swatch(rgb: tuple[int, int, int], text: str, shape: str = "50%") -> str:
+        return (
+            f'<span style="display:inline-block;width:0.8em;height:0.8em;border-radius:{shape};'
+            f'background:{css(rgb)};margin:0 0.3em 0 0.8em"></span>{text}'
+        )
+
+    rows = [
+        swatch(STICK_RGB, "sticking contact") + swatch(SLIDE_RGB, "sliding contact", "0"),
+        "".join(swatch(FINGER_RGB[name], f"tip {name}", "20%") for name in FINGER_ORDER),
+        "Arrows: force on the object at each contact node (colour of the finger); lines: tip-centre trajectories.",
+    ]
+    return '<div style="font-size:0.8em;line-height:1.8em;padding:0 0.5em">' + "<br>".join(rows) + "</div>"
+
+
+class Panels:
+    """Every GUI handle of the viewer, grouped by tab."""
+
+    def __init__(self, server: viser.ViserServer, submit: Callable[[Command], None], is_writer: Callable[[], bool]) -> None:
+        self._submit = submit
+        self._is_writer = is_writer
+        gui = server.gui
+        self.status = gui.add_markdown("**loading…**")
+        self.run = gui.add_button("Run", icon=viser.Icon.PLAYER_PLAY, color="green", hint="solve the scenario in the background")
+        self.cancel = gui.add_button("Cancel run", icon=viser.Icon.PLAYER_STOP, color="red", visible=False)
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Timeline", viser.Icon.TIMELINE):
+            self.frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
+            self.frame_label = gui.add_markdown("")
+            self.previous_event = gui.add_button("◀ previous event")
+            self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
+            self.next_event = gui.add_button("next event ▶")
+            self.speed = gui.add_slider("Speed (frames/s)", min=0.5, max=30.0, step=0.5, initial_value=4.0)
+            self.force_scale = gui.add_slider("Force arrows ×", min=0.1, max=5.0, step=0.1, initial_value=1.0)
+            self.outline = gui.add_checkbox("Undeformed outline", initial_value=False)
+            self.legend = gui.add_html(legend_html())
+        with tabs.add_tab("Edit", viser.Icon.PENCIL):
+            self.source = gui.add_dropdown("Scenario", options=("(none)",))
+            self.load = gui.add_button("Load scenario", icon=viser.Icon.FOLDER_OPEN)
+            self.save_name = gui.add_text("Save as", initial_value="my_scenario")
+            self.save = gui.add_button("Save scenario", icon=viser.Icon.DEVICE_FLOPPY)
+            self.place = gui.add_dropdown("Click places", options=FINGER_ORDER, initial_value="F1")
+            gui.add_markdown("Click the object to put that finger's first contact on the nearest boundary node, or drag a gizmo.")
+            self.edit_line = gui.add_markdown("")
+            self.finger_inputs: dict[str, dict[str, viser.GuiInputHandle]] = {}
+            for name in FINGER_ORDER:
+                with gui.add_folder(f"Finger {name}", expand_by_default=False):
+                    self.finger_inputs[name] = {
+                        "node": gui.add_number("node", initial_value=-1, step=1),
+                        "tip_radius": gui.add_number("tip radius (m)", initial_value=0.02, step=0.001),
+                        "mu": gui.add_number("μ", initial_value=0.4, step=0.05),
+                    }
+            with gui.add_folder("Material", expand_by_default=False):
+                self.material = {
+                    "E": gui.add_number("E (Pa)", initial_value=1.0e5, step=1000.0),
+                    "nu": gui.add_number("ν", initial_value=0.3, step=0.01),
+                    "thickness": gui.add_number("thickness (m)", initial_value=0.01, step=0.001),
+                }
+            with gui.add_folder("Squeeze", expand_by_default=False):
+                self.squeeze_kind = gui.add_dropdown("kind", options=SQUEEZE_KINDS, initial_value="none")
+                self.squeeze_depth = gui.add_number("depth (m)", initial_value=0.002, step=0.0005)
+                self.squeeze_f1 = gui.add_vector2("F1 translation (m)", initial_value=(0.0, 0.0), step=0.0001)
+                self.squeeze_f2 = gui.add_vector2("F2 translation (m)", initial_value=(0.0, 0.0), step=0.0001)
+            with gui.add_folder("Adversary", expand_by_default=False):
+                self.adversary_kind = gui.add_dropdown("resist with", options=ADVERSARY_KINDS, initial_value="none")
+                self.adversary_translation = gui.add_vector2("A translation (m)", initial_value=(0.001, 0.0), step=0.0001)
+                self.adversary_f2 = gui.add_vector2("F2 direction", initial_value=(0.0, -1.0), step=0.1)
+        with tabs.add_tab("Plots", viser.Icon.CHART_LINE):
+            self.no_plots = gui.add_markdown("Plots appear after a frictional run.")
+            self.force_plot = self._plot(gui, "Force along translation (N)")
+            self.work_plot = self._plot(gui, "Accumulated work (mJ)")
+        with tabs.add_tab("Events", viser.Icon.LIST):
+            self.events = gui.add_markdown("No events.")
+        self._bind()
+
+    @staticmethod
+    def _plot(gui: viser.GuiApi, title: str) -> viser.GuiUplotHandle:
+        series = ({"label": "parameter (mm)"},) + tuple(
+            {"label": name, "stroke": css(FINGER_RGB[name]), "width": 2} for name in FINGER_ORDER
+        )
+        zeros = np.zeros(2)
+        return gui.add_uplot(
+            data=(np.array([0.0, 1.0]), zeros, zeros, zeros), series=series, title=title,
+            scales={"x": {"time": False, "auto": True}}, legend={"show": True}, aspect=1.3, visible=False,
+        )
+
+    def _bind(self) -> None:
+        """Attach thin callbacks: each reads widgets and submits one command."""
+
+        def on(handle: Any, make: Callable[[Any], Command | None], click: bool = False) -> None:
+            def callback(event: viser.GuiEvent) -> None:
+                if self._is_writer():
+                    return
+                command = make(event.client)
+                if command is not None:
+                    self._submit(command)
+
+            (handle.on_click if click else handle.on_update)(callback)
+
+        on(self.run, lambda client: Run(client), click=True)
+        on(self.cancel, lambda client: Cancel(client), click=True)
+        on(self.frame, lambda client: SelectFrame(int(self.frame.value)))
+        on(self.previous_event, lambda client: StepEvent(-1), click=True)
+        on(self.next_event, lambda client: StepEvent(+1), click=True)
+        on(self.play, lambda client: TogglePlay(), click=True)
+        for handle in (self.speed, self.force_scale, self.outline):
+            on(handle, lambda client: SetView())
+        on(self.load, lambda client: LoadScenario(self.source.value, client), click=True)
+        on(self.save, lambda client: SaveScenario(self.save_name.value, client), click=True)
+        for name, inputs in self.finger_inputs.items():
+            for field, handle in inputs.items():
+                on(handle, lambda client, name=name, field=field, handle=handle: EditScenario(("fingers", name, field), handle.value, client))
+        for handle in self.material.values():
+            on(handle, lambda client: EditScenario(("material",), self.material_section(), client))
+        for handle in (self.squeeze_kind, self.squeeze_depth, self.squeeze_f1, self.squeeze_f2):
+            on(handle, lambda client: EditScenario(("squeeze",), self.squeeze_section(), client))
+        for handle in (self.adversary_kind, self.adversary_translation, self.adversary_f2):
+            on(handle, lambda client: EditScenario(("adversary",), self.adversary_section(), client))
+
+    # Widgets → scenario sections (read in callbacks).
+    def material_section(self) -> dict:
+        return {key: float(handle.value) for key, handle in self.material.items()}
+
+    def squeeze_section(self) -> dict | None:
+        kind = self.squeeze_kind.value
+        if kind == "none":
+            return None
+        if kind == "given":
+            return {"kind": kind, "F1": list(self.squeeze_f1.value), "F2": list(self.squeeze_f2.value)}
+        return {"kind": kind, "depth": float(self.squeeze_depth.value)}
+
+    def adversary_section(self) -> dict | None:
+        kind = self.adversary_kind.value
+        if kind == "none":
+            return None
+        section: dict = {"translation": list(self.adversary_translation.value), "kind": kind}
+        if kind == "arbitrary":
+            section["f2_direction"] = list(self.adversary_f2.value)
+        return section
+
+    # Writer side: state → widgets.
+    def show_scenario(self, scenario: Scenario, placements: dict[str, int]) -> None:
+        """Set every edit widget from the scenario (also reverts a refused edit)."""
+        for name, inputs in self.finger_inputs.items():
+            finger = getattr(scenario.fingers, name)
+            inputs["node"].value = placements.get(name, -1)
+            if finger is not None:
+                inputs["tip_radius"].value = finger.tip_radius
+                inputs["mu"].value = finger.mu
+        for key, handle in self.material.items():
+            handle.value = getattr(scenario.material, key)
+        squeeze = scenario.squeeze
+        self.squeeze_kind.value = "none" if squeeze is None else squeeze.kind
+        if squeeze is not None and squeeze.depth is not None:
+            self.squeeze_depth.value = squeeze.depth
+        if squeeze is not None and squeeze.F1 is not None:
+            self.squeeze_f1.value, self.squeeze_f2.value = squeeze.F1, squeeze.F2
+        self.squeeze_depth.visible = self.squeeze_kind.value in ("stable", "pure")
+        self.squeeze_f1.visible = self.squeeze_f2.visible = self.squeeze_kind.value == "given"
+        adversary = scenario.adversary
+        self.adversary_kind.value = "none" if adversary is None else adversary.kind
+        if adversary is not None:
+            self.adversary_translation.value = adversary.translation
+            if adversary.f2_direction is not None:
+                self.adversary_f2.value = adversary.f2_direction
+        self.adversary_translation.visible = adversary is not None
+        self.adversary_f2.visible = adversary is not None and adversary.kind == "arbitrary"
+
+    def show_sources(self, labels: list[str], selected: str | None) -> None:
+        self.source.options = tuple(labels) or ("(none)",)
+        if selected in labels:
+            self.source.value = selected
+
+    def show_model(self, model: SceneModel) -> None:
+        """Timeline range and marks, plots and the event table of a newly loaded model."""
+        last = len(model.frames) - 1
+        self.frame.max = max(last, 1)
+        self.frame.disabled = last == 0
+        self.frame.value = 0
+        marks = sorted({e.frame for e in model.events})
+        self.frame.marks = tuple(marks[:60]) if marks else None
+        plots = model.plots
+        self.no_plots.visible = plots is None
+        for handle, curves, unit in (
+            (self.force_plot, plots.force_along_translation_n if plots else None, 1.0),
+            (self.work_plot, plots.work_j if plots else None, 1e3),
+        ):
+            handle.visible = plots is not None
+            if plots is not None and len(plots.x) >= 2:
+                handle.data = (plots.x * 1e3, *(unit * curves.get(name, np.zeros(len(plots.x))) for name in FINGER_ORDER))
+
+    def show_frame(self, model: SceneModel, index: int, status: str) -> None:
+        frame = model.frames[index]
+        self.frame.value = index
+        self.frame_label.content = f"**{frame.label}**  \n{frame.phase}, parameter {frame.parameter * 1e3:.4g} mm, frame {index + 1} of {len(model.frames)}"
+        self.status.content = status
+        self.events.content = event_table(model, index)
+
+    def view_options(self) -> ViewOptions:
+        return ViewOptions(force_scale=float(self.force_scale.value), show_outline=bool(self.outline.value))
+
+    def set_running(self, running: bool) -> None:
+        self.run.disabled = running
+        self.cancel.visible = running
+
+    def set_playing(self, playing: bool) -> None:
+        self.play.label = "Pause" if playing else "Play"
+        self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
+
+
+def event_table(model: SceneModel, index: int) -> str:
+    """Markdown table of the model's events; rows of the shown frame marked ▶."""
+    if not model.events:
+        return "No events."
+    rows = ["| | # | frame | type | finger | node | p (mm) | phase |", "|---|---|---|---|---|---|---|---|"]
+    for k, event in enumerate(model.events[:EVENT_ROWS_SHOWN]):
+        mark = "▶" if event.frame == index else ""
+        rows.append(f"| {mark} | {k} | {event.frame} | {event.kind} | {event.finger} | {event.node} | {event.parameter * 1e3:.4g} | {event.phase} |")
+    if len(model.events) > EVENT_ROWS_SHOWN:
+        rows.append(f"\n… and {len(model.events) - EVENT_ROWS_SHOWN} more")
+    return "\n".join(rows)

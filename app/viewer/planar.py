@@ -1,0 +1,211 @@
+"""Scene models of 2D scenarios and their result documents: the planar mesh extruded to its thickness.
+
+World frame: the object plane is z = 0 .. thickness, +z up; markers, arrows and trajectories lie on the top
+face (z = thickness). A 3D adapter would fill the same `SceneModel` from a tetrahedral mesh.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from app.scenario import Scenario
+from app.viewer.scene_data import EventView, FingerPose, FrameView, ObjectGeometry, PlotSeries, SceneModel, TipShape
+from app.viewer.shapes import extrude_planar_mesh, half_disc_prism, rotation_about_z_wxyz
+from solver.grasp import touching_center
+from solver.mesh import Mesh2D
+
+FINGER_ORDER = ("F1", "F2", "A")
+
+
+def planar_geometry(nodes_m: np.ndarray, triangles: np.ndarray, boundary: np.ndarray, thickness_m: float) -> ObjectGeometry:
+    """The extruded sheet: vertex i / n + i is node i on the bottom / top face; markers on the top face."""
+    nodes_m = np.asarray(nodes_m, dtype=float)
+    boundary = np.asarray(boundary, dtype=np.int64)
+    vertices, faces = extrude_planar_mesh(nodes_m, np.asarray(triangles), boundary, thickness_m)
+    n = len(nodes_m)
+    markers = vertices[n:].copy()
+    loop = markers[boundary]
+    outline = np.stack([loop, np.roll(loop, -1, axis=0)], axis=1)
+    extent = np.ptp(vertices, axis=0)
+    return ObjectGeometry(
+        rest_vertices_m=vertices,
+        faces=faces,
+        vertex_node=np.concatenate([np.arange(n), np.arange(n)]),
+        marker_nodes_m=markers,
+        pickable_nodes=boundary,
+        outline_segments_m=outline.astype(np.float32),
+        size_m=float(np.linalg.norm(extent)),
+    )
+
+
+def planar_tips(radii_m: dict[str, float], thickness_m: float) -> dict[str, TipShape]:
+    """Half-disc fingertips of the given radii, as tall as the sheet."""
+    tips = {}
+    for name, radius in radii_m.items():
+        vertices, faces = half_disc_prism(radius, thickness_m)
+        tips[name] = TipShape(vertices_m=vertices, faces=faces, radius_m=radius)
+    return tips
+
+
+def aimed_pose(center_m: np.ndarray, target_m: np.ndarray) -> FingerPose:
+    """A tip at `center_m` (2,) with its curved side turned towards `target_m` (2,)."""
+    direction = np.asarray(target_m, dtype=float) - np.asarray(center_m, dtype=float)
+    return FingerPose(position_m=np.array([center_m[0], center_m[1], 0.0]), wxyz=rotation_about_z_wxyz(float(np.arctan2(direction[1], direction[0]))))
+
+
+def event_label(index: int, events: list[dict], phase: str, position: str) -> str:
+    """Slider label: "12 · C · F2 node 431" (first event of the frame, "(+k)" for more), else the phase."""
+    if events:
+        first = events[0]
+        more = f" (+{len(events) - 1})" if len(events) > 1 else ""
+        return f"{index} · {first['type']} · {first['finger']} node {first['node']}{more}"
+    return f"{index} · {phase} {position}".rstrip()
+
+
+def model_from_frictional_result(document: dict) -> SceneModel:
+    """The scene model of a 2D frictional result document (app/frictional.py `result_document`)."""
+    mesh = document["mesh"]
+    thickness = float(document["material"]["thickness"])
+    nodes = np.asarray(mesh["nodes"], dtype=float)
+    geometry = planar_geometry(nodes, np.asarray(mesh["triangles"]), np.asarray(mesh["boundary"]), thickness)
+    fingers = document["fingers"]
+    tips = planar_tips({name: float(spec["tip_radius"]) for name, spec in fingers.items()}, thickness)
+    raw_frames = document["frames"]
+    aims = {}
+    for name, spec in fingers.items():
+        first = next(f for f in raw_frames if name in f["fingers"])
+        aims[name] = aimed_pose(first["fingers"][name]["position"], nodes[spec["node"]]).wxyz
+    frame_of_event: dict[int, int] = {}
+    frames = []
+    for k, raw in enumerate(raw_frames):
+        for index in raw["events"]:
+            frame_of_event[index] = k
+        phase = raw["phase"]
+        previous = raw_frames[k - 1]["phase"] if k > 0 else None
+        following = raw_frames[k + 1]["phase"] if k + 1 < len(raw_frames) else None
+        position = "start" if previous != phase else "end" if following != phase else ""
+        frames.append(frame_view(raw, aims, event_label(k, [document["events"][i] for i in raw["events"]], phase, position)))
+    events = tuple(
+        EventView(kind=e["type"], finger=e["finger"], node=int(e["node"]), phase=e["phase"], parameter=float(e["parameter"]), frame=frame_of_event.get(i, 0))
+        for i, e in enumerate(document["events"])
+    )
+    trajectories = {
+        name: np.column_stack([np.asarray(points, dtype=float).reshape(-1, 2), np.full(len(points), thickness)]).astype(np.float32)
+        for name, points in document["trajectories"].items()
+    }
+    return SceneModel(
+        geometry=geometry,
+        tips=tips,
+        frames=tuple(frames),
+        events=events,
+        trajectories_m=trajectories,
+        plots=frictional_plots(document),
+        status=document["status"],
+        reason=document.get("reason", ""),
+    )
+
+
+def frame_view(raw: dict, aims: dict[str, np.ndarray], label: str) -> FrameView:
+    contacts = [(name, c) for name, finger in raw["fingers"].items() for c in finger["contacts"]]
+    forces = np.zeros((len(contacts), 3))
+    if contacts:
+        forces[:, :2] = [c["force"] for _, c in contacts]
+    return FrameView(
+        label=label,
+        phase=raw["phase"],
+        parameter=float(raw["parameter"]),
+        displacements_m=np.asarray(raw["displacements"], dtype=float),
+        fingers={
+            name: FingerPose(position_m=np.array([*finger["position"], 0.0]), wxyz=aims[name]) for name, finger in raw["fingers"].items()
+        },
+        contact_nodes=np.array([c["node"] for _, c in contacts], dtype=np.int64),
+        contact_finger=tuple(name for name, _ in contacts),
+        contact_sliding=np.array([c["mode"] == "slide" for _, c in contacts], dtype=bool),
+        contact_forces_n=forces,
+        events=tuple(raw["events"]),
+    )
+
+
+def frictional_plots(document: dict) -> PlotSeries:
+    """Force along each finger's phase translation and accumulated work (trapezoidal in the tip path,
+    exact while contacts stick), against the parameter accumulated over phases."""
+    frames = document["frames"]
+    names = list(document["fingers"])
+    offsets, offset = {}, 0.0
+    for phase, summary in document["phases"].items():
+        offsets[phase] = offset
+        offset += summary["parameter_range"][1]
+    x = np.array([offsets[f["phase"]] + f["parameter"] for f in frames])
+    along = {name: np.zeros(len(frames)) for name in names}
+    work = {name: np.zeros(len(frames)) for name in names}
+    for k, frame in enumerate(frames):
+        translations = document["phases"][frame["phase"]]["translations"]
+        previous = frames[k - 1] if k > 0 else None
+        for name in names:
+            work[name][k] = work[name][k - 1] if k > 0 else 0.0
+            finger = frame["fingers"].get(name)
+            if finger is None:
+                continue
+            force = np.asarray(finger["force"])
+            translation = np.asarray(translations.get(name, (0.0, 0.0)))
+            distance = np.linalg.norm(translation)
+            along[name][k] = float(force @ translation / distance) if distance > 0 else 0.0
+            if previous is not None and previous["phase"] == frame["phase"] and name in previous["fingers"]:
+                before = previous["fingers"][name]
+                step = np.asarray(finger["position"]) - np.asarray(before["position"])
+                work[name][k] += float(0.5 * (force + np.asarray(before["force"])) @ step)
+    return PlotSeries(x=x, force_along_translation_n=along, work_j=work)
+
+
+def model_from_scenario(scenario: Scenario, mesh: Mesh2D, placements: dict[str, int]) -> SceneModel:
+    """A one-frame preview before solving: the undeformed sheet, each tip touching its placement node."""
+    thickness = scenario.material.thickness
+    geometry = planar_geometry(mesh.nodes, mesh.triangles, mesh.boundary, thickness)
+    radii = {name: getattr(scenario.fingers, name).tip_radius for name in FINGER_ORDER if name in placements}
+    fingers = {
+        name: aimed_pose(touching_center(mesh.nodes, mesh.boundary, node, radii[name]), mesh.nodes[node])
+        for name, node in placements.items()
+    }
+    frame = FrameView(
+        label="0 · scenario (not solved)",
+        phase="preview",
+        parameter=0.0,
+        displacements_m=np.zeros_like(mesh.nodes),
+        fingers=fingers,
+        contact_nodes=np.array(list(placements.values()), dtype=np.int64),
+        contact_finger=tuple(placements),
+        contact_sliding=np.zeros(len(placements), dtype=bool),
+        contact_forces_n=np.zeros((len(placements), 3)),
+    )
+    return SceneModel(
+        geometry=geometry, tips=planar_tips(radii, thickness), frames=(frame,), events=(), trajectories_m={},
+        plots=None, status="not solved", reason="press Run",
+    )
+
+
+def model_from_fixed_contacts(document: dict, scenario: Scenario, mesh: Mesh2D, placements: dict[str, int]) -> SceneModel:
+    """Fixed point contacts: the undeformed sheet with the optimal resistance forces (if resisted) at the contacts."""
+    preview = model_from_scenario(scenario, mesh, placements)
+    forces = document.get("resistance", {}).get("forces", {})
+    frame = preview.frames[0]
+    vectors = np.zeros((len(frame.contact_finger), 3))
+    for k, name in enumerate(frame.contact_finger):
+        if name in forces:
+            vectors[k, :2] = forces[name]
+    shown = FrameView(
+        label="0 · fixed point contacts",
+        phase="fixed_contacts",
+        parameter=0.0,
+        displacements_m=frame.displacements_m,
+        fingers=frame.fingers,
+        contact_nodes=frame.contact_nodes,
+        contact_finger=frame.contact_finger,
+        contact_sliding=frame.contact_sliding,
+        contact_forces_n=vectors,
+    )
+    work = document.get("resistance", {}).get("work")
+    reason = f"work {work:.3g} J" if work is not None else ""
+    return SceneModel(
+        geometry=preview.geometry, tips=preview.tips, frames=(shown,), events=(), trajectories_m={},
+        plots=None, status=document["status"], reason=reason,
+    )

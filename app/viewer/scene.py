@@ -1,0 +1,154 @@
+"""The 3D scene: viser handles created once per scene model and assigned per frame.
+
+`GraspScene` holds handles only. `load(model)` (re)creates the geometry handles; `show(frame)` writes the
+frame's vertices, markers, arrows and tip poses inside one `server.atomic()` block, so a browser applies a
+frame change as one batch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import viser
+
+from app.viewer.scene_data import FrameView, SceneModel
+
+OBJECT_RGB = (205, 200, 185)
+OUTLINE_RGB = (60, 60, 60)
+STICK_RGB = (0, 160, 70)
+SLIDE_RGB = (225, 30, 60)
+FINGER_RGB = {"F1": (70, 120, 230), "F2": (150, 80, 210), "A": (240, 160, 30), "table": (120, 120, 120)}
+ARROW_RGB = {"F1": (30, 60, 160), "F2": (90, 40, 140), "A": (170, 100, 0), "table": (60, 60, 60)}
+TABLE_RGB = (235, 235, 235)
+
+SurfaceClick = Callable[[viser.SceneNodePointerEvent], None]
+GizmoDrag = Callable[[str, viser.TransformControlsEvent], None]
+
+
+@dataclass
+class ViewOptions:
+    """Display choices that do not change the data: force-arrow scale factor (× automatic) and the
+    undeformed outline."""
+
+    force_scale: float = 1.0
+    show_outline: bool = False
+
+
+class GraspScene:
+    """Owns every scene handle under fixed names (/object, /contacts, /forces, /fingers, /trajectories,
+    /placements, /table); never holds solver state beyond the model it draws."""
+
+    def __init__(self, server: viser.ViserServer, on_surface_click: SurfaceClick, on_gizmo_drag: GizmoDrag) -> None:
+        self.server = server
+        self._on_surface_click = on_surface_click
+        self._on_gizmo_drag = on_gizmo_drag
+        self.model: SceneModel | None = None
+        self.frame_index = 0
+        self.surface: viser.MeshHandle | None = None
+        self.outline: viser.LineSegmentsHandle | None = None
+        self.stick: viser.PointCloudHandle | None = None
+        self.slide: viser.PointCloudHandle | None = None
+        self.forces: viser.ArrowsHandle | None = None
+        self.tips: dict[str, viser.MeshHandle] = {}
+        self.trajectories: dict[str, viser.LineSegmentsHandle] = {}
+        self.table: viser.BoxHandle | None = None
+        self.placements: dict[str, viser.IcosphereHandle] = {}
+        self.gizmos: dict[str, viser.TransformControlsHandle] = {}
+
+    def load(self, model: SceneModel, options: ViewOptions) -> None:
+        """Replace the drawn model (new mesh, tips, trajectories) and show its first frame."""
+        scene = self.server.scene
+        geometry = model.geometry
+        marker_size = 0.012 * geometry.size_m
+        with self.server.atomic():
+            for handle in [*self.tips.values(), *self.trajectories.values(), *self.placements.values(), *self.gizmos.values()]:
+                handle.remove()
+            if self.table is not None:
+                self.table.remove()
+            self.tips, self.trajectories, self.placements, self.gizmos, self.table = {}, {}, {}, {}, None
+            self.surface = scene.add_mesh_simple(
+                "/object/surface", geometry.rest_vertices_m, geometry.faces, color=OBJECT_RGB,
+                cast_shadow=False, receive_shadow=False, side="double",
+            )
+            self.surface.on_click(self._on_surface_click)
+            self.outline = scene.add_line_segments(
+                "/object/outline", geometry.outline_segments_m, colors=OUTLINE_RGB, thickness=2.0,
+                thickness_units="screen", visible=options.show_outline,
+            )
+            empty = np.zeros((0, 3), dtype=np.float32)
+            self.stick = scene.add_point_cloud("/contacts/stick", empty, colors=STICK_RGB, point_size=marker_size, point_shape="circle", precision="float32")
+            self.slide = scene.add_point_cloud("/contacts/slide", empty, colors=SLIDE_RGB, point_size=marker_size, point_shape="diamond", precision="float32")
+            shaft = 0.004 * geometry.size_m
+            self.forces = scene.add_arrows(
+                "/forces", np.zeros((0, 2, 3), dtype=np.float32), colors=(0, 0, 0),
+                shaft_radius=shaft, head_radius=2.5 * shaft, head_length=6 * shaft,
+            )
+            self.tips = {
+                name: scene.add_mesh_simple(
+                    f"/fingers/{name}", tip.vertices_m, tip.faces, color=FINGER_RGB.get(name, FINGER_RGB["table"]),
+                    opacity=0.8, cast_shadow=False, receive_shadow=False, visible=False,
+                )
+                for name, tip in model.tips.items()
+            }
+            for name, path in model.trajectories_m.items():
+                if len(path) >= 2:
+                    self.trajectories[name] = scene.add_line_segments(
+                        f"/trajectories/{name}", np.stack([path[:-1], path[1:]], axis=1), colors=ARROW_RGB.get(name, (0, 0, 0)),
+                        thickness=3.0, thickness_units="screen",
+                    )
+            if model.table_height_m is not None:
+                size = 3 * geometry.size_m
+                self.table = scene.add_box("/table", color=TABLE_RGB, dimensions=(size, size, 0.002 * size), position=(0.0, 0.0, model.table_height_m - 0.001 * size))
+            self.model = model
+            self.show(0, options)
+        self.server.flush()
+
+    def show(self, index: int, options: ViewOptions) -> FrameView:
+        """Display frame `index` of the loaded model: every handle written inside one atomic block."""
+        assert self.model is not None and self.surface is not None
+        model = self.model
+        frame = model.frames[index]
+        geometry = model.geometry
+        lift = np.array([0.0, 0.0, 0.01 * geometry.size_m], dtype=np.float32)
+        with self.server.atomic():
+            self.surface.vertices = geometry.surface_vertices_m(frame.displacements_m)
+            points = geometry.marker_positions_m(frame.contact_nodes, frame.displacements_m) + lift
+            self.stick.points = points[~frame.contact_sliding]
+            self.slide.points = points[frame.contact_sliding]
+            scale = model.force_scale_m_per_n * options.force_scale
+            tails = points + 0.5 * lift
+            self.forces.points = np.stack([tails, tails + scale * frame.contact_forces_n.astype(np.float32)], axis=1)
+            self.forces.colors = np.array([ARROW_RGB.get(name, (0, 0, 0)) for name in frame.contact_finger], dtype=np.uint8).reshape(-1, 3)
+            self.outline.visible = options.show_outline
+            for name, tip in self.tips.items():
+                pose = frame.fingers.get(name)
+                tip.visible = pose is not None
+                if pose is not None:
+                    tip.position = pose.position_m
+                    tip.wxyz = pose.wxyz
+        self.frame_index = index
+        return frame
+
+    def set_placements(self, positions_m: dict[str, np.ndarray]) -> None:
+        """Markers and drag gizmos at the scenario's placement nodes (what editing changes)."""
+        scene = self.server.scene
+        radius = 0.015 * (self.model.geometry.size_m if self.model is not None else 0.1)
+        with self.server.atomic():
+            for name in list(self.placements):
+                if name not in positions_m:
+                    self.placements.pop(name).remove()
+                    self.gizmos.pop(name).remove()
+            for name, position in positions_m.items():
+                if name not in self.placements:
+                    self.placements[name] = scene.add_icosphere(
+                        f"/placements/{name}", radius=radius, color=FINGER_RGB.get(name, (0, 0, 0)), cast_shadow=False, position=position,
+                    )
+                    gizmo = scene.add_transform_controls(
+                        f"/gizmos/{name}", scale=6 * radius, disable_rotations=True, active_axes=(True, True, False), position=position,
+                    )
+                    gizmo.on_update(lambda event, name=name: self._on_gizmo_drag(name, event))
+                    self.gizmos[name] = gizmo
+                self.placements[name].position = position
+                self.gizmos[name].position = position

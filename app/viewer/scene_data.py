@@ -1,0 +1,157 @@
+"""What the viewer draws, independent of the solver's dimension and of viser.
+
+A `SceneModel` is built once per scenario preview or result document by an adapter (`planar.py` for 2D
+documents; a 3D adapter fills the same fields from a tetrahedral mesh). World frame: metres, +z up.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectGeometry:
+    """The object's drawn surface and how solver nodes map onto it.
+
+    Attributes:
+        rest_vertices_m: (V, 3) float32 surface vertices of the undeformed object.
+        faces: (F, 3) int32 surface triangles, wound outwards.
+        vertex_node: (V,) solver node behind each surface vertex (a node may own several vertices).
+        marker_nodes_m: (n_nodes, 3) float32 where a node's markers, arrows and picks sit when undeformed
+            (the top face of a 2D sheet, the node itself in 3D).
+        pickable_nodes: node ids a finger may be placed on (the boundary loop in 2D, surface nodes in 3D).
+        outline_segments_m: (M, 2, 3) float32 undeformed outline drawn on request.
+        size_m: a characteristic size (bounding-box diagonal), for marker and arrow sizes.
+    """
+
+    rest_vertices_m: np.ndarray
+    faces: np.ndarray
+    vertex_node: np.ndarray
+    marker_nodes_m: np.ndarray
+    pickable_nodes: np.ndarray
+    outline_segments_m: np.ndarray
+    size_m: float
+
+    def displacement_3d(self, displacements_m: np.ndarray) -> np.ndarray:
+        """(n_nodes, 3) displacement: a 2D field (n_nodes, 2) gets a zero z column."""
+        if displacements_m.shape[1] == 3:
+            return displacements_m
+        return np.pad(displacements_m, ((0, 0), (0, 3 - displacements_m.shape[1])))
+
+    def surface_vertices_m(self, displacements_m: np.ndarray) -> np.ndarray:
+        """(V, 3) float32 deformed surface for node displacements (n_nodes, 2 or 3)."""
+        return (self.rest_vertices_m + self.displacement_3d(displacements_m)[self.vertex_node]).astype(np.float32)
+
+    def marker_positions_m(self, nodes: np.ndarray, displacements_m: np.ndarray) -> np.ndarray:
+        """(k, 3) float32 deformed marker positions of `nodes`."""
+        nodes = np.asarray(nodes, dtype=np.int64)
+        return (self.marker_nodes_m[nodes] + self.displacement_3d(displacements_m)[nodes]).astype(np.float32)
+
+
+@dataclass(frozen=True, eq=False)
+class TipShape:
+    """A fingertip surface in its own frame: contact side towards local +x (2D) or -z (3D)."""
+
+    vertices_m: np.ndarray
+    faces: np.ndarray
+    radius_m: float
+
+
+@dataclass(frozen=True, eq=False)
+class FingerPose:
+    """A fingertip's pose in the world: `position_m` (3,) of its centre, `wxyz` (4,) its rotation (R_world_tip)."""
+
+    position_m: np.ndarray
+    wxyz: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class FrameView:
+    """One step of the timeline.
+
+    Attributes:
+        label: slider label, e.g. "12 · C · F2 node 431".
+        phase: "squeeze", "resistance", "preview", ...
+        parameter: the phase's parameter (m of finger travel) at this frame.
+        displacements_m: (n_nodes, 2 or 3) node displacements.
+        fingers: pose of each fingertip present in this frame.
+        contact_nodes: (N,) node ids in contact.
+        contact_finger: (N,) name of the finger (or "table") touching each.
+        contact_sliding: (N,) bool, True where the contact slides.
+        contact_forces_n: (N, 3) force on the object at each contact, newtons.
+        events: indices into SceneModel.events that happen at this frame.
+    """
+
+    label: str
+    phase: str
+    parameter: float
+    displacements_m: np.ndarray
+    fingers: dict[str, FingerPose]
+    contact_nodes: np.ndarray
+    contact_finger: tuple[str, ...]
+    contact_sliding: np.ndarray
+    contact_forces_n: np.ndarray
+    events: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class EventView:
+    """A contact event: `kind` A|B|C|D, the finger, the node, its phase and parameter, and the frame showing it."""
+
+    kind: str
+    finger: str
+    node: int
+    phase: str
+    parameter: float
+    frame: int
+
+
+@dataclass(frozen=True, eq=False)
+class PlotSeries:
+    """Per-frame curves: `x` (k,) the parameter accumulated over phases (m); per finger the force along its
+    phase's translation (N) and the work it has done so far (J)."""
+
+    x: np.ndarray
+    force_along_translation_n: dict[str, np.ndarray]
+    work_j: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True, eq=False)
+class SceneModel:
+    """Everything a timeline shows: geometry, tips, frames, events, trajectories, plots and the status line.
+
+    `force_scale_m_per_n` draws the largest force of all frames at a fifth of the object's size.
+    """
+
+    geometry: ObjectGeometry
+    tips: dict[str, TipShape]
+    frames: tuple[FrameView, ...]
+    events: tuple[EventView, ...]
+    trajectories_m: dict[str, np.ndarray]
+    plots: PlotSeries | None
+    status: str
+    reason: str
+    table_height_m: float | None = None
+    force_scale_m_per_n: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        largest = max((float(np.linalg.norm(f.contact_forces_n, axis=1).max(initial=0.0)) for f in self.frames), default=0.0)
+        object.__setattr__(self, "force_scale_m_per_n", 0.2 * self.geometry.size_m / largest if largest > 0 else 0.0)
+
+    def next_event_frame(self, frame: int, step: int) -> int:
+        """The nearest frame after (step +1) or before (step -1) `frame` that shows an event or starts or
+        ends a phase; `frame` itself at either end."""
+        marks = sorted({e.frame for e in self.events} | self.phase_boundaries())
+        if step > 0:
+            return next((k for k in marks if k > frame), frame)
+        return next((k for k in reversed(marks) if k < frame), frame)
+
+    def phase_boundaries(self) -> set[int]:
+        """Frames where a phase starts or ends."""
+        bounds = {0, len(self.frames) - 1}
+        for k in range(1, len(self.frames)):
+            if self.frames[k].phase != self.frames[k - 1].phase:
+                bounds |= {k - 1, k}
+        return bounds

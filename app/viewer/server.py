@@ -1,0 +1,98 @@
+"""Serving the viewer: a viser server (its bundled client, no network needed) with the session on it.
+
+`ViewerApp` is usable alone (`softgrasp view`) or started and stopped from another server's lifespan.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import viser
+
+from app.scenario import load_scenario
+from app.solve import solve_scenario
+from app.viewer.commands import Run
+from app.viewer.library import BUNDLED_EXAMPLES, ScenarioLibrary
+from app.viewer.session import ViewerSession
+from app.viewer.solve_job import SolveFunction
+
+log = logging.getLogger(__name__)
+
+DEFAULT_EXAMPLE = "resist_convex"
+
+
+def default_saved_dir() -> Path:
+    """$XDG_DATA_HOME/softgrasp/scenarios (default ~/.local/share/softgrasp/scenarios)."""
+    base = Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share")
+    return base / "softgrasp" / "scenarios"
+
+
+@dataclass(frozen=True)
+class ViewerConfig:
+    """Where to listen and which scenarios to offer. `port=0` lets the OS choose (see ViewerApp.port)."""
+
+    host: str = "127.0.0.1"
+    port: int = 8080
+    scenario: Path | None = None
+    examples_dir: Path = BUNDLED_EXAMPLES
+    saved_dir: Path = field(default_factory=default_saved_dir)
+    run_on_start: bool = False
+
+
+class ViewerApp:
+    """A running viewer: the viser server, its session and writer thread. Validates `config.scenario`
+    first (ScenarioError before anything listens). Use as a context manager or call stop()."""
+
+    def __init__(self, config: ViewerConfig, solve: SolveFunction = solve_scenario) -> None:
+        if config.scenario is not None:
+            load_scenario(config.scenario)
+        extra = (config.scenario,) if config.scenario is not None else ()
+        library = ScenarioLibrary(config.examples_dir, config.saved_dir, extra)
+        self.server = viser.ViserServer(host=config.host, port=config.port, label="softgrasp viewer", verbose=False)
+        self.server.gui.configure_theme(show_share_button=False, control_layout="collapsible", control_width="large", show_logo=False)
+        self.session = ViewerSession(self.server, library, solve)
+        labels = list(library.entries())
+        preferred = f"example: {DEFAULT_EXAMPLE}"
+        initial = (
+            f"file: {config.scenario}" if config.scenario is not None
+            else preferred if preferred in labels else labels[0] if labels else None
+        )
+        self.session.start(initial)
+        if config.run_on_start and initial is not None:
+            self.session.submit(Run())
+        self._stopped = threading.Event()
+        log.info("viewer listening on %s", self.url)
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.port}/"
+
+    def serve_forever(self) -> None:
+        """Block until stop() is called (from another thread) or Ctrl-C."""
+        try:
+            self._stopped.wait()
+        except KeyboardInterrupt:
+            log.info("viewer interrupted")
+        finally:
+            self.stop()
+
+    def stop(self) -> None:
+        if self._stopped.is_set():
+            return
+        self._stopped.set()
+        self.session.stop()
+        self.server.stop()
+
+    def __enter__(self) -> "ViewerApp":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -1,0 +1,363 @@
+"""The viewer's state and its single writer.
+
+GUI and scene callbacks (viser's thread pool), the solve worker and tests only `submit` commands; one
+writer thread drains the queue, changes the state and writes the handles. Every browser tab sees the same
+state because all handles are shared (`server.scene`, `server.gui`).
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import queue
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import viser
+
+from app.scenario import Scenario, ScenarioError, parse_scenario
+from app.solve import build_mesh, first_contacts, solve_scenario
+from app.viewer.commands import (
+    Barrier, Cancel, Command, DragPlacement, EditScenario, LoadScenario, PickOnSurface, Run, RunFinished,
+    RunProgress, SaveScenario, SelectFrame, SetView, StepEvent, Stop, TogglePlay,
+)
+from app.viewer.library import ScenarioLibrary, scenario_document
+from app.viewer.panels import Panels
+from app.viewer.picking import nearest_node, ray_surface_hit
+from app.viewer.planar import model_from_fixed_contacts, model_from_frictional_result, model_from_scenario
+from app.viewer.scene import GraspScene
+from app.viewer.scene_data import SceneModel
+from app.viewer.solve_job import SolveFunction, SolveJob
+from solver.mesh import Mesh2D
+
+log = logging.getLogger(__name__)
+
+
+class ViewerSession:
+    """Scenario, mesh, placements, shown model and frame, playback and the running solve; all written by the
+    writer thread only (start() launches it)."""
+
+    def __init__(self, server: viser.ViserServer, library: ScenarioLibrary, solve: SolveFunction = solve_scenario) -> None:
+        self.server = server
+        self.library = library
+        self._solve = solve
+        self._queue: queue.Queue[Command] = queue.Queue()
+        self._writer = threading.Thread(target=self._loop, name="softgrasp-viewer-writer", daemon=True)
+        self.scene = GraspScene(server, on_surface_click=self.on_surface_click, on_gizmo_drag=self.on_gizmo_drag)
+        self.panels = Panels(server, self.submit, self._is_writer)
+        self.scenario: Scenario | None = None
+        self.scenario_label: str | None = None
+        self.mesh: Mesh2D | None = None
+        self.placements: dict[str, int] = {}
+        self.model: SceneModel | None = None
+        self.frame = 0
+        self.frame_changes = 0
+        self.playing = False
+        self.edited_since_run = False
+        self.job: SolveJob | None = None
+        self._jobs_started = 0
+        self._progress_notes: dict[int, viser.NotificationHandle] = {}
+        self._next_tick_s = 0.0
+
+    # Any thread.
+    def submit(self, command: Command) -> None:
+        self._queue.put(command)
+
+    def start(self, initial_label: str | None) -> None:
+        self._writer.start()
+        if initial_label is not None:
+            self.submit(LoadScenario(initial_label))
+
+    def wait_idle(self, timeout_s: float = 10.0) -> bool:
+        """True once every command submitted so far has been handled (False on timeout)."""
+        barrier = Barrier()
+        self.submit(barrier)
+        return barrier.done.wait(timeout_s)
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        if self.job is not None:
+            self.job.cancel()
+        self.submit(Stop())
+        if self._writer.is_alive():
+            self._writer.join(timeout_s)
+
+    def on_surface_click(self, event: viser.SceneNodePointerEvent) -> None:
+        """Mesh click callback (viser's pool): queue a pick with the camera ray."""
+        self.submit(PickOnSurface(np.asarray(event.ray_origin, dtype=float), np.asarray(event.ray_direction, dtype=float), event.client))
+
+    def on_gizmo_drag(self, finger: str, event: viser.TransformControlsEvent) -> None:
+        self.submit(DragPlacement(finger, np.asarray(event.target.position, dtype=float), event.phase, event.client))
+
+    def _is_writer(self) -> bool:
+        return threading.current_thread() is self._writer
+
+    # Writer thread.
+    def _loop(self) -> None:
+        while True:
+            timeout = max(0.0, self._next_tick_s - time.monotonic()) if self.playing else None
+            try:
+                command = self._queue.get(timeout=timeout)
+            except queue.Empty:
+                self._tick()
+                continue
+            if isinstance(command, Stop):
+                return
+            client = getattr(command, "client", None)
+            try:
+                self._handle(command)
+            except ScenarioError as error:
+                log.info("refused %s: %s", type(command).__name__, error)
+                self.notify(client, "Refused", str(error), color="red")
+            except Exception as error:
+                log.exception("viewer command %s failed", type(command).__name__)
+                self.notify(client, "Internal error", f"{type(error).__name__}; details are in the server log", color="red")
+
+    def _handle(self, command: Command) -> None:
+        match command:
+            case Barrier(done=done):
+                done.set()
+            case SelectFrame(index=index):
+                self.playing = False
+                self.panels.set_playing(False)
+                self.show_frame(index)
+            case StepEvent(step=step):
+                if self.model is not None:
+                    self.show_frame(self.model.next_event_frame(self.frame, step))
+            case TogglePlay():
+                self._toggle_play()
+            case SetView():
+                self.show_frame(self.frame)
+            case PickOnSurface():
+                self._pick(command)
+            case DragPlacement():
+                self._drag(command)
+            case EditScenario(path=path, value=value, client=client):
+                self._edit(path, value, client)
+            case LoadScenario(label=label):
+                self.load_scenario(self.library.load(label), label)
+            case SaveScenario(name=name, client=client):
+                if self.scenario is None:
+                    raise ScenarioError("no scenario to save")
+                label = self.library.save(name, self.scenario)
+                self.panels.show_sources(list(self.library.entries()), label)
+                self.notify(client, "Saved", f"scenario saved as {label}", color="green", auto_close_seconds=4.0)
+            case Run(client=client):
+                self._run(client)
+            case Cancel():
+                if self.job is not None:
+                    self.job.cancel()
+                    for note in self._progress_notes.values():
+                        note.body = "cancelling…"
+            case RunProgress(job=job, phase=phase, fraction=fraction):
+                if self.job is not None and job == self.job.job:
+                    for note in self._progress_notes.values():
+                        note.body = f"{phase}: {fraction:.0%}"
+            case RunFinished():
+                self._finished(command)
+
+    def load_scenario(self, scenario: Scenario, label: str | None) -> None:
+        """Show a scenario's preview (undeformed object, tips at their first contacts); resets the timeline."""
+        mesh = build_mesh(scenario.object)
+        placements = first_contacts(scenario, mesh)
+        self.scenario, self.scenario_label, self.mesh, self.placements = scenario, label, mesh, placements
+        self.edited_since_run = False
+        self.panels.show_sources(list(self.library.entries()), label)
+        self.panels.show_scenario(scenario, placements)
+        self.show_model(model_from_scenario(scenario, mesh, placements))
+        self._aim_cameras()
+        self.panels.edit_line.content = f"Loaded *{label or scenario.name}*."
+
+    def show_model(self, model: SceneModel) -> None:
+        with self.server.atomic():
+            self.model = model
+            self.scene.load(model, self.panels.view_options())
+            self._show_placements()
+            self.panels.show_model(model)
+            self.show_frame(0)
+
+    def show_frame(self, index: int) -> None:
+        """Frame `index` (clamped) on the scene and the panels, in one atomic batch."""
+        if self.model is None:
+            return
+        index = int(np.clip(index, 0, len(self.model.frames) - 1))
+        with self.server.atomic():
+            self.scene.show(index, self.panels.view_options())
+            self.panels.show_frame(self.model, index, self.status_line())
+        self.frame = index
+        self.frame_changes += 1
+
+    def status_line(self) -> str:
+        model = self.model
+        if model is None:
+            return "**no scenario**"
+        parts = [f"**{model.status}**" + (f" — {model.reason}" if model.reason else "")]
+        if self.scenario is not None:
+            parts.append(f"{self.scenario.name or self.scenario_label} ({self.scenario.analysis})")
+        if self.edited_since_run:
+            parts.append("*scenario edited since this run: Run to update*")
+        if self.job is not None:
+            parts.append("*solving…*")
+        return "  \n".join(parts)
+
+    def _toggle_play(self) -> None:
+        if self.model is None:
+            return
+        self.playing = not self.playing
+        if self.playing and self.frame >= len(self.model.frames) - 1:
+            self.show_frame(0)
+        self.panels.set_playing(self.playing)
+        self._next_tick_s = time.monotonic() + 1.0 / float(self.panels.speed.value)
+
+    def _tick(self) -> None:
+        """Playback: advance one frame; stop at the end."""
+        assert self.model is not None
+        if self.frame >= len(self.model.frames) - 1:
+            self.playing = False
+            self.panels.set_playing(False)
+            return
+        self.show_frame(self.frame + 1)
+        self._next_tick_s += 1.0 / float(self.panels.speed.value)
+        self._next_tick_s = max(self._next_tick_s, time.monotonic())
+
+    def _show_placements(self) -> None:
+        if self.model is None:
+            return
+        geometry = self.model.geometry
+        self.scene.set_placements({name: geometry.marker_nodes_m[node] for name, node in self.placements.items()})
+
+    def _aim_cameras(self) -> None:
+        assert self.model is not None
+        vertices = self.model.geometry.rest_vertices_m
+        center = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+        size = self.model.geometry.size_m
+        position = center + size * np.array([0.0, -0.55, 0.95])
+        self.server.initial_camera.look_at = tuple(center)
+        self.server.initial_camera.position = tuple(position)
+        for client in self.server.get_clients().values():
+            client.camera.look_at = tuple(center)
+            client.camera.position = tuple(position)
+
+    # Editing.
+    def _pick(self, command: PickOnSurface) -> None:
+        if self.model is None:
+            return
+        geometry = self.model.geometry
+        displacements = self.model.frames[self.frame].displacements_m
+        hit = ray_surface_hit(command.origin_m, command.direction, geometry.surface_vertices_m(displacements), geometry.faces)
+        if hit is None:
+            self.notify(command.client, "Nothing picked", "the click ray does not meet the object", auto_close_seconds=3.0)
+            return
+        all_nodes = np.arange(len(geometry.marker_nodes_m))
+        node = nearest_node(hit, geometry.pickable_nodes, geometry.marker_positions_m(all_nodes, displacements))
+        self._edit(("fingers", str(self.panels.place.value), "node"), node, command.client)
+
+    def _drag(self, command: DragPlacement) -> None:
+        if command.phase != "end" or self.model is None:
+            return
+        geometry = self.model.geometry
+        target = np.array([command.position_m[0], command.position_m[1], geometry.marker_nodes_m[0, 2]])
+        node = nearest_node(target, geometry.pickable_nodes, geometry.marker_nodes_m)
+        try:
+            self._edit(("fingers", command.finger, "node"), node, command.client)
+        finally:
+            self._show_placements()
+
+    def _edit(self, path: tuple[str, ...], value: Any, client: viser.ClientHandle | None) -> None:
+        """Apply one edit if the resulting scenario is valid, else revert the widgets and re-raise."""
+        if self.scenario is None or self.mesh is None:
+            raise ScenarioError("no scenario loaded")
+        try:
+            document = edited_document(scenario_document(self.scenario), path, value)
+            scenario = parse_scenario(document)
+            placements = first_contacts(scenario, self.mesh)
+        except ScenarioError:
+            self.panels.show_scenario(self.scenario, self.placements)
+            raise
+        if scenario == self.scenario:
+            return
+        self.scenario, self.placements = scenario, placements
+        described = ".".join(path)
+        if path[-1] == "node":
+            described = f"{path[1]} → node {placements[path[1]]}"
+        self.panels.edit_line.content = f"Edited: {described}"
+        self.panels.show_scenario(scenario, placements)
+        if self.model is not None and self.model.frames[0].phase == "preview":
+            self.show_model(model_from_scenario(scenario, self.mesh, placements))
+        else:
+            self.edited_since_run = True
+            self._show_placements()
+            self.panels.status.content = self.status_line()
+
+    # Solving.
+    def _run(self, client: viser.ClientHandle | None) -> None:
+        if self.scenario is None:
+            raise ScenarioError("no scenario loaded")
+        if self.job is not None:
+            raise ScenarioError("a run is already in progress; cancel it first")
+        self._jobs_started += 1
+        self.job = SolveJob(self._jobs_started, self.scenario, self.submit, self._solve)
+        self.panels.set_running(True)
+        self._progress_notes = {
+            client_id: handle.add_notification("Solving", "starting…", loading=True, with_close_button=False)
+            for client_id, handle in self.server.get_clients().items()
+        }
+        self.panels.status.content = self.status_line()
+        self.job.start()
+
+    def _finished(self, outcome: RunFinished) -> None:
+        if self.job is None or outcome.job != self.job.job:
+            return
+        job, self.job = self.job, None
+        self.panels.set_running(False)
+        for note in self._progress_notes.values():
+            note.remove()
+        self._progress_notes = {}
+        if outcome.cancelled:
+            self.notify(None, "Run cancelled", "the timeline is unchanged", auto_close_seconds=4.0)
+            self.panels.status.content = self.status_line()
+            return
+        if outcome.error is not None:
+            self.notify(None, "Run failed", outcome.error, color="red")
+            self.panels.status.content = self.status_line()
+            return
+        assert outcome.result is not None
+        model = self.model_of_result(outcome.result, job.scenario)
+        self.edited_since_run = job.scenario != self.scenario
+        self.show_model(model)
+        self.notify(None, "Solved", f"{model.status}: {model.reason} ({len(model.frames)} frames, {len(model.events)} events)",
+                    color="green", auto_close_seconds=5.0)
+
+    def model_of_result(self, result: dict, scenario: Scenario) -> SceneModel:
+        if result.get("analysis") == "frictional":
+            return model_from_frictional_result(result)
+        mesh = self.mesh if scenario.object == self.scenario.object else build_mesh(scenario.object)
+        return model_from_fixed_contacts(result, scenario, mesh, first_contacts(scenario, mesh))
+
+    def notify(self, client: viser.ClientHandle | None, title: str, body: str, *, color: str | None = None,
+               auto_close_seconds: float | None = 8.0) -> None:
+        """A notification on `client`'s tab, or on every tab when client is None."""
+        targets = [client] if client is not None else list(self.server.get_clients().values())
+        for target in targets:
+            target.add_notification(title, body, color=color, auto_close_seconds=auto_close_seconds)
+
+
+def edited_document(document: dict, path: tuple[str, ...], value: Any) -> dict:
+    """A copy of the scenario document with `path` set to `value` (removed when None). Setting a finger's
+    `node` drops its `point`, and must be a whole number."""
+    edited = copy.deepcopy(document)
+    parent = edited
+    for key in path[:-1]:
+        parent = parent.setdefault(key, {})
+    leaf = path[-1]
+    if leaf == "node":
+        if float(value) != int(value):
+            raise ScenarioError(f"{'.'.join(path)}: {value} is not a whole node number")
+        value = int(value)
+        parent.pop("point", None)
+    if value is None:
+        parent.pop(leaf, None)
+    else:
+        parent[leaf] = value
+    return edited
