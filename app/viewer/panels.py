@@ -63,6 +63,9 @@ class Panels:
             self.next_event = gui.add_button("next event ▶")
             self.speed = gui.add_slider("Speed (frames/s)", min=0.5, max=30.0, step=0.5, initial_value=4.0)
             self.force_scale = gui.add_slider("Force arrows ×", min=0.1, max=5.0, step=0.1, initial_value=1.0)
+            self.deformation_scale = gui.add_slider(
+                "Deformation ×", min=1.0, max=20.0, step=1.0, initial_value=1.0, hint="magnifies displacements and tip travel (display only)",
+            )
             self.outline = gui.add_checkbox("Undeformed outline", initial_value=False)
             self.legend = gui.add_html(legend_html())
         with tabs.add_tab("Edit", viser.Icon.PENCIL):
@@ -71,7 +74,8 @@ class Panels:
             self.save_name = gui.add_text("Save as", initial_value="my_scenario")
             self.save = gui.add_button("Save scenario", icon=viser.Icon.DEVICE_FLOPPY)
             self.place = gui.add_dropdown("Click places", options=FINGER_ORDER, initial_value="F1")
-            gui.add_markdown("Click the object to put that finger's first contact on the nearest boundary node, or drag a gizmo.")
+            gui.add_markdown("Click the object to put that finger's first contact on the nearest boundary node, or drag its gizmo.")
+            self.gizmos = gui.add_checkbox("Placement gizmos", initial_value=True)
             self.edit_line = gui.add_markdown("")
             self.finger_inputs: dict[str, dict[str, viser.GuiInputHandle]] = {}
             for name in FINGER_ORDER:
@@ -134,7 +138,7 @@ class Panels:
         on(self.previous_event, lambda client: StepEvent(-1), click=True)
         on(self.next_event, lambda client: StepEvent(+1), click=True)
         on(self.play, lambda client: TogglePlay(), click=True)
-        for handle in (self.speed, self.force_scale, self.outline):
+        for handle in (self.speed, self.force_scale, self.deformation_scale, self.outline, self.gizmos):
             on(handle, lambda client: SetView())
         on(self.load, lambda client: LoadScenario(self.source.value, client), click=True)
         on(self.save, lambda client: SaveScenario(self.save_name.value, client), click=True)
@@ -228,7 +232,10 @@ class Panels:
         self.events.content = event_table(model, index)
 
     def view_options(self) -> ViewOptions:
-        return ViewOptions(force_scale=float(self.force_scale.value), show_outline=bool(self.outline.value))
+        return ViewOptions(
+            force_scale=float(self.force_scale.value), deformation_scale=float(self.deformation_scale.value),
+            show_outline=bool(self.outline.value), show_gizmos=bool(self.gizmos.value),
+        )
 
     def set_running(self, running: bool) -> None:
         self.run.disabled = running

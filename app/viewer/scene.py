@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
-from app.viewer.scene_data import FrameView, SceneModel
+from app.viewer.scene_data import FrameView, ObjectGeometry, SceneModel
 
 OBJECT_RGB = (205, 200, 185)
 OUTLINE_RGB = (60, 60, 60)
@@ -27,13 +27,23 @@ SurfaceClick = Callable[[viser.SceneNodePointerEvent], None]
 GizmoDrag = Callable[[str, viser.TransformControlsEvent], None]
 
 
-@dataclass
+@dataclass(frozen=True)
 class ViewOptions:
-    """Display choices that do not change the data: force-arrow scale factor (× automatic) and the
-    undeformed outline."""
+    """Display choices that do not change the data: force-arrow scale (× automatic), displacement
+    magnification (tips and trajectories move with it), the undeformed outline and the placement gizmos."""
 
     force_scale: float = 1.0
+    deformation_scale: float = 1.0
     show_outline: bool = False
+    show_gizmos: bool = False
+
+
+def edge_segments(geometry: ObjectGeometry, displacements_m: np.ndarray) -> np.ndarray:
+    """(b, 2, 3) float32 closed polyline through the deformed markers of the pickable nodes, in their order
+    (the top-face boundary of a 2D sheet)."""
+    nodes = geometry.pickable_nodes
+    loop = geometry.marker_nodes_m[nodes] + displacements_m[nodes]
+    return np.stack([loop, np.roll(loop, -1, axis=0)], axis=1).astype(np.float32)
 
 
 class GraspScene:
@@ -47,6 +57,9 @@ class GraspScene:
         self.model: SceneModel | None = None
         self.frame_index = 0
         self.surface: viser.MeshHandle | None = None
+        self.edge: viser.LineSegmentsHandle | None = None
+        self.reference_positions_m: dict[str, np.ndarray] = {}
+        self._trajectory_scale = 1.0
         self.outline: viser.LineSegmentsHandle | None = None
         self.stick: viser.PointCloudHandle | None = None
         self.slide: viser.PointCloudHandle | None = None
@@ -61,7 +74,7 @@ class GraspScene:
         """Replace the drawn model (new mesh, tips, trajectories) and show its first frame."""
         scene = self.server.scene
         geometry = model.geometry
-        marker_size = 0.012 * geometry.size_m
+        marker_size = 0.02 * geometry.size_m
         with self.server.atomic():
             for handle in [*self.tips.values(), *self.trajectories.values(), *self.placements.values(), *self.gizmos.values()]:
                 handle.remove()
@@ -73,6 +86,10 @@ class GraspScene:
                 cast_shadow=False, receive_shadow=False, side="double",
             )
             self.surface.on_click(self._on_surface_click)
+            self.edge = scene.add_line_segments(
+                "/object/edge", edge_segments(geometry, np.zeros((len(geometry.marker_nodes_m), 3))), colors=OUTLINE_RGB,
+                thickness=1.5, thickness_units="screen",
+            )
             self.outline = scene.add_line_segments(
                 "/object/outline", geometry.outline_segments_m, colors=OUTLINE_RGB, thickness=2.0,
                 thickness_units="screen", visible=options.show_outline,
@@ -92,11 +109,16 @@ class GraspScene:
                 )
                 for name, tip in model.tips.items()
             }
+            self.reference_positions_m = {}
+            for frame in model.frames:
+                for name, pose in frame.fingers.items():
+                    self.reference_positions_m.setdefault(name, pose.position_m)
+            self._trajectory_scale = options.deformation_scale
             for name, path in model.trajectories_m.items():
                 if len(path) >= 2:
                     self.trajectories[name] = scene.add_line_segments(
-                        f"/trajectories/{name}", np.stack([path[:-1], path[1:]], axis=1), colors=ARROW_RGB.get(name, (0, 0, 0)),
-                        thickness=3.0, thickness_units="screen",
+                        f"/trajectories/{name}", self._trajectory_segments(name, path, options.deformation_scale),
+                        colors=ARROW_RGB.get(name, (0, 0, 0)), thickness=3.0, thickness_units="screen",
                     )
             if model.table_height_m is not None:
                 size = 3 * geometry.size_m
@@ -112,9 +134,12 @@ class GraspScene:
         frame = model.frames[index]
         geometry = model.geometry
         lift = np.array([0.0, 0.0, 0.01 * geometry.size_m], dtype=np.float32)
+        magnification = options.deformation_scale
+        displacements = frame.displacements_m * magnification
         with self.server.atomic():
-            self.surface.vertices = geometry.surface_vertices_m(frame.displacements_m)
-            points = geometry.marker_positions_m(frame.contact_nodes, frame.displacements_m) + lift
+            self.surface.vertices = geometry.surface_vertices_m(displacements)
+            self.edge.points = edge_segments(geometry, geometry.displacement_3d(displacements))
+            points = geometry.marker_positions_m(frame.contact_nodes, displacements) + lift
             self.stick.points = points[~frame.contact_sliding]
             self.slide.points = points[frame.contact_sliding]
             scale = model.force_scale_m_per_n * options.force_scale
@@ -126,15 +151,28 @@ class GraspScene:
                 pose = frame.fingers.get(name)
                 tip.visible = pose is not None
                 if pose is not None:
-                    tip.position = pose.position_m
+                    reference = self.reference_positions_m[name]
+                    tip.position = reference + magnification * (pose.position_m - reference)
                     tip.wxyz = pose.wxyz
+            if magnification != self._trajectory_scale:
+                for name, handle in self.trajectories.items():
+                    handle.points = self._trajectory_segments(name, model.trajectories_m[name], magnification)
+                self._trajectory_scale = magnification
+            for gizmo in self.gizmos.values():
+                gizmo.visible = options.show_gizmos
         self.frame_index = index
         return frame
 
-    def set_placements(self, positions_m: dict[str, np.ndarray]) -> None:
+    def _trajectory_segments(self, name: str, path_m: np.ndarray, magnification: float) -> np.ndarray:
+        reference = self.reference_positions_m.get(name, path_m[0])
+        scaled = reference + magnification * (path_m - reference)
+        scaled[:, 2] = path_m[:, 2]
+        return np.stack([scaled[:-1], scaled[1:]], axis=1).astype(np.float32)
+
+    def set_placements(self, positions_m: dict[str, np.ndarray], show_gizmos: bool) -> None:
         """Markers and drag gizmos at the scenario's placement nodes (what editing changes)."""
         scene = self.server.scene
-        radius = 0.015 * (self.model.geometry.size_m if self.model is not None else 0.1)
+        radius = 0.008 * (self.model.geometry.size_m if self.model is not None else 0.1)
         with self.server.atomic():
             for name in list(self.placements):
                 if name not in positions_m:
@@ -146,7 +184,8 @@ class GraspScene:
                         f"/placements/{name}", radius=radius, color=FINGER_RGB.get(name, (0, 0, 0)), cast_shadow=False, position=position,
                     )
                     gizmo = scene.add_transform_controls(
-                        f"/gizmos/{name}", scale=6 * radius, disable_rotations=True, active_axes=(True, True, False), position=position,
+                        f"/gizmos/{name}", scale=5 * radius, disable_rotations=True, active_axes=(True, True, False), position=position,
+                        visible=show_gizmos,
                     )
                     gizmo.on_update(lambda event, name=name: self._on_gizmo_drag(name, event))
                     self.gizmos[name] = gizmo

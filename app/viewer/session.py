@@ -225,7 +225,9 @@ class ViewerSession:
         if self.model is None:
             return
         geometry = self.model.geometry
-        self.scene.set_placements({name: geometry.marker_nodes_m[node] for name, node in self.placements.items()})
+        self.scene.set_placements(
+            {name: geometry.marker_nodes_m[node] for name, node in self.placements.items()}, self.panels.view_options().show_gizmos
+        )
 
     def _aim_cameras(self) -> None:
         assert self.model is not None
