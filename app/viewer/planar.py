@@ -23,17 +23,14 @@ def planar_geometry(nodes_m: np.ndarray, triangles: np.ndarray, boundary: np.nda
     boundary = np.asarray(boundary, dtype=np.int64)
     vertices, faces = extrude_planar_mesh(nodes_m, np.asarray(triangles), boundary, thickness_m)
     n = len(nodes_m)
-    markers = vertices[n:].copy()
-    loop = markers[boundary]
-    outline = np.stack([loop, np.roll(loop, -1, axis=0)], axis=1)
     extent = np.ptp(vertices, axis=0)
     return ObjectGeometry(
         rest_vertices_m=vertices,
         faces=faces,
         vertex_node=np.concatenate([np.arange(n), np.arange(n)]),
-        marker_nodes_m=markers,
+        marker_nodes_m=vertices[n:].copy(),
         pickable_nodes=boundary,
-        outline_segments_m=outline.astype(np.float32),
+        edge_nodes=np.stack([boundary, np.roll(boundary, -1)], axis=1),
         size_m=float(np.linalg.norm(extent)),
     )
 

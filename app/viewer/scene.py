@@ -13,10 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
-from app.viewer.scene_data import FrameView, ObjectGeometry, SceneModel
+from app.viewer.scene_data import FrameView, SceneModel
 
 OBJECT_RGB = (205, 200, 185)
-OUTLINE_RGB = (60, 60, 60)
+EDGE_RGB = (60, 60, 60)
+OUTLINE_RGB = (0, 110, 210)
 STICK_RGB = (0, 160, 70)
 SLIDE_RGB = (225, 30, 60)
 FINGER_RGB = {"F1": (70, 120, 230), "F2": (150, 80, 210), "A": (240, 160, 30), "table": (120, 120, 120)}
@@ -36,14 +37,6 @@ class ViewOptions:
     deformation_scale: float = 1.0
     show_outline: bool = False
     show_gizmos: bool = False
-
-
-def edge_segments(geometry: ObjectGeometry, displacements_m: np.ndarray) -> np.ndarray:
-    """(b, 2, 3) float32 closed polyline through the deformed markers of the pickable nodes, in their order
-    (the top-face boundary of a 2D sheet)."""
-    nodes = geometry.pickable_nodes
-    loop = geometry.marker_nodes_m[nodes] + displacements_m[nodes]
-    return np.stack([loop, np.roll(loop, -1, axis=0)], axis=1).astype(np.float32)
 
 
 class GraspScene:
@@ -87,11 +80,11 @@ class GraspScene:
             )
             self.surface.on_click(self._on_surface_click)
             self.edge = scene.add_line_segments(
-                "/object/edge", edge_segments(geometry, np.zeros((len(geometry.marker_nodes_m), 3))), colors=OUTLINE_RGB,
+                "/object/edge", geometry.edge_segments_m(np.zeros((len(geometry.marker_nodes_m), 3))), colors=EDGE_RGB,
                 thickness=1.5, thickness_units="screen",
             )
             self.outline = scene.add_line_segments(
-                "/object/outline", geometry.outline_segments_m, colors=OUTLINE_RGB, thickness=2.0,
+                "/object/outline", geometry.edge_segments_m(np.zeros((len(geometry.marker_nodes_m), 3))), colors=OUTLINE_RGB, thickness=2.0,
                 thickness_units="screen", visible=options.show_outline,
             )
             empty = np.zeros((0, 3), dtype=np.float32)
@@ -138,7 +131,7 @@ class GraspScene:
         displacements = frame.displacements_m * magnification
         with self.server.atomic():
             self.surface.vertices = geometry.surface_vertices_m(displacements)
-            self.edge.points = edge_segments(geometry, geometry.displacement_3d(displacements))
+            self.edge.points = geometry.edge_segments_m(displacements)
             points = geometry.marker_positions_m(frame.contact_nodes, displacements) + lift
             self.stick.points = points[~frame.contact_sliding]
             self.slide.points = points[frame.contact_sliding]

@@ -22,7 +22,7 @@ class ObjectGeometry:
         marker_nodes_m: (n_nodes, 3) float32 where a node's markers, arrows and picks sit when undeformed
             (the top face of a 2D sheet, the node itself in 3D).
         pickable_nodes: node ids a finger may be placed on (the boundary loop in 2D, surface nodes in 3D).
-        outline_segments_m: (M, 2, 3) float32 undeformed outline drawn on request.
+        edge_nodes: (M, 2) node pairs drawn as lines: the sheet's top-face boundary in 2D, feature edges in 3D.
         size_m: a characteristic size (bounding-box diagonal), for marker and arrow sizes.
     """
 
@@ -31,7 +31,7 @@ class ObjectGeometry:
     vertex_node: np.ndarray
     marker_nodes_m: np.ndarray
     pickable_nodes: np.ndarray
-    outline_segments_m: np.ndarray
+    edge_nodes: np.ndarray
     size_m: float
 
     def displacement_3d(self, displacements_m: np.ndarray) -> np.ndarray:
@@ -43,6 +43,11 @@ class ObjectGeometry:
     def surface_vertices_m(self, displacements_m: np.ndarray) -> np.ndarray:
         """(V, 3) float32 deformed surface for node displacements (n_nodes, 2 or 3)."""
         return (self.rest_vertices_m + self.displacement_3d(displacements_m)[self.vertex_node]).astype(np.float32)
+
+    def edge_segments_m(self, displacements_m: np.ndarray) -> np.ndarray:
+        """(M, 2, 3) float32 edge lines of the object deformed by displacements_m (n_nodes, 2 or 3)."""
+        ends = self.marker_nodes_m + self.displacement_3d(displacements_m)
+        return ends[self.edge_nodes].astype(np.float32)
 
     def marker_positions_m(self, nodes: np.ndarray, displacements_m: np.ndarray) -> np.ndarray:
         """(k, 3) float32 deformed marker positions of `nodes`."""

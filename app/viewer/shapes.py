@@ -33,7 +33,8 @@ def extrude_planar_mesh(
     n = len(nodes_m)
     triangles = np.asarray(triangles, dtype=np.int64)
     first = nodes_m[triangles[:, 0]]
-    cross = np.cross(nodes_m[triangles[:, 1]] - first, nodes_m[triangles[:, 2]] - first)
+    u, v = nodes_m[triangles[:, 1]] - first, nodes_m[triangles[:, 2]] - first
+    cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
     ccw = np.where((cross > 0)[:, None], triangles, triangles[:, ::-1])
     loop = np.asarray(boundary, dtype=np.int64)
     if signed_area(nodes_m[loop]) < 0:
