@@ -53,7 +53,7 @@ class ViewerApp:
         extra = (config.scenario,) if config.scenario is not None else ()
         library = ScenarioLibrary(config.examples_dir, config.saved_dir, extra)
         self.server = viser.ViserServer(host=config.host, port=config.port, label="softgrasp viewer", verbose=False)
-        self.server.gui.configure_theme(show_share_button=False, control_layout="collapsible", control_width="large", show_logo=False)
+        self.server.gui.configure_theme(show_share_button=False, control_width="large", show_logo=False)
         self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
         self.server.scene.configure_environment_map("studio", environment_intensity=0.35)
         self.session = ViewerSession(self.server, library, solve)

@@ -119,9 +119,10 @@ class ViewerSession:
             case Barrier(done=done):
                 done.set()
             case SelectFrame(index=index):
-                self.playing = False
-                self.panels.set_playing(False)
-                self.show_frame(index)
+                with self.server.atomic():
+                    self.playing = False
+                    self.panels.set_playing(False)
+                    self.show_frame(index)
             case StepEvent(step=step):
                 if self.model is not None:
                     self.show_frame(self.model.next_event_frame(self.frame, step))
@@ -230,16 +231,14 @@ class ViewerSession:
         )
 
     def _aim_cameras(self) -> None:
+        """The camera of tabs opened from now on: above and in front of the object, looking at its centre."""
         assert self.model is not None
         vertices = self.model.geometry.rest_vertices_m
         center = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
         size = self.model.geometry.size_m
         position = center + size * np.array([0.0, -0.55, 0.95])
-        self.server.initial_camera.look_at = tuple(center)
         self.server.initial_camera.position = tuple(position)
-        for client in self.server.get_clients().values():
-            client.camera.look_at = tuple(center)
-            client.camera.position = tuple(position)
+        self.server.initial_camera.look_at = tuple(center)
 
     # Editing.
     def _pick(self, command: PickOnSurface) -> None:

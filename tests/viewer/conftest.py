@@ -1,0 +1,54 @@
+import copy
+import time
+from pathlib import Path
+
+import pytest
+
+from app.scenario import load_scenario
+from app.solve import solve_scenario
+from app.viewer.commands import Run
+from app.viewer.server import ViewerApp, ViewerConfig
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+@pytest.fixture(scope="session")
+def resist_document():
+    """The real result document of examples/resist_convex.json (solved once, about a second)."""
+    return solve_scenario(load_scenario(EXAMPLES / "resist_convex.json"))
+
+
+def canned_solve(document):
+    """A solve function returning `document` after reporting progress, like solve_scenario."""
+
+    def solve(scenario, progress=None):
+        if progress is not None:
+            progress("squeeze", 0.5)
+        return copy.deepcopy(document)
+
+    return solve
+
+
+def start_viewer(tmp_path, solve=solve_scenario, scenario=EXAMPLES / "resist_convex.json"):
+    app = ViewerApp(ViewerConfig(port=0, scenario=scenario, saved_dir=tmp_path / "saved"), solve=solve)
+    assert app.session.wait_idle(20.0)
+    return app
+
+
+def run_to_completion(session, timeout_s=30.0):
+    """Submit Run and wait until the solve has finished and its result is shown."""
+    session.submit(Run())
+    assert session.wait_idle(timeout_s)
+    deadline = time.monotonic() + timeout_s
+    while session.job is not None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert session.job is None, "the solve did not finish in time"
+    assert session.wait_idle(timeout_s)
+
+
+@pytest.fixture
+def viewer(tmp_path, resist_document):
+    """A viewer on 127.0.0.1, an OS-chosen port, whose Run returns the resist_convex result at once."""
+    app = start_viewer(tmp_path, solve=canned_solve(resist_document))
+    yield app
+    app.stop()

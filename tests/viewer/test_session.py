@@ -1,0 +1,286 @@
+"""In-process viewer on 127.0.0.1, port 0: handle contents against frame data, editing, runs, batches."""
+
+import threading
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from app.viewer.commands import Cancel, DragPlacement, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, StepEvent, TogglePlay
+from tests.viewer.conftest import EXAMPLES, canned_solve, run_to_completion, start_viewer
+from tests.viewer.synthetic import frictional_document, sheet_mesh
+from tests.viewer.wire import WireClient, decode_batch
+
+
+def extruded(points, thickness):
+    n = len(points)
+    return np.vstack([np.column_stack([points, np.zeros(n)]), np.column_stack([points, np.full(n, thickness)])])
+
+
+def sorted_rows(a):
+    a = np.asarray(a, dtype=float).reshape(-1, 3)
+    return a[np.lexsort(a.T[::-1])]
+
+
+def show(session, index):
+    session.submit(SelectFrame(index))
+    assert session.wait_idle()
+
+
+def notifications(frames):
+    return [m for raw in frames for m in decode_batch(raw) if m["type"] in ("NotificationShowMessage", "NotificationUpdateMessage")]
+
+
+def test_preview_shows_the_scenario_before_any_run(viewer):
+    session = viewer.session
+    assert session.model.frames[0].phase == "preview"
+    assert set(session.placements) == {"F1", "F2", "A"}
+    for name, node in session.placements.items():
+        assert node in session.mesh.boundary
+        np.testing.assert_allclose(session.scene.placements[name].position, [*session.mesh.nodes[node], 0.01], atol=1e-6)
+    assert "not solved" in session.panels.status.content
+
+
+@pytest.mark.parametrize("index", [0, 4, 8])
+def test_frame_handles_equal_the_frame_data(viewer, resist_document, index):
+    session = viewer.session
+    run_to_completion(session)
+    frames = resist_document["frames"]
+    assert session.panels.frame.max == len(frames) - 1
+    show(session, index)
+    frame, nodes = frames[index], np.array(resist_document["mesh"]["nodes"])
+    thickness = resist_document["material"]["thickness"]
+    deformed = nodes + np.array(frame["displacements"])
+    np.testing.assert_allclose(session.scene.surface.vertices, extruded(deformed, thickness), atol=1e-7)
+    size = session.model.geometry.size_m
+    contacts = [c for finger in frame["fingers"].values() for c in finger["contacts"]]
+    expected = {mode: [[*deformed[c["node"]], thickness + 0.01 * size] for c in contacts if c["mode"] == mode] for mode in ("stick", "slide")}
+    np.testing.assert_allclose(sorted_rows(session.scene.stick.points), sorted_rows(expected["stick"]), atol=1e-6)
+    np.testing.assert_allclose(sorted_rows(session.scene.slide.points), sorted_rows(expected["slide"]), atol=1e-6)
+    arrows = session.scene.forces.points
+    assert arrows.shape == (len(contacts), 2, 3)
+    forces = np.array([[*c["force"], 0.0] for c in contacts])
+    np.testing.assert_allclose(arrows[:, 1] - arrows[:, 0], session.model.force_scale_m_per_n * forces, atol=1e-6)
+    largest = max(np.linalg.norm(c["force"]) for f in frames for fg in f["fingers"].values() for c in fg["contacts"])
+    assert session.model.force_scale_m_per_n * largest == pytest.approx(0.2 * size)
+    for name, finger in frame["fingers"].items():
+        assert session.scene.tips[name].visible
+        np.testing.assert_allclose(session.scene.tips[name].position, [*finger["position"], 0.0], atol=1e-9)
+    hidden = set(session.scene.tips) - set(frame["fingers"])
+    assert all(not session.scene.tips[name].visible for name in hidden)
+    assert session.panels.frame.value == index
+    for k in frame["events"]:
+        event = resist_document["events"][k]
+        assert f"{event['type']} · {event['finger']} node {event['node']}" in session.panels.frame_label.content
+
+
+def test_slider_moved_from_a_tab_shows_that_frame(viewer, resist_document):
+    session = viewer.session
+    run_to_completion(session)
+    session.panels.frame.value = 3
+    assert session.wait_idle()
+    assert session.frame == 3
+    displacements = np.array(resist_document["frames"][3]["displacements"])
+    np.testing.assert_allclose(session.scene.surface.vertices[: len(displacements), :2], np.array(resist_document["mesh"]["nodes"]) + displacements, atol=1e-7)
+
+
+def test_click_ray_through_a_node_places_the_finger_on_it(viewer):
+    session = viewer.session
+    mesh = session.mesh
+    node = int(mesh.boundary[len(mesh.boundary) // 3])
+    assert node not in session.placements.values()
+    session.panels.place.value = "F2"
+    target = np.array([*mesh.nodes[node] * 0.995, 0.01])
+    origin = np.array([0.0, -0.06, 0.1])
+    session.on_surface_click(SimpleNamespace(ray_origin=origin, ray_direction=target - origin, client=None, client_id=None))
+    assert session.wait_idle()
+    assert session.scenario.fingers.F2.node == node and session.placements["F2"] == node
+    np.testing.assert_allclose(session.scene.placements["F2"].position, [*mesh.nodes[node], 0.01], atol=1e-6)
+    tip_center = session.scene.tips["F2"].position[:2]
+    assert np.linalg.norm(tip_center - mesh.nodes[node]) == pytest.approx(0.02), "the previewed tip touches the new node"
+    assert np.linalg.norm(tip_center) > np.linalg.norm(mesh.nodes[node]), "from outside"
+    assert f"F2 → node {node}" in session.panels.edit_line.content
+
+
+def test_gizmo_drag_snaps_to_the_nearest_boundary_node(viewer):
+    session = viewer.session
+    node = int(session.mesh.boundary[10])
+    dropped = np.array([*(session.mesh.nodes[node] * 1.08), 0.01])
+    session.submit(DragPlacement("A", dropped, "end"))
+    assert session.wait_idle()
+    assert session.placements["A"] == node
+    np.testing.assert_allclose(session.scene.gizmos["A"].position, [*session.mesh.nodes[node], 0.01], atol=1e-6)
+
+
+def test_invalid_edits_are_refused_with_the_reason(viewer):
+    session = viewer.session
+    tab = WireClient(viewer.server)
+    try:
+        tab.receive()
+        before = session.scenario
+        session.panels.material["nu"].value = 0.7
+        assert session.wait_idle()
+        session.submit(EditScenario(("fingers", "F2", "node"), session.placements["F1"]))
+        assert session.wait_idle()
+        session.submit(EditScenario(("fingers", "F1", "node"), 3.5))
+        assert session.wait_idle()
+        bodies = [m["props"]["body"] for m in notifications(tab.receive())]
+    finally:
+        tab.close()
+    assert session.scenario == before
+    assert session.panels.material["nu"].value == pytest.approx(0.3), "the refused value is reverted in the GUI"
+    assert any(body.startswith("material.nu:") and "0.5" in body for body in bodies), bodies
+    assert any("touches the same boundary node" in body for body in bodies), bodies
+    assert any("not a whole node number" in body for body in bodies), bodies
+
+
+def test_valid_edits_change_the_scenario(viewer):
+    session = viewer.session
+    session.panels.finger_inputs["F1"]["mu"].value = 0.8
+    session.panels.adversary_translation.value = (0.001, 0.003)
+    session.panels.squeeze_kind.value = "stable"
+    session.panels.squeeze_depth.value = 0.003
+    assert session.wait_idle()
+    scenario = session.scenario
+    assert scenario.fingers.F1.mu == 0.8
+    assert scenario.adversary.translation == (0.001, 0.003)
+    assert scenario.squeeze.kind == "stable" and scenario.squeeze.depth == 0.003
+    assert session.panels.squeeze_depth.visible and not session.panels.squeeze_f1.visible
+
+
+def test_frame_change_with_a_large_mesh_is_one_batch_to_every_tab(tmp_path):
+    document = frictional_document(sheet_mesh(20_000), n_frames=6)
+    app = start_viewer(tmp_path, solve=canned_solve(document))
+    tabs = []
+    try:
+        session = app.session
+        run_to_completion(session)
+        n_vertices = 2 * len(document["mesh"]["nodes"])
+        assert n_vertices >= 36_000
+        tabs = [WireClient(app.server), WireClient(app.server)]
+        for tab in tabs:
+            tab.receive()
+        show(session, 4)
+        for tab in tabs:
+            frames = tab.receive()
+            assert len(frames) == 1, "a frame change must reach each tab as one websocket message"
+            messages = decode_batch(frames[0])
+            updated = {m["name"]: m for m in messages if m["type"] == "SceneNodeUpdateMessage"}
+            assert {"/object/surface", "/object/edge", "/forces"} <= set(updated)
+            assert "vertices" in updated["/object/surface"]["updates"]
+            assert {m["name"] for m in messages if m["type"] == "SetPositionMessage"} == {"/fingers/F1", "/fingers/F2"}
+            assert any(m["type"] == "GuiUpdateMessage" and m["updates"].get("value") == 4 for m in messages), "the slider moves too"
+            assert len(frames[0]) > n_vertices * 12, "the batch carries the new vertex positions"
+    finally:
+        for tab in tabs:
+            tab.close()
+        app.stop()
+
+
+def test_step_and_play_walk_the_timeline(viewer, resist_document):
+    session = viewer.session
+    run_to_completion(session)
+    event_frames = sorted({k for k, f in enumerate(resist_document["frames"]) if f["events"]})
+    session.submit(StepEvent(+1))
+    assert session.wait_idle()
+    assert session.frame == min(event_frames + [k for k in session.model.phase_boundaries() if k > 0])
+    session.submit(StepEvent(-1))
+    assert session.wait_idle()
+    assert session.frame == 0
+    session.panels.speed.value = 30.0
+    session.submit(TogglePlay())
+    assert session.wait_idle() and session.playing
+    deadline = time.monotonic() + 5.0
+    while session.playing and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert session.wait_idle()
+    assert not session.playing and session.frame == len(resist_document["frames"]) - 1
+    assert session.frame_changes >= len(resist_document["frames"])
+
+
+def test_run_reports_progress_keeps_the_gui_responsive_and_cancels(tmp_path):
+    started, cancelled = threading.Event(), threading.Event()
+
+    def slow_solve(scenario, progress=None):
+        started.set()
+        try:
+            for k in range(1000):
+                progress("squeeze", k / 1000)
+                time.sleep(0.01)
+        except Exception:
+            cancelled.set()
+            raise
+        raise AssertionError("the solve should have been cancelled")
+
+    app = start_viewer(tmp_path, solve=slow_solve)
+    tab = WireClient(app.server)
+    try:
+        session = app.session
+        tab.receive()
+        session.submit(Run())
+        assert started.wait(5.0)
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        show(session, 0)
+        assert time.monotonic() - t0 < 1.0, "the writer is not blocked by the solve"
+        assert session.job is not None and session.panels.cancel.visible and session.panels.run.disabled
+        session.submit(Run())
+        session.submit(Cancel())
+        assert cancelled.wait(5.0)
+        deadline = time.monotonic() + 5.0
+        while session.job is not None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert session.wait_idle()
+        messages = notifications(tab.receive())
+    finally:
+        tab.close()
+        app.stop()
+    titles_bodies = [(m["props"]["title"], m["props"]["body"]) for m in messages]
+    assert all(m["props"]["loading"] for m in messages if m["props"]["title"] == "Solving")
+    assert any(title == "Solving" and body.startswith("squeeze: ") for title, body in titles_bodies)
+    assert any("already in progress" in body for _, body in titles_bodies)
+    assert any(title == "Run cancelled" for title, _ in titles_bodies)
+    assert session.model.frames[0].phase == "preview" and not session.panels.cancel.visible
+
+
+def test_real_solve_replaces_the_timeline(tmp_path):
+    app = start_viewer(tmp_path)
+    try:
+        session = app.session
+        run_to_completion(session)
+        model = session.model
+        assert model.status == "resisted" and len(model.frames) == 9 and len(model.events) == 6
+        assert session.panels.frame.max == 8 and session.panels.force_plot.visible
+        assert session.panels.events.content.count("\n| ") == 6, "one table row per event"
+    finally:
+        app.stop()
+
+
+def test_fixed_contacts_result_draws_the_resisting_forces(tmp_path):
+    app = start_viewer(tmp_path, scenario=EXAMPLES / "fixed_contacts.json")
+    try:
+        session = app.session
+        run_to_completion(session)
+        assert session.model.status == "resisted"
+        arrows = session.scene.forces.points
+        assert arrows.shape == (3, 2, 3) and np.all(np.linalg.norm(arrows[:, 1] - arrows[:, 0], axis=1) > 0)
+    finally:
+        app.stop()
+
+
+def test_save_then_load_a_scenario(viewer, tmp_path):
+    session = viewer.session
+    node = int(session.mesh.boundary[7])
+    session.submit(EditScenario(("fingers", "A", "node"), node))
+    session.submit(SaveScenario("moved a"))
+    session.submit(SaveScenario("moved_a"))
+    assert session.wait_idle()
+    assert (tmp_path / "saved" / "moved_a.json").is_file() and not (tmp_path / "saved" / "moved a.json").exists()
+    assert "saved: moved_a" in session.panels.source.options
+    session.submit(LoadScenario("example: resist_convex"))
+    assert session.wait_idle()
+    assert session.placements["A"] != node
+    session.submit(LoadScenario("saved: moved_a"))
+    assert session.wait_idle()
+    assert session.placements["A"] == node and session.scenario.fingers.A.node == node
