@@ -52,6 +52,7 @@ class Panels:
         self._is_writer = is_writer
         gui = server.gui
         self.status = gui.add_markdown("**loading…**")
+        self.edit_line = gui.add_markdown("")
         self.run = gui.add_button("Run", icon=viser.Icon.PLAYER_PLAY, color="green", hint="solve the scenario in the background")
         self.cancel = gui.add_button("Cancel run", icon=viser.Icon.PLAYER_STOP, color="red", visible=False)
         tabs = gui.add_tab_group()
@@ -76,7 +77,6 @@ class Panels:
             self.place = gui.add_dropdown("Click places", options=FINGER_ORDER, initial_value="F1")
             gui.add_markdown("Click the object to put that finger's first contact on the nearest boundary node, or drag its gizmo.")
             self.gizmos = gui.add_checkbox("Placement gizmos", initial_value=True)
-            self.edit_line = gui.add_markdown("")
             self.finger_inputs: dict[str, dict[str, viser.GuiInputHandle]] = {}
             for name in FINGER_ORDER:
                 with gui.add_folder(f"Finger {name}", expand_by_default=False):

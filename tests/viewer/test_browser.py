@@ -1,0 +1,96 @@
+"""Real browser: Debian's headless Chromium driven by Playwright (no browser download) against the viewer.
+
+Chromium is required, not optional: .ci/install installs the Debian package `chromium`.
+"""
+
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from playwright.sync_api import sync_playwright
+
+from app.viewer.commands import EditScenario
+from tests.viewer.conftest import run_to_completion
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_FLAGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+    "--disable-sync", "--no-first-run",
+]
+SURFACE_MOUNTED = "() => window.__viserMutable?.nodeRefFromName?.['/object/surface'] !== undefined"
+SURFACE_POSITIONS = """() => { let out = null;
+  window.__viserMutable.nodeRefFromName['/object/surface'].traverse(c => { if (c.geometry && !out) out = Array.from(c.geometry.attributes.position.array.slice(0, 30)); });
+  return out; }"""
+WORLD_TO_PIXELS = """([x, y, z]) => { const m = window.__viserMutable; let mesh = null;
+  m.nodeRefFromName['/object/surface'].traverse(c => { if (c.geometry && !mesh) mesh = c; });
+  mesh.updateMatrixWorld(true); m.camera.updateMatrixWorld(true);
+  const v = m.camera.position.clone().set(x, y, z).applyMatrix4(mesh.matrixWorld).project(m.camera);
+  const r = m.canvas.getBoundingClientRect();
+  return [r.left + (v.x + 1) / 2 * r.width, r.top + (1 - v.y) / 2 * r.height]; }"""
+
+
+def wait_until(predicate, timeout_s, what):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    assert CHROMIUM.exists(), "Debian's chromium is required for the browser tests: run .ci/install (apt package 'chromium')"
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS, timeout=30_000)
+        yield browser
+        browser.close()
+
+
+def test_browser_loads_places_by_click_and_steps_frames(chromium, viewer, tmp_path, resist_document):
+    session = viewer.session
+    run_to_completion(session)
+    mesh = session.mesh
+    right = int(mesh.boundary[np.argmax(mesh.nodes[mesh.boundary, 0])])
+    left = int(mesh.boundary[np.argmin(mesh.nodes[mesh.boundary, 0])])
+    session.submit(EditScenario(("fingers", "F1", "node"), left))
+    assert session.wait_idle() and session.placements["F1"] == left
+
+    page = chromium.new_page(viewport={"width": 1280, "height": 800})
+    page.set_default_timeout(20_000)
+    try:
+        page.goto(viewer.url)
+        page.wait_for_function(SURFACE_MOUNTED, timeout=30_000)
+        toast = page.locator(".mantine-Notification-root", has_text="Software WebGL")
+        if toast.count():
+            toast.locator("button").first.click()
+        page.wait_for_timeout(500)
+
+        target = [*(mesh.nodes[right] * 0.97), resist_document["material"]["thickness"]]
+        x, y = page.evaluate(WORLD_TO_PIXELS, target)
+        page.mouse.click(x, y)
+        wait_until(lambda: session.placements.get("F1") == right, 10.0, f"F1 placed on node {right} by the click")
+        page.get_by_text(f"F1 → node {right}").wait_for()
+
+        before = page.evaluate(SURFACE_POSITIONS)
+        slider = page.get_by_role("slider").first
+        slider.focus()
+        slider.press("End")
+        last = len(resist_document["frames"]) - 1
+        wait_until(lambda: session.frame == last, 10.0, "the slider to select the last frame")
+        page.get_by_text(f"frame {last + 1} of {last + 1}").wait_for()
+        page.wait_for_function(f"(before) => JSON.stringify(({SURFACE_POSITIONS})()) !== JSON.stringify(before)", arg=before)
+        after = page.evaluate(SURFACE_POSITIONS)
+        expected = (np.array(resist_document["mesh"]["nodes"]) + resist_document["frames"][last]["displacements"])[:10]
+        np.testing.assert_allclose(np.reshape(after, (10, 3))[:, :2], expected, atol=1e-6)
+
+        page.mouse.move(5, 790)
+        page.wait_for_timeout(500)
+        screenshot = tmp_path / "viewer.png"
+        page.screenshot(path=str(screenshot))
+        assert screenshot.stat().st_size > 20_000
+        shutil.copy(screenshot, Path("/tmp") / "softgrasp_viewer_browser_test.png")
+    finally:
+        page.close()
