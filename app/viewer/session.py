@@ -258,8 +258,7 @@ class ViewerSession:
         if command.phase != "end" or self.model is None:
             return
         geometry = self.model.geometry
-        target = np.array([command.position_m[0], command.position_m[1], geometry.marker_nodes_m[0, 2]])
-        node = nearest_node(target, geometry.pickable_nodes, geometry.marker_nodes_m)
+        node = nearest_node(command.position_m, geometry.pickable_nodes, geometry.marker_nodes_m)
         try:
             self._edit(("fingers", command.finger, "node"), node, command.client)
         finally:
