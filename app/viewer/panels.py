@@ -17,7 +17,7 @@ from app.viewer.commands import (
     Cancel, Command, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, SetView, StepEvent, TogglePlay,
 )
 from app.viewer.planar import FINGER_ORDER
-from app.viewer.scene import ARROW_RGB, FINGER_RGB, SLIDE_RGB, STICK_RGB, ViewOptions
+from app.viewer.scene import FINGER_RGB, SLIDE_RGB, STICK_RGB, ViewOptions
 from app.viewer.scene_data import SceneModel
 
 EVENT_ROWS_SHOWN = 200
