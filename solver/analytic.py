@@ -151,7 +151,7 @@ def platen_block(
     return PlatenBlock(problem, state, width, height)
 
 
-def press_until_half_width(block: IndentationBlock, elements: int, depth_limit: float | None = None):
+def press_until_half_width(block: IndentationBlock, elements: int, depth_limit: float | None = None, progress=None):
     """Push the tip straight down until contact nodes at ±(elements·spacing) have joined; the run.
 
     depth_limit (m) bounds the travel (default 20 b²/R, far beyond what Hertz needs).
@@ -165,7 +165,7 @@ def press_until_half_width(block: IndentationBlock, elements: int, depth_limit: 
         return "half-width reached" if touching.max() > edge and touching.min() < -edge else None
 
     limit = depth_limit if depth_limit is not None else 20.0 * half_width**2 / block.radius
-    return advance(block.problem, block.state, limit, np.array([[0.0, -1.0], [0.0, 0.0]]), stop=reached)
+    return advance(block.problem, block.state, limit, np.array([[0.0, -1.0], [0.0, 0.0]]), stop=reached, progress=progress)
 
 
 @dataclass(frozen=True)
