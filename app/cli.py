@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = parser.add_subparsers(dest="command", required=True)
     solve = commands.add_parser("solve", help="solve a scenario headlessly and print or save the result JSON")
     solve.add_argument("scenario", type=Path)
-    solve.add_argument("-o", "--output", type=Path, help="write the result here instead of standard output")
+    solve.add_argument("-o", "--output", type=Path, help="write the result JSON here and print a summary instead")
     commands.add_parser("emulate", help="run a protocol-faithful device emulator: softgrasp emulate -h")
     view = commands.add_parser("view", help="serve the interactive viewer (edit scenarios, step through contact events)")
     view.add_argument("scenario", type=Path, nargs="?", help="scenario to open (default: the first bundled example)")
@@ -49,13 +49,38 @@ def run_solve(scenario_path: Path, output: Path | None) -> int:
     except ScenarioError as error:
         print(f"softgrasp: invalid scenario {scenario_path}: {error}", file=sys.stderr)
         return 2
-    text = json.dumps(result, indent=2, allow_nan=False)
+    text = json.dumps(result, indent=1, allow_nan=False)
     if output is None:
         print(text)
     else:
         output.write_text(text + "\n")
-        log.info("result written to %s", output)
+        print(summarize(result))
+        print(f"result written to {output}")
     return 0
+
+
+def summarize(result: dict) -> str:
+    """A few human-readable lines: status, per-phase event counts, work and forces (Table 4.1 style)."""
+    lines = [f"{result.get('name') or 'scenario'} ({result['analysis']}): {result['status']}"
+             + (f" — {result['reason']}" if result.get("reason") else "")]
+    if result["analysis"] == "fixed_contacts":
+        if "resistance" in result:
+            resistance = result["resistance"]
+            lines.append(f"  d1 = {_vector(resistance['d1'])} m, d2 = {_vector(resistance['d2'])} m, work W_F = {resistance['work']:.6g} J")
+        return "\n".join(lines)
+    for phase, summary in result["phases"].items():
+        counts = ", ".join(f"{kind} {count}" for kind, count in summary["counts"].items())
+        start, end = summary["parameter_range"]
+        lines.append(f"  {phase}: parameter {start:.6g} → {end:.6g}; events {counts}")
+        for finger, work in summary["work"].items():
+            force = summary["force_along_translation"].get(finger)
+            along = f", force along translation {force['start']:.4g} → {force['end']:.4g} N" if force else ""
+            lines.append(f"    {finger}: translation {_vector(summary['translations'][finger])} m, work {work:.4g} J{along}")
+    return "\n".join(lines)
+
+
+def _vector(values) -> str:
+    return "(" + ", ".join(f"{value:.4g}" for value in values) + ")"
 
 
 def run_view(args: argparse.Namespace) -> int:
