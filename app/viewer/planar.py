@@ -124,8 +124,8 @@ def frame_view(raw: dict, aims: dict[str, np.ndarray], label: str) -> FrameView:
 
 
 def frictional_plots(document: dict) -> PlotSeries:
-    """Force along each finger's phase translation and accumulated work (trapezoidal in the tip path,
-    exact while contacts stick), against the parameter accumulated over phases."""
+    """Force along each finger's phase translation and accumulated work (the engine's eq. 4.12 work of
+    each frame, carried over from phase to phase), against the parameter accumulated over phases."""
     frames = document["frames"]
     names = list(document["fingers"])
     offsets, offset = {}, 0.0
@@ -135,22 +135,19 @@ def frictional_plots(document: dict) -> PlotSeries:
     x = np.array([offsets[f["phase"]] + f["parameter"] for f in frames])
     along = {name: np.zeros(len(frames)) for name in names}
     work = {name: np.zeros(len(frames)) for name in names}
+    carried = {name: 0.0 for name in names}  # work of the finished phases
     for k, frame in enumerate(frames):
+        if k > 0 and frames[k - 1]["phase"] != frame["phase"]:
+            carried = {name: work[name][k - 1] for name in names}
         translations = document["phases"][frame["phase"]]["translations"]
-        previous = frames[k - 1] if k > 0 else None
         for name in names:
-            work[name][k] = work[name][k - 1] if k > 0 else 0.0
+            work[name][k] = carried[name] + frame["work"].get(name, 0.0)
             finger = frame["fingers"].get(name)
             if finger is None:
                 continue
-            force = np.asarray(finger["force"])
             translation = np.asarray(translations.get(name, (0.0, 0.0)))
             distance = np.linalg.norm(translation)
-            along[name][k] = float(force @ translation / distance) if distance > 0 else 0.0
-            if previous is not None and previous["phase"] == frame["phase"] and name in previous["fingers"]:
-                before = previous["fingers"][name]
-                step = np.asarray(finger["position"]) - np.asarray(before["position"])
-                work[name][k] += float(0.5 * (force + np.asarray(before["force"])) @ step)
+            along[name][k] = float(np.asarray(finger["force"]) @ translation / distance) if distance > 0 else 0.0
     return PlotSeries(x=x, force_along_translation_n=along, work_j=work)
 
 

@@ -27,13 +27,15 @@ def frictional_document(mesh: Mesh2D, n_frames: int, thickness_m: float = 0.01) 
         displacements = s * np.column_stack([0.1 * nodes[:, 0] * nodes[:, 1] / 0.05**2, -0.2 * nodes[:, 1] / 0.05])
         if k > 0:
             events.append({"type": "A", "finger": "F1" if k % 2 else "F2", "node": bottom if k % 2 else top, "parameter": s, "phase": "squeeze"})
-        fingers = {}
+        fingers, work = {}, {}
         for name, node, sign in (("F1", bottom, -1.0), ("F2", top, 1.0)):
             force = [0.0, -sign * 50.0 * s]
             center = nodes[node] + displacements[node] + [0.0, sign * radius]
             mode = "slide" if (name == "F2" and k % 3 == 2) else "stick"
             fingers[name] = {"position": center.tolist(), "contacts": [{"node": node, "mode": mode, "force": force}], "force": force}
-        frames.append({"phase": "squeeze", "parameter": s, "events": [len(events) - 1] if k > 0 else [], "fingers": fingers, "displacements": displacements.tolist()})
+            work[name] = 0.5 * float(np.dot(force, displacements[node]))  # force and displacement both grow linearly
+        frames.append({"phase": "squeeze", "parameter": s, "events": [len(events) - 1] if k > 0 else [], "fingers": fingers,
+                       "work": work, "displacements": displacements.tolist()})
     return {
         "schema": 1,
         "analysis": "frictional",

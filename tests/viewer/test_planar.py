@@ -34,15 +34,15 @@ def test_sliding_contacts_and_forces_match_the_frame(model, resist_document):
 
 
 def test_accumulated_work_matches_the_phase_totals(model, resist_document):
-    """Trapezoidal work along the tip paths is exact while contacts stick (forces linear in the parameter)."""
+    """The plotted work is the engine's eq. 4.12 work, carried over from the squeeze into the resistance."""
     phases = resist_document["phases"]
     frames = resist_document["frames"]
     end_of_squeeze = max(k for k, f in enumerate(frames) if f["phase"] == "squeeze")
     work = model.plots.work_j
     for name in ("F1", "F2"):
         assert work[name][end_of_squeeze] == pytest.approx(phases["squeeze"]["work"][name], rel=1e-9, abs=1e-15)
-        assert work[name][-1] - work[name][end_of_squeeze] == pytest.approx(phases["resistance"]["work"][name], rel=1e-3)
-    assert work["A"][-1] == pytest.approx(phases["resistance"]["work"]["A"], rel=0.15), "A slides: trapezoid only approximates"
+        assert work[name][-1] - work[name][end_of_squeeze] == pytest.approx(phases["resistance"]["work"][name], rel=1e-12)
+    assert work["A"][-1] == pytest.approx(phases["resistance"]["work"]["A"], rel=1e-12)
     x = model.plots.x
     assert np.all(np.diff(x) >= 0) and x[-1] == pytest.approx(sum(p["parameter_range"][1] for p in phases.values()))
 
