@@ -173,5 +173,6 @@ def describe_validation_error(error: ValidationError) -> str:
     lines = []
     for problem in error.errors():
         location = ".".join(str(part) for part in problem["loc"] if not str(part).startswith(("function-", "tagged-")))
-        lines.append(f"{location or 'scenario'}: {problem['msg']}")
+        message = problem["msg"].removeprefix("Value error, ")
+        lines.append(f"{location or 'scenario'}: {message}")
     return "; ".join(lines)

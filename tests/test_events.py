@@ -140,3 +140,21 @@ def test_bad_engine_arguments_are_rejected(disc, bad):
     arguments = dict(length=DEPTH, step_fraction=0.02) | bad
     with pytest.raises(ValueError, match=next(iter(bad))):
         advance(problem, state, arguments["length"], OBLIQUE, step_fraction=arguments["step_fraction"])
+
+
+def test_simultaneous_events_are_processed_together_in_a_fixed_order():
+    """All nodes of a frictionless platen slide at once: one frame, events ordered by (type, finger, node)."""
+    from solver.analytic import platen_block
+
+    block = platen_block(0.0)
+    velocities = np.array([[0.0, -1.0], [0.0, 0.0], [0.0, 0.0]])
+    first = advance(block.problem, block.state, 1e-4, velocities)
+    again = advance(block.problem, block.state, 1e-4, velocities)
+    assert [(e.type, e.finger, e.node, e.parameter) for e in first.events] == [
+        (e.type, e.finger, e.node, e.parameter) for e in again.events
+    ]
+    opening = [first.events[i] for i in first.frame_events[1]]
+    assert len(opening) == len(block.state.nodes) - 1  # every platen node but the pin, in one frame
+    assert {e.parameter for e in opening} == {0.0} and {e.type for e in opening} == {"C"}
+    order = [(["top", "bottom", "pin"].index(e.finger), e.node) for e in opening]
+    assert order == sorted(order)

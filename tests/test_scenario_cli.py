@@ -78,3 +78,32 @@ def test_cli_reports_bad_scenario_without_traceback(tmp_path, capsys):
     assert main(["solve", str(path)]) == 2
     message = capsys.readouterr().err
     assert "invalid scenario" in message and "Traceback" not in message and "material" in message
+
+
+@pytest.mark.parametrize(
+    ("edit", "field", "message"),
+    [
+        (lambda s: s["squeeze"].update(kind="stable"), "squeeze", "takes a depth"),
+        (lambda s: s["squeeze"].update(F1=[0.0, 0.0]), "squeeze", "non-zero translation"),
+        (lambda s: s["squeeze"].update(F2=[0.0, float("inf")]), "squeeze.F2", "finite"),
+        (lambda s: s["adversary"].update(kind="arbitrary"), "adversary", "f2_direction is required"),
+        (lambda s: s["adversary"].update(translation=[0.0, 0.0]), "adversary", "non-zero"),
+        (lambda s: s["solver"].update(step_fraction=0.0) if "solver" in s else s.update(solver={"step_fraction": 0.0}), "solver.step_fraction", "greater than 0"),
+        (lambda s: s["fingers"]["A"].update(tip_radius=-0.02), "fingers.A.tip_radius", "greater than 0"),
+        (lambda s: s.update(analysis="frictional", squeeze=None, adversary=None), "scenario", "needs a squeeze"),
+    ],
+)
+def test_bad_frictional_scenarios_are_refused_naming_the_field(edit, field, message):
+    scenario = example("resist_convex.json")
+    edit(scenario)
+    with pytest.raises(ScenarioError) as error:
+        parse_scenario(scenario)
+    assert str(error.value).startswith(field) and message in str(error.value)
+
+
+def test_frictional_summary_is_printed_with_output(tmp_path, capsys):
+    output = tmp_path / "result.json"
+    assert main(["solve", str(EXAMPLES / "resist_convex.json"), "-o", str(output)]) == 0
+    printed = capsys.readouterr().out
+    result = json.loads(output.read_text())
+    assert result["status"] in printed and "resistance:" in printed and "force along translation" in printed
