@@ -609,10 +609,11 @@ def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, sn
         if kind == "B":
             remove.add(t)
         elif kind == "C":
+            # The node slips against its tangential force; a new contact has none yet, so its rate decides.
             f_t = snap.forces[t] @ tangents[t]
-            rate = snap.force_rates[t] @ tangents[t]
+            pull = f_t if abs(f_t) > 1e-12 * interval.force_scale else snap.force_rates[t] @ tangents[t]
             sliding[t] = True
-            sign[t] = -np.sign(f_t if abs(f_t) > 1e-12 * interval.force_scale else rate) or -1.0
+            sign[t] = -1.0 if pull >= 0 else 1.0
         elif kind == "D":
             sliding[t] = False
             sign[t] = 0.0
