@@ -71,3 +71,15 @@ def test_literal_pre_squeeze_is_the_same_grasp_with_the_fingers_swapped(optimal)
         assert literal["work"][ours] == pytest.approx(optimal["work"][theirs], rel=1e-6)
     blocked = solve("resist_convex_literal.json", kind="arbitrary", f2_direction=[0.447, -0.894])
     assert blocked["status"] == "failed" and "against its given direction" in blocked["reason"]
+
+
+@pytest.mark.parametrize("mode", ["per_interval", "straightened"])
+def test_the_simulated_rig_accepts_the_bundled_example(optimal, mode):
+    """The default (simulated) rig is laid out for resist_convex: its trajectory validates as is."""
+    from hardware.calibration import load_calibration
+    from hardware.facts import load_facts
+    from hardware.plan import compile_plan
+    from hardware.trajectory import Trajectory
+
+    trajectory = Trajectory.from_result(optimal, mode=mode, speed_m_s=0.005)
+    compile_plan(trajectory, load_calibration(), load_facts())

@@ -2,6 +2,8 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 
+from pathlib import Path
+
 import pytest
 
 from hardware.adept.emulator import AdeptEmulator
@@ -23,9 +25,13 @@ def facts() -> DeviceFacts:
     return load_facts()
 
 
+TEST_RIG = Path(__file__).parent / "data" / "bench_rig.toml"
+
+
 @pytest.fixture(scope="session")
 def calibration() -> RigCalibration:
-    return load_calibration()
+    """The tests' own rig, so that the packaged simulated rig can follow the bundled example."""
+    return load_calibration(TEST_RIG)
 
 
 def small_result() -> dict:
