@@ -7,6 +7,10 @@ import numpy as np
 import pytest
 
 from app.scenario import parse_scenario
+from hardware.calibration import load_calibration
+from hardware.facts import load_facts
+from hardware.plan import compile_plan
+from hardware.trajectory import Trajectory
 from app.solve import solve_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -76,10 +80,5 @@ def test_literal_pre_squeeze_is_the_same_grasp_with_the_fingers_swapped(optimal)
 @pytest.mark.parametrize("mode", ["per_interval", "straightened"])
 def test_the_simulated_rig_accepts_the_bundled_example(optimal, mode):
     """The default (simulated) rig is laid out for resist_convex: its trajectory validates as is."""
-    from hardware.calibration import load_calibration
-    from hardware.facts import load_facts
-    from hardware.plan import compile_plan
-    from hardware.trajectory import Trajectory
-
     trajectory = Trajectory.from_result(optimal, mode=mode, speed_m_s=0.005)
     compile_plan(trajectory, load_calibration(), load_facts())
