@@ -1,0 +1,1 @@
+"""The operator console: FastAPI service, durable store, approval workflow and web console."""

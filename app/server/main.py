@@ -1,0 +1,157 @@
+"""Application assembly: ``create_app(settings)`` wires services, routers, middleware and the lifespan.
+
+Start-up order (the lifespan runs before uvicorn accepts connections): migrate, check the SQLite
+durability pragmas, create the first admin if the store is empty, load the examples into an empty
+store, fail runs and abort executions a crash left behind (stopping both devices first), start the
+solver workers and the viewer, then announce the URLs.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from app.server import bootstrap, migrate
+from app.server.db import check_durability, open_database
+from app.server.deps import Viewer, ServicesDep
+from app.server.middleware import BodyLimitMiddleware, SecurityHeadersMiddleware, describe_validation_errors
+from app.server.ratelimit import SlidingWindowLimiter
+from app.server.rig import load_rig
+from app.server.routes import approvals, audit_log, auth, executions, runs, scenarios, stop, trajectories, users
+from app.server.schemas import ErrorPublic, ServerInfo
+from app.server.security import make_passwords
+from app.server.services import LOGIN_WINDOW_S, Services
+from app.server.settings import ServerSettings, get_settings
+from app.server.workers.execution import ExecutionManager
+from app.server.workers.progress import ProgressBoard
+from app.server.workers.solver import SolverPool
+
+log = logging.getLogger(__name__)
+
+API_PREFIX = "/api/v1"
+VERSION = "1.0.0"
+COMMON_ERRORS = ("401", "413", "422")
+
+
+def announce_on_stderr(message: str) -> None:
+    sys.stderr.write(message + "\n")
+    sys.stderr.flush()
+
+
+def build_services(settings: ServerSettings) -> Services:
+    database = open_database(settings.resolved_database_url)
+    board = ProgressBoard()
+    rig = load_rig(settings)
+    return Services(
+        settings=settings, database=database, passwords=make_passwords(settings), rig=rig, board=board,
+        solver=SolverPool(database, board, workers=settings.solver_workers, queue_size=settings.solver_queue_size,
+                          time_limit_s=settings.solve_time_limit_s, memory_limit_mb=settings.solve_memory_limit_mb),
+        executions=ExecutionManager(database, rig, board, settings.executions_dir),
+        login_limiter=SlidingWindowLimiter(settings.login_attempts_per_minute, LOGIN_WINDOW_S),
+    )
+
+
+def start_services(services: Services, announce: Callable[[str], None]) -> None:
+    settings = services.settings
+    settings.data_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+    migrate.upgrade(services.database)
+    pragmas = check_durability(services.database)
+    log.info("database %s ready: %s", services.database.write_engine.url.render_as_string(hide_password=True), pragmas)
+    bootstrap.ensure_admin(services.database, services.passwords, announce)
+    if settings.load_examples:
+        bootstrap.load_examples(services.database, settings.examples_dir)
+    bootstrap.fail_interrupted_runs(services.database)
+    services.executions.recover()
+    services.solver.start()
+    if settings.viewer:
+        from app.viewer.server import ViewerApp, ViewerConfig
+
+        settings.viewer_saved_dir.mkdir(parents=True, exist_ok=True)
+        viewer = ViewerApp(ViewerConfig(host="127.0.0.1", port=settings.viewer_port, examples_dir=settings.examples_dir,
+                                        saved_dir=settings.viewer_saved_dir))
+        services.viewer = viewer
+        services.viewer_url = viewer.url
+    services.urls = [f"http://{settings.host}:{settings.port}/"]
+    announce(f"softgrasp console: http://{settings.host}:{settings.port}/  (API {API_PREFIX}, schema {API_PREFIX}/openapi.json)")
+    if services.viewer_url:
+        announce(f"softgrasp viewer: {services.viewer_url}")
+
+
+def stop_services(services: Services) -> None:
+    services.executions.stop_all()
+    services.executions.join(timeout_s=10.0)
+    services.solver.close()
+    if services.viewer is not None:
+        services.viewer.stop()
+    services.database.dispose()
+
+
+def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
+    """Every 422 is ``ErrorPublic`` (one message naming the fields); 401/413 are documented everywhere."""
+
+    def build() -> dict[str, Any]:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = get_openapi(title=app.title, version=app.version, routes=app.routes, description=app.description)
+        schema.setdefault("components", {}).setdefault("schemas", {})["ErrorPublic"] = ErrorPublic.model_json_schema()
+        for path, operations in schema.get("paths", {}).items():
+            for operation in operations.values():
+                responses = operation.setdefault("responses", {})
+                for code in COMMON_ERRORS:
+                    if code == "401" and path.endswith("/auth/token"):
+                        continue
+                    responses[code] = {"description": "error", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorPublic"}}}}
+        schema["components"]["schemas"].pop("HTTPValidationError", None)
+        schema["components"]["schemas"].pop("ValidationError", None)
+        app.openapi_schema = schema
+        return schema
+
+    return build
+
+
+def create_app(settings: ServerSettings | None = None, *, announce: Callable[[str], None] = announce_on_stderr) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        services = build_services(settings)
+        app.state.services = services
+        try:
+            start_services(services, announce)
+            yield
+        finally:
+            stop_services(services)
+
+    app = FastAPI(
+        title="softgrasp operator console", version=VERSION, lifespan=lifespan, docs_url=None, redoc_url=None,
+        openapi_url=f"{API_PREFIX}/openapi.json",
+        description="Scenarios, solver runs, trajectories, approvals and executions on the configured rig. "
+                    "Bearer tokens from POST /api/v1/auth/token; roles viewer < planner < operator < admin.",
+    )
+    app.dependency_overrides[get_settings] = lambda: settings
+    for module in (auth, users, scenarios, runs, trajectories, approvals, executions, stop, audit_log):
+        app.include_router(module.router, prefix=API_PREFIX)
+
+    @app.get(f"{API_PREFIX}/info", response_model=ServerInfo, tags=["info"])
+    def info(user: Viewer, services: ServicesDep) -> ServerInfo:
+        return ServerInfo(version=VERSION, rig=services.rig.name, backend=services.settings.backend,
+                          viewer_url=services.viewer_url, database=services.database.write_engine.dialect.name)
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, error: RequestValidationError) -> JSONResponse:
+        return JSONResponse({"detail": describe_validation_errors(list(error.errors()))}, status_code=422)
+
+    app.openapi = openapi_with_common_errors(app)  # type: ignore[method-assign]
+    app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="console")
+    app.add_middleware(BodyLimitMiddleware, default_limit_bytes=settings.max_body_bytes, mesh_limit_bytes=settings.max_mesh_bytes)
+    app.add_middleware(SecurityHeadersMiddleware)
+    return app

@@ -1,0 +1,156 @@
+"""Executions: start only with a valid approval of that exact hash and an Idempotency-Key; one per
+rig; live progress; POST /stop (separate router) aborts everything."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from datetime import datetime, timezone
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Header, HTTPException, Request, status
+from fastapi.responses import JSONResponse, StreamingResponse
+from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from app.server.audit import audit
+from app.server.deps import Operator, ReadSession, ServicesDep, Viewer, WriteSession, client_address
+from app.server.models import ApprovalRow, ExecutionRow, IdempotencyRow, RunRow, TrajectoryRow, User
+from app.server.routes.common import PathId, get_or_404, progress_stream
+from app.server.routes.trajectories import rebuild
+from app.server.schemas import ErrorPublic, ExecutionCreate, ExecutionList, ExecutionPublic
+from app.server.services import Services
+from hardware.errors import TrajectoryFormatError
+from hardware.trajectory import Trajectory
+
+router = APIRouter(prefix="/executions", tags=["executions"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
+
+IDEMPOTENCY_KEY_MAX = 255
+
+
+class Refusal(Exception):
+    def __init__(self, status_code: int, message: str) -> None:
+        self.status_code = status_code
+        self.message = message
+        super().__init__(message)
+
+
+def fingerprint(body: ExecutionCreate) -> str:
+    return hashlib.sha256(json.dumps(body.model_dump(), sort_keys=True).encode()).hexdigest()
+
+
+def replay(record: IdempotencyRow, request_fingerprint: str) -> JSONResponse:
+    if record.fingerprint != request_fingerprint:
+        raise Refusal(422, "Idempotency-Key: this key was used for a different request")
+    return JSONResponse(json.loads(record.response), status_code=record.status_code, headers={"Idempotent-Replayed": "true"})
+
+
+def check_and_create(session: Session, services: Services, user: User, body: ExecutionCreate, key: str, request_fingerprint: str) -> tuple[JSONResponse, int | None, Trajectory | None]:
+    """One transaction: replay, refuse (``Refusal``), or create the execution as ``executing``."""
+    record = session.scalars(select(IdempotencyRow).where(IdempotencyRow.user_id == user.id, IdempotencyRow.key == key)).first()
+    if record is not None:
+        return replay(record, request_fingerprint), None, None
+    approval = session.get(ApprovalRow, body.approval_id)
+    if approval is None:
+        raise Refusal(404, f"approval {body.approval_id} not found")
+    now = datetime.now(timezone.utc)
+    if approval.trajectory_sha256 != body.trajectory_sha256:
+        raise Refusal(409, f"trajectory_sha256: approval {approval.id} is for {approval.trajectory_sha256}, not {body.trajectory_sha256}")
+    if approval.revoked_at is not None:
+        raise Refusal(409, f"approval {approval.id} was revoked")
+    if approval.expires_at <= now:
+        raise Refusal(409, f"approval {approval.id} expired at {approval.expires_at.isoformat()}")
+    used = session.scalar(select(ExecutionRow.id).where(ExecutionRow.approval_id == approval.id))
+    if used is not None:
+        raise Refusal(409, f"approval {approval.id} was already used by execution {used}; approve again")
+    trajectory_row = session.get(TrajectoryRow, approval.trajectory_id)
+    run = session.get(RunRow, trajectory_row.run_id) if trajectory_row is not None else None
+    if trajectory_row is None or run is None or run.result is None:
+        raise Refusal(409, f"the trajectory of approval {approval.id} or its run no longer exists")
+    if not trajectory_row.valid or trajectory_row.rig != services.rig.name:
+        raise Refusal(409, f"trajectory {trajectory_row.id} is not valid for the configured rig '{services.rig.name}'")
+    try:
+        trajectory = rebuild(run, trajectory_row)
+    except TrajectoryFormatError as error:
+        raise Refusal(409, f"trajectory {trajectory_row.id} cannot be rebuilt from run {run.id}: {error}") from None
+    if trajectory.sha256() != approval.trajectory_sha256 or trajectory_row.sha256 != approval.trajectory_sha256:
+        raise Refusal(409, f"trajectory {trajectory_row.id} rebuilt from its run hashes to {trajectory.sha256()}, not the approved {approval.trajectory_sha256}")
+    busy = session.scalar(select(ExecutionRow.id).where(ExecutionRow.rig == services.rig.name, ExecutionRow.state == "executing"))
+    if busy is not None:
+        raise Refusal(409, f"rig '{services.rig.name}' is busy with execution {busy}")
+    execution = ExecutionRow(
+        approval_id=approval.id, trajectory_id=trajectory_row.id, trajectory_sha256=approval.trajectory_sha256,
+        rig=services.rig.name, backend=services.settings.backend, state="executing",
+        segment_count=trajectory.segment_count, started_by=user.id,
+    )
+    session.add(execution)
+    session.flush()
+    document = ExecutionPublic.model_validate(execution).model_dump(mode="json")
+    session.add(IdempotencyRow(user_id=user.id, key=key, fingerprint=request_fingerprint, status_code=201,
+                               response=json.dumps(document, allow_nan=False)))
+    return JSONResponse(document, status_code=201), execution.id, trajectory
+
+
+@router.post("", response_model=ExecutionPublic, status_code=201, responses={
+    400: {"model": ErrorPublic}, 404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": ErrorPublic},
+})
+def start_execution(
+    body: ExecutionCreate, user: Operator, request: Request, services: ServicesDep, session: WriteSession,
+    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=IDEMPOTENCY_KEY_MAX,
+                                                  description="required; same key + same request replays the response")] = None,
+) -> JSONResponse:
+    client = client_address(request)
+    request_fingerprint = fingerprint(body)
+    try:
+        if not idempotency_key or not idempotency_key.strip():
+            raise Refusal(400, "Idempotency-Key: header required (a fresh random value per intended execution)")
+        try:
+            with session.begin():
+                response, execution_id, trajectory = check_and_create(session, services, user, body, idempotency_key, request_fingerprint)
+                if execution_id is not None:
+                    audit(session, "execution.start", actor=user, target_type="execution", target_id=execution_id, client=client,
+                          approval_id=body.approval_id, sha256=body.trajectory_sha256, rig=services.rig.name)
+        except IntegrityError:
+            # A concurrent request (PostgreSQL) won the race for this key or for the rig.
+            with session.begin():
+                record = session.scalars(select(IdempotencyRow).where(
+                    IdempotencyRow.user_id == user.id, IdempotencyRow.key == idempotency_key)).first()
+                if record is None:
+                    raise Refusal(409, f"rig '{services.rig.name}' is busy or the approval was just used") from None
+                return replay(record, request_fingerprint)
+    except Refusal as refusal:
+        with services.database.write_sessions.begin() as audit_session:
+            audit(audit_session, "execution.start", actor=user, outcome="refused", target_type="approval",
+                  target_id=body.approval_id, client=client, sha256=body.trajectory_sha256, status=refusal.status_code,
+                  reason=refusal.message)
+        raise HTTPException(refusal.status_code, refusal.message) from None
+    if execution_id is not None and trajectory is not None:
+        services.executions.start(execution_id, trajectory)
+    return response
+
+
+@router.get("", response_model=ExecutionList)
+def list_executions(user: Viewer, session: ReadSession) -> ExecutionList:
+    rows = session.scalars(select(ExecutionRow).order_by(ExecutionRow.id.desc()).limit(100)).all()
+    count = session.scalar(select(func.count()).select_from(ExecutionRow)) or 0
+    return ExecutionList(data=[ExecutionPublic.model_validate(r) for r in rows], count=count)
+
+
+@router.get("/{execution_id}", response_model=ExecutionPublic, responses={404: {"model": ErrorPublic}})
+def read_execution(execution_id: PathId, user: Viewer, session: ReadSession) -> ExecutionRow:
+    return get_or_404(session, ExecutionRow, execution_id, "execution")
+
+
+@router.get("/{execution_id}/events", response_class=StreamingResponse, responses={
+    200: {"content": {"text/event-stream": {}}, "description": "progress events until the execution ends"},
+    404: {"model": ErrorPublic},
+})
+def execution_events(execution_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession) -> StreamingResponse:
+    get_or_404(session, ExecutionRow, execution_id, "execution")
+
+    def stored() -> dict[str, Any]:
+        with services.database.read_sessions() as fresh:
+            return ExecutionPublic.model_validate(get_or_404(fresh, ExecutionRow, execution_id, "execution")).model_dump(mode="json")
+
+    return progress_stream(services.board, "execution", execution_id, stored, services.settings.sse_max_duration_s)

@@ -1,0 +1,150 @@
+"""Scenarios: create, read, update (optimistic version), list, delete; mesh uploads."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, HTTPException, Query, Request, Response, status
+from sqlalchemy import func, select, update
+from sqlalchemy.exc import IntegrityError
+
+from app.scenario import ScenarioError, parse_scenario
+from app.server.audit import audit
+from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
+from app.server.meshes import MeshError, MeshFileType, parse_mesh
+from app.server.models import MeshRow, ScenarioRow, utc_now
+from app.server.routes.common import PathId, get_or_404
+from app.server.schemas import (
+    ErrorPublic, MeshPublic, ScenarioCreate, ScenarioList, ScenarioPublic, ScenarioSummary, ScenarioUpdate,
+)
+
+router = APIRouter(prefix="/scenarios", tags=["scenarios"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
+
+
+def canonical_document(document: dict[str, Any]) -> str:
+    """Validate with the scenario model; 422 naming the field (prefixed ``document.``)."""
+    try:
+        scenario = parse_scenario(document)
+    except ScenarioError as error:
+        message = "; ".join(f"document.{part.strip()}" for part in str(error).split("; "))
+        raise HTTPException(422, message) from None
+    return json.dumps(scenario.model_dump(mode="json", by_alias=True, exclude_none=True), allow_nan=False)
+
+
+def public(row: ScenarioRow) -> ScenarioPublic:
+    return ScenarioPublic(id=row.id, name=row.name, version=row.version, created_at=row.created_at,
+                          updated_at=row.updated_at, document=json.loads(row.document))
+
+
+@router.get("", response_model=ScenarioList)
+def list_scenarios(
+    user: Viewer, session: ReadSession, limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
+) -> ScenarioList:
+    rows = session.scalars(select(ScenarioRow).order_by(ScenarioRow.name).limit(limit).offset(offset)).all()
+    count = session.scalar(select(func.count()).select_from(ScenarioRow)) or 0
+    return ScenarioList(data=[ScenarioSummary.model_validate(r) for r in rows], count=count)
+
+
+@router.post("", response_model=ScenarioPublic, status_code=201, responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}})
+def create_scenario(body: ScenarioCreate, user: Planner, request: Request, session: WriteSession) -> ScenarioPublic:
+    document = canonical_document(body.document)
+    row = ScenarioRow(name=body.name, document=document, created_by=user.id)
+    try:
+        with session.begin():
+            session.add(row)
+            session.flush()
+            audit(session, "scenario.create", actor=user, target_type="scenario", target_id=row.id,
+                  client=client_address(request), name=body.name)
+    except IntegrityError:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"name: a scenario named {body.name!r} exists") from None
+    return public(row)
+
+
+@router.get("/{scenario_id}", response_model=ScenarioPublic, responses={404: {"model": ErrorPublic}})
+def read_scenario(scenario_id: PathId, user: Viewer, session: ReadSession) -> ScenarioPublic:
+    return public(get_or_404(session, ScenarioRow, scenario_id, "scenario"))
+
+
+@router.put("/{scenario_id}", response_model=ScenarioPublic,
+            responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}})
+def update_scenario(scenario_id: PathId, body: ScenarioUpdate, user: Planner, request: Request, session: WriteSession) -> ScenarioPublic:
+    values: dict[str, Any] = {"version": body.version + 1, "updated_at": utc_now()}
+    if body.document is not None:
+        values["document"] = canonical_document(body.document)
+    if body.name is not None:
+        values["name"] = body.name
+    try:
+        with session.begin():
+            get_or_404(session, ScenarioRow, scenario_id, "scenario")
+            changed = session.execute(
+                update(ScenarioRow).where(ScenarioRow.id == scenario_id, ScenarioRow.version == body.version).values(**values)
+            ).rowcount
+            if changed != 1:
+                raise HTTPException(status.HTTP_409_CONFLICT, f"version: scenario {scenario_id} is not at version {body.version} any more")
+            audit(session, "scenario.update", actor=user, target_type="scenario", target_id=scenario_id,
+                  client=client_address(request), version=body.version + 1, fields=sorted(k for k in ("name", "document") if k in values))
+    except IntegrityError:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"name: a scenario named {body.name!r} exists") from None
+    with session.begin():
+        return public(get_or_404(session, ScenarioRow, scenario_id, "scenario"))
+
+
+@router.delete("/{scenario_id}", status_code=204, responses={404: {"model": ErrorPublic}})
+def delete_scenario(scenario_id: PathId, user: Planner, request: Request, session: WriteSession) -> Response:
+    with session.begin():
+        row = get_or_404(session, ScenarioRow, scenario_id, "scenario")
+        session.delete(row)
+        audit(session, "scenario.delete", actor=user, target_type="scenario", target_id=scenario_id,
+              client=client_address(request), name=row.name)
+    return Response(status_code=204)
+
+
+def mesh_public(row: MeshRow) -> MeshPublic:
+    return MeshPublic(id=row.id, scenario_id=row.scenario_id, file_type=row.file_type, size_bytes=row.size_bytes,  # type: ignore[arg-type]
+                      sha256=row.sha256, vertex_count=row.vertex_count, face_count=row.face_count,
+                      bounds_m=json.loads(row.bounds_m), created_at=row.created_at)
+
+
+MESH_UPLOAD_BODY = {
+    "requestBody": {"required": True, "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
+}
+
+
+@router.post(
+    "/{scenario_id}/meshes", response_model=MeshPublic, status_code=201, openapi_extra=MESH_UPLOAD_BODY,
+    responses={404: {"model": ErrorPublic}, 413: {"model": ErrorPublic}, 422: {"model": ErrorPublic}},
+)
+async def upload_mesh(
+    scenario_id: PathId, file_type: Annotated[MeshFileType, Query(description="explicit file type: stl or obj")],
+    user: Planner, request: Request, services: ServicesDep,
+) -> MeshPublic:
+    """Raw file bytes as the body (``application/octet-stream``); limited to ``max_mesh_bytes`` (413)."""
+    data = await request.body()  # the body-size middleware has capped it at max_mesh_bytes (413)
+    try:
+        parsed = await asyncio.to_thread(parse_mesh, data, file_type, services.settings.max_mesh_faces)
+    except MeshError as error:
+        raise HTTPException(422, str(error)) from None
+
+    def store() -> MeshPublic:
+        with services.database.write_sessions.begin() as session:
+            get_or_404(session, ScenarioRow, scenario_id, "scenario")
+            row = MeshRow(scenario_id=scenario_id, file_type=file_type, size_bytes=len(data), sha256=parsed.sha256,
+                          vertex_count=len(parsed.vertices), face_count=len(parsed.faces),
+                          bounds_m=json.dumps(parsed.bounds_m, allow_nan=False), data=data, created_by=user.id)
+            session.add(row)
+            session.flush()
+            audit(session, "mesh.upload", actor=user, target_type="scenario", target_id=scenario_id,
+                  client=client_address(request), mesh_id=row.id, sha256=parsed.sha256, faces=len(parsed.faces))
+            return mesh_public(row)
+
+    return await asyncio.to_thread(store)
+
+
+@router.get("/{scenario_id}/meshes", response_model=list[MeshPublic], responses={404: {"model": ErrorPublic}})
+def list_meshes(scenario_id: PathId, user: Viewer, session: ReadSession) -> list[MeshPublic]:
+    get_or_404(session, ScenarioRow, scenario_id, "scenario")
+    rows = session.scalars(select(MeshRow).where(MeshRow.scenario_id == scenario_id).order_by(MeshRow.id)).all()
+    return [mesh_public(r) for r in rows]

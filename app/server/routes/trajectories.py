@@ -1,0 +1,81 @@
+"""Trajectories derived from a solved run: canonical form, SHA-256 and the rig validation report."""
+
+from __future__ import annotations
+
+import json
+
+from fastapi import APIRouter, HTTPException, Request, status
+from sqlalchemy import select
+
+from app.server.audit import audit
+from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
+from app.server.models import RunRow, TrajectoryRow
+from app.server.routes.common import PathId, get_or_404
+from app.server.schemas import ErrorPublic, TrajectoryCreate, TrajectoryPublic, ValidationReport
+from hardware.errors import TrajectoryFormatError
+from hardware.trajectory import Trajectory
+
+router = APIRouter(tags=["trajectories"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
+
+
+def trajectory_public(row: TrajectoryRow) -> TrajectoryPublic:
+    return TrajectoryPublic(
+        id=row.id, run_id=row.run_id, mode=row.mode, speed_m_s=row.speed_m_s, accel_m_s2=row.accel_m_s2, sha256=row.sha256,
+        rig=row.rig, valid=row.valid, report=ValidationReport.model_validate_json(row.report), created_at=row.created_at,
+    )
+
+
+def rebuild(run: RunRow, row: TrajectoryRow) -> Trajectory:
+    """The trajectory recomputed from the stored result (the executor runs this, not the client's copy)."""
+    assert run.result is not None
+    return Trajectory.from_result(json.loads(run.result), mode=row.mode, speed_m_s=row.speed_m_s, accel_m_s2=row.accel_m_s2)  # type: ignore[arg-type]
+
+
+@router.post("/runs/{run_id}/trajectories", response_model=TrajectoryPublic, status_code=201,
+             responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}})
+def derive_trajectory(
+    run_id: PathId, body: TrajectoryCreate, user: Planner, request: Request, services: ServicesDep, session: WriteSession,
+) -> TrajectoryPublic:
+    with services.database.read_sessions() as read:
+        run = get_or_404(read, RunRow, run_id, "run")
+    if run.state != "solved" or run.result is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id} is {run.state}; trajectories come from solved runs")
+    try:
+        trajectory = Trajectory.from_result(json.loads(run.result), mode=body.mode, speed_m_s=body.speed_m_s, accel_m_s2=body.accel_m_s2)
+    except TrajectoryFormatError as error:
+        raise HTTPException(422, f"result of run {run_id}: {error}") from None
+    report = services.rig.validate(trajectory)
+    sha256 = trajectory.sha256()
+    with session.begin():
+        existing = session.scalars(select(TrajectoryRow).where(TrajectoryRow.run_id == run_id, TrajectoryRow.sha256 == sha256)).first()
+        if existing is not None and existing.rig == report.rig:
+            return trajectory_public(existing)
+        row = TrajectoryRow(
+            run_id=run_id, mode=body.mode, speed_m_s=body.speed_m_s, accel_m_s2=body.accel_m_s2, sha256=sha256,
+            canonical_json=trajectory.to_canonical_json(), rig=report.rig, valid=report.valid,
+            report=report.model_dump_json(), created_by=user.id,
+        )
+        session.add(row)
+        session.flush()
+        audit(session, "trajectory.derive", actor=user, target_type="trajectory", target_id=row.id,
+              client=client_address(request), run_id=run_id, sha256=sha256, valid=report.valid,
+              violations=len(report.violations))
+    return trajectory_public(row)
+
+
+@router.get("/runs/{run_id}/trajectories", response_model=list[TrajectoryPublic], responses={404: {"model": ErrorPublic}})
+def list_trajectories(run_id: PathId, user: Viewer, session: ReadSession) -> list[TrajectoryPublic]:
+    get_or_404(session, RunRow, run_id, "run")
+    rows = session.scalars(select(TrajectoryRow).where(TrajectoryRow.run_id == run_id).order_by(TrajectoryRow.id)).all()
+    return [trajectory_public(r) for r in rows]
+
+
+@router.get("/trajectories/{trajectory_id}", response_model=TrajectoryPublic, responses={404: {"model": ErrorPublic}})
+def read_trajectory(trajectory_id: PathId, user: Viewer, session: ReadSession) -> TrajectoryPublic:
+    return trajectory_public(get_or_404(session, TrajectoryRow, trajectory_id, "trajectory"))
+
+
+@router.get("/trajectories/{trajectory_id}/canonical", responses={404: {"model": ErrorPublic}})
+def read_canonical(trajectory_id: PathId, user: Viewer, session: ReadSession) -> dict:
+    """The canonical form whose SHA-256 (of its compact, sorted JSON text) is the trajectory's hash."""
+    return json.loads(get_or_404(session, TrajectoryRow, trajectory_id, "trajectory").canonical_json)

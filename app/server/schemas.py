@@ -1,0 +1,245 @@
+"""API boundary models: separate input (``*Create``/``*Update``, strict, finite, bounded) and output
+(``*Public``) models, so clients can never set server-owned fields (state, approver, hashes)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Role = Literal["viewer", "planner", "operator", "admin"]
+Username = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+Password = Annotated[str, Field(min_length=12, max_length=256)]
+Sha256 = Annotated[str, Field(min_length=64, max_length=64, pattern=r"^[0-9a-f]{64}$")]
+ScenarioName = Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9][A-Za-z0-9 _.()-]*$")]
+RowId = Annotated[int, Field(ge=1, le=2**53)]
+
+
+class Input(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+class Output(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+
+class LoginRequest(Input):
+    username: Annotated[str, Field(min_length=1, max_length=64)]
+    password: Annotated[str, Field(min_length=1, max_length=256)]
+
+
+class PasswordChange(Input):
+    current_password: Annotated[str, Field(min_length=1, max_length=256)]
+    new_password: Password
+
+
+class UserCreate(Input):
+    username: Username
+    password: Password
+    role: Role
+
+
+class UserUpdate(Input):
+    role: Role | None = None
+    disabled: bool | None = None
+
+
+class UserPublic(Output):
+    id: int
+    username: str
+    role: Role
+    disabled: bool
+    must_change_password: bool
+    created_at: datetime
+
+
+class TokenPublic(BaseModel):
+    access_token: str
+    token_type: Literal["bearer"] = "bearer"
+    expires_at: datetime
+    user: UserPublic
+
+
+class ScenarioCreate(Input):
+    name: ScenarioName
+    document: dict[str, Any] = Field(description="a scenario document (schema 1, see the README)")
+
+
+class ScenarioUpdate(Input):
+    version: Annotated[int, Field(ge=1, le=2**53, description="the version being replaced (optimistic locking)")]
+    name: ScenarioName | None = None
+    document: dict[str, Any] | None = None
+
+
+class ScenarioSummary(Output):
+    id: int
+    name: str
+    version: int
+    created_at: datetime
+    updated_at: datetime
+
+
+class ScenarioPublic(ScenarioSummary):
+    document: dict[str, Any]
+
+
+class ScenarioList(BaseModel):
+    data: list[ScenarioSummary]
+    count: int
+
+
+class MeshPublic(Output):
+    id: int
+    scenario_id: int
+    file_type: Literal["stl", "obj"]
+    size_bytes: int
+    sha256: str
+    vertex_count: int
+    face_count: int
+    bounds_m: list[list[float]]
+    created_at: datetime
+
+
+class RunCreate(Input):
+    scenario_id: RowId
+
+
+class RunPublic(Output):
+    id: int
+    scenario_id: int | None
+    scenario_name: str
+    state: Literal["queued", "solving", "solved", "failed", "cancelled"]
+    phase: str | None
+    progress_fraction: float
+    error: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class RunList(BaseModel):
+    data: list[RunPublic]
+    count: int
+
+
+class TrajectoryCreate(Input):
+    mode: Literal["per_interval", "straightened"] = "per_interval"
+    speed_m_s: Annotated[float, Field(gt=0, le=1.0)] = 0.01
+    accel_m_s2: Annotated[float, Field(gt=0, le=10.0)] = 0.5
+
+
+class ViolationPublic(BaseModel):
+    finger: str
+    point_index: int
+    segment_index: int | None
+    limit: str
+    detail: str
+
+
+class FingerMotion(BaseModel):
+    device: str
+    travel_mm: float
+    max_speed_mm_s: float
+    start_scene_m: list[float]
+    end_scene_m: list[float]
+
+
+class ValidationReport(BaseModel):
+    valid: bool
+    rig: str
+    violations: list[ViolationPublic]
+    segment_count: int
+    duration_s: float | None = Field(description="estimated motion time after the approach, None when invalid")
+    fingers: dict[str, FingerMotion]
+
+
+class TrajectoryPublic(BaseModel):
+    id: int
+    run_id: int
+    mode: str
+    speed_m_s: float
+    accel_m_s2: float
+    sha256: str
+    rig: str
+    valid: bool
+    report: ValidationReport
+    created_at: datetime
+
+
+class ApprovalCreate(Input):
+    trajectory_id: RowId
+    trajectory_sha256: Sha256
+    confirm: Literal[True] = Field(description="the second step of the two-step confirmation")
+
+
+class ApprovalPublic(BaseModel):
+    id: int
+    trajectory_id: int
+    trajectory_sha256: str
+    approved_by: str
+    created_at: datetime
+    expires_at: datetime
+    revoked_at: datetime | None
+    revoked_by: str | None
+    used_by_execution: int | None
+    active: bool
+
+
+class ExecutionCreate(Input):
+    approval_id: RowId
+    trajectory_sha256: Sha256
+
+
+class ExecutionPublic(Output):
+    id: int
+    approval_id: int
+    trajectory_id: int
+    trajectory_sha256: str
+    rig: str
+    backend: str
+    state: Literal["executing", "succeeded", "aborted", "failed"]
+    segment_count: int
+    segments_completed: int
+    detail: str | None
+    started_at: datetime
+    finished_at: datetime | None
+
+
+class ExecutionList(BaseModel):
+    data: list[ExecutionPublic]
+    count: int
+
+
+class StopPublic(BaseModel):
+    stopped_execution_ids: list[int]
+    devices_stopped: bool
+
+
+class AuditPublic(Output):
+    id: int
+    at: datetime
+    actor_name: str | None
+    action: str
+    target_type: str | None
+    target_id: int | None
+    outcome: str
+    detail: dict[str, Any]
+    client: str | None
+
+
+class AuditList(BaseModel):
+    data: list[AuditPublic]
+    count: int
+
+
+class ServerInfo(BaseModel):
+    version: str
+    rig: str
+    backend: str
+    viewer_url: str | None
+    database: str
+
+
+class ErrorPublic(BaseModel):
+    detail: str

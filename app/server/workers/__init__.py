@@ -1,0 +1,1 @@
+"""Background work of the server: solver worker processes and hardware executions."""
