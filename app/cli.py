@@ -34,12 +34,31 @@ def main(argv: list[str] | None = None) -> int:
     view.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 = any free port; a busy port moves up)")
     view.add_argument("--saved-dir", type=Path, help="directory of saved scenarios (default $XDG_DATA_HOME/softgrasp/scenarios)")
     view.add_argument("--run", action="store_true", help="solve the scenario once the viewer is up")
+    serve = commands.add_parser("serve", help="serve the operator console (API, web console, viewer) on 127.0.0.1")
+    user = commands.add_parser("user", help="manage console users: softgrasp user add NAME --role ROLE")
+    user_commands = user.add_subparsers(dest="user_command", required=True)
+    user_add = user_commands.add_parser("add", help="create a user (the first admin, for instance)")
+    user_add.add_argument("username")
+    user_add.add_argument("--role", choices=("viewer", "planner", "operator", "admin"), required=True)
+    user_add.add_argument("--password-stdin", action="store_true", help="read the password from standard input")
+    from app.server.cli import add_database_arguments, add_serve_arguments
+
+    add_serve_arguments(serve)
+    add_database_arguments(user_add)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.command == "solve":
         return run_solve(args.scenario, args.output)
     if args.command == "view":
         return run_view(args)
+    if args.command == "serve":
+        from app.server.cli import run_serve
+
+        return run_serve(args)
+    if args.command == "user":
+        from app.server.cli import run_user_add
+
+        return run_user_add(args)
     return 2
 
 
