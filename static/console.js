@@ -1,0 +1,396 @@
+"use strict";
+// softgrasp operator console: plain JavaScript, no build step, no external resources.
+// The bearer token lives in sessionStorage (closed tab = logged out); every call sends it as a header.
+
+const API = "/api/v1";
+const COLORS = { F1: "#2463eb", F2: "#8b3fd9", A: "#d98a00" };
+const main = document.getElementById("main");
+const streams = new Set();
+
+function token() { return sessionStorage.getItem("softgrasp.token"); }
+function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [key, value] of Object.entries(attrs)) {
+    if (key.startsWith("on")) node.addEventListener(key.slice(2), value);
+    else if (value === true) node.setAttribute(key, "");
+    else if (value !== false && value !== null && value !== undefined) node.setAttribute(key, value);
+  }
+  for (const child of children.flat()) node.append(child instanceof Node ? child : document.createTextNode(String(child)));
+  return node;
+}
+function svgEl(tag, attrs = {}) {
+  const node = document.createElementNS("http://www.w3.org/2000/svg", tag);
+  for (const [key, value] of Object.entries(attrs)) node.setAttribute(key, value);
+  return node;
+}
+function fmt(value, digits = 3) { return typeof value === "number" ? Number(value.toPrecision(digits)).toString() : String(value); }
+function state(name) { return el("span", { class: `state ${name}`, "data-state": name }, name); }
+function banner(message, kind = "") {
+  const node = document.getElementById("banner");
+  node.textContent = message; node.className = kind; node.hidden = !message;
+}
+
+class ApiError extends Error { constructor(status, detail) { super(detail); this.status = status; } }
+
+async function api(path, { method = "GET", body, headers = {} } = {}) {
+  const init = { method, headers: { ...headers } };
+  if (token()) init.headers.Authorization = `Bearer ${token()}`;
+  if (body !== undefined) { init.headers["Content-Type"] = "application/json"; init.body = JSON.stringify(body); }
+  const response = await fetch(API + path, init);
+  if (response.status === 401 && path !== "/auth/token") { sessionStorage.removeItem("softgrasp.token"); route(); }
+  const text = await response.text();
+  const data = text ? JSON.parse(text) : null;
+  if (!response.ok) throw new ApiError(response.status, (data && data.detail) || response.statusText);
+  return data;
+}
+
+// Server-sent events over fetch (EventSource cannot send the Authorization header).
+async function stream(path, onEvent) {
+  const controller = new AbortController();
+  streams.add(controller);
+  try {
+    const response = await fetch(API + path, { headers: { Authorization: `Bearer ${token()}` }, signal: controller.signal });
+    if (!response.ok) throw new ApiError(response.status, response.statusText);
+    const reader = response.body.getReader();
+    const decoder = new TextDecoder();
+    let buffer = "";
+    for (;;) {
+      const { done, value } = await reader.read();
+      if (done) break;
+      buffer += decoder.decode(value, { stream: true });
+      let end;
+      while ((end = buffer.indexOf("\n\n")) >= 0) {
+        const chunk = buffer.slice(0, end); buffer = buffer.slice(end + 2);
+        const data = chunk.split("\n").filter((l) => l.startsWith("data: ")).map((l) => l.slice(6)).join("\n");
+        if (data) onEvent(JSON.parse(data));
+      }
+    }
+  } catch (error) {
+    if (error.name !== "AbortError") banner(`live progress lost: ${error.message}`, "error");
+  } finally { streams.delete(controller); }
+}
+function closeStreams() { for (const controller of streams) controller.abort(); streams.clear(); }
+
+function randomKey() {
+  if (crypto.randomUUID) return crypto.randomUUID();
+  return Array.from(crypto.getRandomValues(new Uint8Array(16)), (b) => b.toString(16).padStart(2, "0")).join("");
+}
+
+// ---- STOP: always visible once logged in; Esc anywhere presses it ----
+async function stopEverything() {
+  try {
+    const result = await api("/stop", { method: "POST" });
+    const ids = result.stopped_execution_ids;
+    banner(ids.length ? `STOP sent: execution ${ids.join(", ")} stopped` : "STOP sent: nothing was executing",
+      result.devices_stopped ? "ok" : "error");
+  } catch (error) { banner(`STOP failed: ${error.message}`, "error"); }
+}
+document.getElementById("stop").addEventListener("click", stopEverything);
+document.addEventListener("keydown", (event) => { if (event.key === "Escape" && token()) stopEverything(); });
+document.getElementById("logout").addEventListener("click", async () => {
+  try { await api("/auth/logout", { method: "POST" }); } catch (error) { /* already logged out */ }
+  sessionStorage.removeItem("softgrasp.token"); location.hash = "#/login"; route();
+});
+
+// ---- views ----
+function loginView() {
+  const form = el("form", { class: "stack", id: "login-form" },
+    el("label", {}, "User name", el("input", { name: "username", autocomplete: "username", required: true, autofocus: true })),
+    el("label", {}, "Password", el("input", { name: "password", type: "password", autocomplete: "current-password", required: true })),
+    el("button", { class: "primary", type: "submit" }, "Log in"));
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    try {
+      const data = await api("/auth/token", { method: "POST", body: { username: form.username.value, password: form.password.value } });
+      sessionStorage.setItem("softgrasp.token", data.access_token);
+      banner("");
+      location.hash = data.user.must_change_password ? "#/password" : "#/scenarios";
+      route();
+    } catch (error) { banner(`Login failed: ${error.message}`, "error"); }
+  });
+  return el("section", { class: "card" }, el("h1", {}, "Log in"), form);
+}
+
+function passwordView() {
+  const form = el("form", { class: "stack", id: "password-form" },
+    el("p", { class: "muted" }, "Choose a new password (at least 12 characters) before continuing."),
+    el("label", {}, "Current password", el("input", { name: "current", type: "password", autocomplete: "current-password", required: true })),
+    el("label", {}, "New password", el("input", { name: "next", type: "password", autocomplete: "new-password", minlength: 12, required: true })),
+    el("button", { class: "primary", type: "submit" }, "Change password"));
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    try {
+      await api("/auth/password", { method: "POST", body: { current_password: form.current.value, new_password: form.next.value } });
+      banner("Password changed.", "ok"); location.hash = "#/scenarios"; route();
+    } catch (error) { banner(error.message, "error"); }
+  });
+  return el("section", { class: "card" }, el("h1", {}, "Change password"), form);
+}
+
+async function scenariosView() {
+  const list = await api("/scenarios");
+  const rows = list.data.map((s) => el("tr", {},
+    el("td", {}, s.name), el("td", {}, s.version), el("td", {}, new Date(s.updated_at).toLocaleString()),
+    el("td", {}, el("button", { class: "primary", "data-run": s.name, onclick: () => startRun(s.id) }, `Run ${s.name}`))));
+  return el("section", { class: "card" }, el("h1", {}, "Scenarios"),
+    el("table", {}, el("thead", {}, el("tr", {}, el("th", {}, "Name"), el("th", {}, "Version"), el("th", {}, "Updated"), el("th", {}, ""))),
+      el("tbody", {}, rows)));
+}
+
+async function startRun(scenarioId) {
+  try {
+    const run = await api("/runs", { method: "POST", body: { scenario_id: scenarioId } });
+    location.hash = `#/runs/${run.id}`;
+  } catch (error) { banner(`Run refused: ${error.message}`, "error"); }
+}
+
+async function runsView() {
+  const list = await api("/runs");
+  const rows = list.data.map((r) => el("tr", {},
+    el("td", {}, el("a", { href: `#/runs/${r.id}` }, `run ${r.id}`)), el("td", {}, r.scenario_name), el("td", {}, state(r.state)),
+    el("td", {}, new Date(r.created_at).toLocaleString()), el("td", {}, r.error || "")));
+  return el("section", { class: "card" }, el("h1", {}, "Runs"),
+    el("table", {}, el("thead", {}, el("tr", {}, ["Run", "Scenario", "State", "Started", "Error"].map((h) => el("th", {}, h)))), el("tbody", {}, rows)));
+}
+
+async function runView(runId) {
+  const run = await api(`/runs/${runId}`);
+  const info = await api("/info");
+  const progress = el("progress", { max: 1, value: run.progress_fraction, id: "run-progress" });
+  const status = el("span", { id: "run-state" }, state(run.state));
+  const phase = el("span", { class: "muted", id: "run-phase" }, run.phase || "");
+  const body = el("div", { id: "run-body" });
+  const cancel = el("button", { type: "button", onclick: () => api(`/runs/${runId}/cancel`, { method: "POST" }).catch((e) => banner(e.message, "error")) }, "Cancel run");
+  const section = el("div", {},
+    el("section", { class: "card" }, el("h1", {}, `Run ${run.id}: ${run.scenario_name}`),
+      el("div", { class: "row" }, status, phase, cancel), progress, el("p", { class: "muted", id: "run-error" }, run.error || "")),
+    body);
+  const finish = async (current) => {
+    status.replaceChildren(state(current.state));
+    cancel.disabled = !["queued", "solving"].includes(current.state);
+    if (current.state === "solved") { progress.value = 1; body.replaceChildren(...(await resultCards(runId, info))); }
+    else if (current.error) document.getElementById("run-error").textContent = current.error;
+  };
+  if (["queued", "solving"].includes(run.state)) {
+    stream(`/runs/${runId}/events`, (event) => {
+      progress.value = event.fraction ?? progress.value;
+      phase.textContent = event.phase ? `${event.phase} ${Math.round(100 * (event.fraction || 0))}%` : "";
+      status.replaceChildren(state(event.state));
+      if (!["queued", "solving"].includes(event.state)) finish(event);
+    });
+  } else await finish(run);
+  return section;
+}
+
+function countBy(items, key) {
+  const counts = {};
+  for (const item of items) counts[item[key]] = (counts[item[key]] || 0) + 1;
+  return counts;
+}
+
+async function resultCards(runId, info) {
+  const result = await api(`/runs/${runId}/result`);
+  const events = result.events || [];
+  const byType = countBy(events, "type");
+  const summary = el("dl", { class: "kv", id: "result-summary" },
+    el("dt", {}, "Status"), el("dd", {}, state(result.status || "completed"), " ", result.reason || ""),
+    el("dt", {}, "Events by type"), el("dd", {}, Object.keys(byType).length ? Object.entries(byType).map(([t, n]) => `${t}: ${n}`).join(", ") : "none"),
+    el("dt", {}, "Work per finger"), el("dd", {}, result.work ? Object.entries(result.work).map(([f, w]) => `${f} ${fmt(w * 1000)} mJ`).join(", ") : "n/a"),
+    el("dt", {}, "Mesh"), el("dd", {}, result.mesh ? `${result.mesh.nodes.length} nodes` : "n/a"));
+  const viewer = info.viewer_url ? el("a", { href: info.viewer_url, target: "_blank", rel: "noopener", id: "viewer-link" },
+    "Open in the viewer (pick the scenario ", el("code", {}, result.name || ""), ")") : el("span", { class: "muted" }, "viewer not running");
+  const cards = [
+    el("section", { class: "card" }, el("h2", {}, "Result"), summary, el("p", {}, viewer)),
+    el("section", { class: "card grid2" }, el("div", {}, el("h2", {}, "Trajectories (scene, mm)"), trajectoryPlot(result)),
+      el("div", {}, el("h2", {}, "Contact force |F| per finger (N)"), forcePlot(result))),
+  ];
+  if (result.trajectories) cards.push(await trajectoryCard(runId, info));
+  else cards.push(el("section", { class: "card" }, el("p", { class: "muted" }, "This result has no finger trajectories to execute.")));
+  return cards;
+}
+
+function plotFrame(width, height) { return svgEl("svg", { class: "plot", viewBox: `0 0 ${width} ${height}`, role: "img" }); }
+
+function trajectoryPlot(result) {
+  const W = 480, H = 360, pad = 24;
+  const svg = plotFrame(W, H);
+  svg.setAttribute("id", "trajectory-plot");
+  svg.setAttribute("aria-label", "fingertip trajectories");
+  const paths = result.trajectories || {};
+  const outline = result.mesh && result.mesh.boundary ? result.mesh.boundary.map((i) => result.mesh.nodes[i]) : [];
+  const points = [...outline, ...Object.values(paths).flat()];
+  if (!points.length) return svg;
+  const xs = points.map((p) => p[0]), ys = points.map((p) => p[1]);
+  const [x0, x1, y0, y1] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
+  const scale = Math.min((W - 2 * pad) / (x1 - x0 || 1), (H - 2 * pad) / (y1 - y0 || 1));
+  const px = (p) => [pad + (p[0] - x0) * scale + ((W - 2 * pad) - (x1 - x0) * scale) / 2, H - pad - (p[1] - y0) * scale - ((H - 2 * pad) - (y1 - y0) * scale) / 2];
+  if (outline.length) svg.append(svgEl("polygon", { points: outline.map((p) => px(p).join(",")).join(" "), fill: "#eef2f8", stroke: "#8a94a8", "stroke-width": 1 }));
+  for (const [finger, path] of Object.entries(paths)) {
+    const color = COLORS[finger] || "#333";
+    svg.append(svgEl("polyline", { points: path.map((p) => px(p).join(",")).join(" "), fill: "none", stroke: color, "stroke-width": 2.5, "data-finger": finger }));
+    const [sx, sy] = px(path[0]);
+    svg.append(svgEl("circle", { cx: sx, cy: sy, r: 4, fill: "#fff", stroke: color, "stroke-width": 2 }));
+    const [ex, ey] = px(path[path.length - 1]);
+    svg.append(svgEl("circle", { cx: ex, cy: ey, r: 4, fill: color }));
+    const label = svgEl("text", { x: ex + 7, y: ey - 7, fill: color, "font-size": 13, "font-weight": 700 }); label.textContent = finger; svg.append(label);
+  }
+  const bar = svgEl("text", { x: pad, y: H - 6, fill: "#5b6475", "font-size": 11 });
+  bar.textContent = `width ${fmt((x1 - x0) * 1000)} mm · open circle = start, filled = end`;
+  svg.append(bar);
+  return svg;
+}
+
+function forcePlot(result) {
+  const W = 480, H = 360, pad = 36;
+  const svg = plotFrame(W, H);
+  svg.setAttribute("id", "force-plot");
+  const frames = result.frames || [];
+  if (!frames.length) return svg;
+  const series = {};
+  frames.forEach((frame, index) => {
+    for (const [finger, data] of Object.entries(frame.fingers || {})) {
+      (series[finger] ||= []).push([index, Math.hypot(...(data.force || [0, 0]))]);
+    }
+  });
+  const maxForce = Math.max(1e-9, ...Object.values(series).flat().map((p) => p[1]));
+  const px = (p) => [pad + p[0] / Math.max(1, frames.length - 1) * (W - 2 * pad), H - pad - p[1] / maxForce * (H - 2 * pad)];
+  svg.append(svgEl("line", { x1: pad, y1: H - pad, x2: W - pad, y2: H - pad, stroke: "#8a94a8" }));
+  svg.append(svgEl("line", { x1: pad, y1: pad, x2: pad, y2: H - pad, stroke: "#8a94a8" }));
+  for (const [finger, points] of Object.entries(series)) {
+    svg.append(svgEl("polyline", { points: points.map((p) => px(p).join(",")).join(" "), fill: "none", stroke: COLORS[finger] || "#333", "stroke-width": 2.5 }));
+  }
+  const top = svgEl("text", { x: 4, y: pad - 8, fill: "#5b6475", "font-size": 11 }); top.textContent = `${fmt(maxForce)} N`; svg.append(top);
+  const axis = svgEl("text", { x: W - pad, y: H - 10, fill: "#5b6475", "font-size": 11, "text-anchor": "end" }); axis.textContent = `frame (0–${frames.length - 1})`; svg.append(axis);
+  let x = pad + 8;
+  for (const finger of Object.keys(series)) {
+    const t = svgEl("text", { x, y: pad + 4, fill: COLORS[finger] || "#333", "font-size": 13, "font-weight": 700 }); t.textContent = finger; svg.append(t); x += 34;
+  }
+  return svg;
+}
+
+async function trajectoryCard(runId, info) {
+  const card = el("section", { class: "card", id: "trajectory-card" }, el("h2", {}, `Trajectory for rig “${info.rig}” (${info.backend})`));
+  const mode = el("select", { name: "mode", id: "trajectory-mode" }, el("option", { value: "per_interval" }, "per interval"), el("option", { value: "straightened" }, "straightened"));
+  const speed = el("input", { name: "speed", id: "trajectory-speed", type: "number", min: "0.0005", max: "0.2", step: "0.0005", value: "0.01" });
+  const output = el("div", { id: "trajectory-output" });
+  const derive = el("button", { class: "primary", type: "button", id: "derive", onclick: async () => {
+    try {
+      const trajectory = await api(`/runs/${runId}/trajectories`, { method: "POST", body: { mode: mode.value, speed_m_s: Number(speed.value) } });
+      output.replaceChildren(await trajectoryDetails(trajectory, info));
+    } catch (error) { banner(error.message, "error"); }
+  } }, "Derive and validate");
+  card.append(el("div", { class: "row" }, el("label", {}, "Mode", mode), el("label", {}, "Speed (m/s)", speed), derive), output);
+  return card;
+}
+
+function motionLines(report) {
+  return Object.entries(report.fingers).map(([finger, m]) =>
+    el("li", {}, el("strong", {}, `${finger} — ${m.device}: `), `moves ${fmt(m.travel_mm)} mm at up to ${fmt(m.max_speed_mm_s)} mm/s`));
+}
+
+async function trajectoryDetails(trajectory, info) {
+  const report = trajectory.report;
+  const parts = [
+    el("dl", { class: "kv" },
+      el("dt", {}, "SHA-256"), el("dd", {}, el("code", { class: "hash", id: "trajectory-sha" }, trajectory.sha256)),
+      el("dt", {}, "Validation"), el("dd", { id: "validation" }, state(report.valid ? "valid" : "invalid"), ` against rig ${report.rig}`),
+      el("dt", {}, "Segments"), el("dd", {}, `${report.segment_count}${report.duration_s !== null ? `, about ${fmt(report.duration_s)} s of motion after the approach` : ""}`)),
+    el("ul", {}, motionLines(report)),
+  ];
+  if (report.violations.length) {
+    parts.push(el("table", { class: "violations" }, el("thead", {}, el("tr", {}, ["Finger", "Point", "Segment", "Limit", "Detail"].map((h) => el("th", {}, h)))),
+      el("tbody", {}, report.violations.map((v) => el("tr", {}, el("td", {}, v.finger), el("td", {}, v.point_index), el("td", {}, v.segment_index ?? "start"), el("td", {}, v.limit), el("td", {}, v.detail))))));
+    return el("div", {}, parts);
+  }
+  const approvals = await api(`/approvals?trajectory_id=${trajectory.id}`);
+  const active = approvals.find((a) => a.active);
+  const step = el("div", { id: "approval-step" });
+  parts.push(step);
+  if (active) step.replaceChildren(executePanel(trajectory, active, info));
+  else step.replaceChildren(el("button", { class: "primary", type: "button", id: "approve", onclick: () => step.replaceChildren(confirmPanel(trajectory, info, step)) }, "Approve…"));
+  return el("div", {}, parts);
+}
+
+function confirmPanel(trajectory, info, step) {
+  const report = trajectory.report;
+  const confirm = el("button", { class: "danger", type: "button", id: "confirm-approve", onclick: async () => {
+    try {
+      const approval = await api("/approvals", { method: "POST", body: { trajectory_id: trajectory.id, trajectory_sha256: trajectory.sha256, confirm: true } });
+      banner(`Approved ${trajectory.sha256.slice(0, 12)}… until ${new Date(approval.expires_at).toLocaleTimeString()}`, "ok");
+      step.replaceChildren(executePanel(trajectory, approval, info));
+    } catch (error) { banner(`Approval refused: ${error.message}`, "error"); }
+  } }, `Confirm approval of ${trajectory.sha256.slice(0, 12)}…`);
+  const panel = el("div", { class: "confirm", id: "confirm-panel" },
+    el("h2", {}, "Confirm: this is what will move"),
+    el("ul", {}, motionLines(report)),
+    el("p", {}, `${report.segment_count} segment(s), about ${fmt(report.duration_s)} s after the approach, on rig ${info.rig} (${info.backend}).`),
+    el("p", {}, "Trajectory hash ", el("code", { class: "hash" }, trajectory.sha256)),
+    el("div", { class: "row" }, confirm, el("button", { type: "button", onclick: () => step.replaceChildren(el("button", { class: "primary", type: "button", id: "approve", onclick: () => step.replaceChildren(confirmPanel(trajectory, info, step)) }, "Approve…")) }, "Cancel")));
+  setTimeout(() => confirm.focus(), 0);
+  return panel;
+}
+
+function executePanel(trajectory, approval, info) {
+  const progress = el("progress", { max: 1, value: 0, id: "execution-progress" });
+  const status = el("span", { id: "execution-state" });
+  const detail = el("span", { class: "muted", id: "execution-detail" });
+  const button = el("button", { class: "danger", type: "button", id: "execute", onclick: async () => {
+    button.disabled = true;
+    try {
+      const execution = await api("/executions", { method: "POST", headers: { "Idempotency-Key": randomKey() },
+        body: { approval_id: approval.id, trajectory_sha256: trajectory.sha256 } });
+      status.replaceChildren(state(execution.state));
+      await stream(`/executions/${execution.id}/events`, (event) => {
+        status.replaceChildren(state(event.state));
+        if (event.segment_count) progress.value = event.segments_completed / event.segment_count;
+        detail.textContent = event.detail || `${event.segments_completed}/${event.segment_count} segments${event.phase ? ` · ${event.phase}` : ""}`;
+      });
+    } catch (error) { banner(`Execution refused: ${error.message}`, "error"); button.disabled = false; }
+  } }, `Execute on ${info.rig}`);
+  return el("div", { class: "confirm" },
+    el("p", {}, `Approval ${approval.id} by ${approval.approved_by}, expires ${new Date(approval.expires_at).toLocaleTimeString()}.`),
+    el("div", { class: "row" }, button, status, detail), progress);
+}
+
+async function executionsView() {
+  const list = await api("/executions");
+  const rows = list.data.map((e) => el("tr", {}, el("td", {}, e.id), el("td", {}, state(e.state)), el("td", {}, `${e.segments_completed}/${e.segment_count}`),
+    el("td", {}, el("code", { class: "hash" }, e.trajectory_sha256.slice(0, 16) + "…")), el("td", {}, e.detail || ""), el("td", {}, new Date(e.started_at).toLocaleString())));
+  return el("section", { class: "card" }, el("h1", {}, "Executions"),
+    el("table", {}, el("thead", {}, el("tr", {}, ["#", "State", "Segments", "Trajectory", "Detail", "Started"].map((h) => el("th", {}, h)))), el("tbody", {}, rows)));
+}
+
+async function auditView() {
+  const list = await api("/audit?limit=200");
+  const rows = list.data.map((a) => el("tr", {}, el("td", {}, new Date(a.at).toLocaleString()), el("td", {}, a.actor_name || ""), el("td", {}, a.action),
+    el("td", {}, state(a.outcome)), el("td", {}, a.target_type ? `${a.target_type} ${a.target_id}` : ""), el("td", {}, a.detail.reason || "")));
+  return el("section", { class: "card" }, el("h1", {}, `Audit log (${list.count} rows)`),
+    el("table", {}, el("thead", {}, el("tr", {}, ["When", "Who", "Action", "Outcome", "Target", "Reason"].map((h) => el("th", {}, h)))), el("tbody", {}, rows)));
+}
+
+// ---- router ----
+async function route() {
+  closeStreams();
+  const hash = location.hash || "#/scenarios";
+  const loggedIn = Boolean(token());
+  for (const id of ["nav", "stop", "logout"]) document.getElementById(id).hidden = !loggedIn;
+  if (!loggedIn) { document.getElementById("who").textContent = ""; main.replaceChildren(loginView()); return; }
+  try {
+    const me = await api("/auth/me");
+    document.getElementById("who").textContent = `${me.username} (${me.role})`;
+    if (me.must_change_password) { main.replaceChildren(passwordView()); return; }
+    for (const link of document.querySelectorAll("#nav a")) link.classList.toggle("active", hash.startsWith(link.getAttribute("href")));
+    const run = hash.match(/^#\/runs\/(\d+)$/);
+    const view = run ? await runView(Number(run[1]))
+      : hash.startsWith("#/runs") ? await runsView()
+      : hash.startsWith("#/executions") ? await executionsView()
+      : hash.startsWith("#/audit") ? await auditView()
+      : hash.startsWith("#/password") ? passwordView()
+      : await scenariosView();
+    main.replaceChildren(view);
+  } catch (error) {
+    if (error.status !== 401) main.replaceChildren(el("section", { class: "card" }, el("h1", {}, "Error"), el("p", {}, error.message)));
+  }
+}
+window.addEventListener("hashchange", route);
+route();
