@@ -201,8 +201,9 @@ async function resultCards(runId, info) {
     "Open in the viewer (pick the scenario ", el("code", {}, result.name || ""), ")") : el("span", { class: "muted" }, "viewer not running");
   const cards = [
     el("section", { class: "card" }, el("h2", {}, "Result"), summary, el("p", {}, viewer)),
-    el("section", { class: "card grid2" }, el("div", {}, el("h2", {}, "Trajectories (scene, mm)"), trajectoryPlot(result)),
-      el("div", {}, el("h2", {}, "Contact force |F| per finger (N)"), forcePlot(result))),
+    el("section", { class: "card grid2" }, el("div", {}, el("h2", {}, "Trajectories in the scene"), trajectoryPlot(result)),
+      el("div", {}, el("h2", {}, "Fingertip displacement from start (mm)"), displacementPlot(result))),
+    el("section", { class: "card" }, el("h2", {}, "Contact force |F| per finger (N) over the frames"), forcePlot(result)),
   ];
   if (result.trajectories) cards.push(await trajectoryCard(runId, info));
   else cards.push(el("section", { class: "card" }, el("p", { class: "muted" }, "This result has no finger trajectories to execute.")));
@@ -240,8 +241,33 @@ function trajectoryPlot(result) {
   return svg;
 }
 
-function forcePlot(result) {
+function displacementPlot(result) {
   const W = 480, H = 360, pad = 36;
+  const svg = plotFrame(W, H);
+  svg.setAttribute("id", "displacement-plot");
+  const paths = Object.entries(result.trajectories || {}).map(([finger, path]) => [finger, path.map((p) => [(p[0] - path[0][0]) * 1000, (p[1] - path[0][1]) * 1000])]);
+  const points = paths.flatMap(([, path]) => path);
+  if (!points.length) return svg;
+  const extent = Math.max(1e-6, ...points.map((p) => Math.max(Math.abs(p[0]), Math.abs(p[1]))));
+  const half = (Math.min(W, H) - 2 * pad) / 2;
+  const px = (p) => [W / 2 + p[0] / extent * half, H / 2 - p[1] / extent * half];
+  svg.append(svgEl("line", { x1: W / 2 - half, y1: H / 2, x2: W / 2 + half, y2: H / 2, stroke: "#c3c9d5" }));
+  svg.append(svgEl("line", { x1: W / 2, y1: H / 2 - half, x2: W / 2, y2: H / 2 + half, stroke: "#c3c9d5" }));
+  for (const [finger, path] of paths) {
+    const color = COLORS[finger] || "#333";
+    svg.append(svgEl("polyline", { points: path.map((p) => px(p).join(",")).join(" "), fill: "none", stroke: color, "stroke-width": 2.5, "data-finger": finger }));
+    const [ex, ey] = px(path[path.length - 1]);
+    svg.append(svgEl("circle", { cx: ex, cy: ey, r: 4, fill: color }));
+    const label = svgEl("text", { x: ex + 7, y: ey + 4, fill: color, "font-size": 13, "font-weight": 700 }); label.textContent = finger; svg.append(label);
+  }
+  const scale = svgEl("text", { x: 6, y: H - 8, fill: "#5b6475", "font-size": 11 });
+  scale.textContent = `axes ±${fmt(extent)} mm (x right, y up) · filled = end`;
+  svg.append(scale);
+  return svg;
+}
+
+function forcePlot(result) {
+  const W = 960, H = 260, pad = 36;
   const svg = plotFrame(W, H);
   svg.setAttribute("id", "force-plot");
   const frames = result.frames || [];
@@ -392,5 +418,5 @@ async function route() {
     if (error.status !== 401) main.replaceChildren(el("section", { class: "card" }, el("h1", {}, "Error"), el("p", {}, error.message)));
   }
 }
-window.addEventListener("hashchange", route);
+window.addEventListener("hashchange", () => { banner(""); route(); });
 route();
