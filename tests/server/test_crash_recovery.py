@@ -1,0 +1,121 @@
+"""kill -9 of `softgrasp serve` during an execution on the emulators (real drivers, real links):
+after restart the execution is aborted, stop reached both emulated devices before the API
+answered, and nothing acknowledged was lost from the store."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+from hardware.adept.emulator import AdeptEmulator
+from hardware.adept.simple_message import MsgType
+from hardware.barrett.emulator import BarrettEmulator
+from hardware.facts import load_facts
+from tests.server.console import Console, wait_for
+
+REPO = Path(__file__).resolve().parents[2]
+STOP_SEQ_BYTES = (-4).to_bytes(4, "little", signed=True)
+
+
+class Serve:
+    """`softgrasp serve` in a subprocess; its printed lines are collected."""
+
+    def __init__(self, data: Path, adept: AdeptEmulator, barrett: BarrettEmulator) -> None:
+        command = [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data", str(data), "--no-viewer",
+                   "--backend", "real", "--adept-host", "127.0.0.1", "--adept-motion-port", str(adept.motion_port),
+                   "--adept-system-port", str(adept.system_port), "--barrett-port", barrett.slave_path, "--time-scale", "2"]
+        self.process = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
+                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        deadline = time.monotonic() + 60
+        while not any(line.startswith("softgrasp console:") for line in self.lines):
+            assert time.monotonic() < deadline and self.process.poll() is None, self.lines
+            self.lines.append(self.process.stdout.readline().rstrip("\n"))
+        self.url = next(line for line in self.lines if line.startswith("softgrasp console:")).split()[2].rstrip("/")
+        self.ready_monotonic_s = time.monotonic()
+
+    def kill(self) -> None:
+        self.process.send_signal(signal.SIGKILL)
+        self.process.wait(timeout=10)
+
+    def terminate(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(timeout=5)
+        self.process.stdout.close()
+
+
+def adept_stops(adept: AdeptEmulator, after_s: float) -> int:
+    return sum(1 for r in adept.received if r.time_monotonic_s >= after_s and r.connection == "system"
+               and r.frame.msg_type == MsgType.JOINT_TRAJ_PT and r.frame.body[:4] == STOP_SEQ_BYTES)
+
+
+def barrett_stops(barrett: BarrettEmulator, after_s: float) -> int:
+    return sum(1 for at, text in barrett.received if at >= after_s and text.strip() == "2T")
+
+
+def cart_lines(adept: AdeptEmulator) -> int:
+    return sum(1 for r in adept.received if r.connection == "motion")
+
+
+def test_kill_9_during_execution_then_restart(tmp_path):
+    facts = load_facts()
+    data = tmp_path / "data"
+    with AdeptEmulator(facts.adept, facts.cobra, time_scale=2.0) as adept, \
+            BarrettEmulator(facts.barrett, time_scale=2.0, initialized=True) as barrett:
+        first = Serve(data, adept, barrett)
+        try:
+            with httpx.Client(base_url=first.url, timeout=20.0) as client:
+                running = Console(client, [line for line in first.lines if "one-time password" in line])
+                trajectory = running.trajectory(running.solved_run(), speed_m_s=0.002)
+                refused = running.execute(999, trajectory["sha256"], "no-approval")
+                assert refused.status_code == 404 and cart_lines(adept) == 0  # a refusal sends no motion
+                approval = running.approve(trajectory).json()
+                execution = running.execute(approval["id"], trajectory["sha256"], "crash").json()
+                wait_for(lambda: cart_lines(adept) > 0, 20.0, what="the first CART_LINE")
+                assert running.execution(execution["id"])["state"] == "executing"
+                audit_rows = len(running.audit())
+        finally:
+            first.kill()
+        assert first.process.returncode == -signal.SIGKILL
+        restarted_at = time.monotonic()
+        second = Serve(data, adept, barrett)
+        try:
+            assert adept_stops(adept, restarted_at) >= 1 and barrett_stops(barrett, restarted_at) >= 1
+            last_stop_s = max(r.time_monotonic_s for r in adept.received if r.frame.body[:4] == STOP_SEQ_BYTES)
+            assert last_stop_s - restarted_at <= 10.0 and last_stop_s <= second.ready_monotonic_s
+            with httpx.Client(base_url=second.url, timeout=20.0) as client:
+                headers = login(client)
+                after = client.get(f"/api/v1/executions/{execution['id']}", headers=headers).json()
+                assert after["state"] == "aborted" and "restart" in after["detail"]
+                rows = client.get("/api/v1/audit", headers=headers, params={"limit": 1000}).json()["data"]
+                assert len(rows) >= audit_rows + 1
+                assert any(r["action"] == "execution.aborted" and r["target_id"] == execution["id"] for r in rows)
+                assert client.get(f"/api/v1/approvals/{approval['id']}", headers=headers).json()["used_by_execution"] == execution["id"]
+        finally:
+            second.terminate()
+    connection = sqlite3.connect(data / "softgrasp.sqlite3")
+    try:
+        assert connection.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+        assert connection.execute("PRAGMA journal_mode").fetchone() == ("wal",)
+    finally:
+        connection.close()
+
+
+def login(client: httpx.Client) -> dict[str, str]:
+    from tests.server.console import ADMIN_PASSWORD
+
+    response = client.post("/api/v1/auth/token", json={"username": "admin", "password": ADMIN_PASSWORD})
+    assert response.status_code == 200, response.text
+    return {"Authorization": f"Bearer {response.json()['access_token']}"}
