@@ -1,0 +1,104 @@
+"""API latency and throughput of the operator console on 127.0.0.1 (uvicorn, one process, SQLite).
+
+    PYTHONPATH=. .venv/bin/python bench/bench_console.py [--clients 50] [--duration-s 20]
+
+Cases: mixed authenticated reads from N concurrent clients; POST /stop while a solve loads a CPU;
+the 429 of a full solver queue; a login (Argon2id at the default cost).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import socket
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+
+from app.server.settings import ServerSettings
+from tests.server.console import Console, live_server, slow_scenario
+
+log = logging.getLogger("bench_console")
+# Without TCP_NODELAY on the client, keep-alive requests wait ~40 ms for delayed ACKs (a client artefact).
+NODELAY = [(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)]
+
+
+def percentile(values: list[float], fraction: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(round(fraction * (len(ordered) - 1))))]
+
+
+async def mixed_reads(url: str, headers: dict[str, str], run_id: int, clients: int, duration_s: float) -> tuple[list[float], int, int]:
+    paths = ["/api/v1/scenarios", "/api/v1/runs", f"/api/v1/runs/{run_id}", "/api/v1/info", "/api/v1/executions"]
+    latencies: list[float] = []
+    errors = 0
+    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+    transport = httpx.AsyncHTTPTransport(limits=limits, socket_options=NODELAY)
+    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=10.0, transport=transport) as client:
+        deadline = time.monotonic() + duration_s
+
+        async def worker(index: int) -> None:
+            nonlocal errors
+            i = index
+            while time.monotonic() < deadline:
+                began = time.perf_counter()
+                try:
+                    response = await client.get(paths[i % len(paths)])
+                    if response.status_code != 200:
+                        errors += 1
+                except httpx.HTTPError:
+                    errors += 1
+                latencies.append(time.perf_counter() - began)
+                i += 1
+
+        await asyncio.gather(*(worker(i) for i in range(clients)))
+    return latencies, errors, len(latencies)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--clients", type=int, default=50)
+    parser.add_argument("--duration-s", type=float, default=20.0)
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    data = Path(tempfile.mkdtemp(prefix="bench-console-"))
+    settings = ServerSettings(data_dir=data / "data", viewer=False, solver_workers=1, solver_queue_size=0,
+                              login_attempts_per_minute=1000)
+    rows = []
+    with live_server(settings) as (url, announcements), \
+            httpx.Client(base_url=url, timeout=30.0, transport=httpx.HTTPTransport(socket_options=NODELAY)) as client:
+        running = Console(client, announcements)
+        run_id = running.solved_run()
+        began = time.perf_counter()
+        running.login("admin", "admin-password-for-tests")
+        rows.append(("login (Argon2id m=64 MiB, t=3)", 1, (time.perf_counter() - began) * 1000, None, None, 0))
+        latencies, errors, count = asyncio.run(mixed_reads(url, running.admin, run_id, args.clients, args.duration_s))
+        rows.append((f"mixed reads, {args.clients} clients, {args.duration_s:g} s", count, statistics.median(latencies) * 1000,
+                     percentile(latencies, 0.99) * 1000, count / args.duration_s, errors))
+        slow = running.start_run(running.create_scenario("bench-slow", slow_scenario(0.0005))).json()["id"]
+        while running.run(slow)["state"] != "solving":
+            time.sleep(0.02)
+        stops, full = [], []
+        for _ in range(50):
+            began = time.perf_counter()
+            assert client.post("/api/v1/stop", headers=running.admin).status_code == 200
+            stops.append(time.perf_counter() - began)
+            began = time.perf_counter()
+            assert running.start_run(running.scenario_id("resist_convex")).status_code == 429
+            full.append(time.perf_counter() - began)
+        client.post(f"/api/v1/runs/{slow}/cancel", headers=running.admin)
+        rows.append(("POST /stop while a solve runs", 50, statistics.median(stops) * 1000, percentile(stops, 0.99) * 1000, None, 0))
+        rows.append(("POST /runs, queue full -> 429", 50, statistics.median(full) * 1000, percentile(full, 0.99) * 1000, None, 0))
+    print("| case | requests | median ms | p99 ms | req/s | errors |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, count, median_ms, p99_ms, rate, errors in rows:
+        print(f"| {name} | {count} | {median_ms:.1f} | {'' if p99_ms is None else f'{p99_ms:.1f}'} | "
+              f"{'' if rate is None else f'{rate:.0f}'} | {errors} |")
+
+
+if __name__ == "__main__":
+    main()
