@@ -89,7 +89,7 @@ document.getElementById("stop").addEventListener("click", stopEverything);
 document.addEventListener("keydown", (event) => { if (event.key === "Escape" && token()) stopEverything(); });
 document.getElementById("logout").addEventListener("click", async () => {
   try { await api("/auth/logout", { method: "POST" }); } catch (error) { /* already logged out */ }
-  sessionStorage.removeItem("softgrasp.token"); location.hash = "#/login"; route();
+  sessionStorage.removeItem("softgrasp.token"); go("#/login");
 });
 
 // ---- views ----
@@ -104,8 +104,7 @@ function loginView() {
       const data = await api("/auth/token", { method: "POST", body: { username: form.username.value, password: form.password.value } });
       sessionStorage.setItem("softgrasp.token", data.access_token);
       banner("");
-      location.hash = data.user.must_change_password ? "#/password" : "#/scenarios";
-      route();
+      go(data.user.must_change_password ? "#/password" : "#/scenarios");
     } catch (error) { banner(`Login failed: ${error.message}`, "error"); }
   });
   return el("section", { class: "card" }, el("h1", {}, "Log in"), form);
@@ -121,7 +120,7 @@ function passwordView() {
     event.preventDefault();
     try {
       await api("/auth/password", { method: "POST", body: { current_password: form.current.value, new_password: form.next.value } });
-      banner("Password changed.", "ok"); location.hash = "#/scenarios"; route();
+      go("#/scenarios"); banner("Password changed.", "ok");
     } catch (error) { banner(error.message, "error"); }
   });
   return el("section", { class: "card" }, el("h1", {}, "Change password"), form);
@@ -140,7 +139,7 @@ async function scenariosView() {
 async function startRun(scenarioId) {
   try {
     const run = await api("/runs", { method: "POST", body: { scenario_id: scenarioId } });
-    location.hash = `#/runs/${run.id}`;
+    go(`#/runs/${run.id}`);
   } catch (error) { banner(`Run refused: ${error.message}`, "error"); }
 }
 
@@ -394,7 +393,11 @@ async function auditView() {
     el("table", {}, el("thead", {}, el("tr", {}, ["When", "Who", "Action", "Outcome", "Target", "Reason"].map((h) => el("th", {}, h)))), el("tbody", {}, rows)));
 }
 
-// ---- router ----
+// ---- router: one render per navigation (hashchange renders; same hash renders directly) ----
+function go(hash) {
+  if (location.hash === hash) route();
+  else location.hash = hash;
+}
 async function route() {
   closeStreams();
   const hash = location.hash || "#/scenarios";
