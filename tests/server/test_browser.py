@@ -46,7 +46,7 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             page.get_by_label("New password").fill(NEW_PASSWORD)
             page.get_by_role("button", name="Change password").click()
             expect(page.get_by_role("button", name="STOP")).to_be_visible()
-            page.get_by_role("button", name="Run resist_convex").click()
+            page.get_by_role("button", name="Run resist_convex", exact=True).click()
             expect(page.locator("#run-state [data-state=solved]")).to_be_visible()
             expect(page.locator("#result-summary")).to_contain_text("resisted")
             expect(page.locator("#result-summary")).to_contain_text("C: 2")
