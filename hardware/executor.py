@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from hardware.adept.kinematics import line_duration_s
 from hardware.adept.simple_message import CobraPose
 from hardware.calibration import RigCalibration
 from hardware.devices import ArmDevice, FingerDevice
@@ -155,15 +156,19 @@ class Executor:
             if violations:
                 raise TrajectoryValidationError(violations)
             accel_mm_s2 = self.facts.adept.accel_100pct_mm_s2 * plan.accel_pct / 100.0
-            duration = distance_mm / speed_mm_s + speed_mm_s / accel_mm_s2
-            calls["arm"] = lambda: self._call("arm.move_line", self.arm.move_line, plan.start_pose, speed_mm_s, plan.accel_pct, self._timeout(duration))
+            arm_timeout_s = self._timeout(line_duration_s(distance_mm, speed_mm_s, accel_mm_s2))
+            calls["arm"] = lambda: self._call(
+                "arm.move_line", self.arm.move_line, plan.start_pose, speed_mm_s, plan.accel_pct, arm_timeout_s
+            )
         if abs(counts - plan.start_counts) > limits.position_tolerance_counts:
             velocity = self.facts.barrett.velocity_min
-            duration = abs(counts - plan.start_counts) / (velocity / self.facts.barrett.control_period_s)
+            finger_timeout_s = self._timeout(abs(counts - plan.start_counts) / (velocity / self.facts.barrett.control_period_s))
 
             def finger_move() -> Any:
                 self._call("finger.set_velocity", self.finger.set_velocity, velocity, velocity)
-                return self._call("finger.move_to", self.finger.move_to, plan.start_counts, self._timeout(duration), limits.position_tolerance_counts)
+                return self._call(
+                    "finger.move_to", self.finger.move_to, plan.start_counts, finger_timeout_s, limits.position_tolerance_counts
+                )
 
             calls["finger"] = finger_move
         self._parallel(None, calls)
