@@ -1,6 +1,10 @@
-"""API latency and throughput of the operator console on 127.0.0.1 (uvicorn, one process, SQLite).
+"""API latency and throughput of the operator console on 127.0.0.1 (uvicorn, SQLite).
 
-    PYTHONPATH=. .venv/bin/python bench/bench_console.py [--clients 50] [--duration-s 20]
+    PYTHONPATH=. .venv/bin/python bench/bench_console.py [--clients 50] [--duration-s 20] [--in-process]
+
+By default the server is `softgrasp serve` in its own process, as operators run it, and this script
+is the client. `--in-process` hosts uvicorn in a thread of this process instead (as the tests do):
+there every keep-alive response waits ~40 ms, an artefact of the thread-hosted server, not of the app.
 
 Cases: mixed authenticated reads from N concurrent clients; POST /stop while a solve loads a CPU;
 the 429 of a full solver queue; a login (Argon2id at the default cost).
@@ -10,11 +14,15 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import logging
 import socket
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -25,6 +33,28 @@ from tests.server.console import Console, live_server, slow_scenario
 log = logging.getLogger("bench_console")
 # Without TCP_NODELAY on the client, keep-alive requests wait ~40 ms for delayed ACKs (a client artefact).
 NODELAY = [(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)]
+
+
+@contextlib.contextmanager
+def served_process(data_dir: Path) -> Iterator[tuple[str, list[str]]]:
+    """`softgrasp serve` on a free port with an empty store; yields (base URL, the lines it printed)."""
+    command = [sys.executable, "-m", "app.cli", "serve", "--data", str(data_dir), "--port", "0", "--no-viewer"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    lines: list[str] = []
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            line = process.stdout.readline()
+            if not line:
+                raise RuntimeError(f"softgrasp serve exited: {lines}")
+            lines.append(line.strip())
+            if line.startswith("softgrasp console:"):
+                yield line.split()[2].rstrip("/"), lines
+                return
+        raise RuntimeError("softgrasp serve did not print its URL within 60 s")
+    finally:
+        process.terminate()
+        process.wait(timeout=20)
 
 
 def percentile(values: list[float], fraction: float) -> float:
@@ -63,13 +93,15 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--duration-s", type=float, default=20.0)
+    parser.add_argument("--in-process", action="store_true", help="host uvicorn in a thread of this process")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     data = Path(tempfile.mkdtemp(prefix="bench-console-"))
     settings = ServerSettings(data_dir=data / "data", viewer=False, solver_workers=1, solver_queue_size=0,
                               login_attempts_per_minute=1000)
     rows = []
-    with live_server(settings) as (url, announcements), \
+    server = live_server(settings) if args.in_process else served_process(data / "data")
+    with server as (url, announcements), \
             httpx.Client(base_url=url, timeout=30.0, transport=httpx.HTTPTransport(socket_options=NODELAY)) as client:
         running = Console(client, announcements)
         run_id = running.solved_run()
@@ -82,6 +114,12 @@ def main() -> None:
         slow = running.start_run(running.create_scenario("bench-slow", slow_scenario(0.0005))).json()["id"]
         while running.run(slow)["state"] != "solving":
             time.sleep(0.02)
+        queued = []
+        for _ in range(20):  # fill the solver queue, whatever its size
+            response = running.start_run(running.scenario_id("resist_convex"))
+            if response.status_code == 429:
+                break
+            queued.append(response.json()["id"])
         stops, full = [], []
         for _ in range(50):
             began = time.perf_counter()
@@ -90,7 +128,8 @@ def main() -> None:
             began = time.perf_counter()
             assert running.start_run(running.scenario_id("resist_convex")).status_code == 429
             full.append(time.perf_counter() - began)
-        client.post(f"/api/v1/runs/{slow}/cancel", headers=running.admin)
+        for run_id in [slow, *queued]:
+            client.post(f"/api/v1/runs/{run_id}/cancel", headers=running.admin)
         rows.append(("POST /stop while a solve runs", 50, statistics.median(stops) * 1000, percentile(stops, 0.99) * 1000, None, 0))
         rows.append(("POST /runs, queue full -> 429", 50, statistics.median(full) * 1000, percentile(full, 0.99) * 1000, None, 0))
     print("| case | requests | median ms | p99 ms | req/s | errors |")
