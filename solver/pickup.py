@@ -1,0 +1,458 @@
+"""Algorithm 2: two-finger pickup of a deformable solid from a table (thesis §5.4).
+
+1. Force closure of p_i, p_j and the centre of the table triangle on the rigid shape
+   (`solver.closure.pickup_force_closure`); otherwise status "no_force_closure".
+2. Resting configuration (§5.4.1): the solid stands on the surface triangle under its centre of
+   mass (the mesh is turned about the centre of mass so that this triangle is horizontal) and
+   gravity is applied. The thesis iterates "solve with the contacts fixed, add the node that
+   penetrates the plane deepest, let the plane contacts outside their cones slide by d_k (5.11)";
+   here the same steps are taken exactly by the event engine with the load factor λ as the
+   parameter (λ: 0 → 1): each node that reaches the plane is added when it reaches it (event A),
+   each plane contact whose force leaves its cone (μ_P) slides along the fixed α̂_k of (5.11) with
+   its force on the cone (event C), contacts that would pull are released (event B). It ends with
+   every plane force compressive and in its cone and the weight carried.
+3. Squeeze ρ(d̂₁, s·d̂₂) with hemispherical fingertips placed on the rested solid at p_i, p_j
+   (touching it from outside along the deformed surface normal), event-driven (events A–D on
+   both fingertips and the plane).
+4. Lift test (§5.4.3) after every configuration update: drop the plane contacts, recompute with
+   the finger contacts held, add nodes penetrating a fingertip, release finger contacts that
+   would pull, then count the finger contacts outside their cones P over the finger contacts C;
+   it passes when |P|/|C| < η.
+5. Lift: both fingertips translate upward; the plane contacts break one by one. "lifted" when the
+   last one breaks and the fingers still hold (then carried to the full lift height), "slipped" if
+   every contact on one finger slides (or the finger contacts no longer hold the solid),
+   "too_deep" if the squeeze limit is reached before a lift test passes, "not_released" if the
+   lift height is reached with the solid still on the plane.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Literal
+
+import numpy as np
+
+from solver.closure import ClosureResult, pickup_force_closure
+from solver.events3d import (
+    Body,
+    SolidAdvance,
+    SolidProblem,
+    SolidState,
+    advance_solid,
+    contact_solution,
+    initial_solid_state,
+)
+from solver.fem import gravity_loads, tetrahedral_stiffness
+from solver.mesh3d import Mesh3D
+from solver.reduced import ContactReduction
+from solver.tips3d import HemisphericalTip, TablePlane
+
+log = logging.getLogger(__name__)
+
+F1, F2, TABLE = 0, 1, 2
+BODY_NAMES = ("F1", "F2", "table")
+DEFAULT_ETA = 0.2
+Status = Literal["lifted", "slipped", "too_deep", "no_force_closure", "not_released"]
+
+
+@dataclass(frozen=True)
+class PickupParameters:
+    """Inputs of Algorithm 2 besides the solid.
+
+    finger_points: (2, 3) points (m, object frame) snapped to the nearest surface nodes p_i, p_j
+    tip_radius: fingertip radius, m; mu_finger, mu_table: μ_F and μ_P
+    d1, d2: squeeze directions (normalised); s: F2's speed relative to F1 (ρ(d̂₁, s·d̂₂))
+    max_depth: the squeeze limit on ρ, m; eta: the lift-test threshold η on |P|/|C|
+    lift_height: how far the fingers rise, m
+    """
+
+    finger_points: tuple[tuple[float, float, float], tuple[float, float, float]]
+    tip_radius: float
+    mu_finger: float
+    mu_table: float
+    d1: tuple[float, float, float]
+    d2: tuple[float, float, float]
+    s: float = 1.0
+    max_depth: float = 0.02
+    eta: float = DEFAULT_ETA
+    lift_height: float = 0.02
+    step_fraction: float = 0.02
+    max_events: int = 5000
+
+    def __post_init__(self) -> None:
+        for name in ("tip_radius", "max_depth", "lift_height"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} (m) must be positive and finite, got {value}")
+        if not (np.isfinite(self.mu_finger) and self.mu_finger > 0):
+            raise ValueError(f"mu_finger must be positive and finite, got {self.mu_finger}")
+        if not (np.isfinite(self.mu_table) and self.mu_table >= 0):
+            raise ValueError(f"mu_table must be finite and >= 0, got {self.mu_table}")
+        if not (np.isfinite(self.s) and self.s >= 0):
+            raise ValueError(f"s must be finite and >= 0, got {self.s}")
+        if not (0 < self.eta <= 1):
+            raise ValueError(f"eta must be in (0, 1], got {self.eta}")
+        for name in ("d1", "d2"):
+            vector = np.asarray(getattr(self, name), dtype=float)
+            if vector.shape != (3,) or not np.all(np.isfinite(vector)) or np.linalg.norm(vector) == 0:
+                raise ValueError(f"{name} must be a finite non-zero 3-vector, got {getattr(self, name)}")
+        points = np.asarray(self.finger_points, dtype=float)
+        if points.shape != (2, 3) or not np.all(np.isfinite(points)):
+            raise ValueError(f"finger_points must be two finite 3D points, got {self.finger_points}")
+
+
+@dataclass(frozen=True, eq=False)
+class RestingSolid:
+    """The solid turned to stand on a surface triangle, with its stiffness reduction and weight.
+
+    mesh: the turned mesh (object frame rotated about the centre of mass by `rotation`)
+    rotation: (3, 3) R with turned = c + R(original − c); table_triangle: (3,) node ids
+    table_height: z of the plane 𝒫, m; load: (3n,) gravity G (5.4), N; mass: kg
+    """
+
+    mesh: Mesh3D
+    rotation: np.ndarray
+    table_triangle: np.ndarray
+    table_height: float
+    reduction: ContactReduction
+    load: np.ndarray
+    mass: float
+
+
+@dataclass(frozen=True)
+class LiftTest:
+    """One lift test (§5.4.3) at squeeze depth `parameter`: |P| sliding of |C| finger contacts."""
+
+    parameter: float
+    contacts: int
+    sliding: int
+    passed: bool
+    reason: str
+    nodes: tuple[int, ...] = ()
+
+    @property
+    def ratio(self) -> float:
+        return self.sliding / self.contacts if self.contacts else 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class PickupResult:
+    """Algorithm 2's outcome; phases maps "rest", "squeeze", "lift" (as reached) to their runs."""
+
+    status: Status
+    reason: str
+    solid: RestingSolid
+    finger_nodes: tuple[int, int]
+    closure: ClosureResult
+    bodies: tuple[Body, Body, Body]
+    phases: dict[str, SolidAdvance] = field(default_factory=dict)
+    lift_tests: tuple[LiftTest, ...] = ()
+    lift_depth: float | None = None
+    release_height: float | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- the resting solid
+
+
+def resting_solid(mesh: Mesh3D, E: float, nu: float, mass: float, factorization: str = "auto") -> RestingSolid:
+    """Turn `mesh` onto the surface triangle under its centre of mass and factor its stiffness with gravity.
+
+    Candidates are the surface triangles facing down whose vertical projection contains the centre
+    of mass's; the lowest is chosen and the mesh rotated about the centre of mass so that its
+    outward normal is −z. The projection must still fall inside the turned triangle (§5.4).
+    """
+    if not (np.isfinite(mass) and mass > 0):
+        raise ValueError(f"mass (kg) must be positive and finite, got {mass}")
+    center = mesh.center_of_mass()
+    normals = mesh.surface_normals()
+    corners = mesh.nodes[mesh.surface]
+    order = np.argsort(corners[:, :, 2].mean(axis=1))
+    for face in order:
+        if normals[face, 2] >= 0:
+            continue
+        rotation = _rotation_onto(normals[face], np.array([0.0, 0.0, -1.0]))
+        turned = (mesh.nodes - center) @ rotation.T + center
+        triangle = mesh.surface[face]
+        if _barycentric_min(turned[triangle, :2], center[:2]) < -1e-9:
+            continue
+        solid_mesh = Mesh3D(turned, mesh.tets, mesh.surface)
+        K = tetrahedral_stiffness(solid_mesh.nodes, solid_mesh.tets, E, nu)
+        reduction = ContactReduction(K, solid_mesh.nodes, factorization=factorization)
+        load = gravity_loads(solid_mesh.nodes, solid_mesh.tets, mass).ravel()
+        height = float(turned[triangle, 2].mean())
+        log.info("resting triangle %s, turned by %.3g°", triangle.tolist(), np.degrees(np.arccos(-normals[face, 2])))
+        return RestingSolid(solid_mesh, rotation, triangle.copy(), height, reduction, load, float(mass))
+    raise ValueError("object: no surface triangle under the centre of mass can stand flat on the table")
+
+
+def _rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation (3, 3) taking unit vector a onto unit vector b (Rodrigues)."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    axis = np.cross(a, b)
+    sine, cosine = np.linalg.norm(axis), float(a @ b)
+    if sine < 1e-15:
+        if cosine > 0:
+            return np.eye(3)
+        helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        axis = np.cross(a, helper)
+        sine = np.linalg.norm(axis)
+    k = axis / sine
+    cross = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    angle = np.arctan2(sine, cosine)
+    return np.eye(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
+
+
+def _barycentric_min(triangle: np.ndarray, point: np.ndarray) -> float:
+    """Smallest barycentric coordinate of `point` (2,) in the planar triangle (3, 2)."""
+    T = np.column_stack([triangle[1] - triangle[0], triangle[2] - triangle[0]])
+    if abs(np.linalg.det(T)) < 1e-300:
+        return -np.inf
+    l1, l2 = np.linalg.solve(T, point - triangle[0])
+    return float(min(1 - l1 - l2, l1, l2))
+
+
+# --------------------------------------------------------------------------- phases
+
+
+def table_body(mu_table: float) -> Body:
+    return Body("table", TablePlane(), mu_table)
+
+
+def resting_configuration(
+    solid: RestingSolid, mu_table: float, step_fraction: float = 0.02, max_events: int = 5000
+) -> SolidAdvance:
+    """§5.4.1: the solid on the plane under its own weight, by the event-driven gravity ramp λ: 0 → 1."""
+    problem = SolidProblem(solid.reduction, solid.mesh.surface_nodes, (table_body(mu_table),), solid.load)
+    centers = np.array([[0.0, 0.0, solid.table_height]])
+    start = initial_solid_state(problem, centers, [solid.table_triangle.tolist()], load_factor=0.0)
+    run = advance_solid(
+        problem, start, 1.0, np.zeros((1, 3)), load_rate=1.0, step_fraction=step_fraction, max_events=max_events
+    )
+    if run.stopped is not None or abs(run.state.load_factor - 1.0) > 1e-9:
+        raise ValueError(f"object: the resting configuration could not be completed ({run.stopped})")
+    return run
+
+
+def surface_vertex_normals(nodes: np.ndarray, surface: np.ndarray) -> np.ndarray:
+    """Area-weighted outward unit normals (n, 3) at the surface vertices of the (deformed) surface."""
+    corners = nodes[surface]
+    area_normals = 0.5 * np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals = np.zeros_like(nodes)
+    for k in range(3):
+        np.add.at(normals, surface[:, k], area_normals)
+    lengths = np.linalg.norm(normals, axis=1, keepdims=True)
+    return np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
+
+
+def place_fingers(solid: RestingSolid, rest: SolidState, finger_nodes: tuple[int, int], radius: float) -> np.ndarray:
+    """Tip centres (2, 3): each tip touches its node of the rested solid from outside along the surface normal."""
+    deformed = solid.mesh.nodes + rest.displacements
+    normals = surface_vertex_normals(deformed, solid.mesh.surface)
+    centers = np.array([deformed[node] + radius * normals[node] for node in finger_nodes])
+    surface = solid.mesh.surface_nodes
+    size = float(np.ptp(solid.mesh.nodes, axis=0).max())
+    for name, node, center in zip(BODY_NAMES, finger_nodes, centers):
+        gaps = np.linalg.norm(deformed[surface] - center, axis=1) - radius
+        inside = surface[(gaps < -1e-9 * size) & (surface != node)]
+        if len(inside):
+            raise ValueError(
+                f"fingers.{name}: a tip of radius {radius} m at node {node} would overlap surface node {int(inside[0])}; "
+                "use a smaller tip_radius"
+            )
+    return centers
+
+
+def grasp_problem(solid: RestingSolid, parameters: PickupParameters) -> SolidProblem:
+    bodies = (
+        Body("F1", HemisphericalTip(parameters.tip_radius), parameters.mu_finger),
+        Body("F2", HemisphericalTip(parameters.tip_radius), parameters.mu_finger),
+        table_body(parameters.mu_table),
+    )
+    return SolidProblem(solid.reduction, solid.mesh.surface_nodes, bodies, solid.load)
+
+
+def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: int | None = None) -> LiftTest:
+    """§5.4.3: remove the plane, hold the finger contacts where they are, and count sliding finger contacts.
+
+    problem: the grasp problem (bodies F1, F2, table); state: a configuration of it. Free nodes
+    penetrating a fingertip are added on its surface, finger contacts that would pull are
+    released (the most tensile first), until neither happens; then the contacts whose force is
+    inward but outside the cone (μ_F) are the sliding set P. Passes when |P|/|C| < η.
+    """
+    fingers = SolidProblem(problem.reduction, problem.candidates, problem.bodies[:2], problem.load)
+    keep = state.body != TABLE
+    current = replace(
+        state,
+        centers=state.centers[:2],
+        nodes=state.nodes[keep],
+        body=state.body[keep],
+        slip_dofs=np.zeros(int(keep.sum()), dtype=np.int64),
+        slip_basis=np.zeros((int(keep.sum()), 2, 3)),
+        relative=state.relative[keep],
+        forces=state.forces[keep],
+        load_factor=1.0,
+    )
+    size = float(np.ptp(problem.rest, axis=0).max())
+    rounds = max_rounds or 4 * len(problem.candidates)
+    for _ in range(rounds):
+        if len(current.nodes) < 3:
+            return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()))
+        try:
+            solution = contact_solution(fingers, current)
+        except ValueError as error:
+            return LiftTest(state.parameter, len(current.nodes), 0, False, f"underconstrained: {error}", tuple(current.nodes.tolist()))
+        added = []
+        for k, body in enumerate(fingers.bodies):
+            gaps = body.shape.gap(solution.free_points - current.centers[k])
+            for q in np.flatnonzero(gaps < -1e-9 * size):
+                added.append((float(gaps[q]), int(solution.free_nodes[q]), k, solution.free_points[q]))
+        if added:
+            seen = set()
+            nodes, body, relative = list(current.nodes), list(current.body), list(current.relative)
+            for _, node, k, point in sorted(added):
+                if node in seen:
+                    continue
+                seen.add(node)
+                nodes.append(node)
+                body.append(k)
+                relative.append(fingers.bodies[k].shape.project(point - current.centers[k]))
+            current = replace(
+                current,
+                nodes=np.array(nodes, dtype=np.int64),
+                body=np.array(body, dtype=np.int64),
+                slip_dofs=np.zeros(len(nodes), dtype=np.int64),
+                slip_basis=np.zeros((len(nodes), 2, 3)),
+                relative=np.array(relative),
+                forces=np.zeros((len(nodes), 3)),
+            )
+            continue
+        normal_forces = np.einsum("ij,ij->i", solution.forces, solution.normals)
+        if np.min(normal_forces) < 0:
+            drop = int(np.argmin(normal_forces))
+            keep = np.arange(len(current.nodes)) != drop
+            current = replace(
+                current,
+                nodes=current.nodes[keep],
+                body=current.body[keep],
+                slip_dofs=current.slip_dofs[keep],
+                slip_basis=current.slip_basis[keep],
+                relative=current.relative[keep],
+                forces=current.forces[keep],
+            )
+            continue
+        tangential = np.linalg.norm(solution.forces - normal_forces[:, None] * solution.normals, axis=1)
+        mu = np.array([fingers.bodies[k].mu for k in current.body])
+        sliding = int(np.sum(tangential > mu * normal_forces))
+        contacts = len(current.nodes)
+        passed = sliding / contacts < eta
+        reason = f"{sliding} of {contacts} finger contacts outside their cones ({'<' if passed else '>='} η = {eta})"
+        return LiftTest(state.parameter, contacts, sliding, passed, reason, tuple(current.nodes.tolist()))
+    return LiftTest(state.parameter, len(current.nodes), 0, False, "finger contacts do not settle", tuple(current.nodes.tolist()))
+
+
+def squeeze_state(problem: SolidProblem, rest: SolidState, centers: np.ndarray, finger_nodes: tuple[int, int]) -> SolidState:
+    """The rested solid with both fingertips touching it (all contacts sticking), parameter 0."""
+    table_nodes = rest.nodes.tolist()
+    for name, node in zip(BODY_NAMES, finger_nodes):
+        if node in table_nodes:
+            raise ValueError(f"fingers.{name}: node {node} already touches the table")
+    all_centers = np.vstack([centers, rest.centers[:1]])
+    return initial_solid_state(
+        problem, all_centers, [[finger_nodes[0]], [finger_nodes[1]], table_nodes], rest.displacements, load_factor=1.0
+    )
+
+
+def pick_up(
+    solid: RestingSolid,
+    parameters: PickupParameters,
+    progress: Callable[[str, float], None] | None = None,
+) -> PickupResult:
+    """Algorithm 2 on a rested solid (see the module docstring)."""
+    timings: dict[str, float] = {}
+    mesh = solid.mesh
+    surface = mesh.surface_nodes
+    finger_nodes = tuple(
+        int(surface[np.argmin(np.linalg.norm(mesh.nodes[surface] - np.asarray(point), axis=1))])
+        for point in parameters.finger_points
+    )
+    if finger_nodes[0] == finger_nodes[1]:
+        raise ValueError(f"fingers: F1 and F2 snap to the same surface node {finger_nodes[0]}")
+    problem = grasp_problem(solid, parameters)
+    tic = time.perf_counter()
+    closure = pickup_force_closure(
+        mesh, finger_nodes, tuple(solid.table_triangle.tolist()), parameters.mu_finger, parameters.mu_table
+    )
+    timings["force_closure"] = time.perf_counter() - tic
+    result = PickupResult("no_force_closure", "", solid, finger_nodes, closure, problem.bodies, timings=timings)
+    if not closure.force_closure:
+        return replace(result, reason="p_i, p_j and the table triangle are not force closure on the rigid shape")
+    engine = dict(step_fraction=parameters.step_fraction, max_events=parameters.max_events)
+
+    tic = time.perf_counter()
+    rest = resting_configuration(solid, parameters.mu_table, **engine)
+    timings["rest"] = time.perf_counter() - tic
+    phases = {"rest": rest}
+
+    tic = time.perf_counter()
+    centers = place_fingers(solid, rest.state, finger_nodes, parameters.tip_radius)
+    start = squeeze_state(problem, rest.state, centers, finger_nodes)
+    d1 = np.asarray(parameters.d1, float) / np.linalg.norm(parameters.d1)
+    d2 = np.asarray(parameters.d2, float) / np.linalg.norm(parameters.d2)
+    velocities = np.vstack([d1, parameters.s * d2, np.zeros(3)])
+    tests: list[LiftTest] = []
+
+    def test_after_update(state: SolidState) -> str | None:
+        test = lift_test(problem, state, parameters.eta)
+        tests.append(test)
+        log.debug("lift test at ρ = %.6g: %s", state.parameter, test.reason)
+        return "lift test passed" if test.passed else None
+
+    if test_after_update(start) is not None:
+        squeeze = SolidAdvance(start, (), (start,), ((),), "lift test passed")
+    else:
+        squeeze = advance_solid(
+            problem, start, parameters.max_depth, velocities, stop=test_after_update,
+            progress=None if progress is None else (lambda fraction: progress("squeeze", fraction)), **engine,
+        )
+    timings["squeeze"] = time.perf_counter() - tic
+    phases["squeeze"] = squeeze
+    result = replace(result, phases=phases, lift_tests=tuple(tests))
+    if squeeze.stopped != "lift test passed":
+        reason = squeeze.stopped or f"no lift test passed up to the squeeze limit ρ = {parameters.max_depth} m"
+        return replace(result, status="too_deep", reason=reason)
+    lift_depth = squeeze.state.parameter
+
+    tic = time.perf_counter()
+    lift_velocities = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    lift_start = replace(squeeze.state, parameter=0.0)
+
+    def lift_stop(state: SolidState) -> str | None:
+        if state.all_sliding(F1) or state.all_sliding(F2):
+            return "slipped: every contact on one finger slides"
+        if not np.any(state.body == TABLE):
+            return "released"
+        return None
+
+    lift = advance_solid(
+        problem, lift_start, parameters.lift_height, lift_velocities, stop=lift_stop,
+        progress=None if progress is None else (lambda fraction: progress("lift", fraction)), **engine,
+    )
+    phases["lift"] = lift
+    result = replace(result, phases=phases, lift_depth=lift_depth)
+    if lift.stopped == "released":
+        release = lift.state.parameter
+        remaining = parameters.lift_height - release
+        carried = advance_solid(problem, lift.state, remaining, lift_velocities, stop=lift_stop, **engine)
+        phases["carry"] = carried
+        timings["lift"] = time.perf_counter() - tic
+        if carried.stopped is None:
+            return replace(result, status="lifted", reason=f"released from the table at lift height {release:.6g} m",
+                           release_height=release, phases=phases)
+        return replace(result, status="slipped", reason=f"after release: {carried.stopped}", release_height=release, phases=phases)
+    timings["lift"] = time.perf_counter() - tic
+    if lift.stopped is not None:
+        return replace(result, status="slipped", reason=lift.stopped)
+    return replace(result, status="not_released", reason=f"still on the table at lift height {parameters.lift_height} m")
