@@ -13,16 +13,29 @@ the field (5.6) Δ = K⁺[:, c] f̄ + λD + Q b with b = Eᵀ δ̄ + λ b_g (see
 Each contact node sticks (moves with its body) or slides on the body's surface with its slip
 direction fixed at onset, one coordinate per node: the great-circle angle θ of (5.12) on a
 fingertip, the distance d along α̂ of (5.11) on the table (a frictionless table: the x and y
-translations). A sliding node's force stays on its cone boundary, μ f·n̂ = |f − (f·n̂)n̂| (5.11),
-(5.13), i.e. (1 + μ²)(f·n̂)² = f·f with f·n̂ > 0; the slip system is solved by damped Newton
-seeded from the previous sample (continuation in ρ) and, on failure, by halving the step.
+translations). A sliding node's friction opposes its slip with the full cone value: f·ŝ = −μ f·n̂ with ŝ the unit
+slip direction (as in the 2D engine); while the tangential force is aligned with −ŝ this is the
+cone boundary of (5.11), (5.13), (1 + μ²)(f·n̂)² = f·f, and event R below keeps it within
+`max_misalignment_deg` of alignment, so |f_t| ≤ μ f·n̂ / cos(max_misalignment_deg). Unlike the
+norm form, this equation stays solvable when the force turns or vanishes (a breaking slider). The
+slip system is solved by damped Newton seeded from the previous sample (continuation in ρ); when
+it fails, the last solvable ρ is found by bisection.
 
 Events: **A** a free surface node reaches a body; **B** a contact node's normal force reaches zero;
 **C** a sticking node's force reaches its cone; **D** a sliding node's slip rate reaches zero.
 With every node sticking, forces and free-node positions are affine in ρ: B and table A have linear
 roots, C (|f_t|² = μ²f_n², a quadratic) and tip A (a sphere) closed-form quadratic roots. With
 sliding nodes the event functions are bracketed on samples of `step_fraction`·length and refined
-by Brent. Ties closer than `tie_fraction`·length are processed together in the order (type, body,
+by Brent.
+
+Fixing a slip direction at onset (as the thesis does) approximates maximum dissipation; when the
+tangential force turns away from it, (5.11)/(5.13) in one coordinate can lose its solution (the
+force component across the slip cannot be relaxed). So a fifth configuration update is located
+like the events: **R** (re-alignment), when the angle between a sliding node's tangential force and
+the opposite of its slip direction reaches `max_misalignment_deg`, the slip direction is reset
+opposite the current tangential force, as at an onset. The angle never exceeds the bound.
+
+Ties closer than `tie_fraction`·length are processed together in the order (type, body,
 node). A contact set that no longer fixes the rigid motions (fewer than three non-collinear
 nodes, Theorem 5.3.1) ends the run with `stopped` = "underconstrained ...".
 """
@@ -40,8 +53,10 @@ from solver.events import AdvanceStopped, NonConvergenceError
 from solver.reduced import ContactBlocks, ContactReduction
 from solver.tips3d import ContactShape, HemisphericalTip
 
-EventType = Literal["A", "B", "C", "D"]
-EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3}
+EventType = Literal["A", "B", "C", "D", "R"]
+EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3, "R": 4}
+DEFAULT_MISALIGNMENT_DEG = 10.0
+"""Largest angle between a sliding node's tangential force and −(its fixed slip direction) before "R"."""
 
 __all__ = [
     "AdvanceStopped",
@@ -259,6 +274,7 @@ class _Snapshot:
     coordinate_rates: np.ndarray  # (m, 2) dξ/dρ
     position_rates: np.ndarray  # (m, 3)
     force_rates: np.ndarray  # (m, 3)
+    slip_tangents: np.ndarray  # (m, 3) dposition/dξ₀ (zero for sticking nodes)
 
 
 class _Interval:
@@ -303,7 +319,6 @@ class _Interval:
             if len(rows):
                 self.stick_normals[rows] = body.shape.normal(state.relative[rows])
         free = np.setdiff1d(problem.candidates, state.nodes)
-        self.base_force_rates = (C @ self.node_velocity.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
         self.free = free
         free_dofs = (3 * free[:, None] + np.arange(3)).ravel()
         modes = red.rigid_modes[free_dofs]
@@ -313,6 +328,7 @@ class _Interval:
         self.free_rest = problem.rest[free]
         self.force_scale = 1.0
         self.length = 1.0
+        self.cos_misalignment = float(np.cos(np.radians(DEFAULT_MISALIGNMENT_DEG)))
         self.size = float(np.ptp(problem.rest, axis=0).max())
 
     # -- kinematics
@@ -343,31 +359,27 @@ class _Interval:
         return (self.blocks.C @ (positions - self.rest).ravel() + load_factor * self.load_forces).reshape(-1, 3)
 
     # -- sliding nodes
-    def _residual(self, forces: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """(m, 2): μ f_n − |f_t| for frictional sliders (column 0), f·a for frictionless ones; per force scale."""
+    def _residual(self, forces: np.ndarray, normals: np.ndarray, derivatives: np.ndarray) -> np.ndarray:
+        """(m, 2): f·ŝ + μ f·n̂ for frictional sliders (column 0), f·a for frictionless ones; per force scale."""
         residual = np.zeros((self.m, 2))
         rows = self.frictional
-        f_n = np.einsum("ij,ij->i", forces[rows], normals[rows])
-        tangential = forces[rows] - f_n[:, None] * normals[rows]
-        residual[rows, 0] = self.mu[rows] * f_n - np.linalg.norm(tangential, axis=1)
+        direction = derivatives[rows, 0] / np.linalg.norm(derivatives[rows, 0], axis=1, keepdims=True)
+        residual[rows, 0] = np.einsum("ij,ij->i", forces[rows], direction + self.mu[rows, None] * normals[rows])
         for t in np.flatnonzero(self.state.slip_dofs == 2):
             residual[t] = self.state.slip_basis[t] @ forces[t]
         return residual / self.force_scale
 
-    def _residual_weights(self, forces: np.ndarray, normals: np.ndarray, normal_derivatives: np.ndarray):
+    def _residual_weights(self, forces: np.ndarray, normals: np.ndarray, derivatives: np.ndarray, normal_derivatives: np.ndarray):
         """Per residual entry (in mask order): the row, the force weight (3,), and the extra ∂/∂ξ_own term."""
         weights, extra, rows = [], [], []
         for t, j in zip(*np.nonzero(self.mask)):
             if self.state.slip_dofs[t] == 1:
-                f_n = forces[t] @ normals[t]
-                tangential = forces[t] - f_n * normals[t]
-                if np.linalg.norm(tangential) <= 1e-9 * self.force_scale:
-                    # At zero force |f_t| has no direction: the cone is reached along the trial rate.
-                    rate = self.base_force_rates[t]
-                    tangential = rate - (rate @ normals[t]) * normals[t]
-                t_hat = tangential / max(np.linalg.norm(tangential), 1e-300)
-                weights.append(self.mu[t] * normals[t] - t_hat)
-                extra.append((self.mu[t] * forces[t] + f_n * t_hat) @ normal_derivatives[t, 0])
+                speed = np.linalg.norm(derivatives[t, 0])
+                direction = derivatives[t, 0] / speed
+                weights.append(direction + self.mu[t] * normals[t])
+                # On a tip ŝ turns with θ: dŝ/dθ = −n̂ and dn̂/dθ = ŝ (unit sphere); on the table both are fixed.
+                turning = normal_derivatives[t, 0] @ normal_derivatives[t, 0] > 0
+                extra.append(forces[t] @ (self.mu[t] * direction - normals[t]) if turning else 0.0)
             else:
                 weights.append(self.state.slip_basis[t, j])
                 extra.append(0.0)
@@ -375,7 +387,7 @@ class _Interval:
         return np.array(rows, dtype=np.int64), np.array(weights).reshape(-1, 3), np.array(extra)
 
     def _jacobian(self, forces, normals, derivatives, normal_derivatives):
-        rows, weights, extra = self._residual_weights(forces, normals, normal_derivatives)
+        rows, weights, extra = self._residual_weights(forces, normals, derivatives, normal_derivatives)
         columns = np.nonzero(self.mask)
         q = len(rows)
         tangent_matrix = np.zeros((3 * self.m, q))
@@ -396,7 +408,7 @@ class _Interval:
         def evaluate(xi):
             positions, normals, derivatives, normal_derivatives = self.geometry(rho, xi)
             forces = self.forces(positions, load_factor)
-            return forces, normals, derivatives, normal_derivatives, self._residual(forces, normals)[self.mask]
+            return forces, normals, derivatives, normal_derivatives, self._residual(forces, normals, derivatives)[self.mask]
 
         forces, normals, derivatives, normal_derivatives, residual = evaluate(coordinates)
         for _ in range(50):
@@ -433,7 +445,7 @@ class _Interval:
         forces = self.forces(positions, load_factor)
         position_rates = self.node_velocity.copy()
         coordinate_rates = np.zeros((self.m, 2))
-        base_force_rates = self.base_force_rates
+        base_force_rates = (self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
         if len(self.slide):
             jacobian, rows, weights = self._jacobian(forces, normals, derivatives, normal_derivatives)
             residual_rates = np.einsum("ei,ei->e", weights, base_force_rates[rows]) / self.force_scale
@@ -441,8 +453,19 @@ class _Interval:
             position_rates = position_rates + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
         force_rates = (self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
         return _Snapshot(
-            rho, load_factor, coordinates, positions, forces, normals, coordinate_rates, position_rates, force_rates
+            rho, load_factor, coordinates, positions, forces, normals, coordinate_rates, position_rates, force_rates,
+            derivatives[:, 0],
         )
+
+    def alignment(self, snap: _Snapshot) -> np.ndarray:
+        """cos(angle between −f_t and the slip direction) (p,) of the frictional sliders; 1 at zero force."""
+        rows = self.frictional
+        f_n = np.einsum("ij,ij->i", snap.forces[rows], snap.normals[rows])
+        tangential = snap.forces[rows] - f_n[:, None] * snap.normals[rows]
+        size = np.linalg.norm(tangential, axis=1)
+        direction = snap.slip_tangents[rows] / np.linalg.norm(snap.slip_tangents[rows], axis=1, keepdims=True)
+        cosine = -np.einsum("ij,ij->i", tangential, direction) / np.maximum(size, 1e-300)
+        return np.where(size <= 1e-9 * self.force_scale, 1.0, cosine)
 
     def free_points(self, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
         """Positions (s, 3) of the free candidate nodes and their rates per unit ρ."""
@@ -468,6 +491,9 @@ class _Interval:
             speed = self.shapes[t].slip_speed()
             values.append(snap.coordinate_rates[t, 0] * speed * self.length / self.size)
             labels.append(("D", int(nodes[t]), int(bodies[t])))
+        for t, cosine in zip(self.frictional, self.alignment(snap)):
+            values.append(cosine - self.cos_misalignment)
+            labels.append(("R", int(nodes[t]), int(bodies[t])))
         if len(self.free):
             points, _ = self.free_points(snap)
             centers = self.centers(snap.rho)
@@ -535,6 +561,7 @@ def advance_solid(
     stop: Callable[[SolidState], str | None] | None = None,
     max_events: int = 5000,
     progress: Callable[[float], None] | None = None,
+    max_misalignment_deg: float = DEFAULT_MISALIGNMENT_DEG,
 ) -> SolidAdvance:
     """Move the bodies by velocities·ρ (and the load factor by load_rate·ρ) for ρ over [ρ₀, ρ₀ + length].
 
@@ -553,10 +580,13 @@ def advance_solid(
     if not np.isfinite(load_rate):
         raise ValueError(f"load_rate must be finite, got {load_rate}")
     with threadpool_limits(limits=1, user_api="blas"):
-        return _advance(problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress)
+        cos_bound = float(np.cos(np.radians(max_misalignment_deg)))
+        return _advance(
+            problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress, cos_bound
+        )
 
 
-def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress):
+def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress, cos_bound):
     start_parameter = state.parameter
     end = start_parameter + length
     tolerance = 1e-12 * max(length, 1e-300)
@@ -574,12 +604,12 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         framed = len(events)
 
     try:
-        state, cascade = _settle(problem, state, velocities, load_rate, length)
+        state, cascade = _settle(problem, state, velocities, load_rate, length, cos_bound)
         events.extend(cascade)
         if cascade:
             record(state)
         while state.parameter < end - tolerance and length > 0:
-            interval = _make_interval(problem, state, velocities, load_rate, length)
+            interval = _make_interval(problem, state, velocities, load_rate, length, cos_bound)
             hit, final = _next_event(interval, end, step_fraction * length, tie, tolerance)
             state = _state_at(interval, final)
             if progress is not None:
@@ -588,7 +618,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                 break
             events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
             state = _apply(problem, interval, state, final, hit)
-            state, cascade = _settle(problem, state, velocities, load_rate, length)
+            state, cascade = _settle(problem, state, velocities, load_rate, length, cos_bound)
             events.extend(cascade)
             record(state)
             if len(events) > max_events:
@@ -610,7 +640,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
     return SolidAdvance(state, tuple(events), tuple(frames), tuple(frame_events), stopped)
 
 
-def _make_interval(problem, state, velocities, load_rate, length) -> _Interval:
+def _make_interval(problem, state, velocities, load_rate, length, cos_bound) -> _Interval:
     interval = _Interval(problem, state, velocities, load_rate)
     rate_scale = np.abs(interval.blocks.C).max() * np.abs(velocities).max() * length
     load_scale = np.abs(interval.load_forces).max() * max(abs(load_rate) * length, state.load_factor)
@@ -632,26 +662,30 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
     values0, labels = interval.event_values(start)
     armed = values0 > 1e-9
     previous, rho = start, rho0
-    minimum_step = 1e-6 * step
     while rho < end - tolerance:
-        width = min(step, end - rho)
-        while True:
-            rho_next = rho + width if rho + width < end - tolerance else end
-            guess = previous.coordinates + previous.coordinate_rates * (rho_next - rho)
-            try:
-                current = interval.snapshot(rho_next, guess)
-                break
-            except NonConvergenceError:
-                if width <= minimum_step:
-                    raise
-                width *= 0.25  # fallback: continuation with a shorter step
+        rho_next = rho + step if rho + step < end - tolerance else end
+        guess = previous.coordinates + previous.coordinate_rates * (rho_next - rho)
+        failure = None
+        try:
+            current = interval.snapshot(rho_next, guess)
+        except NonConvergenceError as error:
+            failure = error
+            current = _last_solvable(interval, previous, rho_next, tolerance)
         values, _ = interval.event_values(current)
         crossed = np.flatnonzero(armed & (values <= 0))
+        if failure is not None and not len(crossed):
+            # The slip system has no solution beyond ρ_c: a sliding node's force has reached the
+            # cone's apex (f = 0), i.e. its contact breaks there (event B at the domain boundary).
+            f_n = np.einsum("ij,ij->i", current.forces, current.normals) / interval.force_scale
+            apex = [t for t in interval.slide if f_n[t] <= 1e-7]
+            if not apex:
+                raise failure
+            nodes, bodies = interval.state.nodes, interval.state.body
+            return [("B", int(nodes[t]), int(bodies[t])) for t in apex], current
         if len(crossed):
             roots = []
             for index in crossed:
-                function = _event_function(interval, previous, index)
-                root = brentq(function, previous.rho, current.rho, xtol=tolerance, rtol=4 * np.finfo(float).eps)
+                root = _root(_event_function(interval, previous, index), previous.rho, current.rho, tolerance)
                 kind, node, body = labels[index]
                 roots.append((root, kind, node, body))
             hit, rho_hit = _earliest(roots, tie)
@@ -660,6 +694,30 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
         armed |= values > 1e-9
         previous, rho = current, rho_next
     return None, previous
+
+
+def _last_solvable(interval: _Interval, left: _Snapshot, right: float, tolerance: float) -> _Snapshot:
+    """Bisect (left.ρ, right) for the last ρ where the slip system still solves; its snapshot."""
+    good, lo, hi = left, left.rho, right
+    while hi - lo > tolerance:
+        middle = 0.5 * (lo + hi)
+        try:
+            good = interval.snapshot(middle, good.coordinates + good.coordinate_rates * (middle - good.rho))
+            lo = middle
+        except NonConvergenceError:
+            hi = middle
+    return good
+
+
+def _root(function: Callable[[float], float], a: float, b: float, tolerance: float) -> float:
+    """Brent's root in [a, b] of an event function positive at a and ≤ 0 at b (as sampled).
+
+    Re-solving at b from another guess can move a value sampled at the round-off level to the
+    other side of zero; the crossing is then at b itself.
+    """
+    if function(b) > 0:
+        return b
+    return brentq(function, a, b, xtol=tolerance, rtol=4 * np.finfo(float).eps)
 
 
 def _event_function(interval: _Interval, left: _Snapshot, index: int) -> Callable[[float], float]:
@@ -713,7 +771,7 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
         t = nodes.index(node)
         if kind == "B":
             remove.add(t)
-        elif kind == "C":
+        elif kind in ("C", "R"):
             normal = snap.normals[t]
             tangential = snap.forces[t] - (snap.forces[t] @ normal) * normal
             if np.linalg.norm(tangential) <= 1e-9 * interval.force_scale:
@@ -764,13 +822,13 @@ def _recompute(problem: SolidProblem, force_scale: float, state: SolidState) -> 
     return _state_at(interval, snap)
 
 
-def _settle(problem, state, velocities, load_rate, length, max_rounds: int | None = None):
+def _settle(problem, state, velocities, load_rate, length, cos_bound, max_rounds: int | None = None):
     """Cascade the zero-length transitions a new configuration needs at once; returns (state, events)."""
     events: list[ContactEvent3D] = []
     rounds = max_rounds or 4 * (len(state.nodes) + 5)
     seen: dict[tuple[str, int], int] = {}
     for _ in range(rounds):
-        interval = _make_interval(problem, state, velocities, load_rate, length)
+        interval = _make_interval(problem, state, velocities, load_rate, length, cos_bound)
         snap = interval.snapshot(state.parameter, np.zeros((interval.m, 2)))
         hit = _immediate(interval, snap)
         if not hit:
@@ -811,9 +869,11 @@ def _immediate(interval: _Interval, snap: _Snapshot):
                 dg = interval.mu[t] * df_n - np.linalg.norm(tangential_rate)
             if g < -1e-9 * scale or (g <= 1e-9 * scale and dg < 0):
                 hit.append(("C", node, body))
-    for t in interval.frictional:
+    for t, cosine in zip(interval.frictional, interval.alignment(snap)):
         if snap.coordinate_rates[t, 0] < 0:
             hit.append(("D", int(interval.state.nodes[t]), int(interval.state.body[t])))
+        elif cosine < interval.cos_misalignment - 1e-12:
+            hit.append(("R", int(interval.state.nodes[t]), int(interval.state.body[t])))
     if len(interval.free):
         points, rates = interval.free_points(snap)
         centers = interval.centers(snap.rho)
