@@ -147,11 +147,116 @@ class Scenario(Strict):
         return self
 
 
-def parse_scenario(document: dict | str | bytes) -> Scenario:
+# --------------------------------------------------------------------------- 3D pickup (thesis Chapter 5)
+Point3 = tuple[float, float, float]
+Length3 = tuple[PositiveLength, PositiveLength, PositiveLength]
+
+
+class SphereSolid(Strict):
+    """A ball meshed with `resolution` surface vertices (328: the thesis' §5.5 mesh size)."""
+
+    shape: Literal["sphere"]
+    radius: PositiveLength
+    resolution: int = Field(default=328, ge=12)
+    center: Point3 = (0.0, 0.0, 0.0)
+
+
+class BoxSolid(Strict):
+    shape: Literal["box"]
+    size: Length3
+    edge_length: PositiveLength
+    center: Point3 = (0.0, 0.0, 0.0)
+
+
+class EllipsoidSolid(Strict):
+    shape: Literal["ellipsoid"]
+    semi_axes: Length3
+    edge_length: PositiveLength
+    center: Point3 = (0.0, 0.0, 0.0)
+
+
+class SurfaceSolid(Strict):
+    """A watertight STL/OBJ/PLY/OFF surface file (path relative to the scenario file), tetrahedralised by Gmsh."""
+
+    shape: Literal["surface"]
+    path: str = Field(min_length=1)
+    edge_length: PositiveLength | None = None
+    scale: PositiveLength = 1.0
+
+
+SolidSpec = Annotated[Union[SphereSolid, BoxSolid, EllipsoidSolid, SurfaceSolid], Field(discriminator="shape")]
+
+
+class SolidMaterial(Strict):
+    E: float = Field(gt=0.0, description="Young's modulus, Pa")
+    nu: float = Field(gt=-1.0, lt=0.5, description="Poisson's ratio")
+    mass: PositiveLength = Field(description="mass, kg (uniform density)")
+
+
+class Fingertip(Strict):
+    """A fingertip's first contact: a surface `node` id, or a `point` snapped to the nearest surface node."""
+
+    node: int | None = Field(default=None, ge=0)
+    point: Point3 | None = None
+
+    @model_validator(mode="after")
+    def _one_placement(self) -> "Fingertip":
+        if (self.node is None) == (self.point is None):
+            raise ValueError("give exactly one of 'node' or 'point'")
+        return self
+
+
+class PickupFingers(Strict):
+    F1: Fingertip
+    F2: Fingertip
+    tip_radius: PositiveLength = Field(description="radius of both hemispherical tips, m")
+    mu: float = Field(gt=0.0, description="μ_F, object–fingertip")
+
+
+class PickupPlan(Strict):
+    """Algorithm 2's squeeze ρ(d̂₁, s·d̂₂) up to `max_depth` (m), the lift test threshold η, the lift height (m)."""
+
+    d1: Point3
+    d2: Point3
+    s: float = Field(default=1.0, ge=0.0)
+    max_depth: PositiveLength
+    eta: float = Field(default=0.2, gt=0.0, le=1.0, description="lift test passes when |P|/|C| < eta")
+    lift_height: PositiveLength
+    table_mu: float = Field(ge=0.0, description="μ_P, object–table")
+
+    @model_validator(mode="after")
+    def _directions(self) -> "PickupPlan":
+        for name in ("d1", "d2"):
+            if getattr(self, name) == (0.0, 0.0, 0.0):
+                raise ValueError(f"{name} must be non-zero")
+        return self
+
+
+class PickupScenario(Strict):
+    """Thesis Chapter 5: rest on the table, squeeze with lift tests, lift (Algorithm 2)."""
+
+    schema_: Literal[1] = Field(alias="schema")
+    name: str = ""
+    description: str = ""
+    analysis: Literal["pickup"]
+    object: SolidSpec
+    material: SolidMaterial
+    fingers: PickupFingers
+    pickup: PickupPlan
+    solver: SolverSettings = SolverSettings()
+    base_dir: str | None = Field(default=None, exclude=True, description="set by load_scenario: where relative paths start")
+
+
+AnyScenario = Union[Scenario, PickupScenario]
+
+
+def parse_scenario(document: dict | str | bytes) -> AnyScenario:
     """Validate a scenario given as a dict or JSON text; raise ScenarioError naming the field."""
     try:
         if isinstance(document, (str, bytes)):
             document = json.loads(document)
+        if isinstance(document, dict) and document.get("analysis") == "pickup":
+            return PickupScenario.model_validate(document)
         return Scenario.model_validate(document)
     except json.JSONDecodeError as error:
         raise ScenarioError(f"scenario is not valid JSON: {error}") from None
@@ -159,13 +264,16 @@ def parse_scenario(document: dict | str | bytes) -> Scenario:
         raise ScenarioError(describe_validation_error(error)) from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
+def load_scenario(path: str | Path) -> AnyScenario:
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as error:
         raise ScenarioError(f"cannot read scenario {path}: {error.strerror}") from None
-    return parse_scenario(text)
+    scenario = parse_scenario(text)
+    if isinstance(scenario, PickupScenario):
+        return scenario.model_copy(update={"base_dir": str(path.resolve().parent)})
+    return scenario
 
 
 def describe_validation_error(error: ValidationError) -> str:

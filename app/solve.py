@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.frictional import Progress, solve_frictional
-from app.scenario import EllipseObject, Finger, MeshObject, PolygonObject, Scenario, ScenarioError
+from app.pickup import solve_pickup
+from app.scenario import AnyScenario, EllipseObject, Finger, MeshObject, PickupScenario, PolygonObject, Scenario, ScenarioError
 from solver.fem import plane_stress_stiffness
 from solver.mesh import Mesh2D, boundary_loop, ellipse_mesh, polygon_mesh
 from solver.reduced import ContactReduction
@@ -70,12 +71,14 @@ def first_contacts(scenario: Scenario, mesh: Mesh2D) -> dict[str, int]:
     return nodes
 
 
-def solve_scenario(scenario: Scenario, progress: Progress | None = None) -> dict:
+def solve_scenario(scenario: AnyScenario, progress: Progress | None = None) -> dict:
     """Solve a validated scenario; returns the result document (see the README).
 
     progress(phase, fraction in [0, 1]) is called during the event-driven phases; it may raise
     to cancel the solve (the exception propagates).
     """
+    if isinstance(scenario, PickupScenario):
+        return solve_pickup(scenario, progress)
     model = build_model(scenario)
     nodes = first_contacts(scenario, model.mesh)
     if scenario.analysis == "frictional":

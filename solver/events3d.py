@@ -329,6 +329,9 @@ class _Interval:
         self.force_scale = 1.0
         self.length = 1.0
         self.cos_misalignment = float(np.cos(np.radians(DEFAULT_MISALIGNMENT_DEG)))
+        self._labels: list[tuple[EventType, int, int]] | None = None
+        # Row-major (node, [B, C]) entries of event_values: C only for sticking nodes.
+        self._contact_mask = np.column_stack([np.ones(m, bool), state.slip_dofs == 0])
         self.size = float(np.ptp(problem.rest, axis=0).max())
 
     # -- kinematics
@@ -474,33 +477,39 @@ class _Interval:
         return self.free_rest + displacement.reshape(-1, 3), rate.reshape(-1, 3)
 
     # -- event functions, dimensionless, positive while the configuration is valid
+    def event_labels(self) -> list[tuple[EventType, int, int]]:
+        """(type, node id, body index) of each entry of `event_values`, in order (fixed per interval)."""
+        if self._labels is None:
+            labels: list[tuple[EventType, int, int]] = []
+            nodes, bodies = self.state.nodes.tolist(), self.state.body.tolist()
+            for t in range(self.m):
+                labels.append(("B", nodes[t], bodies[t]))
+                if self.state.slip_dofs[t] == 0:
+                    labels.append(("C", nodes[t], bodies[t]))
+            labels.extend(("D", nodes[t], bodies[t]) for t in self.frictional)
+            labels.extend(("R", nodes[t], bodies[t]) for t in self.frictional)
+            free = self.free.tolist()
+            for k in range(len(self.problem.bodies)):
+                labels.extend(("A", q, k) for q in free)
+            self._labels = labels
+        return self._labels
+
     def event_values(self, snap: _Snapshot) -> tuple[np.ndarray, list[tuple[EventType, int, int]]]:
-        """B: f_n; C: μf_n − |f_t| (per force scale); D: slip rate (per size/length); A: gap (per size)."""
+        """B: f_n; C: μf_n − |f_t| (per force scale); D: slip rate (per size/length); R: cos misalignment
+        over its bound; A: gap (per size). Positive while the configuration is valid."""
         f_n = np.einsum("ij,ij->i", snap.forces, snap.normals)
         tangential = np.linalg.norm(snap.forces - f_n[:, None] * snap.normals, axis=1)
-        values: list[float] = []
-        labels: list[tuple[EventType, int, int]] = []
-        nodes, bodies = self.state.nodes, self.state.body
-        for t in range(self.m):
-            values.append(f_n[t] / self.force_scale)
-            labels.append(("B", int(nodes[t]), int(bodies[t])))
-            if self.state.slip_dofs[t] == 0:
-                values.append((self.mu[t] * f_n[t] - tangential[t]) / self.force_scale)
-                labels.append(("C", int(nodes[t]), int(bodies[t])))
-        for t in self.frictional:
-            speed = self.shapes[t].slip_speed()
-            values.append(snap.coordinate_rates[t, 0] * speed * self.length / self.size)
-            labels.append(("D", int(nodes[t]), int(bodies[t])))
-        for t, cosine in zip(self.frictional, self.alignment(snap)):
-            values.append(cosine - self.cos_misalignment)
-            labels.append(("R", int(nodes[t]), int(bodies[t])))
+        per_node = np.column_stack([f_n, self.mu * f_n - tangential]) / self.force_scale
+        parts = [per_node[self._contact_mask]]
+        speeds = np.array([self.shapes[t].slip_speed() for t in self.frictional])
+        parts.append(snap.coordinate_rates[self.frictional, 0] * speeds * self.length / self.size)
+        parts.append(self.alignment(snap) - self.cos_misalignment)
         if len(self.free):
             points, _ = self.free_points(snap)
             centers = self.centers(snap.rho)
             for k, body in enumerate(self.problem.bodies):
-                values.extend((body.shape.gap(points - centers[k]) / self.size).tolist())
-                labels.extend(("A", int(q), k) for q in self.free)
-        return np.array(values), labels
+                parts.append(body.shape.gap(points - centers[k]) / self.size)
+        return np.concatenate(parts), self.event_labels()
 
     def affine_roots(self, snap: _Snapshot, horizon: float) -> list[tuple[float, EventType, int, int]]:
         """Exact next roots (ρ, type, node, body) when every contact node sticks (affine forces and points)."""
@@ -683,17 +692,41 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
             nodes, bodies = interval.state.nodes, interval.state.body
             return [("B", int(nodes[t]), int(bodies[t])) for t in apex], current
         if len(crossed):
-            roots = []
-            for index in crossed:
-                root = _root(_event_function(interval, previous, index), previous.rho, current.rho, tolerance)
-                kind, node, body = labels[index]
-                roots.append((root, kind, node, body))
-            hit, rho_hit = _earliest(roots, tie)
-            guess = previous.coordinates + previous.coordinate_rates * (rho_hit - previous.rho)
-            return hit, interval.snapshot(rho_hit, guess)
+            return _first_crossing(interval, previous, current, crossed, values0, tie, tolerance)
         armed |= values > 1e-9
         previous, rho = current, rho_next
     return None, previous
+
+
+def _first_crossing(interval, left: _Snapshot, right: _Snapshot, crossed: np.ndarray, values0, tie: float, tolerance: float):
+    """The earliest root among the event functions that changed sign on [left, right], and its ties.
+
+    Brent on the function whose linearly interpolated crossing is first; any other crossed
+    function already ≤ 0 there crosses earlier and is refined instead, until none does. Functions
+    ≤ 0 at the root plus `tie` are processed with it.
+    """
+    left_values, labels = interval.event_values(left)
+    right_values, _ = interval.event_values(right)
+    span = right.rho - left.rho
+    with np.errstate(divide="ignore", invalid="ignore"):
+        estimates = left.rho + span * left_values[crossed] / (left_values[crossed] - right_values[crossed])
+    order = crossed[np.argsort(estimates)]
+    index, hi = int(order[0]), right.rho
+    while True:
+        rho_hit = _root(_event_function(interval, left, index), left.rho, hi, tolerance)
+        at_hit = interval.snapshot(rho_hit, left.coordinates + left.coordinate_rates * (rho_hit - left.rho))
+        values, _ = interval.event_values(at_hit)
+        earlier = [int(i) for i in order if i != index and values[i] < 0 and rho_hit > left.rho + tolerance]
+        if not earlier:
+            break
+        index, hi = earlier[0], rho_hit
+    after = min(rho_hit + tie, hi)
+    tied_values = interval.event_values(
+        interval.snapshot(after, left.coordinates + left.coordinate_rates * (after - left.rho))
+    )[0] if after > rho_hit else values
+    together = {labels[index]} | {labels[int(i)] for i in order if tied_values[i] <= 0 or values[i] <= 0}
+    hit = sorted(together, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))
+    return hit, at_hit
 
 
 def _last_solvable(interval: _Interval, left: _Snapshot, right: float, tolerance: float) -> _Snapshot:

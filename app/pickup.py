@@ -1,0 +1,203 @@
+"""The pickup analysis of a 3D scenario (thesis Chapter 5, Algorithm 2) and its result document."""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from app.scenario import BoxSolid, EllipsoidSolid, PickupScenario, ScenarioError, SphereSolid, SurfaceSolid
+from solver.events3d import NonConvergenceError, SolidAdvance, SolidState
+from solver.mesh3d import Mesh3D, box_mesh, ellipsoid_mesh, mesh_from_surface, sphere_mesh
+from solver.pickup import BODY_NAMES, PickupParameters, PickupResult, pick_up, resting_solid
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str, float], None]
+EVENT_TYPES = "ABCDR"
+
+
+def build_solid_mesh(scenario: PickupScenario) -> Mesh3D:
+    spec = scenario.object
+    try:
+        if isinstance(spec, SphereSolid):
+            return sphere_mesh(spec.radius, spec.resolution, spec.center)
+        if isinstance(spec, BoxSolid):
+            return box_mesh(spec.size, spec.edge_length, spec.center)
+        if isinstance(spec, EllipsoidSolid):
+            return ellipsoid_mesh(spec.semi_axes, spec.edge_length, spec.center)
+        path = Path(spec.path)
+        if not path.is_absolute() and scenario.base_dir is not None:
+            path = Path(scenario.base_dir) / path
+        if not path.is_file():
+            raise ScenarioError(f"object.path: no such file {path}")
+        return mesh_from_surface(path, edge_length=spec.edge_length, scale=spec.scale)
+    except ValueError as error:
+        if isinstance(error, ScenarioError):
+            raise
+        raise ScenarioError(f"object: {error}") from None
+
+
+def pickup_parameters(scenario: PickupScenario, mesh_nodes: np.ndarray) -> PickupParameters:
+    """Algorithm 2's inputs; fingertips given by node are placed at that node's (turned) position."""
+    fingers, plan = scenario.fingers, scenario.pickup
+    points = []
+    for name in ("F1", "F2"):
+        tip = getattr(fingers, name)
+        if tip.node is not None:
+            if tip.node >= len(mesh_nodes):
+                raise ScenarioError(f"fingers.{name}.node: node {tip.node} is out of range [0, {len(mesh_nodes) - 1}]")
+            points.append(tuple(mesh_nodes[tip.node].tolist()))
+        else:
+            points.append(tip.point)
+    return PickupParameters(
+        finger_points=(points[0], points[1]),
+        tip_radius=fingers.tip_radius,
+        mu_finger=fingers.mu,
+        mu_table=plan.table_mu,
+        d1=plan.d1,
+        d2=plan.d2,
+        s=plan.s,
+        max_depth=plan.max_depth,
+        eta=plan.eta,
+        lift_height=plan.lift_height,
+        step_fraction=scenario.solver.step_fraction,
+        max_events=scenario.solver.max_events,
+    )
+
+
+def solve_pickup(scenario: PickupScenario, progress: Progress | None = None) -> dict:
+    """Mesh, rest, squeeze with lift tests, lift; returns the result document (see the README)."""
+    mesh = build_solid_mesh(scenario)
+    material = scenario.material
+    try:
+        solid = resting_solid(mesh, material.E, material.nu, material.mass)
+        parameters = pickup_parameters(scenario, solid.mesh.nodes)
+        if any(getattr(scenario.fingers, name).node is not None for name in ("F1", "F2")):
+            surface = set(solid.mesh.surface_nodes.tolist())
+            for name in ("F1", "F2"):
+                node = getattr(scenario.fingers, name).node
+                if node is not None and node not in surface:
+                    raise ScenarioError(f"fingers.{name}.node: node {node} is not on the object's surface")
+        result = pick_up(solid, parameters, progress)
+    except NonConvergenceError as error:
+        raise ScenarioError(f"solver: {error}") from None
+    except ValueError as error:
+        if isinstance(error, ScenarioError):
+            raise
+        raise ScenarioError(str(error) if str(error).startswith(("object", "fingers")) else f"pickup: {error}") from None
+    return result_document(scenario, result)
+
+
+def contact_triangles(surface: np.ndarray, nodes: np.ndarray) -> int:
+    """Surface triangles (f, 3) whose three vertices are all in `nodes`: the contact region's size."""
+    if len(nodes) < 3:
+        return 0
+    return int(np.all(np.isin(surface, nodes), axis=1).sum())
+
+
+def frame_document(state: SolidState, surface: np.ndarray, phase: str, event_indices: list[int]) -> dict:
+    bodies = {}
+    for k in range(len(state.centers)):
+        name = BODY_NAMES[k] if len(state.centers) == 3 else "table"
+        mine = np.flatnonzero(state.body == k)
+        bodies[name] = {
+            "position": state.centers[k].tolist(),
+            "contacts": [
+                {"node": int(state.nodes[t]), "mode": "slide" if state.slip_dofs[t] else "stick", "force": state.forces[t].tolist()}
+                for t in mine
+            ],
+            "force": state.body_force(k).tolist(),
+            "contact_triangles": contact_triangles(surface, state.nodes[mine]),
+        }
+    return {
+        "phase": phase,
+        "parameter": state.parameter,
+        "load_factor": state.load_factor,
+        "events": event_indices,
+        "bodies": bodies,
+        "displacements": state.displacements.tolist(),
+    }
+
+
+def _state_at(run: SolidAdvance, parameter: float) -> SolidState:
+    """The last frame of a run at or before `parameter` (the configuration holding there)."""
+    frames = [frame for frame in run.frames if frame.parameter <= parameter + 1e-15]
+    return frames[-1] if frames else run.frames[0]
+
+
+def result_document(scenario: PickupScenario, result: PickupResult) -> dict:
+    mesh = result.solid.mesh
+    surface = mesh.surface
+    events, frames = [], []
+    for phase, run in result.phases.items():
+        offset = len(events)
+        events.extend(
+            {"type": e.type, "body": e.body, "node": e.node, "parameter": e.parameter, "phase": phase} for e in run.events
+        )
+        for frame, indices in zip(run.frames, run.frame_events):
+            frames.append(frame_document(frame, surface, phase, [offset + k for k in indices]))
+    trajectories = {
+        name: [f["bodies"][name]["position"] for f in frames if name in f["bodies"]] for name in ("F1", "F2")
+    }
+    phases = {}
+    for phase, run in result.phases.items():
+        counts = Counter(e.type for e in run.events)
+        phases[phase] = {
+            "parameter_range": [run.frames[0].parameter, run.frames[-1].parameter],
+            "counts": {kind: counts.get(kind, 0) for kind in EVENT_TYPES},
+            "stopped": run.stopped,
+        }
+    summary: dict = {}
+    if "rest" in result.phases:
+        rest = result.phases["rest"].state
+        summary["rest"] = {"contact_nodes": len(rest.nodes), "contact_triangles": contact_triangles(surface, rest.nodes)}
+    if "squeeze" in result.phases:
+        squeeze = result.phases["squeeze"]
+        for depth in (0.013, squeeze.state.parameter):
+            state = _state_at(squeeze, depth)
+            summary.setdefault("squeeze", {})[f"rho={depth:.6g}"] = {
+                name: {
+                    "contact_nodes": int(np.sum(state.body == k)),
+                    "contact_triangles": contact_triangles(surface, state.nodes[state.body == k]),
+                }
+                for k, name in enumerate(BODY_NAMES)
+            }
+    closure = result.closure
+    return {
+        "schema": 1,
+        "analysis": "pickup",
+        "name": scenario.name,
+        "status": result.status,
+        "reason": result.reason,
+        "mesh": {
+            "nodes": mesh.nodes.tolist(),
+            "tets": mesh.tets.tolist(),
+            "surface": surface.tolist(),
+            "counts": {"nodes": mesh.n_nodes, "surface_nodes": len(mesh.surface_nodes), "tets": len(mesh.tets), "faces": len(surface)},
+        },
+        "rotation": result.solid.rotation.tolist(),
+        "table": {"height": result.solid.table_height, "triangle": result.solid.table_triangle.tolist(), "mu": scenario.pickup.table_mu},
+        "material": scenario.material.model_dump(),
+        "fingers": {
+            name: {"node": node, "tip_radius": scenario.fingers.tip_radius, "mu": scenario.fingers.mu}
+            for name, node in zip(("F1", "F2"), result.finger_nodes)
+        },
+        "force_closure": {"force_closure": closure.force_closure, "rank": closure.rank, "margin": closure.margin},
+        "eta": scenario.pickup.eta,
+        "lift_tests": [
+            {"parameter": t.parameter, "contacts": t.contacts, "sliding": t.sliding, "ratio": t.ratio, "passed": t.passed, "reason": t.reason}
+            for t in result.lift_tests
+        ],
+        "lift_depth": result.lift_depth,
+        "release_height": result.release_height,
+        "events": events,
+        "frames": frames,
+        "trajectories": trajectories,
+        "phases": phases,
+        "summary": summary,
+        "timings_s": result.timings,
+    }
