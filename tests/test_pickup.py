@@ -18,7 +18,6 @@ from solver.pickup import (
     resting_solid,
     table_body,
 )
-from solver.events3d import initial_solid_state
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "pickup_sphere.json"
 RADIUS, MASS, E, NU, MU = 0.05, 0.42, 5e4, 0.03, 0.8
