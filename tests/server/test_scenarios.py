@@ -53,7 +53,8 @@ def test_invalid_documents_get_422_naming_the_field(app_console, field, value, n
 
 @pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity", "1e999", "-1e999"])
 def test_non_finite_numbers_in_raw_json_get_422_never_500(app_console, literal):
-    text = json.dumps({"name": "nan", "document": EXAMPLE}).replace('"E": 100000.0', f'"E": {literal}')
+    document = {**EXAMPLE, "material": {**EXAMPLE["material"], "E": "__E__"}}
+    text = json.dumps({"name": "nan", "document": document}).replace('"__E__"', literal)
     assert literal in text
     response = app_console.client.post("/api/v1/scenarios", headers={**app_console.admin, "Content-Type": "application/json"}, content=text)
     assert response.status_code == 422 and "document.material.E" in response.json()["detail"], response.text
