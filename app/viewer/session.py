@@ -160,6 +160,10 @@ class ViewerSession:
 
     def load_scenario(self, scenario: Scenario, label: str | None) -> None:
         """Show a scenario's preview (undeformed object, tips at their first contacts); resets the timeline."""
+        if scenario.analysis == "pickup":
+            raise ScenarioError(
+                "3D pickup scenarios cannot be shown in the viewer yet; solve them with 'softgrasp solve' or the console"
+            )
         mesh = build_mesh(scenario.object)
         placements = first_contacts(scenario, mesh)
         self.scenario, self.scenario_label, self.mesh, self.placements = scenario, label, mesh, placements

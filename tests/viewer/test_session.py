@@ -288,3 +288,18 @@ def test_save_then_load_a_scenario(viewer, tmp_path):
     session.submit(LoadScenario("saved: moved_a"))
     assert session.wait_idle()
     assert session.placements["A"] == node and session.scenario.fingers.A.node == node
+
+
+def test_a_3d_pickup_example_is_refused_with_the_reason(viewer):
+    session = viewer.session
+    tab = WireClient(viewer.server)
+    try:
+        tab.receive()
+        before = session.scenario
+        session.submit(LoadScenario("example: pickup_sphere"))
+        assert session.wait_idle()
+        bodies = [m["props"]["body"] for m in notifications(tab.receive())]
+    finally:
+        tab.close()
+    assert session.scenario == before
+    assert any("3D pickup scenarios cannot be shown" in body for body in bodies), bodies
