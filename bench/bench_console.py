@@ -57,6 +57,31 @@ def served_process(data_dir: Path) -> Iterator[tuple[str, list[str]]]:
         process.wait(timeout=20)
 
 
+def wrk_rows(url: str, authorization: str, clients: int, duration_s: float) -> list[tuple]:
+    """wrk (C, 2 threads) against a small and a database-listing endpoint: the server's own capacity."""
+    rows = []
+    for path in ("/api/v1/info", "/api/v1/scenarios"):
+        command = ["wrk", "-t2", f"-c{clients}", f"-d{duration_s:g}s", "--latency", "-H", f"Authorization: {authorization}", url + path]
+        report = subprocess.run(command, capture_output=True, text=True, timeout=duration_s + 30).stdout
+
+        def value(prefix: str) -> str:
+            return report.split(prefix, 1)[1].split()[0]
+
+        count = int(report.split(" requests in ", 1)[0].split()[-1])
+        errors = int(value("Non-2xx or 3xx responses:")) if "Non-2xx" in report else 0
+        rows.append((f"wrk GET {path}, {clients} connections", count, wrk_milliseconds(value(" 50%")), wrk_milliseconds(value(" 99%")),
+                     float(value("Requests/sec:")), errors))
+    return rows
+
+
+def wrk_milliseconds(text: str) -> float:
+    """wrk's '850.00us', '12.5ms' or '1.20s' in milliseconds."""
+    for suffix, scale in (("us", 1e-3), ("ms", 1.0), ("s", 1e3)):
+        if text.endswith(suffix):
+            return float(text[: -len(suffix)]) * scale
+    raise ValueError(f"unexpected wrk duration {text!r}")
+
+
 def percentile(values: list[float], fraction: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, int(round(fraction * (len(ordered) - 1))))]
@@ -94,6 +119,7 @@ def main() -> None:
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--duration-s", type=float, default=20.0)
     parser.add_argument("--in-process", action="store_true", help="host uvicorn in a thread of this process")
+    parser.add_argument("--wrk", action="store_true", help="also load two read endpoints with wrk (Debian package wrk)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     data = Path(tempfile.mkdtemp(prefix="bench-console-"))
@@ -111,6 +137,8 @@ def main() -> None:
         latencies, errors, count = asyncio.run(mixed_reads(url, running.admin, run_id, args.clients, args.duration_s))
         rows.append((f"mixed reads, {args.clients} clients, {args.duration_s:g} s", count, statistics.median(latencies) * 1000,
                      percentile(latencies, 0.99) * 1000, count / args.duration_s, errors))
+        if args.wrk:
+            rows.extend(wrk_rows(url, running.admin["Authorization"], args.clients, args.duration_s))
         slow = running.start_run(running.create_scenario("bench-slow", slow_scenario(0.0005))).json()["id"]
         while running.run(slow)["state"] != "solving":
             time.sleep(0.02)

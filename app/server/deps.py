@@ -15,9 +15,14 @@ from app.server.audit import audit
 from app.server.models import ROLES, Token, User
 from app.server.security import token_digest
 from app.server.services import Services
-from app.server.settings import ServerSettings, get_settings
+from app.server.settings import ServerSettings
 
-SettingsDep = Annotated[ServerSettings, Depends(get_settings)]
+def app_settings(request: Request) -> ServerSettings:
+    """The settings the app was created with (`create_app(settings)`)."""
+    return request.app.state.settings
+
+
+SettingsDep = Annotated[ServerSettings, Depends(app_settings)]
 bearer = HTTPBearer(auto_error=False, description="opaque token from POST /api/v1/auth/token")
 
 

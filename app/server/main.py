@@ -137,7 +137,9 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
         description="Scenarios, solver runs, trajectories, approvals and executions on the configured rig. "
                     "Bearer tokens from POST /api/v1/auth/token; roles viewer < planner < operator < admin.",
     )
-    app.dependency_overrides[get_settings] = lambda: settings
+    # Settings live on the app, not in dependency_overrides: any override makes FastAPI re-analyse
+    # every dependency of every request (a third of the CPU time per request, measured).
+    app.state.settings = settings
     for module in (auth, users, scenarios, runs, trajectories, approvals, executions, stop, audit_log):
         app.include_router(module.router, prefix=API_PREFIX)
 

@@ -1,8 +1,8 @@
 """Server settings: one validated, immutable object; unsafe values are refused, not corrected.
 
-``get_settings()`` is the cached getter routes depend on (it reads ``SOFTGRASP_*`` environment
-variables); ``create_app(settings)`` overrides it with explicit settings, and tests do the same
-through ``app.dependency_overrides``.
+``get_settings()`` reads ``SOFTGRASP_*`` environment variables; ``create_app(settings)`` keeps the
+settings it is given (or those) on ``app.state``, where the ``SettingsDep`` dependency finds them;
+tests pass their own settings to ``create_app``.
 """
 
 from __future__ import annotations
