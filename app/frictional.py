@@ -10,7 +10,7 @@ import numpy as np
 
 from app.scenario import Scenario, ScenarioError
 from solver.events import Advance, ContactProblem, ContactState, FingerModel, NonConvergenceError, advance, initial_state
-from solver.grasp import ADVERSARY, F1, F2, resist_adversary, touching_center
+from solver.grasp import ADVERSARY, resist_adversary, touching_center
 from solver.mesh import Mesh2D
 from solver.reduced import ContactReduction
 from solver.squeeze import pure_squeeze, stable_squeeze
@@ -35,7 +35,7 @@ def squeeze_velocities(scenario: Scenario, red: ContactReduction, i: int, j: int
     return direction.reshape(2, 2), float(squeeze.depth)
 
 
-def add_adversary(problem: ContactProblem, state: ContactState, mesh: Mesh2D, node: int, radius: float) -> ContactState:
+def add_adversary(state: ContactState, mesh: Mesh2D, node: int, radius: float) -> ContactState:
     """The state with A's tip touching `node` of the deformed object from outside (a new sticking contact)."""
     if node in state.nodes.tolist():
         raise ScenarioError(f"fingers.A: node {node} is already in contact with a grasping finger")
@@ -79,7 +79,7 @@ def solve_frictional(
                 status, reason = "failed", f"squeeze stopped: {squeeze.stopped}"
         if scenario.adversary is not None and status != "failed":
             problem = ContactProblem(red, mesh.boundary, models)
-            start = add_adversary(problem, replace(state, parameter=0.0), mesh, nodes["A"], models[ADVERSARY].tip.radius)
+            start = add_adversary(replace(state, parameter=0.0), mesh, nodes["A"], models[ADVERSARY].tip.radius)
             adversary = scenario.adversary
             run = resist_adversary(
                 problem, start, np.array(adversary.translation), adversary.kind,

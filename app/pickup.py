@@ -9,7 +9,7 @@ from typing import Callable
 
 import numpy as np
 
-from app.scenario import BoxSolid, EllipsoidSolid, PickupScenario, ScenarioError, SphereSolid, SurfaceSolid
+from app.scenario import BoxSolid, EllipsoidSolid, PickupScenario, ScenarioError, SphereSolid
 from solver.events3d import NonConvergenceError, SolidAdvance, SolidState
 from solver.mesh3d import Mesh3D, box_mesh, ellipsoid_mesh, mesh_from_surface, sphere_mesh
 from solver.pickup import BODY_NAMES, PickupParameters, PickupResult, pick_up, resting_solid

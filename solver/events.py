@@ -521,7 +521,7 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
     values0, labels = interval.event_values(start)
     armed = values0 > 1e-9
     work = np.zeros(fingers)
-    previous, previous_values = start, values0
+    previous = start
     rho = rho0
     while rho < end - tolerance:
         rho_next = min(rho + step, end)
@@ -543,7 +543,7 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
             return hit, final, work
         work += _simpson_work(interval, previous, current, fingers)
         armed |= values > 1e-9
-        previous, previous_values, rho = current, values, rho_next
+        previous, rho = current, rho_next
     return None, previous, work
 
 

@@ -29,7 +29,7 @@ def grasped():
     squeeze = np.array([[0.0, 0.003], [0.0, 0.0]])
     squeezed = advance(pair, initial_state(pair, centers, [[i], [j]]), 1.0, squeeze).state
     problem = ContactProblem(red, mesh.boundary, fingers)
-    start = add_adversary(problem, squeezed, mesh, k, 0.02)
+    start = add_adversary(squeezed, mesh, k, 0.02)
     from dataclasses import replace
 
     return mesh, problem, replace(start, parameter=0.0)
