@@ -196,8 +196,14 @@ async function resultCards(runId, info) {
     el("dt", {}, "Events by type"), el("dd", {}, Object.keys(byType).length ? Object.entries(byType).map(([t, n]) => `${t}: ${n}`).join(", ") : "none"),
     el("dt", {}, "Work per finger"), el("dd", {}, result.work ? Object.entries(result.work).map(([f, w]) => `${f} ${fmt(w * 1000)} mJ`).join(", ") : "n/a"),
     el("dt", {}, "Mesh"), el("dd", {}, result.mesh ? `${result.mesh.nodes.length} nodes` : "n/a"));
-  const viewer = info.viewer_url ? el("a", { href: info.viewer_url, target: "_blank", rel: "noopener", id: "viewer-link" },
-    "Open in the viewer (pick the scenario ", el("code", {}, result.name || ""), ")") : el("span", { class: "muted" }, "viewer not running");
+  // The tab is opened inside the click (popup blockers), then sent to the viewer once it shows this run.
+  const viewer = info.viewer_url ? el("button", { type: "button", id: "viewer-link", onclick: async () => {
+    const tab = window.open("about:blank", "_blank");
+    try {
+      const link = await api(`/runs/${runId}/view`, { method: "POST" });
+      if (tab) tab.location = link.viewer_url; else banner(`Shown in the viewer: ${link.viewer_url}`, "ok");
+    } catch (e) { if (tab) tab.close(); banner(e.message, "error"); }
+  } }, "Show this run in the viewer") : el("span", { class: "muted" }, "viewer not running");
   const cards = [
     el("section", { class: "card" }, el("h2", {}, "Result"), summary, el("p", {}, viewer)),
     el("section", { class: "card grid2" }, el("div", {}, el("h2", {}, "Trajectories in the scene"), trajectoryPlot(result)),

@@ -241,5 +241,9 @@ class ServerInfo(BaseModel):
     database: str
 
 
+class ViewerLink(BaseModel):
+    viewer_url: str
+
+
 class ErrorPublic(BaseModel):
     detail: str

@@ -106,6 +106,16 @@ class RunFinished:
 
 
 @dataclass(frozen=True)
+class ShowResult:
+    """Load `scenario` (as `label`) and replace the timeline with its stored `result` document,
+    e.g. a run the operator console solved."""
+
+    scenario: Any
+    result: dict
+    label: str
+
+
+@dataclass(frozen=True)
 class Barrier:
     """Set `done` once every earlier command has been handled."""
 
@@ -119,5 +129,5 @@ class Stop:
 
 Command = (
     SelectFrame | StepEvent | TogglePlay | SetView | PickOnSurface | DragPlacement | EditScenario | LoadScenario
-    | SaveScenario | Run | Cancel | RunProgress | RunFinished | Barrier | Stop
+    | SaveScenario | Run | Cancel | RunProgress | RunFinished | ShowResult | Barrier | Stop
 )

@@ -20,7 +20,7 @@ import viser
 from app.scenario import Scenario, ScenarioError, parse_scenario
 from app.solve import build_mesh, first_contacts, solve_scenario
 from app.viewer.commands import (
-    Barrier, Cancel, Command, DragPlacement, EditScenario, LoadScenario, PickOnSurface, Run, RunFinished,
+    Barrier, Cancel, Command, DragPlacement, EditScenario, LoadScenario, PickOnSurface, Run, RunFinished, ShowResult,
     RunProgress, SaveScenario, SelectFrame, SetView, StepEvent, Stop, TogglePlay,
 )
 from app.viewer.library import ScenarioLibrary, scenario_document
@@ -157,6 +157,10 @@ class ViewerSession:
                         note.body = f"{phase}: {fraction:.0%}"
             case RunFinished():
                 self._finished(command)
+            case ShowResult(scenario=scenario, result=result, label=label):
+                self.load_scenario(scenario, label)
+                self.show_model(self.model_of_result(result, scenario))
+                self.panels.edit_line.content = f"Showing *{label}*."
 
     def load_scenario(self, scenario: Scenario, label: str | None) -> None:
         """Show a scenario's preview (undeformed object, tips at their first contacts); resets the timeline."""

@@ -20,6 +20,7 @@ REQUIRED = {
     ("GET", "/api/v1/runs"): "viewer", ("POST", "/api/v1/runs"): "planner", ("GET", "/api/v1/runs/{run_id}"): "viewer",
     ("GET", "/api/v1/runs/{run_id}/result"): "viewer", ("GET", "/api/v1/runs/{run_id}/scenario"): "viewer",
     ("POST", "/api/v1/runs/{run_id}/cancel"): "planner", ("GET", "/api/v1/runs/{run_id}/events"): "viewer",
+    ("POST", "/api/v1/runs/{run_id}/view"): "viewer",
     ("POST", "/api/v1/runs/{run_id}/trajectories"): "planner", ("GET", "/api/v1/runs/{run_id}/trajectories"): "viewer",
     ("GET", "/api/v1/trajectories/{trajectory_id}"): "viewer", ("GET", "/api/v1/trajectories/{trajectory_id}/canonical"): "viewer",
     ("POST", "/api/v1/approvals"): "operator", ("GET", "/api/v1/approvals"): "viewer",

@@ -13,7 +13,9 @@ from app.server.audit import audit
 from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import RunRow, ScenarioRow, utc_now
 from app.server.routes.common import PathId, get_or_404, progress_stream
-from app.server.schemas import ErrorPublic, RunCreate, RunList, RunPublic
+from app.scenario import ScenarioError, parse_scenario
+from app.server.schemas import ErrorPublic, RunCreate, RunList, RunPublic, ViewerLink
+from app.viewer.commands import ShowResult
 from app.server.workers.solver import QueueFull
 
 router = APIRouter(prefix="/runs", tags=["runs"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
@@ -62,6 +64,24 @@ def read_run(run_id: PathId, user: Viewer, services: ServicesDep, session: ReadS
     if live is not None and run.state == "solving" and live[1].get("state") == "solving":
         run = run.model_copy(update={"phase": live[1].get("phase"), "progress_fraction": float(live[1].get("fraction") or 0.0)})
     return run
+
+
+@router.post("/{run_id}/view", response_model=ViewerLink, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
+def show_in_viewer(run_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession) -> ViewerLink:
+    """Show this run's result in the viewer (every open viewer tab follows); returns the viewer's URL."""
+    if services.viewer is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, "the viewer is not running (the server was started with --no-viewer)")
+    run = get_or_404(session, RunRow, run_id, "run")
+    if run.state != "solved" or run.result is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id} has no result: it is {run.state}")
+    try:
+        scenario = parse_scenario(run.scenario_document)
+    except ScenarioError as error:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id}'s scenario no longer parses: {error}") from None
+    if scenario.analysis == "pickup":
+        raise HTTPException(status.HTTP_409_CONFLICT, "3D pickup results cannot be shown in the viewer yet")
+    services.viewer.session.submit(ShowResult(scenario, json.loads(run.result), f"run {run_id}: {run.scenario_name}"))
+    return ViewerLink(viewer_url=services.viewer_url)
 
 
 @router.get("/{run_id}/result", responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})

@@ -1,0 +1,31 @@
+"""A solved run shown in the viewer from the console (the issue's "link into the viewer at that run")."""
+
+from __future__ import annotations
+
+from tests.server.console import console, fast_settings
+
+
+def test_a_solved_run_replaces_the_viewer_timeline(tmp_path):
+    with console(fast_settings(tmp_path / "data", viewer=True)) as running:
+        run_id = running.solved_run()
+        result = running.client.get(f"/api/v1/runs/{run_id}/result", headers=running.admin).json()
+        response = running.client.post(f"/api/v1/runs/{run_id}/view", headers=running.admin)
+        assert response.status_code == 200, response.text
+        info = running.client.get("/api/v1/info", headers=running.admin).json()
+        assert response.json()["viewer_url"] == info["viewer_url"]
+        session = running.client.app.state.services.viewer.session
+        assert session.wait_idle()
+        assert session.model.status == result["status"]
+        assert len(session.model.frames) == len(result["frames"]) and len(session.model.events) == len(result["events"])
+        assert session.scenario_label == f"run {run_id}: resist_convex"
+        viewer_user = running.user("viewer")
+        assert running.client.post(f"/api/v1/runs/{run_id}/view", headers=viewer_user).status_code == 200
+        missing = running.client.post("/api/v1/runs/999/view", headers=running.admin)
+        assert missing.status_code == 404 and "run" in missing.json()["detail"]
+
+
+def test_showing_needs_a_viewer_and_a_result(app_console):
+    run_id = app_console.solved_run()
+    refused = app_console.client.post(f"/api/v1/runs/{run_id}/view", headers=app_console.admin)
+    assert refused.status_code == 409 and "not running" in refused.json()["detail"]
+    assert app_console.client.post(f"/api/v1/runs/{run_id}/view").status_code == 401
