@@ -115,7 +115,11 @@ class GraspScene:
                     )
             if model.table_height_m is not None:
                 size = 3 * geometry.size_m
-                self.table = scene.add_box("/table", color=TABLE_RGB, dimensions=(size, size, 0.002 * size), position=(0.0, 0.0, model.table_height_m - 0.001 * size))
+                below = 0.5 * (geometry.rest_vertices_m.min(axis=0) + geometry.rest_vertices_m.max(axis=0))
+                self.table = scene.add_box(
+                    "/table", color=TABLE_RGB, dimensions=(size, size, 0.002 * size),
+                    position=(float(below[0]), float(below[1]), model.table_height_m - 0.001 * size),
+                )
             self.model = model
             self.show(0, options)
         self.server.flush()

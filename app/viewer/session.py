@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 import viser
 
-from app.scenario import Scenario, ScenarioError, parse_scenario
+from app.pickup import build_solid_mesh
+from app.scenario import AnyScenario, PickupScenario, ScenarioError, parse_scenario
 from app.solve import build_mesh, first_contacts, solve_scenario
 from app.viewer.commands import (
     Barrier, Cancel, Command, DragPlacement, EditScenario, LoadScenario, PickOnSurface, Run, RunFinished, ShowResult,
@@ -29,6 +30,7 @@ from app.viewer.picking import nearest_node, ray_surface_hit
 from app.viewer.planar import model_from_fixed_contacts, model_from_frictional_result, model_from_scenario
 from app.viewer.scene import GraspScene
 from app.viewer.scene_data import SceneModel
+from app.viewer.solid import model_from_pickup_result, model_from_pickup_scenario
 from app.viewer.solve_job import SolveFunction, SolveJob
 from solver.mesh import Mesh2D
 
@@ -47,7 +49,7 @@ class ViewerSession:
         self._writer = threading.Thread(target=self._loop, name="softgrasp-viewer-writer", daemon=True)
         self.scene = GraspScene(server, on_surface_click=self.on_surface_click, on_gizmo_drag=self.on_gizmo_drag)
         self.panels = Panels(server, self.submit, self._is_writer)
-        self.scenario: Scenario | None = None
+        self.scenario: AnyScenario | None = None
         self.scenario_label: str | None = None
         self.mesh: Mesh2D | None = None
         self.placements: dict[str, int] = {}
@@ -162,12 +164,11 @@ class ViewerSession:
                 self.show_model(self.model_of_result(result, scenario))
                 self.panels.edit_line.content = f"Showing *{label}*."
 
-    def load_scenario(self, scenario: Scenario, label: str | None) -> None:
+    def load_scenario(self, scenario: AnyScenario, label: str | None) -> None:
         """Show a scenario's preview (undeformed object, tips at their first contacts); resets the timeline."""
-        if scenario.analysis == "pickup":
-            raise ScenarioError(
-                "3D pickup scenarios cannot be shown in the viewer yet; solve them with 'softgrasp solve' or the console"
-            )
+        if isinstance(scenario, PickupScenario):
+            self._load_pickup_scenario(scenario, label)
+            return
         mesh = build_mesh(scenario.object)
         placements = first_contacts(scenario, mesh)
         self.scenario, self.scenario_label, self.mesh, self.placements = scenario, label, mesh, placements
@@ -177,6 +178,16 @@ class ViewerSession:
         self.show_model(model_from_scenario(scenario, mesh, placements))
         self._aim_cameras()
         self.panels.edit_line.content = f"Loaded *{label or scenario.name}*."
+
+    def _load_pickup_scenario(self, scenario: PickupScenario, label: str | None) -> None:
+        """A 3D pickup scenario: the object as meshed with the tips at their first contacts; not editable here."""
+        preview = model_from_pickup_scenario(scenario, build_solid_mesh(scenario))
+        self.scenario, self.scenario_label, self.mesh, self.placements = scenario, label, None, {}
+        self.edited_since_run = False
+        self.panels.show_sources(list(self.library.entries()), label)
+        self.show_model(preview)
+        self._aim_cameras()
+        self.panels.edit_line.content = f"Loaded *{label or scenario.name}* (3D pickup: Run solves it; the Edit tab applies to 2D scenarios only)."
 
     def show_model(self, model: SceneModel) -> None:
         with self.server.atomic():
@@ -274,6 +285,8 @@ class ViewerSession:
 
     def _edit(self, path: tuple[str, ...], value: Any, client: viser.ClientHandle | None) -> None:
         """Apply one edit if the resulting scenario is valid, else revert the widgets and re-raise."""
+        if isinstance(self.scenario, PickupScenario):
+            raise ScenarioError("3D pickup scenarios cannot be edited in the viewer yet; edit the scenario file and load it again")
         if self.scenario is None or self.mesh is None:
             raise ScenarioError("no scenario loaded")
         try:
@@ -337,9 +350,11 @@ class ViewerSession:
         self.notify(None, "Solved", f"{model.status}: {model.reason} ({len(model.frames)} frames, {len(model.events)} events)",
                     color="green", auto_close_seconds=5.0)
 
-    def model_of_result(self, result: dict, scenario: Scenario) -> SceneModel:
+    def model_of_result(self, result: dict, scenario: AnyScenario) -> SceneModel:
         if result.get("analysis") == "frictional":
             return model_from_frictional_result(result)
+        if result.get("analysis") == "pickup":
+            return model_from_pickup_result(result)
         mesh = self.mesh if scenario.object == self.scenario.object else build_mesh(scenario.object)
         return model_from_fixed_contacts(result, scenario, mesh, first_contacts(scenario, mesh))
 

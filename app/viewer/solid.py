@@ -1,16 +1,17 @@
-"""Scene geometry of 3D objects: the surface of a tetrahedral mesh and hemispherical fingertips.
+"""Scene models of 3D pickup scenarios and their result documents: the surface of a tetrahedral mesh,
+hemispherical fingertips and the table plane.
 
-The first half of the 3D path: a 3D result adapter (once issue 4 defines the document) builds its
-`SceneModel` from `solid_geometry`, `hemisphere_tip` and per-frame (n_nodes, 3) displacements, with
-`table_height_m` set and table contacts named "table".
+World frame: the solver's (metres, +z up, the table at `table.height`). Table contacts are named "table".
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from app.viewer.scene_data import ObjectGeometry, TipShape
+from app.scenario import PickupScenario
+from app.viewer.scene_data import EventView, FingerPose, FrameView, ObjectGeometry, SceneModel, TipShape
 from app.viewer.shapes import tetrahedra_surface
+from solver.mesh3d import Mesh3D
 
 FEATURE_ANGLE_DEG = 30.0
 
@@ -70,3 +71,135 @@ def hemisphere_tip(radius_m: float, rings: int = 8, segments: int = 24) -> TipSh
             faces += [(ring(r, k), ring(r, k + 1), ring(r + 1, k + 1)), (ring(r, k), ring(r + 1, k + 1), ring(r + 1, k))]
     faces += [(centre, ring(rings - 1, k), ring(rings - 1, k + 1)) for k in range(segments)]
     return TipShape(vertices_m=vertices.astype(np.float32), faces=np.array(faces, dtype=np.int32), radius_m=radius_m)
+
+
+def rotation_z_to_wxyz(direction: np.ndarray) -> np.ndarray:
+    """(4,) wxyz quaternion of the shortest rotation taking local +z onto `direction` (3,)."""
+    n = np.asarray(direction, dtype=float)
+    n = n / np.linalg.norm(n)
+    cosine = float(np.clip(n[2], -1.0, 1.0))
+    axis = np.cross([0.0, 0.0, 1.0], n)
+    if np.linalg.norm(axis) < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0]) if cosine > 0 else np.array([0.0, 1.0, 0.0, 0.0])
+    axis /= np.linalg.norm(axis)
+    half = 0.5 * np.arccos(cosine)
+    return np.array([np.cos(half), *(np.sin(half) * axis)])
+
+
+def tip_facing(center_m: np.ndarray, target_m: np.ndarray) -> FingerPose:
+    """A hemispherical tip centred at `center_m` with its contact side (local -z) turned towards `target_m`."""
+    center = np.asarray(center_m, dtype=float)
+    away = center - np.asarray(target_m, dtype=float)
+    wxyz = rotation_z_to_wxyz(away) if np.linalg.norm(away) > 0 else np.array([1.0, 0.0, 0.0, 0.0])
+    return FingerPose(position_m=center, wxyz=wxyz)
+
+
+def pickup_event_label(index: int, events: list[dict], phase: str, position: str) -> str:
+    """Slider label: "12 · C · F1 node 431" (first event of the frame, "(+k)" for more), else the phase."""
+    if events:
+        first = events[0]
+        more = f" (+{len(events) - 1})" if len(events) > 1 else ""
+        return f"{index} · {first['type']} · {first['body']} node {first['node']}{more}"
+    return f"{index} · {phase} {position}".rstrip()
+
+
+def pickup_frame_view(raw: dict, aims: dict[str, np.ndarray], label: str) -> FrameView:
+    """One frame of a pickup document: tips are the bodies other than the table; contacts of all bodies."""
+    contacts = [(name, c) for name, body in raw["bodies"].items() for c in body["contacts"]]
+    forces = np.array([c["force"] for _, c in contacts], dtype=float).reshape(-1, 3)
+    return FrameView(
+        label=label,
+        phase=raw["phase"],
+        parameter=float(raw["parameter"]),
+        displacements_m=np.asarray(raw["displacements"], dtype=float),
+        fingers={
+            name: FingerPose(position_m=np.asarray(body["position"], dtype=float), wxyz=aims[name])
+            for name, body in raw["bodies"].items() if name in aims
+        },
+        contact_nodes=np.array([c["node"] for _, c in contacts], dtype=np.int64),
+        contact_finger=tuple(name for name, _ in contacts),
+        contact_sliding=np.array([c["mode"] == "slide" for _, c in contacts], dtype=bool),
+        contact_forces_n=forces,
+        events=tuple(raw["events"]),
+    )
+
+
+def model_from_pickup_result(document: dict) -> SceneModel:
+    """The scene model of a 3D pickup result document (app/pickup.py `result_document`): the turned mesh
+    deformed per frame, hemispherical tips (each facing its finger node), the table, contacts of F1, F2 and
+    the table, their 3D forces, the tip trajectories and the events."""
+    mesh = document["mesh"]
+    nodes = np.asarray(mesh["nodes"], dtype=float)
+    geometry = solid_geometry(nodes, np.asarray(mesh["tets"], dtype=np.int64))
+    fingers = document["fingers"]
+    tips = {name: hemisphere_tip(float(spec["tip_radius"])) for name, spec in fingers.items()}
+    raw_frames = document["frames"]
+    aims = {}
+    for name, spec in fingers.items():
+        first = next((f for f in raw_frames if name in f["bodies"]), None)
+        if first is not None:
+            aims[name] = tip_facing(first["bodies"][name]["position"], nodes[spec["node"]]).wxyz
+    frame_of_event: dict[int, int] = {}
+    frames = []
+    for k, raw in enumerate(raw_frames):
+        for index in raw["events"]:
+            frame_of_event.setdefault(index, k)
+        phase = raw["phase"]
+        previous = raw_frames[k - 1]["phase"] if k > 0 else None
+        following = raw_frames[k + 1]["phase"] if k + 1 < len(raw_frames) else None
+        position = "start" if previous != phase else "end" if following != phase else ""
+        label = pickup_event_label(k, [document["events"][i] for i in raw["events"]], phase, position)
+        frames.append(pickup_frame_view(raw, aims, label))
+    events = tuple(
+        EventView(kind=e["type"], finger=e["body"], node=int(e["node"]), phase=e["phase"], parameter=float(e["parameter"]), frame=frame_of_event.get(i, 0))
+        for i, e in enumerate(document["events"])
+    )
+    trajectories = {
+        name: np.asarray(points, dtype=np.float32).reshape(-1, 3) for name, points in document["trajectories"].items()
+    }
+    return SceneModel(
+        geometry=geometry,
+        tips=tips,
+        frames=tuple(frames),
+        events=events,
+        trajectories_m=trajectories,
+        plots=None,
+        status=document["status"],
+        reason=document.get("reason", ""),
+        table_height_m=float(document["table"]["height"]),
+    )
+
+
+def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D) -> SceneModel:
+    """A one-frame preview before solving: the object as meshed (not yet turned onto the table, so no table),
+    each tip touching the surface node its point or node gives, from outside."""
+    geometry = solid_geometry(mesh.nodes, mesh.tets)
+    surface = geometry.pickable_nodes
+    centre = mesh.nodes.mean(axis=0)
+    radius = scenario.fingers.tip_radius
+    fingers, contacts = {}, []
+    for name in ("F1", "F2"):
+        tip = getattr(scenario.fingers, name)
+        if tip.node is not None:
+            node = int(tip.node)
+        else:
+            node = int(surface[np.argmin(np.linalg.norm(mesh.nodes[surface] - np.asarray(tip.point), axis=1))])
+        outward = mesh.nodes[node] - centre
+        outward = outward / np.linalg.norm(outward) if np.linalg.norm(outward) > 0 else np.array([0.0, 0.0, 1.0])
+        fingers[name] = tip_facing(mesh.nodes[node] + radius * outward, mesh.nodes[node])
+        contacts.append(node)
+    frame = FrameView(
+        label="0 · scenario (not solved)",
+        phase="preview",
+        parameter=0.0,
+        displacements_m=np.zeros_like(mesh.nodes),
+        fingers=fingers,
+        contact_nodes=np.array(contacts, dtype=np.int64),
+        contact_finger=("F1", "F2"),
+        contact_sliding=np.zeros(2, dtype=bool),
+        contact_forces_n=np.zeros((2, 3)),
+    )
+    return SceneModel(
+        geometry=geometry, tips={name: hemisphere_tip(radius) for name in fingers}, frames=(frame,), events=(),
+        trajectories_m={}, plots=None, status="not solved", reason="press Run (the solve rests the object on the table first)",
+    )

@@ -18,6 +18,12 @@ def resist_document():
     return solve_scenario(load_scenario(EXAMPLES / "resist_convex.json"))
 
 
+@pytest.fixture(scope="session")
+def pickup_document():
+    """The real result document of examples/pickup_sphere.json (solved once, about five seconds)."""
+    return solve_scenario(load_scenario(EXAMPLES / "pickup_sphere.json"))
+
+
 def canned_solve(document):
     """A solve function returning `document` after reporting progress, like solve_scenario."""
 

@@ -7,8 +7,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from app.pickup import build_solid_mesh
+from app.scenario import load_scenario
 from app.solve import solve_scenario
-from app.viewer.commands import Cancel, DragPlacement, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, StepEvent, TogglePlay
+from app.viewer.commands import (
+    Cancel, DragPlacement, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, ShowResult, StepEvent, TogglePlay,
+)
 from tests.viewer.conftest import EXAMPLES, canned_solve, run_to_completion, start_viewer
 from tests.viewer.synthetic import frictional_document, sheet_mesh
 from tests.viewer.wire import WireClient, decode_batch
@@ -290,16 +294,127 @@ def test_save_then_load_a_scenario(viewer, tmp_path):
     assert session.placements["A"] == node and session.scenario.fingers.A.node == node
 
 
-def test_a_3d_pickup_example_is_refused_with_the_reason(viewer):
+def test_a_3d_pickup_example_loads_as_a_preview_and_refuses_edits(viewer):
     session = viewer.session
     tab = WireClient(viewer.server)
     try:
         tab.receive()
-        before = session.scenario
         session.submit(LoadScenario("example: pickup_sphere"))
+        assert session.wait_idle()
+        scenario = session.scenario
+        assert scenario.analysis == "pickup" and session.model.frames[0].phase == "preview"
+        mesh = build_solid_mesh(scenario)
+        surface_nodes = np.unique(mesh.surface)
+        np.testing.assert_allclose(sorted_rows(session.scene.surface.vertices), sorted_rows(mesh.nodes[surface_nodes]), atol=1e-6)
+        for name in ("F1", "F2"):
+            tip = session.scene.tips[name]
+            assert tip.visible
+            gap = np.linalg.norm(mesh.nodes[surface_nodes] - tip.position, axis=1).min()
+            assert gap == pytest.approx(scenario.fingers.tip_radius, rel=1e-6), "the previewed tip touches the surface"
+        session.submit(EditScenario(("material",), {"E": 1.0e5, "nu": 0.3, "thickness": 0.01}))
+        target = mesh.nodes[surface_nodes[0]]
+        origin = target + np.array([0.0, 0.0, 1.0])
+        session.on_surface_click(SimpleNamespace(ray_origin=origin, ray_direction=target - origin, client=None, client_id=None))
         assert session.wait_idle()
         bodies = [m["props"]["body"] for m in notifications(tab.receive())]
     finally:
         tab.close()
-    assert session.scenario == before
-    assert any("3D pickup scenarios cannot be shown" in body for body in bodies), bodies
+    assert session.scenario == scenario
+    assert sum("3D pickup scenarios cannot be edited" in body for body in bodies) == 2, bodies
+
+
+@pytest.fixture
+def pickup_viewer(tmp_path, pickup_document):
+    """A viewer on examples/pickup_sphere.json whose Run returns the pickup result at once."""
+    app = start_viewer(tmp_path, solve=canned_solve(pickup_document), scenario=EXAMPLES / "pickup_sphere.json")
+    run_to_completion(app.session)
+    yield app
+    app.stop()
+
+
+def pickup_frame_indices(document):
+    frames = document["frames"]
+    first_squeeze = next(k for k, f in enumerate(frames) if f["phase"] == "squeeze" and f["events"])
+    return [0, first_squeeze, len(frames) - 1]
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+def test_pickup_frame_handles_equal_the_frame_data(pickup_viewer, pickup_document, which):
+    session = pickup_viewer.session
+    frames = pickup_document["frames"]
+    index = pickup_frame_indices(pickup_document)[which]
+    assert session.panels.frame.max == len(frames) - 1 and len(session.model.events) == len(pickup_document["events"])
+    show(session, index)
+    frame = frames[index]
+    nodes = np.array(pickup_document["mesh"]["nodes"])
+    deformed = nodes + np.array(frame["displacements"])
+    surface_nodes = np.unique(pickup_document["mesh"]["surface"])
+    np.testing.assert_allclose(sorted_rows(session.scene.surface.vertices), sorted_rows(deformed[surface_nodes]), atol=1e-6)
+    assert len(session.scene.surface.faces) == len(pickup_document["mesh"]["surface"])
+    size = session.model.geometry.size_m
+    lift = np.array([0.0, 0.0, 0.01 * size])
+    contacts = [c for body in frame["bodies"].values() for c in body["contacts"]]
+    assert contacts, "every pickup frame has contacts"
+    for mode, handle in (("stick", session.scene.stick), ("slide", session.scene.slide)):
+        expected = [deformed[c["node"]] + lift for c in contacts if c["mode"] == mode]
+        np.testing.assert_allclose(sorted_rows(handle.points), sorted_rows(expected), atol=1e-6)
+    arrows = session.scene.forces.points
+    assert arrows.shape == (len(contacts), 2, 3)
+    np.testing.assert_allclose(arrows[:, 1] - arrows[:, 0], session.model.force_scale_m_per_n * np.array([c["force"] for c in contacts]), atol=1e-6)
+    for name in ("F1", "F2"):
+        tip = session.scene.tips[name]
+        assert tip.visible == (name in frame["bodies"])
+        if name in frame["bodies"]:
+            np.testing.assert_allclose(tip.position, frame["bodies"][name]["position"], atol=1e-9)
+    table = session.scene.table
+    assert table is not None
+    assert table.position[2] + 0.5 * table.dimensions[2] == pytest.approx(pickup_document["table"]["height"], abs=1e-9)
+    for name, path in pickup_document["trajectories"].items():
+        np.testing.assert_allclose(session.scene.trajectories[name].points[:, 0], np.array(path)[:-1], atol=1e-6)
+    for k in frame["events"][:1]:
+        event = pickup_document["events"][k]
+        assert f"{index} · {event['type']} · {event['body']} node {event['node']}" in session.panels.frame_label.content
+
+
+def test_pickup_frame_change_is_one_batch(pickup_viewer, pickup_document):
+    session = pickup_viewer.session
+    index = pickup_frame_indices(pickup_document)[1]
+    tab = WireClient(pickup_viewer.server)
+    try:
+        tab.receive()
+        show(session, index)
+        frames = tab.receive()
+    finally:
+        tab.close()
+    assert len(frames) == 1, "a frame change must reach the tab as one websocket message"
+    messages = decode_batch(frames[0])
+    updated = {m["name"]: m for m in messages if m["type"] == "SceneNodeUpdateMessage"}
+    assert {"/object/surface", "/forces"} <= set(updated), "a sphere has no feature edges to update"
+    assert "vertices" in updated["/object/surface"]["updates"]
+    assert {m["name"] for m in messages if m["type"] == "SetPositionMessage"} == {"/fingers/F1", "/fingers/F2"}
+
+
+def test_a_pickup_result_is_shown_from_the_console_command(viewer, pickup_document):
+    session = viewer.session
+    scenario = load_scenario(EXAMPLES / "pickup_sphere.json")
+    session.submit(ShowResult(scenario, pickup_document, "run 7: pickup_sphere"))
+    assert session.wait_idle()
+    assert session.scenario == scenario and session.model.status == pickup_document["status"]
+    assert len(session.model.frames) == len(pickup_document["frames"]) and session.model.table_height_m == pickup_document["table"]["height"]
+    assert "run 7" in session.panels.edit_line.content
+
+
+def test_real_pickup_solve_replaces_the_timeline(tmp_path, pickup_document):
+    app = start_viewer(tmp_path, scenario=EXAMPLES / "pickup_sphere.json")
+    try:
+        session = app.session
+        assert session.model.frames[0].phase == "preview" and len(session.model.frames) == 1
+        run_to_completion(session, timeout_s=60.0)
+        model = session.model
+        assert model.status == pickup_document["status"] and model.status != "not solved"
+        assert len(model.frames) == len(pickup_document["frames"]) and len(model.events) == len(pickup_document["events"])
+        assert session.panels.frame.max == len(pickup_document["frames"]) - 1
+        assert session.panels.events.content.count("\n| ") == min(len(pickup_document["events"]), 200)
+        assert {f.phase for f in model.frames} == {f["phase"] for f in pickup_document["frames"]}
+    finally:
+        app.stop()

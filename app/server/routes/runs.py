@@ -78,8 +78,6 @@ def show_in_viewer(run_id: PathId, user: Viewer, services: ServicesDep, session:
         scenario = parse_scenario(run.scenario_document)
     except ScenarioError as error:
         raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id}'s scenario no longer parses: {error}") from None
-    if scenario.analysis == "pickup":
-        raise HTTPException(status.HTTP_409_CONFLICT, "3D pickup results cannot be shown in the viewer yet")
     services.viewer.session.submit(ShowResult(scenario, json.loads(run.result), f"run {run_id}: {run.scenario_name}"))
     return ViewerLink(viewer_url=services.viewer_url)
 
