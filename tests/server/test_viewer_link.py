@@ -29,3 +29,16 @@ def test_showing_needs_a_viewer_and_a_result(app_console):
     refused = app_console.client.post(f"/api/v1/runs/{run_id}/view", headers=app_console.admin)
     assert refused.status_code == 409 and "not running" in refused.json()["detail"]
     assert app_console.client.post(f"/api/v1/runs/{run_id}/view").status_code == 401
+
+
+def test_a_solved_pickup_run_is_shown_in_3d(tmp_path):
+    with console(fast_settings(tmp_path / "data", viewer=True)) as running:
+        run_id = running.solved_run("pickup_sphere")
+        result = running.client.get(f"/api/v1/runs/{run_id}/result", headers=running.admin).json()
+        response = running.client.post(f"/api/v1/runs/{run_id}/view", headers=running.admin)
+        assert response.status_code == 200, response.text
+        session = running.client.app.state.services.viewer.session
+        assert session.wait_idle()
+        assert session.scenario.analysis == "pickup" and session.model.status == result["status"]
+        assert session.model.table_height_m == result["table"]["height"]
+        assert len(session.model.frames) == len(result["frames"]) and len(session.model.events) == len(result["events"])
