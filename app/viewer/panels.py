@@ -101,7 +101,7 @@ class Panels:
                 self.adversary_translation = gui.add_vector2("A translation (m)", initial_value=(0.001, 0.0), step=0.0001)
                 self.adversary_f2 = gui.add_vector2("F2 direction", initial_value=(0.0, -1.0), step=0.1)
         with tabs.add_tab("Plots", viser.Icon.CHART_LINE):
-            self.no_plots = gui.add_markdown("Plots appear after a frictional run.")
+            self.no_plots = gui.add_markdown("Plots appear after a frictional or pickup run.")
             self.force_plot = self._plot(gui, "Force along translation (N)")
             self.work_plot = self._plot(gui, "Accumulated work (mJ)")
         with tabs.add_tab("Events", viser.Icon.LIST):

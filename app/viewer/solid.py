@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from app.scenario import PickupScenario
-from app.viewer.scene_data import EventView, FingerPose, FrameView, ObjectGeometry, SceneModel, TipShape
+from app.viewer.scene_data import EventView, FingerPose, FrameView, ObjectGeometry, PlotSeries, SceneModel, TipShape
 from app.viewer.shapes import tetrahedra_surface
 from solver.mesh3d import Mesh3D
 
@@ -163,11 +163,51 @@ def model_from_pickup_result(document: dict) -> SceneModel:
         frames=tuple(frames),
         events=events,
         trajectories_m=trajectories,
-        plots=None,
+        plots=pickup_plots(document),
         status=document["status"],
         reason=document.get("reason", ""),
         table_height_m=float(document["table"]["height"]),
     )
+
+
+def pickup_plots(document: dict) -> PlotSeries:
+    """Per finger: its force on the object along the tip's translation over the frame's phase (N), and the
+    work it has done on the object so far (J, trapezoidal sum of force · tip-centre step over the frames the
+    finger is present in); against the finger travel accumulated over phases (m). The rest phase's parameter
+    is a load factor, not a travel: its frames sit at 0."""
+    frames = document["frames"]
+    names = list(document["fingers"])
+    offsets, offset = {}, 0.0
+    for phase, summary in document["phases"].items():
+        if phase == "rest":
+            continue
+        start, end = summary["parameter_range"]
+        offsets[phase] = offset - start
+        offset += end - start
+    x = np.array([offsets[f["phase"]] + f["parameter"] if f["phase"] in offsets else 0.0 for f in frames])
+    along = {name: np.zeros(len(frames)) for name in names}
+    work = {name: np.zeros(len(frames)) for name in names}
+    for name in names:
+        present = [k for k, f in enumerate(frames) if name in f["bodies"]]
+        ends: dict[str, list[np.ndarray]] = {}
+        for k in present:
+            ends.setdefault(frames[k]["phase"], []).append(np.asarray(frames[k]["bodies"][name]["position"], dtype=float))
+        directions = {}
+        for phase, positions in ends.items():
+            travel = positions[-1] - positions[0]
+            distance = np.linalg.norm(travel)
+            directions[phase] = travel / distance if distance > 0 else np.zeros(3)
+        done, previous = 0.0, None
+        for k in range(len(frames)):
+            body = frames[k]["bodies"].get(name)
+            if body is not None:
+                force, position = np.asarray(body["force"], dtype=float), np.asarray(body["position"], dtype=float)
+                along[name][k] = float(force @ directions[frames[k]["phase"]])
+                if previous is not None:
+                    done += 0.5 * float((force + previous[0]) @ (position - previous[1]))
+                previous = (force, position)
+            work[name][k] = done
+    return PlotSeries(x=x, force_along_translation_n=along, work_j=work)
 
 
 def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D) -> SceneModel:

@@ -376,6 +376,24 @@ def test_pickup_frame_handles_equal_the_frame_data(pickup_viewer, pickup_documen
         assert f"{index} · {event['type']} · {event['body']} node {event['node']}" in session.panels.frame_label.content
 
 
+def test_pickup_plots_follow_the_fingers(pickup_viewer, pickup_document):
+    session = pickup_viewer.session
+    frames, plots = pickup_document["frames"], session.model.plots
+    assert session.panels.force_plot.visible and not session.panels.no_plots.visible
+    assert len(plots.x) == len(frames) and np.all(np.diff(plots.x) >= 0)
+    squeeze = [k for k, f in enumerate(frames) if f["phase"] == "squeeze"]
+    assert plots.x[squeeze[-1]] == pytest.approx(pickup_document["phases"]["squeeze"]["parameter_range"][1])
+    for name in ("F1", "F2"):
+        start, end = (np.array(frames[k]["bodies"][name]["position"]) for k in (squeeze[0], squeeze[-1]))
+        direction = (end - start) / np.linalg.norm(end - start)
+        k = squeeze[-1]
+        assert plots.force_along_translation_n[name][k] == pytest.approx(np.dot(frames[k]["bodies"][name]["force"], direction))
+        assert plots.force_along_translation_n[name][k] > 0, "the squeezing finger pushes along its travel"
+        assert plots.force_along_translation_n[name][0] == 0.0 and plots.work_j[name][0] == 0.0, "no finger at rest"
+        assert plots.work_j[name][squeeze[-1]] > 0
+    np.testing.assert_allclose(session.panels.work_plot.data[0], plots.x * 1e3)
+
+
 def test_pickup_frame_change_is_one_batch(pickup_viewer, pickup_document):
     session = pickup_viewer.session
     index = pickup_frame_indices(pickup_document)[1]
