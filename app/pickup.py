@@ -12,7 +12,7 @@ import numpy as np
 from app.scenario import BoxSolid, EllipsoidSolid, PickupScenario, ScenarioError, SphereSolid
 from solver.events3d import NonConvergenceError, SolidAdvance, SolidState
 from solver.mesh3d import Mesh3D, box_mesh, ellipsoid_mesh, mesh_from_surface, sphere_mesh
-from solver.pickup import BODY_NAMES, PickupParameters, PickupResult, pick_up, resting_solid
+from solver.pickup import BODY_NAMES, PickupParameters, PickupResult, pick_up, resting_pose, resting_solid
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +39,36 @@ def build_solid_mesh(scenario: PickupScenario) -> Mesh3D:
         if isinstance(error, ScenarioError):
             raise
         raise ScenarioError(f"object: {error}") from None
+
+
+def rested_mesh(scenario: PickupScenario) -> tuple[Mesh3D, float]:
+    """The object's mesh turned to stand on the table, as the solve turns it, and the table height (no
+    stiffness is assembled: a cheap preview)."""
+    try:
+        turned, _, _, height = resting_pose(build_solid_mesh(scenario))
+    except ValueError as error:
+        if isinstance(error, ScenarioError):
+            raise
+        raise ScenarioError(str(error) if str(error).startswith("object") else f"object: {error}") from None
+    return turned, height
+
+
+def first_contact_nodes(scenario: PickupScenario, mesh: Mesh3D) -> dict[str, int]:
+    """F1's and F2's first-contact nodes on the turned mesh: the given node, or the surface node nearest the
+    given point (as the solve snaps it). Raises ScenarioError for a node off the surface or a shared node."""
+    surface = mesh.surface_nodes
+    nodes = {}
+    for name in ("F1", "F2"):
+        tip = getattr(scenario.fingers, name)
+        if tip.node is not None:
+            if tip.node >= mesh.n_nodes or tip.node not in set(surface.tolist()):
+                raise ScenarioError(f"fingers.{name}.node: node {tip.node} is not on the object's surface")
+            nodes[name] = int(tip.node)
+        else:
+            nodes[name] = int(surface[np.argmin(np.linalg.norm(mesh.nodes[surface] - np.asarray(tip.point), axis=1))])
+    if nodes["F1"] == nodes["F2"]:
+        raise ScenarioError(f"fingers: F1 and F2 touch the same surface node {nodes['F1']}")
+    return nodes
 
 
 def pickup_parameters(scenario: PickupScenario, mesh_nodes: np.ndarray) -> PickupParameters:

@@ -158,14 +158,24 @@ class PickupResult:
 
 
 def resting_solid(mesh: Mesh3D, E: float, nu: float, mass: float, factorization: str = "auto") -> RestingSolid:
-    """Turn `mesh` onto the surface triangle under its centre of mass and factor its stiffness with gravity.
+    """Turn `mesh` onto the surface triangle under its centre of mass (`resting_pose`) and factor its
+    stiffness with gravity."""
+    if not (np.isfinite(mass) and mass > 0):
+        raise ValueError(f"mass (kg) must be positive and finite, got {mass}")
+    solid_mesh, rotation, triangle, height = resting_pose(mesh)
+    K = tetrahedral_stiffness(solid_mesh.nodes, solid_mesh.tets, E, nu)
+    reduction = ContactReduction(K, solid_mesh.nodes, factorization=factorization)
+    load = gravity_loads(solid_mesh.nodes, solid_mesh.tets, mass).ravel()
+    return RestingSolid(solid_mesh, rotation, triangle, height, reduction, load, float(mass))
+
+
+def resting_pose(mesh: Mesh3D) -> tuple[Mesh3D, np.ndarray, np.ndarray, float]:
+    """The mesh turned to stand on the table: (turned mesh, rotation R, table triangle (3,), table height).
 
     Candidates are the surface triangles facing down whose vertical projection contains the centre
     of mass's; the lowest is chosen and the mesh rotated about the centre of mass so that its
     outward normal is −z. The projection must still fall inside the turned triangle (§5.4).
     """
-    if not (np.isfinite(mass) and mass > 0):
-        raise ValueError(f"mass (kg) must be positive and finite, got {mass}")
     center = mesh.center_of_mass()
     normals = mesh.surface_normals()
     corners = mesh.nodes[mesh.surface]
@@ -178,13 +188,9 @@ def resting_solid(mesh: Mesh3D, E: float, nu: float, mass: float, factorization:
         triangle = mesh.surface[face]
         if _barycentric_min(turned[triangle, :2], center[:2]) < -1e-9:
             continue
-        solid_mesh = Mesh3D(turned, mesh.tets, mesh.surface)
-        K = tetrahedral_stiffness(solid_mesh.nodes, solid_mesh.tets, E, nu)
-        reduction = ContactReduction(K, solid_mesh.nodes, factorization=factorization)
-        load = gravity_loads(solid_mesh.nodes, solid_mesh.tets, mass).ravel()
         height = float(turned[triangle, 2].mean())
         log.info("resting triangle %s, turned by %.3g°", triangle.tolist(), np.degrees(np.arccos(-normals[face, 2])))
-        return RestingSolid(solid_mesh, rotation, triangle.copy(), height, reduction, load, float(mass))
+        return Mesh3D(turned, mesh.tets, mesh.surface), rotation, triangle.copy(), height
     raise ValueError("object: no surface triangle under the centre of mass can stand flat on the table")
 
 

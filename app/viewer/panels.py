@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import viser
 
-from app.scenario import Scenario
+from app.scenario import PickupScenario, Scenario
 from app.viewer.commands import (
     Cancel, Command, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, SetView, StepEvent, TogglePlay,
 )
@@ -200,6 +200,14 @@ class Panels:
                 self.adversary_f2.value = adversary.f2_direction
         self.adversary_translation.visible = adversary is not None
         self.adversary_f2.visible = adversary is not None and adversary.kind == "arbitrary"
+
+    def show_pickup_scenario(self, scenario: PickupScenario, placements: dict[str, int]) -> None:
+        """The widgets a pickup scenario uses: F1/F2 nodes and the tips' shared radius and μ (others keep their values)."""
+        for name, inputs in self.finger_inputs.items():
+            inputs["node"].value = placements.get(name, -1)
+            if name in placements:
+                inputs["tip_radius"].value = scenario.fingers.tip_radius
+                inputs["mu"].value = scenario.fingers.mu
 
     def show_sources(self, labels: list[str], selected: str | None) -> None:
         self.source.options = tuple(labels) or ("(none)",)

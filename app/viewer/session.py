@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import viser
 
-from app.pickup import build_solid_mesh
+from app.pickup import first_contact_nodes, rested_mesh
 from app.scenario import AnyScenario, PickupScenario, ScenarioError, parse_scenario
 from app.solve import build_mesh, first_contacts, solve_scenario
 from app.viewer.commands import (
@@ -33,6 +33,7 @@ from app.viewer.scene_data import SceneModel
 from app.viewer.solid import model_from_pickup_result, model_from_pickup_scenario
 from app.viewer.solve_job import SolveFunction, SolveJob
 from solver.mesh import Mesh2D
+from solver.mesh3d import Mesh3D
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +53,7 @@ class ViewerSession:
         self.scenario: AnyScenario | None = None
         self.scenario_label: str | None = None
         self.mesh: Mesh2D | None = None
+        self.solid: tuple[Mesh3D, float] | None = None  # a pickup scenario's turned mesh and table height
         self.placements: dict[str, int] = {}
         self.model: SceneModel | None = None
         self.frame = 0
@@ -180,14 +182,17 @@ class ViewerSession:
         self.panels.edit_line.content = f"Loaded *{label or scenario.name}*."
 
     def _load_pickup_scenario(self, scenario: PickupScenario, label: str | None) -> None:
-        """A 3D pickup scenario: the object as meshed with the tips at their first contacts; not editable here."""
-        preview = model_from_pickup_scenario(scenario, build_solid_mesh(scenario))
-        self.scenario, self.scenario_label, self.mesh, self.placements = scenario, label, None, {}
+        """A 3D pickup scenario: the object turned onto the table as the solve turns it, tips at their first contacts."""
+        mesh, table_height_m = rested_mesh(scenario)
+        placements = first_contact_nodes(scenario, mesh)
+        self.scenario, self.scenario_label, self.mesh, self.placements = scenario, label, None, placements
+        self.solid = (mesh, table_height_m)
         self.edited_since_run = False
         self.panels.show_sources(list(self.library.entries()), label)
-        self.show_model(preview)
+        self.panels.show_pickup_scenario(scenario, placements)
+        self.show_model(self._preview(scenario, placements))
         self._aim_cameras()
-        self.panels.edit_line.content = f"Loaded *{label or scenario.name}* (3D pickup: Run solves it; the Edit tab applies to 2D scenarios only)."
+        self.panels.edit_line.content = f"Loaded *{label or scenario.name}* (3D pickup: finger nodes, tip radius and μ are editable here)."
 
     def show_model(self, model: SceneModel) -> None:
         with self.server.atomic():
@@ -285,16 +290,12 @@ class ViewerSession:
 
     def _edit(self, path: tuple[str, ...], value: Any, client: viser.ClientHandle | None) -> None:
         """Apply one edit if the resulting scenario is valid, else revert the widgets and re-raise."""
-        if isinstance(self.scenario, PickupScenario):
-            raise ScenarioError("3D pickup scenarios cannot be edited in the viewer yet; edit the scenario file and load it again")
-        if self.scenario is None or self.mesh is None:
+        if self.scenario is None:
             raise ScenarioError("no scenario loaded")
         try:
-            document = edited_document(scenario_document(self.scenario), path, value)
-            scenario = parse_scenario(document)
-            placements = first_contacts(scenario, self.mesh)
+            scenario, placements = self._edited(path, value)
         except ScenarioError:
-            self.panels.show_scenario(self.scenario, self.placements)
+            self._show_scenario_widgets()
             raise
         if scenario == self.scenario:
             return
@@ -303,13 +304,39 @@ class ViewerSession:
         if path[-1] == "node":
             described = f"{path[1]} → node {placements[path[1]]}"
         self.panels.edit_line.content = f"Edited: {described}"
-        self.panels.show_scenario(scenario, placements)
+        self._show_scenario_widgets()
         if self.model is not None and self.model.frames[0].phase == "preview":
-            self.show_model(model_from_scenario(scenario, self.mesh, placements))
+            self.show_model(self._preview(scenario, placements))
         else:
             self.edited_since_run = True
             self._show_placements()
             self.panels.status.content = self.status_line()
+
+    def _edited(self, path: tuple[str, ...], value: Any) -> tuple[AnyScenario, dict[str, int]]:
+        """The scenario with one edit applied and its first contacts; ScenarioError if invalid. A pickup
+        scenario accepts F1/F2 nodes and the tips' shared radius and μ only."""
+        if isinstance(self.scenario, PickupScenario):
+            if len(path) != 3 or path[0] != "fingers" or path[1] not in ("F1", "F2") or path[2] not in ("node", "tip_radius", "mu"):
+                raise ScenarioError(f"{'.'.join(path)}: does not apply to 3D pickup scenarios (edit the scenario file)")
+            shared = path if path[2] == "node" else ("fingers", path[2])
+            scenario = parse_scenario(edited_document(scenario_document(self.scenario), shared, value))
+            return scenario, first_contact_nodes(scenario, self.solid[0])
+        if self.mesh is None:
+            raise ScenarioError("no scenario loaded")
+        scenario = parse_scenario(edited_document(scenario_document(self.scenario), path, value))
+        return scenario, first_contacts(scenario, self.mesh)
+
+    def _preview(self, scenario: AnyScenario, placements: dict[str, int]) -> SceneModel:
+        if isinstance(scenario, PickupScenario):
+            mesh, table_height_m = self.solid
+            return model_from_pickup_scenario(scenario, mesh, table_height_m, placements)
+        return model_from_scenario(scenario, self.mesh, placements)
+
+    def _show_scenario_widgets(self) -> None:
+        if isinstance(self.scenario, PickupScenario):
+            self.panels.show_pickup_scenario(self.scenario, self.placements)
+        else:
+            self.panels.show_scenario(self.scenario, self.placements)
 
     # Solving.
     def _run(self, client: viser.ClientHandle | None) -> None:

@@ -210,36 +210,29 @@ def pickup_plots(document: dict) -> PlotSeries:
     return PlotSeries(x=x, force_along_translation_n=along, work_j=work)
 
 
-def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D) -> SceneModel:
-    """A one-frame preview before solving: the object as meshed (not yet turned onto the table, so no table),
-    each tip touching the surface node its point or node gives, from outside."""
+def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D, table_height_m: float, placements: dict[str, int]) -> SceneModel:
+    """A one-frame preview before solving: the object turned onto the table (`mesh`, as the solve turns it),
+    the table, each tip touching its first-contact node from outside (along the node's surface normal)."""
     geometry = solid_geometry(mesh.nodes, mesh.tets)
-    surface = geometry.pickable_nodes
-    centre = mesh.nodes.mean(axis=0)
+    normals = np.zeros_like(mesh.nodes)
+    np.add.at(normals, mesh.surface.ravel(), np.repeat(mesh.surface_normals(), 3, axis=0))
     radius = scenario.fingers.tip_radius
-    fingers, contacts = {}, []
-    for name in ("F1", "F2"):
-        tip = getattr(scenario.fingers, name)
-        if tip.node is not None:
-            node = int(tip.node)
-        else:
-            node = int(surface[np.argmin(np.linalg.norm(mesh.nodes[surface] - np.asarray(tip.point), axis=1))])
-        outward = mesh.nodes[node] - centre
-        outward = outward / np.linalg.norm(outward) if np.linalg.norm(outward) > 0 else np.array([0.0, 0.0, 1.0])
+    fingers = {}
+    for name, node in placements.items():
+        outward = normals[node] / np.linalg.norm(normals[node])
         fingers[name] = tip_facing(mesh.nodes[node] + radius * outward, mesh.nodes[node])
-        contacts.append(node)
     frame = FrameView(
         label="0 · scenario (not solved)",
         phase="preview",
         parameter=0.0,
         displacements_m=np.zeros_like(mesh.nodes),
         fingers=fingers,
-        contact_nodes=np.array(contacts, dtype=np.int64),
-        contact_finger=("F1", "F2"),
-        contact_sliding=np.zeros(2, dtype=bool),
-        contact_forces_n=np.zeros((2, 3)),
+        contact_nodes=np.array(list(placements.values()), dtype=np.int64),
+        contact_finger=tuple(placements),
+        contact_sliding=np.zeros(len(placements), dtype=bool),
+        contact_forces_n=np.zeros((len(placements), 3)),
     )
     return SceneModel(
         geometry=geometry, tips={name: hemisphere_tip(radius) for name in fingers}, frames=(frame,), events=(),
-        trajectories_m={}, plots=None, status="not solved", reason="press Run (the solve rests the object on the table first)",
+        trajectories_m={}, plots=None, status="not solved", reason="press Run", table_height_m=table_height_m,
     )

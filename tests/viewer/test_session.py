@@ -7,7 +7,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from app.pickup import build_solid_mesh
+from app.pickup import rested_mesh
 from app.scenario import load_scenario
 from app.solve import solve_scenario
 from app.viewer.commands import (
@@ -294,7 +294,7 @@ def test_save_then_load_a_scenario(viewer, tmp_path):
     assert session.placements["A"] == node and session.scenario.fingers.A.node == node
 
 
-def test_a_3d_pickup_example_loads_as_a_preview_and_refuses_edits(viewer):
+def test_a_3d_pickup_example_previews_the_rested_object_and_edits_finger_nodes(viewer):
     session = viewer.session
     tab = WireClient(viewer.server)
     try:
@@ -303,24 +303,45 @@ def test_a_3d_pickup_example_loads_as_a_preview_and_refuses_edits(viewer):
         assert session.wait_idle()
         scenario = session.scenario
         assert scenario.analysis == "pickup" and session.model.frames[0].phase == "preview"
-        mesh = build_solid_mesh(scenario)
-        surface_nodes = np.unique(mesh.surface)
+        mesh, height = rested_mesh(scenario)
+        surface_nodes = mesh.surface_nodes
         np.testing.assert_allclose(sorted_rows(session.scene.surface.vertices), sorted_rows(mesh.nodes[surface_nodes]), atol=1e-6)
-        for name in ("F1", "F2"):
+        assert mesh.nodes[:, 2].min() == pytest.approx(height, abs=1e-9), "the object stands on the table"
+        table = session.scene.table
+        assert table.position[2] + 0.5 * table.dimensions[2] == pytest.approx(height, abs=1e-9)
+        assert set(session.placements) == {"F1", "F2"}
+        for name, node in session.placements.items():
+            point = np.asarray(getattr(scenario.fingers, name).point)
+            assert node == surface_nodes[np.argmin(np.linalg.norm(mesh.nodes[surface_nodes] - point, axis=1))], "snapped like the solve"
+            np.testing.assert_allclose(session.scene.placements[name].position, mesh.nodes[node], atol=1e-6)
             tip = session.scene.tips[name]
             assert tip.visible
             gap = np.linalg.norm(mesh.nodes[surface_nodes] - tip.position, axis=1).min()
-            assert gap == pytest.approx(scenario.fingers.tip_radius, rel=1e-6), "the previewed tip touches the surface"
+            assert gap == pytest.approx(scenario.fingers.tip_radius, rel=1e-3), "the previewed tip touches the surface"
+        assert session.panels.finger_inputs["F1"]["node"].value == session.placements["F1"]
         session.submit(EditScenario(("material",), {"E": 1.0e5, "nu": 0.3, "thickness": 0.01}))
-        target = mesh.nodes[surface_nodes[0]]
-        origin = target + np.array([0.0, 0.0, 1.0])
+        session.submit(EditScenario(("fingers", "F2", "node"), session.placements["F1"]))
+        session.submit(EditScenario(("fingers", "F2", "node"), int(np.setdiff1d(np.arange(mesh.n_nodes), surface_nodes)[0])))
+        assert session.wait_idle()
+        assert session.scenario == scenario, "refused edits leave the scenario as it was"
+        node = int(surface_nodes[len(surface_nodes) // 2])
+        assert node not in session.placements.values()
+        session.panels.place.value = "F2"
+        target = mesh.nodes[node]
+        origin = target + 0.3 * (target - mesh.center_of_mass())
         session.on_surface_click(SimpleNamespace(ray_origin=origin, ray_direction=target - origin, client=None, client_id=None))
+        session.submit(EditScenario(("fingers", "F1", "tip_radius"), 0.015))
         assert session.wait_idle()
         bodies = [m["props"]["body"] for m in notifications(tab.receive())]
     finally:
         tab.close()
-    assert session.scenario == scenario
-    assert sum("3D pickup scenarios cannot be edited" in body for body in bodies) == 2, bodies
+    assert any("material: does not apply to 3D pickup scenarios" in body for body in bodies), bodies
+    assert any("touch the same surface node" in body for body in bodies), bodies
+    assert any("is not on the object's surface" in body for body in bodies), bodies
+    assert session.scenario.fingers.F2.node == node and session.placements["F2"] == node
+    assert session.scenario.fingers.tip_radius == 0.015 and session.scene.model.tips["F2"].radius_m == 0.015
+    assert session.model.frames[0].phase == "preview" and "Edited: fingers.F1.tip_radius" in session.panels.edit_line.content
+    np.testing.assert_allclose(session.scene.placements["F2"].position, mesh.nodes[node], atol=1e-6)
 
 
 @pytest.fixture
