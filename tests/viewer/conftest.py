@@ -58,3 +58,12 @@ def viewer(tmp_path, resist_document):
     app = start_viewer(tmp_path, solve=canned_solve(resist_document))
     yield app
     app.stop()
+
+
+@pytest.fixture
+def pickup_viewer(tmp_path, pickup_document):
+    """A viewer on examples/pickup_sphere.json, already Run, showing the pickup result (canned)."""
+    app = start_viewer(tmp_path, solve=canned_solve(pickup_document), scenario=EXAMPLES / "pickup_sphere.json")
+    run_to_completion(app.session)
+    yield app
+    app.stop()

@@ -94,3 +94,32 @@ def test_browser_loads_places_by_click_and_steps_frames(chromium, viewer, tmp_pa
         shutil.copy(screenshot, Path("/tmp") / "softgrasp_viewer_browser_test.png")
     finally:
         page.close()
+
+
+def test_browser_shows_a_3d_pickup_result(chromium, pickup_viewer, tmp_path, pickup_document):
+    session = pickup_viewer.session
+    page = chromium.new_page(viewport={"width": 1280, "height": 800})
+    page.set_default_timeout(20_000)
+    try:
+        page.goto(pickup_viewer.url)
+        page.wait_for_function(SURFACE_MOUNTED, timeout=30_000)
+        before = page.evaluate(SURFACE_POSITIONS)
+        slider = page.get_by_role("slider").first
+        slider.focus()
+        slider.press("End")
+        last = len(pickup_document["frames"]) - 1
+        wait_until(lambda: session.frame == last, 10.0, "the slider to select the last frame")
+        page.get_by_text(f"frame {last + 1} of {last + 1}").wait_for()
+        page.wait_for_function(f"(before) => JSON.stringify(({SURFACE_POSITIONS})()) !== JSON.stringify(before)", arg=before)
+        after = page.evaluate(SURFACE_POSITIONS)
+        surface_nodes = np.unique(pickup_document["mesh"]["surface"])
+        deformed = np.array(pickup_document["mesh"]["nodes"]) + pickup_document["frames"][last]["displacements"]
+        np.testing.assert_allclose(np.reshape(after, (10, 3)), deformed[surface_nodes[:10]], atol=1e-6)
+        page.mouse.move(5, 790)
+        page.wait_for_timeout(500)
+        screenshot = tmp_path / "viewer_pickup.png"
+        page.screenshot(path=str(screenshot))
+        assert screenshot.stat().st_size > 20_000
+        shutil.copy(screenshot, Path("/tmp") / "softgrasp_viewer_pickup_browser_test.png")
+    finally:
+        page.close()

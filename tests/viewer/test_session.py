@@ -344,15 +344,6 @@ def test_a_3d_pickup_example_previews_the_rested_object_and_edits_finger_nodes(v
     np.testing.assert_allclose(session.scene.placements["F2"].position, mesh.nodes[node], atol=1e-6)
 
 
-@pytest.fixture
-def pickup_viewer(tmp_path, pickup_document):
-    """A viewer on examples/pickup_sphere.json whose Run returns the pickup result at once."""
-    app = start_viewer(tmp_path, solve=canned_solve(pickup_document), scenario=EXAMPLES / "pickup_sphere.json")
-    run_to_completion(app.session)
-    yield app
-    app.stop()
-
-
 def pickup_frame_indices(document):
     frames = document["frames"]
     first_squeeze = next(k for k, f in enumerate(frames) if f["phase"] == "squeeze" and f["events"])
