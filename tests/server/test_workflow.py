@@ -122,24 +122,36 @@ def test_one_execution_per_rig_and_stop_aborts_it(tmp_path):
         assert [a["actor_name"] for a in running.audit("stop")][:1] != ["admin"]
 
 
-def test_fifty_concurrent_duplicate_executes_start_exactly_one(tmp_path):
-    with live_server(fast_settings(tmp_path / "data")) as (url, announcements):
-        with httpx.Client(base_url=url, timeout=20.0) as client:
+def test_hundred_concurrent_duplicate_executes_start_exactly_one(tmp_path):
+    """Goal #4 at its stated size: 100 simultaneous executes with one Idempotency-Key."""
+    clients = 100
+    data = tmp_path / "data"
+    with live_server(fast_settings(data)) as (url, announcements):
+        limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+        with httpx.Client(base_url=url, timeout=30.0, limits=limits) as client:
             running = Console(client, announcements)
             trajectory = running.trajectory(running.solved_run(), speed_m_s=0.01)
             approval = running.approve(trajectory).json()
-            barrier = threading.Barrier(50)
+            barrier = threading.Barrier(clients)
 
             def call(_: int) -> httpx.Response:
                 barrier.wait(timeout=10)
                 return running.execute(approval["id"], trajectory["sha256"], "same-key")
 
-            with ThreadPoolExecutor(50) as pool:
-                responses = list(pool.map(call, range(50)))
-            assert {r.status_code for r in responses} == {201}
-            assert len({r.json()["id"] for r in responses}) == 1
-            assert sum(r.headers.get("Idempotent-Replayed") == "true" for r in responses) == 49
+            with ThreadPoolExecutor(clients) as pool:
+                responses = list(pool.map(call, range(clients)))
+            codes = [r.status_code for r in responses]
+            assert set(codes) <= {201, 409}, codes
+            fresh = [r for r in responses if r.status_code == 201 and r.headers.get("Idempotent-Replayed") != "true"]
+            replays = [r for r in responses if r.headers.get("Idempotent-Replayed") == "true"]
+            assert len(fresh) == 1
+            assert len(replays) + codes.count(409) == clients - 1
+            assert {r.json()["id"] for r in replays} <= {fresh[0].json()["id"]}
             assert client.get("/api/v1/executions", headers=running.admin).json()["count"] == 1
+            running.wait_execution(fresh[0].json()["id"])
+            # One hardware start: the execution manager opens one device log per started execution.
+            assert [p.name for p in (data / "executions").glob("execution-*.jsonl")] == [
+                f"execution-{fresh[0].json()['id']}.jsonl"]
             other = running.execute(approval["id"], "a" * 64, "same-key")
             assert other.status_code == 422
 
