@@ -260,6 +260,10 @@ def parse_scenario(document: dict | str | bytes) -> AnyScenario:
         return Scenario.model_validate(document)
     except json.JSONDecodeError as error:
         raise ScenarioError(f"scenario is not valid JSON: {error}") from None
+    except UnicodeDecodeError as error:
+        raise ScenarioError(f"scenario is not UTF-8/16/32 text: {error.reason} at byte {error.start}") from None
+    except RecursionError:
+        raise ScenarioError("scenario JSON is nested too deeply") from None
     except ValidationError as error:
         raise ScenarioError(describe_validation_error(error)) from None
 
