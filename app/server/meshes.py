@@ -63,7 +63,7 @@ def parse_mesh(data: bytes, file_type: MeshFileType, max_faces: int) -> ParsedMe
         _check_stl(data, max_faces)
     try:
         loaded = trimesh.load(io.BytesIO(data), file_type=file_type, force="mesh", process=False)
-    except (ValueError, IndexError, KeyError, TypeError, struct.error, UnicodeDecodeError) as error:
+    except (ValueError, IndexError, KeyError, TypeError, OverflowError, struct.error, UnicodeDecodeError) as error:
         raise MeshError(f"mesh: cannot parse the {file_type.upper()} file: {error}") from None
     vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=float)
     faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))), dtype=np.int64)

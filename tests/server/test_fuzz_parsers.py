@@ -47,3 +47,10 @@ def test_atheris_finds_no_crash_in_either_parser(tmp_path):
     for result in results.values():
         assert result["returncode"] == 0 and not result["artifacts"], result
         assert result["runs"] and result["runs"] > 100, result
+
+
+def test_obj_with_an_integer_over_c_long_is_a_mesh_error():
+    """Found by bench/fuzz_parsers.py (mesh target, 120 s): trimesh raised OverflowError."""
+    data = (REPO / "tests" / "server" / "fuzz_inputs" / "obj-int-overflow.obj").read_bytes()
+    with pytest.raises(MeshError):
+        parse_mesh(data, "obj", max_faces=5000)
