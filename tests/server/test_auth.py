@@ -83,14 +83,11 @@ def test_six_failed_logins_in_a_minute_get_429_and_are_audited(tmp_path):
 
 def test_unknown_and_known_user_take_the_same_time(app_console):
     client = app_console.client
-
-    def median_s(username: str) -> float:
-        times = []
-        for i in range(7):
+    times: dict[str, list[float]] = {"admin": [], "nobody-at-all": []}
+    for i in range(15):  # interleaved, so that drift in machine load biases neither side
+        for username in times:
             started = time.perf_counter()
             assert client.post("/api/v1/auth/token", json={"username": username, "password": f"wrong-{i}"}).status_code == 401
-            times.append(time.perf_counter() - started)
-        return statistics.median(times)
-
-    known, unknown = median_s("admin"), median_s("nobody-at-all")
+            times[username].append(time.perf_counter() - started)
+    known, unknown = statistics.median(times["admin"]), statistics.median(times["nobody-at-all"])
     assert abs(unknown - known) <= 0.2 * known, (known, unknown)
