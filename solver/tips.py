@@ -15,8 +15,11 @@ import numpy as np
 
 
 @dataclass(frozen=True)
-class CircularTip:
-    """A semicircular (2D) fingertip of the given radius, metres; λ = polar angle θ, radians."""
+class RoundTip:
+    """A rigid round fingertip of `radius`, metres: a circle in 2D, a sphere in 3D.
+
+    Gap, gap rate and entry root hold in any dimension d (points are (k, d), relative to the centre).
+    """
 
     radius: float
 
@@ -25,12 +28,31 @@ class CircularTip:
             raise ValueError(f"radius (m) must be positive and finite, got {self.radius}")
 
     def gap(self, relative: np.ndarray) -> np.ndarray:
-        """Signed distance (k,) of points (k, 2) from the tip surface, positive outside."""
+        """Signed distance (k,) of points (k, d) from the tip surface, positive outside."""
         return np.linalg.norm(relative, axis=-1) - self.radius
 
     def gap_rate(self, relative: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        """d(gap)/dρ (k,) of points (k, 2) moving with `rate` (k, 2) relative to the tip."""
+        """d(gap)/dρ (k,) of points (k, d) moving with `rate` (k, d) relative to the tip."""
         return np.einsum("ij,ij->i", relative, rate) / np.linalg.norm(relative, axis=-1)
+
+    def entry_parameter(self, start: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """For points moving as start + rate·s (k, d), the first s > 0 at which each enters the tip (inf if never).
+
+        ‖start + rate·s‖² = r² is a quadratic in s; the entering root is the smaller one.
+        """
+        a = np.einsum("ij,ij->i", rate, rate)
+        b = 2.0 * np.einsum("ij,ij->i", start, rate)
+        c = np.einsum("ij,ij->i", start, start) - self.radius**2
+        discriminant = b * b - 4.0 * a * c
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = np.where(b < 0, (2.0 * c) / (-b + np.sqrt(np.maximum(discriminant, 0.0))), np.inf)
+        entering = (discriminant >= 0) & (b < 0) & (c > 0) & (a > 0)
+        return np.where(entering, root, np.inf)
+
+
+@dataclass(frozen=True)
+class CircularTip(RoundTip):
+    """A semicircular (2D) fingertip of the given radius, metres; λ = polar angle θ, radians."""
 
     def coordinate(self, relative: np.ndarray) -> np.ndarray:
         return np.arctan2(relative[..., 1], relative[..., 0])
@@ -59,19 +81,6 @@ class CircularTip:
         """The surface point nearest to `relative` (2,)."""
         return self.radius * relative / np.linalg.norm(relative)
 
-    def entry_parameter(self, start: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        """For points moving as start + rate·s (k, 2), the first s > 0 at which each enters the tip (inf if never).
-
-        ‖start + rate·s‖² = r² is a quadratic in s; the entering root is the smaller one.
-        """
-        a = np.einsum("ij,ij->i", rate, rate)
-        b = 2.0 * np.einsum("ij,ij->i", start, rate)
-        c = np.einsum("ij,ij->i", start, start) - self.radius**2
-        discriminant = b * b - 4.0 * a * c
-        with np.errstate(divide="ignore", invalid="ignore"):
-            root = np.where(b < 0, (2.0 * c) / (-b + np.sqrt(np.maximum(discriminant, 0.0))), np.inf)
-        entering = (discriminant >= 0) & (b < 0) & (c > 0) & (a > 0)
-        return np.where(entering, root, np.inf)
 
 
 @dataclass(frozen=True)

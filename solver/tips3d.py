@@ -20,26 +20,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver.tips import RoundTip
+
 Z_AXIS = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
-class HemisphericalTip:
+class HemisphericalTip(RoundTip):
     """A rigid spherical fingertip of `radius` (m); the whole sphere is taken as the contact surface."""
-
-    radius: float
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(f"radius (m) must be positive and finite, got {self.radius}")
-
-    def gap(self, relative: np.ndarray) -> np.ndarray:
-        """Signed distance (k,) of points (k, 3) from the tip surface, positive outside."""
-        return np.linalg.norm(relative, axis=-1) - self.radius
-
-    def gap_rate(self, relative: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        """d(gap)/dρ (k,) of points (k, 3) moving with `rate` (k, 3) relative to the tip."""
-        return np.einsum("ij,ij->i", relative, rate) / np.linalg.norm(relative, axis=-1)
 
     def normal(self, relative: np.ndarray) -> np.ndarray:
         """Outward unit normals (k, 3) at surface points (k, 3)."""
@@ -49,16 +37,6 @@ class HemisphericalTip:
         """The surface point nearest to `relative` (3,)."""
         return self.radius * relative / np.linalg.norm(relative)
 
-    def entry_parameter(self, start: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        """For points moving as start + rate·s (k, 3), the first s > 0 at which each enters the tip (inf if never)."""
-        a = np.einsum("ij,ij->i", rate, rate)
-        b = 2.0 * np.einsum("ij,ij->i", start, rate)
-        c = np.einsum("ij,ij->i", start, start) - self.radius**2
-        discriminant = b * b - 4.0 * a * c
-        with np.errstate(divide="ignore", invalid="ignore"):
-            root = np.where(b < 0, (2.0 * c) / (-b + np.sqrt(np.maximum(discriminant, 0.0))), np.inf)
-        entering = (discriminant >= 0) & (b < 0) & (c > 0) & (a > 0)
-        return np.where(entering, root, np.inf)
 
     def slip_basis(self, relative: np.ndarray, tangential_force: np.ndarray, frictionless: bool) -> np.ndarray:
         """(2, 3): row 0 the rotation axis N̂ = f⊥ × n̂ / |f⊥| of (5.12) (θ > 0 moves opposite f⊥)."""
