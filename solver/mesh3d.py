@@ -20,8 +20,11 @@ and finalise Gmsh when nobody else has), so they must not run concurrently in on
 
 from __future__ import annotations
 
+import ctypes
 import io
 import logging
+import signal
+import threading
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -361,6 +364,29 @@ def _tetrahedralise(points: np.ndarray, triangles: np.ndarray, edge_length: floa
     raise failures[-1]
 
 
+def _initialize_gmsh(gmsh) -> None:
+    """`gmsh.initialize()`, keeping the process' SIGPIPE disposition.
+
+    Gmsh's initialisation resets SIGPIPE to its default action (terminate the process) and never
+    restores it. Python ignores SIGPIPE so that a write to a closed socket raises BrokenPipeError;
+    without this restoration a server that once meshed a solid dies silently the first time a
+    client disconnects while it is writing.
+    """
+    previous = signal.getsignal(signal.SIGPIPE)
+    gmsh.initialize(readConfigFiles=False, interruptible=False)
+    if threading.current_thread() is threading.main_thread() and previous is not None:
+        signal.signal(signal.SIGPIPE, previous)
+    elif previous in (signal.SIG_IGN, signal.SIG_DFL):
+        # signal.signal() refuses to run off the main thread; the disposition is process-wide, so
+        # libc's signal() restores it from any thread.
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.signal.restype = ctypes.c_void_p
+        libc.signal.argtypes = (ctypes.c_int, ctypes.c_void_p)
+        libc.signal(int(signal.SIGPIPE), int(previous))
+    else:
+        log.warning("gmsh reset SIGPIPE and its Python handler cannot be reinstalled off the main thread")
+
+
 def _gmsh_tetrahedra(
     points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool, surface_algorithm: int
 ) -> Mesh3D:
@@ -368,7 +394,7 @@ def _gmsh_tetrahedra(
 
     owner = not gmsh.isInitialized()
     if owner:
-        gmsh.initialize(readConfigFiles=False, interruptible=False)
+        _initialize_gmsh(gmsh)
     gmsh.model.add(f"softgrasp-{uuid.uuid4().hex}")
     gmsh.logger.start()
     try:

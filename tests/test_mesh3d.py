@@ -211,3 +211,39 @@ def test_mesh3d_is_immutable(cube):
 def test_bad_generator_arguments_are_named(call, argument):
     with pytest.raises(ValueError, match=argument):
         call()
+
+
+_WRITE_AFTER_MESHING = """
+import socket, sys, threading
+from solver.mesh3d import sphere_mesh
+
+def write_to_a_closed_peer():
+    ours, theirs = socket.socketpair()
+    theirs.close()
+    try:
+        ours.sendall(b"x" * 65536)
+    except BrokenPipeError:
+        return "BrokenPipeError"
+    return "no error"
+
+if sys.argv[1] == "thread":
+    worker = threading.Thread(target=sphere_mesh, args=(0.02, 120))
+    worker.start()
+    worker.join()
+else:
+    sphere_mesh(0.02, 120)
+print(write_to_a_closed_peer())
+"""
+
+
+@pytest.mark.parametrize("where", ["main", "thread"])
+def test_meshing_keeps_a_closed_socket_an_exception_not_a_kill(where):
+    """Gmsh resets SIGPIPE to 'terminate'; after meshing, a write to a closed peer must still raise."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", _WRITE_AFTER_MESHING, where], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, f"exit {done.returncode}: {done.stderr[-500:]}"
+    assert done.stdout.strip() == "BrokenPipeError"
