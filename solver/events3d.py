@@ -262,6 +262,73 @@ def contact_solution(problem: SolidProblem, state: SolidState) -> ContactSolutio
 
 
 @dataclass(frozen=True, eq=False)
+class _Configuration:
+    """What depends only on the ordered contact node set, shared by every interval with that set.
+
+    blocks: C, E, H of (5.8)–(5.9); dofs: (3m,) contact DOFs; load_forces (3m,) N and load_modes
+    (r,): the forces −(C D̄ + E QᵀL) and rigid-mode coefficients −(Eᵀ D̄ + H QᵀL) per unit load
+    factor; deflection: D = K⁺L (3n,), m. free: (s,) candidate nodes not in contact, with the rows
+    at their DOFs of K⁺[:, dofs] (3s, 3m) m/N, of Q (3s, r) and of D (3s,), and their rest
+    positions (s, 3): a free node moves by K⁺ f̄ + λD + Q b (5.6), never through an (s, m) stiffness.
+    """
+
+    blocks: ContactBlocks
+    dofs: np.ndarray
+    load_forces: np.ndarray
+    load_modes: np.ndarray
+    deflection: np.ndarray
+    free: np.ndarray
+    free_flexibility: np.ndarray
+    free_modes: np.ndarray
+    free_deflection: np.ndarray
+    free_rest: np.ndarray
+
+
+def _configuration(problem: SolidProblem, nodes: np.ndarray) -> _Configuration:
+    red: ContactReduction = problem.reduction
+    try:
+        blocks = red.blocks(nodes)
+    except ValueError as error:
+        raise _Underconstrained(str(error)) from None
+    dofs = red.contact_dofs(nodes)
+    deflection = red.load_deflection(problem.load)
+    rigid_load = red.rigid_modes.T @ problem.load
+    free = np.setdiff1d(problem.candidates, nodes)
+    free_dofs = (3 * free[:, None] + np.arange(3)).ravel()
+    return _Configuration(
+        blocks=blocks,
+        dofs=dofs,
+        load_forces=-(blocks.C @ deflection[dofs] + blocks.E @ rigid_load),
+        load_modes=-(blocks.E.T @ deflection[dofs] + blocks.H @ rigid_load),
+        deflection=deflection,
+        free=free,
+        free_flexibility=red.flexibility_block(free_dofs, dofs),
+        free_modes=red.rigid_modes[free_dofs],
+        free_deflection=deflection[free_dofs],
+        free_rest=problem.rest[free],
+    )
+
+
+class _Configurations:
+    """The last few `_Configuration`s of one engine run, by contact node order (R, C, D keep the set)."""
+
+    def __init__(self, problem: SolidProblem, size: int = 4) -> None:
+        self.problem = problem
+        self.size = size
+        self._recent: dict[bytes, _Configuration] = {}
+
+    def get(self, nodes: np.ndarray) -> _Configuration:
+        key = np.asarray(nodes, dtype=np.int64).tobytes()
+        found = self._recent.pop(key, None)
+        if found is None:
+            found = _configuration(self.problem, nodes)
+            if len(self._recent) >= self.size:
+                self._recent.pop(next(iter(self._recent)))
+        self._recent[key] = found
+        return found
+
+
+@dataclass(frozen=True, eq=False)
 class _Snapshot:
     """Everything at one ρ inside an interval (fixed contact configuration)."""
 
@@ -274,31 +341,35 @@ class _Snapshot:
     coordinate_rates: np.ndarray  # (m, 2) dξ/dρ
     position_rates: np.ndarray  # (m, 3)
     force_rates: np.ndarray  # (m, 3)
+    normal_rates: np.ndarray  # (m, 3) dn̂/dρ (non-zero for nodes sliding on a tip)
     slip_tangents: np.ndarray  # (m, 3) dposition/dξ₀ (zero for sticking nodes)
 
 
 class _Interval:
     """The fixed contact configuration between two events, evaluated at any ρ."""
 
-    def __init__(self, problem: SolidProblem, state: SolidState, velocities: np.ndarray, load_rate: float) -> None:
+    def __init__(
+        self,
+        problem: SolidProblem,
+        state: SolidState,
+        velocities: np.ndarray,
+        load_rate: float,
+        configuration: _Configuration | None = None,
+    ) -> None:
         self.problem = problem
         self.state = state
         self.velocities = np.asarray(velocities, dtype=float)
         self.load_rate = float(load_rate)
-        red: ContactReduction = problem.reduction
-        try:
-            self.blocks: ContactBlocks = red.blocks(state.nodes)
-        except ValueError as error:
-            raise _Underconstrained(str(error)) from None
+        config = configuration if configuration is not None else _configuration(problem, state.nodes)
+        self.config = config
+        self.blocks = config.blocks
+        self.dofs = config.dofs
+        self.load_forces = config.load_forces
+        self.load_modes = config.load_modes
+        self.deflection = config.deflection
+        self.free = config.free
         m = len(state.nodes)
         self.m = m
-        C, E, H = self.blocks.C, self.blocks.E, self.blocks.H
-        self.dofs = red.contact_dofs(state.nodes)
-        deflection = red.load_deflection(problem.load)
-        rigid_load = red.rigid_modes.T @ problem.load
-        self.load_forces = -(C @ deflection[self.dofs] + E @ rigid_load)
-        self.load_modes = -(E.T @ deflection[self.dofs] + H @ rigid_load)
-        self.deflection = deflection
         self.rest = problem.rest[state.nodes]
         self.node_velocity = self.velocities[state.body]
         bodies = problem.bodies
@@ -307,6 +378,7 @@ class _Interval:
         self.mask = np.arange(2)[None, :] < state.slip_dofs[:, None]
         self.slide = np.flatnonzero(state.slip_dofs > 0)
         self.frictional = np.flatnonzero(state.slip_dofs == 1)
+        self.frictionless = np.flatnonzero(state.slip_dofs == 2)
         self.stick = np.flatnonzero(state.slip_dofs == 0)
         self.groups = []  # (body index, shape, sliding rows of that body)
         for k, body in enumerate(bodies):
@@ -318,18 +390,17 @@ class _Interval:
             rows = np.flatnonzero(state.body == k)
             if len(rows):
                 self.stick_normals[rows] = body.shape.normal(state.relative[rows])
-        free = np.setdiff1d(problem.candidates, state.nodes)
-        self.free = free
-        free_dofs = (3 * free[:, None] + np.arange(3)).ravel()
-        modes = red.rigid_modes[free_dofs]
-        flexibility = red.flexibility_block(free_dofs, self.dofs)
-        self.free_map = flexibility @ C + modes @ E.T
-        self.free_load = flexibility @ self.load_forces + deflection[free_dofs] + modes @ self.load_modes
-        self.free_rest = problem.rest[free]
+        # One slip coordinate per entry (node, coordinate), in mask order: the unknowns of the slip system.
+        self.entry_node, self.entry_coordinate = np.nonzero(self.mask)
+        self.entry_frictional = state.slip_dofs[self.entry_node] == 1
+        C = self.blocks.C
+        self.slide_stiffness = C.reshape(m, 3, m, 3)[self.entry_node][:, :, self.entry_node, :]
+        self.base_force_rates = (C @ self.node_velocity.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
+        self.speeds = np.array([self.shapes[t].slip_speed() for t in self.frictional])
         self.force_scale = 1.0
         self.length = 1.0
         self.cos_misalignment = float(np.cos(np.radians(DEFAULT_MISALIGNMENT_DEG)))
-        self._labels: list[tuple[EventType, int, int]] | None = None
+        self._label_kinds: np.ndarray | None = None
         # Row-major (node, [B, C]) entries of event_values: C only for sticking nodes.
         self._contact_mask = np.column_stack([np.ones(m, bool), state.slip_dofs == 0])
         self.size = float(np.ptp(problem.rest, axis=0).max())
@@ -368,56 +439,50 @@ class _Interval:
         rows = self.frictional
         direction = derivatives[rows, 0] / np.linalg.norm(derivatives[rows, 0], axis=1, keepdims=True)
         residual[rows, 0] = np.einsum("ij,ij->i", forces[rows], direction + self.mu[rows, None] * normals[rows])
-        for t in np.flatnonzero(self.state.slip_dofs == 2):
-            residual[t] = self.state.slip_basis[t] @ forces[t]
+        rows = self.frictionless
+        if len(rows):
+            residual[rows] = np.einsum("tji,ti->tj", self.state.slip_basis[rows], forces[rows])
         return residual / self.force_scale
 
-    def _residual_weights(self, forces: np.ndarray, normals: np.ndarray, derivatives: np.ndarray, normal_derivatives: np.ndarray):
-        """Per residual entry (in mask order): the row, the force weight (3,), and the extra ∂/∂ξ_own term."""
-        weights, extra, rows = [], [], []
-        for t, j in zip(*np.nonzero(self.mask)):
-            if self.state.slip_dofs[t] == 1:
-                speed = np.linalg.norm(derivatives[t, 0])
-                direction = derivatives[t, 0] / speed
-                weights.append(direction + self.mu[t] * normals[t])
-                # On a tip ŝ turns with θ: dŝ/dθ = −n̂ and dn̂/dθ = ŝ (unit sphere); on the table both are fixed.
-                turning = normal_derivatives[t, 0] @ normal_derivatives[t, 0] > 0
-                extra.append(forces[t] @ (self.mu[t] * direction - normals[t]) if turning else 0.0)
-            else:
-                weights.append(self.state.slip_basis[t, j])
-                extra.append(0.0)
-            rows.append(t)
-        return np.array(rows, dtype=np.int64), np.array(weights).reshape(-1, 3), np.array(extra)
-
     def _jacobian(self, forces, normals, derivatives, normal_derivatives):
-        rows, weights, extra = self._residual_weights(forces, normals, derivatives, normal_derivatives)
-        columns = np.nonzero(self.mask)
-        q = len(rows)
-        tangent_matrix = np.zeros((3 * self.m, q))
-        for c, (t, j) in enumerate(zip(*columns)):
-            tangent_matrix[3 * t : 3 * t + 3, c] = derivatives[t, j]
-        force_derivatives = (self.blocks.C @ tangent_matrix).reshape(self.m, 3, q)
-        jacobian = np.einsum("ei,eiq->eq", weights, force_derivatives[rows])
-        jacobian[np.arange(q), np.arange(q)] += extra
-        return jacobian / self.force_scale, rows, weights
+        """∂(residual)/∂ξ (q, q) per force scale, and each residual's force weights (q, 3).
 
-    def solve_sliding(self, rho: float, guess: np.ndarray) -> np.ndarray:
-        """Slip coordinates (m, 2) at ρ: damped Newton on the cone conditions from `guess`."""
+        A frictional residual is f·(ŝ + μn̂); on a tip ŝ and n̂ turn with θ (dŝ/dθ = −n̂, dn̂/dθ = ŝ on
+        the unit sphere), which adds f·(μŝ − n̂) on the diagonal; a frictionless one is f·a.
+        """
+        t = self.entry_node
+        weights = self.state.slip_basis[t, self.entry_coordinate].copy()
+        extra = np.zeros(len(t))
+        frictional = self.entry_frictional
+        rows = t[frictional]
+        direction = derivatives[rows, 0] / np.linalg.norm(derivatives[rows, 0], axis=1, keepdims=True)
+        weights[frictional] = direction + self.mu[rows, None] * normals[rows]
+        turning = np.einsum("ij,ij->i", normal_derivatives[rows, 0], normal_derivatives[rows, 0]) > 0
+        turned = np.einsum("ij,ij->i", forces[rows], self.mu[rows, None] * direction - normals[rows])
+        extra[frictional] = np.where(turning, turned, 0.0)
+        tangents = derivatives[t, self.entry_coordinate]
+        jacobian = np.einsum("eck,ck->ec", np.einsum("ei,eick->eck", weights, self.slide_stiffness), tangents)
+        jacobian[np.diag_indices(len(t))] += extra
+        return jacobian / self.force_scale, weights
+
+    def solve_sliding(self, rho: float, guess: np.ndarray):
+        """Slip coordinates (m, 2) at ρ by damped Newton on the cone conditions from `guess`, and the
+        geometry and forces there (positions, normals, derivatives, normal derivatives, forces)."""
         coordinates = np.where(self.mask, guess, 0.0)
-        if len(self.slide) == 0:
-            return coordinates
         load_factor = self.load_factor(rho)
 
         def evaluate(xi):
             positions, normals, derivatives, normal_derivatives = self.geometry(rho, xi)
             forces = self.forces(positions, load_factor)
-            return forces, normals, derivatives, normal_derivatives, self._residual(forces, normals, derivatives)[self.mask]
+            return (positions, normals, derivatives, normal_derivatives, forces), self._residual(forces, normals, derivatives)[self.mask]
 
-        forces, normals, derivatives, normal_derivatives, residual = evaluate(coordinates)
+        values, residual = evaluate(coordinates)
+        if len(self.slide) == 0:
+            return coordinates, values
         for _ in range(50):
             if np.max(np.abs(residual)) <= 1e-11:
-                return coordinates
-            jacobian, _, _ = self._jacobian(forces, normals, derivatives, normal_derivatives)
+                return coordinates, values
+            jacobian, _ = self._jacobian(values[4], values[1], values[2], values[3])
             try:
                 step = np.linalg.solve(jacobian, -residual)
             except np.linalg.LinAlgError:
@@ -426,38 +491,37 @@ class _Interval:
             while True:
                 trial = coordinates.copy()
                 trial[self.mask] += shrink * step
-                trial_values = evaluate(trial)
-                if np.max(np.abs(trial_values[-1])) < np.max(np.abs(residual)) or shrink <= 1e-3:
+                trial_values, trial_residual = evaluate(trial)
+                if np.max(np.abs(trial_residual)) < np.max(np.abs(residual)) or shrink <= 1e-3:
                     break
                 shrink *= 0.5
-            coordinates = trial
-            forces, normals, derivatives, normal_derivatives, residual = trial_values
+            coordinates, values, residual = trial, trial_values, trial_residual
             if np.max(np.abs(shrink * step)) < 1e-15:
                 if np.max(np.abs(residual)) <= 1e-8:
-                    return coordinates
+                    return coordinates, values
                 break
-        worst = int(self.state.nodes[np.nonzero(self.mask)[0][int(np.argmax(np.abs(residual)))]])
+        worst = int(self.state.nodes[self.entry_node[int(np.argmax(np.abs(residual)))]])
         raise NonConvergenceError(
             f"slip equations did not converge at parameter {rho:.12g} (node {worst})", node=worst, event="slide"
         )
 
     def snapshot(self, rho: float, guess: np.ndarray) -> _Snapshot:
-        coordinates = self.solve_sliding(rho, guess)
+        coordinates, (positions, normals, derivatives, normal_derivatives, forces) = self.solve_sliding(rho, guess)
         load_factor = self.load_factor(rho)
-        positions, normals, derivatives, normal_derivatives = self.geometry(rho, coordinates)
-        forces = self.forces(positions, load_factor)
-        position_rates = self.node_velocity.copy()
+        position_rates = self.node_velocity
         coordinate_rates = np.zeros((self.m, 2))
-        base_force_rates = (self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
+        normal_rates = np.zeros((self.m, 3))
+        force_rates = self.base_force_rates
         if len(self.slide):
-            jacobian, rows, weights = self._jacobian(forces, normals, derivatives, normal_derivatives)
-            residual_rates = np.einsum("ei,ei->e", weights, base_force_rates[rows]) / self.force_scale
+            jacobian, weights = self._jacobian(forces, normals, derivatives, normal_derivatives)
+            residual_rates = np.einsum("ei,ei->e", weights, self.base_force_rates[self.entry_node]) / self.force_scale
             coordinate_rates[self.mask] = np.linalg.solve(jacobian, -residual_rates)
             position_rates = position_rates + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
-        force_rates = (self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
+            normal_rates = np.einsum("mj,mji->mi", coordinate_rates, normal_derivatives)
+            force_rates = (self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
         return _Snapshot(
             rho, load_factor, coordinates, positions, forces, normals, coordinate_rates, position_rates, force_rates,
-            derivatives[:, 0],
+            normal_rates, derivatives[:, 0],
         )
 
     def alignment(self, snap: _Snapshot) -> np.ndarray:
@@ -470,46 +534,115 @@ class _Interval:
         cosine = -np.einsum("ij,ij->i", tangential, direction) / np.maximum(size, 1e-300)
         return np.where(size <= 1e-9 * self.force_scale, 1.0, cosine)
 
-    def free_points(self, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (s, 3) of the free candidate nodes and their rates per unit ρ."""
-        displacement = self.free_map @ (snap.positions - self.rest).ravel() + snap.load_factor * self.free_load
-        rate = self.free_map @ snap.position_rates.ravel() + self.load_rate * self.free_load
-        return self.free_rest + displacement.reshape(-1, 3), rate.reshape(-1, 3)
+    def misalignment(self, snap: _Snapshot, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The R event function of frictional sliders (or `rows`) and its ρ-derivative, per force scale.
+
+        With u = −f_t·ŝ and w the part of f_t across ŝ, the angle between −f_t and ŝ is within the
+        bound θ_b exactly when u·tan θ_b − |w| ≥ 0; unlike cos θ − cos θ_b this is nearly linear
+        in ρ (f_t is), so Newton locates its root in a step or two. On a tip ŝ turns with the node
+        along its great circle, dŝ/dρ = −(dn̂/dρ·ŝ) n̂; on the table it is fixed.
+        """
+        rows = self.frictional if rows is None else rows
+        forces, normals = snap.forces[rows], snap.normals[rows]
+        rates, normal_rates = snap.force_rates[rows], snap.normal_rates[rows]
+        f_n = np.einsum("ij,ij->i", forces, normals)[:, None]
+        tangential = forces - f_n * normals
+        tangential_rate = rates - (np.einsum("ij,ij->i", rates, normals)[:, None] + np.einsum("ij,ij->i", forces, normal_rates)[:, None]) * normals - f_n * normal_rates
+        direction = snap.slip_tangents[rows] / np.linalg.norm(snap.slip_tangents[rows], axis=1, keepdims=True)
+        direction_rate = -np.einsum("ij,ij->i", normal_rates, direction)[:, None] * normals
+        along = -np.einsum("ij,ij->i", tangential, direction)
+        along_rate = -np.einsum("ij,ij->i", tangential_rate, direction) - np.einsum("ij,ij->i", tangential, direction_rate)
+        across = tangential + along[:, None] * direction
+        across_rate = tangential_rate + along_rate[:, None] * direction + along[:, None] * direction_rate
+        size = np.linalg.norm(across, axis=1)
+        size_rate = np.where(
+            size > 0, np.einsum("ij,ij->i", across, across_rate) / np.maximum(size, 1e-300), np.linalg.norm(across_rate, axis=1)
+        )
+        slope = np.sqrt(1.0 - self.cos_misalignment**2) / self.cos_misalignment
+        return (slope * along - size) / self.force_scale, (slope * along_rate - size_rate) / self.force_scale
+
+    def free_points(self, snap: _Snapshot, rows: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (s, 3) of the free candidate nodes (or of `rows` of them) and their rates per unit ρ.
+
+        A free node moves by K⁺[:, c] f̄ + λD + Q b with b = Eᵀ δ̄ + λ b_L (5.6, 5.10).
+        """
+        config = self.config
+        flexibility, rigid, deflection = config.free_flexibility, config.free_modes, config.free_deflection
+        if not isinstance(rows, slice):
+            dofs = (3 * np.asarray(rows)[:, None] + np.arange(3)).ravel()
+            flexibility, rigid, deflection = flexibility[dofs], rigid[dofs], deflection[dofs]
+        delta = (snap.positions - self.rest).ravel()
+        modes = self.blocks.E.T @ delta + snap.load_factor * self.load_modes
+        mode_rates = self.blocks.E.T @ snap.position_rates.ravel() + self.load_rate * self.load_modes
+        displacement = flexibility @ snap.forces.ravel() + rigid @ modes + snap.load_factor * deflection
+        rate = flexibility @ snap.force_rates.ravel() + rigid @ mode_rates + self.load_rate * deflection
+        return config.free_rest[rows] + displacement.reshape(-1, 3), rate.reshape(-1, 3)
 
     # -- event functions, dimensionless, positive while the configuration is valid
-    def event_labels(self) -> list[tuple[EventType, int, int]]:
-        """(type, node id, body index) of each entry of `event_values`, in order (fixed per interval)."""
-        if self._labels is None:
-            labels: list[tuple[EventType, int, int]] = []
-            nodes, bodies = self.state.nodes.tolist(), self.state.body.tolist()
-            for t in range(self.m):
-                labels.append(("B", nodes[t], bodies[t]))
-                if self.state.slip_dofs[t] == 0:
-                    labels.append(("C", nodes[t], bodies[t]))
-            labels.extend(("D", nodes[t], bodies[t]) for t in self.frictional)
-            labels.extend(("R", nodes[t], bodies[t]) for t in self.frictional)
-            free = self.free.tolist()
-            for k in range(len(self.problem.bodies)):
-                labels.extend(("A", q, k) for q in free)
-            self._labels = labels
-        return self._labels
+    def _build_labels(self) -> None:
+        """Type, node id, body index and row (contact row t, or free-node index) of each `event_values` entry."""
+        m, frictional, free = self.m, self.frictional, self.free
+        nodes, bodies = self.state.nodes, self.state.body
+        per_node = np.repeat(np.arange(m)[:, None], 2, axis=1)[self._contact_mask]
+        kinds = [np.array([["B", "C"]] * m).reshape(m, 2)[self._contact_mask], np.full(len(frictional), "D"), np.full(len(frictional), "R")]
+        rows = [per_node, frictional, frictional]
+        for _ in self.problem.bodies:
+            kinds.append(np.full(len(free), "A"))
+            rows.append(np.arange(len(free)))
+        self._label_kinds = np.concatenate(kinds)
+        self._label_rows = np.concatenate(rows).astype(np.int64)
+        contact = len(self._label_kinds) - len(free) * len(self.problem.bodies)
+        free_body = np.repeat(np.arange(len(self.problem.bodies)), len(free))
+        self._label_nodes = np.concatenate([nodes[self._label_rows[:contact]], free[self._label_rows[contact:]]])
+        self._label_bodies = np.concatenate([bodies[self._label_rows[:contact]], free_body]).astype(np.int64)
 
-    def event_values(self, snap: _Snapshot) -> tuple[np.ndarray, list[tuple[EventType, int, int]]]:
-        """B: f_n; C: μf_n − |f_t| (per force scale); D: slip rate (per size/length); R: cos misalignment
-        over its bound; A: gap (per size). Positive while the configuration is valid."""
+    def label(self, index: int) -> tuple[EventType, int, int]:
+        """(type, node id, body index) of entry `index` of `event_values` (fixed per interval)."""
+        if self._label_kinds is None:
+            self._build_labels()
+        return (str(self._label_kinds[index]), int(self._label_nodes[index]), int(self._label_bodies[index]))
+
+    def event_values(self, snap: _Snapshot) -> np.ndarray:
+        """B: f_n; C: μf_n − |f_t| (per force scale); D: slip rate (per size/length); R: alignment
+        within its bound (`misalignment`); A: gap (per size). Positive while the configuration is valid."""
         f_n = np.einsum("ij,ij->i", snap.forces, snap.normals)
         tangential = np.linalg.norm(snap.forces - f_n[:, None] * snap.normals, axis=1)
         per_node = np.column_stack([f_n, self.mu * f_n - tangential]) / self.force_scale
         parts = [per_node[self._contact_mask]]
-        speeds = np.array([self.shapes[t].slip_speed() for t in self.frictional])
-        parts.append(snap.coordinate_rates[self.frictional, 0] * speeds * self.length / self.size)
-        parts.append(self.alignment(snap) - self.cos_misalignment)
+        parts.append(snap.coordinate_rates[self.frictional, 0] * self.speeds * self.length / self.size)
+        parts.append(self.misalignment(snap)[0])
         if len(self.free):
             points, _ = self.free_points(snap)
             centers = self.centers(snap.rho)
             for k, body in enumerate(self.problem.bodies):
                 parts.append(body.shape.gap(points - centers[k]) / self.size)
-        return np.concatenate(parts), self.event_labels()
+        return np.concatenate(parts)
+
+    def event_value(self, snap: _Snapshot, index: int) -> tuple[float, float]:
+        """Entry `index` of `event_values` and its derivative in ρ (NaN for D, whose rate needs ξ̈)."""
+        kind, _, k = self.label(index)
+        t = int(self._label_rows[index])
+        if kind == "A":
+            point, rate = self.free_points(snap, [t])
+            relative = point - self.centers(snap.rho)[k]
+            shape = self.problem.bodies[k].shape
+            return float(shape.gap(relative)[0]) / self.size, float(shape.gap_rate(relative, rate - self.velocities[k])[0]) / self.size
+        if kind == "D":
+            value = snap.coordinate_rates[t, 0] * self.shapes[t].slip_speed() * self.length / self.size
+            return float(value), float("nan")
+        if kind == "R":
+            value, rate = self.misalignment(snap, np.array([t]))
+            return float(value[0]), float(rate[0])
+        force, normal, rate, normal_rate = snap.forces[t], snap.normals[t], snap.force_rates[t], snap.normal_rates[t]
+        f_n = force @ normal
+        rate_n = rate @ normal + force @ normal_rate
+        if kind == "B":
+            return float(f_n) / self.force_scale, float(rate_n) / self.force_scale
+        tangential = force - f_n * normal
+        tangential_rate = rate - rate_n * normal - f_n * normal_rate
+        size = np.linalg.norm(tangential)
+        size_rate = tangential @ tangential_rate / size if size > 0 else np.linalg.norm(tangential_rate)
+        return float(self.mu[t] * f_n - size) / self.force_scale, float(self.mu[t] * rate_n - size_rate) / self.force_scale
 
     def affine_roots(self, snap: _Snapshot, horizon: float) -> list[tuple[float, EventType, int, int]]:
         """Exact next roots (ρ, type, node, body) when every contact node sticks (affine forces and points)."""
@@ -605,6 +738,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
     frame_events: list[tuple[int, ...]] = [()]
     stopped = None
     framed = 0
+    configurations = _Configurations(problem)
 
     def record(current: SolidState) -> None:
         nonlocal framed
@@ -612,23 +746,26 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         frame_events.append(tuple(range(framed, len(events))))
         framed = len(events)
 
-    try:
-        state, cascade = _settle(problem, state, velocities, load_rate, length, cos_bound)
+    def settle(current: SolidState):
+        settled, cascade, interval, start = _settle(
+            problem, configurations, current, velocities, load_rate, length, cos_bound
+        )
         events.extend(cascade)
-        if cascade:
+        return settled, interval, start
+
+    try:
+        state, interval, start = settle(state)
+        if events:
             record(state)
         while state.parameter < end - tolerance and length > 0:
-            interval = _make_interval(problem, state, velocities, load_rate, length, cos_bound)
-            hit, final = _next_event(interval, end, step_fraction * length, tie, tolerance)
+            hit, final = _next_event(interval, start, end, step_fraction * length, tie, tolerance)
             state = _state_at(interval, final)
             if progress is not None:
                 progress((state.parameter - start_parameter) / length)
             if hit is None:
                 break
             events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
-            state = _apply(problem, interval, state, final, hit)
-            state, cascade = _settle(problem, state, velocities, load_rate, length, cos_bound)
-            events.extend(cascade)
+            state, interval, start = settle(_apply(problem, interval, state, final, hit))
             record(state)
             if len(events) > max_events:
                 last = events[-1]
@@ -649,28 +786,28 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
     return SolidAdvance(state, tuple(events), tuple(frames), tuple(frame_events), stopped)
 
 
-def _make_interval(problem, state, velocities, load_rate, length, cos_bound) -> _Interval:
-    interval = _Interval(problem, state, velocities, load_rate)
+def _make_interval(problem, configurations: _Configurations, state, velocities, load_rate, length, cos_bound) -> _Interval:
+    interval = _Interval(problem, state, velocities, load_rate, configurations.get(state.nodes))
     rate_scale = np.abs(interval.blocks.C).max() * np.abs(velocities).max() * length
     load_scale = np.abs(interval.load_forces).max() * max(abs(load_rate) * length, state.load_factor)
     current = np.abs(state.forces).max() if len(state.forces) else 0.0
     interval.force_scale = max(current, rate_scale, load_scale, 1e-300)
     interval.length = length
+    interval.cos_misalignment = cos_bound
     return interval
 
 
-def _next_event(interval: _Interval, end: float, step: float, tie: float, tolerance: float):
-    """Locate the first event in (ρ_l, end]; return (events or None, snapshot there)."""
+def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, tie: float, tolerance: float):
+    """Locate the first event in (ρ_l, end] from the snapshot at the interval's start; return (events or None, snapshot there)."""
     rho0 = interval.state.parameter
-    start = interval.snapshot(rho0, np.zeros((interval.m, 2)))
     if len(interval.slide) == 0:
         roots = [r for r in interval.affine_roots(start, end - rho0) if r[0] > rho0 + tolerance]
         hit, rho_hit = _earliest(roots, tie)
         final = interval.snapshot(rho_hit if hit else end, start.coordinates)
         return hit, final
-    values0, labels = interval.event_values(start)
+    values0 = interval.event_values(start)
     armed = values0 > 1e-9
-    previous, rho = start, rho0
+    previous, previous_values, rho = start, values0, rho0
     while rho < end - tolerance:
         rho_next = rho + step if rho + step < end - tolerance else end
         guess = previous.coordinates + previous.coordinate_rates * (rho_next - rho)
@@ -680,7 +817,7 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
         except NonConvergenceError as error:
             failure = error
             current = _last_solvable(interval, previous, rho_next, tolerance)
-        values, _ = interval.event_values(current)
+        values = interval.event_values(current)
         crossed = np.flatnonzero(armed & (values <= 0))
         if failure is not None and not len(crossed):
             # The slip system has no solution beyond ρ_c: a sliding node's force has reached the
@@ -692,41 +829,79 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
             nodes, bodies = interval.state.nodes, interval.state.body
             return [("B", int(nodes[t]), int(bodies[t])) for t in apex], current
         if len(crossed):
-            return _first_crossing(interval, previous, current, crossed, values0, tie, tolerance)
+            return _first_crossing(interval, previous, previous_values, current, values, crossed, tie, tolerance)
         armed |= values > 1e-9
-        previous, rho = current, rho_next
+        previous, previous_values, rho = current, values, rho_next
     return None, previous
 
 
-def _first_crossing(interval, left: _Snapshot, right: _Snapshot, crossed: np.ndarray, values0, tie: float, tolerance: float):
+def _first_crossing(interval, left: _Snapshot, left_values, right: _Snapshot, right_values, crossed: np.ndarray, tie: float, tolerance: float):
     """The earliest root among the event functions that changed sign on [left, right], and its ties.
 
-    Brent on the function whose linearly interpolated crossing is first; any other crossed
-    function already ≤ 0 there crosses earlier and is refined instead, until none does. Functions
+    Refine the function whose linearly interpolated crossing is first; any other crossed function
+    already ≤ 0 at that root crosses earlier and is refined instead, until none does. Functions
     ≤ 0 at the root plus `tie` are processed with it.
     """
-    left_values, labels = interval.event_values(left)
-    right_values, _ = interval.event_values(right)
     span = right.rho - left.rho
     with np.errstate(divide="ignore", invalid="ignore"):
         estimates = left.rho + span * left_values[crossed] / (left_values[crossed] - right_values[crossed])
     order = crossed[np.argsort(estimates)]
-    index, hi = int(order[0]), right.rho
+    index, hi, hi_value = int(order[0]), right, right_values[int(order[0])]
     while True:
-        rho_hit = _root(_event_function(interval, left, index), left.rho, hi, tolerance)
-        at_hit = interval.snapshot(rho_hit, left.coordinates + left.coordinate_rates * (rho_hit - left.rho))
-        values, _ = interval.event_values(at_hit)
+        rho_hit, at_hit = _refine(interval, left, left_values[index], hi, hi_value, index, tolerance)
+        values = interval.event_values(at_hit)
         earlier = [int(i) for i in order if i != index and values[i] < 0 and rho_hit > left.rho + tolerance]
         if not earlier:
             break
-        index, hi = earlier[0], rho_hit
-    after = min(rho_hit + tie, hi)
-    tied_values = interval.event_values(
-        interval.snapshot(after, left.coordinates + left.coordinate_rates * (after - left.rho))
-    )[0] if after > rho_hit else values
-    together = {labels[index]} | {labels[int(i)] for i in order if tied_values[i] <= 0 or values[i] <= 0}
+        index, hi = earlier[0], at_hit
+        hi_value = values[index]
+    after = min(rho_hit + tie, hi.rho)
+    # Only functions that crossed in the bracket can cross by `after`; one still clearly positive
+    # there by its derivative (twice the linear reach) cannot, and needs no extra solve.
+    tied_values = values
+    for i in order:
+        if i != index and values[i] > 0 and after > rho_hit:
+            rate = interval.event_value(at_hit, int(i))[1]
+            if not values[i] + 2.0 * min(rate, 0.0) * (after - rho_hit) > 0:  # NaN rate (D): solve
+                at_after = interval.snapshot(after, left.coordinates + left.coordinate_rates * (after - left.rho))
+                tied_values = interval.event_values(at_after)
+                break
+    together = {interval.label(index)} | {interval.label(int(i)) for i in order if tied_values[i] <= 0 or values[i] <= 0}
     hit = sorted(together, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))
     return hit, at_hit
+
+
+def _refine(interval: _Interval, left: _Snapshot, left_value: float, right: _Snapshot, right_value: float, index: int, tolerance: float):
+    """Root (ρ, snapshot there) of event function `index`, positive at `left` and ≤ 0 at `right`.
+
+    Newton on the analytic derivative of the event function along the interval's path, kept inside
+    the shrinking bracket (bisection when a step leaves it); to `tolerance` in ρ. Slip rates (D)
+    have no cheap derivative: Brent. Snapshots are solved from the left one's first-order guess.
+    """
+
+    def at(rho: float) -> _Snapshot:
+        return interval.snapshot(rho, left.coordinates + left.coordinate_rates * (rho - left.rho))
+
+    if interval.label(index)[0] == "D":
+        rho = _root(lambda r: interval.event_value(at(r), index)[0], left.rho, right.rho, tolerance)
+        return rho, right if rho == right.rho else at(rho)
+    lo, g_lo, hi, g_hi = left.rho, left_value, right.rho, right_value
+    rate = interval.event_value(left, index)[1]
+    rho = lo - g_lo / rate if rate < 0 else np.nan
+    if not lo < rho < hi:
+        rho = lo + (hi - lo) * g_lo / (g_lo - g_hi) if g_lo > g_hi else hi
+    for _ in range(200):
+        snap = at(rho)
+        value, rate = interval.event_value(snap, index)
+        if value > 0:
+            lo, g_lo = rho, value
+        else:
+            hi, g_hi = rho, value
+        newton = rho - value / rate if rate != 0 else np.nan
+        if abs(newton - rho) <= tolerance or hi - lo <= tolerance:
+            return rho, snap
+        rho = newton if lo < newton < hi else 0.5 * (lo + hi)
+    return rho, snap
 
 
 def _last_solvable(interval: _Interval, left: _Snapshot, right: float, tolerance: float) -> _Snapshot:
@@ -753,14 +928,6 @@ def _root(function: Callable[[float], float], a: float, b: float, tolerance: flo
     return brentq(function, a, b, xtol=tolerance, rtol=4 * np.finfo(float).eps)
 
 
-def _event_function(interval: _Interval, left: _Snapshot, index: int) -> Callable[[float], float]:
-    def value(rho: float) -> float:
-        guess = left.coordinates + left.coordinate_rates * (rho - left.rho)
-        return float(interval.event_values(interval.snapshot(rho, guess))[0][index])
-
-    return value
-
-
 def _earliest(roots, tie: float):
     if not roots:
         return None, None
@@ -772,14 +939,19 @@ def _earliest(roots, tie: float):
     return together, first
 
 
-def _state_at(interval: _Interval, snap: _Snapshot) -> SolidState:
+def _state_at(interval: _Interval, snap: _Snapshot, field: bool = True) -> SolidState:
+    """The state at a snapshot; `field=False` keeps the interval start's field (inside a cascade only)."""
     state = interval.state
     centers = interval.centers(snap.rho)
-    red = interval.problem.reduction
-    delta = (snap.positions - interval.rest).ravel()
-    forces = snap.forces.ravel()
-    modes = interval.blocks.E.T @ delta + snap.load_factor * interval.load_modes
-    field = red.apply_flexibility(interval.dofs, forces) + snap.load_factor * interval.deflection + red.rigid_modes @ modes
+    displacements = state.displacements
+    if field:
+        red = interval.problem.reduction
+        delta = (snap.positions - interval.rest).ravel()
+        forces = snap.forces.ravel()
+        modes = interval.blocks.E.T @ delta + snap.load_factor * interval.load_modes
+        displacements = (
+            red.apply_flexibility(interval.dofs, forces) + snap.load_factor * interval.deflection + red.rigid_modes @ modes
+        ).reshape(-1, 3)
     # Sliding nodes restart their slip coordinates from here, keeping their fixed directions.
     return replace(
         state,
@@ -788,12 +960,12 @@ def _state_at(interval: _Interval, snap: _Snapshot) -> SolidState:
         centers=centers,
         relative=snap.positions - centers[state.body],
         forces=snap.forces,
-        displacements=field.reshape(-1, 3),
+        displacements=displacements,
     )
 
 
 def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: _Snapshot, hit) -> SolidState:
-    """Make the transitions of simultaneous events; the field is continuous across them."""
+    """Make the transitions of simultaneous events at `state` (= the snapshot's); forces are settled by `_settle`."""
     nodes, body = list(state.nodes), list(state.body)
     dofs, basis, relative = list(state.slip_dofs), list(state.slip_basis), list(state.relative)
     forces = list(state.forces)
@@ -816,10 +988,11 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
         elif kind == "D":
             dofs[t] = 0
             basis[t] = np.zeros((2, 3))
+    free_index = {int(q): i for i, q in enumerate(interval.free)}
     for kind, node, k in hit:
         if kind == "A":
             shape = problem.bodies[k].shape
-            point = problem.rest[node] + state.displacements[node]
+            point = interval.free_points(snap, [free_index[node]])[0][0]
             frictionless = problem.bodies[k].mu == 0.0
             nodes.append(node)
             body.append(k)
@@ -828,18 +1001,14 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
             relative.append(shape.project(point - state.centers[k]))
             forces.append(np.zeros(3))
     keep = [t for t in range(len(nodes)) if t not in remove]
-    return _recompute(
-        problem,
-        interval.force_scale,
-        replace(
-            state,
-            nodes=np.array([nodes[t] for t in keep], dtype=np.int64),
-            body=np.array([body[t] for t in keep], dtype=np.int64),
-            slip_dofs=np.array([dofs[t] for t in keep], dtype=np.int64),
-            slip_basis=np.array([basis[t] for t in keep]).reshape(-1, 2, 3),
-            relative=np.array([relative[t] for t in keep]).reshape(-1, 3),
-            forces=np.array([forces[t] for t in keep]).reshape(-1, 3),
-        ),
+    return replace(
+        state,
+        nodes=np.array([nodes[t] for t in keep], dtype=np.int64),
+        body=np.array([body[t] for t in keep], dtype=np.int64),
+        slip_dofs=np.array([dofs[t] for t in keep], dtype=np.int64),
+        slip_basis=np.array([basis[t] for t in keep]).reshape(-1, 2, 3),
+        relative=np.array([relative[t] for t in keep]).reshape(-1, 3),
+        forces=np.array([forces[t] for t in keep]).reshape(-1, 3),
     )
 
 
@@ -855,17 +1024,22 @@ def _recompute(problem: SolidProblem, force_scale: float, state: SolidState) -> 
     return _state_at(interval, snap)
 
 
-def _settle(problem, state, velocities, load_rate, length, cos_bound, max_rounds: int | None = None):
-    """Cascade the zero-length transitions a new configuration needs at once; returns (state, events)."""
+def _settle(problem, configurations, state, velocities, load_rate, length, cos_bound, max_rounds: int | None = None):
+    """Cascade the zero-length transitions a new configuration needs at once.
+
+    Returns (settled state with forces and field, events, the interval from it, its start snapshot).
+    """
     events: list[ContactEvent3D] = []
     rounds = max_rounds or 4 * (len(state.nodes) + 5)
     seen: dict[tuple[str, int], int] = {}
     for _ in range(rounds):
-        interval = _make_interval(problem, state, velocities, load_rate, length, cos_bound)
+        interval = _make_interval(problem, configurations, state, velocities, load_rate, length, cos_bound)
         snap = interval.snapshot(state.parameter, np.zeros((interval.m, 2)))
         hit = _immediate(interval, snap)
         if not hit:
-            return state, events
+            # The interval stays valid from the settled state: its slip coordinates start where the
+            # state's nodes were before any zero-length slip.
+            return _state_at(interval, snap), events, interval, snap
         for kind, node, body in hit:
             key = (kind, node)
             seen[key] = seen.get(key, 0) + 1
@@ -876,32 +1050,26 @@ def _settle(problem, state, velocities, load_rate, length, cos_bound, max_rounds
                     event=kind,
                 )
             events.append(ContactEvent3D(kind, problem.bodies[body].name, node, state.parameter))
-        state = _apply(problem, interval, state, snap, hit)
+        state = _apply(problem, interval, _state_at(interval, snap, field=False), snap, hit)
     raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
 
 
 def _immediate(interval: _Interval, snap: _Snapshot):
     """Transitions inconsistent from the start: value at its limit and moving the wrong way."""
     scale = interval.force_scale
-    hit = []
-    for t in range(interval.m):
-        node, body = int(interval.state.nodes[t]), int(interval.state.body[t])
-        normal = snap.normals[t]
-        f_n, df_n = snap.forces[t] @ normal, snap.force_rates[t] @ normal
-        if f_n <= 1e-9 * scale and (df_n < 0 or f_n < -1e-9 * scale):
-            hit.append(("B", node, body))
-            continue
-        if interval.state.slip_dofs[t] == 0:
-            tangential = snap.forces[t] - f_n * normal
-            tangential_rate = snap.force_rates[t] - df_n * normal
-            size = np.linalg.norm(tangential)
-            g = interval.mu[t] * f_n - size
-            if size > 1e-12 * scale:
-                dg = interval.mu[t] * df_n - tangential @ tangential_rate / size
-            else:
-                dg = interval.mu[t] * df_n - np.linalg.norm(tangential_rate)
-            if g < -1e-9 * scale or (g <= 1e-9 * scale and dg < 0):
-                hit.append(("C", node, body))
+    nodes, bodies = interval.state.nodes, interval.state.body
+    f_n = np.einsum("ij,ij->i", snap.forces, snap.normals)
+    df_n = np.einsum("ij,ij->i", snap.force_rates, snap.normals)
+    release = (f_n <= 1e-9 * scale) & ((df_n < 0) | (f_n < -1e-9 * scale))
+    tangential = snap.forces - f_n[:, None] * snap.normals
+    tangential_rate = snap.force_rates - df_n[:, None] * snap.normals
+    size = np.linalg.norm(tangential, axis=1)
+    g = interval.mu * f_n - size
+    along = np.einsum("ij,ij->i", tangential, tangential_rate) / np.maximum(size, 1e-300)
+    dg = interval.mu * df_n - np.where(size > 1e-12 * scale, along, np.linalg.norm(tangential_rate, axis=1))
+    slip = ~release & (interval.state.slip_dofs == 0) & ((g < -1e-9 * scale) | ((g <= 1e-9 * scale) & (dg < 0)))
+    hit = [("B", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(release)]
+    hit.extend(("C", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(slip))
     for t, cosine in zip(interval.frictional, interval.alignment(snap)):
         if snap.coordinate_rates[t, 0] < 0:
             hit.append(("D", int(interval.state.nodes[t]), int(interval.state.body[t])))
