@@ -49,6 +49,7 @@ import numpy as np
 from scipy.optimize import brentq
 from threadpoolctl import threadpool_limits
 
+from solver.complementarity import ComplementarityError, solve_lcp
 from solver.events import AdvanceStopped, NonConvergenceError
 from solver.reduced import ContactBlocks, ContactReduction
 from solver.tips3d import ContactShape, HemisphericalTip
@@ -232,20 +233,22 @@ class ContactSolution:
     """Forces and field with every contact node held where it is (5.6, 5.10).
 
     forces, normals: (m, 3) per contact node, N and unit; free_nodes: (s,) candidate nodes not in
-    contact and free_points: (s, 3) their positions, m; displacements: (n, 3), m.
+    contact and free_points: (s, 3) their positions, m; displacements: (n, 3), m (None if not asked for).
     """
 
     forces: np.ndarray
     normals: np.ndarray
     free_nodes: np.ndarray
     free_points: np.ndarray
-    displacements: np.ndarray
+    displacements: np.ndarray | None
 
 
-def contact_solution(problem: SolidProblem, state: SolidState) -> ContactSolution:
+def contact_solution(problem: SolidProblem, state: SolidState, field: bool = True) -> ContactSolution:
     """Solve with the state's contact nodes fixed at their current positions under its load factor.
 
-    Raises ValueError when the contact set does not fix the rigid motions (Theorem 5.3.1).
+    `field=False` skips the (n, 3) displacement field (`displacements` is then None), which is what
+    costs most on a large mesh. Raises ValueError when the contact set does not fix the rigid
+    motions (Theorem 5.3.1).
     """
     m = len(state.nodes)
     held = replace(state, slip_dofs=np.zeros(m, dtype=np.int64), slip_basis=np.zeros((m, 2, 3)))
@@ -255,7 +258,8 @@ def contact_solution(problem: SolidProblem, state: SolidState) -> ContactSolutio
         raise ValueError(str(error)) from None
     snap = interval.snapshot(state.parameter, np.zeros((m, 2)))
     points, _ = interval.free_points(snap)
-    return ContactSolution(snap.forces, snap.normals, interval.free, points, _state_at(interval, snap).displacements)
+    displacements = _state_at(interval, snap).displacements if field else None
+    return ContactSolution(snap.forces, snap.normals, interval.free, points, displacements)
 
 
 # --------------------------------------------------------------------------- one interval
@@ -504,6 +508,13 @@ class _Interval:
         raise NonConvergenceError(
             f"slip equations did not converge at parameter {rho:.12g} (node {worst})", node=worst, event="slide"
         )
+
+    def rate_system(self, rho: float) -> tuple[np.ndarray, np.ndarray]:
+        """At ξ = 0: J = ∂(residual)/∂ξ (q, q) and ∂(residual)/∂ρ (q,) with every node moving with its body, per force scale."""
+        positions, normals, derivatives, normal_derivatives = self.geometry(rho, np.zeros((self.m, 2)))
+        forces = self.forces(positions, self.load_factor(rho))
+        jacobian, weights = self._jacobian(forces, normals, derivatives, normal_derivatives)
+        return jacobian, np.einsum("ei,ei->e", weights, self.base_force_rates[self.entry_node]) / self.force_scale
 
     def snapshot(self, rho: float, guess: np.ndarray) -> _Snapshot:
         coordinates, (positions, normals, derivatives, normal_derivatives, forces) = self.solve_sliding(rho, guess)
@@ -1043,7 +1054,7 @@ def _settle(problem, configurations, state, velocities, load_rate, length, cos_b
         for kind, node, body in hit:
             key = (kind, node)
             seen[key] = seen.get(key, 0) + 1
-            if seen[key] > 2:
+            if seen[key] > 8:
                 raise NonConvergenceError(
                     f"event {kind} at node {node} repeats without progress at parameter {state.parameter:.12g}",
                     node=node,
@@ -1055,7 +1066,13 @@ def _settle(problem, configurations, state, velocities, load_rate, length, cos_b
 
 
 def _immediate(interval: _Interval, snap: _Snapshot):
-    """Transitions inconsistent from the start: value at its limit and moving the wrong way."""
+    """Transitions inconsistent from the start: value at its limit and moving the wrong way.
+
+    Contact changes (B, A) and the unconditional friction ones (a sticking force outside its cone:
+    C; a slip direction past its misalignment bound: R) come first. Only then, if a sticking node
+    on its cone would leave it or a slip would reverse, the stick/slip modes of every node on its
+    cone are chosen together (`_friction_modes`): flipping them one at a time can cycle.
+    """
     scale = interval.force_scale
     nodes, bodies = interval.state.nodes, interval.state.body
     f_n = np.einsum("ij,ij->i", snap.forces, snap.normals)
@@ -1067,14 +1084,19 @@ def _immediate(interval: _Interval, snap: _Snapshot):
     g = interval.mu * f_n - size
     along = np.einsum("ij,ij->i", tangential, tangential_rate) / np.maximum(size, 1e-300)
     dg = interval.mu * df_n - np.where(size > 1e-12 * scale, along, np.linalg.norm(tangential_rate, axis=1))
-    slip = ~release & (interval.state.slip_dofs == 0) & ((g < -1e-9 * scale) | ((g <= 1e-9 * scale) & (dg < 0)))
+    # A sticking node at the cone's apex (f = 0) whose force would leave the cone sideways slides
+    # before it is released: held in all three directions it may pull, sliding it may not.
+    apex_slip = release & (interval.state.slip_dofs == 0) & (np.abs(f_n) <= 1e-9 * scale) & (size <= 1e-9 * scale) & (dg < 0)
+    release &= ~apex_slip
+    sticking = ~release & (interval.state.slip_dofs == 0)
+    outside = sticking & (g < -1e-9 * scale)
+    on_cone = sticking & ~outside & (g <= 1e-9 * scale)
     hit = [("B", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(release)]
-    hit.extend(("C", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(slip))
-    for t, cosine in zip(interval.frictional, interval.alignment(snap)):
-        if snap.coordinate_rates[t, 0] < 0:
-            hit.append(("D", int(interval.state.nodes[t]), int(interval.state.body[t])))
-        elif cosine < interval.cos_misalignment - 1e-12:
-            hit.append(("R", int(interval.state.nodes[t]), int(interval.state.body[t])))
+    hit.extend(("C", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(outside))
+    cosines = interval.alignment(snap)
+    reversing = snap.coordinate_rates[interval.frictional, 0] < 0
+    for t in interval.frictional[~reversing & (cosines < interval.cos_misalignment - 1e-12)]:
+        hit.append(("R", int(nodes[t]), int(bodies[t])))
     if len(interval.free):
         points, rates = interval.free_points(snap)
         centers = interval.centers(snap.rho)
@@ -1084,4 +1106,61 @@ def _immediate(interval: _Interval, snap: _Snapshot):
             gap_rate = body.shape.gap_rate(relative, rates - interval.velocities[k])
             touching = np.flatnonzero((gap <= 1e-9 * interval.size) & (gap_rate < 0))
             hit.extend(("A", int(interval.free[q]), k) for q in touching)
+    if not hit and (np.any(on_cone & (dg < 0)) or np.any(reversing)):
+        hit = _friction_modes(interval, snap, np.flatnonzero(on_cone), dict(zip(interval.frictional.tolist(), cosines)))
     return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))
+
+
+def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray, cosines: dict[int, float]):
+    """Consistent stick/slip modes at this instant for the sliders and the sticking nodes on their cones.
+
+    Every such node t gets a slip direction ŝ_t (a slider keeps its own; a sticking node takes −f̂_t,
+    as at an onset) and the residual r_t = (f·ŝ_t + μ f·n̂)/scale, zero on the cone. With the slip
+    rates z = dξ/dρ of those nodes the residual rates are w = q + J z (J = ∂r/∂ξ as in the slip
+    Newton solve, q = ∂r/∂ρ with every node moving with its body): the rate problem is the linear
+    complementarity problem z ≥ 0, w ≥ 0, zᵀw = 0 (slide with z > 0 staying on the cone, or stick
+    with the cone function not decreasing), solved by Lemke's method; frictionless sliders are
+    bilateral and eliminated first. A slider whose slip stops while its force is misaligned is
+    re-aligned (R) first, so that it stops on the cone. Returns the transitions (C, D, R).
+    """
+    problem, state = interval.problem, _state_at(interval, snap, field=False)
+    dofs, basis = state.slip_dofs.copy(), state.slip_basis.copy()
+    for t in on_cone:
+        k = int(state.body[t])
+        normal = snap.normals[t]
+        tangential = snap.forces[t] - (snap.forces[t] @ normal) * normal
+        if np.linalg.norm(tangential) <= 1e-9 * interval.force_scale:
+            rate = snap.force_rates[t]
+            tangential = rate - (rate @ normal) * normal
+        basis[t] = problem.bodies[k].shape.slip_basis(state.relative[t], tangential, False)
+        dofs[t] = 1
+    trial = _Interval(problem, replace(state, slip_dofs=dofs, slip_basis=basis), interval.velocities, interval.load_rate, interval.config)
+    trial.force_scale = interval.force_scale
+    jacobian, rates = trial.rate_system(snap.rho)
+    frictional = np.flatnonzero(trial.entry_frictional)
+    bilateral = np.flatnonzero(~trial.entry_frictional)
+    M = jacobian[np.ix_(frictional, frictional)]
+    q = rates[frictional]
+    if len(bilateral):
+        coupling = np.linalg.solve(jacobian[np.ix_(bilateral, bilateral)], np.column_stack([jacobian[np.ix_(bilateral, frictional)], rates[bilateral]]))
+        M = M - jacobian[np.ix_(frictional, bilateral)] @ coupling[:, :-1]
+        q = q - jacobian[np.ix_(frictional, bilateral)] @ coupling[:, -1]
+    rows = trial.entry_node[frictional]
+    try:
+        z = solve_lcp(M, q)
+    except ComplementarityError:
+        worst = int(state.nodes[rows[int(np.argmin(q))]])
+        raise NonConvergenceError(
+            f"no consistent stick/slip modes for the nodes on their friction cones at parameter {snap.rho:.12g} "
+            f"(nodes {sorted(int(n) for n in state.nodes[rows])}): the rate problem has no solution",
+            node=worst,
+            event="C",
+        ) from None
+    hit = []
+    for t, slip_rate in zip(rows, z):
+        node, body = int(state.nodes[t]), int(state.body[t])
+        if state.slip_dofs[t] == 0 and slip_rate > 0:
+            hit.append(("C", node, body))
+        elif state.slip_dofs[t] == 1 and slip_rate <= 0:
+            hit.append(("R" if cosines[int(t)] < 1 - 1e-9 else "D", node, body))
+    return hit

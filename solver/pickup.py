@@ -307,7 +307,7 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
         if len(current.nodes) < 3:
             return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()))
         try:
-            solution = contact_solution(fingers, current)
+            solution = contact_solution(fingers, current, field=False)
         except ValueError as error:
             return LiftTest(state.parameter, len(current.nodes), 0, False, f"underconstrained: {error}", tuple(current.nodes.tolist()))
         added = []

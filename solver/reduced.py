@@ -45,6 +45,12 @@ Method = Literal["sparse", "spectral"]
 
 LOAD_CACHE_SIZE = 4
 """Deflections D = K⁺L kept per ContactReduction (one per distinct load; gravity needs one)."""
+BLOCK_CACHE_SIZE = 16
+"""Contact sets whose blocks are kept (least recently used dropped first)."""
+MAX_DERIVED_CHANGES = 64
+"""Node additions and removals accumulated by updating cached blocks before they are recomputed afresh."""
+COLUMN_CHUNK = 256
+"""Cached K⁺ columns are stored in blocks of this many, so that caching more never copies the old ones."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,7 +109,9 @@ class ContactReduction:
         self.rigid_modes = rigid_modes(nodes)
         self._slots: dict[int, int] = {}
         self._recent_blocks: dict[bytes, ContactBlocks] = {}
-        self._columns = np.empty((n * d, 0))
+        self._block_changes: dict[bytes, int] = {}
+        self._chunks: list[np.ndarray] = []
+        self._n_columns = 0
         self._deflections: dict[str, np.ndarray] = {}
         if method == "spectral":
             self._init_spectral(K)
@@ -129,28 +137,57 @@ class ContactReduction:
     # ----------------------------------------------------------------- flexibility
     def flexibility(self, dofs: np.ndarray) -> np.ndarray:
         """Columns K⁺[:, dofs] (n·d, k), metres per newton; new DOFs cost one solve each, then cached."""
-        slots = self._cached_slots(dofs)
-        return self._columns[:, slots]
+        return self._gather(None, self._cached_slots(dofs))
 
     def flexibility_block(self, rows: np.ndarray, dofs: np.ndarray) -> np.ndarray:
         """K⁺[rows, dofs] (r, k) without forming the full columns."""
-        slots = self._cached_slots(dofs)
-        return self._columns[np.ix_(np.asarray(rows, dtype=np.int64), slots)]
+        return self._gather(np.asarray(rows, dtype=np.int64), self._cached_slots(dofs))
 
     def apply_flexibility(self, dofs: np.ndarray, forces: np.ndarray) -> np.ndarray:
         """K⁺[:, dofs] @ forces (n·d,): the compliant part of the field for forces at `dofs`."""
-        slots = self._cached_slots(dofs)
-        weights = np.zeros(self._columns.shape[1])
-        np.add.at(weights, slots, forces)
-        return self._columns @ weights
+        slots = np.asarray(self._cached_slots(dofs), dtype=np.int64)
+        forces = np.asarray(forces, dtype=float)
+        field = np.zeros(self.n_nodes * self.dimension)
+        chunk_of = slots // COLUMN_CHUNK
+        for chunk in np.unique(chunk_of):
+            mine = chunk_of == chunk
+            block = self._chunks[chunk]
+            if 3 * np.count_nonzero(mine) < block.shape[1]:
+                field += block[:, slots[mine] % COLUMN_CHUNK] @ forces[mine]
+            else:
+                weights = np.zeros(block.shape[1])
+                np.add.at(weights, slots[mine] % COLUMN_CHUNK, forces[mine])
+                field += block @ weights
+        return field
+
+    def _gather(self, rows: np.ndarray | None, slots: list[int]) -> np.ndarray:
+        """Cached columns at `slots` (restricted to `rows` if given), in slot order."""
+        slots = np.asarray(slots, dtype=np.int64)
+        size = self.n_nodes * self.dimension if rows is None else len(rows)
+        out = np.empty((size, len(slots)))
+        chunk_of = slots // COLUMN_CHUNK
+        for chunk in np.unique(chunk_of):
+            mine = np.flatnonzero(chunk_of == chunk)
+            columns = slots[mine] % COLUMN_CHUNK
+            block = self._chunks[chunk]
+            out[:, mine] = block[:, columns] if rows is None else block[np.ix_(rows, columns)]
+        return out
 
     def _cached_slots(self, dofs: np.ndarray) -> list[int]:
         dofs = np.asarray(dofs, dtype=np.int64)
         new = [int(dof) for dof in dict.fromkeys(dofs.tolist()) if dof not in self._slots]
         if new:
             computed = self._pseudo_inverse_columns(np.asarray(new))
-            start = self._columns.shape[1]
-            self._columns = np.concatenate([self._columns, computed], axis=1)
+            done = 0
+            while done < len(new):
+                used = self._n_columns % COLUMN_CHUNK
+                if used == 0:
+                    self._chunks.append(np.empty((self.n_nodes * self.dimension, COLUMN_CHUNK)))
+                take = min(COLUMN_CHUNK - used, len(new) - done)
+                self._chunks[-1][:, used : used + take] = computed[:, done : done + take]
+                done += take
+                self._n_columns += take
+            start = self._n_columns - len(new)
             self._slots.update({dof: start + k for k, dof in enumerate(new)})
         return [self._slots[int(dof)] for dof in dofs]
 
@@ -206,15 +243,26 @@ class ContactReduction:
         return (self.dimension * contact_nodes[:, None] + np.arange(self.dimension)).ravel()
 
     def blocks(self, contact_nodes: np.ndarray) -> ContactBlocks:
-        """A, B, C, E of (3.8)–(3.9) for the contact nodes in the order given (recent sets are cached)."""
+        """A, B, C, E, H of (3.8)–(3.9) for the contact nodes in the order given (recent sets are cached).
+
+        Sparse method: a set that differs from a cached one by a few nodes is derived from it by
+        updating M⁻¹ (`_derived_blocks`, O(m²) per node instead of O(m³)); after
+        `MAX_DERIVED_CHANGES` such changes a set is recomputed afresh.
+        """
         contact_nodes = check_contact_nodes(contact_nodes, self.n_nodes)
         key = contact_nodes.tobytes()
-        if key in self._recent_blocks:
-            return self._recent_blocks[key]
-        blocks = self._reduce(contact_nodes)
+        blocks = self._recent_blocks.pop(key, None)
+        if blocks is None:
+            derived = self._derived_blocks(contact_nodes) if self.method == "sparse" else None
+            if derived is None:
+                blocks, changes = self._reduce(contact_nodes), 0
+            else:
+                blocks, changes = derived
+            if len(self._recent_blocks) >= BLOCK_CACHE_SIZE:
+                oldest = next(iter(self._recent_blocks))
+                del self._recent_blocks[oldest], self._block_changes[oldest]
+            self._block_changes[key] = changes
         self._recent_blocks[key] = blocks
-        if len(self._recent_blocks) > 16:
-            self._recent_blocks.pop(next(iter(self._recent_blocks)))
         return blocks
 
     def _reduce(self, contact_nodes: np.ndarray) -> ContactBlocks:
@@ -222,21 +270,65 @@ class ContactReduction:
         A = self.flexibility_block(dofs, dofs)
         A = 0.5 * (A + A.T)
         B = self.rigid_modes[dofs]
-        r = B.shape[1]
-        singular = np.linalg.svd(B, compute_uv=False)
-        if singular[-1] <= 1e-10 * singular[0]:
-            raise ValueError(
-                "contact_nodes: the contact set does not fix the rigid motions "
-                f"(rank of B is {int(np.sum(singular > 1e-10 * singular[0]))} < {r}; "
-                "in 3D the contact nodes must not be collinear, Theorem 5.3.1)"
-            )
+        _check_rank(B)
         if self.method == "spectral":
             C, E, H = _invert_bordered(A, B)
         else:
             C, E, H = _schur_reduce(A, B)
-        for array in (contact_nodes, A, B, C, E, H):
-            array.setflags(write=False)
-        return ContactBlocks(contact_nodes=contact_nodes, A=A, B=B, C=C, E=E, H=H)
+        return _frozen_blocks(contact_nodes, A, B, C, E, H)
+
+    def _derived_blocks(self, contact_nodes: np.ndarray) -> tuple[ContactBlocks, int] | None:
+        """Blocks of `contact_nodes` updated from the cached set nearest to it, with the changes so far; None if none is near.
+
+        M⁻¹ = [[C, E], [Eᵀ, H]] of the cached set loses the rows and columns R of removed nodes by
+        the Schur complement M⁻¹_KK − M⁻¹_KR (M⁻¹_RR)⁻¹ M⁻¹_RK (the inverse of M without R), and gains
+        those J of added nodes by the bordering formula with U = [K⁺_cJ; Q_Jᵀ] and
+        S = K⁺_JJ − Uᵀ M⁻¹ U: [[M⁻¹ + M⁻¹U S⁻¹ UᵀM⁻¹, −M⁻¹U S⁻¹], [−S⁻¹UᵀM⁻¹, S⁻¹]].
+        """
+        m, d = len(contact_nodes), self.dimension
+        base, base_key, fewest = None, None, max(1, m // 8) + 1
+        for key, cached in self._recent_blocks.items():
+            have = cached.contact_nodes
+            changes = len(have) + m - 2 * int(np.isin(have, contact_nodes).sum())
+            if changes < fewest and self._block_changes[key] + changes <= MAX_DERIVED_CHANGES:
+                base, base_key, fewest = cached, key, changes
+        if base is None:
+            return None
+        dofs = self.contact_dofs(contact_nodes)
+        B = self.rigid_modes[dofs]
+        _check_rank(B)
+        have_dofs = self.contact_dofs(base.contact_nodes)
+        size = len(have_dofs)
+        inverse = np.block([[base.C, base.E], [base.E.T, base.H]])
+        kept = np.isin(have_dofs, dofs)
+        removed = np.flatnonzero(~kept)
+        if len(removed):
+            keep = np.concatenate([np.flatnonzero(kept), size + np.arange(B.shape[1])])
+            coupling = inverse[np.ix_(keep, removed)]
+            inverse = inverse[np.ix_(keep, keep)] - coupling @ np.linalg.solve(inverse[np.ix_(removed, removed)], coupling.T)
+        current = have_dofs[kept]
+        added = dofs[~np.isin(dofs, have_dofs)]
+        if len(added):
+            U = np.vstack([self.flexibility_block(current, added), self.rigid_modes[added].T])
+            inverse_U = inverse @ U
+            S = self.flexibility_block(added, added) - U.T @ inverse_U
+            S_inverse = np.linalg.inv(0.5 * (S + S.T))
+            correction = inverse_U @ S_inverse
+            inverse = np.block([[inverse + correction @ inverse_U.T, -correction], [-correction.T, S_inverse]])
+        # Rows are now [current, rigid modes, added]; reorder to [dofs, rigid modes].
+        r = B.shape[1]
+        position = {int(dof): k for k, dof in enumerate(current)}
+        position.update({int(dof): len(current) + r + k for k, dof in enumerate(added)})
+        permutation = np.concatenate([[position[int(dof)] for dof in dofs], len(current) + np.arange(r)]).astype(np.int64)
+        inverse = inverse[np.ix_(permutation, permutation)]
+        if not np.all(np.isfinite(inverse)):
+            return None
+        A = self.flexibility_block(dofs, dofs)
+        A = 0.5 * (A + A.T)
+        contact = len(dofs)
+        C, E, H = inverse[:contact, :contact], inverse[:contact, contact:], inverse[contact:, contact:]
+        blocks = _frozen_blocks(contact_nodes, A, B, 0.5 * (C + C.T), E.copy(), 0.5 * (H + H.T))
+        return blocks, self._block_changes[base_key] + fewest
 
     def reduced_stiffness(self, contact_nodes: np.ndarray) -> np.ndarray:
         """The reduced stiffness C (d·m, d·m) of (3.9), N/m, rows in the order of `contact_nodes`."""
@@ -331,6 +423,24 @@ def grounding_dofs(nodes: np.ndarray, modes: np.ndarray) -> np.ndarray:
     if singular[-1] <= 1e-8 * singular[0]:
         raise ValueError("nodes: cannot ground the rigid motions (are all nodes collinear?)")
     return pinned
+
+
+def _check_rank(B: np.ndarray) -> None:
+    """Raise ValueError unless the contact rows B of the rigid modes have full column rank (Theorem 5.3.1)."""
+    r = B.shape[1]
+    singular = np.linalg.svd(B, compute_uv=False)
+    if singular[-1] <= 1e-10 * singular[0]:
+        raise ValueError(
+            "contact_nodes: the contact set does not fix the rigid motions "
+            f"(rank of B is {int(np.sum(singular > 1e-10 * singular[0]))} < {r}; "
+            "in 3D the contact nodes must not be collinear, Theorem 5.3.1)"
+        )
+
+
+def _frozen_blocks(contact_nodes, A, B, C, E, H) -> ContactBlocks:
+    for array in (contact_nodes, A, B, C, E, H):
+        array.setflags(write=False)
+    return ContactBlocks(contact_nodes=contact_nodes, A=A, B=B, C=C, E=E, H=H)
 
 
 def _invert_bordered(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
