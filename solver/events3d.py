@@ -42,6 +42,7 @@ nodes, Theorem 5.3.1) ends the run with `stopped` = "underconstrained ...".
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, replace
 from typing import Callable, Literal, Sequence
 
@@ -54,22 +55,34 @@ from solver.events import AdvanceStopped, NonConvergenceError
 from solver.reduced import ContactBlocks, ContactReduction
 from solver.tips3d import ContactShape, HemisphericalTip
 
+log = logging.getLogger(__name__)
+
 EventType = Literal["A", "B", "C", "D", "R"]
 EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3, "R": 4}
 DEFAULT_MISALIGNMENT_DEG = 10.0
 """Largest angle between a sliding node's tangential force and −(its fixed slip direction) before "R"."""
+WATCH_MARGIN = 0.05
+"""Free candidates within this fraction of the solid's size of a body are watched for event A inside
+an interval; all are checked at every event time, and an interval that missed one is redone."""
+WATCH_ALL = 2000
+"""Up to this many candidates every one is watched (evaluating them all at each sample is cheap)."""
+MAX_REPEATS = 8
+"""Times one transition (type, node) may recur in a zero-length cascade before NonConvergenceError:
+re-alignments move nodes by a small slip, so a cascade can take a few rounds to reach its fixed point."""
 
 __all__ = [
     "AdvanceStopped",
     "Body",
     "ContactSolution",
     "ContactEvent3D",
+    "DeferredField",
     "NonConvergenceError",
     "SolidAdvance",
     "SolidProblem",
     "SolidState",
     "advance_solid",
     "contact_solution",
+    "evaluate_fields",
     "initial_solid_state",
     "slip_opposition",
 ]
@@ -108,6 +121,48 @@ class SolidProblem:
 
 
 @dataclass(frozen=True, eq=False)
+class DeferredField:
+    """The displacement field Δ = K⁺[:, c] f̄ + λD + Q b of a state (5.6), not yet evaluated.
+
+    dofs: (3m,) contact DOFs; forces: (3m,) N; modes: (r,) rigid-mode coefficients b; load_factor: λ.
+    """
+
+    reduction: ContactReduction
+    dofs: np.ndarray
+    forces: np.ndarray
+    modes: np.ndarray
+    load_factor: float
+    deflection: np.ndarray
+
+    def evaluate(self) -> np.ndarray:
+        return evaluate_fields([self])[0]
+
+
+def evaluate_fields(fields: Sequence[DeferredField]) -> list[np.ndarray]:
+    """Evaluate deferred fields over one reduction together (blocked products with the cached columns), (n, 3) each."""
+    if not fields:
+        return []
+    red = fields[0].reduction
+    compliant = red.apply_flexibility_batch([f.dofs for f in fields], [f.forces for f in fields])
+    modes = red.rigid_modes @ np.column_stack([f.modes for f in fields])
+    out = []
+    for k, f in enumerate(fields):
+        array = (compliant[:, k] + f.load_factor * f.deflection + modes[:, k]).reshape(-1, 3)
+        array.setflags(write=False)
+        out.append(array)
+    return out
+
+
+def _evaluate_states(states: Sequence[SolidState], batch: int = 64) -> None:
+    """Evaluate the deferred fields of `states` in blocks of `batch` (bounded temporary memory)."""
+    pending = [s for s in dict.fromkeys(states) if isinstance(s.displacement_field, DeferredField)]
+    for start in range(0, len(pending), batch):
+        group = pending[start : start + batch]
+        for state, array in zip(group, evaluate_fields([s.displacement_field for s in group])):
+            object.__setattr__(state, "displacement_field", array)
+
+
+@dataclass(frozen=True, eq=False)
 class SolidState:
     """The solid and its contacts at one parameter value.
 
@@ -118,7 +173,9 @@ class SolidState:
     slip_basis: (m, 2, 3) the fixed slip directions (tip: row 0 the axis N̂ of 5.12; table: α̂ of 5.11)
     relative: (m, 3) node position relative to its body's reference point, metres
     forces: (m, 3) force each body exerts on each contact node, newtons
-    displacements: (n, 3) nodal displacement field, metres
+    displacement_field: the (n, 3) nodal displacement field, metres, or the engine's recipe for it
+    (`DeferredField`), evaluated on first use of `displacements`; the frames `advance_solid`
+    returns are evaluated together, in a few matrix products instead of one per frame.
     """
 
     parameter: float
@@ -130,7 +187,16 @@ class SolidState:
     slip_basis: np.ndarray
     relative: np.ndarray
     forces: np.ndarray
-    displacements: np.ndarray
+    displacement_field: np.ndarray | DeferredField
+
+    @property
+    def displacements(self) -> np.ndarray:
+        """(n, 3) nodal displacement field, metres."""
+        field = self.displacement_field
+        if isinstance(field, DeferredField):
+            field = field.evaluate()
+            object.__setattr__(self, "displacement_field", field)
+        return field
 
     @property
     def sliding(self) -> np.ndarray:
@@ -205,7 +271,7 @@ def initial_solid_state(
         slip_basis=np.zeros((len(nodes), 2, 3)),
         relative=relative,
         forces=np.zeros((len(nodes), 3)),
-        displacements=field,
+        displacement_field=field,
     )
     return _recompute(problem, 1.0, state)
 
@@ -214,9 +280,12 @@ def slip_opposition(problem: SolidProblem, state: SolidState) -> np.ndarray:
     """For each frictionally sliding node, cos of the angle between its tangential force and −(slip direction).
 
     The slip direction is fixed at onset (an approximation of maximum dissipation); 1 means the
-    friction force exactly opposes the slip, > 0 that it opposes it. Returns (p,) in node order.
+    friction force exactly opposes the slip, > 0 that it opposes it; a vanishing tangential force
+    (at most 1e-9 of the largest contact force, as at the onset of a new contact) counts as 1, as
+    in the engine. Returns (p,) in node order.
     """
     values = []
+    negligible = 1e-9 * (np.abs(state.forces).max() if len(state.forces) else 0.0)
     for t in np.flatnonzero(state.slip_dofs == 1):
         shape = problem.bodies[state.body[t]].shape
         _, derivative, _ = shape.slide(state.relative[t][None], state.slip_basis[t][None], np.zeros((1, 2)))
@@ -224,7 +293,8 @@ def slip_opposition(problem: SolidProblem, state: SolidState) -> np.ndarray:
         normal = shape.normal(state.relative[t][None])[0]
         force = state.forces[t]
         tangential = force - (force @ normal) * normal
-        values.append(float(-(tangential @ direction) / max(np.linalg.norm(tangential), 1e-300)))
+        size = np.linalg.norm(tangential)
+        values.append(1.0 if size <= negligible else float(-(tangential @ direction) / size))
     return np.array(values)
 
 
@@ -243,23 +313,30 @@ class ContactSolution:
     displacements: np.ndarray | None
 
 
-def contact_solution(problem: SolidProblem, state: SolidState, field: bool = True) -> ContactSolution:
+def contact_solution(
+    problem: SolidProblem, state: SolidState, field: bool = True, watch: np.ndarray | None = None
+) -> ContactSolution:
     """Solve with the state's contact nodes fixed at their current positions under its load factor.
 
     `field=False` skips the (n, 3) displacement field (`displacements` is then None), which is what
-    costs most on a large mesh. Raises ValueError when the contact set does not fix the rigid
-    motions (Theorem 5.3.1).
+    costs most on a large mesh; `watch` (node ids) limits the free nodes returned to those (default:
+    every free candidate). Raises ValueError when the contact set does not fix the rigid motions
+    (Theorem 5.3.1).
     """
     m = len(state.nodes)
     held = replace(state, slip_dofs=np.zeros(m, dtype=np.int64), slip_basis=np.zeros((m, 2, 3)))
     try:
-        interval = _Interval(problem, held, np.zeros_like(state.centers), 0.0)
+        configuration = _configuration(problem, state.nodes, np.zeros(0, dtype=np.int64) if watch is None else watch)
     except _Underconstrained as error:
         raise ValueError(str(error)) from None
+    interval = _Interval(problem, held, np.zeros_like(state.centers), 0.0, configuration)
     snap = interval.snapshot(state.parameter, np.zeros((m, 2)))
-    points, _ = interval.free_points(snap)
+    if watch is None:
+        free, points = _candidate_points(interval, snap)
+    else:
+        free, points = interval.free, interval.free_points(snap)[0]
     displacements = _state_at(interval, snap).displacements if field else None
-    return ContactSolution(snap.forces, snap.normals, interval.free, points, displacements)
+    return ContactSolution(snap.forces, snap.normals, free, points, displacements)
 
 
 # --------------------------------------------------------------------------- one interval
@@ -288,7 +365,8 @@ class _Configuration:
     free_rest: np.ndarray
 
 
-def _configuration(problem: SolidProblem, nodes: np.ndarray) -> _Configuration:
+def _configuration(problem: SolidProblem, nodes: np.ndarray, watch: np.ndarray | None = None) -> _Configuration:
+    """The configuration of contact `nodes`; A events are looked for among `watch` (default: every candidate)."""
     red: ContactReduction = problem.reduction
     try:
         blocks = red.blocks(nodes)
@@ -297,7 +375,7 @@ def _configuration(problem: SolidProblem, nodes: np.ndarray) -> _Configuration:
     dofs = red.contact_dofs(nodes)
     deflection = red.load_deflection(problem.load)
     rigid_load = red.rigid_modes.T @ problem.load
-    free = np.setdiff1d(problem.candidates, nodes)
+    free = np.setdiff1d(problem.candidates if watch is None else watch, nodes)
     free_dofs = (3 * free[:, None] + np.arange(3)).ravel()
     return _Configuration(
         blocks=blocks,
@@ -314,18 +392,18 @@ def _configuration(problem: SolidProblem, nodes: np.ndarray) -> _Configuration:
 
 
 class _Configurations:
-    """The last few `_Configuration`s of one engine run, by contact node order (R, C, D keep the set)."""
+    """The last few `_Configuration`s of one engine run, by contact node order and watched nodes (R, C, D keep both)."""
 
     def __init__(self, problem: SolidProblem, size: int = 4) -> None:
         self.problem = problem
         self.size = size
         self._recent: dict[bytes, _Configuration] = {}
 
-    def get(self, nodes: np.ndarray) -> _Configuration:
-        key = np.asarray(nodes, dtype=np.int64).tobytes()
+    def get(self, nodes: np.ndarray, watch: np.ndarray) -> _Configuration:
+        key = np.asarray(nodes, dtype=np.int64).tobytes() + b"|" + np.asarray(watch, dtype=np.int64).tobytes()
         found = self._recent.pop(key, None)
         if found is None:
-            found = _configuration(self.problem, nodes)
+            found = _configuration(self.problem, nodes, watch)
             if len(self._recent) >= self.size:
                 self._recent.pop(next(iter(self._recent)))
         self._recent[key] = found
@@ -750,6 +828,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
     stopped = None
     framed = 0
     configurations = _Configurations(problem)
+    margin = WATCH_MARGIN * float(np.ptp(problem.rest, axis=0).max())
 
     def record(current: SolidState) -> None:
         nonlocal framed
@@ -757,26 +836,51 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         frame_events.append(tuple(range(framed, len(events))))
         framed = len(events)
 
-    def settle(current: SolidState):
-        settled, cascade, interval, start = _settle(
-            problem, configurations, current, velocities, load_rate, length, cos_bound
+    def settle(current: SolidState, watch: np.ndarray):
+        """Settle `current`; then every free candidate is checked: one inside a body (its A event
+        was missed: not watched) is returned in `missed`, the watch set grows by those within the margin."""
+        settled, cascade, watch, interval, start = _settle(
+            problem, configurations, current, watch, velocities, load_rate, length, cos_bound
         )
-        events.extend(cascade)
-        return settled, interval, start
+        if _all_watched(problem, settled, watch):
+            return settled, cascade, watch, interval, start, watch[:0]
+        missed, near = _unwatched(interval, start, watch, margin)
+        if len(near):
+            watch = np.union1d(watch, near)
+            interval = _make_interval(problem, configurations, settled, watch, velocities, load_rate, length, cos_bound)
+            start = interval.snapshot(settled.parameter, np.zeros((interval.m, 2)))
+        return settled, cascade, watch, interval, start, missed
 
     try:
-        state, interval, start = settle(state)
+        free = np.setdiff1d(problem.candidates, state.nodes)
+        if len(problem.candidates) <= WATCH_ALL:
+            margin = np.inf
+        watch = free[_nearest_gaps(problem, free, problem.rest[free] + state.displacements[free], state.centers) < margin]
+        state, cascade, watch, interval, start, _ = settle(state, watch)
+        events.extend(cascade)
         if events:
             record(state)
         while state.parameter < end - tolerance and length > 0:
             hit, final = _next_event(interval, start, end, step_fraction * length, tie, tolerance)
-            state = _state_at(interval, final)
             if progress is not None:
-                progress((state.parameter - start_parameter) / length)
+                progress((final.rho - start_parameter) / length)
             if hit is None:
+                missed = watch[:0] if _all_watched(problem, state, watch) else _unwatched(interval, final, watch, margin)[0]
+                if len(missed):  # an unwatched node entered a body before the end: redo with it watched
+                    watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length, cos_bound)
+                    continue
+                state = _state_at(interval, final)
                 break
+            applied = _apply(problem, interval, _state_at(interval, final), final, hit)
+            after, cascade, new_watch, new_interval, new_start, missed = settle(
+                applied, np.union1d(watch, np.setdiff1d(state.nodes, applied.nodes))  # released nodes are watched
+            )
+            if len(missed):
+                watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length, cos_bound)
+                continue
             events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
-            state, interval, start = settle(_apply(problem, interval, state, final, hit))
+            events.extend(cascade)
+            state, watch, interval, start = after, new_watch, new_interval, new_start
             record(state)
             if len(events) > max_events:
                 last = events[-1]
@@ -794,11 +898,57 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         stopped = f"underconstrained: {error}"
     if frames[-1] is not state or framed < len(events):
         record(state)
+    _evaluate_states(frames)
     return SolidAdvance(state, tuple(events), tuple(frames), tuple(frame_events), stopped)
 
 
-def _make_interval(problem, configurations: _Configurations, state, velocities, load_rate, length, cos_bound) -> _Interval:
-    interval = _Interval(problem, state, velocities, load_rate, configurations.get(state.nodes))
+def _all_watched(problem: SolidProblem, state: SolidState, watch: np.ndarray) -> bool:
+    return not len(np.setdiff1d(np.setdiff1d(problem.candidates, state.nodes), watch))
+
+
+def _nearest_gaps(problem: SolidProblem, nodes: np.ndarray, points: np.ndarray, centers: np.ndarray) -> np.ndarray:
+    """Smallest gap (s,) of points (s, 3) of `nodes` to any body, metres (inf without bodies)."""
+    gaps = np.full(len(nodes), np.inf)
+    for k, body in enumerate(problem.bodies):
+        gaps = np.minimum(gaps, body.shape.gap(points - centers[k]))
+    return gaps
+
+
+def _candidate_points(interval: _Interval, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
+    """Every free candidate node (s,) and its position (s, 3) at the snapshot, by one product with the
+    candidate rows of K⁺ (contiguous when they are the reduction's prioritised rows)."""
+    problem = interval.problem
+    red: ContactReduction = problem.reduction
+    candidates = problem.candidates
+    rows = (3 * candidates[:, None] + np.arange(3)).ravel()
+    modes = interval.blocks.E.T @ (snap.positions - interval.rest).ravel() + snap.load_factor * interval.load_modes
+    motion = (
+        red.apply_flexibility(interval.dofs, snap.forces.ravel(), rows)
+        + snap.load_factor * interval.deflection[rows]
+        + red.rigid_modes[rows] @ modes
+    )
+    free = ~np.isin(candidates, interval.state.nodes)
+    return candidates[free], (problem.rest[candidates] + motion.reshape(-1, 3))[free]
+
+
+def _unwatched(interval: _Interval, snap: _Snapshot, watch: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Free candidates outside `watch`: those inside a body (missed), and those within `margin` of one."""
+    free, points = _candidate_points(interval, snap)
+    outside = ~np.isin(free, watch)
+    gaps = _nearest_gaps(interval.problem, free[outside], points[outside], interval.centers(snap.rho))
+    return free[outside][gaps <= -1e-9 * interval.size], free[outside][gaps < margin]
+
+
+def _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length, cos_bound):
+    """The interval from `state` again, watching the `missed` nodes too; (watch, interval, start snapshot)."""
+    watch = np.union1d(watch, missed)
+    log.debug("redoing the interval from parameter %.12g watching nodes %s", state.parameter, missed.tolist())
+    interval = _make_interval(problem, configurations, state, watch, velocities, load_rate, length, cos_bound)
+    return watch, interval, interval.snapshot(state.parameter, np.zeros((interval.m, 2)))
+
+
+def _make_interval(problem, configurations: _Configurations, state, watch, velocities, load_rate, length, cos_bound) -> _Interval:
+    interval = _Interval(problem, state, velocities, load_rate, configurations.get(state.nodes, watch))
     rate_scale = np.abs(interval.blocks.C).max() * np.abs(velocities).max() * length
     load_scale = np.abs(interval.load_forces).max() * max(abs(load_rate) * length, state.load_factor)
     current = np.abs(state.forces).max() if len(state.forces) else 0.0
@@ -950,19 +1100,12 @@ def _earliest(roots, tie: float):
     return together, first
 
 
-def _state_at(interval: _Interval, snap: _Snapshot, field: bool = True) -> SolidState:
-    """The state at a snapshot; `field=False` keeps the interval start's field (inside a cascade only)."""
+def _state_at(interval: _Interval, snap: _Snapshot) -> SolidState:
+    """The state at a snapshot, its field deferred (`DeferredField`)."""
     state = interval.state
     centers = interval.centers(snap.rho)
-    displacements = state.displacements
-    if field:
-        red = interval.problem.reduction
-        delta = (snap.positions - interval.rest).ravel()
-        forces = snap.forces.ravel()
-        modes = interval.blocks.E.T @ delta + snap.load_factor * interval.load_modes
-        displacements = (
-            red.apply_flexibility(interval.dofs, forces) + snap.load_factor * interval.deflection + red.rigid_modes @ modes
-        ).reshape(-1, 3)
+    modes = interval.blocks.E.T @ (snap.positions - interval.rest).ravel() + snap.load_factor * interval.load_modes
+    field = DeferredField(interval.problem.reduction, interval.dofs, snap.forces.ravel(), modes, snap.load_factor, interval.deflection)
     # Sliding nodes restart their slip coordinates from here, keeping their fixed directions.
     return replace(
         state,
@@ -971,7 +1114,7 @@ def _state_at(interval: _Interval, snap: _Snapshot, field: bool = True) -> Solid
         centers=centers,
         relative=snap.positions - centers[state.body],
         forces=snap.forces,
-        displacements=displacements,
+        displacement_field=field,
     )
 
 
@@ -1000,6 +1143,9 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
             dofs[t] = 0
             basis[t] = np.zeros((2, 3))
     free_index = {int(q): i for i, q in enumerate(interval.free)}
+    joining = [node for kind, node, _ in hit if kind == "A"]
+    if joining:
+        _prefetch_columns(interval, snap, joining)
     for kind, node, k in hit:
         if kind == "A":
             shape = problem.bodies[k].shape
@@ -1023,6 +1169,23 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
     )
 
 
+PREFETCH_NODES = 9
+"""Nodes next to come into contact (smallest gaps) whose K⁺ columns are solved for with a new contact's."""
+
+
+def _prefetch_columns(interval: _Interval, snap: _Snapshot, joining: list[int]) -> None:
+    """Solve for the K⁺ columns of the nodes joining the contact set together with those of the
+    watched nodes nearest to a body, in one blocked solve (per column several times cheaper)."""
+    red: ContactReduction = interval.problem.reduction
+    points, _ = interval.free_points(snap)
+    gaps = _nearest_gaps(interval.problem, interval.free, points, interval.centers(snap.rho))
+    nodes = np.concatenate([np.asarray(joining, dtype=np.int64), interval.free[np.argsort(gaps)]])
+    dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
+    new = dofs[~red.is_cached(dofs)]
+    if len(new):
+        red.cache_columns(new[: 3 * (len(joining) + PREFETCH_NODES)])
+
+
 def _recompute(problem: SolidProblem, force_scale: float, state: SolidState) -> SolidState:
     """Forces and field of a state whose contact configuration just changed (same ρ, same positions)."""
     try:
@@ -1035,33 +1198,37 @@ def _recompute(problem: SolidProblem, force_scale: float, state: SolidState) -> 
     return _state_at(interval, snap)
 
 
-def _settle(problem, configurations, state, velocities, load_rate, length, cos_bound, max_rounds: int | None = None):
+def _settle(problem, configurations, state, watch, velocities, load_rate, length, cos_bound, max_rounds: int | None = None):
     """Cascade the zero-length transitions a new configuration needs at once.
 
-    Returns (settled state with forces and field, events, the interval from it, its start snapshot).
+    Returns (settled state with forces and field, events, the watch set with the nodes released,
+    the interval from the settled state, its start snapshot).
     """
     events: list[ContactEvent3D] = []
     rounds = max_rounds or 4 * (len(state.nodes) + 5)
     seen: dict[tuple[str, int], int] = {}
     for _ in range(rounds):
-        interval = _make_interval(problem, configurations, state, velocities, load_rate, length, cos_bound)
+        interval = _make_interval(problem, configurations, state, watch, velocities, load_rate, length, cos_bound)
         snap = interval.snapshot(state.parameter, np.zeros((interval.m, 2)))
         hit = _immediate(interval, snap)
         if not hit:
             # The interval stays valid from the settled state: its slip coordinates start where the
             # state's nodes were before any zero-length slip.
-            return _state_at(interval, snap), events, interval, snap
+            return _state_at(interval, snap), events, watch, interval, snap
         for kind, node, body in hit:
             key = (kind, node)
             seen[key] = seen.get(key, 0) + 1
-            if seen[key] > 8:
+            if seen[key] > MAX_REPEATS:
                 raise NonConvergenceError(
                     f"event {kind} at node {node} repeats without progress at parameter {state.parameter:.12g}",
                     node=node,
                     event=kind,
                 )
             events.append(ContactEvent3D(kind, problem.bodies[body].name, node, state.parameter))
-        state = _apply(problem, interval, _state_at(interval, snap, field=False), snap, hit)
+        released = [node for kind, node, _ in hit if kind == "B"]
+        if released:
+            watch = np.union1d(watch, released)
+        state = _apply(problem, interval, _state_at(interval, snap), snap, hit)
     raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
 
 
@@ -1104,7 +1271,9 @@ def _immediate(interval: _Interval, snap: _Snapshot):
             relative = points - centers[k]
             gap = body.shape.gap(relative)
             gap_rate = body.shape.gap_rate(relative, rates - interval.velocities[k])
-            touching = np.flatnonzero((gap <= 1e-9 * interval.size) & (gap_rate < 0))
+            # Inside a body (moved there by a zero-length slip of the others) or reaching it.
+            inside = gap < -1e-9 * interval.size
+            touching = np.flatnonzero(inside | ((gap <= 1e-9 * interval.size) & (gap_rate < 0)))
             hit.extend(("A", int(interval.free[q]), k) for q in touching)
     if not hit and (np.any(on_cone & (dg < 0)) or np.any(reversing)):
         hit = _friction_modes(interval, snap, np.flatnonzero(on_cone), dict(zip(interval.frictional.tolist(), cosines)))
@@ -1123,7 +1292,7 @@ def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray, c
     bilateral and eliminated first. A slider whose slip stops while its force is misaligned is
     re-aligned (R) first, so that it stops on the cone. Returns the transitions (C, D, R).
     """
-    problem, state = interval.problem, _state_at(interval, snap, field=False)
+    problem, state = interval.problem, _state_at(interval, snap)
     dofs, basis = state.slip_dofs.copy(), state.slip_basis.copy()
     for t in on_cone:
         k = int(state.body[t])

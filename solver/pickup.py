@@ -36,6 +36,8 @@ import numpy as np
 
 from solver.closure import ClosureResult, pickup_force_closure
 from solver.events3d import (
+    WATCH_ALL,
+    WATCH_MARGIN,
     Body,
     SolidAdvance,
     SolidProblem,
@@ -165,6 +167,8 @@ def resting_solid(mesh: Mesh3D, E: float, nu: float, mass: float, factorization:
     solid_mesh, rotation, triangle, height = resting_pose(mesh)
     K = tetrahedral_stiffness(solid_mesh.nodes, solid_mesh.tets, E, nu)
     reduction = ContactReduction(K, solid_mesh.nodes, factorization=factorization)
+    surface = solid_mesh.surface_nodes
+    reduction.prioritize_rows((3 * surface[:, None] + np.arange(3)).ravel())  # the contact candidates' rows
     load = gravity_loads(solid_mesh.nodes, solid_mesh.tets, mass).ravel()
     return RestingSolid(solid_mesh, rotation, triangle, height, reduction, load, float(mass))
 
@@ -303,18 +307,25 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
     )
     size = float(np.ptp(problem.rest, axis=0).max())
     rounds = max_rounds or 4 * len(problem.candidates)
+    # On a large mesh the rounds after one over every free candidate solve only for those near a
+    # tip; the decision is always taken on a round that checked every candidate.
+    watch = None
     for _ in range(rounds):
         if len(current.nodes) < 3:
             return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()))
         try:
-            solution = contact_solution(fingers, current, field=False)
+            solution = contact_solution(fingers, current, field=False, watch=watch)
         except ValueError as error:
             return LiftTest(state.parameter, len(current.nodes), 0, False, f"underconstrained: {error}", tuple(current.nodes.tolist()))
-        added = []
+        checked_all = watch is None
+        added, nearest = [], np.full(len(solution.free_nodes), np.inf)
         for k, body in enumerate(fingers.bodies):
             gaps = body.shape.gap(solution.free_points - current.centers[k])
+            nearest = np.minimum(nearest, gaps)
             for q in np.flatnonzero(gaps < -1e-9 * size):
                 added.append((float(gaps[q]), int(solution.free_nodes[q]), k, solution.free_points[q]))
+        if checked_all and len(problem.candidates) > WATCH_ALL:
+            watch = solution.free_nodes[nearest < WATCH_MARGIN * size]
         if added:
             seen = set()
             nodes, body, relative = list(current.nodes), list(current.body), list(current.relative)
@@ -339,6 +350,8 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
         if np.min(normal_forces) < 0:
             drop = int(np.argmin(normal_forces))
             keep = np.arange(len(current.nodes)) != drop
+            if watch is not None:
+                watch = np.union1d(watch, current.nodes[drop : drop + 1])
             current = replace(
                 current,
                 nodes=current.nodes[keep],
@@ -348,6 +361,9 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
                 relative=current.relative[keep],
                 forces=current.forces[keep],
             )
+            continue
+        if not checked_all:
+            watch = None
             continue
         tangential = np.linalg.norm(solution.forces - normal_forces[:, None] * solution.normals, axis=1)
         mu = np.array([fingers.bodies[k].mu for k in current.body])

@@ -112,6 +112,9 @@ class ContactReduction:
         self._block_changes: dict[bytes, int] = {}
         self._chunks: list[np.ndarray] = []
         self._n_columns = 0
+        self._row_order: np.ndarray | None = None  # block row k holds natural DOF _row_order[k]
+        self._row_position: np.ndarray | None = None
+        self._priority = 0
         self._deflections: dict[str, np.ndarray] = {}
         if method == "spectral":
             self._init_spectral(K)
@@ -143,26 +146,84 @@ class ContactReduction:
         """K⁺[rows, dofs] (r, k) without forming the full columns."""
         return self._gather(np.asarray(rows, dtype=np.int64), self._cached_slots(dofs))
 
-    def apply_flexibility(self, dofs: np.ndarray, forces: np.ndarray) -> np.ndarray:
-        """K⁺[:, dofs] @ forces (n·d,): the compliant part of the field for forces at `dofs`."""
+    def apply_flexibility(self, dofs: np.ndarray, forces: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """K⁺[rows, dofs] @ forces: the compliant part of the field for forces at `dofs`, at every DOF
+        (n·d,) or at `rows` (r,) only (fastest for the rows given to `prioritize_rows`)."""
         slots = np.asarray(self._cached_slots(dofs), dtype=np.int64)
         forces = np.asarray(forces, dtype=float)
-        field = np.zeros(self.n_nodes * self.dimension)
+        internal = self._internal_rows(rows)
+        if internal is None:
+            size = self.n_nodes * self.dimension
+        else:
+            size = self._priority if isinstance(internal, slice) else len(internal)
+        result = np.zeros(size)
         chunk_of = slots // COLUMN_CHUNK
         for chunk in np.unique(chunk_of):
             mine = chunk_of == chunk
-            block = self._chunks[chunk]
+            block = self._chunks[chunk] if internal is None else self._chunks[chunk][internal]
             if 3 * np.count_nonzero(mine) < block.shape[1]:
-                field += block[:, slots[mine] % COLUMN_CHUNK] @ forces[mine]
+                result += block[:, slots[mine] % COLUMN_CHUNK] @ forces[mine]
             else:
                 weights = np.zeros(block.shape[1])
                 np.add.at(weights, slots[mine] % COLUMN_CHUNK, forces[mine])
-                field += block @ weights
-        return field
+                result += block @ weights
+        return result if internal is not None or self._row_order is None else result[self._row_position]
+
+    def cache_columns(self, dofs: np.ndarray) -> None:
+        """Compute the K⁺ columns of `dofs` not cached yet in one solve with several right-hand sides
+        (a hint for DOFs about to be needed: a blocked solve costs much less per column)."""
+        self._cached_slots(dofs)
+
+    def is_cached(self, dofs: np.ndarray) -> np.ndarray:
+        """(k,) bool: whether the K⁺ column of each DOF is cached."""
+        return np.array([int(dof) in self._slots for dof in np.asarray(dofs).ravel()], dtype=bool)
+
+    def apply_flexibility_batch(self, dofs: list[np.ndarray], forces: list[np.ndarray]) -> np.ndarray:
+        """Columns K⁺[:, dofs[k]] @ forces[k] (n·d, K) for K force sets at once: one blocked product per
+        column block instead of K matrix–vector products (each reads every cached column)."""
+        slots = [np.asarray(self._cached_slots(d), dtype=np.int64) for d in dofs]
+        weights = np.zeros((self._n_columns, len(dofs)))
+        for k, (s, f) in enumerate(zip(slots, forces)):
+            np.add.at(weights[:, k], s, np.asarray(f, dtype=float))
+        result = np.zeros((self.n_nodes * self.dimension, len(dofs)))
+        for chunk, block in enumerate(self._chunks):
+            part = weights[chunk * COLUMN_CHUNK : (chunk + 1) * COLUMN_CHUNK]
+            if np.any(part):
+                result += block[:, : len(part)] @ part
+        return result if self._row_order is None else result[self._row_position]
+
+    def prioritize_rows(self, rows: np.ndarray) -> None:
+        """Store the cached columns with `rows` (distinct DOF indices) first, so that products and
+        blocks restricted to them (e.g. the DOFs of nodes that may come into contact) read one
+        contiguous part of each column block. Results do not change."""
+        rows = np.asarray(rows, dtype=np.int64)
+        size = self.n_nodes * self.dimension
+        if len(np.unique(rows)) != len(rows) or (len(rows) and (rows.min() < 0 or rows.max() >= size)):
+            raise ValueError("rows must be distinct DOF indices")
+        order = np.concatenate([rows, np.setdiff1d(np.arange(size), rows)])
+        position = np.empty(size, dtype=np.int64)
+        position[order] = np.arange(size)
+        if self._chunks:
+            old_position = self._row_position if self._row_position is not None else np.arange(size)
+            self._chunks = [block[old_position[order]] for block in self._chunks]
+        self._row_order, self._row_position, self._priority = order, position, len(rows)
+
+    def _internal_rows(self, rows: np.ndarray | None):
+        """Positions in the column blocks of natural DOF `rows`: None (all, block order), a prefix slice, or indices."""
+        if rows is None:
+            return None
+        rows = np.asarray(rows, dtype=np.int64)
+        if self._row_order is None:
+            return rows
+        positions = self._row_position[rows]
+        if len(positions) == self._priority and np.array_equal(positions, np.arange(self._priority)):
+            return slice(0, self._priority)
+        return positions
 
     def _gather(self, rows: np.ndarray | None, slots: list[int]) -> np.ndarray:
         """Cached columns at `slots` (restricted to `rows` if given), in slot order."""
         slots = np.asarray(slots, dtype=np.int64)
+        internal = self._internal_rows(rows)
         size = self.n_nodes * self.dimension if rows is None else len(rows)
         out = np.empty((size, len(slots)))
         chunk_of = slots // COLUMN_CHUNK
@@ -170,7 +231,14 @@ class ContactReduction:
             mine = np.flatnonzero(chunk_of == chunk)
             columns = slots[mine] % COLUMN_CHUNK
             block = self._chunks[chunk]
-            out[:, mine] = block[:, columns] if rows is None else block[np.ix_(rows, columns)]
+            if internal is None:
+                out[:, mine] = block[:, columns]
+            elif isinstance(internal, slice):
+                out[:, mine] = block[internal][:, columns]
+            else:
+                out[:, mine] = block[np.ix_(internal, columns)]
+        if rows is None and self._row_order is not None:
+            out = out[self._row_position]
         return out
 
     def _cached_slots(self, dofs: np.ndarray) -> list[int]:
@@ -178,6 +246,8 @@ class ContactReduction:
         new = [int(dof) for dof in dict.fromkeys(dofs.tolist()) if dof not in self._slots]
         if new:
             computed = self._pseudo_inverse_columns(np.asarray(new))
+            if self._row_order is not None:
+                computed = computed[self._row_order]
             done = 0
             while done < len(new):
                 used = self._n_columns % COLUMN_CHUNK

@@ -60,9 +60,44 @@ def test_status_and_thesis_quantities(thesis_run):
     assert document["status"] == "lifted" and document["lift_depth"] == result.lift_depth
 
 
-def test_equilibrium_with_gravity_at_every_frame(thesis_run):
+COARSE_RESOLUTION = 150
+"""A coarse sphere of the §5.5 set-up on which the squeeze used to end in NonConvergenceError (a table
+node whose slip would reverse as soon as it started, coupled to a fingertip node's onset: stick/slip
+cycling at ρ ≈ 0.0187); the rate problem is now solved as a complementarity problem."""
+
+
+@pytest.fixture(scope="module")
+def coarse_run(thesis_run):
+    _, _, parameters, _, _ = thesis_run
+    solid = resting_solid(sphere_mesh(RADIUS, COARSE_RESOLUTION), E, NU, MASS)
+    return solid, pick_up(solid, parameters)
+
+
+@pytest.fixture(params=["thesis", "coarse"])
+def any_run(request):
+    if request.param == "thesis":
+        _, solid, _, result, _ = request.getfixturevalue("thesis_run")
+        return solid, result
+    return request.getfixturevalue("coarse_run")
+
+
+def test_coarse_sphere_runs_to_a_status_through_coupled_cascades(coarse_run):
+    """The squeeze reaches its limit; on the way, single instants change several nodes' friction modes together."""
+    solid, result = coarse_run
+    assert result.status == "too_deep"
+    squeeze = result.phases["squeeze"]
+    assert squeeze.state.parameter == pytest.approx(0.025)
+    coupled = 0
+    for frame, indices in zip(squeeze.frames, squeeze.frame_events):
+        kinds = [squeeze.events[k] for k in indices if squeeze.events[k].type in "CDR"]
+        if len({(e.node, e.type) for e in kinds}) >= 2 and len({e.node for e in kinds}) >= 2:
+            coupled += 1
+    assert coupled >= 1
+
+
+def test_equilibrium_with_gravity_at_every_frame(any_run):
     """Σ f + λ Σ G = 0 and Σ X × f + λ Σ X × G = 0 (moments about the origin, rest positions)."""
-    _, solid, _, result, _ = thesis_run
+    solid, result = any_run
     weight = solid.load.reshape(-1, 3)
     X = solid.mesh.nodes
     scale = MASS * GRAVITY
@@ -74,12 +109,12 @@ def test_equilibrium_with_gravity_at_every_frame(thesis_run):
         assert np.abs(force).max() <= 1e-8 * scale
         assert np.abs(moment).max() <= 1e-8 * scale * RADIUS
         count += 1
-    assert count > 50
+    assert count > 20
 
 
-def test_coulomb_on_tips_and_table_at_every_frame(thesis_run):
+def test_coulomb_on_tips_and_table_at_every_frame(any_run):
     """Compressive; sticking inside the cone; sliding: f·ŝ = −μ f_n and |f_t| ≤ μ f_n / cos(bound), opposing slip."""
-    _, solid, _, result, _ = thesis_run
+    solid, result = any_run
     tolerance = 1e-7 * MASS * GRAVITY
     sliders = 0
     for phase, bodies, frame in all_frames(result):
@@ -100,18 +135,20 @@ def test_coulomb_on_tips_and_table_at_every_frame(thesis_run):
     assert sliders > 10
 
 
-def test_no_penetration_of_plane_or_tips(thesis_run):
-    _, solid, _, result, _ = thesis_run
+def test_no_penetration_of_plane_or_tips(any_run):
+    """No surface node inside the plane or a tip beyond the engine's contact tolerance, 1e-9 of the solid's size."""
+    solid, result = any_run
     surface = solid.mesh.surface_nodes
+    tolerance = 1e-9 * 2 * RADIUS
     for phase, bodies, frame in all_frames(result):
         points = solid.mesh.nodes[surface] + frame.displacements[surface]
         for k, body in enumerate(bodies):
             gaps = body.shape.gap(points - frame.centers[k])
-            assert gaps.min() >= -1e-9 * RADIUS, (phase, body.name, frame.parameter)
+            assert gaps.min() >= -tolerance, (phase, body.name, frame.parameter)
         table = len(bodies) - 1
         touching = frame.nodes[frame.body == table]
         on_plane = solid.mesh.nodes[touching, 2] + frame.displacements[touching, 2] - frame.centers[table, 2]
-        assert np.abs(on_plane).max(initial=0.0) <= 1e-9 * RADIUS
+        assert np.abs(on_plane).max(initial=0.0) <= tolerance
 
 
 def test_resting_configuration_carries_the_weight(thesis_run):
