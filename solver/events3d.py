@@ -64,7 +64,7 @@ DEFAULT_MISALIGNMENT_DEG = 10.0
 WATCH_MARGIN = 0.05
 """Free candidates within this fraction of the solid's size of a body are watched for event A inside
 an interval; all are checked at every event time, and an interval that missed one is redone."""
-WATCH_ALL = 2000
+WATCH_ALL = 500
 """Up to this many candidates every one is watched (evaluating them all at each sample is cheap)."""
 MAX_REPEATS = 8
 """Times one transition (type, node) may recur in a zero-length cascade before NonConvergenceError:
@@ -1169,17 +1169,26 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
     )
 
 
-PREFETCH_NODES = 9
-"""Nodes next to come into contact (smallest gaps) whose K⁺ columns are solved for with a new contact's."""
+PREFETCH_NODES = 15
+"""Nodes expected next in contact whose K⁺ columns are solved for with those of a new contact not cached yet."""
 
 
 def _prefetch_columns(interval: _Interval, snap: _Snapshot, joining: list[int]) -> None:
     """Solve for the K⁺ columns of the nodes joining the contact set together with those of the
-    watched nodes nearest to a body, in one blocked solve (per column several times cheaper)."""
+    watched nodes expected to reach a body next (gap over closing rate), in one blocked solve (per
+    column several times cheaper than one solve per node)."""
     red: ContactReduction = interval.problem.reduction
-    points, _ = interval.free_points(snap)
-    gaps = _nearest_gaps(interval.problem, interval.free, points, interval.centers(snap.rho))
-    nodes = np.concatenate([np.asarray(joining, dtype=np.int64), interval.free[np.argsort(gaps)]])
+    if np.all(red.is_cached((3 * np.asarray(joining)[:, None] + np.arange(3)).ravel())):
+        return
+    points, rates = interval.free_points(snap)
+    centers = interval.centers(snap.rho)
+    soonest = np.full(len(interval.free), np.inf)
+    for k, body in enumerate(interval.problem.bodies):
+        relative = points - centers[k]
+        closing = -body.shape.gap_rate(relative, rates - interval.velocities[k])
+        with np.errstate(divide="ignore"):
+            soonest = np.minimum(soonest, np.where(closing > 0, np.maximum(body.shape.gap(relative), 0.0) / closing, np.inf))
+    nodes = np.concatenate([np.asarray(joining, dtype=np.int64), interval.free[np.argsort(soonest)]])
     dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
     new = dofs[~red.is_cached(dofs)]
     if len(new):

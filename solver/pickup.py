@@ -232,14 +232,19 @@ def table_body(mu_table: float) -> Body:
 
 
 def resting_configuration(
-    solid: RestingSolid, mu_table: float, step_fraction: float = 0.02, max_events: int = 5000
+    solid: RestingSolid,
+    mu_table: float,
+    step_fraction: float = 0.02,
+    max_events: int = 5000,
+    progress: Callable[[float], None] | None = None,
 ) -> SolidAdvance:
     """§5.4.1: the solid on the plane under its own weight, by the event-driven gravity ramp λ: 0 → 1."""
     problem = SolidProblem(solid.reduction, solid.mesh.surface_nodes, (table_body(mu_table),), solid.load)
     centers = np.array([[0.0, 0.0, solid.table_height]])
     start = initial_solid_state(problem, centers, [solid.table_triangle.tolist()], load_factor=0.0)
     run = advance_solid(
-        problem, start, 1.0, np.zeros((1, 3)), load_rate=1.0, step_fraction=step_fraction, max_events=max_events
+        problem, start, 1.0, np.zeros((1, 3)), load_rate=1.0, step_fraction=step_fraction, max_events=max_events,
+        progress=progress,
     )
     if run.stopped is not None or abs(run.state.load_factor - 1.0) > 1e-9:
         raise ValueError(f"object: the resting configuration could not be completed ({run.stopped})")
@@ -414,7 +419,9 @@ def pick_up(
     engine = dict(step_fraction=parameters.step_fraction, max_events=parameters.max_events)
 
     tic = time.perf_counter()
-    rest = resting_configuration(solid, parameters.mu_table, **engine)
+    rest = resting_configuration(
+        solid, parameters.mu_table, **engine, progress=None if progress is None else (lambda fraction: progress("rest", fraction))
+    )
     timings["rest"] = time.perf_counter() - tic
     phases = {"rest": rest}
 
@@ -467,7 +474,10 @@ def pick_up(
     if lift.stopped == "released":
         release = lift.state.parameter
         remaining = parameters.lift_height - release
-        carried = advance_solid(problem, lift.state, remaining, lift_velocities, stop=lift_stop, **engine)
+        carried = advance_solid(
+            problem, lift.state, remaining, lift_velocities, stop=lift_stop,
+            progress=None if progress is None else (lambda fraction: progress("carry", fraction)), **engine,
+        )
         phases["carry"] = carried
         timings["lift"] = time.perf_counter() - tic
         if carried.stopped is None:

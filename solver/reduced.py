@@ -355,11 +355,14 @@ class ContactReduction:
         those J of added nodes by the bordering formula with U = [K⁺_cJ; Q_Jᵀ] and
         S = K⁺_JJ − Uᵀ M⁻¹ U: [[M⁻¹ + M⁻¹U S⁻¹ UᵀM⁻¹, −M⁻¹U S⁻¹], [−S⁻¹UᵀM⁻¹, S⁻¹]].
         """
-        m, d = len(contact_nodes), self.dimension
+        m = len(contact_nodes)
         base, base_key, fewest = None, None, max(1, m // 8) + 1
+        wanted = set(contact_nodes.tolist())
         for key, cached in self._recent_blocks.items():
             have = cached.contact_nodes
-            changes = len(have) + m - 2 * int(np.isin(have, contact_nodes).sum())
+            if abs(len(have) - m) >= fewest:
+                continue
+            changes = len(have) + m - 2 * len(wanted.intersection(have.tolist()))
             if changes < fewest and self._block_changes[key] + changes <= MAX_DERIVED_CHANGES:
                 base, base_key, fewest = cached, key, changes
         if base is None:
@@ -378,10 +381,14 @@ class ContactReduction:
             inverse = inverse[np.ix_(keep, keep)] - coupling @ np.linalg.solve(inverse[np.ix_(removed, removed)], coupling.T)
         current = have_dofs[kept]
         added = dofs[~np.isin(dofs, have_dofs)]
+        flexibility = base.A[np.ix_(np.flatnonzero(kept), np.flatnonzero(kept))]
         if len(added):
-            U = np.vstack([self.flexibility_block(current, added), self.rigid_modes[added].T])
+            cross, own = self.flexibility_block(current, added), self.flexibility_block(added, added)
+            own = 0.5 * (own + own.T)
+            flexibility = np.block([[flexibility, cross], [cross.T, own]])
+            U = np.vstack([cross, self.rigid_modes[added].T])
             inverse_U = inverse @ U
-            S = self.flexibility_block(added, added) - U.T @ inverse_U
+            S = own - U.T @ inverse_U
             S_inverse = np.linalg.inv(0.5 * (S + S.T))
             correction = inverse_U @ S_inverse
             inverse = np.block([[inverse + correction @ inverse_U.T, -correction], [-correction.T, S_inverse]])
@@ -393,9 +400,9 @@ class ContactReduction:
         inverse = inverse[np.ix_(permutation, permutation)]
         if not np.all(np.isfinite(inverse)):
             return None
-        A = self.flexibility_block(dofs, dofs)
-        A = 0.5 * (A + A.T)
         contact = len(dofs)
+        in_contact_order = np.where(permutation[:contact] < len(current), permutation[:contact], permutation[:contact] - r)
+        A = flexibility[np.ix_(in_contact_order, in_contact_order)]
         C, E, H = inverse[:contact, :contact], inverse[:contact, contact:], inverse[contact:, contact:]
         blocks = _frozen_blocks(contact_nodes, A, B, 0.5 * (C + C.T), E.copy(), 0.5 * (H + H.T))
         return blocks, self._block_changes[base_key] + fewest

@@ -52,6 +52,34 @@ def test_sparse_equals_spectral_with_and_without_gravity(body, m, seed):
         assert relative_error(forces, forces_ref) < 1e-8
 
 
+def test_blocks_updated_along_a_contact_sequence_equal_fresh_spectral_ones(body, monkeypatch):
+    """Contact sets growing, shrinking and reordered one node at a time, as in the event engine: the
+    sparse blocks, mostly derived from the previous set's by bordered-inverse updates (and with the
+    surface rows stored first), equal the spectral ones computed afresh."""
+    import solver.reduced as reduced
+
+    fresh = []
+    original = reduced._schur_reduce
+    monkeypatch.setattr(reduced, "_schur_reduce", lambda A, B: (fresh.append(len(A)), original(A, B))[1])
+    surface = body.mesh.surface_nodes
+    sparse = ContactReduction(body.K, body.mesh.nodes)
+    sparse.prioritize_rows((3 * surface[:, None] + np.arange(3)).ravel())
+    rng = np.random.default_rng(11)
+    contacts = list(rng.choice(surface, size=12, replace=False))
+    steps = 60
+    for step in range(steps):
+        if rng.random() < 0.45 and len(contacts) > 8:
+            contacts.pop(int(rng.integers(len(contacts))))
+        else:
+            contacts.append(int(rng.choice(np.setdiff1d(surface, contacts))))
+        if step % 10 == 9:
+            rng.shuffle(contacts)
+        fast, reference = sparse.blocks(np.array(contacts)), body.spectral.blocks(np.array(contacts))
+        for name in "ACEH":
+            assert relative_error(getattr(fast, name), getattr(reference, name)) < 1e-8, (step, name)
+    assert len(fresh) < steps // 4
+
+
 @pytest.mark.parametrize("method", ["sparse", "spectral"])
 def test_gravity_solution_is_the_equilibrium_of_eq_5_5(body, method):
     """K Δ = F + G with F zero off the contacts, the contacts displaced as specified, forces balancing the weight."""
