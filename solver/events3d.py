@@ -75,6 +75,7 @@ __all__ = [
     "Body",
     "ContactSolution",
     "ContactEvent3D",
+    "HeldContacts",
     "DeferredField",
     "NonConvergenceError",
     "SolidAdvance",
@@ -313,30 +314,104 @@ class ContactSolution:
     displacements: np.ndarray | None
 
 
-def contact_solution(
-    problem: SolidProblem, state: SolidState, field: bool = True, watch: np.ndarray | None = None
-) -> ContactSolution:
+def contact_solution(problem: SolidProblem, state: SolidState) -> ContactSolution:
     """Solve with the state's contact nodes fixed at their current positions under its load factor.
 
-    `field=False` skips the (n, 3) displacement field (`displacements` is then None), which is what
-    costs most on a large mesh; `watch` (node ids) limits the free nodes returned to those (default:
-    every free candidate). Raises ValueError when the contact set does not fix the rigid motions
-    (Theorem 5.3.1).
+    Raises ValueError when the contact set does not fix the rigid motions (Theorem 5.3.1).
     """
-    m = len(state.nodes)
-    held = replace(state, slip_dofs=np.zeros(m, dtype=np.int64), slip_basis=np.zeros((m, 2, 3)))
-    try:
-        configuration = _configuration(problem, state.nodes, np.zeros(0, dtype=np.int64) if watch is None else watch)
-    except _Underconstrained as error:
-        raise ValueError(str(error)) from None
-    interval = _Interval(problem, held, np.zeros_like(state.centers), 0.0, configuration)
-    snap = interval.snapshot(state.parameter, np.zeros((m, 2)))
-    if watch is None:
-        free, points = _candidate_points(interval, snap)
-    else:
-        free, points = interval.free, interval.free_points(snap)[0]
-    displacements = _state_at(interval, snap).displacements if field else None
-    return ContactSolution(snap.forces, snap.normals, free, points, displacements)
+    held = HeldContacts(problem, state)
+    free, points = held.free_points(every=True)
+    return ContactSolution(held.forces, held.normals, free, points, held.displacements())
+
+
+class HeldContacts:
+    """The state's contact nodes held where they are under its load factor (5.6, 5.10; the system of
+    the lift test, §5.4.3), solved once; then nodes can be released one by one.
+
+    With x = (f̄, b) = M⁻¹ r the solution for the base set, releasing the nodes R (their forces
+    become zero, the others keep their displacements) gives x' = x_K − M⁻¹_KR (M⁻¹_RR)⁻¹ x_R: the
+    inverse of M without R's rows and columns is the Schur complement of M⁻¹_RR in M⁻¹, so each
+    release costs O(m·r) instead of a new reduction. watch: the free nodes whose positions
+    `free_points(every=False)` returns (default none; the released nodes always are).
+    Raises ValueError when the contact set does not fix the rigid motions (Theorem 5.3.1).
+    """
+
+    def __init__(self, problem: SolidProblem, state: SolidState, watch: np.ndarray | None = None) -> None:
+        m = len(state.nodes)
+        held = replace(state, slip_dofs=np.zeros(m, dtype=np.int64), slip_basis=np.zeros((m, 2, 3)))
+        try:
+            configuration = _configuration(problem, state.nodes, np.zeros(0, dtype=np.int64) if watch is None else watch)
+        except _Underconstrained as error:
+            raise ValueError(str(error)) from None
+        self.problem = problem
+        self.state = state
+        self.interval = _Interval(problem, held, np.zeros_like(state.centers), 0.0, configuration)
+        self.snap = self.interval.snapshot(state.parameter, np.zeros((m, 2)))
+        blocks = configuration.blocks
+        self._inverse = np.block([[blocks.C, blocks.E], [blocks.E.T, blocks.H]])
+        self._base = np.concatenate([self.snap.forces.ravel(), self.snap.modes])
+        self._solution = self._base
+        self.active = np.ones(m, dtype=bool)
+
+    @property
+    def nodes(self) -> np.ndarray:
+        return self.state.nodes[self.active]
+
+    @property
+    def forces(self) -> np.ndarray:
+        """(a, 3) forces on the held (not released) nodes, N."""
+        return self._solution[: 3 * len(self.active)].reshape(-1, 3)[self.active]
+
+    @property
+    def normals(self) -> np.ndarray:
+        return self.snap.normals[self.active]
+
+    def release(self, node: int) -> None:
+        """Let contact node `node` go (its force becomes zero; the others stay where they are)."""
+        t = int(np.flatnonzero(self.state.nodes == node)[0])
+        self.active[t] = False
+        released = (3 * np.flatnonzero(~self.active)[:, None] + np.arange(3)).ravel()
+        kept = np.setdiff1d(np.arange(len(self._base)), released)
+        rigid = self.interval.problem.reduction.rigid_modes[(3 * self.nodes[:, None] + np.arange(3)).ravel()]
+        singular = np.linalg.svd(rigid, compute_uv=False)
+        if len(self.nodes) < 3 or singular[-1] <= 1e-10 * singular[0]:
+            raise ValueError("contact_nodes: the contact set does not fix the rigid motions (Theorem 5.3.1)")
+        correction = self._inverse[np.ix_(kept, released)] @ np.linalg.solve(
+            self._inverse[np.ix_(released, released)], self._base[released]
+        )
+        solution = np.zeros_like(self._base)
+        solution[kept] = self._base[kept] - correction
+        self._solution = solution
+
+    def free_points(self, every: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Free nodes (s,) and their positions (s, 3), m: every free candidate (one product with the
+        candidate rows of K⁺), or the watched ones and the released nodes."""
+        interval, snap = self.interval, self._current_snapshot()
+        if every:
+            return _candidate_points(interval, snap, self.nodes)
+        points, _ = interval.free_points(snap)
+        gone = np.flatnonzero(~self.active)
+        if not len(gone):
+            return interval.free, points
+        rows = (3 * gone[:, None] + np.arange(3)).ravel()
+        motion = (
+            interval.blocks.A[rows] @ snap.forces.ravel()
+            + interval.blocks.B[rows] @ snap.modes
+            + snap.load_factor * interval.deflection[interval.dofs[rows]]
+        )
+        released = self.interval.rest[gone] + motion.reshape(-1, 3)
+        return np.concatenate([interval.free, self.state.nodes[gone]]), np.vstack([points, released])
+
+    def displacements(self) -> np.ndarray:
+        """(n, 3) displacement field, m."""
+        return _state_at(self.interval, self._current_snapshot()).displacements
+
+    def _current_snapshot(self) -> _Snapshot:
+        """The base snapshot with the current forces (released nodes at zero) and rigid-mode coefficients."""
+        if self.active.all():
+            return self.snap
+        m = len(self.active)
+        return replace(self.snap, forces=self._solution[: 3 * m].reshape(-1, 3), modes=self._solution[3 * m :])
 
 
 # --------------------------------------------------------------------------- one interval
@@ -425,6 +500,7 @@ class _Snapshot:
     force_rates: np.ndarray  # (m, 3)
     normal_rates: np.ndarray  # (m, 3) dn̂/dρ (non-zero for nodes sliding on a tip)
     slip_tangents: np.ndarray  # (m, 3) dposition/dξ₀ (zero for sticking nodes)
+    modes: np.ndarray  # (r,) rigid-mode coefficients b of the field, Eᵀδ̄ + λ b_L
 
 
 class _Interval:
@@ -608,9 +684,10 @@ class _Interval:
             position_rates = position_rates + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
             normal_rates = np.einsum("mj,mji->mi", coordinate_rates, normal_derivatives)
             force_rates = (self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
+        modes = self.blocks.E.T @ (positions - self.rest).ravel() + load_factor * self.load_modes
         return _Snapshot(
             rho, load_factor, coordinates, positions, forces, normals, coordinate_rates, position_rates, force_rates,
-            normal_rates, derivatives[:, 0],
+            normal_rates, derivatives[:, 0], modes,
         )
 
     def alignment(self, snap: _Snapshot) -> np.ndarray:
@@ -660,10 +737,8 @@ class _Interval:
         if not isinstance(rows, slice):
             dofs = (3 * np.asarray(rows)[:, None] + np.arange(3)).ravel()
             flexibility, rigid, deflection = flexibility[dofs], rigid[dofs], deflection[dofs]
-        delta = (snap.positions - self.rest).ravel()
-        modes = self.blocks.E.T @ delta + snap.load_factor * self.load_modes
         mode_rates = self.blocks.E.T @ snap.position_rates.ravel() + self.load_rate * self.load_modes
-        displacement = flexibility @ snap.forces.ravel() + rigid @ modes + snap.load_factor * deflection
+        displacement = flexibility @ snap.forces.ravel() + rigid @ snap.modes + snap.load_factor * deflection
         rate = flexibility @ snap.force_rates.ravel() + rigid @ mode_rates + self.load_rate * deflection
         return config.free_rest[rows] + displacement.reshape(-1, 3), rate.reshape(-1, 3)
 
@@ -914,20 +989,20 @@ def _nearest_gaps(problem: SolidProblem, nodes: np.ndarray, points: np.ndarray, 
     return gaps
 
 
-def _candidate_points(interval: _Interval, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
-    """Every free candidate node (s,) and its position (s, 3) at the snapshot, by one product with the
-    candidate rows of K⁺ (contiguous when they are the reduction's prioritised rows)."""
+def _candidate_points(interval: _Interval, snap: _Snapshot, contacts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Every free candidate node (s,) — not in `contacts`, default the interval's — and its position
+    (s, 3) at the snapshot, by one product with the candidate rows of K⁺ (contiguous when they are
+    the reduction's prioritised rows)."""
     problem = interval.problem
     red: ContactReduction = problem.reduction
     candidates = problem.candidates
     rows = (3 * candidates[:, None] + np.arange(3)).ravel()
-    modes = interval.blocks.E.T @ (snap.positions - interval.rest).ravel() + snap.load_factor * interval.load_modes
     motion = (
         red.apply_flexibility(interval.dofs, snap.forces.ravel(), rows)
         + snap.load_factor * interval.deflection[rows]
-        + red.rigid_modes[rows] @ modes
+        + red.rigid_modes[rows] @ snap.modes
     )
-    free = ~np.isin(candidates, interval.state.nodes)
+    free = ~np.isin(candidates, interval.state.nodes if contacts is None else contacts)
     return candidates[free], (problem.rest[candidates] + motion.reshape(-1, 3))[free]
 
 
@@ -1104,8 +1179,7 @@ def _state_at(interval: _Interval, snap: _Snapshot) -> SolidState:
     """The state at a snapshot, its field deferred (`DeferredField`)."""
     state = interval.state
     centers = interval.centers(snap.rho)
-    modes = interval.blocks.E.T @ (snap.positions - interval.rest).ravel() + snap.load_factor * interval.load_modes
-    field = DeferredField(interval.problem.reduction, interval.dofs, snap.forces.ravel(), modes, snap.load_factor, interval.deflection)
+    field = DeferredField(interval.problem.reduction, interval.dofs, snap.forces.ravel(), snap.modes, snap.load_factor, interval.deflection)
     # Sliding nodes restart their slip coordinates from here, keeping their fixed directions.
     return replace(
         state,

@@ -39,11 +39,11 @@ from solver.events3d import (
     WATCH_ALL,
     WATCH_MARGIN,
     Body,
+    HeldContacts,
     SolidAdvance,
     SolidProblem,
     SolidState,
     advance_solid,
-    contact_solution,
     initial_solid_state,
 )
 from solver.fem import gravity_loads, tetrahedral_stiffness
@@ -296,6 +296,9 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
     penetrating a fingertip are added on its surface, finger contacts that would pull are
     released (the most tensile first), until neither happens; then the contacts whose force is
     inward but outside the cone (μ_F) are the sliding set P. Passes when |P|/|C| < η.
+    Releases update the held solution (`HeldContacts.release`); on a large mesh the rounds after
+    one over every free candidate look only at those near a tip, and the decision is taken on a
+    round that checked every candidate.
     """
     fingers = SolidProblem(problem.reduction, problem.candidates, problem.bodies[:2], problem.load)
     keep = state.body != TABLE
@@ -312,28 +315,29 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
     )
     size = float(np.ptp(problem.rest, axis=0).max())
     rounds = max_rounds or 4 * len(problem.candidates)
-    # On a large mesh the rounds after one over every free candidate solve only for those near a
-    # tip; the decision is always taken on a round that checked every candidate.
-    watch = None
+    watch, held, every = None, None, True
     for _ in range(rounds):
-        if len(current.nodes) < 3:
-            return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()))
         try:
-            solution = contact_solution(fingers, current, field=False, watch=watch)
+            if held is None:
+                if len(current.nodes) < 3:
+                    return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()))
+                held = HeldContacts(fingers, current, watch)
+                every = watch is None
+            free_nodes, free_points = held.free_points(every)
         except ValueError as error:
             return LiftTest(state.parameter, len(current.nodes), 0, False, f"underconstrained: {error}", tuple(current.nodes.tolist()))
-        checked_all = watch is None
-        added, nearest = [], np.full(len(solution.free_nodes), np.inf)
+        added, nearest = [], np.full(len(free_nodes), np.inf)
         for k, body in enumerate(fingers.bodies):
-            gaps = body.shape.gap(solution.free_points - current.centers[k])
+            gaps = body.shape.gap(free_points - current.centers[k])
             nearest = np.minimum(nearest, gaps)
             for q in np.flatnonzero(gaps < -1e-9 * size):
-                added.append((float(gaps[q]), int(solution.free_nodes[q]), k, solution.free_points[q]))
-        if checked_all and len(problem.candidates) > WATCH_ALL:
-            watch = solution.free_nodes[nearest < WATCH_MARGIN * size]
+                added.append((float(gaps[q]), int(free_nodes[q]), k, free_points[q]))
+        if every and len(problem.candidates) > WATCH_ALL:
+            watch = free_nodes[nearest < WATCH_MARGIN * size]
         if added:
+            active = held.active
             seen = set()
-            nodes, body, relative = list(current.nodes), list(current.body), list(current.relative)
+            nodes, body, relative = list(current.nodes[active]), list(current.body[active]), list(current.relative[active])
             for _, node, k, point in sorted(added):
                 if node in seen:
                     continue
@@ -350,33 +354,28 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
                 relative=np.array(relative),
                 forces=np.zeros((len(nodes), 3)),
             )
+            held = None
             continue
-        normal_forces = np.einsum("ij,ij->i", solution.forces, solution.normals)
+        normal_forces = np.einsum("ij,ij->i", held.forces, held.normals)
         if np.min(normal_forces) < 0:
-            drop = int(np.argmin(normal_forces))
-            keep = np.arange(len(current.nodes)) != drop
-            if watch is not None:
-                watch = np.union1d(watch, current.nodes[drop : drop + 1])
-            current = replace(
-                current,
-                nodes=current.nodes[keep],
-                body=current.body[keep],
-                slip_dofs=current.slip_dofs[keep],
-                slip_basis=current.slip_basis[keep],
-                relative=current.relative[keep],
-                forces=current.forces[keep],
-            )
+            try:
+                held.release(int(held.nodes[int(np.argmin(normal_forces))]))
+            except ValueError as error:
+                return LiftTest(state.parameter, len(held.nodes), 0, False, f"underconstrained: {error}", tuple(held.nodes.tolist()))
+            every = False if watch is not None else every
+            if len(held.nodes) < 3:
+                return LiftTest(state.parameter, len(held.nodes), 0, False, "fewer than three finger contacts", tuple(held.nodes.tolist()))
             continue
-        if not checked_all:
-            watch = None
+        if not every:
+            every = True
             continue
-        tangential = np.linalg.norm(solution.forces - normal_forces[:, None] * solution.normals, axis=1)
-        mu = np.array([fingers.bodies[k].mu for k in current.body])
+        tangential = np.linalg.norm(held.forces - normal_forces[:, None] * held.normals, axis=1)
+        mu = np.array([fingers.bodies[k].mu for k in current.body[held.active]])
         sliding = int(np.sum(tangential > mu * normal_forces))
-        contacts = len(current.nodes)
+        contacts = len(held.nodes)
         passed = sliding / contacts < eta
         reason = f"{sliding} of {contacts} finger contacts outside their cones ({'<' if passed else '>='} η = {eta})"
-        return LiftTest(state.parameter, contacts, sliding, passed, reason, tuple(current.nodes.tolist()))
+        return LiftTest(state.parameter, contacts, sliding, passed, reason, tuple(held.nodes.tolist()))
     return LiftTest(state.parameter, len(current.nodes), 0, False, "finger contacts do not settle", tuple(current.nodes.tolist()))
 
 
