@@ -61,7 +61,7 @@ EventType = Literal["A", "B", "C", "D", "R"]
 EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3, "R": 4}
 DEFAULT_MISALIGNMENT_DEG = 10.0
 """Largest angle between a sliding node's tangential force and −(its fixed slip direction) before "R"."""
-WATCH_MARGIN = 0.05
+WATCH_MARGIN = 0.02
 """Free candidates within this fraction of the solid's size of a body are watched for event A inside
 an interval; all are checked at every event time, and an interval that missed one is redone."""
 WATCH_ALL = 500
@@ -320,7 +320,7 @@ def contact_solution(problem: SolidProblem, state: SolidState) -> ContactSolutio
     Raises ValueError when the contact set does not fix the rigid motions (Theorem 5.3.1).
     """
     held = HeldContacts(problem, state)
-    free, points = held.free_points(every=True)
+    free, points = held.free_points()
     return ContactSolution(held.forces, held.normals, free, points, held.displacements())
 
 
@@ -331,16 +331,20 @@ class HeldContacts:
     With x = (f̄, b) = M⁻¹ r the solution for the base set, releasing the nodes R (their forces
     become zero, the others keep their displacements) gives x' = x_K − M⁻¹_KR (M⁻¹_RR)⁻¹ x_R: the
     inverse of M without R's rows and columns is the Schur complement of M⁻¹_RR in M⁻¹, so each
-    release costs O(m·r) instead of a new reduction. watch: the free nodes whose positions
-    `free_points(every=False)` returns (default none; the released nodes always are).
-    Raises ValueError when the contact set does not fix the rigid motions (Theorem 5.3.1).
+    release costs O(m·r) instead of a new reduction.
+
+    margin (m): if given, every free candidate is located once for the base set; afterwards
+    `free_points()` locates only those within `margin` of a body, the released nodes, and the
+    others whose motion since, at most ‖K⁺[q, c]‖·‖Δf̄‖ + |Q_q Δb| (Cauchy–Schwarz; the rigid part
+    exactly), could have closed their gap. Raises ValueError when the contact set does not fix the
+    rigid motions (Theorem 5.3.1).
     """
 
-    def __init__(self, problem: SolidProblem, state: SolidState, watch: np.ndarray | None = None) -> None:
+    def __init__(self, problem: SolidProblem, state: SolidState, margin: float | None = None) -> None:
         m = len(state.nodes)
         held = replace(state, slip_dofs=np.zeros(m, dtype=np.int64), slip_basis=np.zeros((m, 2, 3)))
         try:
-            configuration = _configuration(problem, state.nodes, np.zeros(0, dtype=np.int64) if watch is None else watch)
+            configuration = _configuration(problem, state.nodes, np.zeros(0, dtype=np.int64))
         except _Underconstrained as error:
             raise ValueError(str(error)) from None
         self.problem = problem
@@ -352,6 +356,25 @@ class HeldContacts:
         self._base = np.concatenate([self.snap.forces.ravel(), self.snap.modes])
         self._solution = self._base
         self.active = np.ones(m, dtype=bool)
+        self._near = None
+        if margin is not None:
+            self._all = _candidate_points(self.interval, self.snap)
+            free, points = self._all
+            gaps = _nearest_gaps(problem, free, points, state.centers)
+            near = gaps < margin
+            red: ContactReduction = problem.reduction
+            candidates = problem.candidates
+            rows = (3 * candidates[:, None] + np.arange(3)).ravel()
+            reach = np.sqrt((red.flexibility_row_norms(self.interval.dofs, rows) ** 2).reshape(-1, 3).sum(axis=1))
+            is_free = ~np.isin(candidates, state.nodes)
+            far_rows = (3 * free[~near][:, None] + np.arange(3)).ravel()
+            self._far = (free[~near], gaps[~near], reach[is_free][~near], red.rigid_modes[far_rows])
+            self._near = free[near]
+            near_rows = (3 * self._near[:, None] + np.arange(3)).ravel()
+            self._near_block = (
+                red.flexibility_block(near_rows, self.interval.dofs), red.rigid_modes[near_rows],
+                configuration.deflection[near_rows], problem.rest[self._near],
+            )
 
     @property
     def nodes(self) -> np.ndarray:
@@ -383,24 +406,39 @@ class HeldContacts:
         solution[kept] = self._base[kept] - correction
         self._solution = solution
 
-    def free_points(self, every: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def free_points(self) -> tuple[np.ndarray, np.ndarray]:
         """Free nodes (s,) and their positions (s, 3), m: every free candidate (one product with the
-        candidate rows of K⁺), or the watched ones and the released nodes."""
+        candidate rows of K⁺) or, with a margin, every one that may have reached a body: those within
+        the margin, the released nodes, and those whose bound on the motion since the base solve
+        reaches their gap there; the others provably have not."""
         interval, snap = self.interval, self._current_snapshot()
-        if every:
+        if self._near is None:
             return _candidate_points(interval, snap, self.nodes)
-        points, _ = interval.free_points(snap)
+        if self.active.all():
+            return self._all
+        m = len(self.active)
+        change = self._solution - self._base
+        far, gaps, reach, rigid = self._far
+        bound = reach * np.linalg.norm(change[: 3 * m]) + np.linalg.norm((rigid @ change[3 * m :]).reshape(-1, 3), axis=1)
+        doubtful = far[gaps - bound <= 0]
+        if 4 * len(doubtful) > len(far):
+            return _candidate_points(interval, snap, self.nodes)
+        red: ContactReduction = self.problem.reduction
         gone = np.flatnonzero(~self.active)
-        if not len(gone):
-            return interval.free, points
+        flexibility, rigid_near, deflection, rest = self._near_block
+        parts = [(self._near, rest + (flexibility @ snap.forces.ravel() + rigid_near @ snap.modes + snap.load_factor * deflection).reshape(-1, 3))]
+        if len(doubtful):
+            rows = (3 * doubtful[:, None] + np.arange(3)).ravel()
+            motion = red.apply_flexibility(interval.dofs, snap.forces.ravel(), rows) + red.rigid_modes[rows] @ snap.modes
+            parts.append((doubtful, self.problem.rest[doubtful] + (motion + snap.load_factor * interval.deflection[rows]).reshape(-1, 3)))
         rows = (3 * gone[:, None] + np.arange(3)).ravel()
         motion = (
             interval.blocks.A[rows] @ snap.forces.ravel()
             + interval.blocks.B[rows] @ snap.modes
             + snap.load_factor * interval.deflection[interval.dofs[rows]]
         )
-        released = self.interval.rest[gone] + motion.reshape(-1, 3)
-        return np.concatenate([interval.free, self.state.nodes[gone]]), np.vstack([points, released])
+        parts.append((self.state.nodes[gone], interval.rest[gone] + motion.reshape(-1, 3)))
+        return np.concatenate([nodes for nodes, _ in parts]), np.vstack([points for _, points in parts])
 
     def displacements(self) -> np.ndarray:
         """(n, 3) displacement field, m."""

@@ -296,9 +296,9 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
     penetrating a fingertip are added on its surface, finger contacts that would pull are
     released (the most tensile first), until neither happens; then the contacts whose force is
     inward but outside the cone (μ_F) are the sliding set P. Passes when |P|/|C| < η.
-    Releases update the held solution (`HeldContacts.release`); on a large mesh the rounds after
-    one over every free candidate look only at those near a tip, and the decision is taken on a
-    round that checked every candidate.
+    Releases update the held solution (`HeldContacts.release`); on a large mesh a round locates only
+    the free nodes that may have reached a tip, the others provably cannot have
+    (`HeldContacts.free_points`), so every round sees what a round over all of them would.
     """
     fingers = SolidProblem(problem.reduction, problem.candidates, problem.bodies[:2], problem.load)
     keep = state.body != TABLE
@@ -315,25 +315,22 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
     )
     size = float(np.ptp(problem.rest, axis=0).max())
     rounds = max_rounds or 4 * len(problem.candidates)
-    watch, held, every = None, None, True
+    margin = WATCH_MARGIN * size if len(problem.candidates) > WATCH_ALL else None
+    held = None
     for _ in range(rounds):
         try:
             if held is None:
                 if len(current.nodes) < 3:
                     return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()))
-                held = HeldContacts(fingers, current, watch)
-                every = watch is None
-            free_nodes, free_points = held.free_points(every)
+                held = HeldContacts(fingers, current, margin)
+            free_nodes, free_points = held.free_points()
         except ValueError as error:
             return LiftTest(state.parameter, len(current.nodes), 0, False, f"underconstrained: {error}", tuple(current.nodes.tolist()))
-        added, nearest = [], np.full(len(free_nodes), np.inf)
+        added = []
         for k, body in enumerate(fingers.bodies):
             gaps = body.shape.gap(free_points - current.centers[k])
-            nearest = np.minimum(nearest, gaps)
             for q in np.flatnonzero(gaps < -1e-9 * size):
                 added.append((float(gaps[q]), int(free_nodes[q]), k, free_points[q]))
-        if every and len(problem.candidates) > WATCH_ALL:
-            watch = free_nodes[nearest < WATCH_MARGIN * size]
         if added:
             active = held.active
             seen = set()
@@ -362,12 +359,8 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
                 held.release(int(held.nodes[int(np.argmin(normal_forces))]))
             except ValueError as error:
                 return LiftTest(state.parameter, len(held.nodes), 0, False, f"underconstrained: {error}", tuple(held.nodes.tolist()))
-            every = False if watch is not None else every
             if len(held.nodes) < 3:
                 return LiftTest(state.parameter, len(held.nodes), 0, False, "fewer than three finger contacts", tuple(held.nodes.tolist()))
-            continue
-        if not every:
-            every = True
             continue
         tangential = np.linalg.norm(held.forces - normal_forces[:, None] * held.normals, axis=1)
         mu = np.array([fingers.bodies[k].mu for k in current.body[held.active]])

@@ -192,6 +192,18 @@ class ContactReduction:
                 result += block[:, : len(part)] @ part
         return result if self._row_order is None else result[self._row_position]
 
+    def flexibility_row_norms(self, dofs: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """‖K⁺[r, dofs]‖ (Euclidean norm of the row) for each r in `rows`, m/N: a bound on how far
+        DOF r moves per newton of forces at `dofs`, |K⁺[r, dofs] @ f| ≤ ‖K⁺[r, dofs]‖·‖f‖."""
+        slots = np.asarray(self._cached_slots(dofs), dtype=np.int64)
+        internal = self._internal_rows(np.asarray(rows, dtype=np.int64))
+        squares = np.zeros(len(rows))
+        chunk_of = slots // COLUMN_CHUNK
+        for chunk in np.unique(chunk_of):
+            block = self._chunks[chunk][internal][:, slots[chunk_of == chunk] % COLUMN_CHUNK]
+            squares += np.einsum("ij,ij->i", block, block)
+        return np.sqrt(squares)
+
     def prioritize_rows(self, rows: np.ndarray) -> None:
         """Store the cached columns with `rows` (distinct DOF indices) first, so that products and
         blocks restricted to them (e.g. the DOFs of nodes that may come into contact) read one
