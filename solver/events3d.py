@@ -26,7 +26,8 @@ Events: **A** a free surface node reaches a body; **B** a contact node's normal 
 With every node sticking, forces and free-node positions are affine in ρ: B and table A have linear
 roots, C (|f_t|² = μ²f_n², a quadratic) and tip A (a sphere) closed-form quadratic roots. With
 sliding nodes the event functions are bracketed on samples of `step_fraction`·length and refined
-by Brent.
+by Newton on their analytic ρ-derivatives along the solution path (kept inside the bracket;
+Brent for D, whose derivative needs ξ̈).
 
 Fixing a slip direction at onset (as the thesis does) approximates maximum dissipation; when the
 tangential force turns away from it, (5.11)/(5.13) in one coordinate can lose its solution (the
@@ -36,8 +37,18 @@ the opposite of its slip direction reaches `max_misalignment_deg`, the slip dire
 opposite the current tangential force, as at an onset. The angle never exceeds the bound.
 
 Ties closer than `tie_fraction`·length are processed together in the order (type, body,
-node). A contact set that no longer fixes the rigid motions (fewer than three non-collinear
-nodes, Theorem 5.3.1) ends the run with `stopped` = "underconstrained ...".
+node). A new configuration is settled at once (zero-length cascades): contact changes (B, A)
+first, then, when nodes on their friction cones are involved, their stick/slip modes are chosen
+together as the solution of the rate problem's linear complementarity problem (Lemke's method,
+`solver.complementarity`) instead of flipping them one at a time, which can cycle. A contact set
+that no longer fixes the rigid motions (fewer than three non-collinear nodes, Theorem 5.3.1) ends
+the run with `stopped` = "underconstrained ...".
+
+Cost (see the README's benchmark): the blocks of a contact set are updated from the previous
+set's (`ContactReduction.blocks`); free nodes move by K⁺ f̄ + λD + Q b, evaluated for the nodes
+within `WATCH_MARGIN` of a body inside an interval and for every candidate once per event time
+(an interval that missed one is redone with it watched); the (n, 3) field of a state is deferred
+(`DeferredField`) and the frames' fields are evaluated together at the end of a run.
 """
 
 from __future__ import annotations
@@ -331,23 +342,17 @@ class HeldContacts:
     With x = (f̄, b) = M⁻¹ r the solution for the base set, releasing the nodes R (their forces
     become zero, the others keep their displacements) gives x' = x_K − M⁻¹_KR (M⁻¹_RR)⁻¹ x_R: the
     inverse of M without R's rows and columns is the Schur complement of M⁻¹_RR in M⁻¹, so each
-    release costs O(m·r) instead of a new reduction.
-
-    margin (m): if given, every free candidate is located once for the base set; afterwards
-    `free_points()` locates only those within `margin` of a body, the released nodes, and the
-    others whose motion since, at most ‖K⁺[q, c]‖·‖Δf̄‖ + |Q_q Δb| (Cauchy–Schwarz; the rigid part
-    exactly), could have closed their gap. Raises ValueError when the contact set does not fix the
-    rigid motions (Theorem 5.3.1).
+    release costs O(m·r) instead of a new reduction. Raises ValueError when the contact set does
+    not fix the rigid motions (Theorem 5.3.1).
     """
 
-    def __init__(self, problem: SolidProblem, state: SolidState, margin: float | None = None) -> None:
+    def __init__(self, problem: SolidProblem, state: SolidState) -> None:
         m = len(state.nodes)
         held = replace(state, slip_dofs=np.zeros(m, dtype=np.int64), slip_basis=np.zeros((m, 2, 3)))
         try:
             configuration = _configuration(problem, state.nodes, np.zeros(0, dtype=np.int64))
         except _Underconstrained as error:
             raise ValueError(str(error)) from None
-        self.problem = problem
         self.state = state
         self.interval = _Interval(problem, held, np.zeros_like(state.centers), 0.0, configuration)
         self.snap = self.interval.snapshot(state.parameter, np.zeros((m, 2)))
@@ -356,25 +361,6 @@ class HeldContacts:
         self._base = np.concatenate([self.snap.forces.ravel(), self.snap.modes])
         self._solution = self._base
         self.active = np.ones(m, dtype=bool)
-        self._near = None
-        if margin is not None:
-            self._all = _candidate_points(self.interval, self.snap)
-            free, points = self._all
-            gaps = _nearest_gaps(problem, free, points, state.centers)
-            near = gaps < margin
-            red: ContactReduction = problem.reduction
-            candidates = problem.candidates
-            rows = (3 * candidates[:, None] + np.arange(3)).ravel()
-            reach = np.sqrt((red.flexibility_row_norms(self.interval.dofs, rows) ** 2).reshape(-1, 3).sum(axis=1))
-            is_free = ~np.isin(candidates, state.nodes)
-            far_rows = (3 * free[~near][:, None] + np.arange(3)).ravel()
-            self._far = (free[~near], gaps[~near], reach[is_free][~near], red.rigid_modes[far_rows])
-            self._near = free[near]
-            near_rows = (3 * self._near[:, None] + np.arange(3)).ravel()
-            self._near_block = (
-                red.flexibility_block(near_rows, self.interval.dofs), red.rigid_modes[near_rows],
-                configuration.deflection[near_rows], problem.rest[self._near],
-            )
 
     @property
     def nodes(self) -> np.ndarray:
@@ -389,16 +375,22 @@ class HeldContacts:
     def normals(self) -> np.ndarray:
         return self.snap.normals[self.active]
 
+    @property
+    def relative(self) -> np.ndarray:
+        return self.state.relative[self.active]
+
     def release(self, node: int) -> None:
         """Let contact node `node` go (its force becomes zero; the others stay where they are)."""
         t = int(np.flatnonzero(self.state.nodes == node)[0])
         self.active[t] = False
-        released = (3 * np.flatnonzero(~self.active)[:, None] + np.arange(3)).ravel()
-        kept = np.setdiff1d(np.arange(len(self._base)), released)
         rigid = self.interval.problem.reduction.rigid_modes[(3 * self.nodes[:, None] + np.arange(3)).ravel()]
         singular = np.linalg.svd(rigid, compute_uv=False)
         if len(self.nodes) < 3 or singular[-1] <= 1e-10 * singular[0]:
             raise ValueError("contact_nodes: the contact set does not fix the rigid motions (Theorem 5.3.1)")
+        released = (3 * np.flatnonzero(~self.active)[:, None] + np.arange(3)).ravel()
+        holding = np.ones(len(self._base), dtype=bool)
+        holding[released] = False
+        kept = np.flatnonzero(holding)
         correction = self._inverse[np.ix_(kept, released)] @ np.linalg.solve(
             self._inverse[np.ix_(released, released)], self._base[released]
         )
@@ -407,38 +399,9 @@ class HeldContacts:
         self._solution = solution
 
     def free_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """Free nodes (s,) and their positions (s, 3), m: every free candidate (one product with the
-        candidate rows of K⁺) or, with a margin, every one that may have reached a body: those within
-        the margin, the released nodes, and those whose bound on the motion since the base solve
-        reaches their gap there; the others provably have not."""
-        interval, snap = self.interval, self._current_snapshot()
-        if self._near is None:
-            return _candidate_points(interval, snap, self.nodes)
-        if self.active.all():
-            return self._all
-        m = len(self.active)
-        change = self._solution - self._base
-        far, gaps, reach, rigid = self._far
-        bound = reach * np.linalg.norm(change[: 3 * m]) + np.linalg.norm((rigid @ change[3 * m :]).reshape(-1, 3), axis=1)
-        doubtful = far[gaps - bound <= 0]
-        if 4 * len(doubtful) > len(far):
-            return _candidate_points(interval, snap, self.nodes)
-        red: ContactReduction = self.problem.reduction
-        gone = np.flatnonzero(~self.active)
-        flexibility, rigid_near, deflection, rest = self._near_block
-        parts = [(self._near, rest + (flexibility @ snap.forces.ravel() + rigid_near @ snap.modes + snap.load_factor * deflection).reshape(-1, 3))]
-        if len(doubtful):
-            rows = (3 * doubtful[:, None] + np.arange(3)).ravel()
-            motion = red.apply_flexibility(interval.dofs, snap.forces.ravel(), rows) + red.rigid_modes[rows] @ snap.modes
-            parts.append((doubtful, self.problem.rest[doubtful] + (motion + snap.load_factor * interval.deflection[rows]).reshape(-1, 3)))
-        rows = (3 * gone[:, None] + np.arange(3)).ravel()
-        motion = (
-            interval.blocks.A[rows] @ snap.forces.ravel()
-            + interval.blocks.B[rows] @ snap.modes
-            + snap.load_factor * interval.deflection[interval.dofs[rows]]
-        )
-        parts.append((self.state.nodes[gone], interval.rest[gone] + motion.reshape(-1, 3)))
-        return np.concatenate([nodes for nodes, _ in parts]), np.vstack([points for _, points in parts])
+        """Every free candidate (s,) — the released nodes included — and its position (s, 3), m, by one
+        product with the candidate rows of K⁺."""
+        return _candidate_points(self.interval, self._current_snapshot(), self.nodes)
 
     def displacements(self) -> np.ndarray:
         """(n, 3) displacement field, m."""

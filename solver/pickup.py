@@ -36,8 +36,6 @@ import numpy as np
 
 from solver.closure import ClosureResult, pickup_force_closure
 from solver.events3d import (
-    WATCH_ALL,
-    WATCH_MARGIN,
     Body,
     HeldContacts,
     SolidAdvance,
@@ -292,13 +290,12 @@ def grasp_problem(solid: RestingSolid, parameters: PickupParameters) -> SolidPro
 def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: int | None = None) -> LiftTest:
     """§5.4.3: remove the plane, hold the finger contacts where they are, and count sliding finger contacts.
 
-    problem: the grasp problem (bodies F1, F2, table); state: a configuration of it. Free nodes
-    penetrating a fingertip are added on its surface, finger contacts that would pull are
-    released (the most tensile first), until neither happens; then the contacts whose force is
-    inward but outside the cone (μ_F) are the sliding set P. Passes when |P|/|C| < η.
-    Releases update the held solution (`HeldContacts.release`); on a large mesh a round locates only
-    the free nodes that may have reached a tip, the others provably cannot have
-    (`HeldContacts.free_points`), so every round sees what a round over all of them would.
+    problem: the grasp problem (bodies F1, F2, table); state: a configuration of it. Finger
+    contacts that would pull are released one at a time, the most tensile first, until every one
+    pushes (each release updates the held solution, `HeldContacts.release`); then the free nodes
+    that penetrate a fingertip are added on its surface, and both steps repeat until neither
+    changes anything. The contacts whose force is inward but outside the cone (μ_F) are then the
+    sliding set P; the test passes when |P|/|C| < η.
     """
     fingers = SolidProblem(problem.reduction, problem.candidates, problem.bodies[:2], problem.load)
     keep = state.body != TABLE
@@ -315,26 +312,29 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
     )
     size = float(np.ptp(problem.rest, axis=0).max())
     rounds = max_rounds or 4 * len(problem.candidates)
-    margin = WATCH_MARGIN * size if len(problem.candidates) > WATCH_ALL else None
     held = None
     for _ in range(rounds):
         try:
             if held is None:
                 if len(current.nodes) < 3:
                     return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()))
-                held = HeldContacts(fingers, current, margin)
+                held = HeldContacts(fingers, current)
+            normal_forces = np.einsum("ij,ij->i", held.forces, held.normals)
+            if np.min(normal_forces) < 0:
+                held.release(int(held.nodes[int(np.argmin(normal_forces))]))
+                continue
             free_nodes, free_points = held.free_points()
         except ValueError as error:
-            return LiftTest(state.parameter, len(current.nodes), 0, False, f"underconstrained: {error}", tuple(current.nodes.tolist()))
+            return LiftTest(state.parameter, len(held.nodes if held is not None else current.nodes), 0, False,
+                            f"underconstrained: {error}", tuple((held.nodes if held is not None else current.nodes).tolist()))
         added = []
         for k, body in enumerate(fingers.bodies):
             gaps = body.shape.gap(free_points - current.centers[k])
             for q in np.flatnonzero(gaps < -1e-9 * size):
                 added.append((float(gaps[q]), int(free_nodes[q]), k, free_points[q]))
         if added:
-            active = held.active
             seen = set()
-            nodes, body, relative = list(current.nodes[active]), list(current.body[active]), list(current.relative[active])
+            nodes, body, relative = list(held.nodes), list(current.body[held.active]), list(held.relative)
             for _, node, k, point in sorted(added):
                 if node in seen:
                     continue
@@ -352,15 +352,6 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
                 forces=np.zeros((len(nodes), 3)),
             )
             held = None
-            continue
-        normal_forces = np.einsum("ij,ij->i", held.forces, held.normals)
-        if np.min(normal_forces) < 0:
-            try:
-                held.release(int(held.nodes[int(np.argmin(normal_forces))]))
-            except ValueError as error:
-                return LiftTest(state.parameter, len(held.nodes), 0, False, f"underconstrained: {error}", tuple(held.nodes.tolist()))
-            if len(held.nodes) < 3:
-                return LiftTest(state.parameter, len(held.nodes), 0, False, "fewer than three finger contacts", tuple(held.nodes.tolist()))
             continue
         tangential = np.linalg.norm(held.forces - normal_forces[:, None] * held.normals, axis=1)
         mu = np.array([fingers.bodies[k].mu for k in current.body[held.active]])

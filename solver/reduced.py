@@ -37,6 +37,7 @@ from typing import Literal
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
+from scipy.linalg.blas import dgemm
 
 from solver.factorization import Backend, factorize
 from solver.fem import rigid_modes
@@ -382,42 +383,44 @@ class ContactReduction:
         dofs = self.contact_dofs(contact_nodes)
         B = self.rigid_modes[dofs]
         _check_rank(B)
+        r, contact = B.shape[1], len(dofs)
         have_dofs = self.contact_dofs(base.contact_nodes)
-        size = len(have_dofs)
-        inverse = np.block([[base.C, base.E], [base.E.T, base.H]])
-        kept = np.isin(have_dofs, dofs)
-        removed = np.flatnonzero(~kept)
+        where = {int(dof): k for k, dof in enumerate(have_dofs)}
+        old = np.array([where.get(int(dof), -1) for dof in dofs], dtype=np.int64)  # row in the base, or −1 if added
+        kept_at, added_at = np.flatnonzero(old >= 0), np.flatnonzero(old < 0)
+        removed = np.setdiff1d(np.arange(len(have_dofs)), old[kept_at])
+        # M⁻¹ of the base = [[C, E], [Eᵀ, H]]; keep its kept rows (in the new order) and rigid rows.
+        inverse = _bordered_inverse(base)
+        keep = np.concatenate([old[kept_at], len(have_dofs) + np.arange(r)])
+        kept = _take(inverse, keep)
         if len(removed):
-            keep = np.concatenate([np.flatnonzero(kept), size + np.arange(B.shape[1])])
             coupling = inverse[np.ix_(keep, removed)]
-            inverse = inverse[np.ix_(keep, keep)] - coupling @ np.linalg.solve(inverse[np.ix_(removed, removed)], coupling.T)
-        current = have_dofs[kept]
-        added = dofs[~np.isin(dofs, have_dofs)]
-        flexibility = base.A[np.ix_(np.flatnonzero(kept), np.flatnonzero(kept))]
-        if len(added):
-            cross, own = self.flexibility_block(current, added), self.flexibility_block(added, added)
+            _add_product(kept, -coupling, np.linalg.solve(inverse[np.ix_(removed, removed)], coupling.T).T)
+        flexibility = np.empty((contact, contact))
+        _put(flexibility, kept_at, _take(base.A, old[kept_at]))
+        result = np.empty((contact + r, contact + r))
+        at = np.concatenate([kept_at, contact + np.arange(r)])  # where the rows of `kept` go
+        if len(added_at):
+            added = dofs[added_at]
+            cross, own = self.flexibility_block(dofs[kept_at], added), self.flexibility_block(added, added)
             own = 0.5 * (own + own.T)
-            flexibility = np.block([[flexibility, cross], [cross.T, own]])
+            flexibility[np.ix_(kept_at, added_at)] = cross
+            flexibility[np.ix_(added_at, kept_at)] = cross.T
+            flexibility[np.ix_(added_at, added_at)] = own
             U = np.vstack([cross, self.rigid_modes[added].T])
-            inverse_U = inverse @ U
-            S = own - U.T @ inverse_U
-            S_inverse = np.linalg.inv(0.5 * (S + S.T))
+            inverse_U = kept @ U
+            S_inverse = np.linalg.inv(own - U.T @ inverse_U)
+            S_inverse = 0.5 * (S_inverse + S_inverse.T)
             correction = inverse_U @ S_inverse
-            inverse = np.block([[inverse + correction @ inverse_U.T, -correction], [-correction.T, S_inverse]])
-        # Rows are now [current, rigid modes, added]; reorder to [dofs, rigid modes].
-        r = B.shape[1]
-        position = {int(dof): k for k, dof in enumerate(current)}
-        position.update({int(dof): len(current) + r + k for k, dof in enumerate(added)})
-        permutation = np.concatenate([[position[int(dof)] for dof in dofs], len(current) + np.arange(r)]).astype(np.int64)
-        inverse = inverse[np.ix_(permutation, permutation)]
-        if not np.all(np.isfinite(inverse)):
+            _add_product(kept, correction, inverse_U)
+            result[np.ix_(at, added_at)] = -correction
+            result[np.ix_(added_at, at)] = -correction.T
+            result[np.ix_(added_at, added_at)] = S_inverse
+        _put(result, at, kept)
+        if not np.all(np.isfinite(result)):
             return None
-        contact = len(dofs)
-        in_contact_order = np.where(permutation[:contact] < len(current), permutation[:contact], permutation[:contact] - r)
-        A = flexibility[np.ix_(in_contact_order, in_contact_order)]
-        C, E, H = inverse[:contact, :contact], inverse[:contact, contact:], inverse[contact:, contact:]
-        blocks = _frozen_blocks(contact_nodes, A, B, 0.5 * (C + C.T), E.copy(), 0.5 * (H + H.T))
-        return blocks, self._block_changes[base_key] + fewest
+        C, E, H = result[:contact, :contact], result[:contact, contact:], result[contact:, contact:]
+        return _frozen_blocks(contact_nodes, flexibility, B, C, E, H), self._block_changes[base_key] + fewest
 
     def reduced_stiffness(self, contact_nodes: np.ndarray) -> np.ndarray:
         """The reduced stiffness C (d·m, d·m) of (3.9), N/m, rows in the order of `contact_nodes`."""
@@ -524,6 +527,57 @@ def _check_rank(B: np.ndarray) -> None:
             f"(rank of B is {int(np.sum(singular > 1e-10 * singular[0]))} < {r}; "
             "in 3D the contact nodes must not be collinear, Theorem 5.3.1)"
         )
+
+
+def _runs(index: np.ndarray) -> list[tuple[int, int, int]]:
+    """Maximal runs of consecutive values in `index`: (position, first value, length)."""
+    if not len(index):
+        return []
+    breaks = np.flatnonzero(np.diff(index) != 1) + 1
+    starts = np.concatenate([[0], breaks])
+    lengths = np.diff(np.concatenate([starts, [len(index)]]))
+    return [(int(s), int(index[s]), int(n)) for s, n in zip(starts, lengths)]
+
+
+def _take(matrix: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """matrix[np.ix_(index, index)], by block copies when `index` is a few runs (as after one node leaves)."""
+    runs = _runs(index)
+    if len(runs) > 8:
+        return matrix[np.ix_(index, index)]
+    out = np.empty((len(index), len(index)))
+    for i, a, n in runs:
+        for j, b, k in runs:
+            out[i : i + n, j : j + k] = matrix[a : a + n, b : b + k]
+    return out
+
+
+def _put(matrix: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
+    """matrix[np.ix_(index, index)] = values, by block copies when `index` is a few runs."""
+    runs = _runs(index)
+    if len(runs) > 8:
+        matrix[np.ix_(index, index)] = values
+        return
+    for i, a, n in runs:
+        for j, b, k in runs:
+            matrix[a : a + n, b : b + k] = values[i : i + n, j : j + k]
+
+
+def _add_product(matrix: np.ndarray, left: np.ndarray, right: np.ndarray) -> None:
+    """matrix += left @ rightᵀ in place (a BLAS rank-k update, no (n, n) temporary); matrix C-contiguous."""
+    if not matrix.flags.c_contiguous:
+        matrix += left @ right.T
+        return
+    # matrixᵀ is Fortran-contiguous: update it as matrixᵀ += right @ leftᵀ.
+    dgemm(1.0, right, left, beta=1.0, c=matrix.T, trans_b=True, overwrite_c=True)
+
+
+def _bordered_inverse(blocks: ContactBlocks) -> np.ndarray:
+    """M⁻¹ = [[C, E], [Eᵀ, H]] of a contact set: the array C, E and H are views of when they were derived."""
+    base = blocks.C.base
+    size = len(blocks.C) + blocks.H.shape[0]
+    if base is not None and base.shape == (size, size) and blocks.E.base is base and blocks.H.base is base:
+        return base
+    return np.block([[blocks.C, blocks.E], [blocks.E.T, blocks.H]])
 
 
 def _frozen_blocks(contact_nodes, A, B, C, E, H) -> ContactBlocks:
