@@ -79,12 +79,15 @@ def run_case(resolution: int, method: str, queue) -> None:
         mine = costs[[p == phase for p in phases]] if len(costs) else np.zeros(0)
         per_phase[phase] = (1e3 * mine.mean() if len(mine) else 0.0, len(mine))
     tenths = [1e3 * part.mean() for part in np.array_split(costs, 10) if len(part)] if len(costs) >= 10 else []
+    # Contact nodes at each event time (frames after the first of each phase), by the same tenths.
+    sizes = [len(frame.nodes) for run in result.phases.values() for frame in run.frames[1:]]
+    contact_tenths = [float(np.mean(part)) for part in np.array_split(np.array(sizes[: len(costs)]), 10) if len(part)] if len(costs) >= 10 else []
     queue.put({
         "resolution": resolution, "method": method, "nodes": mesh.n_nodes, "status": result.status,
         "mesh_s": meshed - start, "factor_s": factored - meshed, "total_s": done - start, "solve_s": done - factored,
         "rest_s": result.timings.get("rest", 0.0), "squeeze_s": result.timings.get("squeeze", 0.0),
         "lift_s": result.timings.get("lift", 0.0), "lift_tests": len(result.lift_tests),
-        "events": events, "per_phase": per_phase, "tenths": tenths, "event_times": len(costs),
+        "events": events, "per_phase": per_phase, "tenths": tenths, "contact_tenths": contact_tenths, "event_times": len(costs),
         "lift_depth": result.lift_depth, "release": result.release_height,
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     })
@@ -144,7 +147,7 @@ def main() -> None:
             f"| {row['solve_s']:.2f} | {row['total_s']:.2f} | {row['peak_mb']:.0f} |"
         )
     print()
-    print("| surface vertices | method | ms per event time: rest / squeeze / lift / carry (count) | by tenth of the run, ms | spectral/sparse: solve, total |")
+    print("| surface vertices | method | ms per event time: rest / squeeze / lift / carry (count) | by tenth of the run, ms (contact nodes) | spectral/sparse: solve, total |")
     print("|---:|---|---|---|---:|")
     sparse_total = {row["resolution"]: row["total_s"] for row in rows if row["method"] == "sparse" and "error" not in row}
     for row in rows:
@@ -154,7 +157,8 @@ def main() -> None:
         ratio = ""
         if row["method"] == "spectral" and row["resolution"] in sparse_solve:
             ratio = f"{row['solve_s'] / sparse_solve[row['resolution']]:.1f}×, {row['total_s'] / sparse_total[row['resolution']]:.1f}×"
-        print(f"| {row['resolution']} | {row['method']} | {phases} | {', '.join(f'{t:.1f}' for t in row['tenths'])} | {ratio} |")
+        tenths = ", ".join(f"{t:.1f} ({c:.0f})" for t, c in zip(row["tenths"], row["contact_tenths"]))
+        print(f"| {row['resolution']} | {row['method']} | {phases} | {tenths} | {ratio} |")
 
 
 if __name__ == "__main__":

@@ -50,8 +50,9 @@ BLOCK_CACHE_SIZE = 16
 """Contact sets whose blocks are kept (least recently used dropped first)."""
 MAX_DERIVED_CHANGES = 64
 """Node additions and removals accumulated by updating cached blocks before they are recomputed afresh."""
-COLUMN_CHUNK = 256
-"""Cached K⁺ columns are stored in blocks of this many, so that caching more never copies the old ones."""
+COLUMN_CHUNK = 64
+"""Cached K⁺ columns are stored in blocks of this many, so that caching more never copies the old ones
+(and a product with the columns of one contact set reads little of the blocks it does not use)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,7 +163,7 @@ class ContactReduction:
         for chunk in np.unique(chunk_of):
             mine = chunk_of == chunk
             block = self._chunks[chunk] if internal is None else self._chunks[chunk][internal]
-            if 3 * np.count_nonzero(mine) < block.shape[1]:
+            if 2 * np.count_nonzero(mine) < block.shape[1]:
                 result += block[:, slots[mine] % COLUMN_CHUNK] @ forces[mine]
             else:
                 weights = np.zeros(block.shape[1])
@@ -192,18 +193,6 @@ class ContactReduction:
             if np.any(part):
                 result += block[:, : len(part)] @ part
         return result if self._row_order is None else result[self._row_position]
-
-    def flexibility_row_norms(self, dofs: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        """‖K⁺[r, dofs]‖ (Euclidean norm of the row) for each r in `rows`, m/N: a bound on how far
-        DOF r moves per newton of forces at `dofs`, |K⁺[r, dofs] @ f| ≤ ‖K⁺[r, dofs]‖·‖f‖."""
-        slots = np.asarray(self._cached_slots(dofs), dtype=np.int64)
-        internal = self._internal_rows(np.asarray(rows, dtype=np.int64))
-        squares = np.zeros(len(rows))
-        chunk_of = slots // COLUMN_CHUNK
-        for chunk in np.unique(chunk_of):
-            block = self._chunks[chunk][internal][:, slots[chunk_of == chunk] % COLUMN_CHUNK]
-            squares += np.einsum("ij,ij->i", block, block)
-        return np.sqrt(squares)
 
     def prioritize_rows(self, rows: np.ndarray) -> None:
         """Store the cached columns with `rows` (distinct DOF indices) first, so that products and
