@@ -8,12 +8,13 @@ from typing import Any, Literal
 from sqlalchemy.orm import Session
 
 from app.server.models import AuditRow, User
+from app.server.principals import Principal
 
 Outcome = Literal["ok", "refused", "failed"]
 
 
 def audit(
-    session: Session, action: str, *, actor: User | None, outcome: Outcome = "ok", target_type: str | None = None,
+    session: Session, action: str, *, actor: User | Principal | None, outcome: Outcome = "ok", target_type: str | None = None,
     target_id: int | None = None, client: str | None = None, actor_name: str | None = None, **detail: Any,
 ) -> AuditRow:
     row = AuditRow(

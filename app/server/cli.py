@@ -82,7 +82,7 @@ def run_serve(args: argparse.Namespace) -> int:
         print(message, flush=True)
 
     app = create_app(settings, announce=announce)
-    config = uvicorn.Config(app, log_level="info" if args.verbose else "warning", lifespan="on", timeout_graceful_shutdown=5,
+    config = uvicorn.Config(app, loop="uvloop", http="httptools", log_level="info" if args.verbose else "warning", lifespan="on", timeout_graceful_shutdown=5,
                             access_log=bool(args.verbose))
     uvicorn.Server(config).run(sockets=[listener])
     return 0

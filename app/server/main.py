@@ -24,6 +24,7 @@ from app.server import bootstrap, migrate
 from app.server.db import check_durability, open_database
 from app.server.deps import Viewer, ServicesDep
 from app.server.middleware import BodyLimitMiddleware, SecurityHeadersMiddleware, describe_validation_errors
+from app.server.principals import TokenCache
 from app.server.ratelimit import SlidingWindowLimiter
 from app.server.rig import load_rig
 from app.server.routes import approvals, audit_log, auth, executions, runs, scenarios, stop, trajectories, users
@@ -57,6 +58,7 @@ def build_services(settings: ServerSettings) -> Services:
                           time_limit_s=settings.solve_time_limit_s, memory_limit_mb=settings.solve_memory_limit_mb),
         executions=ExecutionManager(database, rig, board, settings.executions_dir),
         login_limiter=SlidingWindowLimiter(settings.login_attempts_per_minute, LOGIN_WINDOW_S),
+        tokens=TokenCache(settings.token_cache_ttl_s),
     )
 
 

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.server.db import Database
+from app.server.principals import TokenCache
 from app.server.ratelimit import SlidingWindowLimiter
 from app.server.rig import Rig
 from app.server.security import Passwords
@@ -27,6 +28,7 @@ class Services:
     solver: SolverPool
     executions: ExecutionManager
     login_limiter: SlidingWindowLimiter
+    tokens: TokenCache
     viewer: Any = None
     viewer_url: str | None = None
     urls: list[str] = field(default_factory=list)

@@ -53,6 +53,8 @@ class ServerSettings(BaseModel):
     static_dir: Path = Path(__file__).resolve().parents[2] / "static"
 
     token_ttl_s: float = Field(default=8 * 3600, gt=0, le=7 * 24 * 3600)
+    # How long a token's user may be answered from memory (see app/server/principals.py); 0 disables.
+    token_cache_ttl_s: float = Field(default=2.0, ge=0, le=10)
     approval_ttl_s: float = Field(default=600, gt=0, le=24 * 3600)
     idempotency_ttl_s: float = Field(default=24 * 3600, ge=24 * 3600)
     argon2_memory_kib: int = 64 * 1024

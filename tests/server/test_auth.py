@@ -5,7 +5,7 @@ from __future__ import annotations
 import statistics
 import time
 
-from sqlalchemy import select
+from sqlalchemy import select, update
 
 from app.server.models import User
 from tests.server.console import ADMIN_PASSWORD, USER_PASSWORD, console, fast_settings, wait_for
@@ -91,3 +91,27 @@ def test_unknown_and_known_user_take_the_same_time(app_console):
             times[username].append(time.perf_counter() - started)
     known, unknown = statistics.median(times["admin"]), statistics.median(times["nobody-at-all"])
     assert abs(unknown - known) <= 0.2 * known, (known, unknown)
+
+
+def test_role_changes_and_disabling_take_effect_at_the_next_request_despite_the_token_cache(app_console):
+    client = app_console.client
+    planner = app_console.user("planner")
+    scenario = app_console.scenario_id("resist_convex")
+    assert app_console.start_run(scenario, headers=planner).status_code == 202  # cached now
+    planner_id = client.get("/api/v1/auth/me", headers=planner).json()["id"]
+    assert client.patch(f"/api/v1/users/{planner_id}", headers=app_console.admin, json={"role": "viewer"}).status_code == 200
+    assert app_console.start_run(scenario, headers=planner).status_code == 403
+    assert client.patch(f"/api/v1/users/{planner_id}", headers=app_console.admin, json={"disabled": True}).status_code == 200
+    assert client.get("/api/v1/scenarios", headers=planner).status_code == 401
+
+
+def test_a_change_made_by_another_process_is_seen_within_the_cache_lifetime(tmp_path):
+    """Another server on the same database bypasses this process' invalidation: the TTL bounds it."""
+    with console(fast_settings(tmp_path / "data", token_cache_ttl_s=0.5)) as running:
+        viewer = running.user("viewer")
+        assert running.client.get("/api/v1/scenarios", headers=viewer).status_code == 200
+        with running.client.app.state.services.database.write_sessions.begin() as session:
+            session.execute(update(User).where(User.role == "viewer").values(disabled=True))
+        changed = time.monotonic()
+        wait_for(lambda: running.client.get("/api/v1/scenarios", headers=viewer).status_code == 401, 3.0, what="the cached user to expire")
+        assert time.monotonic() - changed <= 0.5 + 0.3

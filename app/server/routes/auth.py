@@ -47,24 +47,27 @@ def login(body: LoginRequest, request: Request, services: ServicesDep) -> TokenP
 
 
 @router.post("/logout", status_code=204, responses={401: {"model": ErrorPublic}})
-def logout(user: AnyAuthenticatedUser, request: Request, session: WriteSession) -> None:
-    credentials = request.headers.get("authorization", "").split(" ", 1)[-1]
+def logout(user: AnyAuthenticatedUser, request: Request, services: ServicesDep, session: WriteSession) -> None:
+    digest = token_digest(request.headers.get("authorization", "").split(" ", 1)[-1])
     with session.begin():
-        session.execute(update(Token).where(Token.token_sha256 == token_digest(credentials), Token.revoked_at.is_(None))
+        session.execute(update(Token).where(Token.token_sha256 == digest, Token.revoked_at.is_(None))
                         .values(revoked_at=datetime.now(timezone.utc)))
         audit(session, "logout", actor=user, client=client_address(request))
+    services.tokens.forget_token(digest)
 
 
 @router.get("/me", response_model=UserPublic, responses={401: {"model": ErrorPublic}})
-def me(user: AnyAuthenticatedUser) -> User:
-    return user
+def me(user: AnyAuthenticatedUser) -> UserPublic:
+    return UserPublic.model_validate(user)
 
 
 @router.post("/password", status_code=204, responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
 def change_password(
     body: PasswordChange, user: AnyAuthenticatedUser, request: Request, services: ServicesDep, session: WriteSession,
 ) -> None:
-    if not services.passwords.verify(body.current_password, user.password_hash):
+    with services.database.read_sessions() as read:
+        password_hash = read.scalars(select(User.password_hash).where(User.id == user.id)).one()
+    if not services.passwords.verify(body.current_password, password_hash):
         with session.begin():
             audit(session, "password.change", actor=user, outcome="refused", client=client_address(request),
                   reason="wrong current password")
@@ -75,4 +78,5 @@ def change_password(
     with session.begin():
         session.execute(update(User).where(User.id == user.id).values(password_hash=new_hash, must_change_password=False))
         audit(session, "password.change", actor=user, client=client_address(request))
+    services.tokens.forget_user(user.id)
 

@@ -36,7 +36,9 @@ def create_user(body: UserCreate, admin: Admin, request: Request, services: Serv
 
 
 @router.patch("/{user_id}", response_model=UserPublic, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
-def update_user(user_id: PathId, body: UserUpdate, admin: Admin, request: Request, session: WriteSession) -> User:
+def update_user(
+    user_id: PathId, body: UserUpdate, admin: Admin, request: Request, services: ServicesDep, session: WriteSession,
+) -> User:
     with session.begin():
         user = get_or_404(session, User, user_id, "user")
         if user.id == admin.id and (body.disabled or (body.role is not None and body.role != "admin")):
@@ -45,4 +47,5 @@ def update_user(user_id: PathId, body: UserUpdate, admin: Admin, request: Reques
         for name, value in changes.items():
             setattr(user, name, value)
         audit(session, "user.update", actor=admin, target_type="user", target_id=user.id, client=client_address(request), **changes)
+    services.tokens.forget_user(user.id)
     return user
