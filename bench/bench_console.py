@@ -6,8 +6,9 @@ By default the server is `softgrasp serve` in its own process, as operators run 
 is the client. `--in-process` hosts uvicorn in a thread of this process instead (as the tests do):
 there every keep-alive response waits ~40 ms, an artefact of the thread-hosted server, not of the app.
 
-Cases: mixed authenticated reads from N concurrent clients; POST /stop while a solve loads a CPU;
-the 429 of a full solver queue; a login (Argon2id at the default cost).
+Cases: mixed authenticated reads from N concurrent clients (httpx, and with `--wrk` the same mix
+from wrk, a C client that leaves the server the CPU; Debian package `wrk`); POST /stop while a
+solve loads a CPU; the 429 of a full solver queue; a login (Argon2id at the default cost).
 """
 
 from __future__ import annotations
@@ -57,11 +58,26 @@ def served_process(data_dir: Path) -> Iterator[tuple[str, list[str]]]:
         process.wait(timeout=20)
 
 
-def wrk_rows(url: str, authorization: str, clients: int, duration_s: float) -> list[tuple]:
-    """wrk (C, 2 threads) against a small and a database-listing endpoint: the server's own capacity."""
+WRK_MIXED_READS = """
+paths = {%s}
+counter = 0
+request = function()
+  counter = counter + 1
+  return wrk.format("GET", paths[(counter %% #paths) + 1])
+end
+"""
+
+
+def wrk_rows(url: str, authorization: str, read_paths: list[str], clients: int, duration_s: float) -> list[tuple]:
+    """wrk (C, 2 threads): the mixed reads, a small endpoint and a listing alone: the server's own capacity."""
     rows = []
-    for path in ("/api/v1/info", "/api/v1/scenarios"):
-        command = ["wrk", "-t2", f"-c{clients}", f"-d{duration_s:g}s", "--latency", "-H", f"Authorization: {authorization}", url + path]
+    with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as script:
+        script.write(WRK_MIXED_READS % ", ".join(f'"{path}"' for path in read_paths))
+    cases = [("mixed reads", ["-s", script.name], url), ("GET /api/v1/info", [], url + "/api/v1/info"),
+             ("GET /api/v1/scenarios", [], url + "/api/v1/scenarios")]
+    for name, extra, target in cases:
+        command = ["wrk", "-t2", f"-c{clients}", f"-d{duration_s:g}s", "--latency", "-H", f"Authorization: {authorization}",
+                   *extra, target]
         report = subprocess.run(command, capture_output=True, text=True, timeout=duration_s + 30).stdout
 
         def value(prefix: str) -> str:
@@ -69,8 +85,9 @@ def wrk_rows(url: str, authorization: str, clients: int, duration_s: float) -> l
 
         count = int(report.split(" requests in ", 1)[0].split()[-1])
         errors = int(value("Non-2xx or 3xx responses:")) if "Non-2xx" in report else 0
-        rows.append((f"wrk GET {path}, {clients} connections", count, wrk_milliseconds(value(" 50%")), wrk_milliseconds(value(" 99%")),
-                     float(value("Requests/sec:")), errors))
+        rows.append((f"wrk {name}, {clients} connections, {duration_s:g} s", count, wrk_milliseconds(value(" 50%")),
+                     wrk_milliseconds(value(" 99%")), float(value("Requests/sec:")), errors))
+    Path(script.name).unlink()
     return rows
 
 
@@ -87,8 +104,11 @@ def percentile(values: list[float], fraction: float) -> float:
     return ordered[min(len(ordered) - 1, int(round(fraction * (len(ordered) - 1))))]
 
 
-async def mixed_reads(url: str, headers: dict[str, str], run_id: int, clients: int, duration_s: float) -> tuple[list[float], int, int]:
-    paths = ["/api/v1/scenarios", "/api/v1/runs", f"/api/v1/runs/{run_id}", "/api/v1/info", "/api/v1/executions"]
+def read_paths(run_id: int) -> list[str]:
+    return ["/api/v1/scenarios", "/api/v1/runs", f"/api/v1/runs/{run_id}", "/api/v1/info", "/api/v1/executions"]
+
+
+async def mixed_reads(url: str, headers: dict[str, str], paths: list[str], clients: int, duration_s: float) -> tuple[list[float], int, int]:
     latencies: list[float] = []
     errors = 0
     limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
@@ -134,17 +154,19 @@ def main() -> None:
         began = time.perf_counter()
         running.login("admin", "admin-password-for-tests")
         rows.append(("login (Argon2id m=64 MiB, t=3)", 1, (time.perf_counter() - began) * 1000, None, None, 0))
-        latencies, errors, count = asyncio.run(mixed_reads(url, running.admin, run_id, args.clients, args.duration_s))
-        rows.append((f"mixed reads, {args.clients} clients, {args.duration_s:g} s", count, statistics.median(latencies) * 1000,
+        paths = read_paths(run_id)
+        latencies, errors, count = asyncio.run(mixed_reads(url, running.admin, paths, args.clients, args.duration_s))
+        rows.append((f"httpx mixed reads, {args.clients} clients, {args.duration_s:g} s", count, statistics.median(latencies) * 1000,
                      percentile(latencies, 0.99) * 1000, count / args.duration_s, errors))
         if args.wrk:
-            rows.extend(wrk_rows(url, running.admin["Authorization"], args.clients, args.duration_s))
+            rows.extend(wrk_rows(url, running.admin["Authorization"], paths, args.clients, args.duration_s))
         slow = running.start_run(running.create_scenario("bench-slow", slow_scenario(0.0005))).json()["id"]
         while running.run(slow)["state"] != "solving":
             time.sleep(0.02)
         queued = []
+        example = running.scenario_id("resist_convex")
         for _ in range(20):  # fill the solver queue, whatever its size
-            response = running.start_run(running.scenario_id("resist_convex"))
+            response = running.start_run(example)
             if response.status_code == 429:
                 break
             queued.append(response.json()["id"])
@@ -154,7 +176,7 @@ def main() -> None:
             assert client.post("/api/v1/stop", headers=running.admin).status_code == 200
             stops.append(time.perf_counter() - began)
             began = time.perf_counter()
-            assert running.start_run(running.scenario_id("resist_convex")).status_code == 429
+            assert running.start_run(example).status_code == 429
             full.append(time.perf_counter() - began)
         for run_id in [slow, *queued]:
             client.post(f"/api/v1/runs/{run_id}/cancel", headers=running.admin)

@@ -55,12 +55,16 @@ async def write_session(services: ServicesDep) -> AsyncIterator[Session]:
 
 
 async def read_session(services: ServicesDep) -> AsyncIterator[Session]:
-    """A session for reads; closing it ends its read transaction (a ROLLBACK) in the thread pool."""
+    """A session for reads.
+
+    Closing it ends its read transaction, a ROLLBACK that changes nothing: microseconds on SQLite,
+    one round trip on PostgreSQL, either way cheaper than a thread-pool hop, so it runs in place.
+    """
     session = services.database.read_sessions()
     try:
         yield session
     finally:
-        await run_in_threadpool(session.close) if session.in_transaction() else session.close()
+        session.close()
 
 
 WriteSession = Annotated[Session, Depends(write_session)]

@@ -1,4 +1,4 @@
-"""Helpers shared by the resource routers: 404 lookups and server-sent progress streams."""
+"""Helpers shared by the resource routers: 404 lookups, column selection and server-sent progress streams."""
 
 from __future__ import annotations
 
@@ -10,7 +10,9 @@ from typing import Annotated, Any, TypeVar
 
 from fastapi import HTTPException, Path, status
 from fastapi.responses import StreamingResponse
-from sqlalchemy.orm import Session
+from pydantic import BaseModel
+from sqlalchemy.orm import Session, load_only
+from sqlalchemy.orm.interfaces import ORMOption
 
 from app.server.workers.progress import ProgressBoard
 
@@ -20,11 +22,16 @@ STREAM_POLL_S = 0.05
 STREAM_KEEPALIVE_S = 10.0
 
 
-def get_or_404(session: Session, model: type[Row], item_id: int, what: str) -> Row:
-    row = session.get(model, item_id)
+def get_or_404(session: Session, model: type[Row], item_id: int, what: str, options: tuple[ORMOption, ...] = ()) -> Row:
+    row = session.get(model, item_id, options=options)
     if row is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"{what} {item_id} not found")
     return row
+
+
+def public_columns(model: type, public: type[BaseModel]) -> ORMOption:
+    """Load only the columns ``public`` shows: listings and status polls skip documents and results."""
+    return load_only(*(getattr(model, name) for name in public.model_fields if hasattr(model, name)))
 
 
 def _event(state: dict[str, Any]) -> str:

@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 from app.server.audit import audit
 from app.server.deps import Operator, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import ApprovalRow, ExecutionRow, IdempotencyRow, RunRow, TrajectoryRow, User
-from app.server.routes.common import PathId, get_or_404, progress_stream
+from app.server.routes.common import PathId, get_or_404, progress_stream, public_columns
 from app.server.routes.trajectories import rebuild
 from app.server.schemas import ErrorPublic, ExecutionCreate, ExecutionList, ExecutionPublic
 from app.server.services import Services
@@ -132,7 +132,7 @@ def start_execution(
 
 @router.get("", response_model=ExecutionList)
 def list_executions(user: Viewer, session: ReadSession) -> ExecutionList:
-    rows = session.scalars(select(ExecutionRow).order_by(ExecutionRow.id.desc()).limit(100)).all()
+    rows = session.scalars(select(ExecutionRow).options(public_columns(ExecutionRow, ExecutionPublic)).order_by(ExecutionRow.id.desc()).limit(100)).all()
     count = session.scalar(select(func.count()).select_from(ExecutionRow)) or 0
     return ExecutionList(data=[ExecutionPublic.model_validate(r) for r in rows], count=count)
 

@@ -12,7 +12,7 @@ from sqlalchemy import func, select, update
 from app.server.audit import audit
 from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import RunRow, ScenarioRow, utc_now
-from app.server.routes.common import PathId, get_or_404, progress_stream
+from app.server.routes.common import PathId, get_or_404, progress_stream, public_columns
 from app.scenario import ScenarioError, parse_scenario
 from app.server.schemas import ErrorPublic, RunCreate, RunList, RunPublic, ViewerLink
 from app.viewer.commands import ShowResult
@@ -26,7 +26,7 @@ def list_runs(
     user: Viewer, session: ReadSession, limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> RunList:
-    rows = session.scalars(select(RunRow).order_by(RunRow.id.desc()).limit(limit).offset(offset)).all()
+    rows = session.scalars(select(RunRow).options(public_columns(RunRow, RunPublic)).order_by(RunRow.id.desc()).limit(limit).offset(offset)).all()
     count = session.scalar(select(func.count()).select_from(RunRow)) or 0
     return RunList(data=[RunPublic.model_validate(r) for r in rows], count=count)
 
@@ -59,7 +59,7 @@ def start_run(body: RunCreate, user: Planner, request: Request, services: Servic
 
 @router.get("/{run_id}", response_model=RunPublic, responses={404: {"model": ErrorPublic}})
 def read_run(run_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession) -> RunPublic:
-    run = RunPublic.model_validate(get_or_404(session, RunRow, run_id, "run"))
+    run = RunPublic.model_validate(get_or_404(session, RunRow, run_id, "run", (public_columns(RunRow, RunPublic),)))
     live = services.board.read("run", run_id)
     if live is not None and run.state == "solving" and live[1].get("state") == "solving":
         run = run.model_copy(update={"phase": live[1].get("phase"), "progress_fraction": float(live[1].get("fraction") or 0.0)})

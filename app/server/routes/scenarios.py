@@ -15,7 +15,7 @@ from app.server.audit import audit
 from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.meshes import MeshError, MeshFileType, parse_mesh
 from app.server.models import MeshRow, ScenarioRow, utc_now
-from app.server.routes.common import PathId, get_or_404
+from app.server.routes.common import PathId, get_or_404, public_columns
 from app.server.schemas import (
     ErrorPublic, MeshPublic, ScenarioCreate, ScenarioList, ScenarioPublic, ScenarioSummary, ScenarioUpdate,
 )
@@ -43,7 +43,7 @@ def list_scenarios(
     user: Viewer, session: ReadSession, limit: Annotated[int, Query(ge=1, le=500)] = 100,
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> ScenarioList:
-    rows = session.scalars(select(ScenarioRow).order_by(ScenarioRow.name).limit(limit).offset(offset)).all()
+    rows = session.scalars(select(ScenarioRow).options(public_columns(ScenarioRow, ScenarioSummary)).order_by(ScenarioRow.name).limit(limit).offset(offset)).all()
     count = session.scalar(select(func.count()).select_from(ScenarioRow)) or 0
     return ScenarioList(data=[ScenarioSummary.model_validate(r) for r in rows], count=count)
 
@@ -146,5 +146,5 @@ async def upload_mesh(
 @router.get("/{scenario_id}/meshes", response_model=list[MeshPublic], responses={404: {"model": ErrorPublic}})
 def list_meshes(scenario_id: PathId, user: Viewer, session: ReadSession) -> list[MeshPublic]:
     get_or_404(session, ScenarioRow, scenario_id, "scenario")
-    rows = session.scalars(select(MeshRow).where(MeshRow.scenario_id == scenario_id).order_by(MeshRow.id)).all()
+    rows = session.scalars(select(MeshRow).options(public_columns(MeshRow, MeshPublic)).where(MeshRow.scenario_id == scenario_id).order_by(MeshRow.id)).all()
     return [mesh_public(r) for r in rows]
