@@ -8,6 +8,8 @@ solver workers and the viewer, then announce the URLs.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import logging
 import sys
 from collections.abc import AsyncIterator, Callable
@@ -21,6 +23,7 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
 from app.server import bootstrap, migrate
+from app.server.housekeeping import purge_expired
 from app.server.db import check_durability, open_database
 from app.server.deps import Viewer, ServicesDep
 from app.server.middleware import BodyLimitMiddleware, SecurityHeadersMiddleware, describe_validation_errors
@@ -31,6 +34,7 @@ from app.server.routes import approvals, audit_log, auth, executions, runs, scen
 from app.server.schemas import ErrorPublic, ServerInfo
 from app.server.security import make_passwords
 from app.server.services import LOGIN_WINDOW_S, Services
+from app.server.models import utc_now
 from app.server.settings import ServerSettings, get_settings
 from app.server.workers.execution import ExecutionManager
 from app.server.workers.progress import ProgressBoard
@@ -69,6 +73,7 @@ def start_services(services: Services, announce: Callable[[str], None]) -> None:
     pragmas = check_durability(services.database)
     log.info("database %s ready: %s", services.database.write_engine.url.render_as_string(hide_password=True), pragmas)
     bootstrap.ensure_admin(services.database, services.passwords, announce)
+    purge_expired(services.database, utc_now(), settings.idempotency_ttl_s)
     if settings.load_examples:
         bootstrap.load_examples(services.database, settings.examples_dir)
     bootstrap.fail_interrupted_runs(services.database)
@@ -86,6 +91,16 @@ def start_services(services: Services, announce: Callable[[str], None]) -> None:
     announce(f"softgrasp console: http://{settings.host}:{settings.port}/  (API {API_PREFIX}, schema {API_PREFIX}/openapi.json)")
     if services.viewer_url:
         announce(f"softgrasp viewer: {services.viewer_url}")
+
+
+async def purge_periodically(services: Services) -> None:
+    settings = services.settings
+    while True:
+        await asyncio.sleep(settings.housekeeping_interval_s)
+        try:
+            await asyncio.to_thread(purge_expired, services.database, utc_now(), settings.idempotency_ttl_s)
+        except Exception:  # a failed purge must not end the loop; the next one retries
+            log.exception("purging expired tokens and idempotency keys failed")
 
 
 def stop_services(services: Services) -> None:
@@ -127,10 +142,16 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         services = build_services(settings)
         app.state.services = services
+        housekeeping: asyncio.Task[None] | None = None
         try:
             start_services(services, announce)
+            housekeeping = asyncio.create_task(purge_periodically(services))
             yield
         finally:
+            if housekeeping is not None:
+                housekeeping.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await housekeeping
             stop_services(services)
 
     app = FastAPI(

@@ -83,6 +83,8 @@ class ServerSettings(BaseModel):
     viewer: bool = True
     viewer_port: int = Field(default=0, ge=0, le=65535)
     sse_max_duration_s: float = Field(default=900.0, gt=0)
+    # Expired tokens and idempotency keys are purged at start-up and then this often.
+    housekeeping_interval_s: float = Field(default=3600.0, ge=1.0, le=86400.0)
 
     @model_validator(mode="after")
     def _refuse_unsafe(self) -> ServerSettings:
