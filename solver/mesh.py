@@ -7,6 +7,7 @@ Coordinates are metres in the object frame (origin anywhere; the thesis puts it 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -208,6 +209,34 @@ def boundary_loop(triangles: np.ndarray) -> np.ndarray:
     return np.asarray(loop, dtype=np.int64)
 
 
+def check_simplices(
+    nodes: np.ndarray, cells: np.ndarray, signed_measure: Callable[[np.ndarray, np.ndarray], np.ndarray], *, field: str,
+    cell: str, measure: str, orientation: str,
+) -> None:
+    """Checks shared by triangle and tetrahedron meshes, each failure a ValueError naming ``field``.
+
+    nodes: (n, d) float; cells: (c, d + 1) int; signed_measure(nodes, cells): (c,) signed area or volume.
+    Node ids in range, no cell repeating a node, every node used, no zero or negative measure
+    (``orientation`` completes the message for inverted cells).
+    """
+    if cells.min() < 0 or cells.max() >= len(nodes):
+        raise ValueError(f"{field}: node ids must lie in [0, {len(nodes) - 1}]")
+    sorted_rows = np.sort(cells, axis=1)
+    repeated = np.any(sorted_rows[:, 1:] == sorted_rows[:, :-1], axis=1)
+    if np.any(repeated):
+        raise ValueError(f"{field}: {cell} {int(np.flatnonzero(repeated)[0])} repeats a node (degenerate)")
+    unreferenced = np.setdiff1d(np.arange(len(nodes)), cells.ravel())
+    if len(unreferenced):
+        raise ValueError(f"nodes: {len(unreferenced)} unreferenced node(s), first {int(unreferenced[0])}")
+    signed_measures = signed_measure(nodes, cells)
+    scale = np.ptp(nodes, axis=0).max() ** nodes.shape[1]
+    degenerate = np.abs(signed_measures) <= 1e-14 * scale
+    if np.any(degenerate):
+        raise ValueError(f"{field}: {cell} {int(np.flatnonzero(degenerate)[0])} is degenerate (zero {measure})")
+    if np.any(signed_measures < 0):
+        raise ValueError(f"{field}: {cell} {int(np.flatnonzero(signed_measures < 0)[0])} is inverted ({orientation}")
+
+
 def _validate_mesh(nodes: np.ndarray, triangles: np.ndarray, boundary: np.ndarray) -> None:
     if nodes.ndim != 2 or nodes.shape[1] != 2 or len(nodes) < 3:
         raise ValueError(f"nodes must have shape (n >= 3, 2), got {nodes.shape}")
@@ -215,25 +244,8 @@ def _validate_mesh(nodes: np.ndarray, triangles: np.ndarray, boundary: np.ndarra
         raise ValueError("nodes: coordinates must be finite")
     if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0:
         raise ValueError(f"triangles must have shape (t >= 1, 3), got {triangles.shape}")
-    if triangles.min() < 0 or triangles.max() >= len(nodes):
-        raise ValueError(f"triangles: node ids must lie in [0, {len(nodes) - 1}]")
-    sorted_rows = np.sort(triangles, axis=1)
-    if np.any(sorted_rows[:, 1:] == sorted_rows[:, :-1]):
-        bad = int(np.flatnonzero(np.any(sorted_rows[:, 1:] == sorted_rows[:, :-1], axis=1))[0])
-        raise ValueError(f"triangles: triangle {bad} repeats a node (degenerate)")
-    unreferenced = np.setdiff1d(np.arange(len(nodes)), triangles.ravel())
-    if len(unreferenced):
-        raise ValueError(f"nodes: {len(unreferenced)} unreferenced node(s), first {int(unreferenced[0])}")
-    areas = signed_areas(nodes, triangles)
-    scale = np.ptp(nodes, axis=0).max() ** 2
-    degenerate = np.abs(areas) <= 1e-14 * scale
-    if np.any(degenerate):
-        raise ValueError(f"triangles: triangle {int(np.flatnonzero(degenerate)[0])} is degenerate (zero area)")
-    if np.any(areas < 0):
-        raise ValueError(
-            f"triangles: triangle {int(np.flatnonzero(areas < 0)[0])} is inverted (clockwise); "
-            "triangles must be counter-clockwise"
-        )
+    check_simplices(nodes, triangles, signed_areas, field="triangles", cell="triangle", measure="area",
+                    orientation="clockwise); triangles must be counter-clockwise")
     expected = boundary_loop(triangles)
     if boundary.ndim != 1 or len(boundary) != len(expected):
         raise ValueError(f"boundary must list the {len(expected)} boundary nodes in a loop")

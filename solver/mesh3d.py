@@ -33,6 +33,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from solver.fem import TET_FACES, tetrahedron_volumes
+from solver.mesh import check_simplices
 
 log = logging.getLogger(__name__)
 
@@ -549,26 +550,10 @@ def _validate_mesh(nodes: np.ndarray, tets: np.ndarray, surface: np.ndarray) -> 
         raise ValueError(f"nodes must have shape (n >= 4, 3), got {nodes.shape}")
     if not np.all(np.isfinite(nodes)):
         raise ValueError("nodes: coordinates must be finite")
-    for name, array in (("tets", tets), ("surface", surface)):
-        if array.min() < 0 or array.max() >= len(nodes):
-            raise ValueError(f"{name}: node ids must lie in [0, {len(nodes) - 1}]")
-    sorted_tets = np.sort(tets, axis=1)
-    repeated = np.any(sorted_tets[:, 1:] == sorted_tets[:, :-1], axis=1)
-    if np.any(repeated):
-        raise ValueError(f"tets: tetrahedron {int(np.flatnonzero(repeated)[0])} repeats a node (degenerate)")
-    unreferenced = np.setdiff1d(np.arange(len(nodes)), tets.ravel())
-    if len(unreferenced):
-        raise ValueError(f"nodes: {len(unreferenced)} unreferenced node(s), first {int(unreferenced[0])}")
-    volumes = tetrahedron_volumes(nodes, tets)
-    scale = np.ptp(nodes, axis=0).max() ** 3
-    degenerate = np.abs(volumes) <= 1e-14 * scale
-    if np.any(degenerate):
-        raise ValueError(f"tets: tetrahedron {int(np.flatnonzero(degenerate)[0])} is degenerate (zero volume)")
-    if np.any(volumes < 0):
-        raise ValueError(
-            f"tets: tetrahedron {int(np.flatnonzero(volumes < 0)[0])} is inverted (negative volume); "
-            "tetrahedra must be positively oriented"
-        )
+    if surface.min() < 0 or surface.max() >= len(nodes):
+        raise ValueError(f"surface: node ids must lie in [0, {len(nodes) - 1}]")
+    check_simplices(nodes, tets, tetrahedron_volumes, field="tets", cell="tetrahedron", measure="volume",
+                    orientation="negative volume); tetrahedra must be positively oriented")
     faces = tets[:, TET_FACES].reshape(-1, 3)
     keys, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
     if np.any(counts > 2):
