@@ -5,17 +5,18 @@ memory is its own): mesh + stiffness assembly, the factorisation (sparse: ground
 spectral: dense eigendecomposition), and `reduced_stiffness` for contact sets of 2 and 40 nodes.
 Prints a Markdown table; `--max-spectral-nodes` bounds the dense method (memory 8·(2n)² bytes).
 
-    .venv/bin/python bench/bench_reduced.py [--sizes 200 800 3000 12000 50000]
+    PYTHONPATH=. .venv/bin/python bench/bench_reduced.py [--sizes 200 800 3000 12000 50000]
 """
 
 from __future__ import annotations
 
 import argparse
-import multiprocessing
 import resource
 import time
 
 import numpy as np
+
+from bench.isolated import in_fresh_process
 
 AXES = (0.06, 0.04)
 
@@ -58,13 +59,7 @@ def run_case(target_nodes: int, method: str, factorization: str, queue) -> None:
 
 
 def measure(target_nodes: int, method: str, factorization: str = "auto") -> dict:
-    context = multiprocessing.get_context("spawn")
-    queue = context.Queue()
-    process = context.Process(target=run_case, args=(target_nodes, method, factorization, queue))
-    process.start()
-    result = queue.get()
-    process.join()
-    return result
+    return in_fresh_process(run_case, target_nodes, method, factorization)
 
 
 def main() -> None:

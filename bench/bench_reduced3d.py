@@ -14,11 +14,12 @@ from __future__ import annotations
 
 import argparse
 import logging
-import multiprocessing
 import resource
 import time
 
 import numpy as np
+
+from bench.isolated import in_fresh_process
 
 log = logging.getLogger("bench_reduced3d")
 
@@ -64,13 +65,7 @@ def run_case(resolution: int, method: str, factorization: str, queue) -> None:
 
 
 def measure(resolution: int, method: str, factorization: str = "auto") -> dict:
-    context = multiprocessing.get_context("spawn")
-    queue = context.Queue()
-    process = context.Process(target=run_case, args=(resolution, method, factorization, queue))
-    process.start()
-    result = queue.get()
-    process.join()
-    return result
+    return in_fresh_process(run_case, resolution, method, factorization)
 
 
 def main() -> None:
