@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import statistics
 import time
 
 from sqlalchemy import select, update
@@ -89,7 +88,8 @@ def test_unknown_and_known_user_take_the_same_time(app_console):
             started = time.perf_counter()
             assert client.post("/api/v1/auth/token", json={"username": username, "password": f"wrong-{i}"}).status_code == 401
             times[username].append(time.perf_counter() - started)
-    known, unknown = statistics.median(times["admin"]), statistics.median(times["nobody-at-all"])
+    # Load from other processes only ever adds time, so the fastest of each is its own cost.
+    known, unknown = min(times["admin"]), min(times["nobody-at-all"])
     assert abs(unknown - known) <= 0.2 * known, (known, unknown)
 
 
