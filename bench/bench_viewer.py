@@ -1,13 +1,15 @@
 """Benchmark: viewer frame switch and initial load (not a timed test).
 
-Frame switch, server side: from submitting a frame change to its handles written (2D: through the session's
-writer; 3D: `GraspScene.show`, as the 3D adapter is not written yet), with one raw websocket tab connected;
-then the size of the one websocket message that tab receives and when it arrives. Cases: extruded 2D sheets
-and tetrahedral boxes up to ~60k nodes (synthetic frames). Initial load: a bundled example from
-`ViewerApp(...)` to the scene built, and optionally (--browser) in headless Chromium from page load to the
-surface mounted. Prints Markdown tables. Targets (issue 5): 3D 20k-node frame switch < 20 ms; load < 1 s.
+Frame switch, server side: from submitting a frame change to its handles written, with one raw websocket tab
+connected; then the size of the one websocket message that tab receives and when it arrives. Cases: extruded
+2D sheets (through the session's writer), synthetic tetrahedral boxes up to ~60k nodes (`GraspScene.show`
+directly) and the real result of examples/pickup_sphere.json (through the session). Initial load: a bundled
+example from `ViewerApp(...)` to the scene built, and optionally (--browser N) the median of N first loads in
+a freshly launched headless Chromium, split into phases (see `browser_load`; "loaded" = the frame containing
+the complete object surface has been drawn). Prints Markdown tables. Targets (issue 5): 3D 20k-node frame
+switch < 20 ms; load < 1 s.
 
-    .venv/bin/python bench/bench_viewer.py [--repeats 20] [--browser]
+    .venv/bin/python bench/bench_viewer.py [--repeats 20] [--browser 5]
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from app.scenario import load_scenario  # noqa: E402
+from app.solve import solve_scenario  # noqa: E402
 from app.viewer.commands import SelectFrame  # noqa: E402
 from app.viewer.scene import GraspScene, ViewOptions  # noqa: E402
 from app.viewer.scene_data import FingerPose, FrameView, SceneModel  # noqa: E402
@@ -105,6 +109,28 @@ def bench_sheet(target_nodes: int, repeats: int, folder: Path) -> str:
         app.stop()
 
 
+def bench_pickup(repeats: int, folder: Path) -> str:
+    """The real examples/pickup_sphere.json result (solved once here), frames switched through the session."""
+    document = solve_scenario(load_scenario(EXAMPLES / "pickup_sphere.json"))
+    app = ViewerApp(ViewerConfig(port=0, scenario=EXAMPLES / "pickup_sphere.json", saved_dir=folder), solve=canned_solve(document))
+    try:
+        session = app.session
+        run_to_completion(session)
+        tab = WireClient(app.server)
+        tab.receive()
+
+        def switch(index: int) -> None:
+            session.submit(SelectFrame(index))
+            session.wait_idle()
+
+        result = measure_switches(switch, tab, len(document["frames"]), repeats)
+        tab.close()
+        geometry = session.model.geometry
+        return row("3D pickup_sphere.json result, session", len(geometry.marker_nodes_m), len(geometry.rest_vertices_m), *result)
+    finally:
+        app.stop()
+
+
 def bench_solid(cells: int, repeats: int) -> str:
     import viser
 
@@ -123,25 +149,58 @@ def bench_solid(cells: int, repeats: int) -> str:
         server.stop()
 
 
-def bench_load(example: str, browser: bool, folder: Path) -> str:
+LOADED_JS = """() => { const P = window.__softgraspLoad = {};
+  const poll = () => { const root = window.__viserMutable?.nodeRefFromName?.['/object/surface']; let full = false;
+    if (root) root.traverse(c => { if (c.geometry?.attributes?.position?.count === window.__softgraspVertices) full = true; });
+    if (full && P.mounted === undefined) { P.mounted = performance.now(); requestAnimationFrame(() => requestAnimationFrame(() => P.drawn = performance.now())); }
+    if (P.drawn === undefined) requestAnimationFrame(poll); };
+  requestAnimationFrame(poll); }"""
+
+
+def browser_load(url: str, surface_vertices: int) -> dict[str, float]:
+    """One first load in a freshly launched headless Chromium; seconds from page.goto to each phase:
+    `socket` the client's websocket opens (viser's bundle parsed and started), `message` the first scene
+    message arrives, `mounted` /object/surface is in the three.js scene with all its vertices, `drawn` two
+    animation frames later (the frame that contains it has been rendered: the definition of loaded)."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_FLAGS, timeout=30_000)
+        try:
+            page = chromium.new_page(viewport={"width": 1280, "height": 800})
+            page.add_init_script(f"window.__softgraspVertices = {surface_vertices}; ({LOADED_JS})();")
+            seen: dict[str, float] = {}
+
+            def on_socket(socket) -> None:
+                seen.setdefault("socket", time.time())
+                socket.on("framereceived", lambda payload: seen.setdefault("message", time.time()))
+
+            page.on("websocket", on_socket)
+            start = time.time()
+            page.goto(url)
+            page.wait_for_function("() => window.__softgraspLoad.drawn !== undefined", timeout=60_000)
+            origin_s = page.evaluate("() => performance.timeOrigin") / 1e3
+            marks = page.evaluate("() => window.__softgraspLoad")
+        finally:
+            chromium.close()
+    return {"socket": seen["socket"] - start, "message": seen["message"] - start,
+            "mounted": origin_s + marks["mounted"] / 1e3 - start, "drawn": origin_s + marks["drawn"] / 1e3 - start}
+
+
+def bench_load(example: str, browser_samples: int, folder: Path) -> str:
+    """A bundled example: ViewerApp(...) to its scene built (server), then the median of `browser_samples` first
+    loads in Chromium (browser_load's phases)."""
     start = time.perf_counter()
     app = ViewerApp(ViewerConfig(port=0, scenario=EXAMPLES / example, saved_dir=folder))
     try:
         app.session.wait_idle(30.0)
         server_s = time.perf_counter() - start
-        mounted = "not measured (--browser)"
-        if browser:
-            from playwright.sync_api import sync_playwright
-
-            with sync_playwright() as playwright:
-                chromium = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_FLAGS, timeout=30_000)
-                page = chromium.new_page(viewport={"width": 1280, "height": 800})
-                start = time.perf_counter()
-                page.goto(app.url)
-                page.wait_for_function("() => window.__viserMutable?.nodeRefFromName?.['/object/surface'] !== undefined", timeout=30_000)
-                mounted = f"{time.perf_counter() - start:.2f}"
-                chromium.close()
-        return f"| {example} | {len(app.session.mesh.nodes):,} | {server_s:.2f} | {mounted} |"
+        geometry = app.session.model.geometry
+        cells = ["not measured (--browser)"] * 4
+        if browser_samples:
+            loads = [browser_load(app.url, len(geometry.rest_vertices_m)) for _ in range(browser_samples)]
+            cells = [f"{statistics.median(load[phase] for load in loads):.2f}" for phase in ("socket", "message", "mounted", "drawn")]
+        return f"| {example} | {len(geometry.marker_nodes_m):,} | {server_s:.2f} | " + " | ".join(cells) + " |"
     finally:
         app.stop()
 
@@ -149,7 +208,7 @@ def bench_load(example: str, browser: bool, folder: Path) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=20)
-    parser.add_argument("--browser", action="store_true", help="also time the first page load in headless Chromium")
+    parser.add_argument("--browser", type=int, default=0, metavar="N", help="also time N first page loads per example in headless Chromium")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         print("| case | nodes | surface vertices | server switch median ms | max ms | arrived at tab median ms | message MB |")
@@ -158,9 +217,11 @@ def main() -> None:
             print(bench_sheet(target, args.repeats, Path(folder)), flush=True)
         for cells in (26, 38):
             print(bench_solid(cells, args.repeats), flush=True)
+        print(bench_pickup(args.repeats, Path(folder)), flush=True)
         print()
-        print("| bundled example | nodes | server: ViewerApp to scene built, s | Chromium: page load to surface mounted, s |")
-        print("|---|---:|---:|---:|")
+        print("| bundled example | nodes | server: ViewerApp to scene built, s | Chromium: websocket open, s | first message, s "
+              "| surface mounted, s | surface drawn (loaded), s |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
         for example in sorted(p.name for p in EXAMPLES.glob("*.json")):
             print(bench_load(example, args.browser, Path(folder)), flush=True)
 

@@ -75,11 +75,13 @@ class Panels:
             self.save_name = gui.add_text("Save as", initial_value="my_scenario")
             self.save = gui.add_button("Save scenario", icon=viser.Icon.DEVICE_FLOPPY)
             self.place = gui.add_dropdown("Click places", options=FINGER_ORDER, initial_value="F1")
-            gui.add_markdown("Click the object to put that finger's first contact on the nearest boundary node, or drag its gizmo.")
-            self.gizmos = gui.add_checkbox("Placement gizmos", initial_value=True)
+            gui.add_markdown("Click the object to put that finger's first contact on the nearest boundary node, or tick *Placement gizmos* and drag one.")
+            self.gizmos = gui.add_checkbox("Placement gizmos", initial_value=False)
             self.finger_inputs: dict[str, dict[str, viser.GuiInputHandle]] = {}
+            self.finger_folders: dict[str, viser.GuiFolderHandle] = {}
             for name in FINGER_ORDER:
-                with gui.add_folder(f"Finger {name}", expand_by_default=False):
+                with gui.add_folder(f"Finger {name}", expand_by_default=False) as folder:
+                    self.finger_folders[name] = folder
                     self.finger_inputs[name] = {
                         "node": gui.add_number("node", initial_value=-1, step=1),
                         "tip_radius": gui.add_number("tip radius (m)", initial_value=0.02, step=0.001),
@@ -90,16 +92,31 @@ class Panels:
                     "E": gui.add_number("E (Pa)", initial_value=1.0e5, step=1000.0),
                     "nu": gui.add_number("ν", initial_value=0.3, step=0.01),
                     "thickness": gui.add_number("thickness (m)", initial_value=0.01, step=0.001),
+                    "mass": gui.add_number("mass (kg)", initial_value=0.1, step=0.01, visible=False),
                 }
-            with gui.add_folder("Squeeze", expand_by_default=False):
+            with gui.add_folder("Squeeze", expand_by_default=False) as self.squeeze_folder:
                 self.squeeze_kind = gui.add_dropdown("kind", options=SQUEEZE_KINDS, initial_value="none")
                 self.squeeze_depth = gui.add_number("depth (m)", initial_value=0.002, step=0.0005)
                 self.squeeze_f1 = gui.add_vector2("F1 translation (m)", initial_value=(0.0, 0.0), step=0.0001)
                 self.squeeze_f2 = gui.add_vector2("F2 translation (m)", initial_value=(0.0, 0.0), step=0.0001)
-            with gui.add_folder("Adversary", expand_by_default=False):
+            with gui.add_folder("Adversary", expand_by_default=False) as self.adversary_folder:
                 self.adversary_kind = gui.add_dropdown("resist with", options=ADVERSARY_KINDS, initial_value="none")
                 self.adversary_translation = gui.add_vector2("A translation (m)", initial_value=(0.001, 0.0), step=0.0001)
                 self.adversary_f2 = gui.add_vector2("F2 direction", initial_value=(0.0, -1.0), step=0.1)
+            with gui.add_folder("Pickup (3D)", expand_by_default=False, visible=False) as self.pickup_folder:
+                self.pickup_tips = {
+                    "tip_radius": gui.add_number("tip radius, both (m)", initial_value=0.02, step=0.001),
+                    "mu": gui.add_number("μ_F fingertips", initial_value=0.8, step=0.05),
+                }
+                self.pickup_plan = {
+                    "d1": gui.add_vector3("d̂1 F1 squeeze direction", initial_value=(0.0, 1.0, 0.0), step=0.001),
+                    "d2": gui.add_vector3("d̂2 F2 squeeze direction", initial_value=(0.0, -1.0, 0.0), step=0.001),
+                    "s": gui.add_number("s (F2 speed / F1)", initial_value=1.0, step=0.05, hint="the squeeze is ρ(d̂1, s·d̂2)"),
+                    "max_depth": gui.add_number("max depth ρ (m)", initial_value=0.02, step=0.001),
+                    "eta": gui.add_number("η lift test", initial_value=0.2, step=0.05, hint="lift when |P|/|C| < η"),
+                    "lift_height": gui.add_number("lift height (m)", initial_value=0.02, step=0.001),
+                    "table_mu": gui.add_number("μ_P table", initial_value=0.8, step=0.05),
+                }
         with tabs.add_tab("Plots", viser.Icon.CHART_LINE):
             self.no_plots = gui.add_markdown("Plots appear after a frictional or pickup run.")
             self.force_plot = self._plot(gui, "Force along translation (N)")
@@ -145,17 +162,18 @@ class Panels:
         for name, inputs in self.finger_inputs.items():
             for field, handle in inputs.items():
                 on(handle, lambda client, name=name, field=field, handle=handle: EditScenario(("fingers", name, field), handle.value, client))
-        for handle in self.material.values():
-            on(handle, lambda client: EditScenario(("material",), self.material_section(), client))
+        for key, handle in self.material.items():
+            on(handle, lambda client, key=key, handle=handle: EditScenario(("material", key), float(handle.value), client))
         for handle in (self.squeeze_kind, self.squeeze_depth, self.squeeze_f1, self.squeeze_f2):
             on(handle, lambda client: EditScenario(("squeeze",), self.squeeze_section(), client))
         for handle in (self.adversary_kind, self.adversary_translation, self.adversary_f2):
             on(handle, lambda client: EditScenario(("adversary",), self.adversary_section(), client))
+        for key, handle in self.pickup_tips.items():
+            on(handle, lambda client, key=key, handle=handle: EditScenario(("fingers", key), float(handle.value), client))
+        for key, handle in self.pickup_plan.items():
+            on(handle, lambda client, key=key, handle=handle: EditScenario(("pickup", key), widget_value(handle.value), client))
 
     # Widgets → scenario sections (read in callbacks).
-    def material_section(self) -> dict:
-        return {key: float(handle.value) for key, handle in self.material.items()}
-
     def squeeze_section(self) -> dict | None:
         kind = self.squeeze_kind.value
         if kind == "none":
@@ -175,15 +193,16 @@ class Panels:
 
     # Writer side: state → widgets.
     def show_scenario(self, scenario: Scenario, placements: dict[str, int]) -> None:
-        """Set every edit widget from the scenario (also reverts a refused edit)."""
+        """Set every edit widget from a 2D scenario (also reverts a refused edit)."""
+        self._show_analysis(pickup=False)
         for name, inputs in self.finger_inputs.items():
             finger = getattr(scenario.fingers, name)
             inputs["node"].value = placements.get(name, -1)
             if finger is not None:
                 inputs["tip_radius"].value = finger.tip_radius
                 inputs["mu"].value = finger.mu
-        for key, handle in self.material.items():
-            handle.value = getattr(scenario.material, key)
+        for key in ("E", "nu", "thickness"):
+            self.material[key].value = getattr(scenario.material, key)
         squeeze = scenario.squeeze
         self.squeeze_kind.value = "none" if squeeze is None else squeeze.kind
         if squeeze is not None and squeeze.depth is not None:
@@ -202,12 +221,31 @@ class Panels:
         self.adversary_f2.visible = adversary is not None and adversary.kind == "arbitrary"
 
     def show_pickup_scenario(self, scenario: PickupScenario, placements: dict[str, int]) -> None:
-        """The widgets a pickup scenario uses: F1/F2 nodes and the tips' shared radius and μ (others keep their values)."""
-        for name, inputs in self.finger_inputs.items():
-            inputs["node"].value = placements.get(name, -1)
-            if name in placements:
-                inputs["tip_radius"].value = scenario.fingers.tip_radius
-                inputs["mu"].value = scenario.fingers.mu
+        """Set the widgets of a 3D pickup scenario: F1/F2 nodes, material with mass, the tips' shared
+        radius and μ_F, and Algorithm 2's plan (also reverts a refused edit)."""
+        self._show_analysis(pickup=True)
+        for name in ("F1", "F2"):
+            self.finger_inputs[name]["node"].value = placements.get(name, -1)
+        for key in ("E", "nu", "mass"):
+            self.material[key].value = getattr(scenario.material, key)
+        for key, handle in self.pickup_tips.items():
+            handle.value = getattr(scenario.fingers, key)
+        for key, handle in self.pickup_plan.items():
+            handle.value = getattr(scenario.pickup, key)
+
+    def _show_analysis(self, pickup: bool) -> None:
+        """Show the widgets that apply to a 3D pickup (True) or a 2D scenario (False)."""
+        self.finger_folders["A"].visible = not pickup
+        for name in ("F1", "F2"):
+            self.finger_inputs[name]["tip_radius"].visible = self.finger_inputs[name]["mu"].visible = not pickup
+        self.material["thickness"].visible = not pickup
+        self.material["mass"].visible = pickup
+        self.squeeze_folder.visible = self.adversary_folder.visible = not pickup
+        self.pickup_folder.visible = pickup
+        fingers = ("F1", "F2") if pickup else FINGER_ORDER
+        if tuple(self.place.options) != fingers:
+            self.place.options = fingers
+            self.place.value = fingers[0]
 
     def show_sources(self, labels: list[str], selected: str | None) -> None:
         self.source.options = tuple(labels) or ("(none)",)
@@ -252,6 +290,13 @@ class Panels:
     def set_playing(self, playing: bool) -> None:
         self.play.label = "Pause" if playing else "Play"
         self.play.icon = viser.Icon.PLAYER_PAUSE if playing else viser.Icon.PLAYER_PLAY
+
+
+def widget_value(value: Any) -> Any:
+    """A widget's value as scenario JSON: vectors as lists of floats, numbers as floats."""
+    if isinstance(value, (tuple, list, np.ndarray)):
+        return [float(v) for v in value]
+    return float(value)
 
 
 def event_table(model: SceneModel, index: int) -> str:

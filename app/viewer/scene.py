@@ -60,7 +60,8 @@ class GraspScene:
         self.tips: dict[str, viser.MeshHandle] = {}
         self.trajectories: dict[str, viser.LineSegmentsHandle] = {}
         self.table: viser.BoxHandle | None = None
-        self.placements: dict[str, viser.IcosphereHandle] = {}
+        self.placement_markers: viser.PointCloudHandle | None = None
+        self.placement_names: tuple[str, ...] = ()
         self.gizmos: dict[str, viser.TransformControlsHandle] = {}
 
     def load(self, model: SceneModel, options: ViewOptions) -> None:
@@ -69,14 +70,13 @@ class GraspScene:
         geometry = model.geometry
         marker_size = 0.02 * geometry.size_m
         with self.server.atomic():
-            for handle in [*self.tips.values(), *self.trajectories.values(), *self.placements.values(), *self.gizmos.values()]:
-                handle.remove()
-            if self.table is not None:
-                self.table.remove()
-            self.tips, self.trajectories, self.placements, self.gizmos, self.table = {}, {}, {}, {}, None
+            for handle in [*self.tips.values(), *self.trajectories.values(), *self.gizmos.values(), self.table, self.placement_markers]:
+                if handle is not None:
+                    handle.remove()
+            self.tips, self.trajectories, self.gizmos, self.table, self.placement_markers = {}, {}, {}, None, None
             self.surface = scene.add_mesh_simple(
                 "/object/surface", geometry.rest_vertices_m, geometry.faces, color=OBJECT_RGB,
-                cast_shadow=False, receive_shadow=False, side="double",
+                cast_shadow=False, receive_shadow=False,
             )
             self.surface.on_click(self._on_surface_click)
             self.edge = scene.add_line_segments(
@@ -118,7 +118,7 @@ class GraspScene:
                 below = 0.5 * (geometry.rest_vertices_m.min(axis=0) + geometry.rest_vertices_m.max(axis=0))
                 self.table = scene.add_box(
                     "/table", color=TABLE_RGB, dimensions=(size, size, 0.002 * size),
-                    position=(float(below[0]), float(below[1]), model.table_height_m - 0.001 * size),
+                    position=(float(below[0]), float(below[1]), model.table_height_m - 0.001 * size), cast_shadow=False, receive_shadow=False,
                 )
             self.model = model
             self.show(0, options)
@@ -167,24 +167,34 @@ class GraspScene:
         return np.stack([scaled[:-1], scaled[1:]], axis=1).astype(np.float32)
 
     def set_placements(self, positions_m: dict[str, np.ndarray], show_gizmos: bool) -> None:
-        """Markers and drag gizmos at the scenario's placement nodes (what editing changes)."""
+        """Markers (one point cloud, finger colours) and drag gizmos at the scenario's placement nodes (what
+        editing changes)."""
         scene = self.server.scene
-        radius = 0.008 * (self.model.geometry.size_m if self.model is not None else 0.1)
+        size = self.model.geometry.size_m if self.model is not None else 0.1
+        names = tuple(positions_m)
         with self.server.atomic():
-            for name in list(self.placements):
+            points = np.array([positions_m[name] for name in names], dtype=np.float32).reshape(-1, 3)
+            colors = np.array([FINGER_RGB.get(name, (0, 0, 0)) for name in names], dtype=np.uint8).reshape(-1, 3)
+            if self.placement_markers is None:
+                self.placement_markers = scene.add_point_cloud(
+                    "/placements", points, colors=colors, point_size=0.035 * size, point_shape="circle", precision="float32",
+                )
+            else:
+                self.placement_markers.points, self.placement_markers.colors = points, colors
+            self.placement_names = names
+            for name in list(self.gizmos):
                 if name not in positions_m:
-                    self.placements.pop(name).remove()
                     self.gizmos.pop(name).remove()
             for name, position in positions_m.items():
-                if name not in self.placements:
-                    self.placements[name] = scene.add_icosphere(
-                        f"/placements/{name}", radius=radius, color=FINGER_RGB.get(name, (0, 0, 0)), cast_shadow=False, position=position,
-                    )
+                if name not in self.gizmos:
                     gizmo = scene.add_transform_controls(
-                        f"/gizmos/{name}", scale=5 * radius, disable_rotations=True, active_axes=(True, True, False), position=position,
+                        f"/gizmos/{name}", scale=0.04 * size, disable_rotations=True, active_axes=(True, True, False), position=position,
                         visible=show_gizmos,
                     )
                     gizmo.on_update(lambda event, name=name: self._on_gizmo_drag(name, event))
                     self.gizmos[name] = gizmo
-                self.placements[name].position = position
                 self.gizmos[name].position = position
+
+    def placement_m(self, name: str) -> np.ndarray:
+        """(3,) where the placement marker of finger `name` is drawn."""
+        return np.asarray(self.placement_markers.points[self.placement_names.index(name)])

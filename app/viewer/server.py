@@ -55,7 +55,7 @@ class ViewerApp:
         self.server = viser.ViserServer(host=config.host, port=config.port, label="softgrasp viewer", verbose=False)
         self.server.gui.configure_theme(show_share_button=False, control_width="large", show_logo=False)
         self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
-        self.server.scene.configure_environment_map("studio", environment_intensity=0.35)
+        self.server.scene.configure_environment_map(None)
         self.session = ViewerSession(self.server, library, solve)
         labels = list(library.entries())
         preferred = f"example: {DEFAULT_EXAMPLE}"

@@ -192,7 +192,7 @@ class ViewerSession:
         self.panels.show_pickup_scenario(scenario, placements)
         self.show_model(self._preview(scenario, placements))
         self._aim_cameras()
-        self.panels.edit_line.content = f"Loaded *{label or scenario.name}* (3D pickup: finger nodes, tip radius and μ are editable here)."
+        self.panels.edit_line.content = f"Loaded *{label or scenario.name}* (3D pickup)."
 
     def show_model(self, model: SceneModel) -> None:
         with self.server.atomic():
@@ -313,17 +313,16 @@ class ViewerSession:
             self.panels.status.content = self.status_line()
 
     def _edited(self, path: tuple[str, ...], value: Any) -> tuple[AnyScenario, dict[str, int]]:
-        """The scenario with one edit applied and its first contacts; ScenarioError if invalid. A pickup
-        scenario accepts F1/F2 nodes and the tips' shared radius and μ only."""
-        if isinstance(self.scenario, PickupScenario):
-            if len(path) != 3 or path[0] != "fingers" or path[1] not in ("F1", "F2") or path[2] not in ("node", "tip_radius", "mu"):
-                raise ScenarioError(f"{'.'.join(path)}: does not apply to 3D pickup scenarios (edit the scenario file)")
-            shared = path if path[2] == "node" else ("fingers", path[2])
-            scenario = parse_scenario(edited_document(scenario_document(self.scenario), shared, value))
-            return scenario, first_contact_nodes(scenario, self.solid[0])
-        if self.mesh is None:
-            raise ScenarioError("no scenario loaded")
+        """The scenario with one edit applied and its first contacts; ScenarioError (naming the field, from the
+        scenario schema or the placement check) if invalid."""
         scenario = parse_scenario(edited_document(scenario_document(self.scenario), path, value))
+        if isinstance(self.scenario, PickupScenario):
+            if not isinstance(scenario, PickupScenario):
+                raise ScenarioError("analysis: a 3D pickup scenario cannot change its analysis here")
+            scenario = scenario.model_copy(update={"base_dir": self.scenario.base_dir})
+            return scenario, first_contact_nodes(scenario, self.solid[0])
+        if isinstance(scenario, PickupScenario):
+            raise ScenarioError("analysis: a 2D scenario cannot become a 3D pickup here")
         return scenario, first_contacts(scenario, self.mesh)
 
     def _preview(self, scenario: AnyScenario, placements: dict[str, int]) -> SceneModel:

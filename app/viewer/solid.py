@@ -212,15 +212,20 @@ def pickup_plots(document: dict) -> PlotSeries:
 
 def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D, table_height_m: float, placements: dict[str, int]) -> SceneModel:
     """A one-frame preview before solving: the object turned onto the table (`mesh`, as the solve turns it),
-    the table, each tip touching its first-contact node from outside (along the node's surface normal)."""
+    the table, each tip touching its first-contact node from outside (along the node's surface normal), and as
+    trajectories the planned squeeze: each tip centre moved by max_depth along d̂1 (F1) and s·d̂2 (F2)."""
     geometry = solid_geometry(mesh.nodes, mesh.tets)
     normals = np.zeros_like(mesh.nodes)
     np.add.at(normals, mesh.surface.ravel(), np.repeat(mesh.surface_normals(), 3, axis=0))
     radius = scenario.fingers.tip_radius
-    fingers = {}
+    plan = scenario.pickup
+    velocities = {"F1": np.asarray(plan.d1) / np.linalg.norm(plan.d1), "F2": plan.s * np.asarray(plan.d2) / np.linalg.norm(plan.d2)}
+    fingers, planned = {}, {}
     for name, node in placements.items():
         outward = normals[node] / np.linalg.norm(normals[node])
         fingers[name] = tip_facing(mesh.nodes[node] + radius * outward, mesh.nodes[node])
+        start = fingers[name].position_m
+        planned[name] = np.array([start, start + plan.max_depth * velocities[name]], dtype=np.float32)
     frame = FrameView(
         label="0 · scenario (not solved)",
         phase="preview",
@@ -234,5 +239,5 @@ def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D, table_hei
     )
     return SceneModel(
         geometry=geometry, tips={name: hemisphere_tip(radius) for name in fingers}, frames=(frame,), events=(),
-        trajectories_m={}, plots=None, status="not solved", reason="press Run", table_height_m=table_height_m,
+        trajectories_m=planned, plots=None, status="not solved", reason="press Run", table_height_m=table_height_m,
     )

@@ -1,5 +1,6 @@
 """In-process viewer on 127.0.0.1, port 0: handle contents against frame data, editing, runs, batches."""
 
+import json
 import threading
 import time
 from types import SimpleNamespace
@@ -10,6 +11,7 @@ import pytest
 from app.pickup import rested_mesh
 from app.scenario import load_scenario
 from app.solve import solve_scenario
+from solver.fem import GRAVITY
 from app.viewer.commands import (
     Cancel, DragPlacement, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, ShowResult, StepEvent, TogglePlay,
 )
@@ -43,7 +45,7 @@ def test_preview_shows_the_scenario_before_any_run(viewer):
     assert set(session.placements) == {"F1", "F2", "A"}
     for name, node in session.placements.items():
         assert node in session.mesh.boundary
-        np.testing.assert_allclose(session.scene.placements[name].position, [*session.mesh.nodes[node], 0.01], atol=1e-6)
+        np.testing.assert_allclose(session.scene.placement_m(name), [*session.mesh.nodes[node], 0.01], atol=1e-6)
     assert "not solved" in session.panels.status.content
 
 
@@ -101,7 +103,7 @@ def test_click_ray_through_a_node_places_the_finger_on_it(viewer):
     session.on_surface_click(SimpleNamespace(ray_origin=origin, ray_direction=target - origin, client=None, client_id=None))
     assert session.wait_idle()
     assert session.scenario.fingers.F2.node == node and session.placements["F2"] == node
-    np.testing.assert_allclose(session.scene.placements["F2"].position, [*mesh.nodes[node], 0.01], atol=1e-6)
+    np.testing.assert_allclose(session.scene.placement_m("F2"), [*mesh.nodes[node], 0.01], atol=1e-6)
     tip_center = session.scene.tips["F2"].position[:2]
     assert np.linalg.norm(tip_center - mesh.nodes[node]) == pytest.approx(0.02), "the previewed tip touches the new node"
     assert np.linalg.norm(tip_center) > np.linalg.norm(mesh.nodes[node]), "from outside"
@@ -294,7 +296,7 @@ def test_save_then_load_a_scenario(viewer, tmp_path):
     assert session.placements["A"] == node and session.scenario.fingers.A.node == node
 
 
-def test_a_3d_pickup_example_previews_the_rested_object_and_edits_finger_nodes(viewer):
+def test_a_3d_pickup_example_previews_the_rested_object_and_places_fingers(viewer):
     session = viewer.session
     tab = WireClient(viewer.server)
     try:
@@ -313,13 +315,13 @@ def test_a_3d_pickup_example_previews_the_rested_object_and_edits_finger_nodes(v
         for name, node in session.placements.items():
             point = np.asarray(getattr(scenario.fingers, name).point)
             assert node == surface_nodes[np.argmin(np.linalg.norm(mesh.nodes[surface_nodes] - point, axis=1))], "snapped like the solve"
-            np.testing.assert_allclose(session.scene.placements[name].position, mesh.nodes[node], atol=1e-6)
+            np.testing.assert_allclose(session.scene.placement_m(name), mesh.nodes[node], atol=1e-6)
             tip = session.scene.tips[name]
             assert tip.visible
             gap = np.linalg.norm(mesh.nodes[surface_nodes] - tip.position, axis=1).min()
             assert gap == pytest.approx(scenario.fingers.tip_radius, rel=1e-3), "the previewed tip touches the surface"
         assert session.panels.finger_inputs["F1"]["node"].value == session.placements["F1"]
-        session.submit(EditScenario(("material",), {"E": 1.0e5, "nu": 0.3, "thickness": 0.01}))
+        session.submit(EditScenario(("material", "thickness"), 0.01))
         session.submit(EditScenario(("fingers", "F2", "node"), session.placements["F1"]))
         session.submit(EditScenario(("fingers", "F2", "node"), int(np.setdiff1d(np.arange(mesh.n_nodes), surface_nodes)[0])))
         assert session.wait_idle()
@@ -330,18 +332,18 @@ def test_a_3d_pickup_example_previews_the_rested_object_and_edits_finger_nodes(v
         target = mesh.nodes[node]
         origin = target + 0.3 * (target - mesh.center_of_mass())
         session.on_surface_click(SimpleNamespace(ray_origin=origin, ray_direction=target - origin, client=None, client_id=None))
-        session.submit(EditScenario(("fingers", "F1", "tip_radius"), 0.015))
+        session.submit(EditScenario(("fingers", "tip_radius"), 0.015))
         assert session.wait_idle()
         bodies = [m["props"]["body"] for m in notifications(tab.receive())]
     finally:
         tab.close()
-    assert any("material: does not apply to 3D pickup scenarios" in body for body in bodies), bodies
+    assert any(body.startswith("material.thickness: Extra inputs are not permitted") for body in bodies), bodies
     assert any("touch the same surface node" in body for body in bodies), bodies
     assert any("is not on the object's surface" in body for body in bodies), bodies
     assert session.scenario.fingers.F2.node == node and session.placements["F2"] == node
     assert session.scenario.fingers.tip_radius == 0.015 and session.scene.model.tips["F2"].radius_m == 0.015
-    assert session.model.frames[0].phase == "preview" and "Edited: fingers.F1.tip_radius" in session.panels.edit_line.content
-    np.testing.assert_allclose(session.scene.placements["F2"].position, mesh.nodes[node], atol=1e-6)
+    assert session.model.frames[0].phase == "preview" and "Edited: fingers.tip_radius" in session.panels.edit_line.content
+    np.testing.assert_allclose(session.scene.placement_m("F2"), mesh.nodes[node], atol=1e-6)
 
 
 def pickup_frame_indices(document):
@@ -350,19 +352,15 @@ def pickup_frame_indices(document):
     return [0, first_squeeze, len(frames) - 1]
 
 
-@pytest.mark.parametrize("which", [0, 1, 2])
-def test_pickup_frame_handles_equal_the_frame_data(pickup_viewer, pickup_document, which):
-    session = pickup_viewer.session
-    frames = pickup_document["frames"]
-    index = pickup_frame_indices(pickup_document)[which]
-    assert session.panels.frame.max == len(frames) - 1 and len(session.model.events) == len(pickup_document["events"])
+def assert_pickup_frame_shown(session, document, index):
+    """The scene's handles show frame `index` of the pickup result `document`."""
     show(session, index)
-    frame = frames[index]
-    nodes = np.array(pickup_document["mesh"]["nodes"])
+    frame = document["frames"][index]
+    nodes = np.array(document["mesh"]["nodes"])
     deformed = nodes + np.array(frame["displacements"])
-    surface_nodes = np.unique(pickup_document["mesh"]["surface"])
+    surface_nodes = np.unique(document["mesh"]["surface"])
     np.testing.assert_allclose(sorted_rows(session.scene.surface.vertices), sorted_rows(deformed[surface_nodes]), atol=1e-6)
-    assert len(session.scene.surface.faces) == len(pickup_document["mesh"]["surface"])
+    assert len(session.scene.surface.faces) == len(document["mesh"]["surface"])
     size = session.model.geometry.size_m
     lift = np.array([0.0, 0.0, 0.01 * size])
     contacts = [c for body in frame["bodies"].values() for c in body["contacts"]]
@@ -380,12 +378,19 @@ def test_pickup_frame_handles_equal_the_frame_data(pickup_viewer, pickup_documen
             np.testing.assert_allclose(tip.position, frame["bodies"][name]["position"], atol=1e-9)
     table = session.scene.table
     assert table is not None
-    assert table.position[2] + 0.5 * table.dimensions[2] == pytest.approx(pickup_document["table"]["height"], abs=1e-9)
-    for name, path in pickup_document["trajectories"].items():
+    assert table.position[2] + 0.5 * table.dimensions[2] == pytest.approx(document["table"]["height"], abs=1e-9)
+    for name, path in document["trajectories"].items():
         np.testing.assert_allclose(session.scene.trajectories[name].points[:, 0], np.array(path)[:-1], atol=1e-6)
     for k in frame["events"][:1]:
-        event = pickup_document["events"][k]
+        event = document["events"][k]
         assert f"{index} · {event['type']} · {event['body']} node {event['node']}" in session.panels.frame_label.content
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+def test_pickup_frame_handles_equal_the_frame_data(pickup_viewer, pickup_document, which):
+    session = pickup_viewer.session
+    assert session.panels.frame.max == len(pickup_document["frames"]) - 1 and len(session.model.events) == len(pickup_document["events"])
+    assert_pickup_frame_shown(session, pickup_document, pickup_frame_indices(pickup_document)[which])
 
 
 def test_pickup_plots_follow_the_fingers(pickup_viewer, pickup_document):
@@ -448,3 +453,179 @@ def test_real_pickup_solve_replaces_the_timeline(tmp_path, pickup_document):
         assert {f.phase for f in model.frames} == {f["phase"] for f in pickup_document["frames"]}
     finally:
         app.stop()
+
+
+SMALL_PICKUP = {
+    "schema": 1, "name": "small_sphere", "analysis": "pickup", "object": {"shape": "sphere", "radius": 0.05, "resolution": 150},
+    "material": {"E": 5e4, "nu": 0.3, "mass": 0.42},
+    "fingers": {"F1": {"point": [0, -0.05, 0]}, "F2": {"point": [0, 0.05, 0]}, "tip_radius": 0.01, "mu": 0.8},
+    "pickup": {"d1": [0, 1, 0], "d2": [0, -1, 0], "max_depth": 0.001, "lift_height": 0.01, "table_mu": 0.8},
+}
+PICKUP_EDITS = {  # widget (folder, key) -> a valid new value
+    ("material", "mass"): 0.3, ("material", "E"): 6.0e4, ("material", "nu"): 0.25,
+    ("tips", "tip_radius"): 0.012, ("tips", "mu"): 0.7,
+    ("plan", "d1"): (0.0, 1.0, -0.2), ("plan", "d2"): (0.0, -1.0, -0.2), ("plan", "s"): 0.5, ("plan", "max_depth"): 0.003,
+    ("plan", "eta"): 0.3, ("plan", "lift_height"): 0.015, ("plan", "table_mu"): 0.6,
+}
+
+
+def pickup_widget(panels, folder, key):
+    return {"material": panels.material, "tips": panels.pickup_tips, "plan": panels.pickup_plan}[folder][key]
+
+
+@pytest.fixture
+def small_pickup(tmp_path):
+    """A viewer on a coarse pickup sphere (150 surface nodes, solves in well under a second) whose Run calls the
+    real solver and records (scenario, result document) of every solve."""
+    path = tmp_path / "small_sphere.json"
+    path.write_text(json.dumps(SMALL_PICKUP))
+    solved = []
+
+    def solve(scenario, progress=None):
+        document = solve_scenario(scenario, progress)
+        solved.append((scenario, document))
+        return document
+
+    app = start_viewer(tmp_path, solve=solve, scenario=path)
+    yield app, solved
+    app.stop()
+
+
+def test_pickup_widgets_edit_the_scenario_and_the_schema_refuses_invalid_values(small_pickup):
+    app, _ = small_pickup
+    session, panels = app.session, app.session.panels
+    assert panels.pickup_folder.visible and panels.material["mass"].visible
+    assert not (panels.squeeze_folder.visible or panels.adversary_folder.visible or panels.material["thickness"].visible)
+    assert not panels.finger_folders["A"].visible and tuple(panels.place.options) == ("F1", "F2")
+    before = session.scenario
+    invalid = {
+        ("plan", "eta"): (1.5, "pickup.eta: Input should be less than or equal to 1"),
+        ("material", "mass"): (-0.1, "material.mass: Input should be greater than 0"),
+        ("material", "nu"): (0.5, "material.nu: Input should be less than 0.5"),
+        ("plan", "d1"): ((0.0, 0.0, 0.0), "d1 must be non-zero"),
+        ("tips", "mu"): (0.0, "fingers.mu: Input should be greater than 0"),
+        ("plan", "s"): (-1.0, "pickup.s: Input should be greater than or equal to 0"),
+        ("plan", "lift_height"): (0.0, "pickup.lift_height: Input should be greater than 0"),
+        ("tips", "tip_radius"): (-0.01, "fingers.tip_radius: Input should be greater than 0"),
+    }
+    tab = WireClient(app.server)
+    try:
+        tab.receive()
+        for (folder, key), (value, _) in invalid.items():
+            pickup_widget(panels, folder, key).value = value
+            assert session.wait_idle()
+        bodies = [m["props"]["body"] for m in notifications(tab.receive())]
+    finally:
+        tab.close()
+    assert session.scenario == before, "refused edits leave the scenario as it was"
+    for (folder, key), (value, reason) in invalid.items():
+        assert any(reason in body for body in bodies), (reason, bodies)
+        assert pickup_widget(panels, folder, key).value != value, f"{key}: the refused value is reverted in the GUI"
+    assert panels.pickup_plan["eta"].value == before.pickup.eta and panels.material["mass"].value == before.material.mass
+
+    for (folder, key), value in PICKUP_EDITS.items():
+        pickup_widget(panels, folder, key).value = value
+    assert session.wait_idle()
+    scenario = session.scenario
+    assert (scenario.material.mass, scenario.material.E, scenario.material.nu) == (0.3, 6.0e4, 0.25)
+    assert (scenario.fingers.tip_radius, scenario.fingers.mu) == (0.012, 0.7)
+    plan = scenario.pickup
+    assert (plan.d1, plan.d2, plan.s, plan.max_depth, plan.eta, plan.lift_height, plan.table_mu) == (
+        (0.0, 1.0, -0.2), (0.0, -1.0, -0.2), 0.5, 0.003, 0.3, 0.015, 0.6)
+    assert scenario.fingers.F1.point == tuple(SMALL_PICKUP["fingers"]["F1"]["point"]), "placements are kept"
+    model = session.model
+    assert model.frames[0].phase == "preview" and model.tips["F1"].radius_m == 0.012
+    d1 = np.array(plan.d1) / np.linalg.norm(plan.d1)
+    d2 = np.array(plan.d2) / np.linalg.norm(plan.d2)
+    for name, travel in (("F1", 0.003 * d1), ("F2", 0.5 * 0.003 * d2)):
+        path = model.trajectories_m[name]
+        np.testing.assert_allclose(path[0], model.frames[0].fingers[name].position_m, atol=1e-7)
+        np.testing.assert_allclose(path[-1] - path[0], travel, atol=1e-7), "the preview draws the planned squeeze"
+
+
+def test_a_run_after_pickup_edits_solves_the_edited_scenario(small_pickup):
+    app, solved = small_pickup
+    session, panels = app.session, app.session.panels
+    for (folder, key), value in PICKUP_EDITS.items():
+        pickup_widget(panels, folder, key).value = value
+    assert session.wait_idle()
+    edited = session.scenario
+    run_to_completion(session)
+    assert len(solved) == 1 and solved[0][0] == edited, "Run solves the scenario as edited"
+    document = solved[0][1]
+    frames = document["frames"]
+    model = session.model
+    assert model.status == document["status"] != "not solved"
+    assert len(model.frames) == len(frames) and panels.frame.max == len(frames) - 1 and not session.edited_since_run
+    assert document["fingers"]["F1"]["tip_radius"] == 0.012 and document["fingers"]["F2"]["mu"] == 0.7
+    assert document["table"]["mu"] == 0.6 and document["eta"] == 0.3
+
+    weight = 0.3 * GRAVITY
+    rest = [f for f in frames if f["phase"] == "rest"][-1]
+    assert rest["load_factor"] == 1.0
+    np.testing.assert_allclose(rest["bodies"]["table"]["force"], [0.0, 0.0, weight], atol=1e-9 * weight), "the table carries the edited mass"
+    for frame in frames:
+        total = sum(np.array(body["force"]) for body in frame["bodies"].values())
+        np.testing.assert_allclose(total, [0.0, 0.0, frame["load_factor"] * weight], atol=1e-8 * weight), "equilibrium with the edited weight"
+    squeeze = [f for f in frames if f["phase"] == "squeeze"]
+    travel = {name: np.subtract(squeeze[-1]["bodies"][name]["position"], squeeze[0]["bodies"][name]["position"]) for name in ("F1", "F2")}
+    depth = np.linalg.norm(travel["F1"])
+    assert 0 < depth <= 0.003 * (1 + 1e-9)
+    d1 = np.array([0.0, 1.0, -0.2]) / np.linalg.norm([0.0, 1.0, -0.2])
+    d2 = np.array([0.0, -1.0, -0.2]) / np.linalg.norm([0.0, -1.0, -0.2])
+    np.testing.assert_allclose(travel["F1"], depth * d1, atol=1e-12), "F1 squeezes along the edited d̂1"
+    np.testing.assert_allclose(travel["F2"], 0.5 * depth * d2, atol=1e-12), "F2 along s·d̂2"
+
+    first_squeeze = next(k for k, f in enumerate(frames) if f["phase"] == "squeeze")
+    for index in (0, first_squeeze, len(frames) - 1):
+        assert_pickup_frame_shown(session, document, index)
+
+
+def test_a_pickup_run_is_cancelled_inside_the_solver(tmp_path):
+    """Cancel reaches the real 3D solver: its next progress call raises, the timeline stays the preview."""
+    path = tmp_path / "small_sphere.json"
+    path.write_text(json.dumps(SMALL_PICKUP))
+    in_solver, release, outcome = threading.Event(), threading.Event(), {}
+
+    def gated_solve(scenario, progress=None):
+        def gated(phase, fraction):
+            in_solver.set()
+            release.wait(10.0)
+            progress(phase, fraction)
+
+        try:
+            return solve_scenario(scenario, gated)
+        except Exception as error:
+            outcome["raised"] = type(error).__name__
+            raise
+
+    app = start_viewer(tmp_path, solve=gated_solve, scenario=path)
+    tab = WireClient(app.server)
+    try:
+        session = app.session
+        tab.receive()
+        session.submit(Run())
+        assert in_solver.wait(10.0)
+        t0 = time.monotonic()
+        show(session, 0)
+        assert time.monotonic() - t0 < 1.0, "the writer is not blocked by the 3D solve"
+        assert session.job is not None and panels_running(session)
+        session.submit(Cancel())
+        assert session.wait_idle()
+        release.set()
+        deadline = time.monotonic() + 10.0
+        while session.job is not None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert session.wait_idle()
+        titles = [m["props"]["title"] for m in notifications(tab.receive())]
+    finally:
+        release.set()
+        tab.close()
+        app.stop()
+    assert outcome == {"raised": "SolveCancelled"}
+    assert "Solving" in titles and "Run cancelled" in titles
+    assert session.model.frames[0].phase == "preview" and not panels_running(session)
+
+
+def panels_running(session):
+    return session.panels.cancel.visible and session.panels.run.disabled
