@@ -29,7 +29,8 @@ def css(rgb: tuple[int, int, int]) -> str:
     return f"rgb({rgb[0]},{rgb[1]},{rgb[2]})"
 
 
-def legend_html() -> str:
+def legend_html(bodies: tuple[str, ...] = FINGER_ORDER) -> str:
+    """The scene legend for the drawn `bodies` (fingertips, and "table" when there is one)."""
     def swatch(rgb: tuple[int, int, int], text: str, shape: str = "50%") -> str:
         return (
             f'<span style="display:inline-block;width:0.8em;height:0.8em;border-radius:{shape};'
@@ -38,8 +39,9 @@ def legend_html() -> str:
 
     rows = [
         swatch(STICK_RGB, "sticking contact") + swatch(SLIDE_RGB, "sliding contact", "0"),
-        "".join(swatch(FINGER_RGB[name], f"tip {name}", "20%") for name in FINGER_ORDER),
-        "Arrows: force on the object at each contact node (colour of the finger); lines: tip-centre trajectories.",
+        "".join(swatch(FINGER_RGB[name], "table" if name == "table" else f"tip {name}", "20%") for name in bodies),
+        "Arrows: the force on the object at each contact node, ending at the node (colour of the body); lines: "
+        "tip-centre trajectories (before a run: the planned squeeze).",
     ]
     return '<div style="font-size:0.8em;line-height:1.8em;padding:0 0.5em">' + "<br>".join(rows) + "</div>"
 
@@ -260,6 +262,7 @@ class Panels:
         self.frame.value = 0
         marks = sorted({e.frame for e in model.events})
         self.frame.marks = tuple(marks[:60]) if marks else None
+        self.legend.content = legend_html(tuple(model.tips) + (("table",) if model.table_height_m is not None else ()))
         plots = model.plots
         self.no_plots.visible = plots is None
         for handle, curves, unit in (

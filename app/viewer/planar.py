@@ -29,6 +29,7 @@ def planar_geometry(nodes_m: np.ndarray, triangles: np.ndarray, boundary: np.nda
         faces=faces,
         vertex_node=np.concatenate([np.arange(n), np.arange(n)]),
         marker_nodes_m=vertices[n:].copy(),
+        outward=np.tile(np.array([0.0, 0.0, 1.0], dtype=np.float32), (n, 1)),
         pickable_nodes=boundary,
         edge_nodes=np.stack([boundary, np.roll(boundary, -1)], axis=1),
         size_m=float(np.linalg.norm(extent)),

@@ -23,6 +23,7 @@ SLIDE_RGB = (225, 30, 60)
 FINGER_RGB = {"F1": (70, 120, 230), "F2": (150, 80, 210), "A": (240, 160, 30), "table": (120, 120, 120)}
 ARROW_RGB = {"F1": (30, 60, 160), "F2": (90, 40, 140), "A": (170, 100, 0), "table": (60, 60, 60)}
 TABLE_RGB = (235, 235, 235)
+TIP_OPACITY = 0.55  # tips and the table: translucent, so contact markers and arrows behind them show (one shader)
 
 SurfaceClick = Callable[[viser.SceneNodePointerEvent], None]
 GizmoDrag = Callable[[str, viser.TransformControlsEvent], None]
@@ -68,7 +69,7 @@ class GraspScene:
         """Replace the drawn model (new mesh, tips, trajectories) and show its first frame."""
         scene = self.server.scene
         geometry = model.geometry
-        marker_size = 0.02 * geometry.size_m
+        marker_size = max(0.02 * geometry.size_m, 0.6 * geometry.node_spacing_m())
         with self.server.atomic():
             for handle in [*self.tips.values(), *self.trajectories.values(), *self.gizmos.values(), self.table, self.placement_markers]:
                 if handle is not None:
@@ -98,7 +99,7 @@ class GraspScene:
             self.tips = {
                 name: scene.add_mesh_simple(
                     f"/fingers/{name}", tip.vertices_m, tip.faces, color=FINGER_RGB.get(name, FINGER_RGB["table"]),
-                    opacity=0.8, cast_shadow=False, receive_shadow=False, visible=False,
+                    opacity=TIP_OPACITY, cast_shadow=False, receive_shadow=False, visible=False,
                 )
                 for name, tip in model.tips.items()
             }
@@ -118,7 +119,8 @@ class GraspScene:
                 below = 0.5 * (geometry.rest_vertices_m.min(axis=0) + geometry.rest_vertices_m.max(axis=0))
                 self.table = scene.add_box(
                     "/table", color=TABLE_RGB, dimensions=(size, size, 0.002 * size),
-                    position=(float(below[0]), float(below[1]), model.table_height_m - 0.001 * size), cast_shadow=False, receive_shadow=False,
+                    position=(float(below[0]), float(below[1]), model.table_height_m - 0.001 * size), opacity=TIP_OPACITY,
+                    cast_shadow=False, receive_shadow=False,
                 )
             self.model = model
             self.show(0, options)
@@ -130,19 +132,21 @@ class GraspScene:
         model = self.model
         frame = model.frames[index]
         geometry = model.geometry
-        lift = np.array([0.0, 0.0, 0.01 * geometry.size_m], dtype=np.float32)
         magnification = options.deformation_scale
         displacements = frame.displacements_m * magnification
         with self.server.atomic():
             self.surface.vertices = geometry.surface_vertices_m(displacements)
             self.edge.points = geometry.edge_segments_m(displacements)
-            points = geometry.marker_positions_m(frame.contact_nodes, displacements) + lift
+            points = geometry.marker_positions_m(frame.contact_nodes, displacements) + geometry.standoff_m() * geometry.outward[frame.contact_nodes]
             self.stick.points = points[~frame.contact_sliding]
             self.slide.points = points[frame.contact_sliding]
             scale = model.force_scale_m_per_n * options.force_scale
-            tails = points + 0.5 * lift
-            self.forces.points = np.stack([tails, tails + scale * frame.contact_forces_n.astype(np.float32)], axis=1)
-            self.forces.colors = np.array([ARROW_RGB.get(name, (0, 0, 0)) for name in frame.contact_finger], dtype=np.uint8).reshape(-1, 3)
+            loaded = np.linalg.norm(frame.contact_forces_n, axis=1) > 0
+            forces = frame.contact_forces_n[loaded].astype(np.float32)
+            self.forces.points = np.stack([points[loaded] - scale * forces, points[loaded]], axis=1)
+            self.forces.colors = np.array(
+                [ARROW_RGB.get(name, (0, 0, 0)) for name, on in zip(frame.contact_finger, loaded) if on], dtype=np.uint8,
+            ).reshape(-1, 3)
             self.outline.visible = options.show_outline
             for name, tip in self.tips.items():
                 pose = frame.fingers.get(name)

@@ -21,6 +21,8 @@ class ObjectGeometry:
         vertex_node: (V,) solver node behind each surface vertex (a node may own several vertices).
         marker_nodes_m: (n_nodes, 3) float32 where a node's markers, arrows and picks sit when undeformed
             (the top face of a 2D sheet, the node itself in 3D).
+        outward: (n_nodes, 3) float32 unit vectors along which markers and arrows stand off the object so that
+            it does not hide them (+z above a 2D sheet's top face, the outward surface normal in 3D; zero inside).
         pickable_nodes: node ids a finger may be placed on (the boundary loop in 2D, surface nodes in 3D).
         edge_nodes: (M, 2) node pairs drawn as lines: the sheet's top-face boundary in 2D, feature edges in 3D.
         size_m: a characteristic size (bounding-box diagonal), for marker and arrow sizes.
@@ -30,6 +32,7 @@ class ObjectGeometry:
     faces: np.ndarray
     vertex_node: np.ndarray
     marker_nodes_m: np.ndarray
+    outward: np.ndarray
     pickable_nodes: np.ndarray
     edge_nodes: np.ndarray
     size_m: float
@@ -50,9 +53,18 @@ class ObjectGeometry:
         return ends[self.edge_nodes].astype(np.float32)
 
     def marker_positions_m(self, nodes: np.ndarray, displacements_m: np.ndarray) -> np.ndarray:
-        """(k, 3) float32 deformed marker positions of `nodes`."""
+        """(k, 3) float32 deformed positions of `nodes` (on the object: picking, placements)."""
         nodes = np.asarray(nodes, dtype=np.int64)
         return (self.marker_nodes_m[nodes] + self.displacement_3d(displacements_m)[nodes]).astype(np.float32)
+
+    def node_spacing_m(self) -> float:
+        """Median length of the drawn surface's triangle edges, undeformed."""
+        corners = self.rest_vertices_m[self.faces]
+        return float(np.median(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2)))
+
+    def standoff_m(self) -> float:
+        """How far markers and arrow heads stand off the object along `outward`: 1% of its size."""
+        return 0.01 * self.size_m
 
 
 @dataclass(frozen=True, eq=False)

@@ -54,8 +54,10 @@ class ViewerApp:
         library = ScenarioLibrary(config.examples_dir, config.saved_dir, extra)
         self.server = viser.ViserServer(host=config.host, port=config.port, label="softgrasp viewer", verbose=False)
         self.server.gui.configure_theme(show_share_button=False, control_width="large", show_logo=False)
+        self.server.gui.main_panel.dock_right()  # the canvas is the rest of the window: camera.initial_view frames it
         self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
         self.server.scene.configure_environment_map(None)
+        self.server.scene.add_light_hemisphere("/lights/fill", sky_color=(255, 255, 255), ground_color=(150, 150, 150), intensity=0.8)
         self.session = ViewerSession(self.server, library, solve)
         labels = list(library.entries())
         preferred = f"example: {DEFAULT_EXAMPLE}"

@@ -20,6 +20,7 @@ import viser
 from app.pickup import first_contact_nodes, rested_mesh
 from app.scenario import AnyScenario, PickupScenario, ScenarioError, parse_scenario
 from app.solve import build_mesh, first_contacts, solve_scenario
+from app.viewer.camera import initial_view
 from app.viewer.commands import (
     Barrier, Cancel, Command, DragPlacement, EditScenario, LoadScenario, PickOnSurface, Run, RunFinished, ShowResult,
     RunProgress, SaveScenario, SelectFrame, SetView, StepEvent, Stop, TogglePlay,
@@ -255,14 +256,14 @@ class ViewerSession:
         )
 
     def _aim_cameras(self) -> None:
-        """The camera of tabs opened from now on: above and in front of the object, looking at its centre."""
+        """Frame the loaded model (camera.initial_view) for tabs opened from now on and for the open ones."""
         assert self.model is not None
-        vertices = self.model.geometry.rest_vertices_m
-        center = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
-        size = self.model.geometry.size_m
-        position = center + size * np.array([0.0, -0.55, 0.95])
-        self.server.initial_camera.position = tuple(position)
-        self.server.initial_camera.look_at = tuple(center)
+        view = initial_view(self.model)
+        cameras = [self.server.initial_camera, *(client.camera for client in self.server.get_clients().values())]
+        for camera in cameras:
+            camera.fov, camera.near, camera.far = view.fov_rad, view.near_m, view.far_m
+            camera.look_at = tuple(view.look_at_m)
+            camera.position = tuple(view.position_m)
 
     # Editing.
     def _pick(self, command: PickOnSurface) -> None:

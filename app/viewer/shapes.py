@@ -89,6 +89,16 @@ def tetrahedra_surface(tetrahedra: np.ndarray, nodes_m: np.ndarray) -> np.ndarra
     return surface.astype(np.int32)
 
 
+def vertex_normals(faces: np.ndarray, nodes_m: np.ndarray) -> np.ndarray:
+    """(n, 3) unit area-weighted normals of the outward-wound triangles `faces` (f, 3) at each of the nodes
+    `nodes_m` (n, 3); zero rows for nodes on no face."""
+    a, b, c = (nodes_m[faces[:, k]] for k in range(3))
+    normals = np.zeros((len(nodes_m), 3))
+    np.add.at(normals, faces.ravel(), np.repeat(np.cross(b - a, c - a), 3, axis=0))
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+
+
 def rotation_about_z_wxyz(angle_rad: float) -> np.ndarray:
     """(4,) unit quaternion (w, x, y, z) of a rotation by angle_rad about +z."""
     return np.array([np.cos(angle_rad / 2), 0.0, 0.0, np.sin(angle_rad / 2)])

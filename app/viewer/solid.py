@@ -10,7 +10,7 @@ import numpy as np
 
 from app.scenario import PickupScenario
 from app.viewer.scene_data import EventView, FingerPose, FrameView, ObjectGeometry, PlotSeries, SceneModel, TipShape
-from app.viewer.shapes import tetrahedra_surface
+from app.viewer.shapes import tetrahedra_surface, vertex_normals
 from solver.mesh3d import Mesh3D
 
 FEATURE_ANGLE_DEG = 30.0
@@ -31,6 +31,7 @@ def solid_geometry(nodes_m: np.ndarray, tetrahedra: np.ndarray) -> ObjectGeometr
         faces=faces.reshape(-1, 3).astype(np.int32),
         vertex_node=surface_nodes,
         marker_nodes_m=nodes_m.astype(np.float32),
+        outward=vertex_normals(faces_by_node, nodes_m).astype(np.float32),
         pickable_nodes=surface_nodes,
         edge_nodes=feature_edges(faces_by_node, nodes_m, FEATURE_ANGLE_DEG),
         size_m=float(np.linalg.norm(np.ptp(nodes_m, axis=0))),
@@ -215,15 +216,12 @@ def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D, table_hei
     the table, each tip touching its first-contact node from outside (along the node's surface normal), and as
     trajectories the planned squeeze: each tip centre moved by max_depth along d̂1 (F1) and s·d̂2 (F2)."""
     geometry = solid_geometry(mesh.nodes, mesh.tets)
-    normals = np.zeros_like(mesh.nodes)
-    np.add.at(normals, mesh.surface.ravel(), np.repeat(mesh.surface_normals(), 3, axis=0))
     radius = scenario.fingers.tip_radius
     plan = scenario.pickup
     velocities = {"F1": np.asarray(plan.d1) / np.linalg.norm(plan.d1), "F2": plan.s * np.asarray(plan.d2) / np.linalg.norm(plan.d2)}
     fingers, planned = {}, {}
     for name, node in placements.items():
-        outward = normals[node] / np.linalg.norm(normals[node])
-        fingers[name] = tip_facing(mesh.nodes[node] + radius * outward, mesh.nodes[node])
+        fingers[name] = tip_facing(mesh.nodes[node] + radius * geometry.outward[node], mesh.nodes[node])
         start = fingers[name].position_m
         planned[name] = np.array([start, start + plan.max_depth * velocities[name]], dtype=np.float32)
     frame = FrameView(

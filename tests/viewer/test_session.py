@@ -66,8 +66,8 @@ def test_frame_handles_equal_the_frame_data(viewer, resist_document, index):
     np.testing.assert_allclose(sorted_rows(session.scene.stick.points), sorted_rows(expected["stick"]), atol=1e-6)
     np.testing.assert_allclose(sorted_rows(session.scene.slide.points), sorted_rows(expected["slide"]), atol=1e-6)
     arrows = session.scene.forces.points
-    assert arrows.shape == (len(contacts), 2, 3)
-    forces = np.array([[*c["force"], 0.0] for c in contacts])
+    forces = np.array([[*c["force"], 0.0] for c in contacts if any(c["force"])]).reshape(-1, 3)
+    assert arrows.shape == (len(forces), 2, 3), "one arrow per loaded contact"
     np.testing.assert_allclose(arrows[:, 1] - arrows[:, 0], session.model.force_scale_m_per_n * forces, atol=1e-6)
     largest = max(np.linalg.norm(c["force"]) for f in frames for fg in f["fingers"].values() for c in fg["contacts"])
     assert session.model.force_scale_m_per_n * largest == pytest.approx(0.2 * size)
@@ -361,16 +361,24 @@ def assert_pickup_frame_shown(session, document, index):
     surface_nodes = np.unique(document["mesh"]["surface"])
     np.testing.assert_allclose(sorted_rows(session.scene.surface.vertices), sorted_rows(deformed[surface_nodes]), atol=1e-6)
     assert len(session.scene.surface.faces) == len(document["mesh"]["surface"])
-    size = session.model.geometry.size_m
-    lift = np.array([0.0, 0.0, 0.01 * size])
+    standoff = 0.01 * session.model.geometry.size_m
     contacts = [c for body in frame["bodies"].values() for c in body["contacts"]]
     assert contacts, "every pickup frame has contacts"
+    centroid = deformed[surface_nodes].mean(axis=0)
     for mode, handle in (("stick", session.scene.stick), ("slide", session.scene.slide)):
-        expected = [deformed[c["node"]] + lift for c in contacts if c["mode"] == mode]
-        np.testing.assert_allclose(sorted_rows(handle.points), sorted_rows(expected), atol=1e-6)
+        nodes_of_mode = [c["node"] for c in contacts if c["mode"] == mode]
+        assert len(handle.points) == len(nodes_of_mode)
+        for node in nodes_of_mode:
+            offset = handle.points - deformed[node]
+            k = np.argmin(np.linalg.norm(offset, axis=1))
+            assert np.linalg.norm(offset[k]) == pytest.approx(standoff, rel=1e-4), "a marker stands off its node"
+            assert offset[k] @ (deformed[node] - centroid) > 0.9 * standoff * np.linalg.norm(deformed[node] - centroid), "outside the sphere"
     arrows = session.scene.forces.points
-    assert arrows.shape == (len(contacts), 2, 3)
-    np.testing.assert_allclose(arrows[:, 1] - arrows[:, 0], session.model.force_scale_m_per_n * np.array([c["force"] for c in contacts]), atol=1e-6)
+    forces = np.array([c["force"] for c in contacts if any(c["force"])]).reshape(-1, 3)
+    assert arrows.shape == (len(forces), 2, 3), "one arrow per loaded contact"
+    np.testing.assert_allclose(arrows[:, 1] - arrows[:, 0], session.model.force_scale_m_per_n * forces, atol=1e-6)
+    markers = np.vstack([session.scene.stick.points, session.scene.slide.points])
+    assert all(np.linalg.norm(markers - head, axis=1).min() < 1e-6 for head in arrows[:, 1]), "each arrow ends at its contact marker"
     for name in ("F1", "F2"):
         tip = session.scene.tips[name]
         assert tip.visible == (name in frame["bodies"])
