@@ -14,6 +14,7 @@ import numpy as np
 import viser
 
 from app.viewer.scene_data import FrameView, SceneModel
+from app.viewer.shapes import table_slab
 
 OBJECT_RGB = (205, 200, 185)
 EDGE_RGB = (60, 60, 60)
@@ -23,7 +24,7 @@ SLIDE_RGB = (225, 30, 60)
 FINGER_RGB = {"F1": (70, 120, 230), "F2": (150, 80, 210), "A": (240, 160, 30), "table": (120, 120, 120)}
 ARROW_RGB = {"F1": (30, 60, 160), "F2": (90, 40, 140), "A": (170, 100, 0), "table": (60, 60, 60)}
 TABLE_RGB = (235, 235, 235)
-TIP_OPACITY = 0.55  # tips and the table: translucent, so contact markers and arrows behind them show (one shader)
+TIP_OPACITY = 0.55  # tips and the table: translucent meshes (one shader), so markers and arrows behind them show
 
 SurfaceClick = Callable[[viser.SceneNodePointerEvent], None]
 GizmoDrag = Callable[[str, viser.TransformControlsEvent], None]
@@ -60,9 +61,8 @@ class GraspScene:
         self.forces: viser.ArrowsHandle | None = None
         self.tips: dict[str, viser.MeshHandle] = {}
         self.trajectories: dict[str, viser.LineSegmentsHandle] = {}
-        self.table: viser.BoxHandle | None = None
-        self.placement_markers: viser.PointCloudHandle | None = None
-        self.placement_names: tuple[str, ...] = ()
+        self.table: viser.MeshHandle | None = None
+        self.placement_markers: dict[str, viser.PointCloudHandle] = {}
         self.gizmos: dict[str, viser.TransformControlsHandle] = {}
 
     def load(self, model: SceneModel, options: ViewOptions) -> None:
@@ -71,10 +71,11 @@ class GraspScene:
         geometry = model.geometry
         marker_size = max(0.02 * geometry.size_m, 0.6 * geometry.node_spacing_m())
         with self.server.atomic():
-            for handle in [*self.tips.values(), *self.trajectories.values(), *self.gizmos.values(), self.table, self.placement_markers]:
+            handles = [*self.tips.values(), *self.trajectories.values(), *self.gizmos.values(), *self.placement_markers.values()]
+            for handle in [*handles, self.table]:
                 if handle is not None:
                     handle.remove()
-            self.tips, self.trajectories, self.gizmos, self.table, self.placement_markers = {}, {}, {}, None, None
+            self.tips, self.trajectories, self.gizmos, self.table, self.placement_markers = {}, {}, {}, None, {}
             self.surface = scene.add_mesh_simple(
                 "/object/surface", geometry.rest_vertices_m, geometry.faces, color=OBJECT_RGB,
                 cast_shadow=False, receive_shadow=False,
@@ -115,12 +116,9 @@ class GraspScene:
                         colors=ARROW_RGB.get(name, (0, 0, 0)), thickness=3.0, thickness_units="screen",
                     )
             if model.table_height_m is not None:
-                size = 3 * geometry.size_m
-                below = 0.5 * (geometry.rest_vertices_m.min(axis=0) + geometry.rest_vertices_m.max(axis=0))
-                self.table = scene.add_box(
-                    "/table", color=TABLE_RGB, dimensions=(size, size, 0.002 * size),
-                    position=(float(below[0]), float(below[1]), model.table_height_m - 0.001 * size), opacity=TIP_OPACITY,
-                    cast_shadow=False, receive_shadow=False,
+                vertices, faces = table_slab(geometry.rest_vertices_m, model.table_height_m, 3 * geometry.size_m)
+                self.table = scene.add_mesh_simple(
+                    "/table", vertices, faces, color=TABLE_RGB, opacity=TIP_OPACITY, cast_shadow=False, receive_shadow=False,
                 )
             self.model = model
             self.show(0, options)
@@ -171,21 +169,22 @@ class GraspScene:
         return np.stack([scaled[:-1], scaled[1:]], axis=1).astype(np.float32)
 
     def set_placements(self, positions_m: dict[str, np.ndarray], show_gizmos: bool) -> None:
-        """Markers (one point cloud, finger colours) and drag gizmos at the scenario's placement nodes (what
-        editing changes)."""
+        """Markers and drag gizmos at the scenario's placement nodes (what editing changes). A marker is a
+        one-point cloud of the finger's colour: uniform-colour point clouds share one shader with the contacts."""
         scene = self.server.scene
         size = self.model.geometry.size_m if self.model is not None else 0.1
-        names = tuple(positions_m)
         with self.server.atomic():
-            points = np.array([positions_m[name] for name in names], dtype=np.float32).reshape(-1, 3)
-            colors = np.array([FINGER_RGB.get(name, (0, 0, 0)) for name in names], dtype=np.uint8).reshape(-1, 3)
-            if self.placement_markers is None:
-                self.placement_markers = scene.add_point_cloud(
-                    "/placements", points, colors=colors, point_size=0.035 * size, point_shape="circle", precision="float32",
-                )
-            else:
-                self.placement_markers.points, self.placement_markers.colors = points, colors
-            self.placement_names = names
+            for name, position in positions_m.items():
+                point = np.asarray(position, dtype=np.float32).reshape(1, 3)
+                if name in self.placement_markers:
+                    self.placement_markers[name].points = point
+                else:
+                    self.placement_markers[name] = scene.add_point_cloud(
+                        f"/placements/{name}", point, colors=FINGER_RGB.get(name, (0, 0, 0)), point_size=0.035 * size,
+                        point_shape="circle", precision="float32",
+                    )
+            for name in set(self.placement_markers) - set(positions_m):
+                self.placement_markers.pop(name).remove()
             for name in list(self.gizmos):
                 if name not in positions_m:
                     self.gizmos.pop(name).remove()
@@ -201,4 +200,4 @@ class GraspScene:
 
     def placement_m(self, name: str) -> np.ndarray:
         """(3,) where the placement marker of finger `name` is drawn."""
-        return np.asarray(self.placement_markers.points[self.placement_names.index(name)])
+        return np.asarray(self.placement_markers[name].points[0])

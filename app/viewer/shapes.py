@@ -68,6 +68,17 @@ def half_disc_prism(radius_m: float, height_m: float, segments: int = 32) -> tup
     return extrude_planar_mesh(outline, fan, np.arange(k), height_m)
 
 
+def table_slab(object_vertices_m: np.ndarray, height_m: float, width_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The table: a square slab `width_m` wide, its top face at z = height_m, centred under the bounding box of
+    `object_vertices_m` (k, 3), 1/500 of its width thick."""
+    center = 0.5 * (object_vertices_m.min(axis=0) + object_vertices_m.max(axis=0))
+    corners = center[:2] + 0.5 * width_m * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    thickness = 0.002 * width_m
+    vertices, faces = extrude_planar_mesh(corners, np.array([[0, 1, 2], [0, 2, 3]]), np.arange(4), thickness)
+    vertices[:, 2] += height_m - thickness
+    return vertices, faces
+
+
 def tetrahedra_surface(tetrahedra: np.ndarray, nodes_m: np.ndarray) -> np.ndarray:
     """(f, 3) int32 boundary triangles of a tetrahedral mesh (faces used by exactly one tetrahedron), wound outwards.
 

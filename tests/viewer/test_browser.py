@@ -40,6 +40,14 @@ def wait_until(predicate, timeout_s, what):
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
+def close_software_webgl_toast(page):
+    """Dismiss viser's "Software WebGL rendering detected" notification (SwiftShader) so it hides nothing."""
+    toast = page.locator(".mantine-Notification-root", has_text="Software WebGL")
+    if toast.count():
+        toast.locator("button").first.click()
+    page.wait_for_timeout(500)
+
+
 @pytest.fixture(scope="module")
 def chromium():
     assert CHROMIUM.exists(), "Debian's chromium is required for the browser tests: run .ci/install (apt package 'chromium')"
@@ -63,10 +71,7 @@ def test_browser_loads_places_by_click_and_steps_frames(chromium, viewer, tmp_pa
     try:
         page.goto(viewer.url)
         page.wait_for_function(SURFACE_MOUNTED, timeout=30_000)
-        toast = page.locator(".mantine-Notification-root", has_text="Software WebGL")
-        if toast.count():
-            toast.locator("button").first.click()
-        page.wait_for_timeout(500)
+        close_software_webgl_toast(page)
 
         target = [*(mesh.nodes[right] * 0.97), resist_document["material"]["thickness"]]
         x, y = page.evaluate(WORLD_TO_PIXELS, target)
@@ -103,6 +108,11 @@ def test_browser_shows_a_3d_pickup_result(chromium, pickup_viewer, tmp_path, pic
     try:
         page.goto(pickup_viewer.url)
         page.wait_for_function(SURFACE_MOUNTED, timeout=30_000)
+        close_software_webgl_toast(page)
+        canvas = page.evaluate("() => { const r = window.__viserMutable.canvas.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; }")
+        center = np.array(pickup_document["mesh"]["nodes"]).mean(axis=0)
+        x, y = page.evaluate(WORLD_TO_PIXELS, center.tolist())
+        assert canvas[0] < x < canvas[2] and canvas[1] < y < canvas[3], "the initial camera shows the object"
         before = page.evaluate(SURFACE_POSITIONS)
         slider = page.get_by_role("slider").first
         slider.focus()
@@ -115,6 +125,9 @@ def test_browser_shows_a_3d_pickup_result(chromium, pickup_viewer, tmp_path, pic
         surface_nodes = np.unique(pickup_document["mesh"]["surface"])
         deformed = np.array(pickup_document["mesh"]["nodes"]) + pickup_document["frames"][last]["displacements"]
         np.testing.assert_allclose(np.reshape(after, (10, 3)), deformed[surface_nodes[:10]], atol=1e-6)
+        bodies = pickup_document["frames"][last]["bodies"]
+        (x1, _), (x2, _) = (page.evaluate(WORLD_TO_PIXELS, bodies[name]["position"]) for name in ("F1", "F2"))
+        assert canvas[0] < x1 < x2 < canvas[2], "both tips in view, F1 on the left"
         page.mouse.move(5, 790)
         page.wait_for_timeout(500)
         screenshot = tmp_path / "viewer_pickup.png"

@@ -310,7 +310,8 @@ def test_a_3d_pickup_example_previews_the_rested_object_and_places_fingers(viewe
         np.testing.assert_allclose(sorted_rows(session.scene.surface.vertices), sorted_rows(mesh.nodes[surface_nodes]), atol=1e-6)
         assert mesh.nodes[:, 2].min() == pytest.approx(height, abs=1e-9), "the object stands on the table"
         table = session.scene.table
-        assert table.position[2] + 0.5 * table.dimensions[2] == pytest.approx(height, abs=1e-9)
+        assert table.vertices[:, 2].max() == pytest.approx(height, abs=1e-7), "the table's top is the solve's table height"
+        assert np.all(table.vertices[:, :2].min(axis=0) < mesh.nodes[:, :2].min(axis=0)) and np.all(table.vertices[:, :2].max(axis=0) > mesh.nodes[:, :2].max(axis=0))
         assert set(session.placements) == {"F1", "F2"}
         for name, node in session.placements.items():
             point = np.asarray(getattr(scenario.fingers, name).point)
@@ -386,7 +387,7 @@ def assert_pickup_frame_shown(session, document, index):
             np.testing.assert_allclose(tip.position, frame["bodies"][name]["position"], atol=1e-9)
     table = session.scene.table
     assert table is not None
-    assert table.position[2] + 0.5 * table.dimensions[2] == pytest.approx(document["table"]["height"], abs=1e-9)
+    assert table.vertices[:, 2].max() == pytest.approx(document["table"]["height"], abs=1e-7)
     for name, path in document["trajectories"].items():
         np.testing.assert_allclose(session.scene.trajectories[name].points[:, 0], np.array(path)[:-1], atol=1e-6)
     for k in frame["events"][:1]:
