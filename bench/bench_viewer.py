@@ -88,31 +88,9 @@ def row(label: str, nodes: int, vertices: int, server_s: list[float], arrival_s:
             f"| {1e3 * statistics.median(arrival_s):.1f} | {statistics.median(sizes) / 1e6:.2f} |")
 
 
-def bench_sheet(target_nodes: int, repeats: int, folder: Path) -> str:
-    document = frictional_document(sheet_mesh(target_nodes), n_frames=6)
-    app = ViewerApp(ViewerConfig(port=0, scenario=EXAMPLES / "resist_convex.json", saved_dir=folder), solve=canned_solve(document))
-    try:
-        session = app.session
-        run_to_completion(session)
-        tab = WireClient(app.server)
-        tab.receive()
-
-        def switch(index: int) -> None:
-            session.submit(SelectFrame(index))
-            session.wait_idle()
-
-        result = measure_switches(switch, tab, 6, repeats)
-        tab.close()
-        nodes = len(document["mesh"]["nodes"])
-        return row("2D sheet, session", nodes, 2 * nodes, *result)
-    finally:
-        app.stop()
-
-
-def bench_pickup(repeats: int, folder: Path) -> str:
-    """The real examples/pickup_sphere.json result (solved once here), frames switched through the session."""
-    document = solve_scenario(load_scenario(EXAMPLES / "pickup_sphere.json"))
-    app = ViewerApp(ViewerConfig(port=0, scenario=EXAMPLES / "pickup_sphere.json", saved_dir=folder), solve=canned_solve(document))
+def bench_session(label: str, scenario: Path, document: dict, repeats: int, folder: Path) -> str:
+    """Frame switches through the session's writer of a viewer on `scenario` whose Run shows `document`."""
+    app = ViewerApp(ViewerConfig(port=0, scenario=scenario, saved_dir=folder), solve=canned_solve(document))
     try:
         session = app.session
         run_to_completion(session)
@@ -126,9 +104,20 @@ def bench_pickup(repeats: int, folder: Path) -> str:
         result = measure_switches(switch, tab, len(document["frames"]), repeats)
         tab.close()
         geometry = session.model.geometry
-        return row("3D pickup_sphere.json result, session", len(geometry.marker_nodes_m), len(geometry.rest_vertices_m), *result)
+        return row(label, len(geometry.marker_nodes_m), len(geometry.rest_vertices_m), *result)
     finally:
         app.stop()
+
+
+def bench_sheet(target_nodes: int, repeats: int, folder: Path) -> str:
+    document = frictional_document(sheet_mesh(target_nodes), n_frames=6)
+    return bench_session("2D sheet, session", EXAMPLES / "resist_convex.json", document, repeats, folder)
+
+
+def bench_pickup(repeats: int, folder: Path) -> str:
+    """The real examples/pickup_sphere.json result (solved once here)."""
+    scenario = EXAMPLES / "pickup_sphere.json"
+    return bench_session("3D pickup_sphere.json result, session", scenario, solve_scenario(load_scenario(scenario)), repeats, folder)
 
 
 def bench_solid(cells: int, repeats: int) -> str:
