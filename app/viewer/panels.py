@@ -6,6 +6,7 @@ thread fire `on_update` synchronously in that thread; `is_writer()` filters thos
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -21,6 +22,7 @@ from app.viewer.scene import FINGER_RGB, SLIDE_RGB, STICK_RGB, ViewOptions
 from app.viewer.scene_data import SceneModel
 
 EVENT_ROWS_SHOWN = 200
+TYPING_SETTLE_S = 0.6  # a typed value from a tab is applied once its field has been still this long
 SQUEEZE_KINDS = ("none", "stable", "pure", "given")
 ADVERSARY_KINDS = ("none", "stable", "pure", "arbitrary")
 
@@ -52,6 +54,8 @@ class Panels:
     def __init__(self, server: viser.ViserServer, submit: Callable[[Command], None], is_writer: Callable[[], bool]) -> None:
         self._submit = submit
         self._is_writer = is_writer
+        self._typing: dict[int, threading.Timer] = {}
+        self._typing_lock = threading.Lock()
         gui = server.gui
         self.status = gui.add_markdown("**loading…**")
         self.edit_line = gui.add_markdown("")
@@ -77,7 +81,7 @@ class Panels:
             self.save_name = gui.add_text("Save as", initial_value="my_scenario")
             self.save = gui.add_button("Save scenario", icon=viser.Icon.DEVICE_FLOPPY)
             self.place = gui.add_dropdown("Click places", options=FINGER_ORDER, initial_value="F1")
-            gui.add_markdown("Click the object to put that finger's first contact on the nearest boundary node, or tick *Placement gizmos* and drag one.")
+            gui.add_markdown("Click the object to put that finger's first contact on the nearest boundary (2D) or surface (3D) node, or tick *Placement gizmos* and drag one.")
             self.gizmos = gui.add_checkbox("Placement gizmos", initial_value=False)
             self.finger_inputs: dict[str, dict[str, viser.GuiInputHandle]] = {}
             self.finger_folders: dict[str, viser.GuiFolderHandle] = {}
@@ -141,9 +145,12 @@ class Panels:
     def _bind(self) -> None:
         """Attach thin callbacks: each reads widgets and submits one command."""
 
-        def on(handle: Any, make: Callable[[Any], Command | None], click: bool = False) -> None:
+        def on(handle: Any, make: Callable[[Any], Command | None], click: bool = False, typed: bool = False) -> None:
             def callback(event: viser.GuiEvent) -> None:
                 if self._is_writer():
+                    return
+                if typed and event.client is not None:
+                    self._after_typing(handle, lambda: make(event.client))
                     return
                 command = make(event.client)
                 if command is not None:
@@ -163,17 +170,36 @@ class Panels:
         on(self.save, lambda client: SaveScenario(self.save_name.value, client), click=True)
         for name, inputs in self.finger_inputs.items():
             for field, handle in inputs.items():
-                on(handle, lambda client, name=name, field=field, handle=handle: EditScenario(("fingers", name, field), handle.value, client))
+                on(handle, lambda client, name=name, field=field, handle=handle: EditScenario(("fingers", name, field), handle.value, client), typed=True)
         for key, handle in self.material.items():
-            on(handle, lambda client, key=key, handle=handle: EditScenario(("material", key), float(handle.value), client))
+            on(handle, lambda client, key=key, handle=handle: EditScenario(("material", key), float(handle.value), client), typed=True)
         for handle in (self.squeeze_kind, self.squeeze_depth, self.squeeze_f1, self.squeeze_f2):
-            on(handle, lambda client: EditScenario(("squeeze",), self.squeeze_section(), client))
+            on(handle, lambda client: EditScenario(("squeeze",), self.squeeze_section(), client), typed=handle is not self.squeeze_kind)
         for handle in (self.adversary_kind, self.adversary_translation, self.adversary_f2):
-            on(handle, lambda client: EditScenario(("adversary",), self.adversary_section(), client))
+            on(handle, lambda client: EditScenario(("adversary",), self.adversary_section(), client), typed=handle is not self.adversary_kind)
         for key, handle in self.pickup_tips.items():
-            on(handle, lambda client, key=key, handle=handle: EditScenario(("fingers", key), float(handle.value), client))
+            on(handle, lambda client, key=key, handle=handle: EditScenario(("fingers", key), float(handle.value), client), typed=True)
         for key, handle in self.pickup_plan.items():
-            on(handle, lambda client, key=key, handle=handle: EditScenario(("pickup", key), widget_value(handle.value), client))
+            on(handle, lambda client, key=key, handle=handle: EditScenario(("pickup", key), widget_value(handle.value), client), typed=True)
+
+    def _after_typing(self, handle: Any, make: Callable[[], Command | None]) -> None:
+        """Submit `make()` once `handle` has not changed for TYPING_SETTLE_S: a tab sends a number input's value
+        at every keystroke, and "0" on the way to "0.35" must not be refused (nor revert the field)."""
+        with self._typing_lock:
+            pending = self._typing.pop(id(handle), None)
+            if pending is not None:
+                pending.cancel()
+            timer = threading.Timer(TYPING_SETTLE_S, self._typed, args=(id(handle), make))
+            timer.daemon = True
+            self._typing[id(handle)] = timer
+            timer.start()
+
+    def _typed(self, key: int, make: Callable[[], Command | None]) -> None:
+        with self._typing_lock:
+            self._typing.pop(key, None)
+        command = make()
+        if command is not None:
+            self._submit(command)
 
     # Widgets → scenario sections (read in callbacks).
     def squeeze_section(self) -> dict | None:

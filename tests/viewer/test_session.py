@@ -15,6 +15,7 @@ from solver.fem import GRAVITY
 from app.viewer.commands import (
     Cancel, DragPlacement, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, ShowResult, StepEvent, TogglePlay,
 )
+from app.viewer.panels import TYPING_SETTLE_S
 from tests.viewer.conftest import EXAMPLES, canned_solve, run_to_completion, start_viewer
 from tests.viewer.synthetic import frictional_document, sheet_mesh
 from tests.viewer.wire import WireClient, decode_batch
@@ -638,3 +639,29 @@ def test_a_pickup_run_is_cancelled_inside_the_solver(tmp_path):
 
 def panels_running(session):
     return session.panels.cancel.visible and session.panels.run.disabled
+
+
+def test_keystrokes_from_a_tab_are_applied_once_the_field_settles(small_pickup):
+    """A tab sends a number field's value at every keystroke: typing 0.35 passes through 0, which must not be
+    refused; a value that stays invalid still is, once the field settles."""
+    app, _ = small_pickup
+    session, eta = app.session, app.session.panels.pickup_plan["eta"]
+    tab = WireClient(app.server)
+    try:
+        tab.receive()
+        for value in (0.0, 0.0, 0.3, 0.35):
+            tab.type_value(eta, value)
+            time.sleep(0.1)
+        time.sleep(TYPING_SETTLE_S + 0.3)
+        assert session.wait_idle()
+        typed = notifications(tab.receive())
+        assert session.scenario.pickup.eta == 0.35
+        assert not [m for m in typed if m["props"]["title"] == "Refused"], "no refusal on the way to a valid value"
+        tab.type_value(eta, 0.0)
+        time.sleep(TYPING_SETTLE_S + 0.3)
+        assert session.wait_idle()
+        bodies = [m["props"]["body"] for m in notifications(tab.receive())]
+    finally:
+        tab.close()
+    assert bodies == ["pickup.eta: Input should be greater than 0"]
+    assert session.scenario.pickup.eta == 0.35 and eta.value == 0.35, "refused once settled, and the field reverts"

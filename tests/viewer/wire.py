@@ -38,6 +38,10 @@ class WireClient:
             time.sleep(0.01)
         assert set(server.get_clients()) != before, "the server did not register the test tab"
 
+    def type_value(self, handle: viser.GuiInputHandle, value: object) -> None:
+        """Send a GUI input's new value as a tab does (at every keystroke in a number field)."""
+        self.connection.send(msgspec.msgpack.encode({"type": "GuiUpdateMessage", "uuid": handle._impl.uuid, "updates": {"value": value}}))
+
     def receive(self, quiet_s: float = 0.4, timeout_s: float = 10.0) -> list[bytes]:
         """Frames arriving until none came for quiet_s (or timeout_s passed)."""
         frames, deadline = [], time.monotonic() + timeout_s
