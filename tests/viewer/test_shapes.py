@@ -4,9 +4,12 @@ import numpy as np
 import pytest
 
 from app.viewer.planar import planar_geometry
-from app.viewer.shapes import extrude_planar_mesh, half_disc_prism, rotation_about_z_wxyz, tetrahedra_surface
+from app.viewer.shapes import (
+    extrude_planar_mesh, half_disc_prism, rotation_about_z_wxyz, table_slab, tetrahedra_surface, vertex_normals,
+)
 from app.viewer.solid import hemisphere_tip, solid_geometry
 from solver.mesh import ellipse_mesh
+from solver.mesh3d import sphere_mesh
 from tests.support import cross2
 from tests.viewer.synthetic import box_tetrahedra
 
@@ -81,3 +84,24 @@ def test_rotation_about_z_turns_x_into_the_direction():
     w, x, y, z = rotation_about_z_wxyz(np.pi / 2)
     rotated_x = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
     np.testing.assert_allclose(rotated_x, [0.0, 1.0, 0.0], atol=1e-12)
+
+
+def test_vertex_normals_of_a_sphere_point_outwards_along_the_radius():
+    mesh = sphere_mesh(0.05, 150)
+    faces = tetrahedra_surface(mesh.tets, mesh.nodes)
+    normals = vertex_normals(faces, mesh.nodes)
+    surface = np.unique(faces)
+    radial = mesh.nodes[surface] / np.linalg.norm(mesh.nodes[surface], axis=1, keepdims=True)
+    np.testing.assert_allclose(np.linalg.norm(normals[surface], axis=1), 1.0)
+    assert np.einsum("ij,ij->i", normals[surface], radial).min() > 0.98
+    inside = np.setdiff1d(np.arange(mesh.n_nodes), surface)
+    assert len(inside) > 0 and not normals[inside].any(), "nodes on no face get no direction"
+
+
+def test_table_slab_is_a_closed_outward_box_whose_top_is_the_table_height():
+    object_vertices = np.array([[0.01, 0.02, -0.05], [0.11, 0.12, 0.05]])
+    vertices, faces = table_slab(object_vertices, -0.05, 0.3)
+    assert_closed(faces)
+    assert enclosed_volume(vertices, faces) == pytest.approx(0.3 * 0.3 * 0.0006, rel=1e-4)
+    assert vertices[:, 2].max() == pytest.approx(-0.05, abs=1e-7)
+    np.testing.assert_allclose(0.5 * (vertices.min(axis=0) + vertices.max(axis=0))[:2], [0.06, 0.07], atol=1e-7)
