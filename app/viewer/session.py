@@ -20,6 +20,7 @@ import viser
 from app.pickup import first_contact_nodes, rested_mesh
 from app.scenario import AnyScenario, PickupScenario, ScenarioError, parse_scenario
 from app.solve import build_mesh, first_contacts, solve_scenario
+from app.viewer.camera import initial_view
 from app.viewer.commands import (
     Barrier, Cancel, Command, DragPlacement, EditScenario, LoadScenario, PickOnSurface, Run, RunFinished, ShowResult,
     RunProgress, SaveScenario, SelectFrame, SetView, StepEvent, Stop, TogglePlay,
@@ -192,7 +193,7 @@ class ViewerSession:
         self.panels.show_pickup_scenario(scenario, placements)
         self.show_model(self._preview(scenario, placements))
         self._aim_cameras()
-        self.panels.edit_line.content = f"Loaded *{label or scenario.name}* (3D pickup: finger nodes, tip radius and μ are editable here)."
+        self.panels.edit_line.content = f"Loaded *{label or scenario.name}* (3D pickup)."
 
     def show_model(self, model: SceneModel) -> None:
         with self.server.atomic():
@@ -255,14 +256,14 @@ class ViewerSession:
         )
 
     def _aim_cameras(self) -> None:
-        """The camera of tabs opened from now on: above and in front of the object, looking at its centre."""
+        """Frame the loaded model (camera.initial_view) for tabs opened from now on and for the open ones."""
         assert self.model is not None
-        vertices = self.model.geometry.rest_vertices_m
-        center = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
-        size = self.model.geometry.size_m
-        position = center + size * np.array([0.0, -0.55, 0.95])
-        self.server.initial_camera.position = tuple(position)
-        self.server.initial_camera.look_at = tuple(center)
+        view = initial_view(self.model)
+        cameras = [self.server.initial_camera, *(client.camera for client in self.server.get_clients().values())]
+        for camera in cameras:
+            camera.fov, camera.near, camera.far = view.fov_rad, view.near_m, view.far_m
+            camera.look_at = tuple(view.look_at_m)
+            camera.position = tuple(view.position_m)
 
     # Editing.
     def _pick(self, command: PickOnSurface) -> None:
@@ -313,17 +314,16 @@ class ViewerSession:
             self.panels.status.content = self.status_line()
 
     def _edited(self, path: tuple[str, ...], value: Any) -> tuple[AnyScenario, dict[str, int]]:
-        """The scenario with one edit applied and its first contacts; ScenarioError if invalid. A pickup
-        scenario accepts F1/F2 nodes and the tips' shared radius and μ only."""
-        if isinstance(self.scenario, PickupScenario):
-            if len(path) != 3 or path[0] != "fingers" or path[1] not in ("F1", "F2") or path[2] not in ("node", "tip_radius", "mu"):
-                raise ScenarioError(f"{'.'.join(path)}: does not apply to 3D pickup scenarios (edit the scenario file)")
-            shared = path if path[2] == "node" else ("fingers", path[2])
-            scenario = parse_scenario(edited_document(scenario_document(self.scenario), shared, value))
-            return scenario, first_contact_nodes(scenario, self.solid[0])
-        if self.mesh is None:
-            raise ScenarioError("no scenario loaded")
+        """The scenario with one edit applied and its first contacts; ScenarioError (naming the field, from the
+        scenario schema or the placement check) if invalid."""
         scenario = parse_scenario(edited_document(scenario_document(self.scenario), path, value))
+        if isinstance(self.scenario, PickupScenario):
+            if not isinstance(scenario, PickupScenario):
+                raise ScenarioError("analysis: a 3D pickup scenario cannot change its analysis here")
+            scenario = scenario.model_copy(update={"base_dir": self.scenario.base_dir})
+            return scenario, first_contact_nodes(scenario, self.solid[0])
+        if isinstance(scenario, PickupScenario):
+            raise ScenarioError("analysis: a 2D scenario cannot become a 3D pickup here")
         return scenario, first_contacts(scenario, self.mesh)
 
     def _preview(self, scenario: AnyScenario, placements: dict[str, int]) -> SceneModel:

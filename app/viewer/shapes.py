@@ -68,6 +68,17 @@ def half_disc_prism(radius_m: float, height_m: float, segments: int = 32) -> tup
     return extrude_planar_mesh(outline, fan, np.arange(k), height_m)
 
 
+def table_slab(object_vertices_m: np.ndarray, height_m: float, width_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The table: a square slab `width_m` wide, its top face at z = height_m, centred under the bounding box of
+    `object_vertices_m` (k, 3), 1/500 of its width thick."""
+    center = 0.5 * (object_vertices_m.min(axis=0) + object_vertices_m.max(axis=0))
+    corners = center[:2] + 0.5 * width_m * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    thickness = 0.002 * width_m
+    vertices, faces = extrude_planar_mesh(corners, np.array([[0, 1, 2], [0, 2, 3]]), np.arange(4), thickness)
+    vertices[:, 2] += height_m - thickness
+    return vertices, faces
+
+
 def tetrahedra_surface(tetrahedra: np.ndarray, nodes_m: np.ndarray) -> np.ndarray:
     """(f, 3) int32 boundary triangles of a tetrahedral mesh (faces used by exactly one tetrahedron), wound outwards.
 
@@ -87,6 +98,16 @@ def tetrahedra_surface(tetrahedra: np.ndarray, nodes_m: np.ndarray) -> np.ndarra
     inward = np.einsum("ij,ij->i", np.cross(b - a, c - a), apex - a) > 0
     surface[inward] = surface[inward][:, ::-1]
     return surface.astype(np.int32)
+
+
+def vertex_normals(faces: np.ndarray, nodes_m: np.ndarray) -> np.ndarray:
+    """(n, 3) unit area-weighted normals of the outward-wound triangles `faces` (f, 3) at each of the nodes
+    `nodes_m` (n, 3); zero rows for nodes on no face."""
+    a, b, c = (nodes_m[faces[:, k]] for k in range(3))
+    normals = np.zeros((len(nodes_m), 3))
+    np.add.at(normals, faces.ravel(), np.repeat(np.cross(b - a, c - a), 3, axis=0))
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 
 
 def rotation_about_z_wxyz(angle_rad: float) -> np.ndarray:
