@@ -12,10 +12,11 @@ the field (5.6) Δ = K⁺[:, c] f̄ + λD + Q b with b = Eᵀ δ̄ + λ b_g (see
 
 Each contact node sticks (moves with its body) or slides on the body's surface with its slip
 direction fixed at onset, one coordinate per node: the great-circle angle θ of (5.12) on a
-fingertip, the distance d along α̂ of (5.11) on the table (a frictionless table: the x and y
-translations). A sliding node's friction opposes its slip with the full cone value: f·ŝ = −μ f·n̂ with ŝ the unit
-slip direction (as in the 2D engine); while the tangential force is aligned with −ŝ this is the
-cone boundary of (5.11), (5.13), (1 + μ²)(f·n̂)² = f·f, and event R below keeps it within
+fingertip, the distance d along α̂ of (5.11) on the table; two on a frictionless body (the
+plane's two translations, or the gnomonic coordinates of `solver.tips3d` on a tip, with the
+tangential force f·∂q/∂ξ = 0). A sliding node's friction opposes its slip with the full cone
+value: f·ŝ = −μ f·n̂ with ŝ the unit slip direction (as in the 2D engine); while the tangential
+force is aligned with −ŝ this is the cone boundary of (5.11), (5.13), (1 + μ²)(f·n̂)² = f·f, and event R below keeps it within
 `max_misalignment_deg` of alignment, so |f_t| ≤ μ f·n̂ / cos(max_misalignment_deg). Unlike the
 norm form, this equation stays solvable when the force turns or vanishes (a breaking slider). The
 slip system is solved by damped Newton seeded from the previous sample (continuation in ρ); when
@@ -51,7 +52,7 @@ from threadpoolctl import threadpool_limits
 
 from solver.events import AdvanceStopped, NonConvergenceError
 from solver.reduced import ContactBlocks, ContactReduction
-from solver.tips3d import ContactShape, HemisphericalTip
+from solver.tips3d import ContactShape
 
 EventType = Literal["A", "B", "C", "D", "R"]
 EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3, "R": 4}
@@ -76,7 +77,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Body:
-    """A rigid contact body: its shape and Coulomb coefficient μ (0: frictionless, table only)."""
+    """A rigid contact body: its shape and Coulomb coefficient μ (0: frictionless)."""
 
     name: str
     shape: ContactShape
@@ -85,8 +86,6 @@ class Body:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.mu) and self.mu >= 0.0):
             raise ValueError(f"mu of body {self.name} must be finite and >= 0, got {self.mu}")
-        if isinstance(self.shape, HemisphericalTip) and self.mu == 0.0:
-            raise ValueError(f"mu of fingertip {self.name} must be > 0 (frictionless sliding on a tip is not modelled)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,7 +113,8 @@ class SolidState:
     centers: (b, 3) body reference points (tip centres; a point of the table plane), metres
     nodes: (m,) contact node ids; body: (m,) index of the body each touches
     slip_dofs: (m,) slip coordinates of each node: 0 sticking, 1 sliding, 2 sliding frictionlessly
-    slip_basis: (m, 2, 3) the fixed slip directions (tip: row 0 the axis N̂ of 5.12; table: α̂ of 5.11)
+    slip_basis: (m, 2, 3) the fixed slip directions (tip: row 0 the axis N̂ of 5.12; table: α̂ of 5.11;
+        frictionless: both rows, the tangents at onset)
     relative: (m, 3) node position relative to its body's reference point, metres
     forces: (m, 3) force each body exerts on each contact node, newtons
     displacements: (n, 3) nodal displacement field, metres
@@ -179,7 +179,8 @@ def initial_solid_state(
     load_factor: float = 0.0,
     parameter: float = 0.0,
 ) -> SolidState:
-    """Body k touching the solid (displaced by `displacements`, default none) at nodes contacts[k], all sticking.
+    """Body k touching the solid (displaced by `displacements`, default none) at nodes contacts[k], all
+    sticking (sliding on a frictionless body).
 
     Each contact node is put on its body's surface (its nearest surface point); forces and the
     field are then computed for the load factor given.
@@ -194,14 +195,18 @@ def initial_solid_state(
     body = np.concatenate([np.full(len(c), k) for k, c in enumerate(contacts)]).astype(np.int64)
     points = problem.rest[nodes] + field[nodes]
     relative = np.array([problem.bodies[k].shape.project(p - centers[k]) for p, k in zip(points, body)]).reshape(-1, 3)
+    frictionless = np.array([problem.bodies[k].mu == 0.0 for k in body], dtype=bool)
+    slip_basis = np.zeros((len(nodes), 2, 3))
+    for t in np.flatnonzero(frictionless):
+        slip_basis[t] = problem.bodies[body[t]].shape.slip_basis(relative[t], np.zeros(3), True)
     state = SolidState(
         parameter=float(parameter),
         load_factor=float(load_factor),
         centers=centers,
         nodes=nodes,
         body=body,
-        slip_dofs=np.zeros(len(nodes), dtype=np.int64),
-        slip_basis=np.zeros((len(nodes), 2, 3)),
+        slip_dofs=np.where(frictionless, 2, 0).astype(np.int64),
+        slip_basis=slip_basis,
         relative=relative,
         forces=np.zeros((len(nodes), 3)),
         displacements=field,
@@ -363,13 +368,13 @@ class _Interval:
 
     # -- sliding nodes
     def _residual(self, forces: np.ndarray, normals: np.ndarray, derivatives: np.ndarray) -> np.ndarray:
-        """(m, 2): f·ŝ + μ f·n̂ for frictional sliders (column 0), f·a for frictionless ones; per force scale."""
+        """(m, 2): f·ŝ + μ f·n̂ for frictional sliders (column 0), f·∂q/∂ξ for frictionless ones; per force scale."""
         residual = np.zeros((self.m, 2))
         rows = self.frictional
         direction = derivatives[rows, 0] / np.linalg.norm(derivatives[rows, 0], axis=1, keepdims=True)
         residual[rows, 0] = np.einsum("ij,ij->i", forces[rows], direction + self.mu[rows, None] * normals[rows])
         for t in np.flatnonzero(self.state.slip_dofs == 2):
-            residual[t] = self.state.slip_basis[t] @ forces[t]
+            residual[t] = derivatives[t] @ forces[t]
         return residual / self.force_scale
 
     def _residual_weights(self, forces: np.ndarray, normals: np.ndarray, derivatives: np.ndarray, normal_derivatives: np.ndarray):
@@ -384,8 +389,9 @@ class _Interval:
                 turning = normal_derivatives[t, 0] @ normal_derivatives[t, 0] > 0
                 extra.append(forces[t] @ (self.mu[t] * direction - normals[t]) if turning else 0.0)
             else:
-                weights.append(self.state.slip_basis[t, j])
-                extra.append(0.0)
+                # f·∂²q/∂ξ² = −(f·n̂)(∂q/∂ξ·∂n̂/∂ξ) once f is normal (∂q/∂ξ ⟂ n̂): zero on a plane.
+                weights.append(derivatives[t, j])
+                extra.append(-(forces[t] @ normals[t]) * (derivatives[t, j] @ normal_derivatives[t, j]))
             rows.append(t)
         return np.array(rows, dtype=np.int64), np.array(weights).reshape(-1, 3), np.array(extra)
 
@@ -656,6 +662,7 @@ def _make_interval(problem, state, velocities, load_rate, length, cos_bound) -> 
     current = np.abs(state.forces).max() if len(state.forces) else 0.0
     interval.force_scale = max(current, rate_scale, load_scale, 1e-300)
     interval.length = length
+    interval.cos_misalignment = cos_bound
     return interval
 
 
@@ -819,13 +826,13 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
     for kind, node, k in hit:
         if kind == "A":
             shape = problem.bodies[k].shape
-            point = problem.rest[node] + state.displacements[node]
+            point = shape.project(problem.rest[node] + state.displacements[node] - state.centers[k])
             frictionless = problem.bodies[k].mu == 0.0
             nodes.append(node)
             body.append(k)
             dofs.append(2 if frictionless else 0)
             basis.append(shape.slip_basis(point, np.zeros(3), True) if frictionless else np.zeros((2, 3)))
-            relative.append(shape.project(point - state.centers[k]))
+            relative.append(point)
             forces.append(np.zeros(3))
     keep = [t for t in range(len(nodes)) if t not in remove]
     return _recompute(
@@ -888,12 +895,19 @@ def _immediate(interval: _Interval, snap: _Snapshot):
         node, body = int(interval.state.nodes[t]), int(interval.state.body[t])
         normal = snap.normals[t]
         f_n, df_n = snap.forces[t] @ normal, snap.force_rates[t] @ normal
+        sticking = interval.state.slip_dofs[t] == 0
+        tangential = snap.forces[t] - f_n * normal
+        tangential_rate = snap.force_rates[t] - df_n * normal
         if f_n <= 1e-9 * scale and (df_n < 0 or f_n < -1e-9 * scale):
-            hit.append(("B", node, body))
+            # A sticking node at zero force (a new contact) that would pull may slide instead: released,
+            # it would enter the body again at once. Slip first; a slider that still pulls is released.
+            dragged = np.linalg.norm(tangential_rate) > 1e-9 * abs(df_n) and np.linalg.norm(tangential) <= 1e-9 * scale
+            if sticking and interval.mu[t] > 0 and abs(f_n) <= 1e-9 * scale and dragged:
+                hit.append(("C", node, body))
+            else:
+                hit.append(("B", node, body))
             continue
-        if interval.state.slip_dofs[t] == 0:
-            tangential = snap.forces[t] - f_n * normal
-            tangential_rate = snap.force_rates[t] - df_n * normal
+        if sticking:
             size = np.linalg.norm(tangential)
             g = interval.mu[t] * f_n - size
             if size > 1e-12 * scale:

@@ -2,8 +2,10 @@
 
 `Mesh3D` is an immutable record of a conforming mesh of linear tetrahedra with its outward
 surface triangulation. Generators: `sphere_mesh` (the §5.5 sphere: `THESIS_SPHERE_RESOLUTION`
-gives a mesh of the thesis' size), `ellipsoid_mesh`, `box_mesh` (structured, no mesher), and
-`mesh_from_surface` for any watertight STL/OBJ/PLY/OFF surface, loaded with trimesh.
+gives a mesh of the thesis' size), `ellipsoid_mesh`, `box_mesh` (structured, no mesher),
+`mesh_from_surface` for any watertight STL/OBJ/PLY/OFF surface, loaded with trimesh, and the
+contact benchmarks' meshes locally refined at one point, `graded_hemisphere_mesh` and
+`graded_block_mesh` (Gmsh's own OpenCASCADE geometry with a size field).
 Coordinates are metres in the object frame.
 
 Mesher: Gmsh (PyPI wheel `gmsh`, the library `libgmsh` is inside the wheel; GPL-2.0-or-later).
@@ -26,8 +28,10 @@ import logging
 import signal
 import threading
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from scipy.spatial import ConvexHull
@@ -276,6 +280,52 @@ def box_mesh(
     return Mesh3D.from_tets(grid + _point(center, "center"), tets)
 
 
+def graded_hemisphere_mesh(
+    radius: float, fine_size: float, fine_radius: float, coarse_size: float | None = None, gradient: float = 0.3
+) -> Mesh3D:
+    """The lower half ball of `radius` (m) about the origin: flat face z = 0, pole (0, 0, −radius) a node.
+
+    Locally refined at the pole (a contact there): element size `fine_size` within `fine_radius` of
+    it, growing by `gradient` per unit distance up to `coarse_size` (default radius/3). Meshed by
+    Gmsh from its own OpenCASCADE sphere; checked against `QualityBounds`.
+    """
+    radius = _positive_finite(radius, "radius")
+    fine_size, fine_radius, coarse_size, gradient = _grading(fine_size, fine_radius, coarse_size or radius / 3, gradient)
+    return _graded_occ_mesh(
+        lambda occ: occ.addSphere(0.0, 0.0, 0.0, radius, -1, -np.pi / 2, 0.0, 2 * np.pi),
+        np.array([0.0, 0.0, -radius]), fine_size, coarse_size, fine_radius, gradient,
+    )
+
+
+def graded_block_mesh(
+    size: tuple[float, float, float], fine_size: float, fine_radius: float, coarse_size: float, gradient: float = 0.3
+) -> Mesh3D:
+    """The box [−x/2, x/2] × [−y/2, y/2] × [−z, 0] (m) for `size` = (x, y, z): top face z = 0, its centre a node.
+
+    Locally refined at the top centre (an indenter there): element size `fine_size` within
+    `fine_radius`, growing by `gradient` per unit distance up to `coarse_size`. Gmsh, OpenCASCADE box;
+    checked against `QualityBounds`.
+    """
+    lengths = np.array([_positive_finite(value, "size") for value in size])
+    if lengths.shape != (3,):
+        raise ValueError(f"size must hold 3 lengths, got {len(lengths)}")
+    fine_size, fine_radius, coarse_size, gradient = _grading(fine_size, fine_radius, coarse_size, gradient)
+    x, y, z = lengths
+    return _graded_occ_mesh(
+        lambda occ: occ.addBox(-x / 2, -y / 2, -z, x, y, z), np.zeros(3), fine_size, coarse_size, fine_radius, gradient
+    )
+
+
+def _grading(fine_size: float, fine_radius: float, coarse_size: float, gradient: float) -> tuple[float, float, float, float]:
+    fine_size = _positive_finite(fine_size, "fine_size")
+    fine_radius = _positive_finite(fine_radius, "fine_radius")
+    coarse_size = _positive_finite(coarse_size, "coarse_size")
+    gradient = _positive_finite(gradient, "gradient")
+    if coarse_size < fine_size:
+        raise ValueError(f"coarse_size {coarse_size} must not be below fine_size {fine_size}")
+    return fine_size, fine_radius, coarse_size, gradient
+
+
 def mesh_from_surface(
     source: str | Path | bytes,
     file_type: str | None = None,
@@ -388,9 +438,12 @@ def _initialize_gmsh(gmsh) -> None:
         log.warning("gmsh reset SIGPIPE and its Python handler cannot be reinstalled off the main thread")
 
 
-def _gmsh_tetrahedra(
-    points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool, surface_algorithm: int
-) -> Mesh3D:
+@contextmanager
+def _gmsh_model(options: dict[str, float]):
+    """A fresh Gmsh model with `options` set (one thread, no terminal output); removed afterwards.
+
+    Gmsh is initialised (and finalised) here unless a caller already did; its log goes to `log`.
+    """
     import gmsh
 
     owner = not gmsh.isInitialized()
@@ -399,40 +452,9 @@ def _gmsh_tetrahedra(
     gmsh.model.add(f"softgrasp-{uuid.uuid4().hex}")
     gmsh.logger.start()
     try:
-        for name, value in (
-            ("General.Terminal", 0),
-            ("General.NumThreads", 1),
-            ("Mesh.Algorithm", surface_algorithm),
-            ("Mesh.Algorithm3D", 1),
-            ("Mesh.Optimize", 1),
-            ("Mesh.OptimizeNetgen", 1),
-            ("Mesh.MeshSizeMin", edge_length),
-            ("Mesh.MeshSizeMax", edge_length),
-            ("Mesh.MeshSizeExtendFromBoundary", 0),
-            ("Mesh.MeshSizeFromPoints", 0),
-            ("Mesh.MeshSizeFromCurvature", 0),
-        ):
+        for name, value in {"General.Terminal": 0, "General.NumThreads": 1, **options}.items():
             gmsh.option.setNumber(name, value)
-        entity = gmsh.model.addDiscreteEntity(2)
-        gmsh.model.mesh.addNodes(2, entity, np.arange(1, len(points) + 1), points.ravel())
-        gmsh.model.mesh.addElementsByType(entity, 2, [], (triangles + 1).ravel())
-        if remesh:
-            # Patches split at dihedral angles above 40° (sharp features kept); curves are not split
-            # at corners (curveAngle 180°), which on smooth inputs such as capsules otherwise leaves
-            # tiny curve segments and slivers. With MeshAdapt (Mesh.Algorithm 1) for the patches,
-            # boxes, cylinders and tori meet the quality bounds
-            # (see _tetrahedralise for the fallbacks).
-            gmsh.model.mesh.classifySurfaces(np.radians(40.0), True, True, np.radians(180.0))
-            gmsh.model.mesh.createGeometry()
-        surfaces = [tag for _, tag in gmsh.model.getEntities(2)]
-        loop = gmsh.model.geo.addSurfaceLoop(surfaces)
-        gmsh.model.geo.addVolume([loop])
-        gmsh.model.geo.synchronize()
-        gmsh.model.mesh.generate(3)
-        node_tags, coordinates, _ = gmsh.model.mesh.getNodes()
-        _, element_nodes = gmsh.model.mesh.getElementsByType(4)
-    except Exception as error:  # the Gmsh API raises bare Exception with its last error message
-        raise ValueError(f"source: the mesher could not tetrahedralise the surface: {error}") from error
+        yield gmsh
     finally:
         for message in gmsh.logger.get():
             log.debug("gmsh: %s", message)
@@ -440,6 +462,12 @@ def _gmsh_tetrahedra(
         gmsh.model.remove()
         if owner:
             gmsh.finalize()
+
+
+def _meshed_tetrahedra(gmsh) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes (n, 3) and positively oriented tets (t, 4) of the current Gmsh model's 3D mesh, unused nodes dropped."""
+    node_tags, coordinates, _ = gmsh.model.mesh.getNodes()
+    _, element_nodes = gmsh.model.mesh.getElementsByType(4)
     if len(element_nodes) == 0:
         raise ValueError("source: the mesher produced no tetrahedra (is the surface closed and non-intersecting?)")
     lookup = np.full(int(node_tags.max()) + 1, -1, dtype=np.int64)
@@ -452,7 +480,98 @@ def _gmsh_tetrahedra(
     nodes, tets = nodes[used], renumber[tets]
     negative = tetrahedron_volumes(nodes, tets) < 0
     tets[negative] = tets[negative][:, [0, 2, 1, 3]]
+    return nodes, tets
+
+
+def _gmsh_tetrahedra(
+    points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool, surface_algorithm: int
+) -> Mesh3D:
+    options = {
+        "Mesh.Algorithm": surface_algorithm,
+        "Mesh.Algorithm3D": 1,
+        "Mesh.Optimize": 1,
+        "Mesh.OptimizeNetgen": 1,
+        "Mesh.MeshSizeMin": edge_length,
+        "Mesh.MeshSizeMax": edge_length,
+        "Mesh.MeshSizeExtendFromBoundary": 0,
+        "Mesh.MeshSizeFromPoints": 0,
+        "Mesh.MeshSizeFromCurvature": 0,
+    }
+    with _gmsh_model(options) as gmsh:
+        try:
+            entity = gmsh.model.addDiscreteEntity(2)
+            gmsh.model.mesh.addNodes(2, entity, np.arange(1, len(points) + 1), points.ravel())
+            gmsh.model.mesh.addElementsByType(entity, 2, [], (triangles + 1).ravel())
+            if remesh:
+                # Patches split at dihedral angles above 40° (sharp features kept); curves are not split
+                # at corners (curveAngle 180°), which on smooth inputs such as capsules otherwise leaves
+                # tiny curve segments and slivers. With MeshAdapt (Mesh.Algorithm 1) for the patches,
+                # boxes, cylinders and tori meet the quality bounds
+                # (see _tetrahedralise for the fallbacks).
+                gmsh.model.mesh.classifySurfaces(np.radians(40.0), True, True, np.radians(180.0))
+                gmsh.model.mesh.createGeometry()
+            surfaces = [tag for _, tag in gmsh.model.getEntities(2)]
+            loop = gmsh.model.geo.addSurfaceLoop(surfaces)
+            gmsh.model.geo.addVolume([loop])
+            gmsh.model.geo.synchronize()
+            gmsh.model.mesh.generate(3)
+        except Exception as error:  # the Gmsh API raises bare Exception with its last error message
+            raise ValueError(f"source: the mesher could not tetrahedralise the surface: {error}") from error
+        nodes, tets = _meshed_tetrahedra(gmsh)
     return Mesh3D.from_tets(nodes, tets)
+
+
+def _graded_occ_mesh(
+    add_volume: Callable, point: np.ndarray, fine_size: float, coarse_size: float, fine_radius: float, gradient: float
+) -> Mesh3D:
+    """Gmsh mesh of the OpenCASCADE solid made by `add_volume(gmsh.model.occ)`, graded about `point` (3,).
+
+    Element size `fine_size` within `fine_radius` of the point, growing by `gradient` per unit
+    distance up to `coarse_size` (a Distance + Threshold background field). The point is a mesh node:
+    a geometric vertex already, or embedded in the boundary surface through it.
+    """
+    options = {
+        "Mesh.Algorithm": 6,
+        "Mesh.Algorithm3D": 1,
+        "Mesh.Optimize": 1,
+        "Mesh.OptimizeNetgen": 1,
+        "Mesh.MeshSizeMin": fine_size,
+        "Mesh.MeshSizeMax": coarse_size,
+        "Mesh.MeshSizeExtendFromBoundary": 0,
+        "Mesh.MeshSizeFromPoints": 0,
+        "Mesh.MeshSizeFromCurvature": 0,
+    }
+    with _gmsh_model(options) as gmsh:
+        occ = gmsh.model.occ
+        add_volume(occ)
+        occ.synchronize()
+        tolerance = 1e-9 * coarse_size
+        vertices = [tag for _, tag in gmsh.model.getEntities(0)
+                    if np.linalg.norm(gmsh.model.getValue(0, tag, []) - point) <= tolerance]
+        if vertices:
+            vertex = vertices[0]
+        else:
+            vertex = occ.addPoint(*point)
+            occ.synchronize()
+            faces = [tag for _, tag in gmsh.model.getEntities(2)
+                     if np.linalg.norm(np.asarray(gmsh.model.getClosestPoint(2, tag, point)[0]) - point) <= tolerance]
+            if not faces:
+                raise ValueError(f"point {point.tolist()} is not on the solid's boundary")
+            gmsh.model.mesh.embed(0, [vertex], 2, faces[0])
+        field = gmsh.model.mesh.field
+        distance = field.add("Distance")
+        field.setNumbers(distance, "PointsList", [vertex])
+        threshold = field.add("Threshold")
+        for name, value in (("InField", distance), ("SizeMin", fine_size), ("SizeMax", coarse_size),
+                            ("DistMin", fine_radius), ("DistMax", fine_radius + (coarse_size - fine_size) / gradient)):
+            field.setNumber(threshold, name, value)
+        field.setAsBackgroundMesh(threshold)
+        gmsh.model.mesh.generate(3)
+        nodes, tets = _meshed_tetrahedra(gmsh)
+    mesh = Mesh3D.from_tets(nodes, tets)
+    check_quality(mesh)
+    log.info("graded mesh: %d nodes (%d on the surface), %d tetrahedra", mesh.n_nodes, len(mesh.surface_nodes), len(mesh.tets))
+    return mesh
 
 
 def _fibonacci_sphere(count: int) -> np.ndarray:
