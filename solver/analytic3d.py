@@ -32,7 +32,7 @@ from typing import Callable
 import numpy as np
 
 from solver.events3d import Body, SolidAdvance, SolidProblem, SolidState, advance_solid, initial_solid_state
-from solver.fem import tetrahedral_stiffness
+from solver.fem import GRAVITY, gravity_loads, tetrahedral_stiffness
 from solver.mesh3d import Mesh3D, graded_block_mesh, graded_hemisphere_mesh
 from solver.reduced import ContactReduction
 from solver.tips3d import HemisphericalTip, Platen, TablePlane
@@ -170,6 +170,7 @@ def indented_block(
     mu: float = 0.0,
     width_factor: float = 30.0,
     depth_factor: float = 15.0,
+    preload: float = 0.0,
 ) -> HertzModel:
     """Rigid fingertip of `tip_radius` (m, friction μ) over the centre of the top face of a bonded elastic block.
 
@@ -177,6 +178,12 @@ def indented_block(
     depth_factor·a deep, refined to `contact_elements` elements across a within 1.5a of the top
     centre and graded to 5a (`graded_block_mesh`). Body 0 is the tip (moving down one metre per
     unit parameter), body 1 the table under the block (`BONDED_MU`).
+
+    preload: the block's own weight (a uniform body force, applied in full from the start, the tip
+    then touching the settled summit) in units of the target Hertz load. It keeps every base
+    contact in compression when a tangential load tips the block (the table cannot pull); near the
+    top face the weight's stress vanishes and its surface displacement is uniform, so it does not
+    change the contact.
     """
     target = contact_ratio * tip_radius
     spacing = target / contact_elements
@@ -188,15 +195,22 @@ def indented_block(
     base = surface[np.abs(nodes[surface, 2] + depth) <= 1e-9 * depth]
     near = surface[np.linalg.norm(nodes[surface], axis=1) <= 2.0 * target]
     bodies = (Body("tip", HemisphericalTip(tip_radius), mu), Body("table", TablePlane(), BONDED_MU))
-    problem = _problem(mesh, E, nu, np.union1d(near, base), bodies)
-    state = initial_solid_state(problem, np.array([[0.0, 0.0, tip_radius], [0.0, 0.0, -depth]]), [[summit], base.tolist()])
+    weight = preload * hertz_load(target, tip_radius, contact_modulus(E, nu))
+    load = gravity_loads(nodes, mesh.tets, weight / GRAVITY).ravel() if weight > 0 else None
+    problem = _problem(mesh, E, nu, np.union1d(near, base), bodies, load)
+    centers = np.array([[0.0, 0.0, tip_radius], [0.0, 0.0, -depth]])
+    settled = initial_solid_state(problem, centers, [[], base.tolist()], load_factor=1.0).displacements
+    centers[0] += settled[summit]
+    state = initial_solid_state(problem, centers, [[summit], base.tolist()], settled, load_factor=1.0)
     velocities = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0]])
     return HertzModel(mesh, problem, state, velocities, 0, summit, np.array([0.0, 0.0, -1.0]), tip_radius, E, nu, spacing, target)
 
 
-def _problem(mesh: Mesh3D, E: float, nu: float, candidates: np.ndarray, bodies: tuple[Body, ...]) -> SolidProblem:
+def _problem(
+    mesh: Mesh3D, E: float, nu: float, candidates: np.ndarray, bodies: tuple[Body, ...], load: np.ndarray | None = None
+) -> SolidProblem:
     reduction = ContactReduction(tetrahedral_stiffness(mesh.nodes, mesh.tets, E, nu), mesh.nodes)
-    return SolidProblem(reduction, candidates, bodies, np.zeros(mesh.nodes.size))
+    return SolidProblem(reduction, candidates, bodies, np.zeros(mesh.nodes.size) if load is None else load)
 
 
 def press(model: HertzModel, contact_radius: float | None = None, progress: Callable[[float], None] | None = None) -> SolidAdvance:
@@ -310,13 +324,17 @@ def measure_hertz_3d(model: HertzModel, run: SolidAdvance) -> HertzMeasurement3D
 class StickZone3D:
     """The stick zone at a stick→slip event of the tangential phase, lengths per Hertz's a at the current P.
 
-    stick_radius: √(A/π) with A the tributary surface area of the sticking nodes connected to the
-    one nearest the centre of pressure (the boundary then lies halfway between sticking and
-    sliding neighbours); offset: the zone's centroid from the centre of pressure along the tip's motion.
+    The zone is the set of sticking tip contacts connected (by surface edges) to the one nearest
+    the centre of pressure. area_radius: √(A/π) with A the tributary surface area of the zone's
+    nodes (its boundary then lies halfway between sticking and sliding neighbours);
+    contact_radius: the same measure of the whole contact, so that area_radius/contact_radius is
+    c/a with both measured alike; offset: the zone's centroid from the centre of pressure along
+    the tip's motion.
     """
 
     tangential_ratio: float  # Q/(μP)
-    stick_radius: float  # c/a, FE
+    area_radius: float  # c/a, FE
+    contact_radius: float  # a_FE/a
     expected: float  # (1 − Q/(μP))^(1/3)
     offset: float
     normal_load_ratio: float  # P/P0: the change of P under displacement control
@@ -325,28 +343,39 @@ class StickZone3D:
 
 @dataclass(frozen=True, eq=False)
 class CattaneoRun:
-    """The normal (frictionless) and tangential (friction μ) runs of `cattaneo_stick_zones_3d` and the zones found."""
+    """The normal (frictionless) and tangential (friction μ, `tangential_problem`) runs of
+    `cattaneo_stick_zones_3d` and the zones found."""
 
     model: HertzModel
     normal: SolidAdvance
+    tangential_problem: SolidProblem
     tangential: SolidAdvance
     mu: float
     zones: tuple[StickZone3D, ...]
 
 
 def cattaneo_stick_zones_3d(
-    contact_elements: float, mu: float = 0.5, nu: float = 0.45, final_ratio: float = 0.85, **block_options
+    contact_elements: float,
+    mu: float = 0.5,
+    nu: float = 0.45,
+    final_ratio: float = 0.85,
+    preload: float = 3.0,
+    realignment_floor: float = 0.01,
+    **block_options,
 ) -> CattaneoRun:
     """Normal load with a frictionless tip (as Cattaneo and Mindlin assume), then friction μ and the tip moves along +x.
 
-    The tip is held at its depth (displacement control) and moved sideways until Q ≥ final_ratio·μP.
-    Returns the stick zone at every frame of the tangential phase with a C event.
+    The normal load is pressed to the target contact radius and 2 % further (so that it does not
+    end on a node that has just joined with zero force); the tip is then held at its depth
+    (displacement control) and moved sideways until Q ≥ final_ratio·μP. Returns the stick zone at
+    every frame of the tangential phase with a C event. `preload` and `block_options`: see `indented_block`.
     """
-    model = indented_block(contact_elements, nu=nu, mu=0.0, **block_options)
-    normal = press(model)
+    model = indented_block(contact_elements, nu=nu, mu=0.0, preload=preload, **block_options)
+    pressed = press(model).state
+    normal = advance_solid(model.problem, pressed, 0.02 * pressed.parameter, model.velocities)
     tip = model.problem.bodies[model.body]
     bodies = tuple(replace(body, mu=mu) if k == model.body else body for k, body in enumerate(model.problem.bodies))
-    problem = replace(model.problem, bodies=bodies)
+    problem = replace(model.problem, bodies=bodies, realignment_floor=realignment_floor)
     m = len(normal.state.nodes)
     # The frictionless contact has no tangential force, so every node may start sticking.
     start = replace(normal.state, parameter=0.0, slip_dofs=np.zeros(m, dtype=np.int64), slip_basis=np.zeros((m, 2, 3)))
@@ -363,13 +392,12 @@ def cattaneo_stick_zones_3d(
     neighbours = _surface_neighbours(model.mesh)
     zones = []
     for frame, indices in zip(tangential.frames, tangential.frame_events):
-        if not any(tangential.events[i].type == "C" for i in indices):
-            continue
+        slipped = {tangential.events[i].node for i in indices if tangential.events[i].type == "C"}
         mine = np.flatnonzero(frame.body == model.body)
-        center = contact_center(model, frame)
         sticking = set(frame.nodes[mine[frame.slip_dofs[mine] == 0]].tolist())
-        if not sticking:
+        if not slipped or not sticking:
             continue
+        center = contact_center(model, frame)
         positions = model.mesh.nodes + frame.displacements
         seed = min(sticking, key=lambda node: np.linalg.norm(positions[node] - center))
         zone, todo = {seed}, [seed]
@@ -378,22 +406,24 @@ def cattaneo_stick_zones_3d(
                 if other in sticking and other not in zone:
                     zone.add(other)
                     todo.append(other)
+        if not any(neighbours[node] & zone for node in slipped):
+            continue  # a slip away from the stick zone's edge
         members = np.array(sorted(zone))
         load = model.load(frame)
         a = hertz_contact_radius(load, model.radius, model.E_star)
         ratio = frame.body_force(model.body)[0] / (mu * load)
-        centroid = areas[members] @ positions[members] / areas[members].sum()
         zones.append(
             StickZone3D(
                 tangential_ratio=float(ratio),
-                stick_radius=float(np.sqrt(areas[members].sum() / np.pi) / a),
+                area_radius=float(np.sqrt(areas[members].sum() / np.pi) / a),
+                contact_radius=float(np.sqrt(areas[frame.nodes[mine]].sum() / np.pi) / a),
                 expected=mindlin_stick_ratio(min(max(ratio, 0.0), 1.0)),
-                offset=float((centroid - center)[0] / a),
+                offset=float((areas[members] @ positions[members] / areas[members].sum() - center)[0] / a),
                 normal_load_ratio=float(load / initial_load),
                 stick_nodes=frozenset(members.tolist()),
             )
         )
-    return CattaneoRun(model, normal, tangential, mu, tuple(zones))
+    return CattaneoRun(model, normal, problem, tangential, mu, tuple(zones))
 
 
 def _surface_neighbours(mesh: Mesh3D) -> dict[int, set[int]]:

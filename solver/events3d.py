@@ -93,12 +93,17 @@ class SolidProblem:
     """What stays fixed: the factored solid, its candidate contact nodes, the bodies and the load.
 
     candidates: (s,) surface node ids that may come into contact; load: (3n,) body force, N.
+    realignment_floor: sliders whose tangential force is below this fraction of the largest normal
+    force on the same body are not re-aligned (event R): on a node that carries almost no load its direction
+    turns fast and does not matter, and re-aligning it would cost an event per few degrees; the
+    friction law then holds within max(the misalignment bound, this absolute tolerance) (0: re-align all).
     """
 
     reduction: ContactReduction
     candidates: np.ndarray
     bodies: tuple[Body, ...]
     load: np.ndarray
+    realignment_floor: float = 0.0
 
     @property
     def rest(self) -> np.ndarray:
@@ -474,7 +479,13 @@ class _Interval:
         size = np.linalg.norm(tangential, axis=1)
         direction = snap.slip_tangents[rows] / np.linalg.norm(snap.slip_tangents[rows], axis=1, keepdims=True)
         cosine = -np.einsum("ij,ij->i", tangential, direction) / np.maximum(size, 1e-300)
-        return np.where(size <= 1e-9 * self.force_scale, 1.0, cosine)
+        negligible = size <= 1e-9 * self.force_scale
+        if self.problem.realignment_floor > 0 and len(rows):
+            normal_forces = np.einsum("ij,ij->i", snap.forces, snap.normals)
+            bodies = self.state.body
+            largest = np.array([normal_forces[bodies == bodies[t]].max() for t in rows])
+            negligible |= size < self.problem.realignment_floor * largest
+        return np.where(negligible, 1.0, cosine)
 
     def free_points(self, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
         """Positions (s, 3) of the free candidate nodes and their rates per unit ρ."""
@@ -870,7 +881,7 @@ def _settle(problem, state, velocities, load_rate, length, cos_bound, max_rounds
     for _ in range(rounds):
         interval = _make_interval(problem, state, velocities, load_rate, length, cos_bound)
         snap = interval.snapshot(state.parameter, np.zeros((interval.m, 2)))
-        hit = _immediate(interval, snap)
+        hit = _immediate(interval, snap, frozenset(node for kind, node in seen if kind == "B"))
         if not hit:
             return state, events
         for kind, node, body in hit:
@@ -887,8 +898,12 @@ def _settle(problem, state, velocities, load_rate, length, cos_bound, max_rounds
     raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
 
 
-def _immediate(interval: _Interval, snap: _Snapshot):
-    """Transitions inconsistent from the start: value at its limit and moving the wrong way."""
+def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = frozenset()):
+    """Transitions inconsistent from the start: value at its limit and moving the wrong way.
+
+    released: nodes released (B) earlier in this cascade; such a node that came back (A) and would
+    pull while sticking slides instead (C): neither free nor sticking is consistent for it.
+    """
     scale = interval.force_scale
     hit = []
     for t in range(interval.m):
@@ -896,18 +911,15 @@ def _immediate(interval: _Interval, snap: _Snapshot):
         normal = snap.normals[t]
         f_n, df_n = snap.forces[t] @ normal, snap.force_rates[t] @ normal
         sticking = interval.state.slip_dofs[t] == 0
-        tangential = snap.forces[t] - f_n * normal
-        tangential_rate = snap.force_rates[t] - df_n * normal
         if f_n <= 1e-9 * scale and (df_n < 0 or f_n < -1e-9 * scale):
-            # A sticking node at zero force (a new contact) that would pull may slide instead: released,
-            # it would enter the body again at once. Slip first; a slider that still pulls is released.
-            dragged = np.linalg.norm(tangential_rate) > 1e-9 * abs(df_n) and np.linalg.norm(tangential) <= 1e-9 * scale
-            if sticking and interval.mu[t] > 0 and abs(f_n) <= 1e-9 * scale and dragged:
+            if sticking and node in released and interval.mu[t] > 0 and abs(f_n) <= 1e-9 * scale:
                 hit.append(("C", node, body))
             else:
                 hit.append(("B", node, body))
             continue
         if sticking:
+            tangential = snap.forces[t] - f_n * normal
+            tangential_rate = snap.force_rates[t] - df_n * normal
             size = np.linalg.norm(tangential)
             g = interval.mu[t] * f_n - size
             if size > 1e-12 * scale:
