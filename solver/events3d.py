@@ -16,7 +16,8 @@ fingertip, the distance d along α̂ of (5.11) on the table; two on a frictionle
 plane's two translations, or the gnomonic coordinates of `solver.tips3d` on a tip, with the
 tangential force f·∂q/∂ξ = 0). A sliding node's friction opposes its slip with the full cone
 value: f·ŝ = −μ f·n̂ with ŝ the unit slip direction (as in the 2D engine); while the tangential
-force is aligned with −ŝ this is the cone boundary of (5.11), (5.13), (1 + μ²)(f·n̂)² = f·f, and event R below keeps it within
+force is aligned with −ŝ this is the cone boundary of (5.11), (5.13), (1 + μ²)(f·n̂)² = f·f,
+and event R below keeps it within
 `max_misalignment_deg` of alignment, so |f_t| ≤ μ f·n̂ / cos(max_misalignment_deg). Unlike the
 norm form, this equation stays solvable when the force turns or vanishes (a breaking slider). The
 slip system is solved by damped Newton seeded from the previous sample (continuation in ρ); when
@@ -94,9 +95,10 @@ class SolidProblem:
 
     candidates: (s,) surface node ids that may come into contact; load: (3n,) body force, N.
     realignment_floor: sliders whose tangential force is below this fraction of the largest normal
-    force on the same body are not re-aligned (event R): on a node that carries almost no load its direction
-    turns fast and does not matter, and re-aligning it would cost an event per few degrees; the
-    friction law then holds within max(the misalignment bound, this absolute tolerance) (0: re-align all).
+    force on the same body are not re-aligned (event R): on a node that carries almost no load the
+    force turns fast, its direction does not matter and re-aligning it would cost an event every
+    few degrees; the friction law then holds within the misalignment bound or within this absolute
+    tolerance (0, the default: re-align every slider).
     """
 
     reduction: ContactReduction

@@ -18,7 +18,7 @@ from solver.analytic3d import (
     mindlin_stick_ratio,
     press,
 )
-from solver.events3d import slip_opposition
+from solver.events3d import advance_solid, slip_opposition
 from solver.mesh3d import QualityBounds
 from solver.tips3d import HemisphericalTip, Platen, TablePlane
 
@@ -185,26 +185,51 @@ def test_stick_zone_shrinks_monotonically_under_a_constant_normal_load(cattaneo)
     assert all(abs(zone.offset) < 0.1 for zone in zones)  # nearly concentric
 
 
+def tip_forces(cattaneo, frame):
+    """Normal and tangential force magnitudes (m,) on the tip's contacts, their slip modes, and the re-alignment floor."""
+    model, problem = cattaneo.model, cattaneo.tangential_problem
+    mine = frame.body == model.body
+    normals = problem.bodies[model.body].shape.normal(frame.relative[mine])
+    f_n = np.einsum("ij,ij->i", frame.forces[mine], normals)
+    f_t = np.linalg.norm(frame.forces[mine] - f_n[:, None] * normals, axis=1)
+    return f_n, f_t, frame.slip_dofs[mine], problem.realignment_floor * f_n.max()
+
+
+def tip_opposition(cattaneo, frame):
+    """cos(−f_t, slip) of the frictional sliders on the tip, in tip-contact order."""
+    on_tip = frame.body[frame.slip_dofs == 1] == cattaneo.model.body
+    return slip_opposition(cattaneo.tangential_problem, frame)[on_tip]
+
+
 def test_coulomb_at_every_frame_of_the_tangential_phase(cattaneo):
     """Sticking tip contacts in the cone; sliding ones on it (within the 10° bound, or below the floor), opposing the slip."""
-    model, mu = cattaneo.model, cattaneo.mu
-    run = cattaneo.tangential
-    problem = cattaneo.tangential_problem
-    shape = problem.bodies[model.body].shape
-    bound = 1 / np.cos(np.radians(10.0))
-    for frame in run.frames:
-        mine = frame.body == model.body
-        normals = shape.normal(frame.relative[mine])
-        forces = frame.forces[mine]
-        f_n = np.einsum("ij,ij->i", forces, normals)
-        f_t = np.linalg.norm(forces - f_n[:, None] * normals, axis=1)
-        floor = problem.realignment_floor * f_n.max()
-        sticking = frame.slip_dofs[mine] == 0
+    mu, bound = cattaneo.mu, 1 / np.cos(np.radians(10.0))
+    for frame in cattaneo.tangential.frames:
+        f_n, f_t, modes, floor = tip_forces(cattaneo, frame)
+        sticking, sliding = modes == 0, modes == 1
         assert np.all(f_n >= -1e-9 * f_n.max())
         assert np.all(f_t[sticking] <= mu * f_n[sticking] * (1 + 1e-9) + 1e-12 * f_n.max())
-        assert np.all(f_t[~sticking] <= bound * mu * f_n[~sticking] + floor)
-        assert np.all(f_t[~sticking] >= mu * f_n[~sticking] - 1e-6 * f_n.max())  # on the cone (Newton tolerance)
-        on_tip = frame.body[frame.slip_dofs == 1] == model.body
-        opposition = slip_opposition(problem, frame)[on_tip]
-        significant = f_t[frame.slip_dofs[mine] == 1] >= floor
-        assert np.all(opposition[significant] >= 1 / bound - 1e-9)
+        assert np.all(f_t[sliding] <= bound * mu * f_n[sliding] + floor)
+        assert np.all(f_t[sliding] >= mu * f_n[sliding] - 1e-6 * f_n.max())  # on the cone (Newton tolerance)
+        assert np.all(tip_opposition(cattaneo, frame)[f_t[sliding] >= floor] >= 1 / bound - 1e-9)
+
+
+def test_the_misalignment_bound_given_is_the_one_kept(cattaneo):
+    """advance_solid(max_misalignment_deg=30): sliders turn beyond 10° (the default) but not beyond 30°."""
+    model, mu = cattaneo.model, cattaneo.mu
+    sideways = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+
+    def half(state):
+        return "Q/μP = 0.5" if state.body_force(model.body)[0] >= 0.5 * mu * model.load(state) else None
+
+    loose = advance_solid(
+        cattaneo.tangential_problem, cattaneo.tangential.frames[0], cattaneo.tangential.state.parameter, sideways,
+        stop=half, max_misalignment_deg=30.0,
+    )
+    angles = []
+    for frame in loose.frames:
+        _, f_t, modes, floor = tip_forces(cattaneo, frame)
+        angles.extend(np.degrees(np.arccos(np.clip(tip_opposition(cattaneo, frame)[f_t[modes == 1] >= floor], -1, 1))))
+    default_r = sum(1 for event in cattaneo.tangential.events if event.type == "R" and event.parameter <= loose.state.parameter)
+    assert 10.5 < max(angles) <= 30.0 + 1e-6
+    assert sum(1 for event in loose.events if event.type == "R") < default_r
