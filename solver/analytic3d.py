@@ -146,8 +146,7 @@ def hemisphere_on_plane(
     a = contact_ratio·R, within 1.5a of the pole (`graded_hemisphere_mesh`). Body 0 is the table
     (μ = 0, at z = −R), body 1 the platen (normal −z, `BONDED_MU`), moving down one metre per unit parameter.
     """
-    target = contact_ratio * radius
-    spacing = target / contact_elements
+    target, spacing = _target(contact_elements, contact_ratio, radius)
     mesh = graded_hemisphere_mesh(radius, spacing, 1.5 * target)
     nodes = mesh.nodes
     pole = int(np.argmin(np.linalg.norm(nodes - [0.0, 0.0, -radius], axis=1)))
@@ -185,8 +184,7 @@ def indented_block(
     top face the weight's stress vanishes and its surface displacement is uniform, so it does not
     change the contact.
     """
-    target = contact_ratio * tip_radius
-    spacing = target / contact_elements
+    target, spacing = _target(contact_elements, contact_ratio, tip_radius)
     width, depth = width_factor * target, depth_factor * target
     mesh = graded_block_mesh((width, width, depth), spacing, 1.5 * target, 5.0 * target)
     nodes = mesh.nodes
@@ -206,6 +204,18 @@ def indented_block(
     return HertzModel(mesh, problem, state, velocities, 0, summit, np.array([0.0, 0.0, -1.0]), tip_radius, E, nu, spacing, target)
 
 
+def _target(contact_elements: float, contact_ratio: float, radius: float) -> tuple[float, float]:
+    """The target contact radius a and the element size a/k at the contact, metres."""
+    if not (np.isfinite(contact_elements) and contact_elements > 0):
+        raise ValueError(f"contact_elements must be positive and finite, got {contact_elements}")
+    if not (np.isfinite(contact_ratio) and 0 < contact_ratio <= 0.5):
+        raise ValueError(f"contact_ratio (a/R) must be in (0, 0.5], got {contact_ratio}")
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"radius (m) must be positive and finite, got {radius}")
+    target = contact_ratio * radius
+    return target, target / contact_elements
+
+
 def _problem(
     mesh: Mesh3D, E: float, nu: float, candidates: np.ndarray, bodies: tuple[Body, ...], load: np.ndarray | None = None
 ) -> SolidProblem:
@@ -221,7 +231,10 @@ def press(model: HertzModel, contact_radius: float | None = None, progress: Call
         return "load reached" if model.load(state) >= final else None
 
     length = 3.0 * hertz_approach(final, model.radius, model.E_star)
-    return advance_solid(model.problem, model.state, length, model.velocities, stop=loaded, progress=progress)
+    run = advance_solid(model.problem, model.state, length, model.velocities, stop=loaded, progress=progress)
+    if run.stopped != "load reached":
+        raise RuntimeError(f"the load {final:.4g} N was not reached ({run.stopped or 'travel exhausted'})")
+    return run
 
 
 # --------------------------------------------------------------------------- measurements

@@ -440,9 +440,11 @@ def _initialize_gmsh(gmsh) -> None:
 
 @contextmanager
 def _gmsh_model(options: dict[str, float]):
-    """A fresh Gmsh model with `options` set (one thread, no terminal output); removed afterwards.
+    """A fresh Gmsh model with `options` set over the defaults below; removed afterwards.
 
-    Gmsh is initialised (and finalised) here unless a caller already did; its log goes to `log`.
+    Defaults: one thread, no terminal output, Delaunay 3D with Gmsh's and Netgen's optimisers,
+    element sizes from the size options or fields only. Gmsh is initialised (and finalised) here
+    unless a caller already did; its log goes to `log`.
     """
     import gmsh
 
@@ -452,7 +454,17 @@ def _gmsh_model(options: dict[str, float]):
     gmsh.model.add(f"softgrasp-{uuid.uuid4().hex}")
     gmsh.logger.start()
     try:
-        for name, value in {"General.Terminal": 0, "General.NumThreads": 1, **options}.items():
+        defaults = {
+            "General.Terminal": 0,
+            "General.NumThreads": 1,
+            "Mesh.Algorithm3D": 1,
+            "Mesh.Optimize": 1,
+            "Mesh.OptimizeNetgen": 1,
+            "Mesh.MeshSizeExtendFromBoundary": 0,
+            "Mesh.MeshSizeFromPoints": 0,
+            "Mesh.MeshSizeFromCurvature": 0,
+        }
+        for name, value in {**defaults, **options}.items():
             gmsh.option.setNumber(name, value)
         yield gmsh
     finally:
@@ -486,17 +498,7 @@ def _meshed_tetrahedra(gmsh) -> tuple[np.ndarray, np.ndarray]:
 def _gmsh_tetrahedra(
     points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool, surface_algorithm: int
 ) -> Mesh3D:
-    options = {
-        "Mesh.Algorithm": surface_algorithm,
-        "Mesh.Algorithm3D": 1,
-        "Mesh.Optimize": 1,
-        "Mesh.OptimizeNetgen": 1,
-        "Mesh.MeshSizeMin": edge_length,
-        "Mesh.MeshSizeMax": edge_length,
-        "Mesh.MeshSizeExtendFromBoundary": 0,
-        "Mesh.MeshSizeFromPoints": 0,
-        "Mesh.MeshSizeFromCurvature": 0,
-    }
+    options = {"Mesh.Algorithm": surface_algorithm, "Mesh.MeshSizeMin": edge_length, "Mesh.MeshSizeMax": edge_length}
     with _gmsh_model(options) as gmsh:
         try:
             entity = gmsh.model.addDiscreteEntity(2)
@@ -530,17 +532,7 @@ def _graded_occ_mesh(
     distance up to `coarse_size` (a Distance + Threshold background field). The point is a mesh node:
     a geometric vertex already, or embedded in the boundary surface through it.
     """
-    options = {
-        "Mesh.Algorithm": 6,
-        "Mesh.Algorithm3D": 1,
-        "Mesh.Optimize": 1,
-        "Mesh.OptimizeNetgen": 1,
-        "Mesh.MeshSizeMin": fine_size,
-        "Mesh.MeshSizeMax": coarse_size,
-        "Mesh.MeshSizeExtendFromBoundary": 0,
-        "Mesh.MeshSizeFromPoints": 0,
-        "Mesh.MeshSizeFromCurvature": 0,
-    }
+    options = {"Mesh.Algorithm": 6, "Mesh.MeshSizeMin": fine_size, "Mesh.MeshSizeMax": coarse_size}
     with _gmsh_model(options) as gmsh:
         occ = gmsh.model.occ
         add_volume(occ)
@@ -566,7 +558,10 @@ def _graded_occ_mesh(
                             ("DistMin", fine_radius), ("DistMax", fine_radius + (coarse_size - fine_size) / gradient)):
             field.setNumber(threshold, name, value)
         field.setAsBackgroundMesh(threshold)
-        gmsh.model.mesh.generate(3)
+        try:
+            gmsh.model.mesh.generate(3)
+        except Exception as error:  # the Gmsh API raises bare Exception with its last error message
+            raise ValueError(f"the mesher could not mesh the graded solid: {error}") from error
         nodes, tets = _meshed_tetrahedra(gmsh)
     mesh = Mesh3D.from_tets(nodes, tets)
     check_quality(mesh)

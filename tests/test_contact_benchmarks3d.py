@@ -41,6 +41,13 @@ def test_hertz_formulas_are_consistent():
     assert dundurs_beta(0.5) == 0.0 and dundurs_beta(0.45) == pytest.approx(0.0909, abs=1e-4)
 
 
+def test_set_ups_name_a_bad_argument():
+    with pytest.raises(ValueError, match="contact_elements"):
+        hemisphere_on_plane(0)
+    with pytest.raises(ValueError, match="contact_ratio"):
+        indented_block(3, contact_ratio=float("nan"))
+
+
 def test_frictionless_tip_slides_on_the_sphere_in_any_direction():
     tip = HemisphericalTip(0.01)
     start = tip.project(np.array([0.3, -0.2, -1.0]))
