@@ -12,10 +12,12 @@ the field (5.6) Δ = K⁺[:, c] f̄ + λD + Q b with b = Eᵀ δ̄ + λ b_g (see
 
 Each contact node sticks (moves with its body) or slides on the body's surface with its slip
 direction fixed at onset, one coordinate per node: the great-circle angle θ of (5.12) on a
-fingertip, the distance d along α̂ of (5.11) on the table (a frictionless table: the x and y
-translations). A sliding node's friction opposes its slip with the full cone value: f·ŝ = −μ f·n̂ with ŝ the unit
-slip direction (as in the 2D engine); while the tangential force is aligned with −ŝ this is the
-cone boundary of (5.11), (5.13), (1 + μ²)(f·n̂)² = f·f, and event R below keeps it within
+fingertip, the distance d along α̂ of (5.11) on the table; two on a frictionless body (the
+plane's two translations, or the gnomonic coordinates of `solver.tips3d` on a tip, with the
+tangential force f·∂q/∂ξ = 0). A sliding node's friction opposes its slip with the full cone
+value: f·ŝ = −μ f·n̂ with ŝ the unit slip direction (as in the 2D engine); while the tangential
+force is aligned with −ŝ this is the cone boundary of (5.11), (5.13), (1 + μ²)(f·n̂)² = f·f,
+and event R below keeps it within
 `max_misalignment_deg` of alignment, so |f_t| ≤ μ f·n̂ / cos(max_misalignment_deg). Unlike the
 norm form, this equation stays solvable when the force turns or vanishes (a breaking slider). The
 slip system is solved by damped Newton seeded from the previous sample (continuation in ρ); when
@@ -64,7 +66,7 @@ from threadpoolctl import threadpool_limits
 from solver.complementarity import ComplementarityError, solve_lcp
 from solver.events import AdvanceStopped, NonConvergenceError
 from solver.reduced import ContactBlocks, ContactReduction
-from solver.tips3d import ContactShape, HemisphericalTip
+from solver.tips3d import ContactShape
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +104,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Body:
-    """A rigid contact body: its shape and Coulomb coefficient μ (0: frictionless, table only)."""
+    """A rigid contact body: its shape and Coulomb coefficient μ (0: frictionless)."""
 
     name: str
     shape: ContactShape
@@ -111,8 +113,6 @@ class Body:
     def __post_init__(self) -> None:
         if not (np.isfinite(self.mu) and self.mu >= 0.0):
             raise ValueError(f"mu of body {self.name} must be finite and >= 0, got {self.mu}")
-        if isinstance(self.shape, HemisphericalTip) and self.mu == 0.0:
-            raise ValueError(f"mu of fingertip {self.name} must be > 0 (frictionless sliding on a tip is not modelled)")
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,12 +120,18 @@ class SolidProblem:
     """What stays fixed: the factored solid, its candidate contact nodes, the bodies and the load.
 
     candidates: (s,) surface node ids that may come into contact; load: (3n,) body force, N.
+    realignment_floor: sliders whose tangential force is below this fraction of the largest normal
+    force on the same body are not re-aligned (event R): on a node that carries almost no load the
+    force turns fast, its direction does not matter and re-aligning it would cost an event every
+    few degrees; the friction law then holds within the misalignment bound or within this absolute
+    tolerance (0, the default: re-align every slider).
     """
 
     reduction: ContactReduction
     candidates: np.ndarray
     bodies: tuple[Body, ...]
     load: np.ndarray
+    realignment_floor: float = 0.0
 
     @property
     def rest(self) -> np.ndarray:
@@ -182,7 +188,8 @@ class SolidState:
     centers: (b, 3) body reference points (tip centres; a point of the table plane), metres
     nodes: (m,) contact node ids; body: (m,) index of the body each touches
     slip_dofs: (m,) slip coordinates of each node: 0 sticking, 1 sliding, 2 sliding frictionlessly
-    slip_basis: (m, 2, 3) the fixed slip directions (tip: row 0 the axis N̂ of 5.12; table: α̂ of 5.11)
+    slip_basis: (m, 2, 3) the fixed slip directions (tip: row 0 the axis N̂ of 5.12; table: α̂ of 5.11;
+        frictionless: both rows, the tangents at onset)
     relative: (m, 3) node position relative to its body's reference point, metres
     forces: (m, 3) force each body exerts on each contact node, newtons
     displacement_field: the (n, 3) nodal displacement field, metres, or the engine's recipe for it
@@ -258,7 +265,8 @@ def initial_solid_state(
     load_factor: float = 0.0,
     parameter: float = 0.0,
 ) -> SolidState:
-    """Body k touching the solid (displaced by `displacements`, default none) at nodes contacts[k], all sticking.
+    """Body k touching the solid (displaced by `displacements`, default none) at nodes contacts[k], all
+    sticking (sliding on a frictionless body).
 
     Each contact node is put on its body's surface (its nearest surface point); forces and the
     field are then computed for the load factor given.
@@ -273,14 +281,18 @@ def initial_solid_state(
     body = np.concatenate([np.full(len(c), k) for k, c in enumerate(contacts)]).astype(np.int64)
     points = problem.rest[nodes] + field[nodes]
     relative = np.array([problem.bodies[k].shape.project(p - centers[k]) for p, k in zip(points, body)]).reshape(-1, 3)
+    frictionless = np.array([problem.bodies[k].mu == 0.0 for k in body], dtype=bool)
+    slip_basis = np.zeros((len(nodes), 2, 3))
+    for t in np.flatnonzero(frictionless):
+        slip_basis[t] = problem.bodies[body[t]].shape.slip_basis(relative[t], np.zeros(3), True)
     state = SolidState(
         parameter=float(parameter),
         load_factor=float(load_factor),
         centers=centers,
         nodes=nodes,
         body=body,
-        slip_dofs=np.zeros(len(nodes), dtype=np.int64),
-        slip_basis=np.zeros((len(nodes), 2, 3)),
+        slip_dofs=np.where(frictionless, 2, 0).astype(np.int64),
+        slip_basis=slip_basis,
         relative=relative,
         forces=np.zeros((len(nodes), 3)),
         displacement_field=field,
@@ -593,25 +605,28 @@ class _Interval:
 
     # -- sliding nodes
     def _residual(self, forces: np.ndarray, normals: np.ndarray, derivatives: np.ndarray) -> np.ndarray:
-        """(m, 2): f·ŝ + μ f·n̂ for frictional sliders (column 0), f·a for frictionless ones; per force scale."""
+        """(m, 2): f·ŝ + μ f·n̂ for frictional sliders (column 0), f·∂q/∂ξ for frictionless ones; per force scale."""
         residual = np.zeros((self.m, 2))
         rows = self.frictional
         direction = derivatives[rows, 0] / np.linalg.norm(derivatives[rows, 0], axis=1, keepdims=True)
         residual[rows, 0] = np.einsum("ij,ij->i", forces[rows], direction + self.mu[rows, None] * normals[rows])
         rows = self.frictionless
         if len(rows):
-            residual[rows] = np.einsum("tji,ti->tj", self.state.slip_basis[rows], forces[rows])
+            residual[rows] = np.einsum("tji,ti->tj", derivatives[rows], forces[rows])
         return residual / self.force_scale
 
     def _jacobian(self, forces, normals, derivatives, normal_derivatives):
         """∂(residual)/∂ξ (q, q) per force scale, and each residual's force weights (q, 3).
 
         A frictional residual is f·(ŝ + μn̂); on a tip ŝ and n̂ turn with θ (dŝ/dθ = −n̂, dn̂/dθ = ŝ on
-        the unit sphere), which adds f·(μŝ − n̂) on the diagonal; a frictionless one is f·a.
+        the unit sphere), which adds f·(μŝ − n̂) on the diagonal; a frictionless one is f·∂q/∂ξ, whose
+        own term f·∂²q/∂ξ² = −(f·n̂)(∂q/∂ξ·∂n̂/∂ξ) once f is normal (∂q/∂ξ ⟂ n̂): zero on a plane.
         """
         t = self.entry_node
-        weights = self.state.slip_basis[t, self.entry_coordinate].copy()
-        extra = np.zeros(len(t))
+        weights = derivatives[t, self.entry_coordinate].copy()
+        extra = -np.einsum("ij,ij->i", forces[t], normals[t]) * np.einsum(
+            "ij,ij->i", weights, normal_derivatives[t, self.entry_coordinate]
+        )
         frictional = self.entry_frictional
         rows = t[frictional]
         direction = derivatives[rows, 0] / np.linalg.norm(derivatives[rows, 0], axis=1, keepdims=True)
@@ -699,7 +714,18 @@ class _Interval:
         size = np.linalg.norm(tangential, axis=1)
         direction = snap.slip_tangents[rows] / np.linalg.norm(snap.slip_tangents[rows], axis=1, keepdims=True)
         cosine = -np.einsum("ij,ij->i", tangential, direction) / np.maximum(size, 1e-300)
-        return np.where(size <= 1e-9 * self.force_scale, 1.0, cosine)
+        negligible = (size <= 1e-9 * self.force_scale) | self._below_floor(snap, rows, size)
+        return np.where(negligible, 1.0, cosine)
+
+    def _below_floor(self, snap: _Snapshot, rows: np.ndarray, size: np.ndarray) -> np.ndarray:
+        """Sliders `rows` whose tangential force `size` is under `realignment_floor` times the largest
+        normal force on their body: not re-aligned (see `SolidProblem`)."""
+        if not (self.problem.realignment_floor > 0 and len(rows)):
+            return np.zeros(len(rows), dtype=bool)
+        normal_forces = np.einsum("ij,ij->i", snap.forces, snap.normals)
+        bodies = self.state.body
+        largest = np.array([normal_forces[bodies == bodies[t]].max() for t in rows])
+        return size < self.problem.realignment_floor * largest
 
     def misalignment(self, snap: _Snapshot, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The R event function of frictional sliders (or `rows`) and its ρ-derivative, per force scale.
@@ -726,7 +752,9 @@ class _Interval:
             size > 0, np.einsum("ij,ij->i", across, across_rate) / np.maximum(size, 1e-300), np.linalg.norm(across_rate, axis=1)
         )
         slope = np.sqrt(1.0 - self.cos_misalignment**2) / self.cos_misalignment
-        return (slope * along - size) / self.force_scale, (slope * along_rate - size_rate) / self.force_scale
+        value, rate = (slope * along - size) / self.force_scale, (slope * along_rate - size_rate) / self.force_scale
+        floor = self._below_floor(snap, rows, np.linalg.norm(tangential, axis=1))
+        return np.where(floor, 1.0, value), np.where(floor, 0.0, rate)
 
     def free_points(self, snap: _Snapshot, rows: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """Positions (s, 3) of the free candidate nodes (or of `rows` of them) and their rates per unit ρ.
@@ -912,11 +940,12 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         frame_events.append(tuple(range(framed, len(events))))
         framed = len(events)
 
-    def settle(current: SolidState, watch: np.ndarray):
-        """Settle `current`; then every free candidate is checked: one inside a body (its A event
-        was missed: not watched) is returned in `missed`, the watch set grows by those within the margin."""
+    def settle(current: SolidState, watch: np.ndarray, released: frozenset = frozenset()):
+        """Settle `current` (`released`: the nodes its events just released); then every free
+        candidate is checked: one inside a body (its A event was missed: not watched) is returned in
+        `missed`, the watch set grows by those within the margin."""
         settled, cascade, watch, interval, start = _settle(
-            problem, configurations, current, watch, velocities, load_rate, length, cos_bound
+            problem, configurations, current, watch, velocities, load_rate, length, cos_bound, released
         )
         if _all_watched(problem, settled, watch):
             return settled, cascade, watch, interval, start, watch[:0]
@@ -948,8 +977,9 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                 state = _state_at(interval, final)
                 break
             applied = _apply(problem, interval, _state_at(interval, final), final, hit)
+            released = np.setdiff1d(state.nodes, applied.nodes)  # watched from now on
             after, cascade, new_watch, new_interval, new_start, missed = settle(
-                applied, np.union1d(watch, np.setdiff1d(state.nodes, applied.nodes))  # released nodes are watched
+                applied, np.union1d(watch, released), frozenset(released.tolist())
             )
             if len(missed):
                 watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length, cos_bound)
@@ -1224,13 +1254,13 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
     for kind, node, k in hit:
         if kind == "A":
             shape = problem.bodies[k].shape
-            point = interval.free_points(snap, [free_index[node]])[0][0]
+            point = shape.project(interval.free_points(snap, [free_index[node]])[0][0] - state.centers[k])
             frictionless = problem.bodies[k].mu == 0.0
             nodes.append(node)
             body.append(k)
             dofs.append(2 if frictionless else 0)
             basis.append(shape.slip_basis(point, np.zeros(3), True) if frictionless else np.zeros((2, 3)))
-            relative.append(shape.project(point - state.centers[k]))
+            relative.append(point)
             forces.append(np.zeros(3))
     keep = [t for t in range(len(nodes)) if t not in remove]
     return replace(
@@ -1282,11 +1312,12 @@ def _recompute(problem: SolidProblem, force_scale: float, state: SolidState) -> 
     return _state_at(interval, snap)
 
 
-def _settle(problem, configurations, state, watch, velocities, load_rate, length, cos_bound, max_rounds: int | None = None):
+def _settle(problem, configurations, state, watch, velocities, load_rate, length, cos_bound, released=frozenset(), max_rounds: int | None = None):
     """Cascade the zero-length transitions a new configuration needs at once.
 
-    Returns (settled state with forces and field, events, the watch set with the nodes released,
-    the interval from the settled state, its start snapshot).
+    released: nodes the events that led here released. Returns (settled state with forces and
+    field, events, the watch set with the nodes released, the interval from the settled state,
+    its start snapshot).
     """
     events: list[ContactEvent3D] = []
     rounds = max_rounds or 4 * (len(state.nodes) + 5)
@@ -1294,7 +1325,7 @@ def _settle(problem, configurations, state, watch, velocities, load_rate, length
     for _ in range(rounds):
         interval = _make_interval(problem, configurations, state, watch, velocities, load_rate, length, cos_bound)
         snap = interval.snapshot(state.parameter, np.zeros((interval.m, 2)))
-        hit = _immediate(interval, snap)
+        hit = _immediate(interval, snap, released | {node for kind, node in seen if kind == "B"})
         if not hit:
             # The interval stays valid from the settled state: its slip coordinates start where the
             # state's nodes were before any zero-length slip.
@@ -1309,16 +1340,17 @@ def _settle(problem, configurations, state, watch, velocities, load_rate, length
                     event=kind,
                 )
             events.append(ContactEvent3D(kind, problem.bodies[body].name, node, state.parameter))
-        released = [node for kind, node, _ in hit if kind == "B"]
-        if released:
-            watch = np.union1d(watch, released)
+        letting_go = [node for kind, node, _ in hit if kind == "B"]
+        if letting_go:
+            watch = np.union1d(watch, letting_go)
         state = _apply(problem, interval, _state_at(interval, snap), snap, hit)
     raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
 
 
-def _immediate(interval: _Interval, snap: _Snapshot):
+def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = frozenset()):
     """Transitions inconsistent from the start: value at its limit and moving the wrong way.
 
+    released: nodes released (B) earlier in this cascade.
     Contact changes (B, A) and the unconditional friction ones (a sticking force outside its cone:
     C; a slip direction past its misalignment bound: R) come first. Only then, if a sticking node
     on its cone would leave it or a slip would reverse, the stick/slip modes of every node on its
@@ -1335,9 +1367,12 @@ def _immediate(interval: _Interval, snap: _Snapshot):
     g = interval.mu * f_n - size
     along = np.einsum("ij,ij->i", tangential, tangential_rate) / np.maximum(size, 1e-300)
     dg = interval.mu * df_n - np.where(size > 1e-12 * scale, along, np.linalg.norm(tangential_rate, axis=1))
-    # A sticking node at the cone's apex (f = 0) whose force would leave the cone sideways slides
-    # before it is released: held in all three directions it may pull, sliding it may not.
-    apex_slip = release & (interval.state.slip_dofs == 0) & (np.abs(f_n) <= 1e-9 * scale) & (size <= 1e-9 * scale) & (dg < 0)
+    # A sticking node at the cone's apex (f = 0) whose force would leave the cone sideways, or that
+    # was released earlier in this cascade and came back, slides before it is released: held in
+    # all three directions it may pull, sliding it may not (neither free nor sticking is consistent).
+    returned = np.isin(nodes, list(released)) & (interval.mu > 0)
+    apex = release & (interval.state.slip_dofs == 0) & (np.abs(f_n) <= 1e-9 * scale)
+    apex_slip = apex & (((size <= 1e-9 * scale) & (dg < 0)) | returned)
     release &= ~apex_slip
     sticking = ~release & (interval.state.slip_dofs == 0)
     outside = sticking & (g < -1e-9 * scale)
@@ -1355,8 +1390,11 @@ def _immediate(interval: _Interval, snap: _Snapshot):
             relative = points - centers[k]
             gap = body.shape.gap(relative)
             gap_rate = body.shape.gap_rate(relative, rates - interval.velocities[k])
-            # Inside a body (moved there by a zero-length slip of the others) or reaching it.
-            inside = gap < -1e-9 * interval.size
+            # Inside a body (moved there by a zero-length slip of the others) or reaching it. A node
+            # just released sits where its last, tolerance-sized force left it: only a clear
+            # penetration brings it back.
+            just_released = np.isin(interval.free, list(released))
+            inside = gap < np.where(just_released, -1e-6, -1e-9) * interval.size
             touching = np.flatnonzero(inside | ((gap <= 1e-9 * interval.size) & (gap_rate < 0)))
             hit.extend(("A", int(interval.free[q]), k) for q in touching)
     if not hit and (np.any(on_cone & (dg < 0)) or np.any(reversing)):

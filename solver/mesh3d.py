@@ -2,8 +2,10 @@
 
 `Mesh3D` is an immutable record of a conforming mesh of linear tetrahedra with its outward
 surface triangulation. Generators: `sphere_mesh` (the §5.5 sphere: `THESIS_SPHERE_RESOLUTION`
-gives a mesh of the thesis' size), `ellipsoid_mesh`, `box_mesh` (structured, no mesher), and
-`mesh_from_surface` for any watertight STL/OBJ/PLY/OFF surface, loaded with trimesh.
+gives a mesh of the thesis' size), `ellipsoid_mesh`, `box_mesh` (structured, no mesher),
+`mesh_from_surface` for any watertight STL/OBJ/PLY/OFF surface, loaded with trimesh, and the
+contact benchmarks' meshes locally refined at one point, `graded_hemisphere_mesh` and
+`graded_block_mesh` (Gmsh's own OpenCASCADE geometry with a size field).
 Coordinates are metres in the object frame.
 
 Mesher: Gmsh (PyPI wheel `gmsh`, the library `libgmsh` is inside the wheel; GPL-2.0-or-later).
@@ -26,13 +28,16 @@ import logging
 import signal
 import threading
 import uuid
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 from scipy.spatial import ConvexHull
 
 from solver.fem import TET_FACES, tetrahedron_volumes
+from solver.mesh import check_simplices
 
 log = logging.getLogger(__name__)
 
@@ -275,6 +280,52 @@ def box_mesh(
     return Mesh3D.from_tets(grid + _point(center, "center"), tets)
 
 
+def graded_hemisphere_mesh(
+    radius: float, fine_size: float, fine_radius: float, coarse_size: float | None = None, gradient: float = 0.3
+) -> Mesh3D:
+    """The lower half ball of `radius` (m) about the origin: flat face z = 0, pole (0, 0, −radius) a node.
+
+    Locally refined at the pole (a contact there): element size `fine_size` within `fine_radius` of
+    it, growing by `gradient` per unit distance up to `coarse_size` (default radius/3). Meshed by
+    Gmsh from its own OpenCASCADE sphere; checked against `QualityBounds`.
+    """
+    radius = _positive_finite(radius, "radius")
+    fine_size, fine_radius, coarse_size, gradient = _grading(fine_size, fine_radius, coarse_size or radius / 3, gradient)
+    return _graded_occ_mesh(
+        lambda occ: occ.addSphere(0.0, 0.0, 0.0, radius, -1, -np.pi / 2, 0.0, 2 * np.pi),
+        np.array([0.0, 0.0, -radius]), fine_size, coarse_size, fine_radius, gradient,
+    )
+
+
+def graded_block_mesh(
+    size: tuple[float, float, float], fine_size: float, fine_radius: float, coarse_size: float, gradient: float = 0.3
+) -> Mesh3D:
+    """The box [−x/2, x/2] × [−y/2, y/2] × [−z, 0] (m) for `size` = (x, y, z): top face z = 0, its centre a node.
+
+    Locally refined at the top centre (an indenter there): element size `fine_size` within
+    `fine_radius`, growing by `gradient` per unit distance up to `coarse_size`. Gmsh, OpenCASCADE box;
+    checked against `QualityBounds`.
+    """
+    lengths = np.array([_positive_finite(value, "size") for value in size])
+    if lengths.shape != (3,):
+        raise ValueError(f"size must hold 3 lengths, got {len(lengths)}")
+    fine_size, fine_radius, coarse_size, gradient = _grading(fine_size, fine_radius, coarse_size, gradient)
+    x, y, z = lengths
+    return _graded_occ_mesh(
+        lambda occ: occ.addBox(-x / 2, -y / 2, -z, x, y, z), np.zeros(3), fine_size, coarse_size, fine_radius, gradient
+    )
+
+
+def _grading(fine_size: float, fine_radius: float, coarse_size: float, gradient: float) -> tuple[float, float, float, float]:
+    fine_size = _positive_finite(fine_size, "fine_size")
+    fine_radius = _positive_finite(fine_radius, "fine_radius")
+    coarse_size = _positive_finite(coarse_size, "coarse_size")
+    gradient = _positive_finite(gradient, "gradient")
+    if coarse_size < fine_size:
+        raise ValueError(f"coarse_size {coarse_size} must not be below fine_size {fine_size}")
+    return fine_size, fine_radius, coarse_size, gradient
+
+
 def mesh_from_surface(
     source: str | Path | bytes,
     file_type: str | None = None,
@@ -387,9 +438,14 @@ def _initialize_gmsh(gmsh) -> None:
         log.warning("gmsh reset SIGPIPE and its Python handler cannot be reinstalled off the main thread")
 
 
-def _gmsh_tetrahedra(
-    points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool, surface_algorithm: int
-) -> Mesh3D:
+@contextmanager
+def _gmsh_model(options: dict[str, float]):
+    """A fresh Gmsh model with `options` set over the defaults below; removed afterwards.
+
+    Defaults: one thread, no terminal output, Delaunay 3D with Gmsh's and Netgen's optimisers,
+    element sizes from the size options or fields only. Gmsh is initialised (and finalised) here
+    unless a caller already did; its log goes to `log`.
+    """
     import gmsh
 
     owner = not gmsh.isInitialized()
@@ -398,40 +454,19 @@ def _gmsh_tetrahedra(
     gmsh.model.add(f"softgrasp-{uuid.uuid4().hex}")
     gmsh.logger.start()
     try:
-        for name, value in (
-            ("General.Terminal", 0),
-            ("General.NumThreads", 1),
-            ("Mesh.Algorithm", surface_algorithm),
-            ("Mesh.Algorithm3D", 1),
-            ("Mesh.Optimize", 1),
-            ("Mesh.OptimizeNetgen", 1),
-            ("Mesh.MeshSizeMin", edge_length),
-            ("Mesh.MeshSizeMax", edge_length),
-            ("Mesh.MeshSizeExtendFromBoundary", 0),
-            ("Mesh.MeshSizeFromPoints", 0),
-            ("Mesh.MeshSizeFromCurvature", 0),
-        ):
+        defaults = {
+            "General.Terminal": 0,
+            "General.NumThreads": 1,
+            "Mesh.Algorithm3D": 1,
+            "Mesh.Optimize": 1,
+            "Mesh.OptimizeNetgen": 1,
+            "Mesh.MeshSizeExtendFromBoundary": 0,
+            "Mesh.MeshSizeFromPoints": 0,
+            "Mesh.MeshSizeFromCurvature": 0,
+        }
+        for name, value in {**defaults, **options}.items():
             gmsh.option.setNumber(name, value)
-        entity = gmsh.model.addDiscreteEntity(2)
-        gmsh.model.mesh.addNodes(2, entity, np.arange(1, len(points) + 1), points.ravel())
-        gmsh.model.mesh.addElementsByType(entity, 2, [], (triangles + 1).ravel())
-        if remesh:
-            # Patches split at dihedral angles above 40° (sharp features kept); curves are not split
-            # at corners (curveAngle 180°), which on smooth inputs such as capsules otherwise leaves
-            # tiny curve segments and slivers. With MeshAdapt (Mesh.Algorithm 1) for the patches,
-            # boxes, cylinders and tori meet the quality bounds
-            # (see _tetrahedralise for the fallbacks).
-            gmsh.model.mesh.classifySurfaces(np.radians(40.0), True, True, np.radians(180.0))
-            gmsh.model.mesh.createGeometry()
-        surfaces = [tag for _, tag in gmsh.model.getEntities(2)]
-        loop = gmsh.model.geo.addSurfaceLoop(surfaces)
-        gmsh.model.geo.addVolume([loop])
-        gmsh.model.geo.synchronize()
-        gmsh.model.mesh.generate(3)
-        node_tags, coordinates, _ = gmsh.model.mesh.getNodes()
-        _, element_nodes = gmsh.model.mesh.getElementsByType(4)
-    except Exception as error:  # the Gmsh API raises bare Exception with its last error message
-        raise ValueError(f"source: the mesher could not tetrahedralise the surface: {error}") from error
+        yield gmsh
     finally:
         for message in gmsh.logger.get():
             log.debug("gmsh: %s", message)
@@ -439,6 +474,12 @@ def _gmsh_tetrahedra(
         gmsh.model.remove()
         if owner:
             gmsh.finalize()
+
+
+def _meshed_tetrahedra(gmsh) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes (n, 3) and positively oriented tets (t, 4) of the current Gmsh model's 3D mesh, unused nodes dropped."""
+    node_tags, coordinates, _ = gmsh.model.mesh.getNodes()
+    _, element_nodes = gmsh.model.mesh.getElementsByType(4)
     if len(element_nodes) == 0:
         raise ValueError("source: the mesher produced no tetrahedra (is the surface closed and non-intersecting?)")
     lookup = np.full(int(node_tags.max()) + 1, -1, dtype=np.int64)
@@ -451,7 +492,81 @@ def _gmsh_tetrahedra(
     nodes, tets = nodes[used], renumber[tets]
     negative = tetrahedron_volumes(nodes, tets) < 0
     tets[negative] = tets[negative][:, [0, 2, 1, 3]]
+    return nodes, tets
+
+
+def _gmsh_tetrahedra(
+    points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool, surface_algorithm: int
+) -> Mesh3D:
+    options = {"Mesh.Algorithm": surface_algorithm, "Mesh.MeshSizeMin": edge_length, "Mesh.MeshSizeMax": edge_length}
+    with _gmsh_model(options) as gmsh:
+        try:
+            entity = gmsh.model.addDiscreteEntity(2)
+            gmsh.model.mesh.addNodes(2, entity, np.arange(1, len(points) + 1), points.ravel())
+            gmsh.model.mesh.addElementsByType(entity, 2, [], (triangles + 1).ravel())
+            if remesh:
+                # Patches split at dihedral angles above 40° (sharp features kept); curves are not split
+                # at corners (curveAngle 180°), which on smooth inputs such as capsules otherwise leaves
+                # tiny curve segments and slivers. With MeshAdapt (Mesh.Algorithm 1) for the patches,
+                # boxes, cylinders and tori meet the quality bounds
+                # (see _tetrahedralise for the fallbacks).
+                gmsh.model.mesh.classifySurfaces(np.radians(40.0), True, True, np.radians(180.0))
+                gmsh.model.mesh.createGeometry()
+            surfaces = [tag for _, tag in gmsh.model.getEntities(2)]
+            loop = gmsh.model.geo.addSurfaceLoop(surfaces)
+            gmsh.model.geo.addVolume([loop])
+            gmsh.model.geo.synchronize()
+            gmsh.model.mesh.generate(3)
+        except Exception as error:  # the Gmsh API raises bare Exception with its last error message
+            raise ValueError(f"source: the mesher could not tetrahedralise the surface: {error}") from error
+        nodes, tets = _meshed_tetrahedra(gmsh)
     return Mesh3D.from_tets(nodes, tets)
+
+
+def _graded_occ_mesh(
+    add_volume: Callable, point: np.ndarray, fine_size: float, coarse_size: float, fine_radius: float, gradient: float
+) -> Mesh3D:
+    """Gmsh mesh of the OpenCASCADE solid made by `add_volume(gmsh.model.occ)`, graded about `point` (3,).
+
+    Element size `fine_size` within `fine_radius` of the point, growing by `gradient` per unit
+    distance up to `coarse_size` (a Distance + Threshold background field). The point is a mesh node:
+    a geometric vertex already, or embedded in the boundary surface through it.
+    """
+    options = {"Mesh.Algorithm": 6, "Mesh.MeshSizeMin": fine_size, "Mesh.MeshSizeMax": coarse_size}
+    with _gmsh_model(options) as gmsh:
+        occ = gmsh.model.occ
+        add_volume(occ)
+        occ.synchronize()
+        tolerance = 1e-9 * coarse_size
+        vertices = [tag for _, tag in gmsh.model.getEntities(0)
+                    if np.linalg.norm(gmsh.model.getValue(0, tag, []) - point) <= tolerance]
+        if vertices:
+            vertex = vertices[0]
+        else:
+            vertex = occ.addPoint(*point)
+            occ.synchronize()
+            faces = [tag for _, tag in gmsh.model.getEntities(2)
+                     if np.linalg.norm(np.asarray(gmsh.model.getClosestPoint(2, tag, point)[0]) - point) <= tolerance]
+            if not faces:
+                raise ValueError(f"point {point.tolist()} is not on the solid's boundary")
+            gmsh.model.mesh.embed(0, [vertex], 2, faces[0])
+        field = gmsh.model.mesh.field
+        distance = field.add("Distance")
+        field.setNumbers(distance, "PointsList", [vertex])
+        threshold = field.add("Threshold")
+        for name, value in (("InField", distance), ("SizeMin", fine_size), ("SizeMax", coarse_size),
+                            ("DistMin", fine_radius), ("DistMax", fine_radius + (coarse_size - fine_size) / gradient)):
+            field.setNumber(threshold, name, value)
+        field.setAsBackgroundMesh(threshold)
+        try:
+            gmsh.model.mesh.generate(3)
+        except Exception as error:  # the Gmsh API raises bare Exception with its last error message
+            raise ValueError(f"the mesher could not mesh the graded solid: {error}") from error
+        nodes, tets = _meshed_tetrahedra(gmsh)
+    mesh = Mesh3D.from_tets(nodes, tets)
+    check_quality(mesh)
+    log.info("graded mesh: %d nodes (%d on the surface), %d tetrahedra", mesh.n_nodes, len(mesh.surface_nodes), len(mesh.tets))
+    return mesh
 
 
 def _fibonacci_sphere(count: int) -> np.ndarray:
@@ -549,26 +664,10 @@ def _validate_mesh(nodes: np.ndarray, tets: np.ndarray, surface: np.ndarray) -> 
         raise ValueError(f"nodes must have shape (n >= 4, 3), got {nodes.shape}")
     if not np.all(np.isfinite(nodes)):
         raise ValueError("nodes: coordinates must be finite")
-    for name, array in (("tets", tets), ("surface", surface)):
-        if array.min() < 0 or array.max() >= len(nodes):
-            raise ValueError(f"{name}: node ids must lie in [0, {len(nodes) - 1}]")
-    sorted_tets = np.sort(tets, axis=1)
-    repeated = np.any(sorted_tets[:, 1:] == sorted_tets[:, :-1], axis=1)
-    if np.any(repeated):
-        raise ValueError(f"tets: tetrahedron {int(np.flatnonzero(repeated)[0])} repeats a node (degenerate)")
-    unreferenced = np.setdiff1d(np.arange(len(nodes)), tets.ravel())
-    if len(unreferenced):
-        raise ValueError(f"nodes: {len(unreferenced)} unreferenced node(s), first {int(unreferenced[0])}")
-    volumes = tetrahedron_volumes(nodes, tets)
-    scale = np.ptp(nodes, axis=0).max() ** 3
-    degenerate = np.abs(volumes) <= 1e-14 * scale
-    if np.any(degenerate):
-        raise ValueError(f"tets: tetrahedron {int(np.flatnonzero(degenerate)[0])} is degenerate (zero volume)")
-    if np.any(volumes < 0):
-        raise ValueError(
-            f"tets: tetrahedron {int(np.flatnonzero(volumes < 0)[0])} is inverted (negative volume); "
-            "tetrahedra must be positively oriented"
-        )
+    if surface.min() < 0 or surface.max() >= len(nodes):
+        raise ValueError(f"surface: node ids must lie in [0, {len(nodes) - 1}]")
+    check_simplices(nodes, tets, tetrahedron_volumes, field="tets", cell="tetrahedron", measure="volume",
+                    orientation="negative volume); tetrahedra must be positively oriented")
     faces = tets[:, TET_FACES].reshape(-1, 3)
     keys, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
     if np.any(counts > 2):

@@ -14,6 +14,7 @@ import numpy as np
 import viser
 
 from app.viewer.scene_data import FrameView, SceneModel
+from app.viewer.shapes import table_slab
 
 OBJECT_RGB = (205, 200, 185)
 EDGE_RGB = (60, 60, 60)
@@ -23,6 +24,7 @@ SLIDE_RGB = (225, 30, 60)
 FINGER_RGB = {"F1": (70, 120, 230), "F2": (150, 80, 210), "A": (240, 160, 30), "table": (120, 120, 120)}
 ARROW_RGB = {"F1": (30, 60, 160), "F2": (90, 40, 140), "A": (170, 100, 0), "table": (60, 60, 60)}
 TABLE_RGB = (235, 235, 235)
+TIP_OPACITY = 0.55  # tips and the table: translucent meshes (one shader), so markers and arrows behind them show
 
 SurfaceClick = Callable[[viser.SceneNodePointerEvent], None]
 GizmoDrag = Callable[[str, viser.TransformControlsEvent], None]
@@ -59,24 +61,24 @@ class GraspScene:
         self.forces: viser.ArrowsHandle | None = None
         self.tips: dict[str, viser.MeshHandle] = {}
         self.trajectories: dict[str, viser.LineSegmentsHandle] = {}
-        self.table: viser.BoxHandle | None = None
-        self.placements: dict[str, viser.IcosphereHandle] = {}
+        self.table: viser.MeshHandle | None = None
+        self.placement_markers: dict[str, viser.PointCloudHandle] = {}
         self.gizmos: dict[str, viser.TransformControlsHandle] = {}
 
     def load(self, model: SceneModel, options: ViewOptions) -> None:
         """Replace the drawn model (new mesh, tips, trajectories) and show its first frame."""
         scene = self.server.scene
         geometry = model.geometry
-        marker_size = 0.02 * geometry.size_m
+        marker_size = max(0.02 * geometry.size_m, 0.6 * geometry.node_spacing_m())
         with self.server.atomic():
-            for handle in [*self.tips.values(), *self.trajectories.values(), *self.placements.values(), *self.gizmos.values()]:
-                handle.remove()
-            if self.table is not None:
-                self.table.remove()
-            self.tips, self.trajectories, self.placements, self.gizmos, self.table = {}, {}, {}, {}, None
+            handles = [*self.tips.values(), *self.trajectories.values(), *self.gizmos.values(), *self.placement_markers.values()]
+            for handle in [*handles, self.table]:
+                if handle is not None:
+                    handle.remove()
+            self.tips, self.trajectories, self.gizmos, self.table, self.placement_markers = {}, {}, {}, None, {}
             self.surface = scene.add_mesh_simple(
                 "/object/surface", geometry.rest_vertices_m, geometry.faces, color=OBJECT_RGB,
-                cast_shadow=False, receive_shadow=False, side="double",
+                cast_shadow=False, receive_shadow=False,
             )
             self.surface.on_click(self._on_surface_click)
             self.edge = scene.add_line_segments(
@@ -98,7 +100,7 @@ class GraspScene:
             self.tips = {
                 name: scene.add_mesh_simple(
                     f"/fingers/{name}", tip.vertices_m, tip.faces, color=FINGER_RGB.get(name, FINGER_RGB["table"]),
-                    opacity=0.8, cast_shadow=False, receive_shadow=False, visible=False,
+                    opacity=TIP_OPACITY, cast_shadow=False, receive_shadow=False, visible=False,
                 )
                 for name, tip in model.tips.items()
             }
@@ -114,11 +116,9 @@ class GraspScene:
                         colors=ARROW_RGB.get(name, (0, 0, 0)), thickness=3.0, thickness_units="screen",
                     )
             if model.table_height_m is not None:
-                size = 3 * geometry.size_m
-                below = 0.5 * (geometry.rest_vertices_m.min(axis=0) + geometry.rest_vertices_m.max(axis=0))
-                self.table = scene.add_box(
-                    "/table", color=TABLE_RGB, dimensions=(size, size, 0.002 * size),
-                    position=(float(below[0]), float(below[1]), model.table_height_m - 0.001 * size),
+                vertices, faces = table_slab(geometry.rest_vertices_m, model.table_height_m, 3 * geometry.size_m)
+                self.table = scene.add_mesh_simple(
+                    "/table", vertices, faces, color=TABLE_RGB, opacity=TIP_OPACITY, cast_shadow=False, receive_shadow=False,
                 )
             self.model = model
             self.show(0, options)
@@ -130,19 +130,21 @@ class GraspScene:
         model = self.model
         frame = model.frames[index]
         geometry = model.geometry
-        lift = np.array([0.0, 0.0, 0.01 * geometry.size_m], dtype=np.float32)
         magnification = options.deformation_scale
         displacements = frame.displacements_m * magnification
         with self.server.atomic():
             self.surface.vertices = geometry.surface_vertices_m(displacements)
             self.edge.points = geometry.edge_segments_m(displacements)
-            points = geometry.marker_positions_m(frame.contact_nodes, displacements) + lift
+            points = geometry.marker_positions_m(frame.contact_nodes, displacements) + geometry.standoff_m() * geometry.outward[frame.contact_nodes]
             self.stick.points = points[~frame.contact_sliding]
             self.slide.points = points[frame.contact_sliding]
             scale = model.force_scale_m_per_n * options.force_scale
-            tails = points + 0.5 * lift
-            self.forces.points = np.stack([tails, tails + scale * frame.contact_forces_n.astype(np.float32)], axis=1)
-            self.forces.colors = np.array([ARROW_RGB.get(name, (0, 0, 0)) for name in frame.contact_finger], dtype=np.uint8).reshape(-1, 3)
+            loaded = np.linalg.norm(frame.contact_forces_n, axis=1) > 0
+            forces = frame.contact_forces_n[loaded].astype(np.float32)
+            self.forces.points = np.stack([points[loaded] - scale * forces, points[loaded]], axis=1)
+            self.forces.colors = np.array(
+                [ARROW_RGB.get(name, (0, 0, 0)) for name, on in zip(frame.contact_finger, loaded) if on], dtype=np.uint8,
+            ).reshape(-1, 3)
             self.outline.visible = options.show_outline
             for name, tip in self.tips.items():
                 pose = frame.fingers.get(name)
@@ -167,24 +169,35 @@ class GraspScene:
         return np.stack([scaled[:-1], scaled[1:]], axis=1).astype(np.float32)
 
     def set_placements(self, positions_m: dict[str, np.ndarray], show_gizmos: bool) -> None:
-        """Markers and drag gizmos at the scenario's placement nodes (what editing changes)."""
+        """Markers and drag gizmos at the scenario's placement nodes (what editing changes). A marker is a
+        one-point cloud of the finger's colour: uniform-colour point clouds share one shader with the contacts."""
         scene = self.server.scene
-        radius = 0.008 * (self.model.geometry.size_m if self.model is not None else 0.1)
+        size = self.model.geometry.size_m if self.model is not None else 0.1
         with self.server.atomic():
-            for name in list(self.placements):
+            for name, position in positions_m.items():
+                point = np.asarray(position, dtype=np.float32).reshape(1, 3)
+                if name in self.placement_markers:
+                    self.placement_markers[name].points = point
+                else:
+                    self.placement_markers[name] = scene.add_point_cloud(
+                        f"/placements/{name}", point, colors=FINGER_RGB.get(name, (0, 0, 0)), point_size=0.035 * size,
+                        point_shape="circle", precision="float32",
+                    )
+            for name in set(self.placement_markers) - set(positions_m):
+                self.placement_markers.pop(name).remove()
+            for name in list(self.gizmos):
                 if name not in positions_m:
-                    self.placements.pop(name).remove()
                     self.gizmos.pop(name).remove()
             for name, position in positions_m.items():
-                if name not in self.placements:
-                    self.placements[name] = scene.add_icosphere(
-                        f"/placements/{name}", radius=radius, color=FINGER_RGB.get(name, (0, 0, 0)), cast_shadow=False, position=position,
-                    )
+                if name not in self.gizmos:
                     gizmo = scene.add_transform_controls(
-                        f"/gizmos/{name}", scale=5 * radius, disable_rotations=True, active_axes=(True, True, False), position=position,
+                        f"/gizmos/{name}", scale=0.04 * size, disable_rotations=True, active_axes=(True, True, False), position=position,
                         visible=show_gizmos,
                     )
                     gizmo.on_update(lambda event, name=name: self._on_gizmo_drag(name, event))
                     self.gizmos[name] = gizmo
-                self.placements[name].position = position
                 self.gizmos[name].position = position
+
+    def placement_m(self, name: str) -> np.ndarray:
+        """(3,) where the placement marker of finger `name` is drawn."""
+        return np.asarray(self.placement_markers[name].points[0])
