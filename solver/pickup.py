@@ -321,12 +321,16 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
                 held = HeldContacts(fingers, current)
             normal_forces = np.einsum("ij,ij->i", held.forces, held.normals)
             if np.min(normal_forces) < 0:
-                held.release(int(held.nodes[int(np.argmin(normal_forces))]))
+                drop = int(np.argmin(normal_forces))
+                if len(held.nodes) <= 3:
+                    left = tuple(np.delete(held.nodes, drop).tolist())
+                    return LiftTest(state.parameter, len(left), 0, False, "fewer than three finger contacts", left)
+                held.release(int(held.nodes[drop]))
                 continue
             free_nodes, free_points = held.free_points()
         except ValueError as error:
-            return LiftTest(state.parameter, len(held.nodes if held is not None else current.nodes), 0, False,
-                            f"underconstrained: {error}", tuple((held.nodes if held is not None else current.nodes).tolist()))
+            holding = current.nodes if held is None else held.nodes
+            return LiftTest(state.parameter, len(holding), 0, False, f"underconstrained: {error}", tuple(holding.tolist()))
         added = []
         for k, body in enumerate(fingers.bodies):
             gaps = body.shape.gap(free_points - current.centers[k])

@@ -80,6 +80,33 @@ def test_blocks_updated_along_a_contact_sequence_equal_fresh_spectral_ones(body,
     assert len(fresh) < steps // 4
 
 
+def test_prioritised_rows_and_blocked_products_change_no_result(body):
+    """Columns stored with the surface rows first (some cached before, some after the reordering),
+    products restricted to rows and batched over several force sets: the same numbers as K⁺ itself."""
+    surface = body.mesh.surface_nodes
+    rows = (3 * surface[:, None] + np.arange(3)).ravel()
+    rng = np.random.default_rng(5)
+    before, after = (np.sort(rng.choice(rows, 12, replace=False)) for _ in range(2))
+    plain = ContactReduction(body.K, body.mesh.nodes)
+    ordered = ContactReduction(body.K, body.mesh.nodes)
+    ordered.flexibility(before)
+    ordered.prioritize_rows(rows)
+    dofs = np.concatenate([before, after])
+    forces = rng.normal(size=len(dofs))
+    np.testing.assert_allclose(ordered.flexibility(dofs), plain.flexibility(dofs), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(ordered.flexibility_block(rows[::5], dofs), plain.flexibility(dofs)[rows[::5]], rtol=0, atol=1e-15)
+    full = plain.apply_flexibility(dofs, forces)
+    for reduction in (plain, ordered):
+        np.testing.assert_allclose(reduction.apply_flexibility(dofs, forces), full, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(reduction.apply_flexibility(dofs, forces, rows), full[rows], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(reduction.apply_flexibility(dofs, forces, rows[3:40]), full[rows[3:40]], rtol=0, atol=1e-15)
+    batch = ordered.apply_flexibility_batch([before, dofs], [forces[:12], forces])
+    np.testing.assert_allclose(batch[:, 1], full, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(batch[:, 0], plain.apply_flexibility(before, forces[:12]), rtol=0, atol=1e-15)
+    with pytest.raises(ValueError, match="distinct"):
+        ordered.prioritize_rows(np.array([0, 0]))
+
+
 @pytest.mark.parametrize("method", ["sparse", "spectral"])
 def test_gravity_solution_is_the_equilibrium_of_eq_5_5(body, method):
     """K Δ = F + G with F zero off the contacts, the contacts displaced as specified, forces balancing the weight."""
