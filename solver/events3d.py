@@ -978,9 +978,15 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                 break
             applied = _apply(problem, interval, _state_at(interval, final), final, hit)
             released = np.setdiff1d(state.nodes, applied.nodes)  # watched from now on
-            after, cascade, new_watch, new_interval, new_start, missed = settle(
-                applied, np.union1d(watch, released), frozenset(released.tolist())
-            )
+            try:
+                after, cascade, new_watch, new_interval, new_start, missed = settle(
+                    applied, np.union1d(watch, released), frozenset(released.tolist())
+                )
+            except _Underconstrained:
+                # The run ends on the configuration these events made (its field: the one at the events).
+                events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
+                state = applied
+                raise
             if len(missed):
                 watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length, cos_bound)
                 continue
