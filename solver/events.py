@@ -408,6 +408,17 @@ class _Interval:
 # --------------------------------------------------------------------------- the engine
 
 
+def check_event_count(events: list, max_events: int) -> None:
+    """The progress guarantee of both engines: more than `max_events` events raise NonConvergenceError."""
+    if len(events) > max_events:
+        last = events[-1]
+        raise NonConvergenceError(
+            f"more than {max_events} events (last: {last.type} at node {last.node}, parameter {last.parameter:.12g})",
+            node=last.node,
+            event=last.type,
+        )
+
+
 def advance(
     problem: ContactProblem,
     state: ContactState,
@@ -482,13 +493,7 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
             state, cascade = _settle(problem, state, velocity_of, length)
             events.extend(cascade)
             record(state)
-            if len(events) > max_events:
-                last = events[-1]
-                raise NonConvergenceError(
-                    f"more than {max_events} events (last: {last.type} at node {last.node}, parameter {last.parameter:.12g})",
-                    node=last.node,
-                    event=last.type,
-                )
+            check_event_count(events, max_events)
             if stop is not None and (reason := stop(state)) is not None:
                 stopped = reason
                 break

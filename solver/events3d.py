@@ -64,7 +64,7 @@ from scipy.optimize import brentq
 from threadpoolctl import threadpool_limits
 
 from solver.complementarity import ComplementarityError, solve_lcp
-from solver.events import AdvanceStopped, NonConvergenceError
+from solver.events import AdvanceStopped, NonConvergenceError, check_event_count
 from solver.reduced import ContactBlocks, ContactReduction
 from solver.tips3d import ContactShape
 
@@ -994,13 +994,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
             events.extend(cascade)
             state, watch, interval, start = after, new_watch, new_interval, new_start
             record(state)
-            if len(events) > max_events:
-                last = events[-1]
-                raise NonConvergenceError(
-                    f"more than {max_events} events (last: {last.type} at node {last.node}, parameter {last.parameter:.12g})",
-                    node=last.node,
-                    event=last.type,
-                )
+            check_event_count(events, max_events)
             if stop is not None and (reason := stop(state)) is not None:
                 stopped = reason
                 break

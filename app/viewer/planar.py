@@ -161,17 +161,7 @@ def model_from_scenario(scenario: Scenario, mesh: Mesh2D, placements: dict[str, 
         name: aimed_pose(touching_center(mesh.nodes, mesh.boundary, node, radii[name]), mesh.nodes[node])
         for name, node in placements.items()
     }
-    frame = FrameView(
-        label="0 · scenario (not solved)",
-        phase="preview",
-        parameter=0.0,
-        displacements_m=np.zeros_like(mesh.nodes),
-        fingers=fingers,
-        contact_nodes=np.array(list(placements.values()), dtype=np.int64),
-        contact_finger=tuple(placements),
-        contact_sliding=np.zeros(len(placements), dtype=bool),
-        contact_forces_n=np.zeros((len(placements), 3)),
-    )
+    frame = FrameView.unsolved(mesh.nodes, fingers, placements)
     return SceneModel(
         geometry=geometry, tips=planar_tips(radii, thickness), frames=(frame,), events=(), trajectories_m={},
         plots=None, status="not solved", reason="press Run",

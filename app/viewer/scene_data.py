@@ -112,6 +112,21 @@ class FrameView:
     contact_forces_n: np.ndarray
     events: tuple[int, ...] = ()
 
+    @classmethod
+    def unsolved(cls, nodes: np.ndarray, fingers: dict[str, FingerPose], placements: dict[str, int]) -> FrameView:
+        """The preview frame of a scenario not yet solved: undeformed, each finger touching its node, no force."""
+        return cls(
+            label="0 · scenario (not solved)",
+            phase="preview",
+            parameter=0.0,
+            displacements_m=np.zeros_like(nodes),
+            fingers=fingers,
+            contact_nodes=np.array(list(placements.values()), dtype=np.int64),
+            contact_finger=tuple(placements),
+            contact_sliding=np.zeros(len(placements), dtype=bool),
+            contact_forces_n=np.zeros((len(placements), 3)),
+        )
+
 
 @dataclass(frozen=True)
 class EventView:

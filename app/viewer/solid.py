@@ -224,17 +224,7 @@ def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D, table_hei
         fingers[name] = tip_facing(mesh.nodes[node] + radius * geometry.outward[node], mesh.nodes[node])
         start = fingers[name].position_m
         planned[name] = np.array([start, start + plan.max_depth * velocities[name]], dtype=np.float32)
-    frame = FrameView(
-        label="0 · scenario (not solved)",
-        phase="preview",
-        parameter=0.0,
-        displacements_m=np.zeros_like(mesh.nodes),
-        fingers=fingers,
-        contact_nodes=np.array(list(placements.values()), dtype=np.int64),
-        contact_finger=tuple(placements),
-        contact_sliding=np.zeros(len(placements), dtype=bool),
-        contact_forces_n=np.zeros((len(placements), 3)),
-    )
+    frame = FrameView.unsolved(mesh.nodes, fingers, placements)
     return SceneModel(
         geometry=geometry, tips={name: hemisphere_tip(radius) for name in fingers}, frames=(frame,), events=(),
         trajectories_m=planned, plots=None, status="not solved", reason="press Run", table_height_m=table_height_m,
