@@ -1,22 +1,26 @@
 """API latency and throughput of the operator console on 127.0.0.1 (uvicorn, SQLite).
 
-    PYTHONPATH=. .venv/bin/python bench/bench_console.py [--clients 50] [--duration-s 20] [--in-process]
+    PYTHONPATH=. .venv/bin/python bench/bench_console.py [--clients 50] [--duration-s 60] [--wrk] [--in-process]
 
 By default the server is `softgrasp serve` in its own process, as operators run it, and this script
 is the client. `--in-process` hosts uvicorn in a thread of this process instead (as the tests do):
 there every keep-alive response waits ~40 ms, an artefact of the thread-hosted server, not of the app.
 
-Cases: mixed authenticated reads from N concurrent clients (httpx, and with `--wrk` the same mix
-from wrk, a C client that leaves the server the CPU; Debian package `wrk`); POST /stop while a
-solve loads a CPU; the 429 of a full solver queue; a login (Argon2id at the default cost).
+Cases: the reliability goal's own check, locust 2.47 `--headless -u 50 -r 10 -t 60s --csv` over the
+authenticated mixed reads (`bench/locust_console.py`; locust is installed on first use into
+`.venv-bench`, apart from the app's environment); with `--wrk` the same mix and two single endpoints
+from wrk (Debian package `wrk`), a C client, with one thread: a second wrk thread competes with the
+server for the 2 cores and alone tripled the measured p99; POST /stop while a solve loads a CPU; the
+429 of a full solver queue; a login (Argon2id at the default cost).
 """
 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import contextlib
+import csv
 import logging
+import os
 import socket
 import statistics
 import subprocess
@@ -32,6 +36,8 @@ from app.server.settings import ServerSettings
 from tests.server.console import Console, live_server, slow_scenario
 
 log = logging.getLogger("bench_console")
+ROOT = Path(__file__).resolve().parent.parent
+LOCUST_VERSION = "2.47.0"
 # Without TCP_NODELAY on the client, keep-alive requests wait ~40 ms for delayed ACKs (a client artefact).
 NODELAY = [(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)]
 
@@ -69,14 +75,14 @@ end
 
 
 def wrk_rows(url: str, authorization: str, read_paths: list[str], clients: int, duration_s: float) -> list[tuple]:
-    """wrk (C, 2 threads): the mixed reads, a small endpoint and a listing alone: the server's own capacity."""
+    """wrk (C, 1 thread): the mixed reads, a small endpoint and a listing alone: the server's own capacity."""
     rows = []
     with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as script:
         script.write(WRK_MIXED_READS % ", ".join(f'"{path}"' for path in read_paths))
     cases = [("mixed reads", ["-s", script.name], url), ("GET /api/v1/info", [], url + "/api/v1/info"),
              ("GET /api/v1/scenarios", [], url + "/api/v1/scenarios")]
     for name, extra, target in cases:
-        command = ["wrk", "-t2", f"-c{clients}", f"-d{duration_s:g}s", "--latency", "-H", f"Authorization: {authorization}",
+        command = ["wrk", "-t1", f"-c{clients}", f"-d{duration_s:g}s", "--latency", "-H", f"Authorization: {authorization}",
                    *extra, target]
         report = subprocess.run(command, capture_output=True, text=True, timeout=duration_s + 30).stdout
 
@@ -108,36 +114,39 @@ def read_paths(run_id: int) -> list[str]:
     return ["/api/v1/scenarios", "/api/v1/runs", f"/api/v1/runs/{run_id}", "/api/v1/info", "/api/v1/executions"]
 
 
-async def mixed_reads(url: str, headers: dict[str, str], paths: list[str], clients: int, duration_s: float) -> tuple[list[float], int, int]:
-    latencies: list[float] = []
-    errors = 0
-    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
-    transport = httpx.AsyncHTTPTransport(limits=limits, socket_options=NODELAY)
-    async with httpx.AsyncClient(base_url=url, headers=headers, timeout=10.0, transport=transport) as client:
-        deadline = time.monotonic() + duration_s
+def locust_executable() -> Path:
+    """locust in `.venv-bench` (created on first use from the package registry), not in the app's environment."""
+    venv = ROOT / ".venv-bench"
+    executable = venv / "bin" / "locust"
+    if not executable.exists():
+        log.warning("installing locust %s into %s", LOCUST_VERSION, venv)
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+        installed = subprocess.run([str(venv / "bin" / "pip"), "install", "-q", f"locust=={LOCUST_VERSION}"],
+                                   capture_output=True, text=True)
+        if installed.returncode != 0:
+            raise RuntimeError(f"pip install locust=={LOCUST_VERSION} failed:\n{installed.stderr[-2000:]}")
+    return executable
 
-        async def worker(index: int) -> None:
-            nonlocal errors
-            i = index
-            while time.monotonic() < deadline:
-                began = time.perf_counter()
-                try:
-                    response = await client.get(paths[i % len(paths)])
-                    if response.status_code != 200:
-                        errors += 1
-                except httpx.HTTPError:
-                    errors += 1
-                latencies.append(time.perf_counter() - began)
-                i += 1
 
-        await asyncio.gather(*(worker(i) for i in range(clients)))
-    return latencies, errors, len(latencies)
+def locust_row(url: str, authorization: str, read_paths: list[str], clients: int, duration_s: float) -> tuple:
+    """The goal's check: locust --headless -u N -r 10 -t DURATION --csv, mixed reads, no think time."""
+    with tempfile.TemporaryDirectory(prefix="bench-locust-") as folder:
+        prefix = Path(folder) / "console"
+        environment = dict(os.environ, CONSOLE_READ_PATHS=",".join(read_paths), CONSOLE_AUTHORIZATION=authorization)
+        subprocess.run([str(locust_executable()), "-f", str(ROOT / "bench" / "locust_console.py"), "--headless",
+                        "-u", str(clients), "-r", "10", "-t", f"{duration_s:g}s", "--csv", str(prefix), "-H", url,
+                        "--only-summary", "--loglevel", "WARNING"],
+                       env=environment, check=True, capture_output=True, timeout=duration_s + 60)
+        with open(f"{prefix}_stats.csv", newline="") as table:
+            total = next(row for row in csv.DictReader(table) if row["Name"] == "Aggregated")
+    return (f"locust mixed reads, {clients} users, {duration_s:g} s", int(total["Request Count"]),
+            float(total["50%"]), float(total["99%"]), float(total["Requests/s"]), int(total["Failure Count"]))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--clients", type=int, default=50)
-    parser.add_argument("--duration-s", type=float, default=20.0)
+    parser.add_argument("--duration-s", type=float, default=60.0)
     parser.add_argument("--in-process", action="store_true", help="host uvicorn in a thread of this process")
     parser.add_argument("--wrk", action="store_true", help="also load two read endpoints with wrk (Debian package wrk)")
     args = parser.parse_args()
@@ -155,9 +164,7 @@ def main() -> None:
         running.login("admin", "admin-password-for-tests")
         rows.append(("login (Argon2id m=64 MiB, t=3)", 1, (time.perf_counter() - began) * 1000, None, None, 0))
         paths = read_paths(run_id)
-        latencies, errors, count = asyncio.run(mixed_reads(url, running.admin, paths, args.clients, args.duration_s))
-        rows.append((f"httpx mixed reads, {args.clients} clients, {args.duration_s:g} s", count, statistics.median(latencies) * 1000,
-                     percentile(latencies, 0.99) * 1000, count / args.duration_s, errors))
+        rows.append(locust_row(url, running.admin["Authorization"], paths, args.clients, args.duration_s))
         if args.wrk:
             rows.extend(wrk_rows(url, running.admin["Authorization"], paths, args.clients, args.duration_s))
         slow = running.start_run(running.create_scenario("bench-slow", slow_scenario(0.0005))).json()["id"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import getpass
 import logging
 import socket
@@ -50,6 +51,18 @@ def _settings(values: dict) -> ServerSettings | None:
         return None
 
 
+def freeze_start_up_objects() -> None:
+    """Move everything alive after start-up (modules, numpy/scipy, schemas, services) out of the collector's reach.
+
+    Requests in flight survive young collections, so the oldest generation fills and Python runs a
+    full collection every second or two under load; each one scanned the whole start-up heap and
+    paused the server ~105 ms (15 pauses in 20 s of load, measured), a large part of the console's
+    p99. Frozen, a full collection scans only what requests created.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def run_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -81,8 +94,10 @@ def run_serve(args: argparse.Namespace) -> int:
     def announce(message: str) -> None:
         print(message, flush=True)
 
-    app = create_app(settings, announce=announce)
-    config = uvicorn.Config(app, loop="uvloop", http="httptools", log_level="info" if args.verbose else "warning", lifespan="on", timeout_graceful_shutdown=5,
+    app = create_app(settings, announce=announce, after_start=freeze_start_up_objects)
+    # proxy_headers off: uvicorn would otherwise take X-Forwarded-For from any local process as the
+    # client address, and the audit log records that address.
+    config = uvicorn.Config(app, loop="uvloop", http="httptools", proxy_headers=False, log_level="info" if args.verbose else "warning", lifespan="on", timeout_graceful_shutdown=5,
                             access_log=bool(args.verbose))
     uvicorn.Server(config).run(sockets=[listener])
     return 0

@@ -4,21 +4,36 @@ The same SQLAlchemy 2 code serves both. On SQLite, two engines share the file: `
 every transaction with ``BEGIN IMMEDIATE`` (a writer waits for the lock up front instead of failing
 with SQLITE_BUSY on upgrade), ``read`` uses deferred transactions so readers run alongside a
 writer in WAL mode. On PostgreSQL both names refer to one engine.
+
+The hot reads (the token lookup, listings of public columns, status polls) go through
+``Database.read``: Core statements built once, on a connection rather than an ORM session (the
+session and building the statement per request cost ~10x the query), placed by ``read_placement``.
+On SQLite they run on the event loop: in WAL mode a reader never waits for a writer, such a read
+takes well under 0.1 ms, and the thread-pool hop it would otherwise need cost more CPU than the
+query itself (measured: 590 → 1,030 req/s, 50 clients, from that alone). On a server database a
+read is a network round trip, so there they run in the thread pool. Everything else (documents,
+rarely used listings, every write) keeps ORM sessions and the thread pool on both.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Concatenate, Literal, ParamSpec, TypeVar
 
-from sqlalchemy import Engine, create_engine, event, text
+from anyio import to_thread
+
+from sqlalchemy import Connection, Engine, create_engine, event, text
 from sqlalchemy.orm import Session, sessionmaker
 
 log = logging.getLogger(__name__)
 
 SQLITE_BUSY_TIMEOUT_MS = 5000
 REQUIRED_SQLITE_PRAGMAS = {"journal_mode": "wal", "synchronous": 2, "foreign_keys": 1}
+ReadPlacement = Literal["event_loop", "thread_pool"]
+Arguments = ParamSpec("Arguments")
+Found = TypeVar("Found")
 
 
 class DatabaseError(RuntimeError):
@@ -32,6 +47,23 @@ class Database:
     read_engine: Engine
     write_sessions: sessionmaker[Session]
     read_sessions: sessionmaker[Session]
+    read_placement: ReadPlacement
+
+    async def read(self, query: Callable[Concatenate[Connection, Arguments], Found], *args: Arguments.args,
+                   **kwargs: Arguments.kwargs) -> Found:
+        """``query(connection, *args, **kwargs)`` in a read transaction of its own, placed by ``read_placement``.
+
+        All statements of one ``query`` see one snapshot; it returns plain values or public models
+        (the connection goes back to the pool when it returns).
+        """
+        if self.read_placement == "event_loop":
+            return self._read(query, *args, **kwargs)
+        return await to_thread.run_sync(lambda: self._read(query, *args, **kwargs))
+
+    def _read(self, query: Callable[Concatenate[Connection, Arguments], Found], *args: Arguments.args,
+              **kwargs: Arguments.kwargs) -> Found:
+        with self.read_engine.connect() as connection:
+            return query(connection, *args, **kwargs)
 
     @property
     def is_sqlite(self) -> bool:
@@ -79,6 +111,7 @@ def open_database(url: str) -> Database:
         read_engine=read_engine,
         write_sessions=sessionmaker(write_engine, expire_on_commit=False),
         read_sessions=sessionmaker(read_engine, expire_on_commit=False),
+        read_placement="event_loop" if url.startswith("sqlite") else "thread_pool",
     )
 
 

@@ -2,8 +2,8 @@
 
 Every dependency here is ``async def``: FastAPI runs a plain ``def`` dependency in the thread pool,
 one hop per dependency per request, and those hops (not the database) were most of the CPU time
-of a read. Work that blocks (a database read on a cache miss, the audit row of a refusal) goes to
-the thread pool explicitly; the route function itself then is the request's only hop.
+of a read. The token lookup on a cache miss is a ``Database.read``; the audit row of a refusal,
+a write, goes to the thread pool explicitly.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Annotated, Any
 
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy import select
+from sqlalchemy import Connection, bindparam, select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -81,49 +81,42 @@ UNAUTHENTICATED = HTTPException(
 )
 
 
-def _token_principal(services: Services, digest: str) -> tuple[Principal, datetime] | None:
+TOKEN_PRINCIPAL = (
+    select(Token.revoked_at, Token.expires_at, *(getattr(User, name) for name in Principal.__dataclass_fields__))
+    .join(User, User.id == Token.user_id).where(Token.token_sha256 == bindparam("digest"))
+)
+
+
+def _token_principal(connection: Connection, digest: str) -> tuple[Principal, datetime] | None:
     """The user of a valid, unexpired, unrevoked token of an enabled account, read from the store."""
-    with services.database.read_sessions() as session:
-        row = session.execute(select(Token, User).join(User, User.id == Token.user_id).where(Token.token_sha256 == digest)).first()
-    if row is None:
+    row = connection.execute(TOKEN_PRINCIPAL, {"digest": digest}).first()
+    if row is None or row.revoked_at is not None or row.expires_at <= datetime.now(timezone.utc) or row.disabled:
         return None
-    token, user = row
-    if token.revoked_at is not None or token.expires_at <= datetime.now(timezone.utc) or user.disabled:
-        return None
-    return Principal.of(user), token.expires_at
+    return Principal(**{name: getattr(row, name) for name in Principal.__dataclass_fields__}), row.expires_at
 
 
-async def authenticated_user(
-    services: ServicesDep, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
-) -> Principal:
+async def _principal(services: Services, credentials: HTTPAuthorizationCredentials | None) -> Principal:
     """The user of a valid, unexpired, unrevoked bearer token (password change not yet enforced)."""
     if credentials is None or credentials.scheme.lower() != "bearer" or not credentials.credentials:
         raise UNAUTHENTICATED
     if len(credentials.credentials) > 256:
         raise UNAUTHENTICATED
     digest = token_digest(credentials.credentials)
-    principal = services.tokens.get(digest)
-    if principal is not None:
-        return principal
-    found = await run_in_threadpool(_token_principal, services, digest)
-    if found is None:
+    principal = await services.tokens.resolve(digest, lambda: services.database.read(_token_principal, digest))
+    if principal is None:
         raise UNAUTHENTICATED
-    principal, expires_at = found
-    services.tokens.put(digest, principal, expires_at)
     return principal
 
 
+Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+
+
+async def authenticated_user(request: Request, credentials: Credentials) -> Principal:
+    """The user of a valid bearer token, even one who must still change their password."""
+    return await _principal(request.app.state.services, credentials)
+
+
 AnyAuthenticatedUser = Annotated[Principal, Depends(authenticated_user)]
-
-
-async def current_user(user: AnyAuthenticatedUser, services: ServicesDep, request: Request) -> Principal:
-    if user.must_change_password:
-        await run_in_threadpool(
-            refuse, services, user, request, "password change required before anything else (POST /api/v1/auth/password)")
-    return user
-
-
-CurrentUser = Annotated[Principal, Depends(current_user)]
 
 
 def refuse(services: Services, user: Principal | User | None, request: Request, message: str,
@@ -136,10 +129,19 @@ def refuse(services: Services, user: Principal | User | None, request: Request, 
 
 
 def role_at_least(role: str) -> Callable[..., Coroutine[Any, Any, Principal]]:
-    """Dependency: the current user if their role is ``role`` or higher, else 403 (audited)."""
+    """Dependency: the authenticated user if their password is changed and their role is ``role`` or higher.
+
+    Otherwise 403, audited. One dependency (with the bearer scheme under it) rather than a chain:
+    every dependency level costs a pass of FastAPI's resolver on every request.
+    """
     rank = ROLES.index(role)
 
-    async def check(user: CurrentUser, services: ServicesDep, request: Request) -> Principal:
+    async def check(request: Request, credentials: Credentials) -> Principal:
+        services: Services = request.app.state.services
+        user = await _principal(services, credentials)
+        if user.must_change_password:
+            await run_in_threadpool(
+                refuse, services, user, request, "password change required before anything else (POST /api/v1/auth/password)")
         if ROLES.index(user.role) < rank:
             await run_in_threadpool(refuse, services, user, request, f"role '{user.role}' may not do this; it needs '{role}' or higher")
         return user

@@ -135,7 +135,9 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
     return build
 
 
-def create_app(settings: ServerSettings | None = None, *, announce: Callable[[str], None] = announce_on_stderr) -> FastAPI:
+def create_app(settings: ServerSettings | None = None, *, announce: Callable[[str], None] = announce_on_stderr,
+               after_start: Callable[[], None] = lambda: None) -> FastAPI:
+    """The console's ASGI app; ``after_start`` runs once the services are up, before the first request."""
     settings = settings or get_settings()
 
     @asynccontextmanager
@@ -145,6 +147,7 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
         housekeeping: asyncio.Task[None] | None = None
         try:
             start_services(services, announce)
+            after_start()
             housekeeping = asyncio.create_task(purge_periodically(services))
             yield
         finally:
@@ -167,7 +170,7 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
         app.include_router(module.router, prefix=API_PREFIX)
 
     @app.get(f"{API_PREFIX}/info", response_model=ServerInfo, tags=["info"])
-    def info(user: Viewer, services: ServicesDep) -> ServerInfo:
+    async def info(user: Viewer, services: ServicesDep) -> ServerInfo:
         return ServerInfo(version=VERSION, rig=services.rig.name, backend=services.settings.backend,
                           viewer_url=services.viewer_url, database=services.database.write_engine.dialect.name)
 

@@ -57,7 +57,7 @@ def logout(user: AnyAuthenticatedUser, request: Request, services: ServicesDep, 
 
 
 @router.get("/me", response_model=UserPublic, responses={401: {"model": ErrorPublic}})
-def me(user: AnyAuthenticatedUser) -> UserPublic:
+async def me(user: AnyAuthenticatedUser) -> UserPublic:
     return UserPublic.model_validate(user)
 
 

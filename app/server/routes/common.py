@@ -11,8 +11,9 @@ from typing import Annotated, Any, TypeVar
 from fastapi import HTTPException, Path, status
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel
-from sqlalchemy.orm import Session, load_only
-from sqlalchemy.orm.interfaces import ORMOption
+from sqlalchemy import Connection, Row as CoreRow, Select
+from sqlalchemy.orm import Session
+from sqlalchemy.orm.attributes import InstrumentedAttribute
 
 from app.server.workers.progress import ProgressBoard
 
@@ -22,16 +23,24 @@ STREAM_POLL_S = 0.05
 STREAM_KEEPALIVE_S = 10.0
 
 
-def get_or_404(session: Session, model: type[Row], item_id: int, what: str, options: tuple[ORMOption, ...] = ()) -> Row:
-    row = session.get(model, item_id, options=options)
+def get_or_404(session: Session, model: type[Row], item_id: int, what: str) -> Row:
+    row = session.get(model, item_id)
     if row is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, f"{what} {item_id} not found")
     return row
 
 
-def public_columns(model: type, public: type[BaseModel]) -> ORMOption:
-    """Load only the columns ``public`` shows: listings and status polls skip documents and results."""
-    return load_only(*(getattr(model, name) for name in public.model_fields if hasattr(model, name)))
+def public_columns(model: type, public: type[BaseModel]) -> tuple[InstrumentedAttribute[Any], ...]:
+    """The columns of ``model`` that ``public`` shows: listings and status polls skip documents and results."""
+    return tuple(getattr(model, name) for name in public.model_fields if hasattr(model, name))
+
+
+def first_or_404(connection: Connection, statement: Select[Any], item_id: int, what: str) -> CoreRow[Any]:
+    """The first row of ``statement`` with ``:id`` = ``item_id``, else 404."""
+    row = connection.execute(statement, {"id": item_id}).first()
+    if row is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, f"{what} {item_id} not found")
+    return row
 
 
 def _event(state: dict[str, Any]) -> str:

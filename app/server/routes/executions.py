@@ -10,14 +10,14 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, HTTPException, Request
 from fastapi.responses import JSONResponse, StreamingResponse
-from sqlalchemy import func, select
+from sqlalchemy import Connection, bindparam, func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.server.audit import audit
 from app.server.deps import Operator, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import ApprovalRow, ExecutionRow, IdempotencyRow, RunRow, TrajectoryRow, User
-from app.server.routes.common import PathId, get_or_404, progress_stream, public_columns
+from app.server.routes.common import PathId, first_or_404, get_or_404, progress_stream, public_columns
 from app.server.routes.trajectories import rebuild
 from app.server.schemas import ErrorPublic, ExecutionCreate, ExecutionList, ExecutionPublic
 from app.server.services import Services
@@ -131,15 +131,27 @@ def start_execution(
 
 
 @router.get("", response_model=ExecutionList)
-def list_executions(user: Viewer, session: ReadSession) -> ExecutionList:
-    rows = session.scalars(select(ExecutionRow).options(public_columns(ExecutionRow, ExecutionPublic)).order_by(ExecutionRow.id.desc()).limit(100)).all()
-    count = session.scalar(select(func.count()).select_from(ExecutionRow)) or 0
-    return ExecutionList(data=[ExecutionPublic.model_validate(r) for r in rows], count=count)
+async def list_executions(user: Viewer, services: ServicesDep) -> ExecutionList:
+    return await services.database.read(execution_page)
+
+
+EXECUTION_PAGE = select(*public_columns(ExecutionRow, ExecutionPublic)).order_by(ExecutionRow.id.desc()).limit(100)
+EXECUTION_COUNT = select(func.count()).select_from(ExecutionRow)
+EXECUTION_STATUS = select(*public_columns(ExecutionRow, ExecutionPublic)).where(ExecutionRow.id == bindparam("id"))
+
+
+def execution_page(connection: Connection) -> ExecutionList:
+    rows = connection.execute(EXECUTION_PAGE)
+    return ExecutionList(data=[ExecutionPublic.model_validate(r) for r in rows], count=connection.scalar(EXECUTION_COUNT) or 0)
 
 
 @router.get("/{execution_id}", response_model=ExecutionPublic, responses={404: {"model": ErrorPublic}})
-def read_execution(execution_id: PathId, user: Viewer, session: ReadSession) -> ExecutionRow:
-    return get_or_404(session, ExecutionRow, execution_id, "execution")
+async def read_execution(execution_id: PathId, user: Viewer, services: ServicesDep) -> ExecutionPublic:
+    return await services.database.read(execution_status, execution_id)
+
+
+def execution_status(connection: Connection, execution_id: int) -> ExecutionPublic:
+    return ExecutionPublic.model_validate(first_or_404(connection, EXECUTION_STATUS, execution_id, "execution"))
 
 
 @router.get("/{execution_id}/events", response_class=StreamingResponse, responses={

@@ -7,12 +7,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response, status
 from fastapi.responses import StreamingResponse
-from sqlalchemy import func, select, update
+from sqlalchemy import Connection, bindparam, func, select, update
 
 from app.server.audit import audit
 from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import RunRow, ScenarioRow, utc_now
-from app.server.routes.common import PathId, get_or_404, progress_stream, public_columns
+from app.server.routes.common import PathId, first_or_404, get_or_404, progress_stream, public_columns
 from app.scenario import ScenarioError, parse_scenario
 from app.server.schemas import ErrorPublic, RunCreate, RunList, RunPublic, ViewerLink
 from app.viewer.commands import ShowResult
@@ -22,13 +22,21 @@ router = APIRouter(prefix="/runs", tags=["runs"], responses={401: {"model": Erro
 
 
 @router.get("", response_model=RunList)
-def list_runs(
-    user: Viewer, session: ReadSession, limit: Annotated[int, Query(ge=1, le=500)] = 50,
+async def list_runs(
+    user: Viewer, services: ServicesDep, limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> RunList:
-    rows = session.scalars(select(RunRow).options(public_columns(RunRow, RunPublic)).order_by(RunRow.id.desc()).limit(limit).offset(offset)).all()
-    count = session.scalar(select(func.count()).select_from(RunRow)) or 0
-    return RunList(data=[RunPublic.model_validate(r) for r in rows], count=count)
+    return await services.database.read(run_page, limit, offset)
+
+
+RUN_PAGE = select(*public_columns(RunRow, RunPublic)).order_by(RunRow.id.desc()).limit(bindparam("limit")).offset(bindparam("offset"))
+RUN_COUNT = select(func.count()).select_from(RunRow)
+RUN_STATUS = select(*public_columns(RunRow, RunPublic)).where(RunRow.id == bindparam("id"))
+
+
+def run_page(connection: Connection, limit: int, offset: int) -> RunList:
+    rows = connection.execute(RUN_PAGE, {"limit": limit, "offset": offset})
+    return RunList(data=[RunPublic.model_validate(r) for r in rows], count=connection.scalar(RUN_COUNT) or 0)
 
 
 @router.post("", response_model=RunPublic, status_code=202,
@@ -58,12 +66,16 @@ def start_run(body: RunCreate, user: Planner, request: Request, services: Servic
 
 
 @router.get("/{run_id}", response_model=RunPublic, responses={404: {"model": ErrorPublic}})
-def read_run(run_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession) -> RunPublic:
-    run = RunPublic.model_validate(get_or_404(session, RunRow, run_id, "run", (public_columns(RunRow, RunPublic),)))
+async def read_run(run_id: PathId, user: Viewer, services: ServicesDep) -> RunPublic:
+    run = await services.database.read(run_status, run_id)
     live = services.board.read("run", run_id)
     if live is not None and run.state == "solving" and live[1].get("state") == "solving":
         run = run.model_copy(update={"phase": live[1].get("phase"), "progress_fraction": float(live[1].get("fraction") or 0.0)})
     return run
+
+
+def run_status(connection: Connection, run_id: int) -> RunPublic:
+    return RunPublic.model_validate(first_or_404(connection, RUN_STATUS, run_id, "run"))
 
 
 @router.post("/{run_id}/view", response_model=ViewerLink, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})

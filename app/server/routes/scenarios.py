@@ -7,7 +7,7 @@ import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response, status
-from sqlalchemy import func, select, update
+from sqlalchemy import Connection, bindparam, func, select, update
 from sqlalchemy.exc import IntegrityError
 
 from app.scenario import ScenarioError, parse_scenario
@@ -15,7 +15,7 @@ from app.server.audit import audit
 from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.meshes import MeshError, MeshFileType, parse_mesh
 from app.server.models import MeshRow, ScenarioRow, utc_now
-from app.server.routes.common import PathId, get_or_404, public_columns
+from app.server.routes.common import PathId, first_or_404, get_or_404, public_columns
 from app.server.schemas import (
     ErrorPublic, MeshPublic, ScenarioCreate, ScenarioList, ScenarioPublic, ScenarioSummary, ScenarioUpdate,
 )
@@ -39,13 +39,23 @@ def public(row: ScenarioRow) -> ScenarioPublic:
 
 
 @router.get("", response_model=ScenarioList)
-def list_scenarios(
-    user: Viewer, session: ReadSession, limit: Annotated[int, Query(ge=1, le=500)] = 100,
+async def list_scenarios(
+    user: Viewer, services: ServicesDep, limit: Annotated[int, Query(ge=1, le=500)] = 100,
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> ScenarioList:
-    rows = session.scalars(select(ScenarioRow).options(public_columns(ScenarioRow, ScenarioSummary)).order_by(ScenarioRow.name).limit(limit).offset(offset)).all()
-    count = session.scalar(select(func.count()).select_from(ScenarioRow)) or 0
-    return ScenarioList(data=[ScenarioSummary.model_validate(r) for r in rows], count=count)
+    return await services.database.read(scenario_page, limit, offset)
+
+
+SCENARIO_PAGE = (select(*public_columns(ScenarioRow, ScenarioSummary)).order_by(ScenarioRow.name)
+                 .limit(bindparam("limit")).offset(bindparam("offset")))
+SCENARIO_COUNT = select(func.count()).select_from(ScenarioRow)
+SCENARIO_EXISTS = select(ScenarioRow.id).where(ScenarioRow.id == bindparam("id"))
+SCENARIO_MESHES = select(*public_columns(MeshRow, MeshPublic)).where(MeshRow.scenario_id == bindparam("id")).order_by(MeshRow.id)
+
+
+def scenario_page(connection: Connection, limit: int, offset: int) -> ScenarioList:
+    rows = connection.execute(SCENARIO_PAGE, {"limit": limit, "offset": offset})
+    return ScenarioList(data=[ScenarioSummary.model_validate(r) for r in rows], count=connection.scalar(SCENARIO_COUNT) or 0)
 
 
 @router.post("", response_model=ScenarioPublic, status_code=201, responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}})
@@ -144,7 +154,10 @@ async def upload_mesh(
 
 
 @router.get("/{scenario_id}/meshes", response_model=list[MeshPublic], responses={404: {"model": ErrorPublic}})
-def list_meshes(scenario_id: PathId, user: Viewer, session: ReadSession) -> list[MeshPublic]:
-    get_or_404(session, ScenarioRow, scenario_id, "scenario")
-    rows = session.scalars(select(MeshRow).options(public_columns(MeshRow, MeshPublic)).where(MeshRow.scenario_id == scenario_id).order_by(MeshRow.id)).all()
-    return [mesh_public(r) for r in rows]
+async def list_meshes(scenario_id: PathId, user: Viewer, services: ServicesDep) -> list[MeshPublic]:
+    return await services.database.read(scenario_meshes, scenario_id)
+
+
+def scenario_meshes(connection: Connection, scenario_id: int) -> list[MeshPublic]:
+    first_or_404(connection, SCENARIO_EXISTS, scenario_id, "scenario")
+    return [mesh_public(r) for r in connection.execute(SCENARIO_MESHES, {"id": scenario_id})]
