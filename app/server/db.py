@@ -53,8 +53,8 @@ class Database:
                    **kwargs: Arguments.kwargs) -> Found:
         """``query(connection, *args, **kwargs)`` in a read transaction of its own, placed by ``read_placement``.
 
-        All statements of one ``query`` see one snapshot; it returns plain values or public models
-        (the connection goes back to the pool when it returns).
+        Its statements share one read transaction (on SQLite one snapshot); it returns plain values
+        or public models, and the connection goes back to the pool when it returns.
         """
         if self.read_placement == "event_loop":
             return self._read(query, *args, **kwargs)

@@ -1,7 +1,7 @@
 """Who a bearer token authenticates: an immutable snapshot of the user, and a short-lived cache of it.
 
-Every authenticated request needs the token's user. Looking it up costs a database read and a
-thread-pool hop per request; the cache answers repeated requests from memory for at most
+Every authenticated request needs the token's user. Looking it up costs a database read per
+request; the cache answers repeated requests from memory for at most
 ``ttl_s`` seconds. This process drops entries itself the moment it revokes a token or changes a
 user (logout, password change, role or disabled flag), so here a revocation takes effect at once;
 another process sharing a server database sees it within ``ttl_s``.
@@ -20,7 +20,6 @@ from collections import OrderedDict
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
-
 
 
 @dataclass(frozen=True)

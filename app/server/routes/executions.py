@@ -26,6 +26,10 @@ from hardware.trajectory import Trajectory
 
 router = APIRouter(prefix="/executions", tags=["executions"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
 
+EXECUTION_PAGE = select(*public_columns(ExecutionRow, ExecutionPublic)).order_by(ExecutionRow.id.desc()).limit(100)
+EXECUTION_COUNT = select(func.count()).select_from(ExecutionRow)
+EXECUTION_STATUS = select(*public_columns(ExecutionRow, ExecutionPublic)).where(ExecutionRow.id == bindparam("id"))
+
 IDEMPOTENCY_KEY_MAX = 255
 
 
@@ -133,11 +137,6 @@ def start_execution(
 @router.get("", response_model=ExecutionList)
 async def list_executions(user: Viewer, services: ServicesDep) -> ExecutionList:
     return await services.database.read(execution_page)
-
-
-EXECUTION_PAGE = select(*public_columns(ExecutionRow, ExecutionPublic)).order_by(ExecutionRow.id.desc()).limit(100)
-EXECUTION_COUNT = select(func.count()).select_from(ExecutionRow)
-EXECUTION_STATUS = select(*public_columns(ExecutionRow, ExecutionPublic)).where(ExecutionRow.id == bindparam("id"))
 
 
 def execution_page(connection: Connection) -> ExecutionList:

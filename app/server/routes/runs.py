@@ -20,6 +20,10 @@ from app.server.workers.solver import QueueFull
 
 router = APIRouter(prefix="/runs", tags=["runs"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
 
+RUN_PAGE = select(*public_columns(RunRow, RunPublic)).order_by(RunRow.id.desc()).limit(bindparam("limit")).offset(bindparam("offset"))
+RUN_COUNT = select(func.count()).select_from(RunRow)
+RUN_STATUS = select(*public_columns(RunRow, RunPublic)).where(RunRow.id == bindparam("id"))
+
 
 @router.get("", response_model=RunList)
 async def list_runs(
@@ -27,11 +31,6 @@ async def list_runs(
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> RunList:
     return await services.database.read(run_page, limit, offset)
-
-
-RUN_PAGE = select(*public_columns(RunRow, RunPublic)).order_by(RunRow.id.desc()).limit(bindparam("limit")).offset(bindparam("offset"))
-RUN_COUNT = select(func.count()).select_from(RunRow)
-RUN_STATUS = select(*public_columns(RunRow, RunPublic)).where(RunRow.id == bindparam("id"))
 
 
 def run_page(connection: Connection, limit: int, offset: int) -> RunList:

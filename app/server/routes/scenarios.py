@@ -22,6 +22,12 @@ from app.server.schemas import (
 
 router = APIRouter(prefix="/scenarios", tags=["scenarios"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
 
+SCENARIO_PAGE = (select(*public_columns(ScenarioRow, ScenarioSummary)).order_by(ScenarioRow.name)
+                 .limit(bindparam("limit")).offset(bindparam("offset")))
+SCENARIO_COUNT = select(func.count()).select_from(ScenarioRow)
+SCENARIO_EXISTS = select(ScenarioRow.id).where(ScenarioRow.id == bindparam("id"))
+SCENARIO_MESHES = select(*public_columns(MeshRow, MeshPublic)).where(MeshRow.scenario_id == bindparam("id")).order_by(MeshRow.id)
+
 
 def canonical_document(document: dict[str, Any]) -> str:
     """Validate with the scenario model; 422 naming the field (prefixed ``document.``)."""
@@ -44,13 +50,6 @@ async def list_scenarios(
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> ScenarioList:
     return await services.database.read(scenario_page, limit, offset)
-
-
-SCENARIO_PAGE = (select(*public_columns(ScenarioRow, ScenarioSummary)).order_by(ScenarioRow.name)
-                 .limit(bindparam("limit")).offset(bindparam("offset")))
-SCENARIO_COUNT = select(func.count()).select_from(ScenarioRow)
-SCENARIO_EXISTS = select(ScenarioRow.id).where(ScenarioRow.id == bindparam("id"))
-SCENARIO_MESHES = select(*public_columns(MeshRow, MeshPublic)).where(MeshRow.scenario_id == bindparam("id")).order_by(MeshRow.id)
 
 
 def scenario_page(connection: Connection, limit: int, offset: int) -> ScenarioList:
