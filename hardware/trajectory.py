@@ -24,6 +24,11 @@ Mode = Literal["per_interval", "straightened"]
 DRIVEN_FINGERS = ("F1", "F2")
 Point3 = tuple[float, float, float]
 
+# Below these a move takes days, and the shorter finger's proportional speed can underflow to zero
+# (a zero-speed move of non-zero length has no duration).
+MIN_SPEED_M_S = 1e-5
+MIN_ACCEL_M_S2 = 1e-3
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -78,8 +83,9 @@ class Trajectory:
             raise TrajectoryFormatError(f"solver result schema {result.get('schema')!r} is not 1")
         if mode not in ("per_interval", "straightened"):
             raise TrajectoryFormatError(f"mode must be 'per_interval' or 'straightened', not {mode!r}")
-        if not (math.isfinite(speed_m_s) and speed_m_s > 0 and math.isfinite(accel_m_s2) and accel_m_s2 > 0):
-            raise TrajectoryFormatError(f"speed {speed_m_s} m/s and accel {accel_m_s2} m/s^2 must be positive")
+        if not (math.isfinite(speed_m_s) and speed_m_s >= MIN_SPEED_M_S and math.isfinite(accel_m_s2) and accel_m_s2 >= MIN_ACCEL_M_S2):
+            raise TrajectoryFormatError(f"speed {speed_m_s} m/s and accel {accel_m_s2} m/s^2 must be at least "
+                                        f"{MIN_SPEED_M_S} m/s and {MIN_ACCEL_M_S2} m/s^2")
         trajectories = result.get("trajectories")
         if not isinstance(trajectories, Mapping):
             raise TrajectoryFormatError("solver result has no 'trajectories' mapping")

@@ -113,7 +113,7 @@ def stop_services(services: Services) -> None:
 
 
 def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
-    """Every 422 is ``ErrorPublic`` (one message naming the fields); 401/413 are documented everywhere."""
+    """Every 422 is ``ErrorPublic`` (one message naming the fields); 401/413 are documented everywhere, 400 wherever there is a body."""
 
     def build() -> dict[str, Any]:
         if app.openapi_schema is not None:
@@ -123,10 +123,13 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
         for path, operations in schema.get("paths", {}).items():
             for operation in operations.values():
                 responses = operation.setdefault("responses", {})
+                error = {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorPublic"}}}}
                 for code in COMMON_ERRORS:
                     if code == "401" and path.endswith("/auth/token"):
                         continue
-                    responses[code] = {"description": "error", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorPublic"}}}}
+                    responses[code] = {"description": "error", **error}
+                if "requestBody" in operation:
+                    responses["400"] = {"description": "the body could not be parsed (e.g. not UTF-8)", **error}
         schema["components"]["schemas"].pop("HTTPValidationError", None)
         schema["components"]["schemas"].pop("ValidationError", None)
         app.openapi_schema = schema

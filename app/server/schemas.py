@@ -8,6 +8,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from hardware.trajectory import MIN_ACCEL_M_S2, MIN_SPEED_M_S
+
 Role = Literal["viewer", "planner", "operator", "admin"]
 Username = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
 Password = Annotated[str, Field(min_length=12, max_length=256)]
@@ -125,8 +127,8 @@ class RunList(BaseModel):
 
 class TrajectoryCreate(Input):
     mode: Literal["per_interval", "straightened"] = "per_interval"
-    speed_m_s: Annotated[float, Field(gt=0, le=1.0)] = 0.01
-    accel_m_s2: Annotated[float, Field(gt=0, le=10.0)] = 0.5
+    speed_m_s: Annotated[float, Field(ge=MIN_SPEED_M_S, le=1.0)] = 0.01
+    accel_m_s2: Annotated[float, Field(ge=MIN_ACCEL_M_S2, le=10.0)] = 0.5
 
 
 class ViolationPublic(BaseModel):

@@ -59,3 +59,10 @@ def test_malformed_results_are_refused(mutate, message):
     mutate(result)
     with pytest.raises(TrajectoryFormatError, match=message):
         Trajectory.from_result(result, speed_m_s=0.01)
+
+
+@pytest.mark.parametrize(("speed_m_s", "accel_m_s2"), [(1e-310, 0.5), (0.0, 0.5), (0.01, 5e-324), (float("inf"), 0.5)])
+def test_speeds_and_accelerations_without_a_finite_duration_are_refused(speed_m_s, accel_m_s2):
+    """A denormal speed made the shorter finger's proportional speed underflow to 0 (found by schemathesis)."""
+    with pytest.raises(TrajectoryFormatError, match="at least"):
+        Trajectory.from_result(small_result(), speed_m_s=speed_m_s, accel_m_s2=accel_m_s2)

@@ -45,6 +45,14 @@ def test_no_trajectory_from_a_result_without_one_or_an_unsolved_run(app_console)
     assert app_console.client.post("/api/v1/runs/999/trajectories", headers=app_console.admin, json={}).status_code == 404
 
 
+@pytest.mark.parametrize(("field", "value"), [("speed_m_s", 1e-310), ("accel_m_s2", 5e-324), ("speed_m_s", 0.0)])
+def test_a_speed_or_acceleration_too_small_to_give_a_duration_is_a_422_naming_it(app_console, field, value):
+    """Found by the stateful schemathesis run: a denormal speed reached the planner and divided by zero (500)."""
+    run_id = app_console.solved_run()
+    response = app_console.client.post(f"/api/v1/runs/{run_id}/trajectories", headers=app_console.admin, json={field: value})
+    assert response.status_code == 422 and field in response.json()["detail"]
+
+
 def test_nobody_approves_an_invalid_trajectory_or_a_wrong_hash(app_console):
     run_id = app_console.solved_run()
     too_fast = app_console.trajectory(run_id, speed_m_s=0.2)
