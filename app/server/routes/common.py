@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import json
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator
 from typing import Annotated, Any, TypeVar
 
 from fastapi import HTTPException, Path, status
@@ -48,15 +48,15 @@ def _event(state: dict[str, Any]) -> str:
 
 
 def progress_stream(
-    board: ProgressBoard, kind: str, item_id: int, stored_state: Callable[[], dict[str, Any]], max_duration_s: float,
+    board: ProgressBoard, kind: str, item_id: int, stored_state: dict[str, Any], max_duration_s: float,
 ) -> StreamingResponse:
     """``text/event-stream`` of ``progress`` events until a terminal state (or ``max_duration_s``).
 
-    The first event is the stored state; later ones come from the live board.
+    The first event is ``stored_state`` (read when the request came); later ones come from the live board.
     """
 
     async def events() -> AsyncIterator[str]:
-        state = await asyncio.to_thread(stored_state)
+        state = stored_state
         yield _event(state)
         if ProgressBoard.is_terminal(state):
             return

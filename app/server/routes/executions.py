@@ -6,7 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 from datetime import datetime, timezone
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Header, HTTPException, Request
 from fastapi.responses import JSONResponse, StreamingResponse
@@ -15,9 +15,9 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.server.audit import audit
-from app.server.deps import Operator, ReadSession, ServicesDep, Viewer, WriteSession, client_address
+from app.server.deps import Operator, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import ApprovalRow, ExecutionRow, IdempotencyRow, RunRow, TrajectoryRow, User
-from app.server.routes.common import PathId, first_or_404, get_or_404, progress_stream, public_columns
+from app.server.routes.common import PathId, first_or_404, progress_stream, public_columns
 from app.server.routes.trajectories import rebuild
 from app.server.schemas import ErrorPublic, ExecutionCreate, ExecutionList, ExecutionPublic
 from app.server.services import Services
@@ -157,11 +157,6 @@ def execution_status(connection: Connection, execution_id: int) -> ExecutionPubl
     200: {"content": {"text/event-stream": {}}, "description": "progress events until the execution ends"},
     404: {"model": ErrorPublic},
 })
-def execution_events(execution_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession) -> StreamingResponse:
-    get_or_404(session, ExecutionRow, execution_id, "execution")
-
-    def stored() -> dict[str, Any]:
-        with services.database.read_sessions() as fresh:
-            return ExecutionPublic.model_validate(get_or_404(fresh, ExecutionRow, execution_id, "execution")).model_dump(mode="json")
-
+async def execution_events(execution_id: PathId, user: Viewer, services: ServicesDep) -> StreamingResponse:
+    stored = (await services.database.read(execution_status, execution_id)).model_dump(mode="json")
     return progress_stream(services.board, "execution", execution_id, stored, services.settings.sse_max_duration_s)

@@ -132,12 +132,7 @@ def cancel_run(run_id: PathId, user: Planner, request: Request, services: Servic
     200: {"content": {"text/event-stream": {}}, "description": "progress events until the run ends"},
     404: {"model": ErrorPublic},
 })
-def run_events(run_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession) -> StreamingResponse:
-    get_or_404(session, RunRow, run_id, "run")
-
-    def stored() -> dict[str, Any]:
-        with services.database.read_sessions() as fresh:
-            run = RunPublic.model_validate(get_or_404(fresh, RunRow, run_id, "run"))
-        return {"id": run.id, "state": run.state, "phase": run.phase, "fraction": run.progress_fraction, "error": run.error}
-
+async def run_events(run_id: PathId, user: Viewer, services: ServicesDep) -> StreamingResponse:
+    run = await services.database.read(run_status, run_id)
+    stored = {"id": run.id, "state": run.state, "phase": run.phase, "fraction": run.progress_fraction, "error": run.error}
     return progress_stream(services.board, "run", run_id, stored, services.settings.sse_max_duration_s)
