@@ -14,6 +14,7 @@ from hardware.barrett.driver import BarrettHand
 from hardware.calibration import RigCalibration
 from hardware.errors import ConfigurationError
 from hardware.facts import DeviceFacts
+from hardware.gate import MotionGate
 from hardware.recorder import Recorder
 from hardware.simulated import SimulatedBarrettFinger, SimulatedCobra
 from hardware.transport import SerialTransport, TcpTransport
@@ -22,11 +23,13 @@ from hardware.transport import SerialTransport, TcpTransport
 @contextmanager
 def simulated_devices(
     calibration: RigCalibration, facts: DeviceFacts, recorder: Recorder, *, time_scale: float = 1.0,
-    contact_counts: int | None = None,
+    contact_counts: int | None = None, gate: MotionGate | None = None,
 ) -> Iterator[tuple[SimulatedCobra, SimulatedBarrettFinger]]:
-    arm = SimulatedCobra(facts.adept, facts.cobra, recorder, time_scale=time_scale, elbow=calibration.cobra.elbow)
+    arm = SimulatedCobra(facts.adept, facts.cobra, recorder, time_scale=time_scale, elbow=calibration.cobra.elbow,
+                         home=calibration.home.arm_pose(facts), gate=gate)
     finger = SimulatedBarrettFinger(
         facts.barrett, recorder, motor=calibration.barrett.motor, time_scale=time_scale, contact_counts=contact_counts,
+        gate=gate,
     )
     try:
         yield arm, finger
@@ -39,23 +42,26 @@ def simulated_devices(
 def real_devices(
     calibration: RigCalibration, facts: DeviceFacts, recorder: Recorder, *, adept_host: str, barrett_port: str,
     motion_port: int | None = None, system_port: int | None = None, reset_hand: bool = True,
+    gate: MotionGate | None = None,
 ) -> Iterator[tuple[AdeptCobra, BarrettHand]]:
-    """Connect to the Cobra's V+ server and the hand's serial port; both must be named explicitly."""
+    """Connect to the Cobra's V+ server and the hand's serial port; both must be named explicitly.
+
+    With ``gate``, every byte but a stop is written through it (the console's stop latch)."""
     if not adept_host or not barrett_port:
         raise ConfigurationError("real devices need an explicit Adept host and Barrett serial port")
     adept = facts.adept
     with ExitStack() as stack:
         motion = stack.enter_context(TcpTransport(
             adept_host, motion_port or adept.motion_port, connect_timeout_s=adept.connect_timeout_s,
-            device="adept.motion", recorder=recorder,
+            device="adept.motion", recorder=recorder, gate=gate,
         ))
         system = stack.enter_context(TcpTransport(
             adept_host, system_port or adept.system_port, connect_timeout_s=adept.connect_timeout_s,
-            device="adept.system", recorder=recorder,
+            device="adept.system", recorder=recorder, gate=gate,
         ))
         serial = stack.enter_context(SerialTransport(
             barrett_port, baud=facts.barrett.baud, bytesize=facts.barrett.bytesize, parity=facts.barrett.parity,
-            stopbits=facts.barrett.stopbits, device="barrett", recorder=recorder,
+            stopbits=facts.barrett.stopbits, device="barrett", recorder=recorder, gate=gate,
         ))
         arm = stack.enter_context(AdeptCobra(motion, system, adept))
         hand = stack.enter_context(BarrettHand(serial, facts.barrett, motor=calibration.barrett.motor))

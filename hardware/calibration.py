@@ -17,7 +17,9 @@ from typing import Any
 import numpy as np
 
 from hardware.adept.kinematics import Elbow
+from hardware.adept.simple_message import CobraPose
 from hardware.errors import ConfigurationError
+from hardware.facts import DeviceFacts
 
 
 def rotation_zyx(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
@@ -51,6 +53,15 @@ class BarrettCalibration:
     ``origin_scene_m`` is the F2 fingertip centre when the mechanism reads 0 mm; ``axis_scene`` is
     the unit direction in which the mechanism position grows; ``table_mm`` -> ``table_counts`` is
     the measured mapping, interpolated linearly and strictly increasing in both columns.
+
+    ``mount`` says what carries the mechanism. ``"scene"`` (the default, the thesis' §4.4 rig): it
+    is fixed beside the object. ``"arm"``: the hand and its mechanism are carried by the Cobra
+    together with F1, so F2 moves with the arm plus the mechanism's travel (a pickup lifts both
+    fingers with the arm while the finger holds its counts). Then ``origin_from_f1_m`` is the F2
+    fingertip centre minus the F1 fingertip centre when the mechanism reads 0 mm, and it and
+    ``axis_scene`` are in scene axes: the arm only translates (every pose keeps the tool yaw and
+    pitch), so both are constant in the scene; measure them again if ``tool_yaw_deg`` changes.
+    ``origin_scene_m`` is then undefined (NaN): use ``origin_at``.
     """
 
     motor: str
@@ -58,6 +69,37 @@ class BarrettCalibration:
     axis_scene: tuple[float, float, float]
     table_mm: tuple[float, ...]
     table_counts: tuple[float, ...]
+    mount: str = "scene"
+    origin_from_f1_m: tuple[float, float, float] | None = None
+
+    @property
+    def carried_by_arm(self) -> bool:
+        return self.mount == "arm"
+
+    def origin_at(self, f1_scene_m: Any) -> np.ndarray:
+        """The F2 fingertip centre at mechanism 0 mm when the F1 fingertip centre is at ``f1_scene_m``."""
+        if self.carried_by_arm:
+            assert self.origin_from_f1_m is not None
+            return np.asarray(f1_scene_m, dtype=float) + np.asarray(self.origin_from_f1_m)
+        return np.asarray(self.origin_scene_m, dtype=float)
+
+    def mechanism_mm(self, f2_scene_m: Any, f1_scene_m: Any) -> float:
+        """The mechanism position (mm) that puts F2 at ``f2_scene_m`` (projected on the axis) with F1 at ``f1_scene_m``."""
+        return float((np.asarray(f2_scene_m, dtype=float) - self.origin_at(f1_scene_m)) @ np.asarray(self.axis_scene)) * 1000.0
+
+    def off_line_m(self, f2_scene_m: Any, f1_scene_m: Any) -> float:
+        """How far ``f2_scene_m`` is from the mechanism's line (with F1 at ``f1_scene_m``): F2 can only be on it."""
+        offset = np.asarray(f2_scene_m, dtype=float) - self.origin_at(f1_scene_m)
+        axis = np.asarray(self.axis_scene)
+        return float(np.linalg.norm(offset - (offset @ axis) * axis))
+
+    def mechanism_displacement_m(self, f2_start: Any, f2_end: Any, f1_start: Any, f1_end: Any) -> np.ndarray:
+        """The mechanism's own travel (scene axes) while F2 and F1 go from start to end: F2's,
+        less F1's when the arm carries the mechanism."""
+        travel = np.asarray(f2_end, dtype=float) - np.asarray(f2_start, dtype=float)
+        if self.carried_by_arm:
+            travel = travel - (np.asarray(f1_end, dtype=float) - np.asarray(f1_start, dtype=float))
+        return travel
 
     def counts_from_mm(self, position_mm: float) -> float:
         return float(np.interp(position_mm, self.table_mm, self.table_counts))
@@ -95,11 +137,52 @@ class ConsoleLimits:
 
 
 @dataclass(frozen=True)
+class HomeCalibration:
+    """Where every plan starts and ends: the flange pose (base frame, mm, deg), at which an
+    execution must find the arm, and the counts the finger opens to when it releases (inside
+    [OT, CT] minus the margin; after ``HI`` it is at the open stop, ``barrett_open_counts``)."""
+
+    flange_base_mm: tuple[float, float, float]
+    yaw_deg: float
+    finger_counts: int
+
+    def arm_pose(self, facts: DeviceFacts) -> CobraPose:
+        x, y, z = self.flange_base_mm
+        return CobraPose(x, y, z, self.yaw_deg, facts.adept.tool_pitch_deg, 0.0)
+
+
+@dataclass(frozen=True)
 class RigCalibration:
     name: str
     cobra: CobraCalibration
     barrett: BarrettCalibration
     limits: ConsoleLimits
+    home: HomeCalibration
+
+    def to_canonical_dict(self) -> dict[str, Any]:
+        """Every calibrated value, rounded to nanometres / nano-units, for the plan hash."""
+        return _canonical({
+            "name": self.name,
+            "cobra": {"T_base_scene": self.cobra.T_base_scene.tolist(), "fingertip_flange_m": self.cobra.fingertip_flange_m,
+                      "tool_yaw_deg": self.cobra.tool_yaw_deg, "elbow": self.cobra.elbow},
+            "barrett": self.barrett.__dict__,
+            "limits": self.limits.__dict__,
+            "home": self.home.__dict__,
+        })
+
+
+def _canonical(value: Any) -> Any:
+    """JSON-ready with floats as fixed 9-decimal strings, so equal calibrations hash equally."""
+    if isinstance(value, dict):
+        return {str(k): _canonical(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_canonical(v) for v in value]
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, int):
+        return value
+    text = f"{float(value):.9f}"
+    return "0.000000000" if text == "-0.000000000" else text
 
 
 def _get(table: dict[str, Any], key: str, section: str) -> Any:
@@ -138,12 +221,25 @@ def parse_calibration(data: dict[str, Any], name: str) -> RigCalibration:
         raise ConfigurationError("calibration: [barrett] table_mm and table_counts need the same length >= 2")
     if np.any(np.diff(table_mm) <= 0) or np.any(np.diff(table_counts) <= 0):
         raise ConfigurationError("calibration: [barrett] table_mm and table_counts must both increase strictly")
+    mount = barrett.get("mount", "scene")
+    if mount == "scene":
+        if "origin_from_f1_m" in barrett:
+            raise ConfigurationError("calibration: [barrett] origin_from_f1_m is for mount = 'arm'; a fixed mechanism has origin_scene_m")
+        origin, origin_from_f1 = _vector3(_get(barrett, "origin_scene_m", "barrett"), "origin_scene_m"), None
+    elif mount == "arm":
+        if "origin_scene_m" in barrett:
+            raise ConfigurationError("calibration: [barrett] mount = 'arm' moves the mechanism with F1: give origin_from_f1_m, not origin_scene_m")
+        origin, origin_from_f1 = (math.nan, math.nan, math.nan), _vector3(_get(barrett, "origin_from_f1_m", "barrett"), "origin_from_f1_m")
+    else:
+        raise ConfigurationError(f"calibration: [barrett] mount must be 'scene' or 'arm', not {mount!r}")
     barrett_cal = BarrettCalibration(
         motor=str(_get(barrett, "motor", "barrett")),
-        origin_scene_m=_vector3(_get(barrett, "origin_scene_m", "barrett"), "origin_scene_m"),
+        origin_scene_m=origin,
         axis_scene=(float(axis[0]), float(axis[1]), float(axis[2])),
         table_mm=table_mm,
         table_counts=table_counts,
+        mount=mount,
+        origin_from_f1_m=origin_from_f1,
     )
     limits = _get(data, "limits", "root")
     fields = ConsoleLimits.__dataclass_fields__
@@ -154,7 +250,13 @@ def parse_calibration(data: dict[str, Any], name: str) -> RigCalibration:
     console = ConsoleLimits(**limit_values)
     if console.max_speed_m_s <= 0 or console.max_accel_m_s2 <= 0 or console.approach_speed_m_s <= 0:
         raise ConfigurationError("calibration: [limits] speeds and acceleration must be positive")
-    return RigCalibration(str(data.get("name", name)), cobra_cal, barrett_cal, console)
+    home = _get(data, "home", "root")
+    flange = _vector3(_get(home, "flange_base_mm", "home"), "flange_base_mm")
+    home_cal = HomeCalibration(flange, float(_get(home, "yaw_deg", "home")), int(_get(home, "finger_counts", "home")))
+    low, high = console.barrett_open_counts + console.barrett_margin_counts, console.barrett_close_counts - console.barrett_margin_counts
+    if not low <= home_cal.finger_counts <= high:
+        raise ConfigurationError(f"calibration: [home] finger_counts {home_cal.finger_counts} outside [{low}, {high}] ([OT, CT] minus the margin)")
+    return RigCalibration(str(data.get("name", name)), cobra_cal, barrett_cal, console, home_cal)
 
 
 def load_calibration(path: Path | None = None) -> RigCalibration:

@@ -49,6 +49,10 @@ class TrajectoryValidationError(HardwareError):
         super().__init__(f"trajectory refused, {len(lines)} violation(s):\n  " + "\n  ".join(lines))
 
 
+class NotAtHome(HardwareError):
+    """The devices are not where the plan starts (its home); nothing has moved."""
+
+
 class TrajectoryFormatError(HardwareError):
     """A solver result cannot be read as a trajectory (missing key, wrong shape, NaN)."""
 
@@ -79,6 +83,10 @@ class DeviceLimitError(DeviceError):
 
 class MotionStopped(DeviceError):
     """A motion ended early because ``stop()`` was called or the device braked."""
+
+
+class StopEngaged(DeviceError):
+    """A command was refused before any byte was written: the rig's stop latch is engaged."""
 
 
 class EmergencyStop(DeviceError):

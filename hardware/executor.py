@@ -1,10 +1,12 @@
 """Runs a validated trajectory on an arm and a finger, segment by segment, failing closed.
 
-``Executor.run`` compiles (validates) the trajectory before touching a device, reads the
-finger's OT/CT and sets HSG, approaches the start along validated lines, then starts both
-fingers' moves of each segment together and waits for both. Any error, timeout or an operator
-``abort()`` stops both devices, sends no further motion, and raises ``ExecutionAborted``.
-Every device call and its result are recorded as events next to the transports' byte records.
+``Executor.run`` takes a compiled ``ExecutionPlan`` (or compiles a trajectory) and sends exactly
+it: it checks that the arm is at the plan's home, initialises the hand (HI) and checks the
+finger is at its home counts, reads the finger's OT/CT and sets HSG, then runs the plan's steps
+(approach, segments, retract), starting both devices' moves of a step together and waiting for
+both. Any error, timeout or an operator ``abort()`` stops both devices, sends no further motion,
+and raises ``ExecutionAborted``. Every device call and its result are recorded as events next to
+the transports' byte records.
 """
 
 from __future__ import annotations
@@ -17,13 +19,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from hardware.adept.kinematics import line_duration_s
 from hardware.adept.simple_message import CobraPose
 from hardware.calibration import RigCalibration
 from hardware.devices import ArmDevice, FingerDevice
-from hardware.errors import DeviceLimitError, ExecutionAborted, TrajectoryValidationError
+from hardware.errors import DeviceLimitError, ExecutionAborted, NotAtHome, TrajectoryValidationError
 from hardware.facts import DeviceFacts
-from hardware.plan import ExecutionPlan, PlannedSegment, check_cobra_line, compile_plan
+from hardware.plan import ExecutionPlan, Phase, PlannedSegment, compile_plan
 from hardware.recorder import Recorder
 from hardware.trajectory import Trajectory
 
@@ -34,9 +35,12 @@ EXECUTOR = "executor"
 
 @dataclass(frozen=True)
 class Progress:
-    """Reported after the approach (``segment_index`` None) and after every segment."""
+    """Reported after every step: ``phase`` is the step's, ``segment_index`` the trajectory
+    segment it completed (None for approach and retract), ``segments_completed`` how many have."""
 
+    phase: Phase
     segment_index: int | None
+    segments_completed: int
     segment_count: int
     flange_pose: CobraPose
     finger_counts: int
@@ -58,6 +62,10 @@ class ExecutorSettings:
     time_scale: float = 1.0
     reply_margin_s: float = 2.0
     stop_join_timeout_s: float = 5.0
+
+
+def _mm(pose: CobraPose) -> str:
+    return "({:.1f}, {:.1f}, {:.1f}) mm".format(*pose.as_tuple()[:3])
 
 
 class Executor:
@@ -99,20 +107,23 @@ class Executor:
     def _timeout(self, duration_s: float) -> float:
         return duration_s / self.settings.time_scale + self.settings.reply_margin_s
 
-    def run(self, trajectory: Trajectory) -> ExecutionReport:
-        plan = compile_plan(trajectory, self.calibration, self.facts)
-        self.recorder.event(EXECUTOR, f"plan {plan.trajectory_sha256} with {len(plan.segments)} segment(s)")
+    def run(self, work: ExecutionPlan | Trajectory) -> ExecutionReport:
+        """Send exactly the plan (a trajectory is compiled first, for this calibration)."""
+        plan = work if isinstance(work, ExecutionPlan) else compile_plan(work, self.calibration, self.facts)
+        self.recorder.event(EXECUTOR, f"plan {plan.sha256} of trajectory {plan.trajectory_sha256}: "
+                                      f"{len(plan.steps)} step(s), {len(plan.segments)} segment(s); calibration {plan.calibration_sha256}")
         segment_index: int | None = None
+        completed = 0
         try:
             self._check_abort(segment_index)
+            self._check_home(plan)
             self._prepare_finger(plan)
-            self._approach(plan)
-            self._report(None, plan)
-            for segment in plan.segments:
-                segment_index = segment.index
+            for step in plan.steps:
+                segment_index = step.index
                 self._check_abort(segment_index)
-                self._run_segment(segment)
-                self._report(segment_index, plan)
+                self._run_step(step)
+                completed += step.phase == "segment"
+                self._report(step, completed, plan)
             pose = self._call("arm.pose", self.arm.pose)
             counts = self._call("finger.position_counts", self.finger.position_counts)
         except ExecutionAborted:
@@ -126,54 +137,38 @@ class Executor:
             self._stop_all()
             raise ExecutionAborted(segment_index, exc) from exc
         self.recorder.event(EXECUTOR, "completed")
-        return ExecutionReport(plan.trajectory_sha256, len(plan.segments), pose, counts)
+        return ExecutionReport(plan.trajectory_sha256, completed, pose, counts)
 
     def _check_abort(self, segment_index: int | None) -> None:
         if self._abort.is_set():
             self._stop_all()
             raise ExecutionAborted(segment_index, "operator stop")
 
+    def _check_home(self, plan: ExecutionPlan) -> None:
+        """The plan starts at home: refuse (nothing moved) unless the arm is there; then HI."""
+        limits = self.calibration.limits
+        pose = self._call("arm.pose", self.arm.pose)
+        off_mm = math.dist(pose.as_tuple()[:3], plan.home_pose.as_tuple()[:3])
+        if off_mm > limits.position_tolerance_m * 1000.0:
+            raise NotAtHome(f"the arm is at {_mm(pose)}, {off_mm:.1f} mm from the plan's home {_mm(plan.home_pose)}; "
+                            "bring it home (teach pendant) before executing")
+        if plan.initialize_hand:
+            self._call("finger.initialize", self.finger.initialize)
+        counts = self._call("finger.position_counts", self.finger.position_counts)
+        if abs(counts - plan.initialized_counts) > limits.position_tolerance_counts:
+            raise NotAtHome(f"the finger is at {counts} counts after HI, not at its open stop {plan.initialized_counts} counts")
+
     def _prepare_finger(self, plan: ExecutionPlan) -> None:
         limits = self._call("finger.read_limits", self.finger.read_limits)
         margin = self.calibration.limits.barrett_margin_counts
         low, high = sorted((limits.open_counts, limits.close_counts))
-        targets = [plan.start_counts] + [s.barrett.counts for s in plan.segments if s.barrett]
+        targets = [s.barrett.counts for s in plan.steps if s.barrett]
         outside = [t for t in targets if not low + margin <= t <= high - margin]
         if outside:
             raise DeviceLimitError("barrett", f"targets {outside} outside the hand's [OT, CT] = [{low}, {high}] minus margin {margin}")
         self._call("finger.set_strain_limit", self.finger.set_strain_limit, plan.hsg)
 
-    def _approach(self, plan: ExecutionPlan) -> None:
-        """Move both fingers to the start: validated lines at the approach speed."""
-        limits = self.calibration.limits
-        pose = self._call("arm.pose", self.arm.pose)
-        counts = self._call("finger.position_counts", self.finger.position_counts)
-        speed_mm_s = limits.approach_speed_m_s * 1000.0
-        distance_mm = math.dist(pose.as_tuple()[:3], plan.start_pose.as_tuple()[:3])
-        calls: dict[str, Callable[[], Any]] = {}
-        if distance_mm > limits.position_tolerance_m * 1000.0:
-            violations = check_cobra_line(pose, plan.start_pose, speed_mm_s, self.calibration, self.facts, 0, None)
-            if violations:
-                raise TrajectoryValidationError(violations)
-            accel_mm_s2 = self.facts.adept.accel_100pct_mm_s2 * plan.accel_pct / 100.0
-            arm_timeout_s = self._timeout(line_duration_s(distance_mm, speed_mm_s, accel_mm_s2))
-            calls["arm"] = lambda: self._call(
-                "arm.move_line", self.arm.move_line, plan.start_pose, speed_mm_s, plan.accel_pct, arm_timeout_s
-            )
-        if abs(counts - plan.start_counts) > limits.position_tolerance_counts:
-            velocity = self.facts.barrett.velocity_min
-            finger_timeout_s = self._timeout(abs(counts - plan.start_counts) / (velocity / self.facts.barrett.control_period_s))
-
-            def finger_move() -> Any:
-                self._call("finger.set_velocity", self.finger.set_velocity, velocity, velocity)
-                return self._call(
-                    "finger.move_to", self.finger.move_to, plan.start_counts, finger_timeout_s, limits.position_tolerance_counts
-                )
-
-            calls["finger"] = finger_move
-        self._parallel(None, calls)
-
-    def _run_segment(self, segment: PlannedSegment) -> None:
+    def _run_step(self, segment: PlannedSegment) -> None:
         calls: dict[str, Callable[[], Any]] = {}
         tolerance = self.calibration.limits.position_tolerance_counts
         if segment.cobra is not None:
@@ -227,11 +222,11 @@ class Executor:
         for thread in threads:
             thread.join()
 
-    def _report(self, segment_index: int | None, plan: ExecutionPlan) -> None:
+    def _report(self, step: PlannedSegment, segments_completed: int, plan: ExecutionPlan) -> None:
         if self.on_progress is None:
             return
         progress = Progress(
-            segment_index, len(plan.segments), self._call("arm.pose", self.arm.pose),
+            step.phase, step.index, segments_completed, len(plan.segments), self._call("arm.pose", self.arm.pose),
             self._call("finger.position_counts", self.finger.position_counts),
             self._call("finger.strain", self.finger.strain),
         )

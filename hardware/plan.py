@@ -5,13 +5,21 @@ joint limits and joint speeds at points sampled along every line (``line_sample_
 and acceleration caps, Barrett targets inside [OT, CT] minus a margin, the Barrett velocity
 range, F2 segments along the mechanism axis, and a strain limit (HSG) that is actually set. It
 collects every violation and raises ``TrajectoryValidationError`` naming point and limit;
-otherwise it returns the ``ExecutionPlan`` in device units that the executor sends.
+otherwise it returns the ``ExecutionPlan`` in device units that the executor sends: the hand's
+initialisation (HI) at home, the approach from the rig's home to the trajectory's start, the
+trajectory's segments, and the retract (the finger opens to its home counts, then the arm goes
+home). Everything that will move is in the plan, and ``ExecutionPlan.sha256`` binds it to the
+trajectory, the calibration, the device limits and the rig's identity: an approval names that
+hash, and an execution recompiles the plan and refuses to start on any other.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
 
 import numpy as np
 
@@ -25,24 +33,39 @@ from hardware.trajectory import Point3, Trajectory
 
 @dataclass(frozen=True)
 class CobraMove:
+    """A straight flange line from ``start`` to ``target`` (base frame, mm)."""
+
+    start: CobraPose
     target: CobraPose
     speed_mm_s: float
     accel_pct: float
     duration_s: float
 
+    @property
+    def distance_mm(self) -> float:
+        return math.dist(self.start.as_tuple()[:3], self.target.as_tuple()[:3])
+
 
 @dataclass(frozen=True)
 class BarrettMove:
+    """The finger from ``start_counts`` to ``counts`` at ``velocity`` counts per control period."""
+
+    start_counts: int
     counts: int
     velocity: int
     duration_s: float
 
 
+Phase = Literal["approach", "segment", "release", "return"]
+
+
 @dataclass(frozen=True)
 class PlannedSegment:
-    """Segment ``index``: ``None`` for a finger that does not move in it."""
+    """One step of the plan; both devices' moves of a step start together. ``None`` for a device
+    that does not move in it. ``index`` is the trajectory's segment index (segments only)."""
 
-    index: int
+    phase: Phase
+    index: int | None
     start_point: int
     end_point: int
     cobra: CobraMove | None
@@ -55,12 +78,67 @@ class PlannedSegment:
 
 @dataclass(frozen=True)
 class ExecutionPlan:
+    """Everything the executor will send, in device units. ``initialize_hand``: HI at home first."""
+
     trajectory_sha256: str
+    rig: str
+    home_pose: CobraPose
+    initialized_counts: int
+    home_counts: int
     start_pose: CobraPose
     start_counts: int
     hsg: int
     accel_pct: float
+    approach: PlannedSegment
     segments: tuple[PlannedSegment, ...]
+    retract: tuple[PlannedSegment, ...]
+    sha256: str
+    calibration_sha256: str
+    initialize_hand: bool = True
+
+    @property
+    def steps(self) -> tuple[PlannedSegment, ...]:
+        """Approach, segments, retract: every motion after the hand's initialisation, in order."""
+        return (self.approach, *self.segments, *self.retract)
+
+    @property
+    def duration_s(self) -> float:
+        return sum(step.duration_s for step in self.steps)
+
+
+def _canonical_move(move: CobraMove | BarrettMove | None) -> dict[str, Any] | None:
+    if move is None:
+        return None
+    values = asdict(move)
+    return {k: ([_fmt(x) for x in v.values()] if isinstance(v, dict) else (v if isinstance(v, int) else _fmt(v)))
+            for k, v in values.items()}
+
+
+def _fmt(value: float) -> str:
+    text = f"{float(value):.6f}"
+    return "0.000000" if text == "-0.000000" else text
+
+
+def _sha256(document: Any) -> str:
+    return hashlib.sha256(json.dumps(document, sort_keys=True, separators=(",", ":")).encode("utf-8")).hexdigest()
+
+
+def plan_document(
+    trajectory: Trajectory, calibration: RigCalibration, facts: DeviceFacts, rig: str,
+    initialize_hand: bool, steps: tuple[PlannedSegment, ...], hsg: int,
+) -> dict[str, Any]:
+    """The canonical document whose SHA-256 is the plan hash (µm, µs and micro-degree resolution)."""
+    return {
+        "schema": 1,
+        "rig": rig,
+        "initialize_hand": initialize_hand,
+        "hsg": hsg,
+        "steps": [{"phase": s.phase, "index": s.index, "start_point": s.start_point, "end_point": s.end_point,
+                   "cobra": _canonical_move(s.cobra), "barrett": _canonical_move(s.barrett)} for s in steps],
+        "trajectory": trajectory.to_canonical_dict(),
+        "calibration": calibration.to_canonical_dict(),
+        "device_limits": json.loads(json.dumps(asdict(facts), default=str)),
+    }
 
 
 def flange_pose(point_scene_m: Point3, calibration: RigCalibration, facts: DeviceFacts) -> CobraPose:
@@ -129,8 +207,11 @@ def check_cobra_line(
     return list(found.values())
 
 
-def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: DeviceFacts) -> ExecutionPlan:
-    """Validate ``trajectory``; return its device commands or raise ``TrajectoryValidationError``."""
+def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: DeviceFacts, rig: str | None = None) -> ExecutionPlan:
+    """Validate ``trajectory``; return its device plan or raise ``TrajectoryValidationError``.
+
+    ``rig`` names the rig the plan is for (default: the calibration's name; the console passes
+    the rig and its backend), so that a plan approved for one rig cannot run on another."""
     limits = calibration.limits
     barrett = facts.barrett
     violations: list[Violation] = []
@@ -162,8 +243,16 @@ def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: Dev
         return round(counts)
 
     start_pose = flange_pose(trajectory.f1.start_scene_m, calibration, facts)
-    violations += check_cobra_line(start_pose, start_pose, 0.0, calibration, facts, 0, None)
     start_counts = counts_at(trajectory.f2.start_scene_m, 0, None)
+    home_pose = calibration.home.arm_pose(facts)
+    home_counts = calibration.home.finger_counts
+    initialized_counts = limits.barrett_open_counts
+    approach_speed_mm_s = limits.approach_speed_m_s * 1000.0
+    approach = PlannedSegment(
+        "approach", None, 0, 0,
+        _line(home_pose, start_pose, approach_speed_mm_s, accel_pct, accel_mm_s2, calibration, facts, violations, 0, None),
+        _finger_line(initialized_counts, start_counts, barrett.velocity_min, barrett),
+    )
     axis = np.asarray(calibration.barrett.axis_scene)
     segments: list[PlannedSegment] = []
     pose = start_pose
@@ -175,10 +264,8 @@ def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: Dev
         cobra_move = None
         target = flange_pose(s1.end_scene_m, calibration, facts)
         if s1.length_m > 0:
-            speed_mm_s = s1.speed_m_s * 1000.0
-            violations += check_cobra_line(pose, target, speed_mm_s, calibration, facts, s1.end_point, index)
-            distance = math.dist(pose.as_tuple()[:3], target.as_tuple()[:3])
-            cobra_move = CobraMove(target, speed_mm_s, accel_pct, line_duration_s(distance, speed_mm_s, accel_mm_s2))
+            cobra_move = _line(pose, target, s1.speed_m_s * 1000.0, accel_pct, accel_mm_s2, calibration, facts,
+                               violations, s1.end_point, index)
         pose = target
         displacement = np.asarray(s2.end_scene_m) - np.asarray(s2.start_scene_m)
         off_axis = float(np.linalg.norm(displacement - (displacement @ axis) * axis))
@@ -198,10 +285,40 @@ def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: Dev
                     "F2", s2.end_point, index, "Barrett velocity",
                     f"needs {velocity} counts/sample > MCV/MOV maximum {barrett.velocity_max}",
                 ))
-            duration = abs(target_counts - counts) / (velocity / barrett.control_period_s)
-            barrett_move = BarrettMove(target_counts, velocity, duration)
+            barrett_move = _finger_line(counts, target_counts, velocity, barrett)
         counts = target_counts
-        segments.append(PlannedSegment(index, s1.start_point, s1.end_point, cobra_move, barrett_move))
+        segments.append(PlannedSegment("segment", index, s1.start_point, s1.end_point, cobra_move, barrett_move))
+    end_point = segments[-1].end_point if segments else 0
+    retract = tuple(step for step in (
+        PlannedSegment("release", None, end_point, end_point, None, _finger_line(counts, home_counts, barrett.velocity_min, barrett)),
+        PlannedSegment("return", None, end_point, end_point,
+                       _line(pose, home_pose, approach_speed_mm_s, accel_pct, accel_mm_s2, calibration, facts, violations, end_point, None),
+                       None),
+    ) if step.cobra is not None or step.barrett is not None)
     if violations:
         raise TrajectoryValidationError(violations)
-    return ExecutionPlan(trajectory.sha256(), start_pose, start_counts, limits.hsg, accel_pct, tuple(segments))
+    rig = rig or calibration.name
+    steps = (approach, *segments, *retract)
+    document = plan_document(trajectory, calibration, facts, rig, True, steps, limits.hsg)
+    return ExecutionPlan(
+        trajectory.sha256(), rig, home_pose, initialized_counts, home_counts, start_pose, start_counts, limits.hsg, accel_pct, approach,
+        tuple(segments), retract, _sha256(document), _sha256(calibration.to_canonical_dict()),
+    )
+
+
+def _line(
+    start: CobraPose, target: CobraPose, speed_mm_s: float, accel_pct: float, accel_mm_s2: float,
+    calibration: RigCalibration, facts: DeviceFacts, violations: list[Violation], point_index: int, segment_index: int | None,
+) -> CobraMove | None:
+    """The validated flange line, or None when ``start`` and ``target`` coincide."""
+    distance = math.dist(start.as_tuple()[:3], target.as_tuple()[:3])
+    violations += check_cobra_line(start, target, speed_mm_s, calibration, facts, point_index, segment_index)
+    if distance == 0.0:
+        return None
+    return CobraMove(start, target, speed_mm_s, accel_pct, line_duration_s(distance, speed_mm_s, accel_mm_s2))
+
+
+def _finger_line(start_counts: int, counts: int, velocity: int, barrett: Any) -> BarrettMove | None:
+    if start_counts == counts:
+        return None
+    return BarrettMove(start_counts, counts, velocity, abs(counts - start_counts) / (velocity / barrett.control_period_s))

@@ -3,7 +3,8 @@
 They move in real time divided by ``time_scale``, refuse what the real devices refuse (the
 Cobra's workspace from ``unconfirmed.toml``, the finger's [OT, CT], the velocity range), honour
 ``stop()`` from another thread during a move, and record every command and reply as text in the
-recorder, so a dry run leaves the same command list as a real run.
+recorder, so a dry run leaves the same command list as a real run. Like the transports, they
+send every command but a stop through the ``MotionGate``, if given.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from hardware.adept.simple_message import CobraPose
 from hardware.barrett.driver import FingerLimits
 from hardware.errors import AdeptFailure, DeviceLimitError, LinkError, LinkTimeout, MotionStopped
 from hardware.facts import AdeptFacts, BarrettFacts, CobraLimits
+from hardware.gate import MotionGate
 from hardware.recorder import Recorder
 
 _TICK_S = 0.005
@@ -25,11 +27,12 @@ _TICK_S = 0.005
 class SimulatedCobra:
     def __init__(
         self, facts: AdeptFacts, limits: CobraLimits, recorder: Recorder, *, time_scale: float = 1.0,
-        elbow: Elbow = "righty", home: CobraPose | None = None, device: str = "adept",
+        elbow: Elbow = "righty", home: CobraPose | None = None, device: str = "adept", gate: MotionGate | None = None,
     ) -> None:
         self.facts = facts
         self.limits = limits
         self.recorder = recorder
+        self.gate = gate or MotionGate()
         self.time_scale = time_scale
         self.elbow: Elbow = elbow
         self.device = device
@@ -47,7 +50,8 @@ class SimulatedCobra:
 
     def move_line(self, pose: CobraPose, speed_mm_s: float, accel_pct: float, timeout_s: float) -> CobraPose:
         self._check_open()
-        self.recorder.record(self.device, "tx", f"CART_LINE {pose.as_tuple()} {speed_mm_s:.3f} mm/s ACCEL {accel_pct:.1f}".encode())
+        with self.gate.command(self.device):
+            self.recorder.record(self.device, "tx", f"CART_LINE {pose.as_tuple()} {speed_mm_s:.3f} mm/s ACCEL {accel_pct:.1f}".encode())
         start = self._pose
         distance = math.dist(start.as_tuple()[:3], pose.as_tuple()[:3])
         steps = max(1, math.ceil(distance))
@@ -91,9 +95,11 @@ class SimulatedBarrettFinger:
     def __init__(
         self, facts: BarrettFacts, recorder: Recorder, *, motor: str = "2", time_scale: float = 1.0,
         contact_counts: int | None = None, strain_per_count: float = 0.05, device: str = "barrett",
+        gate: MotionGate | None = None,
     ) -> None:
         self.facts = facts
         self.recorder = recorder
+        self.gate = gate or MotionGate()
         self.motor = motor
         self.time_scale = time_scale
         self.contact_counts = contact_counts
@@ -110,8 +116,14 @@ class SimulatedBarrettFinger:
     def _command(self, text: str, reply: str = "") -> None:
         if self._closed:
             raise LinkError(self.device, "simulated device is closed")
-        self.recorder.record(self.device, "tx", f"{text}\r".encode())
+        with self.gate.command(self.device):
+            self.recorder.record(self.device, "tx", f"{text}\r".encode())
         self.recorder.record(self.device, "rx", f"{text}\n\r{reply + chr(10) + chr(13) if reply else ''}=> ".encode())
+
+    def initialize(self, timeout_s: float | None = None) -> None:
+        """``HI``: the finger runs to its stops and ends open (0 counts)."""
+        self._command(f"{self.motor}HI")
+        self._counts = 0.0
 
     def read_limits(self) -> FingerLimits:
         self._command(f"{self.motor}FGET OT", "0")

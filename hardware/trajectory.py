@@ -1,12 +1,26 @@
 """Device-independent fingertip trajectory: straight-line translations in the scene frame.
 
 Built from a solver result (``schema`` 1): ``trajectories`` maps ``F1``, ``F2``, ``A`` to lists of
-fingertip-centre points (metres, scene frame, ``[x, y]`` or ``[x, y, z]``; first = start) aligned
-with ``frames``. F1 (carried by the Cobra) and F2 (pushed by the Barrett finger) become
-segments; the adversary A is not driven.
+fingertip-centre points (metres, scene frame, ``[x, y]`` or ``[x, y, z]``; first = start), one per
+frame the finger appears in: every frame of a 2D result; for a 3D pickup every frame but the rest
+phase's (the fingers are placed on the rested solid, so those frames have no fingertip). F1
+(carried by the Cobra) and F2 (pushed by the Barrett finger) become segments; the adversary A is
+not driven. A segment's ``start_point``/``end_point`` are indices of the result's ``frames``.
 
 Segment ``i`` of both fingers runs together. Both fingers take the same duration on it: the
 finger with the longer translation moves at ``speed_m_s``, the other proportionally slower.
+
+2D results: ``per_interval`` is one segment per frame interval (Algorithm 1 turns the fingers at
+every event), ``straightened`` one from the first point to the last. 3D pickups (Algorithm 2): the
+fingers translate at constant velocity within a phase, ρ(d̂₁, s·d̂₂) in the squeeze and (0, 0, 1)
+per unit height in the lift and the carry, while the frames are the object's contact events
+(hundreds in the lift, most of them under a micrometre apart). ``per_interval`` therefore joins
+consecutive intervals as long as one straight segment per finger, run synchronously, passes
+through both fingers' positions at every frame in between (within ``STRAIGHT_TOLERANCE_M``; a
+repeated frame at a phase boundary is joined the same way): the squeeze and the lift, lossless.
+``straightened`` connects the start and the end of each motion phase (squeeze; lift with the
+carry) — one line from the squeeze's start to the lift's end would lift the object before the lift
+test holds.
 """
 
 from __future__ import annotations
@@ -18,6 +32,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
+import numpy as np
+
 from hardware.errors import TrajectoryFormatError
 
 Mode = Literal["per_interval", "straightened"]
@@ -28,6 +44,11 @@ Point3 = tuple[float, float, float]
 # (a zero-speed move of non-zero length has no duration).
 MIN_SPEED_M_S = 1e-5
 MIN_ACCEL_M_S2 = 1e-3
+# A pickup's intervals are joined while every frame in between stays this close to the joined
+# segments: the canonical form's resolution, far below the Cobra's repeatability (10-20 um).
+STRAIGHT_TOLERANCE_M = 1e-9
+# A pickup's motion phases for ``straightened``: the carry continues the lift at the same velocity.
+PICKUP_MOTION_PHASES = {"squeeze": "squeeze", "lift": "lift", "carry": "lift"}
 
 
 @dataclass(frozen=True)
@@ -94,19 +115,23 @@ class Trajectory:
         if len(points["F2"]) != count:
             raise TrajectoryFormatError(f"F1 has {count} points, F2 has {len(points['F2'])}")
         frames = result.get("frames", [])
-        if len(frames) != count:
-            raise TrajectoryFormatError(f"{len(frames)} frames for {count} trajectory points")
-        parameters = tuple(float(frame.get("parameter", math.nan)) for frame in frames)
-        pairs = [(i, i + 1) for i in range(count - 1)] if mode == "per_interval" else [(0, count - 1)]
-        if count == 1:
-            pairs = []
+        if not isinstance(frames, Sequence) or not all(isinstance(frame, Mapping) for frame in frames):
+            raise TrajectoryFormatError("solver result's 'frames' is not a list of objects")
+        point_frames = _point_frames(frames, points, count)
+        parameters = tuple(_parameter(frame) for frame in frames)
+        if result.get("analysis") == "pickup":
+            pairs = _pickup_pairs(points, [frames[k] for k in point_frames], mode)
+        else:
+            pairs = [(i, i + 1) for i in range(count - 1)] if mode == "per_interval" else [(0, count - 1)]
+            if count == 1:
+                pairs = []
         segments: dict[str, list[Segment]] = {name: [] for name in DRIVEN_FINGERS}
         for a, b in pairs:
             lengths = {n: math.dist(points[n][a], points[n][b]) for n in DRIVEN_FINGERS}
             longest = max(lengths.values())
             for name in DRIVEN_FINGERS:
                 speed = speed_m_s * lengths[name] / longest if longest > 0 else 0.0
-                segments[name].append(Segment(points[name][a], points[name][b], speed, a, b))
+                segments[name].append(Segment(points[name][a], points[name][b], speed, point_frames[a], point_frames[b]))
         return cls(
             mode=mode,
             speed_m_s=float(speed_m_s),
@@ -153,6 +178,111 @@ def _fmt(value: float) -> str:
         return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
     text = f"{value:.9f}"
     return "0.000000000" if text == "-0.000000000" else text
+
+
+def _parameter(frame: Mapping[str, Any]) -> float:
+    try:
+        return float(frame.get("parameter", math.nan))
+    except (TypeError, ValueError):
+        raise TrajectoryFormatError(f"frame parameter {frame.get('parameter')!r} is not a number") from None
+
+
+def _point_frames(frames: Sequence[Mapping[str, Any]], points: Mapping[str, list[Point3]], count: int) -> list[int]:
+    """The frame of each trajectory point: the frames in which both driven fingers appear
+    (``fingers`` in 2D, ``bodies`` in 3D; a frame that names neither, as in a minimal document,
+    counts). Where a frame gives a finger's position it must be that finger's point."""
+    indices: list[int] = []
+    for index, frame in enumerate(frames):
+        bodies = frame.get("fingers", frame.get("bodies"))
+        if bodies is None:
+            indices.append(index)
+            continue
+        if not isinstance(bodies, Mapping):
+            raise TrajectoryFormatError(f"frame {index}: its fingers are not an object")
+        present = [name for name in DRIVEN_FINGERS if name in bodies]
+        if len(present) == len(DRIVEN_FINGERS):
+            indices.append(index)
+        elif present:
+            raise TrajectoryFormatError(f"frame {index} has {present[0]} but not the other driven finger")
+    if len(indices) != count:
+        without = len(frames) - len(indices)
+        raise TrajectoryFormatError(
+            f"{len(indices)} frames for {count} trajectory points" + (f" ({without} frames without F1 and F2)" if without else "")
+        )
+    for k, index in enumerate(indices):
+        bodies = frames[index].get("fingers", frames[index].get("bodies"))
+        if bodies is None:
+            continue
+        for name in DRIVEN_FINGERS:
+            position = bodies[name].get("position") if isinstance(bodies[name], Mapping) else None
+            if position is None:
+                continue
+            try:
+                values = [float(v) for v in position]
+            except (TypeError, ValueError):
+                raise TrajectoryFormatError(f"frame {index}: {name} position {position!r} is not numbers") from None
+            values += [0.0] if len(values) == 2 else []
+            if len(values) != 3 or math.dist(values, points[name][k]) > STRAIGHT_TOLERANCE_M:
+                raise TrajectoryFormatError(f"{name} point {k} is not its position {position!r} at frame {index}")
+    return indices
+
+
+def _pickup_pairs(points: Mapping[str, list[Point3]], frames: Sequence[Mapping[str, Any]], mode: Mode) -> list[tuple[int, int]]:
+    """A pickup's segments as (first, last) point indices; ``frames[k]`` is point k's frame."""
+    count = len(points["F1"])
+    if count < 2:
+        return []
+    if mode == "per_interval":
+        arrays = {n: np.asarray(points[n], dtype=float) for n in DRIVEN_FINGERS}
+        pairs = []
+        first = 0
+        while first < count - 1:
+            last, step = first + 1, 1
+            while last + step < count and _straight(arrays, first, last + step):  # gallop, then halve: every
+                last += step                                                       # accepted end is checked
+                step *= 2
+            while step > 1:
+                step //= 2
+                if last + step < count and _straight(arrays, first, last + step):
+                    last += step
+            while last - 1 > first and _coincide(points, last - 1, last):  # end at the first of repeated frames
+                last -= 1
+            pairs.append((first, last))
+            first = last
+    else:
+        phases = []
+        for k, frame in enumerate(frames):
+            phase = frame.get("phase")
+            if phase not in PICKUP_MOTION_PHASES:
+                raise TrajectoryFormatError(f"pickup frame of point {k} has phase {phase!r}, not one of {sorted(PICKUP_MOTION_PHASES)}")
+            phases.append(PICKUP_MOTION_PHASES[phase])
+        ends = [k for k in range(count - 1) if phases[k + 1] != phases[k]] + [count - 1]
+        pairs = list(zip([0, *ends[:-1]], ends))
+    return [(a, b) for a, b in pairs if max(math.dist(points[n][a], points[n][b]) for n in DRIVEN_FINGERS) > STRAIGHT_TOLERANCE_M]
+
+
+def _coincide(points: Mapping[str, list[Point3]], a: int, b: int) -> bool:
+    return all(math.dist(points[n][a], points[n][b]) <= STRAIGHT_TOLERANCE_M for n in DRIVEN_FINGERS)
+
+
+def _straight(points: Mapping[str, np.ndarray], first: int, last: int) -> bool:
+    """Whether one straight segment per finger from point ``first`` to ``last``, both run together
+    (the same fraction of their segments at every instant) and forward, passes within
+    ``STRAIGHT_TOLERANCE_M`` of both fingers' points in between."""
+    paths = {n: points[n][first:last + 1] for n in DRIVEN_FINGERS}
+    deltas = {n: path[-1] - path[0] for n, path in paths.items()}
+    reference = max(DRIVEN_FINGERS, key=lambda n: float(np.linalg.norm(deltas[n])))
+    length = float(np.linalg.norm(deltas[reference]))
+    if length <= STRAIGHT_TOLERANCE_M:
+        return all(float(np.abs(path - path[0]).max()) <= STRAIGHT_TOLERANCE_M for path in paths.values())
+    fractions = (paths[reference] - paths[reference][0]) @ deltas[reference] / length**2
+    slack = STRAIGHT_TOLERANCE_M / length
+    if np.any(np.diff(fractions) < -slack) or fractions.min() < -slack or fractions.max() > 1 + slack:
+        return False
+    return all(
+        float(np.linalg.norm(path - (path[0] + fractions[:, None] * deltas[n]), axis=1).max()) <= STRAIGHT_TOLERANCE_M
+        for n, path in paths.items()
+    )
 
 
 def _points(trajectories: Mapping[str, Any], name: str) -> list[Point3]:

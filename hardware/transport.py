@@ -1,8 +1,10 @@
 """Transports move bytes; drivers speak commands over them.
 
-``Transport.write`` / ``read`` / ``read_until`` log and record every frame, then call the private
-hooks a concrete transport implements (``_write``, ``_read_some``, ``_close``). Reads always take
-a timeout and raise ``LinkTimeout`` when it passes; a closed or broken link raises ``LinkError``.
+``Transport.write`` / ``read`` / ``read_until`` call the private hooks a concrete transport
+implements (``_write``, ``_read_some``, ``_close``) and log and record every frame, a write once
+it has been written. Reads always take a timeout and raise ``LinkTimeout`` when it passes; a
+closed or broken link raises ``LinkError``. With a ``MotionGate``, every write but a stop is made
+under the gate and refused (``StopEngaged``, nothing written) while the stop latch is engaged.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import time
 from abc import ABC, abstractmethod
 
 from hardware.errors import LinkError, LinkTimeout
+from hardware.gate import MotionGate
 from hardware.recorder import Recorder
 
 log = logging.getLogger(__name__)
@@ -24,22 +27,31 @@ _POLL_S = 0.02
 class Transport(ABC):
     """A byte link to one device. Reads and writes may come from different threads."""
 
-    def __init__(self, device: str, recorder: Recorder | None = None) -> None:
+    def __init__(self, device: str, recorder: Recorder | None = None, gate: MotionGate | None = None) -> None:
         self.device = device
         self.recorder = recorder if recorder is not None else Recorder()
+        self.gate = gate
         self._buffer = bytearray()
         self._read_lock = threading.Lock()
         self._write_lock = threading.Lock()
         self._closed = False
 
     # Public methods log and record; subclasses implement the private hooks only.
-    def write(self, data: bytes) -> None:
+    def write(self, data: bytes, *, stop: bool = False) -> None:
+        """Write ``data``; ``stop=True`` marks a stop command, which the gate never holds back."""
         if self._closed:
             raise LinkError(self.device, "write on a closed transport")
-        log.debug("%s TX %r", self.device, data)
-        self.recorder.record(self.device, "tx", data)
+        if stop or self.gate is None:
+            self._write_and_record(data)
+            return
+        with self.gate.command(self.device):
+            self._write_and_record(data)
+
+    def _write_and_record(self, data: bytes) -> None:
         with self._write_lock:
             self._write(data)
+        log.debug("%s TX %r", self.device, data)
+        self.recorder.record(self.device, "tx", data)
 
     def read(self, size: int, timeout_s: float) -> bytes:
         """Exactly ``size`` bytes, or ``LinkTimeout`` after ``timeout_s``."""
@@ -143,11 +155,14 @@ class SerialTransport(Transport):
         stopbits: int = 1,
         device: str = "barrett",
         recorder: Recorder | None = None,
+        gate: MotionGate | None = None,
     ) -> None:
         import serial
+        import termios
 
-        super().__init__(device, recorder)
-        self._serial_exception = serial.SerialException
+        super().__init__(device, recorder, gate)
+        # pyserial lets termios.error escape from in_waiting on a pty whose other end closed.
+        self._serial_exception = (serial.SerialException, termios.error)
         try:
             self._serial = serial.Serial(
                 port, baudrate=baud, bytesize=bytesize, parity=parity, stopbits=stopbits,
@@ -160,7 +175,7 @@ class SerialTransport(Transport):
         try:
             self._serial.write(data)
             self._serial.flush()
-        except (self._serial_exception, OSError) as exc:
+        except (*self._serial_exception, OSError) as exc:
             raise LinkError(self.device, f"serial write failed: {exc}") from exc
 
     def _read_some(self, max_size: int, timeout_s: float) -> bytes:
@@ -169,7 +184,7 @@ class SerialTransport(Transport):
                 waiting = self._serial.in_waiting
                 return self._serial.read(min(waiting, max_size)) if waiting else b""
             return self._serial.read(max(1, min(self._serial.in_waiting, max_size)))
-        except (self._serial_exception, OSError, TypeError) as exc:
+        except (*self._serial_exception, OSError, TypeError) as exc:
             raise LinkError(self.device, f"serial link lost: {exc}") from exc
 
     def _close(self) -> None:
@@ -181,9 +196,9 @@ class TcpTransport(Transport):
 
     def __init__(
         self, host: str, port: int, *, connect_timeout_s: float, device: str = "adept",
-        recorder: Recorder | None = None,
+        recorder: Recorder | None = None, gate: MotionGate | None = None,
     ) -> None:
-        super().__init__(device, recorder)
+        super().__init__(device, recorder, gate)
         try:
             self._socket = socket.create_connection((host, port), timeout=connect_timeout_s)
         except OSError as exc:

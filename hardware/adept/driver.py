@@ -67,9 +67,9 @@ class AdeptCobra:
             self._heartbeat_thread.start()
 
     # --- system connection --------------------------------------------------------------------
-    def _system_call(self, frame: Frame, what: str, timeout_s: float | None = None) -> Frame:
+    def _system_call(self, frame: Frame, what: str, timeout_s: float | None = None, *, stop: bool = False) -> Frame:
         with self._system_lock:
-            self.system.write(self.codec.encode(frame))
+            self.system.write(self.codec.encode(frame), stop=stop)
             reply = self.codec.read_frame(self.system, timeout_s or self.facts.reply_timeout_s)
         self._check_reply(reply, frame.msg_type, what)
         return reply
@@ -101,7 +101,7 @@ class AdeptCobra:
 
     def stop(self) -> None:
         """STOP_TRAJECTORY (seq -4) over SYSTEM: the V+ watchdog task brakes the arm at once."""
-        reply = self._system_call(self.codec.stop_request(), "STOP_TRAJECTORY")
+        reply = self._system_call(self.codec.stop_request(), "STOP_TRAJECTORY", stop=True)
         if reply.reply_code != ReplyCode.SUCCESS:
             raise AdeptFailure("STOP_TRAJECTORY", -1, "controller refused the stop")
 

@@ -5,7 +5,10 @@ V+ program does (``/CLIENTS 1``). Frames are checked strictly (LENGTH, body size
 is refused with result 1 when any point of the line leaves the workspace of ``unconfirmed.toml``
 (the same check as the host's validation), otherwise the flange is interpolated along a
 trapezoidal profile (divided by ``time_scale``) and the reply is sent when the motion ends.
-STOP_TRAJECTORY brakes a move in flight; so does the watchdog when SYSTEM falls silent.
+STOP_TRAJECTORY brakes a move in flight; so does the watchdog when SYSTEM falls silent. The
+brake stays engaged until a new MOTION client connects: a CART_LINE that arrives after a stop
+(even one the host wrote just before it, on the other connection) is answered "stopped" and
+does not move.
 """
 
 from __future__ import annotations
@@ -226,6 +229,8 @@ class AdeptEmulator:
             client = self._accept(connection)
             if client is None:
                 continue
+            if connection is self._motion:
+                self._brake.clear()
             while self._running.is_set():
                 frame = self._read_frame(connection, client)
                 if frame is None:
@@ -349,7 +354,8 @@ class AdeptEmulator:
         distance = math.dist(start.as_tuple()[:3], target.as_tuple()[:3])
         accel = self.facts.accel_100pct_mm_s2 * accel_pct / 100.0
         duration = line_duration_s(distance, speed_mm_s, accel) / self.time_scale
-        self._brake.clear()
+        if self._brake.is_set():
+            return RESULT_STOPPED
         self.in_motion = True
         began = time.monotonic()
         try:

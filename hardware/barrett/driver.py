@@ -63,9 +63,9 @@ class BarrettHand:
             return timeout_s
         return self.facts.read_timeout_s + self.facts.per_char_timeout_s * len(text)
 
-    def _exchange(self, text: str, timeout_s: float | None) -> str:
+    def _exchange(self, text: str, timeout_s: float | None, *, stop: bool = False) -> str:
         timeout = self._timeout(text, timeout_s)
-        self.transport.write(text.encode("ascii") + b"\r")
+        self.transport.write(text.encode("ascii") + b"\r", stop=stop)
         echo = self.transport.read(len(text), timeout)
         if echo != text.encode("ascii"):
             raise ProtocolError(DEVICE, f"echo of {text!r} came back as {echo!r}")
@@ -179,14 +179,14 @@ class BarrettHand:
         if self._command_lock.acquire(blocking=False):
             try:
                 self._consume_pending_stops()
-                self._exchange(f"{self.motor}T", self.facts.stop_reply_timeout_s)
+                self._exchange(f"{self.motor}T", self.facts.stop_reply_timeout_s, stop=True)
             finally:
                 self._command_lock.release()
             return
         with self._pending_lock:
             self._pending_stops += 1
         log.info("barrett: stop sent while a command is in flight")
-        self.transport.write(f"{self.motor}T\r".encode("ascii"))
+        self.transport.write(f"{self.motor}T\r".encode("ascii"), stop=True)
 
     def close(self) -> None:
         """Make the finger safe (stop) and close the link; never raises for a dead link."""

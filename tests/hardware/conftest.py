@@ -50,7 +50,7 @@ def small_result() -> dict:
 
 @pytest.fixture
 def adept_emulator(facts: DeviceFacts) -> Iterator[AdeptEmulator]:
-    home = CobraPose(400.0, 0.0, 200.0, 0.0, 180.0, 0.0)  # the start of small_result()
+    home = CobraPose(400.0, 0.0, 300.0, 0.0, 180.0, 0.0)  # the test rig's home (bench_rig.toml)
     with AdeptEmulator(facts.adept, facts.cobra, time_scale=TIME_SCALE, home=home) as emulator:
         yield emulator
 

@@ -68,11 +68,14 @@ def test_full_trajectory_ends_where_planned(calibration, facts, adept_emulator, 
     traj = Trajectory.from_result(small_result(), speed_m_s=0.01)
     with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         report = Executor(arm, hand, calibration, facts, recorder, SETTINGS, on_progress=progress.append).run(traj)
-    assert report.final_pose.x_mm == pytest.approx(404.0, abs=0.01) and report.final_pose.z_mm == pytest.approx(200.0, abs=0.01)
-    assert abs(report.final_counts - 10950) <= calibration.limits.position_tolerance_counts
-    assert adept_emulator.pose.x_mm == pytest.approx(404.0, abs=0.01)
-    assert barrett_emulator.motors["2"].P == 10950
-    assert [p.segment_index for p in progress] == [None, 0, 1]
+    assert [(p.phase, p.segment_index, p.segments_completed) for p in progress] == [
+        ("approach", None, 0), ("segment", 0, 1), ("segment", 1, 2), ("release", None, 2), ("return", None, 2)]
+    squeezed = progress[2]
+    assert squeezed.flange_pose.x_mm == pytest.approx(404.0, abs=0.01) and squeezed.flange_pose.z_mm == pytest.approx(200.0, abs=0.01)
+    assert abs(squeezed.finger_counts - 10950) <= calibration.limits.position_tolerance_counts
+    assert report.segments_completed == 2 and report.final_pose.z_mm == pytest.approx(300.0, abs=0.01)
+    assert (adept_emulator.pose.x_mm, adept_emulator.pose.z_mm) == pytest.approx((400.0, 300.0), abs=0.01)
+    assert barrett_emulator.motors["2"].P == calibration.home.finger_counts
     assert all(r.time_unix_s > 0 for r in recorder.records())
     assert {r.device for r in recorder.records()} >= {"adept.motion", "adept.system", "barrett", "executor"}
 
@@ -102,7 +105,8 @@ def test_injected_fault_aborts_and_stops_both(calibration, facts, adept_emulator
         with pytest.raises(ExecutionAborted) as info:
             Executor(arm, hand, calibration, facts, recorder, SETTINGS).run(traj)
     assert isinstance(info.value.cause, cause), info.value
-    assert stops_sent(recorder) == (True, True)
+    # A write is recorded once it is written: over a dropped serial link the hand's stop cannot be.
+    assert stops_sent(recorder) == (True, fault is not BarrettFault.DROP)
     assert motion_commands_after_abort(recorder) == []
 
 
@@ -113,22 +117,26 @@ def test_operator_abort_stops_a_move_in_flight(calibration, facts, adept_emulato
     traj = Trajectory.from_result(result, speed_m_s=0.01)
     slow = ExecutorSettings(time_scale=1.0, reply_margin_s=1.0)
     with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
-        adept_emulator.time_scale = 1.0
         executor = Executor(arm, hand, calibration, facts, recorder, slow)
+        aborted_at: list[float] = []
 
         def abort_when_moving() -> None:
             deadline = time.monotonic() + 5.0
+            while adept_emulator.pose.z_mm > 200.01 and time.monotonic() < deadline:
+                time.sleep(0.005)
+            adept_emulator.time_scale = 1.0  # the approach ran fast; the long segment runs in real time
             while adept_emulator.pose.x_mm < 402.5 and time.monotonic() < deadline:
                 time.sleep(0.005)
+            aborted_at.append(time.monotonic())
             executor.abort()
 
         aborter = threading.Thread(target=abort_when_moving)
         aborter.start()
-        started = time.monotonic()
         with pytest.raises(ExecutionAborted, match="stop"):
             executor.run(traj)
+        stopped = time.monotonic()
         aborter.join()
-    assert time.monotonic() - started < 2.0
+    assert stopped - aborted_at[0] < 0.5
     assert 402.5 <= adept_emulator.pose.x_mm < 410.0
     assert stops_sent(recorder) == (True, True)
 

@@ -20,13 +20,16 @@ HARDWARE = Path(__file__).resolve().parents[2] / "hardware"
 
 def test_simulated_run_ends_where_planned_and_records_commands(calibration, facts):
     recorder = Recorder()
+    progress = []
     with simulated_devices(calibration, facts, recorder, time_scale=20.0) as (arm, finger):
-        report = Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0)).run(
-            Trajectory.from_result(small_result(), speed_m_s=0.01)
-        )
-    assert report.final_pose.x_mm == pytest.approx(404.0) and report.final_counts == 10950
+        report = Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0),
+                          on_progress=progress.append).run(Trajectory.from_result(small_result(), speed_m_s=0.01))
+    squeezed = [p for p in progress if p.phase == "segment"][-1]
+    assert squeezed.flange_pose.x_mm == pytest.approx(404.0) and squeezed.finger_counts == 10950
+    assert report.final_pose.as_tuple()[:3] == pytest.approx(calibration.home.flange_base_mm)
+    assert report.final_counts == calibration.home.finger_counts
     sent = [r.data for r in recorder.records(device="barrett", direction="tx")]
-    assert b"2FSET HSG 180\r" in sent and b"2M 10950\r" in sent
+    assert sent[:2] == [b"2HI\r", b"2FGET P\r"] and b"2FSET HSG 180\r" in sent and b"2M 10950\r" in sent
 
 
 def test_simulated_stop_during_move(calibration, facts):
@@ -38,7 +41,7 @@ def test_simulated_stop_during_move(calibration, facts):
         with pytest.raises(ExecutionAborted):
             executor.run(Trajectory.from_result(small_result(), speed_m_s=0.001))
         assert time.monotonic() - started < 1.0
-        assert arm.pose().x_mm < 402.0
+        assert 200.0 < arm.pose().z_mm < 300.0  # braked during the approach
 
 
 def test_simulated_strain_limit_ends_the_squeeze(calibration, facts):
