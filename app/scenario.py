@@ -7,10 +7,11 @@ Lengths in metres, E in pascals, angles in degrees.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
 SCHEMA_VERSION = 1
 
@@ -20,6 +21,40 @@ Point2 = tuple[float, float]
 
 class ScenarioError(ValueError):
     """A scenario that cannot be used; the message names the offending field."""
+
+
+# JSON Schema of the cross-field rules the model validators below enforce, so that the published
+# schema (``scenario_json_schema``, the API's ``ScenarioDocument``) accepts exactly what validates.
+# They only describe; validation is the validators' job.
+def _absent_or_null(*names: str) -> dict:
+    return {name: {"type": "null"} for name in names}
+
+
+def _non_zero(length: int) -> dict:
+    """A vector with a component other than 0 (spelled without ``not``, which generators do not model)."""
+    non_zero = {"anyOf": [{"type": "number", "exclusiveMinimum": 0}, {"type": "number", "exclusiveMaximum": 0}]}
+    return {"anyOf": [{"prefixItems": [*([{}] * i), non_zero]} for i in range(length)]}
+
+
+def _extend_schema(extra: dict) -> Callable[[dict], None]:
+    """``json_schema_extra`` that adds ``extra``: its ``properties`` into the fields' own schemas, the rest beside them."""
+
+    def extend(schema: dict) -> None:
+        for key, value in extra.items():
+            if key == "properties":
+                for name, constraints in value.items():
+                    schema["properties"][name].update(constraints)
+            else:
+                schema[key] = value
+
+    return extend
+
+
+# Exactly one of ``node`` and ``point`` given (a ``null`` counts as not given).
+ONE_PLACEMENT = _extend_schema({"anyOf": [
+    {"required": ["node"], "properties": {"node": {"type": "integer"}, **_absent_or_null("point")}},
+    {"required": ["point"], "properties": {"point": {"type": "array"}, **_absent_or_null("node")}},
+]})
 
 
 class Strict(BaseModel):
@@ -58,6 +93,8 @@ class Material(Strict):
 class Finger(Strict):
     """A fingertip's first contact: a boundary `node` id, or a `point` snapped to the nearest boundary node."""
 
+    model_config = ConfigDict(json_schema_extra=ONE_PLACEMENT)
+
     node: int | None = Field(default=None, ge=0)
     point: Point2 | None = None
     tip_radius: PositiveLength = 0.02
@@ -80,6 +117,15 @@ class Adversary(Strict):
     """A's translation a (m) and how F1, F2 resist it: optimal stable or pure (Algorithm 1), or `arbitrary`
     (F2 along `f2_direction`, F1 from the stable condition, §4.4 Table 4.2)."""
 
+    model_config = ConfigDict(json_schema_extra=_extend_schema({
+        "properties": {"translation": _non_zero(2)},
+        "anyOf": [
+            {"required": ["kind", "f2_direction"],
+             "properties": {"kind": {"const": "arbitrary"}, "f2_direction": {"type": "array", **_non_zero(2)}}},
+            {"properties": {"kind": {"enum": ["stable", "pure"]}, **_absent_or_null("f2_direction")}},
+        ],
+    }))
+
     translation: Point2
     kind: Literal["stable", "pure", "arbitrary"] = "stable"
     f2_direction: Point2 | None = None
@@ -98,6 +144,14 @@ class Adversary(Strict):
 class Squeeze(Strict):
     """The pre-grasp (§4.3): F1, F2 translate along the `stable` (3.14) or `pure` squeeze of their first
     contacts by `depth` (m, the norm of (δ1, δ2)), or by the `given` translations F1, F2 (m)."""
+
+    model_config = ConfigDict(json_schema_extra={"anyOf": [
+        {"required": ["kind", "F1", "F2"],
+         "properties": {"kind": {"const": "given"}, "F1": {"type": "array"}, "F2": {"type": "array"}, **_absent_or_null("depth")},
+         "anyOf": [{"properties": {"F1": _non_zero(2)}}, {"properties": {"F2": _non_zero(2)}}]},
+        {"required": ["kind", "depth"],
+         "properties": {"kind": {"enum": ["stable", "pure"]}, "depth": {"type": "number"}, **_absent_or_null("F1", "F2")}},
+    ]})
 
     kind: Literal["stable", "pure", "given"]
     depth: PositiveLength | None = None
@@ -122,6 +176,21 @@ class SolverSettings(Strict):
 
 
 class Scenario(Strict):
+    model_config = ConfigDict(json_schema_extra={"allOf": [
+        # an adversary needs fingers.A
+        {"anyOf": [{"properties": _absent_or_null("adversary")},
+                   {"properties": {"fingers": {"required": ["A"], "properties": {"A": {"type": "object"}}}}}]},
+        # fixed contacts: no squeeze, no 'arbitrary' adversary; frictional: a squeeze, an adversary or both
+        {"anyOf": [
+            {"required": ["analysis"], "properties": {
+                "analysis": {"const": "fixed_contacts"}, **_absent_or_null("squeeze"),
+                "adversary": {"anyOf": [{"type": "null"}, {"properties": {"kind": {"enum": ["stable", "pure"]}}}]}}},
+            {"properties": {"analysis": {"const": "frictional"}},
+             "anyOf": [{"required": ["squeeze"], "properties": {"squeeze": {"type": "object"}}},
+                       {"required": ["adversary"], "properties": {"adversary": {"type": "object"}}}]},
+        ]},
+    ]})
+
     schema_: Literal[1] = Field(alias="schema")
     name: str = ""
     description: str = ""
@@ -196,6 +265,8 @@ class SolidMaterial(Strict):
 class Fingertip(Strict):
     """A fingertip's first contact: a surface `node` id, or a `point` snapped to the nearest surface node."""
 
+    model_config = ConfigDict(json_schema_extra=ONE_PLACEMENT)
+
     node: int | None = Field(default=None, ge=0)
     point: Point3 | None = None
 
@@ -215,6 +286,8 @@ class PickupFingers(Strict):
 
 class PickupPlan(Strict):
     """Algorithm 2's squeeze ρ(d̂₁, s·d̂₂) up to `max_depth` (m), the lift test threshold η, the lift height (m)."""
+
+    model_config = ConfigDict(json_schema_extra=_extend_schema({"properties": {"d1": _non_zero(3), "d2": _non_zero(3)}}))
 
     d1: Point3
     d2: Point3
@@ -248,6 +321,16 @@ class PickupScenario(Strict):
 
 
 AnyScenario = Union[Scenario, PickupScenario]
+
+
+def scenario_json_schema(ref_template: str = "#/$defs/{model}") -> tuple[dict, dict[str, dict]]:
+    """The JSON Schema of a scenario document (a 2D ``Scenario`` or a 3D ``PickupScenario``, told apart by
+    ``analysis``), cross-field rules included: ``(schema, definitions)``, the schema referring to the
+    definitions through ``ref_template``. ``base_dir`` is left out (set by ``load_scenario``, not by documents)."""
+    schema = TypeAdapter(AnyScenario).json_schema(ref_template=ref_template)
+    definitions = schema.pop("$defs")
+    definitions["PickupScenario"]["properties"].pop("base_dir", None)
+    return schema, definitions
 
 
 def parse_scenario(document: dict | str | bytes) -> AnyScenario:

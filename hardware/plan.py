@@ -3,7 +3,8 @@
 ``compile_plan`` checks every limit before anything is sent: Cobra reach, inner radius, Z stroke,
 joint limits and joint speeds at points sampled along every line (``line_sample_step_m``), speed
 and acceleration caps, Barrett targets inside [OT, CT] minus a margin, the Barrett velocity
-range, F2 segments along the mechanism axis, and a strain limit (HSG) that is actually set. It
+range, F2 on the mechanism's line and its segments along the mechanism axis (a mechanism carried
+by the arm moves with F1: its own travel is F2's less F1's), and a strain limit (HSG) that is actually set. It
 collects every violation and raises ``TrajectoryValidationError`` naming point and limit;
 otherwise it returns the ``ExecutionPlan`` in device units that the executor sends: the hand's
 initialisation (HI) at home, the approach from the rig's home to the trajectory's start, the
@@ -151,9 +152,12 @@ def flange_pose(point_scene_m: Point3, calibration: RigCalibration, facts: Devic
     return CobraPose(x, y, z, cobra.tool_yaw_deg, facts.adept.tool_pitch_deg, 0.0)
 
 
-def mechanism_mm(point_scene_m: Point3, calibration: RigCalibration) -> float:
-    offset = np.asarray(point_scene_m) - np.asarray(calibration.barrett.origin_scene_m)
-    return float(offset @ np.asarray(calibration.barrett.axis_scene)) * 1000.0
+def mechanism_mm(point_scene_m: Point3, calibration: RigCalibration, f1_scene_m: Point3 | None = None) -> float:
+    """The mechanism position (mm) for F2 at ``point_scene_m``; a mechanism carried by the arm
+    (``mount = "arm"``) moves with F1, which is then at ``f1_scene_m``."""
+    if f1_scene_m is None and calibration.barrett.carried_by_arm:
+        raise ValueError("the mechanism rides on the arm: F2's position on it depends on F1's (f1_scene_m)")
+    return calibration.barrett.mechanism_mm(point_scene_m, f1_scene_m)
 
 
 def check_cobra_line(
@@ -226,15 +230,21 @@ def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: Dev
     low_counts = limits.barrett_open_counts + limits.barrett_margin_counts
     high_counts = limits.barrett_close_counts - limits.barrett_margin_counts
 
-    def counts_at(point: Point3, point_index: int, segment_index: int | None) -> int:
-        counts = calibration.barrett.counts_from_mm(mechanism_mm(point, calibration))
+    def counts_at(point: Point3, f1_point: Point3, point_index: int, segment_index: int | None) -> int:
+        mm = mechanism_mm(point, calibration, f1_point)
+        counts = calibration.barrett.counts_from_mm(mm)
         if not low_counts <= counts <= high_counts:
             violations.append(Violation(
                 "F2", point_index, segment_index, "Barrett range [OT, CT] minus margin",
                 f"target {counts:.0f} counts outside [{low_counts}, {high_counts}] "
-                f"(mechanism at {mechanism_mm(point, calibration):.2f} mm)",
+                f"(mechanism at {mm:.2f} mm)",
             ))
-        mm = mechanism_mm(point, calibration)
+        off_line = calibration.barrett.off_line_m(point, f1_point)
+        if off_line > limits.off_axis_tolerance_m:
+            violations.append(Violation(
+                "F2", point_index, segment_index, "F2 on the mechanism line",
+                f"F2 is {off_line * 1000:.3f} mm from the mechanism's line > {limits.off_axis_tolerance_m * 1000:.3f} mm",
+            ))
         if not calibration.barrett.table_mm[0] <= mm <= calibration.barrett.table_mm[-1]:
             violations.append(Violation(
                 "F2", point_index, segment_index, "mechanism calibration table",
@@ -243,7 +253,7 @@ def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: Dev
         return round(counts)
 
     start_pose = flange_pose(trajectory.f1.start_scene_m, calibration, facts)
-    start_counts = counts_at(trajectory.f2.start_scene_m, 0, None)
+    start_counts = counts_at(trajectory.f2.start_scene_m, trajectory.f1.start_scene_m, 0, None)
     home_pose = calibration.home.arm_pose(facts)
     home_counts = calibration.home.finger_counts
     initialized_counts = limits.barrett_open_counts
@@ -267,18 +277,23 @@ def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: Dev
             cobra_move = _line(pose, target, s1.speed_m_s * 1000.0, accel_pct, accel_mm_s2, calibration, facts,
                                violations, s1.end_point, index)
         pose = target
-        displacement = np.asarray(s2.end_scene_m) - np.asarray(s2.start_scene_m)
+        displacement = calibration.barrett.mechanism_displacement_m(s2.start_scene_m, s2.end_scene_m, s1.start_scene_m, s1.end_scene_m)
         off_axis = float(np.linalg.norm(displacement - (displacement @ axis) * axis))
         if off_axis > limits.off_axis_tolerance_m:
             violations.append(Violation(
                 "F2", s2.end_point, index, "F2 along mechanism axis",
                 f"off-axis component {off_axis * 1000:.3f} mm > {limits.off_axis_tolerance_m * 1000:.3f} mm",
             ))
-        target_counts = counts_at(s2.end_scene_m, s2.end_point, index)
+        target_counts = counts_at(s2.end_scene_m, s1.end_scene_m, s2.end_point, index)
         barrett_move = None
         if target_counts != counts:
-            start_mm, end_mm = mechanism_mm(s2.start_scene_m, calibration), mechanism_mm(s2.end_scene_m, calibration)
-            counts_per_s = s2.speed_m_s * 1000.0 * calibration.barrett.counts_per_mm_max(start_mm, end_mm)
+            start_mm = mechanism_mm(s2.start_scene_m, calibration, s1.start_scene_m)
+            end_mm = mechanism_mm(s2.end_scene_m, calibration, s1.end_scene_m)
+            mechanism_speed_m_s = s2.speed_m_s
+            durations = [s.length_m / s.speed_m_s for s in (s1, s2) if s.speed_m_s > 0]
+            if calibration.barrett.carried_by_arm and durations:  # its own travel, in the segment's duration
+                mechanism_speed_m_s = abs(end_mm - start_mm) / 1000.0 / max(durations)
+            counts_per_s = mechanism_speed_m_s * 1000.0 * calibration.barrett.counts_per_mm_max(start_mm, end_mm)
             velocity = max(barrett.velocity_min, math.ceil(counts_per_s * barrett.control_period_s))
             if velocity > barrett.velocity_max:
                 violations.append(Violation(

@@ -132,7 +132,7 @@ def run_user_add(args: argparse.Namespace) -> int:
             audit(session, "user.create", actor=None, actor_name="softgrasp user add", target_type="user", target_id=user.id,
                   username=body.username, role=body.role)
     except IntegrityError:
-        print(f"softgrasp: user {body.username!r} exists", file=sys.stderr)
+        print(f"softgrasp: user {body.username!r} exists (usernames are compared ignoring case and width)", file=sys.stderr)
         return 1
     finally:
         database.dispose()

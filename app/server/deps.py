@@ -108,6 +108,15 @@ async def _principal(services: Services, credentials: HTTPAuthorizationCredentia
     return principal
 
 
+async def token_principal(services: Services, authorization: str | None) -> Principal | None:
+    """The user of an ``Authorization`` header's valid token, or None (for audit rows that accept both)."""
+    scheme, _, token = (authorization or "").partition(" ")
+    try:
+        return await _principal(services, HTTPAuthorizationCredentials(scheme=scheme, credentials=token.strip()))
+    except HTTPException:
+        return None
+
+
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 
 

@@ -16,11 +16,16 @@ from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Request, Response
+from fastapi import routing as fastapi_routing
+from fastapi.dependencies.models import Dependant
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
+from starlette.routing import Route
+from starlette.types import Receive, Scope, Send
 
 from app.server import bootstrap, migrate
 from app.server.housekeeping import purge_expired
@@ -28,14 +33,16 @@ from app.server.db import check_durability, open_database
 from app.server.deps import Viewer, ServicesDep
 from app.server.middleware import BodyLimitMiddleware, SecurityHeadersMiddleware, describe_validation_errors
 from app.server.principals import TokenCache
-from app.server.ratelimit import SlidingWindowLimiter
+from app.server.ratelimit import LoginLimits
 from app.server.rig import load_rig
 from app.server.routes import approvals, audit_log, auth, executions, runs, scenarios, stop, trajectories, users
-from app.server.schemas import ErrorPublic, ServerInfo
+from app.scenario import scenario_json_schema
+from app.server.schemas import SCENARIO_DOCUMENT_SCHEMA, SCHEMA_MARKER, ErrorPublic, ServerInfo
 from app.server.security import make_passwords
 from app.server.services import LOGIN_WINDOW_S, Services
 from app.server.models import utc_now
 from app.server.settings import ServerSettings, get_settings
+from app.server.stop_latch import StopLatch
 from app.server.workers.execution import ExecutionManager
 from app.server.workers.progress import ProgressBoard
 from app.server.workers.solver import SolverPool
@@ -60,8 +67,9 @@ def build_services(settings: ServerSettings) -> Services:
         settings=settings, database=database, passwords=make_passwords(settings), rig=rig, board=board,
         solver=SolverPool(database, board, workers=settings.solver_workers, queue_size=settings.solver_queue_size,
                           time_limit_s=settings.solve_time_limit_s, memory_limit_mb=settings.solve_memory_limit_mb),
-        executions=ExecutionManager(database, rig, board, settings.executions_dir),
-        login_limiter=SlidingWindowLimiter(settings.login_attempts_per_minute, LOGIN_WINDOW_S),
+        executions=ExecutionManager(database, rig, board, settings.executions_dir,
+                                    StopLatch(settings.data_dir / "stop-latch.json", rig.gate)),
+        login_limits=LoginLimits.for_settings(settings, LOGIN_WINDOW_S),
         tokens=TokenCache(settings.token_cache_ttl_s),
     )
 
@@ -104,24 +112,72 @@ async def purge_periodically(services: Services) -> None:
 
 
 def stop_services(services: Services) -> None:
-    services.executions.stop_all()
-    services.executions.join(timeout_s=10.0)
+    services.executions.shutdown(timeout_s=10.0)
     services.solver.close()
     if services.viewer is not None:
         services.viewer.stop()
+    services.passwords.close()
     services.database.dispose()
 
 
+def api_routes(app: FastAPI, kind: type = APIRoute) -> list[Any]:
+    """The app's routes of ``kind``, those of included routers too (FastAPI ≥ 0.16x includes routers lazily)."""
+    contexts = getattr(fastapi_routing, "iter_route_contexts", None)
+    routes = list(contexts(app.routes)) if contexts is not None else list(app.routes)
+    return [route for route in routes if isinstance(getattr(route, "original_route", route), kind)]
+
+
+def _requires_a_user(dependant: Dependant) -> bool:
+    """Whether a route's dependencies authenticate (``authenticated_user`` or a role check), not only read a token."""
+    for dependency in dependant.dependencies:
+        call = dependency.call
+        name = getattr(call, "__qualname__", "")
+        if name == "authenticated_user" or name.startswith("role_at_least.") or _requires_a_user(dependency):
+            return True
+    return False
+
+
+def _point_at_components(node: Any) -> Any:
+    """Replace each schema carrying ``SCHEMA_MARKER`` by a ``$ref`` to the component it names (keeping its description)."""
+    if isinstance(node, list):
+        return [_point_at_components(item) for item in node]
+    if not isinstance(node, dict):
+        return node
+    if SCHEMA_MARKER in node:
+        kept = {key: node[key] for key in ("description", "title") if key in node}
+        return {"$ref": f"#/components/schemas/{node[SCHEMA_MARKER]}", **kept}
+    return {key: _point_at_components(value) for key, value in node.items()}
+
+
 def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
-    """Every 422 is ``ErrorPublic`` (one message naming the fields); 401/413 are documented everywhere, 400 wherever there is a body."""
+    """Every 422 is ``ErrorPublic`` (one message naming the fields); 401/413 are documented everywhere, 400 wherever there is a body.
+
+    Also: scenario documents are the scenario models' JSON Schema (component ``ScenarioDocument``,
+    cross-field rules included), and a route that reads a token without requiring one (STOP) says
+    its security is optional (``[{}, {"HTTPBearer": []}]``).
+    """
 
     def build() -> dict[str, Any]:
         if app.openapi_schema is not None:
             return app.openapi_schema
         schema = get_openapi(title=app.title, version=app.version, routes=app.routes, description=app.description)
-        schema.setdefault("components", {}).setdefault("schemas", {})["ErrorPublic"] = ErrorPublic.model_json_schema()
+        schema = _point_at_components(schema)
+        components = schema.setdefault("components", {}).setdefault("schemas", {})
+        components["ErrorPublic"] = ErrorPublic.model_json_schema()
+        document, definitions = scenario_json_schema(ref_template="#/components/schemas/{model}")
+        clashes = sorted(set(definitions) & set(components))
+        assert not clashes, f"scenario models named like API schemas: {clashes}"
+        components.update(definitions)
+        components[SCENARIO_DOCUMENT_SCHEMA] = {
+            "title": "ScenarioDocument", **document,
+            "description": "a scenario document (\"schema\": 1, see the README): 2D (analysis frictional or fixed_contacts) or 3D pickup",
+        }
+        optional_auth = {(method.lower(), route.path_format) for route in api_routes(app)
+                         for method in route.methods if not _requires_a_user(route.dependant)}
         for path, operations in schema.get("paths", {}).items():
-            for operation in operations.values():
+            for method, operation in operations.items():
+                if (method, path) in optional_auth and operation.get("security") and {} not in operation["security"]:
+                    operation["security"] = [{}, *operation["security"]]
                 responses = operation.setdefault("responses", {})
                 error = {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorPublic"}}}}
                 for code in COMMON_ERRORS:
@@ -136,6 +192,31 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
         return schema
 
     return build
+
+
+class ApiFallback:
+    """An API path no route took: unknown → 404; known but another method → 405 with ``Allow``;
+    ``OPTIONS`` → 204 with ``Allow``. No CORS headers: the console is served from the API's own
+    origin, so a cross-origin page gets no permission from a preflight."""
+
+    def __init__(self, app: FastAPI) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        request = Request(scope, receive)
+        path = request.url.path
+        allowed = sorted({method for route in api_routes(self.app, Route) if route.methods and route.path_regex.match(path)
+                          for method in route.methods})
+        response: Response
+        if not allowed:
+            response = JSONResponse({"detail": f"no API path {path}"}, status_code=404)
+        elif request.method == "OPTIONS":
+            response = Response(status_code=204, headers={"Allow": ", ".join([*allowed, "OPTIONS"])})
+        else:
+            allow = ", ".join([*allowed, "OPTIONS"])
+            response = JSONResponse({"detail": f"method {request.method} not allowed here; allowed: {allow}"},
+                                    status_code=405, headers={"Allow": allow})
+        await response(scope, receive, send)
 
 
 def create_app(settings: ServerSettings | None = None, *, announce: Callable[[str], None] = announce_on_stderr,
@@ -182,6 +263,9 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
         return JSONResponse({"detail": describe_validation_errors(list(error.errors()))}, status_code=422)
 
     app.openapi = openapi_with_common_errors(app)  # type: ignore[method-assign]
+    # After every API route: what under /api/ none of them matched is answered here, never by the
+    # console's static files (which would say 405 "GET, HEAD" for any other method on an API path).
+    app.router.add_route("/api/{rest:path}", ApiFallback(app), include_in_schema=False)  # type: ignore[arg-type]
     app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="console")
     app.add_middleware(BodyLimitMiddleware, default_limit_bytes=settings.max_body_bytes, mesh_limit_bytes=settings.max_mesh_bytes)
     app.add_middleware(SecurityHeadersMiddleware)

@@ -1,4 +1,4 @@
-"""ASGI middleware: a streamed request-body cap (413) and security headers on every response."""
+"""ASGI middleware: a request-body cap (413, declared or counted) and security headers on every response."""
 
 from __future__ import annotations
 
@@ -15,12 +15,15 @@ SECURITY_HEADERS = [
 ]
 
 
-class BodyTooLarge(Exception):
-    pass
-
-
 class BodyLimitMiddleware:
-    """Refuse bodies over the limit (``Content-Length`` up front, then counted while streaming)."""
+    """Refuse bodies over the limit with 413, however they are sent.
+
+    A declared ``Content-Length`` over the limit is refused before anything is read; otherwise the
+    body (chunked or not) is read here, counted, and handed to the app only once it is complete and
+    within the limit. So the app never sees a partial body, and a framework that turns a failed body
+    read into 400 (FastAPI does) cannot hide the 413. The body would be read whole anyway: every
+    route takes JSON or a mesh file, never a stream.
+    """
 
     def __init__(self, app: ASGIApp, *, default_limit_bytes: int, mesh_limit_bytes: int) -> None:
         self.app = app
@@ -37,35 +40,36 @@ class BodyLimitMiddleware:
         if declared is not None and (not declared.isdigit() or int(declared) > limit):
             await self._refuse(send, limit)
             return
+        chunks: list[bytes] = []
         received = 0
-        started = False
-
-        async def limited_receive() -> Message:
-            nonlocal received
+        while True:
             message = await receive()
-            if message["type"] == "http.request":
-                received += len(message.get("body", b""))
-                if received > limit:
-                    raise BodyTooLarge
-            return message
-
-        async def tracking_send(message: Message) -> None:
-            nonlocal started
-            if message["type"] == "http.response.start":
-                started = True
-            await send(message)
-
-        try:
-            await self.app(scope, limited_receive, tracking_send)
-        except BodyTooLarge:
-            if not started:
+            if message["type"] != "http.request":  # the client left: let the app see it
+                buffered: list[Message] = [message]
+                break
+            chunk = message.get("body", b"")
+            received += len(chunk)
+            if received > limit:
                 await self._refuse(send, limit)
+                return
+            chunks.append(chunk)
+            if not message.get("more_body", False):
+                buffered = [{"type": "http.request", "body": b"".join(chunks), "more_body": False}]
+                break
+
+        async def replay() -> Message:
+            if buffered:
+                return buffered.pop(0)
+            return await receive()  # after the body: only http.disconnect (streaming responses wait for it)
+
+        await self.app(scope, replay, send)
 
     @staticmethod
     async def _refuse(send: Send, limit: int) -> None:
         body = json.dumps({"detail": f"request body larger than the limit of {limit} bytes"}).encode()
         await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+                                (b"connection", b"close")]})
         await send({"type": "http.response.body", "body": body})
 
 

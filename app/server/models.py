@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import unicodedata
 from datetime import datetime, timezone
 from typing import Any
 
@@ -9,7 +10,7 @@ from sqlalchemy import (
     JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text, TypeDecorator,
     UniqueConstraint, text,
 )
-from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, validates
 
 
 def utc_now() -> datetime:
@@ -42,15 +43,29 @@ class Base(DeclarativeBase):
 ROLES = ("viewer", "planner", "operator", "admin")
 
 
+def username_key(username: str) -> str:
+    """The spelling-independent form of a username: NFKC, case folded, NFKC again (``ADMIN``, ``ａｄｍｉｎ`` → ``admin``)."""
+    return unicodedata.normalize("NFKC", unicodedata.normalize("NFKC", username).casefold())
+
+
 class User(Base):
     __tablename__ = "users"
+    # Unique usernames after folding; NULL (any number of rows) only for an account migration 0003
+    # found colliding with an older one: it has no key, so no login can reach it.
+    __table_args__ = (Index("uq_users_username_key", "username_key", unique=True),)
     id: Mapped[int] = mapped_column(primary_key=True)
     username: Mapped[str] = mapped_column(String(64), unique=True)
+    username_key: Mapped[str | None] = mapped_column(String(255))
     password_hash: Mapped[str] = mapped_column(String(255))
     role: Mapped[str] = mapped_column(String(16))
     must_change_password: Mapped[bool] = mapped_column(Boolean, default=False)
     disabled: Mapped[bool] = mapped_column(Boolean, default=False)
     created_at: Mapped[datetime] = mapped_column(default=utc_now)
+
+    @validates("username")
+    def _fold_username(self, _name: str, username: str) -> str:
+        self.username_key = username_key(username)
+        return username
 
 
 class Token(Base):
@@ -131,6 +146,8 @@ class ApprovalRow(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     trajectory_id: Mapped[int] = mapped_column(ForeignKey("trajectories.id", ondelete="CASCADE"), index=True)
     trajectory_sha256: Mapped[str] = mapped_column(String(64))
+    plan_sha256: Mapped[str | None] = mapped_column(String(64))
+    calibration_sha256: Mapped[str | None] = mapped_column(String(64))
     approved_by: Mapped[int] = mapped_column(ForeignKey("users.id"))
     created_at: Mapped[datetime] = mapped_column(default=utc_now)
     expires_at: Mapped[datetime]
@@ -157,6 +174,9 @@ class ExecutionRow(Base):
     state: Mapped[str] = mapped_column(String(16), index=True)
     segment_count: Mapped[int]
     segments_completed: Mapped[int] = mapped_column(Integer, default=0)
+    phase: Mapped[str | None] = mapped_column(String(16))
+    plan_sha256: Mapped[str | None] = mapped_column(String(64))
+    calibration_sha256: Mapped[str | None] = mapped_column(String(64))
     detail: Mapped[str | None] = mapped_column(Text)
     started_by: Mapped[int] = mapped_column(ForeignKey("users.id"))
     started_at: Mapped[datetime] = mapped_column(default=utc_now)

@@ -1,12 +1,17 @@
 """API boundary models: separate input (``*Create``/``*Update``, strict, finite, bounded) and output
-(``*Public``) models, so clients can never set server-owned fields (state, approver, hashes)."""
+(``*Public``) models, so clients can never set server-owned fields (state, approver, hashes).
+
+Inputs are strict: a number field takes a JSON number (an integer is fine for a float) and refuses
+``true`` or ``"0.01"``; a boolean takes ``true``/``false`` only. What the published schema says is
+what is accepted."""
 
 from __future__ import annotations
 
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema, model_validator
+from pydantic_core import PydanticCustomError
 
 from hardware.trajectory import MIN_ACCEL_M_S2, MIN_SPEED_M_S
 
@@ -18,8 +23,40 @@ ScenarioName = Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-
 RowId = Annotated[int, Field(ge=1, le=2**53)]
 
 
+# A scenario document: validated by the scenario models (strictly, in routes/scenarios.py). The
+# OpenAPI builder (main.py) publishes their JSON Schema as the component named here and points
+# every schema carrying this marker at it.
+SCENARIO_DOCUMENT_SCHEMA = "ScenarioDocument"
+SCHEMA_MARKER = "x-softgrasp-component"
+ScenarioDocument = Annotated[dict[str, Any], WithJsonSchema({"type": "object", SCHEMA_MARKER: SCENARIO_DOCUMENT_SCHEMA})]
+
+
+def integral_floats_as_ints(value: Any) -> Any:
+    """``2.0`` → ``2`` throughout a parsed JSON value: JSON has one number type and JSON Schema counts
+    ``2.0`` as an integer, so an integer field must take it; a float field takes the int either way."""
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    if isinstance(value, dict):
+        return {key: integral_floats_as_ints(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [integral_floats_as_ints(item) for item in value]
+    return value
+
+
+def _true_only(value: Any) -> Any:
+    """``Literal[True]`` also matches ``1`` (``1 == True``): refuse anything but the JSON ``true``."""
+    if value is not True:
+        raise PydanticCustomError("literal_error", "Input should be true")
+    return value
+
+
 class Input(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True, strict=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _json_numbers(cls, data: Any) -> Any:
+        return integral_floats_as_ints(data)
 
 
 class Output(BaseModel):
@@ -65,13 +102,13 @@ class TokenPublic(BaseModel):
 
 class ScenarioCreate(Input):
     name: ScenarioName
-    document: dict[str, Any] = Field(description="a scenario document (schema 1, see the README)")
+    document: ScenarioDocument = Field(description="a scenario document (schema 1, see the README)")
 
 
 class ScenarioUpdate(Input):
     version: Annotated[int, Field(ge=1, le=2**53, description="the version being replaced (optimistic locking)")]
     name: ScenarioName | None = None
-    document: dict[str, Any] | None = None
+    document: ScenarioDocument | None = None
 
 
 class ScenarioSummary(Output):
@@ -83,7 +120,7 @@ class ScenarioSummary(Output):
 
 
 class ScenarioPublic(ScenarioSummary):
-    document: dict[str, Any]
+    document: ScenarioDocument
 
 
 class ScenarioList(BaseModel):
@@ -147,6 +184,51 @@ class FingerMotion(BaseModel):
     end_scene_m: list[float]
 
 
+class ArmMovePublic(BaseModel):
+    """A straight flange line of the Cobra, in its base frame."""
+
+    from_mm: list[float]
+    to_mm: list[float]
+    distance_mm: float
+    speed_mm_s: float
+    accel_pct: float
+    duration_s: float
+
+
+class FingerMovePublic(BaseModel):
+    """A Barrett finger move in encoder counts, with the mechanism travel it makes."""
+
+    from_counts: int
+    to_counts: int
+    travel_mm: float
+    velocity_counts_per_period: int
+    duration_s: float
+
+
+class PlanStepPublic(BaseModel):
+    phase: Literal["approach", "segment", "release", "return"]
+    segment_index: int | None
+    arm: ArmMovePublic | None
+    finger: FingerMovePublic | None
+    duration_s: float
+
+
+class PlanPublic(BaseModel):
+    """Everything that will move, in device units; ``sha256`` is what an approval binds to."""
+
+    sha256: str
+    calibration_sha256: str
+    trajectory_sha256: str
+    rig: str
+    home_mm: list[float]
+    initialize_hand: bool = Field(description="HI at home first: the finger runs to its stops and ends open")
+    hsg: int
+    steps: list[PlanStepPublic]
+    arm_travel_mm: float
+    finger_travel_mm: float
+    duration_s: float
+
+
 class ValidationReport(BaseModel):
     valid: bool
     rig: str
@@ -172,13 +254,16 @@ class TrajectoryPublic(BaseModel):
 class ApprovalCreate(Input):
     trajectory_id: RowId
     trajectory_sha256: Sha256
-    confirm: Literal[True] = Field(description="the second step of the two-step confirmation")
+    plan_sha256: Sha256 = Field(description="the hash of the device plan the operator reviewed (GET /trajectories/{id}/plan)")
+    confirm: Annotated[Literal[True], BeforeValidator(_true_only)] = Field(description="the second step of the two-step confirmation")
 
 
 class ApprovalPublic(BaseModel):
     id: int
     trajectory_id: int
     trajectory_sha256: str
+    plan_sha256: str | None
+    calibration_sha256: str | None
     approved_by: str
     created_at: datetime
     expires_at: datetime
@@ -203,6 +288,9 @@ class ExecutionPublic(Output):
     state: Literal["executing", "succeeded", "aborted", "failed"]
     segment_count: int
     segments_completed: int
+    phase: str | None = Field(description="the last step completed: approach, segment, release or return")
+    plan_sha256: str | None
+    calibration_sha256: str | None
     detail: str | None
     started_at: datetime
     finished_at: datetime | None
@@ -214,8 +302,26 @@ class ExecutionList(BaseModel):
 
 
 class StopPublic(BaseModel):
+    stop_id: int = Field(description="the stop that now latches the rig")
     stopped_execution_ids: list[int]
     devices_stopped: bool
+    latch_durable: bool = Field(description="the latch was written to disk before this answer")
+
+
+class StopStatePublic(BaseModel):
+    """The stop latch: while ``engaged``, every new execution is refused (409) until cleared."""
+
+    engaged: bool
+    stop_id: int | None
+    stopped_at: datetime | None
+    stopped_from: str | None
+    cleared_at: datetime | None
+    cleared_by: str | None
+    clear_reason: str | None
+
+
+class StopClear(Input):
+    reason: str = Field(min_length=3, max_length=500, description="why it is safe to move again (audited)")
 
 
 class AuditPublic(Output):

@@ -7,7 +7,7 @@ from typing import Any
 
 from app.server.db import Database
 from app.server.principals import TokenCache
-from app.server.ratelimit import SlidingWindowLimiter
+from app.server.ratelimit import LoginLimits
 from app.server.rig import Rig
 from app.server.security import Passwords
 from app.server.settings import ServerSettings
@@ -27,7 +27,7 @@ class Services:
     board: ProgressBoard
     solver: SolverPool
     executions: ExecutionManager
-    login_limiter: SlidingWindowLimiter
+    login_limits: LoginLimits
     tokens: TokenCache
     viewer: Any = None
     viewer_url: str | None = None

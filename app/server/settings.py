@@ -60,7 +60,13 @@ class ServerSettings(BaseModel):
     argon2_memory_kib: int = 64 * 1024
     argon2_time_cost: int = 3
     argon2_parallelism: int = Field(default=1, ge=1, le=16)
+    # Failed logins per minute (sliding window) per username, and per client address whatever the username.
     login_attempts_per_minute: int = Field(default=5, ge=1, le=1000)
+    login_attempts_per_address_per_minute: int = Field(default=20, ge=1, le=10000)
+    # Argon2 runs on a pool of its own (see app/server/security.py); beyond max_pending running or
+    # queued hashes a login, password change or user creation gets 429 at once.
+    password_hash_workers: int = Field(default=1, ge=1, le=4)
+    password_hash_max_pending: int = Field(default=4, ge=1, le=64)
 
     solver_workers: int = Field(default=1, ge=1, le=16)
     solver_queue_size: int = Field(default=4, ge=0, le=1000)

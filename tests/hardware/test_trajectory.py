@@ -66,3 +66,72 @@ def test_speeds_and_accelerations_without_a_finite_duration_are_refused(speed_m_
     """A denormal speed made the shorter finger's proportional speed underflow to 0 (found by schemathesis)."""
     with pytest.raises(TrajectoryFormatError, match="at least"):
         Trajectory.from_result(small_result(), speed_m_s=speed_m_s, accel_m_s2=accel_m_s2)
+
+
+def test_two_dimensional_hashes_are_unchanged_by_the_pickup_support():
+    """Pinned from before 3D pickups could be derived (the 2D path and its canonical form are as they were)."""
+    assert Trajectory.from_result(small_result(), speed_m_s=0.01).sha256() == \
+        "891e97da5f9fbf078afca711fb4b291e43c5feea1a5ae031baa88efbf73828be"
+    assert Trajectory.from_result(small_result(), mode="straightened", speed_m_s=0.01).sha256() == \
+        "05ea5e8a58dcfa2432a056b49f37ed4de300aad9ee6cbf6fdffc9b383fcbe848"
+
+
+def pickup_result(f1: list[list[float]], f2: list[list[float]], phases: list[str], rest_frames: int = 2) -> dict:
+    """A minimal 3D pickup document: rest frames without fingertips, then one frame per point."""
+    frames = [{"phase": "rest", "parameter": k / max(1, rest_frames - 1), "bodies": {"table": {"position": [0, 0, -0.05]}}}
+              for k in range(rest_frames)]
+    frames += [{"phase": phase, "parameter": float(k), "bodies": {"F1": {"position": a}, "F2": {"position": b}, "table": {}}}
+               for k, (a, b, phase) in enumerate(zip(f1, f2, phases, strict=True))]
+    return {"schema": 1, "analysis": "pickup", "frames": frames, "trajectories": {"F1": f1, "F2": f2}}
+
+
+def squeeze_and_lift(events: int = 4, lift_events: int = 5) -> tuple[list[list[float]], list[list[float]], list[str]]:
+    """F1 along +y, F2 along -y by 3 mm (events at uneven depths), a repeated frame, then both up by 20 mm."""
+    depths = [0.0, 0.0002, 0.0011, 0.0019, 0.003][: events + 1]
+    heights = [0.0, 1e-9, 2.5e-9, 0.0004, 0.011, 0.02][: lift_events + 1]
+    f1 = [[0.0, -0.05 + d, 0.01] for d in depths] + [[0.0, -0.05 + depths[-1], 0.01 + h] for h in heights]
+    f2 = [[0.0, 0.05 - d, 0.01] for d in depths] + [[0.0, 0.05 - depths[-1], 0.01 + h] for h in heights]
+    return f1, f2, ["squeeze"] * len(depths) + ["lift"] * len(heights)
+
+
+@pytest.mark.parametrize("mode", ["per_interval", "straightened"])
+def test_a_pickup_is_its_squeeze_and_its_lift_with_frame_indices(mode):
+    f1, f2, phases = squeeze_and_lift()
+    traj = Trajectory.from_result(pickup_result(f1, f2, phases), mode=mode, speed_m_s=0.01)
+    assert traj.segment_count == 2 and len(traj.parameters) == 2 + len(f1)
+    squeeze, lift = traj.f1.segments
+    assert (squeeze.start_point, squeeze.end_point, lift.start_point, lift.end_point) == (2, 6, 6, 2 + len(f1) - 1)
+    assert squeeze.end_scene_m == pytest.approx((0.0, -0.047, 0.01)) and lift.end_scene_m == pytest.approx((0.0, -0.047, 0.03))
+    assert traj.f2.segments[1].end_scene_m == pytest.approx((0.0, 0.047, 0.03))
+
+
+def test_a_pickup_keeps_every_turn_reversal_and_change_of_pace():
+    f1, f2, phases = squeeze_and_lift()
+    kinked = [list(p) for p in f1]
+    kinked[2][0] += 2e-9  # F1 leaves its line by 2 nm at the second squeeze event (frame 4)
+    traj = Trajectory.from_result(pickup_result(kinked, f2, phases), speed_m_s=0.01)
+    assert traj.segment_count > 2 and 4 in {s.end_point for s in traj.f1.segments}
+    back1, back2 = [list(p) for p in f1], [list(p) for p in f2]
+    for back in (back1, back2):
+        back[7][2] = back[9][2] + 1e-4  # both up past a later frame's height, then down, then up: on one line
+    assert Trajectory.from_result(pickup_result(back1, back2, phases), speed_m_s=0.01).segment_count > 2
+    uneven = [list(p) for p in f2]
+    uneven[3][1] -= 1e-4  # F2 ahead of F1's pace at one event: the fingers do not move together
+    assert Trajectory.from_result(pickup_result(f1, uneven, phases), speed_m_s=0.01).segment_count > 2
+
+
+def test_a_point_must_be_its_frame_position_and_both_fingers_must_appear_together():
+    f1, f2, phases = squeeze_and_lift()
+    shifted = pickup_result(f1, f2, phases)
+    shifted["trajectories"]["F1"] = shifted["trajectories"]["F1"][1:] + shifted["trajectories"]["F1"][-1:]
+    with pytest.raises(TrajectoryFormatError, match="F1 point 0 is not its position"):
+        Trajectory.from_result(shifted, speed_m_s=0.01)
+    lonely = pickup_result(f1, f2, phases)
+    del lonely["frames"][3]["bodies"]["F2"]
+    with pytest.raises(TrajectoryFormatError, match="frame 3 has F1 but not the other driven finger"):
+        Trajectory.from_result(lonely, speed_m_s=0.01)
+    short = pickup_result(f1, f2, phases)
+    short["trajectories"]["F1"].pop()
+    short["trajectories"]["F2"].pop()
+    with pytest.raises(TrajectoryFormatError, match=r"11 frames for 10 trajectory points \(2 frames without F1 and F2\)"):
+        Trajectory.from_result(short, speed_m_s=0.01)

@@ -116,9 +116,18 @@ class Console:
         assert response.status_code == 201, response.text
         return response.json()
 
-    def approve(self, trajectory: dict, headers: dict[str, str] | None = None) -> httpx.Response:
+    def plan(self, trajectory: dict) -> dict:
+        response = self.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin)
+        assert response.status_code == 200, response.text
+        return response.json()
+
+    def approve(self, trajectory: dict, headers: dict[str, str] | None = None, plan_sha256: str | None = None) -> httpx.Response:
+        if plan_sha256 is None:  # the plan's hash, or any hash where there is no plan (the approval must refuse)
+            response = self.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin)
+            plan_sha256 = response.json()["sha256"] if response.status_code == 200 else "0" * 64
         return self.client.post("/api/v1/approvals", headers=headers or self.admin,
-                                json={"trajectory_id": trajectory["id"], "trajectory_sha256": trajectory["sha256"], "confirm": True})
+                                json={"trajectory_id": trajectory["id"], "trajectory_sha256": trajectory["sha256"],
+                                      "plan_sha256": plan_sha256, "confirm": True})
 
     def execute(self, approval_id: int, sha256: str, key: str | None, headers: dict[str, str] | None = None) -> httpx.Response:
         extra = {"Idempotency-Key": key} if key is not None else {}

@@ -43,6 +43,16 @@ def populated_store(tmp_path_factory) -> Path:
     return data / "softgrasp.sqlite3"
 
 
+PLAN_COLUMNS = {("approvals", "plan_sha256"), ("approvals", "calibration_sha256"), ("executions", "plan_sha256"),
+                ("executions", "calibration_sha256"), ("executions", "phase")}
+
+
+def columns(database) -> set[tuple[str, str]]:
+    with database.read_engine.connect() as connection:
+        found = inspect(connection)
+        return {(table, column["name"]) for table in ("approvals", "executions") for column in found.get_columns(table)}
+
+
 def test_downgrade_one_revision_and_upgrade_again_lose_no_rows(populated_store, tmp_path):
     copy = tmp_path / "copy.sqlite3"
     with sqlite3.connect(populated_store) as source, sqlite3.connect(copy) as target:
@@ -51,17 +61,23 @@ def test_downgrade_one_revision_and_upgrade_again_lose_no_rows(populated_store, 
     assert all(before[table] > 0 for table in ("users", "tokens", "runs", "trajectories", "approvals", "executions",
                                                 "idempotency_keys", "audit_events"))
     database = open_database(f"sqlite:///{copy}")
+    head = migrate.head_revision()
     try:
-        assert migrate.current_revision(database) == migrate.head_revision() == "0002"
-        assert EXPIRY_INDEXES <= indexes(database)
+        assert migrate.current_revision(database) == head == "0004"
+        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS <= columns(database)
         migrate.downgrade(database, "-1")
+        assert migrate.current_revision(database) == "0003"
+        assert row_counts(copy) == before and not PLAN_COLUMNS & columns(database)
+        assert ("executions", "uq_executions_one_per_rig") in indexes(database)
+        migrate.downgrade(database, "0001")
         assert migrate.current_revision(database) == "0001"
         assert row_counts(copy) == before
         assert not EXPIRY_INDEXES & indexes(database)
         migrate.upgrade(database)
-        assert migrate.current_revision(database) == "0002"
+        assert migrate.current_revision(database) == head
         assert row_counts(copy) == before
-        assert EXPIRY_INDEXES <= indexes(database)
+        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS <= columns(database)
+        assert ("executions", "uq_executions_one_per_rig") in indexes(database)
     finally:
         database.dispose()
     with sqlite3.connect(copy) as connection, pytest.raises(sqlite3.IntegrityError, match="append-only"):

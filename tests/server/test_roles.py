@@ -11,7 +11,7 @@ from app.server.models import ROLES
 # Minimum role per (method, path); "any" = every authenticated user. Every API route must be listed.
 REQUIRED = {
     ("POST", "/api/v1/auth/logout"): "any", ("GET", "/api/v1/auth/me"): "any", ("POST", "/api/v1/auth/password"): "any",
-    ("POST", "/api/v1/stop"): "any",
+    ("GET", "/api/v1/stop"): "viewer", ("POST", "/api/v1/stop/clear"): "operator",
     ("GET", "/api/v1/users"): "admin", ("POST", "/api/v1/users"): "admin", ("PATCH", "/api/v1/users/{user_id}"): "admin",
     ("GET", "/api/v1/scenarios"): "viewer", ("POST", "/api/v1/scenarios"): "planner",
     ("GET", "/api/v1/scenarios/{scenario_id}"): "viewer", ("PUT", "/api/v1/scenarios/{scenario_id}"): "planner",
@@ -23,13 +23,15 @@ REQUIRED = {
     ("POST", "/api/v1/runs/{run_id}/view"): "viewer",
     ("POST", "/api/v1/runs/{run_id}/trajectories"): "planner", ("GET", "/api/v1/runs/{run_id}/trajectories"): "viewer",
     ("GET", "/api/v1/trajectories/{trajectory_id}"): "viewer", ("GET", "/api/v1/trajectories/{trajectory_id}/canonical"): "viewer",
+    ("GET", "/api/v1/trajectories/{trajectory_id}/plan"): "viewer",
     ("POST", "/api/v1/approvals"): "operator", ("GET", "/api/v1/approvals"): "viewer",
     ("GET", "/api/v1/approvals/{approval_id}"): "viewer", ("POST", "/api/v1/approvals/{approval_id}/revoke"): "operator",
     ("POST", "/api/v1/executions"): "operator", ("GET", "/api/v1/executions"): "viewer",
     ("GET", "/api/v1/executions/{execution_id}"): "viewer", ("GET", "/api/v1/executions/{execution_id}/events"): "viewer",
     ("GET", "/api/v1/audit"): "operator", ("GET", "/api/v1/info"): "viewer",
 }
-PUBLIC = {("POST", "/api/v1/auth/token")}
+# STOP is the safe direction: anyone who reaches the console may send it (audited with address and user).
+PUBLIC = {("POST", "/api/v1/auth/token"), ("POST", "/api/v1/stop")}
 
 
 def api_routes(app) -> list[tuple[str, str]]:
@@ -80,3 +82,12 @@ def test_stop_is_allowed_to_every_role_and_never_rate_limited(app_console, role)
     headers = app_console.user(role)
     codes = {app_console.client.post("/api/v1/stop", headers=headers).status_code for _ in range(25)}
     assert codes == {200}
+
+
+def test_stop_is_accepted_without_a_token_and_audited_with_address_and_user(app_console):
+    client = app_console.client
+    for headers in ({}, {"Authorization": "Bearer made-up"}, app_console.admin):
+        assert client.post("/api/v1/stop", headers=headers).status_code == 200
+    stops = app_console.audit("stop")
+    assert [s["actor_name"] for s in stops][:3] == ["admin", "anonymous", "anonymous"]
+    assert all(s["client"] == "testclient" for s in stops)

@@ -72,7 +72,7 @@ def test_nobody_approves_an_invalid_trajectory_or_a_wrong_hash(app_console):
 def test_execute_requires_key_matching_hash_live_approval(app_console, approved):
     trajectory, approval = approved
     sha = trajectory["sha256"]
-    assert app_console.execute(approval["id"], sha, None).status_code == 400
+    assert app_console.execute(approval["id"], sha, None).status_code == 422  # Idempotency-Key is a required header
     assert app_console.execute(999, sha, "k-missing").status_code == 404
     mismatch = app_console.execute(approval["id"], "f" * 64, "k-mismatch")
     assert mismatch.status_code == 409 and "not" in mismatch.json()["detail"]
@@ -88,7 +88,7 @@ def test_execute_requires_key_matching_hash_live_approval(app_console, approved)
     reused = app_console.execute(approval["id"], sha, "k-2")
     assert reused.status_code == 409 and "already used" in reused.json()["detail"]
     outcomes = [a["outcome"] for a in app_console.audit("execution.start")]
-    assert outcomes.count("ok") == 1 and outcomes.count("refused") == 5
+    assert outcomes.count("ok") == 1 and outcomes.count("refused") == 4  # the missing header never reaches the route
 
 
 def test_revoked_and_expired_approvals_are_refused(tmp_path):
@@ -123,9 +123,12 @@ def test_one_execution_per_rig_and_stop_aborts_it(tmp_path):
         assert time.perf_counter() - began < 1.0
         assert stopped.status_code == 200 and stopped.json()["stopped_execution_ids"] == [first["id"]]
         done = running.wait_execution(first["id"], timeout_s=10)
-        assert done["state"] == "aborted" and done["detail"] == "stopped by operator"
+        assert done["state"] == "aborted" and done["detail"].startswith("stopped by STOP #1 at ")
         events = running.client.get(f"/api/v1/executions/{first['id']}/events", headers=running.admin).text
         assert '"state": "aborted"' in events
+        latched = running.execute(approval["id"], other["sha256"], "c")
+        assert latched.status_code == 409 and "STOP #1" in latched.json()["detail"]
+        assert running.client.post("/api/v1/stop/clear", headers=running.admin, json={"reason": "checked"}).status_code == 200
         assert running.execute(approval["id"], other["sha256"], "c").status_code == 201
         assert [a["actor_name"] for a in running.audit("stop")][:1] != ["admin"]
 

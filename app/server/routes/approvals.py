@@ -1,4 +1,5 @@
-"""Approvals: an operator approves exactly one trajectory hash; approvals expire and can be revoked."""
+"""Approvals: an operator approves exactly one device plan (its hash, over what will move, the
+trajectory, the calibration, the device limits and the rig); approvals expire and can be revoked."""
 
 from __future__ import annotations
 
@@ -11,8 +12,9 @@ from sqlalchemy.orm import Session
 
 from app.server.audit import audit
 from app.server.deps import Operator, ReadSession, ServicesDep, Viewer, WriteSession, client_address
-from app.server.models import ApprovalRow, ExecutionRow, TrajectoryRow, User
+from app.server.models import ApprovalRow, ExecutionRow, RunRow, TrajectoryRow, User
 from app.server.routes.common import PathId, get_or_404
+from app.server.routes.trajectories import current_plan
 from app.server.schemas import ApprovalCreate, ApprovalPublic, ErrorPublic
 
 router = APIRouter(prefix="/approvals", tags=["approvals"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
@@ -28,7 +30,7 @@ def approval_public(session: Session, approval: ApprovalRow) -> ApprovalPublic:
     execution_id = session.scalar(select(ExecutionRow.id).where(ExecutionRow.approval_id == approval.id))
     return ApprovalPublic(
         id=approval.id, trajectory_id=approval.trajectory_id, trajectory_sha256=approval.trajectory_sha256,
-        approved_by=names.get(approval.approved_by, "?"), created_at=approval.created_at, expires_at=approval.expires_at,
+        plan_sha256=approval.plan_sha256, calibration_sha256=approval.calibration_sha256, approved_by=names.get(approval.approved_by, "?"), created_at=approval.created_at, expires_at=approval.expires_at,
         revoked_at=approval.revoked_at, revoked_by=names.get(approval.revoked_by) if approval.revoked_by else None,
         used_by_execution=execution_id, active=is_active(approval, execution_id is not None),
     )
@@ -62,18 +64,27 @@ def approve(body: ApprovalCreate, user: Operator, request: Request, services: Se
             reason = (409, f"trajectory {trajectory.id} was validated for rig '{trajectory.rig}', not the configured '{services.rig.name}'")
         elif (current := active_approval(session, trajectory.id)) is not None:
             reason = (409, f"trajectory {trajectory.id} already has active approval {current.id}")
+        else:
+            plan, problem = current_plan(services, session.get(RunRow, trajectory.run_id), trajectory)
+            if problem is not None:
+                reason = (409, problem)
+            elif plan.sha256 != body.plan_sha256:
+                reason = (409, f"plan_sha256: the plan of trajectory {trajectory.id} on this rig is now {plan.sha256}, "
+                               f"not {body.plan_sha256} (calibration, limits or rig changed): review it again")
         if reason is not None:
             audit(session, "approval.create", actor=user, outcome="refused", target_type="trajectory",
                   target_id=body.trajectory_id, client=client, sha256=body.trajectory_sha256, reason=reason[1])
         else:
             approval = ApprovalRow(
-                trajectory_id=trajectory.id, trajectory_sha256=trajectory.sha256, approved_by=user.id,
+                trajectory_id=trajectory.id, trajectory_sha256=trajectory.sha256, plan_sha256=plan.sha256,
+                calibration_sha256=plan.calibration_sha256, approved_by=user.id,
                 expires_at=datetime.now(timezone.utc) + timedelta(seconds=services.settings.approval_ttl_s),
             )
             session.add(approval)
             session.flush()
             audit(session, "approval.create", actor=user, target_type="approval", target_id=approval.id, client=client,
-                  trajectory_id=trajectory.id, sha256=trajectory.sha256, expires_at=approval.expires_at.isoformat())
+                  trajectory_id=trajectory.id, sha256=trajectory.sha256, plan_sha256=plan.sha256,
+                  calibration_sha256=plan.calibration_sha256, expires_at=approval.expires_at.isoformat())
             result = approval_public(session, approval)
     if reason is not None:
         raise HTTPException(reason[0], reason[1])

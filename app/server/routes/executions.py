@@ -1,5 +1,6 @@
-"""Executions: start only with a valid approval of that exact hash and an Idempotency-Key; one per
-rig; live progress; POST /stop (separate router) aborts everything."""
+"""Executions: start only with a valid approval whose plan hash the rig's plan still has, an
+Idempotency-Key, and the stop latch clear; one per rig; live progress; POST /stop (separate
+router) latches the rig and aborts everything."""
 
 from __future__ import annotations
 
@@ -18,11 +19,10 @@ from app.server.audit import audit
 from app.server.deps import Operator, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import ApprovalRow, ExecutionRow, IdempotencyRow, RunRow, TrajectoryRow, User
 from app.server.routes.common import PathId, first_or_404, progress_stream, public_columns
-from app.server.routes.trajectories import rebuild
+from app.server.routes.trajectories import current_plan
 from app.server.schemas import ErrorPublic, ExecutionCreate, ExecutionList, ExecutionPublic
 from app.server.services import Services
-from hardware.errors import TrajectoryFormatError
-from hardware.trajectory import Trajectory
+from hardware.plan import ExecutionPlan
 
 router = APIRouter(prefix="/executions", tags=["executions"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
 
@@ -50,11 +50,13 @@ def replay(record: IdempotencyRow, request_fingerprint: str) -> JSONResponse:
     return JSONResponse(json.loads(record.response), status_code=record.status_code, headers={"Idempotent-Replayed": "true"})
 
 
-def check_and_create(session: Session, services: Services, user: User, body: ExecutionCreate, key: str, request_fingerprint: str) -> tuple[JSONResponse, int | None, Trajectory | None]:
+def check_and_create(session: Session, services: Services, user: User, body: ExecutionCreate, key: str, request_fingerprint: str) -> tuple[JSONResponse, int | None, ExecutionPlan | None]:
     """One transaction: replay, refuse (``Refusal``), or create the execution as ``executing``."""
     record = session.scalars(select(IdempotencyRow).where(IdempotencyRow.user_id == user.id, IdempotencyRow.key == key)).first()
     if record is not None:
         return replay(record, request_fingerprint), None, None
+    if (latched := services.rig.gate.reason) is not None:
+        raise Refusal(409, latched)
     approval = session.get(ApprovalRow, body.approval_id)
     if approval is None:
         raise Refusal(404, f"approval {body.approval_id} not found")
@@ -68,32 +70,34 @@ def check_and_create(session: Session, services: Services, user: User, body: Exe
     used = session.scalar(select(ExecutionRow.id).where(ExecutionRow.approval_id == approval.id))
     if used is not None:
         raise Refusal(409, f"approval {approval.id} was already used by execution {used}; approve again")
+    if approval.plan_sha256 is None:
+        raise Refusal(409, f"approval {approval.id} predates plan hashes; review the plan and approve again")
     trajectory_row = session.get(TrajectoryRow, approval.trajectory_id)
-    run = session.get(RunRow, trajectory_row.run_id) if trajectory_row is not None else None
-    if trajectory_row is None or run is None or run.result is None:
-        raise Refusal(409, f"the trajectory of approval {approval.id} or its run no longer exists")
-    if not trajectory_row.valid or trajectory_row.rig != services.rig.name:
-        raise Refusal(409, f"trajectory {trajectory_row.id} is not valid for the configured rig '{services.rig.name}'")
-    try:
-        trajectory = rebuild(run, trajectory_row)
-    except TrajectoryFormatError as error:
-        raise Refusal(409, f"trajectory {trajectory_row.id} cannot be rebuilt from run {run.id}: {error}") from None
-    if trajectory.sha256() != approval.trajectory_sha256 or trajectory_row.sha256 != approval.trajectory_sha256:
-        raise Refusal(409, f"trajectory {trajectory_row.id} rebuilt from its run hashes to {trajectory.sha256()}, not the approved {approval.trajectory_sha256}")
+    if trajectory_row is None:
+        raise Refusal(409, f"the trajectory of approval {approval.id} no longer exists")
+    if trajectory_row.sha256 != approval.trajectory_sha256:
+        raise Refusal(409, f"trajectory {trajectory_row.id} hashes to {trajectory_row.sha256}, not the approved {approval.trajectory_sha256}")
+    plan, problem = current_plan(services, session.get(RunRow, trajectory_row.run_id), trajectory_row)
+    if plan is None:
+        raise Refusal(409, problem)
+    if plan.sha256 != approval.plan_sha256:
+        raise Refusal(409, f"the plan recompiled now hashes to {plan.sha256}, not the approved {approval.plan_sha256} "
+                           "(calibration, limits or rig changed); nothing was sent: review it and approve again")
     busy = session.scalar(select(ExecutionRow.id).where(ExecutionRow.rig == services.rig.name, ExecutionRow.state == "executing"))
     if busy is not None:
         raise Refusal(409, f"rig '{services.rig.name}' is busy with execution {busy}")
     execution = ExecutionRow(
         approval_id=approval.id, trajectory_id=trajectory_row.id, trajectory_sha256=approval.trajectory_sha256,
         rig=services.rig.name, backend=services.settings.backend, state="executing",
-        segment_count=trajectory.segment_count, started_by=user.id,
+        segment_count=len(plan.segments), plan_sha256=plan.sha256, calibration_sha256=plan.calibration_sha256,
+        started_by=user.id,
     )
     session.add(execution)
     session.flush()
     document = ExecutionPublic.model_validate(execution).model_dump(mode="json")
     session.add(IdempotencyRow(user_id=user.id, key=key, fingerprint=request_fingerprint, status_code=201,
                                response=json.dumps(document, allow_nan=False)))
-    return JSONResponse(document, status_code=201), execution.id, trajectory
+    return JSONResponse(document, status_code=201), execution.id, plan
 
 
 @router.post("", response_model=ExecutionPublic, status_code=201, responses={
@@ -101,20 +105,22 @@ def check_and_create(session: Session, services: Services, user: User, body: Exe
 })
 def start_execution(
     body: ExecutionCreate, user: Operator, request: Request, services: ServicesDep, session: WriteSession,
-    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key", max_length=IDEMPOTENCY_KEY_MAX,
-                                                  description="required; same key + same request replays the response")] = None,
+    idempotency_key: Annotated[str, Header(alias="Idempotency-Key", min_length=1, max_length=IDEMPOTENCY_KEY_MAX,
+                                           description="a fresh random value per intended execution; "
+                                                       "the same key with the same request replays the response")],
 ) -> JSONResponse:
     client = client_address(request)
     request_fingerprint = fingerprint(body)
     try:
-        if not idempotency_key or not idempotency_key.strip():
-            raise Refusal(400, "Idempotency-Key: header required (a fresh random value per intended execution)")
+        if not idempotency_key.strip():
+            raise Refusal(422, "Idempotency-Key: must not be blank (a fresh random value per intended execution)")
         try:
             with session.begin():
-                response, execution_id, trajectory = check_and_create(session, services, user, body, idempotency_key, request_fingerprint)
+                response, execution_id, plan = check_and_create(session, services, user, body, idempotency_key, request_fingerprint)
                 if execution_id is not None:
                     audit(session, "execution.start", actor=user, target_type="execution", target_id=execution_id, client=client,
-                          approval_id=body.approval_id, sha256=body.trajectory_sha256, rig=services.rig.name)
+                          approval_id=body.approval_id, sha256=body.trajectory_sha256, rig=services.rig.name,
+                          plan_sha256=plan.sha256, calibration_sha256=plan.calibration_sha256)
         except IntegrityError:
             # A concurrent request (PostgreSQL) won the race for this key or for the rig.
             with session.begin():
@@ -129,8 +135,8 @@ def start_execution(
                   target_id=body.approval_id, client=client, sha256=body.trajectory_sha256, status=refusal.status_code,
                   reason=refusal.message)
         raise HTTPException(refusal.status_code, refusal.message) from None
-    if execution_id is not None and trajectory is not None:
-        services.executions.start(execution_id, trajectory)
+    if execution_id is not None and plan is not None:
+        services.executions.start(execution_id, plan)
     return response
 
 

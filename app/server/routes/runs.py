@@ -14,7 +14,7 @@ from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSess
 from app.server.models import RunRow, ScenarioRow, utc_now
 from app.server.routes.common import PathId, first_or_404, get_or_404, progress_stream, public_columns
 from app.scenario import ScenarioError, parse_scenario
-from app.server.schemas import ErrorPublic, RunCreate, RunList, RunPublic, ViewerLink
+from app.server.schemas import ErrorPublic, RunCreate, RunList, RunPublic, ScenarioDocument, ViewerLink
 from app.viewer.commands import ShowResult
 from app.server.workers.solver import QueueFull
 
@@ -102,7 +102,7 @@ def read_result(run_id: PathId, user: Viewer, session: ReadSession) -> Response:
     return Response(run.result, media_type="application/json")
 
 
-@router.get("/{run_id}/scenario", responses={404: {"model": ErrorPublic}})
+@router.get("/{run_id}/scenario", response_model=ScenarioDocument, responses={404: {"model": ErrorPublic}})
 def read_run_scenario(run_id: PathId, user: Viewer, session: ReadSession) -> dict[str, Any]:
     """The scenario exactly as it was when the run started."""
     return json.loads(get_or_404(session, RunRow, run_id, "run").scenario_document)

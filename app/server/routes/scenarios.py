@@ -7,10 +7,11 @@ import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Request, Response, status
+from pydantic import ValidationError
 from sqlalchemy import Connection, bindparam, func, select, update
 from sqlalchemy.exc import IntegrityError
 
-from app.scenario import ScenarioError, parse_scenario
+from app.scenario import AnyScenario, PickupScenario, Scenario, ScenarioError, describe_validation_error
 from app.server.audit import audit
 from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.meshes import MeshError, MeshFileType, parse_mesh
@@ -18,6 +19,7 @@ from app.server.models import MeshRow, ScenarioRow, utc_now
 from app.server.routes.common import PathId, first_or_404, get_or_404, public_columns
 from app.server.schemas import (
     ErrorPublic, MeshPublic, ScenarioCreate, ScenarioList, ScenarioPublic, ScenarioSummary, ScenarioUpdate,
+    integral_floats_as_ints,
 )
 
 router = APIRouter(prefix="/scenarios", tags=["scenarios"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
@@ -29,10 +31,29 @@ SCENARIO_EXISTS = select(ScenarioRow.id).where(ScenarioRow.id == bindparam("id")
 SCENARIO_MESHES = select(*public_columns(MeshRow, MeshPublic)).where(MeshRow.scenario_id == bindparam("id")).order_by(MeshRow.id)
 
 
-def canonical_document(document: dict[str, Any]) -> str:
-    """Validate with the scenario model; 422 naming the field (prefixed ``document.``)."""
+def strict_scenario(document: dict[str, Any]) -> AnyScenario:
+    """The scenario models in strict mode: what the published ``ScenarioDocument`` schema allows, no more.
+
+    A number must be a JSON number (``true`` or ``"0.01"`` is refused; an integer is fine where a float
+    is expected), ``schema`` must be the number 1, and ``base_dir`` is the loader's, never a document's.
+    """
+    document = integral_floats_as_ints(document)
+    if "base_dir" in document:
+        raise ScenarioError("base_dir: Extra inputs are not permitted")
+    if isinstance(document.get("schema"), bool):  # Literal[1] matches True (True == 1)
+        raise ScenarioError("schema: Input should be 1")
+    model = PickupScenario if document.get("analysis") == "pickup" else Scenario
     try:
-        scenario = parse_scenario(document)
+        # JSON mode: arrays are tuples there; NaN/Infinity (Python's JSON extensions) reach the model and are refused by name.
+        return model.model_validate_json(json.dumps(document), strict=True)
+    except ValidationError as error:
+        raise ScenarioError(describe_validation_error(error)) from None
+
+
+def canonical_document(document: dict[str, Any]) -> str:
+    """Validate with the scenario model (strictly); 422 naming the field (prefixed ``document.``)."""
+    try:
+        scenario = strict_scenario(document)
     except ScenarioError as error:
         message = "; ".join(f"document.{part.strip()}" for part in str(error).split("; "))
         raise HTTPException(422, message) from None
@@ -117,20 +138,42 @@ def mesh_public(row: MeshRow) -> MeshPublic:
                       bounds_m=json.loads(row.bounds_m), created_at=row.created_at)
 
 
+# The file format is the body's media type (IANA model/stl, model/obj). Clients of the first API
+# version send application/octet-stream with ?file_type=stl|obj; that still works, unpublished.
+MESH_MEDIA_TYPES: dict[str, MeshFileType] = {"model/stl": "stl", "model/obj": "obj"}
 MESH_UPLOAD_BODY = {
-    "requestBody": {"required": True, "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}}},
+    "requestBody": {"required": True, "description": "the mesh file's bytes; 422 if they do not parse as a mesh of that format", "content": {
+        "model/stl": {"schema": {"type": "string", "format": "binary", "description": "binary or ASCII STL"}},
+        "model/obj": {"schema": {"type": "string", "format": "binary", "description": "Wavefront OBJ (UTF-8 text)"}},
+    }},
 }
+
+
+def mesh_file_type(request: Request, legacy_file_type: MeshFileType | None) -> MeshFileType:
+    media_type = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+    file_type = MESH_MEDIA_TYPES.get(media_type)
+    if file_type is None and media_type in ("", "application/octet-stream") and legacy_file_type is not None:
+        return legacy_file_type
+    if file_type is None or legacy_file_type not in (None, file_type):
+        raise HTTPException(status.HTTP_415_UNSUPPORTED_MEDIA_TYPE,
+                            f"Content-Type: send a mesh as model/stl or model/obj, not {media_type or 'no media type'}"
+                            + (f" with file_type={legacy_file_type}" if legacy_file_type else ""))
+    return file_type
 
 
 @router.post(
     "/{scenario_id}/meshes", response_model=MeshPublic, status_code=201, openapi_extra=MESH_UPLOAD_BODY,
-    responses={404: {"model": ErrorPublic}, 413: {"model": ErrorPublic}, 422: {"model": ErrorPublic}},
+    responses={404: {"model": ErrorPublic}, 413: {"model": ErrorPublic}, 415: {"model": ErrorPublic},
+               422: {"model": ErrorPublic, "description": "the bytes are not a valid mesh of that format (malformed, "
+                                                          "not finite, no triangles, more than max_mesh_faces)"}},
 )
 async def upload_mesh(
-    scenario_id: PathId, file_type: Annotated[MeshFileType, Query(description="explicit file type: stl or obj")],
-    user: Planner, request: Request, services: ServicesDep,
+    scenario_id: PathId, user: Planner, request: Request, services: ServicesDep,
+    file_type: Annotated[MeshFileType | None, Query(include_in_schema=False)] = None,
 ) -> MeshPublic:
-    """Raw file bytes as the body (``application/octet-stream``); limited to ``max_mesh_bytes`` (413)."""
+    """The mesh file as the body, its format as the media type (``model/stl``, ``model/obj``; anything else
+    is 415); limited to ``max_mesh_bytes`` (413)."""
+    file_type = mesh_file_type(request, file_type)
     data = await request.body()  # the body-size middleware has capped it at max_mesh_bytes (413)
     try:
         parsed = await asyncio.to_thread(parse_mesh, data, file_type, services.settings.max_mesh_faces)

@@ -11,8 +11,10 @@ from app.server.audit import audit
 from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import RunRow, TrajectoryRow
 from app.server.routes.common import PathId, get_or_404
-from app.server.schemas import ErrorPublic, TrajectoryCreate, TrajectoryPublic, ValidationReport
-from hardware.errors import TrajectoryFormatError
+from app.server.schemas import ErrorPublic, PlanPublic, TrajectoryCreate, TrajectoryPublic, ValidationReport
+from app.server.services import Services
+from hardware.errors import TrajectoryFormatError, TrajectoryValidationError
+from hardware.plan import ExecutionPlan
 from hardware.trajectory import Trajectory
 
 router = APIRouter(tags=["trajectories"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
@@ -29,6 +31,35 @@ def rebuild(run: RunRow, row: TrajectoryRow) -> Trajectory:
     """The trajectory recomputed from the stored result (the executor runs this, not the client's copy)."""
     assert run.result is not None
     return Trajectory.from_result(json.loads(run.result), mode=row.mode, speed_m_s=row.speed_m_s, accel_m_s2=row.accel_m_s2)  # type: ignore[arg-type]
+
+
+def current_plan(services: Services, run: RunRow | None, row: TrajectoryRow) -> tuple[ExecutionPlan, None] | tuple[None, str]:
+    """The device plan of a stored trajectory on the configured rig now, or why there is none."""
+    if run is None or run.result is None:
+        return None, f"the run of trajectory {row.id} no longer exists"
+    if not row.valid or row.rig != services.rig.name:
+        return None, f"trajectory {row.id} is not valid for the configured rig '{services.rig.name}'"
+    try:
+        trajectory = rebuild(run, row)
+    except TrajectoryFormatError as error:
+        return None, f"trajectory {row.id} cannot be rebuilt from run {run.id}: {error}"
+    if trajectory.sha256() != row.sha256:
+        return None, f"trajectory {row.id} rebuilt from its run hashes to {trajectory.sha256()}, not {row.sha256}"
+    try:
+        return services.rig.plan(trajectory), None
+    except TrajectoryValidationError as error:
+        return None, f"trajectory {row.id} fails validation on the rig now: {error}"
+
+
+@router.get("/trajectories/{trajectory_id}/plan", response_model=PlanPublic, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
+def read_plan(trajectory_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession) -> PlanPublic:
+    """Everything that will move if this trajectory is approved and executed: the hand's HI, the
+    approach from home, every segment and the retract, in device units, with the hash to approve."""
+    row = get_or_404(session, TrajectoryRow, trajectory_id, "trajectory")
+    plan, problem = current_plan(services, session.get(RunRow, row.run_id), row)
+    if plan is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, problem)
+    return services.rig.plan_public(plan)
 
 
 @router.post("/runs/{run_id}/trajectories", response_model=TrajectoryPublic, status_code=201,

@@ -1,16 +1,23 @@
 """Hardware executions: one thread per execution, at most one per rig (the database enforces it).
 
 The route commits the execution as ``executing`` (and its audit row) before ``start`` is called,
-so the record exists before the first hardware byte. ``stop_all`` aborts every execution from
-any thread and never waits on the database first. ``recover`` runs at start-up before serving:
-it stops both devices and marks executions left ``executing`` by a crash as ``aborted``.
+so the record exists before the first hardware byte. ``emergency_stop`` latches the rig's gate
+first (from then on no device write but a stop begins, whether or not an execution has reached
+this manager yet), stops every execution and the devices on a lane of its own, waits until the
+stopped executions have left the devices, and persists the latch; it never waits on the
+database. Each completed step is committed as it completes, so the record shows how far an
+execution got also after a crash. ``recover`` runs at start-up before serving: it stops both
+devices and marks executions left ``executing`` by a crash as ``aborted``.
 """
 
 from __future__ import annotations
 
+import asyncio
 import json
 import logging
 import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,33 +27,51 @@ from app.server.audit import audit
 from app.server.db import Database
 from app.server.models import ExecutionRow, utc_now
 from app.server.rig import Rig
+from app.server.stop_latch import StopLatch, StopRecord
 from app.server.workers.progress import ProgressBoard
 from hardware.errors import ExecutionAborted, HardwareError
 from hardware.executor import Executor, ExecutorSettings, Progress
+from hardware.plan import ExecutionPlan
 from hardware.recorder import Recorder
-from hardware.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
+
+
+STOP_SETTLE_S = 2.0
 
 
 @dataclass
 class ActiveExecution:
     execution_id: int
     stop_requested: threading.Event = field(default_factory=threading.Event)
+    stop_reason: str = ""
     executor: Executor | None = None
     thread: threading.Thread | None = None
     lock: threading.Lock = field(default_factory=threading.Lock)
+    left_devices: threading.Event = field(default_factory=threading.Event)
+
+
+@dataclass(frozen=True)
+class StopOutcome:
+    record: StopRecord
+    stopped_execution_ids: list[int]
+    devices_stopped: bool
+    device_error: str | None
+    latch_durable: bool
 
 
 class ExecutionManager:
-    def __init__(self, database: Database, rig: Rig, board: ProgressBoard, log_dir: Path) -> None:
+    def __init__(self, database: Database, rig: Rig, board: ProgressBoard, log_dir: Path, latch: StopLatch) -> None:
         self.database = database
         self.rig = rig
         self.board = board
         self.log_dir = log_dir
+        self.latch = latch
         self._lock = threading.Lock()
         self._active: dict[int, ActiveExecution] = {}
         self.executor_settings = ExecutorSettings(time_scale=rig.settings.device_time_scale)
+        # STOP's own lane: never behind the shared thread pool, password hashing or the store.
+        self._stop_lane = ThreadPoolExecutor(max_workers=2, thread_name_prefix="stop")
 
     def recorder_path(self, execution_id: int) -> Path:
         return self.log_dir / f"execution-{execution_id}.jsonl"
@@ -70,31 +95,67 @@ class ExecutionManager:
             log.warning("aborted %d execution(s) left running by a previous server: %s", len(left), list(left))
         return list(left)
 
-    def start(self, execution_id: int, trajectory: Trajectory) -> None:
+    def start(self, execution_id: int, plan: ExecutionPlan) -> None:
         active = ActiveExecution(execution_id)
-        thread = threading.Thread(target=self._run, args=(active, trajectory), name=f"execution-{execution_id}", daemon=True)
+        thread = threading.Thread(target=self._run, args=(active, plan), name=f"execution-{execution_id}", daemon=True)
         active.thread = thread
         with self._lock:
             self._active[execution_id] = active
+        if self.rig.gate.reason is not None:
+            self._request_stop(active, self.rig.gate.reason)
         self.board.publish("execution", execution_id, state="executing", segments_completed=0,
-                           segment_count=trajectory.segment_count, phase="connecting")
+                           segment_count=len(plan.segments), phase="connecting")
         thread.start()
 
     def active_ids(self) -> list[int]:
         with self._lock:
             return sorted(self._active)
 
-    def stop_all(self) -> list[int]:
-        """Abort every execution now; returns their ids."""
+    async def emergency_stop(self, client: str) -> StopOutcome:
+        """POST /stop: latch at once (on the event loop), then stop everything on the stop lane."""
+        record = self.latch.engage(client)
+        return await asyncio.wrap_future(self._stop_lane.submit(self._stop_everything, record))
+
+    def _stop_everything(self, record: StopRecord) -> StopOutcome:
+        stopped = self.stop_all(f"stopped by {record.describe()}")
+        devices_stopped, problem = True, None
+        if not stopped:
+            try:
+                self.stop_idle_devices()
+            except (HardwareError, OSError) as error:
+                devices_stopped, problem = False, f"{type(error).__name__}: {error}"
+                log.error("stop with no execution running: devices not reachable: %s", problem)
+        return StopOutcome(record, stopped, devices_stopped, problem, self.latch.persist())
+
+    def stop_all(self, reason: str, settle_s: float = STOP_SETTLE_S) -> list[int]:
+        """Abort every execution now and wait (at most ``settle_s``) until each has left the devices.
+
+        The gate must already be latched: an execution registered later never writes."""
         with self._lock:
             actives = list(self._active.values())
         for active in actives:
-            active.stop_requested.set()
-            with active.lock:
-                executor = active.executor
-            if executor is not None:
-                executor.abort()
+            self._request_stop(active, reason)
+        deadline = time.monotonic() + settle_s
+        for active in actives:
+            if not active.left_devices.wait(max(0.0, deadline - time.monotonic())):
+                log.error("execution %d had not left the devices %.1f s after the stop", active.execution_id, settle_s)
         return [active.execution_id for active in actives]
+
+    def _request_stop(self, active: ActiveExecution, reason: str) -> None:
+        with active.lock:
+            if not active.stop_requested.is_set():
+                active.stop_reason = reason
+                active.stop_requested.set()
+            executor = active.executor
+        if executor is not None:
+            executor.abort()
+
+    def shutdown(self, timeout_s: float) -> None:
+        """Server shutdown: latch the gate (in memory only), abort what runs, and wait for it."""
+        self.rig.gate.latch("server shutdown")
+        self.stop_all("server shutdown", settle_s=timeout_s)
+        self.join(timeout_s)
+        self._stop_lane.shutdown(wait=False, cancel_futures=True)
 
     def stop_idle_devices(self) -> None:
         """/stop with nothing running still sends stop to both devices (real rig only)."""
@@ -109,47 +170,59 @@ class ExecutionManager:
         for thread in threads:
             thread.join(timeout=timeout_s)
 
-    def _run(self, active: ActiveExecution, trajectory: Trajectory) -> None:
+    def _run(self, active: ActiveExecution, plan: ExecutionPlan) -> None:
         execution_id = active.execution_id
-        state, detail, completed = "failed", "", 0
-        progress_seen: list[Progress] = []
+        state, detail = "failed", ""
+        completed = [0]
 
         def on_progress(progress: Progress) -> None:
-            progress_seen.append(progress)
-            done = 0 if progress.segment_index is None else progress.segment_index + 1
-            self.board.publish(
-                "execution", execution_id, state="executing", segments_completed=done,
-                segment_count=progress.segment_count, phase="approached" if progress.segment_index is None else "moving",
-                flange_pose_mm=[round(v, 3) for v in progress.flange_pose.as_tuple()[:3]],
-                finger_counts=progress.finger_counts, finger_strain=progress.finger_strain,
-            )
+            completed[0] = progress.segments_completed
+            self._record_progress(execution_id, progress)
 
         try:
             with Recorder(self.recorder_path(execution_id)) as recorder:
-                recorder.event("server", f"execution {execution_id} of {trajectory.sha256()}")
-                with self.rig.devices(recorder, initialize_hand=True) as (arm, finger):
-                    executor = Executor(arm, finger, self.rig.calibration, self.rig.facts, recorder,
-                                        self.executor_settings, on_progress=on_progress)
-                    with active.lock:
-                        active.executor = executor
-                    if active.stop_requested.is_set():
-                        executor.abort()
-                    report = executor.run(trajectory)
-                    state, detail, completed = "succeeded", f"completed {report.segments_completed} segment(s)", report.segments_completed
-        except ExecutionAborted as aborted:
-            state = "aborted"
-            detail = "stopped by operator" if active.stop_requested.is_set() else f"aborted: {aborted}"
-            completed = sum(1 for p in progress_seen if p.segment_index is not None)
+                recorder.event("server", f"execution {execution_id}: plan {plan.sha256}, calibration {plan.calibration_sha256}")
+                try:
+                    with self.rig.devices(recorder) as (arm, finger):
+                        executor = Executor(arm, finger, self.rig.calibration, self.rig.facts, recorder,
+                                            self.executor_settings, on_progress=on_progress)
+                        with active.lock:
+                            active.executor = executor
+                        if active.stop_requested.is_set():
+                            executor.abort()
+                        report = executor.run(plan)
+                        state, detail = "succeeded", f"completed {report.segments_completed} segment(s) and the retract"
+                finally:
+                    active.left_devices.set()
         except (HardwareError, OSError) as error:
-            state, detail = ("aborted", "stopped by operator") if active.stop_requested.is_set() else ("failed", f"{type(error).__name__}: {error}")
-            completed = sum(1 for p in progress_seen if p.segment_index is not None)
+            if active.stop_requested.is_set():
+                state, detail = "aborted", active.stop_reason
+            elif isinstance(error, ExecutionAborted):
+                state, detail = "aborted", f"aborted: {error}"
+            else:
+                state, detail = "failed", f"{type(error).__name__}: {error}"
         except Exception as error:  # noqa: BLE001 - the execution record must end in a terminal state
             log.exception("execution %d failed unexpectedly", execution_id)
             state, detail = "failed", f"internal error: {type(error).__name__}: {error}"
         finally:
-            self._finish(execution_id, state, detail, completed)
+            active.left_devices.set()
+            self._finish(execution_id, state, detail, completed[0])
             with self._lock:
                 self._active.pop(execution_id, None)
+
+    def _record_progress(self, execution_id: int, progress: Progress) -> None:
+        """Commit each completed step as it completes, then publish it."""
+        with self.database.write_sessions.begin() as session:
+            session.execute(
+                update(ExecutionRow).where(ExecutionRow.id == execution_id, ExecutionRow.state == "executing")
+                .values(segments_completed=progress.segments_completed, phase=progress.phase)
+            )
+        self.board.publish(
+            "execution", execution_id, state="executing", segments_completed=progress.segments_completed,
+            segment_count=progress.segment_count, phase=progress.phase,
+            flange_pose_mm=[round(v, 3) for v in progress.flange_pose.as_tuple()[:3]],
+            finger_counts=progress.finger_counts, finger_strain=progress.finger_strain,
+        )
 
     def _finish(self, execution_id: int, state: str, detail: str, completed: int) -> None:
         with self.database.write_sessions.begin() as session:

@@ -1,0 +1,111 @@
+"""The rig's stop latch: a STOP engages it, an operator clears it with a reason.
+
+While engaged, the rig's ``MotionGate`` refuses every device write but a stop, and the console
+refuses new executions (409 naming the stop). The state lives in one small JSON file next to the
+store, written atomically (temporary file, fsync, rename, fsync of the folder), so a latch
+survives a crash or restart and its write never waits behind the database's write queue.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+from dataclasses import asdict, dataclass, replace
+from datetime import datetime, timezone
+from pathlib import Path
+
+from hardware.gate import MotionGate
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class StopRecord:
+    """The latch's state. ``stop_id`` counts stops over the rig's life (0: never stopped)."""
+
+    engaged: bool = False
+    stop_id: int = 0
+    stopped_at: str | None = None
+    stopped_from: str | None = None
+    cleared_at: str | None = None
+    cleared_by: str | None = None
+    clear_reason: str | None = None
+
+    def describe(self) -> str:
+        return f"STOP #{self.stop_id} at {self.stopped_at} from {self.stopped_from}"
+
+
+class StopLatch:
+    def __init__(self, path: Path, gate: MotionGate) -> None:
+        self.path = path
+        self.gate = gate
+        self._lock = threading.Lock()
+        self._record = self._load()
+        if self._record.engaged:
+            gate.latch(self.refusal())
+            log.warning("the rig is latched by %s (from before this start); clear it with POST /api/v1/stop/clear",
+                        self._record.describe())
+
+    @property
+    def record(self) -> StopRecord:
+        return self._record
+
+    def refusal(self) -> str:
+        return f"the rig is stopped by {self._record.describe()}; an operator must clear it (POST /api/v1/stop/clear)"
+
+    def engage(self, client: str) -> StopRecord:
+        """Latch the gate now (no device write but a stop begins after this returns); persist later."""
+        with self._lock:
+            self._record = StopRecord(True, self._record.stop_id + 1, _now(), client)
+            self.gate.latch(self.refusal())
+            return self._record
+
+    def persist(self) -> bool:
+        """Write the current state durably; False (logged) when the disk refused."""
+        with self._lock:
+            record = self._record
+            try:
+                _write_atomically(self.path, json.dumps(asdict(record), sort_keys=True))
+            except OSError:
+                log.exception("the stop latch could not be written to %s", self.path)
+                return False
+        return True
+
+    def clear(self, username: str, reason: str) -> StopRecord:
+        """Release the gate and persist; the caller has checked that nothing is still stopping."""
+        with self._lock:
+            self._record = replace(self._record, engaged=False, cleared_at=_now(), cleared_by=username, clear_reason=reason)
+            _write_atomically(self.path, json.dumps(asdict(self._record), sort_keys=True))
+            self.gate.release()
+            return self._record
+
+    def _load(self) -> StopRecord:
+        try:
+            return StopRecord(**json.loads(self.path.read_text(encoding="utf-8")))
+        except FileNotFoundError:
+            return StopRecord()
+        except (OSError, ValueError, TypeError) as error:
+            # An unreadable latch fails closed: latched, until an operator clears it.
+            log.error("the stop latch %s is unreadable (%s): starting latched", self.path, error)
+            return StopRecord(True, 0, _now(), f"unreadable latch file {self.path.name}")
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat()
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_suffix(".tmp")
+    with open(temporary, "w", encoding="utf-8") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    os.replace(temporary, path)
+    directory = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(directory)
+    finally:
+        os.close(directory)
