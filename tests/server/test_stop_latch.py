@@ -1,0 +1,157 @@
+"""STOP latches the rig: against a starting execution, what the emulated devices *received*.
+
+The console drives both emulators through the real drivers and links. Each round starts an
+execution and sends STOP after a random delay (before the execution exists, while it is being
+committed, during HI or the approach); after the STOP answer neither emulator may receive any
+byte but a stop, the next execution is refused naming the stop, and clearing re-allows it.
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+from importlib import resources
+
+import httpx
+
+from app.server.settings import ServerSettings
+from hardware.adept.emulator import AdeptEmulator
+from hardware.adept.simple_message import CobraPose, MsgType
+from hardware.barrett.emulator import BarrettEmulator
+from hardware.calibration import load_calibration
+from hardware.facts import load_facts
+from tests.server.console import Console, fast_settings, live_server, wait_for
+
+ROUNDS = 40
+STOP_SEQ_BYTES = (-4).to_bytes(4, "little", signed=True)
+
+
+def adept_non_stops_after(adept: AdeptEmulator, after_s: float) -> list[str]:
+    return [f"{r.connection} msg_type {r.frame.msg_type}" for r in adept.received if r.time_monotonic_s > after_s
+            and not (r.frame.msg_type == MsgType.JOINT_TRAJ_PT and r.frame.body[:4] == STOP_SEQ_BYTES)]
+
+
+def barrett_non_stops_after(barrett: BarrettEmulator, after_s: float) -> list[str]:
+    return [text for at, text in barrett.received if at > after_s and text.strip() not in ("2T", "")]
+
+
+def emulated_settings(tmp_path, adept: AdeptEmulator, barrett: BarrettEmulator) -> ServerSettings:
+    return fast_settings(tmp_path / "data", backend="real", adept_host="127.0.0.1", adept_motion_port=adept.motion_port,
+                         adept_system_port=adept.system_port, barrett_port=barrett.slave_path, device_time_scale=25.0)
+
+
+def test_stop_during_a_starting_execution_lets_no_motion_byte_through(tmp_path):
+    facts = load_facts()
+    home = load_calibration().home.arm_pose(facts)
+    rng = random.Random(11)
+    with AdeptEmulator(facts.adept, facts.cobra, time_scale=25.0, home=home) as adept, \
+            BarrettEmulator(facts.barrett, time_scale=25.0, hi_duration_s=0.2) as barrett, \
+            live_server(emulated_settings(tmp_path, adept, barrett)) as (url, announcements), \
+            httpx.Client(base_url=url, timeout=20.0) as client, httpx.Client(base_url=url, timeout=20.0) as stopper:
+        running = Console(client, announcements)
+        trajectory = running.trajectory(running.solved_run(), speed_m_s=0.01)
+        outcomes = {"refused, latched": 0, "aborted": 0}
+        for round_index in range(ROUNDS):
+            adept.pose = CobraPose(*home.as_tuple())  # the operator brought the arm home (teach pendant)
+            approval = running.approve(trajectory).json()
+            started: list[httpx.Response] = []
+            starter = threading.Thread(target=lambda: started.append(
+                running.execute(approval["id"], trajectory["sha256"], f"race-{round_index}")))
+            starter.start()
+            time.sleep(rng.uniform(0.0, 0.12))
+            stop = stopper.post("/api/v1/stop")  # no token: STOP is open to anyone who reaches the console
+            answered_s = time.monotonic()
+            assert stop.status_code == 200, stop.text
+            starter.join()
+            if started[0].status_code == 409:
+                assert "STOP #" in started[0].json()["detail"]
+                outcomes["refused, latched"] += 1
+            else:
+                assert started[0].status_code == 201, started[0].text
+                done = running.wait_execution(started[0].json()["id"])
+                assert done["state"] == "aborted" and "STOP #" in done["detail"], done
+                outcomes["aborted"] += 1
+            time.sleep(0.05)  # anything still in flight would arrive now
+            assert adept_non_stops_after(adept, answered_s) == [], round_index
+            assert barrett_non_stops_after(barrett, answered_s) == [], round_index
+            live = approval if started[0].status_code == 409 else running.approve(trajectory).json()
+            refused = running.execute(live["id"], trajectory["sha256"], f"latched-{round_index}")
+            assert refused.status_code == 409 and f"STOP #{stop.json()['stop_id']}" in refused.json()["detail"]
+            cleared = client.post("/api/v1/stop/clear", headers=running.admin, json={"reason": f"round {round_index} checked"})
+            assert cleared.status_code == 200 and not cleared.json()["engaged"], cleared.text
+            assert client.post(f"/api/v1/approvals/{live['id']}/revoke", headers=running.admin).status_code == 200
+        assert outcomes["aborted"] >= 10 and outcomes["refused, latched"] >= 1, outcomes  # both sides of the race were hit
+        adept.pose = CobraPose(*home.as_tuple())
+        final = running.execute(running.approve(trajectory).json()["id"], trajectory["sha256"], "after-clear")
+        assert final.status_code == 201
+        assert running.wait_execution(final.json()["id"])["state"] == "succeeded"
+        assert stopper.get("/api/v1/stop", headers=running.admin).json()["stop_id"] == ROUNDS
+
+
+def test_the_latch_survives_a_restart_and_refuses_until_cleared(tmp_path):
+    settings = fast_settings(tmp_path / "data")
+    with live_server(settings) as (url, announcements), httpx.Client(base_url=url, timeout=20.0) as client:
+        running = Console(client, announcements)
+        trajectory = running.trajectory(running.solved_run(), speed_m_s=0.01)
+        assert client.post("/api/v1/stop").json()["latch_durable"] is True
+    with live_server(settings) as (url, _), httpx.Client(base_url=url, timeout=20.0) as client:
+        running.client = client
+        state = client.get("/api/v1/stop", headers=running.admin).json()
+        assert state["engaged"] and state["stop_id"] == 1
+        approval = running.approve(trajectory).json()
+        refused = running.execute(approval["id"], trajectory["sha256"], "after-restart")
+        assert refused.status_code == 409 and "STOP #1" in refused.json()["detail"]
+        viewer = running.user("viewer")
+        assert client.post("/api/v1/stop/clear", headers=viewer, json={"reason": "not mine"}).status_code == 403
+        assert client.post("/api/v1/stop/clear", headers=running.admin, json={"reason": "checked the cell"}).status_code == 200
+        assert client.post("/api/v1/stop/clear", headers=running.admin, json={"reason": "again"}).status_code == 409
+        started = running.execute(approval["id"], trajectory["sha256"], "cleared")
+        assert started.status_code == 201
+        assert running.wait_execution(started.json()["id"])["state"] == "succeeded"
+        clears = running.audit("stop.clear")
+        assert [c["outcome"] for c in clears] == ["refused", "ok"]
+
+
+def test_a_calibration_change_changes_the_plan_and_nothing_moves(tmp_path):
+    """The approval binds the plan: shifting T_base_scene by 50 mm changes its hash; the old approval is refused."""
+    rig = tmp_path / "shifted.toml"
+    shipped = resources.files("hardware").joinpath("rigs/simulated.toml").read_text(encoding="utf-8")
+    rig.write_text(shipped.replace('name = "simulated"', 'name = "bench"'))
+    settings = fast_settings(tmp_path / "data", rig_file=rig)
+    with live_server(settings) as (url, announcements), httpx.Client(base_url=url, timeout=20.0) as client:
+        running = Console(client, announcements)
+        trajectory = running.trajectory(running.solved_run(), speed_m_s=0.01)
+        plan = running.plan(trajectory)
+        assert [s["phase"] for s in plan["steps"]] == ["approach"] + ["segment"] * 8 + ["release", "return"]
+        approach = plan["steps"][0]["arm"]
+        assert approach["from_mm"] == plan["home_mm"] and approach["distance_mm"] > 100.0  # the 100 mm descent is shown
+        approval = running.approve(trajectory).json()
+        assert approval["plan_sha256"] == plan["sha256"]
+    rig.write_text(rig.read_text().replace("translation_base_scene_m = [0.40, 0.0, 0.10]",
+                                           "translation_base_scene_m = [0.45, 0.0, 0.10]"))
+    with live_server(settings) as (url, _), httpx.Client(base_url=url, timeout=20.0) as client:
+        running.client = client
+        shifted = running.plan(trajectory)
+        assert shifted["sha256"] != plan["sha256"] and shifted["calibration_sha256"] != plan["calibration_sha256"]
+        assert shifted["steps"][0]["arm"]["to_mm"][0] == approach["to_mm"][0] + 50.0
+        refused = running.execute(approval["id"], trajectory["sha256"], "shifted")
+        assert refused.status_code == 409 and "not the approved" in refused.json()["detail"]
+        assert client.get("/api/v1/executions", headers=running.admin).json()["count"] == 0
+        assert client.post(f"/api/v1/approvals/{approval['id']}/revoke", headers=running.admin).status_code == 200
+        stale = running.approve(trajectory, plan_sha256=plan["sha256"])
+        assert stale.status_code == 409 and "plan_sha256" in stale.json()["detail"]
+
+
+def test_progress_is_committed_step_by_step(tmp_path):
+    with live_server(fast_settings(tmp_path / "data", device_time_scale=5.0)) as (url, announcements), \
+            httpx.Client(base_url=url, timeout=20.0) as client:
+        running = Console(client, announcements)
+        trajectory = running.trajectory(running.solved_run(), speed_m_s=0.005)
+        started = running.execute(running.approve(trajectory).json()["id"], trajectory["sha256"], "progress").json()
+        seen = wait_for(lambda: (e := running.execution(started["id"]))["segments_completed"] >= 2 and e, 30.0,
+                        what="two committed segments")
+        assert seen["state"] == "executing" and seen["phase"] == "segment"
+        done = running.wait_execution(started["id"])
+        assert done["state"] == "succeeded" and done["segments_completed"] == 8 and done["phase"] == "return"
+        assert done["plan_sha256"] == running.plan(trajectory)["sha256"]
