@@ -78,13 +78,15 @@ def test_kill_9_during_execution_then_restart(tmp_path):
         try:
             with httpx.Client(base_url=first.url, timeout=20.0) as client:
                 running = Console(client, [line for line in first.lines if "one-time password" in line])
-                trajectory = running.trajectory(running.solved_run(), speed_m_s=0.002)
+                trajectory = running.trajectory(running.solved_run(), speed_m_s=0.0005)
                 refused = running.execute(999, trajectory["sha256"], "no-approval")
                 assert refused.status_code == 404 and cart_lines(adept) == 0  # a refusal sends no motion
                 approval = running.approve(trajectory).json()
                 execution = running.execute(approval["id"], trajectory["sha256"], "crash").json()
                 wait_for(lambda: cart_lines(adept) > 0, 20.0, what="the first CART_LINE")
-                assert running.execution(execution["id"])["state"] == "executing"
+                progressed = wait_for(lambda: (e := running.execution(execution["id"]))["segments_completed"] >= 2 and e,
+                                      30.0, interval_s=0.005, what="two committed segments")
+                assert progressed["state"] == "executing" and progressed["phase"] == "segment"
                 audit_rows = len(running.audit())
         finally:
             first.kill()
@@ -99,6 +101,9 @@ def test_kill_9_during_execution_then_restart(tmp_path):
                 headers = login(client)
                 after = client.get(f"/api/v1/executions/{execution['id']}", headers=headers).json()
                 assert after["state"] == "aborted" and "restart" in after["detail"]
+                # How far it got survived the kill: the approach and at least the segments seen committed.
+                assert progressed["segments_completed"] <= after["segments_completed"] < 8 and after["phase"] == "segment"
+                assert cart_lines(adept) >= 1 + after["segments_completed"]
                 rows = client.get("/api/v1/audit", headers=headers, params={"limit": 1000}).json()["data"]
                 assert len(rows) >= audit_rows + 1
                 assert any(r["action"] == "execution.aborted" and r["target_id"] == execution["id"] for r in rows)
@@ -111,6 +116,31 @@ def test_kill_9_during_execution_then_restart(tmp_path):
         assert connection.execute("PRAGMA journal_mode").fetchone() == ("wal",)
     finally:
         connection.close()
+
+
+def test_sigterm_during_execution_is_recorded_as_server_shutdown(tmp_path):
+    facts = load_facts()
+    with AdeptEmulator(facts.adept, facts.cobra, time_scale=2.0) as adept, \
+            BarrettEmulator(facts.barrett, time_scale=2.0) as barrett:
+        serve = Serve(tmp_path / "data", adept, barrett)
+        try:
+            with httpx.Client(base_url=serve.url, timeout=20.0) as client:
+                running = Console(client, [line for line in serve.lines if "one-time password" in line])
+                trajectory = running.trajectory(running.solved_run(), speed_m_s=0.0005)
+                execution = running.execute(running.approve(trajectory).json()["id"], trajectory["sha256"], "term").json()
+                wait_for(lambda: cart_lines(adept) > 0, 20.0, what="the first CART_LINE")
+                terminated_at = time.monotonic()
+        finally:
+            serve.terminate()
+        assert serve.process.returncode in (0, -signal.SIGTERM)  # uvicorn re-raises the signal after its shutdown
+        assert adept_stops(adept, terminated_at) >= 1 and barrett_stops(barrett, terminated_at) >= 1
+        again = Serve(tmp_path / "data", adept, barrett)
+        try:
+            with httpx.Client(base_url=again.url, timeout=20.0) as client:
+                after = client.get(f"/api/v1/executions/{execution['id']}", headers=login(client)).json()
+                assert after["state"] == "aborted" and after["detail"] == "server shutdown"
+        finally:
+            again.terminate()
 
 
 def login(client: httpx.Client) -> dict[str, str]:
