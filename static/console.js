@@ -76,17 +76,75 @@ function randomKey() {
   return Array.from(crypto.getRandomValues(new Uint8Array(16)), (b) => b.toString(16).padStart(2, "0")).join("");
 }
 
-// ---- STOP: always visible once logged in; Esc anywhere presses it ----
+// ---- STOP: always visible, logged in or not (it is the safe direction); Esc anywhere presses it ----
+// A stop latches the rig: every new execution is refused until an operator clears it with a reason.
+// The latch is shown in #latch (under the header, on every page) for as long as it is engaged.
+let me = null;  // the logged-in user (GET /auth/me), for the role checks of the latch's "Clear stop…"
+const OPERATOR_ROLES = ["operator", "admin"];
+const latchArea = document.getElementById("latch");
+let latchRecord = { engaged: false };  // the latch as last seen
+let latchKey = null;  // what #latch shows; a refresh that changes nothing keeps it (and an open clear form) as it is
+
 async function stopEverything() {
   try {
-    const result = await api("/stop", { method: "POST" });
+    const result = await api("/stop", { method: "POST" });  // sends the token when there is one; needs none
     const ids = result.stopped_execution_ids;
-    banner(ids.length ? `STOP sent: execution ${ids.join(", ")} stopped` : "STOP sent: nothing was executing",
+    banner(`${ids.length ? `STOP sent: execution ${ids.join(", ")} stopped` : "STOP sent: nothing was executing"}${result.devices_stopped ? "" : " — the devices did not confirm the stop, check the rig"}`,
       result.devices_stopped ? "ok" : "error");
-  } catch (error) { banner(`STOP failed: ${error.message}`, "error"); }
+    if (!token()) showLatch({ engaged: true, stop_id: result.stop_id, stopped_at: new Date().toISOString(), stopped_from: "this console" });
+    else if (!(await refreshLatch())) showLatch({ engaged: true, stop_id: result.stop_id, stopped_at: new Date().toISOString(), stopped_from: "this console" });
+  } catch (error) { banner(`STOP failed: ${error.message} — use the rig's emergency stop`, "error"); }
 }
+
+// GET /stop (viewers and up, password changed: anyone else would only get an audited 403); true when it
+// answered. Errors leave the area as it is.
+async function refreshLatch() {
+  if (!token() || !me || me.must_change_password) return false;
+  try { showLatch(await api("/stop")); return true; } catch (error) { return false; }
+}
+
+function showLatch(record = latchRecord) {
+  latchRecord = record;
+  if (!record.engaged) { latchKey = null; latchArea.hidden = true; latchArea.replaceChildren(); return; }
+  const canClear = Boolean(token() && me && OPERATOR_ROLES.includes(me.role));
+  const key = JSON.stringify([record.stop_id, record.stopped_at, record.stopped_from, canClear, Boolean(token())]);
+  if (key === latchKey) return;
+  latchKey = key;
+  const when = record.stopped_at ? new Date(record.stopped_at).toLocaleString() : "?";
+  const actions = el("div", { class: "latch-actions" });
+  const openForm = () => {
+    const reason = el("input", { name: "reason", id: "clear-reason", minlength: 3, maxlength: 500, required: true, size: 48,
+      placeholder: "e.g. checked the rig, workspace clear" });
+    const form = el("form", { class: "row", id: "clear-form" },
+      el("label", {}, "Why is it safe to move again? (audited)", reason),
+      el("button", { type: "submit", class: "clear" }, "Clear stop"),
+      el("button", { type: "button", onclick: () => actions.replaceChildren(clearButton) }, "Cancel"));
+    form.addEventListener("submit", async (event) => {
+      event.preventDefault();
+      try {
+        const cleared = await api("/stop/clear", { method: "POST", body: { reason: reason.value.trim() } });
+        showLatch(cleared);
+        banner(`STOP #${cleared.stop_id} cleared by ${cleared.cleared_by}: ${cleared.clear_reason}. Executions may start again.`, "ok");
+      } catch (error) { banner(`Clear refused: ${error.message}`, "error"); await refreshLatch(); }
+    });
+    actions.replaceChildren(form);
+    reason.focus();
+  };
+  const clearButton = el("button", { type: "button", id: "clear-stop", onclick: openForm }, "Clear stop…");
+  if (canClear) actions.append(clearButton);
+  else actions.append(el("span", {}, token() ? "An operator must clear it before anything can move." : "Log in as an operator to clear it."));
+  latchArea.replaceChildren(
+    el("div", { class: "latch-text" },
+      el("strong", {}, `Rig stopped (STOP #${record.stop_id} at ${when} from ${record.stopped_from || "?"})`),
+      el("span", {}, "New executions are refused until the stop is cleared.")),
+    actions);
+  latchArea.hidden = false;
+}
+
 document.getElementById("stop").addEventListener("click", stopEverything);
-document.addEventListener("keydown", (event) => { if (event.key === "Escape" && token()) stopEverything(); });
+document.addEventListener("keydown", (event) => { if (event.key === "Escape") stopEverything(); });
+// Another console may stop the rig (or clear it): look every few seconds while this tab is shown.
+setInterval(() => { if (!document.hidden) refreshLatch(); }, 5000);
 document.getElementById("logout").addEventListener("click", async () => {
   try { await api("/auth/logout", { method: "POST" }); } catch (error) { /* already logged out */ }
   sessionStorage.removeItem("softgrasp.token"); go("#/login");
@@ -338,32 +396,95 @@ async function trajectoryDetails(trajectory, info) {
   const step = el("div", { id: "approval-step" });
   parts.push(step);
   if (active) step.replaceChildren(executePanel(trajectory, active, info));
-  else step.replaceChildren(el("button", { class: "primary", type: "button", id: "approve", onclick: () => step.replaceChildren(confirmPanel(trajectory, info, step)) }, "Approve…"));
+  else step.replaceChildren(approveButton(trajectory, info, step));
   return el("div", {}, parts);
 }
 
+// The approval confirmation: the device plan (GET /trajectories/{id}/plan), every motion of it, and the
+// approval bound to its hash (plan_sha256). A 409 means the plan changed since: it is fetched again.
+function approveButton(trajectory, info, step) {
+  return el("button", { class: "primary", type: "button", id: "approve", onclick: () => step.replaceChildren(confirmPanel(trajectory, info, step)) }, "Approve…");
+}
+
+function mm(point) { return `(${point.map((v) => v.toFixed(1)).join(", ")})`; }
+
+function phaseLabel(step, segmentCount) {
+  const what = step.phase === "segment" ? `${step.segment_index + 1} of ${segmentCount}`
+    : { approach: "home → start", release: "finger opens", return: "arm → home" }[step.phase] || "";
+  return [state(step.phase), el("div", { class: "muted small" }, what)];
+}
+
+function planRow(step, index, segmentCount) {
+  const holds = el("span", { class: "muted" }, "holds");
+  const arm = step.arm ? [el("div", {}, `${mm(step.arm.from_mm)} → ${mm(step.arm.to_mm)}`),
+    el("div", { class: "muted small" }, `${fmt(step.arm.distance_mm)} mm at ${fmt(step.arm.speed_mm_s)} mm/s (accel ${fmt(step.arm.accel_pct)} %), ${fmt(step.arm.duration_s)} s`)] : holds;
+  const finger = step.finger ? [el("div", {}, `${step.finger.from_counts} → ${step.finger.to_counts} counts`),
+    el("div", { class: "muted small" }, `${fmt(step.finger.travel_mm)} mm, ${fmt(step.finger.duration_s)} s (velocity ${step.finger.velocity_counts_per_period} counts/period)`)] : holds.cloneNode(true);
+  return el("tr", { "data-phase": step.phase, class: step.phase === "segment" ? "" : "plan-major" },
+    el("td", { class: "num" }, index + 1), el("td", { class: "phase" }, phaseLabel(step, segmentCount)),
+    el("td", {}, arm), el("td", {}, finger), el("td", { class: "num" }, `${fmt(step.duration_s)} s`));
+}
+
+function planTable(plan, report) {
+  const segmentCount = plan.steps.filter((s) => s.phase === "segment").length;
+  const armName = (report.fingers.F1 && report.fingers.F1.device) || "arm";
+  const fingerName = (report.fingers.F2 && report.fingers.F2.device) || "finger";
+  return el("div", { class: plan.steps.length > 16 ? "plan-scroll long" : "plan-scroll" }, el("table", { class: "plan", id: "plan-table" },
+    el("thead", {}, el("tr", {}, el("th", {}, "#"), el("th", {}, "Phase"),
+      el("th", {}, `Arm — ${armName}: flange from → to (mm, base frame)`), el("th", {}, `Finger — ${fingerName}: encoder counts`), el("th", {}, "Duration"))),
+    el("tbody", {}, plan.steps.map((step, index) => planRow(step, index, segmentCount))),
+    el("tfoot", {}, el("tr", { id: "plan-totals" }, el("td", {}), el("td", {}, "Total"),
+      el("td", {}, `arm travels ${fmt(plan.arm_travel_mm)} mm`), el("td", {}, `finger travels ${fmt(plan.finger_travel_mm)} mm`),
+      el("td", { class: "num" }, `${fmt(plan.duration_s)} s`)))));
+}
+
 function confirmPanel(trajectory, info, step) {
-  const report = trajectory.report;
-  const confirm = el("button", { class: "danger", type: "button", id: "confirm-approve", onclick: async () => {
-    try {
-      const approval = await api("/approvals", { method: "POST", body: { trajectory_id: trajectory.id, trajectory_sha256: trajectory.sha256, confirm: true } });
-      banner(`Approved ${trajectory.sha256.slice(0, 12)}… until ${new Date(approval.expires_at).toLocaleTimeString()}`, "ok");
-      step.replaceChildren(executePanel(trajectory, approval, info));
-    } catch (error) { banner(`Approval refused: ${error.message}`, "error"); }
-  } }, `Confirm approval of ${trajectory.sha256.slice(0, 12)}…`);
   const panel = el("div", { class: "confirm", id: "confirm-panel" },
-    el("h2", {}, "Confirm: this is what will move"),
-    el("ul", {}, motionLines(report)),
-    el("p", {}, `${report.segment_count} segment(s), about ${fmt(report.duration_s)} s after the approach, on rig ${info.rig} (${info.backend}).`),
-    el("p", {}, "Trajectory hash ", el("code", { class: "hash" }, trajectory.sha256)),
-    el("div", { class: "row" }, confirm, el("button", { type: "button", onclick: () => step.replaceChildren(el("button", { class: "primary", type: "button", id: "approve", onclick: () => step.replaceChildren(confirmPanel(trajectory, info, step)) }, "Approve…")) }, "Cancel")));
-  setTimeout(() => confirm.focus(), 0);
+    el("h2", {}, "Confirm: this is everything that will move"), el("p", { class: "muted" }, "Loading the device plan…"));
+  const cancel = el("button", { type: "button", onclick: () => step.replaceChildren(approveButton(trajectory, info, step)) }, "Cancel");
+  api(`/trajectories/${trajectory.id}/plan`).then((plan) => {
+    const confirm = el("button", { class: "danger", type: "button", id: "confirm-approve", onclick: async () => {
+      confirm.disabled = true;
+      try {
+        const approval = await api("/approvals", { method: "POST", body: {
+          trajectory_id: trajectory.id, trajectory_sha256: trajectory.sha256, plan_sha256: plan.sha256, confirm: true } });
+        banner(`Approved plan ${plan.sha256.slice(0, 12)}… until ${new Date(approval.expires_at).toLocaleTimeString()}`, "ok");
+        step.replaceChildren(executePanel(trajectory, approval, info));
+      } catch (error) {
+        if (error.status === 409) {
+          banner(`Approval refused: ${error.message}. The plan below has been reloaded: review it again.`, "error");
+          step.replaceChildren(confirmPanel(trajectory, info, step));
+        } else { banner(`Approval refused: ${error.message}`, "error"); confirm.disabled = false; }
+      }
+    } }, `Confirm approval of plan ${plan.sha256.slice(0, 12)}…`);
+    panel.replaceChildren(
+      el("h2", {}, "Confirm: this is everything that will move"),
+      el("p", {}, "On rig ", el("strong", { id: "plan-rig" }, plan.rig), `, the arm starts from its home ${mm(plan.home_mm)} mm. In order:`),
+      el("ol", { class: "plan-steps" },
+        plan.initialize_hand ? el("li", { id: "plan-hi" }, el("strong", {}, "Hand initialisation (HI) at home: "), "the finger runs to its mechanical stops, then ends open. The arm does not move.") : [],
+        el("li", { id: "plan-summary" }, `Then the ${plan.steps.length} steps of the table, one after the other (`,
+          Object.entries(countBy(plan.steps, "phase")).map(([phase, n]) => `${n} ${phase}`).join(", "),
+          `): in total the arm travels ${fmt(plan.arm_travel_mm)} mm and the finger ${fmt(plan.finger_travel_mm)} mm, in about ${fmt(plan.duration_s)} s.`)),
+      planTable(plan, trajectory.report),
+      el("dl", { class: "kv" },
+        el("dt", {}, "Strain stop"), el("dd", {}, `the finger stops if its strain gauge exceeds HSG ${plan.hsg}`),
+        el("dt", {}, "Plan hash"), el("dd", {}, el("code", { class: "hash", id: "plan-sha" }, plan.sha256)),
+        el("dt", {}, "Trajectory hash"), el("dd", {}, el("code", { class: "hash" }, trajectory.sha256)),
+        el("dt", {}, "Calibration hash"), el("dd", {}, el("code", { class: "hash" }, plan.calibration_sha256))),
+      el("p", { class: "muted" }, "The approval covers exactly this plan: if the calibration, the limits or the rig change, it no longer applies."),
+      el("div", { class: "row" }, confirm, cancel));
+    setTimeout(() => confirm.focus(), 0);
+  }).catch((error) => {
+    panel.replaceChildren(el("h2", {}, "This trajectory cannot be approved"),
+      el("p", { id: "plan-error" }, `No device plan: ${error.message}`), el("div", { class: "row" }, cancel));
+  });
   return panel;
 }
 
 function executePanel(trajectory, approval, info) {
   const progress = el("progress", { max: 1, value: 0, id: "execution-progress" });
   const status = el("span", { id: "execution-state" });
+  const phase = el("span", { class: "muted", id: "execution-phase" });
   const detail = el("span", { class: "muted", id: "execution-detail" });
   const button = el("button", { class: "danger", type: "button", id: "execute", onclick: async () => {
     button.disabled = true;
@@ -374,21 +495,29 @@ function executePanel(trajectory, approval, info) {
       await stream(`/executions/${execution.id}/events`, (event) => {
         status.replaceChildren(state(event.state));
         if (event.segment_count) progress.value = event.segments_completed / event.segment_count;
-        detail.textContent = event.detail || `${event.segments_completed}/${event.segment_count} segments${event.phase ? ` · ${event.phase}` : ""}`;
+        if (event.phase) phase.textContent = event.phase === "connecting" ? "connecting to the rig" : `last step done: ${event.phase}`;
+        else if (event.state !== "executing" && phase.textContent === "connecting to the rig") phase.textContent = "";
+        detail.textContent = event.detail || `${event.segments_completed}/${event.segment_count} segments`;
       });
-    } catch (error) { banner(`Execution refused: ${error.message}`, "error"); button.disabled = false; }
+    } catch (error) {
+      banner(`Execution refused: ${error.message}`, "error"); button.disabled = false;
+      if (error.status === 409) refreshLatch();
+    }
   } }, `Execute on ${info.rig}`);
   return el("div", { class: "confirm" },
-    el("p", {}, `Approval ${approval.id} by ${approval.approved_by}, expires ${new Date(approval.expires_at).toLocaleTimeString()}.`),
-    el("div", { class: "row" }, button, status, detail), progress);
+    el("p", {}, `Approval ${approval.id} of plan `, el("code", { class: "hash" }, `${(approval.plan_sha256 || "").slice(0, 12)}…`),
+      ` by ${approval.approved_by}, expires ${new Date(approval.expires_at).toLocaleTimeString()}.`),
+    el("div", { class: "row" }, button, status, detail, phase), progress);
 }
 
 async function executionsView() {
   const list = await api("/executions");
   const rows = list.data.map((e) => el("tr", {}, el("td", {}, e.id), el("td", {}, state(e.state)), el("td", {}, `${e.segments_completed}/${e.segment_count}`),
-    el("td", {}, el("code", { class: "hash" }, e.trajectory_sha256.slice(0, 16) + "…")), el("td", {}, e.detail || ""), el("td", {}, new Date(e.started_at).toLocaleString())));
+    el("td", {}, e.phase || "—"),
+    el("td", {}, el("code", { class: "hash short", title: e.plan_sha256 || "" }, e.plan_sha256 ? e.plan_sha256.slice(0, 12) + "…" : "—")),
+    el("td", {}, el("code", { class: "hash short", title: e.trajectory_sha256 }, e.trajectory_sha256.slice(0, 12) + "…")), el("td", {}, e.detail || ""), el("td", {}, new Date(e.started_at).toLocaleString())));
   return el("section", { class: "card" }, el("h1", {}, "Executions"),
-    el("table", {}, el("thead", {}, el("tr", {}, ["#", "State", "Segments", "Trajectory", "Detail", "Started"].map((h) => el("th", {}, h)))), el("tbody", {}, rows)));
+    el("table", {}, el("thead", {}, el("tr", {}, ["#", "State", "Segments", "Last step", "Plan", "Trajectory", "Detail", "Started"].map((h) => el("th", {}, h)))), el("tbody", {}, rows)));
 }
 
 async function auditView() {
@@ -408,12 +537,13 @@ async function route() {
   closeStreams();
   const hash = location.hash || "#/scenarios";
   const loggedIn = Boolean(token());
-  for (const id of ["nav", "stop", "logout"]) document.getElementById(id).hidden = !loggedIn;
-  if (!loggedIn) { document.getElementById("who").textContent = ""; main.replaceChildren(loginView()); return; }
+  for (const id of ["nav", "logout"]) document.getElementById(id).hidden = !loggedIn;  // STOP is never hidden
+  if (!loggedIn) { me = null; showLatch(); document.getElementById("who").textContent = ""; main.replaceChildren(loginView()); return; }
   try {
-    const me = await api("/auth/me");
+    me = await api("/auth/me");
     document.getElementById("who").textContent = `${me.username} (${me.role})`;
-    if (me.must_change_password) { main.replaceChildren(passwordView()); return; }
+    if (me.must_change_password) { showLatch(); main.replaceChildren(passwordView()); return; }
+    await refreshLatch();
     for (const link of document.querySelectorAll("#nav a")) link.classList.toggle("active", hash.startsWith(link.getAttribute("href")));
     const run = hash.match(/^#\/runs\/(\d+)$/);
     const view = run ? await runView(Number(run[1]))

@@ -1,6 +1,8 @@
 """The web console in Debian's headless Chromium (Playwright's Python package, no browser download):
-log in, change the one-time password, run an example, review it, approve with the two-step
-confirmation, execute on the simulated rig, then press STOP during a second execution."""
+log in, change the one-time password, run an example, review it, approve the device plan with the
+two-step confirmation (every motion listed, the approval bound to the plan hash), execute on the
+simulated rig, press STOP during a second execution, see the latch, clear it with a reason; then
+STOP without being logged in (the safe direction needs no token)."""
 
 from __future__ import annotations
 
@@ -16,12 +18,26 @@ CHROMIUM_FLAGS = [
     "--disable-sync", "--no-first-run",
 ]
 NEW_PASSWORD = "browser-admin-password"
+SLOW_MS = 60_000  # a solve or an execution on shared cores (Playwright's expect waits 5 s by default)
+CONFIRM_SHOT = Path("/tmp/console-confirm.png")
+LATCHED_SHOT = Path("/tmp/console-latched.png")
+CLEAR_SHOT = Path("/tmp/console-clear.png")
 
 
 def shoot(page, path: Path) -> None:
     """Full-page screenshot from the top (the sticky header stays at the top of the image)."""
     page.evaluate("window.scrollTo(0, 0)")
     page.screenshot(path=str(path), full_page=True)
+
+
+def shoot_element(page, locator, path: Path, margin: int = 8) -> None:
+    """One element, cut from a full-page screenshot (so the sticky header cannot cover it)."""
+    page.evaluate("window.scrollTo(0, 0)")
+    box = locator.evaluate("e => { const r = e.getBoundingClientRect();"
+                           " return { x: r.x + scrollX, y: r.y + scrollY, width: r.width, height: r.height }; }")
+    clip = {"x": max(0, box["x"] - margin), "y": max(0, box["y"] - margin),
+            "width": box["width"] + 2 * margin, "height": box["height"] + 2 * margin}
+    page.screenshot(path=str(path), full_page=True, clip=clip)
 
 
 def test_console_login_run_approve_execute_and_stop(tmp_path):
@@ -37,7 +53,9 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             external: list[str] = []
             page.on("request", lambda request: external.append(request.url) if not request.url.startswith(url) else None)
             page.goto(url + "/")
-            expect(page.get_by_role("button", name="STOP")).to_be_hidden()
+            expect(page.get_by_role("button", name="STOP")).to_be_visible()  # logged out too: STOP is the safe direction
+            expect(page.locator("#nav")).to_be_hidden()
+            expect(page.locator("#latch")).to_be_hidden()
             page.get_by_label("User name").fill("admin")
             page.get_by_label("Password").fill(one_time)
             page.keyboard.press("Enter")
@@ -47,7 +65,7 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             page.get_by_role("button", name="Change password").click()
             expect(page.get_by_role("button", name="STOP")).to_be_visible()
             page.get_by_role("button", name="Run resist_convex", exact=True).click()
-            expect(page.locator("#run-state [data-state=solved]")).to_be_visible()
+            expect(page.locator("#run-state [data-state=solved]")).to_be_visible(timeout=SLOW_MS)
             expect(page.locator("#result-summary")).to_contain_text("resisted")
             expect(page.locator("#result-summary")).to_contain_text("C: 2")
             assert page.locator("#trajectory-plot polyline").count() == 3
@@ -60,12 +78,24 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             sha = page.locator("#trajectory-sha").inner_text()
             assert len(sha) == 64
             page.get_by_role("button", name="Approve…").click()
-            expect(page.locator("#confirm-panel")).to_contain_text("Adept Cobra 600")
-            expect(page.locator("#confirm-panel")).to_contain_text(sha)
+            panel = page.locator("#confirm-panel")
+            plan_rows = page.locator("#plan-table tbody tr")
+            expect(plan_rows.first).to_have_attribute("data-phase", "approach")
+            expect(plan_rows.last).to_have_attribute("data-phase", "return")
+            expect(page.locator("#plan-table tbody tr[data-phase=segment]").first).to_be_visible()
+            expect(page.locator("#plan-hi")).to_contain_text("(HI)")
+            expect(page.locator("#plan-totals")).to_contain_text("arm travels")
+            expect(panel).to_contain_text("Adept Cobra 600")
+            expect(panel).to_contain_text(sha)
+            plan_sha = page.locator("#plan-sha").inner_text()
+            assert len(plan_sha) == 64 and plan_sha != sha
+            approach = plan_rows.first.inner_text()
+            assert "→" in approach and "mm/s" in approach and "counts" in approach, approach
+            shoot_element(page, panel, CONFIRM_SHOT)
             shoot(page, shots / "2-confirm.png")
-            page.get_by_role("button", name=f"Confirm approval of {sha[:12]}…").click()
+            page.get_by_role("button", name=f"Confirm approval of plan {plan_sha[:12]}…").click()
             page.get_by_role("button", name="Execute on simulated").click()
-            expect(page.locator("#execution-state [data-state=succeeded]")).to_be_visible()
+            expect(page.locator("#execution-state [data-state=succeeded]")).to_be_visible(timeout=SLOW_MS)
             assert page.locator("#execution-progress").evaluate("p => p.value") == 1
             shoot(page, shots / "3-executed.png")
 
@@ -76,14 +106,50 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             page.locator("#confirm-approve").click()
             page.get_by_role("button", name="Execute on simulated").click()
             expect(page.locator("#execution-state [data-state=executing]")).to_be_visible()
+            expect(page.locator("#execution-phase")).to_contain_text("connecting")  # the phase is shown as it goes
             page.get_by_role("button", name="STOP").click()
-            expect(page.locator("#execution-state [data-state=aborted]")).to_be_visible()
+            expect(page.locator("#execution-state [data-state=aborted]")).to_be_visible(timeout=SLOW_MS)
             expect(page.locator("#banner")).to_contain_text("stopped")
+            latch = page.locator("#latch")
+            expect(latch).to_be_visible()
+            expect(latch).to_contain_text("Rig stopped (STOP #1 at ")
+            expect(latch).to_contain_text("from 127.0.0.1")
+            expect(page.get_by_role("button", name="Clear stop…")).to_be_visible()
+            page.evaluate("window.scrollTo(0, 0)")
+            page.screenshot(path=str(LATCHED_SHOT))
             shoot(page, shots / "4-stopped.png")
+
+            page.reload()  # the latch is the server's: it is shown again on load
+            expect(latch).to_contain_text("Rig stopped (STOP #1")
+            page.get_by_role("link", name="Executions").click()
+            expect(page.locator("main")).to_contain_text("Last step")
+            expect(latch).to_be_visible()  # on every page
+            page.get_by_role("button", name="Clear stop…").click()
+            page.locator("#clear-reason").fill("checked the rig, workspace clear")
+            page.screenshot(path=str(CLEAR_SHOT))
+            page.get_by_role("button", name="Clear stop", exact=True).click()
+            expect(latch).to_be_hidden()
+            expect(page.locator("#banner")).to_contain_text("STOP #1 cleared by admin")
 
             page.get_by_role("link", name="Audit").click()
             expect(page.locator("main")).to_contain_text("execution.aborted")
+            expect(page.locator("main")).to_contain_text("stop.clear")
             shoot(page, shots / "5-audit.png")
+
+            page.get_by_role("button", name="Log out").click()  # STOP without a token
+            expect(page.locator("#login-form")).to_be_visible()
+            expect(page.locator("#nav")).to_be_hidden()
+            page.get_by_role("button", name="STOP").click()
+            expect(latch).to_contain_text("Rig stopped (STOP #2")
+            expect(latch).to_contain_text("Log in as an operator to clear it")
+            shoot(page, shots / "6-stopped-logged-out.png")
+            page.get_by_label("User name").fill("admin")
+            page.get_by_label("Password").fill(NEW_PASSWORD)
+            page.keyboard.press("Enter")
+            page.get_by_role("button", name="Clear stop…").click()
+            page.locator("#clear-reason").fill("tested STOP from the login page")
+            page.keyboard.press("Enter")
+            expect(latch).to_be_hidden()
             assert external == []
         finally:
             browser.close()
