@@ -41,7 +41,8 @@ class StopLatch:
     def __init__(self, path: Path, gate: MotionGate) -> None:
         self.path = path
         self.gate = gate
-        self._lock = threading.Lock()
+        self._lock = threading.Lock()  # the record and the gate; never held across disk I/O
+        self._write_lock = threading.Lock()  # one writer of the file at a time, always the latest record
         self._record = self._load()
         if self._record.engaged:
             gate.latch(self.refusal())
@@ -63,23 +64,30 @@ class StopLatch:
             return self._record
 
     def persist(self) -> bool:
-        """Write the current state durably; False (logged) when the disk refused."""
-        with self._lock:
-            record = self._record
+        """Write the latest state durably; False (logged) when the disk refused."""
+        with self._write_lock:
             try:
-                _write_atomically(self.path, json.dumps(asdict(record), sort_keys=True))
+                _write_atomically(self.path, json.dumps(asdict(self._record), sort_keys=True))
             except OSError:
                 log.exception("the stop latch could not be written to %s", self.path)
                 return False
         return True
 
-    def clear(self, username: str, reason: str) -> StopRecord:
-        """Release the gate and persist; the caller has checked that nothing is still stopping."""
-        with self._lock:
-            self._record = replace(self._record, engaged=False, cleared_at=_now(), cleared_by=username, clear_reason=reason)
-            _write_atomically(self.path, json.dumps(asdict(self._record), sort_keys=True))
-            self.gate.release()
-            return self._record
+    def clear(self, username: str, reason: str) -> StopRecord | None:
+        """Persist the cleared state, then release the gate; None if another STOP came meanwhile.
+
+        The caller has checked that nothing is still stopping. ``OSError`` (nothing released) when
+        the disk refuses: a clear that would not survive a restart is not made."""
+        with self._write_lock:
+            stop_id = self._record.stop_id
+            cleared = replace(self._record, engaged=False, cleared_at=_now(), cleared_by=username, clear_reason=reason)
+            _write_atomically(self.path, json.dumps(asdict(cleared), sort_keys=True))
+            with self._lock:
+                if self._record.stop_id != stop_id:
+                    return None  # its own persist, waiting for the write lock, writes it latched again
+                self._record = cleared
+                self.gate.release()
+                return cleared
 
     def _load(self) -> StopRecord:
         try:

@@ -155,3 +155,46 @@ def test_progress_is_committed_step_by_step(tmp_path):
         done = running.wait_execution(started["id"])
         assert done["state"] == "succeeded" and done["segments_completed"] == 8 and done["phase"] == "return"
         assert done["plan_sha256"] == running.plan(trajectory)["sha256"]
+
+
+def test_stop_and_clear_racing_keep_gate_record_and_file_in_step(tmp_path):
+    """Many STOPs (engage, then persist on another thread) racing clears, with random delays."""
+    from app.server.stop_latch import StopLatch
+    from hardware.gate import MotionGate
+
+    rng = random.Random(5)
+    gate = MotionGate()
+    latch = StopLatch(tmp_path / "stop-latch.json", gate)
+
+    def stops() -> None:
+        for _ in range(150):
+            latch.engage("127.0.0.1")
+            time.sleep(rng.uniform(0, 0.001))
+            latch.persist()
+
+    def clears() -> None:
+        for _ in range(150):
+            time.sleep(rng.uniform(0, 0.001))
+            if latch.record.engaged:
+                latch.clear("operator", "checked")
+
+    threads = [threading.Thread(target=stops), threading.Thread(target=clears)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    latch.persist()
+    assert latch.record.stop_id == 150
+    assert (gate.reason is not None) == latch.record.engaged
+    assert StopLatch(tmp_path / "stop-latch.json", MotionGate()).record == latch.record
+    latch.engage("127.0.0.1")  # the last word is a stop: it holds whatever clears raced it
+    assert gate.reason is not None and "STOP #151" in gate.reason
+
+
+def test_an_unreadable_latch_file_starts_latched(tmp_path):
+    from app.server.stop_latch import StopLatch
+    from hardware.gate import MotionGate
+
+    (tmp_path / "stop-latch.json").write_text("{not json")
+    gate = MotionGate()
+    assert StopLatch(tmp_path / "stop-latch.json", gate).record.engaged and gate.reason is not None

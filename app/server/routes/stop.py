@@ -64,8 +64,10 @@ def clear_stop(body: StopClear, user: Operator, request: Request, services: Serv
     elif active := services.executions.active_ids():
         refusal = f"execution(s) {active} are still stopping; clear once they have ended"
     with session.begin():
-        if refusal is None:
-            record = latch.clear(user.username, body.reason)
+        record = latch.clear(user.username, body.reason) if refusal is None else None
+        if record is None and refusal is None:
+            refusal = f"a new stop ({latch.record.describe()}) arrived while clearing"
+        if record is not None:
             audit(session, "stop.clear", actor=user, client=client_address(request), stop_id=record.stop_id, reason=body.reason)
         else:
             audit(session, "stop.clear", actor=user, outcome="refused", client=client_address(request), reason=refusal)
