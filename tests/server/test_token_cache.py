@@ -111,3 +111,22 @@ def test_a_disabled_cache_still_shares_concurrent_lookups_but_keeps_nothing():
         assert lookup.calls == 2
 
     asyncio.run(scenario())
+
+
+def test_forgetting_a_user_drops_every_token_of_theirs_and_only_theirs():
+    """A revocation of all of a user's tokens (password change, role, disable) leaves none of them cached."""
+
+    async def scenario() -> None:
+        cache = TokenCache(ttl_s=60)
+        bob = Principal(id=8, username="bob", role="viewer", disabled=False, must_change_password=False,
+                        created_at=ALICE.created_at)
+        answers = {"alice-1": ALICE, "alice-2": ALICE, "bob-1": bob}
+        for digest, principal in answers.items():
+            lookup = CountingLookup([(principal, TOKEN_EXPIRY)])
+            lookup.release.set()
+            assert await cache.resolve(digest, lookup) == principal
+        cache.forget_user(ALICE.id)
+        assert cache.get("alice-1") is None and cache.get("alice-2") is None
+        assert cache.get("bob-1") == bob
+
+    asyncio.run(scenario())

@@ -8,6 +8,7 @@ in the failed-login limits (``app.server.ratelimit``) before its password is che
 
 from __future__ import annotations
 
+import logging
 from datetime import datetime, timedelta, timezone
 
 from fastapi import APIRouter, HTTPException, Request, status
@@ -23,6 +24,7 @@ from app.server.schemas import ErrorPublic, LoginRequest, PasswordChange, TokenP
 from app.server.security import PasswordHashingBusy, new_token, revoke_user_tokens, token_digest
 from app.server.services import Services
 
+log = logging.getLogger(__name__)
 router = APIRouter(prefix="/auth", tags=["auth"])
 
 PRINCIPAL_COLUMNS = tuple(getattr(User, name) for name in Principal.__dataclass_fields__)
@@ -83,6 +85,7 @@ async def _refuse_limited_login(services: Services, refused: LoginRefused, usern
 
 async def _refuse_busy_login(services: Services, busy: PasswordHashingBusy, username: str, client: str) -> HTTPException:
     if services.login_limits.first_refusal_in_window("password hashing"):
+        log.warning("password hashing at capacity (%d hashes pending): logins get 429 until it drains", services.passwords.pending)
         await run_in_threadpool(_audit_refused_login, services, None, username, client, "password hashing at capacity")
     return hashing_busy(busy)
 
