@@ -166,7 +166,8 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
         components["ErrorPublic"] = ErrorPublic.model_json_schema()
         document, definitions = scenario_json_schema(ref_template="#/components/schemas/{model}")
         clashes = sorted(set(definitions) & set(components))
-        assert not clashes, f"scenario models named like API schemas: {clashes}"
+        if clashes:
+            raise RuntimeError(f"scenario models named like API schemas: {clashes}")
         components.update(definitions)
         components[SCENARIO_DOCUMENT_SCHEMA] = {
             "title": "ScenarioDocument", **document,
@@ -204,7 +205,8 @@ class ApiFallback:
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         request = Request(scope, receive)
-        path = request.url.path
+        path, root = scope["path"], scope.get("root_path", "")
+        path = path[len(root):] if root and path.startswith(root) else path  # as the routes match it
         allowed = sorted({method for route in api_routes(self.app, Route) if route.methods and route.path_regex.match(path)
                           for method in route.methods})
         response: Response
@@ -245,7 +247,9 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
         title="softgrasp operator console", version=VERSION, lifespan=lifespan, docs_url=None, redoc_url=None,
         openapi_url=f"{API_PREFIX}/openapi.json",
         description="Scenarios, solver runs, trajectories, approvals and executions on the configured rig. "
-                    "Bearer tokens from POST /api/v1/auth/token; roles viewer < planner < operator < admin.",
+                    "Bearer tokens from POST /api/v1/auth/token; roles viewer < planner < operator < admin. "
+                    "OPTIONS on an API path answers 204 with Allow, another undeclared method 405 with Allow; no CORS "
+                    "(the console is same-origin). Bodies over the limit are 413 whether sent with Content-Length or chunked.",
     )
     # Settings live on the app, not in dependency_overrides: any override makes FastAPI re-analyse
     # every dependency of every request (a third of the CPU time per request, measured).

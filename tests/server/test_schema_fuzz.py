@@ -1,112 +1,114 @@
-"""schemathesis against the OpenAPI schema, in process over ASGI, as an admin: zero 5xx, and every
-response's status code, content type and body as the schema documents them.
+"""schemathesis with every check against the published OpenAPI schema: it must find nothing.
 
-Two phases: each operation alone, and stateful sequences (links schemathesis infers from the schema,
-e.g. POST /runs/{run_id}/trajectories -> GET /trajectories/{trajectory_id}) each on a fresh copy of
-a store holding a solved run, a trajectory and an approval. SOFTGRASP_FUZZ_EXAMPLES sets the cases per operation and the number of
-sequences (default 12 here to keep the suite fast; the reliability goal of >= 100 per operation is
-a run with SOFTGRASP_FUZZ_EXAMPLES=100).
+The schemathesis CLI (``--checks all``: no 5xx; status codes, content types, headers and bodies as
+documented; schema-valid requests accepted, schema-violating ones refused; required headers; 405 and
+``Allow`` for undeclared methods, ``Allow`` on OPTIONS; auth enforced where declared; created
+resources readable, deleted ones gone) runs all its phases (examples, coverage, fuzzing, stateful
+sequences along the links it infers) against ``softgrasp serve`` under uvicorn on a fresh store that
+holds a solved run, a trajectory and an approval. It fuzzes whatever the app publishes, so new
+operations are covered as they appear. tests/server/schemathesis.toml is the configuration (the
+same command works against any running console) and tests/server/schemathesis_hooks.py gives it
+mesh files for the mesh upload.
+
+SOFTGRASP_FUZZ_EXAMPLES sets the fuzzing cases per operation (default 30: about 2,300 cases in all,
+a minute and a half on 2 cores), SOFTGRASP_FUZZ_SEED the seed (fixed by default, so a failure
+reproduces), SOFTGRASP_FUZZ_WORKERS the client's concurrency.
 """
 
 from __future__ import annotations
 
+import json
 import os
-import shutil
+import subprocess
+import sys
 from collections import Counter
+from pathlib import Path
 
+import httpx
 import pytest
-import schemathesis
-from fastapi.testclient import TestClient
-from hypothesis import HealthCheck, given, settings
-from schemathesis.core.transport import Response
 
-from app.server.main import create_app
-from tests.server.console import console, fast_settings
+from tests.server.console import ADMIN_PASSWORD, REQUEST_TIMEOUT_S, Console, fast_settings, live_server
 
-EXAMPLES_PER_OPERATION = int(os.environ.get("SOFTGRASP_FUZZ_EXAMPLES", "12"))
-CHECKS = [schemathesis.checks.not_a_server_error, schemathesis.checks.status_code_conformance,
-          schemathesis.checks.content_type_conformance, schemathesis.checks.response_schema_conformance]
+REPOSITORY = Path(__file__).resolve().parents[2]
+CONFIG = Path(__file__).with_name("schemathesis.toml")
+EXAMPLES_PER_OPERATION = int(os.environ.get("SOFTGRASP_FUZZ_EXAMPLES", "30"))
+SEED = os.environ.get("SOFTGRASP_FUZZ_SEED", "1")
+WORKERS = os.environ.get("SOFTGRASP_FUZZ_WORKERS", "2")
+MIN_CASES = 2000
 
 
 @pytest.fixture(scope="module")
-def fuzzed(tmp_path_factory):
-    with console(fast_settings(tmp_path_factory.mktemp("fuzz") / "data", solver_queue_size=1000)) as running:
-        running.solved_run()
-        yield running
-
-
-def test_no_5xx_and_responses_match_the_schema(fuzzed):
-    app = fuzzed.client.app
-    schema = schemathesis.openapi.from_asgi("/api/v1/openapi.json", app)
-    failures: list[str] = []
-    cases = 0
-    skipped = {("POST", "/api/v1/auth/logout"), ("POST", "/api/v1/auth/password"), ("PATCH", "/api/v1/users/{user_id}")}
-    for result in schema.get_all_operations():
-        operation = result.ok()
-        if (operation.method.upper(), operation.path) in skipped:
-            continue
-
-        @settings(max_examples=EXAMPLES_PER_OPERATION, deadline=None, database=None, derandomize=True,
-                  suppress_health_check=list(HealthCheck))
-        @given(case=operation.as_strategy())
-        def check(case) -> None:  # type: ignore[no-untyped-def]
-            nonlocal cases
-            cases += 1
-            response = case.call(headers=fuzzed.admin)
-            if response.status_code >= 500:
-                failures.append(f"{case.method} {case.formatted_path} -> {response.status_code}: {response.text[:200]}")
-            case.validate_response(response, checks=CHECKS)
-
-        check()
-    assert not failures, failures[:10]
-    assert cases >= 5 * len(list(schema.get_all_operations()))
-
-
-def test_stateful_sequences_on_a_fresh_store_give_no_5xx_and_follow_the_schema(tmp_path):
-    template = tmp_path / "template"
-    with console(fast_settings(template)) as running:
+def served(tmp_path_factory):
+    # A short solver queue, solve time limit and progress streams: fuzzed POST /runs get 429 rather than
+    # queueing solves of absurd (valid) scenarios for minutes, and a stream of a run that never ends closes after 2 s.
+    settings = fast_settings(tmp_path_factory.mktemp("contract") / "data", solver_queue_size=2, sse_max_duration_s=2.0,
+                             solve_time_limit_s=15.0)
+    with live_server(settings) as (url, announcements), httpx.Client(base_url=url, timeout=REQUEST_TIMEOUT_S) as client:
+        running = Console(client, announcements)
         trajectory = running.trajectory(running.solved_run())
-        assert running.approve(trajectory).status_code == 201
-        admin = running.admin
-        schema = schemathesis.openapi.from_dict(running.client.get("/api/v1/openapi.json").json())
-    # Left out: what answers differently depending on how far a background solve or motion has got
-    # (starting one, and the progress streams), which would make a sequence unrepeatable. Their
-    # state machines have tests of their own (test_runs.py, test_workflow.py).
-    schema = (schema.exclude(method="POST", path="/api/v1/runs").exclude(method="POST", path="/api/v1/executions")
-              .exclude(path_regex=r"/events$"))
-    statuses: Counter[tuple[str, str, int]] = Counter()
-    sequences = 0
+        running.approve(trajectory)
+        # User 2, the only account PATCH /users/{user_id} may target (schemathesis.toml).
+        running.user("planner", "fuzz-target")
+        assert [u["id"] for u in client.get("/api/v1/users", headers=running.admin).json() if u["username"] == "fuzz-target"] == [2]
+        spare = running.login("admin", ADMIN_PASSWORD)  # for POST /auth/logout to revoke
+        yield url, running.admin, spare
 
-    class OnAFreshStore(schema.as_state_machine()):  # type: ignore[misc]
-        """Each sequence starts from the template: state left by one sequence cannot steer the next."""
 
-        def setup(self) -> None:
-            nonlocal sequences
-            sequences += 1
-            copy = tmp_path / f"sequence-{sequences}"
-            shutil.copytree(template, copy)
-            self.client = TestClient(create_app(fast_settings(copy), announce=lambda message: None))
-            self.client.__enter__()
+def read_report(report_dir: Path) -> tuple[Counter[str], Counter[str], list[str], list[dict]]:
+    """Cases per phase, cases per operation, failed checks, and the operations' responses (from the NDJSON report)."""
+    (report,) = report_dir.glob("*.ndjson")
+    phases: Counter[str] = Counter()
+    operations: Counter[str] = Counter()
+    failures: list[str] = []
+    responses: list[dict] = []
+    for line in report.read_text().splitlines():
+        event = json.loads(line)
+        finished = event.get("ScenarioFinished")
+        if finished is None:
+            continue
+        recorder = finished["recorder"]
+        phases[finished["phase"]] += len(recorder.get("cases", {}))
+        operations[recorder["label"]] += len(recorder.get("cases", {}))
+        for checks in recorder.get("checks", {}).values():
+            for check in checks:
+                if check["status"] != "success":
+                    failure = (check.get("failure_info") or {}).get("failure", {})
+                    failures.append(f"{failure.get('operation', recorder['label'])}: {check['name']} "
+                                    f"{failure.get('code', '')} {failure.get('message', '')}".strip())
+        for case_id, interaction in recorder.get("interactions", {}).items():
+            case = recorder["cases"].get(case_id, {}).get("value", {})
+            if interaction.get("response") and case:
+                responses.append({"operation": f"{case['method']} {case['path']}", "phase": finished["phase"],
+                                  "status": interaction["response"]["status_code"]})
+    return phases, operations, failures, responses
 
-        def teardown(self) -> None:
-            self.client.__exit__(None, None, None)
 
-        def call(self, case, **kwargs) -> Response:  # type: ignore[no-untyped-def]
-            request = case.as_transport_kwargs(base_url="http://testserver", headers=admin)
-            if not request.get("cookies"):  # the API has no cookie parameters
-                request.pop("cookies", None)
-            if isinstance(request.get("data"), bytes | str):
-                request["content"] = request.pop("data")
-            return Response.from_httpx(self.client.request(**request), verify=False)
+def test_schemathesis_with_every_check_finds_nothing(served, tmp_path):
+    url, admin, spare = served
+    published = httpx.get(f"{url}/api/v1/openapi.json", timeout=REQUEST_TIMEOUT_S).json()
+    # Run from the test's own folder (schemathesis keeps a cache in the working directory), the
+    # repository on the path for the hooks module.
+    env = {**os.environ, "SOFTGRASP_TOKEN": admin["Authorization"].split()[1],
+           "SOFTGRASP_SPARE_TOKEN": spare["Authorization"].split()[1], "NO_COLOR": "1",
+           "PYTHONPATH": os.pathsep.join([str(REPOSITORY), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    command = [sys.executable, "-m", "schemathesis.cli", "--config-file", str(CONFIG), "run", f"{url}/api/v1/openapi.json",
+               "--checks", "all", "--max-examples", str(EXAMPLES_PER_OPERATION), "--seed", SEED, "--workers", WORKERS,
+               "--report", "ndjson", "--report-dir", str(tmp_path / "report")]
+    ran = subprocess.run(command, check=False, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
+    output = ran.stdout + ran.stderr
 
-        def validate_response(self, response, case, **kwargs) -> None:  # type: ignore[no-untyped-def]
-            statuses[(case.method, case.path, response.status_code)] += 1
-            case.validate_response(response, checks=CHECKS)
+    phases, operations, failures, responses = read_report(tmp_path / "report")
+    details = output[output.find("= FAILURES ="):][:6000] if "= FAILURES =" in output else output[-6000:]
+    assert ran.returncode == 0 and not failures, "\n".join([*failures[:20], details])
+    assert "Schema Error" not in output and "Errors:" not in output, output[-6000:]
 
-    OnAFreshStore.run(settings=settings(max_examples=EXAMPLES_PER_OPERATION * 4, stateful_step_count=10, deadline=None,
-                                        database=None, derandomize=True, suppress_health_check=list(HealthCheck)))
-    assert sequences >= EXAMPLES_PER_OPERATION * 4
-    # The sequences reached stored resources through inferred links, not only random ids.
-    reached = {(method, path) for method, path, status in statuses if status in (200, 201, 202)}
-    by_id = {(method, path) for method, path in reached if "{" in path}
-    assert len(reached) >= 12 and len(by_id) >= 4, sorted(reached)
+    # Every published operation was exercised, in all phases the run had, with the cases counted.
+    declared = {f"{method.upper()} {path}" for path, item in published["paths"].items() for method in item}
+    assert declared <= set(operations), sorted(declared - set(operations))
+    assert sum(phases.values()) >= MIN_CASES, (phases, output[-2000:])
+    assert phases["coverage"] > 0 and phases["fuzzing"] > 0 and phases["stateful"] > 0, phases
+    # Not only refusals: valid requests went through, along links to resources the sequences created.
+    succeeded = {r["operation"] for r in responses if 200 <= r["status"] < 300}
+    assert len(succeeded & declared) >= 25, sorted(declared - succeeded)
+    by_link = {r["operation"] for r in responses if r["phase"] == "stateful" and 200 <= r["status"] < 300 and "{" in r["operation"]}
+    assert len(by_link) >= 4, sorted(by_link)

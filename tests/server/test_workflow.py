@@ -41,7 +41,7 @@ def test_trajectory_hash_and_report(app_console):
 def test_no_trajectory_from_a_result_without_one_or_an_unsolved_run(app_console):
     run_id = app_console.solved_run("fixed_contacts")
     response = app_console.client.post(f"/api/v1/runs/{run_id}/trajectories", headers=app_console.admin, json={})
-    assert response.status_code == 422 and "trajectories" in response.json()["detail"]
+    assert response.status_code == 409 and "trajectories" in response.json()["detail"]
     assert app_console.client.post("/api/v1/runs/999/trajectories", headers=app_console.admin, json={}).status_code == 404
 
 

@@ -74,7 +74,7 @@ def derive_trajectory(
     try:
         trajectory = Trajectory.from_result(json.loads(run.result), mode=body.mode, speed_m_s=body.speed_m_s, accel_m_s2=body.accel_m_s2)
     except TrajectoryFormatError as error:
-        raise HTTPException(422, f"result of run {run_id}: {error}") from None
+        raise HTTPException(status.HTTP_409_CONFLICT, f"result of run {run_id} gives no trajectory: {error}") from None
     report = services.rig.validate(trajectory)
     sha256 = trajectory.sha256()
     with session.begin():
