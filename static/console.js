@@ -85,9 +85,24 @@ const latchArea = document.getElementById("latch");
 let latchRecord = { engaged: false };  // the latch as last seen
 let latchKey = null;  // what #latch shows; a refresh that changes nothing keeps it (and an open clear form) as it is
 
+// STOP goes to its own port (its own listener and threads, not queued behind the console's requests);
+// POST /api/v1/stop on this port is the fallback when that port cannot be reached.
+let stopLaneUrl = null;
+fetch("/api/v1/stop/lane").then((r) => r.ok ? r.json() : {}).then((lane) => { stopLaneUrl = lane.url || null; }).catch(() => {});
+
+async function sendStop() {
+  if (stopLaneUrl) {
+    try {
+      const response = await fetch(stopLaneUrl, { method: "POST", headers: token() ? { Authorization: `Bearer ${token()}` } : {} });
+      if (response.ok) return await response.json();
+    } catch (error) { /* unreachable: fall back to the console's own route */ }
+  }
+  return api("/stop", { method: "POST" });  // sends the token when there is one; needs none
+}
+
 async function stopEverything() {
   try {
-    const result = await api("/stop", { method: "POST" });  // sends the token when there is one; needs none
+    const result = await sendStop();
     const ids = result.stopped_execution_ids;
     banner(`${ids.length ? `STOP sent: execution ${ids.join(", ")} stopped` : "STOP sent: nothing was executing"}${result.devices_stopped ? "" : " — the devices did not confirm the stop, check the rig"}`,
       result.devices_stopped ? "ok" : "error");

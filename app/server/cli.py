@@ -21,6 +21,8 @@ log = logging.getLogger(__name__)
 def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 = any free port, printed)")
+    parser.add_argument("--stop-port", type=int, default=None,
+                        help="STOP's own listener (POST /stop, no token; default: port + 1, or any free port with --port 0)")
     parser.add_argument("--data", type=Path, help="data folder (default $XDG_DATA_HOME/softgrasp/server)")
     parser.add_argument("--database-url", help="SQLAlchemy URL of a server database, e.g. postgresql+psycopg://user@host/db")
     parser.add_argument("--allow-non-loopback", action="store_true", help="allow --host to be a non-loopback address (logs a warning)")
@@ -63,6 +65,11 @@ def freeze_start_up_objects() -> None:
     gc.freeze()
 
 
+# The STOP port's threads need the GIL from the busy event loop several times per STOP; Python hands it
+# over only every switch interval (5 ms by default), which made up most of a loaded STOP's p99.
+STOP_SWITCH_INTERVAL_S = 0.001
+
+
 def run_serve(args: argparse.Namespace) -> int:
     import uvicorn
 
@@ -72,6 +79,7 @@ def run_serve(args: argparse.Namespace) -> int:
         log.warning("binding the operator console to non-loopback address %s: anyone who can reach it may try to log in", args.host)
     settings = _settings({
         "data_dir": args.data, "database_url": args.database_url, "host": args.host, "port": args.port,
+        "stop_port": args.stop_port if args.stop_port is not None else (args.port + 1 if 0 < args.port < 65535 else 0),
         "allow_non_loopback": args.allow_non_loopback, "backend": args.backend, "rig_file": args.rig,
         "adept_host": args.adept_host, "adept_motion_port": args.adept_motion_port,
         "adept_system_port": args.adept_system_port, "barrett_port": args.barrett_port,
@@ -95,6 +103,7 @@ def run_serve(args: argparse.Namespace) -> int:
         print(message, flush=True)
 
     app = create_app(settings, announce=announce, after_start=freeze_start_up_objects)
+    sys.setswitchinterval(STOP_SWITCH_INTERVAL_S)
     # proxy_headers off: uvicorn would otherwise take X-Forwarded-For from any local process as the
     # client address, and the audit log records that address.
     config = uvicorn.Config(app, loop="uvloop", http="httptools", proxy_headers=False, log_level="info" if args.verbose else "warning", lifespan="on", timeout_graceful_shutdown=5,

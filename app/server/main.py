@@ -42,7 +42,9 @@ from app.server.security import make_passwords
 from app.server.services import LOGIN_WINDOW_S, Services
 from app.server.models import utc_now
 from app.server.settings import ServerSettings, get_settings
+from app.server.routes.stop import audit_stop
 from app.server.stop_latch import StopLatch
+from app.server.stop_lane import StopLane, audit_on
 from app.server.workers.execution import ExecutionManager
 from app.server.workers.progress import ProgressBoard
 from app.server.workers.solver import SolverPool
@@ -111,8 +113,18 @@ async def purge_periodically(services: Services) -> None:
             log.exception("purging expired tokens and idempotency keys failed")
 
 
+def start_stop_lane(services: Services, loop: asyncio.AbstractEventLoop, announce: Callable[[str], None]) -> None:
+    settings = services.settings
+    services.stop_lane = StopLane(settings.host, settings.stop_port, services.executions,
+                                  audit_on(loop, audit_stop, services), allowed_origin=f"http://{settings.host}:{settings.port}")
+    services.stop_lane.start()
+    announce(f"softgrasp STOP: POST {services.stop_lane.url}  (no token needed; also POST {API_PREFIX}/stop)")
+
+
 def stop_services(services: Services) -> None:
     services.executions.shutdown(timeout_s=10.0)
+    if services.stop_lane is not None:
+        services.stop_lane.close()
     services.solver.close()
     if services.viewer is not None:
         services.viewer.stop()
@@ -233,6 +245,8 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
         housekeeping: asyncio.Task[None] | None = None
         try:
             start_services(services, announce)
+            start_stop_lane(services, asyncio.get_running_loop(), announce)
+            app.state.stop_origin = services.stop_lane.origin if services.stop_lane else None
             after_start()
             housekeeping = asyncio.create_task(purge_periodically(services))
             yield
@@ -272,5 +286,5 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
     app.router.add_route("/api/{rest:path}", ApiFallback(app), include_in_schema=False)  # type: ignore[arg-type]
     app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="console")
     app.add_middleware(BodyLimitMiddleware, default_limit_bytes=settings.max_body_bytes, mesh_limit_bytes=settings.max_mesh_bytes)
-    app.add_middleware(SecurityHeadersMiddleware)
+    app.add_middleware(SecurityHeadersMiddleware, stop_origin=lambda: getattr(app.state, "stop_origin", None))
     return app

@@ -308,6 +308,10 @@ class StopPublic(BaseModel):
     latch_durable: bool = Field(description="the latch was written to disk before this answer")
 
 
+class StopLanePublic(BaseModel):
+    url: str | None = Field(description="POST here to stop: STOP's own listener, not queued behind the console's requests")
+
+
 class StopStatePublic(BaseModel):
     """The stop latch: while ``engaged``, every new execution is refused (409) until cleared."""
 

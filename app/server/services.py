@@ -11,6 +11,7 @@ from app.server.ratelimit import LoginLimits
 from app.server.rig import Rig
 from app.server.security import Passwords
 from app.server.settings import ServerSettings
+from app.server.stop_lane import StopLane
 from app.server.workers.execution import ExecutionManager
 from app.server.workers.progress import ProgressBoard
 from app.server.workers.solver import SolverPool
@@ -31,4 +32,5 @@ class Services:
     tokens: TokenCache
     viewer: Any = None
     viewer_url: str | None = None
+    stop_lane: StopLane | None = None
     urls: list[str] = field(default_factory=list)

@@ -47,6 +47,7 @@ class ServerSettings(BaseModel):
     database_url: str | None = None
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
+    stop_port: int = Field(default=0, ge=0, le=65535, description="STOP's own listener (0: any free port; `serve` uses port + 1)")
     allow_non_loopback: bool = False
     load_examples: bool = True
     examples_dir: Path = Path(__file__).resolve().parents[2] / "examples"

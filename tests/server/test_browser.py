@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import httpx
 from playwright.sync_api import expect, sync_playwright
 
 from tests.server.console import fast_settings, live_server
@@ -150,7 +151,8 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             page.locator("#clear-reason").fill("tested STOP from the login page")
             page.keyboard.press("Enter")
             expect(latch).to_be_hidden()
-            assert external == []
+            lane = httpx.get(url + "/api/v1/stop/lane").json()["url"]
+            assert external and set(external) == {lane}  # nothing left the server; STOP went to its own port
         finally:
             browser.close()
     print(f"screenshots in {shots}")

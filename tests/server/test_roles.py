@@ -31,7 +31,7 @@ REQUIRED = {
     ("GET", "/api/v1/audit"): "operator", ("GET", "/api/v1/info"): "viewer",
 }
 # STOP is the safe direction: anyone who reaches the console may send it (audited with address and user).
-PUBLIC = {("POST", "/api/v1/auth/token"), ("POST", "/api/v1/stop")}
+PUBLIC = {("POST", "/api/v1/auth/token"), ("POST", "/api/v1/stop"), ("GET", "/api/v1/stop/lane")}
 
 
 def api_routes(app) -> list[tuple[str, str]]:

@@ -198,3 +198,47 @@ def test_an_unreadable_latch_file_starts_latched(tmp_path):
     (tmp_path / "stop-latch.json").write_text("{not json")
     gate = MotionGate()
     assert StopLatch(tmp_path / "stop-latch.json", gate).record.engaged and gate.reason is not None
+
+
+def test_stop_port_stops_an_execution_and_answers_only_stop(tmp_path):
+    """STOP's own listener: no token, latches and aborts like POST /api/v1/stop; CORS only for the console."""
+    with live_server(fast_settings(tmp_path / "data", device_time_scale=5.0)) as (url, announcements), \
+            httpx.Client(base_url=url, timeout=20.0) as client:
+        running = Console(client, announcements)
+        lane = client.get("/api/v1/stop/lane").json()["url"]
+        assert any(lane in line for line in announcements)
+        assert f"connect-src 'self' {lane.removesuffix('/stop')}" in client.get("/").headers["content-security-policy"]
+        trajectory = running.trajectory(running.solved_run(), speed_m_s=0.005)
+        started = running.execute(running.approve(trajectory).json()["id"], trajectory["sha256"], "lane").json()
+        wait_for(lambda: running.execution(started["id"])["phase"] is not None, 30.0, what="the approach done")
+        stopped = httpx.post(lane, headers={"Origin": url, **running.admin})
+        assert stopped.status_code == 200 and stopped.json()["stopped_execution_ids"] == [started["id"]]
+        assert stopped.headers["access-control-allow-origin"] == url
+        done = running.wait_execution(started["id"], timeout_s=5.0)
+        assert done["state"] == "aborted" and f"STOP #{stopped.json()['stop_id']}" in done["detail"]
+        assert client.get("/api/v1/stop", headers=running.admin).json()["engaged"]
+        preflight = httpx.options(lane, headers={"Origin": url, "Access-Control-Request-Method": "POST"})
+        assert preflight.status_code == 204 and preflight.headers["access-control-allow-headers"] == "Authorization"
+        assert "access-control-allow-origin" not in httpx.post(lane, headers={"Origin": "http://evil.example"}).headers
+        assert httpx.get(lane).status_code == 405 and httpx.post(lane.replace("/stop", "/other")).status_code == 404
+        assert httpx.post(lane, content=b"x" * 5000).status_code == 413
+        wait_for(lambda: len(running.audit("stop")) == 2, 10.0, what="the audit rows, written after the answers")
+        assert [s["actor_name"] for s in running.audit("stop")] == ["anonymous", "admin"]
+
+
+def test_a_torn_latch_block_fails_closed_and_a_long_reason_fits(tmp_path):
+    from app.server.stop_latch import StopLatch
+    from hardware.gate import MotionGate
+
+    path = tmp_path / "stop-latch.json"
+    latch = StopLatch(path, MotionGate())
+    latch.engage("::ffff:203.0.113.7")
+    assert latch.persist()
+    assert latch.clear("ｏｐｅｒａｔｏｒ" * 8, "😀" * 500) is not None  # the longest reason, 4 bytes per character
+    latch.close()
+    assert StopLatch(path, MotionGate()).record == latch.record
+    block = bytearray(path.read_bytes())
+    block[40:44] = b"XXXX"  # a write torn by a crash
+    path.write_bytes(bytes(block))
+    gate = MotionGate()
+    assert StopLatch(path, gate).record.engaged and gate.reason is not None

@@ -1,9 +1,11 @@
 """STOP: accepted from any client that reaches the console, token or not; never rate-limited.
 
-POST /stop latches the rig and aborts everything on the event loop and the stop lane, never
+POST /stop latches the rig and aborts everything from the event loop and the stop threads, never
 behind the shared thread pool, password hashing or the store; its audit row (with the user, when
-a valid token came with it) is written after the answer. GET /stop shows the latch; an operator
-clears it with a reason (POST /stop/clear), after which executions may start again.
+a valid token came with it) is written after the answer. The same STOP is served on a port of its
+own (``app.server.stop_lane``; GET /stop/lane tells where), which does not queue behind this
+event loop. GET /stop shows the latch; an operator clears it with a reason (POST /stop/clear),
+after which executions may start again.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ from starlette.concurrency import run_in_threadpool
 
 from app.server.audit import audit
 from app.server.deps import Operator, ServicesDep, Viewer, WriteSession, client_address, token_principal
-from app.server.schemas import ErrorPublic, StopClear, StopPublic, StopStatePublic
+from app.server.schemas import ErrorPublic, StopClear, StopLanePublic, StopPublic, StopStatePublic
 from app.server.services import Services
+from app.server.stop_lane import stop_answer
 from app.server.stop_latch import StopRecord
 from app.server.workers.execution import StopOutcome
 
@@ -30,8 +33,13 @@ async def stop(request: Request, services: ServicesDep, background: BackgroundTa
     client = client_address(request)
     outcome = await services.executions.emergency_stop(client)
     background.add_task(audit_stop, services, outcome, client, request.headers.get("authorization"))
-    return StopPublic(stop_id=outcome.record.stop_id, stopped_execution_ids=outcome.stopped_execution_ids,
-                      devices_stopped=outcome.devices_stopped, latch_durable=outcome.latch_durable)
+    return StopPublic(**stop_answer(outcome))
+
+
+@router.get("/stop/lane", response_model=StopLanePublic)
+async def stop_lane(services: ServicesDep) -> StopLanePublic:
+    """Where STOP's own listener is (no token: the console's STOP button needs it before login)."""
+    return StopLanePublic(url=services.stop_lane.url if services.stop_lane else None)
 
 
 async def audit_stop(services: Services, outcome: StopOutcome, client: str, authorization: str | None) -> None:

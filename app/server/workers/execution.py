@@ -112,9 +112,13 @@ class ExecutionManager:
             return sorted(self._active)
 
     async def emergency_stop(self, client: str) -> StopOutcome:
-        """POST /stop: latch at once (on the event loop), then stop everything on the stop lane."""
+        """POST /api/v1/stop: latch at once (on the event loop), then stop everything on the stop threads."""
         record = self.latch.engage(client)
         return await asyncio.wrap_future(self._stop_lane.submit(self._stop_everything, record))
+
+    def stop_now(self, client: str) -> StopOutcome:
+        """POST /stop on the STOP port: latch and stop everything in the calling (lane) thread."""
+        return self._stop_everything(self.latch.engage(client))
 
     def _stop_everything(self, record: StopRecord) -> StopOutcome:
         stopped = self.stop_all(f"stopped by {record.describe()}")
@@ -156,6 +160,7 @@ class ExecutionManager:
         self.stop_all("server shutdown", settle_s=timeout_s)
         self.join(timeout_s)
         self._stop_lane.shutdown(wait=False, cancel_futures=True)
+        self.latch.close()
 
     def stop_idle_devices(self) -> None:
         """/stop with nothing running still sends stop to both devices (real rig only)."""
