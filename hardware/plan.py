@@ -28,7 +28,7 @@ from hardware.adept.kinematics import CobraJoints, UnreachableError, inner_radiu
 from hardware.adept.simple_message import CobraPose
 from hardware.calibration import RigCalibration, rotation_zyz
 from hardware.errors import TrajectoryValidationError, Violation
-from hardware.facts import DeviceFacts
+from hardware.facts import BarrettFacts, DeviceFacts
 from hardware.trajectory import Point3, Trajectory
 
 
@@ -333,7 +333,7 @@ def _line(
     return CobraMove(start, target, speed_mm_s, accel_pct, line_duration_s(distance, speed_mm_s, accel_mm_s2))
 
 
-def _finger_line(start_counts: int, counts: int, velocity: int, barrett: Any) -> BarrettMove | None:
+def _finger_line(start_counts: int, counts: int, velocity: int, barrett: BarrettFacts) -> BarrettMove | None:
     if start_counts == counts:
         return None
     return BarrettMove(start_counts, counts, velocity, abs(counts - start_counts) / (velocity / barrett.control_period_s))
