@@ -192,7 +192,10 @@ function passwordView() {
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
     try {
-      await api("/auth/password", { method: "POST", body: { current_password: form.current.value, new_password: form.next.value } });
+      // A password change revokes every token of the user, this one too: keep the new one it returns.
+      const changed = await api("/auth/password", { method: "POST", body: { current_password: form.current.value, new_password: form.next.value } });
+      sessionStorage.setItem("softgrasp.token", changed.access_token);
+      me = changed.user;
       go("#/scenarios"); banner("Password changed.", "ok");
     } catch (error) { banner(error.message, "error"); }
   });

@@ -110,11 +110,9 @@ def make_passwords(settings: ServerSettings) -> Passwords:
                      max_pending=settings.password_hash_max_pending)
 
 
-def revoke_user_tokens(session: Session, user_id: int, *, keep_token_sha256: str | None = None) -> int:
-    """Revoke every live token of ``user_id`` (but ``keep_token_sha256``) in the caller's transaction; how many."""
+def revoke_user_tokens(session: Session, user_id: int) -> int:
+    """Revoke every live token of ``user_id`` in the caller's transaction; how many."""
     statement = update(Token).where(Token.user_id == user_id, Token.revoked_at.is_(None))
-    if keep_token_sha256 is not None:
-        statement = statement.where(Token.token_sha256 != keep_token_sha256)
     return session.execute(statement.values(revoked_at=utc_now())).rowcount
 
 

@@ -68,23 +68,21 @@ class Console:
         assert response.status_code == 200, response.text
         return {"Authorization": f"Bearer {response.json()['access_token']}"}
 
+    def change_password(self, headers: dict[str, str], current: str, new: str) -> dict[str, str]:
+        """The headers of the new token: a password change revokes every token of the user, this one too."""
+        changed = self.client.post("/api/v1/auth/password", headers=headers, json={"current_password": current, "new_password": new})
+        assert changed.status_code == 200, changed.text
+        return {"Authorization": f"Bearer {changed.json()['access_token']}"}
+
     def bootstrap_admin(self) -> dict[str, str]:
-        headers = self.login("admin", self.one_time_password())
-        changed = self.client.post("/api/v1/auth/password", headers=headers,
-                                   json={"current_password": self.one_time_password(), "new_password": ADMIN_PASSWORD})
-        assert changed.status_code == 204, changed.text
-        return headers
+        return self.change_password(self.login("admin", self.one_time_password()), self.one_time_password(), ADMIN_PASSWORD)
 
     def user(self, role: str, username: str | None = None) -> dict[str, str]:
         """Create a user of ``role`` (password changed) and return its auth headers."""
         username = username or f"{role}-{time.monotonic_ns()}"
         created = self.client.post("/api/v1/users", headers=self.admin, json={"username": username, "password": USER_PASSWORD, "role": role})
         assert created.status_code == 201, created.text
-        headers = self.login(username, USER_PASSWORD)
-        changed = self.client.post("/api/v1/auth/password", headers=headers,
-                                   json={"current_password": USER_PASSWORD, "new_password": USER_PASSWORD + "-2"})
-        assert changed.status_code == 204, changed.text
-        return headers
+        return self.change_password(self.login(username, USER_PASSWORD), USER_PASSWORD, USER_PASSWORD + "-2")
 
     def scenario_id(self, name: str) -> int:
         listing = self.client.get("/api/v1/scenarios", headers=self.admin).json()

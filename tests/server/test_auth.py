@@ -48,9 +48,12 @@ def test_forced_password_change_blocks_everything_but_me_password_and_stop(app_c
     assert wrong.status_code == 403
     short = client.post("/api/v1/auth/password", headers=headers, json={"current_password": USER_PASSWORD, "new_password": "short"})
     assert short.status_code == 422 and "new_password" in short.json()["detail"]
-    assert client.post("/api/v1/auth/password", headers=headers,
-                       json={"current_password": USER_PASSWORD, "new_password": "a-new-password-1"}).status_code == 204
-    assert client.get("/api/v1/scenarios", headers=headers).status_code == 200
+    changed = client.post("/api/v1/auth/password", headers=headers,
+                          json={"current_password": USER_PASSWORD, "new_password": "a-new-password-1"})
+    assert changed.status_code == 200 and changed.json()["user"]["must_change_password"] is False
+    assert client.get("/api/v1/scenarios", headers=headers).status_code == 401  # every token of the user was revoked
+    fresh = {"Authorization": f"Bearer {changed.json()['access_token']}"}
+    assert client.get("/api/v1/scenarios", headers=fresh).status_code == 200
 
 
 def test_passwords_are_argon2id_at_or_above_owasp_minimums(app_console):
@@ -153,7 +156,7 @@ def live_tokens(running, user_id: int) -> int:  # type: ignore[no-untyped-def]
         return session.scalar(select(func.count()).select_from(Token).where(Token.user_id == user_id, Token.revoked_at.is_(None)))
 
 
-def test_a_password_change_revokes_every_other_token_of_the_user(app_console):
+def test_a_password_change_revokes_every_token_of_the_user_and_returns_the_new_one(app_console):
     client = app_console.client
     app_console.user("operator", username="olga")
     first, second, third = (app_console.login("olga", CHANGED_PASSWORD) for _ in range(3))
@@ -161,13 +164,14 @@ def test_a_password_change_revokes_every_other_token_of_the_user(app_console):
     assert all(me_status(client, headers) == 200 for headers in (first, second, third))  # in the token cache now
     changed = client.post("/api/v1/auth/password", headers=first,
                           json={"current_password": CHANGED_PASSWORD, "new_password": "olgas-third-password"})
-    assert changed.status_code == 204
-    assert [me_status(client, headers) for headers in (first, second, third)] == [200, 401, 401]
+    assert changed.status_code == 200
+    assert [me_status(client, headers) for headers in (first, second, third)] == [401, 401, 401]
+    assert me_status(client, {"Authorization": f"Bearer {changed.json()['access_token']}"}) == 200
     assert me_status(client, bystander) == 200
     assert client.post("/api/v1/auth/token", json={"username": "olga", "password": CHANGED_PASSWORD}).status_code == 401
     app_console.login("olga", "olgas-third-password")
     change = [a for a in app_console.audit("password.change") if a["actor_name"] == "olga" and a["outcome"] == "ok"][0]  # newest
-    assert change["detail"]["revoked_tokens"] == 3  # the first login's, second and third
+    assert change["detail"]["revoked_tokens"] == 4  # the user's own first token, and the three logins
 
 
 def test_disabling_then_re_enabling_a_user_revives_no_token(app_console):
@@ -242,13 +246,14 @@ def test_a_login_racing_a_password_change_gets_no_token_that_outlives_the_change
 
         with ThreadPoolExecutor(6) as threads:
             responses = list(threads.map(lambda i: (time.sleep(random.uniform(0.0, 0.1)), attempt(i))[1], range(6)))
-        assert responses[0].status_code == 204, responses[0].text
+        assert responses[0].status_code == 200, responses[0].text
         logins = responses[1:]
         assert {r.status_code for r in logins} <= {200, 401}
         outlived = [r for r in logins if r.status_code == 200
                     and me_status(client, {"Authorization": f"Bearer {r.json()['access_token']}"}) != 401]
         assert not outlived, round_number
-        assert me_status(client, changer) == 200
+        assert me_status(client, changer) == 401  # the change revoked the token that made it, too
+        assert me_status(client, {"Authorization": f"Bearer {responses[0].json()['access_token']}"}) == 200
         password = new_password
 
 

@@ -9,6 +9,7 @@ in the failed-login limits (``app.server.ratelimit``) before its password is che
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from datetime import datetime, timedelta, timezone
 
 from fastapi import APIRouter, HTTPException, Request, status
@@ -139,24 +140,29 @@ def _audit_refused_password_change(services: Services, user: Principal, client: 
         audit(session, "password.change", actor=user, outcome="refused", client=client, reason=reason)
 
 
-def _store_new_password(services: Services, user: Principal, old_hash: str, new_hash: str, keep_token_sha256: str,
-                        client: str) -> bool:
-    """Replace ``old_hash`` (False if it is no longer the stored one) and revoke every other token of the user."""
+def _store_new_password(services: Services, user: Principal, old_hash: str, new_hash: str,
+                        client: str) -> tuple[str, datetime] | None:
+    """Replace ``old_hash`` (None if it is no longer the stored one), revoke every token of the user, the
+    one making the change included, and issue the one token that is valid now; one transaction."""
     with services.database.write_sessions.begin() as session:
         replaced = session.execute(update(User).where(User.id == user.id, User.password_hash == old_hash)
                                    .values(password_hash=new_hash, must_change_password=False)).rowcount
         if not replaced:
-            return False
-        revoked = revoke_user_tokens(session, user.id, keep_token_sha256=keep_token_sha256)
+            return None
+        revoked = revoke_user_tokens(session, user.id)
+        token = new_token()
+        expires_at = datetime.now(timezone.utc) + timedelta(seconds=services.settings.token_ttl_s)
+        session.add(Token(token_sha256=token_digest(token), user_id=user.id, expires_at=expires_at))
         audit(session, "password.change", actor=user, client=client, revoked_tokens=revoked)
-    return True
+    return token, expires_at
 
 
-@router.post("/password", status_code=204,
+@router.post("/password", response_model=TokenPublic,
              responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}, 409: {"model": ErrorPublic},
                         429: {"model": ErrorPublic}})
-async def change_password(body: PasswordChange, user: AnyAuthenticatedUser, request: Request, services: ServicesDep) -> None:
-    """Set a new password; every other token of the user is revoked (the one making the change stays valid)."""
+async def change_password(body: PasswordChange, user: AnyAuthenticatedUser, request: Request, services: ServicesDep) -> TokenPublic:
+    """Set a new password. Every token of the user is revoked, the one making the change too; the answer
+    carries the new token, the only one valid now."""
     client = client_address(request)
     old_hash = await services.database.read(_password_hash, user.id)
     try:
@@ -172,7 +178,10 @@ async def change_password(body: PasswordChange, user: AnyAuthenticatedUser, requ
         new_hash = await services.passwords.hash_in_pool(body.new_password)
     except PasswordHashingBusy as busy:
         raise hashing_busy(busy) from None
-    stored = await run_in_threadpool(_store_new_password, services, user, old_hash, new_hash, _request_token_digest(request), client)
+    stored = await run_in_threadpool(_store_new_password, services, user, old_hash, new_hash, client)
     services.tokens.forget_user(user.id)
-    if not stored:
+    if stored is None:
         raise HTTPException(status.HTTP_409_CONFLICT, "current_password: the password was changed meanwhile; log in again")
+    token, expires_at = stored
+    return TokenPublic(access_token=token, expires_at=expires_at,
+                       user=UserPublic.model_validate(replace(user, must_change_password=False)))
