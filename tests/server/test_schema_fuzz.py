@@ -110,7 +110,7 @@ def test_schemathesis_with_every_check_finds_nothing(served, tmp_path):
     # Not only refusals: valid requests went through, along links to resources the sequences created.
     succeeded = {r["operation"] for r in responses if 200 <= r["status"] < 300}
     assert len(succeeded & declared) >= 25, sorted(declared - succeeded)
-    # Which linked operations succeed depends on how far background solves have got (2 to 6 seen with
-    # the same seed), so this asks only that the sequences did follow links to created resources.
+    # Which linked operations succeed depends on how far background solves have got (2 in one run, 4 in
+    # others, same seed), so this asks only that the sequences did follow links to created resources.
     by_link = {r["operation"] for r in responses if r["phase"] == "stateful" and 200 <= r["status"] < 300 and "{" in r["operation"]}
     assert len(by_link) >= 2, sorted(by_link)
