@@ -162,11 +162,14 @@ class ContactReduction:
         chunk_of = slots // COLUMN_CHUNK
         for chunk in np.unique(chunk_of):
             mine = chunk_of == chunk
-            block = self._chunks[chunk] if internal is None else self._chunks[chunk][internal]
-            if 2 * np.count_nonzero(mine) < block.shape[1]:
+            # Only the filled prefix of a block: its other columns are uninitialised memory, and
+            # garbage times a zero weight is NaN when the garbage is NaN or infinite.
+            filled = min(COLUMN_CHUNK, self._n_columns - int(chunk) * COLUMN_CHUNK)
+            block = self._chunks[chunk][:, :filled] if internal is None else self._chunks[chunk][internal, :filled]
+            if 2 * np.count_nonzero(mine) < filled:
                 result += block[:, slots[mine] % COLUMN_CHUNK] @ forces[mine]
             else:
-                weights = np.zeros(block.shape[1])
+                weights = np.zeros(filled)
                 np.add.at(weights, slots[mine] % COLUMN_CHUNK, forces[mine])
                 result += block @ weights
         return result if internal is not None or self._row_order is None else result[self._row_position]

@@ -120,6 +120,20 @@ def test_flexibility_columns_are_computed_once_per_dof(mesh, stiffness):
     assert sum(solves) == 14
 
 
+def test_a_partly_filled_column_block_never_reads_its_unfilled_columns(mesh, stiffness):
+    """A block of cached columns is allocated uninitialised; a product over most of a block must not
+    touch the rest (garbage times a zero weight is NaN when the garbage is NaN: a solve that failed
+    at random, seen in CI)."""
+    red = ContactReduction(stiffness, mesh.nodes)
+    dofs = np.arange(40)
+    red.cache_columns(dofs)
+    red._chunks[0][:, 40:] = np.nan  # what uninitialised memory may hold
+    forces = np.linspace(-1.0, 1.0, 40)
+    applied = red.apply_flexibility(dofs, forces)
+    assert np.all(np.isfinite(applied))
+    assert np.allclose(applied, red.flexibility(dofs) @ forces, rtol=1e-12, atol=1e-18)
+
+
 def test_rigid_translation_of_all_contacts_gives_no_force(mesh, sparse):
     contacts = random_contacts(mesh, 5, 8)
     field, forces = sparse.solve(contacts, np.tile([2e-3, -1e-3], (5, 1)))
