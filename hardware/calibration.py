@@ -20,6 +20,7 @@ from hardware.adept.kinematics import Elbow
 from hardware.adept.simple_message import CobraPose
 from hardware.errors import ConfigurationError
 from hardware.facts import DeviceFacts
+from hardware.trajectory import canonical_number
 
 
 def rotation_zyx(yaw_deg: float, pitch_deg: float, roll_deg: float) -> np.ndarray:
@@ -181,8 +182,7 @@ def _canonical(value: Any) -> Any:
         return value
     if isinstance(value, int):
         return value
-    text = f"{float(value):.9f}"
-    return "0.000000000" if text == "-0.000000000" else text
+    return canonical_number(float(value))
 
 
 def _get(table: dict[str, Any], key: str, section: str) -> Any:

@@ -16,7 +16,6 @@ hash, and an execution recompiles the plan and refuses to start on any other.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass
@@ -29,7 +28,7 @@ from hardware.adept.simple_message import CobraPose
 from hardware.calibration import RigCalibration, rotation_zyz
 from hardware.errors import TrajectoryValidationError, Violation
 from hardware.facts import BarrettFacts, DeviceFacts
-from hardware.trajectory import Point3, Trajectory
+from hardware.trajectory import Point3, Trajectory, canonical_number, canonical_sha256
 
 
 @dataclass(frozen=True)
@@ -85,11 +84,8 @@ class ExecutionPlan:
     rig: str
     home_pose: CobraPose
     initialized_counts: int
-    home_counts: int
-    start_pose: CobraPose
     start_counts: int
     hsg: int
-    accel_pct: float
     approach: PlannedSegment
     segments: tuple[PlannedSegment, ...]
     retract: tuple[PlannedSegment, ...]
@@ -111,17 +107,12 @@ def _canonical_move(move: CobraMove | BarrettMove | None) -> dict[str, Any] | No
     if move is None:
         return None
     values = asdict(move)
-    return {k: ([_fmt(x) for x in v.values()] if isinstance(v, dict) else (v if isinstance(v, int) else _fmt(v)))
+    return {k: ([_micro(x) for x in v.values()] if isinstance(v, dict) else (v if isinstance(v, int) else _micro(v)))
             for k, v in values.items()}
 
 
-def _fmt(value: float) -> str:
-    text = f"{float(value):.6f}"
-    return "0.000000" if text == "-0.000000" else text
-
-
-def _sha256(document: Any) -> str:
-    return hashlib.sha256(json.dumps(document, sort_keys=True, separators=(",", ":")).encode("utf-8")).hexdigest()
+def _micro(value: float) -> str:
+    return canonical_number(float(value), 6)
 
 
 def plan_document(
@@ -316,8 +307,8 @@ def compile_plan(trajectory: Trajectory, calibration: RigCalibration, facts: Dev
     steps = (approach, *segments, *retract)
     document = plan_document(trajectory, calibration, facts, rig, True, steps, limits.hsg)
     return ExecutionPlan(
-        trajectory.sha256(), rig, home_pose, initialized_counts, home_counts, start_pose, start_counts, limits.hsg, accel_pct, approach,
-        tuple(segments), retract, _sha256(document), _sha256(calibration.to_canonical_dict()),
+        trajectory.sha256(), rig, home_pose, initialized_counts, start_counts, limits.hsg, approach,
+        tuple(segments), retract, canonical_sha256(document), canonical_sha256(calibration.to_canonical_dict()),
     )
 
 

@@ -144,13 +144,13 @@ class Trajectory:
     def to_canonical_dict(self) -> dict[str, Any]:
         def path(p: FingerPath) -> dict[str, Any]:
             return {
-                "start_scene_m": [_fmt(v) for v in p.start_scene_m],
+                "start_scene_m": [canonical_number(v) for v in p.start_scene_m],
                 "segments": [
                     {
                         "start_point": s.start_point,
                         "end_point": s.end_point,
-                        "end_scene_m": [_fmt(v) for v in s.end_scene_m],
-                        "speed_m_s": _fmt(s.speed_m_s),
+                        "end_scene_m": [canonical_number(v) for v in s.end_scene_m],
+                        "speed_m_s": canonical_number(s.speed_m_s),
                     }
                     for s in p.segments
                 ],
@@ -159,25 +159,35 @@ class Trajectory:
         return {
             "schema": 1,
             "mode": self.mode,
-            "speed_m_s": _fmt(self.speed_m_s),
-            "accel_m_s2": _fmt(self.accel_m_s2),
-            "parameters": [_fmt(v) for v in self.parameters],
+            "speed_m_s": canonical_number(self.speed_m_s),
+            "accel_m_s2": canonical_number(self.accel_m_s2),
+            "parameters": [canonical_number(v) for v in self.parameters],
             "fingers": {"F1": path(self.f1), "F2": path(self.f2)},
         }
 
     def to_canonical_json(self) -> str:
         """Sorted keys, no whitespace, floats as strings with 9 decimals (nanometre resolution)."""
-        return json.dumps(self.to_canonical_dict(), sort_keys=True, separators=(",", ":"))
+        return canonical_json(self.to_canonical_dict())
 
     def sha256(self) -> str:
-        return hashlib.sha256(self.to_canonical_json().encode("utf-8")).hexdigest()
+        return canonical_sha256(self.to_canonical_dict())
 
 
-def _fmt(value: float) -> str:
+def canonical_number(value: float, decimals: int = 9) -> str:
+    """A float as a fixed-decimal string, −0 as 0: equal values hash equally (trajectory, plan, calibration)."""
     if not math.isfinite(value):
         return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
-    text = f"{value:.9f}"
-    return "0.000000000" if text == "-0.000000000" else text
+    text, zero = f"{value:.{decimals}f}", f"{0.0:.{decimals}f}"
+    return zero if text == "-" + zero else text
+
+
+def canonical_json(document: Any) -> str:
+    return json.dumps(document, sort_keys=True, separators=(",", ":"))
+
+
+def canonical_sha256(document: Any) -> str:
+    """SHA-256 of a canonical document's compact, sorted JSON text."""
+    return hashlib.sha256(canonical_json(document).encode("utf-8")).hexdigest()
 
 
 def _parameter(frame: Mapping[str, Any]) -> float:

@@ -70,8 +70,8 @@ class ExecutionManager:
         self._lock = threading.Lock()
         self._active: dict[int, ActiveExecution] = {}
         self.executor_settings = ExecutorSettings(time_scale=rig.settings.device_time_scale)
-        # STOP's own lane: never behind the shared thread pool, password hashing or the store.
-        self._stop_lane = ThreadPoolExecutor(max_workers=2, thread_name_prefix="stop")
+        # POST /api/v1/stop's own threads: never behind the shared thread pool, password hashing or the store.
+        self._stop_threads = ThreadPoolExecutor(max_workers=2, thread_name_prefix="stop")
 
     def recorder_path(self, execution_id: int) -> Path:
         return self.log_dir / f"execution-{execution_id}.jsonl"
@@ -114,7 +114,7 @@ class ExecutionManager:
     async def emergency_stop(self, client: str) -> StopOutcome:
         """POST /api/v1/stop: latch at once (on the event loop), then stop everything on the stop threads."""
         record = self.latch.engage(client)
-        return await asyncio.wrap_future(self._stop_lane.submit(self._stop_everything, record))
+        return await asyncio.wrap_future(self._stop_threads.submit(self._stop_everything, record))
 
     def stop_now(self, client: str) -> StopOutcome:
         """POST /stop on the STOP port: latch and stop everything in the calling (lane) thread."""
@@ -159,7 +159,7 @@ class ExecutionManager:
         self.rig.gate.latch("server shutdown")
         self.stop_all("server shutdown", settle_s=timeout_s)
         self.join(timeout_s)
-        self._stop_lane.shutdown(wait=False, cancel_futures=True)
+        self._stop_threads.shutdown(wait=False, cancel_futures=True)
         self.latch.close()
 
     def stop_idle_devices(self) -> None:
@@ -178,27 +178,25 @@ class ExecutionManager:
     def _run(self, active: ActiveExecution, plan: ExecutionPlan) -> None:
         execution_id = active.execution_id
         state, detail = "failed", ""
-        completed = [0]
+        completed = 0
 
         def on_progress(progress: Progress) -> None:
-            completed[0] = progress.segments_completed
+            nonlocal completed
+            completed = progress.segments_completed
             self._record_progress(execution_id, progress)
 
         try:
             with Recorder(self.recorder_path(execution_id)) as recorder:
                 recorder.event("server", f"execution {execution_id}: plan {plan.sha256}, calibration {plan.calibration_sha256}")
-                try:
-                    with self.rig.devices(recorder) as (arm, finger):
-                        executor = Executor(arm, finger, self.rig.calibration, self.rig.facts, recorder,
-                                            self.executor_settings, on_progress=on_progress)
-                        with active.lock:
-                            active.executor = executor
-                        if active.stop_requested.is_set():
-                            executor.abort()
-                        report = executor.run(plan)
-                        state, detail = "succeeded", f"completed {report.segments_completed} segment(s) and the retract"
-                finally:
-                    active.left_devices.set()
+                with self.rig.devices(recorder) as (arm, finger):
+                    executor = Executor(arm, finger, self.rig.calibration, self.rig.facts, recorder,
+                                        self.executor_settings, on_progress=on_progress)
+                    with active.lock:
+                        active.executor = executor
+                    if active.stop_requested.is_set():
+                        executor.abort()
+                    report = executor.run(plan)
+                    state, detail = "succeeded", f"completed {report.segments_completed} segment(s) and the retract"
         except (HardwareError, OSError) as error:
             if active.stop_requested.is_set():
                 state, detail = "aborted", active.stop_reason
@@ -210,8 +208,8 @@ class ExecutionManager:
             log.exception("execution %d failed unexpectedly", execution_id)
             state, detail = "failed", f"internal error: {type(error).__name__}: {error}"
         finally:
-            active.left_devices.set()
-            self._finish(execution_id, state, detail, completed[0])
+            active.left_devices.set()  # the devices are closed (and so stopped) by now
+            self._finish(execution_id, state, detail, completed)
             with self._lock:
                 self._active.pop(execution_id, None)
 
