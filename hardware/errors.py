@@ -89,6 +89,28 @@ class StopEngaged(DeviceError):
     """A command was refused before any byte was written: the rig's stop latch is engaged."""
 
 
+class HeartbeatLost(LinkError):
+    """The heartbeat to the controller failed: the controller has braked and stays braked until
+    the host resets the brake; the driver refuses motion until then."""
+
+
+class NotReady(DeviceError):
+    """A device's status forbids motion (drives off, e-stop, manual mode, error, brake latched,
+    hand not initialised); nothing was moved. ``reasons`` names each failed condition."""
+
+    def __init__(self, device: str, reasons: Sequence[str]) -> None:
+        self.reasons = tuple(reasons)
+        super().__init__(device, "not ready for motion: " + "; ".join(self.reasons))
+
+
+class PathDeviation(DeviceError):
+    """The arm left its straight line by more than the path tolerance while moving; it was stopped."""
+
+
+class GoalMissed(DeviceError):
+    """A move ended farther from its goal than the goal tolerance."""
+
+
 class EmergencyStop(DeviceError):
     """The device reports an emergency stop."""
 

@@ -42,8 +42,11 @@ class AdeptFacts:
     byte_order: str
     cart_line_msg_type: int
     cart_pose_msg_type: int
+    brake_reset_msg_type: int
     heartbeat_period_s: float
     watchdog_timeout_s: float
+    reconnect_period_s: float
+    pose_poll_period_s: float
     connect_timeout_s: float
     reply_timeout_s: float
     motion_reply_margin_s: float
