@@ -26,6 +26,8 @@ def build_parser() -> argparse.ArgumentParser:
     barrett = devices.add_parser("barrett", help="BH8-262 supervisory mode on a pseudo-terminal")
     barrett.add_argument("--contact-counts", type=int, default=None, help="finger position where strain starts rising")
     barrett.add_argument("--initialized", action="store_true", help="start as if HI had been run")
+    barrett.add_argument("--echo-during-motion", action="store_true",
+                         help="echo bytes typed during a motion at once (default: after the motion ends)")
     barrett.add_argument("--fault", choices=[f.value for f in BarrettFault], default=None)
     barrett.add_argument("--fault-after", type=int, default=0, help="commands received before the fault strikes")
     barrett.add_argument("--error-code", type=int, default=16, help="ERR code for --fault error")
@@ -37,6 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     adept.add_argument("--fault", choices=[f.value for f in AdeptFault], default=None)
     adept.add_argument("--fault-after", type=int, default=0, help="CART_LINE requests before the fault strikes")
     adept.add_argument("--error-result", type=int, default=1, help="CART_LINE result code for --fault error")
+    adept.add_argument("--fault-mm", type=float, default=2.0, help="drift of --fault deviate, shortfall of --fault short (mm)")
+    adept.add_argument("--fault-duration-s", type=float, default=1.0, help="length of --fault system_stall (s)")
+    adept.add_argument("--fault-at-once", action="store_true", help="system_stall or system_drop at start-up, not during a move")
     return parser
 
 
@@ -55,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.device == "barrett":
             emulator = BarrettEmulator(
                 facts.barrett, time_scale=args.time_scale, contact_counts=args.contact_counts, initialized=args.initialized,
+                echo_during_motion=args.echo_during_motion,
             )
             with emulator:
                 if args.fault:
@@ -70,7 +76,10 @@ def main(argv: list[str] | None = None) -> int:
             )
             with adept:
                 if args.fault:
-                    adept.inject(AdeptFault(args.fault), after_moves=args.fault_after, result=args.error_result)
+                    adept.inject(
+                        AdeptFault(args.fault), after_moves=args.fault_after, result=args.error_result, mm=args.fault_mm,
+                        duration_s=args.fault_duration_s, at_once=args.fault_at_once,
+                    )
                 sys.stdout.write(f"adept emulator on 127.0.0.1: motion port {adept.motion_port}, system port {adept.system_port}\n")
                 sys.stdout.flush()
                 _serve_until(args.duration_s, adept.wait)
@@ -79,4 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         log.error("emulator failed to start: %s", exc)
         return 1
+    except ValueError as exc:
+        log.error("emulator options refused: %s", exc)
+        return 2
     return 0

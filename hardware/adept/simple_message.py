@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 from hardware.errors import ProtocolError
+from hardware.facts import AdeptFacts
 from hardware.transport import Transport
 
 HEADER_BYTES = 12
@@ -97,12 +98,18 @@ class RobotStatus:
 class Codec:
     """Packs and parses frames and bodies in one byte order."""
 
-    def __init__(self, byte_order: str, cart_line_msg_type: int, cart_pose_msg_type: int) -> None:
+    def __init__(self, byte_order: str, cart_line_msg_type: int, cart_pose_msg_type: int, brake_reset_msg_type: int) -> None:
         if byte_order not in ("little", "big"):
             raise ValueError(f"byte order must be 'little' or 'big', not {byte_order!r}")
         self.prefix = "<" if byte_order == "little" else ">"
         self.cart_line_msg_type = cart_line_msg_type
         self.cart_pose_msg_type = cart_pose_msg_type
+        self.brake_reset_msg_type = brake_reset_msg_type
+
+    @classmethod
+    def for_facts(cls, facts: AdeptFacts) -> Codec:
+        """The codec of the facts file: its byte order and vendor message types."""
+        return cls(facts.byte_order, facts.cart_line_msg_type, facts.cart_pose_msg_type, facts.brake_reset_msg_type)
 
     def _pack(self, fmt: str, *values: float | int) -> bytes:
         return struct.pack(self.prefix + fmt, *values)
@@ -168,6 +175,11 @@ class Codec:
 
     def cart_pose_request(self) -> Frame:
         return Frame(self.cart_pose_msg_type, CommType.SERVICE_REQUEST, ReplyCode.INVALID)
+
+    def brake_reset_request(self) -> Frame:
+        """BRAKE_RESET (empty body, on SYSTEM): releases the brake latched by a stop, the watchdog or
+        a lost SYSTEM client; the controller answers FAILURE (latch kept) unless motion is possible."""
+        return Frame(self.brake_reset_msg_type, CommType.SERVICE_REQUEST, ReplyCode.INVALID)
 
     def pose_body(self, pose: CobraPose) -> bytes:
         return self._pack("6f", *pose.as_tuple())

@@ -6,6 +6,15 @@ state (P, OT, CT, DP, DS, MCV, MOV, HSG, SG, S), blocks motion commands for as l
 takes at MCV/MOV (divided by ``time_scale``), stops a close at the strain limit when a contact
 position is configured, and honours ``<m>T`` typed during a move. Faults can be injected at once
 or after a number of commands: link drop, stall, garbage bytes, an ``ERR n`` reply.
+
+Motors start as after power-up: not initialised (moves answer ``ERR 4``) until ``HI`` completes,
+unless ``initialized=True``. ``HI`` runs each motor to its open stop. It ignores HSG: manual
+section 5.5 lists the movement commands that a strain-gauge reading terminates (M, HOME, IO, IC,
+O, C, TO, TC) and HI is not among them; an HI cut short by ``<m>T`` leaves the motor
+uninitialised. Whether the real hand echoes bytes typed during a motion at once or only after it
+is unconfirmed: ``echo_during_motion`` selects the variant (default: after the motion).
+Every command line is kept in ``received`` with the time it was typed, lines typed during a
+motion included; ``motions`` records each motion's start, end and positions.
 """
 
 from __future__ import annotations
@@ -65,11 +74,25 @@ class _Motor:
 
 @dataclass
 class _Motion:
+    command: str
     start_counts: dict[str, int]
     target_counts: dict[str, int]
     start_s: float
     duration_s: float
+    initialize: bool
     deferred_lines: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class MotionRecord:
+    """One motion as the emulated hand ran it (``time.monotonic()`` seconds, encoder counts)."""
+
+    command: str
+    start_s: float
+    end_s: float
+    start_counts: dict[str, int]
+    end_counts: dict[str, int]
+    stopped: bool
 
 
 class _Reply(Exception):
@@ -91,6 +114,7 @@ class BarrettEmulator:
         strain_per_count: float = 0.05,
         hi_duration_s: float = 1.0,
         initialized: bool = False,
+        echo_during_motion: bool = False,
     ) -> None:
         if time_scale <= 0:
             raise ValueError("time_scale must be positive")
@@ -99,11 +123,14 @@ class BarrettEmulator:
         self.contact_counts = contact_counts
         self.strain_per_count = strain_per_count
         self.hi_duration_s = hi_duration_s
+        self.echo_during_motion = echo_during_motion
         self.motors = {m: _Motor(facts.finger_counts_max) for m in _FINGER_MOTORS}
         self.motors["4"] = _Motor(facts.spread_counts_max)
         for motor in self.motors.values():
             motor.initialized = initialized
         self.received: list[tuple[float, str]] = []
+        self.motions: list[MotionRecord] = []
+        self.hi_count = {key: 0 for key in self.motors}
         self._lock = threading.Lock()
         self._faults: list[tuple[int, BarrettFault, int]] = []
         self._stalled = False
@@ -152,6 +179,14 @@ class BarrettEmulator:
         if self._thread is not None:
             while self._thread.is_alive():
                 self._thread.join(timeout=0.5)
+
+    @property
+    def moving(self) -> bool:
+        return self._motion is not None
+
+    def received_after(self, t_s: float) -> list[str]:
+        """Command lines typed after ``t_s`` (``time.monotonic()``), in order."""
+        return [text for at, text in list(self.received) if at > t_s]
 
     # --- faults -------------------------------------------------------------------------------
     def inject(self, fault: BarrettFault, *, after_commands: int = 0, code: int = 16) -> None:
@@ -219,24 +254,29 @@ class BarrettEmulator:
                 self._on_line(line)
             return
         self._line.append(byte)
-        if self._motion is None and not self._stalled:
+        if (self._motion is None or self.echo_during_motion) and not self._stalled:
             self._send(bytes([byte]))
 
     def _line_during_motion(self, line: str) -> None:
         motion = self._motion
         assert motion is not None
+        self._record(line)
         motion.deferred_lines.append(line)
         match = _LINE.match(line.strip())
         if self.facts.stop_during_move and match and match.group(2) == "T":
             self._finish_motion(stopped=True)
 
-    def _on_line(self, line: str) -> None:
+    def _record(self, line: str) -> None:
+        if text := line.strip():
+            self.received.append((time.monotonic(), text))
+            log.info("barrett emulator received %r", text)
+
+    def _on_line(self, line: str, *, recorded: bool = False) -> None:
         if self._stalled:
             return
         text = line.strip()
-        if text:
-            self.received.append((time.monotonic(), text))
-            log.info("barrett emulator received %r", text)
+        if not recorded:
+            self._record(line)
         self._arm_due_faults()
         if self._stalled or not self._running.is_set():
             return
@@ -288,12 +328,14 @@ class BarrettEmulator:
         if name == "FGET":
             return self._fget(motors, args)
         if name == "HI":
-            self._start_motion(motors, {m: 0 for m in motors}, self.hi_duration_s, initialize=True)
+            for key in motors:
+                self.hi_count[key] += 1
+            self._start_motion(text, motors, {m: 0 for m in motors}, self.hi_duration_s, initialize=True)
             return None
         if name == "T":
             return None
         if name in ("M", "C", "O", "IC", "IO"):
-            return self._move(name, motors, args)
+            return self._move(text, name, motors, args)
         raise _Reply(_ERR_UNKNOWN_COMMAND)
 
     def _fset(self, motors: list[str], args: list[str]) -> None:
@@ -341,7 +383,7 @@ class BarrettEmulator:
                 raise _Reply(_ERR_UNKNOWN_PROPERTY)
         return " ".join(str(v) for v in values)
 
-    def _move(self, name: str, motors: list[str], args: list[str]) -> None:
+    def _move(self, text: str, name: str, motors: list[str], args: list[str]) -> None:
         if len(args) > 1:
             raise _Reply(_ERR_TOO_MANY_ARGUMENTS)
         if not all(self.motors[m].initialized for m in motors):
@@ -370,27 +412,30 @@ class BarrettEmulator:
             velocity = motor.MCV if target >= motor.P else motor.MOV
             counts_per_s = velocity / self.facts.control_period_s
             durations.append(abs(target - motor.P) / counts_per_s)
-        self._start_motion(motors, targets, max(durations, default=0.0))
+        self._start_motion(text, motors, targets, max(durations, default=0.0))
         return None
 
     # --- motion -------------------------------------------------------------------------------
-    def _start_motion(self, motors: list[str], targets: dict[str, int], duration_s: float, initialize: bool = False) -> None:
+    def _start_motion(
+        self, command: str, motors: list[str], targets: dict[str, int], duration_s: float, initialize: bool = False,
+    ) -> None:
         for key in motors:
             motor = self.motors[key]
-            if initialize:
-                motor.initialized = True
             motor.S = 0
-            if self.contact_counts is not None and motor.HSG < self.facts.hsg_disable_min and targets[key] > motor.P:
+            strain_stops = not initialize and motor.HSG < self.facts.hsg_disable_min
+            if self.contact_counts is not None and strain_stops and targets[key] > motor.P:
                 trip = self.contact_counts + int(motor.HSG / self.strain_per_count)
                 if trip < targets[key]:
                     full = targets[key] - motor.P
                     targets[key] = max(motor.P, trip)
                     duration_s = duration_s * (targets[key] - motor.P) / full if full else 0.0
         self._motion = _Motion(
+            command=command,
             start_counts={k: self.motors[k].P for k in motors},
             target_counts=targets,
             start_s=time.monotonic(),
             duration_s=duration_s / self.time_scale,
+            initialize=initialize,
         )
 
     def _motion_elapsed(self) -> bool:
@@ -406,11 +451,18 @@ class BarrettEmulator:
         for key, target in motion.target_counts.items():
             start = motion.start_counts[key]
             self.motors[key].P = round(start + (target - start) * fraction)
+            if motion.initialize and not stopped:
+                self.motors[key].initialized = True
+        self.motions.append(MotionRecord(
+            motion.command, motion.start_s, time.monotonic(), dict(motion.start_counts),
+            {key: self.motors[key].P for key in motion.target_counts}, stopped,
+        ))
         self._motion = None
         self._reply(None)
         for index, line in enumerate(motion.deferred_lines):
-            self._send(line.encode("latin-1"))
-            self._on_line(line)
+            if not self.echo_during_motion:
+                self._send(line.encode("latin-1"))
+            self._on_line(line, recorded=True)
             if self._motion is not None:
                 self._motion.deferred_lines.extend(motion.deferred_lines[index + 1 :])
                 return
