@@ -21,6 +21,10 @@ def main(argv: list[str] | None = None) -> int:
         from hardware.emulate import main as emulate_main
 
         return emulate_main(argv[1:])
+    if argv[:1] == ["rig"]:  # so does the dry run
+        from app.rig_cli import main as rig_main
+
+        return rig_main(argv[1:])
     parser = argparse.ArgumentParser(prog="softgrasp", description="Optimal two-finger grasps of soft objects.")
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
     commands = parser.add_subparsers(dest="command", required=True)
@@ -28,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     solve.add_argument("scenario", type=Path)
     solve.add_argument("-o", "--output", type=Path, help="write the result JSON here and print a summary instead")
     commands.add_parser("emulate", help="run a protocol-faithful device emulator: softgrasp emulate -h")
+    commands.add_parser("rig", help="dry run on the rig (check) or replay of a device log (replay): softgrasp rig -h")
     view = commands.add_parser("view", help="serve the interactive viewer (edit scenarios, step through contact events)")
     view.add_argument("scenario", type=Path, nargs="?", help="scenario to open (default: the first bundled example)")
     view.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")

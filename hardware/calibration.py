@@ -1,8 +1,13 @@
-"""Per-rig calibration (TOML): scene-to-Cobra transform, tool, Barrett mechanism, console limits.
+"""Per-rig calibration (TOML): purpose, scene-to-Cobra transform, tool, Barrett mechanism, console
+limits, home and workcell.
 
 Frames: *scene* is the solver's frame (metres, the 2D plane is z = 0); *base* is the Cobra's base
 frame (V+ world, millimetres); *flange* is the Cobra's tool flange. ``T_base_scene`` maps scene
 points into the base frame.
+
+``purpose`` says what a rig file is for: ``"simulated"`` (the simulated backend's rigs), ``"test"``
+(the test bench of the hardware tests) or ``"real"`` (a measured rig); the real backend accepts
+only ``"real"``.
 """
 
 from __future__ import annotations
@@ -12,7 +17,7 @@ import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -135,13 +140,20 @@ class ConsoleLimits:
     position_tolerance_counts: int
     position_tolerance_m: float
     approach_speed_m_s: float
+    sync_tolerance_fraction: float
+    sync_tolerance_s: float
+
+    def sync_tolerance_for(self, duration_s: float) -> float:
+        """How much the finger's and the arm's durations of a common step may differ."""
+        return max(self.sync_tolerance_fraction * duration_s, self.sync_tolerance_s)
 
 
 @dataclass(frozen=True)
 class HomeCalibration:
-    """Where every plan starts and ends: the flange pose (base frame, mm, deg), at which an
-    execution must find the arm, and the counts the finger opens to when it releases (inside
-    [OT, CT] minus the margin; after ``HI`` it is at the open stop, ``barrett_open_counts``)."""
+    """Where every plan starts and ends: the flange pose (base frame, mm, deg) and the finger's
+    counts (inside [OT, CT] minus the margin), at which an execution must find both devices; the
+    finger opens to these counts when it releases. (After ``HI`` the finger is at its open stop,
+    ``barrett_open_counts``: the operator brings it home before a plan runs.)"""
 
     flange_base_mm: tuple[float, float, float]
     yaw_deg: float
@@ -152,23 +164,71 @@ class HomeCalibration:
         return CobraPose(x, y, z, self.yaw_deg, facts.adept.tool_pitch_deg, 0.0)
 
 
+Approach = Literal["translate-then-descend", "descend-then-translate"]
+APPROACHES: tuple[Approach, ...] = ("translate-then-descend", "descend-then-translate")
+Purpose = Literal["simulated", "test", "real"]
+PURPOSES: tuple[Purpose, ...] = ("simulated", "test", "real")
+
+
+@dataclass(frozen=True)
+class KeepOutBox:
+    """An axis-aligned box of the base frame (mm) that neither the flange point nor a fingertip
+    centre may enter (a fixture, the mechanism's housing, a post)."""
+
+    name: str
+    min_mm: tuple[float, float, float]
+    max_mm: tuple[float, float, float]
+
+    def contains(self, point_mm: Any) -> bool:
+        return all(lo <= float(v) <= hi for v, lo, hi in zip(point_mm, self.min_mm, self.max_mm, strict=True))
+
+
+@dataclass(frozen=True)
+class WorkcellCalibration:
+    """What surrounds the fingers, in the Cobra base frame (mm).
+
+    Fingertip centres stay ``fingertip_clearance_mm`` above the table plane ``z = table_z_base_mm``
+    and at least ``min_finger_separation_mm`` apart; nothing enters a keep-out box. The arm moves
+    between home and the trajectory only along axis-aligned legs: ``"translate-then-descend"``
+    goes vertically to ``safe_z_base_mm`` (the flange height at which it translates), translates
+    above the start and descends onto it; ``"descend-then-translate"`` descends to the start's
+    height first, then translates. The retract retraces the approach in reverse.
+    """
+
+    table_z_base_mm: float
+    fingertip_clearance_mm: float
+    min_finger_separation_mm: float
+    safe_z_base_mm: float
+    approach: Approach
+    keep_out: tuple[KeepOutBox, ...]
+
+    @property
+    def lowest_fingertip_z_mm(self) -> float:
+        return self.table_z_base_mm + self.fingertip_clearance_mm
+
+
 @dataclass(frozen=True)
 class RigCalibration:
     name: str
+    purpose: Purpose
     cobra: CobraCalibration
     barrett: BarrettCalibration
     limits: ConsoleLimits
     home: HomeCalibration
+    workcell: WorkcellCalibration
 
     def to_canonical_dict(self) -> dict[str, Any]:
         """Every calibrated value, rounded to nanometres / nano-units, for the plan hash."""
+        workcell = {**self.workcell.__dict__, "keep_out": [box.__dict__ for box in self.workcell.keep_out]}
         return _canonical({
             "name": self.name,
+            "purpose": self.purpose,
             "cobra": {"T_base_scene": self.cobra.T_base_scene.tolist(), "fingertip_flange_m": self.cobra.fingertip_flange_m,
                       "tool_yaw_deg": self.cobra.tool_yaw_deg, "elbow": self.cobra.elbow},
             "barrett": self.barrett.__dict__,
             "limits": self.limits.__dict__,
             "home": self.home.__dict__,
+            "workcell": workcell,
         })
 
 
@@ -197,7 +257,69 @@ def _vector3(value: Any, key: str) -> tuple[float, float, float]:
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
+def _number(table: dict[str, Any], key: str, section: str) -> float:
+    value = _get(table, key, section)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigurationError(f"calibration: [{section}] '{key}' must be a finite number, not {value!r}")
+    return float(value)
+
+
+def _purpose(data: dict[str, Any]) -> Purpose:
+    if "purpose" not in data:
+        raise ConfigurationError(f"calibration: the rig file lacks the top-level 'purpose' (one of {list(PURPOSES)})")
+    purpose = data["purpose"]
+    if purpose not in PURPOSES:
+        raise ConfigurationError(f"calibration: 'purpose' must be one of {list(PURPOSES)}, not {purpose!r}")
+    return purpose
+
+
+def _keep_out_box(table: Any, index: int) -> KeepOutBox:
+    section = f"workcell.keep_out {index}"
+    if not isinstance(table, dict):
+        raise ConfigurationError(f"calibration: [[workcell.keep_out]] {index} is not a table")
+    unknown = set(table) - {"name", "min_mm", "max_mm"}
+    if unknown:
+        raise ConfigurationError(f"calibration: [{section}] has unknown keys {sorted(unknown)}")
+    name = _get(table, "name", section)
+    if not isinstance(name, str) or not name:
+        raise ConfigurationError(f"calibration: [{section}] 'name' must be a non-empty string")
+    low = _vector3(_get(table, "min_mm", section), "min_mm")
+    high = _vector3(_get(table, "max_mm", section), "max_mm")
+    if not all(a < b for a, b in zip(low, high, strict=True)):
+        raise ConfigurationError(f"calibration: keep-out box '{name}': min_mm {list(low)} must be below max_mm {list(high)} on every axis")
+    return KeepOutBox(name, low, high)
+
+
+def _workcell(data: dict[str, Any]) -> WorkcellCalibration:
+    table = _get(data, "workcell", "root")
+    known = set(WorkcellCalibration.__dataclass_fields__)
+    unknown = set(table) - known
+    if unknown:
+        raise ConfigurationError(f"calibration: [workcell] has unknown keys {sorted(unknown)}")
+    approach = _get(table, "approach", "workcell")
+    if approach not in APPROACHES:
+        raise ConfigurationError(f"calibration: [workcell] approach must be one of {list(APPROACHES)}, not {approach!r}")
+    boxes = table.get("keep_out", [])
+    if not isinstance(boxes, list):
+        raise ConfigurationError("calibration: [workcell] keep_out must be an array of tables ([[workcell.keep_out]])")
+    workcell = WorkcellCalibration(
+        table_z_base_mm=_number(table, "table_z_base_mm", "workcell"),
+        fingertip_clearance_mm=_number(table, "fingertip_clearance_mm", "workcell"),
+        min_finger_separation_mm=_number(table, "min_finger_separation_mm", "workcell"),
+        safe_z_base_mm=_number(table, "safe_z_base_mm", "workcell"),
+        approach=approach,
+        keep_out=tuple(_keep_out_box(box, i) for i, box in enumerate(boxes)),
+    )
+    if workcell.fingertip_clearance_mm < 0 or workcell.min_finger_separation_mm < 0:
+        raise ConfigurationError("calibration: [workcell] fingertip_clearance_mm and min_finger_separation_mm must not be negative")
+    names = [box.name for box in workcell.keep_out]
+    if len(set(names)) != len(names):
+        raise ConfigurationError(f"calibration: [workcell] keep-out box names must be unique, not {names}")
+    return workcell
+
+
 def parse_calibration(data: dict[str, Any], name: str) -> RigCalibration:
+    purpose = _purpose(data)
     cobra = _get(data, "cobra", "root")
     T = np.eye(4)
     T[:3, :3] = rotation_zyx(*_vector3(_get(cobra, "rotation_base_scene_zyx_deg", "cobra"), "rotation_base_scene_zyx_deg"))
@@ -250,13 +372,15 @@ def parse_calibration(data: dict[str, Any], name: str) -> RigCalibration:
     console = ConsoleLimits(**limit_values)
     if console.max_speed_m_s <= 0 or console.max_accel_m_s2 <= 0 or console.approach_speed_m_s <= 0:
         raise ConfigurationError("calibration: [limits] speeds and acceleration must be positive")
+    if console.sync_tolerance_fraction < 0 or console.sync_tolerance_s < 0:
+        raise ConfigurationError("calibration: [limits] sync_tolerance_fraction and sync_tolerance_s must not be negative")
     home = _get(data, "home", "root")
     flange = _vector3(_get(home, "flange_base_mm", "home"), "flange_base_mm")
     home_cal = HomeCalibration(flange, float(_get(home, "yaw_deg", "home")), int(_get(home, "finger_counts", "home")))
     low, high = console.barrett_open_counts + console.barrett_margin_counts, console.barrett_close_counts - console.barrett_margin_counts
     if not low <= home_cal.finger_counts <= high:
         raise ConfigurationError(f"calibration: [home] finger_counts {home_cal.finger_counts} outside [{low}, {high}] ([OT, CT] minus the margin)")
-    return RigCalibration(str(data.get("name", name)), cobra_cal, barrett_cal, console, home_cal)
+    return RigCalibration(str(data.get("name", name)), purpose, cobra_cal, barrett_cal, console, home_cal, _workcell(data))
 
 
 def load_calibration(path: Path | None = None) -> RigCalibration:

@@ -4,15 +4,23 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from hardware.adept.simple_message import CobraPose
+from hardware.adept.simple_message import CobraPose, RobotStatus
 
 
 class ArmDevice(Protocol):
     """The Cobra carrying F1 (``AdeptCobra`` or ``SimulatedCobra``)."""
 
-    def move_line(self, pose: CobraPose, speed_mm_s: float, accel_pct: float, timeout_s: float) -> CobraPose: ...
+    def move_line(
+        self, pose: CobraPose, speed_mm_s: float, accel_pct: float, timeout_s: float, *, tolerance_mm: float | None = None,
+    ) -> CobraPose: ...
 
     def pose(self) -> CobraPose: ...
+
+    def status(self) -> RobotStatus: ...
+
+    def require_ready(self) -> RobotStatus: ...
+
+    def reset_brake(self) -> None: ...
 
     def stop(self) -> None: ...
 
@@ -22,7 +30,9 @@ class ArmDevice(Protocol):
 class FingerDevice(Protocol):
     """The Barrett finger pushing F2 (``BarrettHand`` or ``SimulatedBarrettFinger``)."""
 
-    def initialize(self, timeout_s: float | None = None) -> None: ...
+    def wake(self) -> None: ...
+
+    def initialize(self, hsg: int, timeout_s: float | None = None) -> None: ...
 
     def read_limits(self) -> object: ...
 

@@ -1,12 +1,17 @@
 """Runs a validated trajectory on an arm and a finger, segment by segment, failing closed.
 
 ``Executor.run`` takes a compiled ``ExecutionPlan`` (or compiles a trajectory) and sends exactly
-it: it checks that the arm is at the plan's home, initialises the hand (HI) and checks the
-finger is at its home counts, reads the finger's OT/CT and sets HSG, then runs the plan's steps
-(approach, segments, retract), starting both devices' moves of a step together and waiting for
-both. Any error, timeout or an operator ``abort()`` stops both devices, sends no further motion,
-and raises ``ExecutionAborted``. Every device call and its result are recorded as events next to
-the transports' byte records.
+it. Before anything moves it reads the controller's STATUS and refuses (``NotReady``) unless the
+drives are powered, no e-stop is engaged, the mode is AUTO and there is no error; only then does
+it release the controller's brake latch (the explicit reset a stop or a lost heartbeat requires)
+and read STATUS again. It checks that the arm is at the plan's home and the finger at its home
+counts (the hand's initialisation, HI, is an operator's action of its own, once per power-up),
+reads the finger's OT/CT and sets HSG, then runs the plan's steps (approach, segments, retract),
+starting both devices' moves of a step together and waiting for both. Each arm line is supervised
+by the driver: heartbeat before the send, the path within the rig's position tolerance while it
+runs, the goal within it when it ends. Any error, timeout or an operator ``abort()`` stops both
+devices, sends no further motion, and raises ``ExecutionAborted``. Every device call and its
+result are recorded as events next to the transports' byte records.
 """
 
 from __future__ import annotations
@@ -17,20 +22,22 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from hardware.adept.simple_message import CobraPose
 from hardware.calibration import RigCalibration
 from hardware.devices import ArmDevice, FingerDevice
-from hardware.errors import DeviceLimitError, ExecutionAborted, NotAtHome, TrajectoryValidationError
+from hardware.adept.driver import readiness_problems
+from hardware.errors import DeviceLimitError, ExecutionAborted, NotAtHome, NotReady
 from hardware.facts import DeviceFacts
-from hardware.plan import ExecutionPlan, Phase, PlannedSegment, compile_plan
+from hardware.plan import ExecutionPlan, Phase, PlannedSegment, RetractPlan, compile_plan
 from hardware.recorder import Recorder
 from hardware.trajectory import Trajectory
 
 log = logging.getLogger(__name__)
 
 EXECUTOR = "executor"
+_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -49,7 +56,9 @@ class Progress:
 
 @dataclass(frozen=True)
 class ExecutionReport:
-    trajectory_sha256: str
+    """``trajectory_sha256`` is None for a retract."""
+
+    trajectory_sha256: str | None
     segments_completed: int
     final_pose: CobraPose
     final_counts: int
@@ -57,9 +66,12 @@ class ExecutionReport:
 
 @dataclass(frozen=True)
 class ExecutorSettings:
-    """``time_scale`` > 1 only with emulators or the simulated backend that run that much faster."""
+    """A device's reply is awaited for its planned duration times ``(1 + reply_fraction)`` plus
+    ``reply_margin_s``. ``time_scale`` > 1 only with emulators or the simulated backend that run
+    that much faster (the server refuses it on the real backend)."""
 
     time_scale: float = 1.0
+    reply_fraction: float = 0.25
     reply_margin_s: float = 2.0
     stop_join_timeout_s: float = 5.0
 
@@ -82,6 +94,7 @@ class Executor:
         self.settings = settings
         self.on_progress = on_progress
         self._abort = threading.Event()
+        self._segment_index: int | None = None
 
     def abort(self) -> None:
         """Operator stop, from any thread: stop both devices now; ``run`` raises ``ExecutionAborted``."""
@@ -105,61 +118,108 @@ class Executor:
         return result
 
     def _timeout(self, duration_s: float) -> float:
-        return duration_s / self.settings.time_scale + self.settings.reply_margin_s
+        return duration_s * (1.0 + self.settings.reply_fraction) / self.settings.time_scale + self.settings.reply_margin_s
 
-    def run(self, work: ExecutionPlan | Trajectory) -> ExecutionReport:
-        """Send exactly the plan (a trajectory is compiled first, for this calibration)."""
-        plan = work if isinstance(work, ExecutionPlan) else compile_plan(work, self.calibration, self.facts)
-        self.recorder.event(EXECUTOR, f"plan {plan.sha256} of trajectory {plan.trajectory_sha256}: "
-                                      f"{len(plan.steps)} step(s), {len(plan.segments)} segment(s); calibration {plan.calibration_sha256}")
-        segment_index: int | None = None
+    def run(self, work: ExecutionPlan | RetractPlan | Trajectory) -> ExecutionReport:
+        """Send exactly the plan: a trajectory's (a trajectory is compiled first, for this
+        calibration) or a retract's (``compile_retract``, from where the devices stopped)."""
+        plan = compile_plan(work, self.calibration, self.facts) if isinstance(work, Trajectory) else work
+        trajectory_sha256 = plan.trajectory_sha256 if isinstance(plan, ExecutionPlan) else None
+        segment_count = sum(step.phase == "segment" for step in plan.steps)
+        what = f"of trajectory {trajectory_sha256}" if trajectory_sha256 else "(retract)"
+        self.recorder.event(EXECUTOR, f"plan {plan.sha256} {what}: {len(plan.steps)} step(s), {segment_count} segment(s); "
+                                      f"calibration {plan.calibration_sha256}")
         completed = 0
-        try:
-            self._check_abort(segment_index)
-            self._check_home(plan)
+
+        def send_plan() -> ExecutionReport:
+            nonlocal completed
+            self._check_abort()
+            self._check_ready()
+            self._check_start(plan)
             self._prepare_finger(plan)
             for step in plan.steps:
-                segment_index = step.index
-                self._check_abort(segment_index)
+                self._segment_index = step.index
+                self._check_abort()
                 self._run_step(step)
                 completed += step.phase == "segment"
-                self._report(step, completed, plan)
+                self._report(step, completed, segment_count)
             pose = self._call("arm.pose", self.arm.pose)
             counts = self._call("finger.position_counts", self.finger.position_counts)
+            return ExecutionReport(trajectory_sha256, completed, pose, counts)
+
+        return self._fail_closed(send_plan)
+
+    def initialize_hand(self) -> int:
+        """The hand's initialisation, once per power-up and only on an operator's explicit request:
+        the strain stop (HSG) is set first, ``HI`` runs the finger to its stops, then it moves to its
+        home counts. Returns the counts reached. Fails closed like ``run``."""
+        limits = self.calibration.limits
+        home_counts = self.calibration.home.finger_counts
+        self.recorder.event(EXECUTOR, f"hand initialisation (HI), then to home {home_counts} counts")
+
+        def initialize() -> int:
+            self._check_abort()
+            self._call("finger.initialize", self.finger.initialize, limits.hsg, self._timeout(self.facts.barrett.read_timeout_s))
+            self._check_abort()
+            self._prepare_finger(None)
+            velocity = self.facts.barrett.velocity_min
+            self._call("finger.set_velocity", self.finger.set_velocity, velocity, velocity)
+            duration_s = abs(home_counts - limits.barrett_open_counts) / (velocity / self.facts.barrett.control_period_s)
+            return self._call("finger.move_to", self.finger.move_to, home_counts, self._timeout(duration_s),
+                              limits.position_tolerance_counts)
+
+        return self._fail_closed(initialize)
+
+    def _fail_closed(self, body: Callable[[], _T]) -> _T:
+        """Run ``body``; on any error stop both devices and raise ``ExecutionAborted``."""
+        self._segment_index = None
+        try:
+            result = body()
         except ExecutionAborted:
             raise
-        except TrajectoryValidationError as exc:
-            self._stop_all()
-            raise ExecutionAborted(segment_index, exc) from exc
         except Exception as exc:  # noqa: BLE001 - fail closed on anything
             self.recorder.event(EXECUTOR, f"abort: {exc!r}")
             log.error("execution aborted: %s", exc)
             self._stop_all()
-            raise ExecutionAborted(segment_index, exc) from exc
+            raise ExecutionAborted(self._segment_index, exc) from exc
         self.recorder.event(EXECUTOR, "completed")
-        return ExecutionReport(plan.trajectory_sha256, completed, pose, counts)
+        return result
 
-    def _check_abort(self, segment_index: int | None) -> None:
+    def _check_abort(self) -> None:
         if self._abort.is_set():
             self._stop_all()
-            raise ExecutionAborted(segment_index, "operator stop")
+            raise ExecutionAborted(self._segment_index, "operator stop")
 
-    def _check_home(self, plan: ExecutionPlan) -> None:
-        """The plan starts at home: refuse (nothing moved) unless the arm is there; then HI."""
+    def _check_ready(self) -> None:
+        """STATUS must allow motion but for the brake latch; then reset the latch and check again."""
+        status = self._call("arm.status", self.arm.status)
+        problems = readiness_problems(status, brake_latched_ok=True)
+        if problems:
+            raise NotReady("adept", problems)
+        self._call("arm.reset_brake", self.arm.reset_brake)
+        self._call("arm.require_ready", self.arm.require_ready)
+
+    def _check_start(self, plan: ExecutionPlan | RetractPlan) -> None:
+        """Refuse (nothing moved) unless the arm and the finger are where the plan's first moves
+        start (home, for a trajectory's plan; where they stopped, for a retract)."""
         limits = self.calibration.limits
+        arm_start = next((s.cobra.start for s in plan.steps if s.cobra), plan.home_pose)
+        finger_start = next((s.barrett.start_counts for s in plan.steps if s.barrett), self.calibration.home.finger_counts)
         pose = self._call("arm.pose", self.arm.pose)
-        off_mm = math.dist(pose.as_tuple()[:3], plan.home_pose.as_tuple()[:3])
+        off_mm = math.dist(pose.as_tuple()[:3], arm_start.as_tuple()[:3])
         if off_mm > limits.position_tolerance_m * 1000.0:
-            raise NotAtHome(f"the arm is at {_mm(pose)}, {off_mm:.1f} mm from the plan's home {_mm(plan.home_pose)}; "
-                            "bring it home (teach pendant) before executing")
-        if plan.initialize_hand:
-            self._call("finger.initialize", self.finger.initialize)
+            raise NotAtHome(f"the arm is at {_mm(pose)}, {off_mm:.1f} mm from where the plan starts {_mm(arm_start)}; "
+                            "bring it there (teach pendant) before executing")
         counts = self._call("finger.position_counts", self.finger.position_counts)
-        if abs(counts - plan.initialized_counts) > limits.position_tolerance_counts:
-            raise NotAtHome(f"the finger is at {counts} counts after HI, not at its open stop {plan.initialized_counts} counts")
+        if abs(counts - finger_start) > limits.position_tolerance_counts:
+            raise NotAtHome(f"the finger is at {counts} counts, not at the plan's start {finger_start} counts; "
+                            "if the hand was power-cycled, initialise it (HI) first")
 
-    def _prepare_finger(self, plan: ExecutionPlan) -> None:
+    def _prepare_finger(self, plan: ExecutionPlan | RetractPlan | None) -> None:
+        """Read OT/CT (the driver refuses targets beyond them); check the plan's targets and set HSG."""
         limits = self._call("finger.read_limits", self.finger.read_limits)
+        if plan is None:
+            return
         margin = self.calibration.limits.barrett_margin_counts
         low, high = sorted((limits.open_counts, limits.close_counts))
         targets = [s.barrett.counts for s in plan.steps if s.barrett]
@@ -173,7 +233,9 @@ class Executor:
         tolerance = self.calibration.limits.position_tolerance_counts
         if segment.cobra is not None:
             move = segment.cobra
-            calls["arm"] = lambda: self._call("arm.move_line", self.arm.move_line, move.target, move.speed_mm_s, move.accel_pct, self._timeout(move.duration_s))
+            tolerance_mm = self.calibration.limits.position_tolerance_m * 1000.0
+            calls["arm"] = lambda: self._call("arm.move_line", self.arm.move_line, move.target, move.speed_mm_s, move.accel_pct,
+                                              self._timeout(move.duration_s), tolerance_mm=tolerance_mm)
         if segment.barrett is not None:
             step = segment.barrett
 
@@ -222,11 +284,11 @@ class Executor:
         for thread in threads:
             thread.join()
 
-    def _report(self, step: PlannedSegment, segments_completed: int, plan: ExecutionPlan) -> None:
+    def _report(self, step: PlannedSegment, segments_completed: int, segment_count: int) -> None:
         if self.on_progress is None:
             return
         progress = Progress(
-            step.phase, step.index, segments_completed, len(plan.segments), self._call("arm.pose", self.arm.pose),
+            step.phase, step.index, segments_completed, segment_count, self._call("arm.pose", self.arm.pose),
             self._call("finger.position_counts", self.finger.position_counts),
             self._call("finger.strain", self.finger.strain),
         )

@@ -12,12 +12,13 @@ from typing import Literal
 
 log = logging.getLogger(__name__)
 
-Direction = Literal["tx", "rx", "event"]
+Direction = Literal["tx", "tx_failed", "rx", "event"]
 
 
 @dataclass(frozen=True)
 class ExchangeRecord:
-    """One frame sent (``tx``), received (``rx``) or one executor event (``event``).
+    """One frame sent (``tx``, recorded once written), one whose write failed (``tx_failed``: it may
+    not have reached the device, or only in part), one received (``rx``) or an executor event.
 
     ``time_unix_s`` is wall-clock time for the audit trail; ``time_monotonic_s`` orders records
     across threads and devices.

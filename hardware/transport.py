@@ -1,8 +1,8 @@
 """Transports move bytes; drivers speak commands over them.
 
 ``Transport.write`` / ``read`` / ``read_until`` call the private hooks a concrete transport
-implements (``_write``, ``_read_some``, ``_close``) and log and record every frame, a write once
-it has been written. Reads always take a timeout and raise ``LinkTimeout`` when it passes; a
+implements (``_write``, ``_read_some``, ``_close``) and log and record every frame: a write as
+``tx`` once it has been written, or as ``tx_failed`` when the write failed. Reads always take a timeout and raise ``LinkTimeout`` when it passes; a
 closed or broken link raises ``LinkError``. With a ``MotionGate``, every write but a stop is made
 under the gate and refused (``StopEngaged``, nothing written) while the stop latch is engaged.
 """
@@ -15,7 +15,7 @@ import threading
 import time
 from abc import ABC, abstractmethod
 
-from hardware.errors import LinkError, LinkTimeout
+from hardware.errors import LinkError, LinkTimeout, StopEngaged
 from hardware.gate import MotionGate
 from hardware.recorder import Recorder
 
@@ -40,16 +40,26 @@ class Transport(ABC):
     def write(self, data: bytes, *, stop: bool = False) -> None:
         """Write ``data``; ``stop=True`` marks a stop command, which the gate never holds back."""
         if self._closed:
+            self.recorder.record(self.device, "tx_failed", data)
             raise LinkError(self.device, "write on a closed transport")
         if stop or self.gate is None:
             self._write_and_record(data)
             return
-        with self.gate.command(self.device):
-            self._write_and_record(data)
+        try:
+            with self.gate.command(self.device):
+                self._write_and_record(data)
+        except StopEngaged:
+            self.recorder.event(self.device, f"not written, the stop latch is engaged: {data!r}")
+            raise
 
     def _write_and_record(self, data: bytes) -> None:
         with self._write_lock:
-            self._write(data)
+            try:
+                self._write(data)
+            except LinkError:
+                log.debug("%s TX failed %r", self.device, data)
+                self.recorder.record(self.device, "tx_failed", data)
+                raise
         log.debug("%s TX %r", self.device, data)
         self.recorder.record(self.device, "tx", data)
 

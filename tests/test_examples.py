@@ -8,6 +8,7 @@ import pytest
 
 from app.scenario import parse_scenario
 from hardware.calibration import load_calibration
+from hardware.errors import TrajectoryValidationError
 from hardware.facts import load_facts
 from hardware.plan import compile_plan
 from hardware.trajectory import Trajectory
@@ -77,8 +78,17 @@ def test_literal_pre_squeeze_is_the_same_grasp_with_the_fingers_swapped(optimal)
     assert blocked["status"] == "failed" and "against its given direction" in blocked["reason"]
 
 
-@pytest.mark.parametrize("mode", ["per_interval", "straightened"])
-def test_the_simulated_rig_accepts_the_bundled_example(optimal, mode):
+def test_the_simulated_rig_accepts_the_bundled_example(optimal):
     """The default (simulated) rig is laid out for resist_convex: its trajectory validates as is."""
-    trajectory = Trajectory.from_result(optimal, mode=mode, speed_m_s=0.005)
+    trajectory = Trajectory.from_result(optimal, mode="per_interval", speed_m_s=0.005)
     compile_plan(trajectory, load_calibration(), load_facts())
+
+
+def test_the_straightened_example_is_refused_because_the_finger_cannot_keep_time(optimal):
+    """Straightened, F2 creeps while F1 travels: even the Barrett's slowest velocity would finish
+    F2's move many times too early, so F1/F2 synchrony would be lost; the plan is refused."""
+    trajectory = Trajectory.from_result(optimal, mode="straightened", speed_m_s=0.01)
+    with pytest.raises(TrajectoryValidationError) as refused:
+        compile_plan(trajectory, load_calibration(), load_facts())
+    synchrony = [v for v in refused.value.violations if v.limit == "F1/F2 synchrony"]
+    assert synchrony and all("the finger is faster" in v.detail for v in synchrony)

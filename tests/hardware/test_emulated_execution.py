@@ -1,4 +1,9 @@
-"""Full trajectories and injected faults against both emulators, through the real drivers."""
+"""Whole executions against both emulators, through the real drivers, with injected faults.
+
+Every assertion on a fault is on what the emulated devices received and did (the frames and
+lines they were sent, the arm's pose, the finger's position), never on what the host recorded
+as sent. The in-flight cases run both emulators at real device speed.
+"""
 
 from __future__ import annotations
 
@@ -12,13 +17,25 @@ import pytest
 from conftest import TIME_SCALE, small_result
 from hardware.adept.emulator import AdeptFault
 from hardware.backends import real_devices
-from hardware.barrett.emulator import BarrettFault
-from hardware.errors import EmergencyStop, ExecutionAborted, LinkError, ProtocolError
-from hardware.facts import load_facts
+from hardware.barrett.emulator import BarrettEmulator, BarrettFault
+from hardware.errors import (
+    AdeptFailure,
+    BarrettHandError,
+    EmergencyStop,
+    ExecutionAborted,
+    GoalMissed,
+    HeartbeatLost,
+    LinkError,
+    NotReady,
+    ProtocolError,
+    TrajectoryValidationError,
+)
 from hardware.executor import Executor, ExecutorSettings
+from hardware.calibration import KeepOutBox
+from hardware.facts import load_facts
+from hardware.plan import compile_plan, compile_retract
 from hardware.recorder import Recorder
 from hardware.trajectory import Trajectory
-
 
 
 @pytest.fixture
@@ -32,34 +49,51 @@ def facts():
     )
 
 
-SETTINGS = ExecutorSettings(time_scale=TIME_SCALE, reply_margin_s=0.5, stop_join_timeout_s=3.0)
+FAST = ExecutorSettings(time_scale=TIME_SCALE, reply_margin_s=0.5, stop_join_timeout_s=3.0)
+REAL_TIME = ExecutorSettings(time_scale=1.0, reply_margin_s=1.0, stop_join_timeout_s=3.0)
 
 
 @contextmanager
 def devices(calibration, facts, adept_emulator, barrett_emulator, recorder):
+    """Both drivers on the emulators, the hand initialised (HI, then home) as an operator would."""
     with real_devices(
         calibration, facts, recorder, adept_host="127.0.0.1", barrett_port=barrett_emulator.slave_path,
         motion_port=adept_emulator.motion_port, system_port=adept_emulator.system_port,
     ) as (arm, hand):
-        hand.initialize()
+        Executor(arm, hand, calibration, facts, recorder, FAST).initialize_hand()
         yield arm, hand
 
 
-def motion_commands_after_abort(recorder: Recorder) -> list[bytes]:
-    records = recorder.records()
-    abort_at = next(i for i, r in enumerate(records) if r.direction == "event" and r.data.startswith(b"abort"))
-    later = records[abort_at:]
-    return [
-        r.data for r in later
-        if r.direction == "tx" and ((r.device == "barrett" and b"M " in r.data) or r.device == "adept.motion")
-    ]
+def motion_lines(emulator: BarrettEmulator, after_s: float = 0.0) -> list[str]:
+    """Command lines the hand received after ``after_s`` that move it (M, HI, C, O, IC, IO)."""
+    return [text for at, text in emulator.received if at >= after_s and text[1:].split(" ")[0] in ("M", "HI", "C", "O", "IC", "IO")]
 
 
-def stops_sent(recorder: Recorder) -> tuple[bool, bool]:
-    tx = recorder.records(direction="tx")
-    arm = any(r.device == "adept.system" and r.data[4:8] == b"\x0b\x00\x00\x00" and r.data[16:20] == b"\xfc\xff\xff\xff" for r in tx)
-    hand = any(r.device == "barrett" and r.data == b"2T\r" for r in tx)
-    return arm, hand
+def abort_time(recorder: Recorder) -> float:
+    return next(r.time_monotonic_s for r in recorder.records(direction="event") if r.data.startswith(b"abort"))
+
+
+def in_sync_result() -> dict:
+    """Segment 1 moves both fingers for 1.17 s, F2 14 mm at 12 mm/s and F1 10 mm: long enough to
+    stop in, and fast enough for the finger (19 counts/sample) to keep time with the arm."""
+    result = small_result()
+    result["trajectories"]["F1"] = [[0.0, 0.0], [0.002, 0.0], [0.012, 0.0]]
+    result["trajectories"]["F2"] = [[0.05, 0.0], [0.047, 0.0], [0.033, 0.0]]
+    return result
+
+
+@pytest.fixture
+def near_home(calibration, adept_emulator, barrett_emulator):
+    """The bench with its home 5 mm above the trajectory's start, so that a whole execution runs
+    at real device speed in a few seconds; both emulators run in real time."""
+    home = replace(calibration.home, flange_base_mm=(400.0, 0.0, 205.0))
+    rig = replace(calibration, home=home, workcell=replace(calibration.workcell, safe_z_base_mm=205.0))
+    adept_emulator.pose = replace(adept_emulator.pose, z_mm=205.0)
+    return rig
+
+
+def at_real_speed(adept_emulator, barrett_emulator) -> None:
+    adept_emulator.time_scale = barrett_emulator.time_scale = 1.0
 
 
 def test_full_trajectory_ends_where_planned(calibration, facts, adept_emulator, barrett_emulator):
@@ -67,17 +101,21 @@ def test_full_trajectory_ends_where_planned(calibration, facts, adept_emulator, 
     progress = []
     traj = Trajectory.from_result(small_result(), speed_m_s=0.01)
     with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
-        report = Executor(arm, hand, calibration, facts, recorder, SETTINGS, on_progress=progress.append).run(traj)
-    assert [(p.phase, p.segment_index, p.segments_completed) for p in progress] == [
-        ("approach", None, 0), ("segment", 0, 1), ("segment", 1, 2), ("release", None, 2), ("return", None, 2)]
-    squeezed = progress[2]
+        report = Executor(arm, hand, calibration, facts, recorder, FAST, on_progress=progress.append).run(traj)
+    segments = [p for p in progress if p.phase == "segment"]
+    assert [(p.segment_index, p.segments_completed) for p in segments] == [(0, 1), (1, 2)]
+    phases = [p.phase for p in progress]
+    assert phases[0] == "approach" and phases[-1] == "return" and "release" in phases
+    squeezed = segments[-1]
     assert squeezed.flange_pose.x_mm == pytest.approx(404.0, abs=0.01) and squeezed.flange_pose.z_mm == pytest.approx(200.0, abs=0.01)
     assert abs(squeezed.finger_counts - 10950) <= calibration.limits.position_tolerance_counts
-    assert report.segments_completed == 2 and report.final_pose.z_mm == pytest.approx(300.0, abs=0.01)
-    assert (adept_emulator.pose.x_mm, adept_emulator.pose.z_mm) == pytest.approx((400.0, 300.0), abs=0.01)
+    assert report.segments_completed == 2
+    # What the devices did: the arm is home, the finger at its home counts, HI only once (the operator's).
+    assert (adept_emulator.pose.x_mm, adept_emulator.pose.y_mm, adept_emulator.pose.z_mm) == pytest.approx((400.0, 0.0, 300.0), abs=0.01)
     assert barrett_emulator.motors["2"].P == calibration.home.finger_counts
-    assert all(r.time_unix_s > 0 for r in recorder.records())
-    assert {r.device for r in recorder.records()} >= {"adept.motion", "adept.system", "barrett", "executor"}
+    assert [text for _, text in barrett_emulator.received if text.endswith("HI")] == ["2HI"]
+    assert not any(text == "RESET" for _, text in barrett_emulator.received)
+    assert not adept_emulator.brake_latched or adept_emulator.stops_received()  # latched only by the close's stop
 
 
 @pytest.mark.parametrize(
@@ -86,12 +124,12 @@ def test_full_trajectory_ends_where_planned(calibration, facts, adept_emulator, 
         ("adept", AdeptFault.DROP, LinkError),
         ("adept", AdeptFault.STALL, LinkError),
         ("adept", AdeptFault.GARBAGE, ProtocolError),
-        ("adept", AdeptFault.ERROR, Exception),
+        ("adept", AdeptFault.ERROR, AdeptFailure),
         ("adept", AdeptFault.ESTOP, EmergencyStop),
         ("barrett", BarrettFault.DROP, LinkError),
         ("barrett", BarrettFault.STALL, LinkError),
         ("barrett", BarrettFault.GARBAGE, ProtocolError),
-        ("barrett", BarrettFault.ERROR, Exception),
+        ("barrett", BarrettFault.ERROR, BarrettHandError),
     ],
 )
 def test_injected_fault_aborts_and_stops_both(calibration, facts, adept_emulator, barrett_emulator, device, fault, cause):
@@ -99,63 +137,151 @@ def test_injected_fault_aborts_and_stops_both(calibration, facts, adept_emulator
     traj = Trajectory.from_result(small_result(), speed_m_s=0.01)
     with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         if device == "adept":
-            adept_emulator.inject(fault, after_moves=1)
+            adept_emulator.inject(fault, after_moves=2)
         else:
             barrett_emulator.inject(fault, after_commands=8)
         with pytest.raises(ExecutionAborted) as info:
-            Executor(arm, hand, calibration, facts, recorder, SETTINGS).run(traj)
+            Executor(arm, hand, calibration, facts, recorder, FAST).run(traj)
     assert isinstance(info.value.cause, cause), info.value
-    # A write is recorded once it is written: over a dropped serial link the hand's stop cannot be.
-    assert stops_sent(recorder) == (True, fault is not BarrettFault.DROP)
-    assert motion_commands_after_abort(recorder) == []
+    if fault is AdeptFault.ERROR:
+        assert info.value.cause.result == 1
+    if fault is BarrettFault.ERROR:
+        assert info.value.cause.code == 16
+    aborted = abort_time(recorder)
+    assert adept_emulator.stops_received(after_s=aborted), "the arm was not sent STOP_TRAJECTORY"
+    if fault not in (BarrettFault.DROP, BarrettFault.STALL):  # a dead or deaf hand cannot take a stop
+        assert any(at >= aborted and text == "2T" for at, text in barrett_emulator.received), "the hand was not sent 2T"
+    assert adept_emulator.moves_received(after_s=aborted) == []
+    assert motion_lines(barrett_emulator, after_s=aborted) == []
 
 
-def test_operator_abort_stops_a_move_in_flight(calibration, facts, adept_emulator, barrett_emulator):
+@pytest.mark.parametrize("echo_during_motion", [False, True])
+def test_operator_abort_stops_both_devices_in_flight_at_real_speed(near_home, facts, adept_emulator, barrett_emulator, echo_during_motion):
+    """At real device speed, the abort lands in the segment in which both devices move: the arm
+    stops short on its line, the finger strictly between its ends, and nothing moves after."""
     recorder = Recorder()
-    result = small_result()
-    result["trajectories"]["F1"][2] = [0.030, 0.0]
-    traj = Trajectory.from_result(result, speed_m_s=0.01)
-    slow = ExecutorSettings(time_scale=1.0, reply_margin_s=1.0)
-    with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
-        executor = Executor(arm, hand, calibration, facts, recorder, slow)
+    barrett_emulator.echo_during_motion = echo_during_motion
+    plan = compile_plan(Trajectory.from_result(in_sync_result(), speed_m_s=0.012), near_home, facts)
+    segment = plan.segments[1]
+    with devices(near_home, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
+        at_real_speed(adept_emulator, barrett_emulator)
+        executor = Executor(arm, hand, near_home, facts, recorder, REAL_TIME)
         aborted_at: list[float] = []
 
-        def abort_when_moving() -> None:
-            deadline = time.monotonic() + 5.0
-            while adept_emulator.pose.z_mm > 200.01 and time.monotonic() < deadline:
-                time.sleep(0.005)
-            adept_emulator.time_scale = 1.0  # the approach ran fast; the long segment runs in real time
-            while adept_emulator.pose.x_mm < 402.5 and time.monotonic() < deadline:
-                time.sleep(0.005)
+        def abort_in_segment_1() -> None:
+            deadline = time.monotonic() + 10.0
+            while adept_emulator.pose.x_mm < segment.cobra.start.x_mm + 1.5 and time.monotonic() < deadline:
+                time.sleep(0.002)
             aborted_at.append(time.monotonic())
             executor.abort()
 
-        aborter = threading.Thread(target=abort_when_moving)
+        aborter = threading.Thread(target=abort_in_segment_1)
         aborter.start()
         with pytest.raises(ExecutionAborted, match="stop"):
-            executor.run(traj)
+            executor.run(plan)
         stopped = time.monotonic()
         aborter.join()
     assert stopped - aborted_at[0] < 0.5
-    assert 402.5 <= adept_emulator.pose.x_mm < 410.0
-    assert stops_sent(recorder) == (True, True)
+    assert segment.cobra.start.x_mm + 1.5 <= adept_emulator.pose.x_mm < segment.cobra.target.x_mm - 0.5
+    low, high = sorted((segment.barrett.start_counts, segment.barrett.counts))
+    assert low < barrett_emulator.motors["2"].P < high
+    assert adept_emulator.stops_received(after_s=aborted_at[0])
+    assert any(at >= aborted_at[0] and text == "2T" for at, text in barrett_emulator.received)
+    assert adept_emulator.moves_received(after_s=aborted_at[0] + 0.01) == []
+    assert motion_lines(barrett_emulator, after_s=aborted_at[0]) == []
 
 
-def test_watchdog_brakes_when_heartbeat_stops(facts, adept_emulator):
-    from hardware.adept.driver import AdeptCobra
-    from hardware.adept.simple_message import CobraPose
-    from hardware.transport import TcpTransport
+@pytest.mark.parametrize(
+    ("state", "reason"),
+    [("drives_powered", "drives"), ("e_stopped", "e-stop"), ("mode", "MANUAL"), ("error_code", "error")],
+)
+def test_controller_not_ready_refuses_before_any_motion(calibration, facts, adept_emulator, barrett_emulator, state, reason):
+    recorder = Recorder()
+    traj = Trajectory.from_result(small_result(), speed_m_s=0.01)
+    with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
+        began = time.monotonic()
+        value = {"drives_powered": False, "e_stopped": True, "mode": 1, "error_code": -1021}[state]
+        setattr(adept_emulator, state, value)
+        with pytest.raises(ExecutionAborted) as info:
+            Executor(arm, hand, calibration, facts, recorder, FAST).run(traj)
+    assert isinstance(info.value.cause, NotReady) and reason in str(info.value.cause)
+    assert adept_emulator.moves_received(after_s=began) == []
+    assert adept_emulator.frames_received("system", facts.adept.brake_reset_msg_type, after_s=began) == []
+    assert motion_lines(barrett_emulator, after_s=began) == []
+    assert not any(at >= began and "FSET" in text for at, text in barrett_emulator.received)
 
-    motion = TcpTransport("127.0.0.1", adept_emulator.motion_port, connect_timeout_s=1.0)
-    system = TcpTransport("127.0.0.1", adept_emulator.system_port, connect_timeout_s=1.0)
-    adept_emulator.time_scale = 1.0
-    arm = AdeptCobra(motion, system, facts.adept, heartbeat=False)
-    try:
-        arm.ping()
-        with pytest.raises(Exception, match="stopped"):
-            arm.move_line(CobraPose(400.0, 60.0, 200.0, 0.0, 180.0, 0.0), 50.0, 50.0, timeout_s=3.0)
-        assert adept_emulator.watchdog_brakes == 1
-        assert adept_emulator.pose.y_mm < 60.0
-    finally:
-        motion.close()
-        system.close()
+
+def test_heartbeat_loss_during_a_move_brakes_and_the_arm_stays_braked(near_home, facts, adept_emulator, barrett_emulator):
+    recorder = Recorder()
+    plan = compile_plan(Trajectory.from_result(in_sync_result(), speed_m_s=0.012), near_home, facts)
+    segment = plan.segments[1]
+    with devices(near_home, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
+        at_real_speed(adept_emulator, barrett_emulator)
+        moves_before_segment_1 = sum(1 for step in plan.steps[: plan.steps.index(segment)] if step.cobra)
+        adept_emulator.inject(AdeptFault.SYSTEM_STALL, after_moves=moves_before_segment_1, duration_s=1.5)
+        with pytest.raises(ExecutionAborted) as info:
+            Executor(arm, hand, near_home, facts, recorder, REAL_TIME).run(plan)
+        assert isinstance(info.value.cause, LinkError), info.value  # HeartbeatLost, or the reply it cut off
+        aborted = abort_time(recorder)
+        assert adept_emulator.watchdog_brakes >= 1 and adept_emulator.brake_latched
+        braked_at = adept_emulator.pose
+        assert segment.cobra.start.x_mm < braked_at.x_mm < segment.cobra.target.x_mm - 0.5
+        time.sleep(1.6)  # the stall is over and SYSTEM answers again: the brake must still hold
+        assert adept_emulator.brake_latched and adept_emulator.pose == braked_at
+    assert adept_emulator.moves_received(after_s=aborted) == []
+
+
+def test_goal_missed_aborts_with_a_stop(calibration, facts, adept_emulator, barrett_emulator):
+    recorder = Recorder()
+    traj = Trajectory.from_result(small_result(), speed_m_s=0.01)
+    with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
+        adept_emulator.inject(AdeptFault.SHORT, after_moves=2, mm=2.0)
+        with pytest.raises(ExecutionAborted) as info:
+            Executor(arm, hand, calibration, facts, recorder, FAST).run(traj)
+    assert isinstance(info.value.cause, GoalMissed), info.value
+    aborted = abort_time(recorder)
+    assert adept_emulator.stops_received(after_s=aborted)
+    assert adept_emulator.moves_received(after_s=aborted) == []
+
+
+@pytest.mark.parametrize("limit", ["keep-out", "F1/F2 synchrony"])
+def test_a_plan_refused_at_validation_sends_nothing(calibration, facts, adept_emulator, barrett_emulator, limit):
+    result = small_result()
+    if limit == "keep-out":  # a fixture stands where F1's tip passes in segment 0
+        fixture = KeepOutBox("fixture", (401.0, -10.0, 95.0), (403.0, 10.0, 150.0))
+        calibration = replace(calibration, workcell=replace(calibration.workcell, keep_out=(fixture,)))
+    else:  # F1 travels 10 mm while F2 creeps 1 mm: the finger's slowest velocity is far too fast
+        result["trajectories"]["F1"] = [[0.0, 0.0], [0.005, 0.0], [0.01, 0.0]]
+        result["trajectories"]["F2"] = [[0.03, 0.0], [0.0295, 0.0], [0.029, 0.0]]
+    traj = Trajectory.from_result(result, speed_m_s=0.01)
+    with pytest.raises(TrajectoryValidationError) as refused:
+        compile_plan(traj, calibration, facts)
+    assert any(limit in v.limit for v in refused.value.violations), refused.value
+    recorder = Recorder()
+    with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
+        began = time.monotonic()
+        with pytest.raises(TrajectoryValidationError):  # refused before a byte: nothing to stop
+            Executor(arm, hand, calibration, facts, recorder, FAST).run(traj)
+    assert adept_emulator.moves_received(after_s=began) == []
+    assert motion_lines(barrett_emulator, after_s=began) == []
+
+
+def test_retract_after_an_abort_releases_the_finger_then_takes_the_arm_home(calibration, facts, adept_emulator, barrett_emulator):
+    recorder = Recorder()
+    traj = Trajectory.from_result(in_sync_result(), speed_m_s=0.012)
+    plan = compile_plan(traj, calibration, facts)
+    with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
+        moves_before_last = sum(1 for step in plan.steps[: plan.steps.index(plan.segments[-1])] if step.cobra)
+        adept_emulator.inject(AdeptFault.ERROR, after_moves=moves_before_last, result=1)
+        with pytest.raises(ExecutionAborted):
+            Executor(arm, hand, calibration, facts, recorder, FAST).run(plan)
+        pressed_counts = barrett_emulator.motors["2"].P
+        assert pressed_counts > calibration.home.finger_counts  # still pressed on the object
+        retract = compile_retract(arm.pose(), hand.position_counts(), calibration, facts)
+        began = time.monotonic()
+        Executor(arm, hand, calibration, facts, recorder, FAST).run(retract)
+    assert barrett_emulator.motors["2"].P == calibration.home.finger_counts
+    assert (adept_emulator.pose.x_mm, adept_emulator.pose.y_mm, adept_emulator.pose.z_mm) == pytest.approx((400.0, 0.0, 300.0), abs=0.01)
+    first_arm_move = adept_emulator.frames_received("motion", facts.adept.cart_line_msg_type, after_s=began)[0].time_monotonic_s
+    release = [at for at, text in barrett_emulator.received if at >= began and text.startswith("2M ")]
+    assert release and release[0] < first_arm_move, "the finger must open before the arm moves"

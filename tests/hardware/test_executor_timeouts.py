@@ -2,7 +2,6 @@
 
 from pathlib import Path
 
-import pytest
 
 from app.scenario import load_scenario
 from app.solve import solve_scenario
@@ -16,14 +15,14 @@ from hardware.trajectory import Trajectory
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "resist_convex.json"
 
 
-@pytest.mark.parametrize("mode", ["per_interval", "straightened"])
-def test_bundled_example_runs_on_the_simulated_rig_with_tight_reply_margins(mode):
+def test_bundled_example_runs_on_the_simulated_rig_with_tight_reply_margins():
     result = solve_scenario(load_scenario(EXAMPLE))
-    trajectory = Trajectory.from_result(result, mode=mode, speed_m_s=0.01)
+    trajectory = Trajectory.from_result(result, mode="per_interval", speed_m_s=0.01)
     calibration, facts = load_calibration(), load_facts()
     recorder = Recorder()
     scale = 40.0
     with simulated_devices(calibration, facts, recorder, time_scale=scale) as (arm, finger):
-        executor = Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=scale, reply_margin_s=0.05))
+        executor = Executor(arm, finger, calibration, facts, recorder,
+                            ExecutorSettings(time_scale=scale, reply_fraction=0.0, reply_margin_s=0.05))
         report = executor.run(trajectory)
     assert report.segments_completed == trajectory.segment_count

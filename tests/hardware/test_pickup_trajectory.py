@@ -9,6 +9,7 @@ must carry F2 up with F1 (rigs/pickup.toml: the hand rides on the Cobra).
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 from pathlib import Path
 
@@ -138,6 +139,26 @@ def fingertips(pose, counts: int, calibration: RigCalibration, facts: DeviceFact
     mm = calibration.barrett.mm_from_counts(counts)
     f2 = calibration.barrett.origin_at(f1) + mm / 1000.0 * np.asarray(calibration.barrett.axis_scene)
     return f1, f2
+
+
+def test_the_pickup_plan_keeps_the_fingertips_above_the_table_and_apart(pickup, pickup_rig, facts):
+    """At the end of every step (the tips' positions computed here from the flange and the counts):
+    both tips clear the rested sphere's table by the tip radius and margin and never meet."""
+    traj = Trajectory.from_result(pickup, speed_m_s=0.01)
+    plan = compile_plan(traj, pickup_rig, facts)
+    workcell = pickup_rig.workcell
+    pose, counts, lowest_mm = plan.home_pose, plan.home_counts, math.inf
+    for step in plan.steps:
+        pose = step.cobra.target if step.cobra else pose
+        counts = step.barrett.counts if step.barrett else counts
+        f1, f2 = ((pickup_rig.cobra.T_base_scene @ np.array([*tip, 1.0]))[:3] * 1000.0
+                  for tip in fingertips(pose, counts, pickup_rig, facts))
+        lowest_mm = min(lowest_mm, f1[2], f2[2])
+        assert np.linalg.norm(f1 - f2) >= workcell.min_finger_separation_mm, step.name
+    assert lowest_mm >= workcell.table_z_base_mm + workcell.fingertip_clearance_mm
+    # the lowest is a trajectory point (scene origin at base z 100 mm), within a count of the mechanism
+    lowest_point_m = min(p[2] for path in (traj.f1, traj.f2) for p in (path.start_scene_m, *(s.end_scene_m for s in path.segments)))
+    assert lowest_mm == pytest.approx(100.0 + 1000.0 * lowest_point_m, abs=0.01)
 
 
 def test_the_simulated_pickup_rig_executes_it_and_the_fingers_end_where_the_trajectory_does(pickup, pickup_rig, facts):

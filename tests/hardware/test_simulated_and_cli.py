@@ -29,19 +29,31 @@ def test_simulated_run_ends_where_planned_and_records_commands(calibration, fact
     assert report.final_pose.as_tuple()[:3] == pytest.approx(calibration.home.flange_base_mm)
     assert report.final_counts == calibration.home.finger_counts
     sent = [r.data for r in recorder.records(device="barrett", direction="tx")]
-    assert sent[:2] == [b"2HI\r", b"2FGET P\r"] and b"2FSET HSG 180\r" in sent and b"2M 10950\r" in sent
+    assert sent[:5] == [b"\r", b"2FGET P\r", b"2FGET OT\r", b"2FGET CT\r", b"2FSET HSG 180\r"] and b"2M 10950\r" in sent
+    assert b"2HI\r" not in sent and b"RESET\r" not in sent  # the hand's HI is the operator's, once per power-up
 
 
 def test_simulated_stop_during_move(calibration, facts):
     recorder = Recorder()
     with simulated_devices(calibration, facts, recorder, time_scale=1.0) as (arm, finger):
         executor = Executor(arm, finger, calibration, facts, recorder)
-        threading.Timer(0.2, executor.abort).start()
-        started = time.monotonic()
+        aborted_at: list[float] = []
+
+        def abort_while_descending() -> None:
+            deadline = time.monotonic() + 10.0
+            while arm.state.pose.z_mm > 290.0 and time.monotonic() < deadline:
+                time.sleep(0.002)
+            aborted_at.append(time.monotonic())
+            executor.abort()
+
+        aborter = threading.Thread(target=abort_while_descending)
+        aborter.start()
         with pytest.raises(ExecutionAborted):
-            executor.run(Trajectory.from_result(small_result(), speed_m_s=0.001))
-        assert time.monotonic() - started < 1.0
-        assert 200.0 < arm.pose().z_mm < 300.0  # braked during the approach
+            executor.run(Trajectory.from_result(small_result(), speed_m_s=0.01))
+        aborter.join()
+        assert time.monotonic() - aborted_at[0] < 0.5
+        assert 200.0 < arm.state.pose.z_mm < 290.0  # braked during the approach's descent
+        assert arm.state.brake_latched  # until the next execution resets it
 
 
 def test_simulated_strain_limit_ends_the_squeeze(calibration, facts):
@@ -77,3 +89,4 @@ def test_library_code_never_prints():
         tree = ast.parse(path.read_text())
         calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "print"]
         assert not calls, f"print() in {path}"
+

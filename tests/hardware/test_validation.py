@@ -66,9 +66,13 @@ def test_disabled_strain_limit_is_refused(calibration, facts):
 
 
 def test_barrett_velocity_above_range_is_refused(calibration, facts):
+    """F2 alone (the arm still) planned at 5 m/s: 990 counts in 0.6 ms need 8250 counts/sample."""
     fast = replace(calibration, limits=replace(calibration.limits, max_speed_m_s=10.0))
-    error = violations(fast, facts, small_result(), speed_m_s=5.0)
-    assert any(v.limit == "Barrett velocity" for v in error.violations)
+    result = small_result()
+    result["trajectories"]["F1"] = [[0.0, 0.0]] * 3
+    error = violations(fast, facts, result, speed_m_s=5.0)
+    assert any(v.limit == "Barrett velocity" and v.segment_index == 0 and "8250 counts/sample" in v.detail
+               for v in error.violations), str(error)
 
 
 def test_valid_trajectory_compiles(calibration, facts):
