@@ -18,6 +18,7 @@ TIME_SCALE = 20.0
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--robot-address", default=None, help="host of the Cobra's V+ server: enables real-device tests")
     parser.addoption("--hand-port", default=None, help="serial port of the Barrett Hand: enables real-device tests")
+    parser.addoption("--rig", default=None, help="the real rig's calibration file (purpose = \"real\"): required by real-device tests")
 
 
 @pytest.fixture(scope="session")
