@@ -386,8 +386,72 @@ async function trajectoryCard(runId, info) {
       output.replaceChildren(await trajectoryDetails(trajectory, info));
     } catch (error) { banner(error.message, "error"); }
   } }, "Derive and validate");
-  card.append(el("div", { class: "row" }, el("label", {}, "Mode", mode), el("label", {}, "Speed (m/s)", speed), derive), output);
+  card.append(rigPanel(), el("div", { class: "row" }, el("label", {}, "Mode", mode), el("label", {}, "Speed (m/s)", speed), derive), output);
   return card;
+}
+
+// ---- the rig: the hand's initialisation (HI, once per power-up, only on an operator's explicit request) ----
+function rigPanel() {
+  const panel = el("div", { class: "rig-panel", id: "rig-panel" }, el("span", { class: "muted" }, "Reading the rig…"));
+  refreshRig(panel);
+  return panel;
+}
+
+async function refreshRig(panel = document.getElementById("rig-panel")) {
+  if (!panel) return null;
+  try {
+    const rig = await api("/rig");
+    const hand = rig.hand;
+    const handText = hand.initialized
+      ? [state("initialized"), ` by ${hand.initialized_by} at ${new Date(hand.initialized_at).toLocaleString()}`]
+      : [state("not-initialized"), hand.cleared_reason ? ` (${hand.cleared_reason})` : " since its power-up: executions are refused until it is"];
+    const canOperate = Boolean(me && OPERATOR_ROLES.includes(me.role));
+    const action = el("div", { id: "hand-action" });
+    if (canOperate) {
+      action.append(el("div", { class: "row" },
+        el("button", { type: "button", id: "initialize-hand", class: hand.initialized ? "" : "primary",
+          onclick: () => action.replaceChildren(handConfirm(panel, action)) }, hand.initialized ? "Re-initialise hand…" : "Initialise hand…"),
+        el("button", { type: "button", id: "rig-retract", title: "release the finger and bring the arm home from where it is",
+          onclick: () => action.replaceChildren(retractPanel(action)) }, "Retract…")));
+    }
+    panel.replaceChildren(el("dl", { class: "kv" },
+      el("dt", {}, "Rig"), el("dd", {}, `${rig.name} (${rig.backend}, rig file purpose “${rig.purpose}”)`),
+      el("dt", {}, "Hand"), el("dd", { id: "hand-state" }, handText),
+      el("dt", {}, "Now"), el("dd", { id: "rig-busy" }, rig.stop_engaged ? "stopped (latched)" : rig.busy || "idle")), action);
+    return rig;
+  } catch (error) { panel.replaceChildren(el("span", { class: "muted" }, `rig state unavailable: ${error.message}`)); return null; }
+}
+
+function handConfirm(panel, action) {
+  const check = el("input", { type: "checkbox", id: "hand-confirm-check" });
+  const go = el("button", { type: "button", class: "danger", id: "confirm-initialize-hand", disabled: true, onclick: async () => {
+    go.disabled = true;
+    try {
+      const procedure = await api("/rig/hand/initialize", { method: "POST", body: { confirm_fingers_move: true } });
+      await followProcedure(procedure, action, "Hand initialisation");
+    } catch (error) { banner(`Hand initialisation refused: ${error.message}`, "error"); if (error.status === 409) refreshLatch(); }
+    refreshRig(panel);
+  } }, "Initialise the hand now");
+  check.addEventListener("change", () => { go.disabled = !check.checked; });
+  return el("div", { class: "confirm", id: "hand-confirm" },
+    el("p", {}, el("strong", {}, "The fingers move: "), "the strain stop (HSG) is set first, then HI runs the finger to its mechanical stops, then to its home counts. The arm does not move."),
+    el("label", { class: "check" }, el("span", {}, check, " The fingers are clear of people and objects")),
+    el("div", { class: "row" }, go, el("button", { type: "button", onclick: () => refreshRig(panel) }, "Cancel")));
+}
+
+// A procedure's live state (hand initialisation, retract) until it ends; STOP aborts it like an execution.
+async function followProcedure(procedure, area, what) {
+  const status = el("span", { id: "procedure-state" }, state(procedure.state));
+  const detail = el("span", { class: "muted", id: "procedure-detail" }, "connecting to the rig");
+  area.replaceChildren(el("div", { class: "row" }, el("strong", {}, `${what}: `), status, detail));
+  let last = procedure;
+  await stream(`/rig/procedures/${procedure.id}/events`, (event) => {
+    last = event;
+    status.replaceChildren(state(event.state));
+    detail.textContent = event.detail || (event.phase && event.phase !== "connecting" ? `last step done: ${event.phase}` : "connecting to the rig");
+  });
+  banner(`${what} ${last.state}${last.detail ? `: ${last.detail}` : ""}`, last.state === "succeeded" ? "ok" : "error");
+  return last;
 }
 
 function motionLines(report) {
@@ -420,15 +484,20 @@ async function trajectoryDetails(trajectory, info) {
 
 // The approval confirmation: the device plan (GET /trajectories/{id}/plan), every motion of it, and the
 // approval bound to its hash (plan_sha256). A 409 means the plan changed since: it is fetched again.
-function approveButton(trajectory, info, step) {
-  return el("button", { class: "primary", type: "button", id: "approve", onclick: () => step.replaceChildren(confirmPanel(trajectory, info, step)) }, "Approve…");
+// The speed scale is chosen before the review: the plan (and its hash) differ per scale, and the approval covers it.
+const SPEED_SCALES = [[0.1, "10 %"], [0.25, "25 %"], [0.5, "50 %"], [1, "100 %"]];
+function approveButton(trajectory, info, step, scale = SPEED_SCALES[0][0]) {
+  const select = el("select", { id: "speed-scale", name: "speed_scale" },
+    SPEED_SCALES.map(([value, label]) => el("option", { value, selected: value === scale }, label)));
+  return el("div", { class: "row" }, el("label", {}, "Speed (of the trajectory's, for every motion)", select),
+    el("button", { class: "primary", type: "button", id: "approve",
+      onclick: () => step.replaceChildren(confirmPanel(trajectory, info, step, Number(select.value))) }, "Approve…"));
 }
 
 function mm(point) { return `(${point.map((v) => v.toFixed(1)).join(", ")})`; }
 
 function phaseLabel(step, segmentCount) {
-  const what = step.phase === "segment" ? `${step.segment_index + 1} of ${segmentCount}`
-    : { approach: "home → start", release: "finger opens", return: "arm → home" }[step.phase] || "";
+  const what = step.phase === "segment" ? `${step.segment_index + 1} of ${segmentCount}` : step.part || "";
   return [state(step.phase), el("div", { class: "muted small" }, what)];
 }
 
@@ -456,47 +525,74 @@ function planTable(plan, report) {
       el("td", { class: "num" }, `${fmt(plan.duration_s)} s`)))));
 }
 
-function confirmPanel(trajectory, info, step) {
+function confirmPanel(trajectory, info, step, scale) {
+  const percent = `${fmt(scale * 100)} %`;
   const panel = el("div", { class: "confirm", id: "confirm-panel" },
     el("h2", {}, "Confirm: this is everything that will move"), el("p", { class: "muted" }, "Loading the device plan…"));
-  const cancel = el("button", { type: "button", onclick: () => step.replaceChildren(approveButton(trajectory, info, step)) }, "Cancel");
-  api(`/trajectories/${trajectory.id}/plan`).then((plan) => {
+  const cancel = el("button", { type: "button", onclick: () => step.replaceChildren(approveButton(trajectory, info, step, scale)) }, "Cancel");
+  api(`/trajectories/${trajectory.id}/plan?speed_scale=${scale}`).then((plan) => {
     const confirm = el("button", { class: "danger", type: "button", id: "confirm-approve", onclick: async () => {
       confirm.disabled = true;
       try {
         const approval = await api("/approvals", { method: "POST", body: {
-          trajectory_id: trajectory.id, trajectory_sha256: trajectory.sha256, plan_sha256: plan.sha256, confirm: true } });
-        banner(`Approved plan ${plan.sha256.slice(0, 12)}… until ${new Date(approval.expires_at).toLocaleTimeString()}`, "ok");
+          trajectory_id: trajectory.id, trajectory_sha256: trajectory.sha256, plan_sha256: plan.sha256, speed_scale: plan.speed_scale, confirm: true } });
+        banner(`Approved plan ${plan.sha256.slice(0, 12)}… at ${percent} speed until ${new Date(approval.expires_at).toLocaleTimeString()}`, "ok");
         step.replaceChildren(executePanel(trajectory, approval, info));
       } catch (error) {
         if (error.status === 409) {
           banner(`Approval refused: ${error.message}. The plan below has been reloaded: review it again.`, "error");
-          step.replaceChildren(confirmPanel(trajectory, info, step));
+          step.replaceChildren(confirmPanel(trajectory, info, step, scale));
         } else { banner(`Approval refused: ${error.message}`, "error"); confirm.disabled = false; }
       }
     } }, `Confirm approval of plan ${plan.sha256.slice(0, 12)}…`);
+    const dryArea = el("div", { id: "dry-run" });
+    const dryButton = el("button", { type: "button", id: "dry-run-button", onclick: () => dryRun(trajectory, plan, dryArea, dryButton) },
+      "Dry run: read the rig and list every frame…");
     panel.replaceChildren(
       el("h2", {}, "Confirm: this is everything that will move"),
-      el("p", {}, "On rig ", el("strong", { id: "plan-rig" }, plan.rig), `, the arm starts from its home ${mm(plan.home_mm)} mm. In order:`),
+      el("p", {}, "On rig ", el("strong", { id: "plan-rig" }, plan.rig), `, the arm starts from its home ${mm(plan.home_mm)} mm and the finger from its home counts. In order:`),
       el("ol", { class: "plan-steps" },
-        plan.initialize_hand ? el("li", { id: "plan-hi" }, el("strong", {}, "Hand initialisation (HI) at home: "), "the finger runs to its mechanical stops, then ends open. The arm does not move.") : [],
-        el("li", { id: "plan-summary" }, `Then the ${plan.steps.length} steps of the table, one after the other (`,
+        el("li", { id: "plan-summary" }, `The ${plan.steps.length} steps of the table, one after the other (`,
           Object.entries(countBy(plan.steps, "phase")).map(([phase, n]) => `${n} ${phase}`).join(", "),
           `): in total the arm travels ${fmt(plan.arm_travel_mm)} mm and the finger ${fmt(plan.finger_travel_mm)} mm, in about ${fmt(plan.duration_s)} s.`)),
       planTable(plan, trajectory.report),
       el("dl", { class: "kv" },
+        el("dt", {}, "Speed"), el("dd", { id: "plan-speed" }, el("strong", {}, percent), " of the trajectory's speeds (the approval covers it)"),
         el("dt", {}, "Strain stop"), el("dd", {}, `the finger stops if its strain gauge exceeds HSG ${plan.hsg}`),
         el("dt", {}, "Plan hash"), el("dd", {}, el("code", { class: "hash", id: "plan-sha" }, plan.sha256)),
         el("dt", {}, "Trajectory hash"), el("dd", {}, el("code", { class: "hash" }, trajectory.sha256)),
         el("dt", {}, "Calibration hash"), el("dd", {}, el("code", { class: "hash" }, plan.calibration_sha256))),
-      el("p", { class: "muted" }, "The approval covers exactly this plan: if the calibration, the limits or the rig change, it no longer applies."),
+      el("p", { class: "muted" }, `The approval covers exactly this plan at ${percent}: if the speed, the calibration, the limits or the rig change, it no longer applies. The hand must have been initialised (HI) since its power-up.`),
+      el("div", { class: "row" }, dryButton), dryArea,
       el("div", { class: "row" }, confirm, cancel));
     setTimeout(() => confirm.focus(), 0);
   }).catch((error) => {
-    panel.replaceChildren(el("h2", {}, "This trajectory cannot be approved"),
+    panel.replaceChildren(el("h2", {}, `This trajectory cannot be approved at ${percent}`),
       el("p", { id: "plan-error" }, `No device plan: ${error.message}`), el("div", { class: "row" }, cancel));
   });
   return panel;
+}
+
+// The dry run: the rig is read (nothing moves) and the plan runs against emulators started in that state.
+async function dryRun(trajectory, plan, area, button) {
+  button.disabled = true;
+  area.replaceChildren(el("p", { class: "muted" }, "Reading the rig and running the plan against emulators…"));
+  try {
+    const dry = await api(`/trajectories/${trajectory.id}/dry-run?speed_scale=${plan.speed_scale}`);
+    const problems = [...dry.reading.problems, ...dry.plan_problems];
+    area.replaceChildren(
+      el("h3", {}, "Dry run (nothing moved)"),
+      el("ul", { id: "dry-run-reading" }, dry.reading.lines.map((line) => el("li", {}, line))),
+      problems.length ? el("p", { class: "bad", id: "dry-run-problems" }, `Before executing: ${problems.join("; ")}`) : el("p", { class: "good" }, "The rig as read allows this plan."),
+      dry.failure ? el("p", { class: "bad" }, `The emulated execution stopped early: ${dry.failure}`) : [],
+      dry.plan_sha256 !== plan.sha256 ? el("p", { class: "bad" }, "The plan changed since it was loaded: review it again.") : [],
+      el("p", { class: "muted small" }, `${dry.frames.length} command frames would be written, in order:`),
+      el("div", { class: "plan-scroll long" }, el("table", { class: "frames", id: "dry-run-frames" },
+        el("thead", {}, el("tr", {}, ["#", "Device", "Command", "Bytes"].map((h) => el("th", {}, h)))),
+        el("tbody", {}, dry.frames.map((f, i) => el("tr", {}, el("td", { class: "num" }, i + 1), el("td", {}, f.device),
+          el("td", {}, f.meaning), el("td", {}, el("code", { class: "hash" }, f.hex))))))));
+  } catch (error) { area.replaceChildren(el("p", { class: "bad" }, `No dry run: ${error.message}`)); }
+  button.disabled = false;
 }
 
 function executePanel(trajectory, approval, info) {
@@ -510,22 +606,76 @@ function executePanel(trajectory, approval, info) {
       const execution = await api("/executions", { method: "POST", headers: { "Idempotency-Key": randomKey() },
         body: { approval_id: approval.id, trajectory_sha256: trajectory.sha256 } });
       status.replaceChildren(state(execution.state));
+      let last = execution;
       await stream(`/executions/${execution.id}/events`, (event) => {
+        last = event;
         status.replaceChildren(state(event.state));
         if (event.segment_count) progress.value = event.segments_completed / event.segment_count;
         if (event.phase) phase.textContent = event.phase === "connecting" ? "connecting to the rig" : `last step done: ${event.phase}`;
         else if (event.state !== "executing" && phase.textContent === "connecting to the rig") phase.textContent = "";
         detail.textContent = event.detail || `${event.segments_completed}/${event.segment_count} segments`;
       });
+      // After a completed execution the plan's own retract has run; after an abort or a failure the operator retracts.
+      if (last.state === "aborted" || last.state === "failed") after.replaceChildren(retractButton(after));
+      refreshRig();
     } catch (error) {
       banner(`Execution refused: ${error.message}`, "error"); button.disabled = false;
-      if (error.status === 409) refreshLatch();
+      if (error.status === 409) { refreshLatch(); refreshRig(); }
     }
   } }, `Execute on ${info.rig}`);
+  const after = el("div", { id: "after-execution" });
   return el("div", { class: "confirm" },
     el("p", {}, `Approval ${approval.id} of plan `, el("code", { class: "hash" }, `${(approval.plan_sha256 || "").slice(0, 12)}…`),
-      ` by ${approval.approved_by}, expires ${new Date(approval.expires_at).toLocaleTimeString()}.`),
-    el("div", { class: "row" }, button, status, detail, phase), progress);
+      ` at ${fmt(approval.speed_scale * 100)} % speed by ${approval.approved_by}, expires ${new Date(approval.expires_at).toLocaleTimeString()}.`),
+    el("div", { class: "row" }, button, status, detail, phase), progress, after);
+}
+
+// ---- retract after an aborted or failed execution: review (from where the devices are now), then confirm ----
+function retractButton(area) {
+  return el("div", { class: "row" },
+    el("span", {}, "The arm and the finger stopped where they were. "),
+    el("button", { type: "button", class: "primary", id: "retract", onclick: () => area.replaceChildren(retractPanel(area)) }, "Retract…"));
+}
+
+function retractPanel(area, scale = SPEED_SCALES[0][0]) {
+  const panel = el("div", { class: "confirm", id: "retract-panel" }, el("p", { class: "muted" }, "Reading where the devices are…"));
+  const inRigPanel = area.id === "hand-action";
+  const back = () => (inRigPanel ? refreshRig() : area.replaceChildren(retractButton(area)));
+  const cancel = el("button", { type: "button", onclick: back }, "Cancel");
+  const select = el("select", { id: "retract-speed" }, SPEED_SCALES.map(([value, label]) => el("option", { value, selected: value === scale }, label)));
+  select.addEventListener("change", () => area.replaceChildren(retractPanel(area, Number(select.value))));
+  api(`/rig/retract?speed_scale=${scale}`).then((retract) => {
+    const confirm = el("button", { type: "button", class: "danger", id: "confirm-retract", disabled: !retract.steps.length, onclick: async () => {
+      confirm.disabled = true;
+      try {
+        const procedure = await api("/rig/retract", { method: "POST", body: { plan_sha256: retract.sha256, speed_scale: retract.speed_scale, confirm: true } });
+        const ended = await followProcedure(procedure, area, "Retract");
+        if (ended.state !== "succeeded" && !inRigPanel) area.append(retractButton(area));
+        if (inRigPanel) setTimeout(() => refreshRig(), 4000);  // the outcome stays readable a moment
+      } catch (error) {
+        banner(`Retract refused: ${error.message}`, "error");
+        if (error.status === 409) { refreshLatch(); back(); }
+      }
+      if (!inRigPanel) refreshRig();
+    } }, `Confirm retract ${retract.sha256.slice(0, 12)}…`);
+    const steps = retract.steps;
+    panel.replaceChildren(
+      el("h2", {}, "Confirm the retract: this is everything that will move"),
+      el("ul", {}, retract.reading.lines.map((line) => el("li", {}, line))),
+      steps.length ? el("p", {}, `From there: the finger releases to its home ${retract.home_finger_counts} counts, then the arm returns to its home ${mm(retract.home_mm)} mm; ${steps.length} step(s), about ${fmt(retract.duration_s)} s.`)
+        : el("p", { id: "retract-nothing" }, "Nothing to retract: the arm is home and the finger at its home counts."),
+      steps.length ? el("div", { class: "plan-scroll" }, el("table", { class: "plan", id: "retract-table" },
+        el("thead", {}, el("tr", {}, el("th", {}, "#"), el("th", {}, "Phase"), el("th", {}, "Arm: flange from → to (mm)"), el("th", {}, "Finger: counts"), el("th", {}, "Duration"))),
+        el("tbody", {}, steps.map((s, i) => planRow(s, i, 0))))) : [],
+      el("dl", { class: "kv" },
+        el("dt", {}, "Speed"), el("dd", {}, select),
+        el("dt", {}, "Retract hash"), el("dd", {}, el("code", { class: "hash", id: "retract-sha" }, retract.sha256))),
+      el("p", { class: "muted" }, "The devices are read again before it runs: if they moved since, it is refused and shown again."),
+      el("div", { class: "row" }, confirm, cancel));
+  }).catch((error) => {
+    panel.replaceChildren(el("p", { id: "retract-error" }, `No retract: ${error.message}`), el("div", { class: "row" }, cancel));
+  });
+  return panel;
 }
 
 async function executionsView() {
@@ -534,7 +684,7 @@ async function executionsView() {
     el("td", {}, e.phase || "—"),
     el("td", {}, el("code", { class: "hash short", title: e.plan_sha256 || "" }, e.plan_sha256 ? e.plan_sha256.slice(0, 12) + "…" : "—")),
     el("td", {}, el("code", { class: "hash short", title: e.trajectory_sha256 }, e.trajectory_sha256.slice(0, 12) + "…")), el("td", {}, e.detail || ""), el("td", {}, new Date(e.started_at).toLocaleString())));
-  return el("section", { class: "card" }, el("h1", {}, "Executions"),
+  return el("section", { class: "card" }, el("h1", {}, "Executions"), rigPanel(),
     el("table", {}, el("thead", {}, el("tr", {}, ["#", "State", "Segments", "Last step", "Plan", "Trajectory", "Detail", "Started"].map((h) => el("th", {}, h)))), el("tbody", {}, rows)));
 }
 

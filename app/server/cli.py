@@ -13,7 +13,7 @@ from pathlib import Path
 from pydantic import ValidationError
 from sqlalchemy.exc import IntegrityError
 
-from app.server.settings import ServerSettings, is_loopback
+from app.server.settings import ServerSettings, SettingsError, is_loopback
 
 log = logging.getLogger(__name__)
 
@@ -27,12 +27,13 @@ def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--database-url", help="SQLAlchemy URL of a server database, e.g. postgresql+psycopg://user@host/db")
     parser.add_argument("--allow-non-loopback", action="store_true", help="allow --host to be a non-loopback address (logs a warning)")
     parser.add_argument("--backend", choices=("simulated", "real"), default="simulated", help="devices (default simulated)")
-    parser.add_argument("--rig", type=Path, help="rig calibration TOML (default hardware/rigs/simulated.toml)")
+    parser.add_argument("--rig", type=Path, help="rig calibration TOML (simulated backend: default hardware/rigs/simulated.toml; "
+                                                 "real backend: required, a measured rig's file with purpose = \"real\")")
     parser.add_argument("--adept-host", help="Cobra V+ server host (real backend; an emulator's 127.0.0.1)")
     parser.add_argument("--adept-motion-port", type=int, help="Cobra MOTION port (default from the facts file)")
     parser.add_argument("--adept-system-port", type=int, help="Cobra SYSTEM port (default from the facts file)")
     parser.add_argument("--barrett-port", help="Barrett Hand serial port (real backend), e.g. /dev/ttyUSB0 or an emulator pty")
-    parser.add_argument("--time-scale", type=float, default=1.0, help="device time scale (>1 only for emulators/simulation)")
+    parser.add_argument("--time-scale", type=float, default=1.0, help="device time scale (>1 only on the simulated backend)")
     parser.add_argument("--no-viewer", action="store_true", help="do not start the viser viewer")
     parser.add_argument("--viewer-port", type=int, default=0, help="viewer port (default 0 = any free port, printed)")
     parser.add_argument("--solve-time-limit", type=float, default=300.0, help="seconds before a solve is killed (default 300)")
@@ -87,6 +88,13 @@ def run_serve(args: argparse.Namespace) -> int:
         "solve_time_limit_s": args.solve_time_limit,
     })
     if settings is None:
+        return 2
+    from app.server.rig import load_checked_calibration
+
+    try:
+        load_checked_calibration(settings)  # refused here in one line, not as a traceback from the lifespan
+    except SettingsError as error:
+        print(f"softgrasp: {error}", file=sys.stderr)
         return 2
     family = socket.AF_INET6 if ":" in args.host else socket.AF_INET
     listener = socket.socket(family, socket.SOCK_STREAM)

@@ -36,6 +36,7 @@ from app.server.principals import TokenCache
 from app.server.ratelimit import LoginLimits
 from app.server.rig import load_rig
 from app.server.routes import approvals, audit_log, auth, executions, runs, scenarios, stop, trajectories, users
+from app.server.routes import rig as rig_routes
 from app.scenario import scenario_json_schema
 from app.server.schemas import SCENARIO_DOCUMENT_SCHEMA, SCHEMA_MARKER, ErrorPublic, ServerInfo
 from app.server.security import make_passwords
@@ -268,7 +269,7 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
     # Settings live on the app, not in dependency_overrides: any override makes FastAPI re-analyse
     # every dependency of every request (a third of the CPU time per request, measured).
     app.state.settings = settings
-    for module in (auth, users, scenarios, runs, trajectories, approvals, executions, stop, audit_log):
+    for module in (auth, users, scenarios, runs, trajectories, approvals, executions, rig_routes, stop, audit_log):
         app.include_router(module.router, prefix=API_PREFIX)
 
     @app.get(f"{API_PREFIX}/info", response_model=ServerInfo, tags=["info"])

@@ -148,6 +148,8 @@ class ApprovalRow(Base):
     trajectory_sha256: Mapped[str] = mapped_column(String(64))
     plan_sha256: Mapped[str | None] = mapped_column(String(64))
     calibration_sha256: Mapped[str | None] = mapped_column(String(64))
+    # The speed scale of the approved plan (its hash covers it); the execution recompiles with it.
+    speed_scale: Mapped[float] = mapped_column(Float, default=1.0, server_default=text("1.0"))
     approved_by: Mapped[int] = mapped_column(ForeignKey("users.id"))
     created_at: Mapped[datetime] = mapped_column(default=utc_now)
     expires_at: Mapped[datetime]
@@ -177,6 +179,7 @@ class ExecutionRow(Base):
     phase: Mapped[str | None] = mapped_column(String(16))
     plan_sha256: Mapped[str | None] = mapped_column(String(64))
     calibration_sha256: Mapped[str | None] = mapped_column(String(64))
+    speed_scale: Mapped[float] = mapped_column(Float, default=1.0, server_default=text("1.0"))
     detail: Mapped[str | None] = mapped_column(Text)
     started_by: Mapped[int] = mapped_column(ForeignKey("users.id"))
     started_at: Mapped[datetime] = mapped_column(default=utc_now)

@@ -1,40 +1,76 @@
-"""The configured rig: calibration, device facts, the device backend, and trajectory validation."""
+"""The configured rig: calibration, device facts, the device backend, its hand's initialisation
+record, trajectory validation, plans (at a chosen speed scale), rig readings and dry runs."""
 
 from __future__ import annotations
 
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 
-from hardware.backends import real_devices, simulated_devices
+from app.server.hand_state import HandState
+from app.server.schemas import (
+    ArmMovePublic,
+    DryRunPublic,
+    FingerMotion,
+    FingerMovePublic,
+    FramePublic,
+    PlanPublic,
+    PlanStepPublic,
+    RetractPublic,
+    RigReadingPublic,
+    RigStatusPublic,
+    ValidationReport,
+    ViolationPublic,
+)
+from app.server.settings import ServerSettings, SettingsError
+from hardware.adept.simple_message import CobraPose
+from hardware.backends import real_devices, simulated_devices, simulated_rig_state
 from hardware.calibration import RigCalibration, load_calibration
 from hardware.devices import ArmDevice, FingerDevice
-from hardware.errors import TrajectoryValidationError
+from hardware.dryrun import DryRun, RigReading, plan_problems, planned_frames, read_rig
+from hardware.errors import ConfigurationError, TrajectoryValidationError
 from hardware.facts import DeviceFacts, load_facts
 from hardware.gate import MotionGate
-from hardware.plan import BarrettMove, CobraMove, ExecutionPlan, compile_plan
+from hardware.plan import (
+    BarrettMove,
+    CobraMove,
+    ExecutionPlan,
+    PlannedSegment,
+    RetractPlan,
+    compile_plan,
+    compile_retract,
+)
 from hardware.recorder import Recorder
+from hardware.replay import describe_frame
+from hardware.simulated import SimulatedRigState
 from hardware.trajectory import Trajectory
 
-from app.server.schemas import (
-    ArmMovePublic, FingerMotion, FingerMovePublic, PlanPublic, PlanStepPublic, ValidationReport, ViolationPublic,
-)
-from app.server.settings import ServerSettings
-
 DEVICE_OF_FINGER = {"F1": "Adept Cobra 600 (arm)", "F2": "Barrett BH8-262 finger (linear mechanism)"}
+# Which rig files each backend accepts (RigCalibration.purpose). A real rig's file is refused by
+# the simulated backend too: a console that looks like the real rig must be the real rig.
+PURPOSES_OF_BACKEND = {"real": ("real",), "simulated": ("simulated", "test")}
+HAND_STATE_FILE = "hand-state.json"
 
 
 @dataclass(frozen=True)
 class Rig:
-    """``gate`` is the rig's motion gate: every device opened here writes through it."""
+    """``gate`` is the rig's motion gate: every device opened here writes through it. ``hand`` is
+    the hand's initialisation record; ``simulated_state`` the simulated rig's devices (arm pose,
+    finger counts, hand initialised, brake latch), which outlive one execution like real ones."""
 
     settings: ServerSettings
     calibration: RigCalibration
     facts: DeviceFacts
+    hand: HandState
+    simulated_state: SimulatedRigState | None = None
     gate: MotionGate = field(default_factory=MotionGate)
 
     @property
     def name(self) -> str:
         return self.calibration.name
+
+    @property
+    def purpose(self) -> str:
+        return self.calibration.purpose
 
     @property
     def identity(self) -> str:
@@ -43,27 +79,46 @@ class Rig:
             return f"{self.name} (simulated)"
         return f"{self.name} (real: Cobra at {self.settings.adept_host}, Barrett at {self.settings.barrett_port})"
 
-    def devices(self, recorder: Recorder, *, reset_hand: bool = True) -> AbstractContextManager[tuple[ArmDevice, FingerDevice]]:
-        """Open both devices; closing them (every exit path) stops them. The hand's HI is the plan's."""
+    def devices(self, recorder: Recorder, gate: MotionGate | None = None) -> AbstractContextManager[tuple[ArmDevice, FingerDevice]]:
+        """Open both devices (writing through ``gate``, default the rig's); closing them (every exit
+        path) stops them. The hand is woken with a CR, never reset."""
+        gate = gate or self.gate
         if self.settings.backend == "simulated":
-            return simulated_devices(self.calibration, self.facts, recorder, time_scale=self.settings.device_time_scale,
-                                     gate=self.gate)
+            return simulated_devices(self.calibration, self.facts, recorder, state=self.simulated_state,
+                                     time_scale=self.settings.device_time_scale, gate=gate)
         assert self.settings.adept_host is not None and self.settings.barrett_port is not None
         return real_devices(
             self.calibration, self.facts, recorder, adept_host=self.settings.adept_host,
             barrett_port=self.settings.barrett_port, motion_port=self.settings.adept_motion_port,
-            system_port=self.settings.adept_system_port, reset_hand=reset_hand, gate=self.gate,
+            system_port=self.settings.adept_system_port, gate=gate,
         )
 
     def stop_devices(self, recorder: Recorder) -> None:
-        """Connect and send stop to both devices (start-up recovery, /stop with nothing running)."""
-        with self.devices(recorder, reset_hand=False) as (arm, finger):
+        """Connect and send stop to both devices (start-up recovery, /stop with nothing running).
+
+        Not through the rig's gate: it is latched exactly when this runs, and opening the devices
+        wakes the hand with a bare CR, which the gate would refuse; nothing here moves anything."""
+        with self.devices(recorder, gate=MotionGate()) as (arm, finger):
             arm.stop()
             finger.stop()
 
-    def plan(self, trajectory: Trajectory) -> ExecutionPlan:
-        """The device plan for this rig, or ``TrajectoryValidationError``."""
-        return compile_plan(trajectory, self.calibration, self.facts, rig=self.identity)
+    def plan(self, trajectory: Trajectory, speed_scale: float = 1.0) -> ExecutionPlan:
+        """The device plan for this rig at ``speed_scale`` (0 < s <= 1), or ``TrajectoryValidationError``."""
+        return compile_plan(trajectory, self.calibration, self.facts, rig=self.identity, speed_scale=speed_scale)
+
+    def read(self, recorder: Recorder, home_pose: CobraPose | None = None) -> RigReading:
+        """STATUS, pose, finger counts and OT/CT through the rig's devices, read-only."""
+        with self.devices(recorder) as (arm, finger):
+            return read_rig(arm, finger, self.calibration, self.facts, home_pose=home_pose)
+
+    def retract_plan(self, reading: RigReading, speed_scale: float = 1.0) -> RetractPlan:
+        """Release the finger and bring the arm home from where ``reading`` found the devices."""
+        return compile_retract(reading.pose, reading.finger_counts, self.calibration, self.facts, rig=self.identity,
+                               speed_scale=speed_scale)
+
+    def dry_run(self, plan: ExecutionPlan, reading: RigReading) -> DryRun:
+        """The exact frames ``plan`` would send, run against emulators started in the state read."""
+        return planned_frames(plan, self.calibration, self.facts, arm_pose=reading.pose, finger_counts=reading.finger_counts)
 
     def validate(self, trajectory: Trajectory) -> ValidationReport:
         fingers = {name: _motion(trajectory, name) for name in ("F1", "F2")}
@@ -77,15 +132,33 @@ class Rig:
         return ValidationReport(valid=True, rig=self.name, violations=[], segment_count=len(plan.segments),
                                 duration_s=round(duration_s, 3), fingers=fingers)
 
+    def steps_public(self, steps: tuple[PlannedSegment, ...]) -> list[PlanStepPublic]:
+        return [PlanStepPublic(phase=s.phase, part=s.part, segment_index=s.index, arm=_arm_move(s.cobra),
+                               finger=self._finger_move(s.barrett), duration_s=round(s.duration_s, 3)) for s in steps]
+
     def plan_public(self, plan: ExecutionPlan) -> PlanPublic:
-        steps = [PlanStepPublic(phase=s.phase, segment_index=s.index, arm=_arm_move(s.cobra),
-                                finger=self._finger_move(s.barrett), duration_s=round(s.duration_s, 3)) for s in plan.steps]
+        steps = self.steps_public(plan.steps)
         return PlanPublic(
             sha256=plan.sha256, calibration_sha256=plan.calibration_sha256, trajectory_sha256=plan.trajectory_sha256,
-            rig=plan.rig, home_mm=[round(v, 3) for v in plan.home_pose.as_tuple()[:3]], initialize_hand=plan.initialize_hand,
-            hsg=plan.hsg, steps=steps, arm_travel_mm=round(sum(s.arm.distance_mm for s in steps if s.arm), 3),
-            finger_travel_mm=round(sum(s.finger.travel_mm for s in steps if s.finger), 3), duration_s=round(plan.duration_s, 3),
+            rig=plan.rig, speed_scale=plan.speed_scale, home_mm=[round(v, 3) for v in plan.home_pose.as_tuple()[:3]],
+            hsg=plan.hsg, steps=steps, arm_travel_mm=_arm_travel(steps), finger_travel_mm=_finger_travel(steps),
+            duration_s=round(plan.duration_s, 3),
         )
+
+    def retract_public(self, plan: RetractPlan, reading: RigReading) -> RetractPublic:
+        steps = self.steps_public(plan.steps)
+        return RetractPublic(
+            sha256=plan.sha256, rig=self.identity, speed_scale=plan.speed_scale, reading=reading_public(reading),
+            home_mm=[round(v, 3) for v in plan.home_pose.as_tuple()[:3]], home_finger_counts=plan.home_counts, steps=steps, arm_travel_mm=_arm_travel(steps),
+            finger_travel_mm=_finger_travel(steps), duration_s=round(plan.duration_s, 3),
+        )
+
+    def dry_run_public(self, plan: ExecutionPlan, reading: RigReading, dry_run: DryRun) -> DryRunPublic:
+        frames = [FramePublic(device=f.device, index=f.index, meaning=describe_frame(f.device, f.direction, f.data, self.facts),
+                              hex=f.data.hex()) for f in dry_run.sent()]
+        return DryRunPublic(plan_sha256=plan.sha256, speed_scale=plan.speed_scale, reading=reading_public(reading),
+                            plan_problems=plan_problems(plan, reading, self.calibration, self.facts), frames=frames,
+                            failure=dry_run.failure)
 
     def _finger_move(self, move: BarrettMove | None) -> FingerMovePublic | None:
         if move is None:
@@ -94,6 +167,25 @@ class Rig:
         travel_mm = abs(barrett.mm_from_counts(move.counts) - barrett.mm_from_counts(move.start_counts))
         return FingerMovePublic(from_counts=move.start_counts, to_counts=move.counts, travel_mm=round(travel_mm, 3),
                                 velocity_counts_per_period=move.velocity, duration_s=round(move.duration_s, 3))
+
+
+def reading_public(reading: RigReading) -> RigReadingPublic:
+    status = RigStatusPublic(**reading.status.__dict__) if reading.status is not None else None
+    pose = reading.pose
+    return RigReadingPublic(
+        status=status, pose_mm=[round(v, 3) for v in pose.as_tuple()[:3]], yaw_deg=round(pose.yaw_deg, 3),
+        pitch_deg=round(pose.pitch_deg, 3), roll_deg=round(pose.roll_deg, 3), finger_counts=reading.finger_counts,
+        finger_open_counts=reading.finger_open_counts, finger_close_counts=reading.finger_close_counts,
+        problems=list(reading.problems), lines=reading.lines(),
+    )
+
+
+def _arm_travel(steps: list[PlanStepPublic]) -> float:
+    return round(sum(s.arm.distance_mm for s in steps if s.arm), 3)
+
+
+def _finger_travel(steps: list[PlanStepPublic]) -> float:
+    return round(sum(s.finger.travel_mm for s in steps if s.finger), 3)
 
 
 def _arm_move(move: CobraMove | None) -> ArmMovePublic | None:
@@ -116,6 +208,27 @@ def _motion(trajectory: Trajectory, name: str) -> FingerMotion:
     )
 
 
-def load_rig(settings: ServerSettings) -> Rig:
-    return Rig(settings, load_calibration(settings.rig_file), load_facts())
+def load_checked_calibration(settings: ServerSettings) -> RigCalibration:
+    """The rig file's calibration if the backend accepts its purpose; else ``SettingsError`` naming rig_file."""
+    where = settings.rig_file or "the shipped simulated rig"
+    try:
+        calibration = load_calibration(settings.rig_file)
+    except (ConfigurationError, OSError) as error:
+        raise SettingsError(f"rig_file: {where}: {error}") from None
+    accepted = PURPOSES_OF_BACKEND[settings.backend]
+    if calibration.purpose not in accepted:
+        hint = ("the real backend needs the measured rig's file (purpose = \"real\"), never a simulated or test rig"
+                if settings.backend == "real" else "a real rig's file is for the real backend; use a simulated or test rig")
+        raise SettingsError(f"rig_file: {where} is rig '{calibration.name}' with purpose {calibration.purpose!r}; "
+                            f"the {settings.backend} backend accepts {' or '.join(repr(p) for p in accepted)}: {hint}")
+    return calibration
 
+
+def load_rig(settings: ServerSettings) -> Rig:
+    calibration = load_checked_calibration(settings)
+    facts = load_facts()
+    if settings.backend == "simulated":
+        # The simulated hand powers up with the server: not initialised, and the record in memory.
+        return Rig(settings, calibration, facts, HandState(None),
+                   simulated_rig_state(calibration, facts, hand_initialized=False))
+    return Rig(settings, calibration, facts, HandState(settings.data_dir / HAND_STATE_FILE))

@@ -10,7 +10,14 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    WithJsonSchema,
+    model_validator,
+)
 from pydantic_core import PydanticCustomError
 
 from hardware.trajectory import MIN_ACCEL_M_S2, MIN_SPEED_M_S
@@ -21,6 +28,10 @@ Password = Annotated[str, Field(min_length=12, max_length=256)]
 Sha256 = Annotated[str, Field(min_length=64, max_length=64, pattern=r"^[0-9a-f]{64}$")]
 ScenarioName = Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9][A-Za-z0-9 _.()-]*$")]
 RowId = Annotated[int, Field(ge=1, le=2**53)]
+# At least 1 %: below it a step's duration is no longer a finite number of seconds a device could wait.
+MIN_SPEED_SCALE = 0.01
+SpeedScale = Annotated[float, Field(ge=MIN_SPEED_SCALE, le=1.0,
+                                    description="fraction of full speed, 0.01 <= s <= 1 (e.g. 0.1 for a first run)")]
 
 
 # A scenario document: validated by the scenario models (strictly, in routes/scenarios.py). The
@@ -207,6 +218,7 @@ class FingerMovePublic(BaseModel):
 
 class PlanStepPublic(BaseModel):
     phase: Literal["approach", "segment", "release", "return"]
+    part: str = Field(description="the step within its phase: finger to start, rise, translate, descend, open to home; empty for a segment")
     segment_index: int | None
     arm: ArmMovePublic | None
     finger: FingerMovePublic | None
@@ -220,8 +232,8 @@ class PlanPublic(BaseModel):
     calibration_sha256: str
     trajectory_sha256: str
     rig: str
+    speed_scale: float = Field(description="every speed of the plan is this fraction of the trajectory's (part of the hash)")
     home_mm: list[float]
-    initialize_hand: bool = Field(description="HI at home first: the finger runs to its stops and ends open")
     hsg: int
     steps: list[PlanStepPublic]
     arm_travel_mm: float
@@ -255,6 +267,7 @@ class ApprovalCreate(Input):
     trajectory_id: RowId
     trajectory_sha256: Sha256
     plan_sha256: Sha256 = Field(description="the hash of the device plan the operator reviewed (GET /trajectories/{id}/plan)")
+    speed_scale: SpeedScale = Field(default=1.0, description="the speed scale of the reviewed plan (its hash covers it)")
     confirm: Annotated[Literal[True], BeforeValidator(_true_only)] = Field(description="the second step of the two-step confirmation")
 
 
@@ -264,6 +277,7 @@ class ApprovalPublic(BaseModel):
     trajectory_sha256: str
     plan_sha256: str | None
     calibration_sha256: str | None
+    speed_scale: float
     approved_by: str
     created_at: datetime
     expires_at: datetime
@@ -288,9 +302,10 @@ class ExecutionPublic(Output):
     state: Literal["executing", "succeeded", "aborted", "failed"]
     segment_count: int
     segments_completed: int
-    phase: str | None = Field(description="the last step completed: approach, segment, release or return")
+    phase: str | None = Field(description="the last step completed: approach, segment, or a step of the retract")
     plan_sha256: str | None
     calibration_sha256: str | None
+    speed_scale: float
     detail: str | None
     started_at: datetime
     finished_at: datetime | None
@@ -343,6 +358,110 @@ class AuditPublic(Output):
 class AuditList(BaseModel):
     data: list[AuditPublic]
     count: int
+
+
+class RigStatusPublic(BaseModel):
+    """The controller's STATUS (ROS-I RobotStatus): 1 true, 0 false, -1 unknown; mode 1 MANUAL, 2 AUTO."""
+
+    drives_powered: int
+    e_stopped: int
+    error_code: int
+    in_error: int
+    in_motion: int
+    mode: int
+    motion_possible: int
+
+
+class RigReadingPublic(BaseModel):
+    """What the rig reported to read-only requests: status, flange pose, finger counts and OT/CT."""
+
+    status: RigStatusPublic | None
+    pose_mm: list[float]
+    yaw_deg: float
+    pitch_deg: float
+    roll_deg: float
+    finger_counts: int
+    finger_open_counts: int
+    finger_close_counts: int
+    problems: list[str] = Field(description="what stands between the rig and an execution from home")
+    lines: list[str] = Field(description="the reading in operator words")
+
+
+class FramePublic(BaseModel):
+    device: str
+    index: int
+    meaning: str
+    hex: str
+
+
+class DryRunPublic(BaseModel):
+    """The exact command frames the plan would send from the rig's state as read (nothing moved)."""
+
+    plan_sha256: str
+    speed_scale: float
+    reading: RigReadingPublic
+    plan_problems: list[str] = Field(description="what the plan needs of the rig as read (the approach from the actual pose, OT/CT)")
+    frames: list[FramePublic]
+    failure: str | None = Field(description="where the emulated execution stopped early, if it did")
+
+
+class RetractPublic(BaseModel):
+    """Release the finger and bring the arm home from where the devices are now; ``sha256`` is what POST confirms."""
+
+    sha256: str
+    rig: str
+    speed_scale: float
+    reading: RigReadingPublic
+    home_mm: list[float]
+    home_finger_counts: int
+    steps: list[PlanStepPublic]
+    arm_travel_mm: float
+    finger_travel_mm: float
+    duration_s: float
+
+
+class RetractRequest(Input):
+    plan_sha256: Sha256 = Field(description="the hash of the retract plan reviewed (GET /rig/retract)")
+    speed_scale: SpeedScale = 1.0
+    confirm: Annotated[Literal[True], BeforeValidator(_true_only)] = Field(description="the arm and the finger will move")
+
+
+class HandInitializeRequest(Input):
+    confirm_fingers_move: Annotated[Literal[True], BeforeValidator(_true_only)] = Field(
+        description="HI runs the finger to its mechanical stops, then to its home counts: keep the fingers clear")
+
+
+class HandStatePublic(BaseModel):
+    initialized: bool = Field(description="HI ran since the hand's power-up (executions need it)")
+    initialized_at: datetime | None
+    initialized_by: str | None
+    cleared_at: datetime | None
+    cleared_reason: str | None
+    durable: bool = Field(description="kept on disk (real backend) or in memory (simulated)")
+
+
+class ProcedurePublic(BaseModel):
+    """A rig procedure (hand initialisation, retract) run under the execution manager: STOP aborts it."""
+
+    id: int
+    kind: Literal["hand.initialize", "retract"]
+    state: Literal["running", "succeeded", "aborted", "failed"]
+    detail: str | None
+    plan_sha256: str | None
+    started_by: str
+    started_at: datetime
+    finished_at: datetime | None
+
+
+class RigPublic(BaseModel):
+    name: str
+    backend: str
+    purpose: str
+    identity: str
+    hand: HandStatePublic
+    stop_engaged: bool
+    busy: str | None = Field(description="what holds the rig now (an execution or a procedure), None when idle")
+    last_procedure: ProcedurePublic | None
 
 
 class ServerInfo(BaseModel):

@@ -8,6 +8,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -16,7 +17,11 @@ import uvicorn
 from fastapi.testclient import TestClient
 
 from app.server.main import create_app
-from app.server.settings import ARGON2_MIN_MEMORY_KIB, ARGON2_MIN_TIME_COST, ServerSettings
+from app.server.settings import (
+    ARGON2_MIN_MEMORY_KIB,
+    ARGON2_MIN_TIME_COST,
+    ServerSettings,
+)
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 ADMIN_PASSWORD = "admin-password-for-tests"
@@ -32,6 +37,16 @@ def fast_settings(data_dir: Path, **overrides: Any) -> ServerSettings:
     )
     values.update(overrides)
     return ServerSettings(**values)
+
+
+def real_rig_file(directory: Path, name: str = "bench") -> Path:
+    """The shipped simulated rig's calibration as a "real" rig file (the real backend refuses any other
+    purpose), for the real backend against the emulators."""
+    shipped = resources.files("hardware").joinpath("rigs/simulated.toml").read_text(encoding="utf-8")
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{name}.toml"
+    path.write_text(shipped.replace('name = "simulated"', f'name = "{name}"').replace('purpose = "simulated"', 'purpose = "real"'))
+    return path
 
 
 def slow_scenario(edge_length_m: float = 0.0006) -> dict:
@@ -114,20 +129,46 @@ class Console:
         assert response.status_code == 201, response.text
         return response.json()
 
-    def plan(self, trajectory: dict) -> dict:
-        response = self.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin)
+    def plan(self, trajectory: dict, speed_scale: float = 1.0) -> dict:
+        response = self.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin,
+                                   params={"speed_scale": speed_scale})
         assert response.status_code == 200, response.text
         return response.json()
 
-    def approve(self, trajectory: dict, headers: dict[str, str] | None = None, plan_sha256: str | None = None) -> httpx.Response:
+    def approve(self, trajectory: dict, headers: dict[str, str] | None = None, plan_sha256: str | None = None,
+                speed_scale: float = 1.0) -> httpx.Response:
         if plan_sha256 is None:  # the plan's hash, or any hash where there is no plan (the approval must refuse)
-            response = self.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin)
+            response = self.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin,
+                                       params={"speed_scale": speed_scale})
             plan_sha256 = response.json()["sha256"] if response.status_code == 200 else "0" * 64
         return self.client.post("/api/v1/approvals", headers=headers or self.admin,
                                 json={"trajectory_id": trajectory["id"], "trajectory_sha256": trajectory["sha256"],
-                                      "plan_sha256": plan_sha256, "confirm": True})
+                                      "plan_sha256": plan_sha256, "speed_scale": speed_scale, "confirm": True})
 
-    def execute(self, approval_id: int, sha256: str, key: str | None, headers: dict[str, str] | None = None) -> httpx.Response:
+    def rig(self) -> dict:
+        return self.client.get("/api/v1/rig", headers=self.admin).json()
+
+    def procedure(self, procedure_id: int) -> dict:
+        return self.client.get(f"/api/v1/rig/procedures/{procedure_id}", headers=self.admin).json()
+
+    def wait_procedure(self, procedure_id: int, timeout_s: float = 30.0) -> dict:
+        return wait_for(lambda: (p := self.procedure(procedure_id))["state"] != "running" and p, timeout_s,
+                        what=f"procedure {procedure_id}")
+
+    def initialize_hand(self, headers: dict[str, str] | None = None) -> dict:
+        """The operator-confirmed HI, waited for; returns the ended procedure."""
+        started = self.client.post("/api/v1/rig/hand/initialize", headers=headers or self.admin, json={"confirm_fingers_move": True})
+        assert started.status_code == 202, started.text
+        done = self.wait_procedure(started.json()["id"])
+        assert done["state"] == "succeeded", done
+        return done
+
+    def execute(self, approval_id: int, sha256: str, key: str | None, headers: dict[str, str] | None = None,
+                *, initialize: bool = True) -> httpx.Response:
+        """POST /executions; with ``initialize`` the hand is initialised first if the rig says it is not
+        (and is not stopped: then the execution is refused for the stop, which the caller expects)."""
+        if initialize and not (rig := self.rig())["hand"]["initialized"] and not rig["stop_engaged"]:
+            self.initialize_hand()
         extra = {"Idempotency-Key": key} if key is not None else {}
         return self.client.post("/api/v1/executions", headers={**(headers or self.admin), **extra},
                                 json={"approval_id": approval_id, "trajectory_sha256": sha256})

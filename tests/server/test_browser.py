@@ -1,8 +1,10 @@
 """The web console in Debian's headless Chromium (Playwright's Python package, no browser download):
-log in, change the one-time password, run an example, review it, approve the device plan with the
-two-step confirmation (every motion listed, the approval bound to the plan hash), execute on the
-simulated rig, press STOP during a second execution, see the latch, clear it with a reason; then
-STOP without being logged in (the safe direction needs no token)."""
+log in, change the one-time password, run an example, review it, initialise the hand (confirmed),
+choose the speed scale, approve the device plan with the two-step confirmation (every motion
+listed, the speed shown, a dry run with every frame, the approval bound to the plan hash), execute
+on the simulated rig, press STOP during a second execution, see the latch, clear it with a reason,
+retract from where the devices stopped (reviewed, then confirmed); then STOP without being logged
+in (the safe direction needs no token)."""
 
 from __future__ import annotations
 
@@ -23,6 +25,8 @@ SLOW_MS = 60_000  # a solve or an execution on shared cores (Playwright's expect
 CONFIRM_SHOT = Path("/tmp/console-confirm.png")
 LATCHED_SHOT = Path("/tmp/console-latched.png")
 CLEAR_SHOT = Path("/tmp/console-clear.png")
+RETRACT_SHOT = Path("/tmp/console-retract.png")
+DRY_RUN_SHOT = Path("/tmp/console-dry-run.png")
 
 
 def shoot(page, path: Path) -> None:
@@ -74,35 +78,57 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             assert page.locator("#displacement-plot polyline").count() == 3
             shoot(page, shots / "1-result.png")
 
+            expect(page.locator("#hand-state [data-state=not-initialized]")).to_be_visible()
+            page.get_by_role("button", name="Initialise hand…").click()
+            go_hand = page.get_by_role("button", name="Initialise the hand now")
+            expect(go_hand).to_be_disabled()  # until the operator confirms the fingers are clear
+            page.locator("#hand-confirm-check").check()
+            go_hand.click()
+            expect(page.locator("#hand-state [data-state=initialized]")).to_be_visible(timeout=SLOW_MS)
+            expect(page.locator("#banner")).to_contain_text("Hand initialisation succeeded")
+
             page.get_by_role("button", name="Derive and validate").click()
             expect(page.locator("#validation [data-state=valid]")).to_be_visible()
             sha = page.locator("#trajectory-sha").inner_text()
             assert len(sha) == 64
+            expect(page.locator("#speed-scale")).to_have_value("0.1")  # the low default
+            page.get_by_role("button", name="Approve…").click()
+            expect(page.locator("#plan-error")).to_contain_text("synchrony")  # this trajectory has no plan at 10 %
+            page.get_by_role("button", name="Cancel", exact=True).click()
+            page.locator("#speed-scale").select_option("1")
             page.get_by_role("button", name="Approve…").click()
             panel = page.locator("#confirm-panel")
             plan_rows = page.locator("#plan-table tbody tr")
             expect(plan_rows.first).to_have_attribute("data-phase", "approach")
             expect(plan_rows.last).to_have_attribute("data-phase", "return")
             expect(page.locator("#plan-table tbody tr[data-phase=segment]").first).to_be_visible()
-            expect(page.locator("#plan-hi")).to_contain_text("(HI)")
+            expect(page.locator("#plan-speed")).to_contain_text("100 %")
             expect(page.locator("#plan-totals")).to_contain_text("arm travels")
             expect(panel).to_contain_text("Adept Cobra 600")
             expect(panel).to_contain_text(sha)
             plan_sha = page.locator("#plan-sha").inner_text()
             assert len(plan_sha) == 64 and plan_sha != sha
-            approach = plan_rows.first.inner_text()
-            assert "→" in approach and "mm/s" in approach and "counts" in approach, approach
+            opening, leg = plan_rows.nth(0).inner_text(), plan_rows.nth(1).inner_text()
+            assert "finger to start" in opening and "counts" in opening and "holds" in opening, opening  # the arm holds
+            assert "→" in leg and "mm/s" in leg, leg
             shoot_element(page, panel, CONFIRM_SHOT)
             shoot(page, shots / "2-confirm.png")
+            page.get_by_role("button", name="Dry run: read the rig and list every frame…").click()
+            frames = page.locator("#dry-run-frames tbody tr")
+            expect(frames.first).to_be_visible(timeout=SLOW_MS)
+            expect(page.locator("#dry-run-frames")).to_contain_text("CART_LINE seq")
+            expect(page.locator("#dry-run-reading")).to_contain_text("finger: 300 counts")
+            shoot_element(page, page.locator("#dry-run"), DRY_RUN_SHOT)
             page.get_by_role("button", name=f"Confirm approval of plan {plan_sha[:12]}…").click()
             page.get_by_role("button", name="Execute on simulated").click()
             expect(page.locator("#execution-state [data-state=succeeded]")).to_be_visible(timeout=SLOW_MS)
             assert page.locator("#execution-progress").evaluate("p => p.value") == 1
             shoot(page, shots / "3-executed.png")
 
-            page.locator("#trajectory-speed").fill("0.002")
+            page.locator("#trajectory-speed").fill("0.005")
             page.get_by_role("button", name="Derive and validate").click()
             expect(page.locator("#trajectory-sha")).not_to_have_text(sha)
+            page.locator("#speed-scale").select_option("1")
             page.get_by_role("button", name="Approve…").click()
             page.locator("#confirm-approve").click()
             page.get_by_role("button", name="Execute on simulated").click()
@@ -111,6 +137,7 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             page.get_by_role("button", name="STOP").click()
             expect(page.locator("#execution-state [data-state=aborted]")).to_be_visible(timeout=SLOW_MS)
             expect(page.locator("#banner")).to_contain_text("stopped")
+            expect(page.locator("#after-execution #retract")).to_be_visible()  # offered after an abort
             latch = page.locator("#latch")
             expect(latch).to_be_visible()
             expect(latch).to_contain_text("Rig stopped (STOP #1 at ")
@@ -131,6 +158,15 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             page.get_by_role("button", name="Clear stop", exact=True).click()
             expect(latch).to_be_hidden()
             expect(page.locator("#banner")).to_contain_text("STOP #1 cleared by admin")
+
+            page.get_by_role("button", name="Retract…").click()  # the rig panel of the Executions page
+            # Stopped on its way to the start: the finger is released (the arm returns home too if it had left it).
+            expect(page.locator("#retract-table tbody tr").first).to_have_attribute("data-phase", "release")
+            retract_sha = page.locator("#retract-sha").inner_text()
+            assert len(retract_sha) == 64
+            shoot_element(page, page.locator("#retract-panel"), RETRACT_SHOT)
+            page.get_by_role("button", name=f"Confirm retract {retract_sha[:12]}…").click()
+            expect(page.locator("#banner")).to_contain_text("Retract succeeded", timeout=SLOW_MS)
 
             page.get_by_role("link", name="Audit").click()
             expect(page.locator("main")).to_contain_text("execution.aborted")

@@ -18,7 +18,7 @@ from hardware.adept.emulator import AdeptEmulator
 from hardware.adept.simple_message import MsgType
 from hardware.barrett.emulator import BarrettEmulator
 from hardware.facts import load_facts
-from tests.server.console import Console, wait_for
+from tests.server.console import Console, real_rig_file, wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 STOP_SEQ_BYTES = (-4).to_bytes(4, "little", signed=True)
@@ -28,9 +28,11 @@ class Serve:
     """`softgrasp serve` in a subprocess; its printed lines are collected."""
 
     def __init__(self, data: Path, adept: AdeptEmulator, barrett: BarrettEmulator) -> None:
+        # The real backend runs in real time (the emulators run 2x faster) and needs a "real" rig file.
+        rig = real_rig_file(data.parent / "rigs")
         command = [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data", str(data), "--no-viewer",
-                   "--backend", "real", "--adept-host", "127.0.0.1", "--adept-motion-port", str(adept.motion_port),
-                   "--adept-system-port", str(adept.system_port), "--barrett-port", barrett.slave_path, "--time-scale", "2"]
+                   "--backend", "real", "--rig", str(rig), "--adept-host", "127.0.0.1", "--adept-motion-port", str(adept.motion_port),
+                   "--adept-system-port", str(adept.system_port), "--barrett-port", barrett.slave_path]
         self.process = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
                                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         self.lines: list[str] = []
@@ -78,15 +80,16 @@ def test_kill_9_during_execution_then_restart(tmp_path):
         try:
             with httpx.Client(base_url=first.url, timeout=20.0) as client:
                 running = Console(client, [line for line in first.lines if "one-time password" in line])
-                trajectory = running.trajectory(running.solved_run(), speed_m_s=0.0005)
-                refused = running.execute(999, trajectory["sha256"], "no-approval")
+                trajectory = running.trajectory(running.solved_run(), speed_m_s=0.005)
+                refused = running.execute(999, trajectory["sha256"], "no-approval")  # the hand is initialised first
                 assert refused.status_code == 404 and cart_lines(adept) == 0  # a refusal sends no motion
                 approval = running.approve(trajectory).json()
                 execution = running.execute(approval["id"], trajectory["sha256"], "crash").json()
-                wait_for(lambda: cart_lines(adept) > 0, 20.0, what="the first CART_LINE")
-                progressed = wait_for(lambda: (e := running.execution(execution["id"]))["segments_completed"] >= 2 and e,
-                                      30.0, interval_s=0.005, what="two committed segments")
-                assert progressed["state"] == "executing" and progressed["phase"] == "segment"
+                # Killed on the approach's first arm line: its first step (the finger to its start) is committed.
+                wait_for(lambda: cart_lines(adept) > 0, 20.0, interval_s=0.005, what="the first CART_LINE")
+                progressed = wait_for(lambda: (e := running.execution(execution["id"]))["phase"] is not None and e,
+                                      30.0, interval_s=0.005, what="the first committed step")
+                assert progressed["state"] == "executing" and progressed["phase"] == "approach"
                 audit_rows = len(running.audit())
         finally:
             first.kill()
@@ -101,8 +104,8 @@ def test_kill_9_during_execution_then_restart(tmp_path):
                 headers = login(client)
                 after = client.get(f"/api/v1/executions/{execution['id']}", headers=headers).json()
                 assert after["state"] == "aborted" and "restart" in after["detail"]
-                # How far it got survived the kill: the approach and at least the segments seen committed.
-                assert progressed["segments_completed"] <= after["segments_completed"] < 8 and after["phase"] == "segment"
+                # How far it got survived the kill: at least the step seen committed.
+                assert after["phase"] is not None and after["segments_completed"] < 8
                 assert cart_lines(adept) >= 1 + after["segments_completed"]
                 rows = client.get("/api/v1/audit", headers=headers, params={"limit": 1000}).json()["data"]
                 assert len(rows) >= audit_rows + 1
@@ -126,7 +129,7 @@ def test_sigterm_during_execution_is_recorded_as_server_shutdown(tmp_path):
         try:
             with httpx.Client(base_url=serve.url, timeout=20.0) as client:
                 running = Console(client, [line for line in serve.lines if "one-time password" in line])
-                trajectory = running.trajectory(running.solved_run(), speed_m_s=0.0005)
+                trajectory = running.trajectory(running.solved_run(), speed_m_s=0.005)
                 execution = running.execute(running.approve(trajectory).json()["id"], trajectory["sha256"], "term").json()
                 wait_for(lambda: cart_lines(adept) > 0, 20.0, what="the first CART_LINE")
                 terminated_at = time.monotonic()

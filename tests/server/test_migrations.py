@@ -45,6 +45,7 @@ def populated_store(tmp_path_factory) -> Path:
 
 PLAN_COLUMNS = {("approvals", "plan_sha256"), ("approvals", "calibration_sha256"), ("executions", "plan_sha256"),
                 ("executions", "calibration_sha256"), ("executions", "phase")}
+SPEED_COLUMNS = {("approvals", "speed_scale"), ("executions", "speed_scale")}
 
 
 def columns(database) -> set[tuple[str, str]]:
@@ -63,8 +64,11 @@ def test_downgrade_one_revision_and_upgrade_again_lose_no_rows(populated_store, 
     database = open_database(f"sqlite:///{copy}")
     head = migrate.head_revision()
     try:
-        assert migrate.current_revision(database) == head == "0004"
-        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS <= columns(database)
+        assert migrate.current_revision(database) == head == "0005"
+        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS | SPEED_COLUMNS <= columns(database)
+        migrate.downgrade(database, "-1")
+        assert migrate.current_revision(database) == "0004"
+        assert row_counts(copy) == before and not SPEED_COLUMNS & columns(database) and PLAN_COLUMNS <= columns(database)
         migrate.downgrade(database, "-1")
         assert migrate.current_revision(database) == "0003"
         assert row_counts(copy) == before and not PLAN_COLUMNS & columns(database)
@@ -76,7 +80,7 @@ def test_downgrade_one_revision_and_upgrade_again_lose_no_rows(populated_store, 
         migrate.upgrade(database)
         assert migrate.current_revision(database) == head
         assert row_counts(copy) == before
-        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS <= columns(database)
+        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS | SPEED_COLUMNS <= columns(database)
         assert ("executions", "uq_executions_one_per_rig") in indexes(database)
     finally:
         database.dispose()

@@ -68,7 +68,7 @@ def test_workflow_and_append_only_audit_on_postgresql(tmp_path, postgres_url):
         info = running.client.get("/api/v1/info", headers=running.admin).json()
         assert info["database"] == "postgresql"
         run_id = running.solved_run()
-        trajectory = running.trajectory(run_id, mode="straightened", speed_m_s=0.01)
+        trajectory = running.trajectory(run_id, mode="per_interval", speed_m_s=0.01)
         approval = running.approve(trajectory)
         assert approval.status_code == 201, approval.text
         execution = running.execute(approval.json()["id"], trajectory["sha256"], "pg-key-1")

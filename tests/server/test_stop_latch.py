@@ -2,7 +2,7 @@
 
 The console drives both emulators through the real drivers and links. Each round starts an
 execution and sends STOP after a random delay (before the execution exists, while it is being
-committed, during HI or the approach); after the STOP answer neither emulator may receive any
+committed, during the readiness checks or the approach); after the STOP answer neither emulator may receive any
 byte but a stop, the next execution is refused naming the stop, and clearing re-allows it.
 """
 
@@ -21,7 +21,7 @@ from hardware.adept.simple_message import CobraPose, MsgType
 from hardware.barrett.emulator import BarrettEmulator
 from hardware.calibration import load_calibration
 from hardware.facts import load_facts
-from tests.server.console import Console, fast_settings, live_server, wait_for
+from tests.server.console import Console, fast_settings, live_server, real_rig_file, wait_for
 
 ROUNDS = 40
 STOP_SEQ_BYTES = (-4).to_bytes(4, "little", signed=True)
@@ -37,13 +37,16 @@ def barrett_non_stops_after(barrett: BarrettEmulator, after_s: float) -> list[st
 
 
 def emulated_settings(tmp_path, adept: AdeptEmulator, barrett: BarrettEmulator) -> ServerSettings:
-    return fast_settings(tmp_path / "data", backend="real", adept_host="127.0.0.1", adept_motion_port=adept.motion_port,
-                         adept_system_port=adept.system_port, barrett_port=barrett.slave_path, device_time_scale=25.0)
+    """The real backend on the emulators (which run 25x faster): a "real" rig file, real-time host timeouts."""
+    return fast_settings(tmp_path / "data", backend="real", rig_file=real_rig_file(tmp_path / "rigs"), adept_host="127.0.0.1",
+                         adept_motion_port=adept.motion_port, adept_system_port=adept.system_port,
+                         barrett_port=barrett.slave_path, device_time_scale=1.0)
 
 
 def test_stop_during_a_starting_execution_lets_no_motion_byte_through(tmp_path):
     facts = load_facts()
     home = load_calibration().home.arm_pose(facts)
+    home_counts = load_calibration().home.finger_counts
     rng = random.Random(11)
     with AdeptEmulator(facts.adept, facts.cobra, time_scale=25.0, home=home) as adept, \
             BarrettEmulator(facts.barrett, time_scale=25.0, hi_duration_s=0.2) as barrett, \
@@ -51,13 +54,15 @@ def test_stop_during_a_starting_execution_lets_no_motion_byte_through(tmp_path):
             httpx.Client(base_url=url, timeout=20.0) as client, httpx.Client(base_url=url, timeout=20.0) as stopper:
         running = Console(client, announcements)
         trajectory = running.trajectory(running.solved_run(), speed_m_s=0.01)
+        running.initialize_hand()  # once per power-up, before the rounds (a STOP aborts it like an execution)
         outcomes = {"refused, latched": 0, "aborted": 0}
         for round_index in range(ROUNDS):
             adept.pose = CobraPose(*home.as_tuple())  # the operator brought the arm home (teach pendant)
+            barrett.motors["2"].P = home_counts  # and the finger to its home counts
             approval = running.approve(trajectory).json()
             started: list[httpx.Response] = []
             starter = threading.Thread(target=lambda: started.append(
-                running.execute(approval["id"], trajectory["sha256"], f"race-{round_index}")))
+                running.execute(approval["id"], trajectory["sha256"], f"race-{round_index}", initialize=False)))
             starter.start()
             time.sleep(rng.uniform(0.0, 0.12))
             stop = stopper.post("/api/v1/stop")  # no token: STOP is open to anyone who reaches the console
@@ -76,13 +81,14 @@ def test_stop_during_a_starting_execution_lets_no_motion_byte_through(tmp_path):
             assert adept_non_stops_after(adept, answered_s) == [], round_index
             assert barrett_non_stops_after(barrett, answered_s) == [], round_index
             live = approval if started[0].status_code == 409 else running.approve(trajectory).json()
-            refused = running.execute(live["id"], trajectory["sha256"], f"latched-{round_index}")
+            refused = running.execute(live["id"], trajectory["sha256"], f"latched-{round_index}", initialize=False)
             assert refused.status_code == 409 and f"STOP #{stop.json()['stop_id']}" in refused.json()["detail"]
             cleared = client.post("/api/v1/stop/clear", headers=running.admin, json={"reason": f"round {round_index} checked"})
             assert cleared.status_code == 200 and not cleared.json()["engaged"], cleared.text
             assert client.post(f"/api/v1/approvals/{live['id']}/revoke", headers=running.admin).status_code == 200
         assert outcomes["aborted"] >= 10, outcomes  # the delays reached executions that had been committed
         adept.pose = CobraPose(*home.as_tuple())
+        barrett.motors["2"].P = home_counts
         final = running.execute(running.approve(trajectory).json()["id"], trajectory["sha256"], "after-clear")
         assert final.status_code == 201
         assert running.wait_execution(final.json()["id"])["state"] == "succeeded"
@@ -123,9 +129,9 @@ def test_a_calibration_change_changes_the_plan_and_nothing_moves(tmp_path):
         running = Console(client, announcements)
         trajectory = running.trajectory(running.solved_run(), speed_m_s=0.01)
         plan = running.plan(trajectory)
-        assert [s["phase"] for s in plan["steps"]] == ["approach"] + ["segment"] * 8 + ["release", "return"]
-        approach = plan["steps"][0]["arm"]
-        assert approach["from_mm"] == plan["home_mm"] and approach["distance_mm"] > 100.0  # the 100 mm descent is shown
+        assert [s["phase"] for s in plan["steps"]] == ["approach"] * 3 + ["segment"] * 8 + ["release"] + ["return"] * 2
+        approach = plan["steps"][1]["arm"]  # after the finger's move to its start: the translation above the start
+        assert approach["from_mm"] == plan["home_mm"] and plan["steps"][2]["arm"]["distance_mm"] == 100.0  # the descent is shown
         approval = running.approve(trajectory).json()
         assert approval["plan_sha256"] == plan["sha256"]
     rig.write_text(rig.read_text().replace("translation_base_scene_m = [0.40, 0.0, 0.10]",
@@ -134,7 +140,7 @@ def test_a_calibration_change_changes_the_plan_and_nothing_moves(tmp_path):
         running.client = client
         shifted = running.plan(trajectory)
         assert shifted["sha256"] != plan["sha256"] and shifted["calibration_sha256"] != plan["calibration_sha256"]
-        assert shifted["steps"][0]["arm"]["to_mm"][0] == approach["to_mm"][0] + 50.0
+        assert shifted["steps"][1]["arm"]["to_mm"][0] == approach["to_mm"][0] + 50.0
         refused = running.execute(approval["id"], trajectory["sha256"], "shifted")
         assert refused.status_code == 409 and "not the approved" in refused.json()["detail"]
         assert client.get("/api/v1/executions", headers=running.admin).json()["count"] == 0

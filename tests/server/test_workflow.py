@@ -112,7 +112,7 @@ def test_one_execution_per_rig_and_stop_aborts_it(tmp_path):
     with console(fast_settings(tmp_path / "data", device_time_scale=4.0)) as running:
         run_id = running.solved_run()
         slow = running.trajectory(run_id, speed_m_s=0.005)
-        other = running.trajectory(run_id, mode="straightened", speed_m_s=0.005)
+        other = running.trajectory(run_id, speed_m_s=0.006)
         first = running.execute(running.approve(slow).json()["id"], slow["sha256"], "a").json()
         approval = running.approve(other).json()
         busy = running.execute(approval["id"], other["sha256"], "b")
@@ -143,11 +143,12 @@ def test_hundred_concurrent_duplicate_executes_start_exactly_one(tmp_path):
             running = Console(client, announcements)
             trajectory = running.trajectory(running.solved_run(), speed_m_s=0.01)
             approval = running.approve(trajectory).json()
+            running.initialize_hand()
             barrier = threading.Barrier(clients)
 
             def call(_: int) -> httpx.Response:
                 barrier.wait(timeout=10)
-                return running.execute(approval["id"], trajectory["sha256"], "same-key")
+                return running.execute(approval["id"], trajectory["sha256"], "same-key", initialize=False)
 
             with ThreadPoolExecutor(clients) as pool:
                 responses = list(pool.map(call, range(clients)))

@@ -1,5 +1,6 @@
 """Approvals: an operator approves exactly one device plan (its hash, over what will move, the
-trajectory, the calibration, the device limits and the rig); approvals expire and can be revoked."""
+trajectory, the calibration, the device limits, the rig and the speed scale chosen before the
+review); approvals expire and can be revoked."""
 
 from __future__ import annotations
 
@@ -11,7 +12,14 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.server.audit import audit
-from app.server.deps import Operator, ReadSession, ServicesDep, Viewer, WriteSession, client_address
+from app.server.deps import (
+    Operator,
+    ReadSession,
+    ServicesDep,
+    Viewer,
+    WriteSession,
+    client_address,
+)
 from app.server.models import ApprovalRow, ExecutionRow, RunRow, TrajectoryRow, User
 from app.server.routes.common import PathId, get_or_404
 from app.server.routes.trajectories import current_plan
@@ -30,7 +38,8 @@ def approval_public(session: Session, approval: ApprovalRow) -> ApprovalPublic:
     execution_id = session.scalar(select(ExecutionRow.id).where(ExecutionRow.approval_id == approval.id))
     return ApprovalPublic(
         id=approval.id, trajectory_id=approval.trajectory_id, trajectory_sha256=approval.trajectory_sha256,
-        plan_sha256=approval.plan_sha256, calibration_sha256=approval.calibration_sha256, approved_by=names.get(approval.approved_by, "?"), created_at=approval.created_at, expires_at=approval.expires_at,
+        plan_sha256=approval.plan_sha256, calibration_sha256=approval.calibration_sha256, speed_scale=approval.speed_scale,
+        approved_by=names.get(approval.approved_by, "?"), created_at=approval.created_at, expires_at=approval.expires_at,
         revoked_at=approval.revoked_at, revoked_by=names.get(approval.revoked_by) if approval.revoked_by else None,
         used_by_execution=execution_id, active=is_active(approval, execution_id is not None),
     )
@@ -65,26 +74,28 @@ def approve(body: ApprovalCreate, user: Operator, request: Request, services: Se
         elif (current := active_approval(session, trajectory.id)) is not None:
             reason = (409, f"trajectory {trajectory.id} already has active approval {current.id}")
         else:
-            plan, problem = current_plan(services, session.get(RunRow, trajectory.run_id), trajectory)
+            plan, problem = current_plan(services, session.get(RunRow, trajectory.run_id), trajectory, body.speed_scale)
             if problem is not None:
                 reason = (409, problem)
             elif plan.sha256 != body.plan_sha256:
-                reason = (409, f"plan_sha256: the plan of trajectory {trajectory.id} on this rig is now {plan.sha256}, "
-                               f"not {body.plan_sha256} (calibration, limits or rig changed): review it again")
+                reason = (409, f"plan_sha256: the plan of trajectory {trajectory.id} on this rig at speed scale "
+                               f"{body.speed_scale:g} is {plan.sha256}, not {body.plan_sha256} (another speed scale, "
+                               "or the calibration, limits or rig changed): review it again")
         if reason is not None:
             audit(session, "approval.create", actor=user, outcome="refused", target_type="trajectory",
                   target_id=body.trajectory_id, client=client, sha256=body.trajectory_sha256, reason=reason[1])
         else:
             approval = ApprovalRow(
                 trajectory_id=trajectory.id, trajectory_sha256=trajectory.sha256, plan_sha256=plan.sha256,
-                calibration_sha256=plan.calibration_sha256, approved_by=user.id,
+                calibration_sha256=plan.calibration_sha256, speed_scale=body.speed_scale, approved_by=user.id,
                 expires_at=datetime.now(timezone.utc) + timedelta(seconds=services.settings.approval_ttl_s),
             )
             session.add(approval)
             session.flush()
             audit(session, "approval.create", actor=user, target_type="approval", target_id=approval.id, client=client,
                   trajectory_id=trajectory.id, sha256=trajectory.sha256, plan_sha256=plan.sha256,
-                  calibration_sha256=plan.calibration_sha256, expires_at=approval.expires_at.isoformat())
+                  calibration_sha256=plan.calibration_sha256, speed_scale=body.speed_scale,
+                  expires_at=approval.expires_at.isoformat())
             result = approval_public(session, approval)
     if reason is not None:
         raise HTTPException(reason[0], reason[1])

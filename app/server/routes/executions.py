@@ -1,6 +1,7 @@
-"""Executions: start only with a valid approval whose plan hash the rig's plan still has, an
-Idempotency-Key, and the stop latch clear; one per rig; live progress; POST /stop (separate
-router) latches the rig and aborts everything."""
+"""Executions: start only with a valid approval whose plan hash the rig's plan (recompiled at the
+approved speed scale) still has, an Idempotency-Key, the stop latch clear, the hand initialised
+since its power-up and no rig procedure running; one per rig; live progress; POST /stop
+(separate router) latches the rig and aborts everything."""
 
 from __future__ import annotations
 
@@ -17,12 +18,33 @@ from sqlalchemy.orm import Session
 
 from app.server.audit import audit
 from app.server.deps import Operator, ServicesDep, Viewer, WriteSession, client_address
-from app.server.models import ApprovalRow, ExecutionRow, IdempotencyRow, RunRow, TrajectoryRow, User
-from app.server.routes.common import PathId, first_or_404, progress_stream, public_columns
+from app.server.models import (
+    ApprovalRow,
+    ExecutionRow,
+    IdempotencyRow,
+    RunRow,
+    TrajectoryRow,
+    User,
+)
+from app.server.routes.common import (
+    PathId,
+    first_or_404,
+    progress_stream,
+    public_columns,
+)
 from app.server.routes.trajectories import current_plan
-from app.server.schemas import ErrorPublic, ExecutionCreate, ExecutionList, ExecutionPublic
+from app.server.schemas import (
+    ErrorPublic,
+    ExecutionCreate,
+    ExecutionList,
+    ExecutionPublic,
+)
 from app.server.services import Services
+from app.server.workers.execution import RigBusy
 from hardware.plan import ExecutionPlan
+
+HAND_FIX = ("initialise it first: POST /api/v1/rig/hand/initialize (operator; the fingers move), "
+            "or \"Initialise hand…\" in the console")
 
 router = APIRouter(prefix="/executions", tags=["executions"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
 
@@ -57,6 +79,8 @@ def check_and_create(session: Session, services: Services, user: User, body: Exe
         return replay(record, request_fingerprint), None, None
     if (latched := services.rig.gate.reason) is not None:
         raise Refusal(409, latched)
+    if not services.rig.hand.initialized:
+        raise Refusal(409, f"the hand is not initialised since its power-up; {HAND_FIX}")
     approval = session.get(ApprovalRow, body.approval_id)
     if approval is None:
         raise Refusal(404, f"approval {body.approval_id} not found")
@@ -77,11 +101,12 @@ def check_and_create(session: Session, services: Services, user: User, body: Exe
         raise Refusal(409, f"the trajectory of approval {approval.id} no longer exists")
     if trajectory_row.sha256 != approval.trajectory_sha256:
         raise Refusal(409, f"trajectory {trajectory_row.id} hashes to {trajectory_row.sha256}, not the approved {approval.trajectory_sha256}")
-    plan, problem = current_plan(services, session.get(RunRow, trajectory_row.run_id), trajectory_row)
+    plan, problem = current_plan(services, session.get(RunRow, trajectory_row.run_id), trajectory_row, approval.speed_scale)
     if plan is None:
         raise Refusal(409, problem)
     if plan.sha256 != approval.plan_sha256:
-        raise Refusal(409, f"the plan recompiled now hashes to {plan.sha256}, not the approved {approval.plan_sha256} "
+        raise Refusal(409, f"the plan recompiled now at the approved speed scale {approval.speed_scale:g} hashes to "
+                           f"{plan.sha256}, not the approved {approval.plan_sha256} "
                            "(calibration, limits or rig changed); nothing was sent: review it and approve again")
     busy = session.scalar(select(ExecutionRow.id).where(ExecutionRow.rig == services.rig.name, ExecutionRow.state == "executing"))
     if busy is not None:
@@ -90,7 +115,7 @@ def check_and_create(session: Session, services: Services, user: User, body: Exe
         approval_id=approval.id, trajectory_id=trajectory_row.id, trajectory_sha256=approval.trajectory_sha256,
         rig=services.rig.name, backend=services.settings.backend, state="executing",
         segment_count=len(plan.segments), plan_sha256=plan.sha256, calibration_sha256=plan.calibration_sha256,
-        started_by=user.id,
+        speed_scale=approval.speed_scale, started_by=user.id,
     )
     session.add(execution)
     session.flush()
@@ -114,27 +139,37 @@ def start_execution(
     try:
         if not idempotency_key.strip():
             raise Refusal(422, "Idempotency-Key: must not be blank (a fresh random value per intended execution)")
-        try:
-            with session.begin():
-                response, execution_id, plan = check_and_create(session, services, user, body, idempotency_key, request_fingerprint)
-                if execution_id is not None:
-                    audit(session, "execution.start", actor=user, target_type="execution", target_id=execution_id, client=client,
-                          approval_id=body.approval_id, sha256=body.trajectory_sha256, rig=services.rig.name,
-                          plan_sha256=plan.sha256, calibration_sha256=plan.calibration_sha256)
-        except IntegrityError:
-            # A concurrent request (PostgreSQL) won the race for this key or for the rig.
-            with session.begin():
-                record = session.scalars(select(IdempotencyRow).where(
-                    IdempotencyRow.user_id == user.id, IdempotencyRow.key == idempotency_key)).first()
-                if record is None:
-                    raise Refusal(409, f"rig '{services.rig.name}' is busy or the approval was just used") from None
-                return replay(record, request_fingerprint)
-    except Refusal as refusal:
-        with services.database.write_sessions.begin() as audit_session:
-            audit(audit_session, "execution.start", actor=user, outcome="refused", target_type="approval",
-                  target_id=body.approval_id, client=client, sha256=body.trajectory_sha256, status=refusal.status_code,
-                  reason=refusal.message)
-        raise HTTPException(refusal.status_code, refusal.message) from None
+        with services.executions.execution_claim():
+            return create_and_start(session, services, user, body, idempotency_key, request_fingerprint, client)
+    except RigBusy as busy:
+        refusal = Refusal(409, str(busy))
+    except Refusal as caught:
+        refusal = caught
+    with services.database.write_sessions.begin() as audit_session:
+        audit(audit_session, "execution.start", actor=user, outcome="refused", target_type="approval",
+              target_id=body.approval_id, client=client, sha256=body.trajectory_sha256, status=refusal.status_code,
+              reason=refusal.message)
+    raise HTTPException(refusal.status_code, refusal.message) from None
+
+
+def create_and_start(session: Session, services: Services, user: User, body: ExecutionCreate, idempotency_key: str,
+                     request_fingerprint: str, client: str) -> JSONResponse:
+    """Commit the execution (or replay, or raise ``Refusal``), then start it: inside the rig claim."""
+    try:
+        with session.begin():
+            response, execution_id, plan = check_and_create(session, services, user, body, idempotency_key, request_fingerprint)
+            if execution_id is not None:
+                audit(session, "execution.start", actor=user, target_type="execution", target_id=execution_id, client=client,
+                      approval_id=body.approval_id, sha256=body.trajectory_sha256, rig=services.rig.name,
+                      plan_sha256=plan.sha256, calibration_sha256=plan.calibration_sha256, speed_scale=plan.speed_scale)
+    except IntegrityError:
+        # A concurrent request (PostgreSQL) won the race for this key or for the rig.
+        with session.begin():
+            record = session.scalars(select(IdempotencyRow).where(
+                IdempotencyRow.user_id == user.id, IdempotencyRow.key == idempotency_key)).first()
+            if record is None:
+                raise Refusal(409, f"rig '{services.rig.name}' is busy or the approval was just used") from None
+            return replay(record, request_fingerprint)
     if execution_id is not None and plan is not None:
         services.executions.start(execution_id, plan)
     return response

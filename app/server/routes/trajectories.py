@@ -1,21 +1,50 @@
-"""Trajectories derived from a solved run: canonical form, SHA-256 and the rig validation report."""
+"""Trajectories derived from a solved run: canonical form, SHA-256, the rig validation report, the
+device plan at a chosen speed scale and its dry run (the rig read, the exact frames the plan sends)."""
 
 from __future__ import annotations
 
 import json
+import logging
+from typing import Annotated
 
-from fastapi import APIRouter, HTTPException, Request, status
+from fastapi import APIRouter, HTTPException, Query, Request, status
 from sqlalchemy import select
 
 from app.server.audit import audit
-from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
+from app.server.deps import (
+    Operator,
+    Planner,
+    ReadSession,
+    ServicesDep,
+    Viewer,
+    WriteSession,
+    client_address,
+)
 from app.server.models import RunRow, TrajectoryRow
 from app.server.routes.common import PathId, get_or_404
-from app.server.schemas import ErrorPublic, PlanPublic, TrajectoryCreate, TrajectoryPublic, ValidationReport
+from app.server.schemas import (
+    MIN_SPEED_SCALE,
+    DryRunPublic,
+    ErrorPublic,
+    PlanPublic,
+    TrajectoryCreate,
+    TrajectoryPublic,
+    ValidationReport,
+)
 from app.server.services import Services
-from hardware.errors import TrajectoryFormatError, TrajectoryValidationError
+from app.server.workers.execution import RigBusy
+from hardware.errors import (
+    HardwareError,
+    TrajectoryFormatError,
+    TrajectoryValidationError,
+)
 from hardware.plan import ExecutionPlan
 from hardware.trajectory import Trajectory
+
+log = logging.getLogger(__name__)
+
+SpeedScaleQuery = Annotated[float, Query(ge=MIN_SPEED_SCALE, le=1.0,
+                                         description="fraction of full speed the plan runs at, 0.01 <= s <= 1")]
 
 router = APIRouter(tags=["trajectories"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
 
@@ -33,8 +62,9 @@ def rebuild(run: RunRow, row: TrajectoryRow) -> Trajectory:
     return Trajectory.from_result(json.loads(run.result), mode=row.mode, speed_m_s=row.speed_m_s, accel_m_s2=row.accel_m_s2)  # type: ignore[arg-type]
 
 
-def current_plan(services: Services, run: RunRow | None, row: TrajectoryRow) -> tuple[ExecutionPlan, None] | tuple[None, str]:
-    """The device plan of a stored trajectory on the configured rig now, or why there is none."""
+def current_plan(services: Services, run: RunRow | None, row: TrajectoryRow, speed_scale: float = 1.0,
+                 ) -> tuple[ExecutionPlan, None] | tuple[None, str]:
+    """The device plan of a stored trajectory on the configured rig now at ``speed_scale``, or why there is none."""
     if run is None or run.result is None:
         return None, f"the run of trajectory {row.id} no longer exists"
     if not row.valid or row.rig != services.rig.name:
@@ -46,20 +76,45 @@ def current_plan(services: Services, run: RunRow | None, row: TrajectoryRow) -> 
     if trajectory.sha256() != row.sha256:
         return None, f"trajectory {row.id} rebuilt from its run hashes to {trajectory.sha256()}, not {row.sha256}"
     try:
-        return services.rig.plan(trajectory), None
+        return services.rig.plan(trajectory, speed_scale), None
     except TrajectoryValidationError as error:
         return None, f"trajectory {row.id} fails validation on the rig now: {error}"
 
 
 @router.get("/trajectories/{trajectory_id}/plan", response_model=PlanPublic, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
-def read_plan(trajectory_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession) -> PlanPublic:
-    """Everything that will move if this trajectory is approved and executed: the hand's HI, the
-    approach from home, every segment and the retract, in device units, with the hash to approve."""
+def read_plan(trajectory_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession,
+              speed_scale: SpeedScaleQuery = 1.0) -> PlanPublic:
+    """Everything that will move if this trajectory is approved and executed at ``speed_scale``:
+    the approach from home, every segment and the retract, in device units, with the hash to
+    approve (it covers the speed scale). The hand's initialisation is a procedure of its own."""
     row = get_or_404(session, TrajectoryRow, trajectory_id, "trajectory")
-    plan, problem = current_plan(services, session.get(RunRow, row.run_id), row)
+    plan, problem = current_plan(services, session.get(RunRow, row.run_id), row, speed_scale)
     if plan is None:
         raise HTTPException(status.HTTP_409_CONFLICT, problem)
     return services.rig.plan_public(plan)
+
+
+@router.get("/trajectories/{trajectory_id}/dry-run", response_model=DryRunPublic,
+            responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
+def dry_run(trajectory_id: PathId, user: Operator, services: ServicesDep, session: ReadSession,
+            speed_scale: SpeedScaleQuery = 1.0) -> DryRunPublic:
+    """Nothing moves: the rig is read (STATUS, pose, finger counts and OT/CT, read-only), then the
+    plan at ``speed_scale`` runs through the real drivers against emulators started in that state;
+    the answer has the reading, what the plan needs of it, and every command frame it would send."""
+    row = get_or_404(session, TrajectoryRow, trajectory_id, "trajectory")
+    plan, problem = current_plan(services, session.get(RunRow, row.run_id), row, speed_scale)
+    if plan is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, problem)
+    rig = services.rig
+    try:
+        with services.executions.reading(f"dry run of trajectory {trajectory_id}") as recorder:
+            reading = rig.read(recorder, home_pose=plan.home_pose)
+        return rig.dry_run_public(plan, reading, rig.dry_run(plan, reading))
+    except RigBusy as busy:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"no dry run now: {busy}") from None
+    except (HardwareError, OSError) as error:
+        log.warning("dry run of trajectory %d: the rig could not be read: %s", trajectory_id, error)
+        raise HTTPException(status.HTTP_409_CONFLICT, f"the rig could not be read: {type(error).__name__}: {error}") from None
 
 
 @router.post("/runs/{run_id}/trajectories", response_model=TrajectoryPublic, status_code=201,
