@@ -24,7 +24,6 @@ from hardware.errors import (
     EmergencyStop,
     ExecutionAborted,
     GoalMissed,
-    HeartbeatLost,
     LinkError,
     NotReady,
     ProtocolError,

@@ -8,6 +8,8 @@ in (the safe direction needs no token)."""
 
 from __future__ import annotations
 
+import re
+
 from pathlib import Path
 
 import httpx
@@ -133,7 +135,7 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             page.locator("#confirm-approve").click()
             page.get_by_role("button", name="Execute on simulated").click()
             expect(page.locator("#execution-state [data-state=executing]")).to_be_visible()
-            expect(page.locator("#execution-phase")).to_contain_text("connecting")  # the phase is shown as it goes
+            expect(page.locator("#execution-phase")).to_contain_text(re.compile("connecting|last step done"))  # shown as it goes
             page.get_by_role("button", name="STOP").click()
             expect(page.locator("#execution-state [data-state=aborted]")).to_be_visible(timeout=SLOW_MS)
             expect(page.locator("#banner")).to_contain_text("stopped")

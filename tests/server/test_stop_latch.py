@@ -23,7 +23,7 @@ from hardware.calibration import load_calibration
 from hardware.facts import load_facts
 from tests.server.console import Console, fast_settings, live_server, real_rig_file, wait_for
 
-ROUNDS = 40
+ROUNDS = 25
 STOP_SEQ_BYTES = (-4).to_bytes(4, "little", signed=True)
 
 

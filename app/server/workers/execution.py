@@ -303,7 +303,14 @@ class ExecutionManager:
     def _stop_everything(self, record: StopRecord) -> StopOutcome:
         stopped = self.stop_all(f"stopped by {record.describe()}")
         devices_stopped, problem = True, None
-        if not stopped and not self._stopped_procedures:
+        with self._lock:
+            # An execution about to open the devices, or a reading that has them open: a second
+            # session on the same links would garble both; the gate is latched, so that session
+            # sends no motion and stops both devices when it closes them.
+            opening = self._execution_claims > 0 or self._holder is not None
+        if opening:
+            log.info("stop: the devices are being opened by %s; its close stops them", self._holder or "a starting execution")
+        elif not stopped and not self._stopped_procedures:
             try:
                 self.stop_idle_devices()
             except (HardwareError, OSError) as error:
