@@ -1,4 +1,6 @@
-"""The stop latch as the devices see it: every device write except a stop passes through a gate.
+"""The stop latch as the devices see it: every device write that could make something move passes
+through a gate (stops, and queries that cannot move anything, such as a heartbeat, a status or a
+position read, do not).
 
 ``MotionGate.command(device)`` is held around the write of one command. ``latch(reason)`` takes
 the same lock, so once it returns no non-stop write can begin until ``release()``, and a write

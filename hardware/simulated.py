@@ -84,11 +84,11 @@ class SimulatedCobra:
         self._closed = False
 
     # --- the exchange a driver would have -----------------------------------------------------
-    def _exchange(self, connection: str, request: Frame, reply: Frame, *, stop: bool = False) -> None:
+    def _exchange(self, connection: str, request: Frame, reply: Frame, *, stop: bool = False, read_only: bool = False) -> None:
         if self._closed:
             raise LinkError(f"adept.{connection}", "simulated device is closed")
         data = self.codec.encode(request)
-        if stop:
+        if stop or read_only:
             self.recorder.record(f"adept.{connection}", "tx", data)
         else:
             with self.gate.command(f"adept.{connection}"):
@@ -101,14 +101,14 @@ class SimulatedCobra:
     # --- system connection --------------------------------------------------------------------
     def ping(self) -> None:
         request = self.codec.ping_request()
-        self._exchange("system", request, self._reply(request, ReplyCode.SUCCESS))
+        self._exchange("system", request, self._reply(request, ReplyCode.SUCCESS), read_only=True)
 
     def status(self) -> RobotStatus:
         latched = self.state.brake_latched
         status = RobotStatus(drives_powered=1, e_stopped=0, error_code=0, in_error=0,
                              in_motion=1 if self._in_motion else 0, mode=2, motion_possible=0 if latched else 1)
         request = self.codec.status_request()
-        self._exchange("system", request, self._reply(request, ReplyCode.SUCCESS, self.codec.status_body(status)))
+        self._exchange("system", request, self._reply(request, ReplyCode.SUCCESS, self.codec.status_body(status)), read_only=True)
         return status
 
     def require_ready(self) -> RobotStatus:
@@ -126,7 +126,7 @@ class SimulatedCobra:
     def pose(self) -> CobraPose:
         request = self.codec.cart_pose_request()
         pose = self.state.pose
-        self._exchange("system", request, self._reply(request, ReplyCode.SUCCESS, self.codec.pose_body(pose)))
+        self._exchange("system", request, self._reply(request, ReplyCode.SUCCESS, self.codec.pose_body(pose)), read_only=True)
         return pose
 
     def stop(self) -> None:
@@ -224,16 +224,22 @@ class SimulatedBarrettFinger:
         self._brake = threading.Event()
         self._closed = False
 
-    def _command(self, text: str, reply: str = "", *, stop: bool = False) -> None:
-        """Record the exchange as the driver has it: ``text CR`` out; the echo, then the reply and prompt in."""
-        self._send(text, stop=stop)
+    def _command(self, text: str, reply: str = "", *, ungated: bool = False) -> None:
+        """Record the exchange as the driver has it: ``text CR`` out; the echo, then the reply and
+        prompt in. ``ungated``: a stop or a query, which the gate never holds back."""
+        self._send(text, ungated=ungated)
         self._answer(text, reply)
 
-    def _send(self, text: str, *, stop: bool = False) -> None:
+    def _query(self, name: str, value: int) -> int:
+        """``FGET name``: read-only, so the gate does not hold it back (as it does not a stop)."""
+        self._command(f"{self.motor}FGET {name}", str(value), ungated=True)
+        return value
+
+    def _send(self, text: str, *, ungated: bool = False) -> None:
         if self._closed:
             raise LinkError("barrett", "simulated device is closed")
         data = f"{text}\r".encode("ascii")
-        if stop:
+        if ungated:
             self.recorder.record("barrett", "tx", data)
         else:
             with self.gate.command("barrett"):
@@ -252,8 +258,7 @@ class SimulatedBarrettFinger:
     def wake(self) -> None:
         if self._closed:
             raise LinkError("barrett", "simulated device is closed")
-        with self.gate.command("barrett"):
-            self.recorder.record("barrett", "tx", b"\r")
+        self.recorder.record("barrett", "tx", b"\r")  # wakes the prompt, moves nothing: not gated
         self.recorder.record("barrett", "rx", f"{self.facts.line_end}{self.facts.prompt}".encode("latin-1"))
 
     def initialize(self, hsg: int, timeout_s: float | None = None) -> None:
@@ -264,9 +269,7 @@ class SimulatedBarrettFinger:
         self.state.hand_initialized = True
 
     def read_limits(self) -> FingerLimits:
-        self._command(f"{self.motor}FGET OT", "0")
-        self._command(f"{self.motor}FGET CT", str(self.facts.finger_counts_max))
-        self.limits = FingerLimits(0, self.facts.finger_counts_max)
+        self.limits = FingerLimits(self._query("OT", 0), self._query("CT", self.facts.finger_counts_max))
         return self.limits
 
     def set_velocity(self, close_velocity: int, open_velocity: int) -> None:
@@ -286,13 +289,10 @@ class SimulatedBarrettFinger:
         value = 0
         if self.contact_counts is not None and self.state.finger_counts > self.contact_counts:
             value = min(255, round((self.state.finger_counts - self.contact_counts) * self.strain_per_count))
-        self._command(f"{self.motor}FGET SG", str(value))
-        return value
+        return self._query("SG", value)
 
     def position_counts(self) -> int:
-        counts = round(self.state.finger_counts)
-        self._command(f"{self.motor}FGET P", str(counts))
-        return counts
+        return self._query("P", round(self.state.finger_counts))
 
     def move_to(self, counts: int, timeout_s: float | None = None, tolerance_counts: int = 0) -> int:
         if self.limits is None:
@@ -329,7 +329,7 @@ class SimulatedBarrettFinger:
 
     def stop(self) -> None:
         self._brake.set()
-        self._command(f"{self.motor}T", stop=True)
+        self._command(f"{self.motor}T", ungated=True)
 
     def close(self) -> None:
         if not self._closed:

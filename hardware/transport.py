@@ -3,8 +3,9 @@
 ``Transport.write`` / ``read`` / ``read_until`` call the private hooks a concrete transport
 implements (``_write``, ``_read_some``, ``_close``) and log and record every frame: a write as
 ``tx`` once it has been written, or as ``tx_failed`` when the write failed. Reads always take a timeout and raise ``LinkTimeout`` when it passes; a
-closed or broken link raises ``LinkError``. With a ``MotionGate``, every write but a stop is made
-under the gate and refused (``StopEngaged``, nothing written) while the stop latch is engaged.
+closed or broken link raises ``LinkError``. With a ``MotionGate``, every write but a stop or a
+read-only query is made under the gate and refused (``StopEngaged``, nothing written) while the
+stop latch is engaged.
 """
 
 from __future__ import annotations
@@ -37,12 +38,13 @@ class Transport(ABC):
         self._closed = False
 
     # Public methods log and record; subclasses implement the private hooks only.
-    def write(self, data: bytes, *, stop: bool = False) -> None:
-        """Write ``data``; ``stop=True`` marks a stop command, which the gate never holds back."""
+    def write(self, data: bytes, *, stop: bool = False, read_only: bool = False) -> None:
+        """Write ``data``. ``stop=True`` marks a stop and ``read_only=True`` a query that cannot move
+        anything (a heartbeat, a status or position read): the gate never holds either back."""
         if self._closed:
             self.recorder.record(self.device, "tx_failed", data)
             raise LinkError(self.device, "write on a closed transport")
-        if stop or self.gate is None:
+        if stop or read_only or self.gate is None:
             self._write_and_record(data)
             return
         try:

@@ -79,10 +79,10 @@ class Rig:
             return f"{self.name} (simulated)"
         return f"{self.name} (real: Cobra at {self.settings.adept_host}, Barrett at {self.settings.barrett_port})"
 
-    def devices(self, recorder: Recorder, gate: MotionGate | None = None) -> AbstractContextManager[tuple[ArmDevice, FingerDevice]]:
-        """Open both devices (writing through ``gate``, default the rig's); closing them (every exit
-        path) stops them. The hand is woken with a CR, never reset."""
-        gate = gate or self.gate
+    def devices(self, recorder: Recorder) -> AbstractContextManager[tuple[ArmDevice, FingerDevice]]:
+        """Open both devices, writing through the rig's gate; closing them (every exit path) stops
+        them. The hand is woken with a CR, never reset."""
+        gate = self.gate
         if self.settings.backend == "simulated":
             return simulated_devices(self.calibration, self.facts, recorder, state=self.simulated_state,
                                      time_scale=self.settings.device_time_scale, gate=gate)
@@ -95,10 +95,8 @@ class Rig:
 
     def stop_devices(self, recorder: Recorder) -> None:
         """Connect and send stop to both devices (start-up recovery, /stop with nothing running).
-
-        Not through the rig's gate: it is latched exactly when this runs, and opening the devices
-        wakes the hand with a bare CR, which the gate would refuse; nothing here moves anything."""
-        with self.devices(recorder, gate=MotionGate()) as (arm, finger):
+        The gate may be latched: opening the devices sends only queries, then the stops."""
+        with self.devices(recorder) as (arm, finger):
             arm.stop()
             finger.stop()
 

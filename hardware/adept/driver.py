@@ -125,12 +125,14 @@ class AdeptCobra:
             self._heartbeat_thread.start()
 
     # --- system connection --------------------------------------------------------------------
-    def _system_call(self, frame: Frame, what: str, timeout_s: float | None = None, *, stop: bool = False) -> Frame:
+    def _system_call(
+        self, frame: Frame, what: str, timeout_s: float | None = None, *, stop: bool = False, read_only: bool = False,
+    ) -> Frame:
         with self._system_lock:
             if self.system.closed:
                 raise LinkError(DEVICE, f"{what}: SYSTEM link is down ({self._link_lost})")
             try:
-                self.system.write(self.codec.encode(frame), stop=stop)
+                self.system.write(self.codec.encode(frame), stop=stop, read_only=read_only)
                 reply = self.codec.read_frame(self.system, timeout_s or self.facts.reply_timeout_s)
                 self._check_reply(reply, frame.msg_type, what)
             except (LinkError, ProtocolError) as exc:
@@ -157,12 +159,12 @@ class AdeptCobra:
             raise ProtocolError(DEVICE, f"{what}: reply code {reply.reply_code} is neither SUCCESS nor FAILURE")
 
     def ping(self) -> None:
-        reply = self._system_call(self.codec.ping_request(), "PING")
+        reply = self._system_call(self.codec.ping_request(), "PING", read_only=True)
         if reply.reply_code != ReplyCode.SUCCESS:
             raise AdeptFailure("PING", -1, "controller refused the ping")
 
     def status(self) -> RobotStatus:
-        reply = self._system_call(self.codec.status_request(), "STATUS")
+        reply = self._system_call(self.codec.status_request(), "STATUS", read_only=True)
         return self.codec.parse_status(reply.body)
 
     def require_ready(self, *, brake_latched_ok: bool = False) -> RobotStatus:
@@ -175,7 +177,7 @@ class AdeptCobra:
 
     def pose(self) -> CobraPose:
         """The flange pose now (V+ ``HERE``), over SYSTEM so it also works during a move."""
-        reply = self._system_call(self.codec.cart_pose_request(), "CART_POSE")
+        reply = self._system_call(self.codec.cart_pose_request(), "CART_POSE", read_only=True)
         if reply.reply_code != ReplyCode.SUCCESS:
             raise AdeptFailure("CART_POSE", -1, "controller refused the pose query")
         return self.codec.parse_pose(reply.body)

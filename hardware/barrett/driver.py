@@ -85,11 +85,11 @@ class BarrettHand:
         """Send one supervisory command; return its reply text (prompt and line ends stripped)."""
         return self._command(text, timeout_s)
 
-    def _command(self, text: str, timeout_s: float | None, *, refuse_if_stopped: bool = False) -> str:
+    def _command(self, text: str, timeout_s: float | None, *, refuse_if_stopped: bool = False, read_only: bool = False) -> str:
         with self._command_lock:
             self._consume_stops()
             try:
-                reply = self._exchange(text, timeout_s, refuse_if_stopped=refuse_if_stopped)
+                reply = self._exchange(text, timeout_s, refuse_if_stopped=refuse_if_stopped, read_only=read_only)
             except (LinkError, ProtocolError):
                 raise  # the stream is out of step: wake() brings it back
             except DeviceError:
@@ -103,12 +103,12 @@ class BarrettHand:
             return timeout_s
         return self.facts.read_timeout_s + self.facts.per_char_timeout_s * len(text)
 
-    def _exchange(self, text: str, timeout_s: float | None, *, refuse_if_stopped: bool = False) -> str:
+    def _exchange(self, text: str, timeout_s: float | None, *, refuse_if_stopped: bool = False, read_only: bool = False) -> str:
         timeout = self._timeout(text, timeout_s)
         with self._write_lock:
             if refuse_if_stopped and self._stop_requested.is_set():
                 raise MotionStopped(DEVICE, f"{text!r} not sent: stop() was called")
-            self.transport.write(text.encode("ascii") + b"\r")
+            self.transport.write(text.encode("ascii") + b"\r", read_only=read_only)
             # Stops counted so far went out before this command: their output precedes its echo.
             preceding, self._stops_unread, self._stop_echoes_read = self._stops_unread, 0, 0
         for _ in range(preceding):
@@ -174,7 +174,7 @@ class BarrettHand:
             self._stops_unread = self._stop_echoes_read = 0
             if dropped := self.transport.discard_input():
                 log.info("barrett: dropped %r before waking the prompt", dropped)
-            self.transport.write(b"\r")
+            self.transport.write(b"\r", read_only=True)
         self.transport.read_until(self.facts.prompt.encode("ascii"), self.facts.read_timeout_s)
 
     def reset(self) -> None:
@@ -207,7 +207,7 @@ class BarrettHand:
         self.command(f"{self.motor}FSET {name} {int(value)}")
 
     def get_property(self, name: str) -> int:
-        reply = self.command(f"{self.motor}FGET {name}")
+        reply = self._command(f"{self.motor}FGET {name}", None, read_only=True)
         try:
             (value,) = (int(v) for v in reply.split())
         except ValueError as exc:

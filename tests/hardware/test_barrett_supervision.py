@@ -16,7 +16,7 @@ import pytest
 
 from hardware.barrett.driver import BarrettHand, FingerStopped
 from hardware.barrett.emulator import BarrettEmulator
-from hardware.errors import BarrettHandError, DeviceLimitError, MotionStopped
+from hardware.errors import BarrettHandError, DeviceLimitError, MotionStopped, StopEngaged
 from hardware.gate import MotionGate
 from hardware.recorder import Recorder
 from hardware.transport import SerialTransport
@@ -131,7 +131,7 @@ def test_initialize_refuses_a_disabling_strain_stop_and_sends_nothing(barrett_fa
         assert emulator.hi_count["2"] == 0 and not emulator.motors["2"].initialized
 
 
-def test_a_stop_under_the_latched_gate_reports_an_unknown_position_and_sends_nothing_after(barrett_facts):
+def test_a_stop_under_the_latched_gate_reads_where_the_finger_stopped_and_sends_nothing_that_moves(barrett_facts):
     gate = MotionGate()
     with rig(barrett_facts, gate, initialized=True) as (emulator, hand, _):
         hand.read_limits()
@@ -143,9 +143,12 @@ def test_a_stop_under_the_latched_gate_reports_an_unknown_position_and_sends_not
         hand.stop()
         mover.join(timeout=3.0)
         (stopped,) = outcome
-        assert isinstance(stopped, FingerStopped) and stopped.position_counts is None
-        assert texts(emulator)[-2:] == ["2M 3000", "2T"] and emulator.motions[-1].stopped
-        assert 0 < emulator.motors["2"].P < TARGET
+        assert isinstance(stopped, FingerStopped) and emulator.motions[-1].stopped
+        assert 0 < stopped.position_counts == emulator.motors["2"].P < TARGET  # FGET is a query: not held back
+        assert texts(emulator)[-3:] == ["2M 3000", "2T", "2FGET P"]
+        with pytest.raises(StopEngaged):
+            hand.move_to(TARGET)
+        assert texts(emulator)[-1] == "2FGET P"  # the refused move wrote nothing
 
 
 def test_a_close_ended_by_the_strain_limit_reports_where_it_ended(barrett_facts):

@@ -149,8 +149,11 @@ def test_retract_after_an_abort_brings_the_arm_and_the_finger_home(slow_console)
     stop_on_the_way(app_console)
     home = (400.0, 0.0, 300.0)
     assert tuple(round(v, 1) for v in (state.pose.x_mm, state.pose.y_mm, state.pose.z_mm)) != home or round(state.finger_counts) != 300
-    latched = app_console.client.get("/api/v1/rig/retract", headers=app_console.admin)
-    assert latched.status_code == 409 and "STOP #1" in latched.json()["detail"]
+    latched = app_console.client.get("/api/v1/rig/retract", headers=app_console.admin)  # reading is allowed while stopped
+    assert latched.status_code == 200, latched.text
+    refused_latched = app_console.client.post("/api/v1/rig/retract", headers=app_console.admin,
+                                              json={"plan_sha256": latched.json()["sha256"], "confirm": True})
+    assert refused_latched.status_code == 409 and "STOP #1" in refused_latched.json()["detail"]
     app_console.client.post("/api/v1/stop/clear", headers=app_console.admin, json={"reason": "checked the cell"})
     review = app_console.client.get("/api/v1/rig/retract", headers=app_console.admin)
     assert review.status_code == 200, review.text

@@ -28,12 +28,16 @@ STOP_SEQ_BYTES = (-4).to_bytes(4, "little", signed=True)
 
 
 def adept_non_stops_after(adept: AdeptEmulator, after_s: float) -> list[str]:
+    """Frames after ``after_s`` that are neither a stop nor a query that cannot move the arm."""
+    queries = (MsgType.PING, MsgType.STATUS, load_facts().adept.cart_pose_msg_type)
     return [f"{r.connection} msg_type {r.frame.msg_type}" for r in adept.received if r.time_monotonic_s > after_s
-            and not (r.frame.msg_type == MsgType.JOINT_TRAJ_PT and r.frame.body[:4] == STOP_SEQ_BYTES)]
+            and not (r.frame.msg_type == MsgType.JOINT_TRAJ_PT and r.frame.body[:4] == STOP_SEQ_BYTES)
+            and r.frame.msg_type not in queries]
 
 
 def barrett_non_stops_after(barrett: BarrettEmulator, after_s: float) -> list[str]:
-    return [text for at, text in barrett.received if at > after_s and text.strip() not in ("2T", "")]
+    """Hand commands after ``after_s`` other than a stop or a query (FGET)."""
+    return [text for at, text in barrett.received if at > after_s and text.strip() not in ("2T", "") and "FGET" not in text]
 
 
 def emulated_settings(tmp_path, adept: AdeptEmulator, barrett: BarrettEmulator) -> ServerSettings:
