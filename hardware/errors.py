@@ -107,6 +107,10 @@ class PathDeviation(DeviceError):
     """The arm left its straight line by more than the path tolerance while moving; it was stopped."""
 
 
+class SynchronyLost(DeviceError):
+    """A device fell behind the other by more than the synchrony tolerance; both were stopped."""
+
+
 class GoalMissed(DeviceError):
     """A move ended farther from its goal than the goal tolerance."""
 

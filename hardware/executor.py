@@ -28,9 +28,9 @@ from hardware.adept.simple_message import CobraPose
 from hardware.calibration import RigCalibration
 from hardware.devices import ArmDevice, FingerDevice
 from hardware.adept.driver import readiness_problems
-from hardware.errors import DeviceLimitError, ExecutionAborted, NotAtHome, NotReady
+from hardware.errors import DeviceLimitError, ExecutionAborted, NotAtHome, NotReady, SynchronyLost
 from hardware.facts import DeviceFacts
-from hardware.plan import ExecutionPlan, Phase, PlannedSegment, RetractPlan, compile_plan
+from hardware.plan import BarrettMove, ExecutionPlan, Phase, PlannedSegment, RetractPlan, compile_plan
 from hardware.recorder import Recorder
 from hardware.trajectory import Trajectory
 
@@ -241,10 +241,30 @@ class Executor:
 
             def finger_move() -> Any:
                 self._call("finger.set_velocity", self.finger.set_velocity, step.velocity, step.velocity)
-                return self._call("finger.move_to", self.finger.move_to, step.counts, self._timeout(step.duration_s), tolerance)
+                if step.stages == 1:
+                    return self._call("finger.move_to", self.finger.move_to, step.counts, self._timeout(step.duration_s), tolerance)
+                return self._staged_finger_move(step, tolerance)
 
             calls["finger"] = finger_move
         self._parallel(segment.index, calls)
+
+    def _staged_finger_move(self, move: BarrettMove, tolerance_counts: int) -> int:
+        """Each stage started on its schedule (``BarrettMove``); a stage that cannot start within
+        the synchrony tolerance of its time has lost F1/F2 synchrony: ``SynchronyLost``."""
+        period_s = move.stage_period_s / self.settings.time_scale
+        late_allowed_s = self.calibration.limits.sync_tolerance_for(move.duration_s) / self.settings.time_scale
+        stage_s = abs(move.counts - move.start_counts) / move.stages * self.facts.barrett.control_period_s / move.velocity
+        began = time.monotonic()
+        reached = move.start_counts
+        for k, target in enumerate(move.stage_targets()):
+            if self._abort.wait(max(0.0, began + k * period_s - time.monotonic())):
+                raise ExecutionAborted(self._segment_index, "operator stop")
+            late_s = time.monotonic() - (began + k * period_s)
+            if late_s > late_allowed_s:
+                raise SynchronyLost("barrett", f"stage {k + 1} of {move.stages} started {late_s:.3f} s late "
+                                               f"(allowed {late_allowed_s:.3f} s): F1/F2 synchrony lost")
+            reached = self._call("finger.move_to", self.finger.move_to, target, self._timeout(stage_s), tolerance_counts)
+        return reached
 
     def _parallel(self, segment_index: int | None, calls: dict[str, Callable[[], Any]]) -> None:
         if not calls:

@@ -9,7 +9,9 @@ set, the workcell (fingertip centres above the table by the clearance, the flang
 fingertip centres out of every keep-out box, F1 and F2 at least the minimum separation apart, at
 the same sampled points of every step), and F1/F2 synchrony: where both devices move in a step,
 the finger's duration at the integer velocity it is sent and the arm's on its line agree within
-the rig's tolerance, or the plan is refused with the reason (never silently faster).
+the rig's tolerance; a finger that would have to go slower than its slowest velocity moves in
+stages started on schedule (``BarrettMove.stages``) if they fit its serial exchange; otherwise the
+plan is refused with the reason (never silently faster).
 
 It collects every violation and raises ``TrajectoryValidationError`` naming step, point and
 limit; otherwise it returns the ``ExecutionPlan`` in device units that the executor sends. The plan
@@ -42,7 +44,7 @@ from hardware.adept.kinematics import CobraJoints, UnreachableError, inner_radiu
 from hardware.adept.simple_message import CobraPose
 from hardware.calibration import RigCalibration, rotation_zyz
 from hardware.errors import TrajectoryValidationError, Violation
-from hardware.facts import DeviceFacts
+from hardware.facts import BarrettFacts, DeviceFacts
 from hardware.trajectory import Point3, Segment, Trajectory, canonical_number, canonical_sha256
 
 SYNCHRONY = "F1/F2 synchrony"
@@ -65,15 +67,37 @@ class CobraMove:
 
 @dataclass(frozen=True)
 class BarrettMove:
-    """The finger from ``start_counts`` to ``counts`` at ``velocity`` counts per control period."""
+    """The finger from ``start_counts`` to ``counts`` at ``velocity`` counts per control period.
+
+    ``stages`` > 1: slower than the finger's slowest velocity can go, the move is sent as that many
+    equal moves, the k-th (k = 0, 1, ...) started ``k * duration_s / stages`` after the step began;
+    between two starts the finger is never more than one stage ahead of its planned position.
+    ``duration_s`` is then the step's planned duration, not the finger's time in motion."""
 
     start_counts: int
     counts: int
     velocity: int
     duration_s: float
+    stages: int = 1
+
+    def stage_targets(self) -> tuple[int, ...]:
+        """Counts at the end of each stage (the last is ``counts``)."""
+        travel = self.counts - self.start_counts
+        return tuple(self.start_counts + round(travel * (k + 1) / self.stages) for k in range(self.stages))
+
+    @property
+    def stage_period_s(self) -> float:
+        return self.duration_s / self.stages
 
 
 Phase = Literal["approach", "segment", "release", "return"]
+
+
+def stage_exchange_s(barrett: BarrettFacts) -> float:
+    """Serial time of one stage's exchange: ``<m>M n`` and ``<m>FGET P``, each with its echo and reply."""
+    exchanged_bytes = 2 * (len("2M 17800\r") + len("2M 17800\n\r=> ")) + len("\n\r17800")
+    bits_per_byte = 1 + barrett.bytesize + barrett.stopbits + (barrett.parity != "N")
+    return exchanged_bytes * bits_per_byte / barrett.baud
 
 
 def step_name(phase: Phase, part: str, index: int | None) -> str:
@@ -500,8 +524,39 @@ class _Planner:
         velocity = max(self.facts.barrett.velocity_min, round(needed))
         step = self.step("segment", "", pose, target, speed_mm_s, counts, target_counts, velocity, index=index,
                          start_point=s1.start_point, end_point=s1.end_point, point_index=s1.end_point)
-        self._check_synchrony(step, needed, s2.end_point)
+        if self._out_of_time(step) and needed < self.facts.barrett.velocity_min:
+            step = self._staged(step, s2.end_point)
+        else:
+            self._check_synchrony(step, needed, s2.end_point)
         return step, target, target_counts
+
+    def _out_of_time(self, step: PlannedSegment) -> bool:
+        """Both devices move and the finger's duration misses the arm's by more than the tolerance."""
+        if step.cobra is None or step.barrett is None:
+            return False
+        arm_s, finger_s = step.cobra.duration_s, step.barrett.duration_s
+        return abs(arm_s - finger_s) > self.calibration.limits.sync_tolerance_for(max(arm_s, finger_s))
+
+    def _staged(self, step: PlannedSegment, point_index: int) -> PlannedSegment:
+        """The finger too slow for its slowest velocity: equal stages, each started on schedule, as
+        many as keep it within the synchrony tolerance of its planned position (in time). Refused
+        if a stage (its motion and its serial exchange) would not fit between two starts."""
+        assert step.cobra is not None and step.barrett is not None
+        move, barrett = step.barrett, self.facts.barrett
+        planned_s = step.cobra.duration_s
+        stages = max(1, math.ceil(planned_s / self.calibration.limits.sync_tolerance_for(planned_s)))
+        staged = replace(move, duration_s=planned_s, stages=stages)
+        travel = max(abs(b - a) for a, b in itertools.pairwise((move.start_counts, *staged.stage_targets())))
+        busy_s = travel * barrett.control_period_s / move.velocity + stage_exchange_s(barrett)
+        if busy_s > staged.stage_period_s:
+            self.violations.append(Violation(
+                "F2", point_index, step.index, SYNCHRONY,
+                f"{step.name}: the finger, slower than its slowest velocity {move.velocity} counts/sample, would move in "
+                f"{stages} stages {staged.stage_period_s:.3f} s apart, but a stage takes {busy_s:.3f} s "
+                f"(motion and serial exchange)",
+            ))
+        return replace(step, barrett=staged)
+
 
     def _mechanism_duration_s(self, s1: Segment, s2: Segment) -> float:
         """F2's planned time on the segment when the arm is still (so the mechanism's travel is F2's)."""
@@ -521,12 +576,11 @@ class _Planner:
 
     def _check_synchrony(self, step: PlannedSegment, needed: float, point_index: int) -> None:
         """Where both devices move, the finger at its integer velocity must take the arm's time."""
-        if step.cobra is None or step.barrett is None:
+        if not self._out_of_time(step):
             return
+        assert step.cobra is not None and step.barrett is not None
         arm_s, finger_s, velocity = step.cobra.duration_s, step.barrett.duration_s, step.barrett.velocity
         allowed = self.calibration.limits.sync_tolerance_for(max(arm_s, finger_s))
-        if abs(arm_s - finger_s) <= allowed:
-            return
         barrett = self.facts.barrett
         faster = "the finger" if finger_s < arm_s else "the arm"
         if velocity == barrett.velocity_min and needed < velocity:

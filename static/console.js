@@ -506,7 +506,7 @@ function planRow(step, index, segmentCount) {
   const arm = step.arm ? [el("div", {}, `${mm(step.arm.from_mm)} → ${mm(step.arm.to_mm)}`),
     el("div", { class: "muted small" }, `${fmt(step.arm.distance_mm)} mm at ${fmt(step.arm.speed_mm_s)} mm/s (accel ${fmt(step.arm.accel_pct)} %), ${fmt(step.arm.duration_s)} s`)] : holds;
   const finger = step.finger ? [el("div", {}, `${step.finger.from_counts} → ${step.finger.to_counts} counts`),
-    el("div", { class: "muted small" }, `${fmt(step.finger.travel_mm)} mm, ${fmt(step.finger.duration_s)} s (velocity ${step.finger.velocity_counts_per_period} counts/period)`)] : holds.cloneNode(true);
+    el("div", { class: "muted small" }, `${fmt(step.finger.travel_mm)} mm, ${fmt(step.finger.duration_s)} s (velocity ${step.finger.velocity_counts_per_period} counts/period${step.finger.stages > 1 ? `, in ${step.finger.stages} stages ${fmt(step.finger.duration_s / step.finger.stages)} s apart` : ""})`)] : holds.cloneNode(true);
   return el("tr", { "data-phase": step.phase, class: step.phase === "segment" ? "" : "plan-major" },
     el("td", { class: "num" }, index + 1), el("td", { class: "phase" }, phaseLabel(step, segmentCount)),
     el("td", {}, arm), el("td", {}, finger), el("td", { class: "num" }, `${fmt(step.duration_s)} s`));

@@ -8,7 +8,6 @@ import pytest
 
 from app.scenario import parse_scenario
 from hardware.calibration import load_calibration
-from hardware.errors import TrajectoryValidationError
 from hardware.facts import load_facts
 from hardware.plan import compile_plan
 from hardware.trajectory import Trajectory
@@ -84,11 +83,11 @@ def test_the_simulated_rig_accepts_the_bundled_example(optimal):
     compile_plan(trajectory, load_calibration(), load_facts())
 
 
-def test_the_straightened_example_is_refused_because_the_finger_cannot_keep_time(optimal):
+def test_the_straightened_example_keeps_time_by_moving_the_finger_in_stages(optimal):
     """Straightened, F2 creeps while F1 travels: even the Barrett's slowest velocity would finish
-    F2's move many times too early, so F1/F2 synchrony would be lost; the plan is refused."""
+    F2's move many times too early, so the finger moves in stages started on schedule."""
     trajectory = Trajectory.from_result(optimal, mode="straightened", speed_m_s=0.01)
-    with pytest.raises(TrajectoryValidationError) as refused:
-        compile_plan(trajectory, load_calibration(), load_facts())
-    synchrony = [v for v in refused.value.violations if v.limit == "F1/F2 synchrony"]
-    assert synchrony and all("the finger is faster" in v.detail for v in synchrony)
+    calibration = load_calibration()
+    plan = compile_plan(trajectory, calibration, load_facts())
+    staged = [s for s in plan.segments if s.barrett and s.barrett.stages > 1]
+    assert staged and all(s.barrett.stage_period_s <= calibration.limits.sync_tolerance_for(s.duration_s) for s in staged)

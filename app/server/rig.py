@@ -164,7 +164,8 @@ class Rig:
         barrett = self.calibration.barrett
         travel_mm = abs(barrett.mm_from_counts(move.counts) - barrett.mm_from_counts(move.start_counts))
         return FingerMovePublic(from_counts=move.start_counts, to_counts=move.counts, travel_mm=round(travel_mm, 3),
-                                velocity_counts_per_period=move.velocity, duration_s=round(move.duration_s, 3))
+                                velocity_counts_per_period=move.velocity, duration_s=round(move.duration_s, 3),
+                                stages=move.stages)
 
 
 def reading_public(reading: RigReading) -> RigReadingPublic:

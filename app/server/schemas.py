@@ -214,6 +214,8 @@ class FingerMovePublic(BaseModel):
     travel_mm: float
     velocity_counts_per_period: int
     duration_s: float
+    stages: int = Field(default=1, description="slower than the finger's slowest velocity: sent as this many equal "
+                                               "moves, each started on schedule (1: one move)")
 
 
 class PlanStepPublic(BaseModel):

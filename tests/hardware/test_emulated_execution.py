@@ -284,3 +284,31 @@ def test_retract_after_an_abort_releases_the_finger_then_takes_the_arm_home(cali
     first_arm_move = adept_emulator.frames_received("motion", facts.adept.cart_line_msg_type, after_s=began)[0].time_monotonic_s
     release = [at for at, text in barrett_emulator.received if at >= began and text.startswith("2M ")]
     assert release and release[0] < first_arm_move, "the finger must open before the arm moves"
+
+
+def test_a_staged_finger_move_keeps_the_arms_time_at_real_speed(near_home, facts, adept_emulator, barrett_emulator):
+    """F2 creeps 0.5 mm while F1 travels 10 mm in about 1 s: slower than the hand's slowest velocity,
+    so the finger moves in stages. On the emulated hand each stage starts on its schedule, and the
+    finger is never ahead of its planned position by more than one stage, nor behind it."""
+    result = small_result()
+    result["trajectories"]["F1"] = [[0.0, 0.0], [0.005, 0.0], [0.015, 0.0]]
+    result["trajectories"]["F2"] = [[0.03, 0.0], [0.03, 0.0], [0.0295, 0.0]]
+    plan = compile_plan(Trajectory.from_result(result, speed_m_s=0.01), near_home, facts)
+    segment = plan.segments[1]
+    move = segment.barrett
+    assert move.stages > 1
+    recorder = Recorder()
+    with devices(near_home, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
+        at_real_speed(adept_emulator, barrett_emulator)
+        Executor(arm, hand, near_home, facts, recorder, REAL_TIME).run(plan)
+    (arm_line,) = [m for m in adept_emulator.moves_received() if m.pose.x_mm == pytest.approx(segment.cobra.target.x_mm, abs=1e-3)
+                   and m.speed_mm_s == pytest.approx(segment.cobra.speed_mm_s, rel=1e-6)]
+    arm_started = next(r.time_monotonic_s for r in adept_emulator.frames_received("motion", facts.adept.cart_line_msg_type)
+                       if adept_emulator.codec.parse_cart_line_request(r.frame.body).seq == arm_line.seq)
+    stages = [m for m in barrett_emulator.motions if m.command.startswith("2M ") and int(m.command.split()[1]) in move.stage_targets()
+              and m.start_s >= arm_started - 0.05]
+    assert [int(m.command.split()[1]) for m in stages] == list(move.stage_targets())
+    allowed = near_home.limits.sync_tolerance_for(segment.cobra.duration_s)
+    for k, stage in enumerate(stages):
+        scheduled = arm_started + k * move.stage_period_s
+        assert -0.05 <= stage.start_s - scheduled <= allowed, (k, stage.start_s - scheduled)

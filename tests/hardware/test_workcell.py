@@ -19,7 +19,15 @@ from hardware.adept.kinematics import line_duration_s
 from hardware.adept.simple_message import CobraPose
 from hardware.calibration import KeepOutBox, RigCalibration, load_calibration, parse_calibration
 from hardware.errors import ConfigurationError, TrajectoryValidationError
-from hardware.plan import SYNCHRONY, ExecutionPlan, PlannedSegment, compile_plan, compile_retract, fingertips_base_mm
+from hardware.plan import (
+    SYNCHRONY,
+    ExecutionPlan,
+    PlannedSegment,
+    compile_plan,
+    compile_retract,
+    fingertips_base_mm,
+    stage_exchange_s,
+)
 from hardware.trajectory import Trajectory
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -196,33 +204,54 @@ def test_fingertip_positions_follow_the_flange_and_the_counts(calibration, facts
 # --- F1/F2 synchrony ----------------------------------------------------------------------------
 
 
-def test_a_finger_move_below_the_velocity_floor_is_refused_with_its_factor(calibration, facts):
-    # F1 10 mm, F2 0.1 mm (33 counts) in the same time: 0.02 counts/sample needed, 16 the least sent
+def staged_result(f2_end_x: float) -> dict:
+    """Segment 1: F1 10 mm along x while F2 creeps from 30 mm to ``f2_end_x`` on its mechanism."""
     result = copy.deepcopy(small_result())
+    result["trajectories"]["F1"] = [[0.0, 0.0], [0.005, 0.0], [0.015, 0.0]]
+    result["trajectories"]["F2"] = [[0.03, 0.0], [0.03, 0.0], [f2_end_x, 0.0]]
+    return result
+
+
+def test_a_finger_slower_than_its_floor_moves_in_stages_that_keep_the_arms_time(calibration, facts):
+    """F2 0.5 mm (165 counts) while F1 travels 10 mm in about 1 s: 0.8 counts/sample needed, 16 the
+    least the hand takes. Sent as one move it would be done 20x early; in stages, each started on
+    schedule, the finger is never more than one stage period (within the tolerance) ahead."""
+    plan = plan_for(calibration, facts, staged_result(0.0295))
+    segment = plan.segments[1]
+    move, arm_s = segment.barrett, segment.cobra.duration_s
+    allowed = calibration.limits.sync_tolerance_for(arm_s)
+    assert move.velocity == facts.barrett.velocity_min and move.duration_s == arm_s
+    assert move.stages == math.ceil(arm_s / allowed) and move.stage_period_s <= allowed
+    targets = move.stage_targets()
+    assert len(targets) == move.stages and targets[-1] == move.counts
+    steps = np.diff([move.start_counts, *targets])
+    assert steps.max() - steps.min() <= 1  # equal stages, to the count
+    one_move_s = abs(move.counts - move.start_counts) * facts.barrett.control_period_s / move.velocity
+    assert arm_s / one_move_s > 15  # what a single move would have lost
+
+
+def test_stages_too_short_for_their_serial_exchange_are_refused(calibration, facts):
+    """F2 0.1 mm while F1 travels 5 mm in 0.52 s: ten stages 0.052 s apart, but each needs its move
+    and position read over 9600 baud (about 0.055 s): the finger could not keep time; refused."""
+    result = staged_result(0.0299)
     result["trajectories"]["F1"] = [[0.0, 0.0], [0.005, 0.0], [0.01, 0.0]]
-    result["trajectories"]["F2"] = [[0.03, 0.0], [0.03, 0.0], [0.0299, 0.0]]
     error = refused(calibration, facts, result)
-    sync = [v for v in error.violations if v.limit == SYNCHRONY]
-    assert [(v.finger, v.segment_index) for v in sync] == [("F2", 1)]
-    factor = float(sync[0].detail.split("moves ")[1].split("x")[0])
-    assert sync[0].detail.startswith("segment 1: the finger is faster")
-    assert factor == pytest.approx(16 / (33 * facts.barrett.control_period_s / line_duration_s(5.0, 10.0, 500.0)), rel=0.05)
+    (sync,) = [v for v in error.violations if v.limit == SYNCHRONY]
+    assert (sync.finger, sync.segment_index) == ("F2", 1)
+    assert "stages" in sync.detail and "serial exchange" in sync.detail
+    assert stage_exchange_s(facts.barrett) == pytest.approx(0.055, abs=0.002)
 
 
-def test_the_straightened_resist_convex_is_refused_for_synchrony_and_per_interval_is_valid(resist_convex, facts):
+def test_the_straightened_resist_convex_runs_in_stages_and_per_interval_in_single_moves(resist_convex, facts):
     rig = load_calibration()
-    with pytest.raises(TrajectoryValidationError) as info:
-        compile_plan(Trajectory.from_result(resist_convex, mode="straightened", speed_m_s=0.01), rig, facts)
-    (violation,) = info.value.violations
-    assert violation.limit == SYNCHRONY and violation.segment_index == 0
-    detail = violation.detail
-    assert "the finger is faster: the finger takes 0.010 s, the arm 0.241 s" in detail
-    assert "the finger's slowest velocity 16 counts/sample (MCV/MOV minimum) moves" in detail
-    assert 20 <= float(detail.split("moves ")[1].split("x")[0]) <= 30
+    straightened = compile_plan(Trajectory.from_result(resist_convex, mode="straightened", speed_m_s=0.01), rig, facts)
+    staged = [s for s in straightened.segments if s.barrett and s.barrett.stages > 1]
+    assert staged and all(s.barrett.stage_period_s <= rig.limits.sync_tolerance_for(s.cobra.duration_s) for s in staged)
     plan = compile_plan(Trajectory.from_result(resist_convex, mode="per_interval", speed_m_s=0.01), rig, facts)
     both = [s for s in plan.segments if s.cobra and s.barrett]
     assert both  # the last interval moves both
     for step in both:
+        assert step.barrett.stages == 1
         assert abs(step.cobra.duration_s - step.barrett.duration_s) <= rig.limits.sync_tolerance_for(step.duration_s)
 
 
@@ -267,10 +296,13 @@ def test_the_speed_scale_scales_every_speed_and_is_bound_by_the_hash(offset_home
     assert half.duration_s == pytest.approx(2.0 * full.duration_s, rel=0.05)
 
 
-def test_at_ten_percent_a_finger_under_its_floor_is_refused_with_the_reason(offset_home, facts):
-    error = refused(offset_home, facts, long_result(), speed_m_s=0.02, speed_scale=0.1)
-    (sync,) = [v for v in error.violations if v.limit == SYNCHRONY]
-    assert "the finger is faster" in sync.detail and "slowest velocity 16 counts/sample" in sync.detail
+def test_at_ten_percent_a_finger_under_its_floor_moves_in_stages(offset_home, facts):
+    full = plan_for(offset_home, facts, long_result(), speed_m_s=0.02)
+    tenth = plan_for(offset_home, facts, long_result(), speed_m_s=0.02, speed_scale=0.1)
+    (segment,) = tenth.segments
+    assert full.segments[0].barrett.stages == 1 and segment.barrett.stages > 1
+    assert segment.barrett.duration_s == segment.cobra.duration_s
+    assert segment.barrett.stage_period_s <= offset_home.limits.sync_tolerance_for(segment.cobra.duration_s)
 
 
 @pytest.mark.parametrize("scale", [0.0, -0.1, 1.01, math.nan, math.inf])
