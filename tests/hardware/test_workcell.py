@@ -15,7 +15,6 @@ import pytest
 from app.scenario import load_scenario
 from app.solve import solve_scenario
 from conftest import TEST_RIG, small_result
-from hardware.adept.kinematics import line_duration_s
 from hardware.adept.simple_message import CobraPose
 from hardware.calibration import KeepOutBox, RigCalibration, load_calibration, parse_calibration
 from hardware.errors import ConfigurationError, TrajectoryValidationError

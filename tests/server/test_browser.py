@@ -95,7 +95,10 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             assert len(sha) == 64
             expect(page.locator("#speed-scale")).to_have_value("0.1")  # the low default
             page.get_by_role("button", name="Approve…").click()
-            expect(page.locator("#plan-error")).to_contain_text("synchrony")  # this trajectory has no plan at 10 %
+            # At 10 % the finger is slower than its slowest velocity in one segment: it moves in stages.
+            expect(page.locator("#plan-table")).to_contain_text("stages")
+            expect(page.locator("#confirm-panel")).to_contain_text("10 %")
+            shoot(page, shots / "2-confirm-tenth.png")
             page.get_by_role("button", name="Cancel", exact=True).click()
             page.locator("#speed-scale").select_option("1")
             page.get_by_role("button", name="Approve…").click()
