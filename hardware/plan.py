@@ -195,22 +195,29 @@ def _canonical_steps(steps: tuple[PlannedSegment, ...]) -> list[dict[str, Any]]:
              "cobra": _canonical_move(s.cobra), "barrett": _canonical_move(s.barrett)} for s in steps]
 
 
+def _document(
+    kind: str, calibration: RigCalibration, facts: DeviceFacts, rig: str, steps: tuple[PlannedSegment, ...], hsg: int,
+    speed_scale: float, **specific: Any,
+) -> dict[str, Any]:
+    return {
+        "schema": 2,
+        "kind": kind,
+        "rig": rig,
+        "hsg": hsg,
+        "speed_scale": _micro(speed_scale),
+        **specific,
+        "steps": _canonical_steps(steps),
+        "calibration": calibration.to_canonical_dict(),
+        "device_limits": json.loads(json.dumps(asdict(facts), default=str)),
+    }
+
+
 def plan_document(
     trajectory: Trajectory, calibration: RigCalibration, facts: DeviceFacts, rig: str,
     steps: tuple[PlannedSegment, ...], hsg: int, speed_scale: float,
 ) -> dict[str, Any]:
     """The canonical document whose SHA-256 is the plan hash (µm, µs and micro-degree resolution)."""
-    return {
-        "schema": 2,
-        "kind": "plan",
-        "rig": rig,
-        "hsg": hsg,
-        "speed_scale": _micro(speed_scale),
-        "steps": _canonical_steps(steps),
-        "trajectory": trajectory.to_canonical_dict(),
-        "calibration": calibration.to_canonical_dict(),
-        "device_limits": json.loads(json.dumps(asdict(facts), default=str)),
-    }
+    return _document("plan", calibration, facts, rig, steps, hsg, speed_scale, trajectory=trajectory.to_canonical_dict())
 
 
 def retract_document(
@@ -218,17 +225,8 @@ def retract_document(
     steps: tuple[PlannedSegment, ...], hsg: int, speed_scale: float,
 ) -> dict[str, Any]:
     """The canonical document whose SHA-256 is the retract plan's hash."""
-    return {
-        "schema": 2,
-        "kind": "retract",
-        "rig": rig,
-        "hsg": hsg,
-        "speed_scale": _micro(speed_scale),
-        "start": {"pose": [_micro(v) for v in start_pose.as_tuple()], "counts": start_counts},
-        "steps": _canonical_steps(steps),
-        "calibration": calibration.to_canonical_dict(),
-        "device_limits": json.loads(json.dumps(asdict(facts), default=str)),
-    }
+    start = {"pose": [_micro(v) for v in start_pose.as_tuple()], "counts": start_counts}
+    return _document("retract", calibration, facts, rig, steps, hsg, speed_scale, start=start)
 
 
 def flange_pose(point_scene_m: Point3, calibration: RigCalibration, facts: DeviceFacts) -> CobraPose:

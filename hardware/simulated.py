@@ -21,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass
 
-from hardware.adept.driver import readiness_problems
+from hardware.adept.driver import cart_line_outcome, check_goal, readiness_problems
 from hardware.adept.kinematics import Elbow, UnreachableError, line_duration_s, line_progress_mm, solve_ik
 from hardware.adept.simple_message import (
     CartLineReply,
@@ -35,10 +35,8 @@ from hardware.adept.simple_message import (
 )
 from hardware.barrett.driver import FingerLimits
 from hardware.errors import (
-    AdeptFailure,
     BarrettHandError,
     DeviceLimitError,
-    GoalMissed,
     HeartbeatLost,
     LinkError,
     LinkTimeout,
@@ -146,18 +144,11 @@ class SimulatedCobra:
         with self.gate.command("adept.motion"):
             self.recorder.record("adept.motion", "tx", self.codec.encode(frame))
         result = self._run_line(pose, speed_mm_s, accel_pct, timeout_s)
-        reached = self.state.pose
+        reply = CartLineReply(request.seq, result, self.state.pose)
         code = ReplyCode.SUCCESS if result == RESULT_DONE else ReplyCode.FAILURE
-        body = self.codec.cart_line_reply_body(CartLineReply(request.seq, result, reached))
-        self.recorder.record("adept.motion", "rx", self.codec.encode(self._reply(frame, code, body)))
-        meaning = self.facts.cart_line_results.get(result, "")
-        if result == RESULT_STOPPED:
-            raise MotionStopped("adept", f"CART_LINE {request.seq} stopped at {reached}: {meaning}")
-        if result != RESULT_DONE:
-            raise AdeptFailure(f"CART_LINE {request.seq}", result, meaning)
-        off_mm = math.dist(reached.as_tuple()[:3], pose.as_tuple()[:3])
-        if tolerance_mm is not None and off_mm > tolerance_mm:
-            raise GoalMissed("adept", f"CART_LINE {request.seq} ended {off_mm:.3f} mm from its goal > {tolerance_mm:.3f} mm")
+        self.recorder.record("adept.motion", "rx", self.codec.encode(self._reply(frame, code, self.codec.cart_line_reply_body(reply))))
+        reached = cart_line_outcome(request, code, reply, self.facts)
+        check_goal(request, reached, tolerance_mm)
         return reached
 
     def _run_line(self, target: CobraPose, speed_mm_s: float, accel_pct: float, timeout_s: float) -> int:

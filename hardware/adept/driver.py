@@ -92,6 +92,35 @@ def distance_to_segment_mm(point: CobraPose, start: CobraPose, end: CobraPose) -
     return math.dist(p, [ai + t * c for ai, c in zip(a, ab, strict=True)])
 
 
+def cart_line_outcome(
+    request: CartLineRequest, reply_code: int, reply: CartLineReply, facts: AdeptFacts, *, link_lost: object = None,
+) -> CobraPose:
+    """The pose a CART_LINE reached, or its typed error (``link_lost``: why SYSTEM was lost, if it was)."""
+    what = f"CART_LINE {request.seq}"
+    if reply_code == ReplyCode.SUCCESS and reply.result == RESULT_DONE:
+        return reply.reached
+    if reply_code == ReplyCode.SUCCESS:
+        raise ProtocolError(DEVICE, f"{what}: SUCCESS with result {reply.result}")
+    meaning = facts.cart_line_results.get(reply.result, "no meaning on record")
+    if reply.result == RESULT_STOPPED and link_lost is not None:
+        raise HeartbeatLost(DEVICE, f"{what} braked at {reply.reached}: SYSTEM link lost ({link_lost})")
+    if reply.result == RESULT_STOPPED:
+        raise MotionStopped(DEVICE, f"{what} stopped at {reply.reached}: {meaning}")
+    if reply.result == RESULT_ESTOP:
+        raise EmergencyStop(DEVICE, f"{what} at {reply.reached}: {meaning}")
+    raise AdeptFailure(what, reply.result, meaning)
+
+
+def check_goal(request: CartLineRequest, reached: CobraPose, tolerance_mm: float | None) -> None:
+    """``GoalMissed`` when the reached pose is farther than ``tolerance_mm`` from the request's."""
+    if tolerance_mm is None:
+        return
+    miss = math.dist(reached.as_tuple()[:3], request.pose.as_tuple()[:3])
+    if miss > tolerance_mm:
+        raise GoalMissed(DEVICE, f"CART_LINE {request.seq} reached {reached}, {miss:.2f} mm from its goal "
+                                 f"(tolerance {tolerance_mm:.2f} mm)")
+
+
 class AdeptCobra:
     """Driver for the Cobra's V+ simple_message server.
 
@@ -287,11 +316,8 @@ class AdeptCobra:
             self._await_reply(request, timeout_s, start, tolerance_mm)
             frame = self._read_cart_line_reply(request.seq)
         reply = self.codec.parse_cart_line_reply(frame.body)
-        reached = self._outcome(request, frame.reply_code, reply)
-        if tolerance_mm is not None:
-            miss = math.dist(reached.as_tuple()[:3], pose.as_tuple()[:3])
-            if miss > tolerance_mm:
-                raise GoalMissed(DEVICE, f"{what} reached {reached}, {miss:.2f} mm from its goal (tolerance {tolerance_mm:.2f} mm)")
+        reached = cart_line_outcome(request, frame.reply_code, reply, self.facts, link_lost=self._link_lost)
+        check_goal(request, reached, tolerance_mm)
         return reached
 
     def _await_reply(self, request: CartLineRequest, timeout_s: float, start: CobraPose | None, tolerance_mm: float | None) -> None:
@@ -350,21 +376,6 @@ class AdeptCobra:
         self.motion.wait_for_data(self.facts.reply_timeout_s)
         frame = self._read_cart_line_reply(seq)
         log.info("adept: abandoned CART_LINE %d ended with result %d", seq, self.codec.parse_cart_line_reply(frame.body).result)
-
-    def _outcome(self, request: CartLineRequest, reply_code: int, reply: CartLineReply) -> CobraPose:
-        what = f"CART_LINE {request.seq}"
-        if reply_code == ReplyCode.SUCCESS and reply.result == RESULT_DONE:
-            return reply.reached
-        if reply_code == ReplyCode.SUCCESS:
-            raise ProtocolError(DEVICE, f"{what}: SUCCESS with result {reply.result}")
-        meaning = self.facts.cart_line_results.get(reply.result, "no meaning on record")
-        if reply.result == RESULT_STOPPED and self._link_lost is not None:
-            raise HeartbeatLost(DEVICE, f"{what} braked at {reply.reached}: SYSTEM link lost ({self._link_lost})")
-        if reply.result == RESULT_STOPPED:
-            raise MotionStopped(DEVICE, f"{what} stopped at {reply.reached}: {meaning}")
-        if reply.result == RESULT_ESTOP:
-            raise EmergencyStop(DEVICE, f"{what} at {reply.reached}: {meaning}")
-        raise AdeptFailure(what, reply.result, meaning)
 
     # --- lifecycle ----------------------------------------------------------------------------
     def close(self) -> None:

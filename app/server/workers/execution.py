@@ -226,6 +226,30 @@ class ExecutionManager:
         with self._lock:
             return self._recent[max(self._recent)] if self._recent else None
 
+    @contextmanager
+    def _executor(self, active: ActiveExecution, recorder: Recorder,
+                  on_progress: Callable[[Progress], None]) -> Iterator[Executor]:
+        """The rig's devices opened and an executor on them, registered so that a stop aborts it
+        (at once, if the stop came first); closing the devices stops them."""
+        with self.rig.devices(recorder) as (arm, finger):
+            executor = Executor(arm, finger, self.rig.calibration, self.rig.facts, recorder,
+                                self.executor_settings, on_progress=on_progress)
+            with active.lock:
+                active.executor = executor
+            if active.stop_requested.is_set():
+                executor.abort()
+            yield executor
+
+    def _ended_by(self, active: ActiveExecution, error: HardwareError | OSError, *, aborted: bool) -> tuple[str, str]:
+        """The terminal state and detail of a run the hardware ended: the stop's reason when a stop
+        was requested, else ``aborted`` or failed."""
+        self.rig.hand.note_error(error)
+        if active.stop_requested.is_set():
+            return "aborted", active.stop_reason
+        if aborted:
+            return "aborted", f"aborted: {error}"
+        return "failed", f"{type(error).__name__}: {error}"
+
     def _run_procedure(self, active: ActiveExecution, procedure: Procedure, work: Callable[[Executor], str]) -> None:
         state, detail = "failed", ""
 
@@ -238,22 +262,11 @@ class ExecutionManager:
             path = self.log_dir / f"procedure-{procedure.id}-{procedure.kind}.jsonl"
             with Recorder(path) as recorder:
                 recorder.event("server", f"procedure {procedure.id}: {procedure.kind} by {procedure.started_by}")
-                with self.rig.devices(recorder) as (arm, finger):
-                    executor = Executor(arm, finger, self.rig.calibration, self.rig.facts, recorder,
-                                        self.executor_settings, on_progress=on_progress)
-                    with active.lock:
-                        active.executor = executor
-                    if active.stop_requested.is_set():
-                        executor.abort()
+                with self._executor(active, recorder, on_progress) as executor:
                     state, detail = "succeeded", work(executor)
         except (HardwareError, OSError) as error:
-            self.rig.hand.note_error(error)
-            if active.stop_requested.is_set():
-                state, detail = "aborted", active.stop_reason
-            elif isinstance(error, ExecutionAborted) and not isinstance(error.cause, NotReady):
-                state, detail = "aborted", f"aborted: {error}"
-            else:
-                state, detail = "failed", f"{type(error).__name__}: {error}"
+            aborted = isinstance(error, ExecutionAborted) and not isinstance(error.cause, NotReady)
+            state, detail = self._ended_by(active, error, aborted=aborted)
         except Exception as error:  # noqa: BLE001 - the procedure must end in a terminal state
             log.exception("procedure %d (%s) failed unexpectedly", procedure.id, procedure.kind)
             state, detail = "failed", f"internal error: {type(error).__name__}: {error}"
@@ -377,23 +390,11 @@ class ExecutionManager:
         try:
             with Recorder(self.recorder_path(execution_id)) as recorder:
                 recorder.event("server", f"execution {execution_id}: plan {plan.sha256}, calibration {plan.calibration_sha256}")
-                with self.rig.devices(recorder) as (arm, finger):
-                    executor = Executor(arm, finger, self.rig.calibration, self.rig.facts, recorder,
-                                        self.executor_settings, on_progress=on_progress)
-                    with active.lock:
-                        active.executor = executor
-                    if active.stop_requested.is_set():
-                        executor.abort()
+                with self._executor(active, recorder, on_progress) as executor:
                     report = executor.run(plan)
                     state, detail = "succeeded", f"completed {report.segments_completed} segment(s) and the retract"
         except (HardwareError, OSError) as error:
-            self.rig.hand.note_error(error)
-            if active.stop_requested.is_set():
-                state, detail = "aborted", active.stop_reason
-            elif isinstance(error, ExecutionAborted):
-                state, detail = "aborted", f"aborted: {error}"
-            else:
-                state, detail = "failed", f"{type(error).__name__}: {error}"
+            state, detail = self._ended_by(active, error, aborted=isinstance(error, ExecutionAborted))
         except Exception as error:  # noqa: BLE001 - the execution record must end in a terminal state
             log.exception("execution %d failed unexpectedly", execution_id)
             state, detail = "failed", f"internal error: {type(error).__name__}: {error}"
