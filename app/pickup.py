@@ -17,7 +17,7 @@ from solver.pickup import BODY_NAMES, PickupParameters, PickupResult, pick_up, r
 log = logging.getLogger(__name__)
 
 Progress = Callable[[str, float], None]
-EVENT_TYPES = "ABCDR"
+EVENT_TYPES = "ABCD"
 
 
 def build_solid_mesh(scenario: PickupScenario) -> Mesh3D:

@@ -50,7 +50,7 @@ def cattaneo_case(k: float, queue) -> None:
         rows.append(
             f"| {k:g} | {run.model.mesh.n_nodes} | {target} | {zone.tangential_ratio:.3f} | {measured:.3f} | "
             f"{zone.expected:.3f} | {measured - zone.expected:+.3f} | {zone.contact_radius:.3f} | {zone.offset:+.3f} | "
-            f"{100 * (1 - zone.normal_load_ratio):+.2f} % | C {counts['C']}, R {counts['R']} | {elapsed:.0f} |"
+            f"{100 * (1 - zone.normal_load_ratio):+.2f} % | C {counts['C']}, D {counts['D']} | {elapsed:.0f} |"
         )
     queue.put({"row": "\n".join(rows)})
 

@@ -373,7 +373,6 @@ def cattaneo_stick_zones_3d(
     nu: float = 0.45,
     final_ratio: float = 0.85,
     preload: float = 3.0,
-    realignment_floor: float = 0.01,
     **block_options,
 ) -> CattaneoRun:
     """Normal load with a frictionless tip (as Cattaneo and Mindlin assume), then friction μ and the tip moves along +x.
@@ -386,9 +385,8 @@ def cattaneo_stick_zones_3d(
     model = indented_block(contact_elements, nu=nu, mu=0.0, preload=preload, **block_options)
     pressed = press(model).state
     normal = advance_solid(model.problem, pressed, 0.02 * pressed.parameter, model.velocities)
-    tip = model.problem.bodies[model.body]
     bodies = tuple(replace(body, mu=mu) if k == model.body else body for k, body in enumerate(model.problem.bodies))
-    problem = replace(model.problem, bodies=bodies, realignment_floor=realignment_floor)
+    problem = replace(model.problem, bodies=bodies)
     m = len(normal.state.nodes)
     # The frictionless contact has no tangential force, so every node may start sticking.
     start = replace(normal.state, parameter=0.0, slip_dofs=np.zeros(m, dtype=np.int64), slip_basis=np.zeros((m, 2, 3)))

@@ -10,33 +10,24 @@ the resting configuration is found. Contact forces (5.10) are
 
 the field (5.6) Δ = K⁺[:, c] f̄ + λD + Q b with b = Eᵀ δ̄ + λ b_g (see `solver.reduced`).
 
-Each contact node sticks (moves with its body) or slides on the body's surface with its slip
-direction fixed at onset, one coordinate per node: the great-circle angle θ of (5.12) on a
-fingertip, the distance d along α̂ of (5.11) on the table; two on a frictionless body (the
-plane's two translations, or the gnomonic coordinates of `solver.tips3d` on a tip, with the
-tangential force f·∂q/∂ξ = 0). A sliding node's friction opposes its slip with the full cone
-value: f·ŝ = −μ f·n̂ with ŝ the unit slip direction (as in the 2D engine); while the tangential
-force is aligned with −ŝ this is the cone boundary of (5.11), (5.13), (1 + μ²)(f·n̂)² = f·f,
-and event R below keeps it within
-`max_misalignment_deg` of alignment, so |f_t| ≤ μ f·n̂ / cos(max_misalignment_deg). Unlike the
-norm form, this equation stays solvable when the force turns or vanishes (a breaking slider). The
-slip system is solved by damped Newton seeded from the previous sample (continuation in ρ); when
-it fails, the last solvable ρ is found by bisection.
+Each contact node sticks (moves with its body) or slides on the body's surface, two slip
+coordinates per node (metres along the surface's tangents at the start of an interval; on a
+fingertip mapped onto the sphere by the gnomonic projection of `solver.tips3d`). A frictionless
+slider carries no tangential force (f·∂q/∂ξ = 0). A frictional slider obeys the circular Coulomb
+cone exactly: its force is on the cone, |f⊥| = μ f·n̂ (the norm form of 5.11 and 5.13), and its
+friction opposes its slip, f⊥ = −μ f_n ŝ, with the slip direction ŝ an unknown: the sliders are
+advanced in steps of `step_fraction`·length (and to every event), each step solved implicitly
+(backward Euler, as a return mapping: the step's tangential displacement runs opposite the
+tangential force at its end) by Newton with the analytic Jacobian of `_Interval.slip_system`.
+Between steps, and for the event functions' ρ-derivatives, the rates come from the same system
+linearised at the step's end.
 
 Events: **A** a free surface node reaches a body; **B** a contact node's normal force reaches zero;
 **C** a sticking node's force reaches its cone; **D** a sliding node's slip rate reaches zero.
 With every node sticking, forces and free-node positions are affine in ρ: B and table A have linear
 roots, C (|f_t|² = μ²f_n², a quadratic) and tip A (a sphere) closed-form quadratic roots. With
-sliding nodes the event functions are bracketed on samples of `step_fraction`·length and refined
-by Newton on their analytic ρ-derivatives along the solution path (kept inside the bracket;
-Brent for D, whose derivative needs ξ̈).
-
-Fixing a slip direction at onset (as the thesis does) approximates maximum dissipation; when the
-tangential force turns away from it, (5.11)/(5.13) in one coordinate can lose its solution (the
-force component across the slip cannot be relaxed). So a fifth configuration update is located
-like the events: **R** (re-alignment), when the angle between a sliding node's tangential force and
-the opposite of its slip direction reaches `max_misalignment_deg`, the slip direction is reset
-opposite the current tangential force, as at an onset. The angle never exceeds the bound.
+sliding nodes the event functions are bracketed on the steps and refined by Newton on their
+analytic ρ-derivatives (kept inside the bracket; Brent for D, whose derivative needs ξ̈).
 
 Ties closer than `tie_fraction`·length are processed together in the order (type, body,
 node). A new configuration is settled at once (zero-length cascades): contact changes (B, A)
@@ -70,18 +61,18 @@ from solver.tips3d import ContactShape
 
 log = logging.getLogger(__name__)
 
-EventType = Literal["A", "B", "C", "D", "R"]
-EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3, "R": 4}
-DEFAULT_MISALIGNMENT_DEG = 10.0
-"""Largest angle between a sliding node's tangential force and −(its fixed slip direction) before "R"."""
+EventType = Literal["A", "B", "C", "D"]
+EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3}
+SLIP_TOLERANCE = 1e-13
+"""The slip equations are solved to this residual: forces per the interval's force scale (the cone
+to 1e-11 of the largest force), displacements per the solid's size."""
 WATCH_MARGIN = 0.02
 """Free candidates within this fraction of the solid's size of a body are watched for event A inside
 an interval; all are checked at every event time, and an interval that missed one is redone."""
 WATCH_ALL = 500
 """Up to this many candidates every one is watched (evaluating them all at each sample is cheap)."""
 MAX_REPEATS = 8
-"""Times one transition (type, node) may recur in a zero-length cascade before NonConvergenceError:
-re-alignments move nodes by a small slip, so a cascade can take a few rounds to reach its fixed point."""
+"""Times one transition (type, node) may recur in a zero-length cascade before NonConvergenceError."""
 
 __all__ = [
     "AdvanceStopped",
@@ -120,18 +111,12 @@ class SolidProblem:
     """What stays fixed: the factored solid, its candidate contact nodes, the bodies and the load.
 
     candidates: (s,) surface node ids that may come into contact; load: (3n,) body force, N.
-    realignment_floor: sliders whose tangential force is below this fraction of the largest normal
-    force on the same body are not re-aligned (event R): on a node that carries almost no load the
-    force turns fast, its direction does not matter and re-aligning it would cost an event every
-    few degrees; the friction law then holds within the misalignment bound or within this absolute
-    tolerance (0, the default: re-align every slider).
     """
 
     reduction: ContactReduction
     candidates: np.ndarray
     bodies: tuple[Body, ...]
     load: np.ndarray
-    realignment_floor: float = 0.0
 
     @property
     def rest(self) -> np.ndarray:
@@ -187,14 +172,16 @@ class SolidState:
     load_factor: λ, the fraction of the load applied
     centers: (b, 3) body reference points (tip centres; a point of the table plane), metres
     nodes: (m,) contact node ids; body: (m,) index of the body each touches
-    slip_dofs: (m,) slip coordinates of each node: 0 sticking, 1 sliding, 2 sliding frictionlessly
-    slip_basis: (m, 2, 3) the fixed slip directions (tip: row 0 the axis N̂ of 5.12; table: α̂ of 5.11;
-        frictionless: both rows, the tangents at onset)
+    slip_dofs: (m,) 0 sticking, 1 sliding under Coulomb friction, 2 sliding frictionlessly
+    slip_basis: (m, 2, 3) of a slider, the two orthonormal tangents of its body's surface at its
+        position: the axes of its two slip coordinates (zero rows for sticking nodes)
     relative: (m, 3) node position relative to its body's reference point, metres
     forces: (m, 3) force each body exerts on each contact node, newtons
     displacement_field: the (n, 3) nodal displacement field, metres, or the engine's recipe for it
     (`DeferredField`), evaluated on first use of `displacements`; the frames `advance_solid`
     returns are evaluated together, in a few matrix products instead of one per frame.
+    slip_velocities: (m, 3) each slider's velocity relative to its body, metres per unit parameter
+        (zero for sticking nodes; None where the engine has not computed it)
     """
 
     parameter: float
@@ -207,6 +194,7 @@ class SolidState:
     relative: np.ndarray
     forces: np.ndarray
     displacement_field: np.ndarray | DeferredField
+    slip_velocities: np.ndarray | None = None
 
     @property
     def displacements(self) -> np.ndarray:
@@ -284,7 +272,7 @@ def initial_solid_state(
     frictionless = np.array([problem.bodies[k].mu == 0.0 for k in body], dtype=bool)
     slip_basis = np.zeros((len(nodes), 2, 3))
     for t in np.flatnonzero(frictionless):
-        slip_basis[t] = problem.bodies[body[t]].shape.slip_basis(relative[t], np.zeros(3), True)
+        slip_basis[t] = problem.bodies[body[t]].shape.tangent_basis(relative[t][None])[0]
     state = SolidState(
         parameter=float(parameter),
         load_factor=float(load_factor),
@@ -301,25 +289,23 @@ def initial_solid_state(
 
 
 def slip_opposition(problem: SolidProblem, state: SolidState) -> np.ndarray:
-    """For each frictionally sliding node, cos of the angle between its tangential force and −(slip direction).
+    """For each frictionally sliding node, cos of the angle between its tangential force and −(its slip velocity).
 
-    The slip direction is fixed at onset (an approximation of maximum dissipation); 1 means the
-    friction force exactly opposes the slip, > 0 that it opposes it; a vanishing tangential force
-    (at most 1e-9 of the largest contact force, as at the onset of a new contact) counts as 1, as
-    in the engine. Returns (p,) in node order.
+    1 means the friction force exactly opposes the slip (maximum dissipation). A slider whose
+    tangential force vanishes (at most 1e-9 of the largest force, as at a B event) or whose slip
+    velocity does (at most 1e-9 metres per unit parameter, as at a D event or while the whole
+    solid is carried) counts as 1. Returns (p,) in node order.
     """
-    values = []
-    negligible = 1e-9 * (np.abs(state.forces).max() if len(state.forces) else 0.0)
-    for t in np.flatnonzero(state.slip_dofs == 1):
-        shape = problem.bodies[state.body[t]].shape
-        _, derivative, _ = shape.slide(state.relative[t][None], state.slip_basis[t][None], np.zeros((1, 2)))
-        direction = derivative[0, 0] / np.linalg.norm(derivative[0, 0])
-        normal = shape.normal(state.relative[t][None])[0]
-        force = state.forces[t]
-        tangential = force - (force @ normal) * normal
-        size = np.linalg.norm(tangential)
-        values.append(1.0 if size <= negligible else float(-(tangential @ direction) / size))
-    return np.array(values)
+    rows = np.flatnonzero(state.slip_dofs == 1)
+    if state.slip_velocities is None:
+        raise ValueError("state: its slip velocities were not computed (a state the engine made at an event has them)")
+    forces, velocities = state.forces[rows], state.slip_velocities[rows]
+    normals = np.array([problem.bodies[state.body[t]].shape.normal(state.relative[t][None])[0] for t in rows]).reshape(-1, 3)
+    tangential = forces - np.einsum("ij,ij->i", forces, normals)[:, None] * normals
+    size, speed = np.linalg.norm(tangential, axis=1), np.linalg.norm(velocities, axis=1)
+    negligible = (size <= 1e-9 * (np.abs(state.forces).max() if len(state.forces) else 0.0)) | (speed <= 1e-9)
+    cosine = -np.einsum("ij,ij->i", tangential, velocities) / np.maximum(size * speed, 1e-300)
+    return np.where(negligible, 1.0, cosine)
 
 
 @dataclass(frozen=True, eq=False)
@@ -367,7 +353,7 @@ class HeldContacts:
             raise ValueError(str(error)) from None
         self.state = state
         self.interval = _Interval(problem, held, np.zeros_like(state.centers), 0.0, configuration)
-        self.snap = self.interval.snapshot(state.parameter, np.zeros((m, 2)))
+        self.snap = self.interval.snapshot(state.parameter)
         blocks = configuration.blocks
         self._inverse = np.block([[blocks.C, blocks.E], [blocks.E.T, blocks.H]])
         self._base = np.concatenate([self.snap.forces.ravel(), self.snap.modes])
@@ -480,7 +466,7 @@ def _configuration(problem: SolidProblem, nodes: np.ndarray, watch: np.ndarray |
 
 
 class _Configurations:
-    """The last few `_Configuration`s of one engine run, by contact node order and watched nodes (R, C, D keep both)."""
+    """The last few `_Configuration`s of one engine run, by contact node order and watched nodes (C and D keep both)."""
 
     def __init__(self, problem: SolidProblem, size: int = 4) -> None:
         self.problem = problem
@@ -504,15 +490,16 @@ class _Snapshot:
 
     rho: float
     load_factor: float
-    coordinates: np.ndarray  # (m, 2) slip coordinates ξ (zero for sticking nodes)
+    coordinates: np.ndarray  # (m, 2) slip coordinates ξ from the interval's start (zero for sticking nodes), m
     positions: np.ndarray  # (m, 3)
     forces: np.ndarray  # (m, 3)
     normals: np.ndarray  # (m, 3)
     coordinate_rates: np.ndarray  # (m, 2) dξ/dρ
+    slip_rates: np.ndarray  # (m,) dγ/dρ of frictional sliders: slip speed over the solid's size (zero otherwise)
+    directions: np.ndarray  # (m, 3) unit slip directions ŝ of frictional sliders (zero otherwise)
     position_rates: np.ndarray  # (m, 3)
     force_rates: np.ndarray  # (m, 3)
     normal_rates: np.ndarray  # (m, 3) dn̂/dρ (non-zero for nodes sliding on a tip)
-    slip_tangents: np.ndarray  # (m, 3) dposition/dξ₀ (zero for sticking nodes)
     modes: np.ndarray  # (r,) rigid-mode coefficients b of the field, Eᵀδ̄ + λ b_L
 
 
@@ -544,13 +531,13 @@ class _Interval:
         self.rest = problem.rest[state.nodes]
         self.node_velocity = self.velocities[state.body]
         bodies = problem.bodies
-        self.shapes = [bodies[k].shape for k in state.body]
         self.mu = np.array([bodies[k].mu for k in state.body])
-        self.mask = np.arange(2)[None, :] < state.slip_dofs[:, None]
         self.slide = np.flatnonzero(state.slip_dofs > 0)
         self.frictional = np.flatnonzero(state.slip_dofs == 1)
         self.frictionless = np.flatnonzero(state.slip_dofs == 2)
         self.stick = np.flatnonzero(state.slip_dofs == 0)
+        # Positions of the frictional sliders within `slide` (their rows of the slip system).
+        self.frictional_rows = np.flatnonzero(state.slip_dofs[self.slide] == 1)
         self.groups = []  # (body index, shape, sliding rows of that body)
         for k, body in enumerate(bodies):
             rows = self.slide[state.body[self.slide] == k]
@@ -561,16 +548,11 @@ class _Interval:
             rows = np.flatnonzero(state.body == k)
             if len(rows):
                 self.stick_normals[rows] = body.shape.normal(state.relative[rows])
-        # One slip coordinate per entry (node, coordinate), in mask order: the unknowns of the slip system.
-        self.entry_node, self.entry_coordinate = np.nonzero(self.mask)
-        self.entry_frictional = state.slip_dofs[self.entry_node] == 1
         C = self.blocks.C
-        self.slide_stiffness = C.reshape(m, 3, m, 3)[self.entry_node][:, :, self.entry_node, :]
+        self.slide_stiffness = C.reshape(m, 3, m, 3)[self.slide][:, :, self.slide, :]
         self.base_force_rates = (C @ self.node_velocity.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
-        self.speeds = np.array([self.shapes[t].slip_speed() for t in self.frictional])
         self.force_scale = 1.0
         self.length = 1.0
-        self.cos_misalignment = float(np.cos(np.radians(DEFAULT_MISALIGNMENT_DEG)))
         self._label_kinds: np.ndarray | None = None
         # Row-major (node, [B, C]) entries of event_values: C only for sticking nodes.
         self._contact_mask = np.column_stack([np.ones(m, bool), state.slip_dofs == 0])
@@ -604,157 +586,230 @@ class _Interval:
         return (self.blocks.C @ (positions - self.rest).ravel() + load_factor * self.load_forces).reshape(-1, 3)
 
     # -- sliding nodes
-    def _residual(self, forces: np.ndarray, normals: np.ndarray, derivatives: np.ndarray) -> np.ndarray:
-        """(m, 2): f·ŝ + μ f·n̂ for frictional sliders (column 0), f·∂q/∂ξ for frictionless ones; per force scale."""
-        residual = np.zeros((self.m, 2))
-        rows = self.frictional
-        direction = derivatives[rows, 0] / np.linalg.norm(derivatives[rows, 0], axis=1, keepdims=True)
-        residual[rows, 0] = np.einsum("ij,ij->i", forces[rows], direction + self.mu[rows, None] * normals[rows])
-        rows = self.frictionless
-        if len(rows):
-            residual[rows] = np.einsum("tji,ti->tj", derivatives[rows], forces[rows])
-        return residual / self.force_scale
+    def slip_system(self, rho: float, coordinates: np.ndarray, slips: np.ndarray, directions: np.ndarray, base: np.ndarray):
+        """The slip equations of a step from body-relative positions `base` (m, 3) to ρ: the geometry
+        and forces at the unknowns x = (ξ of the p sliders, two each; then the slip γ and the unit
+        slip direction ŝ (3) of the f frictional ones), the residual R, ∂R/∂x and ∂R/∂ρ (per force
+        scale or per solid size).
 
-    def _jacobian(self, forces, normals, derivatives, normal_derivatives):
-        """∂(residual)/∂ξ (q, q) per force scale, and each residual's force weights (q, 3).
-
-        A frictional residual is f·(ŝ + μn̂); on a tip ŝ and n̂ turn with θ (dŝ/dθ = −n̂, dn̂/dθ = ŝ on
-        the unit sphere), which adds f·(μŝ − n̂) on the diagonal; a frictionless one is f·∂q/∂ξ, whose
-        own term f·∂²q/∂ξ² = −(f·n̂)(∂q/∂ξ·∂n̂/∂ξ) once f is normal (∂q/∂ξ ⟂ n̂): zero on a plane.
+        A frictionless slider: f·∂q/∂ξ = 0 (two rows). A frictional slider, the circular cone with
+        the slip direction an unknown (the thesis' 5.11/5.13 with ŝ free): its friction opposes its
+        slip with the full cone value, f⊥ + μ f_n ŝ = 0, and its step (body-relative, projected on
+        the tangent plane P = I − n̂n̂ᵀ at its new position) runs along ŝ, PΔq/size − γŝ = 0 (two
+        rows each, in the tangents B of its slip basis, which are independent on the tangent plane),
+        with ŝ·n̂ = 0 and |ŝ| = 1: so |f⊥| = μ f_n and f⊥ = −μ f_n PΔq/|PΔq| (backward Euler of the
+        slip rule, a return mapping; γ ≥ 0 is the slip over the size). Unlike |f⊥| = μ f_n alone
+        these equations stay solvable through f = 0, where a slider's contact breaks (event B).
         """
-        t = self.entry_node
-        weights = derivatives[t, self.entry_coordinate].copy()
-        extra = -np.einsum("ij,ij->i", forces[t], normals[t]) * np.einsum(
-            "ij,ij->i", weights, normal_derivatives[t, self.entry_coordinate]
-        )
-        frictional = self.entry_frictional
-        rows = t[frictional]
-        direction = derivatives[rows, 0] / np.linalg.norm(derivatives[rows, 0], axis=1, keepdims=True)
-        weights[frictional] = direction + self.mu[rows, None] * normals[rows]
-        turning = np.einsum("ij,ij->i", normal_derivatives[rows, 0], normal_derivatives[rows, 0]) > 0
-        turned = np.einsum("ij,ij->i", forces[rows], self.mu[rows, None] * direction - normals[rows])
-        extra[frictional] = np.where(turning, turned, 0.0)
-        tangents = derivatives[t, self.entry_coordinate]
-        jacobian = np.einsum("eck,ck->ec", np.einsum("ei,eick->eck", weights, self.slide_stiffness), tangents)
-        jacobian[np.diag_indices(len(t))] += extra
-        return jacobian / self.force_scale, weights
+        S, F, L = self.slide, self.force_scale, self.size
+        p = len(S)
+        positions, normals, T, dN = self.geometry(rho, coordinates)
+        forces = self.forces(positions, self.load_factor(rho))
+        values = (positions, normals, T, dN, forces)
+        f, n, T, dN = forces[S], normals[S], T[S], dN[S]
+        f_rate = self.base_force_rates[S]
+        dF = np.einsum("tisk,sck->tisc", self.slide_stiffness, T)  # ∂f_t/∂ξ_(s,c): (p, 3, p, 2)
+        fr = self.frictional_rows
+        q = len(fr)
+        size = 2 * p + 4 * q
+        R = np.zeros(size)
+        J = np.zeros((size, size))
+        rate = np.zeros(size)
+        xi = np.arange(2 * p).reshape(p, 2)  # columns of ξ
+        # frictionless: f·∂q/∂ξ; its own term f·∂²q/∂ξ² = −(f·n̂)(∂q/∂ξ·∂n̂/∂ξ) once f is normal (zero on a plane)
+        fl = np.flatnonzero(self.state.slip_dofs[S] == 2)
+        if len(fl):
+            rows = xi[fl].ravel()
+            R[rows] = np.einsum("tai,ti->ta", T[fl], f[fl]).ravel() / F
+            J[rows, : 2 * p] = np.einsum("tai,tisc->tasc", T[fl], dF[fl]).reshape(2 * len(fl), 2 * p) / F
+            own = -np.einsum("ti,ti->t", f[fl], n[fl])[:, None, None] * np.einsum("tai,tci->tac", T[fl], dN[fl]) / F
+            J[xi[fl][:, :, None], xi[fl][:, None, :]] += own
+            rate[rows] = np.einsum("tai,ti->ta", T[fl], f_rate[fl]).ravel() / F
+        if q:
+            k = np.arange(q)
+            t_rows = S[fr]
+            f, n, T, dN, dF_t, f_rate = f[fr], n[fr], T[fr], dN[fr], dF[fr], f_rate[fr]
+            B = self.state.slip_basis[t_rows]
+            gamma, s = slips[t_rows], directions[t_rows]
+            mu = self.mu[t_rows]
+            T_c = np.transpose(T, (0, 2, 1))  # (q, 3, 2) ∂q/∂ξ_c
+            dN_c = np.transpose(dN, (0, 2, 1))
+            gamma_col = 2 * p + k
+            s_cols = 2 * p + q + 3 * k[:, None] + np.arange(3)  # (q, 3)
+            slip_rows = xi[fr]  # (q, 2): PΔq/size − γŝ
+            friction_rows = 2 * p + 2 * k[:, None] + np.arange(2)  # (q, 2): f⊥ + μ f_n ŝ
+            plane_row, unit_row = 2 * p + 2 * q + k, 2 * p + 3 * q + k
+            f_n = np.einsum("ti,ti->t", f, n)
+            tangential = f - f_n[:, None] * n
+            step = positions[t_rows] - self.centers(rho)[self.state.body[t_rows]] - base[t_rows]
+            along = np.einsum("ti,ti->t", step, n)
+            R[slip_rows] = np.einsum("tai,ti->ta", B, (step - along[:, None] * n) / L - gamma[:, None] * s)
+            R[friction_rows] = np.einsum("tai,ti->ta", B, tangential + mu[:, None] * f_n[:, None] * s) / F
+            R[plane_row] = np.einsum("ti,ti->t", s, n)
+            R[unit_row] = 0.5 * (np.einsum("ti,ti->t", s, s) - 1.0)
+            # slip rows: ∂(PΔq)/∂ξ = P ∂q − (Δq·n̂) ∂n̂ − (Δq·∂n̂) n̂ on the node's own coordinates (∂q ⟂ n̂)
+            d_step = T_c - along[:, None, None] * dN_c - n[:, :, None] * np.einsum("ti,tci->tc", step, dN)[:, None, :]
+            J[slip_rows[:, :, None], xi[fr][:, None, :]] += np.einsum("tai,tic->tac", B, d_step) / L
+            J[slip_rows, gamma_col[:, None]] = -np.einsum("tai,ti->ta", B, s)
+            J[slip_rows[:, :, None], s_cols[:, None, :]] = -gamma[:, None, None] * B
+            # friction rows: ∂f⊥ = P ∂f − ((f·∂n̂) n̂ + f_n ∂n̂) (own coordinates), ∂f_n = n̂·∂f + f·∂n̂ (own)
+            normal_part = np.einsum("tisc,ti->tsc", dF_t, n)  # n̂·∂f: (q, p, 2)
+            d_normal = normal_part.copy()
+            d_normal[k, fr, :] += np.einsum("ti,tci->tc", f, dN)
+            d_perp = dF_t - np.einsum("ti,tsc->tisc", n, normal_part)
+            d_perp[k, :, fr, :] -= np.einsum("ti,tci->tc", f, dN)[:, None, :] * n[:, :, None] + f_n[:, None, None] * dN_c
+            d_friction = d_perp + mu[:, None, None, None] * np.einsum("ti,tsc->tisc", s, d_normal)
+            J[friction_rows, : 2 * p] = np.einsum("tai,tisc->tasc", B, d_friction).reshape(q, 2, 2 * p) / F
+            J[friction_rows[:, :, None], s_cols[:, None, :]] = (mu * f_n)[:, None, None] * B / F
+            J[plane_row[:, None], xi[fr]] = np.einsum("ti,tci->tc", s, dN)
+            J[plane_row[:, None], s_cols] = n
+            J[unit_row[:, None], s_cols] = s
+            rate_perp = f_rate - np.einsum("ti,ti->t", f_rate, n)[:, None] * n
+            rate[friction_rows] = np.einsum(
+                "tai,ti->ta", B, rate_perp + mu[:, None] * np.einsum("ti,ti->t", f_rate, n)[:, None] * s
+            ) / F
+        return values, R, J, rate
 
-    def solve_sliding(self, rho: float, guess: np.ndarray):
-        """Slip coordinates (m, 2) at ρ by damped Newton on the cone conditions from `guess`, and the
-        geometry and forces there (positions, normals, derivatives, normal derivatives, forces)."""
-        coordinates = np.where(self.mask, guess, 0.0)
-        load_factor = self.load_factor(rho)
+    def _unknowns(self, coordinates: np.ndarray, slips: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        return np.concatenate([coordinates[self.slide].ravel(), slips[self.frictional], directions[self.frictional].ravel()])
 
-        def evaluate(xi):
-            positions, normals, derivatives, normal_derivatives = self.geometry(rho, xi)
-            forces = self.forces(positions, load_factor)
-            return (positions, normals, derivatives, normal_derivatives, forces), self._residual(forces, normals, derivatives)[self.mask]
+    def _split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Slip coordinates (m, 2), slips γ (m,) and slip directions (m, 3) from the unknowns x of `slip_system`."""
+        p, q = len(self.slide), len(self.frictional)
+        coordinates, slips, directions = np.zeros((self.m, 2)), np.zeros(self.m), np.zeros((self.m, 3))
+        coordinates[self.slide] = x[: 2 * p].reshape(p, 2)
+        slips[self.frictional] = x[2 * p : 2 * p + q]
+        directions[self.frictional] = x[2 * p + q :].reshape(q, 3)
+        return coordinates, slips, directions
 
-        values, residual = evaluate(coordinates)
+    def onset_directions(self, forces: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """(m, 3) the direction a node starts sliding in: opposite its tangential force, or where
+        that vanishes (at the cone's apex) opposite the tangential part of its sticking force rate."""
+        directions = np.zeros((self.m, 3))
+        for source in (self.base_force_rates, forces):
+            tangential = source - np.einsum("ij,ij->i", source, normals)[:, None] * normals
+            size = np.linalg.norm(tangential, axis=1)
+            use = size > 1e-12 * self.force_scale
+            directions[use] = -tangential[use] / size[use, None]
+        return directions
+
+    def solve_sliding(self, rho: float, base: _Snapshot | None):
+        """Slip coordinates (m, 2), slips (m,) and slip directions (m, 3) at ρ by damped Newton on the
+        step from `base` (None: the interval's start), and the geometry and forces there (positions,
+        normals, derivatives, normal derivatives, forces)."""
+        zeros = np.zeros((self.m, 2))
         if len(self.slide) == 0:
-            return coordinates, values
+            geometry = self.geometry(rho, zeros)
+            return zeros, np.zeros(self.m), np.zeros((self.m, 3)), geometry + (self.forces(geometry[0], self.load_factor(rho)),)
+        if base is None:
+            coordinates, slips, start = zeros, np.zeros(self.m), self.state.relative
+            directions = self._start_directions()
+        else:
+            coordinates = base.coordinates + base.coordinate_rates * (rho - base.rho)
+            slips = base.slip_rates * (rho - base.rho)
+            start = base.positions - self.centers(base.rho)[self.state.body]
+            directions = base.directions
+
+        def evaluate(x):
+            values, residual, jacobian, _ = self.slip_system(rho, *self._split(x), start)
+            return values, residual, jacobian
+
+        x = self._unknowns(coordinates, slips, directions)
+        values, residual, jacobian = evaluate(x)
         for _ in range(50):
-            if np.max(np.abs(residual)) <= 1e-11:
-                return coordinates, values
-            jacobian, _ = self._jacobian(values[4], values[1], values[2], values[3])
+            if np.max(np.abs(residual)) <= SLIP_TOLERANCE:
+                return (*self._split(x), values)
             try:
                 step = np.linalg.solve(jacobian, -residual)
             except np.linalg.LinAlgError:
                 break
             shrink = 1.0
             while True:
-                trial = coordinates.copy()
-                trial[self.mask] += shrink * step
-                trial_values, trial_residual = evaluate(trial)
+                trial = self._unit_directions(x + shrink * step)
+                trial_values, trial_residual, trial_jacobian = evaluate(trial)
                 if np.max(np.abs(trial_residual)) < np.max(np.abs(residual)) or shrink <= 1e-3:
                     break
                 shrink *= 0.5
-            coordinates, values, residual = trial, trial_values, trial_residual
+            x, values, residual, jacobian = trial, trial_values, trial_residual, trial_jacobian
             if np.max(np.abs(shrink * step)) < 1e-15:
                 if np.max(np.abs(residual)) <= 1e-8:
-                    return coordinates, values
+                    return (*self._split(x), values)
                 break
-        worst = int(self.state.nodes[self.entry_node[int(np.argmax(np.abs(residual)))]])
-        raise NonConvergenceError(
-            f"slip equations did not converge at parameter {rho:.12g} (node {worst})", node=worst, event="slide"
-        )
+        node = int(self.state.nodes[self._row_node(int(np.argmax(np.abs(residual))))])
+        raise NonConvergenceError(f"slip equations did not converge at parameter {rho:.12g} (node {node})", node=node, event="slide")
 
-    def rate_system(self, rho: float) -> tuple[np.ndarray, np.ndarray]:
-        """At ξ = 0: J = ∂(residual)/∂ξ (q, q) and ∂(residual)/∂ρ (q,) with every node moving with its body, per force scale."""
-        positions, normals, derivatives, normal_derivatives = self.geometry(rho, np.zeros((self.m, 2)))
-        forces = self.forces(positions, self.load_factor(rho))
-        jacobian, weights = self._jacobian(forces, normals, derivatives, normal_derivatives)
-        return jacobian, np.einsum("ei,ei->e", weights, self.base_force_rates[self.entry_node]) / self.force_scale
+    def _unit_directions(self, x: np.ndarray) -> np.ndarray:
+        """x with each slip direction ŝ scaled to unit length (|ŝ| = 1 is one of the equations; its
+        quadratic term would otherwise make full Newton steps overshoot)."""
+        p, q = len(self.slide), len(self.frictional)
+        directions = x[2 * p + q :].reshape(q, 3)
+        lengths = np.linalg.norm(directions, axis=1, keepdims=True)
+        return np.concatenate([x[: 2 * p + q], (directions / np.where(lengths > 0, lengths, 1.0)).ravel()])
 
-    def snapshot(self, rho: float, guess: np.ndarray) -> _Snapshot:
-        coordinates, (positions, normals, derivatives, normal_derivatives, forces) = self.solve_sliding(rho, guess)
-        load_factor = self.load_factor(rho)
-        position_rates = self.node_velocity
-        coordinate_rates = np.zeros((self.m, 2))
-        normal_rates = np.zeros((self.m, 3))
-        force_rates = self.base_force_rates
-        if len(self.slide):
-            jacobian, weights = self._jacobian(forces, normals, derivatives, normal_derivatives)
-            residual_rates = np.einsum("ei,ei->e", weights, self.base_force_rates[self.entry_node]) / self.force_scale
-            coordinate_rates[self.mask] = np.linalg.solve(jacobian, -residual_rates)
-            position_rates = position_rates + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
-            normal_rates = np.einsum("mj,mji->mi", coordinate_rates, normal_derivatives)
-            force_rates = (self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
-        modes = self.blocks.E.T @ (positions - self.rest).ravel() + load_factor * self.load_modes
-        return _Snapshot(
-            rho, load_factor, coordinates, positions, forces, normals, coordinate_rates, position_rates, force_rates,
-            normal_rates, derivatives[:, 0], modes,
-        )
+    def _row_node(self, row: int) -> int:
+        """The contact row t whose equation is row `row` of `slip_system`."""
+        p, q = len(self.slide), len(self.frictional)
+        if row < 2 * p:
+            return int(self.slide[row // 2])
+        row -= 2 * p
+        return int(self.frictional[row // 2 if row < 2 * q else (row - 2 * q) % q])
 
-    def alignment(self, snap: _Snapshot) -> np.ndarray:
-        """cos(angle between −f_t and the slip direction) (p,) of the frictional sliders; 1 at zero force."""
+    def _start_directions(self) -> np.ndarray:
+        """Slip directions (m, 3) at the interval's start: a slider's own (its slip velocity's), or
+        for one whose slip velocity is unknown or vanishes, its onset direction."""
+        directions = self.onset_directions(self.state.forces, self.stick_normals)
+        if self.state.slip_velocities is not None:
+            speed = np.linalg.norm(self.state.slip_velocities, axis=1)
+            use = speed > 1e-12 * max(speed.max(initial=0.0), 1e-300)
+            directions[use] = self.state.slip_velocities[use] / speed[use, None]
+        return directions
+
+    def rate_system(self, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
+        """∂R/∂x and ∂R/∂ρ of `slip_system` for a step starting at the snapshot (Δq = 0, γ = 0): the
+        rate problem there, ẋ = −J⁻¹ ∂R/∂ρ while every slider goes on sliding.
+
+        A slider at the cone's apex (μ f_n ≤ 1e-9 of the force scale, as a node that has just
+        joined with zero force) leaves its direction's rate undetermined (its friction rows lose
+        their ŝ-columns): for it the direction is held at the instant (ṡ·(n̂ × ŝ) = 0) and only
+        the cone's magnitude is kept, ŝ·d(f⊥ + μ f_n ŝ)/dρ = 0, as on a slip of fixed direction.
+        """
+        start = snap.positions - self.centers(snap.rho)[self.state.body]
+        _, _, jacobian, rates = self.slip_system(snap.rho, snap.coordinates, np.zeros(self.m), snap.directions, start)
+        p, q = len(self.slide), len(self.frictional)
         rows = self.frictional
         f_n = np.einsum("ij,ij->i", snap.forces[rows], snap.normals[rows])
-        tangential = snap.forces[rows] - f_n[:, None] * snap.normals[rows]
-        size = np.linalg.norm(tangential, axis=1)
-        direction = snap.slip_tangents[rows] / np.linalg.norm(snap.slip_tangents[rows], axis=1, keepdims=True)
-        cosine = -np.einsum("ij,ij->i", tangential, direction) / np.maximum(size, 1e-300)
-        negligible = (size <= 1e-9 * self.force_scale) | self._below_floor(snap, rows, size)
-        return np.where(negligible, 1.0, cosine)
+        for k in np.flatnonzero(self.mu[rows] * f_n <= 1e-9 * self.force_scale):
+            t = rows[k]
+            s, basis = snap.directions[t], self.state.slip_basis[t]
+            pair = 2 * p + 2 * k + np.arange(2)
+            magnitude = (basis @ s) @ jacobian[pair], (basis @ s) @ rates[pair]
+            jacobian[pair[0]], rates[pair[0]] = magnitude
+            jacobian[pair[1]], rates[pair[1]] = 0.0, 0.0
+            jacobian[pair[1], 2 * p + q + 3 * k + np.arange(3)] = np.cross(snap.normals[t], s)
+        return jacobian, rates
 
-    def _below_floor(self, snap: _Snapshot, rows: np.ndarray, size: np.ndarray) -> np.ndarray:
-        """Sliders `rows` whose tangential force `size` is under `realignment_floor` times the largest
-        normal force on their body: not re-aligned (see `SolidProblem`)."""
-        if not (self.problem.realignment_floor > 0 and len(rows)):
-            return np.zeros(len(rows), dtype=bool)
-        normal_forces = np.einsum("ij,ij->i", snap.forces, snap.normals)
-        bodies = self.state.body
-        largest = np.array([normal_forces[bodies == bodies[t]].max() for t in rows])
-        return size < self.problem.realignment_floor * largest
-
-    def misalignment(self, snap: _Snapshot, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """The R event function of frictional sliders (or `rows`) and its ρ-derivative, per force scale.
-
-        With u = −f_t·ŝ and w the part of f_t across ŝ, the angle between −f_t and ŝ is within the
-        bound θ_b exactly when u·tan θ_b − |w| ≥ 0; unlike cos θ − cos θ_b this is nearly linear
-        in ρ (f_t is), so Newton locates its root in a step or two. On a tip ŝ turns with the node
-        along its great circle, dŝ/dρ = −(dn̂/dρ·ŝ) n̂; on the table it is fixed.
-        """
-        rows = self.frictional if rows is None else rows
-        forces, normals = snap.forces[rows], snap.normals[rows]
-        rates, normal_rates = snap.force_rates[rows], snap.normal_rates[rows]
-        f_n = np.einsum("ij,ij->i", forces, normals)[:, None]
-        tangential = forces - f_n * normals
-        tangential_rate = rates - (np.einsum("ij,ij->i", rates, normals)[:, None] + np.einsum("ij,ij->i", forces, normal_rates)[:, None]) * normals - f_n * normal_rates
-        direction = snap.slip_tangents[rows] / np.linalg.norm(snap.slip_tangents[rows], axis=1, keepdims=True)
-        direction_rate = -np.einsum("ij,ij->i", normal_rates, direction)[:, None] * normals
-        along = -np.einsum("ij,ij->i", tangential, direction)
-        along_rate = -np.einsum("ij,ij->i", tangential_rate, direction) - np.einsum("ij,ij->i", tangential, direction_rate)
-        across = tangential + along[:, None] * direction
-        across_rate = tangential_rate + along_rate[:, None] * direction + along[:, None] * direction_rate
-        size = np.linalg.norm(across, axis=1)
-        size_rate = np.where(
-            size > 0, np.einsum("ij,ij->i", across, across_rate) / np.maximum(size, 1e-300), np.linalg.norm(across_rate, axis=1)
+    def snapshot(self, rho: float, base: _Snapshot | None = None) -> _Snapshot:
+        """The configuration at ρ, its sliders stepped from `base` (a snapshot at ρ_b ≤ ρ; None: the interval's start)."""
+        coordinates, _, directions, (positions, normals, derivatives, normal_derivatives, forces) = self.solve_sliding(rho, base)
+        load_factor = self.load_factor(rho)
+        modes = self.blocks.E.T @ (positions - self.rest).ravel() + load_factor * self.load_modes
+        snap = _Snapshot(
+            rho, load_factor, coordinates, positions, forces, normals, np.zeros((self.m, 2)), np.zeros(self.m), directions,
+            self.node_velocity, self.base_force_rates, np.zeros((self.m, 3)), modes,
         )
-        slope = np.sqrt(1.0 - self.cos_misalignment**2) / self.cos_misalignment
-        value, rate = (slope * along - size) / self.force_scale, (slope * along_rate - size_rate) / self.force_scale
-        floor = self._below_floor(snap, rows, np.linalg.norm(tangential, axis=1))
-        return np.where(floor, 1.0, value), np.where(floor, 0.0, rate)
+        if len(self.slide):
+            jacobian, rates = self.rate_system(snap)
+            coordinate_rates, slip_rates, _ = self._split(np.linalg.solve(jacobian, -rates))
+            position_rates = self.node_velocity + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
+            snap = replace(
+                snap,
+                coordinate_rates=coordinate_rates,
+                slip_rates=slip_rates,
+                position_rates=position_rates,
+                force_rates=(self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3),
+                normal_rates=np.einsum("mj,mji->mi", coordinate_rates, normal_derivatives),
+            )
+        return snap
 
     def free_points(self, snap: _Snapshot, rows: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """Positions (s, 3) of the free candidate nodes (or of `rows` of them) and their rates per unit ρ.
@@ -777,8 +832,8 @@ class _Interval:
         m, frictional, free = self.m, self.frictional, self.free
         nodes, bodies = self.state.nodes, self.state.body
         per_node = np.repeat(np.arange(m)[:, None], 2, axis=1)[self._contact_mask]
-        kinds = [np.array([["B", "C"]] * m).reshape(m, 2)[self._contact_mask], np.full(len(frictional), "D"), np.full(len(frictional), "R")]
-        rows = [per_node, frictional, frictional]
+        kinds = [np.array([["B", "C"]] * m).reshape(m, 2)[self._contact_mask], np.full(len(frictional), "D")]
+        rows = [per_node, frictional]
         for _ in self.problem.bodies:
             kinds.append(np.full(len(free), "A"))
             rows.append(np.arange(len(free)))
@@ -796,14 +851,13 @@ class _Interval:
         return (str(self._label_kinds[index]), int(self._label_nodes[index]), int(self._label_bodies[index]))
 
     def event_values(self, snap: _Snapshot) -> np.ndarray:
-        """B: f_n; C: μf_n − |f_t| (per force scale); D: slip rate (per size/length); R: alignment
-        within its bound (`misalignment`); A: gap (per size). Positive while the configuration is valid."""
+        """B: f_n; C: μf_n − |f_t| (per force scale); D: slip rate (slip over the phase's length per
+        size); A: gap (per size). Positive while the configuration is valid."""
         f_n = np.einsum("ij,ij->i", snap.forces, snap.normals)
         tangential = np.linalg.norm(snap.forces - f_n[:, None] * snap.normals, axis=1)
         per_node = np.column_stack([f_n, self.mu * f_n - tangential]) / self.force_scale
         parts = [per_node[self._contact_mask]]
-        parts.append(snap.coordinate_rates[self.frictional, 0] * self.speeds * self.length / self.size)
-        parts.append(self.misalignment(snap)[0])
+        parts.append(snap.slip_rates[self.frictional] * self.length)
         if len(self.free):
             points, _ = self.free_points(snap)
             centers = self.centers(snap.rho)
@@ -821,11 +875,7 @@ class _Interval:
             shape = self.problem.bodies[k].shape
             return float(shape.gap(relative)[0]) / self.size, float(shape.gap_rate(relative, rate - self.velocities[k])[0]) / self.size
         if kind == "D":
-            value = snap.coordinate_rates[t, 0] * self.shapes[t].slip_speed() * self.length / self.size
-            return float(value), float("nan")
-        if kind == "R":
-            value, rate = self.misalignment(snap, np.array([t]))
-            return float(value[0]), float(rate[0])
+            return float(snap.slip_rates[t] * self.length), float("nan")
         force, normal, rate, normal_rate = snap.forces[t], snap.normals[t], snap.force_rates[t], snap.normal_rates[t]
         f_n = force @ normal
         rate_n = rate @ normal + force @ normal_rate
@@ -896,7 +946,6 @@ def advance_solid(
     stop: Callable[[SolidState], str | None] | None = None,
     max_events: int = 5000,
     progress: Callable[[float], None] | None = None,
-    max_misalignment_deg: float = DEFAULT_MISALIGNMENT_DEG,
 ) -> SolidAdvance:
     """Move the bodies by velocities·ρ (and the load factor by load_rate·ρ) for ρ over [ρ₀, ρ₀ + length].
 
@@ -915,13 +964,10 @@ def advance_solid(
     if not np.isfinite(load_rate):
         raise ValueError(f"load_rate must be finite, got {load_rate}")
     with threadpool_limits(limits=1, user_api="blas"):
-        cos_bound = float(np.cos(np.radians(max_misalignment_deg)))
-        return _advance(
-            problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress, cos_bound
-        )
+        return _advance(problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress)
 
 
-def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress, cos_bound):
+def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress):
     start_parameter = state.parameter
     end = start_parameter + length
     tolerance = 1e-12 * max(length, 1e-300)
@@ -945,15 +991,15 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         candidate is checked: one inside a body (its A event was missed: not watched) is returned in
         `missed`, the watch set grows by those within the margin."""
         settled, cascade, watch, interval, start = _settle(
-            problem, configurations, current, watch, velocities, load_rate, length, cos_bound, released
+            problem, configurations, current, watch, velocities, load_rate, length, released
         )
         if _all_watched(problem, settled, watch):
             return settled, cascade, watch, interval, start, watch[:0]
         missed, near = _unwatched(interval, start, watch, margin)
         if len(near):
             watch = np.union1d(watch, near)
-            interval = _make_interval(problem, configurations, settled, watch, velocities, load_rate, length, cos_bound)
-            start = interval.snapshot(settled.parameter, np.zeros((interval.m, 2)))
+            interval = _make_interval(problem, configurations, settled, watch, velocities, load_rate, length)
+            start = interval.snapshot(settled.parameter)
         return settled, cascade, watch, interval, start, missed
 
     try:
@@ -972,7 +1018,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
             if hit is None:
                 missed = watch[:0] if _all_watched(problem, state, watch) else _unwatched(interval, final, watch, margin)[0]
                 if len(missed):  # an unwatched node entered a body before the end: redo with it watched
-                    watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length, cos_bound)
+                    watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length)
                     continue
                 state = _state_at(interval, final)
                 break
@@ -988,7 +1034,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                 state = applied
                 raise
             if len(missed):
-                watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length, cos_bound)
+                watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length)
                 continue
             events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
             events.extend(cascade)
@@ -1045,22 +1091,21 @@ def _unwatched(interval: _Interval, snap: _Snapshot, watch: np.ndarray, margin: 
     return free[outside][gaps <= -1e-9 * interval.size], free[outside][gaps < margin]
 
 
-def _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length, cos_bound):
+def _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length):
     """The interval from `state` again, watching the `missed` nodes too; (watch, interval, start snapshot)."""
     watch = np.union1d(watch, missed)
     log.debug("redoing the interval from parameter %.12g watching nodes %s", state.parameter, missed.tolist())
-    interval = _make_interval(problem, configurations, state, watch, velocities, load_rate, length, cos_bound)
-    return watch, interval, interval.snapshot(state.parameter, np.zeros((interval.m, 2)))
+    interval = _make_interval(problem, configurations, state, watch, velocities, load_rate, length)
+    return watch, interval, interval.snapshot(state.parameter)
 
 
-def _make_interval(problem, configurations: _Configurations, state, watch, velocities, load_rate, length, cos_bound) -> _Interval:
+def _make_interval(problem, configurations: _Configurations, state, watch, velocities, load_rate, length) -> _Interval:
     interval = _Interval(problem, state, velocities, load_rate, configurations.get(state.nodes, watch))
     rate_scale = np.abs(interval.blocks.C).max() * np.abs(velocities).max() * length
     load_scale = np.abs(interval.load_forces).max() * max(abs(load_rate) * length, state.load_factor)
     current = np.abs(state.forces).max() if len(state.forces) else 0.0
     interval.force_scale = max(current, rate_scale, load_scale, 1e-300)
     interval.length = length
-    interval.cos_misalignment = cos_bound
     return interval
 
 
@@ -1070,17 +1115,16 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
     if len(interval.slide) == 0:
         roots = [r for r in interval.affine_roots(start, end - rho0) if r[0] > rho0 + tolerance]
         hit, rho_hit = _earliest(roots, tie)
-        final = interval.snapshot(rho_hit if hit else end, start.coordinates)
+        final = interval.snapshot(rho_hit if hit else end)
         return hit, final
     values0 = interval.event_values(start)
     armed = values0 > 1e-9
     previous, previous_values, rho = start, values0, rho0
     while rho < end - tolerance:
         rho_next = rho + step if rho + step < end - tolerance else end
-        guess = previous.coordinates + previous.coordinate_rates * (rho_next - rho)
         failure = None
         try:
-            current = interval.snapshot(rho_next, guess)
+            current = interval.snapshot(rho_next, previous)
         except NonConvergenceError as error:
             failure = error
             current = _last_solvable(interval, previous, rho_next, tolerance)
@@ -1130,7 +1174,7 @@ def _first_crossing(interval, left: _Snapshot, left_values, right: _Snapshot, ri
         if i != index and values[i] > 0 and after > rho_hit:
             rate = interval.event_value(at_hit, int(i))[1]
             if not values[i] + 2.0 * min(rate, 0.0) * (after - rho_hit) > 0:  # NaN rate (D): solve
-                at_after = interval.snapshot(after, left.coordinates + left.coordinate_rates * (after - left.rho))
+                at_after = interval.snapshot(after, left)
                 tied_values = interval.event_values(at_after)
                 break
     together = {interval.label(index)} | {interval.label(int(i)) for i in order if tied_values[i] <= 0 or values[i] <= 0}
@@ -1143,11 +1187,11 @@ def _refine(interval: _Interval, left: _Snapshot, left_value: float, right: _Sna
 
     Newton on the analytic derivative of the event function along the interval's path, kept inside
     the shrinking bracket (bisection when a step leaves it); to `tolerance` in ρ. Slip rates (D)
-    have no cheap derivative: Brent. Snapshots are solved from the left one's first-order guess.
+    have no cheap derivative: Brent. Sliders step from the left snapshot.
     """
 
     def at(rho: float) -> _Snapshot:
-        return interval.snapshot(rho, left.coordinates + left.coordinate_rates * (rho - left.rho))
+        return interval.snapshot(rho, left)
 
     if interval.label(index)[0] == "D":
         rho = _root(lambda r: interval.event_value(at(r), index)[0], left.rho, right.rho, tolerance)
@@ -1177,7 +1221,7 @@ def _last_solvable(interval: _Interval, left: _Snapshot, right: float, tolerance
     while hi - lo > tolerance:
         middle = 0.5 * (lo + hi)
         try:
-            good = interval.snapshot(middle, good.coordinates + good.coordinate_rates * (middle - good.rho))
+            good = interval.snapshot(middle, good)
             lo = middle
         except NonConvergenceError:
             hi = middle
@@ -1211,15 +1255,23 @@ def _state_at(interval: _Interval, snap: _Snapshot) -> SolidState:
     state = interval.state
     centers = interval.centers(snap.rho)
     field = DeferredField(interval.problem.reduction, interval.dofs, snap.forces.ravel(), snap.modes, snap.load_factor, interval.deflection)
-    # Sliding nodes restart their slip coordinates from here, keeping their fixed directions.
+    relative = snap.positions - centers[state.body]
+    # Sliders restart their slip coordinates from here, in the tangents of where they are.
+    basis = state.slip_basis.copy()
+    for _, shape, rows in interval.groups:
+        basis[rows] = shape.tangent_basis(relative[rows])
+    slip_velocities = np.zeros_like(relative)
+    slip_velocities[interval.slide] = (snap.position_rates - interval.node_velocity)[interval.slide]
     return replace(
         state,
         parameter=snap.rho,
         load_factor=snap.load_factor,
         centers=centers,
-        relative=snap.positions - centers[state.body],
+        slip_basis=basis,
+        relative=relative,
         forces=snap.forces,
         displacement_field=field,
+        slip_velocities=slip_velocities,
     )
 
 
@@ -1235,14 +1287,8 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
         t = nodes.index(node)
         if kind == "B":
             remove.add(t)
-        elif kind in ("C", "R"):
-            normal = snap.normals[t]
-            tangential = snap.forces[t] - (snap.forces[t] @ normal) * normal
-            if np.linalg.norm(tangential) <= 1e-9 * interval.force_scale:
-                rate = snap.force_rates[t]
-                tangential = rate - (rate @ normal) * normal
-            shape = problem.bodies[k].shape
-            basis[t] = shape.slip_basis(state.relative[t], tangential, problem.bodies[k].mu == 0.0)
+        elif kind == "C":
+            basis[t] = problem.bodies[k].shape.tangent_basis(state.relative[t][None])[0]
             dofs[t] = 2 if problem.bodies[k].mu == 0.0 else 1
         elif kind == "D":
             dofs[t] = 0
@@ -1259,7 +1305,7 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
             nodes.append(node)
             body.append(k)
             dofs.append(2 if frictionless else 0)
-            basis.append(shape.slip_basis(point, np.zeros(3), True) if frictionless else np.zeros((2, 3)))
+            basis.append(shape.tangent_basis(point[None])[0] if frictionless else np.zeros((2, 3)))
             relative.append(point)
             forces.append(np.zeros(3))
     keep = [t for t in range(len(nodes)) if t not in remove]
@@ -1271,6 +1317,7 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
         slip_basis=np.array([basis[t] for t in keep]).reshape(-1, 2, 3),
         relative=np.array([relative[t] for t in keep]).reshape(-1, 3),
         forces=np.array([forces[t] for t in keep]).reshape(-1, 3),
+        slip_velocities=None,
     )
 
 
@@ -1308,11 +1355,10 @@ def _recompute(problem: SolidProblem, force_scale: float, state: SolidState) -> 
         return state
     load_scale = np.abs(interval.load_forces).max() * state.load_factor
     interval.force_scale = max(force_scale, load_scale, 1e-300)
-    snap = interval.snapshot(state.parameter, np.zeros((interval.m, 2)))
-    return _state_at(interval, snap)
+    return _state_at(interval, interval.snapshot(state.parameter))
 
 
-def _settle(problem, configurations, state, watch, velocities, load_rate, length, cos_bound, released=frozenset(), max_rounds: int | None = None):
+def _settle(problem, configurations, state, watch, velocities, load_rate, length, released=frozenset(), max_rounds: int | None = None):
     """Cascade the zero-length transitions a new configuration needs at once.
 
     released: nodes the events that led here released. Returns (settled state with forces and
@@ -1323,8 +1369,8 @@ def _settle(problem, configurations, state, watch, velocities, load_rate, length
     rounds = max_rounds or 4 * (len(state.nodes) + 5)
     seen: dict[tuple[str, int], int] = {}
     for _ in range(rounds):
-        interval = _make_interval(problem, configurations, state, watch, velocities, load_rate, length, cos_bound)
-        snap = interval.snapshot(state.parameter, np.zeros((interval.m, 2)))
+        interval = _make_interval(problem, configurations, state, watch, velocities, load_rate, length)
+        snap = interval.snapshot(state.parameter)
         hit = _immediate(interval, snap, released | {node for kind, node in seen if kind == "B"})
         if not hit:
             # The interval stays valid from the settled state: its slip coordinates start where the
@@ -1379,10 +1425,7 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
     on_cone = sticking & ~outside & (g <= 1e-9 * scale)
     hit = [("B", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(release)]
     hit.extend(("C", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(outside))
-    cosines = interval.alignment(snap)
-    reversing = snap.coordinate_rates[interval.frictional, 0] < 0
-    for t in interval.frictional[~reversing & (cosines < interval.cos_misalignment - 1e-12)]:
-        hit.append(("R", int(nodes[t]), int(bodies[t])))
+    reversing = snap.slip_rates[interval.frictional] < 0
     if len(interval.free):
         points, rates = interval.free_points(snap)
         centers = interval.centers(snap.rho)
@@ -1398,47 +1441,69 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
             touching = np.flatnonzero(inside | ((gap <= 1e-9 * interval.size) & (gap_rate < 0)))
             hit.extend(("A", int(interval.free[q]), k) for q in touching)
     if not hit and (np.any(on_cone & (dg < 0)) or np.any(reversing)):
-        hit = _friction_modes(interval, snap, np.flatnonzero(on_cone), dict(zip(interval.frictional.tolist(), cosines)))
+        hit = _friction_modes(interval, snap, np.flatnonzero(on_cone))
     return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))
 
 
-def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray, cosines: dict[int, float]):
+def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray):
     """Consistent stick/slip modes at this instant for the sliders and the sticking nodes on their cones.
 
-    Every such node t gets a slip direction ŝ_t (a slider keeps its own; a sticking node takes −f̂_t,
-    as at an onset) and the residual r_t = (f·ŝ_t + μ f·n̂)/scale, zero on the cone. With the slip
-    rates z = dξ/dρ of those nodes the residual rates are w = q + J z (J = ∂r/∂ξ as in the slip
-    Newton solve, q = ∂r/∂ρ with every node moving with its body): the rate problem is the linear
-    complementarity problem z ≥ 0, w ≥ 0, zᵀw = 0 (slide with z > 0 staying on the cone, or stick
-    with the cone function not decreasing), solved by Lemke's method; frictionless sliders are
-    bilateral and eliminated first. A slider whose slip stops while its force is misaligned is
-    re-aligned (R) first, so that it stops on the cone. Returns the transitions (C, D, R).
+    Every such node t may slide along its slip direction ŝ_t (a slider keeps its own; a sticking
+    node takes −f⊥/|f⊥|, as at an onset) at a rate z_t ≥ 0; frictionless sliders move freely with
+    no tangential force (bilateral, eliminated). The rates of the cone functions
+    w_t = d(μ f_n − |f⊥|)/dρ = μ(n̂·ḟ + f·dn̂) + ŝ·ḟ − f_n ŝ·dn̂ are affine in z, w = M z + q: the
+    linear complementarity problem z ≥ 0, w ≥ 0, zᵀw = 0 (slide with z > 0 staying on the cone, or
+    stick with the cone function not decreasing), solved by Lemke's method. Returns the
+    transitions (C, D).
     """
     problem, state = interval.problem, _state_at(interval, snap)
     dofs, basis = state.slip_dofs.copy(), state.slip_basis.copy()
     for t in on_cone:
-        k = int(state.body[t])
-        normal = snap.normals[t]
-        tangential = snap.forces[t] - (snap.forces[t] @ normal) * normal
-        if np.linalg.norm(tangential) <= 1e-9 * interval.force_scale:
-            rate = snap.force_rates[t]
-            tangential = rate - (rate @ normal) * normal
-        basis[t] = problem.bodies[k].shape.slip_basis(state.relative[t], tangential, False)
+        basis[t] = problem.bodies[int(state.body[t])].shape.tangent_basis(state.relative[t][None])[0]
         dofs[t] = 1
     trial = _Interval(problem, replace(state, slip_dofs=dofs, slip_basis=basis), interval.velocities, interval.load_rate, interval.config)
     trial.force_scale = interval.force_scale
-    jacobian, rates = trial.rate_system(snap.rho)
-    frictional = np.flatnonzero(trial.entry_frictional)
-    bilateral = np.flatnonzero(~trial.entry_frictional)
-    M = jacobian[np.ix_(frictional, frictional)]
-    q = rates[frictional]
-    if len(bilateral):
-        coupling = np.linalg.solve(jacobian[np.ix_(bilateral, bilateral)], np.column_stack([jacobian[np.ix_(bilateral, frictional)], rates[bilateral]]))
-        M = M - jacobian[np.ix_(frictional, bilateral)] @ coupling[:, :-1]
-        q = q - jacobian[np.ix_(frictional, bilateral)] @ coupling[:, -1]
-    rows = trial.entry_node[frictional]
+    directions = trial.onset_directions(snap.forces, snap.normals)
+    directions[interval.frictional] = snap.directions[interval.frictional]
+    rows, free = trial.frictional, trial.frictionless
+    _, normals, tangents, normal_derivatives = trial.geometry(snap.rho, np.zeros((trial.m, 2)))
+    m = trial.m
+    stiffness = trial.blocks.C.reshape(m, 3, m, 3)
+    # Unknown rates y = (z of the frictional candidates, ξ̇ of the frictionless sliders): per unit
+    # of each, the force rates on every contact node (m, 3, k) and the normal rates of its own node.
+    velocity = np.concatenate([directions[rows], tangents[free].reshape(-1, 3)]).reshape(-1, 3)
+    owner = np.concatenate([rows, np.repeat(free, 2)]).astype(np.int64)
+    own_xi = np.concatenate([np.einsum("tci,ti->tc", basis[rows], directions[rows]), np.tile(np.eye(2), (len(free), 1))])
+    force_columns = np.einsum("aijk,jk->aij", stiffness[:, :, owner, :], velocity)
+    normal_columns = np.einsum("jc,jci->ji", own_xi, normal_derivatives[owner])  # (k, 3) on node owner[j]
+    f, n, f_rate = snap.forces, normals, trial.base_force_rates
+    f_n = np.einsum("ij,ij->i", f, n)
+
+    def cone_rates(t, force_rate, normal_rate):
+        s_t, mu = directions[t], trial.mu[t]
+        return mu * (n[t] @ force_rate + f[t] @ normal_rate) + s_t @ force_rate - f_n[t] * (s_t @ normal_rate)
+
+    k = len(owner)
+    W = np.zeros((len(rows), k))
+    w0 = np.array([cone_rates(t, f_rate[t], np.zeros(3)) for t in rows])
+    E = np.zeros((2 * len(free), k))
+    e0 = np.einsum("tai,ti->ta", tangents[free], f_rate[free]).ravel()
+    for j in range(k):
+        normal_rate = np.zeros((m, 3))
+        normal_rate[owner[j]] = normal_columns[j]
+        W[:, j] = [cone_rates(t, force_columns[t, :, j], normal_rate[t]) for t in rows]
+        own = np.zeros((m, 3))
+        own[owner[j]] = -f_n[owner[j]] * normal_rate[owner[j]]
+        E[:, j] = np.einsum("tai,ti->ta", tangents[free], force_columns[free, :, j] + own[free]).ravel()
+    q_count = len(rows)
+    M, q = W[:, :q_count], w0
+    if len(free):
+        coupling = np.linalg.solve(E[:, q_count:], np.column_stack([E[:, :q_count], e0]))
+        M = M - W[:, q_count:] @ coupling[:, :-1]
+        q = q - W[:, q_count:] @ coupling[:, -1]
+    scale = trial.force_scale
     try:
-        z = solve_lcp(M, q)
+        z = solve_lcp(M / scale, q / scale)
     except ComplementarityError:
         worst = int(state.nodes[rows[int(np.argmin(q))]])
         raise NonConvergenceError(
@@ -1453,5 +1518,5 @@ def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray, c
         if state.slip_dofs[t] == 0 and slip_rate > 0:
             hit.append(("C", node, body))
         elif state.slip_dofs[t] == 1 and slip_rate <= 0:
-            hit.append(("R" if cosines[int(t)] < 1 - 1e-9 else "D", node, body))
+            hit.append(("D", node, body))
     return hit

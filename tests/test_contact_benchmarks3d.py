@@ -48,10 +48,10 @@ def test_set_ups_name_a_bad_argument():
         indented_block(3, contact_ratio=float("nan"))
 
 
-def test_frictionless_tip_slides_on_the_sphere_in_any_direction():
+def test_a_node_slides_on_the_sphere_in_any_direction():
     tip = HemisphericalTip(0.01)
     start = tip.project(np.array([0.3, -0.2, -1.0]))
-    basis = tip.slip_basis(start, np.zeros(3), True)
+    basis = tip.tangent_basis(start[None])[0]
     normal = start / np.linalg.norm(start)
     assert np.allclose(basis @ basis.T, np.eye(2), atol=1e-12) and np.allclose(basis @ normal, 0, atol=1e-12)
     coordinates = np.array([[2e-3, -1e-3]])
@@ -75,8 +75,8 @@ def test_platen_is_the_table_turned():
     points = np.array([[0.1, 0.2, 0.3], [0.0, -0.1, -0.2]])
     assert np.allclose(plate.gap(points), -table.gap(points))
     assert np.allclose(plate.entry_parameter(-points, np.tile([0, 0, 1.0], (2, 1))), [0.3, np.inf])  # below, rising
-    assert np.allclose(table.slip_basis(points[0], np.zeros(3), True), [[1, 0, 0], [0, 1, 0]])
-    assert np.allclose(plate.slip_basis(points[0], np.array([1.0, 0, 5.0]), False)[0], [-1, 0, 0])
+    assert np.allclose(table.tangent_basis(points[:1])[0], [[1, 0, 0], [0, 1, 0]])
+    assert np.allclose(np.abs(plate.tangent_basis(points[:1])[0]), [[1, 0, 0], [0, 1, 0]])
     with pytest.raises(ValueError, match="normal_vector"):
         Platen((0.0, 0.0, 0.0))
 
@@ -161,8 +161,11 @@ def test_frictionless_contact_mechanics_at_every_frame(series, request):
 # --------------------------------------------------------------------------- Cattaneo–Mindlin
 @pytest.fixture(scope="module")
 def cattaneo():
-    """Block and tip as above at 3 elements per a, ν = 0.45 (Dundurs β = 0.09), μ = 0.5, preloaded by 3 P."""
-    return cattaneo_stick_zones_3d(3, mu=0.5, nu=0.45)
+    """Block and tip as above at 4 elements per a, ν = 0.45 (Dundurs β = 0.09), μ = 0.5, preloaded by 3 P.
+
+    With the exact circular cone, 3 elements per a leave the stick radius at Q = 0.75 μP 0.10 a
+    short of Mindlin's (a stick zone about two elements across); 4 bring it to 0.04 a."""
+    return cattaneo_stick_zones_3d(4, mu=0.5, nu=0.45)
 
 
 def nearest_zone(run, target):
@@ -193,50 +196,33 @@ def test_stick_zone_shrinks_monotonically_under_a_constant_normal_load(cattaneo)
 
 
 def tip_forces(cattaneo, frame):
-    """Normal and tangential force magnitudes (m,) on the tip's contacts, their slip modes, and the re-alignment floor."""
+    """Normal and tangential force magnitudes (m,) on the tip's contacts and their slip modes."""
     model, problem = cattaneo.model, cattaneo.tangential_problem
     mine = frame.body == model.body
     normals = problem.bodies[model.body].shape.normal(frame.relative[mine])
     f_n = np.einsum("ij,ij->i", frame.forces[mine], normals)
     f_t = np.linalg.norm(frame.forces[mine] - f_n[:, None] * normals, axis=1)
-    return f_n, f_t, frame.slip_dofs[mine], problem.realignment_floor * f_n.max()
+    return f_n, f_t, frame.slip_dofs[mine]
 
 
 def tip_opposition(cattaneo, frame):
-    """cos(−f_t, slip) of the frictional sliders on the tip, in tip-contact order."""
+    """cos(−f_t, slip velocity) of the frictional sliders on the tip, in tip-contact order."""
     on_tip = frame.body[frame.slip_dofs == 1] == cattaneo.model.body
     return slip_opposition(cattaneo.tangential_problem, frame)[on_tip]
 
 
 def test_coulomb_at_every_frame_of_the_tangential_phase(cattaneo):
-    """Sticking tip contacts in the cone; sliding ones on it (within the 10° bound, or below the floor), opposing the slip."""
-    mu, bound = cattaneo.mu, 1 / np.cos(np.radians(10.0))
+    """The circular cone exactly: sticking tip contacts inside it, sliding ones on it to 1e-9 of the
+    largest force, their friction opposite their slip velocity (maximum dissipation)."""
+    mu = cattaneo.mu
+    sliders = 0
     for frame in cattaneo.tangential.frames:
-        f_n, f_t, modes, floor = tip_forces(cattaneo, frame)
+        f_n, f_t, modes = tip_forces(cattaneo, frame)
         sticking, sliding = modes == 0, modes == 1
-        assert np.all(f_n >= -1e-9 * f_n.max())
-        assert np.all(f_t[sticking] <= mu * f_n[sticking] * (1 + 1e-9) + 1e-12 * f_n.max())
-        assert np.all(f_t[sliding] <= bound * mu * f_n[sliding] + floor)
-        assert np.all(f_t[sliding] >= mu * f_n[sliding] - 1e-6 * f_n.max())  # on the cone (Newton tolerance)
-        assert np.all(tip_opposition(cattaneo, frame)[f_t[sliding] >= floor] >= 1 / bound - 1e-9)
-
-
-def test_the_misalignment_bound_given_is_the_one_kept(cattaneo):
-    """advance_solid(max_misalignment_deg=30): sliders turn beyond 10° (the default) but not beyond 30°."""
-    model, mu = cattaneo.model, cattaneo.mu
-    sideways = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-
-    def half(state):
-        return "Q/μP = 0.5" if state.body_force(model.body)[0] >= 0.5 * mu * model.load(state) else None
-
-    loose = advance_solid(
-        cattaneo.tangential_problem, cattaneo.tangential.frames[0], cattaneo.tangential.state.parameter, sideways,
-        stop=half, max_misalignment_deg=30.0,
-    )
-    angles = []
-    for frame in loose.frames:
-        _, f_t, modes, floor = tip_forces(cattaneo, frame)
-        angles.extend(np.degrees(np.arccos(np.clip(tip_opposition(cattaneo, frame)[f_t[modes == 1] >= floor], -1, 1))))
-    default_r = sum(1 for event in cattaneo.tangential.events if event.type == "R" and event.parameter <= loose.state.parameter)
-    assert 10.5 < max(angles) <= 30.0 + 1e-6
-    assert sum(1 for event in loose.events if event.type == "R") < default_r
+        scale = f_n.max()
+        assert np.all(f_n >= -1e-9 * scale)
+        assert np.all(f_t[sticking] <= mu * f_n[sticking] + 1e-9 * scale)
+        assert np.all(np.abs(f_t[sliding] - mu * f_n[sliding]) <= 1e-9 * scale)
+        assert np.all(tip_opposition(cattaneo, frame) >= 1 - 1e-9)
+        sliders += int(sliding.sum())
+    assert sliders > 50

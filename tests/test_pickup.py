@@ -7,7 +7,7 @@ import pytest
 
 from app.pickup import contact_triangles, result_document
 from app.scenario import PickupScenario, ScenarioError, load_scenario, parse_scenario
-from solver.events3d import DEFAULT_MISALIGNMENT_DEG, SolidProblem, advance_solid, contact_solution, slip_opposition
+from solver.events3d import SolidProblem, advance_solid, contact_solution, slip_opposition
 from solver.fem import GRAVITY
 from solver.mesh3d import sphere_mesh
 from solver.pickup import (
@@ -21,7 +21,6 @@ from solver.pickup import (
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "pickup_sphere.json"
 RADIUS, MASS, E, NU, MU = 0.05, 0.42, 5e4, 0.03, 0.8
-COS_BOUND = np.cos(np.radians(DEFAULT_MISALIGNMENT_DEG))
 
 
 @pytest.fixture(scope="module")
@@ -109,11 +108,11 @@ def test_equilibrium_with_gravity_at_every_frame(any_run):
         assert np.abs(force).max() <= 1e-8 * scale
         assert np.abs(moment).max() <= 1e-8 * scale * RADIUS
         count += 1
-    assert count > 20
+    assert count >= 15
 
 
 def test_coulomb_on_tips_and_table_at_every_frame(any_run):
-    """Compressive; sticking inside the cone; sliding: f·ŝ = −μ f_n and |f_t| ≤ μ f_n / cos(bound), opposing slip."""
+    """Compressive; sticking inside the cone; sliding on it (|f_t| = μ f_n) and opposite the slip velocity."""
     solid, result = any_run
     tolerance = 1e-7 * MASS * GRAVITY
     sliders = 0
@@ -128,10 +127,10 @@ def test_coulomb_on_tips_and_table_at_every_frame(any_run):
             if frame.slip_dofs[t] == 0:
                 assert f_t <= mu * f_n + tolerance, (phase, node)
             else:
-                assert f_t <= mu * f_n / COS_BOUND + tolerance, (phase, node)
+                assert abs(f_t - mu * f_n) <= tolerance, (phase, node)
         opposition = slip_opposition(problem, frame)
         sliders += len(opposition)
-        assert np.all(opposition >= COS_BOUND - 1e-7)
+        assert np.all(opposition >= 1 - 1e-9)
     assert sliders > 10
 
 
