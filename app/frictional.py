@@ -3,18 +3,28 @@
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
 from app.scenario import Scenario, ScenarioError
-from solver.events import Advance, ContactProblem, ContactState, FingerModel, NonConvergenceError, advance, initial_state
-from solver.grasp import ADVERSARY, resist_adversary, touching_center
+from solver.events import (
+    Advance,
+    ContactInvariantError,
+    ContactProblem,
+    ContactState,
+    FingerModel,
+    NonConvergenceError,
+    advance,
+    initial_state,
+    nodes_inside_tip,
+)
+from solver.grasp import ADVERSARY, outward_normal, resist_adversary, touching_center
 from solver.mesh import Mesh2D
 from solver.reduced import ContactReduction
 from solver.squeeze import pure_squeeze, stable_squeeze
-from solver.tips import CircularTip
+from solver.tips import CircularTip, largest_touching_radius
 
 FINGER_NAMES = ("F1", "F2", "A")
 Progress = Callable[[str, float], None]
@@ -35,6 +45,24 @@ def squeeze_velocities(scenario: Scenario, red: ContactReduction, i: int, j: int
     return direction.reshape(2, 2), float(squeeze.depth)
 
 
+def check_tip_fits(problem: ContactProblem, positions: np.ndarray, finger: int, node: int, center: np.ndarray) -> None:
+    """Refuse (ScenarioError naming `fingers.<name>`) a tip centred at `center` to touch `node` that
+    overlaps the object, whose nodes are at `positions` (n, 2): see `solver.events.initial_state`
+    for why an overlap is refused rather than resolved."""
+    model = problem.fingers[finger]
+    inside, depths = nodes_inside_tip(problem, positions, center, model.tip, np.array([node]))
+    if len(inside) == 0:
+        return
+    others = positions[np.setdiff1d(problem.boundary, [node])]
+    fits = largest_touching_radius(positions[node], outward_normal(positions, problem.boundary, node), others)
+    listed = ", ".join(str(int(q)) for q in inside)
+    raise ScenarioError(
+        f"fingers.{model.name}: its tip (tip_radius {model.tip.radius:.6g} m) touching node {node} overlaps the "
+        f"object: boundary nodes {listed} are inside it (up to {1e3 * depths.max():.3g} mm deep); a round tip "
+        f"touching node {node} along the boundary normal fits up to radius {fits:.6g} m — place it elsewhere or make it smaller"
+    )
+
+
 def add_adversary(state: ContactState, mesh: Mesh2D, node: int, radius: float) -> ContactState:
     """The state with A's tip touching `node` of the deformed object from outside (a new sticking contact)."""
     if node in state.nodes.tolist():
@@ -53,10 +81,33 @@ def add_adversary(state: ContactState, mesh: Mesh2D, node: int, radius: float) -
     )
 
 
+@dataclass(frozen=True, eq=False)
+class FrictionalRun:
+    """The engine's record of a frictional scenario: the fingers, the problems of the phases, each
+    phase's run (squeeze, resistance) in order, and Algorithm 1's status and reason."""
+
+    models: tuple[FingerModel, ...]
+    problems: dict[str, ContactProblem]
+    phases: tuple[tuple[str, Advance], ...]
+    status: str
+    reason: str
+
+
 def solve_frictional(
     scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int], progress: Progress | None = None
 ) -> dict:
     """Pre-grasp squeeze then Algorithm 1. progress(phase, fraction) is called as the work goes on."""
+    run = run_frictional(scenario, mesh, red, nodes, progress)
+    return result_document(scenario, mesh, nodes, run.models, list(run.phases), run.status, run.reason)
+
+
+def run_frictional(
+    scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int], progress: Progress | None = None
+) -> FrictionalRun:
+    """The engine runs of `solve_frictional`. Every frame satisfies the engine's invariants
+    (`solver.events.check_invariants`); a tip that overlaps the object where it is placed is refused
+    with a ScenarioError naming `fingers.<name>`, and a broken invariant or a stalled engine with one
+    starting `solver:`."""
     fingers = scenario.fingers
     models = tuple(
         FingerModel(name, CircularTip(getattr(fingers, name).tip_radius), getattr(fingers, name).mu)
@@ -64,12 +115,15 @@ def solve_frictional(
         if getattr(fingers, name) is not None
     )
     grasping = ContactProblem(red, mesh.boundary, models[:2])
+    problems = {"squeeze": grasping}
     centers = np.array([touching_center(mesh.nodes, mesh.boundary, nodes[name], models[k].tip.radius) for k, name in enumerate(("F1", "F2"))])
-    state = initial_state(grasping, centers, [[nodes["F1"]], [nodes["F2"]]])
+    for k, name in enumerate(("F1", "F2")):
+        check_tip_fits(grasping, mesh.nodes, k, nodes[name], centers[k])
     engine = dict(step_fraction=scenario.solver.step_fraction, max_events=scenario.solver.max_events)
     phases: list[tuple[str, Advance]] = []
     status, reason = "completed", "squeeze completed"
     try:
+        state = initial_state(grasping, centers, [[nodes["F1"]], [nodes["F2"]]])
         if scenario.squeeze is not None:
             velocities, length = squeeze_velocities(scenario, red, nodes["F1"], nodes["F2"])
             squeeze = advance(grasping, state, length, velocities, progress=_phase_progress(progress, "squeeze"), **engine)
@@ -79,7 +133,9 @@ def solve_frictional(
                 status, reason = "failed", f"squeeze stopped: {squeeze.stopped}"
         if scenario.adversary is not None and status != "failed":
             problem = ContactProblem(red, mesh.boundary, models)
+            problems["resistance"] = problem
             start = add_adversary(replace(state, parameter=0.0), mesh, nodes["A"], models[ADVERSARY].tip.radius)
+            check_tip_fits(problem, mesh.nodes + start.displacements, ADVERSARY, nodes["A"], start.centers[ADVERSARY])
             adversary = scenario.adversary
             run = resist_adversary(
                 problem, start, np.array(adversary.translation), adversary.kind,
@@ -88,9 +144,9 @@ def solve_frictional(
             )
             phases.append(("resistance", run.advance))
             status, reason = run.status, run.reason
-    except NonConvergenceError as error:
+    except (NonConvergenceError, ContactInvariantError) as error:
         raise ScenarioError(f"solver: {error}") from None
-    return result_document(scenario, mesh, nodes, models, phases, status, reason)
+    return FrictionalRun(models, problems, tuple(phases), status, reason)
 
 
 def result_document(scenario, mesh, nodes, models, phases, status, reason) -> dict:

@@ -9,9 +9,9 @@ from typing import Callable
 
 import numpy as np
 
-from app.scenario import BoxSolid, EllipsoidSolid, PickupScenario, ScenarioError, SphereSolid
+from app.scenario import BoxSolid, EllipsoidSolid, PickupScenario, ScenarioError, SphereSolid, check_placement
 from solver.events3d import NonConvergenceError, SolidAdvance, SolidState
-from solver.mesh3d import Mesh3D, box_mesh, ellipsoid_mesh, mesh_from_surface, sphere_mesh
+from solver.mesh3d import Mesh3D, box_mesh, distance_to_surface, ellipsoid_mesh, mesh_from_surface, sphere_mesh
 from solver.pickup import BODY_NAMES, PickupParameters, PickupResult, pick_up, resting_pose, resting_solid
 
 log = logging.getLogger(__name__)
@@ -106,6 +106,11 @@ def solve_pickup(scenario: PickupScenario, progress: Progress | None = None) -> 
     try:
         solid = resting_solid(mesh, material.E, material.nu, material.mass)
         parameters = pickup_parameters(scenario, solid.mesh.nodes)
+        for name in ("F1", "F2"):
+            point = getattr(scenario.fingers, name).point
+            if point is not None:
+                distance = distance_to_surface(solid.mesh.nodes, solid.mesh.surface, point)
+                check_placement(name, distance, scenario.fingers.tip_radius, "surface at rest")
         if any(getattr(scenario.fingers, name).node is not None for name in ("F1", "F2")):
             surface = set(solid.mesh.surface_nodes.tolist())
             for name in ("F1", "F2"):
@@ -219,7 +224,10 @@ def result_document(scenario: PickupScenario, result: PickupResult) -> dict:
         "force_closure": {"force_closure": closure.force_closure, "rank": closure.rank, "margin": closure.margin},
         "eta": scenario.pickup.eta,
         "lift_tests": [
-            {"parameter": t.parameter, "contacts": t.contacts, "sliding": t.sliding, "ratio": t.ratio, "passed": t.passed, "reason": t.reason}
+            {
+                "parameter": t.parameter, "contacts": t.contacts, "sliding": t.sliding, "contact_area": t.contact_area,
+                "sliding_area": t.sliding_area, "criterion": t.criterion, "ratio": t.ratio, "passed": t.passed, "reason": t.reason,
+            }
             for t in result.lift_tests
         ],
         "lift_depth": result.lift_depth,

@@ -23,6 +23,19 @@ class ScenarioError(ValueError):
     """A scenario that cannot be used; the message names the offending field."""
 
 
+PLACEMENT_ROUNDING = 1e-9
+"""A finger `point` is accepted up to tip_radius·(1 + PLACEMENT_ROUNDING) from the object: the slack
+only absorbs the round-off of computing the distance, so that a point exactly tip_radius away is accepted."""
+
+
+def check_placement(name: str, distance: float, tip_radius: float, boundary: str = "boundary") -> None:
+    """Refuse a finger `point` farther than its tip radius from the object (ScenarioError naming the field)."""
+    if distance > tip_radius * (1.0 + PLACEMENT_ROUNDING):
+        raise ScenarioError(
+            f"fingers.{name}.point: {distance:.3g} m from the object's {boundary} (tolerance: tip_radius {tip_radius:.6g} m)"
+        )
+
+
 # JSON Schema of the cross-field rules the model validators below enforce, so that the published
 # schema (``scenario_json_schema``, the API's ``ScenarioDocument``) accepts exactly what validates.
 # They only describe; validation is the validators' job.

@@ -9,15 +9,14 @@ import numpy as np
 
 from app.frictional import Progress, solve_frictional
 from app.pickup import solve_pickup
-from app.scenario import AnyScenario, EllipseObject, Finger, MeshObject, PickupScenario, PolygonObject, Scenario, ScenarioError
+from app.scenario import AnyScenario, EllipseObject, Finger, MeshObject, PickupScenario, PolygonObject, Scenario, ScenarioError, check_placement
 from solver.fem import plane_stress_stiffness
-from solver.mesh import Mesh2D, boundary_loop, ellipse_mesh, polygon_mesh
+from solver.mesh import Mesh2D, boundary_loop, distance_to_boundary, ellipse_mesh, polygon_mesh
 from solver.reduced import ContactReduction
 from solver.resistance import optimal_resistance
 from solver.squeeze import pure_squeeze, stable_squeeze
 
 log = logging.getLogger(__name__)
-
 
 @dataclass(frozen=True, eq=False)
 class Model:
@@ -48,11 +47,15 @@ def build_model(scenario: Scenario) -> Model:
 
 
 def contact_node(mesh: Mesh2D, finger: Finger, name: str) -> int:
-    """The boundary node where `finger` first touches: its `node`, or the boundary node nearest its `point`."""
+    """The boundary node where `finger` first touches: its `node`, or the boundary node nearest its `point`.
+
+    A `point` farther than the finger's tip_radius from the object's boundary is refused.
+    """
     if finger.node is not None:
         if finger.node not in set(mesh.boundary.tolist()):
             raise ScenarioError(f"fingers.{name}.node: node {finger.node} is not on the object's boundary")
         return finger.node
+    check_placement(name, distance_to_boundary(mesh, finger.point), finger.tip_radius)
     loop = mesh.boundary
     return int(loop[np.argmin(np.linalg.norm(mesh.nodes[loop] - np.array(finger.point), axis=1))])
 

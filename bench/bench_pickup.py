@@ -59,7 +59,7 @@ def run_case(resolution: int, method: str, queue) -> None:
         reduction.prioritize_rows((3 * surface[:, None] + np.arange(3)).ravel())
         solid = RestingSolid(
             solid.mesh, solid.rotation, solid.table_triangle, solid.table_height, reduction,
-            gravity_loads(solid.mesh.nodes, solid.mesh.tets, SPHERE["mass"]).ravel(), solid.mass,
+            gravity_loads(solid.mesh.nodes, solid.mesh.tets, SPHERE["mass"]).ravel(), solid.mass, solid.surface_areas,
         )
     factored = time.perf_counter()
     stamps: list[tuple[str, float]] = []

@@ -238,16 +238,6 @@ def press(model: HertzModel, contact_radius: float | None = None, progress: Call
 
 
 # --------------------------------------------------------------------------- measurements
-def surface_vertex_areas(mesh: Mesh3D) -> np.ndarray:
-    """(n,) m²: a third of the area of every surface triangle at each of its vertices (0 inside)."""
-    corners = mesh.nodes[mesh.surface]
-    areas = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
-    result = np.zeros(mesh.n_nodes)
-    for k in range(3):
-        np.add.at(result, mesh.surface[:, k], areas / 3.0)
-    return result
-
-
 def contact_center(model: HertzModel, state: SolidState) -> np.ndarray:
     """The centre of pressure (3,) of the measured contact, deformed positions, metres."""
     mine = state.body == model.body
@@ -308,7 +298,7 @@ def measure_hertz_3d(model: HertzModel, run: SolidAdvance) -> HertzMeasurement3D
     r = _in_plane_distance(model, rest[contact_nodes] + state.displacements[contact_nodes], center)
     inner = r <= 0.6 * final_radius
     shape = np.sqrt(1.0 - (r[inner] / final_radius) ** 2)
-    areas = surface_vertex_areas(model.mesh)[contact_nodes[inner]]
+    areas = model.mesh.surface_vertex_areas()[contact_nodes[inner]]
     normal_forces = state.forces[mine][inner] @ model.normal
     basis = areas * shape  # least squares of f_n = p0·A·√(1 − r²/a²)
     p0 = (normal_forces @ basis) / (basis @ basis)
@@ -399,7 +389,7 @@ def cattaneo_stick_zones_3d(
 
     length = 2.0 * mindlin_full_slip_displacement(initial_load, mu, model.radius, model.E, model.nu)
     tangential = advance_solid(problem, start, length, sideways, stop=nearly_sliding)
-    areas = surface_vertex_areas(model.mesh)
+    areas = model.mesh.surface_vertex_areas()
     neighbours = _surface_neighbours(model.mesh)
     zones = []
     for frame, indices in zip(tangential.frames, tangential.frame_events):

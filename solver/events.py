@@ -17,6 +17,15 @@ event functions are bracketed on samples of width `step_fraction`·length and re
 Events closer than `tie_fraction`·length are processed together in a fixed order (type, finger,
 node); transitions that are inconsistent as soon as they are made (a new contact that would pull,
 a stuck node whose force leaves the cone at once, a slip that would reverse) cascade at the same ρ.
+
+Invariants, enforced (`check_invariants`, tolerances `INVARIANT_TOLERANCES`): every frame is checked
+before it is recorded — normal forces compressive, sticking forces inside their cones, sliding ones
+on them and opposing a slip that goes the recorded way, no free boundary node inside a tip, the
+contact forces in equilibrium (the 2D free body: Σf = 0 and Σ x×f = 0) — and a violation raises
+`ContactInvariantError` instead of producing a result. The initial contact set is made by the same
+rules as later events: `initial_state` refuses tips that overlap the undeformed object, and the
+start of `advance` settles the zero-length transitions (a touching node that the motion presses
+joins, a node that would pull leaves, a stuck node whose force would leave the cone slips).
 """
 
 from __future__ import annotations
@@ -47,6 +56,61 @@ class NonConvergenceError(RuntimeError):
         super().__init__(message)
         self.node = node
         self.event = event
+
+
+class ContactInvariantError(ValueError):
+    """A contact state that breaks one of the engine's invariants (see `check_invariants`).
+
+    invariant: "penetration", "tension", "cone", "off_cone", "slip_direction" or "equilibrium";
+    violations: finger name → node ids that break it (an empty tuple for the whole-body
+    equilibrium, under the finger name ""); finger, nodes: the first entry; parameter: ρ of the state.
+    """
+
+    def __init__(self, message: str, invariant: str, violations: dict[str, tuple[int, ...]], parameter: float) -> None:
+        super().__init__(message)
+        self.invariant = invariant
+        self.violations = dict(violations)
+        self.finger, self.nodes = next(iter(self.violations.items()), ("", ()))
+        self.parameter = parameter
+
+
+@dataclass(frozen=True)
+class InvariantTolerances:
+    """Tolerances of the per-frame invariant check, each relative to a scale of the frame.
+
+    F is the frame's force scale (N): its largest contact-force magnitude or, when the engine
+    records the frame, the larger of that and the interval's force scale |C|·|v|·length (the forces
+    the motion over the whole range would make), so that the round-off forces of a contact that has
+    just started are not judged against themselves. L is the object's size (largest extent of its
+    rest nodes, m), V the fastest finger's speed (m per unit ρ).
+
+    force: normal forces f_n ≥ −force·F and sticking forces |f_t| ≤ μ f_n + force·F. Events are
+        located to 1e-12 of the range, but events within the tie tolerance of `advance` (1e-9 of
+        the range) are made together at the earliest: a node that joins up to that much early is
+        pulled onto its tip from a gap of that order and starts with a tension of order 1e-9 of
+        the force scale (measured: 5.8e-9 on the 32-elements-per-b Hertz run, where two symmetric
+        nodes join together). 1e-7 leaves a margin and still catches any physical tension (a tip
+        overlapping a 90° V-notch, snapped into contact, made the apex carry −1.0 F).
+    cone: sliding forces on their cone, |f_t + s μ f_n| ≤ cone·F, with s the recorded slip sense
+        (the friction opposes the slip). The slip Newton accepts residuals up to 1e-8 of its force
+        scale when it stagnates at round-off, hence the looser bound.
+    slip: a sliding node's slip speed in its recorded sense, s·|∂x/∂λ|·dλ/dρ ≥ −slip·V (event D is
+        taken as soon as it would reverse, so it is ≥ 0 in a settled frame).
+    penetration: every boundary node not in contact with a tip has gap ≥ −penetration·L to it: the
+        engine's own touching tolerance (a node within 1e-9·L of a tip is taken as touching it).
+    equilibrium: |Σ f| ≤ equilibrium·F and |Σ (x − x̄) × f| ≤ equilibrium·F·L over all contact
+        forces (rest positions x, linear elasticity): the reduced stiffness balances to round-off,
+        summed over up to hundreds of contacts.
+    """
+
+    force: float = 1e-7
+    cone: float = 1e-8
+    slip: float = 1e-9
+    penetration: float = 1e-9
+    equilibrium: float = 1e-8
+
+
+INVARIANT_TOLERANCES = InvariantTolerances()
 
 
 @dataclass(frozen=True)
@@ -147,12 +211,31 @@ class Advance:
 
 
 def initial_state(problem: ContactProblem, centers: np.ndarray, contacts: Sequence[Sequence[int]]) -> ContactState:
-    """Undeformed object touching finger k at the nodes contacts[k], all sticking, no force."""
+    """Undeformed object touching finger k at the nodes contacts[k], all sticking, no force.
+
+    A tip that overlaps the undeformed object (a boundary node other than its contacts inside it,
+    e.g. a round tip at the apex of a concave notch narrower than the tip) is refused with a
+    `ContactInvariantError` naming the finger and the nodes. It is not resolved into a contact set:
+    a rigid tip cannot reach that position from outside without touching those nodes first, and
+    with friction the state it would then reach depends on the path of approach, which the
+    placement does not give. Place the tip elsewhere or make it smaller. The nodes that do touch
+    (within the engine's tolerance) join or leave by the event rules at the start of `advance`.
+    """
     centers = np.asarray(centers, dtype=float)
     if centers.shape != (len(problem.fingers), 2):
         raise ValueError(f"centers must have shape ({len(problem.fingers)}, 2), got {centers.shape}")
     nodes = np.concatenate([np.asarray(c, dtype=np.int64) for c in contacts])
     finger = np.concatenate([np.full(len(c), k) for k, c in enumerate(contacts)]).astype(np.int64)
+    for k, tip_finger in enumerate(problem.fingers):
+        if tip_finger.bonded:
+            continue
+        inside, depths = nodes_inside_tip(problem, problem.rest, centers[k], tip_finger.tip, nodes[finger == k])
+        if len(inside):
+            raise ContactInvariantError(
+                f"the tip of {tip_finger.name} overlaps the undeformed object: boundary nodes "
+                f"{_node_list(inside)} are inside it (up to {1e3 * depths.max():.3g} mm deep)",
+                "penetration", {tip_finger.name: tuple(inside.tolist())}, 0.0,
+            )
     return ContactState(
         parameter=0.0,
         centers=centers,
@@ -311,7 +394,16 @@ class _Interval:
         )
 
     def snapshot(self, rho: float, guess: np.ndarray) -> _Snapshot:
-        coordinates = self.solve_sliding(rho, guess)
+        """The configuration at ρ, the sliding nodes' λ solved by Newton from `guess`."""
+        return self.evaluate(rho, self.solve_sliding(rho, guess))
+
+    def evaluate(self, rho: float, coordinates: np.ndarray) -> _Snapshot:
+        """The configuration at ρ with the sliding nodes at `coordinates` (not solved), and its rates.
+
+        The rates follow from differentiating the slip equations R(λ, ρ) = 0 in ρ:
+        ∂R/∂λ · dλ/dρ = −∂R/∂ρ, with ∂R/∂ρ = (C v̄)_k·(t̂ + sμn̂) (v̄ the contacts' rigid velocities).
+        """
+        coordinates = np.asarray(coordinates, dtype=float)
         positions = self.positions(rho, coordinates)
         forces = self.forces(positions)
         position_rates = self.node_velocity.copy()
@@ -405,6 +497,163 @@ class _Interval:
         return [(snap.rho + s, kind, node, finger) for s, kind, node, finger in roots if s <= horizon]
 
 
+# --------------------------------------------------------------------------- invariants
+
+
+def _node_list(nodes: np.ndarray) -> str:
+    return ", ".join(str(int(node)) for node in nodes)
+
+
+def object_size(problem: ContactProblem) -> float:
+    """L (m): the largest extent of the object's rest nodes, the length scale of the invariants."""
+    return float(np.ptp(problem.rest, axis=0).max())
+
+
+def nodes_inside_tip(
+    problem: ContactProblem,
+    positions: np.ndarray,
+    center: np.ndarray,
+    tip: TipShape,
+    contacts: np.ndarray,
+    tolerances: InvariantTolerances = INVARIANT_TOLERANCES,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Boundary nodes other than `contacts` that lie inside `tip` centred at `center`, and their depths (m).
+
+    positions: (n, 2) current node positions, m. Inside means a gap below −tolerances.penetration·L.
+    """
+    candidates = np.setdiff1d(problem.boundary, contacts)
+    gap = tip.gap(positions[candidates] - center)
+    inside = gap < -tolerances.penetration * object_size(problem)
+    return candidates[inside], -gap[inside]
+
+
+@dataclass(frozen=True, eq=False)
+class FrameRates:
+    """What the motion at a frame adds to its check: signed slip speeds of the contact nodes,
+    s·|∂x/∂λ|·dλ/dρ (m per unit ρ, 0 when sticking), the fastest finger's speed V (m per unit ρ) and
+    the interval's force scale (N, see `InvariantTolerances`)."""
+
+    speeds: np.ndarray
+    reference: float
+    force_scale: float = 0.0
+
+
+def _slip_rates(interval: _Interval, snap: _Snapshot) -> FrameRates:
+    speeds = np.zeros(len(interval.state.nodes))
+    for k, t in enumerate(interval.slide):
+        if interval.mu[t] > 0:  # a frictionless node may slide either way
+            speed = np.linalg.norm(interval.tips[t].point_derivative(snap.coordinates[k]))
+            speeds[t] = interval.state.slip_sign[t] * snap.coordinate_rates[k] * speed
+    reference = float(np.linalg.norm(interval.velocities, axis=1).max()) if len(interval.velocities) else 0.0
+    return FrameRates(speeds, reference, interval.force_scale)
+
+
+def slip_rates(problem: ContactProblem, state: ContactState, velocities: np.ndarray) -> FrameRates:
+    """The slip rates of `state`'s sliding nodes when the fingers move with `velocities` (f, 2), at
+    the state's own surface coordinates (the slip equations are not re-solved)."""
+    if len(state.nodes) < 2 or not state.sliding.any():
+        return FrameRates(np.zeros(len(state.nodes)), float(np.linalg.norm(velocities, axis=1).max()))
+    interval = _Interval(problem, state, velocities)
+    interval.force_scale = 0.0  # the frame's own forces set the scale
+    return _slip_rates(interval, interval.evaluate(state.parameter, interval.start_coordinates))
+
+
+def check_invariants(
+    problem: ContactProblem,
+    state: ContactState,
+    velocities: np.ndarray | None = None,
+    tolerances: InvariantTolerances = INVARIANT_TOLERANCES,
+) -> None:
+    """Raise `ContactInvariantError` unless `state` is a mechanically valid frame.
+
+    Checked, in this order (the first one broken is reported, with every finger and node breaking
+    it): compressive normal forces (bonded supports exempt), sticking forces inside the Coulomb cone
+    |f_t| ≤ μ f_n, sliding forces on it opposing the recorded slip sense, f_t = −s μ f_n (thesis
+    §4.3: friction opposes the slip), with `velocities` (f, 2) the slip going the recorded way
+    (s·dλ/dρ ≥ 0), no boundary node inside a tip it is not in contact with, and equilibrium of the
+    contact forces on the free body, Σ f = 0 and Σ (x − x̄) × f = 0 (the rigid modes of (3.7) are
+    orthogonal to the contact forces). Tolerances: `InvariantTolerances`.
+    """
+    rates = None if velocities is None else slip_rates(problem, state, np.asarray(velocities, dtype=float))
+    _check_frame(problem, state, rates, tolerances)
+
+
+def _check_frame(
+    problem: ContactProblem, state: ContactState, rates: FrameRates | None, tolerances: InvariantTolerances = INVARIANT_TOLERANCES
+) -> None:
+    forces = state.forces
+    scale = float(np.linalg.norm(forces, axis=1).max()) if len(forces) else 0.0
+    if rates is not None:
+        scale = max(scale, rates.force_scale)
+    names = [finger.name for finger in problem.fingers]
+    checks: dict[str, list[tuple[int, int, float]]] = {
+        "tension": [], "cone": [], "off_cone": [], "slip_direction": [], "penetration": []
+    }
+    for t, node in enumerate(state.nodes.tolist()):
+        k = int(state.finger[t])
+        finger = problem.fingers[k]
+        if finger.bonded:
+            continue
+        coordinate = finger.tip.coordinate(state.relative[t])
+        f_n = float(forces[t] @ finger.tip.normal(coordinate))
+        f_t = float(forces[t] @ finger.tip.tangent(coordinate))
+        if f_n < -tolerances.force * scale:
+            checks["tension"].append((k, node, f_n))
+        if not np.isfinite(finger.mu):
+            continue
+        if state.sliding[t]:
+            miss = f_t + state.slip_sign[t] * finger.mu * f_n
+            if abs(miss) > tolerances.cone * scale:
+                checks["off_cone"].append((k, node, miss))
+            if rates is not None and rates.speeds[t] < -tolerances.slip * rates.reference:
+                checks["slip_direction"].append((k, node, rates.speeds[t]))
+        elif abs(f_t) > finger.mu * f_n + tolerances.force * scale:
+            checks["cone"].append((k, node, abs(f_t) - finger.mu * f_n))
+    positions = problem.rest + state.displacements
+    for k, finger in enumerate(problem.fingers):
+        if not finger.bonded:
+            inside, depths = nodes_inside_tip(problem, positions, state.centers[k], finger.tip, state.nodes[state.finger == k], tolerances)
+            checks["penetration"].extend((k, int(q), -depth) for q, depth in zip(inside, depths))
+    describe = {
+        "tension": ("normal force is tensile", "N"),
+        "cone": ("sticking force is outside its friction cone by", "N"),
+        "off_cone": ("sliding force is off its friction cone (or not opposing its slip) by", "N"),
+        "slip_direction": ("node slides against the sense its friction opposes, at", "m per unit parameter"),
+        "penetration": ("boundary node is inside the tip by", "m"),
+    }
+    for invariant, found in checks.items():
+        if not found:
+            continue
+        violations: dict[str, tuple[int, ...]] = {}
+        worst: dict[str, float] = {}
+        for k, node, value in found:
+            violations.setdefault(names[k], ())
+            violations[names[k]] += (node,)
+            worst[names[k]] = min(worst.get(names[k], np.inf), value)
+        text, unit = describe[invariant]
+        per_finger = "; ".join(
+            f"{name}: nodes {_node_list(np.array(nodes))} (worst {abs(worst[name]):.3g} {unit})" for name, nodes in violations.items()
+        )
+        raise ContactInvariantError(
+            f"invariant broken at parameter {state.parameter:.12g}: {text} — {per_finger} "
+            f"(force scale {scale:.3g} N)",
+            invariant, violations, state.parameter,
+        )
+    if len(forces) == 0:
+        return
+    rest = problem.rest[state.nodes]
+    arm = rest - rest.mean(axis=0)
+    net = forces.sum(axis=0)
+    moment = float(np.sum(arm[:, 0] * forces[:, 1] - arm[:, 1] * forces[:, 0]))
+    size = object_size(problem)
+    if np.linalg.norm(net) > tolerances.equilibrium * scale or abs(moment) > tolerances.equilibrium * scale * size:
+        raise ContactInvariantError(
+            f"invariant broken at parameter {state.parameter:.12g}: the contact forces are not in equilibrium — "
+            f"net force ({net[0]:.3g}, {net[1]:.3g}) N, moment {moment:.3g} N·m (force scale {scale:.3g} N)",
+            "equilibrium", {"": ()}, state.parameter,
+        )
+
+
 # --------------------------------------------------------------------------- the engine
 
 
@@ -456,30 +705,35 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
     tolerance = 1e-12 * max(length, 1e-300)
     tie = tie_fraction * max(length, 1e-300)
     events: list[ContactEvent] = []
+    _check_frame(problem, state, None)  # the start: no tension, no tip overlapping the object, balanced
     frames = [state]
     frame_events: list[tuple[int, ...]] = [()]
     work = np.zeros(len(problem.fingers))
     frame_work = [work.copy()]
     stopped = None
+    rates: FrameRates | None = None  # of `state`, when known
 
     framed = 0  # events up to this index belong to recorded frames
 
-    def record(current: ContactState) -> None:
+    def record(current: ContactState, current_rates: FrameRates | None) -> None:
+        """Check the frame's invariants (ContactInvariantError if broken), then keep it."""
         nonlocal framed
+        _check_frame(problem, current, current_rates)
         frames.append(current)
         frame_events.append(tuple(range(framed, len(events))))
         frame_work.append(work.copy())
         framed = len(events)
 
     try:
-        state, cascade = _settle(problem, state, velocity_of, length)
+        state, cascade, rates = _settle(problem, state, velocity_of, length)
         events.extend(cascade)
         if cascade:
-            record(state)
+            record(state, rates)
         while state.parameter < end - tolerance and length > 0:
             if len(state.nodes) < 2:
                 stopped = "contact lost"
                 break
+            rates = None
             interval = _make_interval(problem, state, velocity_of(state), length)
             hit, final, interval_work = _next_event(interval, end, step_fraction * length, tie, tolerance)
             work += interval_work
@@ -487,12 +741,13 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
             if progress is not None:
                 progress((state.parameter - start_parameter) / length)
             if hit is None:
+                rates = _slip_rates(interval, final)
                 break
             events.extend(ContactEvent(kind, problem.fingers[finger].name, node, final.rho) for kind, node, finger in hit)
             state = _apply(problem, interval, state, final, hit)
-            state, cascade = _settle(problem, state, velocity_of, length)
+            state, cascade, rates = _settle(problem, state, velocity_of, length)
             events.extend(cascade)
-            record(state)
+            record(state, rates)
             check_event_count(events, max_events)
             if stop is not None and (reason := stop(state)) is not None:
                 stopped = reason
@@ -500,7 +755,7 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
     except AdvanceStopped as reason:
         stopped = str(reason)
     if frames[-1] is not state or framed < len(events):
-        record(state)
+        record(state, rates)
     return Advance(state, tuple(events), tuple(frames), tuple(frame_events), tuple(frame_work), work, stopped)
 
 
@@ -662,18 +917,21 @@ def _recompute(problem: ContactProblem, force_scale: float, state: ContactState)
 
 
 def _settle(problem, state, velocity_of, length, max_rounds: int | None = None):
-    """Cascade the zero-length transitions a new configuration needs at once; returns (state, events)."""
+    """Cascade the zero-length transitions a new configuration needs at once.
+
+    Returns (state, events, slip rates of the settled state or None when it has fewer than two contacts).
+    """
     events: list[ContactEvent] = []
     rounds = max_rounds or 4 * (len(state.nodes) + 5)
     seen: dict[tuple[str, int], int] = {}
     for _ in range(rounds):
         if len(state.nodes) < 2:
-            return state, events
+            return state, events, None
         interval = _make_interval(problem, state, velocity_of(state), length)
         snap = interval.snapshot(state.parameter, interval.start_coordinates)
         hit = _immediate(interval, snap)
         if not hit:
-            return state, events
+            return state, events, _slip_rates(interval, snap)
         for kind, node, finger in hit:
             key = (kind, node)
             seen[key] = seen.get(key, 0) + 1

@@ -66,6 +66,13 @@ EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3}
 SLIP_TOLERANCE = 1e-13
 """The slip equations are solved to this residual: forces per the interval's force scale (the cone
 to 1e-11 of the largest force), displacements per the solid's size."""
+SLIP_ACCEPT = 1e-9
+"""Where Newton stalls short of SLIP_TOLERANCE (the system is ill-conditioned next to the cone's apex,
+a slider whose force vanishes), the best iterate is accepted if its residual is below this."""
+APEX_FRACTION = 1e-9
+"""A frictional slider with μ f_n at most this fraction of the force scale is at the cone's apex."""
+APEX_STEP = 1e-4
+"""The step (fraction of the phase's length) whose difference gives the rates when a slider is at the apex."""
 WATCH_MARGIN = 0.02
 """Free candidates within this fraction of the solid's size of a body are watched for event A inside
 an interval; all are checked at every event time, and an interval that missed one is redone."""
@@ -180,8 +187,9 @@ class SolidState:
     displacement_field: the (n, 3) nodal displacement field, metres, or the engine's recipe for it
     (`DeferredField`), evaluated on first use of `displacements`; the frames `advance_solid`
     returns are evaluated together, in a few matrix products instead of one per frame.
-    slip_velocities: (m, 3) each slider's velocity relative to its body, metres per unit parameter
-        (zero for sticking nodes; None where the engine has not computed it)
+    slip_velocities: (m, 3) each slider's velocity relative to its body, metres per unit parameter:
+        for a frictional slider its slip rate along the slip direction ŝ of the step that ended
+        here (zero for sticking nodes; None where the engine has not computed it)
     """
 
     parameter: float
@@ -714,27 +722,38 @@ class _Interval:
             values, residual, jacobian, _ = self.slip_system(rho, *self._split(x), start)
             return values, residual, jacobian
 
-        x = self._unknowns(coordinates, slips, directions)
-        values, residual, jacobian = evaluate(x)
-        for _ in range(50):
-            if np.max(np.abs(residual)) <= SLIP_TOLERANCE:
-                return (*self._split(x), values)
-            try:
-                step = np.linalg.solve(jacobian, -residual)
-            except np.linalg.LinAlgError:
-                break
-            shrink = 1.0
-            while True:
-                trial = self._unit_directions(x + shrink * step)
-                trial_values, trial_residual, trial_jacobian = evaluate(trial)
-                if np.max(np.abs(trial_residual)) < np.max(np.abs(residual)) or shrink <= 1e-3:
-                    break
-                shrink *= 0.5
-            x, values, residual, jacobian = trial, trial_values, trial_residual, trial_jacobian
-            if np.max(np.abs(shrink * step)) < 1e-15:
-                if np.max(np.abs(residual)) <= 1e-8:
+        start_x = self._unknowns(coordinates, slips, directions)
+        # Full Newton steps first (near the cone's apex the system is ill-conditioned and a monotone
+        # line search stalls where full steps converge); if they do not, a damped search from the guess.
+        best = (np.inf, None, None)
+        for damped in (False, True):
+            x = start_x
+            values, residual, jacobian = evaluate(x)
+            initial = np.linalg.norm(residual)
+            for _ in range(50):
+                size = np.max(np.abs(residual))
+                if size <= SLIP_TOLERANCE:
                     return (*self._split(x), values)
-                break
+                if size < best[0]:
+                    best = (size, x, values)
+                try:
+                    step = np.linalg.solve(jacobian, -residual)
+                except np.linalg.LinAlgError:
+                    break
+                shrink = 1.0
+                while True:
+                    trial = self._unit_directions(x + shrink * step)
+                    trial_values, trial_residual, trial_jacobian = evaluate(trial)
+                    if not damped or np.linalg.norm(trial_residual) < np.linalg.norm(residual) or shrink <= 1e-3:
+                        break
+                    shrink *= 0.5
+                x, values, residual, jacobian = trial, trial_values, trial_residual, trial_jacobian
+                if not (np.all(np.isfinite(residual)) and np.linalg.norm(residual) <= 1e3 * max(initial, SLIP_TOLERANCE)):
+                    break
+                if np.max(np.abs(shrink * step)) < 1e-15:
+                    break
+        if best[0] <= SLIP_ACCEPT:
+            return (*self._split(best[1]), best[2])
         node = int(self.state.nodes[self._row_node(int(np.argmax(np.abs(residual))))])
         raise NonConvergenceError(f"slip equations did not converge at parameter {rho:.12g} (node {node})", node=node, event="slide")
 
@@ -768,18 +787,16 @@ class _Interval:
         """∂R/∂x and ∂R/∂ρ of `slip_system` for a step starting at the snapshot (Δq = 0, γ = 0): the
         rate problem there, ẋ = −J⁻¹ ∂R/∂ρ while every slider goes on sliding.
 
-        A slider at the cone's apex (μ f_n ≤ 1e-9 of the force scale, as a node that has just
-        joined with zero force) leaves its direction's rate undetermined (its friction rows lose
-        their ŝ-columns): for it the direction is held at the instant (ṡ·(n̂ × ŝ) = 0) and only
-        the cone's magnitude is kept, ŝ·d(f⊥ + μ f_n ŝ)/dρ = 0, as on a slip of fixed direction.
+        A slider at the cone's apex (`_apex_rows`) leaves its direction's rate undetermined (its
+        friction rows lose their ŝ-columns): for it the direction is held at the instant
+        (ṡ·(n̂ × ŝ) = 0) and only the cone's magnitude is kept, ŝ·d(f⊥ + μ f_n ŝ)/dρ = 0, as on a
+        slip of fixed direction.
         """
         start = snap.positions - self.centers(snap.rho)[self.state.body]
         _, _, jacobian, rates = self.slip_system(snap.rho, snap.coordinates, np.zeros(self.m), snap.directions, start)
         p, q = len(self.slide), len(self.frictional)
-        rows = self.frictional
-        f_n = np.einsum("ij,ij->i", snap.forces[rows], snap.normals[rows])
-        for k in np.flatnonzero(self.mu[rows] * f_n <= 1e-9 * self.force_scale):
-            t = rows[k]
+        for k in np.flatnonzero(self._apex_rows(snap)):
+            t = self.frictional[k]
             s, basis = snap.directions[t], self.state.slip_basis[t]
             pair = 2 * p + 2 * k + np.arange(2)
             magnitude = (basis @ s) @ jacobian[pair], (basis @ s) @ rates[pair]
@@ -787,6 +804,14 @@ class _Interval:
             jacobian[pair[1]], rates[pair[1]] = 0.0, 0.0
             jacobian[pair[1], 2 * p + q + 3 * k + np.arange(3)] = np.cross(snap.normals[t], s)
         return jacobian, rates
+
+    def _apex_rows(self, snap: _Snapshot) -> np.ndarray:
+        """(f,) which frictional sliders are at the cone's apex, μ f_n ≤ APEX_FRACTION of the force
+        scale (as a node that has just joined with no force): their slip direction is not
+        determined by their force."""
+        rows = self.frictional
+        f_n = np.einsum("ij,ij->i", snap.forces[rows], snap.normals[rows])
+        return self.mu[rows] * f_n <= APEX_FRACTION * self.force_scale
 
     def snapshot(self, rho: float, base: _Snapshot | None = None) -> _Snapshot:
         """The configuration at ρ, its sliders stepped from `base` (a snapshot at ρ_b ≤ ρ; None: the interval's start)."""
@@ -798,8 +823,21 @@ class _Interval:
             self.node_velocity, self.base_force_rates, np.zeros((self.m, 3)), modes,
         )
         if len(self.slide):
-            jacobian, rates = self.rate_system(snap)
-            coordinate_rates, slip_rates, _ = self._split(np.linalg.solve(jacobian, -rates))
+            stepped = None
+            if np.any(self._apex_rows(snap)):
+                # The direction a slider leaves the apex in is fixed by its slip, not by its
+                # (vanishing) force: the rates are those of a short step (a forward difference of
+                # the implicit solution), or where it does not solve, with the direction held.
+                h = APEX_STEP * self.length
+                try:
+                    stepped = self.solve_sliding(rho + h, snap)
+                except NonConvergenceError:
+                    log.debug("no apex step at parameter %.12g: rates with the onset direction held", rho)
+            if stepped is not None:
+                coordinate_rates, slip_rates = (stepped[0] - coordinates) / h, stepped[1] / h
+            else:
+                jacobian, rates = self.rate_system(snap)
+                coordinate_rates, slip_rates, _ = self._split(np.linalg.solve(jacobian, -rates))
             position_rates = self.node_velocity + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
             snap = replace(
                 snap,
@@ -1261,7 +1299,9 @@ def _state_at(interval: _Interval, snap: _Snapshot) -> SolidState:
     for _, shape, rows in interval.groups:
         basis[rows] = shape.tangent_basis(relative[rows])
     slip_velocities = np.zeros_like(relative)
-    slip_velocities[interval.slide] = (snap.position_rates - interval.node_velocity)[interval.slide]
+    slip_velocities[interval.frictionless] = (snap.position_rates - interval.node_velocity)[interval.frictionless]
+    rows = interval.frictional
+    slip_velocities[rows] = interval.size * snap.slip_rates[rows, None] * snap.directions[rows]
     return replace(
         state,
         parameter=snap.rho,

@@ -320,3 +320,12 @@ def _subdivide_closed_polyline(vertices: np.ndarray, edge_length: float) -> np.n
         fractions = np.arange(count)[:, None] / count
         pieces.append(start + fractions * (end - start))
     return np.concatenate(pieces)
+
+
+def distance_to_boundary(mesh: Mesh2D, point) -> float:
+    """Distance (m) from `point` (2,) to the mesh's boundary polygon (its edges), inside or outside."""
+    start = mesh.nodes[mesh.boundary]
+    edge = np.roll(start, -1, axis=0) - start
+    offset = np.asarray(point, dtype=float) - start
+    along = np.clip(np.einsum("ij,ij->i", offset, edge) / np.einsum("ij,ij->i", edge, edge), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(offset - along[:, None] * edge, axis=1)))

@@ -126,6 +126,15 @@ class Mesh3D:
         centroids = self.nodes[self.tets].mean(axis=1)
         return volumes @ centroids / volumes.sum()
 
+    def surface_vertex_areas(self) -> np.ndarray:
+        """(n,) m²: the tributary surface area of each node, a third of every surface triangle at each of its vertices (0 inside)."""
+        corners = self.nodes[self.surface]
+        areas = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+        result = np.zeros(self.n_nodes)
+        for k in range(3):
+            np.add.at(result, self.surface[:, k], areas / 3.0)
+        return result
+
     def surface_normals(self) -> np.ndarray:
         """(f, 3) float: unit outward normals of the surface triangles."""
         p0, p1, p2 = (self.nodes[self.surface[:, k]] for k in range(3))
@@ -146,6 +155,30 @@ class Mesh3D:
 
 
 # --------------------------------------------------------------------------- geometry and quality
+def distance_to_surface(nodes: np.ndarray, surface: np.ndarray, point) -> float:
+    """Distance (m) from `point` (3,) to a triangulated surface (nodes (n, 3), triangles (f, 3)).
+
+    Per triangle: the distance to its plane when the point projects inside it, else to the nearest
+    of its three edges (the closest point of a triangle is on its boundary when the projection is not).
+    """
+    p = np.asarray(point, dtype=float)
+    a, b, c = (nodes[surface[:, k]] for k in range(3))
+    ab, ac, ap = b - a, c - a, p - a
+    normal = np.cross(ab, ac)
+    area2 = np.einsum("ij,ij->i", normal, normal)
+    # barycentric coordinates of the projection of p on each triangle's plane
+    v = np.einsum("ij,ij->i", np.cross(ap, ac), normal) / area2
+    w = np.einsum("ij,ij->i", np.cross(ab, ap), normal) / area2
+    inside = (v >= 0) & (w >= 0) & (v + w <= 1)
+    plane = np.abs(np.einsum("ij,ij->i", ap, normal)) / np.sqrt(area2)
+    best = np.min(plane[inside]) if np.any(inside) else np.inf
+    for start, end in ((a, b), (b, c), (c, a)):
+        edge = end - start
+        along = np.clip(np.einsum("ij,ij->i", p - start, edge) / np.einsum("ij,ij->i", edge, edge), 0.0, 1.0)
+        best = min(best, float(np.min(np.linalg.norm(p - start - along[:, None] * edge, axis=1))))
+    return float(best)
+
+
 def boundary_faces(tets: np.ndarray) -> np.ndarray:
     """Faces (f, 3) used by exactly one tetrahedron, oriented outward (tets positively oriented)."""
     faces = np.asarray(tets)[:, TET_FACES].reshape(-1, 3)

@@ -16,13 +16,22 @@
    both fingertips and the plane).
 4. Lift test (§5.4.3) after every configuration update: drop the plane contacts, recompute with
    the finger contacts held, add nodes penetrating a fingertip, release finger contacts that
-   would pull, then count the finger contacts outside their cones P over the finger contacts C;
-   it passes when |P|/|C| < η.
-5. Lift: both fingertips translate upward; the plane contacts break one by one. "lifted" when the
-   last one breaks and the fingers still hold (then carried to the full lift height), "slipped" if
-   every contact on one finger slides (or the finger contacts no longer hold the solid),
-   "too_deep" if the squeeze limit is reached before a lift test passes, "not_released" if the
-   lift height is reached with the solid still on the plane.
+   would pull; the finger contacts outside their cones are the sliding set P of the contacts C.
+   It passes when the sliding fraction is below η: by contact area (default, `lift_criterion`
+   "area": Σ_P a_k / Σ_C a_k with a_k the tributary surface areas, a measure of how much of the
+   contact slips that does not depend on the mesh) or, as in the thesis, by count |P|/|C|
+   ("count", for reproducing §5.5: on finer meshes the count weights the rim of the contact,
+   where nodes carry little area, as much as its centre).
+5. Lift: both fingertips translate upward; the plane contacts break one by one. Once the last
+   breaks, the solid is carried to the full lift height (a node that brushes the table again on
+   the way may touch and leave it). Statuses, exactly:
+   - "lifted": released from the table, carried to the lift height, and at its end no table
+     contact and neither finger with all its contacts sliding;
+   - "slipped": during the lift or the carry, every contact on one finger slides (the solid slides
+     out of the grasp), or the finger contacts stop fixing its rigid motions (underconstrained);
+   - "not_released": the lift (or the carry) ends with the solid still on the table;
+   - "too_deep": the squeeze limit is reached before a lift test passes;
+   - "no_force_closure": step 1 fails.
 """
 
 from __future__ import annotations
@@ -54,7 +63,10 @@ log = logging.getLogger(__name__)
 F1, F2, TABLE = 0, 1, 2
 BODY_NAMES = ("F1", "F2", "table")
 DEFAULT_ETA = 0.2
+CONE_TOLERANCE = 1e-9
+"""Relative margin of the lift test's cone check: |f_t| > μ f_n (1 + CONE_TOLERANCE) is outside."""
 Status = Literal["lifted", "slipped", "too_deep", "no_force_closure", "not_released"]
+LiftCriterion = Literal["area", "count"]
 
 
 @dataclass(frozen=True)
@@ -64,7 +76,8 @@ class PickupParameters:
     finger_points: (2, 3) points (m, object frame) snapped to the nearest surface nodes p_i, p_j
     tip_radius: fingertip radius, m; mu_finger, mu_table: μ_F and μ_P
     d1, d2: squeeze directions (normalised); s: F2's speed relative to F1 (ρ(d̂₁, s·d̂₂))
-    max_depth: the squeeze limit on ρ, m; eta: the lift-test threshold η on |P|/|C|
+    max_depth: the squeeze limit on ρ, m; eta: the lift-test threshold η on the sliding fraction
+    lift_criterion: "area" (sliding fraction of the contact area, default) or "count" (|P|/|C|, the thesis')
     lift_height: how far the fingers rise, m
     """
 
@@ -77,6 +90,7 @@ class PickupParameters:
     s: float = 1.0
     max_depth: float = 0.02
     eta: float = DEFAULT_ETA
+    lift_criterion: LiftCriterion = "area"
     lift_height: float = 0.02
     step_fraction: float = 0.02
     max_events: int = 5000
@@ -94,6 +108,8 @@ class PickupParameters:
             raise ValueError(f"s must be finite and >= 0, got {self.s}")
         if not (0 < self.eta <= 1):
             raise ValueError(f"eta must be in (0, 1], got {self.eta}")
+        if self.lift_criterion not in ("area", "count"):
+            raise ValueError(f"lift_criterion must be 'area' or 'count', got {self.lift_criterion!r}")
         for name in ("d1", "d2"):
             vector = np.asarray(getattr(self, name), dtype=float)
             if vector.shape != (3,) or not np.all(np.isfinite(vector)) or np.linalg.norm(vector) == 0:
@@ -110,6 +126,7 @@ class RestingSolid:
     mesh: the turned mesh (object frame rotated about the centre of mass by `rotation`)
     rotation: (3, 3) R with turned = c + R(original − c); table_triangle: (3,) node ids
     table_height: z of the plane 𝒫, m; load: (3n,) gravity G (5.4), N; mass: kg
+    surface_areas: (n,) tributary surface area of each node, m² (0 inside)
     """
 
     mesh: Mesh3D
@@ -119,11 +136,14 @@ class RestingSolid:
     reduction: ContactReduction
     load: np.ndarray
     mass: float
+    surface_areas: np.ndarray
 
 
 @dataclass(frozen=True)
 class LiftTest:
-    """One lift test (§5.4.3) at squeeze depth `parameter`: |P| sliding of |C| finger contacts."""
+    """One lift test (§5.4.3) at squeeze depth `parameter`: |P| sliding of |C| finger contacts,
+    of contact areas (tributary, m²) `sliding_area` of `contact_area`; `ratio` is the sliding
+    fraction by `criterion`."""
 
     parameter: float
     contacts: int
@@ -131,9 +151,14 @@ class LiftTest:
     passed: bool
     reason: str
     nodes: tuple[int, ...] = ()
+    contact_area: float = 0.0
+    sliding_area: float = 0.0
+    criterion: LiftCriterion = "area"
 
     @property
     def ratio(self) -> float:
+        if self.criterion == "area":
+            return self.sliding_area / self.contact_area if self.contact_area > 0 else 1.0
         return self.sliding / self.contacts if self.contacts else 1.0
 
 
@@ -168,7 +193,7 @@ def resting_solid(mesh: Mesh3D, E: float, nu: float, mass: float, factorization:
     surface = solid_mesh.surface_nodes
     reduction.prioritize_rows((3 * surface[:, None] + np.arange(3)).ravel())  # the contact candidates' rows
     load = gravity_loads(solid_mesh.nodes, solid_mesh.tets, mass).ravel()
-    return RestingSolid(solid_mesh, rotation, triangle, height, reduction, load, float(mass))
+    return RestingSolid(solid_mesh, rotation, triangle, height, reduction, load, float(mass), solid_mesh.surface_vertex_areas())
 
 
 def resting_pose(mesh: Mesh3D) -> tuple[Mesh3D, np.ndarray, np.ndarray, float]:
@@ -287,7 +312,14 @@ def grasp_problem(solid: RestingSolid, parameters: PickupParameters) -> SolidPro
     return SolidProblem(solid.reduction, solid.mesh.surface_nodes, bodies, solid.load)
 
 
-def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: int | None = None) -> LiftTest:
+def lift_test(
+    problem: SolidProblem,
+    state: SolidState,
+    eta: float,
+    areas: np.ndarray,
+    criterion: LiftCriterion = "area",
+    max_rounds: int | None = None,
+) -> LiftTest:
     """§5.4.3: remove the plane, hold the finger contacts where they are, and count sliding finger contacts.
 
     problem: the grasp problem (bodies F1, F2, table); state: a configuration of it. Finger
@@ -295,7 +327,10 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
     pushes (each release updates the held solution, `HeldContacts.release`); then the free nodes
     that penetrate a fingertip are added on its surface, and both steps repeat until neither
     changes anything. The contacts whose force is inward but outside the cone (μ_F) are then the
-    sliding set P; the test passes when |P|/|C| < η.
+    sliding set P; the test passes when the sliding fraction (by `criterion`: of the contact
+    area, with `areas` (n,) the nodes' tributary areas, m²; or of the count, |P|/|C|) is < η.
+    A force is outside its cone when |f_t| > μ f_n (1 + CONE_TOLERANCE): a contact on the cone
+    to round-off (as a node the engine slides) is not counted as sliding by one ULP.
     """
     fingers = SolidProblem(problem.reduction, problem.candidates, problem.bodies[:2], problem.load)
     keep = state.body != TABLE
@@ -317,20 +352,20 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
         try:
             if held is None:
                 if len(current.nodes) < 3:
-                    return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()))
+                    return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()), criterion=criterion)
                 held = HeldContacts(fingers, current)
             normal_forces = np.einsum("ij,ij->i", held.forces, held.normals)
             if np.min(normal_forces) < 0:
                 drop = int(np.argmin(normal_forces))
                 if len(held.nodes) <= 3:
                     left = tuple(np.delete(held.nodes, drop).tolist())
-                    return LiftTest(state.parameter, len(left), 0, False, "fewer than three finger contacts", left)
+                    return LiftTest(state.parameter, len(left), 0, False, "fewer than three finger contacts", left, criterion=criterion)
                 held.release(int(held.nodes[drop]))
                 continue
             free_nodes, free_points = held.free_points()
         except ValueError as error:
             holding = current.nodes if held is None else held.nodes
-            return LiftTest(state.parameter, len(holding), 0, False, f"underconstrained: {error}", tuple(holding.tolist()))
+            return LiftTest(state.parameter, len(holding), 0, False, f"underconstrained: {error}", tuple(holding.tolist()), criterion=criterion)
         added = []
         for k, body in enumerate(fingers.bodies):
             gaps = body.shape.gap(free_points - current.centers[k])
@@ -359,12 +394,20 @@ def lift_test(problem: SolidProblem, state: SolidState, eta: float, max_rounds: 
             continue
         tangential = np.linalg.norm(held.forces - normal_forces[:, None] * held.normals, axis=1)
         mu = np.array([fingers.bodies[k].mu for k in current.body[held.active]])
-        sliding = int(np.sum(tangential > mu * normal_forces))
-        contacts = len(held.nodes)
-        passed = sliding / contacts < eta
-        reason = f"{sliding} of {contacts} finger contacts outside their cones ({'<' if passed else '>='} η = {eta})"
-        return LiftTest(state.parameter, contacts, sliding, passed, reason, tuple(held.nodes.tolist()))
-    return LiftTest(state.parameter, len(current.nodes), 0, False, "finger contacts do not settle", tuple(current.nodes.tolist()))
+        outside = tangential > mu * normal_forces * (1 + CONE_TOLERANCE)
+        node_areas = areas[held.nodes]
+        test = LiftTest(
+            state.parameter, len(held.nodes), int(outside.sum()), False, "", tuple(held.nodes.tolist()),
+            float(node_areas.sum()), float(node_areas[outside].sum()), criterion,
+        )
+        passed = test.ratio < eta
+        measure = "of the contact area" if criterion == "area" else "of the contacts"
+        reason = (
+            f"{test.sliding} of {test.contacts} finger contacts outside their cones, {test.ratio:.3g} {measure} "
+            f"({'<' if passed else '>='} η = {eta})"
+        )
+        return replace(test, passed=passed, reason=reason)
+    return LiftTest(state.parameter, len(current.nodes), 0, False, "finger contacts do not settle", tuple(current.nodes.tolist()), criterion=criterion)
 
 
 def squeeze_state(problem: SolidProblem, rest: SolidState, centers: np.ndarray, finger_nodes: tuple[int, int]) -> SolidState:
@@ -421,7 +464,7 @@ def pick_up(
     tests: list[LiftTest] = []
 
     def test_after_update(state: SolidState) -> str | None:
-        test = lift_test(problem, state, parameters.eta)
+        test = lift_test(problem, state, parameters.eta, solid.surface_areas, parameters.lift_criterion)
         tests.append(test)
         log.debug("lift test at ρ = %.6g: %s", state.parameter, test.reason)
         return "lift test passed" if test.passed else None
@@ -442,36 +485,63 @@ def pick_up(
     lift_depth = squeeze.state.parameter
 
     tic = time.perf_counter()
-    lift_velocities = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
-    lift_start = replace(squeeze.state, parameter=0.0)
+    lifted = lift_off(problem, squeeze.state, parameters, progress)
+    timings["lift"] = time.perf_counter() - tic
+    return replace(
+        result, status=lifted.status, reason=lifted.reason, phases={**phases, **lifted.phases}, lift_depth=lift_depth,
+        release_height=lifted.release_height,
+    )
 
-    def lift_stop(state: SolidState) -> str | None:
-        if state.all_sliding(F1) or state.all_sliding(F2):
-            return "slipped: every contact on one finger slides"
-        if not np.any(state.body == TABLE):
-            return "released"
+
+@dataclass(frozen=True, eq=False)
+class LiftOff:
+    """Steps 5 of Algorithm 2 from a squeezed state: status ("lifted", "slipped" or "not_released"),
+    reason, the phases "lift" (to release) and "carry" (to the lift height) as reached, and the
+    lift height at release (m, None if not released)."""
+
+    status: Status
+    reason: str
+    phases: dict[str, SolidAdvance]
+    release_height: float | None
+
+
+def lift_off(
+    problem: SolidProblem,
+    squeezed: SolidState,
+    parameters: PickupParameters,
+    progress: Callable[[str, float], None] | None = None,
+) -> LiftOff:
+    """Both fingertips translate upward from `squeezed` (parameter: the lift height, from 0); the
+    statuses are those of the module docstring."""
+    engine = dict(step_fraction=parameters.step_fraction, max_events=parameters.max_events)
+    up = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+
+    def slipped(state: SolidState) -> str | None:
+        for body in (F1, F2):
+            if state.all_sliding(body):
+                return f"slipped: every contact on {BODY_NAMES[body]} slides"
         return None
 
+    def lift_stop(state: SolidState) -> str | None:
+        return slipped(state) or (None if np.any(state.body == TABLE) else "released")
+
     lift = advance_solid(
-        problem, lift_start, parameters.lift_height, lift_velocities, stop=lift_stop,
+        problem, replace(squeezed, parameter=0.0), parameters.lift_height, up, stop=lift_stop,
         progress=None if progress is None else (lambda fraction: progress("lift", fraction)), **engine,
     )
-    phases["lift"] = lift
-    result = replace(result, phases=phases, lift_depth=lift_depth)
-    if lift.stopped == "released":
-        release = lift.state.parameter
-        remaining = parameters.lift_height - release
-        carried = advance_solid(
-            problem, lift.state, remaining, lift_velocities, stop=lift_stop,
-            progress=None if progress is None else (lambda fraction: progress("carry", fraction)), **engine,
-        )
-        phases["carry"] = carried
-        timings["lift"] = time.perf_counter() - tic
-        if carried.stopped is None:
-            return replace(result, status="lifted", reason=f"released from the table at lift height {release:.6g} m",
-                           release_height=release, phases=phases)
-        return replace(result, status="slipped", reason=f"after release: {carried.stopped}", release_height=release, phases=phases)
-    timings["lift"] = time.perf_counter() - tic
-    if lift.stopped is not None:
-        return replace(result, status="slipped", reason=lift.stopped)
-    return replace(result, status="not_released", reason=f"still on the table at lift height {parameters.lift_height} m")
+    phases = {"lift": lift}
+    if lift.stopped is not None and lift.stopped != "released":
+        return LiftOff("slipped", lift.stopped, phases, None)
+    if lift.stopped is None:
+        return LiftOff("not_released", f"still on the table at lift height {parameters.lift_height} m", phases, None)
+    release = lift.state.parameter
+    carry = advance_solid(
+        problem, lift.state, parameters.lift_height - release, up, stop=slipped,
+        progress=None if progress is None else (lambda fraction: progress("carry", fraction)), **engine,
+    )
+    phases["carry"] = carry
+    if carry.stopped is not None:
+        return LiftOff("slipped", f"after release at lift height {release:.6g} m: {carry.stopped}", phases, release)
+    if np.any(carry.state.body == TABLE):
+        return LiftOff("not_released", f"released at lift height {release:.6g} m, back on the table at {parameters.lift_height} m", phases, release)
+    return LiftOff("lifted", f"released from the table at lift height {release:.6g} m", phases, release)

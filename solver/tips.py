@@ -142,3 +142,18 @@ class FlatTip:
 
 
 TipShape = CircularTip | FlatTip
+
+
+def largest_touching_radius(point: np.ndarray, normal: np.ndarray, others: np.ndarray) -> float:
+    """The largest radius (m) of a circle touching `point` (2,) from the side of the unit `normal`
+    (centre point + r·n̂) with none of the points `others` (k, 2) strictly inside it; inf if no
+    radius is too large.
+
+    |q − (p + r n̂)|² ≥ r² ⇔ r ≤ |q − p|² / (2 n̂·(q − p)) for every q with n̂·(q − p) > 0.
+    """
+    offsets = np.asarray(others, dtype=float) - np.asarray(point, dtype=float)
+    along = offsets @ np.asarray(normal, dtype=float)
+    ahead = along > 0
+    if not np.any(ahead):
+        return float("inf")
+    return float(np.min(np.einsum("ij,ij->i", offsets[ahead], offsets[ahead]) / (2.0 * along[ahead])))

@@ -169,7 +169,8 @@ def test_lift_tests_follow_the_threshold(thesis_run):
     assert all(not t.passed for t in tests[:-1])
     for test in tests:
         if test.contacts >= 3 and "underconstrained" not in test.reason:
-            assert test.passed == (test.sliding / test.contacts < parameters.eta)
+            assert test.criterion == "area" and test.contact_area > 0
+            assert test.passed == (test.sliding_area / test.contact_area < parameters.eta)
     assert "fewer than three" in tests[0].reason  # the first configuration: one node per finger
     assert [t["passed"] for t in document["lift_tests"]] == [t.passed for t in tests]
 
@@ -180,10 +181,16 @@ def test_lift_test_decision_moves_with_eta(thesis_run):
 
     problem = grasp_problem(solid, parameters)
     state = result.phases["squeeze"].state
-    base = lift_test(problem, state, parameters.eta)
-    assert base.contacts >= 3 and base.sliding > 0
-    assert lift_test(problem, state, base.ratio + 1e-9).passed
-    assert not lift_test(problem, state, base.ratio).passed
+    areas = solid.surface_areas
+    for criterion in ("area", "count"):
+        base = lift_test(problem, state, parameters.eta, areas, criterion)
+        assert base.contacts >= 3 and base.sliding > 0 and base.criterion == criterion
+        assert lift_test(problem, state, base.ratio + 1e-9, areas, criterion).passed
+        assert not lift_test(problem, state, base.ratio, areas, criterion).passed
+    by_area, by_count = (lift_test(problem, state, parameters.eta, areas, criterion) for criterion in ("area", "count"))
+    assert by_area.nodes == by_count.nodes and by_area.sliding == by_count.sliding  # the same contacts, two measures
+    assert by_area.ratio == pytest.approx(by_area.sliding_area / by_area.contact_area)
+    assert by_count.ratio == pytest.approx(by_count.sliding / by_count.contacts)
 
 
 def test_lifted_solid_hangs_on_the_fingers(thesis_run):

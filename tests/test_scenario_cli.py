@@ -6,7 +6,8 @@ import pytest
 
 from app.cli import main
 from app.scenario import ScenarioError, parse_scenario
-from app.solve import solve_scenario
+from app.solve import build_mesh, first_contacts, solve_scenario
+from solver.mesh3d import distance_to_surface
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -107,3 +108,93 @@ def test_frictional_summary_is_printed_with_output(tmp_path, capsys):
     printed = capsys.readouterr().out
     result = json.loads(output.read_text())
     assert result["status"] in printed and "resistance:" in printed and "force along translation" in printed
+
+
+# --------------------------------------------------------------------------- placement: a point is refused beyond tip_radius
+
+SQUARE = {"shape": "polygon", "vertices": [[-0.05, -0.05], [0.05, -0.05], [0.05, 0.05], [-0.05, 0.05]], "edge_length": 0.01}
+
+
+def square_scenario(point, tip_radius=0.02) -> dict:
+    scenario = example("fixed_contacts.json")
+    scenario["object"] = SQUARE
+    scenario["fingers"]["F1"] = {"point": point, "tip_radius": tip_radius}
+    scenario["fingers"]["F2"] = {"point": [0.0, -0.05]}
+    scenario["fingers"]["A"] = {"point": [0.05, 0.0]}
+    return scenario
+
+
+def test_a_finger_point_far_from_the_object_is_refused_naming_the_field():
+    scenario = example("fixed_contacts.json")
+    scenario["fingers"]["F1"]["point"] = [1.0, 0.0]  # 0.938 m beyond the ellipse's vertex at x = 0.062
+    with pytest.raises(ScenarioError) as error:
+        solve_scenario(parse_scenario(scenario))
+    assert str(error.value) == "fingers.F1.point: 0.938 m from the object's boundary (tolerance: tip_radius 0.02 m)"
+
+
+@pytest.mark.parametrize(
+    ("point", "tip_radius", "refused_at"),
+    [
+        ([0.0, 0.07], 0.02, None),  # exactly tip_radius above the top edge: accepted
+        ([0.01, 0.0701], 0.02, "0.0201"),
+        ([0.0, 0.03], 0.02, None),  # inside, exactly tip_radius deep
+        ([0.0, 0.0299], 0.02, "0.0201"),
+        ([0.053, 0.054], 0.005, None),  # beyond a corner: (3, 4) mm from it
+        ([0.053, 0.0541], 0.005, "0.00508"),
+    ],
+)
+def test_a_finger_point_is_accepted_up_to_exactly_its_tip_radius_from_the_boundary(point, tip_radius, refused_at):
+    scenario = parse_scenario(square_scenario(point, tip_radius))
+    mesh = build_mesh(scenario.object)
+    if refused_at is None:
+        nearest = mesh.boundary[np.argmin(np.linalg.norm(mesh.nodes[mesh.boundary] - point, axis=1))]
+        assert first_contacts(scenario, mesh)["F1"] == nearest
+    else:
+        with pytest.raises(ScenarioError) as error:
+            first_contacts(scenario, mesh)
+        assert str(error.value) == f"fingers.F1.point: {refused_at} m from the object's boundary (tolerance: tip_radius {tip_radius} m)"
+
+
+def pickup_example() -> dict:
+    return example("pickup_sphere.json")
+
+
+def test_a_pickup_finger_point_far_from_the_solid_is_refused_before_solving():
+    scenario = pickup_example()
+    scenario["fingers"]["F2"]["point"] = [0.0, 1.0, 0.0]
+    with pytest.raises(ScenarioError) as error:
+        solve_scenario(parse_scenario(scenario))
+    message = str(error.value)
+    assert message.startswith("fingers.F2.point: 0.95") and message.endswith("m from the object's surface at rest (tolerance: tip_radius 0.02 m)")
+
+
+@pytest.mark.parametrize(("height", "accepted"), [(0.02, True), (0.0201, False), (-0.02, True), (-0.0201, False)])
+def test_a_pickup_finger_point_is_accepted_up_to_exactly_its_tip_radius_from_the_surface(height, accepted):
+    """A box stands on its bottom face unturned; F1's point is `height` above (or below, inside) the
+    middle of its top face, which is the nearest surface there."""
+    scenario = pickup_example()
+    scenario["object"] = {"shape": "box", "size": [0.06, 0.06, 0.06], "edge_length": 0.01}
+    scenario["fingers"]["F1"] = {"point": [0.0, 0.0, 0.03 + height]}
+    scenario["fingers"]["F2"] = {"node": 0}
+    parsed = parse_scenario(scenario)
+    if accepted:
+        try:
+            solve_scenario(parsed)
+        except ScenarioError as error:  # whatever else stops it, not the placement
+            assert not str(error).startswith("fingers.F1.point"), error
+    else:
+        with pytest.raises(ScenarioError, match=r"^fingers\.F1\.point: 0\.0201 m from the object's surface at rest"):
+            solve_scenario(parsed)
+
+
+def test_distance_to_a_triangulated_surface_is_exact_on_faces_edges_and_corners():
+    nodes = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    surface = np.array([[0, 1, 2]])
+    for point, expected in [
+        ((0.2, 0.2, 0.5), 0.5),  # above the face
+        ((0.2, 0.2, -0.3), 0.3),  # below it
+        ((0.5, -0.4, 0.3), 0.5),  # beside the edge y = 0: (0, 0.4, 0.3) away
+        ((-0.3, -0.4, 0.0), 0.5),  # beyond the corner at the origin
+        ((1.0, 1.0, 0.0), np.sqrt(0.5)),  # beyond the hypotenuse
+    ]:
+        assert distance_to_surface(nodes, surface, point) == pytest.approx(expected, rel=1e-12)
