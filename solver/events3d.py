@@ -1076,6 +1076,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                 continue
             events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
             events.extend(cascade)
+            _check_progress(events, framed, tie)
             state, watch, interval, start = after, new_watch, new_interval, new_start
             record(state)
             check_event_count(events, max_events)
@@ -1090,6 +1091,34 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         record(state)
     _evaluate_states(frames)
     return SolidAdvance(state, tuple(events), tuple(frames), tuple(frame_events), stopped)
+
+
+def _check_progress(events: list[ContactEvent3D], new: int, tie: float) -> None:
+    """Raise NonConvergenceError when the events from index `new` on repeat, at the parameter of the
+    events before them (within `tie`), a transition made there more than MAX_REPEATS times: a stick
+    ↔ slip cycle across intervals of zero length (the rate problem says slide, every step says the
+    slip reverses: a slider that softens as it slides, with no quasi-static continuation)."""
+    if not events[new:]:
+        return
+    rho = events[-1].parameter
+    at_instant = []
+    for event in reversed(events):
+        if abs(event.parameter - rho) > tie:
+            break
+        at_instant.append(event)
+    if len(at_instant) <= MAX_REPEATS:
+        return
+    counts: dict[tuple[str, int], int] = {}
+    for event in at_instant:
+        counts[(event.type, event.node)] = counts.get((event.type, event.node), 0) + 1
+    (kind, node), repeats = max(counts.items(), key=lambda item: item[1])
+    if repeats > MAX_REPEATS:
+        raise NonConvergenceError(
+            f"event {kind} at node {node} repeats {repeats} times at parameter {rho:.12g}: stick and slip "
+            "alternate without progress (no quasi-static continuation)",
+            node=node,
+            event=kind,
+        )
 
 
 def _all_watched(problem: SolidProblem, state: SolidState, watch: np.ndarray) -> bool:
@@ -1543,20 +1572,24 @@ def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray):
         q = q - W[:, q_count:] @ coupling[:, -1]
     scale = trial.force_scale
     try:
-        z = solve_lcp(M / scale, q / scale)
+        sliding = solve_lcp(M / scale, q / scale) > 0
     except ComplementarityError:
-        worst = int(state.nodes[rows[int(np.argmin(q))]])
+        # A slider's own cone function can fall as it slides over a curved tip under a large nodal
+        # force (the tip's normal turns toward the slip by dz/r: −(1 + μ²) f_n/r per unit slip,
+        # against the contact stiffness): M is then no P-matrix and may admit no quasi-static rate.
+        worst = int(state.nodes[rows[int(np.argmin(np.diag(M)))]])
         raise NonConvergenceError(
             f"no consistent stick/slip modes for the nodes on their friction cones at parameter {snap.rho:.12g} "
-            f"(nodes {sorted(int(n) for n in state.nodes[rows])}): the rate problem has no solution",
+            f"(nodes {sorted(int(n) for n in state.nodes[rows])}): the rate problem has no solution "
+            f"(sliding softens node {worst}: a finer mesh carries less force per node)",
             node=worst,
             event="C",
         ) from None
     hit = []
-    for t, slip_rate in zip(rows, z):
+    for t, slides in zip(rows, sliding):
         node, body = int(state.nodes[t]), int(state.body[t])
-        if state.slip_dofs[t] == 0 and slip_rate > 0:
+        if state.slip_dofs[t] == 0 and slides:
             hit.append(("C", node, body))
-        elif state.slip_dofs[t] == 1 and slip_rate <= 0:
+        elif state.slip_dofs[t] == 1 and not slides:
             hit.append(("D", node, body))
     return hit

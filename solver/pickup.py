@@ -45,6 +45,7 @@ import numpy as np
 
 from solver.closure import ClosureResult, pickup_force_closure
 from solver.events3d import (
+    NonConvergenceError,
     Body,
     HeldContacts,
     SolidAdvance,
@@ -66,7 +67,7 @@ DEFAULT_ETA = 0.2
 CONE_TOLERANCE = 1e-9
 """Relative margin of the lift test's cone check: |f_t| > μ f_n (1 + CONE_TOLERANCE) is outside."""
 Status = Literal["lifted", "slipped", "too_deep", "no_force_closure", "not_released"]
-LiftCriterion = Literal["area", "count"]
+LiftCriterion = Literal["trial", "area", "count"]
 
 
 @dataclass(frozen=True)
@@ -77,8 +78,11 @@ class PickupParameters:
     tip_radius: fingertip radius, m; mu_finger, mu_table: μ_F and μ_P
     d1, d2: squeeze directions (normalised); s: F2's speed relative to F1 (ρ(d̂₁, s·d̂₂))
     max_depth: the squeeze limit on ρ, m; eta: the lift-test threshold η on the sliding fraction
-    lift_criterion: "area" (sliding fraction of the contact area, default) or "count" (|P|/|C|, the thesis')
+    lift_criterion: "trial" (a trial lift from the configuration succeeds), "area" (sliding fraction of
+        the contact area below η, default) or "count" (|P|/|C| below η, the thesis')
     lift_height: how far the fingers rise, m
+    trial_spacing: with lift_criterion "trial", the squeeze depth between two trial lifts, m
+        (default max_depth / 25); the configurations in the last spacing are then bisected
     """
 
     finger_points: tuple[tuple[float, float, float], tuple[float, float, float]]
@@ -92,10 +96,13 @@ class PickupParameters:
     eta: float = DEFAULT_ETA
     lift_criterion: LiftCriterion = "area"
     lift_height: float = 0.02
+    trial_spacing: float | None = None
     step_fraction: float = 0.02
     max_events: int = 5000
 
     def __post_init__(self) -> None:
+        if self.trial_spacing is not None and not (np.isfinite(self.trial_spacing) and self.trial_spacing > 0):
+            raise ValueError(f"trial_spacing (m) must be positive and finite, got {self.trial_spacing}")
         for name in ("tip_radius", "max_depth", "lift_height"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
@@ -108,8 +115,8 @@ class PickupParameters:
             raise ValueError(f"s must be finite and >= 0, got {self.s}")
         if not (0 < self.eta <= 1):
             raise ValueError(f"eta must be in (0, 1], got {self.eta}")
-        if self.lift_criterion not in ("area", "count"):
-            raise ValueError(f"lift_criterion must be 'area' or 'count', got {self.lift_criterion!r}")
+        if self.lift_criterion not in ("trial", "area", "count"):
+            raise ValueError(f"lift_criterion must be 'trial', 'area' or 'count', got {self.lift_criterion!r}")
         for name in ("d1", "d2"):
             vector = np.asarray(getattr(self, name), dtype=float)
             if vector.shape != (3,) or not np.all(np.isfinite(vector)) or np.linalg.norm(vector) == 0:
@@ -461,6 +468,8 @@ def pick_up(
     d1 = np.asarray(parameters.d1, float) / np.linalg.norm(parameters.d1)
     d2 = np.asarray(parameters.d2, float) / np.linalg.norm(parameters.d2)
     velocities = np.vstack([d1, parameters.s * d2, np.zeros(3)])
+    if parameters.lift_criterion == "trial":
+        return _pick_up_by_trial_lifts(solid, problem, start, velocities, parameters, result, phases, timings, tic, progress)
     tests: list[LiftTest] = []
 
     def test_after_update(state: SolidState) -> str | None:
@@ -490,6 +499,78 @@ def pick_up(
     return replace(
         result, status=lifted.status, reason=lifted.reason, phases={**phases, **lifted.phases}, lift_depth=lift_depth,
         release_height=lifted.release_height,
+    )
+
+
+def _pick_up_by_trial_lifts(solid, problem, start, velocities, parameters, result, phases, timings, tic, progress) -> PickupResult:
+    """Steps 3–5 with the physical lift test ("trial"): a configuration passes when lifting from it
+    succeeds (`lift_off` ends "lifted").
+
+    A trial is made at the first configuration update (an event time with at least three finger
+    contacts, one on each finger) at least `trial_spacing` deeper than the last trial; the squeeze
+    stops at the first that lifts, and the configurations between the last failed trial and it are
+    bisected for the first that lifts (taking that once the grasp holds it holds deeper too: more
+    squeeze, more friction). Each trial is recorded as a lift test (with the held contacts' area
+    measure for reference); the pickup is the squeeze to the first lifting configuration and its lift.
+    """
+    tests: list[LiftTest] = []
+    trials: dict[float, LiftOff] = {}
+    spacing = parameters.trial_spacing if parameters.trial_spacing is not None else parameters.max_depth / 25
+    last_trial = [-np.inf]
+
+    def holds(frame: SolidState) -> bool:
+        return bool(np.sum(frame.body != TABLE) >= 3 and np.any(frame.body == F1) and np.any(frame.body == F2))
+
+    def lifts(frame: SolidState) -> bool:
+        try:
+            trial = lift_off(problem, frame, parameters)
+        except NonConvergenceError as error:  # undecided: counted as not lifting, and said so
+            trial = LiftOff("slipped", f"the engine could not follow this lift ({error})", {}, None)
+        trials[frame.parameter] = trial
+        held = lift_test(problem, frame, parameters.eta, solid.surface_areas, "area")
+        tests.append(replace(held, passed=trial.status == "lifted", reason=f"trial lift: {trial.reason}", criterion="trial"))
+        log.debug("trial lift at ρ = %.6g: %s", frame.parameter, trial.reason)
+        return trial.status == "lifted"
+
+    def stop(state: SolidState) -> str | None:
+        if not holds(state) or state.parameter < last_trial[0] + spacing:
+            return None
+        failed_at = last_trial[0]
+        last_trial[0] = state.parameter
+        if lifts(state):
+            last_trial[0] = failed_at
+            return "lift test passed"
+        return None
+
+    squeeze = advance_solid(
+        problem, start, parameters.max_depth, velocities, stop=stop, step_fraction=parameters.step_fraction,
+        max_events=parameters.max_events, progress=None if progress is None else (lambda fraction: progress("squeeze", fraction)),
+    )
+    timings["squeeze"] = time.perf_counter() - tic
+    if squeeze.stopped != "lift test passed":
+        tests.sort(key=lambda test: test.parameter)
+        phases["squeeze"] = squeeze
+        reason = squeeze.stopped or f"no trial lift succeeds up to the squeeze limit ρ = {parameters.max_depth} m"
+        return replace(result, status="too_deep", reason=reason, phases=phases, lift_tests=tuple(tests))
+    frames = squeeze.frames
+    between = [k for k, frame in enumerate(frames) if holds(frame) and last_trial[0] < frame.parameter <= squeeze.state.parameter]
+    low, high = 0, len(between) - 1  # frames[between[high]] lifts
+    while low < high:
+        middle = (low + high) // 2
+        if lifts(frames[between[middle]]):
+            high = middle
+        else:
+            low = middle + 1
+    first = between[high]
+    tests.sort(key=lambda test: test.parameter)
+    last_event = max((i for indices in squeeze.frame_events[: first + 1] for i in indices), default=-1)
+    phases["squeeze"] = SolidAdvance(
+        frames[first], squeeze.events[: last_event + 1], frames[: first + 1], squeeze.frame_events[: first + 1], "lift test passed"
+    )
+    lifted = trials[frames[first].parameter]
+    return replace(
+        result, status=lifted.status, reason=lifted.reason, phases={**phases, **lifted.phases}, lift_tests=tuple(tests),
+        lift_depth=frames[first].parameter, release_height=lifted.release_height,
     )
 
 
