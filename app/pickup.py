@@ -93,6 +93,7 @@ def pickup_parameters(scenario: PickupScenario, mesh_nodes: np.ndarray) -> Picku
         s=plan.s,
         max_depth=plan.max_depth,
         eta=plan.eta,
+        lift_criterion=plan.lift_criterion,
         lift_height=plan.lift_height,
         step_fraction=scenario.solver.step_fraction,
         max_events=scenario.solver.max_events,
@@ -223,6 +224,7 @@ def result_document(scenario: PickupScenario, result: PickupResult) -> dict:
         },
         "force_closure": {"force_closure": closure.force_closure, "rank": closure.rank, "margin": closure.margin},
         "eta": scenario.pickup.eta,
+        "lift_criterion": scenario.pickup.lift_criterion,
         "lift_tests": [
             {
                 "parameter": t.parameter, "contacts": t.contacts, "sliding": t.sliding, "contact_area": t.contact_area,

@@ -306,7 +306,12 @@ class PickupPlan(Strict):
     d2: Point3
     s: float = Field(default=1.0, ge=0.0)
     max_depth: PositiveLength
-    eta: float = Field(default=0.2, gt=0.0, le=1.0, description="lift test passes when |P|/|C| < eta")
+    eta: float = Field(default=0.2, gt=0.0, le=1.0, description="area and count lift tests pass when the sliding fraction < eta")
+    lift_criterion: Literal["trial", "area", "count"] = Field(
+        default="trial",
+        description="lift test: 'trial' (lifting from the configuration succeeds), 'area' (sliding fraction of the "
+        "contact area < eta) or 'count' (the thesis' |P|/|C| < eta)",
+    )
     lift_height: PositiveLength
     table_mu: float = Field(ge=0.0, description="μ_P, object–table")
 

@@ -69,6 +69,11 @@ to 1e-11 of the largest force), displacements per the solid's size."""
 SLIP_ACCEPT = 1e-9
 """Where Newton stalls short of SLIP_TOLERANCE (the system is ill-conditioned next to the cone's apex,
 a slider whose force vanishes), the best iterate is accepted if its residual is below this."""
+RATE_TOLERANCE = 1e-9
+"""A rate decides a transition at an instant (release, slip reversal, a node reaching a body, a
+node leaving its cone) only when its change over the whole phase exceeds this fraction of its scale
+(the force scale, the solid's size): rates that are zero but for round-off decide nothing, so
+that the outcome does not depend on the BLAS thread count."""
 APEX_FRACTION = 1e-9
 """A frictional slider with μ f_n at most this fraction of the force scale is at the cone's apex."""
 APEX_STEP = 1e-4
@@ -774,13 +779,17 @@ class _Interval:
         return int(self.frictional[row // 2 if row < 2 * q else (row - 2 * q) % q])
 
     def _start_directions(self) -> np.ndarray:
-        """Slip directions (m, 3) at the interval's start: a slider's own (its slip velocity's), or
-        for one whose slip velocity is unknown or vanishes, its onset direction."""
+        """Slip directions (m, 3) at the interval's start: opposite the tangential force (a slider's
+        force is on its cone opposite its slip, f⊥ = −μ f_n ŝ); where that force vanishes (at the
+        cone's apex), the slider's own slip velocity's if it has a clear one (over 1e-9 m per unit
+        parameter), else opposite its sticking force rate (`onset_directions`)."""
         directions = self.onset_directions(self.state.forces, self.stick_normals)
-        if self.state.slip_velocities is not None:
-            speed = np.linalg.norm(self.state.slip_velocities, axis=1)
-            use = speed > 1e-12 * max(speed.max(initial=0.0), 1e-300)
-            directions[use] = self.state.slip_velocities[use] / speed[use, None]
+        velocities = self.state.slip_velocities
+        if velocities is not None:
+            tangential = self.state.forces - np.einsum("ij,ij->i", self.state.forces, self.stick_normals)[:, None] * self.stick_normals
+            speed = np.linalg.norm(velocities, axis=1)
+            use = (np.linalg.norm(tangential, axis=1) <= 1e-12 * self.force_scale) & (speed > 1e-9)
+            directions[use] = velocities[use] / speed[use, None]
         return directions
 
     def rate_system(self, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
@@ -1172,7 +1181,7 @@ def _make_interval(problem, configurations: _Configurations, state, watch, veloc
     load_scale = np.abs(interval.load_forces).max() * max(abs(load_rate) * length, state.load_factor)
     current = np.abs(state.forces).max() if len(state.forces) else 0.0
     interval.force_scale = max(current, rate_scale, load_scale, 1e-300)
-    interval.length = length
+    interval.length = length if length > 0 else 1.0
     return interval
 
 
@@ -1466,16 +1475,20 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
     """Transitions inconsistent from the start: value at its limit and moving the wrong way.
 
     released: nodes released (B) earlier in this cascade.
-    Contact changes (B, A) and the unconditional friction ones (a sticking force outside its cone:
-    C; a slip direction past its misalignment bound: R) come first. Only then, if a sticking node
-    on its cone would leave it or a slip would reverse, the stick/slip modes of every node on its
-    cone are chosen together (`_friction_modes`): flipping them one at a time can cycle.
+    Contact changes (B, A) and the unconditional friction one (a sticking force outside its cone:
+    C) come first. Only then, if a sticking node on its cone would leave it or a slip would
+    reverse, the stick/slip modes of every node on its cone are chosen together
+    (`_friction_modes`): flipping them one at a time can cycle. A rate counts as moving the wrong
+    way only beyond RATE_TOLERANCE (its change over the phase against its scale): a rate that is
+    zero but for round-off (as every slip rate while the solid is carried rigidly) decides nothing.
     """
     scale = interval.force_scale
+    force_rate_tolerance = RATE_TOLERANCE * scale / interval.length
+    gap_rate_tolerance = RATE_TOLERANCE * interval.size / interval.length
     nodes, bodies = interval.state.nodes, interval.state.body
     f_n = np.einsum("ij,ij->i", snap.forces, snap.normals)
     df_n = np.einsum("ij,ij->i", snap.force_rates, snap.normals)
-    release = (f_n <= 1e-9 * scale) & ((df_n < 0) | (f_n < -1e-9 * scale))
+    release = (f_n <= 1e-9 * scale) & ((df_n < -force_rate_tolerance) | (f_n < -1e-9 * scale))
     tangential = snap.forces - f_n[:, None] * snap.normals
     tangential_rate = snap.force_rates - df_n[:, None] * snap.normals
     size = np.linalg.norm(tangential, axis=1)
@@ -1487,14 +1500,14 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
     # all three directions it may pull, sliding it may not (neither free nor sticking is consistent).
     returned = np.isin(nodes, list(released)) & (interval.mu > 0)
     apex = release & (interval.state.slip_dofs == 0) & (np.abs(f_n) <= 1e-9 * scale)
-    apex_slip = apex & (((size <= 1e-9 * scale) & (dg < 0)) | returned)
+    apex_slip = apex & (((size <= 1e-9 * scale) & (dg < -force_rate_tolerance)) | returned)
     release &= ~apex_slip
     sticking = ~release & (interval.state.slip_dofs == 0)
     outside = sticking & (g < -1e-9 * scale)
     on_cone = sticking & ~outside & (g <= 1e-9 * scale)
     hit = [("B", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(release)]
     hit.extend(("C", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(outside))
-    reversing = snap.slip_rates[interval.frictional] < 0
+    reversing = snap.slip_rates[interval.frictional] * interval.length < -RATE_TOLERANCE
     if len(interval.free):
         points, rates = interval.free_points(snap)
         centers = interval.centers(snap.rho)
@@ -1507,9 +1520,9 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
             # penetration brings it back.
             just_released = np.isin(interval.free, list(released))
             inside = gap < np.where(just_released, -1e-6, -1e-9) * interval.size
-            touching = np.flatnonzero(inside | ((gap <= 1e-9 * interval.size) & (gap_rate < 0)))
+            touching = np.flatnonzero(inside | ((gap <= 1e-9 * interval.size) & (gap_rate < -gap_rate_tolerance)))
             hit.extend(("A", int(interval.free[q]), k) for q in touching)
-    if not hit and (np.any(on_cone & (dg < 0)) or np.any(reversing)):
+    if not hit and (np.any(on_cone & (dg < -force_rate_tolerance)) or np.any(reversing)):
         hit = _friction_modes(interval, snap, np.flatnonzero(on_cone))
     return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))
 
@@ -1531,7 +1544,7 @@ def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray):
         basis[t] = problem.bodies[int(state.body[t])].shape.tangent_basis(state.relative[t][None])[0]
         dofs[t] = 1
     trial = _Interval(problem, replace(state, slip_dofs=dofs, slip_basis=basis), interval.velocities, interval.load_rate, interval.config)
-    trial.force_scale = interval.force_scale
+    trial.force_scale, trial.length = interval.force_scale, interval.length
     directions = trial.onset_directions(snap.forces, snap.normals)
     directions[interval.frictional] = snap.directions[interval.frictional]
     rows, free = trial.frictional, trial.frictionless
@@ -1572,7 +1585,7 @@ def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray):
         q = q - W[:, q_count:] @ coupling[:, -1]
     scale = trial.force_scale
     try:
-        sliding = solve_lcp(M / scale, q / scale) > 0
+        sliding = solve_lcp(M / scale, q / scale) * trial.length / trial.size > RATE_TOLERANCE
     except ComplementarityError:
         # A slider's own cone function can fall as it slides over a curved tip under a large nodal
         # force (the tip's normal turns toward the slip by dz/r: −(1 + μ²) f_n/r per unit slip,

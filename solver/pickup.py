@@ -14,14 +14,19 @@
 3. Squeeze ρ(d̂₁, s·d̂₂) with hemispherical fingertips placed on the rested solid at p_i, p_j
    (touching it from outside along the deformed surface normal), event-driven (events A–D on
    both fingertips and the plane).
-4. Lift test (§5.4.3) after every configuration update: drop the plane contacts, recompute with
-   the finger contacts held, add nodes penetrating a fingertip, release finger contacts that
-   would pull; the finger contacts outside their cones are the sliding set P of the contacts C.
-   It passes when the sliding fraction is below η: by contact area (default, `lift_criterion`
-   "area": Σ_P a_k / Σ_C a_k with a_k the tributary surface areas, a measure of how much of the
-   contact slips that does not depend on the mesh) or, as in the thesis, by count |P|/|C|
-   ("count", for reproducing §5.5: on finer meshes the count weights the rim of the contact,
-   where nodes carry little area, as much as its centre).
+4. Lift test (§5.4.3), by `lift_criterion`:
+   - "trial" (default): lifting from the configuration succeeds (step 5 run from it ends
+     "lifted"); trials every `trial_spacing` of squeeze, then bisection of the last spacing
+     (`_pick_up_by_trial_lifts`). The physical test, and the only one whose decision converges
+     under refinement on the §5.5 set-up (see the README's convergence study);
+   - "area" and "count", the thesis' test after every configuration update: drop the plane
+     contacts, recompute with the finger contacts held, add nodes penetrating a fingertip,
+     release finger contacts that would pull; the finger contacts outside their cones are the
+     sliding set P of the contacts C. It passes when the sliding fraction is below η: by contact
+     area, Σ_P a_k / Σ_C a_k with a_k the tributary surface areas ("area", a measure of how much
+     of the contact slips that does not weight nodes by the mesh), or by count |P|/|C| ("count",
+     for reproducing §5.5). On the §5.5 set-up both fractions converge to about 0.24 on refined
+     meshes, above the thesis' η = 0.2: its 328-vertex mesh passes at 0.14.
 5. Lift: both fingertips translate upward; the plane contacts break one by one. Once the last
    breaks, the solid is carried to the full lift height (a node that brushes the table again on
    the way may touch and leave it). Statuses, exactly:
@@ -78,8 +83,8 @@ class PickupParameters:
     tip_radius: fingertip radius, m; mu_finger, mu_table: μ_F and μ_P
     d1, d2: squeeze directions (normalised); s: F2's speed relative to F1 (ρ(d̂₁, s·d̂₂))
     max_depth: the squeeze limit on ρ, m; eta: the lift-test threshold η on the sliding fraction
-    lift_criterion: "trial" (a trial lift from the configuration succeeds), "area" (sliding fraction of
-        the contact area below η, default) or "count" (|P|/|C| below η, the thesis')
+    lift_criterion: "trial" (a trial lift from the configuration succeeds, default), "area" (sliding
+        fraction of the contact area below η) or "count" (|P|/|C| below η, the thesis')
     lift_height: how far the fingers rise, m
     trial_spacing: with lift_criterion "trial", the squeeze depth between two trial lifts, m
         (default max_depth / 25); the configurations in the last spacing are then bisected
@@ -94,7 +99,7 @@ class PickupParameters:
     s: float = 1.0
     max_depth: float = 0.02
     eta: float = DEFAULT_ETA
-    lift_criterion: LiftCriterion = "area"
+    lift_criterion: LiftCriterion = "trial"
     lift_height: float = 0.02
     trial_spacing: float | None = None
     step_fraction: float = 0.02

@@ -1,5 +1,6 @@
 """Algorithm 2 (thesis §5.4–5.5): mechanics of the 3D event engine, rest, lift tests, pickup, scenario."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ RADIUS, MASS, E, NU, MU = 0.05, 0.42, 5e4, 0.03, 0.8
 
 @pytest.fixture(scope="module")
 def thesis_run():
-    """The §5.5 example end to end (about 10 s): scenario, result and result document."""
+    """The §5.5 example end to end with the thesis' lift test (|P|/|C| < η): scenario, result and result document."""
     scenario = load_scenario(EXAMPLE)
     assert isinstance(scenario, PickupScenario)
     solid = resting_solid(sphere_mesh(RADIUS), E, NU, MASS)
@@ -33,7 +34,7 @@ def thesis_run():
     parameters = PickupParameters(
         finger_points=(fingers.F1.point, fingers.F2.point), tip_radius=fingers.tip_radius, mu_finger=fingers.mu,
         mu_table=plan.table_mu, d1=plan.d1, d2=plan.d2, s=plan.s, max_depth=plan.max_depth, eta=plan.eta,
-        lift_height=plan.lift_height,
+        lift_height=plan.lift_height, lift_criterion="count",
     )
     result = pick_up(solid, parameters)
     return scenario, solid, parameters, result, result_document(scenario, result)
@@ -69,7 +70,7 @@ cycling at ρ ≈ 0.0187); the rate problem is now solved as a complementarity p
 def coarse_run(thesis_run):
     _, _, parameters, _, _ = thesis_run
     solid = resting_solid(sphere_mesh(RADIUS, COARSE_RESOLUTION), E, NU, MASS)
-    return solid, pick_up(solid, parameters)
+    return solid, pick_up(solid, replace(parameters, lift_criterion="area"))
 
 
 @pytest.fixture(params=["thesis", "coarse"])
@@ -169,8 +170,8 @@ def test_lift_tests_follow_the_threshold(thesis_run):
     assert all(not t.passed for t in tests[:-1])
     for test in tests:
         if test.contacts >= 3 and "underconstrained" not in test.reason:
-            assert test.criterion == "area" and test.contact_area > 0
-            assert test.passed == (test.sliding_area / test.contact_area < parameters.eta)
+            assert test.criterion == "count" and test.contact_area > 0
+            assert test.passed == (test.sliding / test.contacts < parameters.eta)
     assert "fewer than three" in tests[0].reason  # the first configuration: one node per finger
     assert [t["passed"] for t in document["lift_tests"]] == [t.passed for t in tests]
 
