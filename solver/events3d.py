@@ -55,7 +55,7 @@ from scipy.optimize import brentq
 from threadpoolctl import threadpool_limits
 
 from solver.complementarity import ComplementarityError, solve_lcp
-from solver.events import AdvanceStopped, NonConvergenceError, check_event_count
+from solver.events import AdvanceStopped, ContactInvariantError, NonConvergenceError, check_event_count
 from solver.reduced import ContactBlocks, ContactReduction
 from solver.tips3d import ContactShape
 
@@ -66,6 +66,9 @@ EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3}
 SLIP_TOLERANCE = 1e-13
 """The slip equations are solved to this residual: forces per the interval's force scale (the cone
 to 1e-11 of the largest force), displacements per the solid's size."""
+MAX_SLIP_STEP = 1.0
+"""A Newton step of the slip equations larger than this (slip coordinates in metres, γ per solid size,
+direction components) has left the solution's neighbourhood: the iteration stops there."""
 SLIP_ACCEPT = 1e-9
 """Where Newton stalls short of SLIP_TOLERANCE (the system is ill-conditioned next to the cone's apex,
 a slider whose force vanishes), the best iterate is accepted if its residual is below this."""
@@ -88,6 +91,8 @@ MAX_REPEATS = 8
 
 __all__ = [
     "AdvanceStopped",
+    "ContactInvariantError",
+    "check_frame",
     "Body",
     "ContactSolution",
     "ContactEvent3D",
@@ -745,6 +750,8 @@ class _Interval:
                     step = np.linalg.solve(jacobian, -residual)
                 except np.linalg.LinAlgError:
                     break
+                if not (np.all(np.isfinite(step)) and np.max(np.abs(step)) <= MAX_SLIP_STEP):
+                    break
                 shrink = 1.0
                 while True:
                     trial = self._unit_directions(x + shrink * step)
@@ -1055,6 +1062,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
             margin = np.inf
         watch = free[_nearest_gaps(problem, free, problem.rest[free] + state.displacements[free], state.centers) < margin]
         state, cascade, watch, interval, start, _ = settle(state, watch)
+        check_frame(problem, state, interval, start)
         events.extend(cascade)
         if events:
             record(state)
@@ -1068,6 +1076,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                     watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length)
                     continue
                 state = _state_at(interval, final)
+                check_frame(problem, state, interval, final)
                 break
             applied = _apply(problem, interval, _state_at(interval, final), final, hit)
             released = np.setdiff1d(state.nodes, applied.nodes)  # watched from now on
@@ -1087,6 +1096,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
             events.extend(cascade)
             _check_progress(events, framed, tie)
             state, watch, interval, start = after, new_watch, new_interval, new_start
+            check_frame(problem, state, interval, start)
             record(state)
             check_event_count(events, max_events)
             if stop is not None and (reason := stop(state)) is not None:
@@ -1100,6 +1110,71 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         record(state)
     _evaluate_states(frames)
     return SolidAdvance(state, tuple(events), tuple(frames), tuple(frame_events), stopped)
+
+
+FRAME_FORCE_TOLERANCE = 1e-7
+"""Per-frame check (`check_frame`), relative to the frame's force scale F (the larger of its largest
+contact force and the interval's force scale): normal forces ≥ −tol·F, sticking |f_t| ≤ μ f_n + tol·F,
+sliding ones on the cone and opposite their slip, |f⊥ + μ f_n ŝ| ≤ tol·F. Events within the tie
+tolerance (1e-9 of the range) are made together at the earliest, so a node that joins that early
+starts with a force of that order against the interval's scale; 1e-7 leaves a margin of 100."""
+FRAME_GAP_TOLERANCE = 1e-6
+"""No free candidate node deeper than this fraction of the solid's size inside a body: the depth at
+which a node just released (which sits where its last, tolerance-sized force left it) is brought back."""
+FRAME_EQUILIBRIUM_TOLERANCE = 1e-8
+"""Σf + λΣL and Σ X×(f + λL) (rest positions about the centroid) within this fraction of Σ|f| + Σ|L|
+(times the solid's size for moments; L the full load): what the frame's forces and the load leave unbalanced."""
+
+
+def check_frame(problem: SolidProblem, state: SolidState, interval: _Interval, snap: _Snapshot) -> None:
+    """Raise `ContactInvariantError` unless `state` (made from `snap` of `interval`) is a mechanically
+    valid frame: compressive normal forces, sticking forces inside the Coulomb cone, frictional
+    sliders on it with their friction opposite their slip (f⊥ = −μ f_n ŝ, slip rate ≥ 0), no free
+    candidate node inside a body, and equilibrium of the contact forces with the load (tolerances:
+    FRAME_FORCE_TOLERANCE, FRAME_GAP_TOLERANCE, FRAME_EQUILIBRIUM_TOLERANCE, RATE_TOLERANCE)."""
+    forces, normals = snap.forces, snap.normals
+    scale = max(interval.force_scale, float(np.abs(forces).max()) if len(forces) else 0.0)
+    tolerance = FRAME_FORCE_TOLERANCE * scale
+    f_n = np.einsum("ij,ij->i", forces, normals)
+    tangential = forces - f_n[:, None] * normals
+    size = np.linalg.norm(tangential, axis=1)
+    mu, dofs = interval.mu, state.slip_dofs
+    checks = {
+        "tension": f_n < -tolerance,
+        "cone": (dofs == 0) & (size > mu * f_n + tolerance),
+        "off_cone": (dofs == 1) & (np.linalg.norm(tangential + (mu * f_n)[:, None] * snap.directions, axis=1) > tolerance),
+        "slip_direction": (dofs == 1) & (snap.slip_rates * interval.length < -RATE_TOLERANCE),
+        "frictionless": (dofs == 2) & (size > tolerance),
+    }
+    for invariant, broken in checks.items():
+        if np.any(broken):
+            _invariant_error(problem, invariant, state.nodes[broken], state.body[broken], state.parameter)
+    free, points = _candidate_points(interval, snap)
+    centers = interval.centers(snap.rho)
+    for k, body in enumerate(problem.bodies):
+        inside = body.shape.gap(points - centers[k]) < -FRAME_GAP_TOLERANCE * interval.size
+        if np.any(inside):
+            _invariant_error(problem, "penetration", free[inside], np.full(int(inside.sum()), k), state.parameter)
+    rest = problem.rest - problem.rest.mean(axis=0)
+    load = snap.load_factor * problem.load.reshape(-1, 3)
+    net_force = forces.sum(axis=0) + load.sum(axis=0)
+    net_moment = np.cross(rest[state.nodes], forces).sum(axis=0) + np.cross(rest, load).sum(axis=0)
+    magnitude = np.abs(forces).sum() + np.abs(problem.load).sum()
+    if np.abs(net_force).max() > FRAME_EQUILIBRIUM_TOLERANCE * magnitude or np.abs(net_moment).max() > FRAME_EQUILIBRIUM_TOLERANCE * magnitude * interval.size:
+        raise ContactInvariantError(
+            f"frame at parameter {state.parameter:.12g} out of equilibrium: net force {net_force.tolist()} N, "
+            f"net moment {net_moment.tolist()} N·m",
+            "equilibrium", {"": ()}, state.parameter,
+        )
+
+
+def _invariant_error(problem: SolidProblem, invariant: str, nodes: np.ndarray, bodies: np.ndarray, parameter: float):
+    violations: dict[str, tuple[int, ...]] = {}
+    for node, k in zip(nodes.tolist(), bodies.tolist()):
+        violations.setdefault(problem.bodies[k].name, ())
+        violations[problem.bodies[k].name] += (int(node),)
+    described = "; ".join(f"{name}: nodes {list(found)}" for name, found in violations.items())
+    raise ContactInvariantError(f"frame at parameter {parameter:.12g} breaks '{invariant}' ({described})", invariant, violations, parameter)
 
 
 def _check_progress(events: list[ContactEvent3D], new: int, tie: float) -> None:
