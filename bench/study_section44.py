@@ -45,7 +45,7 @@ from app.solve import build_mesh, solve_scenario
 from solver.grasp import outward_normal
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLE = ROOT / "examples" / "resist_convex.json"
+EXAMPLE = ROOT / "examples" / "resist_convex_printed.json"
 MU = 0.4
 CONE_DEG = math.degrees(math.atan(MU))  # 21.80°
 GLUED_MU = 1.0e6  # "glued" A: μ so large that no C event can occur (the scenario refuses inf)

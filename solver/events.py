@@ -729,7 +729,9 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
         events.extend(cascade)
         if cascade:
             record(state, rates)
-        while state.parameter < end - tolerance and length > 0:
+            if stop is not None:  # the starting cascade may already end the run (a finger sliding from ρ = 0)
+                stopped = stop(state)
+        while stopped is None and state.parameter < end - tolerance and length > 0:
             if len(state.nodes) < 2:
                 stopped = "contact lost"
                 break

@@ -1066,7 +1066,9 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         events.extend(cascade)
         if events:
             record(state)
-        while state.parameter < end - tolerance and length > 0:
+            if stop is not None:  # the starting cascade may already end the run
+                stopped = stop(state)
+        while stopped is None and state.parameter < end - tolerance and length > 0:
             hit, final = _next_event(interval, start, end, step_fraction * length, tie, tolerance)
             if progress is not None:
                 progress((final.rho - start_parameter) / length)

@@ -32,7 +32,7 @@ from app.scenario import parse_scenario
 from app.solve import solve_scenario
 from solver.grasp import outward_normal
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "resist_convex.json"
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "resist_convex_printed.json"
 MU = 0.4
 PRINTED_CORNER = (-0.04425, -0.02235)  # the outline vertex the printed A point snaps to on the example's mesh
 IN_CONE_POINT = (-0.04054, -0.02733)  # a boundary node whose inward normal is 21.1° from â
