@@ -1578,7 +1578,10 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
     returned = np.isin(nodes, list(released)) & (interval.mu > 0)
     apex = release & (interval.state.slip_dofs == 0) & (np.abs(f_n) <= 1e-9 * scale)
     apex_slip = apex & (((size <= 1e-9 * scale) & (dg < -force_rate_tolerance)) | returned)
-    release &= ~apex_slip
+    # A slider at the apex that came back the same way keeps sliding (with its force at the apex):
+    # released it penetrates, sticking it leaves its cone, and releasing it again would cycle.
+    grazing = release & returned & (interval.state.slip_dofs == 1) & (np.abs(f_n) <= 1e-9 * scale)
+    release &= ~(apex_slip | grazing)
     sticking = ~release & (interval.state.slip_dofs == 0)
     outside = sticking & (g < -1e-9 * scale)
     on_cone = sticking & ~outside & (g <= 1e-9 * scale)
