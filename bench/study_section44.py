@@ -1,6 +1,6 @@
 """Thesis §4.4 investigated to the end (issue 13, item 7).
 
-The bundled example (`examples/resist_convex.json`) ends `resisted` because the adversary A slips
+The printed configuration (`examples/resist_convex_printed.json`) ends `resisted` because the adversary A slips
 at once. This study measures why, explanation by explanation, through the library API only
 (`app.solve.solve_scenario` on modified scenario documents):
 

@@ -42,3 +42,23 @@ def check_mechanics(problem, frame, tolerance=1e-8):
     points = rest[free] + frame.displacements[free]
     for k, finger in enumerate(problem.fingers):
         assert finger.tip.gap(points - frame.centers[k]).min() > -1e-12
+
+
+def oblique_push(length: float = 0.006):
+    """F1 pushes obliquely, (1, 0.15) per unit ρ, into an elliptical sheet (μ = 0.1) while F2 holds:
+    (problem, run, velocities) with sticking and sliding contacts."""
+    from solver.events import ContactProblem, FingerModel, advance, initial_state
+    from solver.fem import plane_stress_stiffness
+    from solver.mesh import ellipse_mesh
+    from solver.reduced import ContactReduction
+    from solver.grasp import touching_center
+    from solver.tips import CircularTip
+
+    mesh = ellipse_mesh((0.05, 0.04), 0.004)
+    red = ContactReduction(plane_stress_stiffness(mesh.nodes, mesh.triangles, **FOAM), mesh.nodes)
+    fingers = (FingerModel("F1", CircularTip(0.02), 0.1), FingerModel("F2", CircularTip(0.02), 0.1))
+    problem = ContactProblem(red, mesh.boundary, fingers)
+    i, j = boundary_node_near(mesh, (-0.05, 0.0)), boundary_node_near(mesh, (0.05, 0.0))
+    centers = np.array([touching_center(mesh.nodes, mesh.boundary, n, 0.02) for n in (i, j)])
+    velocities = np.array([[1.0, 0.15], [0.0, 0.0]])
+    return problem, advance(problem, initial_state(problem, centers, [[i], [j]]), length, velocities), velocities

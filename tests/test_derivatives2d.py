@@ -13,18 +13,11 @@ from app.frictional import run_frictional, squeeze_velocities
 from app.scenario import parse_scenario
 from app.solve import build_model, first_contacts
 from solver.events import (
-    ContactProblem,
-    FingerModel,
     _make_interval,
-    advance,
-    initial_state,
 )
-from solver.fem import plane_stress_stiffness
-from solver.grasp import stable_resistance_velocities, touching_center
-from solver.mesh import ellipse_mesh
-from solver.reduced import ContactReduction
+from solver.grasp import stable_resistance_velocities
 from solver.tips import CircularTip, FlatTip
-from tests.support import FOAM, boundary_node_near
+from tests.support import oblique_push
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -32,14 +25,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 @pytest.fixture(scope="module")
 def oblique_states():
     """(problem, state, velocities, length) at every frame of an oblique push with μ = 0.1."""
-    mesh = ellipse_mesh((0.05, 0.04), 0.004)
-    red = ContactReduction(plane_stress_stiffness(mesh.nodes, mesh.triangles, **FOAM), mesh.nodes)
-    fingers = (FingerModel("F1", CircularTip(0.02), 0.1), FingerModel("F2", CircularTip(0.02), 0.1))
-    problem = ContactProblem(red, mesh.boundary, fingers)
-    i, j = boundary_node_near(mesh, (-0.05, 0.0)), boundary_node_near(mesh, (0.05, 0.0))
-    centers = np.array([touching_center(mesh.nodes, mesh.boundary, n, 0.02) for n in (i, j)])
-    velocities = np.array([[1.0, 0.15], [0.0, 0.0]])
-    run = advance(problem, initial_state(problem, centers, [[i], [j]]), 0.006, velocities)
+    problem, run, velocities = oblique_push(0.006)
     return [(problem, frame, velocities, 0.006) for frame in run.frames[1:]]
 
 

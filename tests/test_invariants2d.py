@@ -21,12 +21,9 @@ from solver.events import (
     check_invariants,
     initial_state,
 )
-from solver.fem import plane_stress_stiffness
 from solver.grasp import stable_resistance_velocities, touching_center
-from solver.mesh import ellipse_mesh
-from solver.reduced import ContactReduction
 from solver.tips import CircularTip
-from tests.support import FOAM, boundary_node_near, check_mechanics
+from tests.support import check_mechanics, oblique_push
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -143,14 +140,7 @@ def test_touching_nodes_join_at_the_start_by_the_event_rules():
 @pytest.fixture(scope="module")
 def oblique():
     """F1 pushes obliquely into an elliptical sheet (μ = 0.1), F2 holds: sticking and sliding contacts."""
-    mesh = ellipse_mesh((0.05, 0.04), 0.004)
-    red = ContactReduction(plane_stress_stiffness(mesh.nodes, mesh.triangles, **FOAM), mesh.nodes)
-    fingers = (FingerModel("F1", CircularTip(0.02), 0.1), FingerModel("F2", CircularTip(0.02), 0.1))
-    problem = ContactProblem(red, mesh.boundary, fingers)
-    i, j = boundary_node_near(mesh, (-0.05, 0.0)), boundary_node_near(mesh, (0.05, 0.0))
-    centers = np.array([touching_center(mesh.nodes, mesh.boundary, n, 0.02) for n in (i, j)])
-    velocities = np.array([[1.0, 0.15], [0.0, 0.0]])
-    run = advance(problem, initial_state(problem, centers, [[i], [j]]), 0.006, velocities)
+    problem, run, velocities = oblique_push(0.006)
     frame = run.frames[-1]
     assert frame.sliding.any() and (~frame.sliding).any()
     return problem, frame, velocities

@@ -74,7 +74,7 @@ def test_console_login_run_approve_execute_and_stop(tmp_path):
             page.get_by_role("button", name="Run resist_convex", exact=True).click()
             expect(page.locator("#run-state [data-state=solved]")).to_be_visible(timeout=SLOW_MS)
             expect(page.locator("#result-summary")).to_contain_text("resisted")
-            expect(page.locator("#result-summary")).to_contain_text("C: 2")
+            expect(page.locator("#result-summary")).to_contain_text("C: 13")
             assert page.locator("#trajectory-plot polyline").count() == 3
             assert page.locator("#force-plot polyline").count() == 3
             assert page.locator("#displacement-plot polyline").count() == 3

@@ -133,7 +133,8 @@ def test_a_calibration_change_changes_the_plan_and_nothing_moves(tmp_path):
         running = Console(client, announcements)
         trajectory = running.trajectory(running.solved_run(), speed_m_s=0.01)
         plan = running.plan(trajectory)
-        assert [s["phase"] for s in plan["steps"]] == ["approach"] * 3 + ["segment"] * 8 + ["release"] + ["return"] * 2
+        segments = trajectory["report"]["segment_count"]
+        assert [s["phase"] for s in plan["steps"]] == ["approach"] * 3 + ["segment"] * segments + ["release"] + ["return"] * 2
         approach = plan["steps"][1]["arm"]  # after the finger's move to its start: the translation above the start
         assert approach["from_mm"] == plan["home_mm"] and plan["steps"][2]["arm"]["distance_mm"] == 100.0  # the descent is shown
         approval = running.approve(trajectory).json()
@@ -163,7 +164,8 @@ def test_progress_is_committed_step_by_step(tmp_path):
                         what="two committed segments")
         assert seen["state"] == "executing" and seen["phase"] == "segment"
         done = running.wait_execution(started["id"])
-        assert done["state"] == "succeeded" and done["segments_completed"] == 8 and done["phase"] == "return"
+        segments = trajectory["report"]["segment_count"]
+        assert done["state"] == "succeeded" and done["segments_completed"] == segments and done["phase"] == "return"
         assert done["plan_sha256"] == running.plan(trajectory)["sha256"]
 
 

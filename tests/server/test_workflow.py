@@ -25,7 +25,8 @@ def approved(app_console):
 def test_trajectory_hash_and_report(app_console):
     run_id = app_console.solved_run()
     trajectory = app_console.trajectory(run_id, mode="per_interval", speed_m_s=0.01)
-    assert trajectory["valid"] and trajectory["report"]["segment_count"] == 8 and trajectory["report"]["duration_s"] > 0
+    # one segment per interval between the example's frames (squeeze and resistance: 32)
+    assert trajectory["valid"] and trajectory["report"]["segment_count"] == 32 and trajectory["report"]["duration_s"] > 0
     canonical = app_console.client.get(f"/api/v1/trajectories/{trajectory['id']}/canonical", headers=app_console.admin).json()
     import hashlib
     import json
@@ -84,7 +85,7 @@ def test_execute_requires_key_matching_hash_live_approval(app_console, approved)
     other_body = app_console.execute(approval["id"], "e" * 64, "k-1")
     assert other_body.status_code == 422 and "different request" in other_body.json()["detail"]
     done = app_console.wait_execution(started.json()["id"])
-    assert done["state"] == "succeeded" and done["segments_completed"] == 8
+    assert done["state"] == "succeeded" and done["segments_completed"] == trajectory["report"]["segment_count"]
     reused = app_console.execute(approval["id"], sha, "k-2")
     assert reused.status_code == 409 and "already used" in reused.json()["detail"]
     outcomes = [a["outcome"] for a in app_console.audit("execution.start")]
