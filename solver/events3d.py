@@ -66,9 +66,10 @@ EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3}
 SLIP_TOLERANCE = 1e-13
 """The slip equations are solved to this residual: forces per the interval's force scale (the cone
 to 1e-11 of the largest force), displacements per the solid's size."""
-MAX_SLIP_STEP = 1.0
+MAX_SLIP_STEP = 10.0
 """A Newton step of the slip equations larger than this (slip coordinates in metres, γ per solid size,
-direction components) has left the solution's neighbourhood: the iteration stops there."""
+direction components, which change by up to 2 when a direction reverses) has left the solution's
+neighbourhood: the iteration stops there."""
 SLIP_ACCEPT = 1e-9
 """Where Newton stalls short of SLIP_TOLERANCE (the system is ill-conditioned next to the cone's apex,
 a slider whose force vanishes), the best iterate is accepted if its residual is below this."""

@@ -50,6 +50,7 @@ import numpy as np
 
 from solver.closure import ClosureResult, pickup_force_closure
 from solver.events3d import (
+    ContactInvariantError,
     NonConvergenceError,
     Body,
     HeldContacts,
@@ -529,7 +530,7 @@ def _pick_up_by_trial_lifts(solid, problem, start, velocities, parameters, resul
     def lifts(frame: SolidState) -> bool:
         try:
             trial = lift_off(problem, frame, parameters)
-        except NonConvergenceError as error:  # undecided: counted as not lifting, and said so
+        except (NonConvergenceError, ContactInvariantError) as error:  # undecided: counted as not lifting, and said so
             trial = LiftOff("slipped", f"the engine could not follow this lift ({error})", {}, None)
         trials[frame.parameter] = trial
         held = lift_test(problem, frame, parameters.eta, solid.surface_areas, "area")
