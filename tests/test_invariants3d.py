@@ -114,3 +114,16 @@ def test_two_refinements_lift_at_depths_within_five_percent():
         assert result.status == "lifted", result.reason
         depths.append(result.lift_depth)
     assert abs(depths[1] - depths[0]) <= 0.05 * depths[1]
+
+
+def test_the_slip_path_converges_with_the_step():
+    """The sliders' implicit steps are first order in `step_fraction`: halving it twice changes the
+    release height by 2 µm and then 1 µm (of 11.59 mm) and leaves every decision as it was."""
+    solid = resting_solid(sphere_mesh(0.05), 5e4, 0.03, 0.42)
+    runs = [pick_up(solid, PickupParameters(**PARAMETERS, lift_criterion="count", step_fraction=step)) for step in (0.02, 0.01, 0.005)]
+    kinds = [[(e.type, e.body, e.node) for phase in run.phases.values() for e in phase.events] for run in runs]
+    assert kinds[0] == kinds[1] == kinds[2]
+    assert runs[0].lift_depth == runs[1].lift_depth == runs[2].lift_depth
+    heights = [run.release_height for run in runs]
+    assert abs(heights[1] - heights[0]) < 5e-4 * heights[0]
+    assert abs(heights[2] - heights[1]) < abs(heights[1] - heights[0])
