@@ -65,7 +65,7 @@ EventType = Literal["A", "B", "C", "D"]
 EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3}
 SLIP_TOLERANCE = 1e-13
 """The slip equations are solved to this residual: forces per the interval's force scale (the cone
-to 1e-11 of the largest force), displacements per the solid's size."""
+to 1e-13 of it), displacements per the solid's size."""
 MAX_SLIP_STEP = 10.0
 """A Newton step of the slip equations larger than this (slip coordinates in metres, γ per solid size,
 direction components, which change by up to 2 when a direction reverses) has left the solution's
@@ -737,10 +737,11 @@ class _Interval:
         # Full Newton steps first (near the cone's apex the system is ill-conditioned and a monotone
         # line search stalls where full steps converge); if they do not, a damped search from the guess.
         best = (np.inf, None, None)
+        first = evaluate(start_x)
+        initial = np.linalg.norm(first[1])
         for damped in (False, True):
             x = start_x
-            values, residual, jacobian = evaluate(x)
-            initial = np.linalg.norm(residual)
+            values, residual, jacobian = first
             for _ in range(50):
                 size = np.max(np.abs(residual))
                 if size <= SLIP_TOLERANCE:
@@ -1641,23 +1642,17 @@ def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray):
     normal_columns = np.einsum("jc,jci->ji", own_xi, normal_derivatives[owner])  # (k, 3) on node owner[j]
     f, n, f_rate = snap.forces, normals, trial.base_force_rates
     f_n = np.einsum("ij,ij->i", f, n)
-
-    def cone_rates(t, force_rate, normal_rate):
-        s_t, mu = directions[t], trial.mu[t]
-        return mu * (n[t] @ force_rate + f[t] @ normal_rate) + s_t @ force_rate - f_n[t] * (s_t @ normal_rate)
-
-    k = len(owner)
-    W = np.zeros((len(rows), k))
-    w0 = np.array([cone_rates(t, f_rate[t], np.zeros(3)) for t in rows])
-    E = np.zeros((2 * len(free), k))
+    # w_t per unit of y_j: (μn̂ + ŝ)·ḟ on every row, and on y_j's own node (μf − f_n ŝ)·dn̂.
+    weights = trial.mu[rows, None] * n[rows] + directions[rows]
+    W = np.einsum("ti,tij->tj", weights, force_columns[rows])
+    w0 = np.einsum("ti,ti->t", weights, f_rate[rows])
+    own = (owner[None, :] == rows[:, None]) * np.einsum("ti,ji->tj", trial.mu[rows, None] * f[rows] - f_n[rows, None] * directions[rows], normal_columns)
+    W += own
+    # frictionless rows (t, a): t̂_a·(ḟ − f_n dn̂ on its own node) = 0
+    E = np.einsum("tai,tij->taj", tangents[free], force_columns[free])
+    E -= (owner[None, None, :] == free[:, None, None]) * f_n[free, None, None] * np.einsum("tai,ji->taj", tangents[free], normal_columns)
+    E = E.reshape(2 * len(free), len(owner))
     e0 = np.einsum("tai,ti->ta", tangents[free], f_rate[free]).ravel()
-    for j in range(k):
-        normal_rate = np.zeros((m, 3))
-        normal_rate[owner[j]] = normal_columns[j]
-        W[:, j] = [cone_rates(t, force_columns[t, :, j], normal_rate[t]) for t in rows]
-        own = np.zeros((m, 3))
-        own[owner[j]] = -f_n[owner[j]] * normal_rate[owner[j]]
-        E[:, j] = np.einsum("tai,ti->ta", tangents[free], force_columns[free, :, j] + own[free]).ravel()
     q_count = len(rows)
     M, q = W[:, :q_count], w0
     if len(free):
