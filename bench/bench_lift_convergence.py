@@ -61,44 +61,20 @@ def run_case(resolution: int, queue) -> None:
 
 
 def svg_plot(rows: list[dict]) -> str:
-    """Lift depth and release height (mm) against surface vertices (log scale), as a small SVG."""
-    import math
+    """Lift depth and release height (mm) against surface vertices, as SVG (`bench.study_section44.Plot`)."""
+    from bench.study_section44 import Plot
 
-    points = [r for r in rows if r.get("lift_depth") is not None]
-    width, height, left, bottom, top, right = 560, 320, 60, 40, 20, 150
-    xs = [math.log10(r["resolution"]) for r in points]
-    values = [1e3 * r["lift_depth"] for r in points] + [1e3 * r["release_height"] for r in points if r["release_height"]]
-    if not points or not values:
+    lifted = [r for r in rows if r.get("lift_depth") is not None]
+    if not lifted:
         return ""
-    x0, x1 = min(xs) - 0.1, max(xs) + 0.1
-    y0, y1 = 0.0, max(values) * 1.15
-
-    def X(x):
-        return left + (x - x0) / (x1 - x0) * (width - left - right)
-
-    def Y(y):
-        return height - bottom - (y - y0) / (y1 - y0) * (height - bottom - top)
-
-    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" font-family="sans-serif" font-size="12">',
-           f'<rect width="{width}" height="{height}" fill="white"/>',
-           f'<line x1="{left}" y1="{Y(0)}" x2="{width - right}" y2="{Y(0)}" stroke="black"/>',
-           f'<line x1="{left}" y1="{Y(0)}" x2="{left}" y2="{top}" stroke="black"/>']
-    for r, x in zip(points, xs):
-        out.append(f'<text x="{X(x)}" y="{height - bottom + 16}" text-anchor="middle">{r["resolution"]}</text>')
-    for k in range(6):
-        y = y0 + (y1 - y0) * k / 5
-        out.append(f'<text x="{left - 6}" y="{Y(y) + 4}" text-anchor="end">{y:.1f}</text>')
-    out.append(f'<text x="{(left + width - right) / 2}" y="{height - 6}" text-anchor="middle">surface vertices</text>')
-    out.append(f'<text x="14" y="{top + 10}">mm</text>')
-    for key, colour, label in (("lift_depth", "#1f77b4", "lift depth"), ("release_height", "#d62728", "release height")):
-        series = [(X(x), Y(1e3 * r[key])) for r, x in zip(points, xs) if r.get(key) is not None]
-        out.append('<polyline fill="none" stroke="{}" stroke-width="2" points="{}"/>'.format(colour, " ".join(f"{a:.1f},{b:.1f}" for a, b in series)))
-        out.extend(f'<circle cx="{a:.1f}" cy="{b:.1f}" r="4" fill="{colour}"/>' for a, b in series)
-        legend_y = top + 20 + 20 * (key == "release_height")
-        out.append(f'<line x1="{width - right + 10}" y1="{legend_y}" x2="{width - right + 30}" y2="{legend_y}" stroke="{colour}" stroke-width="2"/>')
-        out.append(f'<text x="{width - right + 36}" y="{legend_y + 4}">{label}</text>')
-    out.append("</svg>")
-    return "\n".join(out)
+    heights = [1e3 * r[key] for r in lifted for key in ("lift_depth", "release_height") if r[key] is not None]
+    plot = Plot(
+        "The lift decision under refinement (§5.5 set-up, trial lift test)", "surface vertices", "mm",
+        (0, 1.1 * max(r["resolution"] for r in lifted)), (0, 1.15 * max(heights)),
+    )
+    plot.line([(r["resolution"], 1e3 * r["lift_depth"]) for r in lifted], "#1f77b4", "lift depth")
+    plot.line([(r["resolution"], 1e3 * r["release_height"]) for r in lifted if r["release_height"] is not None], "#d62728", "release height")
+    return plot.svg()
 
 
 def main() -> None:
