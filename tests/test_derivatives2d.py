@@ -81,6 +81,17 @@ def solved_coordinates(interval, rho, coordinates):
     return coordinates
 
 
+def around(problem, state, velocities, length):
+    """The interval from `state`, its snapshot at the state's ρ and those at ρ ± h (h = 1e-5 of the
+    length), each solved to round-off from the one at ρ: (interval, snapshot, {+1: ..., −1: ...}, h)."""
+    interval = _make_interval(problem, state, velocities, length)
+    rho = state.parameter
+    snap = interval.evaluate(rho, solved_coordinates(interval, rho, interval.start_coordinates))
+    h = 1e-5 * length
+    shots = {sign: interval.evaluate(rho + sign * h, solved_coordinates(interval, rho + sign * h, snap.coordinates)) for sign in (1, -1)}
+    return interval, snap, shots, h
+
+
 def all_states(oblique_states, example_states):
     states = oblique_states + example_states
     assert len(sliding_states(states)) >= 3 and len(stick_states(states)) >= 3
@@ -114,12 +125,8 @@ def test_configuration_rates_are_the_derivatives_along_the_parameter(oblique_sta
     for problem, state, velocities, length in all_states(oblique_states, example_states):
         if len(state.nodes) < 2:
             continue
-        interval = _make_interval(problem, state, velocities, length)
-        rho, base = state.parameter, interval.start_coordinates
-        snap = interval.evaluate(rho, solved_coordinates(interval, rho, base))
-        h = 1e-5 * length
-        plus = interval.evaluate(rho + h, solved_coordinates(interval, rho + h, snap.coordinates))
-        minus = interval.evaluate(rho - h, solved_coordinates(interval, rho - h, snap.coordinates))
+        interval, snap, shots, h = around(problem, state, velocities, length)
+        plus, minus = shots[1], shots[-1]
         if len(interval.slide):
             numeric = (plus.coordinates - minus.coordinates) / (2 * h)
             np.testing.assert_allclose(snap.coordinate_rates, numeric, rtol=0, atol=1e-5 * np.abs(snap.coordinate_rates).max())
@@ -135,13 +142,8 @@ def test_free_node_rates_and_gap_rates_are_the_derivatives_along_the_parameter(o
     for problem, state, velocities, length in all_states(oblique_states, example_states)[::2]:
         if len(state.nodes) < 2:
             continue
-        interval = _make_interval(problem, state, velocities, length)
+        interval, snap, shots, h = around(problem, state, velocities, length)
         rho = state.parameter
-        snap = interval.evaluate(rho, solved_coordinates(interval, rho, interval.start_coordinates))
-        h = 1e-5 * length
-        shots = {
-            sign: interval.evaluate(rho + sign * h, solved_coordinates(interval, rho + sign * h, snap.coordinates)) for sign in (1, -1)
-        }
         points, rates = interval.free_points(snap)
         numeric = (interval.free_points(shots[1])[0] - interval.free_points(shots[-1])[0]) / (2 * h)
         np.testing.assert_allclose(rates, numeric, rtol=0, atol=1e-5 * np.abs(rates).max())
@@ -158,14 +160,10 @@ def test_event_function_rates_used_by_the_zero_length_rules(oblique_states, exam
     for problem, state, velocities, length in all_states(oblique_states, example_states):
         if len(state.nodes) < 2:
             continue
-        interval = _make_interval(problem, state, velocities, length)
-        rho = state.parameter
-        snap = interval.evaluate(rho, solved_coordinates(interval, rho, interval.start_coordinates))
-        h = 1e-5 * length
+        interval, snap, shots, h = around(problem, state, velocities, length)
         values = {}
         for sign in (1, -1):
-            shot = interval.evaluate(rho + sign * h, solved_coordinates(interval, rho + sign * h, snap.coordinates))
-            values[sign], labels = interval.event_values(shot)
+            values[sign], labels = interval.event_values(shots[sign])
         numeric = dict(zip(labels, (values[1] - values[-1]) / (2 * h)))
         normals, tangents = interval.normals_tangents(snap.coordinates)
         slide_index = {int(t): k for k, t in enumerate(interval.slide)}
