@@ -87,6 +87,12 @@ WATCH_MARGIN = 0.02
 an interval; all are checked at every event time, and an interval that missed one is redone."""
 WATCH_ALL = 500
 """Up to this many candidates every one is watched (evaluating them all at each sample is cheap)."""
+ARM_LEVEL = 1e-9
+"""An event function (per its scale) above this at an interval's start is located where it reaches
+zero. One within it (a node that has just joined a body, a slider that has just started: zero but
+for round-off) was found consistent by its rates at the start (`_immediate`); it is located where it
+falls this far below its start value (or below zero), which the frame check's tolerances cover: a
+function at zero with a zero rate can still turn negative at second order."""
 MAX_REPEATS = 8
 """Times one transition (type, node) may recur in a zero-length cascade before NonConvergenceError."""
 
@@ -841,21 +847,23 @@ class _Interval:
             self.node_velocity, self.base_force_rates, np.zeros((self.m, 3)), modes,
         )
         if len(self.slide):
-            stepped = None
-            if np.any(self._apex_rows(snap)):
+            jacobian, rates = self.rate_system(snap)
+            coordinate_rates, slip_rates, _ = self._split(np.linalg.solve(jacobian, -rates))
+            apex = self.frictional[self._apex_rows(snap)]
+            if len(apex):
                 # The direction a slider leaves the apex in is fixed by its slip, not by its
                 # (vanishing) force: the rates are those of a short step (a forward difference of
-                # the implicit solution), or where it does not solve, with the direction held.
+                # the implicit solution) from the rates with the direction held, unless that step
+                # does not solve or ends on the branch where an apex slider's friction would drive
+                # its slip (γ < 0): then the rates with the direction held.
                 h = APEX_STEP * self.length
                 try:
-                    stepped = self.solve_sliding(rho + h, snap)
+                    stepped = self.solve_sliding(rho + h, replace(snap, coordinate_rates=coordinate_rates, slip_rates=slip_rates))
                 except NonConvergenceError:
                     log.debug("no apex step at parameter %.12g: rates with the onset direction held", rho)
-            if stepped is not None:
-                coordinate_rates, slip_rates = (stepped[0] - coordinates) / h, stepped[1] / h
-            else:
-                jacobian, rates = self.rate_system(snap)
-                coordinate_rates, slip_rates, _ = self._split(np.linalg.solve(jacobian, -rates))
+                else:
+                    if np.all(stepped[1][apex] >= 0.0):
+                        coordinate_rates, slip_rates = (stepped[0] - coordinates) / h, stepped[1] / h
             position_rates = self.node_velocity + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
             snap = replace(
                 snap,
@@ -1084,21 +1092,34 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                 break
             applied = _apply(problem, interval, _state_at(interval, final), final, hit)
             released = np.setdiff1d(state.nodes, applied.nodes)  # watched from now on
+            hit_events = [ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit]
+            recorded = len(events)
             try:
-                after, cascade, new_watch, new_interval, new_start, missed = settle(
-                    applied, np.union1d(watch, released), frozenset(released.tolist())
-                )
+                try:
+                    after, cascade, new_watch, new_interval, new_start, missed = settle(
+                        applied, np.union1d(watch, released), frozenset(released.tolist())
+                    )
+                    if not len(missed):
+                        events.extend(hit_events + cascade)
+                        _check_progress(events, framed, tie)
+                except NonConvergenceError as error:
+                    del events[recorded:]
+                    stepped, cascade = _step_through(
+                        problem, configurations, applied, np.union1d(watch, released), velocities, load_rate, length,
+                        step_fraction * length, error,
+                    )
+                    after, settled, new_watch, new_interval, new_start, missed = settle(stepped, np.union1d(watch, released))
+                    if not len(missed):
+                        events.extend(hit_events + cascade + settled)
             except _Underconstrained:
                 # The run ends on the configuration these events made (its field: the one at the events).
-                events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
+                del events[recorded:]
+                events.extend(hit_events)
                 state = applied
                 raise
             if len(missed):
                 watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length)
                 continue
-            events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
-            events.extend(cascade)
-            _check_progress(events, framed, tie)
             state, watch, interval, start = after, new_watch, new_interval, new_start
             check_frame(problem, state, interval, start)
             record(state)
@@ -1273,7 +1294,9 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
         final = interval.snapshot(rho_hit if hit else end)
         return hit, final
     values0 = interval.event_values(start)
-    armed = values0 > 1e-9
+    armed = values0 > ARM_LEVEL
+    # An unarmed function is located where it falls ARM_LEVEL below its start (or below zero).
+    level = np.where(armed, 0.0, ARM_LEVEL + np.maximum(-values0, 0.0))
     previous, previous_values, rho = start, values0, rho0
     while rho < end - tolerance:
         rho_next = rho + step if rho + step < end - tolerance else end
@@ -1284,7 +1307,7 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
             failure = error
             current = _last_solvable(interval, previous, rho_next, tolerance)
         values = interval.event_values(current)
-        crossed = np.flatnonzero(armed & (values <= 0))
+        crossed = np.flatnonzero(values + level <= 0)
         if failure is not None and not len(crossed):
             # The slip system has no solution beyond ρ_c: a sliding node's force has reached the
             # cone's apex (f = 0), i.e. its contact breaks there (event B at the domain boundary).
@@ -1295,18 +1318,22 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
             nodes, bodies = interval.state.nodes, interval.state.body
             return [("B", int(nodes[t]), int(bodies[t])) for t in apex], current
         if len(crossed):
-            return _first_crossing(interval, previous, previous_values, current, values, crossed, tie, tolerance)
-        armed |= values > 1e-9
+            return _first_crossing(interval, previous, previous_values + level, current, values + level, crossed, level, tie, tolerance)
+        level[values > ARM_LEVEL] = 0.0
         previous, previous_values, rho = current, values, rho_next
     return None, previous
 
 
-def _first_crossing(interval, left: _Snapshot, left_values, right: _Snapshot, right_values, crossed: np.ndarray, tie: float, tolerance: float):
+def _first_crossing(
+    interval, left: _Snapshot, left_values, right: _Snapshot, right_values, crossed: np.ndarray, level: np.ndarray, tie: float, tolerance: float
+):
     """The earliest root among the event functions that changed sign on [left, right], and its ties.
 
-    Refine the function whose linearly interpolated crossing is first; any other crossed function
-    already ≤ 0 at that root crosses earlier and is refined instead, until none does. Functions
-    ≤ 0 at the root plus `tie` are processed with it.
+    The functions are the event values plus `level` (the depth below zero at which an unarmed one
+    is located; `left_values`, `right_values` include it). Refine the function whose linearly
+    interpolated crossing is first; any other crossed function already ≤ 0 at that root crosses
+    earlier and is refined instead, until none does. Functions ≤ 0 at the root plus `tie` are
+    processed with it.
     """
     span = right.rho - left.rho
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -1314,8 +1341,8 @@ def _first_crossing(interval, left: _Snapshot, left_values, right: _Snapshot, ri
     order = crossed[np.argsort(estimates)]
     index, hi, hi_value = int(order[0]), right, right_values[int(order[0])]
     while True:
-        rho_hit, at_hit = _refine(interval, left, left_values[index], hi, hi_value, index, tolerance)
-        values = interval.event_values(at_hit)
+        rho_hit, at_hit = _refine(interval, left, left_values[index], hi, hi_value, index, level[index], tolerance)
+        values = interval.event_values(at_hit) + level
         earlier = [int(i) for i in order if i != index and values[i] < 0 and rho_hit > left.rho + tolerance]
         if not earlier:
             break
@@ -1330,15 +1357,17 @@ def _first_crossing(interval, left: _Snapshot, left_values, right: _Snapshot, ri
             rate = interval.event_value(at_hit, int(i))[1]
             if not values[i] + 2.0 * min(rate, 0.0) * (after - rho_hit) > 0:  # NaN rate (D): solve
                 at_after = interval.snapshot(after, left)
-                tied_values = interval.event_values(at_after)
+                tied_values = interval.event_values(at_after) + level
                 break
     together = {interval.label(index)} | {interval.label(int(i)) for i in order if tied_values[i] <= 0 or values[i] <= 0}
     hit = sorted(together, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))
     return hit, at_hit
 
 
-def _refine(interval: _Interval, left: _Snapshot, left_value: float, right: _Snapshot, right_value: float, index: int, tolerance: float):
-    """Root (ρ, snapshot there) of event function `index`, positive at `left` and ≤ 0 at `right`.
+def _refine(
+    interval: _Interval, left: _Snapshot, left_value: float, right: _Snapshot, right_value: float, index: int, level: float, tolerance: float
+):
+    """Root (ρ, snapshot there) of event function `index` plus `level`, positive at `left` and ≤ 0 at `right`.
 
     Newton on the analytic derivative of the event function along the interval's path, kept inside
     the shrinking bracket (bisection when a step leaves it); to `tolerance` in ρ. Slip rates (D)
@@ -1349,7 +1378,7 @@ def _refine(interval: _Interval, left: _Snapshot, left_value: float, right: _Sna
         return interval.snapshot(rho, left)
 
     if interval.label(index)[0] == "D":
-        rho = _root(lambda r: interval.event_value(at(r), index)[0], left.rho, right.rho, tolerance)
+        rho = _root(lambda r: interval.event_value(at(r), index)[0] + level, left.rho, right.rho, tolerance)
         return rho, right if rho == right.rho else at(rho)
     lo, g_lo, hi, g_hi = left.rho, left_value, right.rho, right_value
     rate = interval.event_value(left, index)[1]
@@ -1359,6 +1388,7 @@ def _refine(interval: _Interval, left: _Snapshot, left_value: float, right: _Sna
     for _ in range(200):
         snap = at(rho)
         value, rate = interval.event_value(snap, index)
+        value += level
         if value > 0:
             lo, g_lo = rho, value
         else:
@@ -1550,6 +1580,54 @@ def _settle(problem, configurations, state, watch, velocities, load_rate, length
     raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
 
 
+IMPLICIT_STEP = 1e-4
+"""The first step (fraction of the phase's length) `_step_through` takes past an instant with no
+quasi-static continuation; it grows fourfold while the step does not solve, up to the sampling step."""
+
+
+def _step_through(problem, configurations, state, watch, velocities, load_rate, length, max_step, error):
+    """One backward-Euler step past an instant where the rate problem has no continuation (a fold of
+    the sliding path, where a slider softens as it slides: stick and slip alternate, or the slip
+    equations have no solution at zero length; `error` says which). Returns the state at ρ + h and
+    the stick/slip transitions made at ρ for the step (`_implicit_step`); raises `error` if no
+    step up to `max_step` solves."""
+    h = IMPLICIT_STEP * length
+    while h <= max_step:
+        try:
+            stepped, events = _implicit_step(problem, configurations, state, watch, velocities, load_rate, length, h)
+        except NonConvergenceError:
+            h *= 4.0
+            continue
+        log.debug("stepped through parameter %.12g by %.3g (%s)", state.parameter, h, error)
+        return stepped, events
+    raise error
+
+
+def _implicit_step(problem, configurations, state, watch, velocities, load_rate, length, h):
+    """The step from `state` (at ρ) to ρ + h with its stick/slip modes found by an active set on the
+    step's end: a sticking node whose force ends outside its cone slides for the step, a slider
+    whose step runs against its friction (γ < 0) sticks, until the modes repeat or hold."""
+    current, events, seen = state, [], set()
+    rho = state.parameter + h
+    while True:
+        interval = _make_interval(problem, configurations, current, watch, velocities, load_rate, length)
+        _, slips, _, (_, normals, _, _, forces) = interval.solve_sliding(rho, None)
+        f_n = np.einsum("ij,ij->i", forces, normals)
+        size = np.linalg.norm(forces - f_n[:, None] * normals, axis=1)
+        dofs = current.slip_dofs
+        slide = (dofs == 0) & (interval.mu > 0) & (size > interval.mu * f_n + ARM_LEVEL * interval.force_scale)
+        stick = (dofs == 1) & (slips < -ARM_LEVEL)
+        hit = [("C", int(current.nodes[t]), int(current.body[t])) for t in np.flatnonzero(slide)]
+        hit += [("D", int(current.nodes[t]), int(current.body[t])) for t in np.flatnonzero(stick)]
+        if not hit:
+            return _state_at(interval, interval.snapshot(rho)), events
+        seen.add(dofs.tobytes())
+        current = _apply(problem, interval, current, None, hit)
+        if current.slip_dofs.tobytes() in seen:
+            raise NonConvergenceError(f"the stick/slip modes of an implicit step from parameter {state.parameter:.12g} cycle")
+        events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, state.parameter) for kind, node, body in hit)
+
+
 def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = frozenset()):
     """Transitions inconsistent from the start: value at its limit and moving the wrong way.
 
@@ -1599,10 +1677,12 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
             gap_rate = body.shape.gap_rate(relative, rates - interval.velocities[k])
             # Inside a body (moved there by a zero-length slip of the others) or reaching it. A node
             # just released sits where its last, tolerance-sized force left it: only a clear
-            # penetration brings it back.
+            # penetration brings it back at once (held, it pulls; free, it may still close: the
+            # A event of the next interval takes it back once it is ARM_LEVEL inside).
             just_released = np.isin(interval.free, list(released))
             inside = gap < np.where(just_released, -1e-6, -1e-9) * interval.size
-            touching = np.flatnonzero(inside | ((gap <= 1e-9 * interval.size) & (gap_rate < -gap_rate_tolerance)))
+            reaching = (gap <= 1e-9 * interval.size) & (gap_rate < -gap_rate_tolerance) & ~just_released
+            touching = np.flatnonzero(inside | reaching)
             hit.extend(("A", int(interval.free[q]), k) for q in touching)
     if not hit and (np.any(on_cone & (dg < -force_rate_tolerance)) or np.any(reversing)):
         hit = _friction_modes(interval, snap, np.flatnonzero(on_cone))
