@@ -101,7 +101,7 @@ def pickup_parameters(scenario: PickupScenario, mesh_nodes: np.ndarray) -> Picku
 
 
 def solve_pickup(scenario: PickupScenario, progress: Progress | None = None) -> dict:
-    """Mesh, rest, squeeze with lift tests, lift; returns the result document (see the README)."""
+    """Mesh, rest, squeeze with lift tests, lift; returns the result document (docs/reference/scenario-format.md)."""
     mesh = build_solid_mesh(scenario)
     material = scenario.material
     try:

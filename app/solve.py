@@ -75,7 +75,7 @@ def first_contacts(scenario: Scenario, mesh: Mesh2D) -> dict[str, int]:
 
 
 def solve_scenario(scenario: AnyScenario, progress: Progress | None = None) -> dict:
-    """Solve a validated scenario; returns the result document (see the README).
+    """Solve a validated scenario; returns the result document (docs/reference/scenario-format.md).
 
     progress(phase, fraction in [0, 1]) is called during the event-driven phases; it may raise
     to cancel the solve (the exception propagates).

@@ -37,7 +37,7 @@ together as the solution of the rate problem's linear complementarity problem (L
 that no longer fixes the rigid motions (fewer than three non-collinear nodes, Theorem 5.3.1) ends
 the run with `stopped` = "underconstrained ...".
 
-Cost (see the README's benchmark): the blocks of a contact set are updated from the previous
+Cost (docs/benchmarks/pickup.md): the blocks of a contact set are updated from the previous
 set's (`ContactReduction.blocks`); free nodes move by K⁺ f̄ + λD + Q b, evaluated for the nodes
 within `WATCH_MARGIN` of a body inside an interval and for every candidate once per event time
 (an interval that missed one is redone with it watched); the (n, 3) field of a state is deferred

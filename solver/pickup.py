@@ -18,7 +18,7 @@
    - "trial" (default): lifting from the configuration succeeds (step 5 run from it ends
      "lifted"); trials every `trial_spacing` of squeeze, then bisection of the last spacing
      (`_pick_up_by_trial_lifts`). The physical test, and the only one whose decision converges
-     under refinement on the §5.5 set-up (see the README's convergence study);
+     under refinement on the §5.5 set-up (docs/validation/lift-convergence.md);
    - "area" and "count", the thesis' test after every configuration update: drop the plane
      contacts, recompute with the finger contacts held, add nodes penetrating a fingertip,
      release finger contacts that would pull; the finger contacts outside their cones are the

@@ -184,7 +184,7 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
         components.update(definitions)
         components[SCENARIO_DOCUMENT_SCHEMA] = {
             "title": "ScenarioDocument", **document,
-            "description": "a scenario document (\"schema\": 1, see the README): 2D (analysis frictional or fixed_contacts) or 3D pickup",
+            "description": "a scenario document (\"schema\": 1, see docs/reference/scenario-format.md): 2D (analysis frictional or fixed_contacts) or 3D pickup",
         }
         optional_auth = {(method.lower(), route.path_format) for route in api_routes(app)
                          for method in route.methods if not _requires_a_user(route.dependant)}

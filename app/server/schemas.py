@@ -113,7 +113,7 @@ class TokenPublic(BaseModel):
 
 class ScenarioCreate(Input):
     name: ScenarioName
-    document: ScenarioDocument = Field(description="a scenario document (schema 1, see the README)")
+    document: ScenarioDocument = Field(description="a scenario document (schema 1, see docs/reference/scenario-format.md)")
 
 
 class ScenarioUpdate(Input):

@@ -43,7 +43,7 @@ def solve_ik(x_mm: float, y_mm: float, z_mm: float, yaw_deg: float, limits: Cobr
     """Joint values for a flange pose (tool pointing down), or ``UnreachableError``.
 
     The joint-4 relation ``yaw = q1 + q2 + q4`` is the SCARA convention; its sign on the Cobra's
-    V+ is listed as unconfirmed in the README section.
+    V+ is listed as unconfirmed in docs/how-to/real-rig.md.
     """
     a1, a2 = limits.link1_mm, limits.link2_mm
     radius = math.hypot(x_mm, y_mm)

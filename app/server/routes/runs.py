@@ -95,7 +95,7 @@ def show_in_viewer(run_id: PathId, user: Viewer, services: ServicesDep, session:
 
 @router.get("/{run_id}/result", responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
 def read_result(run_id: PathId, user: Viewer, session: ReadSession) -> Response:
-    """The solver's result document (see the README), exactly as stored."""
+    """The solver's result document (docs/reference/scenario-format.md), exactly as stored."""
     run = get_or_404(session, RunRow, run_id, "run")
     if run.state != "solved" or run.result is None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id} has no result: it is {run.state}")
