@@ -563,6 +563,7 @@ class _Interval:
         self.stick = np.flatnonzero(state.slip_dofs == 0)
         # Positions of the frictional sliders within `slide` (their rows of the slip system).
         self.frictional_rows = np.flatnonzero(state.slip_dofs[self.slide] == 1)
+        self.layout = _slip_layout(len(self.slide), self.frictional_rows, np.flatnonzero(state.slip_dofs[self.slide] == 2))
         self.groups = []  # (body index, shape, sliding rows of that body)
         for k, body in enumerate(bodies):
             rows = self.slide[state.body[self.slide] == k]
@@ -574,7 +575,11 @@ class _Interval:
             if len(rows):
                 self.stick_normals[rows] = body.shape.normal(state.relative[rows])
         C = self.blocks.C
-        self.slide_stiffness = C.reshape(m, 3, m, 3)[self.slide][:, :, self.slide, :]
+        p = len(self.slide)
+        # C's (slider, slider) blocks as one matrix per column slider s: (p, 3p, 3), rows (t, i), columns k.
+        self.slide_stiffness = np.ascontiguousarray(
+            C.reshape(m, 3, m, 3)[self.slide][:, :, self.slide, :].transpose(2, 0, 1, 3).reshape(p, 3 * p, 3)
+        )
         self.base_force_rates = (C @ self.node_velocity.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
         self.force_scale = 1.0
         self.length = 1.0
@@ -633,7 +638,8 @@ class _Interval:
         values = (positions, normals, T, dN, forces)
         f, n, T, dN = forces[S], normals[S], T[S], dN[S]
         f_rate = self.base_force_rates[S]
-        dF = np.einsum("tisk,sck->tisc", self.slide_stiffness, T)  # ∂f_t/∂ξ_(s,c): (p, 3, p, 2)
+        # ∂f_t/∂ξ_(s,c) = C_ts ∂q_s/∂ξ_c: (p, 3, p, 2), by one batched product over s
+        dF = np.matmul(self.slide_stiffness, np.transpose(T, (0, 2, 1))).reshape(p, p, 3, 2).transpose(1, 2, 0, 3)
         fr = self.frictional_rows
         q = len(fr)
         size = 2 * p + 4 * q
@@ -678,10 +684,10 @@ class _Interval:
             J[slip_rows, gamma_col[:, None]] = -np.einsum("tai,ti->ta", B, s)
             J[slip_rows[:, :, None], s_cols[:, None, :]] = -gamma[:, None, None] * B
             # friction rows: ∂f⊥ = P ∂f − ((f·∂n̂) n̂ + f_n ∂n̂) (own coordinates), ∂f_n = n̂·∂f + f·∂n̂ (own)
-            normal_part = np.einsum("tisc,ti->tsc", dF_t, n)  # n̂·∂f: (q, p, 2)
+            normal_part = np.matmul(n[:, None, :], dF_t.reshape(q, 3, 2 * p)).reshape(q, p, 2)  # n̂·∂f: (q, p, 2)
             d_normal = normal_part.copy()
             d_normal[k, fr, :] += np.einsum("ti,tci->tc", f, dN)
-            d_perp = dF_t - np.einsum("ti,tsc->tisc", n, normal_part)
+            d_perp = dF_t - n[:, :, None, None] * normal_part[:, None, :, :]
             d_perp[k, :, fr, :] -= np.einsum("ti,tci->tc", f, dN)[:, None, :] * n[:, :, None] + f_n[:, None, None] * dN_c
             d_friction = d_perp + mu[:, None, None, None] * np.einsum("ti,tsc->tisc", s, d_normal)
             J[friction_rows, : 2 * p] = np.einsum("tai,tisc->tasc", B, d_friction).reshape(q, 2, 2 * p) / F
@@ -755,7 +761,7 @@ class _Interval:
                 if size < best[0]:
                     best = (size, x, values)
                 try:
-                    step = np.linalg.solve(jacobian, -residual)
+                    step = _solve_slip_system(self.layout, jacobian, -residual)
                 except np.linalg.LinAlgError:
                     break
                 if not (np.all(np.isfinite(step)) and np.max(np.abs(step)) <= MAX_SLIP_STEP):
@@ -848,7 +854,7 @@ class _Interval:
         )
         if len(self.slide):
             jacobian, rates = self.rate_system(snap)
-            coordinate_rates, slip_rates, _ = self._split(np.linalg.solve(jacobian, -rates))
+            coordinate_rates, slip_rates, _ = self._split(_solve_slip_system(self.layout, jacobian, -rates))
             apex = self.frictional[self._apex_rows(snap)]
             if len(apex):
                 # The direction a slider leaves the apex in is fixed by its slip, not by its
@@ -973,6 +979,61 @@ class _Interval:
                 for q in np.flatnonzero(entry <= horizon):
                     roots.append((float(entry[q]), "A", int(self.free[q]), k))
         return [(snap.rho + s, kind, node, body) for s, kind, node, body in roots if s <= horizon]
+
+
+@dataclass(frozen=True)
+class _SlipLayout:
+    """Where the equations and unknowns of `_Interval.slip_system` sit, for `_solve_slip_system`.
+
+    local_rows: (f, 4) a frictional slider's own equations (its two slip rows, ŝ·n̂ and |ŝ|), which
+    involve only its own unknowns, local_cols: (f, 6) (its ξ, γ and ŝ); global_rows: the friction
+    rows (2f) and the frictionless sliders' rows (2g), coupled through the forces; free_cols: (2g,)
+    the frictionless sliders' ξ.
+    """
+
+    local_rows: np.ndarray
+    local_cols: np.ndarray
+    global_rows: np.ndarray
+    free_cols: np.ndarray
+
+
+def _slip_layout(p: int, frictional: np.ndarray, frictionless: np.ndarray) -> _SlipLayout:
+    """The layout of the slip system of p sliders, `frictional` and `frictionless` their positions among them."""
+    q, k = len(frictional), np.arange(len(frictional))
+    pair = np.arange(2)
+    return _SlipLayout(
+        local_rows=np.column_stack([2 * frictional, 2 * frictional + 1, 2 * p + 2 * q + k, 2 * p + 3 * q + k]).astype(np.int64),
+        local_cols=np.column_stack([2 * frictional, 2 * frictional + 1, 2 * p + k, 2 * p + q + 3 * k[:, None] + np.arange(3)]).astype(np.int64),
+        global_rows=np.concatenate([(2 * p + 2 * k[:, None] + pair).ravel(), (2 * frictionless[:, None] + pair).ravel()]).astype(np.int64),
+        free_cols=(2 * frictionless[:, None] + pair).ravel().astype(np.int64),
+    )
+
+
+def _solve_slip_system(layout: _SlipLayout, jacobian: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """x with J x = rhs for J of the slip system's structure, by condensing each frictional slider's
+    four own equations: its six unknowns are a particular solution plus its equations' two-dimensional
+    null space (an SVD of its 4×6 block), which leaves a system of two unknowns per slider (2p instead
+    of 2p + 4f: 27 times fewer operations in the factorisation with every slider frictional). Falls
+    back to the full system where a slider's block is rank-deficient."""
+    q = len(layout.local_rows)
+    if q == 0:
+        return np.linalg.solve(jacobian, rhs)
+    rows, cols = layout.local_rows, layout.local_cols
+    U, S, Vt = np.linalg.svd(jacobian[rows[:, :, None], cols[:, None, :]])  # (q, 4, 4), (q, 4), (q, 6, 6)
+    if not S[:, -1].min() > 1e-12 * S[:, 0].max():
+        return np.linalg.solve(jacobian, rhs)
+    x = np.zeros(len(rhs))
+    x[cols] = np.einsum("qji,qj->qi", Vt[:, :4, :], np.einsum("qij,qi->qj", U, rhs[rows]) / S)
+    null = Vt[:, 4:, :]  # (q, 2, 6): each slider's null vectors
+    coupled = jacobian[layout.global_rows]
+    condensed = np.concatenate(
+        [np.einsum("gqc,qac->gqa", coupled[:, cols], null).reshape(len(layout.global_rows), 2 * q), coupled[:, layout.free_cols]],
+        axis=1,
+    )
+    amounts = np.linalg.solve(condensed, rhs[layout.global_rows] - coupled @ x)
+    x[cols] += np.einsum("qa,qac->qc", amounts[: 2 * q].reshape(q, 2), null)
+    x[layout.free_cols] = amounts[2 * q :]
+    return x
 
 
 def _cone_exit(mu: float, f_n: float, df_n: float, f_t: np.ndarray, df_t: np.ndarray) -> float | None:

@@ -93,7 +93,7 @@ class Platen:
 
     def tangent_basis(self, relative: np.ndarray) -> np.ndarray:
         """(k, 2, 3) two orthonormal in-plane unit vectors (x̂ and ŷ for a horizontal plane) for points (k, 3)."""
-        return np.broadcast_to(_tangent_basis(self.unit_normal), (len(relative), 2, 3)).copy()
+        return np.broadcast_to(_tangent_bases(self.unit_normal)[0], (len(relative), 2, 3)).copy()
 
     def slide(self, start: np.ndarray, basis: np.ndarray, coordinates: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The two in-plane translations (the d·α̂ of 5.11 with α̂ free): positions (p, 3), derivatives (p, 2, 3), zero dnormal."""
@@ -109,16 +109,13 @@ class TablePlane(Platen):
 
 
 def _tangent_bases(normals: np.ndarray) -> np.ndarray:
-    """(k, 2, 3) orthonormal tangents for unit normals (k, 3), as `_tangent_basis`."""
-    return np.array([_tangent_basis(normal) for normal in normals]).reshape(-1, 2, 3)
-
-
-def _tangent_basis(normal: np.ndarray) -> np.ndarray:
-    """(2, 3) orthonormal t̂₁, t̂₂ with t̂₁ × t̂₂ = n̂ (x̂, ŷ for n̂ = ±z up to sign of ŷ)."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    first = helper - (helper @ normal) * normal
-    first /= np.linalg.norm(first)
-    return np.array([first, np.cross(normal, first)])
+    """(k, 2, 3) orthonormal t̂₁, t̂₂ with t̂₁ × t̂₂ = n̂ for unit normals (k, 3): t̂₁ is x̂ (ŷ where n̂
+    is within 26° of ±x̂) made orthogonal to n̂ (x̂, ŷ for n̂ = ±z up to the sign of ŷ)."""
+    normals = np.asarray(normals, dtype=float).reshape(-1, 3)
+    helper = np.where((np.abs(normals[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    first = helper - np.sum(helper * normals, axis=1, keepdims=True) * normals
+    first /= np.linalg.norm(first, axis=1, keepdims=True)
+    return np.stack([first, np.cross(normals, first)], axis=1)
 
 
 ContactShape = HemisphericalTip | Platen

@@ -10,7 +10,7 @@ and the shapes' gap rates and slide derivatives.
 import numpy as np
 import pytest
 
-from solver.events3d import _Interval
+from solver.events3d import _Interval, _solve_slip_system
 from solver.mesh3d import sphere_mesh
 from solver.pickup import PickupParameters, grasp_problem, pick_up, resting_solid
 from solver.tips3d import HemisphericalTip, Platen
@@ -58,6 +58,24 @@ def test_the_slip_jacobian_is_the_derivative_of_the_slip_equations(sliding_inter
         assert np.abs(numeric - jacobian).max() <= 1e-6 * max(1.0, np.abs(jacobian).max())
         numeric_rate = (residual(x, rho + 1e-8) - residual(x, rho - 1e-8)) / 2e-8
         assert np.abs(numeric_rate - rate).max() <= 1e-6 * max(1.0, np.abs(rate).max())
+
+
+def test_the_condensed_newton_solve_is_the_full_solve(sliding_intervals):
+    """`_solve_slip_system` (each frictional slider's own four equations condensed on their null
+    space) solves the same system as a dense LU, and each slider's own rows involve only its own
+    unknowns (the structure the condensation relies on)."""
+    for interval, snap in sliding_intervals[:4]:
+        base = snap.positions - interval.centers(snap.rho)[interval.state.body]
+        x = interval._unknowns(snap.coordinates, np.full(interval.m, 1e-4), snap.directions)
+        _, residual, jacobian, _ = interval.slip_system(snap.rho + 1e-4, *interval._split(x), base)
+        layout = interval.layout
+        for rows, cols in zip(layout.local_rows, layout.local_cols):
+            outside = np.delete(jacobian[rows], cols, axis=1)
+            assert not np.any(outside)
+        dense = np.linalg.solve(jacobian, -residual)
+        condensed = _solve_slip_system(layout, jacobian, -residual)
+        assert np.abs(condensed - dense).max() <= 1e-8 * np.abs(dense).max()
+        assert np.abs(jacobian @ condensed + residual).max() <= 1e-10 * np.abs(residual).max()
 
 
 def test_snapshot_rates_are_the_derivatives_of_a_short_implicit_step(sliding_intervals):
