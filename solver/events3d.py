@@ -526,6 +526,7 @@ class _Snapshot:
     force_rates: np.ndarray  # (m, 3)
     normal_rates: np.ndarray  # (m, 3) dn̂/dρ (non-zero for nodes sliding on a tip)
     modes: np.ndarray  # (r,) rigid-mode coefficients b of the field, Eᵀδ̄ + λ b_L
+    slips: np.ndarray  # (m,) γ of the frictional sliders' step from the snapshot's base (zero otherwise)
 
 
 class _Interval:
@@ -845,12 +846,12 @@ class _Interval:
 
     def snapshot(self, rho: float, base: _Snapshot | None = None) -> _Snapshot:
         """The configuration at ρ, its sliders stepped from `base` (a snapshot at ρ_b ≤ ρ; None: the interval's start)."""
-        coordinates, _, directions, (positions, normals, derivatives, normal_derivatives, forces) = self.solve_sliding(rho, base)
+        coordinates, slips, directions, (positions, normals, derivatives, normal_derivatives, forces) = self.solve_sliding(rho, base)
         load_factor = self.load_factor(rho)
         modes = self.blocks.E.T @ (positions - self.rest).ravel() + load_factor * self.load_modes
         snap = _Snapshot(
             rho, load_factor, coordinates, positions, forces, normals, np.zeros((self.m, 2)), np.zeros(self.m), directions,
-            self.node_velocity, self.base_force_rates, np.zeros((self.m, 3)), modes,
+            self.node_velocity, self.base_force_rates, np.zeros((self.m, 3)), modes, slips,
         )
         if len(self.slide):
             jacobian, rates = self.rate_system(snap)
@@ -870,16 +871,32 @@ class _Interval:
                 else:
                     if np.all(stepped[1][apex] >= 0.0):
                         coordinate_rates, slip_rates = (stepped[0] - coordinates) / h, stepped[1] / h
-            position_rates = self.node_velocity + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
-            snap = replace(
-                snap,
-                coordinate_rates=coordinate_rates,
-                slip_rates=slip_rates,
-                position_rates=position_rates,
-                force_rates=(self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3),
-                normal_rates=np.einsum("mj,mji->mi", coordinate_rates, normal_derivatives),
-            )
+            snap = self._with_rates(snap, coordinate_rates, slip_rates, derivatives, normal_derivatives)
         return snap
+
+    def along_path(self, snap: _Snapshot, base: _Snapshot | None) -> _Snapshot:
+        """`snap` (stepped from `base`) with the ρ-derivatives of its step's solution: the rates along
+        the path ρ ↦ snapshot(ρ, base) that Newton on an event function follows. The snapshot's own
+        rates are those of a step starting at it, which differ from these by O(ρ − ρ_b)."""
+        if not len(self.slide):
+            return snap
+        start = self.state.relative if base is None else base.positions - self.centers(base.rho)[self.state.body]
+        values, _, jacobian, rates = self.slip_system(snap.rho, snap.coordinates, snap.slips, snap.directions, start)
+        coordinate_rates, _, _ = self._split(_solve_slip_system(self.layout, jacobian, -rates))
+        return self._with_rates(snap, coordinate_rates, snap.slip_rates, values[2], values[3])
+
+    def _with_rates(self, snap: _Snapshot, coordinate_rates, slip_rates, derivatives, normal_derivatives) -> _Snapshot:
+        """`snap` with the sliders' coordinate rates (m, 2) and slip rates (m,), and the node, force
+        and normal rates they give (derivatives, normal_derivatives: (m, 2, 3) ∂q/∂ξ, ∂n̂/∂ξ)."""
+        position_rates = self.node_velocity + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
+        return replace(
+            snap,
+            coordinate_rates=coordinate_rates,
+            slip_rates=slip_rates,
+            position_rates=position_rates,
+            force_rates=(self.blocks.C @ position_rates.ravel() + self.load_rate * self.load_forces).reshape(-1, 3),
+            normal_rates=np.einsum("mj,mji->mi", coordinate_rates, normal_derivatives),
+        )
 
     def free_points(self, snap: _Snapshot, rows: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
         """Positions (s, 3) of the free candidate nodes (or of `rows` of them) and their rates per unit ρ.
@@ -1430,8 +1447,8 @@ def _refine(
 ):
     """Root (ρ, snapshot there) of event function `index` plus `level`, positive at `left` and ≤ 0 at `right`.
 
-    Newton on the analytic derivative of the event function along the interval's path, kept inside
-    the shrinking bracket (bisection when a step leaves it); to `tolerance` in ρ. Slip rates (D)
+    Newton on the analytic derivative of the event function along the sliders' step from the left
+    snapshot (`_Interval.along_path`), kept inside the shrinking bracket (bisection when a step leaves it); to `tolerance` in ρ. Slip rates (D)
     have no cheap derivative: Brent. Sliders step from the left snapshot.
     """
 
@@ -1448,7 +1465,7 @@ def _refine(
         rho = lo + (hi - lo) * g_lo / (g_lo - g_hi) if g_lo > g_hi else hi
     for _ in range(200):
         snap = at(rho)
-        value, rate = interval.event_value(snap, index)
+        value, rate = interval.event_value(interval.along_path(snap, left), index)
         value += level
         if value > 0:
             lo, g_lo = rho, value

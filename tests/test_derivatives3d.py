@@ -98,6 +98,20 @@ def test_snapshot_rates_are_the_derivatives_of_a_short_implicit_step(sliding_int
         assert errors[1] <= 0.3 * errors[0] or errors[1] <= 1e-7  # the difference converges to the rate at first order
 
 
+def test_path_rates_are_the_derivative_of_the_step_from_its_base(sliding_intervals):
+    """`along_path`: the ρ-derivative of snapshot(ρ, base) for a finite step from its base (what
+    Newton on an event function follows), against central differences of the step's solution."""
+    for interval, snap in sliding_intervals[:4]:
+        rho, h = snap.rho + 0.01 * interval.length, 1e-6 * interval.length
+        stepped = interval.snapshot(rho, snap)
+        path = interval.along_path(stepped, snap)
+        numeric = (interval.snapshot(rho + h, snap).positions - interval.snapshot(rho - h, snap).positions) / (2 * h)
+        scale = np.abs(path.position_rates).max()
+        assert np.abs(path.position_rates - numeric).max() <= 1e-5 * scale
+        numeric_forces = (interval.snapshot(rho + h, snap).forces - interval.snapshot(rho - h, snap).forces) / (2 * h)
+        assert np.abs(path.force_rates - numeric_forces).max() <= 1e-5 * np.abs(path.force_rates).max()
+
+
 def test_event_function_rates_along_the_path(sliding_intervals):
     """B and C (contact) and A (free node) event rates against a forward difference along the implicit path."""
     checked = 0

@@ -34,6 +34,9 @@ class _Functions:
     def snapshot(self, rho, base=None):
         return SimpleNamespace(rho=rho)
 
+    def along_path(self, snap, base):
+        return snap
+
     def event_values(self, snap):
         return np.array([value(snap.rho) for value, _ in self.functions])
 
