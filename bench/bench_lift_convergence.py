@@ -5,7 +5,7 @@ in a fresh process:
 
 - the physical lift test (`lift_criterion="trial"`): the lift depth (the squeeze depth of the first
   configuration from which lifting succeeds), the lift height at release, the number of trial lifts
-  and the wall time;
+  (and of those the engine could not follow, which count as not lifting) and the wall time;
 - the thesis' test made mesh-independent (`"area"`) and as printed (`"count"`): the smallest sliding
   fraction any lift test reaches during the squeeze to its limit, and the depth where it does.
 
@@ -46,6 +46,7 @@ def run_case(resolution: int, queue) -> None:
     row.update(
         status=trial.status, reason=trial.reason, lift_depth=trial.lift_depth, release_height=trial.release_height,
         trials=len(trial.lift_tests), trial_s=time.perf_counter() - prepared,
+        unfollowed=sum("could not follow" in test.reason for test in trial.lift_tests),
         events={phase: len(run.events) for phase, run in trial.phases.items()},
     )
     for criterion in ("area", "count"):
@@ -91,7 +92,10 @@ def main() -> None:
         process.join()
         print(json.dumps(rows[-1]), flush=True)
     print()
-    print("| surface vertices | nodes | status | lift depth (mm) | release height (mm) | trials | time (s) | best area fraction (at mm) | best count fraction (at mm) |")
+    print(
+        "| surface vertices | nodes | status | lift depth (mm) | release height (mm) | trials (not followed) | time (s) "
+        "| best area fraction (at mm) | best count fraction (at mm) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         def mm(value):
@@ -103,7 +107,7 @@ def main() -> None:
 
         print(
             f"| {r['resolution']} | {r['nodes']} | {r['status']} | {mm(r['lift_depth'])} | {mm(r['release_height'])} | "
-            f"{r['trials']} | {r['trial_s']:.1f} | {best('area')} | {best('count')} |"
+            f"{r['trials']} ({r['unfollowed']}) | {r['trial_s']:.1f} | {best('area')} | {best('count')} |"
         )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(json.dumps(rows, indent=1))
