@@ -1184,7 +1184,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                     del events[recorded:]
                     stepped, cascade = _step_through(
                         problem, configurations, applied, np.union1d(watch, released), velocities, load_rate, length,
-                        step_fraction * length, error,
+                        min(step_fraction * length, end - applied.parameter), error,
                     )
                     after, settled, new_watch, new_interval, new_start, missed = settle(stepped, np.union1d(watch, released))
                     if not len(missed):
@@ -1448,8 +1448,8 @@ def _refine(
     """Root (ρ, snapshot there) of event function `index` plus `level`, positive at `left` and ≤ 0 at `right`.
 
     Newton on the analytic derivative of the event function along the sliders' step from the left
-    snapshot (`_Interval.along_path`), kept inside the shrinking bracket (bisection when a step leaves it); to `tolerance` in ρ. Slip rates (D)
-    have no cheap derivative: Brent. Sliders step from the left snapshot.
+    snapshot (`_Interval.along_path`), kept inside the shrinking bracket (bisection when a step
+    leaves it); to `tolerance` in ρ. Slip rates (D) have no cheap derivative: Brent.
     """
 
     def at(rho: float) -> _Snapshot:
@@ -1668,13 +1668,15 @@ def _step_through(problem, configurations, state, watch, velocities, load_rate, 
     the sliding path, where a slider softens as it slides: stick and slip alternate, or the slip
     equations have no solution at zero length; `error` says which). Returns the state at ρ + h and
     the stick/slip transitions made at ρ for the step (`_implicit_step`); raises `error` if no
-    step up to `max_step` solves."""
-    h = IMPLICIT_STEP * length
-    while h <= max_step:
+    step up to `max_step` (at most to the end of the phase) solves."""
+    h = min(IMPLICIT_STEP * length, max_step)
+    while h > 0:
         try:
             stepped, events = _implicit_step(problem, configurations, state, watch, velocities, load_rate, length, h)
         except NonConvergenceError:
-            h *= 4.0
+            if h >= max_step:
+                break
+            h = min(4.0 * h, max_step)
             continue
         log.debug("stepped through parameter %.12g by %.3g (%s)", state.parameter, h, error)
         return stepped, events
