@@ -1157,7 +1157,11 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
             if stop is not None:  # the starting cascade may already end the run
                 stopped = stop(state)
         while stopped is None and state.parameter < end - tolerance and length > 0:
-            hit, final = _next_event(interval, start, end, step_fraction * length, tie, tolerance)
+            stall = None
+            try:
+                hit, final = _next_event(interval, start, end, step_fraction * length, tie, tolerance)
+            except _NoContinuation as error:  # stepped through from where the sliders' path stops
+                stall, hit, final = error, [], error.snapshot
             if progress is not None:
                 progress((final.rho - start_parameter) / length)
             if hit is None:
@@ -1174,6 +1178,8 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
             recorded = len(events)
             try:
                 try:
+                    if stall is not None:
+                        raise stall.error
                     after, cascade, new_watch, new_interval, new_start, missed = settle(
                         applied, np.union1d(watch, released), frozenset(released.tolist())
                     )
@@ -1392,11 +1398,14 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
             f_n = np.einsum("ij,ij->i", current.forces, current.normals) / interval.force_scale
             apex = [t for t in interval.slide if f_n[t] <= 1e-7]
             if not apex:
-                raise failure
+                raise _NoContinuation(current, failure)
             nodes, bodies = interval.state.nodes, interval.state.body
             return [("B", int(nodes[t]), int(bodies[t])) for t in apex], current
         if len(crossed):
-            return _first_crossing(interval, previous, previous_values + level, current, values + level, crossed, level, tie, tolerance)
+            try:
+                return _first_crossing(interval, previous, previous_values + level, current, values + level, crossed, level, tie, tolerance)
+            except NonConvergenceError as error:
+                raise _NoContinuation(previous, error) from None
         level[values > ARM_LEVEL] = 0.0
         previous, previous_values, rho = current, values, rho_next
     return None, previous
@@ -1479,16 +1488,28 @@ def _refine(
 
 
 def _last_solvable(interval: _Interval, left: _Snapshot, right: float, tolerance: float) -> _Snapshot:
-    """Bisect (left.ρ, right) for the last ρ where the slip system still solves; its snapshot."""
+    """Bisect (left.ρ, right) for the last ρ where the slip system of a step from `left` still
+    solves; its snapshot (stepped from `left`, as every snapshot an event is refined on)."""
     good, lo, hi = left, left.rho, right
     while hi - lo > tolerance:
         middle = 0.5 * (lo + hi)
         try:
-            good = interval.snapshot(middle, good)
+            good = interval.snapshot(middle, left)
             lo = middle
         except NonConvergenceError:
             hi = middle
     return good
+
+
+class _NoContinuation(Exception):
+    """The sliders' path stops inside an interval (the slip equations have no solution past
+    `snapshot`, and no slider's force is at the cone's apex there): the engine steps through from
+    `snapshot` (`_step_through`); `error` is raised if that fails."""
+
+    def __init__(self, snapshot: _Snapshot, error: NonConvergenceError) -> None:
+        super().__init__(str(error))
+        self.snapshot = snapshot
+        self.error = error
 
 
 def _root(function: Callable[[float], float], a: float, b: float, tolerance: float) -> float:

@@ -15,7 +15,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from solver.events3d import ARM_LEVEL, _next_event, advance_solid
+from solver.events import NonConvergenceError
+from solver.events3d import ARM_LEVEL, _next_event, _NoContinuation, advance_solid
 from solver.mesh3d import sphere_mesh
 from solver.pickup import PickupParameters, grasp_problem, lift_off, place_fingers, resting_configuration, resting_solid, squeeze_state
 
@@ -23,16 +24,20 @@ from tests.test_invariants3d import PARAMETERS
 
 
 class _Functions:
-    """A stand-in interval whose event functions are given as functions of ρ (with their derivatives)."""
+    """A stand-in interval whose event functions are given as functions of ρ (with their derivatives);
+    its slip equations have no solution beyond `solvable` (one slider, pressed with 1 N)."""
 
-    def __init__(self, functions):
+    def __init__(self, functions, solvable=np.inf):
         self.functions = functions
+        self.solvable = solvable
         self.state = SimpleNamespace(parameter=0.0)
         self.slide = np.array([0])  # sampled, as an interval with sliders
         self.force_scale = 1.0
 
     def snapshot(self, rho, base=None):
-        return SimpleNamespace(rho=rho)
+        if rho > self.solvable:
+            raise NonConvergenceError(f"no slip solution at {rho}")
+        return SimpleNamespace(rho=rho, forces=np.array([[0.0, 0.0, 1.0]]), normals=np.array([[0.0, 0.0, 1.0]]))
 
     def along_path(self, snap, base):
         return snap
@@ -71,6 +76,17 @@ def test_armed_functions_are_located_at_zero():
     interval = _Functions([(lambda r: 0.5 - r, lambda r: -1.0), (lambda r: 0.7 - r * r, lambda r: -2.0 * r)])
     hit, at = _next_event(interval, interval.snapshot(0.0), 2.0, 0.02, 1e-12, 1e-15)
     assert hit == [("C", 0, 0)] and at.rho == pytest.approx(0.5, abs=1e-12)
+
+
+def test_a_path_that_stops_inside_an_interval_is_handed_over_where_it_stops():
+    """The slip equations have no solution beyond ρ = 0.3 and no slider is at its cone's apex there:
+    the interval ends at the last solvable parameter (to the location tolerance), for the engine to
+    step through from, instead of an error that loses the run."""
+    interval = _Functions([(lambda r: 1.0 - r, lambda r: -1.0)], solvable=0.3)
+    with pytest.raises(_NoContinuation) as stall:
+        _next_event(interval, interval.snapshot(0.0), 2.0, 0.02, 1e-12, 1e-12)
+    assert stall.value.snapshot.rho == pytest.approx(0.3, abs=1e-11)
+    assert isinstance(stall.value.error, NonConvergenceError)
 
 
 @pytest.fixture(scope="module")
