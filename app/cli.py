@@ -9,8 +9,9 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from app.results import FixedContactsResult, FrictionalPhase, FrictionalResult, PickupPhase, PickupResult, Result
 from app.scenario import ScenarioError, load_scenario
-from app.solve import solve_scenario
+from app.solve import solve_result
 
 log = logging.getLogger("softgrasp")
 
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
 def run_solve(scenario_path: Path, output: Path | None) -> int:
     """Solve a scenario file; 0 on success, 2 with one line on stderr for an invalid scenario or a solver failure."""
     try:
-        result = solve_scenario(load_scenario(scenario_path))
+        result = solve_result(load_scenario(scenario_path))
     except ScenarioError as error:
         problem = "cannot solve" if str(error).startswith("solver:") else "invalid scenario"
         print(f"softgrasp: {problem} {scenario_path}: {_one_line(error)}", file=sys.stderr)
@@ -78,7 +79,7 @@ def run_solve(scenario_path: Path, output: Path | None) -> int:
     except (ValueError, RuntimeError, ArithmeticError) as error:  # the solver's typed failures (NonConvergenceError, ContactInvariantError, ...)
         print(f"softgrasp: cannot solve {scenario_path}: {type(error).__name__}: {_one_line(error)}", file=sys.stderr)
         return 2
-    text = json.dumps(result, indent=1, allow_nan=False)
+    text = json.dumps(result.model_dump(mode="json"), indent=1, allow_nan=False)
     if output is None:
         print(text)
         return 0
@@ -96,77 +97,72 @@ def _one_line(error: BaseException) -> str:
     return " ".join(str(error).split())
 
 
-def summarize(result: dict) -> str:
+def summarize(result: Result) -> str:
     """A few human-readable lines for any analysis: status and reason first, then per phase the
     parameter range and event counts, and what the analysis measures (work and forces along the
     translations, Table 4.1 style, for the frictional one; lift depth, release height and the final
-    finger forces for the pickup)."""
-    lines = [f"{result.get('name') or 'scenario'} ({result.get('analysis', '?')}): {result.get('status', '?')}"
-             + (f" — {result['reason']}" if result.get("reason") else "")]
-    analysis = result.get("analysis")
-    if analysis == "fixed_contacts":
+    finger forces for the pickup; the optimal resistance for fixed contacts)."""
+    reason = "" if isinstance(result, FixedContactsResult) else result.reason
+    lines = [f"{result.name or 'scenario'} ({result.analysis}): {result.status}" + (f" — {reason}" if reason else "")]
+    if isinstance(result, FixedContactsResult):
         lines.extend(_fixed_contacts_lines(result))
-    elif analysis == "pickup":
+    elif isinstance(result, PickupResult):
         lines.extend(_pickup_lines(result))
     else:
         lines.extend(_frictional_lines(result))
     return "\n".join(lines)
 
 
-def _fixed_contacts_lines(result: dict) -> list[str]:
-    if "resistance" not in result:
+def _fixed_contacts_lines(result: FixedContactsResult) -> list[str]:
+    resistance = result.resistance
+    if resistance is None:
         return []
-    resistance = result["resistance"]
-    return [f"  d1 = {_vector(resistance['d1'])} m, d2 = {_vector(resistance['d2'])} m, work W_F = {resistance['work']:.6g} J"]
+    return [f"  d1 = {_vector(resistance.d1)} m, d2 = {_vector(resistance.d2)} m, work W_F = {resistance.work:.6g} J"]
 
 
-def _phase_line(phase: str, summary: dict) -> str:
-    start, end = summary.get("parameter_range", (float("nan"), float("nan")))
-    counts = ", ".join(f"{kind} {count}" for kind, count in summary.get("counts", {}).items())
-    stopped = f"; stopped: {summary['stopped']}" if summary.get("stopped") else ""
-    return f"  {phase}: parameter {start:.6g} → {end:.6g}; events {counts or 'none'}{stopped}"
+def _phase_line(phase: str, summary: FrictionalPhase | PickupPhase) -> str:
+    start, end = summary.parameter_range
+    counts = ", ".join(f"{kind} {count}" for kind, count in summary.counts)
+    stopped = f"; stopped: {summary.stopped}" if isinstance(summary, PickupPhase) and summary.stopped else ""
+    return f"  {phase}: parameter {start:.6g} → {end:.6g}; events {counts}{stopped}"
 
 
-def _frictional_lines(result: dict) -> list[str]:
+def _frictional_lines(result: FrictionalResult) -> list[str]:
     lines = []
-    for phase, summary in result.get("phases", {}).items():
+    for phase, summary in result.phases.items():
         lines.append(_phase_line(phase, summary))
-        for finger, work in summary.get("work", {}).items():
-            force = summary.get("force_along_translation", {}).get(finger)
-            along = f", force along translation {force['start']:.4g} → {force['end']:.4g} N" if force else ""
-            translation = summary.get("translations", {}).get(finger)
+        for finger, work in summary.work.items():
+            force = summary.force_along_translation.get(finger)
+            along = f", force along translation {force.start:.4g} → {force.end:.4g} N" if force else ""
+            translation = summary.translations.get(finger)
             moved = f"translation {_vector(translation)} m, " if translation is not None else ""
             lines.append(f"    {finger}: {moved}work {work:.4g} J{along}")
     return lines
 
 
-def _pickup_lines(result: dict) -> list[str]:
-    lines = []
-    depth, height = result.get("lift_depth"), result.get("release_height")
-    lines.append(f"  lift depth {_length(depth)}, release height {_length(height)}")
-    closure = result.get("force_closure")
-    if closure:
-        lines.append(f"  force closure: {'yes' if closure.get('force_closure') else 'no'} (margin {closure.get('margin', float('nan')):.3g})")
-    tests = result.get("lift_tests") or []
+def _pickup_lines(result: PickupResult) -> list[str]:
+    lines = [f"  lift depth {_length(result.lift_depth)}, release height {_length(result.release_height)}"]
+    closure = result.force_closure
+    lines.append(f"  force closure: {'yes' if closure.force_closure else 'no'} (margin {closure.margin:.3g})")
+    tests = result.lift_tests
     if tests:
-        passed = sum(1 for test in tests if test.get("passed"))
-        lines.append(f"  lift tests: {len(tests)} ({passed} passed); last: {tests[-1].get('reason', '')}")
-    for phase, summary in result.get("phases", {}).items():
+        passed = sum(1 for test in tests if test.passed)
+        lines.append(f"  lift tests: {len(tests)} ({passed} passed); last: {tests[-1].reason}")
+    for phase, summary in result.phases.items():
         lines.append(_phase_line(phase, summary))
-    frames = result.get("frames") or []
-    bodies = frames[-1].get("bodies", {}) if frames else {}
+    bodies = result.frames[-1].bodies if result.frames else {}
     for name in ("F1", "F2"):
-        if name in bodies and "force" in bodies[name]:
-            contacts = len(bodies[name].get("contacts", []))
-            lines.append(f"    {name} at the end: force {_vector(bodies[name]['force'])} N on {contacts} contact nodes")
+        if name in bodies:
+            body = bodies[name]
+            lines.append(f"    {name} at the end: force {_vector(body.force)} N on {len(body.contacts)} contact nodes")
     return lines
 
 
-def _length(value) -> str:
+def _length(value: float | None) -> str:
     return "—" if value is None else f"{value:.6g} m"
 
 
-def _vector(values) -> str:
+def _vector(values: tuple[float, ...]) -> str:
     return "(" + ", ".join(f"{value:.4g}" for value in values) + ")"
 
 

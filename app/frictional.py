@@ -8,6 +8,18 @@ from typing import Callable
 
 import numpy as np
 
+from app.results import (
+    EventCounts,
+    ForceAlongTranslation,
+    FrictionalEvent,
+    FrictionalFrame,
+    FrictionalPhase,
+    FrictionalResult,
+    PlacedFinger,
+    PlanarBody,
+    PlanarContact,
+    PlanarMesh,
+)
 from app.scenario import Scenario, ScenarioError
 from solver.events import (
     Advance,
@@ -95,10 +107,9 @@ class FrictionalRun:
 
 def solve_frictional(
     scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int], progress: Progress | None = None
-) -> dict:
+) -> FrictionalResult:
     """Pre-grasp squeeze then Algorithm 1. progress(phase, fraction) is called as the work goes on."""
-    run = run_frictional(scenario, mesh, red, nodes, progress)
-    return result_document(scenario, mesh, nodes, run.models, list(run.phases), run.status, run.reason)
+    return frictional_result(scenario, mesh, nodes, run_frictional(scenario, mesh, red, nodes, progress))
 
 
 def run_frictional(
@@ -149,80 +160,80 @@ def run_frictional(
     return FrictionalRun(models, problems, tuple(phases), status, reason)
 
 
-def result_document(scenario, mesh, nodes, models, phases, status, reason) -> dict:
-    events, frames = [], []
-    for phase, run in phases:
+def frictional_result(scenario: Scenario, mesh: Mesh2D, nodes: dict[str, int], run: FrictionalRun) -> FrictionalResult:
+    """The result of a frictional run on `mesh` from the first-contact `nodes` (docs/reference/scenario-format.md)."""
+    models = run.models
+    events: list[FrictionalEvent] = []
+    frames: list[FrictionalFrame] = []
+    for phase, phase_run in run.phases:
         offset = len(events)
-        events.extend(
-            {"type": e.type, "finger": e.finger, "node": e.node, "parameter": e.parameter, "phase": phase} for e in run.events
-        )
-        for frame, indices, work in zip(run.frames, run.frame_events, run.frame_work):
-            record = frame_document(frame, models, phase, [offset + k for k in indices])
-            record["work"] = {m.name: float(work[k]) for k, m in enumerate(models[: len(work)])}
-            frames.append(record)
-    trajectories = {model.name: [f["fingers"][model.name]["position"] for f in frames if model.name in f["fingers"]] for model in models}
-    document = {
-        "schema": 1,
-        "analysis": "frictional",
-        "name": scenario.name,
-        "status": status,
-        "reason": reason,
-        "mesh": {"nodes": mesh.nodes.tolist(), "triangles": mesh.triangles.tolist(), "boundary": mesh.boundary.tolist()},
-        "material": scenario.material.model_dump(),
-        "fingers": {m.name: {"node": nodes[m.name], "tip_radius": m.tip.radius, "mu": m.mu} for m in models},
-        "events": events,
-        "frames": frames,
-        "trajectories": trajectories,
-        "phases": {},
-    }
-    for phase, run in phases:
-        first, last = run.frames[0], run.frames[-1]
-        summary = {
-            "parameter_range": [first.parameter, last.parameter],
-            "counts": {kind: Counter(e.type for e in run.events).get(kind, 0) for kind in "ABCD"},
-            "work": {m.name: float(run.work[k]) for k, m in enumerate(models[: len(run.work)])},
-            "translations": {},
-            "force_along_translation": {},
-        }
-        for k, model in enumerate(models[: len(first.centers)]):
-            translation = last.centers[k] - first.centers[k]
-            summary["translations"][model.name] = translation.tolist()
-            distance = np.linalg.norm(translation)
-            if distance > 0:
-                unit = translation / distance
-                summary["force_along_translation"][model.name] = {
-                    "start": float(first.finger_force(k) @ unit),
-                    "end": float(last.finger_force(k) @ unit),
-                }
-        document["phases"][phase] = summary
-    if "resistance" in document["phases"]:
-        resistance = document["phases"]["resistance"]
-        document["work"] = resistance["work"]
-        document["counts"] = resistance["counts"]
-        document["force_along_translation"] = resistance["force_along_translation"]
-    elif phases:
-        only = document["phases"][phases[0][0]]
-        document["work"], document["counts"] = only["work"], only["counts"]
-        document["force_along_translation"] = only["force_along_translation"]
-    return document
+        events += [FrictionalEvent(type=e.type, body=e.finger, node=e.node, parameter=e.parameter, phase=phase) for e in phase_run.events]
+        frames += [
+            frictional_frame(frame, models, phase, [offset + k for k in indices], work)
+            for frame, indices, work in zip(phase_run.frames, phase_run.frame_events, phase_run.frame_work)
+        ]
+    phases = {phase: phase_summary(phase_run, models) for phase, phase_run in run.phases}
+    totals = phases["resistance"] if "resistance" in phases else phases[run.phases[0][0]]
+    return FrictionalResult(
+        analysis="frictional",
+        name=scenario.name,
+        status=run.status,
+        reason=run.reason,
+        mesh=PlanarMesh(nodes=mesh.nodes.tolist(), triangles=mesh.triangles.tolist(), boundary=mesh.boundary.tolist()),
+        material=scenario.material,
+        fingers={m.name: PlacedFinger(node=nodes[m.name], tip_radius=m.tip.radius, mu=m.mu) for m in models},
+        events=events,
+        frames=frames,
+        trajectories={m.name: [f.bodies[m.name].position for f in frames if m.name in f.bodies] for m in models},
+        phases=phases,
+        work=totals.work,
+        counts=totals.counts,
+        force_along_translation=totals.force_along_translation,
+    )
 
 
-def frame_document(state: ContactState, models, phase: str, event_indices: list[int]) -> dict:
-    fingers = {}
+def phase_summary(run: Advance, models: tuple[FingerModel, ...]) -> FrictionalPhase:
+    """A phase's parameter range, event counts and, per finger, its work, translation and the force along it
+    at the phase's start and end (a finger that does not move has no force along its translation)."""
+    first, last = run.frames[0], run.frames[-1]
+    counts = Counter(e.type for e in run.events)
+    translations, along = {}, {}
+    for k, model in enumerate(models[: len(first.centers)]):
+        translation = last.centers[k] - first.centers[k]
+        translations[model.name] = translation.tolist()
+        distance = np.linalg.norm(translation)
+        if distance > 0:
+            unit = translation / distance
+            along[model.name] = ForceAlongTranslation(start=float(first.finger_force(k) @ unit), end=float(last.finger_force(k) @ unit))
+    return FrictionalPhase(
+        parameter_range=(first.parameter, last.parameter),
+        counts=EventCounts(**{kind: counts.get(kind, 0) for kind in "ABCD"}),
+        work={m.name: float(run.work[k]) for k, m in enumerate(models[: len(run.work)])},
+        translations=translations,
+        force_along_translation=along,
+    )
+
+
+def frictional_frame(state: ContactState, models: tuple[FingerModel, ...], phase: str, event_indices: list[int],
+                     work: np.ndarray) -> FrictionalFrame:
+    """One frame: each tip present (centre, contacts with their mode and force, total force), the (n, 2)
+    displacements and each finger's accumulated `work` (f,) J."""
+    bodies = {}
     for k in range(len(state.centers)):
         mine = np.flatnonzero(state.finger == k)
-        fingers[models[k].name] = {
-            "position": state.centers[k].tolist(),
-            "contacts": [
-                {"node": int(state.nodes[t]), "mode": "slide" if state.sliding[t] else "stick", "force": state.forces[t].tolist()}
+        bodies[models[k].name] = PlanarBody(
+            position=state.centers[k].tolist(),
+            contacts=[
+                PlanarContact(node=int(state.nodes[t]), mode="slide" if state.sliding[t] else "stick", force=state.forces[t].tolist())
                 for t in mine
             ],
-            "force": state.finger_force(k).tolist(),
-        }
-    return {
-        "phase": phase,
-        "parameter": state.parameter,
-        "events": event_indices,
-        "fingers": fingers,
-        "displacements": state.displacements.tolist(),
-    }
+            force=state.finger_force(k).tolist(),
+        )
+    return FrictionalFrame(
+        phase=phase,
+        parameter=state.parameter,
+        events=event_indices,
+        bodies=bodies,
+        displacements=state.displacements.tolist(),
+        work={m.name: float(work[k]) for k, m in enumerate(models[: len(work)])},
+    )

@@ -1,4 +1,4 @@
-"""The pickup analysis of a 3D scenario (thesis Chapter 5, Algorithm 2) and its result document."""
+"""The pickup analysis of a 3D scenario (thesis Chapter 5, Algorithm 2) and its result (`app.results.PickupResult`)."""
 
 from __future__ import annotations
 
@@ -9,10 +9,28 @@ from typing import Callable
 
 import numpy as np
 
+from app.results import (
+    ContactSize,
+    EventCounts,
+    ForceClosure,
+    LiftTest,
+    PickupEvent,
+    PickupFrame,
+    PickupPhase,
+    PickupResult,
+    PickupSummary,
+    PlacedFinger,
+    SolidBody,
+    SolidContact,
+    SolidMesh,
+    SolidMeshCounts,
+    Table,
+)
 from app.scenario import BoxSolid, EllipsoidSolid, PickupScenario, ScenarioError, SphereSolid, check_placement
 from solver.events3d import NonConvergenceError, SolidAdvance, SolidState
 from solver.mesh3d import Mesh3D, box_mesh, distance_to_surface, ellipsoid_mesh, mesh_from_surface, sphere_mesh
-from solver.pickup import BODY_NAMES, PickupParameters, PickupResult, pick_up, resting_pose, resting_solid
+from solver.pickup import BODY_NAMES, PickupParameters, pick_up, resting_pose, resting_solid
+from solver.pickup import PickupResult as PickupRun
 
 log = logging.getLogger(__name__)
 
@@ -100,8 +118,8 @@ def pickup_parameters(scenario: PickupScenario, mesh_nodes: np.ndarray) -> Picku
     )
 
 
-def solve_pickup(scenario: PickupScenario, progress: Progress | None = None) -> dict:
-    """Mesh, rest, squeeze with lift tests, lift; returns the result document (docs/reference/scenario-format.md)."""
+def solve_pickup(scenario: PickupScenario, progress: Progress | None = None) -> PickupResult:
+    """Mesh, rest, squeeze with lift tests, lift; returns the result (docs/reference/scenario-format.md)."""
     mesh = build_solid_mesh(scenario)
     material = scenario.material
     try:
@@ -118,14 +136,14 @@ def solve_pickup(scenario: PickupScenario, progress: Progress | None = None) -> 
                 node = getattr(scenario.fingers, name).node
                 if node is not None and node not in surface:
                     raise ScenarioError(f"fingers.{name}.node: node {node} is not on the object's surface")
-        result = pick_up(solid, parameters, progress)
+        run = pick_up(solid, parameters, progress)
     except NonConvergenceError as error:
         raise ScenarioError(f"solver: {error}") from None
     except ValueError as error:
         if isinstance(error, ScenarioError):
             raise
         raise ScenarioError(str(error) if str(error).startswith(("object", "fingers")) else f"pickup: {error}") from None
-    return result_document(scenario, result)
+    return pickup_result(scenario, run)
 
 
 def contact_triangles(surface: np.ndarray, nodes: np.ndarray) -> int:
@@ -135,28 +153,30 @@ def contact_triangles(surface: np.ndarray, nodes: np.ndarray) -> int:
     return int(np.all(np.isin(surface, nodes), axis=1).sum())
 
 
-def frame_document(state: SolidState, surface: np.ndarray, phase: str, event_indices: list[int]) -> dict:
+def pickup_frame(state: SolidState, surface: np.ndarray, phase: str, event_indices: list[int]) -> PickupFrame:
+    """One frame: each body present (F1, F2 and the table; the table alone at rest) with its contacts, their
+    modes and forces and its contact triangles among the (f, 3) `surface`, and the (n, 3) displacements."""
     bodies = {}
     for k in range(len(state.centers)):
         name = BODY_NAMES[k] if len(state.centers) == 3 else "table"
         mine = np.flatnonzero(state.body == k)
-        bodies[name] = {
-            "position": state.centers[k].tolist(),
-            "contacts": [
-                {"node": int(state.nodes[t]), "mode": "slide" if state.slip_dofs[t] else "stick", "force": state.forces[t].tolist()}
+        bodies[name] = SolidBody(
+            position=state.centers[k].tolist(),
+            contacts=[
+                SolidContact(node=int(state.nodes[t]), mode="slide" if state.slip_dofs[t] else "stick", force=state.forces[t].tolist())
                 for t in mine
             ],
-            "force": state.body_force(k).tolist(),
-            "contact_triangles": contact_triangles(surface, state.nodes[mine]),
-        }
-    return {
-        "phase": phase,
-        "parameter": state.parameter,
-        "load_factor": state.load_factor,
-        "events": event_indices,
-        "bodies": bodies,
-        "displacements": state.displacements.tolist(),
-    }
+            force=state.body_force(k).tolist(),
+            contact_triangles=contact_triangles(surface, state.nodes[mine]),
+        )
+    return PickupFrame(
+        phase=phase,
+        parameter=state.parameter,
+        load_factor=state.load_factor,
+        events=event_indices,
+        bodies=bodies,
+        displacements=state.displacements.tolist(),
+    )
 
 
 def _state_at(run: SolidAdvance, parameter: float) -> SolidState:
@@ -165,79 +185,80 @@ def _state_at(run: SolidAdvance, parameter: float) -> SolidState:
     return frames[-1] if frames else run.frames[0]
 
 
-def result_document(scenario: PickupScenario, result: PickupResult) -> dict:
-    mesh = result.solid.mesh
+def pickup_result(scenario: PickupScenario, run: PickupRun) -> PickupResult:
+    """The result of Algorithm 2's `run` of `scenario` (docs/reference/scenario-format.md)."""
+    mesh = run.solid.mesh
     surface = mesh.surface
-    events, frames = [], []
-    for phase, run in result.phases.items():
+    events: list[PickupEvent] = []
+    frames: list[PickupFrame] = []
+    phases: dict[str, PickupPhase] = {}
+    for phase, advance in run.phases.items():
         offset = len(events)
-        events.extend(
-            {"type": e.type, "body": e.body, "node": e.node, "parameter": e.parameter, "phase": phase} for e in run.events
+        events += [PickupEvent(type=e.type, body=e.body, node=e.node, parameter=e.parameter, phase=phase) for e in advance.events]
+        frames += [pickup_frame(frame, surface, phase, [offset + k for k in indices]) for frame, indices in zip(advance.frames, advance.frame_events)]
+        counts = Counter(e.type for e in advance.events)
+        phases[phase] = PickupPhase(
+            parameter_range=(advance.frames[0].parameter, advance.frames[-1].parameter),
+            counts=EventCounts(**{kind: counts.get(kind, 0) for kind in EVENT_TYPES}),
+            stopped=advance.stopped,
         )
-        for frame, indices in zip(run.frames, run.frame_events):
-            frames.append(frame_document(frame, surface, phase, [offset + k for k in indices]))
-    trajectories = {
-        name: [f["bodies"][name]["position"] for f in frames if name in f["bodies"]] for name in ("F1", "F2")
-    }
-    phases = {}
-    for phase, run in result.phases.items():
-        counts = Counter(e.type for e in run.events)
-        phases[phase] = {
-            "parameter_range": [run.frames[0].parameter, run.frames[-1].parameter],
-            "counts": {kind: counts.get(kind, 0) for kind in EVENT_TYPES},
-            "stopped": run.stopped,
-        }
-    summary: dict = {}
-    if "rest" in result.phases:
-        rest = result.phases["rest"].state
-        summary["rest"] = {"contact_nodes": len(rest.nodes), "contact_triangles": contact_triangles(surface, rest.nodes)}
-    if "squeeze" in result.phases:
-        squeeze = result.phases["squeeze"]
-        for depth in (0.013, squeeze.state.parameter):
-            state = _state_at(squeeze, depth)
-            summary.setdefault("squeeze", {})[f"rho={depth:.6g}"] = {
-                name: {
-                    "contact_nodes": int(np.sum(state.body == k)),
-                    "contact_triangles": contact_triangles(surface, state.nodes[state.body == k]),
-                }
+    closure, plan = run.closure, scenario.pickup
+    return PickupResult(
+        analysis="pickup",
+        name=scenario.name,
+        status=run.status,
+        reason=run.reason,
+        mesh=SolidMesh(
+            nodes=mesh.nodes.tolist(),
+            tets=mesh.tets.tolist(),
+            surface=surface.tolist(),
+            counts=SolidMeshCounts(nodes=mesh.n_nodes, surface_nodes=len(mesh.surface_nodes), tets=len(mesh.tets), faces=len(surface)),
+        ),
+        rotation=run.solid.rotation.tolist(),
+        table=Table(height=run.solid.table_height, triangle=run.solid.table_triangle.tolist(), mu=plan.table_mu),
+        material=scenario.material,
+        fingers={
+            name: PlacedFinger(node=node, tip_radius=scenario.fingers.tip_radius, mu=scenario.fingers.mu)
+            for name, node in zip(("F1", "F2"), run.finger_nodes)
+        },
+        force_closure=ForceClosure(force_closure=closure.force_closure, rank=closure.rank, margin=closure.margin),
+        eta=plan.eta,
+        lift_criterion=plan.lift_criterion,
+        lift_tests=[
+            LiftTest(
+                parameter=t.parameter, contacts=t.contacts, sliding=t.sliding, contact_area=t.contact_area,
+                sliding_area=t.sliding_area, criterion=t.criterion, ratio=t.ratio, passed=t.passed, reason=t.reason,
+            )
+            for t in run.lift_tests
+        ],
+        lift_depth=run.lift_depth,
+        release_height=run.release_height,
+        events=events,
+        frames=frames,
+        trajectories={name: [f.bodies[name].position for f in frames if name in f.bodies] for name in ("F1", "F2")},
+        phases=phases,
+        summary=contact_summary(run),
+        timings_s=run.timings,
+    )
+
+
+def contact_summary(run: PickupRun) -> PickupSummary:
+    """Contact sizes at rest and, of each body, at squeeze depth 0.013 m (§5.5) and at the squeeze's end."""
+    surface = run.solid.mesh.surface
+    rest = squeeze = None
+    if "rest" in run.phases:
+        state = run.phases["rest"].state
+        rest = ContactSize(contact_nodes=len(state.nodes), contact_triangles=contact_triangles(surface, state.nodes))
+    if "squeeze" in run.phases:
+        advance = run.phases["squeeze"]
+        squeeze = {}
+        for depth in (0.013, advance.state.parameter):
+            state = _state_at(advance, depth)
+            squeeze[f"rho={depth:.6g}"] = {
+                name: ContactSize(
+                    contact_nodes=int(np.sum(state.body == k)),
+                    contact_triangles=contact_triangles(surface, state.nodes[state.body == k]),
+                )
                 for k, name in enumerate(BODY_NAMES)
             }
-    closure = result.closure
-    return {
-        "schema": 1,
-        "analysis": "pickup",
-        "name": scenario.name,
-        "status": result.status,
-        "reason": result.reason,
-        "mesh": {
-            "nodes": mesh.nodes.tolist(),
-            "tets": mesh.tets.tolist(),
-            "surface": surface.tolist(),
-            "counts": {"nodes": mesh.n_nodes, "surface_nodes": len(mesh.surface_nodes), "tets": len(mesh.tets), "faces": len(surface)},
-        },
-        "rotation": result.solid.rotation.tolist(),
-        "table": {"height": result.solid.table_height, "triangle": result.solid.table_triangle.tolist(), "mu": scenario.pickup.table_mu},
-        "material": scenario.material.model_dump(),
-        "fingers": {
-            name: {"node": node, "tip_radius": scenario.fingers.tip_radius, "mu": scenario.fingers.mu}
-            for name, node in zip(("F1", "F2"), result.finger_nodes)
-        },
-        "force_closure": {"force_closure": closure.force_closure, "rank": closure.rank, "margin": closure.margin},
-        "eta": scenario.pickup.eta,
-        "lift_criterion": scenario.pickup.lift_criterion,
-        "lift_tests": [
-            {
-                "parameter": t.parameter, "contacts": t.contacts, "sliding": t.sliding, "contact_area": t.contact_area,
-                "sliding_area": t.sliding_area, "criterion": t.criterion, "ratio": t.ratio, "passed": t.passed, "reason": t.reason,
-            }
-            for t in result.lift_tests
-        ],
-        "lift_depth": result.lift_depth,
-        "release_height": result.release_height,
-        "events": events,
-        "frames": frames,
-        "trajectories": trajectories,
-        "phases": phases,
-        "summary": summary,
-        "timings_s": result.timings,
-    }
+    return PickupSummary(rest=rest, squeeze=squeeze)

@@ -10,13 +10,13 @@ arguments. ``replay`` feeds a log into fresh emulators and compares their answer
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
+from app.results import ResultError, parse_result
 from hardware.backends import real_devices
 from hardware.calibration import RigCalibration, load_calibration
 from hardware.dryrun import DryRun, plan_problems, planned_frames, read_rig
@@ -131,11 +131,11 @@ def _plan(args: argparse.Namespace, calibration: RigCalibration, facts: DeviceFa
     if not 0 < args.speed_scale <= 1:
         raise BadArguments(f"--speed-scale must be in (0, 1], not {args.speed_scale}")
     try:
-        result = json.loads(args.result.read_text(encoding="utf-8"))
-        trajectory = Trajectory.from_result(result, args.mode, speed_m_s=args.speed / 1000.0)
+        result = parse_result(args.result.read_bytes())
+        trajectory = Trajectory.from_paths(result.fingertip_paths(), args.mode, speed_m_s=args.speed / 1000.0)
     except OSError as error:
         raise BadArguments(f"cannot read the result {args.result}: {error.strerror or error}") from error
-    except (ValueError, TrajectoryFormatError) as error:
+    except (ResultError, TrajectoryFormatError) as error:
         raise BadArguments(f"result {args.result}: {error}") from error
     return compile_plan(trajectory, calibration, facts, speed_scale=args.speed_scale)
 

@@ -14,6 +14,7 @@ from typing import Annotated, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
 SCHEMA_VERSION = 1
+"""The version of the scenario and result formats: their `"schema"`."""
 
 PositiveLength = Annotated[float, Field(gt=0.0)]
 Point2 = tuple[float, float]
@@ -204,7 +205,7 @@ class Scenario(Strict):
         ]},
     ]})
 
-    schema_: Literal[1] = Field(alias="schema")
+    schema_: Literal[SCHEMA_VERSION] = Field(alias="schema")
     name: str = ""
     description: str = ""
     analysis: Literal["frictional", "fixed_contacts"] = "frictional"
@@ -326,7 +327,7 @@ class PickupPlan(Strict):
 class PickupScenario(Strict):
     """Thesis Chapter 5: rest on the table, squeeze with lift tests, lift (Algorithm 2)."""
 
-    schema_: Literal[1] = Field(alias="schema")
+    schema_: Literal[SCHEMA_VERSION] = Field(alias="schema")
     name: str = ""
     description: str = ""
     analysis: Literal["pickup"]

@@ -1,4 +1,4 @@
-"""Run a validated scenario through the solver and build the result document (JSON-ready dict)."""
+"""Run a validated scenario through the solver: its typed result (`app.results`), or that result's JSON document."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import numpy as np
 
 from app.frictional import Progress, solve_frictional
 from app.pickup import solve_pickup
+from app.results import FixedContact, FixedContactsResult, FixedResistance, PlanarMeshCounts, Result, UnitSqueeze
 from app.scenario import AnyScenario, EllipseObject, Finger, MeshObject, PickupScenario, PolygonObject, Scenario, ScenarioError, check_placement
 from solver.fem import plane_stress_stiffness
 from solver.mesh import Mesh2D, boundary_loop, distance_to_boundary, ellipse_mesh, polygon_mesh
@@ -17,6 +18,7 @@ from solver.resistance import optimal_resistance
 from solver.squeeze import pure_squeeze, stable_squeeze
 
 log = logging.getLogger(__name__)
+
 
 @dataclass(frozen=True, eq=False)
 class Model:
@@ -74,8 +76,8 @@ def first_contacts(scenario: Scenario, mesh: Mesh2D) -> dict[str, int]:
     return nodes
 
 
-def solve_scenario(scenario: AnyScenario, progress: Progress | None = None) -> dict:
-    """Solve a validated scenario; returns the result document (docs/reference/scenario-format.md).
+def solve_result(scenario: AnyScenario, progress: Progress | None = None) -> Result:
+    """Solve a validated scenario; returns its result (`FrictionalResult`, `PickupResult` or `FixedContactsResult`).
 
     progress(phase, fraction in [0, 1]) is called during the event-driven phases; it may raise
     to cancel the solve (the exception propagates).
@@ -89,40 +91,46 @@ def solve_scenario(scenario: AnyScenario, progress: Progress | None = None) -> d
     return solve_fixed_contacts(scenario, model.mesh, model.reduction, nodes)
 
 
-def solve_fixed_contacts(scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int]) -> dict:
+def solve_scenario(scenario: AnyScenario, progress: Progress | None = None) -> dict:
+    """The result document of `solve_result` as a JSON-ready dict (`model_dump(mode="json")`,
+    docs/reference/scenario-format.md): what the console stores and scripts read."""
+    return solve_result(scenario, progress).model_dump(mode="json")
+
+
+def solve_fixed_contacts(scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int]) -> FixedContactsResult:
     """Fixed point contacts (thesis §3.3–3.4, §4.1): squeezes of F1–F2 and the optimal resistance to A."""
     i, j = nodes["F1"], nodes["F2"]
-    squeezes = {}
-    for squeeze in (stable_squeeze(red, i, j), pure_squeeze(red, i, j)):
-        squeezes[squeeze.kind] = {
-            "direction": squeeze.direction.tolist(),
-            "energy_per_rho2": squeeze.energy_per_rho2,
-            "contact_forces_per_rho": {"F1": squeeze.contact_forces[0].tolist(), "F2": squeeze.contact_forces[1].tolist()},
-        }
-    result = {
-        "schema": 1,
-        "analysis": "fixed_contacts",
-        "name": scenario.name,
-        "mesh": {"nodes": mesh.n_nodes, "triangles": len(mesh.triangles), "boundary_nodes": len(mesh.boundary)},
-        "contacts": {"F1": {"node": i, "position": mesh.nodes[i].tolist()}, "F2": {"node": j, "position": mesh.nodes[j].tolist()}},
-        "squeeze": squeezes,
-        "status": "completed",
+    squeezes = {
+        squeeze.kind: UnitSqueeze(
+            direction=squeeze.direction.tolist(),
+            energy_per_rho2=squeeze.energy_per_rho2,
+            contact_forces_per_rho={"F1": squeeze.contact_forces[0].tolist(), "F2": squeeze.contact_forces[1].tolist()},
+        )
+        for squeeze in (stable_squeeze(red, i, j), pure_squeeze(red, i, j))
     }
+    placed = ("F1", "F2", "A") if scenario.adversary is not None else ("F1", "F2")
+    contacts = {name: FixedContact(node=nodes[name], position=mesh.nodes[nodes[name]].tolist()) for name in placed}
+    status, resistance = "completed", None
     if scenario.adversary is not None:
-        k = nodes["A"]
-        result["contacts"]["A"] = {"node": k, "position": mesh.nodes[k].tolist()}
-        resistance = optimal_resistance(red, [i], [j], [k], np.array(scenario.adversary.translation), scenario.adversary.kind)
-        if resistance.resistible:
-            result["status"] = "resisted"
-            result["resistance"] = {
-                "kind": resistance.kind,
-                "d1": resistance.d1.tolist(),
-                "d2": resistance.d2.tolist(),
-                "a": list(scenario.adversary.translation),
-                "work": resistance.work,
-                "work_per_finger": {"F1": resistance.work_per_finger[0], "F2": resistance.work_per_finger[1]},
-                "forces": {name: force.tolist() for name, force in zip(("F1", "F2", "A"), resistance.forces)},
-            }
-        else:
-            result["status"] = "not_resistible"
-    return result
+        translation = scenario.adversary.translation
+        optimal = optimal_resistance(red, [i], [j], [nodes["A"]], np.array(translation), scenario.adversary.kind)
+        status = "resisted" if optimal.resistible else "not_resistible"
+        if optimal.resistible:
+            resistance = FixedResistance(
+                kind=optimal.kind,
+                d1=optimal.d1.tolist(),
+                d2=optimal.d2.tolist(),
+                a=translation,
+                work=optimal.work,
+                work_per_finger={"F1": optimal.work_per_finger[0], "F2": optimal.work_per_finger[1]},
+                forces={name: force.tolist() for name, force in zip(("F1", "F2", "A"), optimal.forces)},
+            )
+    return FixedContactsResult(
+        analysis="fixed_contacts",
+        name=scenario.name,
+        mesh=PlanarMeshCounts(nodes=mesh.n_nodes, triangles=len(mesh.triangles), boundary_nodes=len(mesh.boundary)),
+        contacts=contacts,
+        squeeze=squeezes,
+        status=status,
+        resistance=resistance,
+    )

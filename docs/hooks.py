@@ -10,7 +10,8 @@
 - **OpenAPI**: `reference/openapi.json` is `app.openapi()` of the console's FastAPI app
   (`app.server.main.create_app`, never started), and `<!-- generated: openapi -->` in
   `reference/http-api.md` becomes the list of its operations and schemas.
-- **Scenario JSON Schema**: `reference/scenario.schema.json` from `app.scenario.scenario_json_schema`.
+- **Scenario and result JSON Schemas**: `reference/scenario.schema.json` from `app.scenario.scenario_json_schema`,
+  `reference/result.schema.json` from `app.results.result_json_schema`.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ HTTP_PAGE, HTTP_MARKER = "reference/http-api.md", "<!-- generated: openapi -->"
 PYTHON_INDEX_MARKER = "<!-- generated: modules -->"
 OPENAPI_FILE = "reference/openapi.json"
 SCENARIO_SCHEMA_FILE = "reference/scenario.schema.json"
+RESULT_SCHEMA_FILE = "reference/result.schema.json"
 HELP_COLUMNS = "80"  # argparse wraps at COLUMNS − 2: the width of a code block in the page
 
 
@@ -249,6 +251,14 @@ def scenario_schema() -> dict[str, Any]:
             **document, "$defs": definitions}
 
 
+def result_schema() -> dict[str, Any]:
+    from app.results import result_json_schema
+
+    document, definitions = result_json_schema()
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "softgrasp result document",
+            **document, "$defs": definitions}
+
+
 def table_cell(text: str) -> str:
     return " ".join(str(text).split()).replace("|", "\\|").replace("<", "&lt;")
 
@@ -397,6 +407,7 @@ def on_files(files: Files, config: Any) -> Files:
     _state["openapi"] = document
     files.append(File.generated(config, OPENAPI_FILE, content=json.dumps(document, indent=1, ensure_ascii=False) + "\n"))
     files.append(File.generated(config, SCENARIO_SCHEMA_FILE, content=json.dumps(scenario_schema(), indent=1, ensure_ascii=False) + "\n"))
+    files.append(File.generated(config, RESULT_SCHEMA_FILE, content=json.dumps(result_schema(), indent=1, ensure_ascii=False) + "\n"))
     return files
 
 

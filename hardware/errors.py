@@ -54,7 +54,7 @@ class NotAtHome(HardwareError):
 
 
 class TrajectoryFormatError(HardwareError):
-    """A solver result cannot be read as a trajectory (missing key, wrong shape, NaN)."""
+    """Fingertip paths that make no trajectory (wrong shape, NaN, a frame with one driven finger), or a bad speed or mode."""
 
 
 class DeviceError(HardwareError):

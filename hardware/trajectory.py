@@ -1,11 +1,12 @@
 """Device-independent fingertip trajectory: straight-line translations in the scene frame.
 
-Built from a solver result (``schema`` 1): ``trajectories`` maps ``F1``, ``F2``, ``A`` to lists of
-fingertip-centre points (metres, scene frame, ``[x, y]`` or ``[x, y, z]``; first = start), one per
-frame the finger appears in: every frame of a 2D result; for a 3D pickup every frame but the rest
-phase's (the fingers are placed on the rested solid, so those frames have no fingertip). F1
-(carried by the Cobra) and F2 (pushed by the Barrett finger) become segments; the adversary A is
-not driven. A segment's ``start_point``/``end_point`` are indices of the result's ``frames``.
+Built from `FingertipPaths`: F1's and F2's fingertip-centre points (metres, scene frame, ``[x, y]`` or
+``[x, y, z]``; first = start), one per frame of a solver result in which both appear — every frame of a
+2D result; for a 3D pickup every frame but the rest phase's (the fingers are placed on the rested solid,
+so those frames have no fingertip). The result models give them (``app.results``:
+``result.fingertip_paths()``). F1 (carried by the Cobra) and F2 (pushed by the Barrett finger) become
+segments; the adversary A is not driven. A segment's ``start_point``/``end_point`` are indices of the
+result's frames.
 
 Segment ``i`` of both fingers runs together. Both fingers take the same duration on it: the
 finger with the longer translation moves at ``speed_m_s``, the other proportionally slower.
@@ -37,6 +38,7 @@ import numpy as np
 from hardware.errors import TrajectoryFormatError
 
 Mode = Literal["per_interval", "straightened"]
+Motion = Literal["planar", "pickup"]
 DRIVEN_FINGERS = ("F1", "F2")
 Point3 = tuple[float, float, float]
 
@@ -49,6 +51,77 @@ MIN_ACCEL_M_S2 = 1e-3
 STRAIGHT_TOLERANCE_M = 1e-9
 # A pickup's motion phases for ``straightened``: the carry continues the lift at the same velocity.
 PICKUP_MOTION_PHASES = {"squeeze": "squeeze", "lift": "lift", "carry": "lift"}
+
+
+@dataclass(frozen=True, eq=False)
+class FingertipPaths:
+    """What a trajectory is made from: the driven fingertips' centres at the frames of a solver result in
+    which both appear, and every frame's parameter. Refused with ``TrajectoryFormatError`` naming what is
+    wrong unless consistent.
+
+    Attributes:
+        f1_m: (k, 2) or (k, 3) F1's tip centre at each point, metres, scene frame (a 2D result's points
+            lie in z = 0 and may omit it), k ≥ 1.
+        f2_m: (k, 2) or (k, 3) F2's at the same points.
+        frames: (k,) increasing indices of the result frames the points are at.
+        phases: (k,) the phase of each point's frame ("squeeze", "lift", ...).
+        parameters: (m,) the parameter of every frame of the result, m > frames[-1] (a pickup's rest
+            frames have no fingertips); part of the trajectory's canonical form.
+        motion: "planar" (2D: the fingers turn at every event, Algorithm 1) or "pickup" (3D: they translate
+            at constant velocity within a phase, Algorithm 2).
+    """
+
+    f1_m: np.ndarray
+    f2_m: np.ndarray
+    frames: tuple[int, ...]
+    phases: tuple[str, ...]
+    parameters: tuple[float, ...]
+    motion: Motion
+
+    def __post_init__(self) -> None:
+        count = None
+        for name in DRIVEN_FINGERS:
+            points = np.asarray(self.finger_m(name), dtype=float)
+            if points.ndim != 2 or len(points) == 0 or points.shape[1] not in (2, 3):
+                raise TrajectoryFormatError(f"{name} points have shape {points.shape}, not (k, 2) or (k, 3) with k >= 1")
+            bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
+            if len(bad):
+                raise TrajectoryFormatError(f"{name} point {bad[0]} is not finite: {points[bad[0]].tolist()!r}")
+            if count is not None and len(points) != count:
+                raise TrajectoryFormatError(f"F1 has {count} points, F2 has {len(points)}")
+            count = len(points)
+        if len(self.frames) != count or len(self.phases) != count:
+            raise TrajectoryFormatError(f"{len(self.frames)} frames and {len(self.phases)} phases for {count} trajectory points")
+        if any(b <= a for a, b in zip(self.frames, self.frames[1:])) or self.frames[0] < 0 or self.frames[-1] >= len(self.parameters):
+            raise TrajectoryFormatError(f"the points' frames are not increasing indices into the {len(self.parameters)} frames")
+        if self.motion not in ("planar", "pickup"):
+            raise TrajectoryFormatError(f"motion must be 'planar' or 'pickup', not {self.motion!r}")
+
+    def finger_m(self, name: str) -> np.ndarray:
+        """(k, 2) or (k, 3) tip centres of driven finger `name` ("F1" or "F2")."""
+        return {"F1": self.f1_m, "F2": self.f2_m}[name]
+
+    @classmethod
+    def from_frames(cls, frames: Sequence[tuple[str, float, Mapping[str, Sequence[float]]]], motion: Motion) -> FingertipPaths:
+        """The paths through a result's frames, given as (phase, parameter, tip centre of each body present):
+        the points are the frames in which both F1 and F2 appear; a frame with only one of them is refused."""
+        points: dict[str, list[Sequence[float]]] = {name: [] for name in DRIVEN_FINGERS}
+        indices, phases = [], []
+        for index, (phase, _, bodies) in enumerate(frames):
+            present = [name for name in DRIVEN_FINGERS if name in bodies]
+            if len(present) == len(DRIVEN_FINGERS):
+                indices.append(index)
+                phases.append(phase)
+                for name in DRIVEN_FINGERS:
+                    points[name].append(bodies[name])
+            elif present:
+                raise TrajectoryFormatError(f"frame {index} has {present[0]} but not the other driven finger")
+        if not indices:
+            raise TrajectoryFormatError(f"none of the {len(frames)} frames has both F1 and F2")
+        return cls(
+            f1_m=np.array(points["F1"], dtype=float), f2_m=np.array(points["F2"], dtype=float), frames=tuple(indices),
+            phases=tuple(phases), parameters=tuple(float(parameter) for _, parameter, _ in frames), motion=motion,
+        )
 
 
 @dataclass(frozen=True)
@@ -97,30 +170,20 @@ class Trajectory:
         return {"F1": self.f1, "F2": self.f2}[name]
 
     @classmethod
-    def from_result(
-        cls, result: Mapping[str, Any], mode: Mode = "per_interval", *, speed_m_s: float, accel_m_s2: float = 0.5
+    def from_paths(
+        cls, paths: FingertipPaths, mode: Mode = "per_interval", *, speed_m_s: float, accel_m_s2: float = 0.5
     ) -> Trajectory:
-        if result.get("schema") != 1:
-            raise TrajectoryFormatError(f"solver result schema {result.get('schema')!r} is not 1")
+        """The trajectory along `paths` in `mode`, the faster finger at `speed_m_s` (m/s) on each segment,
+        accelerating at `accel_m_s2` (m/s²)."""
         if mode not in ("per_interval", "straightened"):
             raise TrajectoryFormatError(f"mode must be 'per_interval' or 'straightened', not {mode!r}")
         if not (math.isfinite(speed_m_s) and speed_m_s >= MIN_SPEED_M_S and math.isfinite(accel_m_s2) and accel_m_s2 >= MIN_ACCEL_M_S2):
             raise TrajectoryFormatError(f"speed {speed_m_s} m/s and accel {accel_m_s2} m/s^2 must be at least "
                                         f"{MIN_SPEED_M_S} m/s and {MIN_ACCEL_M_S2} m/s^2")
-        trajectories = result.get("trajectories")
-        if not isinstance(trajectories, Mapping):
-            raise TrajectoryFormatError("solver result has no 'trajectories' mapping")
-        points = {name: _points(trajectories, name) for name in DRIVEN_FINGERS}
+        points = {name: _points(paths.finger_m(name)) for name in DRIVEN_FINGERS}
         count = len(points["F1"])
-        if len(points["F2"]) != count:
-            raise TrajectoryFormatError(f"F1 has {count} points, F2 has {len(points['F2'])}")
-        frames = result.get("frames", [])
-        if not isinstance(frames, Sequence) or not all(isinstance(frame, Mapping) for frame in frames):
-            raise TrajectoryFormatError("solver result's 'frames' is not a list of objects")
-        point_frames = _point_frames(frames, points, count)
-        parameters = tuple(_parameter(frame) for frame in frames)
-        if result.get("analysis") == "pickup":
-            pairs = _pickup_pairs(points, [frames[k] for k in point_frames], mode)
+        if paths.motion == "pickup":
+            pairs = _pickup_pairs(points, paths.phases, mode)
         else:
             pairs = [(i, i + 1) for i in range(count - 1)] if mode == "per_interval" else [(0, count - 1)]
             if count == 1:
@@ -131,14 +194,14 @@ class Trajectory:
             longest = max(lengths.values())
             for name in DRIVEN_FINGERS:
                 speed = speed_m_s * lengths[name] / longest if longest > 0 else 0.0
-                segments[name].append(Segment(points[name][a], points[name][b], speed, point_frames[a], point_frames[b]))
+                segments[name].append(Segment(points[name][a], points[name][b], speed, paths.frames[a], paths.frames[b]))
         return cls(
             mode=mode,
             speed_m_s=float(speed_m_s),
             accel_m_s2=float(accel_m_s2),
             f1=FingerPath("F1", points["F1"][0], tuple(segments["F1"])),
             f2=FingerPath("F2", points["F2"][0], tuple(segments["F2"])),
-            parameters=parameters,
+            parameters=paths.parameters,
         )
 
     def to_canonical_dict(self) -> dict[str, Any]:
@@ -190,55 +253,8 @@ def canonical_sha256(document: Any) -> str:
     return hashlib.sha256(canonical_json(document).encode("utf-8")).hexdigest()
 
 
-def _parameter(frame: Mapping[str, Any]) -> float:
-    try:
-        return float(frame.get("parameter", math.nan))
-    except (TypeError, ValueError):
-        raise TrajectoryFormatError(f"frame parameter {frame.get('parameter')!r} is not a number") from None
-
-
-def _point_frames(frames: Sequence[Mapping[str, Any]], points: Mapping[str, list[Point3]], count: int) -> list[int]:
-    """The frame of each trajectory point: the frames in which both driven fingers appear
-    (``fingers`` in 2D, ``bodies`` in 3D; a frame that names neither, as in a minimal document,
-    counts). Where a frame gives a finger's position it must be that finger's point."""
-    indices: list[int] = []
-    for index, frame in enumerate(frames):
-        bodies = frame.get("fingers", frame.get("bodies"))
-        if bodies is None:
-            indices.append(index)
-            continue
-        if not isinstance(bodies, Mapping):
-            raise TrajectoryFormatError(f"frame {index}: its fingers are not an object")
-        present = [name for name in DRIVEN_FINGERS if name in bodies]
-        if len(present) == len(DRIVEN_FINGERS):
-            indices.append(index)
-        elif present:
-            raise TrajectoryFormatError(f"frame {index} has {present[0]} but not the other driven finger")
-    if len(indices) != count:
-        without = len(frames) - len(indices)
-        raise TrajectoryFormatError(
-            f"{len(indices)} frames for {count} trajectory points" + (f" ({without} frames without F1 and F2)" if without else "")
-        )
-    for k, index in enumerate(indices):
-        bodies = frames[index].get("fingers", frames[index].get("bodies"))
-        if bodies is None:
-            continue
-        for name in DRIVEN_FINGERS:
-            position = bodies[name].get("position") if isinstance(bodies[name], Mapping) else None
-            if position is None:
-                continue
-            try:
-                values = [float(v) for v in position]
-            except (TypeError, ValueError):
-                raise TrajectoryFormatError(f"frame {index}: {name} position {position!r} is not numbers") from None
-            values += [0.0] if len(values) == 2 else []
-            if len(values) != 3 or math.dist(values, points[name][k]) > STRAIGHT_TOLERANCE_M:
-                raise TrajectoryFormatError(f"{name} point {k} is not its position {position!r} at frame {index}")
-    return indices
-
-
-def _pickup_pairs(points: Mapping[str, list[Point3]], frames: Sequence[Mapping[str, Any]], mode: Mode) -> list[tuple[int, int]]:
-    """A pickup's segments as (first, last) point indices; ``frames[k]`` is point k's frame."""
+def _pickup_pairs(points: Mapping[str, list[Point3]], phases: Sequence[str], mode: Mode) -> list[tuple[int, int]]:
+    """A pickup's segments as (first, last) point indices; ``phases[k]`` is the phase of point k's frame."""
     count = len(points["F1"])
     if count < 2:
         return []
@@ -260,13 +276,12 @@ def _pickup_pairs(points: Mapping[str, list[Point3]], frames: Sequence[Mapping[s
             pairs.append((first, last))
             first = last
     else:
-        phases = []
-        for k, frame in enumerate(frames):
-            phase = frame.get("phase")
+        motions = []
+        for k, phase in enumerate(phases):
             if phase not in PICKUP_MOTION_PHASES:
                 raise TrajectoryFormatError(f"pickup frame of point {k} has phase {phase!r}, not one of {sorted(PICKUP_MOTION_PHASES)}")
-            phases.append(PICKUP_MOTION_PHASES[phase])
-        ends = [k for k in range(count - 1) if phases[k + 1] != phases[k]] + [count - 1]
+            motions.append(PICKUP_MOTION_PHASES[phase])
+        ends = [k for k in range(count - 1) if motions[k + 1] != motions[k]] + [count - 1]
         pairs = list(zip([0, *ends[:-1]], ends))
     return [(a, b) for a, b in pairs if max(math.dist(points[n][a], points[n][b]) for n in DRIVEN_FINGERS) > STRAIGHT_TOLERANCE_M]
 
@@ -295,16 +310,7 @@ def _straight(points: Mapping[str, np.ndarray], first: int, last: int) -> bool:
     )
 
 
-def _points(trajectories: Mapping[str, Any], name: str) -> list[Point3]:
-    raw = trajectories.get(name)
-    if not isinstance(raw, Sequence) or not raw:
-        raise TrajectoryFormatError(f"trajectory {name} is missing or empty")
-    points: list[Point3] = []
-    for index, point in enumerate(raw):
-        if not isinstance(point, Sequence) or len(point) not in (2, 3):
-            raise TrajectoryFormatError(f"{name} point {index} is {point!r}, not [x, y] or [x, y, z]")
-        values = tuple(float(v) for v in point) + ((0.0,) if len(point) == 2 else ())
-        if not all(math.isfinite(v) for v in values):
-            raise TrajectoryFormatError(f"{name} point {index} is not finite: {point!r}")
-        points.append((values[0], values[1], values[2]))
-    return points
+def _points(points_m: np.ndarray) -> list[Point3]:
+    """(k, 2) or (k, 3) points as 3D tuples of floats (z = 0 where not given)."""
+    points = np.asarray(points_m, dtype=float)
+    return [(float(p[0]), float(p[1]), float(p[2]) if len(p) == 3 else 0.0) for p in points]

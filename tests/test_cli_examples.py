@@ -17,6 +17,7 @@ import pytest
 
 import app.cli
 from app.cli import main, summarize
+from app.results import parse_result
 from app.scenario import parse_scenario
 from solver.events import NonConvergenceError
 
@@ -74,7 +75,7 @@ def test_every_example_solves_with_output_and_summarises_the_written_status(solv
     assert document is not None and document["schema"] == 1
     first = process.stdout.splitlines()[0]
     assert first == status_line(document) or first.startswith(status_line(document) + " — ")
-    assert process.stdout == summarize(document) + f"\nresult written to {process.output}\n"
+    assert process.stdout == summarize(parse_result(document)) + f"\nresult written to {process.output}\n"
 
 
 @pytest.mark.parametrize("name", [path.name for path in EXAMPLES])
@@ -84,7 +85,7 @@ def test_every_example_prints_its_result_without_output(solved, name, capsys, mo
     not solved twice: what is tested here is the printing path of the CLI."""
     _, document = solved[name]
     if document["analysis"] == "pickup":
-        monkeypatch.setattr(app.cli, "solve_scenario", lambda scenario: document)
+        monkeypatch.setattr(app.cli, "solve_result", lambda scenario: parse_result(document))
     assert main(["solve", str(ROOT / "examples" / name)]) == 0
     captured = capsys.readouterr()
     assert "Traceback" not in captured.err
@@ -119,7 +120,7 @@ def test_an_unwrapped_solver_error_exits_2_with_one_line(tmp_path, capsys, monke
     def stalls(scenario):
         raise NonConvergenceError("slip equations did not converge\nat parameter 0.1 (node 7)", node=7, event="slide")
 
-    monkeypatch.setattr(app.cli, "solve_scenario", stalls)
+    monkeypatch.setattr(app.cli, "solve_result", stalls)
     assert main(["solve", str(ROOT / "examples" / "fixed_contacts.json"), "-o", str(tmp_path / "r.json")]) == 2
     captured = capsys.readouterr()
     assert captured.out == "" and len(captured.err.splitlines()) == 1

@@ -168,6 +168,18 @@ def test_the_openapi_document_in_the_build_is_the_apps(site, tmp_path):
         assert re.search(rf"^{re.escape(schema)}¶?$", listing, re.MULTILINE), f"schema {schema} is not listed"
 
 
+def test_the_json_schemas_in_the_build_are_the_models_and_the_format_page_links_them(site):
+    from app.results import result_json_schema
+    from app.scenario import scenario_json_schema
+
+    for name, generate in (("scenario", scenario_json_schema), ("result", result_json_schema)):
+        published = json.loads((site / "reference" / f"{name}.schema.json").read_text(encoding="utf-8"))
+        document, definitions = generate()
+        assert published["$defs"] == definitions and {key: published[key] for key in document} == document, name
+    page = built(site, "reference/scenario-format.md").read_text(encoding="utf-8")
+    assert 'href="scenario.schema.json"' in page and 'href="result.schema.json"' in page
+
+
 def test_the_site_loads_nothing_from_outside(site):
     remote = re.compile(r"""<(?:script|link|img|iframe)\b[^>]*\b(?:src|href)=["'](?:https?:)?//""", re.IGNORECASE)
     pages = list(site.rglob("*.html"))

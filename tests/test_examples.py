@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.results import parse_result
 from app.scenario import parse_scenario
 from hardware.calibration import load_calibration
 from hardware.facts import load_facts
@@ -80,14 +81,14 @@ def test_literal_pre_squeeze_is_the_same_grasp_with_the_fingers_swapped(optimal)
 
 def test_the_simulated_rig_accepts_the_bundled_example(optimal):
     """The default (simulated) rig is laid out for resist_convex: its trajectory validates as is."""
-    trajectory = Trajectory.from_result(optimal, mode="per_interval", speed_m_s=0.005)
+    trajectory = Trajectory.from_paths(parse_result(optimal).fingertip_paths(), mode="per_interval", speed_m_s=0.005)
     compile_plan(trajectory, load_calibration(), load_facts())
 
 
 def test_the_straightened_example_keeps_time_by_moving_the_finger_in_stages(optimal):
     """Straightened, F2 creeps while F1 travels: even the Barrett's slowest velocity would finish
     F2's move many times too early, so the finger moves in stages started on schedule."""
-    trajectory = Trajectory.from_result(optimal, mode="straightened", speed_m_s=0.01)
+    trajectory = Trajectory.from_paths(parse_result(optimal).fingertip_paths(), mode="straightened", speed_m_s=0.01)
     calibration = load_calibration()
     plan = compile_plan(trajectory, calibration, load_facts())
     staged = [s for s in plan.segments if s.barrett and s.barrett.stages > 1]

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.pickup import contact_triangles, result_document
+from app.pickup import contact_triangles, pickup_result
 from app.scenario import PickupScenario, ScenarioError, load_scenario, parse_scenario
 from solver.events3d import SolidProblem, advance_solid, contact_solution, slip_opposition
 from solver.fem import GRAVITY
@@ -37,7 +37,7 @@ def thesis_run():
         lift_height=plan.lift_height, lift_criterion="count",
     )
     result = pick_up(solid, parameters)
-    return scenario, solid, parameters, result, result_document(scenario, result)
+    return scenario, solid, parameters, result, pickup_result(scenario, result).model_dump(mode="json")
 
 
 def all_frames(result):

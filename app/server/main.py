@@ -37,8 +37,9 @@ from app.server.ratelimit import LoginLimits
 from app.server.rig import load_rig
 from app.server.routes import approvals, audit_log, auth, executions, runs, scenarios, stop, trajectories, users
 from app.server.routes import rig as rig_routes
+from app.results import result_json_schema
 from app.scenario import scenario_json_schema
-from app.server.schemas import SCENARIO_DOCUMENT_SCHEMA, SCHEMA_MARKER, ErrorPublic, ServerInfo
+from app.server.schemas import RESULT_DOCUMENT_SCHEMA, SCENARIO_DOCUMENT_SCHEMA, SCHEMA_MARKER, ErrorPublic, ServerInfo
 from app.server.security import make_passwords
 from app.server.services import LOGIN_WINDOW_S, Services
 from app.server.models import utc_now
@@ -166,8 +167,9 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
     """Every 422 is ``ErrorPublic`` (one message naming the fields); 401/413 are documented everywhere, 400 wherever there is a body.
 
     Also: scenario documents are the scenario models' JSON Schema (component ``ScenarioDocument``,
-    cross-field rules included), and a route that reads a token without requiring one (STOP) says
-    its security is optional (``[{}, {"HTTPBearer": []}]``).
+    cross-field rules included), result documents the result models' (``ResultDocument``; models both
+    use, such as ``Material``, are one component), and a route that reads a token without requiring one
+    (STOP) says its security is optional (``[{}, {"HTTPBearer": []}]``).
     """
 
     def build() -> dict[str, Any]:
@@ -177,15 +179,19 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
         schema = _point_at_components(schema)
         components = schema.setdefault("components", {}).setdefault("schemas", {})
         components["ErrorPublic"] = ErrorPublic.model_json_schema()
-        document, definitions = scenario_json_schema(ref_template="#/components/schemas/{model}")
-        clashes = sorted(set(definitions) & set(components))
-        if clashes:
-            raise RuntimeError(f"scenario models named like API schemas: {clashes}")
-        components.update(definitions)
-        components[SCENARIO_DOCUMENT_SCHEMA] = {
-            "title": "ScenarioDocument", **document,
-            "description": "a scenario document (\"schema\": 1, see docs/reference/scenario-format.md): 2D (analysis frictional or fixed_contacts) or 3D pickup",
+        documents = {
+            SCENARIO_DOCUMENT_SCHEMA: (scenario_json_schema, "a scenario document (\"schema\": 1, see docs/reference/scenario-format.md): "
+                                       "2D (analysis frictional or fixed_contacts) or 3D pickup"),
+            RESULT_DOCUMENT_SCHEMA: (result_json_schema, "a result document (\"schema\": 1, see docs/reference/scenario-format.md): "
+                                     "one of the three analyses, told apart by analysis"),
         }
+        for name, (json_schema, description) in documents.items():
+            document, definitions = json_schema(ref_template="#/components/schemas/{model}")
+            clashes = sorted(key for key in set(definitions) & set(components) if definitions[key] != components[key])
+            if clashes:
+                raise RuntimeError(f"{name} models named like other API schemas: {clashes}")
+            components.update(definitions)
+            components[name] = {"title": name, **document, "description": description}
         optional_auth = {(method.lower(), route.path_format) for route in api_routes(app)
                          for method in route.methods if not _requires_a_user(route.dependant)}
         for path, operations in schema.get("paths", {}).items():

@@ -34,12 +34,15 @@ SpeedScale = Annotated[float, Field(ge=MIN_SPEED_SCALE, le=1.0,
                                     description="fraction of full speed, 0.01 <= s <= 1 (e.g. 0.1 for a first run)")]
 
 
-# A scenario document: validated by the scenario models (strictly, in routes/scenarios.py). The
-# OpenAPI builder (main.py) publishes their JSON Schema as the component named here and points
-# every schema carrying this marker at it.
+# A scenario document: validated by the scenario models (strictly, in routes/scenarios.py). A result
+# document: served as stored (routes/runs.py), written by the result models (app.results). The
+# OpenAPI builder (main.py) publishes the models' JSON Schema as the components named here and points
+# every schema carrying this marker at its component.
 SCENARIO_DOCUMENT_SCHEMA = "ScenarioDocument"
+RESULT_DOCUMENT_SCHEMA = "ResultDocument"
 SCHEMA_MARKER = "x-softgrasp-component"
 ScenarioDocument = Annotated[dict[str, Any], WithJsonSchema({"type": "object", SCHEMA_MARKER: SCENARIO_DOCUMENT_SCHEMA})]
+ResultDocument = Annotated[dict[str, Any], WithJsonSchema({"type": "object", SCHEMA_MARKER: RESULT_DOCUMENT_SCHEMA})]
 
 
 def integral_floats_as_ints(value: Any) -> Any:

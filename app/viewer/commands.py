@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 import viser
 
+from app.results import Result
+
 
 @dataclass(frozen=True)
 class SelectFrame:
@@ -97,21 +99,21 @@ class RunProgress:
 
 @dataclass(frozen=True)
 class RunFinished:
-    """The worker's outcome: exactly one of `result` (document), `error` (message) or `cancelled`."""
+    """The worker's outcome: exactly one of `result`, `error` (message) or `cancelled`."""
 
     job: int
-    result: dict | None = None
+    result: Result | None = None
     error: str | None = None
     cancelled: bool = False
 
 
 @dataclass(frozen=True)
 class ShowResult:
-    """Load `scenario` (as `label`) and replace the timeline with its stored `result` document,
-    e.g. a run the operator console solved."""
+    """Load `scenario` (as `label`) and replace the timeline with its stored `result`, e.g. of a run
+    the operator console solved."""
 
     scenario: Any
-    result: dict
+    result: Result
     label: str
 
 

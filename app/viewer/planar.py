@@ -1,4 +1,4 @@
-"""Scene models of 2D scenarios and their result documents: the planar mesh extruded to its thickness.
+"""Scene models of 2D scenarios and their results: the planar mesh extruded to its thickness.
 
 World frame: the object plane is z = 0 .. thickness, +z up; markers, arrows and trajectories lie on the top
 face (z = thickness). A 3D adapter would fill the same `SceneModel` from a tetrahedral mesh.
@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.results import FixedContactsResult, FrictionalFrame, FrictionalResult
 from app.scenario import Scenario
-from app.viewer.scene_data import EventView, FingerPose, FrameView, ObjectGeometry, PlotSeries, SceneModel, TipShape
+from app.viewer.scene_data import FingerPose, FrameView, ObjectGeometry, PlotSeries, SceneModel, TipShape, timeline
 from app.viewer.shapes import extrude_planar_mesh, half_disc_prism, rotation_about_z_wxyz
 from solver.grasp import touching_center
 from solver.mesh import Mesh2D
@@ -51,104 +52,79 @@ def aimed_pose(center_m: np.ndarray, target_m: np.ndarray) -> FingerPose:
     return FingerPose(position_m=np.array([center_m[0], center_m[1], 0.0]), wxyz=rotation_about_z_wxyz(float(np.arctan2(direction[1], direction[0]))))
 
 
-def event_label(index: int, events: list[dict], phase: str, position: str) -> str:
-    """Slider label: "12 · C · F2 node 431" (first event of the frame, "(+k)" for more), else the phase."""
-    if events:
-        first = events[0]
-        more = f" (+{len(events) - 1})" if len(events) > 1 else ""
-        return f"{index} · {first['type']} · {first['finger']} node {first['node']}{more}"
-    return f"{index} · {phase} {position}".rstrip()
-
-
-def model_from_frictional_result(document: dict) -> SceneModel:
-    """The scene model of a 2D frictional result document (app/frictional.py `result_document`)."""
-    mesh = document["mesh"]
-    thickness = float(document["material"]["thickness"])
-    nodes = np.asarray(mesh["nodes"], dtype=float)
-    geometry = planar_geometry(nodes, np.asarray(mesh["triangles"]), np.asarray(mesh["boundary"]), thickness)
-    fingers = document["fingers"]
-    tips = planar_tips({name: float(spec["tip_radius"]) for name, spec in fingers.items()}, thickness)
-    raw_frames = document["frames"]
+def model_from_frictional_result(result: FrictionalResult) -> SceneModel:
+    """The scene model of a 2D frictional result (`app.frictional.frictional_result`)."""
+    thickness = result.material.thickness
+    nodes = np.asarray(result.mesh.nodes, dtype=float)
+    geometry = planar_geometry(nodes, np.asarray(result.mesh.triangles), np.asarray(result.mesh.boundary), thickness)
+    tips = planar_tips({name: spec.tip_radius for name, spec in result.fingers.items()}, thickness)
     aims = {}
-    for name, spec in fingers.items():
-        first = next(f for f in raw_frames if name in f["fingers"])
-        aims[name] = aimed_pose(first["fingers"][name]["position"], nodes[spec["node"]]).wxyz
-    frame_of_event: dict[int, int] = {}
-    frames = []
-    for k, raw in enumerate(raw_frames):
-        for index in raw["events"]:
-            frame_of_event[index] = k
-        phase = raw["phase"]
-        previous = raw_frames[k - 1]["phase"] if k > 0 else None
-        following = raw_frames[k + 1]["phase"] if k + 1 < len(raw_frames) else None
-        position = "start" if previous != phase else "end" if following != phase else ""
-        frames.append(frame_view(raw, aims, event_label(k, [document["events"][i] for i in raw["events"]], phase, position)))
-    events = tuple(
-        EventView(kind=e["type"], finger=e["finger"], node=int(e["node"]), phase=e["phase"], parameter=float(e["parameter"]), frame=frame_of_event.get(i, 0))
-        for i, e in enumerate(document["events"])
-    )
+    for name, spec in result.fingers.items():
+        first = next((f for f in result.frames if name in f.bodies), None)
+        if first is not None:
+            aims[name] = aimed_pose(first.bodies[name].position, nodes[spec.node]).wxyz
+    labels, events = timeline(result.events, [(frame.phase, frame.events) for frame in result.frames])
     trajectories = {
         name: np.column_stack([np.asarray(points, dtype=float).reshape(-1, 2), np.full(len(points), thickness)]).astype(np.float32)
-        for name, points in document["trajectories"].items()
+        for name, points in result.trajectories.items()
     }
     return SceneModel(
         geometry=geometry,
         tips=tips,
-        frames=tuple(frames),
+        frames=tuple(frame_view(frame, aims, label) for frame, label in zip(result.frames, labels)),
         events=events,
         trajectories_m=trajectories,
-        plots=frictional_plots(document),
-        status=document["status"],
-        reason=document.get("reason", ""),
+        plots=frictional_plots(result),
+        status=result.status,
+        reason=result.reason,
     )
 
 
-def frame_view(raw: dict, aims: dict[str, np.ndarray], label: str) -> FrameView:
-    contacts = [(name, c) for name, finger in raw["fingers"].items() for c in finger["contacts"]]
+def frame_view(frame: FrictionalFrame, aims: dict[str, np.ndarray], label: str) -> FrameView:
+    """One frame: the tips at their centres (turned by `aims`, wxyz), the contacts of all fingers and their forces."""
+    contacts = [(name, c) for name, body in frame.bodies.items() for c in body.contacts]
     forces = np.zeros((len(contacts), 3))
     if contacts:
-        forces[:, :2] = [c["force"] for _, c in contacts]
+        forces[:, :2] = [c.force for _, c in contacts]
     return FrameView(
         label=label,
-        phase=raw["phase"],
-        parameter=float(raw["parameter"]),
-        displacements_m=np.asarray(raw["displacements"], dtype=float),
-        fingers={
-            name: FingerPose(position_m=np.array([*finger["position"], 0.0]), wxyz=aims[name]) for name, finger in raw["fingers"].items()
-        },
-        contact_nodes=np.array([c["node"] for _, c in contacts], dtype=np.int64),
+        phase=frame.phase,
+        parameter=frame.parameter,
+        displacements_m=np.asarray(frame.displacements, dtype=float),
+        fingers={name: FingerPose(position_m=np.array([*body.position, 0.0]), wxyz=aims[name]) for name, body in frame.bodies.items()},
+        contact_nodes=np.array([c.node for _, c in contacts], dtype=np.int64),
         contact_finger=tuple(name for name, _ in contacts),
-        contact_sliding=np.array([c["mode"] == "slide" for _, c in contacts], dtype=bool),
+        contact_sliding=np.array([c.mode == "slide" for _, c in contacts], dtype=bool),
         contact_forces_n=forces,
-        events=tuple(raw["events"]),
+        events=tuple(frame.events),
     )
 
 
-def frictional_plots(document: dict) -> PlotSeries:
+def frictional_plots(result: FrictionalResult) -> PlotSeries:
     """Force along each finger's phase translation and accumulated work (the engine's eq. 4.12 work of
     each frame, carried over from phase to phase), against the parameter accumulated over phases."""
-    frames = document["frames"]
-    names = list(document["fingers"])
+    frames = result.frames
+    names = list(result.fingers)
     offsets, offset = {}, 0.0
-    for phase, summary in document["phases"].items():
+    for phase, summary in result.phases.items():
         offsets[phase] = offset
-        offset += summary["parameter_range"][1]
-    x = np.array([offsets[f["phase"]] + f["parameter"] for f in frames])
+        offset += summary.parameter_range[1]
+    x = np.array([offsets[f.phase] + f.parameter for f in frames])
     along = {name: np.zeros(len(frames)) for name in names}
     work = {name: np.zeros(len(frames)) for name in names}
     carried = {name: 0.0 for name in names}  # work of the finished phases
     for k, frame in enumerate(frames):
-        if k > 0 and frames[k - 1]["phase"] != frame["phase"]:
+        if k > 0 and frames[k - 1].phase != frame.phase:
             carried = {name: work[name][k - 1] for name in names}
-        translations = document["phases"][frame["phase"]]["translations"]
+        translations = result.phases[frame.phase].translations
         for name in names:
-            work[name][k] = carried[name] + frame["work"].get(name, 0.0)
-            finger = frame["fingers"].get(name)
-            if finger is None:
+            work[name][k] = carried[name] + frame.work.get(name, 0.0)
+            body = frame.bodies.get(name)
+            if body is None:
                 continue
             translation = np.asarray(translations.get(name, (0.0, 0.0)))
             distance = np.linalg.norm(translation)
-            along[name][k] = float(np.asarray(finger["force"]) @ translation / distance) if distance > 0 else 0.0
+            along[name][k] = float(np.asarray(body.force) @ translation / distance) if distance > 0 else 0.0
     return PlotSeries(x=x, force_along_translation_n=along, work_j=work)
 
 
@@ -168,10 +144,10 @@ def model_from_scenario(scenario: Scenario, mesh: Mesh2D, placements: dict[str, 
     )
 
 
-def model_from_fixed_contacts(document: dict, scenario: Scenario, mesh: Mesh2D, placements: dict[str, int]) -> SceneModel:
+def model_from_fixed_contacts(result: FixedContactsResult, scenario: Scenario, mesh: Mesh2D, placements: dict[str, int]) -> SceneModel:
     """Fixed point contacts: the undeformed sheet with the optimal resistance forces (if resisted) at the contacts."""
     preview = model_from_scenario(scenario, mesh, placements)
-    forces = document.get("resistance", {}).get("forces", {})
+    forces = result.resistance.forces if result.resistance is not None else {}
     frame = preview.frames[0]
     vectors = np.zeros((len(frame.contact_finger), 3))
     for k, name in enumerate(frame.contact_finger):
@@ -188,9 +164,8 @@ def model_from_fixed_contacts(document: dict, scenario: Scenario, mesh: Mesh2D, 
         contact_sliding=frame.contact_sliding,
         contact_forces_n=vectors,
     )
-    work = document.get("resistance", {}).get("work")
-    reason = f"work {work:.3g} J" if work is not None else ""
+    reason = f"work {result.resistance.work:.3g} J" if result.resistance is not None else ""
     return SceneModel(
         geometry=preview.geometry, tips=preview.tips, frames=(shown,), events=(), trajectories_m={},
-        plots=None, status=document["status"], reason=reason,
+        plots=None, status=result.status, reason=reason,
     )

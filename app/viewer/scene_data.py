@@ -1,12 +1,14 @@
 """What the viewer draws, independent of the solver's dimension and of viser.
 
-A `SceneModel` is built once per scenario preview or result document by an adapter (`planar.py` for 2D
-documents; a 3D adapter fills the same fields from a tetrahedral mesh). World frame: metres, +z up.
+A `SceneModel` is built once per scenario preview or result by an adapter (`planar.py` for 2D, `solid.py`
+for 3D pickups, from the result models of `app.results`). World frame: metres, +z up.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -138,6 +140,45 @@ class EventView:
     phase: str
     parameter: float
     frame: int
+
+
+class ResultEvent(Protocol):
+    """What the timeline reads of a result's contact event (`app.results.FrictionalEvent`, `PickupEvent`)."""
+
+    @property
+    def type(self) -> str: ...
+    @property
+    def body(self) -> str: ...
+    @property
+    def node(self) -> int: ...
+    @property
+    def phase(self) -> str: ...
+    @property
+    def parameter(self) -> float: ...
+
+
+def timeline(events: Sequence[ResultEvent], frames: Sequence[tuple[str, Sequence[int]]]) -> tuple[list[str], tuple[EventView, ...]]:
+    """The slider label of each frame, given as (phase, indices of its events), and the events, each shown
+    at the first frame listing it. Labels: "12 · C · F2 node 431" (the frame's first event, "(+k)" for
+    more), else the phase, with "start" or "end" at its first or last frame ("0 · squeeze start")."""
+    labels, frame_of_event = [], {}
+    for k, (phase, indices) in enumerate(frames):
+        for index in indices:
+            frame_of_event.setdefault(index, k)
+        if indices:
+            first = events[indices[0]]
+            more = f" (+{len(indices) - 1})" if len(indices) > 1 else ""
+            labels.append(f"{k} · {first.type} · {first.body} node {first.node}{more}")
+            continue
+        previous = frames[k - 1][0] if k > 0 else None
+        following = frames[k + 1][0] if k + 1 < len(frames) else None
+        position = "start" if previous != phase else "end" if following != phase else ""
+        labels.append(f"{k} · {phase} {position}".rstrip())
+    views = tuple(
+        EventView(kind=e.type, finger=e.body, node=e.node, phase=e.phase, parameter=e.parameter, frame=frame_of_event.get(i, 0))
+        for i, e in enumerate(events)
+    )
+    return labels, views
 
 
 @dataclass(frozen=True, eq=False)

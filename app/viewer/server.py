@@ -14,7 +14,7 @@ from pathlib import Path
 import viser
 
 from app.scenario import load_scenario
-from app.solve import solve_scenario
+from app.solve import solve_result
 from app.viewer.commands import Run
 from app.viewer.library import BUNDLED_EXAMPLES, ScenarioLibrary
 from app.viewer.session import ViewerSession
@@ -47,7 +47,7 @@ class ViewerApp:
     """A running viewer: the viser server, its session and writer thread. Validates `config.scenario`
     first (ScenarioError before anything listens). Use as a context manager or call stop()."""
 
-    def __init__(self, config: ViewerConfig, solve: SolveFunction = solve_scenario) -> None:
+    def __init__(self, config: ViewerConfig, solve: SolveFunction = solve_result) -> None:
         if config.scenario is not None:
             load_scenario(config.scenario)
         extra = (config.scenario,) if config.scenario is not None else ()

@@ -18,8 +18,9 @@ import numpy as np
 import viser
 
 from app.pickup import first_contact_nodes, rested_mesh
+from app.results import FrictionalResult, PickupResult, Result
 from app.scenario import AnyScenario, PickupScenario, ScenarioError, parse_scenario
-from app.solve import build_mesh, first_contacts, solve_scenario
+from app.solve import build_mesh, first_contacts, solve_result
 from app.viewer.camera import initial_view
 from app.viewer.commands import (
     Barrier, Cancel, Command, DragPlacement, EditScenario, LoadScenario, PickOnSurface, Run, RunFinished, ShowResult,
@@ -43,7 +44,7 @@ class ViewerSession:
     """Scenario, mesh, placements, shown model and frame, playback and the running solve; all written by the
     writer thread only (start() launches it)."""
 
-    def __init__(self, server: viser.ViserServer, library: ScenarioLibrary, solve: SolveFunction = solve_scenario) -> None:
+    def __init__(self, server: viser.ViserServer, library: ScenarioLibrary, solve: SolveFunction = solve_result) -> None:
         self.server = server
         self.library = library
         self._solve = solve
@@ -377,10 +378,10 @@ class ViewerSession:
         self.notify(None, "Solved", f"{model.status}: {model.reason} ({len(model.frames)} frames, {len(model.events)} events)",
                     color="green", auto_close_seconds=5.0)
 
-    def model_of_result(self, result: dict, scenario: AnyScenario) -> SceneModel:
-        if result.get("analysis") == "frictional":
+    def model_of_result(self, result: Result, scenario: AnyScenario) -> SceneModel:
+        if isinstance(result, FrictionalResult):
             return model_from_frictional_result(result)
-        if result.get("analysis") == "pickup":
+        if isinstance(result, PickupResult):
             return model_from_pickup_result(result)
         mesh = self.mesh if scenario.object == self.scenario.object else build_mesh(scenario.object)
         return model_from_fixed_contacts(result, scenario, mesh, first_contacts(scenario, mesh))

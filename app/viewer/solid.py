@@ -1,4 +1,4 @@
-"""Scene models of 3D pickup scenarios and their result documents: the surface of a tetrahedral mesh,
+"""Scene models of 3D pickup scenarios and their results: the surface of a tetrahedral mesh,
 hemispherical fingertips and the table plane.
 
 World frame: the solver's (metres, +z up, the table at `table.height`). Table contacts are named "table".
@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from app.results import PickupFrame, PickupResult
 from app.scenario import PickupScenario
-from app.viewer.scene_data import EventView, FingerPose, FrameView, ObjectGeometry, PlotSeries, SceneModel, TipShape
+from app.viewer.scene_data import FingerPose, FrameView, ObjectGeometry, PlotSeries, SceneModel, TipShape, timeline
 from app.viewer.shapes import tetrahedra_surface, vertex_normals
 from solver.mesh3d import Mesh3D
 
@@ -95,115 +96,86 @@ def tip_facing(center_m: np.ndarray, target_m: np.ndarray) -> FingerPose:
     return FingerPose(position_m=center, wxyz=wxyz)
 
 
-def pickup_event_label(index: int, events: list[dict], phase: str, position: str) -> str:
-    """Slider label: "12 · C · F1 node 431" (first event of the frame, "(+k)" for more), else the phase."""
-    if events:
-        first = events[0]
-        more = f" (+{len(events) - 1})" if len(events) > 1 else ""
-        return f"{index} · {first['type']} · {first['body']} node {first['node']}{more}"
-    return f"{index} · {phase} {position}".rstrip()
-
-
-def pickup_frame_view(raw: dict, aims: dict[str, np.ndarray], label: str) -> FrameView:
-    """One frame of a pickup document: tips are the bodies other than the table; contacts of all bodies."""
-    contacts = [(name, c) for name, body in raw["bodies"].items() for c in body["contacts"]]
-    forces = np.array([c["force"] for _, c in contacts], dtype=float).reshape(-1, 3)
+def pickup_frame_view(frame: PickupFrame, aims: dict[str, np.ndarray], label: str) -> FrameView:
+    """One frame of a pickup: tips are the bodies other than the table (turned by `aims`, wxyz); contacts of all bodies."""
+    contacts = [(name, c) for name, body in frame.bodies.items() for c in body.contacts]
+    forces = np.array([c.force for _, c in contacts], dtype=float).reshape(-1, 3)
     return FrameView(
         label=label,
-        phase=raw["phase"],
-        parameter=float(raw["parameter"]),
-        displacements_m=np.asarray(raw["displacements"], dtype=float),
+        phase=frame.phase,
+        parameter=frame.parameter,
+        displacements_m=np.asarray(frame.displacements, dtype=float),
         fingers={
-            name: FingerPose(position_m=np.asarray(body["position"], dtype=float), wxyz=aims[name])
-            for name, body in raw["bodies"].items() if name in aims
+            name: FingerPose(position_m=np.asarray(body.position, dtype=float), wxyz=aims[name])
+            for name, body in frame.bodies.items() if name in aims
         },
-        contact_nodes=np.array([c["node"] for _, c in contacts], dtype=np.int64),
+        contact_nodes=np.array([c.node for _, c in contacts], dtype=np.int64),
         contact_finger=tuple(name for name, _ in contacts),
-        contact_sliding=np.array([c["mode"] == "slide" for _, c in contacts], dtype=bool),
+        contact_sliding=np.array([c.mode == "slide" for _, c in contacts], dtype=bool),
         contact_forces_n=forces,
-        events=tuple(raw["events"]),
+        events=tuple(frame.events),
     )
 
 
-def model_from_pickup_result(document: dict) -> SceneModel:
-    """The scene model of a 3D pickup result document (app/pickup.py `result_document`): the turned mesh
-    deformed per frame, hemispherical tips (each facing its finger node), the table, contacts of F1, F2 and
-    the table, their 3D forces, the tip trajectories and the events."""
-    mesh = document["mesh"]
-    nodes = np.asarray(mesh["nodes"], dtype=float)
-    geometry = solid_geometry(nodes, np.asarray(mesh["tets"], dtype=np.int64))
-    fingers = document["fingers"]
-    tips = {name: hemisphere_tip(float(spec["tip_radius"])) for name, spec in fingers.items()}
-    raw_frames = document["frames"]
+def model_from_pickup_result(result: PickupResult) -> SceneModel:
+    """The scene model of a 3D pickup result (`app.pickup.pickup_result`): the turned mesh deformed per
+    frame, hemispherical tips (each facing its finger node), the table, contacts of F1, F2 and the table,
+    their 3D forces, the tip trajectories and the events."""
+    nodes = np.asarray(result.mesh.nodes, dtype=float)
+    geometry = solid_geometry(nodes, np.asarray(result.mesh.tets, dtype=np.int64))
+    tips = {name: hemisphere_tip(spec.tip_radius) for name, spec in result.fingers.items()}
     aims = {}
-    for name, spec in fingers.items():
-        first = next((f for f in raw_frames if name in f["bodies"]), None)
+    for name, spec in result.fingers.items():
+        first = next((f for f in result.frames if name in f.bodies), None)
         if first is not None:
-            aims[name] = tip_facing(first["bodies"][name]["position"], nodes[spec["node"]]).wxyz
-    frame_of_event: dict[int, int] = {}
-    frames = []
-    for k, raw in enumerate(raw_frames):
-        for index in raw["events"]:
-            frame_of_event.setdefault(index, k)
-        phase = raw["phase"]
-        previous = raw_frames[k - 1]["phase"] if k > 0 else None
-        following = raw_frames[k + 1]["phase"] if k + 1 < len(raw_frames) else None
-        position = "start" if previous != phase else "end" if following != phase else ""
-        label = pickup_event_label(k, [document["events"][i] for i in raw["events"]], phase, position)
-        frames.append(pickup_frame_view(raw, aims, label))
-    events = tuple(
-        EventView(kind=e["type"], finger=e["body"], node=int(e["node"]), phase=e["phase"], parameter=float(e["parameter"]), frame=frame_of_event.get(i, 0))
-        for i, e in enumerate(document["events"])
-    )
-    trajectories = {
-        name: np.asarray(points, dtype=np.float32).reshape(-1, 3) for name, points in document["trajectories"].items()
-    }
+            aims[name] = tip_facing(first.bodies[name].position, nodes[spec.node]).wxyz
+    labels, events = timeline(result.events, [(frame.phase, frame.events) for frame in result.frames])
     return SceneModel(
         geometry=geometry,
         tips=tips,
-        frames=tuple(frames),
+        frames=tuple(pickup_frame_view(frame, aims, label) for frame, label in zip(result.frames, labels)),
         events=events,
-        trajectories_m=trajectories,
-        plots=pickup_plots(document),
-        status=document["status"],
-        reason=document.get("reason", ""),
-        table_height_m=float(document["table"]["height"]),
+        trajectories_m={name: np.asarray(points, dtype=np.float32).reshape(-1, 3) for name, points in result.trajectories.items()},
+        plots=pickup_plots(result),
+        status=result.status,
+        reason=result.reason,
+        table_height_m=result.table.height,
     )
 
 
-def pickup_plots(document: dict) -> PlotSeries:
+def pickup_plots(result: PickupResult) -> PlotSeries:
     """Per finger: its force on the object along the tip's translation over the frame's phase (N), and the
     work it has done on the object so far (J, trapezoidal sum of force · tip-centre step over the frames the
     finger is present in); against the finger travel accumulated over phases (m). The rest phase's parameter
     is a load factor, not a travel: its frames sit at 0."""
-    frames = document["frames"]
-    names = list(document["fingers"])
+    frames = result.frames
+    names = list(result.fingers)
     offsets, offset = {}, 0.0
-    for phase, summary in document["phases"].items():
+    for phase, summary in result.phases.items():
         if phase == "rest":
             continue
-        start, end = summary["parameter_range"]
+        start, end = summary.parameter_range
         offsets[phase] = offset - start
         offset += end - start
-    x = np.array([offsets[f["phase"]] + f["parameter"] if f["phase"] in offsets else 0.0 for f in frames])
+    x = np.array([offsets[f.phase] + f.parameter if f.phase in offsets else 0.0 for f in frames])
     along = {name: np.zeros(len(frames)) for name in names}
     work = {name: np.zeros(len(frames)) for name in names}
     for name in names:
-        present = [k for k, f in enumerate(frames) if name in f["bodies"]]
         ends: dict[str, list[np.ndarray]] = {}
-        for k in present:
-            ends.setdefault(frames[k]["phase"], []).append(np.asarray(frames[k]["bodies"][name]["position"], dtype=float))
+        for frame in frames:
+            if name in frame.bodies:
+                ends.setdefault(frame.phase, []).append(np.asarray(frame.bodies[name].position, dtype=float))
         directions = {}
         for phase, positions in ends.items():
             travel = positions[-1] - positions[0]
             distance = np.linalg.norm(travel)
             directions[phase] = travel / distance if distance > 0 else np.zeros(3)
         done, previous = 0.0, None
-        for k in range(len(frames)):
-            body = frames[k]["bodies"].get(name)
+        for k, frame in enumerate(frames):
+            body = frame.bodies.get(name)
             if body is not None:
-                force, position = np.asarray(body["force"], dtype=float), np.asarray(body["position"], dtype=float)
-                along[name][k] = float(force @ directions[frames[k]["phase"]])
+                force, position = np.asarray(body.force, dtype=float), np.asarray(body.position, dtype=float)
+                along[name][k] = float(force @ directions[frame.phase])
                 if previous is not None:
                     done += 0.5 * float((force + previous[0]) @ (position - previous[1]))
                 previous = (force, position)

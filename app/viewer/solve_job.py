@@ -8,13 +8,14 @@ import threading
 import time
 from collections.abc import Callable
 
+from app.results import Result
 from app.scenario import Scenario, ScenarioError
-from app.solve import solve_scenario
+from app.solve import solve_result
 from app.viewer.commands import Command, RunFinished, RunProgress
 
 log = logging.getLogger(__name__)
 
-SolveFunction = Callable[..., dict]
+SolveFunction = Callable[..., Result]
 
 
 class SolveCancelled(Exception):
@@ -27,7 +28,7 @@ class SolveJob:
 
     def __init__(
         self, job: int, scenario: Scenario, submit: Callable[[Command], None],
-        solve: SolveFunction = solve_scenario, progress_interval_s: float = 0.1,
+        solve: SolveFunction = solve_result, progress_interval_s: float = 0.1,
     ) -> None:
         self.job = job
         self.scenario = scenario

@@ -7,7 +7,7 @@ import struct
 from contextlib import contextmanager
 
 import pytest
-from conftest import TEST_RIG, small_result
+from conftest import TEST_RIG, small_paths, small_result
 
 from hardware.adept.simple_message import STOP_TRAJECTORY_SEQ, CobraPose, MsgType
 from hardware.backends import real_devices
@@ -90,7 +90,7 @@ def test_reading_names_an_arm_and_a_finger_away_from_home_and_an_e_stop(calibrat
 
 
 def test_two_dry_runs_send_the_plans_frames_byte_for_byte(calibration, facts):
-    plan = compile_plan(Trajectory.from_result(small_result(), speed_m_s=0.01), calibration, facts)
+    plan = compile_plan(Trajectory.from_paths(small_paths(), speed_m_s=0.01), calibration, facts)
     home = calibration.home.arm_pose(facts)
     runs = [planned_frames(plan, calibration, facts, arm_pose=home, finger_counts=calibration.home.finger_counts)
             for _ in range(2)]
@@ -112,7 +112,7 @@ def test_two_dry_runs_send_the_plans_frames_byte_for_byte(calibration, facts):
 
 
 def test_plan_problems_check_the_approach_from_the_actual_pose(calibration, facts):
-    plan = compile_plan(Trajectory.from_result(small_result(), speed_m_s=0.01), calibration, facts)
+    plan = compile_plan(Trajectory.from_paths(small_paths(), speed_m_s=0.01), calibration, facts)
     outside = CobraPose(650.0, 0.0, 300.0, 0.0, 180.0, 0.0)  # beyond the 600 mm reach
     with read_from(calibration, facts, arm_pose=outside) as (adept, barrett):
         reading = read(calibration, facts, adept, barrett)

@@ -14,7 +14,7 @@ from dataclasses import replace
 
 import pytest
 
-from conftest import TIME_SCALE, small_result
+from conftest import TIME_SCALE, small_paths
 from hardware.adept.emulator import AdeptFault
 from hardware.backends import real_devices
 from hardware.barrett.emulator import BarrettEmulator, BarrettFault
@@ -34,7 +34,7 @@ from hardware.calibration import KeepOutBox
 from hardware.facts import load_facts
 from hardware.plan import compile_plan, compile_retract
 from hardware.recorder import Recorder
-from hardware.trajectory import Trajectory
+from hardware.trajectory import FingertipPaths, Trajectory
 
 
 @pytest.fixture
@@ -72,13 +72,10 @@ def abort_time(recorder: Recorder) -> float:
     return next(r.time_monotonic_s for r in recorder.records(direction="event") if r.data.startswith(b"abort"))
 
 
-def in_sync_result() -> dict:
+def in_sync_paths() -> FingertipPaths:
     """Segment 1 moves both fingers for 1.17 s, F2 14 mm at 12 mm/s and F1 10 mm: long enough to
     stop in, and fast enough for the finger (19 counts/sample) to keep time with the arm."""
-    result = small_result()
-    result["trajectories"]["F1"] = [[0.0, 0.0], [0.002, 0.0], [0.012, 0.0]]
-    result["trajectories"]["F2"] = [[0.05, 0.0], [0.047, 0.0], [0.033, 0.0]]
-    return result
+    return small_paths(f1=[[0.0, 0.0], [0.002, 0.0], [0.012, 0.0]], f2=[[0.05, 0.0], [0.047, 0.0], [0.033, 0.0]])
 
 
 @pytest.fixture
@@ -98,7 +95,7 @@ def at_real_speed(adept_emulator, barrett_emulator) -> None:
 def test_full_trajectory_ends_where_planned(calibration, facts, adept_emulator, barrett_emulator):
     recorder = Recorder()
     progress = []
-    traj = Trajectory.from_result(small_result(), speed_m_s=0.01)
+    traj = Trajectory.from_paths(small_paths(), speed_m_s=0.01)
     with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         report = Executor(arm, hand, calibration, facts, recorder, FAST, on_progress=progress.append).run(traj)
     segments = [p for p in progress if p.phase == "segment"]
@@ -133,7 +130,7 @@ def test_full_trajectory_ends_where_planned(calibration, facts, adept_emulator, 
 )
 def test_injected_fault_aborts_and_stops_both(calibration, facts, adept_emulator, barrett_emulator, device, fault, cause):
     recorder = Recorder()
-    traj = Trajectory.from_result(small_result(), speed_m_s=0.01)
+    traj = Trajectory.from_paths(small_paths(), speed_m_s=0.01)
     with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         if device == "adept":
             adept_emulator.inject(fault, after_moves=2)
@@ -160,7 +157,7 @@ def test_operator_abort_stops_both_devices_in_flight_at_real_speed(near_home, fa
     stops short on its line, the finger strictly between its ends, and nothing moves after."""
     recorder = Recorder()
     barrett_emulator.echo_during_motion = echo_during_motion
-    plan = compile_plan(Trajectory.from_result(in_sync_result(), speed_m_s=0.012), near_home, facts)
+    plan = compile_plan(Trajectory.from_paths(in_sync_paths(), speed_m_s=0.012), near_home, facts)
     segment = plan.segments[1]
     with devices(near_home, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         at_real_speed(adept_emulator, barrett_emulator)
@@ -196,7 +193,7 @@ def test_operator_abort_stops_both_devices_in_flight_at_real_speed(near_home, fa
 )
 def test_controller_not_ready_refuses_before_any_motion(calibration, facts, adept_emulator, barrett_emulator, state, reason):
     recorder = Recorder()
-    traj = Trajectory.from_result(small_result(), speed_m_s=0.01)
+    traj = Trajectory.from_paths(small_paths(), speed_m_s=0.01)
     with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         began = time.monotonic()
         value = {"drives_powered": False, "e_stopped": True, "mode": 1, "error_code": -1021}[state]
@@ -212,7 +209,7 @@ def test_controller_not_ready_refuses_before_any_motion(calibration, facts, adep
 
 def test_heartbeat_loss_during_a_move_brakes_and_the_arm_stays_braked(near_home, facts, adept_emulator, barrett_emulator):
     recorder = Recorder()
-    plan = compile_plan(Trajectory.from_result(in_sync_result(), speed_m_s=0.012), near_home, facts)
+    plan = compile_plan(Trajectory.from_paths(in_sync_paths(), speed_m_s=0.012), near_home, facts)
     segment = plan.segments[1]
     with devices(near_home, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         at_real_speed(adept_emulator, barrett_emulator)
@@ -232,7 +229,7 @@ def test_heartbeat_loss_during_a_move_brakes_and_the_arm_stays_braked(near_home,
 
 def test_goal_missed_aborts_with_a_stop(calibration, facts, adept_emulator, barrett_emulator):
     recorder = Recorder()
-    traj = Trajectory.from_result(small_result(), speed_m_s=0.01)
+    traj = Trajectory.from_paths(small_paths(), speed_m_s=0.01)
     with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         adept_emulator.inject(AdeptFault.SHORT, after_moves=2, mm=2.0)
         with pytest.raises(ExecutionAborted) as info:
@@ -245,14 +242,13 @@ def test_goal_missed_aborts_with_a_stop(calibration, facts, adept_emulator, barr
 
 @pytest.mark.parametrize("limit", ["keep-out", "F1/F2 synchrony"])
 def test_a_plan_refused_at_validation_sends_nothing(calibration, facts, adept_emulator, barrett_emulator, limit):
-    result = small_result()
+    paths = small_paths()
     if limit == "keep-out":  # a fixture stands where F1's tip passes in segment 0
         fixture = KeepOutBox("fixture", (401.0, -10.0, 95.0), (403.0, 10.0, 150.0))
         calibration = replace(calibration, workcell=replace(calibration.workcell, keep_out=(fixture,)))
     else:  # F1 travels 10 mm while F2 creeps 1 mm: the finger's slowest velocity is far too fast
-        result["trajectories"]["F1"] = [[0.0, 0.0], [0.005, 0.0], [0.01, 0.0]]
-        result["trajectories"]["F2"] = [[0.03, 0.0], [0.0295, 0.0], [0.029, 0.0]]
-    traj = Trajectory.from_result(result, speed_m_s=0.01)
+        paths = small_paths(f1=[[0.0, 0.0], [0.005, 0.0], [0.01, 0.0]], f2=[[0.03, 0.0], [0.0295, 0.0], [0.029, 0.0]])
+    traj = Trajectory.from_paths(paths, speed_m_s=0.01)
     with pytest.raises(TrajectoryValidationError) as refused:
         compile_plan(traj, calibration, facts)
     assert any(limit in v.limit for v in refused.value.violations), refused.value
@@ -267,7 +263,7 @@ def test_a_plan_refused_at_validation_sends_nothing(calibration, facts, adept_em
 
 def test_retract_after_an_abort_releases_the_finger_then_takes_the_arm_home(calibration, facts, adept_emulator, barrett_emulator):
     recorder = Recorder()
-    traj = Trajectory.from_result(in_sync_result(), speed_m_s=0.012)
+    traj = Trajectory.from_paths(in_sync_paths(), speed_m_s=0.012)
     plan = compile_plan(traj, calibration, facts)
     with devices(calibration, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         moves_before_last = sum(1 for step in plan.steps[: plan.steps.index(plan.segments[-1])] if step.cobra)
@@ -290,10 +286,8 @@ def test_a_staged_finger_move_keeps_the_arms_time_at_real_speed(near_home, facts
     """F2 creeps 0.5 mm while F1 travels 10 mm in about 1 s: slower than the hand's slowest velocity,
     so the finger moves in stages. On the emulated hand each stage starts on its schedule, and the
     finger is never ahead of its planned position by more than one stage, nor behind it."""
-    result = small_result()
-    result["trajectories"]["F1"] = [[0.0, 0.0], [0.005, 0.0], [0.015, 0.0]]
-    result["trajectories"]["F2"] = [[0.03, 0.0], [0.03, 0.0], [0.0295, 0.0]]
-    plan = compile_plan(Trajectory.from_result(result, speed_m_s=0.01), near_home, facts)
+    paths = small_paths(f1=[[0.0, 0.0], [0.005, 0.0], [0.015, 0.0]], f2=[[0.03, 0.0], [0.03, 0.0], [0.0295, 0.0]])
+    plan = compile_plan(Trajectory.from_paths(paths, speed_m_s=0.01), near_home, facts)
     segment = plan.segments[1]
     move = segment.barrett
     assert move.stages > 1

@@ -13,6 +13,7 @@ from hardware.errors import AdeptFailure, BarrettHandError, ExecutionAborted, No
 from hardware.executor import Executor
 from hardware.expected_protocol import expected_protocol
 from hardware.recorder import Recorder
+from conftest import small_paths
 from hardware.trajectory import Trajectory
 
 from test_adept_protocol import (
@@ -67,13 +68,7 @@ def arm_line(seq: int, start: CobraPose, target: CobraPose, speed: float, reache
 
 
 def trajectory(f1_end: list[float], f2_end: list[float]) -> Trajectory:
-    result = {
-        "schema": 1,
-        "dimension": 2,
-        "trajectories": {"F1": [[0.0, 0.0], f1_end], "F2": [[0.03, 0.0], f2_end], "A": [[0.015, 0.0]] * 2},
-        "frames": [{"parameter": 0.0}, {"parameter": 1.0}],
-    }
-    return Trajectory.from_result(result, mode="straightened", speed_m_s=0.01)
+    return Trajectory.from_paths(small_paths(f1=[[0.0, 0.0], f1_end], f2=[[0.03, 0.0], f2_end]), mode="straightened", speed_m_s=0.01)
 
 
 def run(calibration, facts, motion_script, system_script, hand_script, traj):

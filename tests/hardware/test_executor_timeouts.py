@@ -4,7 +4,7 @@ from pathlib import Path
 
 
 from app.scenario import load_scenario
-from app.solve import solve_scenario
+from app.solve import solve_result
 from hardware.backends import simulated_devices
 from hardware.calibration import load_calibration
 from hardware.executor import Executor, ExecutorSettings
@@ -16,8 +16,8 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "resist_convex.json
 
 
 def test_bundled_example_runs_on_the_simulated_rig_with_tight_reply_margins():
-    result = solve_scenario(load_scenario(EXAMPLE))
-    trajectory = Trajectory.from_result(result, mode="per_interval", speed_m_s=0.01)
+    result = solve_result(load_scenario(EXAMPLE))
+    trajectory = Trajectory.from_paths(result.fingertip_paths(), mode="per_interval", speed_m_s=0.01)
     calibration, facts = load_calibration(), load_facts()
     recorder = Recorder()
     scale = 40.0

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from app.results import parse_result
 from app.scenario import load_scenario
 from app.solve import solve_scenario
 from hardware.backends import simulated_devices
@@ -25,7 +26,7 @@ from hardware.executor import Executor, ExecutorSettings
 from hardware.facts import DeviceFacts
 from hardware.plan import compile_plan
 from hardware.recorder import Recorder
-from hardware.trajectory import Trajectory
+from hardware.trajectory import FingertipPaths, Trajectory
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "pickup_sphere.json"
@@ -41,6 +42,12 @@ def pickup() -> dict:
 
 
 @pytest.fixture(scope="module")
+def paths(pickup) -> FingertipPaths:
+    """The fingertip paths of that document, read back through the result model."""
+    return parse_result(pickup).fingertip_paths()
+
+
+@pytest.fixture(scope="module")
 def pickup_rig() -> RigCalibration:
     return load_calibration(PICKUP_RIG)
 
@@ -49,25 +56,25 @@ def finger_frames(result: dict) -> list[int]:
     return [i for i, frame in enumerate(result["frames"]) if "F1" in frame["bodies"]]
 
 
-def test_the_rest_frames_have_no_fingertips_and_the_points_follow_the_other_frames(pickup):
+def test_the_rest_frames_have_no_fingertips_and_the_points_follow_the_other_frames(pickup, paths):
     """The 422 '295 frames for 290 trajectory points': the points are per frame a finger is in."""
     frames = pickup["frames"]
     with_fingers = finger_frames(pickup)
     assert {frames[i]["phase"] for i in range(len(frames)) if i not in with_fingers} == {"rest"}
     assert len(frames) - len(with_fingers) == sum(f["phase"] == "rest" for f in frames) > 0
     assert len(pickup["trajectories"]["F1"]) == len(with_fingers) < len(frames)
-    traj = Trajectory.from_result(pickup, speed_m_s=0.01)
+    traj = Trajectory.from_paths(paths, speed_m_s=0.01)
     assert len(traj.parameters) == len(frames)
     assert traj.f1.start_scene_m == tuple(frames[with_fingers[0]]["bodies"]["F1"]["position"])
 
 
 @pytest.mark.parametrize("mode", ["per_interval", "straightened"])
-def test_the_trajectory_is_the_squeeze_then_the_lift_in_the_scene_frame(pickup, mode):
+def test_the_trajectory_is_the_squeeze_then_the_lift_in_the_scene_frame(pickup, paths, mode):
     scenario = json.loads(EXAMPLE.read_text())["pickup"]
     d1, d2 = (np.asarray(scenario[k]) / np.linalg.norm(scenario[k]) for k in ("d1", "d2"))
     frames = pickup["frames"]
     squeeze = [i for i, f in enumerate(frames) if f["phase"] == "squeeze"]
-    traj = Trajectory.from_result(pickup, mode=mode, speed_m_s=0.01)
+    traj = Trajectory.from_paths(paths, mode=mode, speed_m_s=0.01)
     assert traj.segment_count == 2
     (s1, l1), (s2, l2) = traj.f1.segments, traj.f2.segments
     # the squeeze: from the fingers' placement to the depth at which the lift test passed
@@ -83,10 +90,10 @@ def test_the_trajectory_is_the_squeeze_then_the_lift_in_the_scene_frame(pickup, 
         assert lift.end_scene_m == tuple(frames[-1]["bodies"][name]["position"])
 
 
-def test_every_frame_lies_on_the_trajectory_at_one_instant_for_both_fingers(pickup):
+def test_every_frame_lies_on_the_trajectory_at_one_instant_for_both_fingers(pickup, paths):
     """Joining the intervals loses nothing: each frame's F1 and F2 are on their segments at one common
     fraction of the segment (so at the same moment), within a nanometre."""
-    traj = Trajectory.from_result(pickup, speed_m_s=0.01)
+    traj = Trajectory.from_paths(paths, speed_m_s=0.01)
     frames = pickup["frames"]
     checked = 0
     for k, (a, b) in enumerate(zip(traj.f1.segments, traj.f2.segments, strict=True)):
@@ -102,18 +109,18 @@ def test_every_frame_lies_on_the_trajectory_at_one_instant_for_both_fingers(pick
     assert checked == len(finger_frames(pickup)) + 1  # the squeeze's last frame ends one and starts the other
 
 
-def test_the_thesis_4_4_rig_cannot_lift_f2(pickup, facts):
+def test_the_thesis_4_4_rig_cannot_lift_f2(paths, facts):
     """rigs/simulated.toml fixes the mechanism beside the object: F2's lift is 20 mm off its axis."""
     with pytest.raises(TrajectoryValidationError) as error:
-        compile_plan(Trajectory.from_result(pickup, speed_m_s=0.01), load_calibration(), facts)
+        compile_plan(Trajectory.from_paths(paths, speed_m_s=0.01), load_calibration(), facts)
     lift = [v for v in error.value.violations if v.segment_index == 1 and v.limit == "F2 along mechanism axis"]
     assert lift and "20.000 mm" in lift[0].detail
 
 
-def test_on_the_pickup_rig_the_squeeze_moves_both_and_the_lift_is_the_arm_alone(pickup, pickup_rig, facts):
+def test_on_the_pickup_rig_the_squeeze_moves_both_and_the_lift_is_the_arm_alone(pickup, paths, pickup_rig, facts):
     scenario = json.loads(EXAMPLE.read_text())["pickup"]
     d1, d2 = (np.asarray(scenario[k]) / np.linalg.norm(scenario[k]) for k in ("d1", "d2"))
-    traj = Trajectory.from_result(pickup, speed_m_s=0.01)
+    traj = Trajectory.from_paths(paths, speed_m_s=0.01)
     plan = compile_plan(traj, pickup_rig, facts)
     squeeze, lift = plan.segments
     # the squeeze: the arm moves F1 along d1, the mechanism moves F2 relative to F1 by depth·(s·d2 − d1)
@@ -141,10 +148,10 @@ def fingertips(pose, counts: int, calibration: RigCalibration, facts: DeviceFact
     return f1, f2
 
 
-def test_the_pickup_plan_keeps_the_fingertips_above_the_table_and_apart(pickup, pickup_rig, facts):
+def test_the_pickup_plan_keeps_the_fingertips_above_the_table_and_apart(paths, pickup_rig, facts):
     """At the end of every step (the tips' positions computed here from the flange and the counts):
     both tips clear the rested sphere's table by the tip radius and margin and never meet."""
-    traj = Trajectory.from_result(pickup, speed_m_s=0.01)
+    traj = Trajectory.from_paths(paths, speed_m_s=0.01)
     plan = compile_plan(traj, pickup_rig, facts)
     workcell = pickup_rig.workcell
     pose, counts, lowest_mm = plan.home_pose, plan.home_counts, math.inf
@@ -161,8 +168,8 @@ def test_the_pickup_plan_keeps_the_fingertips_above_the_table_and_apart(pickup, 
     assert lowest_mm == pytest.approx(100.0 + 1000.0 * lowest_point_m, abs=0.01)
 
 
-def test_the_simulated_pickup_rig_executes_it_and_the_fingers_end_where_the_trajectory_does(pickup, pickup_rig, facts):
-    traj = Trajectory.from_result(pickup, speed_m_s=0.01)
+def test_the_simulated_pickup_rig_executes_it_and_the_fingers_end_where_the_trajectory_does(paths, pickup_rig, facts):
+    traj = Trajectory.from_paths(paths, speed_m_s=0.01)
     recorder = Recorder()
     progress = []
     with simulated_devices(pickup_rig, facts, recorder, time_scale=TIME_SCALE) as (arm, finger):

@@ -7,7 +7,7 @@ import struct
 from pathlib import Path
 
 import pytest
-from conftest import TEST_RIG, small_result
+from conftest import TEST_RIG, small_paths, small_result
 
 from hardware.backends import real_devices, simulated_devices
 from hardware.dryrun import planned_frames
@@ -33,7 +33,7 @@ def finger_start(plan, calibration) -> int:
 
 @pytest.fixture
 def plan(calibration, facts):
-    return compile_plan(Trajectory.from_result(small_result(), speed_m_s=0.01), calibration, facts)
+    return compile_plan(Trajectory.from_paths(small_paths(), speed_m_s=0.01), calibration, facts)
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import small_result
+from conftest import small_paths
 from hardware.backends import simulated_devices
 from hardware.emulate import main
 from hardware.errors import ExecutionAborted
@@ -23,7 +23,7 @@ def test_simulated_run_ends_where_planned_and_records_commands(calibration, fact
     progress = []
     with simulated_devices(calibration, facts, recorder, time_scale=20.0) as (arm, finger):
         report = Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0),
-                          on_progress=progress.append).run(Trajectory.from_result(small_result(), speed_m_s=0.01))
+                          on_progress=progress.append).run(Trajectory.from_paths(small_paths(), speed_m_s=0.01))
     squeezed = [p for p in progress if p.phase == "segment"][-1]
     assert squeezed.flange_pose.x_mm == pytest.approx(404.0) and squeezed.finger_counts == 10950
     assert report.final_pose.as_tuple()[:3] == pytest.approx(calibration.home.flange_base_mm)
@@ -49,7 +49,7 @@ def test_simulated_stop_during_move(calibration, facts):
         aborter = threading.Thread(target=abort_while_descending)
         aborter.start()
         with pytest.raises(ExecutionAborted):
-            executor.run(Trajectory.from_result(small_result(), speed_m_s=0.01))
+            executor.run(Trajectory.from_paths(small_paths(), speed_m_s=0.01))
         aborter.join()
         assert time.monotonic() - aborted_at[0] < 0.5
         assert 200.0 < arm.state.pose.z_mm < 290.0  # braked during the approach's descent
@@ -61,7 +61,7 @@ def test_simulated_strain_limit_ends_the_squeeze(calibration, facts):
     with simulated_devices(calibration, facts, recorder, time_scale=20.0, contact_counts=6000) as (arm, finger):
         with pytest.raises(ExecutionAborted, match="strain limit"):
             Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0)).run(
-                Trajectory.from_result(small_result(), speed_m_s=0.01)
+                Trajectory.from_paths(small_paths(), speed_m_s=0.01)
             )
 
 

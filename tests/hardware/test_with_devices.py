@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import small_result
+from conftest import small_paths
 from hardware.backends import real_devices
 from hardware.calibration import load_calibration
 from hardware.errors import ConfigurationError
@@ -51,7 +51,7 @@ def test_small_trajectory_on_the_real_rig_at_a_tenth_of_the_speed(real_rig, fact
     """The hand must have been initialised (HI) since its power-up, e.g. from the console."""
     robot, hand_port, calibration = real_rig
     recorder = Recorder()
-    plan = compile_plan(Trajectory.from_result(small_result(), speed_m_s=0.005), calibration, facts,
+    plan = compile_plan(Trajectory.from_paths(small_paths(), speed_m_s=0.005), calibration, facts,
                         speed_scale=FIRST_RUN_SPEED_SCALE)
     with real_devices(calibration, facts, recorder, adept_host=robot, barrett_port=hand_port) as (arm, hand):
         report = Executor(arm, hand, calibration, facts, recorder, ExecutorSettings()).run(plan)

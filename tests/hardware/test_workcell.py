@@ -3,7 +3,6 @@ retract after an abort: geometry and arithmetic of the compiled plans, no device
 
 from __future__ import annotations
 
-import copy
 import math
 import tomllib
 from dataclasses import replace
@@ -13,8 +12,8 @@ import numpy as np
 import pytest
 
 from app.scenario import load_scenario
-from app.solve import solve_scenario
-from conftest import TEST_RIG, small_result
+from app.solve import solve_result
+from conftest import TEST_RIG, small_paths
 from hardware.adept.simple_message import CobraPose
 from hardware.calibration import KeepOutBox, RigCalibration, load_calibration, parse_calibration
 from hardware.errors import ConfigurationError, TrajectoryValidationError
@@ -27,7 +26,7 @@ from hardware.plan import (
     fingertips_base_mm,
     stage_exchange_s,
 )
-from hardware.trajectory import Trajectory
+from hardware.trajectory import FingertipPaths, Trajectory
 
 ROOT = Path(__file__).resolve().parents[2]
 RIG_FILES = {
@@ -38,8 +37,8 @@ RIG_FILES = {
 
 
 @pytest.fixture(scope="module")
-def resist_convex() -> dict:
-    return solve_scenario(load_scenario(ROOT / "examples" / "resist_convex.json"))
+def resist_convex() -> FingertipPaths:
+    return solve_result(load_scenario(ROOT / "examples" / "resist_convex.json")).fingertip_paths()
 
 
 @pytest.fixture
@@ -52,13 +51,13 @@ def with_workcell(calibration: RigCalibration, **changes) -> RigCalibration:
     return replace(calibration, workcell=replace(calibration.workcell, **changes))
 
 
-def plan_for(calibration, facts, result=None, speed_m_s=0.01, **kwargs) -> ExecutionPlan:
-    return compile_plan(Trajectory.from_result(result or small_result(), speed_m_s=speed_m_s), calibration, facts, **kwargs)
+def plan_for(calibration, facts, paths=None, speed_m_s=0.01, **kwargs) -> ExecutionPlan:
+    return compile_plan(Trajectory.from_paths(paths or small_paths(), speed_m_s=speed_m_s), calibration, facts, **kwargs)
 
 
-def refused(calibration, facts, result=None, speed_m_s=0.01, **kwargs) -> TrajectoryValidationError:
+def refused(calibration, facts, paths=None, speed_m_s=0.01, **kwargs) -> TrajectoryValidationError:
     with pytest.raises(TrajectoryValidationError) as info:
-        plan_for(calibration, facts, result, speed_m_s, **kwargs)
+        plan_for(calibration, facts, paths, speed_m_s, **kwargs)
     return info.value
 
 
@@ -184,7 +183,7 @@ def test_the_table_clearance_is_refused_where_the_fingertips_come_too_low(calibr
 
 
 def test_fingers_closer_than_the_minimum_separation_are_refused(calibration, facts):
-    # small_result ends with F1 at x 4 mm and F2 at x 25 mm: 21 mm apart
+    # small_paths ends with F1 at x 4 mm and F2 at x 25 mm: 21 mm apart
     error = refused(with_workcell(calibration, min_finger_separation_mm=22.0), facts)
     assert [(v.limit, v.segment_index) for v in error.violations] == [("finger separation", 1), ("finger separation", None)]
     assert error.violations[0].detail.startswith("segment 1: F1 and F2 fingertip centres 21.0 mm apart")
@@ -203,19 +202,16 @@ def test_fingertip_positions_follow_the_flange_and_the_counts(calibration, facts
 # --- F1/F2 synchrony ----------------------------------------------------------------------------
 
 
-def staged_result(f2_end_x: float) -> dict:
-    """Segment 1: F1 10 mm along x while F2 creeps from 30 mm to ``f2_end_x`` on its mechanism."""
-    result = copy.deepcopy(small_result())
-    result["trajectories"]["F1"] = [[0.0, 0.0], [0.005, 0.0], [0.015, 0.0]]
-    result["trajectories"]["F2"] = [[0.03, 0.0], [0.03, 0.0], [f2_end_x, 0.0]]
-    return result
+def staged_paths(f2_end_x: float, f1_end_x: float = 0.015) -> FingertipPaths:
+    """Segment 1: F1 to ``f1_end_x`` along x (10 mm by default) while F2 creeps from 30 mm to ``f2_end_x`` on its mechanism."""
+    return small_paths(f1=[[0.0, 0.0], [0.005, 0.0], [f1_end_x, 0.0]], f2=[[0.03, 0.0], [0.03, 0.0], [f2_end_x, 0.0]])
 
 
 def test_a_finger_slower_than_its_floor_moves_in_stages_that_keep_the_arms_time(calibration, facts):
     """F2 0.5 mm (165 counts) while F1 travels 10 mm in about 1 s: 0.8 counts/sample needed, 16 the
     least the hand takes. Sent as one move it would be done 20x early; in stages, each started on
     schedule, the finger is never more than one stage period (within the tolerance) ahead."""
-    plan = plan_for(calibration, facts, staged_result(0.0295))
+    plan = plan_for(calibration, facts, staged_paths(0.0295))
     segment = plan.segments[1]
     move, arm_s = segment.barrett, segment.cobra.duration_s
     allowed = calibration.limits.sync_tolerance_for(arm_s)
@@ -232,9 +228,7 @@ def test_a_finger_slower_than_its_floor_moves_in_stages_that_keep_the_arms_time(
 def test_stages_too_short_for_their_serial_exchange_are_refused(calibration, facts):
     """F2 0.1 mm while F1 travels 5 mm in 0.52 s: ten stages 0.052 s apart, but each needs its move
     and position read over 9600 baud (about 0.055 s): the finger could not keep time; refused."""
-    result = staged_result(0.0299)
-    result["trajectories"]["F1"] = [[0.0, 0.0], [0.005, 0.0], [0.01, 0.0]]
-    error = refused(calibration, facts, result)
+    error = refused(calibration, facts, staged_paths(0.0299, f1_end_x=0.01))
     (sync,) = [v for v in error.violations if v.limit == SYNCHRONY]
     assert (sync.finger, sync.segment_index) == ("F2", 1)
     assert "stages" in sync.detail and "serial exchange" in sync.detail
@@ -243,10 +237,10 @@ def test_stages_too_short_for_their_serial_exchange_are_refused(calibration, fac
 
 def test_the_straightened_resist_convex_runs_in_stages_and_per_interval_in_single_moves(resist_convex, facts):
     rig = load_calibration()
-    straightened = compile_plan(Trajectory.from_result(resist_convex, mode="straightened", speed_m_s=0.01), rig, facts)
+    straightened = compile_plan(Trajectory.from_paths(resist_convex, mode="straightened", speed_m_s=0.01), rig, facts)
     staged = [s for s in straightened.segments if s.barrett and s.barrett.stages > 1]
     assert staged and all(s.barrett.stage_period_s <= rig.limits.sync_tolerance_for(s.cobra.duration_s) for s in staged)
-    plan = compile_plan(Trajectory.from_result(resist_convex, mode="per_interval", speed_m_s=0.01), rig, facts)
+    plan = compile_plan(Trajectory.from_paths(resist_convex, mode="per_interval", speed_m_s=0.01), rig, facts)
     both = [s for s in plan.segments if s.cobra and s.barrett]
     assert both  # the last interval moves both
     for step in both:
@@ -256,7 +250,7 @@ def test_the_straightened_resist_convex_runs_in_stages_and_per_interval_in_singl
 
 def test_a_matched_finger_takes_the_arms_time(calibration, facts):
     """Where the floor does not bind, the velocity is the one that takes the arm's duration, rounded."""
-    plan = plan_for(calibration, facts, long_result(), speed_m_s=0.02)
+    plan = plan_for(calibration, facts, long_paths(), speed_m_s=0.02)
     (segment,) = plan.segments
     needed = abs(segment.barrett.counts - segment.barrett.start_counts) * facts.barrett.control_period_s / segment.cobra.duration_s
     assert segment.barrett.velocity == round(needed) > facts.barrett.velocity_min
@@ -266,21 +260,16 @@ def test_a_matched_finger_takes_the_arms_time(calibration, facts):
 # --- speed scale --------------------------------------------------------------------------------
 
 
-def long_result() -> dict:
+def long_paths() -> FingertipPaths:
     """One interval: F1 20 mm along scene y, F2 15 mm along the mechanism (5000 counts)."""
-    return {
-        "schema": 1,
-        "dimension": 2,
-        "trajectories": {"F1": [[0.0, 0.0], [0.0, 0.02]], "F2": [[0.03, 0.0], [0.015, 0.0]], "A": [[0.015, 0.0]] * 2},
-        "frames": [{"parameter": 0.0}, {"parameter": 1.0}],
-    }
+    return small_paths(f1=[[0.0, 0.0], [0.0, 0.02]], f2=[[0.03, 0.0], [0.015, 0.0]])
 
 
 def test_the_speed_scale_scales_every_speed_and_is_bound_by_the_hash(offset_home, facts):
-    full = plan_for(offset_home, facts, long_result(), speed_m_s=0.05)
-    half = plan_for(offset_home, facts, long_result(), speed_m_s=0.05, speed_scale=0.5)
+    full = plan_for(offset_home, facts, long_paths(), speed_m_s=0.05)
+    half = plan_for(offset_home, facts, long_paths(), speed_m_s=0.05, speed_scale=0.5)
     assert (full.speed_scale, half.speed_scale) == (1.0, 0.5) and half.sha256 != full.sha256
-    assert plan_for(offset_home, facts, long_result(), speed_m_s=0.05, speed_scale=0.5).sha256 == half.sha256
+    assert plan_for(offset_home, facts, long_paths(), speed_m_s=0.05, speed_scale=0.5).sha256 == half.sha256
     assert names(half.steps) == names(full.steps)
     accel = 500.0
     for a, b in zip(full.steps, half.steps, strict=True):
@@ -296,8 +285,8 @@ def test_the_speed_scale_scales_every_speed_and_is_bound_by_the_hash(offset_home
 
 
 def test_at_ten_percent_a_finger_under_its_floor_moves_in_stages(offset_home, facts):
-    full = plan_for(offset_home, facts, long_result(), speed_m_s=0.02)
-    tenth = plan_for(offset_home, facts, long_result(), speed_m_s=0.02, speed_scale=0.1)
+    full = plan_for(offset_home, facts, long_paths(), speed_m_s=0.02)
+    tenth = plan_for(offset_home, facts, long_paths(), speed_m_s=0.02, speed_scale=0.1)
     (segment,) = tenth.segments
     assert full.segments[0].barrett.stages == 1 and segment.barrett.stages > 1
     assert segment.barrett.duration_s == segment.cobra.duration_s

@@ -7,6 +7,8 @@ import os
 import signal
 import time
 
+import jsonschema_rs
+
 from tests.server.console import console, fast_settings, slow_scenario, wait_for
 
 
@@ -24,6 +26,11 @@ def test_a_run_solves_in_a_worker_and_streams_progress(app_console):
     assert [e["state"] for e in events] == sorted((e["state"] for e in events), key=["queued", "solving", "solved"].index)
     result = client.get(f"/api/v1/runs/{run_id}/result", headers=admin).json()
     assert result["schema"] == 1 and result["status"] == "resisted" and set(result["trajectories"]) == {"F1", "F2", "A"}
+    published = client.get("/api/v1/openapi.json").json()
+    answer = published["paths"]["/api/v1/runs/{run_id}/result"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]
+    assert answer["$ref"] == "#/components/schemas/ResultDocument"
+    schema = jsonschema_rs.validator_for({"$ref": answer["$ref"], "components": published["components"]})
+    assert schema.is_valid(result) and not schema.is_valid({**result, "analysis": "pickup"})
     assert client.get(f"/api/v1/runs/{run_id}/scenario", headers=admin).json()["name"] == "resist_convex"
     assert client.get("/api/v1/runs", headers=admin).json()["data"][0]["id"] == run_id
     assert [a["action"] for a in app_console.audit() if a["target_type"] == "run" and a["target_id"] == run_id] == ["run.solved", "run.start"]

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+
+from app.server.models import RunRow
 from tests.server.console import console, fast_settings
 
 
@@ -42,3 +45,20 @@ def test_a_solved_pickup_run_is_shown_in_3d(tmp_path):
         assert session.scenario.analysis == "pickup" and session.model.status == result["status"]
         assert session.model.table_height_m == result["table"]["height"]
         assert len(session.model.frames) == len(result["frames"]) and len(session.model.events) == len(result["events"])
+
+
+def test_a_stored_result_that_no_longer_parses_is_refused_naming_the_field(tmp_path):
+    with console(fast_settings(tmp_path / "data", viewer=True)) as running:
+        run_id = running.solved_run()
+        with running.client.app.state.services.database.write_sessions.begin() as session:
+            run = session.get(RunRow, run_id)
+            document = json.loads(run.result)
+            del document["frames"][3]["fingers"]["F1"]["position"]
+            run.result = json.dumps(document)
+        shown = running.client.post(f"/api/v1/runs/{run_id}/view", headers=running.admin)
+        assert shown.status_code == 409, shown.text
+        assert shown.json()["detail"] == f"run {run_id}'s result no longer parses: frames.3.fingers.F1.position: Field required"
+        derived = running.client.post(f"/api/v1/runs/{run_id}/trajectories", headers=running.admin, json={})
+        assert derived.status_code == 409 and "frames.3.fingers.F1.position: Field required" in derived.json()["detail"], derived.text
+        stored = running.client.get(f"/api/v1/runs/{run_id}/result", headers=running.admin)
+        assert stored.status_code == 200 and stored.json() == document  # served exactly as stored

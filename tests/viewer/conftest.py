@@ -1,11 +1,11 @@
-import copy
 import time
 from pathlib import Path
 
 import pytest
 
+from app.results import parse_result
 from app.scenario import load_scenario
-from app.solve import solve_scenario
+from app.solve import solve_result, solve_scenario
 from app.viewer.commands import Run
 from app.viewer.server import ViewerApp, ViewerConfig
 
@@ -25,17 +25,18 @@ def pickup_document():
 
 
 def canned_solve(document):
-    """A solve function returning `document` after reporting progress, like solve_scenario."""
+    """A solve function returning the result of `document` after reporting progress, like solve_result."""
+    result = parse_result(document)
 
     def solve(scenario, progress=None):
         if progress is not None:
             progress("squeeze", 0.5)
-        return copy.deepcopy(document)
+        return result
 
     return solve
 
 
-def start_viewer(tmp_path, solve=solve_scenario, scenario=EXAMPLES / "resist_convex.json"):
+def start_viewer(tmp_path, solve=solve_result, scenario=EXAMPLES / "resist_convex.json"):
     app = ViewerApp(ViewerConfig(port=0, scenario=scenario, saved_dir=tmp_path / "saved"), solve=solve)
     assert app.session.wait_idle(20.0)
     return app

@@ -15,8 +15,8 @@ def sheet_mesh(target_nodes: int, semi_axes_m: tuple[float, float] = (0.06, 0.05
 
 
 def frictional_document(mesh: Mesh2D, n_frames: int, thickness_m: float = 0.01) -> dict:
-    """A result document shaped like app/frictional.py's: F1 below and F2 above squeeze along y; the field
-    u(x, y) = s·(0.1 x y, -0.2 y) grows linearly; one contact event per frame after the first."""
+    """A frictional result document (valid for `app.results.FrictionalResult`): F1 below and F2 above squeeze
+    along y; the field u(x, y) = s·(0.1 x y, -0.2 y) grows linearly; one contact event per frame after the first."""
     nodes, loop = mesh.nodes, mesh.boundary
     bottom, top = int(loop[np.argmin(nodes[loop, 1])]), int(loop[np.argmax(nodes[loop, 1])])
     radius = 0.02
@@ -36,6 +36,17 @@ def frictional_document(mesh: Mesh2D, n_frames: int, thickness_m: float = 0.01) 
             work[name] = 0.5 * float(np.dot(force, displacements[node]))  # force and displacement both grow linearly
         frames.append({"phase": "squeeze", "parameter": s, "events": [len(events) - 1] if k > 0 else [], "fingers": fingers,
                        "work": work, "displacements": displacements.tolist()})
+    translations = {name: np.subtract(frames[-1]["fingers"][name]["position"], frames[0]["fingers"][name]["position"]) for name in ("F1", "F2")}
+    summary = {
+        "parameter_range": [0.0, depth],
+        "counts": {"A": len(events), "B": 0, "C": 0, "D": 0},
+        "work": frames[-1]["work"],
+        "translations": {name: translation.tolist() for name, translation in translations.items()},
+        "force_along_translation": {
+            name: {edge: float(np.dot(frames[k]["fingers"][name]["force"], translation) / np.linalg.norm(translation)) for edge, k in (("start", 0), ("end", -1))}
+            for name, translation in translations.items()
+        },
+    }
     return {
         "schema": 1,
         "analysis": "frictional",
@@ -48,10 +59,10 @@ def frictional_document(mesh: Mesh2D, n_frames: int, thickness_m: float = 0.01) 
         "events": events,
         "frames": frames,
         "trajectories": {name: [f["fingers"][name]["position"] for f in frames] for name in ("F1", "F2")},
-        "phases": {"squeeze": {
-            "parameter_range": [0.0, depth],
-            "translations": {name: (np.subtract(frames[-1]["fingers"][name]["position"], frames[0]["fingers"][name]["position"])).tolist() for name in ("F1", "F2")},
-        }},
+        "phases": {"squeeze": summary},
+        "work": summary["work"],
+        "counts": summary["counts"],
+        "force_along_translation": summary["force_along_translation"],
     }
 
 

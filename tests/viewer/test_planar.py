@@ -3,12 +3,13 @@
 import numpy as np
 import pytest
 
+from app.results import parse_result
 from app.viewer.planar import model_from_frictional_result
 
 
 @pytest.fixture(scope="module")
 def model(resist_document):
-    return model_from_frictional_result(resist_document)
+    return model_from_frictional_result(parse_result(resist_document))
 
 
 def test_frames_and_events_follow_the_document(model, resist_document):

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from app.pickup import rested_mesh
+from app.results import parse_result
 from app.scenario import load_scenario
-from app.solve import solve_scenario
+from app.solve import solve_result, solve_scenario
 from solver.fem import GRAVITY
 from app.viewer.commands import (
     Cancel, DragPlacement, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, ShowResult, StepEvent, TogglePlay,
@@ -442,7 +443,7 @@ def test_pickup_frame_change_is_one_batch(pickup_viewer, pickup_document):
 def test_a_pickup_result_is_shown_from_the_console_command(viewer, pickup_document):
     session = viewer.session
     scenario = load_scenario(EXAMPLES / "pickup_sphere.json")
-    session.submit(ShowResult(scenario, pickup_document, "run 7: pickup_sphere"))
+    session.submit(ShowResult(scenario, parse_result(pickup_document), "run 7: pickup_sphere"))
     assert session.wait_idle()
     assert session.scenario == scenario and session.model.status == pickup_document["status"]
     assert len(session.model.frames) == len(pickup_document["frames"]) and session.model.table_height_m == pickup_document["table"]["height"]
@@ -492,9 +493,9 @@ def small_pickup(tmp_path):
     solved = []
 
     def solve(scenario, progress=None):
-        document = solve_scenario(scenario, progress)
-        solved.append((scenario, document))
-        return document
+        result = solve_result(scenario, progress)
+        solved.append((scenario, result.model_dump(mode="json")))
+        return result
 
     app = start_viewer(tmp_path, solve=solve, scenario=path)
     yield app, solved
@@ -604,7 +605,7 @@ def test_a_pickup_run_is_cancelled_inside_the_solver(tmp_path):
             progress(phase, fraction)
 
         try:
-            return solve_scenario(scenario, gated)
+            return solve_result(scenario, gated)
         except Exception as error:
             outcome["raised"] = type(error).__name__
             raise

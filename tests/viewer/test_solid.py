@@ -1,14 +1,15 @@
-"""The 3D pickup adapter on its own: a result document → SceneModel."""
+"""The 3D pickup adapter on its own: a result → SceneModel."""
 
 import copy
 
 import numpy as np
 
+from app.results import parse_result
 from app.viewer.solid import model_from_pickup_result
 
 
 def test_labels_events_and_frames_follow_the_document(pickup_document):
-    model = model_from_pickup_result(pickup_document)
+    model = model_from_pickup_result(parse_result(pickup_document))
     assert len(model.frames) == len(pickup_document["frames"]) and model.status == pickup_document["status"]
     for k, raw in enumerate(pickup_document["frames"]):
         if raw["events"]:
@@ -28,8 +29,8 @@ def test_a_pickup_that_stops_at_rest_still_makes_a_model(pickup_document):
     assert kept == set(range(len(document["events"]))), "rest events come first"
     document["phases"] = {"rest": document["phases"]["rest"]}
     document["trajectories"] = {"F1": [], "F2": []}
-    document["status"] = "failed"
-    model = model_from_pickup_result(document)
-    assert all(not f.fingers for f in model.frames) and model.status == "failed"
+    document["status"] = "no_force_closure"
+    model = model_from_pickup_result(parse_result(document))
+    assert all(not f.fingers for f in model.frames) and model.status == "no_force_closure"
     assert all(len(path) == 0 for path in model.trajectories_m.values())
     assert np.all(model.plots.x == 0.0) and all(np.all(w == 0.0) for w in model.plots.work_j.values())

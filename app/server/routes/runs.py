@@ -13,8 +13,9 @@ from app.server.audit import audit
 from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import RunRow, ScenarioRow, utc_now
 from app.server.routes.common import PathId, first_or_404, get_or_404, progress_stream, public_columns
+from app.results import ResultError, parse_result
 from app.scenario import ScenarioError, parse_scenario
-from app.server.schemas import ErrorPublic, RunCreate, RunList, RunPublic, ScenarioDocument, ViewerLink
+from app.server.schemas import ErrorPublic, ResultDocument, RunCreate, RunList, RunPublic, ScenarioDocument, ViewerLink
 from app.viewer.commands import ShowResult
 from app.server.workers.solver import QueueFull
 
@@ -89,13 +90,17 @@ def show_in_viewer(run_id: PathId, user: Viewer, services: ServicesDep, session:
         scenario = parse_scenario(run.scenario_document)
     except ScenarioError as error:
         raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id}'s scenario no longer parses: {error}") from None
-    services.viewer.session.submit(ShowResult(scenario, json.loads(run.result), f"run {run_id}: {run.scenario_name}"))
+    try:
+        result = parse_result(run.result)
+    except ResultError as error:
+        raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id}'s result no longer parses: {error}") from None
+    services.viewer.session.submit(ShowResult(scenario, result, f"run {run_id}: {run.scenario_name}"))
     return ViewerLink(viewer_url=services.viewer_url)
 
 
-@router.get("/{run_id}/result", responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
+@router.get("/{run_id}/result", response_model=ResultDocument, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
 def read_result(run_id: PathId, user: Viewer, session: ReadSession) -> Response:
-    """The solver's result document (docs/reference/scenario-format.md), exactly as stored."""
+    """The solver's result document (`ResultDocument`, docs/reference/scenario-format.md), exactly as stored."""
     run = get_or_404(session, RunRow, run_id, "run")
     if run.state != "solved" or run.result is None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id} has no result: it is {run.state}")

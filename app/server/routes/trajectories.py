@@ -10,6 +10,7 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Request, status
 from sqlalchemy import select
 
+from app.results import ResultError, parse_result
 from app.server.audit import audit
 from app.server.deps import (
     Operator,
@@ -59,7 +60,8 @@ def trajectory_public(row: TrajectoryRow) -> TrajectoryPublic:
 def rebuild(run: RunRow, row: TrajectoryRow) -> Trajectory:
     """The trajectory recomputed from the stored result (the executor runs this, not the client's copy)."""
     assert run.result is not None
-    return Trajectory.from_result(json.loads(run.result), mode=row.mode, speed_m_s=row.speed_m_s, accel_m_s2=row.accel_m_s2)  # type: ignore[arg-type]
+    paths = parse_result(run.result).fingertip_paths()
+    return Trajectory.from_paths(paths, mode=row.mode, speed_m_s=row.speed_m_s, accel_m_s2=row.accel_m_s2)  # type: ignore[arg-type]
 
 
 def current_plan(services: Services, run: RunRow | None, row: TrajectoryRow, speed_scale: float = 1.0,
@@ -71,7 +73,7 @@ def current_plan(services: Services, run: RunRow | None, row: TrajectoryRow, spe
         return None, f"trajectory {row.id} is not valid for the configured rig '{services.rig.name}'"
     try:
         trajectory = rebuild(run, row)
-    except TrajectoryFormatError as error:
+    except (ResultError, TrajectoryFormatError) as error:
         return None, f"trajectory {row.id} cannot be rebuilt from run {run.id}: {error}"
     if trajectory.sha256() != row.sha256:
         return None, f"trajectory {row.id} rebuilt from its run hashes to {trajectory.sha256()}, not {row.sha256}"
@@ -127,8 +129,9 @@ def derive_trajectory(
     if run.state != "solved" or run.result is None:
         raise HTTPException(status.HTTP_409_CONFLICT, f"run {run_id} is {run.state}; trajectories come from solved runs")
     try:
-        trajectory = Trajectory.from_result(json.loads(run.result), mode=body.mode, speed_m_s=body.speed_m_s, accel_m_s2=body.accel_m_s2)
-    except TrajectoryFormatError as error:
+        paths = parse_result(run.result).fingertip_paths()
+        trajectory = Trajectory.from_paths(paths, mode=body.mode, speed_m_s=body.speed_m_s, accel_m_s2=body.accel_m_s2)
+    except (ResultError, TrajectoryFormatError) as error:
         raise HTTPException(status.HTTP_409_CONFLICT, f"result of run {run_id} gives no trajectory: {error}") from None
     report = services.rig.validate(trajectory)
     sha256 = trajectory.sha256()
