@@ -115,6 +115,7 @@ def pickup_parameters(scenario: PickupScenario, mesh_nodes: np.ndarray) -> Picku
         lift_height=plan.lift_height,
         step_fraction=scenario.solver.step_fraction,
         max_events=scenario.solver.max_events,
+        placement=fingers.placement,
     )
 
 

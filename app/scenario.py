@@ -277,7 +277,7 @@ class SolidMaterial(Strict):
 
 
 class Fingertip(Strict):
-    """A fingertip's first contact: a surface `node` id, or a `point` snapped to the nearest surface node."""
+    """A fingertip's first contact: a surface `node` id or a `point` (placed by `PickupFingers.placement`)."""
 
     model_config = ConfigDict(json_schema_extra=ONE_PLACEMENT)
 
@@ -296,6 +296,12 @@ class PickupFingers(Strict):
     F2: Fingertip
     tip_radius: PositiveLength = Field(description="radius of both hemispherical tips, m")
     mu: float = Field(gt=0.0, description="μ_F, object–fingertip")
+    placement: Literal["surface", "node"] = Field(
+        default="surface",
+        description="where the tips first touch the rested solid: 'surface', at the surface point nearest to each "
+        "finger's point or node (the same grasp on every mesh), or 'node', at the nearest surface node (the thesis' "
+        "p_i, p_j: the grasp moves with the mesh by up to half a surface spacing)",
+    )
 
 
 class PickupPlan(Strict):

@@ -1,7 +1,8 @@
 """Convergence study of the pickup's lift decision on the §5.5 set-up (issue 13).
 
 For spheres of increasing surface resolution (the thesis' 328 vertices, then uniform meshes), each
-in a fresh process:
+in a fresh process, the fingertips placed by `--placement` (default "surface": the same grasp on
+every mesh; "node": at the surface nodes nearest to the finger points, as the thesis):
 
 - the physical lift test (`lift_criterion="trial"`): the lift depth (the squeeze depth of the first
   configuration from which lifting succeeds), the lift height at release, the number of trial lifts
@@ -33,7 +34,7 @@ PARAMETERS = dict(
 )
 
 
-def run_case(resolution: int, queue) -> None:
+def run_case(resolution: int, placement: str, queue) -> None:
     from solver.mesh3d import sphere_mesh
     from solver.pickup import PickupParameters, pick_up, resting_solid
 
@@ -42,7 +43,7 @@ def run_case(resolution: int, queue) -> None:
     solid = resting_solid(mesh, SPHERE["E"], SPHERE["nu"], SPHERE["mass"])
     prepared = time.perf_counter()
     row = {"resolution": resolution, "nodes": mesh.n_nodes, "prepare_s": prepared - start}
-    trial = pick_up(solid, PickupParameters(**PARAMETERS, lift_criterion="trial"))
+    trial = pick_up(solid, PickupParameters(**PARAMETERS, lift_criterion="trial", placement=placement))
     row.update(
         status=trial.status, reason=trial.reason, lift_depth=trial.lift_depth, release_height=trial.release_height,
         trials=len(trial.lift_tests), trial_s=time.perf_counter() - prepared,
@@ -51,7 +52,7 @@ def run_case(resolution: int, queue) -> None:
     )
     for criterion in ("area", "count"):
         tic = time.perf_counter()
-        held = pick_up(solid, PickupParameters(**{**PARAMETERS, "eta": 1e-9}, lift_criterion=criterion))
+        held = pick_up(solid, PickupParameters(**{**PARAMETERS, "eta": 1e-9}, lift_criterion=criterion, placement=placement))
         valid = [test for test in held.lift_tests if test.contacts >= 3 and "underconstrained" not in test.reason]
         best = min(valid, key=lambda test: test.ratio) if valid else None
         row[criterion] = {
@@ -81,12 +82,16 @@ def svg_plot(rows: list[dict]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--resolutions", type=int, nargs="+", default=[328, 1000, 2000])
+    parser.add_argument(
+        "--placement", choices=("surface", "node"), default="surface",
+        help="tips at the surface points nearest to the finger points (the same grasp on every mesh) or at the nearest nodes (the thesis)",
+    )
     parser.add_argument("--out", type=Path, default=Path("bench/out/lift_convergence"))
     args = parser.parse_args()
     rows = []
     for resolution in args.resolutions:
         queue = multiprocessing.get_context("spawn").Queue()
-        process = multiprocessing.get_context("spawn").Process(target=run_case, args=(resolution, queue))
+        process = multiprocessing.get_context("spawn").Process(target=run_case, args=(resolution, args.placement, queue))
         process.start()
         rows.append(queue.get())
         process.join()

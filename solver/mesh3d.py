@@ -156,10 +156,17 @@ class Mesh3D:
 
 # --------------------------------------------------------------------------- geometry and quality
 def distance_to_surface(nodes: np.ndarray, surface: np.ndarray, point) -> float:
-    """Distance (m) from `point` (3,) to a triangulated surface (nodes (n, 3), triangles (f, 3)).
+    """Distance (m) from `point` (3,) to a triangulated surface (nodes (n, 3), triangles (f, 3))."""
+    closest, _ = closest_surface_point(nodes, surface, point)
+    return float(np.linalg.norm(np.asarray(point, dtype=float) - closest))
 
-    Per triangle: the distance to its plane when the point projects inside it, else to the nearest
-    of its three edges (the closest point of a triangle is on its boundary when the projection is not).
+
+def closest_surface_point(nodes: np.ndarray, surface: np.ndarray, point) -> tuple[np.ndarray, int]:
+    """The point (3,) of a triangulated surface (nodes (n, 3), triangles (f, 3)) nearest to `point`
+    (3,), and the index of the triangle it lies on.
+
+    Per triangle: the projection on its plane when it falls inside, else the nearest point of its
+    three edges (the closest point of a triangle is on its boundary when the projection is not).
     """
     p = np.asarray(point, dtype=float)
     a, b, c = (nodes[surface[:, k]] for k in range(3))
@@ -170,13 +177,15 @@ def distance_to_surface(nodes: np.ndarray, surface: np.ndarray, point) -> float:
     v = np.einsum("ij,ij->i", np.cross(ap, ac), normal) / area2
     w = np.einsum("ij,ij->i", np.cross(ab, ap), normal) / area2
     inside = (v >= 0) & (w >= 0) & (v + w <= 1)
-    plane = np.abs(np.einsum("ij,ij->i", ap, normal)) / np.sqrt(area2)
-    best = np.min(plane[inside]) if np.any(inside) else np.inf
+    candidates = [np.where(inside[:, None], p - (np.einsum("ij,ij->i", ap, normal) / area2)[:, None] * normal, np.inf)]
     for start, end in ((a, b), (b, c), (c, a)):
         edge = end - start
         along = np.clip(np.einsum("ij,ij->i", p - start, edge) / np.einsum("ij,ij->i", edge, edge), 0.0, 1.0)
-        best = min(best, float(np.min(np.linalg.norm(p - start - along[:, None] * edge, axis=1))))
-    return float(best)
+        candidates.append(start + along[:, None] * edge)
+    points = np.stack(candidates)  # (4, f, 3)
+    distances = np.linalg.norm(points - p, axis=2)
+    which, triangle = np.unravel_index(int(np.argmin(distances)), distances.shape)
+    return points[which, triangle].copy(), int(triangle)
 
 
 def boundary_faces(tets: np.ndarray) -> np.ndarray:

@@ -11,9 +11,13 @@
    each plane contact whose force leaves its cone (μ_P) slides along the fixed α̂_k of (5.11) with
    its force on the cone (event C), contacts that would pull are released (event B). It ends with
    every plane force compressive and in its cone and the weight carried.
-3. Squeeze ρ(d̂₁, s·d̂₂) with hemispherical fingertips placed on the rested solid at p_i, p_j
-   (touching it from outside along the deformed surface normal), event-driven (events A–D on
-   both fingertips and the plane).
+3. Squeeze ρ(d̂₁, s·d̂₂) with hemispherical fingertips placed on the rested solid, event-driven
+   (events A–D on both fingertips and the plane). By `placement`: "surface" (default), each tip
+   touches the rested surface at its point nearest to the finger point, from outside along that
+   triangle's normal, whatever the mesh (the nodes near it join as the squeeze reaches them); "node",
+   the thesis' choice, each tip touches the surface node p_i, p_j nearest to the finger point along
+   the vertex normal: the grasp then moves with the mesh, by up to half a surface spacing (on the
+   §5.5 set-up that moves the lift depth by up to 18 %, docs/validation/lift-convergence.md).
 4. Lift test (§5.4.3), by `lift_criterion`:
    - "trial" (default): lifting from the configuration succeeds (step 5 run from it ends
      "lifted"); trials every `trial_spacing` of squeeze, then bisection of the last spacing
@@ -61,7 +65,7 @@ from solver.events3d import (
     initial_solid_state,
 )
 from solver.fem import gravity_loads, tetrahedral_stiffness
-from solver.mesh3d import Mesh3D
+from solver.mesh3d import Mesh3D, closest_surface_point, distance_to_surface
 from solver.reduced import ContactReduction
 from solver.tips3d import HemisphericalTip, TablePlane
 
@@ -74,13 +78,17 @@ CONE_TOLERANCE = 1e-9
 """Relative margin of the lift test's cone check: |f_t| > μ f_n (1 + CONE_TOLERANCE) is outside."""
 Status = Literal["lifted", "slipped", "too_deep", "no_force_closure", "not_released"]
 LiftCriterion = Literal["trial", "area", "count"]
+Placement = Literal["surface", "node"]
 
 
 @dataclass(frozen=True)
 class PickupParameters:
     """Inputs of Algorithm 2 besides the solid.
 
-    finger_points: (2, 3) points (m, object frame) snapped to the nearest surface nodes p_i, p_j
+    finger_points: (2, 3) points (m, object frame) where the fingertips touch the rested solid
+    placement: "surface" (at the surface point nearest to each finger point, default) or "node" (at
+        the nearest surface node, the thesis' p_i, p_j); the nearest nodes are p_i, p_j of the
+        force-closure test either way
     tip_radius: fingertip radius, m; mu_finger, mu_table: μ_F and μ_P
     d1, d2: squeeze directions (normalised); s: F2's speed relative to F1 (ρ(d̂₁, s·d̂₂))
     max_depth: the squeeze limit on ρ, m; eta: the lift-test threshold η on the sliding fraction
@@ -105,8 +113,11 @@ class PickupParameters:
     trial_spacing: float | None = None
     step_fraction: float = 0.02
     max_events: int = 5000
+    placement: Placement = "surface"
 
     def __post_init__(self) -> None:
+        if self.placement not in ("surface", "node"):
+            raise ValueError(f"placement must be 'surface' or 'node', got {self.placement!r}")
         if self.trial_spacing is not None and not (np.isfinite(self.trial_spacing) and self.trial_spacing > 0):
             raise ValueError(f"trial_spacing (m) must be positive and finite, got {self.trial_spacing}")
         for name in ("tip_radius", "max_depth", "lift_height"):
@@ -298,11 +309,19 @@ def surface_vertex_normals(nodes: np.ndarray, surface: np.ndarray) -> np.ndarray
     return np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
 
 
-def place_fingers(solid: RestingSolid, rest: SolidState, finger_nodes: tuple[int, int], radius: float) -> np.ndarray:
-    """Tip centres (2, 3): each tip touches its node of the rested solid from outside along the surface normal."""
+def place_fingers(
+    solid: RestingSolid, rest: SolidState, finger_nodes: tuple[int, int], radius: float,
+    points: np.ndarray | None = None,
+) -> np.ndarray:
+    """Tip centres (2, 3) on the rested solid, touching it from outside: at its surface points
+    nearest to `points` (2, 3), m, along the surface normal there (`_touching_center`), or without
+    `points` at the `finger_nodes` along the vertex normals."""
     deformed = solid.mesh.nodes + rest.displacements
     normals = surface_vertex_normals(deformed, solid.mesh.surface)
-    centers = np.array([deformed[node] + radius * normals[node] for node in finger_nodes])
+    if points is None:
+        centers = np.array([deformed[node] + radius * normals[node] for node in finger_nodes])
+    else:
+        centers = np.array([_touching_center(deformed, solid.mesh.surface, normals, point, radius) for point in points])
     surface = solid.mesh.surface_nodes
     size = float(np.ptp(solid.mesh.nodes, axis=0).max())
     for name, node, center in zip(BODY_NAMES, finger_nodes, centers):
@@ -314,6 +333,30 @@ def place_fingers(solid: RestingSolid, rest: SolidState, finger_nodes: tuple[int
                 "use a smaller tip_radius"
             )
     return centers
+
+
+def _touching_center(nodes: np.ndarray, surface: np.ndarray, normals: np.ndarray, point: np.ndarray, radius: float) -> np.ndarray:
+    """The centre (3,) of a sphere of `radius` that touches the triangulated surface (nodes (n, 3),
+    triangles (f, 3), vertex normals (n, 3)) without overlapping it, on the line through the surface
+    point q nearest to `point` along the surface normal there (the vertex normals interpolated at q:
+    the smooth surface's normal to second order in the spacing, where a triangle's own normal is off
+    by up to a spacing over the radius of curvature)."""
+    q, triangle = closest_surface_point(nodes, surface, point)
+    corners = surface[triangle]
+    ab, ac, aq = nodes[corners[1]] - nodes[corners[0]], nodes[corners[2]] - nodes[corners[0]], q - nodes[corners[0]]
+    gram = np.array([[ab @ ab, ab @ ac], [ab @ ac, ac @ ac]])
+    v, w = np.linalg.solve(gram, [aq @ ab, aq @ ac])  # barycentric coordinates of q
+    normal = (1 - v - w) * normals[corners[0]] + v * normals[corners[1]] + w * normals[corners[2]]
+    normal /= np.linalg.norm(normal)
+    # Out along the normal until the sphere no longer overlaps the faceted surface (its distance to it is the radius).
+    low, high = radius, 2.0 * radius
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        if distance_to_surface(nodes, surface, q + middle * normal) < radius:
+            low = middle
+        else:
+            high = middle
+    return q + high * normal
 
 
 def grasp_problem(solid: RestingSolid, parameters: PickupParameters) -> SolidProblem:
@@ -423,16 +466,18 @@ def lift_test(
     return LiftTest(state.parameter, len(current.nodes), 0, False, "finger contacts do not settle", tuple(current.nodes.tolist()), criterion=criterion)
 
 
-def squeeze_state(problem: SolidProblem, rest: SolidState, centers: np.ndarray, finger_nodes: tuple[int, int]) -> SolidState:
-    """The rested solid with both fingertips touching it (all contacts sticking), parameter 0."""
+def squeeze_state(
+    problem: SolidProblem, rest: SolidState, centers: np.ndarray, finger_nodes: tuple[int, int], placement: Placement = "node"
+) -> SolidState:
+    """The rested solid with both fingertips touching it (all contacts sticking), parameter 0: at
+    `finger_nodes` ("node" placement), or between nodes ("surface": no finger contact yet)."""
     table_nodes = rest.nodes.tolist()
     for name, node in zip(BODY_NAMES, finger_nodes):
         if node in table_nodes:
             raise ValueError(f"fingers.{name}: node {node} already touches the table")
     all_centers = np.vstack([centers, rest.centers[:1]])
-    return initial_solid_state(
-        problem, all_centers, [[finger_nodes[0]], [finger_nodes[1]], table_nodes], rest.displacements, load_factor=1.0
-    )
+    tips = [[finger_nodes[0]], [finger_nodes[1]]] if placement == "node" else [[], []]
+    return initial_solid_state(problem, all_centers, [*tips, table_nodes], rest.displacements, load_factor=1.0)
 
 
 def pick_up(
@@ -469,8 +514,9 @@ def pick_up(
     phases = {"rest": rest}
 
     tic = time.perf_counter()
-    centers = place_fingers(solid, rest.state, finger_nodes, parameters.tip_radius)
-    start = squeeze_state(problem, rest.state, centers, finger_nodes)
+    points = None if parameters.placement == "node" else np.asarray(parameters.finger_points, dtype=float)
+    centers = place_fingers(solid, rest.state, finger_nodes, parameters.tip_radius, points)
+    start = squeeze_state(problem, rest.state, centers, finger_nodes, parameters.placement)
     d1 = np.asarray(parameters.d1, float) / np.linalg.norm(parameters.d1)
     d2 = np.asarray(parameters.d2, float) / np.linalg.norm(parameters.d2)
     velocities = np.vstack([d1, parameters.s * d2, np.zeros(3)])

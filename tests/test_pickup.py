@@ -34,7 +34,7 @@ def thesis_run():
     parameters = PickupParameters(
         finger_points=(fingers.F1.point, fingers.F2.point), tip_radius=fingers.tip_radius, mu_finger=fingers.mu,
         mu_table=plan.table_mu, d1=plan.d1, d2=plan.d2, s=plan.s, max_depth=plan.max_depth, eta=plan.eta,
-        lift_height=plan.lift_height, lift_criterion="count",
+        lift_height=plan.lift_height, lift_criterion="count", placement=fingers.placement,
     )
     result = pick_up(solid, parameters)
     return scenario, solid, parameters, result, pickup_result(scenario, result).model_dump(mode="json")
