@@ -15,6 +15,7 @@ from solver.pickup import (
     PickupParameters,
     lift_test,
     pick_up,
+    place_fingers,
     resting_configuration,
     resting_solid,
     table_body,
@@ -283,6 +284,29 @@ def test_hertz_sphere_on_the_plane(resolution, bound):
     spacing = np.sqrt(8 * np.pi / np.sqrt(3) / resolution) * RADIUS
     assert abs(radius - hertz) <= spacing
     assert abs(radius - hertz) <= bound * hertz
+
+
+def test_surface_placement_is_the_same_grasp_on_every_mesh():
+    """'surface' placement puts the tips of the §5.5 finger points at the same place on the 328- and
+    the 1,000-vertex sphere (within 1 mm: what the resting pose's turn and the faceting leave),
+    touching the faceted surface without overlap; 'node' placement moves them with the nearest nodes,
+    here by more than 2 mm."""
+    points = np.array([(-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)])
+    placed = {}
+    for resolution, coarsening in ((328, 2.0), (1000, 1.0)):
+        solid = resting_solid(sphere_mesh(RADIUS, resolution, interior_coarsening=coarsening), E, NU, MASS)
+        rest = resting_configuration(solid, MU).state
+        surface = solid.mesh.surface_nodes
+        nodes = tuple(int(surface[np.argmin(np.linalg.norm(solid.mesh.nodes[surface] - p, axis=1))]) for p in points)
+        placed[resolution] = {
+            "surface": place_fingers(solid, rest, nodes, 0.02, points), "node": place_fingers(solid, rest, nodes, 0.02)
+        }
+        deformed = solid.mesh.nodes + rest.displacements
+        for center in placed[resolution]["surface"]:
+            gaps = np.linalg.norm(deformed[surface] - center, axis=1) - 0.02
+            assert gaps.min() >= 0.0 and gaps.min() < 0.1 * np.sqrt(4 * np.pi * RADIUS**2 / resolution)
+    moved = {kind: np.linalg.norm(placed[328][kind] - placed[1000][kind], axis=1).max() for kind in ("surface", "node")}
+    assert moved["surface"] < 1e-3 and moved["node"] > 2e-3
 
 
 def test_no_force_closure_and_too_deep(small_solid):
