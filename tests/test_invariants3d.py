@@ -105,13 +105,14 @@ def test_unbalanced_forces_are_refused(frame):
 
 
 def test_two_refinements_lift_at_depths_within_five_percent():
-    """The trial lift test's decision on the §5.5 set-up: the thesis' mesh and a finer uniform one
-    both lift, at squeeze depths within 5 % (the README's convergence study: 13.98, 14.22, 13.93,
-    12.52, 12.20 mm at 328, 500, 700, 1000, 2000 surface vertices)."""
+    """The trial lift test's decision on the §5.5 set-up, the tips placed at the same surface points on
+    every mesh: the thesis' mesh and a finer uniform one both lift, at squeeze depths within 5 %
+    (the convergence study, docs/validation/lift-convergence.md: 14.82, 14.46, 14.20, 14.22 mm at
+    328, 500, 700, 1,000 surface vertices)."""
     depths = []
     for resolution, coarsening in ((328, 2.0), (500, 1.0)):
         solid = resting_solid(sphere_mesh(0.05, resolution, interior_coarsening=coarsening), 5e4, 0.03, 0.42)
-        result = pick_up(solid, PickupParameters(**PARAMETERS))
+        result = pick_up(solid, PickupParameters(**{**PARAMETERS, "placement": "surface"}))
         assert result.status == "lifted", result.reason
         depths.append(result.lift_depth)
     assert abs(depths[1] - depths[0]) <= 0.05 * depths[1]
