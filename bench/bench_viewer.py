@@ -32,7 +32,8 @@ from app.viewer.scene import GraspScene, ViewOptions  # noqa: E402
 from app.viewer.scene_data import FingerPose, FrameView, SceneModel  # noqa: E402
 from app.viewer.server import ViewerApp, ViewerConfig  # noqa: E402
 from app.viewer.solid import hemisphere_tip, solid_geometry  # noqa: E402
-from tests.viewer.conftest import EXAMPLES, canned_solve, run_to_completion  # noqa: E402
+from tests.viewer.conftest import EXAMPLES, run_to_completion  # noqa: E402
+from tests.viewer.solves import CannedSolve  # noqa: E402
 from tests.viewer.synthetic import box_tetrahedra, frictional_document, sheet_mesh  # noqa: E402
 from tests.viewer.wire import WireClient  # noqa: E402
 
@@ -90,7 +91,7 @@ def row(label: str, nodes: int, vertices: int, server_s: list[float], arrival_s:
 
 def bench_session(label: str, scenario: Path, document: dict, repeats: int, folder: Path) -> str:
     """Frame switches through the session's writer of a viewer on `scenario` whose Run shows `document`."""
-    app = ViewerApp(ViewerConfig(port=0, scenario=scenario, saved_dir=folder), solve=canned_solve(document))
+    app = ViewerApp(ViewerConfig(port=0, scenario=scenario, saved_dir=folder), solve=CannedSolve.of(document))
     try:
         session = app.session
         run_to_completion(session)

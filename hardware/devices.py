@@ -1,4 +1,4 @@
-"""The interfaces the executor drives; drivers and simulated devices both implement them."""
+"""The interfaces the executor drives; the drivers implement them (on real links, on the emulators, and on the simulated rig)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from hardware.adept.simple_message import CobraPose, RobotStatus
 
 
 class ArmDevice(Protocol):
-    """The Cobra carrying F1 (``AdeptCobra`` or ``SimulatedCobra``)."""
+    """The Cobra carrying F1 (``AdeptCobra``)."""
 
     def move_line(
         self, pose: CobraPose, speed_mm_s: float, accel_pct: float, timeout_s: float, *, tolerance_mm: float | None = None,
@@ -28,7 +28,7 @@ class ArmDevice(Protocol):
 
 
 class FingerDevice(Protocol):
-    """The Barrett finger pushing F2 (``BarrettHand`` or ``SimulatedBarrettFinger``)."""
+    """The Barrett finger pushing F2 (``BarrettHand``)."""
 
     def wake(self) -> None: ...
 

@@ -2,9 +2,10 @@
 
 ``read_rig`` makes read-only exchanges only (STATUS, CART_POSE, ``FGET P``/``OT``/``CT``) and says
 in operator words what stands between the rig and an execution. ``planned_frames`` runs the plan
-through the real drivers and executor against fresh emulators started in the state just read, so
-its frames are the bytes the execution would write; the emulators have no object between the
-fingers, so a strain stop on the real rig would end a squeeze earlier than this shows.
+through the real drivers and executor against a fresh simulated rig (the emulators, in process)
+started in the state just read, so its frames are the bytes the execution would write; the
+emulators have no object between the fingers, so a strain stop on the real rig would end a
+squeeze earlier than this shows.
 """
 
 from __future__ import annotations
@@ -12,13 +13,12 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
-from contextlib import ExitStack
 from dataclasses import dataclass
 from typing import cast
 
 from hardware.adept.driver import readiness_problems
 from hardware.adept.simple_message import CobraPose, RobotStatus
-from hardware.backends import real_devices
+from hardware.backends import simulated_devices
 from hardware.barrett.driver import FingerLimits
 from hardware.calibration import RigCalibration
 from hardware.devices import ArmDevice, FingerDevice
@@ -27,7 +27,8 @@ from hardware.executor import Executor, ExecutorSettings
 from hardware.facts import DeviceFacts
 from hardware.plan import ExecutionPlan, check_cobra_line, check_workcell
 from hardware.recorder import Direction, ExchangeRecord, Recorder
-from hardware.replay import DeviceFrame, command_frames, fresh_emulators, render_frames
+from hardware.replay import DeviceFrame, command_frames, render_frames
+from hardware.simulated import SimulatedRig
 
 log = logging.getLogger(__name__)
 
@@ -167,17 +168,12 @@ def planned_frames(
     plan: ExecutionPlan, calibration: RigCalibration, facts: DeviceFacts, *, arm_pose: CobraPose, finger_counts: int,
     time_scale: float = DRY_RUN_TIME_SCALE,
 ) -> DryRun:
-    """Run ``plan`` through the real drivers and executor against fresh emulators (the arm at
+    """Run ``plan`` through the real drivers and executor against a fresh simulated rig (the arm at
     ``arm_pose``, the finger initialised at ``finger_counts``), ``time_scale`` times faster."""
     recorder = Recorder()
     failure = None
-    with ExitStack() as stack:
-        adept, barrett = stack.enter_context(
-            fresh_emulators(calibration, facts, arm_pose=arm_pose, finger_counts=finger_counts, time_scale=time_scale))
-        arm, finger = stack.enter_context(real_devices(
-            calibration, facts, recorder, adept_host="127.0.0.1", barrett_port=barrett.slave_path,
-            motion_port=adept.motion_port, system_port=adept.system_port,
-        ))
+    with SimulatedRig(calibration, facts, hand_initialized=True, arm_pose=arm_pose, finger_counts=finger_counts,
+                      time_scale=time_scale) as rig, simulated_devices(calibration, facts, recorder, rig=rig) as (arm, finger):
         try:
             Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=time_scale)).run(plan)
         except ExecutionAborted as exc:

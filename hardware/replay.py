@@ -36,7 +36,7 @@ from hardware.adept.simple_message import (
     MsgType,
     ReplyCode,
 )
-from hardware.barrett.emulator import BarrettEmulator
+from hardware.barrett.emulator import BarrettEmulator, motor_key
 from hardware.calibration import RigCalibration
 from hardware.errors import ConfigurationError, DeviceError
 from hardware.facts import DeviceFacts, load_facts
@@ -275,10 +275,6 @@ def render_frames(chosen: Sequence[DeviceFrame], facts: DeviceFacts) -> list[str
 
 
 # --- emulators ----------------------------------------------------------------------------------
-def _emulator_motor(motor: str) -> str:
-    return "4" if motor == "S" else motor
-
-
 @contextmanager
 def fresh_emulators(
     calibration: RigCalibration, facts: DeviceFacts, *, arm_pose: CobraPose, finger_counts: int,
@@ -289,7 +285,7 @@ def fresh_emulators(
         adept = stack.enter_context(AdeptEmulator(facts.adept, facts.cobra, time_scale=time_scale,
                                                   elbow=calibration.cobra.elbow, home=arm_pose))
         barrett = BarrettEmulator(facts.barrett, time_scale=time_scale, initialized=True)
-        barrett.motors[_emulator_motor(calibration.barrett.motor)].P = int(finger_counts)
+        barrett.motors[motor_key(calibration.barrett.motor)].P = int(finger_counts)
         stack.enter_context(barrett)
         yield adept, barrett
 

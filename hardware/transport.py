@@ -6,6 +6,10 @@ implements (``_write``, ``_read_some``, ``_close``) and log and record every fra
 closed or broken link raises ``LinkError``. With a ``MotionGate``, every write but a stop or a
 read-only query is made under the gate and refused (``StopEngaged``, nothing written) while the
 stop latch is engaged.
+
+Concrete transports: ``SerialTransport`` (the hand, or its emulator's pseudo-terminal),
+``TcpTransport`` (the Cobra's V+ server, or its emulator on 127.0.0.1) and ``LoopbackTransport``
+(one end of an in-process socket pair whose other end an emulator serves: the simulated rig).
 """
 
 from __future__ import annotations
@@ -203,20 +207,14 @@ class SerialTransport(Transport):
         self._serial.close()
 
 
-class TcpTransport(Transport):
-    """A TCP connection (the Cobra's V+ server, or the emulator on 127.0.0.1)."""
+class SocketTransport(Transport):
+    """A connected stream socket; ``address`` names its peer in messages."""
 
-    def __init__(
-        self, host: str, port: int, *, connect_timeout_s: float, device: str = "adept",
-        recorder: Recorder | None = None, gate: MotionGate | None = None,
-    ) -> None:
+    def __init__(self, sock: socket.socket, address: object, *, device: str, recorder: Recorder | None = None,
+                 gate: MotionGate | None = None) -> None:
         super().__init__(device, recorder, gate)
-        try:
-            self._socket = socket.create_connection((host, port), timeout=connect_timeout_s)
-        except OSError as exc:
-            raise LinkError(device, f"cannot connect to {host}:{port}: {exc}") from exc
-        self._socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.address = (host, port)
+        self._socket = sock
+        self.address = address
 
     def _write(self, data: bytes) -> None:
         try:
@@ -242,3 +240,27 @@ class TcpTransport(Transport):
         except OSError:
             pass
         self._socket.close()
+
+
+class TcpTransport(SocketTransport):
+    """A TCP connection (the Cobra's V+ server, or the emulator on 127.0.0.1)."""
+
+    def __init__(
+        self, host: str, port: int, *, connect_timeout_s: float, device: str = "adept",
+        recorder: Recorder | None = None, gate: MotionGate | None = None,
+    ) -> None:
+        try:
+            connected = socket.create_connection((host, port), timeout=connect_timeout_s)
+        except OSError as exc:
+            raise LinkError(device, f"cannot connect to {host}:{port}: {exc}") from exc
+        connected.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        super().__init__(connected, (host, port), device=device, recorder=recorder, gate=gate)
+
+
+class LoopbackTransport(SocketTransport):
+    """One end of an in-process socket pair (``socket.socketpair()``): no port, no pty, nothing leaves
+    the process; an emulator serves the other end (``AdeptEmulator.connect``, ``BarrettEmulator.attach``)."""
+
+    def __init__(self, sock: socket.socket, *, device: str, recorder: Recorder | None = None,
+                 gate: MotionGate | None = None) -> None:
+        super().__init__(sock, f"the in-process {device} emulator", device=device, recorder=recorder, gate=gate)

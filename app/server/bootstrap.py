@@ -7,13 +7,15 @@ import logging
 from collections.abc import Callable
 from pathlib import Path
 
-from sqlalchemy import func, select, update
+from sqlalchemy import func, select
 
 from app.scenario import ScenarioError, load_scenario
 from app.server.audit import audit
 from app.server.db import Database
 from app.server.models import RunRow, ScenarioRow, User, utc_now
+from app.server.states import RunState
 from app.server.security import Passwords, one_time_password
+from app.server.store import move_run
 
 log = logging.getLogger(__name__)
 
@@ -59,12 +61,12 @@ def load_examples(database: Database, examples_dir: Path) -> list[str]:
 
 def fail_interrupted_runs(database: Database) -> list[int]:
     """Runs a previous server left queued or solving lost their worker: mark them failed."""
+    unfinished = (RunState.QUEUED, RunState.SOLVING)
     with database.write_sessions.begin() as session:
-        left = list(session.scalars(select(RunRow.id).where(RunRow.state.in_(("queued", "solving")))))
-        if left:
-            session.execute(update(RunRow).where(RunRow.id.in_(left)).values(
-                state="failed", error="the server stopped before the solve finished", finished_at=utc_now()))
-            for run_id in left:
-                audit(session, "run.failed", actor=None, actor_name="server", target_type="run", target_id=run_id,
-                      outcome="failed", reason="server restarted")
+        left = list(session.scalars(select(RunRow.id).where(RunRow.state.in_(unfinished))))
+        for run_id in left:
+            move_run(session, run_id, unfinished, RunState.FAILED, error="the server stopped before the solve finished",
+                     finished_at=utc_now())
+            audit(session, "run.failed", actor=None, actor_name="server", target_type="run", target_id=run_id,
+                  outcome="failed", reason="server restarted")
     return left

@@ -37,11 +37,13 @@ from app.server.ratelimit import LoginLimits
 from app.server.rig import load_rig
 from app.server.routes import approvals, audit_log, auth, executions, runs, scenarios, stop, trajectories, users
 from app.server.routes import rig as rig_routes
+from app.server.routes.common import refusal_response
 from app.results import result_json_schema
 from app.scenario import scenario_json_schema
 from app.server.schemas import RESULT_DOCUMENT_SCHEMA, SCENARIO_DOCUMENT_SCHEMA, SCHEMA_MARKER, ErrorPublic, ServerInfo
 from app.server.security import make_passwords
 from app.server.services import LOGIN_WINDOW_S, Services
+from app.server.services.refusals import Refusal
 from app.server.models import utc_now
 from app.server.settings import ServerSettings, get_settings
 from app.server.routes.stop import audit_stop
@@ -49,7 +51,8 @@ from app.server.stop_latch import StopLatch
 from app.server.stop_lane import StopLane, audit_on
 from app.server.workers.execution import ExecutionManager
 from app.server.workers.progress import ProgressBoard
-from app.server.workers.solver import SolverPool
+from app.server.workers.solver import RunSolver
+from app.solve_pool import SolveLimits, SolvePool
 
 log = logging.getLogger(__name__)
 
@@ -67,10 +70,11 @@ def build_services(settings: ServerSettings) -> Services:
     database = open_database(settings.resolved_database_url)
     board = ProgressBoard()
     rig = load_rig(settings)
+    pool = SolvePool(workers=settings.solver_workers, queue_size=settings.solver_queue_size,
+                     limits=SolveLimits(time_limit_s=settings.solve_time_limit_s, memory_limit_mb=settings.solve_memory_limit_mb))
     return Services(
         settings=settings, database=database, passwords=make_passwords(settings), rig=rig, board=board,
-        solver=SolverPool(database, board, workers=settings.solver_workers, queue_size=settings.solver_queue_size,
-                          time_limit_s=settings.solve_time_limit_s, memory_limit_mb=settings.solve_memory_limit_mb),
+        solver=RunSolver(database, board, pool),
         executions=ExecutionManager(database, rig, board, settings.executions_dir,
                                     StopLatch(settings.data_dir / "stop-latch.json", rig.gate)),
         login_limits=LoginLimits.for_settings(settings, LOGIN_WINDOW_S),
@@ -90,16 +94,14 @@ def start_services(services: Services, announce: Callable[[str], None]) -> None:
         bootstrap.load_examples(services.database, settings.examples_dir)
     bootstrap.fail_interrupted_runs(services.database)
     services.executions.recover()
-    services.solver.start()
+    services.solver.pool.start()
     if settings.viewer:
         from app.viewer.server import ViewerApp, ViewerConfig
 
         settings.viewer_saved_dir.mkdir(parents=True, exist_ok=True)
-        viewer = ViewerApp(ViewerConfig(host="127.0.0.1", port=settings.viewer_port, examples_dir=settings.examples_dir,
-                                        saved_dir=settings.viewer_saved_dir))
-        services.viewer = viewer
-        services.viewer_url = viewer.url
-    services.urls = [f"http://{settings.host}:{settings.port}/"]
+        # The viewer's Run shares the console's solve pool: its queue, workers and limits.
+        services.viewer = ViewerApp(ViewerConfig(host="127.0.0.1", port=settings.viewer_port, examples_dir=settings.examples_dir,
+                                                 saved_dir=settings.viewer_saved_dir), pool=services.solver.pool)
     announce(f"softgrasp console: http://{settings.host}:{settings.port}/  (API {API_PREFIX}, schema {API_PREFIX}/openapi.json)")
     if services.viewer_url:
         announce(f"softgrasp viewer: {services.viewer_url}")
@@ -127,9 +129,10 @@ def stop_services(services: Services) -> None:
     services.executions.shutdown(timeout_s=10.0)
     if services.stop_lane is not None:
         services.stop_lane.close()
-    services.solver.close()
     if services.viewer is not None:
         services.viewer.stop()
+    services.solver.pool.close()
+    services.rig.close()
     services.passwords.close()
     services.database.dispose()
 
@@ -282,6 +285,8 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
     async def info(user: Viewer, services: ServicesDep) -> ServerInfo:
         return ServerInfo(version=VERSION, rig=services.rig.name, backend=services.settings.backend,
                           viewer_url=services.viewer_url, database=services.database.write_engine.dialect.name)
+
+    app.add_exception_handler(Refusal, refusal_response)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, error: RequestValidationError) -> JSONResponse:

@@ -1,9 +1,16 @@
-"""Tables (SQLAlchemy 2 declarative). API models live in ``schemas``: nothing here faces clients."""
+"""Tables (SQLAlchemy 2 declarative). API models live in ``schemas``: nothing here faces clients.
+
+A run's and an execution's ``state`` is an enum of ``app.server.states`` stored as its string value.
+The store accepts only the changes of state its transition tables allow: an ORM assignment of any
+other raises ``IllegalTransition`` (``app.server.store`` applies the same tables to its UPDATE
+statements), and a value outside the enum is refused when bound.
+"""
 
 from __future__ import annotations
 
 import unicodedata
 from datetime import datetime, timezone
+from enum import StrEnum
 from typing import Any
 
 from sqlalchemy import (
@@ -11,6 +18,16 @@ from sqlalchemy import (
     UniqueConstraint, text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, validates
+
+from app.server.states import (
+    EXECUTION_INITIAL,
+    EXECUTION_TRANSITIONS,
+    RUN_INITIAL,
+    RUN_TRANSITIONS,
+    ExecutionState,
+    RunState,
+    check_transition,
+)
 
 
 def utc_now() -> datetime:
@@ -34,6 +51,23 @@ class UtcDateTime(TypeDecorator[datetime]):
         if value is None:
             return None
         return value.replace(tzinfo=timezone.utc) if value.tzinfo is None else value.astimezone(timezone.utc)
+
+
+class StateType(TypeDecorator[StrEnum]):
+    """A state enum stored as its value (``String(16)``); anything else is refused when bound."""
+
+    impl = String(16)
+    cache_ok = True
+
+    def __init__(self, states: type[StrEnum]) -> None:
+        super().__init__()
+        self.states = states
+
+    def process_bind_param(self, value: Any, dialect: Any) -> str | None:
+        return None if value is None else self.states(value).value
+
+    def process_result_value(self, value: Any, dialect: Any) -> StrEnum | None:
+        return None if value is None else self.states(value)
 
 
 class Base(DeclarativeBase):
@@ -104,16 +138,13 @@ class MeshRow(Base):
     created_at: Mapped[datetime] = mapped_column(default=utc_now)
 
 
-RUN_STATES = ("queued", "solving", "solved", "failed", "cancelled")
-
-
 class RunRow(Base):
     __tablename__ = "runs"
     id: Mapped[int] = mapped_column(primary_key=True)
     scenario_id: Mapped[int | None] = mapped_column(ForeignKey("scenarios.id", ondelete="SET NULL"), index=True)
     scenario_name: Mapped[str] = mapped_column(String(128))
     scenario_document: Mapped[str] = mapped_column(Text)
-    state: Mapped[str] = mapped_column(String(16), index=True)
+    state: Mapped[RunState] = mapped_column(StateType(RunState), index=True)
     phase: Mapped[str | None] = mapped_column(String(64))
     progress_fraction: Mapped[float] = mapped_column(Float, default=0.0)
     error: Mapped[str | None] = mapped_column(Text)
@@ -122,6 +153,12 @@ class RunRow(Base):
     created_at: Mapped[datetime] = mapped_column(default=utc_now)
     started_at: Mapped[datetime | None]
     finished_at: Mapped[datetime | None]
+
+    @validates("state")
+    def _check_state(self, _name: str, state: RunState) -> RunState:
+        state = RunState(state)
+        check_transition("run", RUN_TRANSITIONS, RUN_INITIAL, self.state, state)
+        return state
 
 
 class TrajectoryRow(Base):
@@ -157,9 +194,6 @@ class ApprovalRow(Base):
     revoked_by: Mapped[int | None] = mapped_column(ForeignKey("users.id"))
 
 
-EXECUTION_STATES = ("executing", "succeeded", "aborted", "failed")
-
-
 class ExecutionRow(Base):
     __tablename__ = "executions"
     __table_args__ = (
@@ -173,7 +207,7 @@ class ExecutionRow(Base):
     trajectory_sha256: Mapped[str] = mapped_column(String(64))
     rig: Mapped[str] = mapped_column(String(64))
     backend: Mapped[str] = mapped_column(String(16))
-    state: Mapped[str] = mapped_column(String(16), index=True)
+    state: Mapped[ExecutionState] = mapped_column(StateType(ExecutionState), index=True)
     segment_count: Mapped[int]
     segments_completed: Mapped[int] = mapped_column(Integer, default=0)
     phase: Mapped[str | None] = mapped_column(String(16))
@@ -184,6 +218,12 @@ class ExecutionRow(Base):
     started_by: Mapped[int] = mapped_column(ForeignKey("users.id"))
     started_at: Mapped[datetime] = mapped_column(default=utc_now)
     finished_at: Mapped[datetime | None]
+
+    @validates("state")
+    def _check_state(self, _name: str, state: ExecutionState) -> ExecutionState:
+        state = ExecutionState(state)
+        check_transition("execution", EXECUTION_TRANSITIONS, EXECUTION_INITIAL, self.state, state)
+        return state
 
 
 class IdempotencyRow(Base):

@@ -23,7 +23,7 @@ from app.server.schemas import (
 )
 from app.server.settings import ServerSettings, SettingsError
 from hardware.adept.simple_message import CobraPose
-from hardware.backends import real_devices, simulated_devices, simulated_rig_state
+from hardware.backends import real_devices, simulated_devices
 from hardware.calibration import RigCalibration, load_calibration
 from hardware.devices import ArmDevice, FingerDevice
 from hardware.dryrun import DryRun, RigReading, plan_problems, planned_frames, read_rig
@@ -41,7 +41,7 @@ from hardware.plan import (
 )
 from hardware.recorder import Recorder
 from hardware.replay import describe_frame
-from hardware.simulated import SimulatedRigState
+from hardware.simulated import SimulatedRig
 from hardware.trajectory import Trajectory
 
 DEVICE_OF_FINGER = {"F1": "Adept Cobra 600 (arm)", "F2": "Barrett BH8-262 finger (linear mechanism)"}
@@ -54,14 +54,14 @@ HAND_STATE_FILE = "hand-state.json"
 @dataclass(frozen=True)
 class Rig:
     """``gate`` is the rig's motion gate: every device opened here writes through it. ``hand`` is
-    the hand's initialisation record; ``simulated_state`` the simulated rig's devices (arm pose,
-    finger counts, hand initialised, brake latch), which outlive one execution like real ones."""
+    the hand's initialisation record; ``simulated`` the simulated backend's emulators (arm pose,
+    finger counts, hand initialised, brake latch), which outlive one execution like real devices."""
 
     settings: ServerSettings
     calibration: RigCalibration
     facts: DeviceFacts
     hand: HandState
-    simulated_state: SimulatedRigState | None = None
+    simulated: SimulatedRig | None = None
     gate: MotionGate = field(default_factory=MotionGate)
 
     @property
@@ -83,15 +83,19 @@ class Rig:
         """Open both devices, writing through the rig's gate; closing them (every exit path) stops
         them. The hand is woken with a CR, never reset."""
         gate = self.gate
-        if self.settings.backend == "simulated":
-            return simulated_devices(self.calibration, self.facts, recorder, state=self.simulated_state,
-                                     time_scale=self.settings.device_time_scale, gate=gate)
+        if self.simulated is not None:
+            return simulated_devices(self.calibration, self.facts, recorder, rig=self.simulated, gate=gate)
         assert self.settings.adept_host is not None and self.settings.barrett_port is not None
         return real_devices(
             self.calibration, self.facts, recorder, adept_host=self.settings.adept_host,
             barrett_port=self.settings.barrett_port, motion_port=self.settings.adept_motion_port,
             system_port=self.settings.adept_system_port, gate=gate,
         )
+
+    def close(self) -> None:
+        """At server shutdown, once every device session has ended: stop the simulated rig's emulators."""
+        if self.simulated is not None:
+            self.simulated.close()
 
     def stop_devices(self, recorder: Recorder) -> None:
         """Connect and send stop to both devices (start-up recovery, /stop with nothing running).
@@ -228,6 +232,6 @@ def load_rig(settings: ServerSettings) -> Rig:
     facts = load_facts()
     if settings.backend == "simulated":
         # The simulated hand powers up with the server: not initialised, and the record in memory.
-        return Rig(settings, calibration, facts, HandState(None),
-                   simulated_rig_state(calibration, facts, hand_initialized=False))
+        simulated = SimulatedRig(calibration, facts, hand_initialized=False, time_scale=settings.device_time_scale)
+        return Rig(settings, calibration, facts, HandState(None), simulated.start())
     return Rig(settings, calibration, facts, HandState(settings.data_dir / HAND_STATE_FILE))

@@ -20,6 +20,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
+from app.server.states import ExecutionState, RunState
 from hardware.trajectory import MIN_ACCEL_M_S2, MIN_SPEED_M_S
 
 Role = Literal["viewer", "planner", "operator", "admin"]
@@ -162,7 +163,7 @@ class RunPublic(Output):
     id: int
     scenario_id: int | None
     scenario_name: str
-    state: Literal["queued", "solving", "solved", "failed", "cancelled"]
+    state: RunState
     phase: str | None
     progress_fraction: float
     error: str | None
@@ -304,7 +305,7 @@ class ExecutionPublic(Output):
     trajectory_sha256: str
     rig: str
     backend: str
-    state: Literal["executing", "succeeded", "aborted", "failed"]
+    state: ExecutionState
     segment_count: int
     segments_completed: int
     phase: str | None = Field(description="the last step completed: approach, segment, or a step of the retract")

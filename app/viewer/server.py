@@ -1,6 +1,8 @@
 """Serving the viewer: a viser server (its bundled client, no network needed) with the session on it.
 
-`ViewerApp` is usable alone (`softgrasp view`) or started and stopped from another server's lifespan.
+`ViewerApp` is usable alone (`softgrasp view`, with a solve pool of its own: one worker, no queue, the
+limits of `ViewerConfig.solve_limits`) or started and stopped from another server's lifespan (the console
+passes its own solve pool, so the viewer's Run is queued and limited like a run of the console).
 """
 
 from __future__ import annotations
@@ -13,12 +15,12 @@ from pathlib import Path
 
 import viser
 
-from app.scenario import load_scenario
-from app.solve import solve_result
-from app.viewer.commands import Run
+from app.results import Result
+from app.scenario import AnyScenario, load_scenario
+from app.solve_pool import SolveFunction, SolveLimits, SolvePool
+from app.viewer.commands import Run, ShowResult
 from app.viewer.library import BUNDLED_EXAMPLES, ScenarioLibrary
 from app.viewer.session import ViewerSession
-from app.viewer.solve_job import SolveFunction
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +35,8 @@ def default_saved_dir() -> Path:
 
 @dataclass(frozen=True)
 class ViewerConfig:
-    """Where to listen and which scenarios to offer. `port=0` lets the OS choose (see ViewerApp.port)."""
+    """Where to listen and which scenarios to offer. `port=0` lets the OS choose (see ViewerApp.port).
+    `solve_limits` bound each Run when the viewer has a solve pool of its own."""
 
     host: str = "127.0.0.1"
     port: int = 8080
@@ -41,13 +44,17 @@ class ViewerConfig:
     examples_dir: Path = BUNDLED_EXAMPLES
     saved_dir: Path = field(default_factory=default_saved_dir)
     run_on_start: bool = False
+    solve_limits: SolveLimits = field(default_factory=SolveLimits)
 
 
 class ViewerApp:
     """A running viewer: the viser server, its session and writer thread. Validates `config.scenario`
-    first (ScenarioError before anything listens). Use as a context manager or call stop()."""
+    first (ScenarioError before anything listens). Use as a context manager or call stop().
 
-    def __init__(self, config: ViewerConfig, solve: SolveFunction = solve_result) -> None:
+    Run calls `solve` (default `app.solve.solve_result`; it must be importable by name) in a worker
+    process of `pool`, or of a pool of its own that stop() closes."""
+
+    def __init__(self, config: ViewerConfig, solve: SolveFunction | None = None, pool: SolvePool | None = None) -> None:
         if config.scenario is not None:
             load_scenario(config.scenario)
         extra = (config.scenario,) if config.scenario is not None else ()
@@ -58,7 +65,11 @@ class ViewerApp:
         self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
         self.server.scene.configure_environment_map(None)
         self.server.scene.add_light_hemisphere("/lights/fill", sky_color=(255, 255, 255), ground_color=(150, 150, 150), intensity=0.8)
-        self.session = ViewerSession(self.server, library, solve)
+        self._own_pool = pool is None
+        if pool is None:
+            pool = SolvePool(workers=1, queue_size=0, limits=config.solve_limits)
+            pool.start()
+        self.session = ViewerSession(self.server, library, pool, solve)
         labels = list(library.entries())
         preferred = f"example: {DEFAULT_EXAMPLE}"
         initial = (
@@ -79,6 +90,10 @@ class ViewerApp:
     def url(self) -> str:
         return f"http://{self.server.get_host()}:{self.port}/"
 
+    def show_result(self, scenario: AnyScenario, result: Result, label: str) -> None:
+        """Load `scenario` (as `label`) and show its stored `result` on every tab."""
+        self.session.submit(ShowResult(scenario, result, label))
+
     def serve_forever(self) -> None:
         """Block until stop() is called (from another thread) or Ctrl-C."""
         try:
@@ -94,6 +109,8 @@ class ViewerApp:
         self._stopped.set()
         self.session.stop()
         self.server.stop()
+        if self._own_pool:
+            self.session.pool.close()
 
     def __enter__(self) -> "ViewerApp":
         return self

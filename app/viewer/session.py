@@ -1,8 +1,11 @@
 """The viewer's state and its single writer.
 
-GUI and scene callbacks (viser's thread pool), the solve worker and tests only `submit` commands; one
-writer thread drains the queue, changes the state and writes the handles. Every browser tab sees the same
-state because all handles are shared (`server.scene`, `server.gui`).
+GUI and scene callbacks (viser's thread pool), the solve pool's listener and tests only `submit` commands;
+one writer thread drains the queue, changes the state and writes the handles. Every browser tab sees the
+same state because all handles are shared (`server.scene`, `server.gui`).
+
+Run solves on the solve pool (`app.solve_pool`, the console's when the console started the viewer): in a
+worker process, under the pool's time and memory limits; Cancel kills that process.
 """
 
 from __future__ import annotations
@@ -12,15 +15,17 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import viser
 
 from app.pickup import first_contact_nodes, rested_mesh
-from app.results import FrictionalResult, PickupResult, Result
+from app.results import FrictionalResult, PickupResult, Result, ResultError, parse_result
 from app.scenario import AnyScenario, PickupScenario, ScenarioError, parse_scenario
-from app.solve import build_mesh, first_contacts, solve_result
+from app.solve import build_mesh, first_contacts
+from app.solve_pool import QueueFull, SolveFunction, SolveJob, SolveOutcome, SolvePool
 from app.viewer.camera import initial_view
 from app.viewer.commands import (
     Barrier, Cancel, Command, DragPlacement, EditScenario, LoadScenario, PickOnSurface, Run, RunFinished, ShowResult,
@@ -33,20 +38,60 @@ from app.viewer.planar import model_from_fixed_contacts, model_from_frictional_r
 from app.viewer.scene import GraspScene
 from app.viewer.scene_data import SceneModel
 from app.viewer.solid import model_from_pickup_result, model_from_pickup_scenario
-from app.viewer.solve_job import SolveFunction, SolveJob
 from solver.mesh import Mesh2D
 from solver.mesh3d import Mesh3D
 
 log = logging.getLogger(__name__)
 
 
+class ViewerRun:
+    """One Run on the solve pool; its progress (at most every `progress_interval_s`) and its one outcome
+    come back to the session as `RunProgress` and `RunFinished` commands."""
+
+    def __init__(self, number: int, scenario: AnyScenario, submit: Callable[[Command], None],
+                 progress_interval_s: float = 0.1) -> None:
+        self.number = number
+        self.scenario = scenario
+        self._submit = submit
+        self._interval_s = progress_interval_s
+        self._last_report_s = 0.0
+        self.job: SolveJob | None = None
+
+    def cancel(self) -> None:
+        if self.job is not None:
+            self.job.cancel()
+
+    def started(self) -> bool:
+        return True
+
+    def progress(self, phase: str, fraction: float) -> None:
+        now = time.monotonic()
+        if now - self._last_report_s >= self._interval_s:
+            self._last_report_s = now
+            self._submit(RunProgress(self.number, phase, fraction))
+
+    def finished(self, outcome: SolveOutcome) -> None:
+        if outcome.state == "cancelled":
+            self._submit(RunFinished(self.number, cancelled=True))
+        elif outcome.result_json is None:  # failed: the worker's error, the time limit, a dead worker
+            self._submit(RunFinished(self.number, error=outcome.error or "the solver gave no result"))
+        else:
+            try:
+                self._submit(RunFinished(self.number, result=parse_result(outcome.result_json)))
+            except ResultError as error:
+                log.error("solve %d: the result does not parse: %s", self.number, error)
+                self._submit(RunFinished(self.number, error=f"the solver's result does not parse: {error}"))
+
+
 class ViewerSession:
     """Scenario, mesh, placements, shown model and frame, playback and the running solve; all written by the
-    writer thread only (start() launches it)."""
+    writer thread only (start() launches it). `solve` (default `app.solve.solve_result`) runs on `pool`."""
 
-    def __init__(self, server: viser.ViserServer, library: ScenarioLibrary, solve: SolveFunction = solve_result) -> None:
+    def __init__(self, server: viser.ViserServer, library: ScenarioLibrary, pool: SolvePool,
+                 solve: SolveFunction | None = None) -> None:
         self.server = server
         self.library = library
+        self.pool = pool
         self._solve = solve
         self._queue: queue.Queue[Command] = queue.Queue()
         self._writer = threading.Thread(target=self._loop, name="softgrasp-viewer-writer", daemon=True)
@@ -62,7 +107,7 @@ class ViewerSession:
         self.frame_changes = 0
         self.playing = False
         self.edited_since_run = False
-        self.job: SolveJob | None = None
+        self.job: ViewerRun | None = None
         self._jobs_started = 0
         self._progress_notes: dict[int, viser.NotificationHandle] = {}
         self._next_tick_s = 0.0
@@ -158,7 +203,7 @@ class ViewerSession:
                     for note in self._progress_notes.values():
                         note.body = "cancelling…"
             case RunProgress(job=job, phase=phase, fraction=fraction):
-                if self.job is not None and job == self.job.job:
+                if self.job is not None and job == self.job.number:
                     for note in self._progress_notes.values():
                         note.body = f"{phase}: {fraction:.0%}"
             case RunFinished():
@@ -346,17 +391,21 @@ class ViewerSession:
         if self.job is not None:
             raise ScenarioError("a run is already in progress; cancel it first")
         self._jobs_started += 1
-        self.job = SolveJob(self._jobs_started, self.scenario, self.submit, self._solve)
+        run = ViewerRun(self._jobs_started, self.scenario, self.submit)
+        try:
+            run.job = self.pool.submit(self.scenario, run, label=f"viewer-{run.number}", solve=self._solve)
+        except QueueFull as full:
+            raise ScenarioError(f"{full}; run again once a solve has finished") from None
+        self.job = run
         self.panels.set_running(True)
         self._progress_notes = {
             client_id: handle.add_notification("Solving", "starting…", loading=True, with_close_button=False)
             for client_id, handle in self.server.get_clients().items()
         }
         self.panels.status.content = self.status_line()
-        self.job.start()
 
     def _finished(self, outcome: RunFinished) -> None:
-        if self.job is None or outcome.job != self.job.job:
+        if self.job is None or outcome.job != self.job.number:
             return
         job, self.job = self.job, None
         self.panels.set_running(False)

@@ -1,7 +1,9 @@
 """Emulated Cobra 600 V+ server on 127.0.0.1, speaking the protocol of ``softgrasp.v2``.
 
 MOTION and SYSTEM listen on their own ports (0 = any free port) and take one client each, as the
-V+ program does (``/CLIENTS 1``), and accept the next client after a disconnect. Frames are
+V+ program does (``/CLIENTS 1``), and accept the next client after a disconnect. With
+``listen=False`` there are no ports: clients come in-process, each ``connect(connection)`` handing
+the emulator one end of a socket pair as its next client (the simulated rig). Frames are
 checked strictly (LENGTH, body size). ``CART_LINE`` is refused with result 1 when any point of
 the line leaves the workspace of ``unconfirmed.toml`` (the same check as the host's
 validation), otherwise the flange is interpolated along a trapezoidal profile (divided by
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import math
+import queue
 import socket
 import threading
 import time
@@ -95,13 +98,40 @@ class _Fault:
 
 
 class _Connection:
-    def __init__(self, name: str, port: int) -> None:
+    """One of the server's two connections: a TCP listener on ``port``, or (``port`` None) a queue of
+    in-process clients."""
+
+    def __init__(self, name: str, port: int | None) -> None:
         self.name = name
-        self.listener = socket.create_server((LOOPBACK, port))
-        self.listener.settimeout(_TICK_S * 10)
-        self.port = self.listener.getsockname()[1]
+        self.listener: socket.socket | None = None
+        self.port: int | None = None
+        if port is not None:
+            self.listener = socket.create_server((LOOPBACK, port))
+            self.listener.settimeout(_TICK_S * 10)
+            self.port = self.listener.getsockname()[1]
+        self.waiting: queue.Queue[socket.socket] = queue.Queue()
         self.client: socket.socket | None = None
         self.clients_accepted = 0
+
+    def next_client(self) -> socket.socket | None:
+        """The next client, or None if none came within a few ticks."""
+        if self.listener is None:
+            try:
+                return self.waiting.get(timeout=_TICK_S * 10)
+            except queue.Empty:
+                return None
+        try:
+            client, _ = self.listener.accept()
+        except (socket.timeout, OSError):
+            return None
+        client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return client
+
+    def close(self) -> None:
+        if self.listener is not None:
+            self.listener.close()
+        while not self.waiting.empty():
+            self.waiting.get_nowait().close()
 
 
 def _lerp(start: CobraPose, end: CobraPose, f: float) -> CobraPose:
@@ -117,7 +147,8 @@ def _side_of(start: CobraPose, target: CobraPose) -> tuple[float, float]:
 
 class AdeptEmulator:
     """The V+ server of ``softgrasp.v2``. ``mode`` (1 MANUAL, 2 AUTO), ``drives_powered``,
-    ``e_stopped`` and ``error_code`` may be set by tests; STATUS reports them."""
+    ``e_stopped`` and ``error_code`` may be set by tests; STATUS reports them. ``time_scale``: motions
+    run this many times faster than real time. ``listen=False``: no ports, clients by ``connect``."""
 
     def __init__(
         self,
@@ -129,6 +160,7 @@ class AdeptEmulator:
         time_scale: float = 1.0,
         elbow: Elbow = "righty",
         home: CobraPose | None = None,
+        listen: bool = True,
     ) -> None:
         if time_scale <= 0:
             raise ValueError("time_scale must be positive")
@@ -154,17 +186,29 @@ class AdeptEmulator:
         self._faults: list[_Fault] = []
         self._moves_received = 0
         self._last_system_s: float | None = None
-        self._motion = _Connection("motion", motion_port)
-        self._system = _Connection("system", system_port)
+        self._motion = _Connection("motion", motion_port if listen else None)
+        self._system = _Connection("system", system_port if listen else None)
         self._threads: list[threading.Thread] = []
 
     @property
-    def motion_port(self) -> int:
+    def motion_port(self) -> int | None:
+        """The MOTION port (None with ``listen=False``)."""
         return self._motion.port
 
     @property
-    def system_port(self) -> int:
+    def system_port(self) -> int | None:
+        """The SYSTEM port (None with ``listen=False``)."""
         return self._system.port
+
+    def connect(self, connection: str) -> socket.socket:
+        """A client of ``connection`` ("motion" or "system") in this process: the caller's end of a
+        socket pair whose other end the emulator takes as that connection's next client."""
+        target = {"motion": self._motion, "system": self._system}[connection]
+        if target.listener is not None:
+            raise ValueError("this emulator listens on TCP ports; connect to them instead")
+        ours, theirs = socket.socketpair()
+        target.waiting.put(theirs)
+        return ours
 
     # --- what the emulator received and did ---------------------------------------------------
     @property
@@ -206,13 +250,14 @@ class AdeptEmulator:
         ]
 
     # --- lifecycle ----------------------------------------------------------------------------
-    def start(self) -> tuple[int, int]:
+    def start(self) -> tuple[int | None, int | None]:
         self._running.set()
         for target, name in ((self._serve_motion, "motion"), (self._serve_system, "system"), (self._watchdog, "watchdog")):
             thread = threading.Thread(target=target, name=f"adept-emulator-{name}", daemon=True)
             thread.start()
             self._threads.append(thread)
-        log.info("adept emulator on %s: motion %d, system %d (time scale %g)", LOOPBACK, self.motion_port, self.system_port, self.time_scale)
+        where = f"on {LOOPBACK}: motion {self.motion_port}, system {self.system_port}" if self._motion.listener else "in-process"
+        log.info("adept emulator %s (time scale %g)", where, self.time_scale)
         return self.motion_port, self.system_port
 
     def close(self) -> None:
@@ -220,7 +265,7 @@ class AdeptEmulator:
         self._brake.set()
         for connection in (self._motion, self._system):
             self._drop_client(connection)
-            connection.listener.close()
+            connection.close()
         for thread in self._threads:
             thread.join(timeout=2.0)
 
@@ -288,11 +333,9 @@ class AdeptEmulator:
 
     # --- socket plumbing ----------------------------------------------------------------------
     def _accept(self, connection: _Connection) -> socket.socket | None:
-        try:
-            client, _ = connection.listener.accept()
-        except (socket.timeout, OSError):
+        client = connection.next_client()
+        if client is None:
             return None
-        client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         client.settimeout(_TICK_S * 10)
         connection.client = client
         connection.clients_accepted += 1
@@ -365,7 +408,7 @@ class AdeptEmulator:
 
     # --- brake latch --------------------------------------------------------------------------
     def _latch(self, cause: str) -> None:
-        log.warning("adept emulator: brake latched: %s", cause)
+        log.info("adept emulator: brake latched: %s", cause)
         with self._lock:
             self.brake_latches.append((time.monotonic(), cause))
         self._brake.set()

@@ -1,10 +1,14 @@
 """BH8-262 supervisory-mode emulator on a pseudo-terminal.
 
 The emulator owns the pty master; a driver opens the slave path through pyserial as it would the
-real port. It echoes every byte, answers on CR with ``\\n\\r<out>\\n\\r=> ``, keeps per-motor
-state (P, OT, CT, DP, DS, MCV, MOV, HSG, SG, S), blocks motion commands for as long as the motion
-takes at MCV/MOV (divided by ``time_scale``), stops a close at the strain limit when a contact
-position is configured, and honours ``<m>T`` typed during a move. Faults can be injected at once
+real port. With ``loopback=True`` there is no pty: each ``attach()`` hands a driver in this process
+one end of a socket pair, whose other end replaces the emulator's (a serial port opened again; the
+simulated rig), and the emulator waits for the next one when the driver closes its end.
+
+It echoes every byte, answers on CR with ``\\n\\r<out>\\n\\r=> ``, keeps per-motor state (P,
+OT, CT, DP, DS, MCV, MOV, HSG, SG, S), blocks motion commands for as long as the motion takes at
+MCV/MOV (divided by ``time_scale``), stops a close at the strain limit when a contact position is
+configured, and honours ``<m>T`` typed during a move. Faults can be injected at once
 or after a number of commands: link drop, stall, garbage bytes, an ``ERR n`` reply.
 
 Motors start as after power-up: not initialised (moves answer ``ERR 4``) until ``HI`` completes,
@@ -21,8 +25,10 @@ from __future__ import annotations
 
 import logging
 import os
+import queue
 import re
 import select
+import socket
 import threading
 import time
 import tty
@@ -45,6 +51,13 @@ _ERR_READ_ONLY = 256
 _ERR_TOO_MANY_ARGUMENTS = 1024
 _ERR_BAD_PREFIX = 4096
 _GARBAGE = b"\x00\xfe#\x13\xff"
+_TICK_S = 0.005
+_IDLE_WAIT_S = 0.05
+
+
+def motor_key(prefix: str) -> str:
+    """The emulator's key (``motors``) of a driver's motor prefix: the spread answers to ``S`` and ``4``."""
+    return "4" if prefix == "S" else prefix
 
 
 class BarrettFault(Enum):
@@ -103,7 +116,9 @@ class _Reply(Exception):
 
 
 class BarrettEmulator:
-    """Emulated BH8-262 on a pty. ``start()`` returns the slave path to open with pyserial."""
+    """Emulated BH8-262 on a pty: ``start()`` returns the slave path to open with pyserial (``""`` with
+    ``loopback=True``: ``attach()`` instead). ``time_scale``: motions run this many times faster than
+    real time; ``hi_duration_s``: how long HI takes in real time."""
 
     def __init__(
         self,
@@ -115,6 +130,7 @@ class BarrettEmulator:
         hi_duration_s: float = 1.0,
         initialized: bool = False,
         echo_during_motion: bool = False,
+        loopback: bool = False,
     ) -> None:
         if time_scale <= 0:
             raise ValueError("time_scale must be positive")
@@ -140,25 +156,63 @@ class BarrettEmulator:
         self._motion: _Motion | None = None
         self._master: int | None = None
         self._slave: int | None = None
+        self.loopback = loopback
+        self._peer: socket.socket | None = None  # loopback: the emulator's end of the attached pair
+        self._attaching: queue.Queue[socket.socket] = queue.Queue()
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
         self.slave_path = ""
 
     # --- lifecycle ----------------------------------------------------------------------------
     def start(self) -> str:
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self.slave_path = os.ttyname(self._slave)
+        if not self.loopback:
+            self._master, self._slave = os.openpty()
+            tty.setraw(self._slave)
+            self.slave_path = os.ttyname(self._slave)
         self._running.set()
         self._thread = threading.Thread(target=self._serve, name="barrett-emulator", daemon=True)
         self._thread.start()
-        log.info("barrett emulator on %s (time scale %g)", self.slave_path, self.time_scale)
+        log.info("barrett emulator on %s (time scale %g)", self.slave_path or "in-process", self.time_scale)
         return self.slave_path
+
+    def attach(self) -> socket.socket:
+        """The driver's end of a fresh in-process link (``loopback=True`` only); it replaces the last one."""
+        if not self.loopback:
+            raise ValueError("this emulator serves a pty; open its slave_path instead")
+        ours, theirs = socket.socketpair()
+        self._attaching.put(theirs)
+        return ours
+
+    def _take_attachment(self, wait_s: float = 0.0) -> None:
+        """On the serving thread: switch to the newest attached link, waiting at most ``wait_s`` for one."""
+        try:
+            peer = self._attaching.get(timeout=wait_s) if wait_s > 0 else self._attaching.get_nowait()
+        except queue.Empty:
+            return
+        while True:
+            self._detach()
+            self._peer, self._master = peer, peer.fileno()
+            try:
+                peer = self._attaching.get_nowait()
+            except queue.Empty:
+                return
+
+    def _detach(self) -> None:
+        """Loopback: drop the current link (its driver closed it, or a new one replaces it)."""
+        if self._peer is not None:
+            self._peer.close()
+        self._peer, self._master = None, None
+        self._line.clear()
 
     def close(self) -> None:
         self._running.clear()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if self.loopback:
+            self._detach()
+            while not self._attaching.empty():
+                self._attaching.get_nowait().close()
+            return
         for fd in (self._master, self._slave):
             if fd is not None:
                 try:
@@ -211,6 +265,9 @@ class BarrettEmulator:
 
     def _drop(self) -> None:
         self._running.clear()
+        if self.loopback:
+            self._detach()
+            return
         for fd in (self._master, self._slave):
             if fd is not None:
                 try:
@@ -226,21 +283,36 @@ class BarrettEmulator:
         try:
             os.write(self._master, data)
         except OSError:
-            self._running.clear()
+            if self.loopback:
+                self._detach()  # the driver is gone; the next one attaches afresh
+            else:
+                self._running.clear()
 
     def _serve(self) -> None:
         while self._running.is_set():
+            if self.loopback:
+                self._take_attachment()
             if self._motion is not None and self._motion_elapsed():
                 self._finish_motion()
                 continue
             master = self._master
             if master is None:
-                return
+                if not self.loopback:
+                    return
+                # No driver attached: wait for one, but a motion in progress still ends on time.
+                self._take_attachment(_TICK_S if self._motion is not None else _IDLE_WAIT_S)
+                continue
             try:
-                ready, _, _ = select.select([master], [], [], 0.005)
+                ready, _, _ = select.select([master], [], [], _TICK_S)
                 data = os.read(master, 4096) if ready else b""
             except OSError:
-                return
+                if not self.loopback:
+                    return
+                self._detach()
+                continue
+            if ready and not data and self.loopback:  # the driver closed its end
+                self._detach()
+                continue
             for byte in data:
                 self._on_byte(byte)
 

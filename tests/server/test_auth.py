@@ -223,7 +223,7 @@ def test_requests_racing_a_role_change_or_disable_are_refused_once_it_has_answer
 
 def test_a_login_racing_a_password_change_gets_no_token_that_outlives_the_change(unlimited_console, monkeypatch):
     """Logins with the old password overlap the change; token issue is delayed at random to widen the window."""
-    from app.server.routes import auth
+    from app.server.services import auth
 
     issue_token = auth._issue_token
 

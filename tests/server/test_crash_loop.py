@@ -1,11 +1,11 @@
 """Goal #13 (bounded for CI): SIGKILL writer subprocesses that commit through app.server.db, then
-check integrity and that every acknowledged write survived. The full run is bench/crash_loop.py."""
+check integrity and that every acknowledged write survived. The full run is `python -m bench.crash_loop`."""
 
 from __future__ import annotations
 
 import sqlite3
 
-from app.server.crash_loop import Ack, check_store, prepare_store, run_crash_loop
+from bench.crash_loop import Ack, check_store, prepare_store, run_crash_loop
 
 
 def test_sigkilled_writers_lose_no_acknowledged_write(tmp_path):

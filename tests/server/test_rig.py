@@ -1,7 +1,7 @@
 """The rig's routes on the simulated backend: its state, the hand's initialisation (HI) as an
 operator-confirmed procedure that executions wait for, speed scaling bound into the approval,
 the dry run, and the retract after an abort; each checked on what the simulated devices did
-(their shared state and the frames recorded for them)."""
+(the simulated rig's emulators, which every execution shares, and the frames recorded for them)."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ FACTS = load_facts()
 
 
 def simulated(running: Console):  # type: ignore[no-untyped-def]
-    """The simulated rig's devices (arm pose, finger counts, hand initialised), shared by every execution."""
-    return running.client.app.state.services.rig.simulated_state
+    """The simulated rig (its emulators: arm pose and brake latch, finger counts, hand initialised), shared by every execution."""
+    return running.client.app.state.services.rig.simulated
 
 
 def sent_cart_lines(running: Console, execution_id: int) -> list:  # type: ignore[type-arg]
@@ -124,7 +124,7 @@ def test_speed_scale_is_bound_into_the_approval_and_scales_what_is_sent(app_cons
 def test_dry_run_reads_the_rig_and_lists_the_frames_without_moving_it(app_console, trajectory):
     app_console.initialize_hand()
     state = simulated(app_console)
-    before = (state.pose, state.finger_counts)
+    before = (state.arm.pose, state.finger_counts)
     response = app_console.client.get(f"/api/v1/trajectories/{trajectory['id']}/dry-run", headers=app_console.admin,
                                       params={"speed_scale": 0.5})
     assert response.status_code == 200, response.text
@@ -136,7 +136,7 @@ def test_dry_run_reads_the_rig_and_lists_the_frames_without_moving_it(app_consol
     plan = app_console.plan(trajectory, speed_scale=0.5)
     assert len(lines) == sum(1 for s in plan["steps"] if s["arm"])
     assert any(f["device"] == "barrett" and "HSG" in f["meaning"] for f in dry["frames"])
-    assert (state.pose, state.finger_counts) == before  # the simulated rig did not move
+    assert (state.arm.pose, state.finger_counts) == before  # the simulated rig did not move
     assert app_console.client.get(f"/api/v1/trajectories/{trajectory['id']}/dry-run", headers=app_console.user("viewer")).status_code == 403
     too_fast = app_console.client.get(f"/api/v1/trajectories/{trajectory['id']}/dry-run", headers=app_console.admin,
                                       params={"speed_scale": 2})
@@ -148,7 +148,7 @@ def test_retract_after_an_abort_brings_the_arm_and_the_finger_home(slow_console)
     state = simulated(app_console)
     stop_on_the_way(app_console)
     home = (400.0, 0.0, 300.0)
-    assert tuple(round(v, 1) for v in (state.pose.x_mm, state.pose.y_mm, state.pose.z_mm)) != home or round(state.finger_counts) != 300
+    assert tuple(round(v, 1) for v in (state.arm.pose.x_mm, state.arm.pose.y_mm, state.arm.pose.z_mm)) != home or round(state.finger_counts) != 300
     latched = app_console.client.get("/api/v1/rig/retract", headers=app_console.admin)  # reading is allowed while stopped
     assert latched.status_code == 200, latched.text
     refused_latched = app_console.client.post("/api/v1/rig/retract", headers=app_console.admin,
@@ -172,7 +172,7 @@ def test_retract_after_an_abort_brings_the_arm_and_the_finger_home(slow_console)
     assert ran.status_code == 202, ran.text
     done = app_console.wait_procedure(ran.json()["id"])
     assert done["state"] == "succeeded" and done["plan_sha256"] == retract["sha256"], done
-    assert tuple(round(v, 3) for v in (state.pose.x_mm, state.pose.y_mm, state.pose.z_mm)) == home
+    assert tuple(round(v, 3) for v in (state.arm.pose.x_mm, state.arm.pose.y_mm, state.arm.pose.z_mm)) == home
     assert round(state.finger_counts) == 300
     nothing = app_console.client.get("/api/v1/rig/retract", headers=app_console.admin).json()
     assert nothing["steps"] == []
@@ -197,8 +197,8 @@ def test_stop_during_a_retract_aborts_it(slow_console):
     assert stopped["stopped_execution_ids"] == []
     done = running.wait_procedure(ran["id"], timeout_s=10.0)
     assert done["state"] == "aborted" and f"STOP #{stopped['stop_id']}" in done["detail"]
-    assert state.brake_latched
-    pose = (state.pose.x_mm, state.pose.y_mm, state.pose.z_mm)
+    assert state.arm.brake_latched and state.arm.stops_received(), "the arm's controller got STOP_TRAJECTORY and latched"
+    pose = (state.arm.pose.x_mm, state.arm.pose.y_mm, state.arm.pose.z_mm)
     assert tuple(round(v, 1) for v in pose) != (400.0, 0.0, 300.0)  # it stopped on the way
     assert running.rig()["busy"] is None
     assert ("rig.retract.aborted", "failed") in [(a["action"], a["outcome"]) for a in running.audit()]

@@ -16,7 +16,9 @@ def test_a_solved_run_replaces_the_viewer_timeline(tmp_path):
         assert response.status_code == 200, response.text
         info = running.client.get("/api/v1/info", headers=running.admin).json()
         assert response.json()["viewer_url"] == info["viewer_url"]
-        session = running.client.app.state.services.viewer.session
+        services = running.client.app.state.services
+        session = services.viewer.session
+        assert session.pool is services.solver.pool, "the viewer's Run is queued and limited like the console's runs"
         assert session.wait_idle()
         assert session.model.status == result["status"]
         assert len(session.model.frames) == len(result["frames"]) and len(session.model.events) == len(result["events"])

@@ -3,11 +3,12 @@ from pathlib import Path
 
 import pytest
 
-from app.results import parse_result
 from app.scenario import load_scenario
-from app.solve import solve_result, solve_scenario
+from app.solve import solve_scenario
+from app.solve_pool import SolveLimits
 from app.viewer.commands import Run
 from app.viewer.server import ViewerApp, ViewerConfig
+from tests.viewer.solves import CannedSolve
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -24,20 +25,10 @@ def pickup_document():
     return solve_scenario(load_scenario(EXAMPLES / "pickup_sphere.json"))
 
 
-def canned_solve(document):
-    """A solve function returning the result of `document` after reporting progress, like solve_result."""
-    result = parse_result(document)
-
-    def solve(scenario, progress=None):
-        if progress is not None:
-            progress("squeeze", 0.5)
-        return result
-
-    return solve
-
-
-def start_viewer(tmp_path, solve=solve_result, scenario=EXAMPLES / "resist_convex.json"):
-    app = ViewerApp(ViewerConfig(port=0, scenario=scenario, saved_dir=tmp_path / "saved"), solve=solve)
+def start_viewer(tmp_path, solve=None, scenario=EXAMPLES / "resist_convex.json", limits=SolveLimits()):
+    """A viewer with a solve pool of its own under `limits`; Run calls `solve` (default: the real solver)."""
+    config = ViewerConfig(port=0, scenario=scenario, saved_dir=tmp_path / "saved", solve_limits=limits)
+    app = ViewerApp(config, solve=solve)
     assert app.session.wait_idle(20.0)
     return app
 
@@ -56,7 +47,7 @@ def run_to_completion(session, timeout_s=30.0):
 @pytest.fixture
 def viewer(tmp_path, resist_document):
     """A viewer on 127.0.0.1, an OS-chosen port, whose Run returns the resist_convex result at once."""
-    app = start_viewer(tmp_path, solve=canned_solve(resist_document))
+    app = start_viewer(tmp_path, solve=CannedSolve.of(resist_document))
     yield app
     app.stop()
 
@@ -64,7 +55,7 @@ def viewer(tmp_path, resist_document):
 @pytest.fixture
 def pickup_viewer(tmp_path, pickup_document):
     """A viewer on examples/pickup_sphere.json, already Run, showing the pickup result (canned)."""
-    app = start_viewer(tmp_path, solve=canned_solve(pickup_document), scenario=EXAMPLES / "pickup_sphere.json")
+    app = start_viewer(tmp_path, solve=CannedSolve.of(pickup_document), scenario=EXAMPLES / "pickup_sphere.json")
     run_to_completion(app.session)
     yield app
     app.stop()

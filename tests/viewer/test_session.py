@@ -1,7 +1,7 @@
 """In-process viewer on 127.0.0.1, port 0: handle contents against frame data, editing, runs, batches."""
 
 import json
-import threading
+import os
 import time
 from types import SimpleNamespace
 
@@ -11,13 +11,15 @@ import pytest
 from app.pickup import rested_mesh
 from app.results import parse_result
 from app.scenario import load_scenario
-from app.solve import solve_result, solve_scenario
+from app.solve import solve_scenario
+from app.solve_pool import SolveLimits
 from solver.fem import GRAVITY
 from app.viewer.commands import (
     Cancel, DragPlacement, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, ShowResult, StepEvent, TogglePlay,
 )
 from app.viewer.panels import TYPING_SETTLE_S
-from tests.viewer.conftest import EXAMPLES, canned_solve, run_to_completion, start_viewer
+from tests.viewer.conftest import EXAMPLES, run_to_completion, start_viewer
+from tests.viewer.solves import CannedSolve, GatedSolve, RecordingSolve, SlowSolve
 from tests.viewer.synthetic import frictional_document, sheet_mesh
 from tests.viewer.wire import WireClient, decode_batch
 
@@ -161,7 +163,7 @@ def test_valid_edits_change_the_scenario(viewer):
 
 def test_frame_change_with_a_large_mesh_is_one_batch_to_every_tab(tmp_path):
     document = frictional_document(sheet_mesh(20_000), n_frames=6)
-    app = start_viewer(tmp_path, solve=canned_solve(document))
+    app = start_viewer(tmp_path, solve=CannedSolve.of(document))
     tabs = []
     try:
         session = app.session
@@ -209,39 +211,53 @@ def test_step_and_play_walk_the_timeline(viewer, resist_document):
     assert session.frame_changes >= len(resist_document["frames"])
 
 
-def test_run_reports_progress_keeps_the_gui_responsive_and_cancels(tmp_path):
-    started, cancelled = threading.Event(), threading.Event()
+def wait_for_file(path, timeout_s):
+    deadline = time.monotonic() + timeout_s
+    while not path.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return path.exists()
 
-    def slow_solve(scenario, progress=None):
-        started.set()
+
+def wait_until_ended(pid, timeout_s=5.0):
+    """True once the worker process `pid` has ended (killed and reaped by the solve pool)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
         try:
-            for k in range(1000):
-                progress("squeeze", k / 1000)
-                time.sleep(0.01)
-        except Exception:
-            cancelled.set()
-            raise
-        raise AssertionError("the solve should have been cancelled")
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.02)
+    return False
 
-    app = start_viewer(tmp_path, solve=slow_solve)
+
+def wait_for_no_job(session, timeout_s=5.0):
+    deadline = time.monotonic() + timeout_s
+    while session.job is not None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert session.job is None, "the run did not end in time"
+    assert session.wait_idle()
+
+
+def test_run_reports_progress_keeps_the_gui_responsive_and_cancels(tmp_path):
+    started = tmp_path / "started"
+    app = start_viewer(tmp_path, solve=SlowSolve(started))
     tab = WireClient(app.server)
     try:
         session = app.session
         tab.receive()
         session.submit(Run())
-        assert started.wait(5.0)
+        assert wait_for_file(started, 10.0)
         time.sleep(0.3)
         t0 = time.monotonic()
         show(session, 0)
         assert time.monotonic() - t0 < 1.0, "the writer is not blocked by the solve"
         assert session.job is not None and session.panels.cancel.visible and session.panels.run.disabled
+        worker = session.job.job.pid
+        assert worker is not None and worker != os.getpid(), "the solve runs in a worker process"
         session.submit(Run())
         session.submit(Cancel())
-        assert cancelled.wait(5.0)
-        deadline = time.monotonic() + 5.0
-        while session.job is not None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert session.wait_idle()
+        assert wait_until_ended(worker), "cancel kills the worker"
+        wait_for_no_job(session)
         messages = notifications(tab.receive())
     finally:
         tab.close()
@@ -251,6 +267,31 @@ def test_run_reports_progress_keeps_the_gui_responsive_and_cancels(tmp_path):
     assert any(title == "Solving" and body.startswith("squeeze: ") for title, body in titles_bodies)
     assert any("already in progress" in body for _, body in titles_bodies)
     assert any(title == "Run cancelled" for title, _ in titles_bodies)
+    assert session.model.frames[0].phase == "preview" and not session.panels.cancel.visible
+
+
+def test_a_run_over_its_time_limit_is_stopped_with_the_reason(tmp_path):
+    """The viewer's Run has the console's limits: past the time limit its worker is killed and the run fails, saying why."""
+    started = tmp_path / "started"
+    app = start_viewer(tmp_path, solve=SlowSolve(started), limits=SolveLimits(time_limit_s=0.5))
+    tab = WireClient(app.server)
+    try:
+        session = app.session
+        tab.receive()
+        began = time.monotonic()
+        session.submit(Run())
+        assert wait_for_file(started, 10.0)
+        worker = session.job.job.pid
+        assert wait_until_ended(worker), "the time limit kills the worker"
+        wait_for_no_job(session)
+        elapsed_s = time.monotonic() - began
+        messages = notifications(tab.receive())
+    finally:
+        tab.close()
+        app.stop()
+    assert elapsed_s < 5.0, elapsed_s  # the solve alone would take 10 s
+    failed = [m["props"]["body"] for m in messages if m["props"]["title"] == "Run failed"]
+    assert failed == ["time limit of 0.5 s exceeded; the worker was killed"], failed
     assert session.model.frames[0].phase == "preview" and not session.panels.cancel.visible
 
 
@@ -490,15 +531,10 @@ def small_pickup(tmp_path):
     real solver and records (scenario, result document) of every solve."""
     path = tmp_path / "small_sphere.json"
     path.write_text(json.dumps(SMALL_PICKUP))
-    solved = []
-
-    def solve(scenario, progress=None):
-        result = solve_result(scenario, progress)
-        solved.append((scenario, result.model_dump(mode="json")))
-        return result
-
-    app = start_viewer(tmp_path, solve=solve, scenario=path)
-    yield app, solved
+    (tmp_path / "solved").mkdir()
+    recording = RecordingSolve(tmp_path / "solved")
+    app = start_viewer(tmp_path, solve=recording, scenario=path)
+    yield app, recording
     app.stop()
 
 
@@ -555,13 +591,14 @@ def test_pickup_widgets_edit_the_scenario_and_the_schema_refuses_invalid_values(
 
 
 def test_a_run_after_pickup_edits_solves_the_edited_scenario(small_pickup):
-    app, solved = small_pickup
+    app, recording = small_pickup
     session, panels = app.session, app.session.panels
     for (folder, key), value in PICKUP_EDITS.items():
         pickup_widget(panels, folder, key).value = value
     assert session.wait_idle()
     edited = session.scenario
     run_to_completion(session)
+    solved = recording.solved()
     assert len(solved) == 1 and solved[0][0] == edited, "Run solves the scenario as edited"
     document = solved[0][1]
     frames = document["frames"]
@@ -593,47 +630,32 @@ def test_a_run_after_pickup_edits_solves_the_edited_scenario(small_pickup):
 
 
 def test_a_pickup_run_is_cancelled_inside_the_solver(tmp_path):
-    """Cancel reaches the real 3D solver: its next progress call raises, the timeline stays the preview."""
+    """Cancel reaches the real 3D solver: its worker is killed mid-solve, the timeline stays the preview."""
     path = tmp_path / "small_sphere.json"
     path.write_text(json.dumps(SMALL_PICKUP))
-    in_solver, release, outcome = threading.Event(), threading.Event(), {}
-
-    def gated_solve(scenario, progress=None):
-        def gated(phase, fraction):
-            in_solver.set()
-            release.wait(10.0)
-            progress(phase, fraction)
-
-        try:
-            return solve_result(scenario, gated)
-        except Exception as error:
-            outcome["raised"] = type(error).__name__
-            raise
-
-    app = start_viewer(tmp_path, solve=gated_solve, scenario=path)
+    in_solver, release = tmp_path / "in-solver", tmp_path / "release"
+    app = start_viewer(tmp_path, solve=GatedSolve(in_solver, release), scenario=path)
     tab = WireClient(app.server)
     try:
         session = app.session
         tab.receive()
         session.submit(Run())
-        assert in_solver.wait(10.0)
+        assert wait_for_file(in_solver, 10.0)
         t0 = time.monotonic()
         show(session, 0)
         assert time.monotonic() - t0 < 1.0, "the writer is not blocked by the 3D solve"
         assert session.job is not None and panels_running(session)
+        worker = session.job.job.pid
         session.submit(Cancel())
         assert session.wait_idle()
-        release.set()
-        deadline = time.monotonic() + 10.0
-        while session.job is not None and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert session.wait_idle()
+        assert wait_until_ended(worker), "cancel kills the worker inside the solver"
+        release.touch()
+        wait_for_no_job(session, timeout_s=10.0)
         titles = [m["props"]["title"] for m in notifications(tab.receive())]
     finally:
-        release.set()
+        release.touch()
         tab.close()
         app.stop()
-    assert outcome == {"raised": "SolveCancelled"}
     assert "Solving" in titles and "Run cancelled" in titles
     assert session.model.frames[0].phase == "preview" and not panels_running(session)
 

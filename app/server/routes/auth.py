@@ -1,160 +1,33 @@
-"""Log in (opaque bearer tokens), log out, who am I, change password.
-
-Login and password change are ``async def``: their Argon2 work is awaited on the password pool
-(``Passwords.verify_in_pool``/``hash_in_pool``), only their short database writes use the thread
-pool, so a flood of logins never holds the threads other routes need. A login reserves its slots
-in the failed-login limits (``app.server.ratelimit``) before its password is checked.
-"""
+"""Log in (opaque bearer tokens), log out, who am I, change password (the rules are
+``app.server.services.auth``). Login and password change are ``async def``: their Argon2 work is
+awaited on the password pool, so a flood of logins never holds the threads other routes need."""
 
 from __future__ import annotations
 
-import logging
-from dataclasses import replace
-from datetime import datetime, timedelta, timezone
+from fastapi import APIRouter, Request
 
-from fastapi import APIRouter, HTTPException, Request, status
-from sqlalchemy import Connection, bindparam, select, update
-from starlette.concurrency import run_in_threadpool
-
-from app.server.audit import audit
 from app.server.deps import AnyAuthenticatedUser, ServicesDep, WriteSession, client_address
-from app.server.models import Token, User, username_key
-from app.server.principals import Principal
-from app.server.ratelimit import LoginRefused
 from app.server.schemas import ErrorPublic, LoginRequest, PasswordChange, TokenPublic, UserPublic
-from app.server.security import PasswordHashingBusy, new_token, revoke_user_tokens, token_digest
-from app.server.services import Services
+from app.server.security import token_digest
+from app.server.services import auth
 
-log = logging.getLogger(__name__)
 router = APIRouter(prefix="/auth", tags=["auth"])
-
-PRINCIPAL_COLUMNS = tuple(getattr(User, name) for name in Principal.__dataclass_fields__)
-LOGIN_ACCOUNT = select(*PRINCIPAL_COLUMNS, User.password_hash).where(User.username_key == bindparam("key"))
-PASSWORD_HASH = select(User.password_hash).where(User.id == bindparam("user_id"))
-WRONG_CREDENTIALS = HTTPException(status.HTTP_401_UNAUTHORIZED, "wrong username or password",
-                                  headers={"WWW-Authenticate": "Bearer"})
-
-
-def hashing_busy(busy: PasswordHashingBusy) -> HTTPException:
-    return HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, "password: too many password checks at once; retry shortly",
-                         headers={"Retry-After": str(busy.retry_after_s)})
-
-
-def _request_token_digest(request: Request) -> str:
-    return token_digest(request.headers.get("authorization", "").split(" ", 1)[-1])
-
-
-def _principal(row: object) -> Principal:
-    return Principal(**{name: getattr(row, name) for name in Principal.__dataclass_fields__})
-
-
-def _login_account(connection: Connection, key: str) -> tuple[Principal, str] | None:
-    row = connection.execute(LOGIN_ACCOUNT, {"key": key}).first()
-    return None if row is None else (_principal(row), row.password_hash)
-
-
-def _password_hash(connection: Connection, user_id: int) -> str:
-    return connection.execute(PASSWORD_HASH, {"user_id": user_id}).scalar_one()
-
-
-def _audit_refused_login(services: Services, user: Principal | None, username: str, client: str, reason: str) -> None:
-    with services.database.write_sessions.begin() as session:
-        audit(session, "login", actor=user, actor_name=username[:64], outcome="refused", client=client, reason=reason)
-
-
-def _issue_token(services: Services, user_id: int, verified_hash: str, client: str) -> tuple[str, datetime, Principal] | None:
-    """A token for the user, unless their password changed or they were disabled since the hash was checked."""
-    with services.database.write_sessions.begin() as session:
-        row = session.execute(select(*PRINCIPAL_COLUMNS, User.password_hash).where(User.id == user_id).with_for_update()).first()
-        if row is None or row.password_hash != verified_hash or row.disabled:
-            return None
-        user = _principal(row)
-        token = new_token()
-        expires_at = datetime.now(timezone.utc) + timedelta(seconds=services.settings.token_ttl_s)
-        session.add(Token(token_sha256=token_digest(token), user_id=user.id, expires_at=expires_at))
-        audit(session, "login", actor=user, client=client)
-    return token, expires_at, user
-
-
-async def _refuse_limited_login(services: Services, refused: LoginRefused, username: str, client: str) -> HTTPException:
-    reason = f"too many failed logins for this {refused.scope}"
-    if refused.audit:
-        await run_in_threadpool(_audit_refused_login, services, None, username, client, reason)
-    return HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, f"{reason}; retry in {refused.retry_after_s} s",
-                         headers={"Retry-After": str(refused.retry_after_s)})
-
-
-async def _refuse_busy_login(services: Services, busy: PasswordHashingBusy, username: str, client: str) -> HTTPException:
-    if services.login_limits.first_refusal_in_window("password hashing"):
-        log.warning("password hashing at capacity (%d hashes pending): logins get 429 until it drains", services.passwords.pending)
-        await run_in_threadpool(_audit_refused_login, services, None, username, client, "password hashing at capacity")
-    return hashing_busy(busy)
 
 
 @router.post("/token", response_model=TokenPublic, responses={401: {"model": ErrorPublic}, 429: {"model": ErrorPublic}})
 async def login(body: LoginRequest, request: Request, services: ServicesDep) -> TokenPublic:
-    client = client_address(request)
-    key = username_key(body.username)
-    attempt = services.login_limits.reserve(key, client)
-    if isinstance(attempt, LoginRefused):
-        raise await _refuse_limited_login(services, attempt, body.username, client)
-    account = await services.database.read(_login_account, key)
-    user, password_hash = account if account is not None else (None, None)
-    try:
-        # Also for unknown users (equal timing); outside any write transaction.
-        verified = await services.passwords.verify_in_pool(body.password, password_hash)
-    except PasswordHashingBusy as busy:
-        attempt.give_back()
-        raise await _refuse_busy_login(services, busy, body.username, client) from None
-    if not verified or user is None or user.disabled:
-        reason = "disabled account" if user is not None and user.disabled and verified else "wrong username or password"
-        await run_in_threadpool(_audit_refused_login, services, user, body.username, client, reason)
-        raise WRONG_CREDENTIALS
-    issued = await run_in_threadpool(_issue_token, services, user.id, password_hash, client)
-    if issued is None:
-        await run_in_threadpool(_audit_refused_login, services, user, body.username, client,
-                                "password changed or account disabled during the login")
-        raise WRONG_CREDENTIALS
-    attempt.give_back()
-    token, expires_at, user = issued
-    return TokenPublic(access_token=token, expires_at=expires_at, user=UserPublic.model_validate(user))
+    return await auth.login(services, body, client_address(request))
 
 
 @router.post("/logout", status_code=204, responses={401: {"model": ErrorPublic}})
 def logout(user: AnyAuthenticatedUser, request: Request, services: ServicesDep, session: WriteSession) -> None:
-    digest = _request_token_digest(request)
-    with session.begin():
-        session.execute(update(Token).where(Token.token_sha256 == digest, Token.revoked_at.is_(None))
-                        .values(revoked_at=datetime.now(timezone.utc)))
-        audit(session, "logout", actor=user, client=client_address(request))
-    services.tokens.forget_token(digest)
+    digest = token_digest(request.headers.get("authorization", "").split(" ", 1)[-1])
+    auth.logout(services, session, digest, user, client_address(request))
 
 
 @router.get("/me", response_model=UserPublic, responses={401: {"model": ErrorPublic}})
 async def me(user: AnyAuthenticatedUser) -> UserPublic:
     return UserPublic.model_validate(user)
-
-
-def _audit_refused_password_change(services: Services, user: Principal, client: str, reason: str) -> None:
-    with services.database.write_sessions.begin() as session:
-        audit(session, "password.change", actor=user, outcome="refused", client=client, reason=reason)
-
-
-def _store_new_password(services: Services, user: Principal, old_hash: str, new_hash: str,
-                        client: str) -> tuple[str, datetime] | None:
-    """Replace ``old_hash`` (None if it is no longer the stored one), revoke every token of the user, the
-    one making the change included, and issue the one token that is valid now; one transaction."""
-    with services.database.write_sessions.begin() as session:
-        replaced = session.execute(update(User).where(User.id == user.id, User.password_hash == old_hash)
-                                   .values(password_hash=new_hash, must_change_password=False)).rowcount
-        if not replaced:
-            return None
-        revoked = revoke_user_tokens(session, user.id)
-        token = new_token()
-        expires_at = datetime.now(timezone.utc) + timedelta(seconds=services.settings.token_ttl_s)
-        session.add(Token(token_sha256=token_digest(token), user_id=user.id, expires_at=expires_at))
-        audit(session, "password.change", actor=user, client=client, revoked_tokens=revoked)
-    return token, expires_at
 
 
 @router.post("/password", response_model=TokenPublic,
@@ -163,25 +36,4 @@ def _store_new_password(services: Services, user: Principal, old_hash: str, new_
 async def change_password(body: PasswordChange, user: AnyAuthenticatedUser, request: Request, services: ServicesDep) -> TokenPublic:
     """Set a new password. Every token of the user is revoked, the one making the change too; the answer
     carries the new token, the only one valid now."""
-    client = client_address(request)
-    old_hash = await services.database.read(_password_hash, user.id)
-    try:
-        verified = await services.passwords.verify_in_pool(body.current_password, old_hash)
-    except PasswordHashingBusy as busy:
-        raise hashing_busy(busy) from None
-    if not verified:
-        await run_in_threadpool(_audit_refused_password_change, services, user, client, "wrong current password")
-        raise HTTPException(status.HTTP_403_FORBIDDEN, "current_password: wrong password")
-    if body.new_password == body.current_password:
-        raise HTTPException(422, "new_password: must differ from the current password")
-    try:
-        new_hash = await services.passwords.hash_in_pool(body.new_password)
-    except PasswordHashingBusy as busy:
-        raise hashing_busy(busy) from None
-    stored = await run_in_threadpool(_store_new_password, services, user, old_hash, new_hash, client)
-    services.tokens.forget_user(user.id)
-    if stored is None:
-        raise HTTPException(status.HTTP_409_CONFLICT, "current_password: the password was changed meanwhile; log in again")
-    token, expires_at = stored
-    return TokenPublic(access_token=token, expires_at=expires_at,
-                       user=UserPublic.model_validate(replace(user, must_change_password=False)))
+    return await auth.change_password(services, body, user, client_address(request))

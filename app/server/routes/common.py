@@ -1,4 +1,5 @@
-"""Helpers shared by the resource routers: 404 lookups, column selection and server-sent progress streams."""
+"""What the resource routers share: refusals as responses, path and query parameters, column
+selection for the hot reads, and server-sent progress streams."""
 
 from __future__ import annotations
 
@@ -6,28 +7,44 @@ import asyncio
 import json
 import time
 from collections.abc import AsyncIterator
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
-from fastapi import HTTPException, Path, status
-from fastapi.responses import StreamingResponse
+from fastapi import Path, Query, Request, status
+from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel
 from sqlalchemy import Connection, Row as CoreRow, Select
-from sqlalchemy.orm import Session
 from sqlalchemy.orm.attributes import InstrumentedAttribute
 
+from app.server.schemas import MIN_SPEED_SCALE
+from app.server.services.refusals import Reason, Refusal, not_found
 from app.server.workers.progress import ProgressBoard
 
-Row = TypeVar("Row")
 PathId = Annotated[int, Path(ge=1, le=2**53)]
+SpeedScaleQuery = Annotated[float, Query(ge=MIN_SPEED_SCALE, le=1.0,
+                                         description="fraction of full speed the plan runs at, 0.01 <= s <= 1")]
 STREAM_POLL_S = 0.05
 STREAM_KEEPALIVE_S = 10.0
 
+STATUS_OF_REASON = {
+    Reason.NOT_FOUND: status.HTTP_404_NOT_FOUND,
+    Reason.INVALID: 422,  # Starlette deprecates the name HTTP_422_UNPROCESSABLE_ENTITY
+    Reason.CONFLICT: status.HTTP_409_CONFLICT,
+    Reason.UNAUTHENTICATED: status.HTTP_401_UNAUTHORIZED,
+    Reason.FORBIDDEN: status.HTTP_403_FORBIDDEN,
+    Reason.BUSY: status.HTTP_429_TOO_MANY_REQUESTS,
+}
 
-def get_or_404(session: Session, model: type[Row], item_id: int, what: str) -> Row:
-    row = session.get(model, item_id)
-    if row is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"{what} {item_id} not found")
-    return row
+
+async def refusal_response(request: Request, refusal: Exception) -> JSONResponse:
+    """The response to a service's ``Refusal`` (the app's handler for them): its reason's status,
+    ``{"detail": message}``, ``Retry-After`` when it says when to retry, ``WWW-Authenticate`` on 401."""
+    assert isinstance(refusal, Refusal)
+    headers = {}
+    if refusal.retry_after_s is not None:
+        headers["Retry-After"] = str(refusal.retry_after_s)
+    if refusal.reason is Reason.UNAUTHENTICATED:
+        headers["WWW-Authenticate"] = "Bearer"
+    return JSONResponse({"detail": refusal.message}, status_code=STATUS_OF_REASON[refusal.reason], headers=headers)
 
 
 def public_columns(model: type, public: type[BaseModel]) -> tuple[InstrumentedAttribute[Any], ...]:
@@ -36,10 +53,10 @@ def public_columns(model: type, public: type[BaseModel]) -> tuple[InstrumentedAt
 
 
 def first_or_404(connection: Connection, statement: Select[Any], item_id: int, what: str) -> CoreRow[Any]:
-    """The first row of ``statement`` with ``:id`` = ``item_id``, else 404."""
+    """The first row of ``statement`` with ``:id`` = ``item_id``, else ``NOT_FOUND``."""
     row = connection.execute(statement, {"id": item_id}).first()
     if row is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, f"{what} {item_id} not found")
+        raise not_found(what, item_id)
     return row
 
 

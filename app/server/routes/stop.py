@@ -10,20 +10,16 @@ after which executions may start again.
 
 from __future__ import annotations
 
-import logging
-
-from fastapi import APIRouter, BackgroundTasks, HTTPException, Request, status
+from fastapi import APIRouter, BackgroundTasks, Request
 from starlette.concurrency import run_in_threadpool
 
-from app.server.audit import audit
 from app.server.deps import Operator, ServicesDep, Viewer, WriteSession, client_address, token_principal
 from app.server.schemas import ErrorPublic, StopClear, StopLanePublic, StopPublic, StopStatePublic
 from app.server.services import Services
+from app.server.services import stop as stop_rules
 from app.server.stop_lane import stop_answer
 from app.server.stop_latch import StopRecord
 from app.server.workers.execution import StopOutcome
-
-log = logging.getLogger(__name__)
 
 router = APIRouter(tags=["stop"])
 
@@ -43,17 +39,9 @@ async def stop_lane(services: ServicesDep) -> StopLanePublic:
 
 
 async def audit_stop(services: Services, outcome: StopOutcome, client: str, authorization: str | None) -> None:
-    """After the answer: who stopped (the token's user, if valid), from where, and what stopped."""
+    """After the answer (of this route or of the STOP lane): the audit row, with the token's user if it is valid."""
     user = await token_principal(services, authorization)
-
-    def write() -> None:
-        with services.database.write_sessions.begin() as session:
-            audit(session, "stop", actor=user, actor_name=None if user else "anonymous",
-                  outcome="ok" if outcome.devices_stopped else "failed", client=client, stop_id=outcome.record.stop_id,
-                  executions=outcome.stopped_execution_ids, device_error=outcome.device_error,
-                  latch_durable=outcome.latch_durable)
-
-    await run_in_threadpool(write)
+    await run_in_threadpool(stop_rules.record_stop, services, outcome, client, user)
 
 
 @router.get("/stop", response_model=StopStatePublic, responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
@@ -65,24 +53,7 @@ async def stop_state(user: Viewer, services: ServicesDep) -> StopStatePublic:
     401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}, 409: {"model": ErrorPublic},
 })
 def clear_stop(body: StopClear, user: Operator, request: Request, services: ServicesDep, session: WriteSession) -> StopStatePublic:
-    latch = services.executions.latch
-    refusal = None
-    if not latch.record.engaged:
-        refusal = "the rig is not stopped"
-    elif active := services.executions.active_ids():
-        refusal = f"execution(s) {active} are still stopping; clear once they have ended"
-    with session.begin():
-        record = latch.clear(user.username, body.reason) if refusal is None else None
-        if record is None and refusal is None:
-            refusal = f"a new stop ({latch.record.describe()}) arrived while clearing"
-        if record is not None:
-            audit(session, "stop.clear", actor=user, client=client_address(request), stop_id=record.stop_id, reason=body.reason)
-        else:
-            audit(session, "stop.clear", actor=user, outcome="refused", client=client_address(request), reason=refusal)
-    if refusal is not None:
-        raise HTTPException(status.HTTP_409_CONFLICT, refusal)
-    log.warning("stop latch %d cleared by %s: %s", record.stop_id, user.username, body.reason)
-    return stop_state_public(record)
+    return stop_state_public(stop_rules.clear(services, session, body.reason, user, client_address(request)))
 
 
 def stop_state_public(record: StopRecord) -> StopStatePublic:

@@ -20,7 +20,6 @@ procedure clears the hand's initialisation record.
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import threading
 import time
@@ -38,7 +37,9 @@ from app.server.audit import audit
 from app.server.db import Database
 from app.server.models import ExecutionRow, utc_now
 from app.server.rig import Rig
+from app.server.states import ExecutionState
 from app.server.stop_latch import StopLatch, StopRecord
+from app.server.store import move_execution
 from app.server.workers.progress import ProgressBoard
 from hardware.errors import ExecutionAborted, HardwareError, NotReady
 from hardware.executor import Executor, ExecutorSettings, Progress
@@ -125,12 +126,10 @@ class ExecutionManager:
             recorder.event("server", "start-up: stopping all devices")
             self.rig.stop_devices(recorder)
         with self.database.write_sessions.begin() as session:
-            left = session.scalars(select(ExecutionRow.id).where(ExecutionRow.state == "executing")).all()
+            left = session.scalars(select(ExecutionRow.id).where(ExecutionRow.state == ExecutionState.EXECUTING)).all()
             for execution_id in left:
-                session.execute(
-                    update(ExecutionRow).where(ExecutionRow.id == execution_id, ExecutionRow.state == "executing")
-                    .values(state="aborted", finished_at=utc_now(), detail="aborted at restart: the server stopped during the execution")
-                )
+                move_execution(session, execution_id, ExecutionState.ABORTED, finished_at=utc_now(),
+                               detail="aborted at restart: the server stopped during the execution")
                 audit(session, "execution.aborted", actor=None, actor_name="server", target_type="execution",
                       target_id=execution_id, outcome="failed", reason="server restarted during the execution")
         if left:
@@ -296,7 +295,7 @@ class ExecutionManager:
             self._active[execution_id] = active
         if self.rig.gate.reason is not None:
             self._request_stop(active, self.rig.gate.reason)
-        self.board.publish("execution", execution_id, state="executing", segments_completed=0,
+        self.board.publish("execution", execution_id, state=ExecutionState.EXECUTING, segments_completed=0,
                            segment_count=len(plan.segments), phase="connecting")
         thread.start()
 
@@ -379,7 +378,7 @@ class ExecutionManager:
 
     def _run(self, active: ActiveExecution, plan: ExecutionPlan) -> None:
         execution_id = active.execution_id
-        state, detail = "failed", ""
+        state, detail = ExecutionState.FAILED, ""
         completed = 0
 
         def on_progress(progress: Progress) -> None:
@@ -392,12 +391,14 @@ class ExecutionManager:
                 recorder.event("server", f"execution {execution_id}: plan {plan.sha256}, calibration {plan.calibration_sha256}")
                 with self._executor(active, recorder, on_progress) as executor:
                     report = executor.run(plan)
-                    state, detail = "succeeded", f"completed {report.segments_completed} segment(s) and the retract"
+                    state = ExecutionState.SUCCEEDED
+                    detail = f"completed {report.segments_completed} segment(s) and the retract"
         except (HardwareError, OSError) as error:
-            state, detail = self._ended_by(active, error, aborted=isinstance(error, ExecutionAborted))
+            ended, detail = self._ended_by(active, error, aborted=isinstance(error, ExecutionAborted))
+            state = ExecutionState(ended)
         except Exception as error:  # noqa: BLE001 - the execution record must end in a terminal state
             log.exception("execution %d failed unexpectedly", execution_id)
-            state, detail = "failed", f"internal error: {type(error).__name__}: {error}"
+            state, detail = ExecutionState.FAILED, f"internal error: {type(error).__name__}: {error}"
         finally:
             active.left_devices.set()  # the devices are closed (and so stopped) by now
             self._finish(execution_id, state, detail, completed)
@@ -408,27 +409,20 @@ class ExecutionManager:
         """Commit each completed step as it completes, then publish it."""
         with self.database.write_sessions.begin() as session:
             session.execute(
-                update(ExecutionRow).where(ExecutionRow.id == execution_id, ExecutionRow.state == "executing")
+                update(ExecutionRow).where(ExecutionRow.id == execution_id, ExecutionRow.state == ExecutionState.EXECUTING)
                 .values(segments_completed=progress.segments_completed, phase=progress.phase)
             )
         self.board.publish(
-            "execution", execution_id, state="executing", segments_completed=progress.segments_completed,
+            "execution", execution_id, state=ExecutionState.EXECUTING, segments_completed=progress.segments_completed,
             segment_count=progress.segment_count, phase=progress.phase,
             flange_pose_mm=[round(v, 3) for v in progress.flange_pose.as_tuple()[:3]],
             finger_counts=progress.finger_counts, finger_strain=progress.finger_strain,
         )
 
-    def _finish(self, execution_id: int, state: str, detail: str, completed: int) -> None:
+    def _finish(self, execution_id: int, state: ExecutionState, detail: str, completed: int) -> None:
         with self.database.write_sessions.begin() as session:
-            session.execute(
-                update(ExecutionRow).where(ExecutionRow.id == execution_id, ExecutionRow.state == "executing")
-                .values(state=state, detail=detail, segments_completed=completed, finished_at=utc_now())
-            )
+            move_execution(session, execution_id, state, detail=detail, segments_completed=completed, finished_at=utc_now())
             audit(session, f"execution.{state}", actor=None, actor_name="executor", target_type="execution",
-                  target_id=execution_id, outcome="ok" if state == "succeeded" else "failed", detail_text=detail)
+                  target_id=execution_id, outcome="ok" if state is ExecutionState.SUCCEEDED else "failed", detail_text=detail)
         self.board.publish("execution", execution_id, state=state, detail=detail, segments_completed=completed)
         log.info("execution %d %s: %s", execution_id, state, detail)
-
-
-def progress_json(state: dict) -> str:
-    return json.dumps(state, allow_nan=False, default=str)

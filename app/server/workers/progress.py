@@ -7,7 +7,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-TERMINAL = frozenset({"solved", "failed", "cancelled", "succeeded", "aborted"})
+from app.server.states import EXECUTION_TRANSITIONS, RUN_TRANSITIONS
+
+# The states nothing follows (a rig procedure ends in one of the execution's: succeeded, aborted, failed).
+TERMINAL = frozenset(state for table in (RUN_TRANSITIONS, EXECUTION_TRANSITIONS) for state, after in table.items() if not after)
 
 
 @dataclass
