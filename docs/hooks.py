@@ -301,7 +301,7 @@ def http_reference(document: dict[str, Any]) -> str:
               f"{len(document.get('components', {}).get('schemas', {}))} schemas (OpenAPI {document.get('openapi', '?')}, "
               f"API version {document.get('info', {}).get('version', '?')}).", "",
               "| method | path | summary |", "|---|---|---|"]
-    for tag, operations in by_tag.items():
+    for operations in by_tag.values():
         for method, path, operation in operations:
             lines.append(f"| `{method.upper()}` | [`{path}`](#{anchor(operation.get('operationId', method + path))}) | {table_cell(operation.get('summary', ''))} |")
     lines.append("")

@@ -864,7 +864,7 @@ def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, sn
     forces = list(state.forces)
     normals, tangents = interval.normals_tangents(snap.coordinates)
     remove = set()
-    for kind, node, k in hit:
+    for kind, node, _ in hit:
         if kind == "A":
             continue
         t = nodes.index(node)

@@ -89,7 +89,7 @@ def test_coarse_sphere_runs_to_a_status_through_coupled_cascades(coarse_run):
     squeeze = result.phases["squeeze"]
     assert squeeze.state.parameter == pytest.approx(0.025)
     coupled = 0
-    for frame, indices in zip(squeeze.frames, squeeze.frame_events):
+    for indices in squeeze.frame_events:
         kinds = [squeeze.events[k] for k in indices if squeeze.events[k].type in "CDR"]
         if len({(e.node, e.type) for e in kinds}) >= 2 and len({e.node for e in kinds}) >= 2:
             coupled += 1
