@@ -734,13 +734,13 @@ class _Interval:
             geometry = self.geometry(rho, zeros)
             return zeros, np.zeros(self.m), np.zeros((self.m, 3)), geometry + (self.forces(geometry[0], self.load_factor(rho)),)
         if base is None:
-            coordinates, slips, start = zeros, np.zeros(self.m), self.state.relative
+            coordinates, slips = zeros, np.zeros(self.m)
             directions = self._start_directions()
         else:
             coordinates = base.coordinates + base.coordinate_rates * (rho - base.rho)
             slips = base.slip_rates * (rho - base.rho)
-            start = base.positions - self.centers(base.rho)[self.state.body]
             directions = base.directions
+        start = self._step_start(base)
 
         def evaluate(x):
             values, residual, jacobian, _ = self.slip_system(rho, *self._split(x), start)
@@ -784,6 +784,10 @@ class _Interval:
         node = int(self.state.nodes[self._row_node(int(np.argmax(np.abs(residual))))])
         raise NonConvergenceError(f"slip equations did not converge at parameter {rho:.12g} (node {node})", node=node, event="slide")
 
+    def _step_start(self, base: _Snapshot | None) -> np.ndarray:
+        """(m, 3) body-relative positions a step from `base` starts at (None: the interval's start)."""
+        return self.state.relative if base is None else base.positions - self.centers(base.rho)[self.state.body]
+
     def _unit_directions(self, x: np.ndarray) -> np.ndarray:
         """x with each slip direction ŝ scaled to unit length (|ŝ| = 1 is one of the equations; its
         quadratic term would otherwise make full Newton steps overshoot)."""
@@ -823,8 +827,7 @@ class _Interval:
         (ṡ·(n̂ × ŝ) = 0) and only the cone's magnitude is kept, ŝ·d(f⊥ + μ f_n ŝ)/dρ = 0, as on a
         slip of fixed direction.
         """
-        start = snap.positions - self.centers(snap.rho)[self.state.body]
-        _, _, jacobian, rates = self.slip_system(snap.rho, snap.coordinates, np.zeros(self.m), snap.directions, start)
+        _, _, jacobian, rates = self.slip_system(snap.rho, snap.coordinates, np.zeros(self.m), snap.directions, self._step_start(snap))
         p, q = len(self.slide), len(self.frictional)
         for k in np.flatnonzero(self._apex_rows(snap)):
             t = self.frictional[k]
@@ -880,8 +883,7 @@ class _Interval:
         rates are those of a step starting at it, which differ from these by O(ρ − ρ_b)."""
         if not len(self.slide):
             return snap
-        start = self.state.relative if base is None else base.positions - self.centers(base.rho)[self.state.body]
-        values, _, jacobian, rates = self.slip_system(snap.rho, snap.coordinates, snap.slips, snap.directions, start)
+        values, _, jacobian, rates = self.slip_system(snap.rho, snap.coordinates, snap.slips, snap.directions, self._step_start(base))
         coordinate_rates, _, _ = self._split(_solve_slip_system(self.layout, jacobian, -rates))
         return self._with_rates(snap, coordinate_rates, snap.slip_rates, values[2], values[3])
 
