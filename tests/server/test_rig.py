@@ -5,6 +5,8 @@ the dry run, and the retract after an abort; each checked on what the simulated 
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from hardware.adept.simple_message import Codec
@@ -189,6 +191,8 @@ def test_stop_during_a_retract_aborts_it(slow_console):
     stop_on_the_way(running)
     running.client.post("/api/v1/stop/clear", headers=running.admin, json={"reason": "checked"})
     retract = running.client.get("/api/v1/rig/retract", headers=running.admin, params={"speed_scale": 0.2}).json()
+    arm_legs = [s for s in retract["steps"] if s["phase"] == "return"]
+    began_s = time.monotonic()
     ran = running.client.post("/api/v1/rig/retract", headers=running.admin,
                               json={"plan_sha256": retract["sha256"], "speed_scale": 0.2, "confirm": True}).json()
     wait_for(lambda: running.client.app.state.services.board.read("procedure", ran["id"])[1].get("phase") != "connecting",
@@ -198,7 +202,10 @@ def test_stop_during_a_retract_aborts_it(slow_console):
     done = running.wait_procedure(ran["id"], timeout_s=10.0)
     assert done["state"] == "aborted" and f"STOP #{stopped['stop_id']}" in done["detail"]
     assert state.arm.brake_latched and state.arm.stops_received(), "the arm's controller got STOP_TRAJECTORY and latched"
+    # It stopped on the way: the arm either never got the retract's last leg or did not finish it (under
+    # load the first STOP may land before the arm left home, so the pose alone does not tell).
     pose = (state.arm.pose.x_mm, state.arm.pose.y_mm, state.arm.pose.z_mm)
-    assert tuple(round(v, 1) for v in pose) != (400.0, 0.0, 300.0)  # it stopped on the way
+    legs_received = state.arm.moves_received(after_s=began_s)
+    assert len(legs_received) < len(arm_legs) or tuple(round(v, 1) for v in pose) != (400.0, 0.0, 300.0), (legs_received, pose)
     assert running.rig()["busy"] is None
     assert ("rig.retract.aborted", "failed") in [(a["action"], a["outcome"]) for a in running.audit()]

@@ -12,7 +12,10 @@ mesh files for the mesh upload.
 
 SOFTGRASP_FUZZ_EXAMPLES sets the fuzzing cases per operation (default 30: about 2,300 cases in all,
 a minute and a half on 2 cores), SOFTGRASP_FUZZ_SEED the seed (fixed by default, so a failure
-reproduces), SOFTGRASP_FUZZ_WORKERS the client's concurrency.
+reproduces), SOFTGRASP_FUZZ_WORKERS the client's concurrency (default 1: schemathesis' workers are threads, and
+CPython 3.11's AST constructor is not thread-safe; hypothesis parses its filter lambdas with
+``ast.parse``, which then fails at random with "AST constructor recursion depth mismatch",
+python/cpython#106905).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ REPOSITORY = Path(__file__).resolve().parents[2]
 CONFIG = Path(__file__).with_name("schemathesis.toml")
 EXAMPLES_PER_OPERATION = int(os.environ.get("SOFTGRASP_FUZZ_EXAMPLES", "30"))
 SEED = os.environ.get("SOFTGRASP_FUZZ_SEED", "1")
-WORKERS = os.environ.get("SOFTGRASP_FUZZ_WORKERS", "2")
+WORKERS = os.environ.get("SOFTGRASP_FUZZ_WORKERS", "1")
 MIN_CASES = 2000
 
 
