@@ -76,7 +76,11 @@ def run_solve(scenario_path: Path, output: Path | None) -> int:
         problem = "cannot solve" if str(error).startswith("solver:") else "invalid scenario"
         print(f"softgrasp: {problem} {scenario_path}: {_one_line(error)}", file=sys.stderr)
         return 2
-    except (ValueError, RuntimeError, ArithmeticError) as error:  # the solver's typed failures (NonConvergenceError, ContactInvariantError, ...)
+    except (
+        ValueError,
+        RuntimeError,
+        ArithmeticError,
+    ) as error:  # the solver's typed failures (NonConvergenceError, ContactInvariantError, ...)
         print(f"softgrasp: cannot solve {scenario_path}: {type(error).__name__}: {_one_line(error)}", file=sys.stderr)
         return 2
     text = json.dumps(result.model_dump(mode="json"), indent=1, allow_nan=False)

@@ -127,7 +127,9 @@ def run_frictional(
     )
     grasping = ContactProblem(red, mesh.boundary, models[:2])
     problems = {"squeeze": grasping}
-    centers = np.array([touching_center(mesh.nodes, mesh.boundary, nodes[name], models[k].tip.radius) for k, name in enumerate(("F1", "F2"))])
+    centers = np.array(
+        [touching_center(mesh.nodes, mesh.boundary, nodes[name], models[k].tip.radius) for k, name in enumerate(("F1", "F2"))]
+    )
     for k, name in enumerate(("F1", "F2")):
         check_tip_fits(grasping, mesh.nodes, k, nodes[name], centers[k])
     engine = dict(step_fraction=scenario.solver.step_fraction, max_events=scenario.solver.max_events)
@@ -149,9 +151,13 @@ def run_frictional(
             check_tip_fits(problem, mesh.nodes + start.displacements, ADVERSARY, nodes["A"], start.centers[ADVERSARY])
             adversary = scenario.adversary
             run = resist_adversary(
-                problem, start, np.array(adversary.translation), adversary.kind,
+                problem,
+                start,
+                np.array(adversary.translation),
+                adversary.kind,
                 None if adversary.f2_direction is None else np.array(adversary.f2_direction),
-                progress=_phase_progress(progress, "resistance"), **engine,
+                progress=_phase_progress(progress, "resistance"),
+                **engine,
             )
             phases.append(("resistance", run.advance))
             status, reason = run.status, run.reason
@@ -214,8 +220,9 @@ def phase_summary(run: Advance, models: tuple[FingerModel, ...]) -> FrictionalPh
     )
 
 
-def frictional_frame(state: ContactState, models: tuple[FingerModel, ...], phase: str, event_indices: list[int],
-                     work: np.ndarray) -> FrictionalFrame:
+def frictional_frame(
+    state: ContactState, models: tuple[FingerModel, ...], phase: str, event_indices: list[int], work: np.ndarray
+) -> FrictionalFrame:
     """One frame: each tip present (centre, contacts with their mode and force, total force), the (n, 2)
     displacements and each finger's accumulated `work` (f,) J."""
     bodies = {}

@@ -196,7 +196,10 @@ def pickup_result(scenario: PickupScenario, run: PickupRun) -> PickupResult:
     for phase, advance in run.phases.items():
         offset = len(events)
         events += [PickupEvent(type=e.type, body=e.body, node=e.node, parameter=e.parameter, phase=phase) for e in advance.events]
-        frames += [pickup_frame(frame, surface, phase, [offset + k for k in indices]) for frame, indices in zip(advance.frames, advance.frame_events)]
+        frames += [
+            pickup_frame(frame, surface, phase, [offset + k for k in indices])
+            for frame, indices in zip(advance.frames, advance.frame_events)
+        ]
         counts = Counter(e.type for e in advance.events)
         phases[phase] = PickupPhase(
             parameter_range=(advance.frames[0].parameter, advance.frames[-1].parameter),
@@ -227,8 +230,15 @@ def pickup_result(scenario: PickupScenario, run: PickupRun) -> PickupResult:
         lift_criterion=plan.lift_criterion,
         lift_tests=[
             LiftTest(
-                parameter=t.parameter, contacts=t.contacts, sliding=t.sliding, contact_area=t.contact_area,
-                sliding_area=t.sliding_area, criterion=t.criterion, ratio=t.ratio, passed=t.passed, reason=t.reason,
+                parameter=t.parameter,
+                contacts=t.contacts,
+                sliding=t.sliding,
+                contact_area=t.contact_area,
+                sliding_area=t.sliding_area,
+                criterion=t.criterion,
+                ratio=t.ratio,
+                passed=t.passed,
+                reason=t.reason,
             )
             for t in run.lift_tests
         ],

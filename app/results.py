@@ -402,8 +402,7 @@ ANALYSES = ("frictional", "pickup", "fixed_contacts")
 # --------------------------------------------------------------------------- consistency
 
 
-def check_frames(frames: Sequence[FrictionalFrame | PickupFrame], n_events: int, n_nodes: int, phases: set[str],
-                 bodies: set[str]) -> None:
+def check_frames(frames: Sequence[FrictionalFrame | PickupFrame], n_events: int, n_nodes: int, phases: set[str], bodies: set[str]) -> None:
     """Refuse (ValueError naming `frames.<k>...`) a frame whose event indices are not among the `n_events`,
     whose phase has no summary in `phases`, whose displacements are not one per node or whose bodies are
     not among `bodies`."""
@@ -420,8 +419,9 @@ def check_frames(frames: Sequence[FrictionalFrame | PickupFrame], n_events: int,
             raise ValueError(f"frames.{k}: body {unknown[0]} is not one of {sorted(bodies)}")
 
 
-def check_trajectories(trajectories: Mapping[str, Sequence[tuple[float, ...]]],
-                       frames: Sequence[FrictionalFrame | PickupFrame], names: Sequence[str]) -> None:
+def check_trajectories(
+    trajectories: Mapping[str, Sequence[tuple[float, ...]]], frames: Sequence[FrictionalFrame | PickupFrame], names: Sequence[str]
+) -> None:
     """Refuse (ValueError naming `trajectories.<name>`) trajectories other than each of `names`' tip centres
     at the frames it is in, in order."""
     if set(trajectories) != set(names):

@@ -53,12 +53,19 @@ class BadArguments(Exception):
 def _add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rig", type=Path, required=True, help="rig calibration TOML")
     parser.add_argument("--result", type=Path, help="solver result JSON whose plan to validate and dry-run")
-    parser.add_argument("--mode", choices=("per_interval", "straightened"), default="per_interval",
-                        help="trajectory mode (default per_interval)")
-    parser.add_argument("--speed", type=float, default=DEFAULT_SPEED_MM_S, metavar="MM_S",
-                        help=f"fingertip speed in mm/s (default {DEFAULT_SPEED_MM_S:g})")
-    parser.add_argument("--speed-scale", type=float, default=1.0, metavar="F",
-                        help="scale every planned speed by F in (0, 1], e.g. 0.1 for a first run (default 1)")
+    parser.add_argument(
+        "--mode", choices=("per_interval", "straightened"), default="per_interval", help="trajectory mode (default per_interval)"
+    )
+    parser.add_argument(
+        "--speed", type=float, default=DEFAULT_SPEED_MM_S, metavar="MM_S", help=f"fingertip speed in mm/s (default {DEFAULT_SPEED_MM_S:g})"
+    )
+    parser.add_argument(
+        "--speed-scale",
+        type=float,
+        default=1.0,
+        metavar="F",
+        help="scale every planned speed by F in (0, 1], e.g. 0.1 for a first run (default 1)",
+    )
     parser.add_argument("--replies", action="store_true", help="print the devices' replies too")
 
 
@@ -146,15 +153,27 @@ def _devices(args: argparse.Namespace, calibration: RigCalibration, facts: Devic
         host, barrett_port = args.adept_host, args.barrett_port
         motion_port, system_port = args.adept_motion_port, args.adept_system_port
         if args.emulate:
-            adept, barrett = stack.enter_context(fresh_emulators(
-                calibration, facts, arm_pose=calibration.home.arm_pose(facts), finger_counts=calibration.home.finger_counts,
-                time_scale=1.0,
-            ))
+            adept, barrett = stack.enter_context(
+                fresh_emulators(
+                    calibration,
+                    facts,
+                    arm_pose=calibration.home.arm_pose(facts),
+                    finger_counts=calibration.home.finger_counts,
+                    time_scale=1.0,
+                )
+            )
             host, barrett_port, motion_port, system_port = "127.0.0.1", barrett.slave_path, adept.motion_port, adept.system_port
-        yield stack.enter_context(real_devices(
-            calibration, facts, recorder, adept_host=host, barrett_port=barrett_port,
-            motion_port=motion_port, system_port=system_port,
-        ))
+        yield stack.enter_context(
+            real_devices(
+                calibration,
+                facts,
+                recorder,
+                adept_host=host,
+                barrett_port=barrett_port,
+                motion_port=motion_port,
+                system_port=system_port,
+            )
+        )
 
 
 def run_check(args: argparse.Namespace, calibration: RigCalibration, facts: DeviceFacts, plan: ExecutionPlan | None) -> int:
@@ -173,8 +192,11 @@ def run_check(args: argparse.Namespace, calibration: RigCalibration, facts: Devi
     dry = planned_frames(plan, calibration, facts, arm_pose=reading.pose, finger_counts=reading.finger_counts)
     _print_plan(plan, dry, problems, replies=args.replies)
     ready = reading.ready and not problems and dry.failure is None
-    print("READY: the plan is valid for this rig and the rig is ready; nothing was moved" if ready
-          else "NOT READY: see the problems above; nothing was moved")
+    print(
+        "READY: the plan is valid for this rig and the rig is ready; nothing was moved"
+        if ready
+        else "NOT READY: see the problems above; nothing was moved"
+    )
     return EXIT_OK if ready else EXIT_NOT_READY
 
 

@@ -65,10 +65,14 @@ def _extend_schema(extra: dict) -> Callable[[dict], None]:
 
 
 # Exactly one of ``node`` and ``point`` given (a ``null`` counts as not given).
-ONE_PLACEMENT = _extend_schema({"anyOf": [
-    {"required": ["node"], "properties": {"node": {"type": "integer"}, **_absent_or_null("point")}},
-    {"required": ["point"], "properties": {"point": {"type": "array"}, **_absent_or_null("node")}},
-]})
+ONE_PLACEMENT = _extend_schema(
+    {
+        "anyOf": [
+            {"required": ["node"], "properties": {"node": {"type": "integer"}, **_absent_or_null("point")}},
+            {"required": ["point"], "properties": {"point": {"type": "array"}, **_absent_or_null("node")}},
+        ]
+    }
+)
 
 
 class Strict(BaseModel):
@@ -131,14 +135,20 @@ class Adversary(Strict):
     """A's translation a (m) and how F1, F2 resist it: optimal stable or pure (Algorithm 1), or `arbitrary`
     (F2 along `f2_direction`, F1 from the stable condition, §4.4 Table 4.2)."""
 
-    model_config = ConfigDict(json_schema_extra=_extend_schema({
-        "properties": {"translation": _non_zero(2)},
-        "anyOf": [
-            {"required": ["kind", "f2_direction"],
-             "properties": {"kind": {"const": "arbitrary"}, "f2_direction": {"type": "array", **_non_zero(2)}}},
-            {"properties": {"kind": {"enum": ["stable", "pure"]}, **_absent_or_null("f2_direction")}},
-        ],
-    }))
+    model_config = ConfigDict(
+        json_schema_extra=_extend_schema(
+            {
+                "properties": {"translation": _non_zero(2)},
+                "anyOf": [
+                    {
+                        "required": ["kind", "f2_direction"],
+                        "properties": {"kind": {"const": "arbitrary"}, "f2_direction": {"type": "array", **_non_zero(2)}},
+                    },
+                    {"properties": {"kind": {"enum": ["stable", "pure"]}, **_absent_or_null("f2_direction")}},
+                ],
+            }
+        )
+    )
 
     translation: Point2
     kind: Literal["stable", "pure", "arbitrary"] = "stable"
@@ -159,13 +169,26 @@ class Squeeze(Strict):
     """The pre-grasp (§4.3): F1, F2 translate along the `stable` (3.14) or `pure` squeeze of their first
     contacts by `depth` (m, the norm of (δ1, δ2)), or by the `given` translations F1, F2 (m)."""
 
-    model_config = ConfigDict(json_schema_extra={"anyOf": [
-        {"required": ["kind", "F1", "F2"],
-         "properties": {"kind": {"const": "given"}, "F1": {"type": "array"}, "F2": {"type": "array"}, **_absent_or_null("depth")},
-         "anyOf": [{"properties": {"F1": _non_zero(2)}}, {"properties": {"F2": _non_zero(2)}}]},
-        {"required": ["kind", "depth"],
-         "properties": {"kind": {"enum": ["stable", "pure"]}, "depth": {"type": "number"}, **_absent_or_null("F1", "F2")}},
-    ]})
+    model_config = ConfigDict(
+        json_schema_extra={
+            "anyOf": [
+                {
+                    "required": ["kind", "F1", "F2"],
+                    "properties": {
+                        "kind": {"const": "given"},
+                        "F1": {"type": "array"},
+                        "F2": {"type": "array"},
+                        **_absent_or_null("depth"),
+                    },
+                    "anyOf": [{"properties": {"F1": _non_zero(2)}}, {"properties": {"F2": _non_zero(2)}}],
+                },
+                {
+                    "required": ["kind", "depth"],
+                    "properties": {"kind": {"enum": ["stable", "pure"]}, "depth": {"type": "number"}, **_absent_or_null("F1", "F2")},
+                },
+            ]
+        }
+    )
 
     kind: Literal["stable", "pure", "given"]
     depth: PositiveLength | None = None
@@ -190,20 +213,39 @@ class SolverSettings(Strict):
 
 
 class Scenario(Strict):
-    model_config = ConfigDict(json_schema_extra={"allOf": [
-        # an adversary needs fingers.A
-        {"anyOf": [{"properties": _absent_or_null("adversary")},
-                   {"properties": {"fingers": {"required": ["A"], "properties": {"A": {"type": "object"}}}}}]},
-        # fixed contacts: no squeeze, no 'arbitrary' adversary; frictional: a squeeze, an adversary or both
-        {"anyOf": [
-            {"required": ["analysis"], "properties": {
-                "analysis": {"const": "fixed_contacts"}, **_absent_or_null("squeeze"),
-                "adversary": {"anyOf": [{"type": "null"}, {"properties": {"kind": {"enum": ["stable", "pure"]}}}]}}},
-            {"properties": {"analysis": {"const": "frictional"}},
-             "anyOf": [{"required": ["squeeze"], "properties": {"squeeze": {"type": "object"}}},
-                       {"required": ["adversary"], "properties": {"adversary": {"type": "object"}}}]},
-        ]},
-    ]})
+    model_config = ConfigDict(
+        json_schema_extra={
+            "allOf": [
+                # an adversary needs fingers.A
+                {
+                    "anyOf": [
+                        {"properties": _absent_or_null("adversary")},
+                        {"properties": {"fingers": {"required": ["A"], "properties": {"A": {"type": "object"}}}}},
+                    ]
+                },
+                # fixed contacts: no squeeze, no 'arbitrary' adversary; frictional: a squeeze, an adversary or both
+                {
+                    "anyOf": [
+                        {
+                            "required": ["analysis"],
+                            "properties": {
+                                "analysis": {"const": "fixed_contacts"},
+                                **_absent_or_null("squeeze"),
+                                "adversary": {"anyOf": [{"type": "null"}, {"properties": {"kind": {"enum": ["stable", "pure"]}}}]},
+                            },
+                        },
+                        {
+                            "properties": {"analysis": {"const": "frictional"}},
+                            "anyOf": [
+                                {"required": ["squeeze"], "properties": {"squeeze": {"type": "object"}}},
+                                {"required": ["adversary"], "properties": {"adversary": {"type": "object"}}},
+                            ],
+                        },
+                    ]
+                },
+            ]
+        }
+    )
 
     schema_: Literal[SCHEMA_VERSION] = Field(alias="schema")
     name: str = ""

@@ -10,7 +10,17 @@ import numpy as np
 from app.frictional import Progress, solve_frictional
 from app.pickup import solve_pickup
 from app.results import FixedContact, FixedContactsResult, FixedResistance, PlanarMeshCounts, Result, UnitSqueeze
-from app.scenario import AnyScenario, EllipseObject, Finger, MeshObject, PickupScenario, PolygonObject, Scenario, ScenarioError, check_placement
+from app.scenario import (
+    AnyScenario,
+    EllipseObject,
+    Finger,
+    MeshObject,
+    PickupScenario,
+    PolygonObject,
+    Scenario,
+    ScenarioError,
+    check_placement,
+)
 from solver.fem import plane_stress_stiffness
 from solver.mesh import Mesh2D, boundary_loop, distance_to_boundary, ellipse_mesh, polygon_mesh
 from solver.reduced import ContactReduction

@@ -81,8 +81,7 @@ class SolveListener(Protocol):
         ...
 
 
-def solve_in_worker(connection: Connection, scenario: AnyScenario | str, solve: SolveFunction | None,
-                    memory_limit_mb: int) -> None:
+def solve_in_worker(connection: Connection, scenario: AnyScenario | str, solve: SolveFunction | None, memory_limit_mb: int) -> None:
     """Worker process entry: limit the address space, parse (a document's JSON text) and solve, send
     ``("progress", phase, fraction)``... then one final ``("result", json)`` or ``("error", message)``."""
     limit_bytes = memory_limit_mb * 1024 * 1024
@@ -182,8 +181,15 @@ class SolvePool:
         if self._closed or len(self._pending) + len(self._running) + self._reserved >= self.capacity:
             raise QueueFull(f"solver queue full ({self.workers} worker(s) busy, {self.queue_size} queued)")
 
-    def submit(self, scenario: AnyScenario | str, listener: SolveListener, *, label: str,
-               solve: SolveFunction | None = None, reserved: bool = False) -> SolveJob:
+    def submit(
+        self,
+        scenario: AnyScenario | str,
+        listener: SolveListener,
+        *,
+        label: str,
+        solve: SolveFunction | None = None,
+        reserved: bool = False,
+    ) -> SolveJob:
         """Queue a solve of ``scenario`` (a model, or a document's JSON text parsed in the worker);
         ``QueueFull`` unless a place is free or was ``reserved``."""
         job = SolveJob(label, scenario, solve, listener)
@@ -232,8 +238,10 @@ class SolvePool:
             return
         receiver, sender = self._context.Pipe(duplex=False)
         process = self._context.Process(
-            target=solve_in_worker, args=(sender, job.scenario, job.solve, self.limits.memory_limit_mb),
-            name=f"solve-{job.label}", daemon=True,
+            target=solve_in_worker,
+            args=(sender, job.scenario, job.solve, self.limits.memory_limit_mb),
+            name=f"solve-{job.label}",
+            daemon=True,
         )
         process.start()
         sender.close()

@@ -79,11 +79,13 @@ def wrk_rows(url: str, authorization: str, read_paths: list[str], clients: int, 
     rows = []
     with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as script:
         script.write(WRK_MIXED_READS % ", ".join(f'"{path}"' for path in read_paths))
-    cases = [("mixed reads", ["-s", script.name], url), ("GET /api/v1/info", [], url + "/api/v1/info"),
-             ("GET /api/v1/scenarios", [], url + "/api/v1/scenarios")]
+    cases = [
+        ("mixed reads", ["-s", script.name], url),
+        ("GET /api/v1/info", [], url + "/api/v1/info"),
+        ("GET /api/v1/scenarios", [], url + "/api/v1/scenarios"),
+    ]
     for name, extra, target in cases:
-        command = ["wrk", "-t1", f"-c{clients}", f"-d{duration_s:g}s", "--latency", "-H", f"Authorization: {authorization}",
-                   *extra, target]
+        command = ["wrk", "-t1", f"-c{clients}", f"-d{duration_s:g}s", "--latency", "-H", f"Authorization: {authorization}", *extra, target]
         report = subprocess.run(command, capture_output=True, text=True, timeout=duration_s + 30).stdout
 
         def value(prefix: str) -> str:
@@ -91,8 +93,16 @@ def wrk_rows(url: str, authorization: str, read_paths: list[str], clients: int, 
 
         count = int(report.split(" requests in ", 1)[0].split()[-1])
         errors = int(value("Non-2xx or 3xx responses:")) if "Non-2xx" in report else 0
-        rows.append((f"wrk {name}, {clients} connections, {duration_s:g} s", count, wrk_milliseconds(value(" 50%")),
-                     wrk_milliseconds(value(" 99%")), float(value("Requests/sec:")), errors))
+        rows.append(
+            (
+                f"wrk {name}, {clients} connections, {duration_s:g} s",
+                count,
+                wrk_milliseconds(value(" 50%")),
+                wrk_milliseconds(value(" 99%")),
+                float(value("Requests/sec:")),
+                errors,
+            )
+        )
     Path(script.name).unlink()
     return rows
 
@@ -121,8 +131,9 @@ def locust_executable() -> Path:
     if not executable.exists():
         log.warning("installing locust %s into %s", LOCUST_VERSION, venv)
         subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-        installed = subprocess.run([str(venv / "bin" / "pip"), "install", "-q", f"locust=={LOCUST_VERSION}"],
-                                   capture_output=True, text=True)
+        installed = subprocess.run(
+            [str(venv / "bin" / "pip"), "install", "-q", f"locust=={LOCUST_VERSION}"], capture_output=True, text=True
+        )
         if installed.returncode != 0:
             raise RuntimeError(f"pip install locust=={LOCUST_VERSION} failed:\n{installed.stderr[-2000:]}")
     return executable
@@ -133,14 +144,41 @@ def locust_row(url: str, authorization: str, read_paths: list[str], clients: int
     with tempfile.TemporaryDirectory(prefix="bench-locust-") as folder:
         prefix = Path(folder) / "console"
         environment = dict(os.environ, CONSOLE_READ_PATHS=",".join(read_paths), CONSOLE_AUTHORIZATION=authorization)
-        subprocess.run([str(locust_executable()), "-f", str(ROOT / "bench" / "locust_console.py"), "--headless",
-                        "-u", str(clients), "-r", "10", "-t", f"{duration_s:g}s", "--csv", str(prefix), "-H", url,
-                        "--only-summary", "--loglevel", "WARNING"],
-                       env=environment, check=True, capture_output=True, timeout=duration_s + 60)
+        subprocess.run(
+            [
+                str(locust_executable()),
+                "-f",
+                str(ROOT / "bench" / "locust_console.py"),
+                "--headless",
+                "-u",
+                str(clients),
+                "-r",
+                "10",
+                "-t",
+                f"{duration_s:g}s",
+                "--csv",
+                str(prefix),
+                "-H",
+                url,
+                "--only-summary",
+                "--loglevel",
+                "WARNING",
+            ],
+            env=environment,
+            check=True,
+            capture_output=True,
+            timeout=duration_s + 60,
+        )
         with open(f"{prefix}_stats.csv", newline="") as table:
             total = next(row for row in csv.DictReader(table) if row["Name"] == "Aggregated")
-    return (f"locust mixed reads, {clients} users, {duration_s:g} s", int(total["Request Count"]),
-            float(total["50%"]), float(total["99%"]), float(total["Requests/s"]), int(total["Failure Count"]))
+    return (
+        f"locust mixed reads, {clients} users, {duration_s:g} s",
+        int(total["Request Count"]),
+        float(total["50%"]),
+        float(total["99%"]),
+        float(total["Requests/s"]),
+        int(total["Failure Count"]),
+    )
 
 
 def main() -> None:
@@ -152,12 +190,13 @@ def main() -> None:
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     data = Path(tempfile.mkdtemp(prefix="bench-console-"))
-    settings = ServerSettings(data_dir=data / "data", viewer=False, solver_workers=1, solver_queue_size=0,
-                              login_attempts_per_minute=1000)
+    settings = ServerSettings(data_dir=data / "data", viewer=False, solver_workers=1, solver_queue_size=0, login_attempts_per_minute=1000)
     rows = []
     server = live_server(settings) if args.in_process else served_process(data / "data")
-    with server as (url, announcements), \
-            httpx.Client(base_url=url, timeout=30.0, transport=httpx.HTTPTransport(socket_options=NODELAY)) as client:
+    with (
+        server as (url, announcements),
+        httpx.Client(base_url=url, timeout=30.0, transport=httpx.HTTPTransport(socket_options=NODELAY)) as client,
+    ):
         running = Console(client, announcements)
         run_id = running.solved_run()
         began = time.perf_counter()
@@ -192,8 +231,10 @@ def main() -> None:
     print("| case | requests | median ms | p99 ms | req/s | errors |")
     print("|---|---:|---:|---:|---:|---:|")
     for name, count, median_ms, p99_ms, rate, errors in rows:
-        print(f"| {name} | {count} | {median_ms:.1f} | {'' if p99_ms is None else f'{p99_ms:.1f}'} | "
-              f"{'' if rate is None else f'{rate:.0f}'} | {errors} |")
+        print(
+            f"| {name} | {count} | {median_ms:.1f} | {'' if p99_ms is None else f'{p99_ms:.1f}'} | "
+            f"{'' if rate is None else f'{rate:.0f}'} | {errors} |"
+        )
 
 
 if __name__ == "__main__":

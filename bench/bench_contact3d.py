@@ -61,16 +61,20 @@ def main() -> None:
     parser.add_argument("--block", type=float, nargs="*", default=[3, 4, 6], help="elements per a, tip into the block")
     parser.add_argument("--cattaneo", type=float, nargs="*", default=[3, 4, 6], help="elements per a")
     args = parser.parse_args()
-    print("| set-up | elements per a | nodes | tets | contact nodes | A events measured | a error (mean) | "
-          "max abs(r − a) / h | p0 error | approach error (centre vs 2a–3a) | mesh + factor s | press s |")
+    print(
+        "| set-up | elements per a | nodes | tets | contact nodes | A events measured | a error (mean) | "
+        "max abs(r − a) / h | p0 error | approach error (centre vs 2a–3a) | mesh + factor s | press s |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for k in args.hertz:
         print(in_fresh_process(hertz_case, "sphere", k)["row"], flush=True)
     for k in args.block:
         print(in_fresh_process(hertz_case, "block", k)["row"], flush=True)
     print()
-    print("| elements per a | nodes | target Q/μP | at Q/μP | c/a FE | (1 − Q/μP)^(1/3) | difference (per a) | "
-          "a_FE / a_Hertz | stick-zone offset (per a) | drop of P | tangential events | s |")
+    print(
+        "| elements per a | nodes | target Q/μP | at Q/μP | c/a FE | (1 − Q/μP)^(1/3) | difference (per a) | "
+        "a_FE / a_Hertz | stick-zone offset (per a) | drop of P | tangential events | s |"
+    )
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|")
     for k in args.cattaneo:
         print(in_fresh_process(cattaneo_case, k)["row"], flush=True)

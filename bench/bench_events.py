@@ -39,8 +39,17 @@ def time_example(repeat: int) -> None:
         result = solve_frictional(scenario, model.mesh, model.reduction, nodes, progress)
         done = time.perf_counter()
         squeeze_end = max((t for phase, t in stamps if phase == "squeeze"), default=built)
-        rows.append(dict(build=built - start, squeeze=squeeze_end - built, resistance=done - squeeze_end, total=done - start,
-                         events=len(result.events), nodes=len(result.mesh.nodes), status=result.status))
+        rows.append(
+            dict(
+                build=built - start,
+                squeeze=squeeze_end - built,
+                resistance=done - squeeze_end,
+                total=done - start,
+                events=len(result.events),
+                nodes=len(result.mesh.nodes),
+                status=result.status,
+            )
+        )
     best = min(rows, key=lambda row: row["total"])
     print(f"resist_convex: {best['nodes']} nodes, {best['events']} events, status {best['status']}")
     print("| mesh + factorisation s | squeeze s | resistance s | total s | events/s |")

@@ -28,9 +28,16 @@ from pathlib import Path
 SPHERE = dict(radius=0.05, E=5e4, nu=0.03, mass=0.42)
 THESIS_RESOLUTION = 328
 PARAMETERS = dict(
-    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)), tip_radius=0.02,
-    mu_finger=0.8, mu_table=0.8, d1=(-0.0505, 0.9570, -0.2856), d2=(-0.0196, -0.9331, -0.3590),
-    s=1.0, max_depth=0.025, eta=0.2, lift_height=0.02,
+    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)),
+    tip_radius=0.02,
+    mu_finger=0.8,
+    mu_table=0.8,
+    d1=(-0.0505, 0.9570, -0.2856),
+    d2=(-0.0196, -0.9331, -0.3590),
+    s=1.0,
+    max_depth=0.025,
+    eta=0.2,
+    lift_height=0.02,
 )
 
 
@@ -45,8 +52,12 @@ def run_case(resolution: int, placement: str, queue) -> None:
     row = {"resolution": resolution, "nodes": mesh.n_nodes, "prepare_s": prepared - start}
     trial = pick_up(solid, PickupParameters(**PARAMETERS, lift_criterion="trial", placement=placement))
     row.update(
-        status=trial.status, reason=trial.reason, lift_depth=trial.lift_depth, release_height=trial.release_height,
-        trials=len(trial.lift_tests), trial_s=time.perf_counter() - prepared,
+        status=trial.status,
+        reason=trial.reason,
+        lift_depth=trial.lift_depth,
+        release_height=trial.release_height,
+        trials=len(trial.lift_tests),
+        trial_s=time.perf_counter() - prepared,
         unfollowed=sum("could not follow" in test.reason for test in trial.lift_tests),
         events={phase: len(run.events) for phase, run in trial.phases.items()},
     )
@@ -56,7 +67,8 @@ def run_case(resolution: int, placement: str, queue) -> None:
         valid = [test for test in held.lift_tests if test.contacts >= 3 and "underconstrained" not in test.reason]
         best = min(valid, key=lambda test: test.ratio) if valid else None
         row[criterion] = {
-            "best_ratio": None if best is None else best.ratio, "at_depth": None if best is None else best.parameter,
+            "best_ratio": None if best is None else best.ratio,
+            "at_depth": None if best is None else best.parameter,
             "seconds": time.perf_counter() - tic,
         }
     queue.put(row)
@@ -71,11 +83,16 @@ def svg_plot(rows: list[dict]) -> str:
         return ""
     heights = [1e3 * r[key] for r in lifted for key in ("lift_depth", "release_height") if r[key] is not None]
     plot = Plot(
-        "The lift decision under refinement (§5.5 set-up, trial lift test)", "surface vertices", "mm",
-        (0, 1.1 * max(r["resolution"] for r in lifted)), (0, 1.15 * max(heights)),
+        "The lift decision under refinement (§5.5 set-up, trial lift test)",
+        "surface vertices",
+        "mm",
+        (0, 1.1 * max(r["resolution"] for r in lifted)),
+        (0, 1.15 * max(heights)),
     )
     plot.line([(r["resolution"], 1e3 * r["lift_depth"]) for r in lifted], "#1f77b4", "lift depth")
-    plot.line([(r["resolution"], 1e3 * r["release_height"]) for r in lifted if r["release_height"] is not None], "#d62728", "release height")
+    plot.line(
+        [(r["resolution"], 1e3 * r["release_height"]) for r in lifted if r["release_height"] is not None], "#d62728", "release height"
+    )
     return plot.svg()
 
 
@@ -83,7 +100,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--resolutions", type=int, nargs="+", default=[328, 1000, 2000])
     parser.add_argument(
-        "--placement", choices=("surface", "node"), default="surface",
+        "--placement",
+        choices=("surface", "node"),
+        default="surface",
         help="tips at the surface points nearest to the finger points (the same grasp on every mesh) or at the nearest nodes (the thesis)",
     )
     parser.add_argument("--out", type=Path, default=Path("bench/out/lift_convergence"))
@@ -103,6 +122,7 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
+
         def mm(value):
             return "—" if value is None else f"{1e3 * value:.2f}"
 

@@ -30,9 +30,17 @@ THESIS_RESOLUTION = 328
 """The §5.5 mesh: 328 surface vertices, interior coarsened 2× (379 nodes); finer cases use a uniform interior."""
 SPHERE = dict(radius=0.05, E=5e4, nu=0.03, mass=0.42)
 PARAMETERS = dict(
-    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)), tip_radius=0.02,
-    mu_finger=0.8, mu_table=0.8, d1=(-0.0505, 0.9570, -0.2856), d2=(-0.0196, -0.9331, -0.3590),
-    s=1.0, max_depth=0.025, eta=0.2, lift_height=0.02, placement="node",
+    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)),
+    tip_radius=0.02,
+    mu_finger=0.8,
+    mu_table=0.8,
+    d1=(-0.0505, 0.9570, -0.2856),
+    d2=(-0.0196, -0.9331, -0.3590),
+    s=1.0,
+    max_depth=0.025,
+    eta=0.2,
+    lift_height=0.02,
+    placement="node",
 )
 
 
@@ -58,8 +66,14 @@ def run_case(resolution: int, method: str, queue) -> None:
         surface = solid.mesh.surface_nodes
         reduction.prioritize_rows((3 * surface[:, None] + np.arange(3)).ravel())
         solid = RestingSolid(
-            solid.mesh, solid.rotation, solid.table_triangle, solid.table_height, reduction,
-            gravity_loads(solid.mesh.nodes, solid.mesh.tets, SPHERE["mass"]).ravel(), solid.mass, solid.surface_areas,
+            solid.mesh,
+            solid.rotation,
+            solid.table_triangle,
+            solid.table_height,
+            reduction,
+            gravity_loads(solid.mesh.nodes, solid.mesh.tets, SPHERE["mass"]).ravel(),
+            solid.mass,
+            solid.surface_areas,
         )
     factored = time.perf_counter()
     stamps: list[tuple[str, float]] = []
@@ -81,16 +95,33 @@ def run_case(resolution: int, method: str, queue) -> None:
     tenths = [1e3 * part.mean() for part in np.array_split(costs, 10) if len(part)] if len(costs) >= 10 else []
     # Contact nodes at each event time (frames after the first of each phase), by the same tenths.
     sizes = [len(frame.nodes) for run in result.phases.values() for frame in run.frames[1:]]
-    contact_tenths = [float(np.mean(part)) for part in np.array_split(np.array(sizes[: len(costs)]), 10) if len(part)] if len(costs) >= 10 else []
-    queue.put({
-        "resolution": resolution, "method": method, "nodes": mesh.n_nodes, "status": result.status,
-        "mesh_s": meshed - start, "factor_s": factored - meshed, "total_s": done - start, "solve_s": done - factored,
-        "rest_s": result.timings.get("rest", 0.0), "squeeze_s": result.timings.get("squeeze", 0.0),
-        "lift_s": result.timings.get("lift", 0.0), "lift_tests": len(result.lift_tests),
-        "events": events, "per_phase": per_phase, "tenths": tenths, "contact_tenths": contact_tenths, "event_times": len(costs),
-        "lift_depth": result.lift_depth, "release": result.release_height,
-        "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-    })
+    contact_tenths = (
+        [float(np.mean(part)) for part in np.array_split(np.array(sizes[: len(costs)]), 10) if len(part)] if len(costs) >= 10 else []
+    )
+    queue.put(
+        {
+            "resolution": resolution,
+            "method": method,
+            "nodes": mesh.n_nodes,
+            "status": result.status,
+            "mesh_s": meshed - start,
+            "factor_s": factored - meshed,
+            "total_s": done - start,
+            "solve_s": done - factored,
+            "rest_s": result.timings.get("rest", 0.0),
+            "squeeze_s": result.timings.get("squeeze", 0.0),
+            "lift_s": result.timings.get("lift", 0.0),
+            "lift_tests": len(result.lift_tests),
+            "events": events,
+            "per_phase": per_phase,
+            "tenths": tenths,
+            "contact_tenths": contact_tenths,
+            "event_times": len(costs),
+            "lift_depth": result.lift_depth,
+            "release": result.release_height,
+            "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        }
+    )
 
 
 def measure(resolution: int, method: str) -> dict:
@@ -124,13 +155,21 @@ def main() -> None:
         nodes = None
         for method in methods:
             if method == "spectral" and nodes is not None and spectral_gigabytes(nodes) > args.max_spectral_gb:
-                rows.append({"resolution": resolution, "method": method, "nodes": nodes,
-                             "error": f"not run: dense K and its eigenvectors need {spectral_gigabytes(nodes):.0f} GB"})
+                rows.append(
+                    {
+                        "resolution": resolution,
+                        "method": method,
+                        "nodes": nodes,
+                        "error": f"not run: dense K and its eigenvectors need {spectral_gigabytes(nodes):.0f} GB",
+                    }
+                )
                 continue
             rows.append(measure(resolution, method))
             nodes = rows[-1]["nodes"]
             log.info("done %s", rows[-1])
-    print("| surface vertices | nodes | method | status | mesh s | factor s | rest s | squeeze s (lift tests) | lift s | events rest/squeeze/lift+carry | solve s | total s | peak MB |")
+    print(
+        "| surface vertices | nodes | method | status | mesh s | factor s | rest s | squeeze s (lift tests) | lift s | events rest/squeeze/lift+carry | solve s | total s | peak MB |"
+    )
     print("|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     sparse_solve = {}
     for row in rows:
@@ -147,7 +186,9 @@ def main() -> None:
             f"| {row['solve_s']:.2f} | {row['total_s']:.2f} | {row['peak_mb']:.0f} |"
         )
     print()
-    print("| surface vertices | method | ms per event time: rest / squeeze / lift / carry (count) | by tenth of the run, ms (contact nodes) | spectral/sparse: solve, total |")
+    print(
+        "| surface vertices | method | ms per event time: rest / squeeze / lift / carry (count) | by tenth of the run, ms (contact nodes) | spectral/sparse: solve, total |"
+    )
     print("|---:|---|---|---|---:|")
     sparse_total = {row["resolution"]: row["total_s"] for row in rows if row["method"] == "sparse" and "error" not in row}
     for row in rows:

@@ -71,8 +71,7 @@ def measure(resolution: int, method: str, factorization: str = "auto") -> dict:
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--resolutions", type=int, nargs="+", default=[328, 1500, 4000, 7000],
-                        help="surface vertices of each sphere mesh")
+    parser.add_argument("--resolutions", type=int, nargs="+", default=[328, 1500, 4000, 7000], help="surface vertices of each sphere mesh")
     parser.add_argument("--max-spectral-dofs", type=int, default=4000)
     parser.add_argument("--max-superlu-dofs", type=int, default=70000)
     args = parser.parse_args()
@@ -88,7 +87,9 @@ def main() -> None:
             sparse_total = cholmod["factor"] + cholmod["gravity"] + cholmod["c40"]
             spectral["ratio"] = (spectral["factor"] + spectral["gravity"] + spectral["c40"]) / sparse_total
             rows.append(spectral)
-    print("| nodes | DOF | tets | method | mesh s | assembly s | factorisation s | D = K⁺G s | C, 3 nodes s | C, 40 nodes s | spectral/CHOLMOD | peak MB |")
+    print(
+        "| nodes | DOF | tets | method | mesh s | assembly s | factorisation s | D = K⁺G s | C, 3 nodes s | C, 40 nodes s | spectral/CHOLMOD | peak MB |"
+    )
     print("|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for row in rows:
         ratio = f"{row['ratio']:.0f}×" if "ratio" in row else ""

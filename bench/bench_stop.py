@@ -102,17 +102,19 @@ class RawClient:
 
     async def request(self, method: str, path: str, headers: dict[str, str], body: bytes = b"") -> int:
         if self.writer is None:
-            self.reader, self.writer = await asyncio.open_connection(self.host, self.port,
-                                                                     local_addr=(self.local_address, 0))
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port, local_addr=(self.local_address, 0))
             self.writer.get_extra_info("socket").setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        lines = [f"{method} {path} HTTP/1.1", f"Host: {self.host}:{self.port}", f"Content-Length: {len(body)}",
-                 *(f"{name}: {value}" for name, value in headers.items())]
+        lines = [
+            f"{method} {path} HTTP/1.1",
+            f"Host: {self.host}:{self.port}",
+            f"Content-Length: {len(body)}",
+            *(f"{name}: {value}" for name, value in headers.items()),
+        ]
         try:
             self.writer.write(("\r\n".join(lines) + "\r\n\r\n").encode() + body)
             head = await self.reader.readuntil(b"\r\n\r\n")
             status_line, *header_lines = head.decode("latin-1").split("\r\n")
-            fields = {name.strip().lower(): value.strip() for name, _, value in
-                      (line.partition(":") for line in header_lines if line)}
+            fields = {name.strip().lower(): value.strip() for name, _, value in (line.partition(":") for line in header_lines if line)}
             if "content-length" not in fields:
                 raise ConnectionError(f"no Content-Length in the answer ({fields.get('transfer-encoding')})")
             await self.reader.readexactly(int(fields["content-length"]))
@@ -181,13 +183,18 @@ async def load_clients(kind: str, url: str, clients: int, addresses: int) -> Non
     announcer = asyncio.create_task(announce_ready())
     await asyncio.gather(wait_for_done(), *(client_loop(index) for index in range(clients)))
     announcer.cancel()
-    print(json.dumps({"seconds": time.perf_counter() - began,
-                      "counts": [[route, outcome, count] for (route, outcome), count in counts.items()]}), flush=True)
+    print(
+        json.dumps(
+            {"seconds": time.perf_counter() - began, "counts": [[route, outcome, count] for (route, outcome), count in counts.items()]}
+        ),
+        flush=True,
+    )
 
 
 def run_load(args: argparse.Namespace) -> None:
     try:
         import uvloop  # noqa: PLC0415
+
         uvloop.install()
     except ImportError:
         pass
@@ -227,11 +234,30 @@ def schedstat(pid: int | None) -> tuple[float, float]:
 
 
 def start_load(case: Case, url: str, authorization: str) -> subprocess.Popen:
-    command = ["nice", "-n", "10", sys.executable, "-m", "bench.bench_stop", "--load", case.load, "--url", url,
-               "--clients", str(case.clients), "--addresses", str(case.addresses)]
-    load = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                            env=dict(os.environ, **{AUTHORIZATION_VARIABLE: authorization}),
-                            cwd=Path(__file__).resolve().parent.parent)
+    command = [
+        "nice",
+        "-n",
+        "10",
+        sys.executable,
+        "-m",
+        "bench.bench_stop",
+        "--load",
+        case.load,
+        "--url",
+        url,
+        "--clients",
+        str(case.clients),
+        "--addresses",
+        str(case.addresses),
+    ]
+    load = subprocess.Popen(
+        command,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, **{AUTHORIZATION_VARIABLE: authorization}),
+        cwd=Path(__file__).resolve().parent.parent,
+    )
     line = load.stdout.readline().strip()
     if line != "ready":
         load.kill()
@@ -282,8 +308,9 @@ def probe(url: str, stop_url: str, authorization: str, stops: int, duration_s: f
                 if not record.get("engaged") or not stopped.empty():
                     continue  # a later STOP is waiting: clear after that one
                 began = time.perf_counter()
-                response = clearing.post("/api/v1/stop/clear", headers=operator,
-                                         json={"reason": f"bench_stop: cleared after stop {stop_id}"})
+                response = clearing.post(
+                    "/api/v1/stop/clear", headers=operator, json={"reason": f"bench_stop: cleared after stop {stop_id}"}
+                )
                 measured.clear_ms.append((time.perf_counter() - began) * 1000)
                 count("POST /api/v1/stop/clear", str(response.status_code))
                 if response.status_code != 200:
@@ -329,9 +356,24 @@ def py_spy_record(pid: int, seconds: float, output: Path) -> subprocess.Popen | 
     if not executable.exists():
         print(f"py-spy is not in {executable.parent}; no profile", file=sys.stderr)
         return None
-    return subprocess.Popen([str(executable), "record", "--pid", str(pid), "--nonblocking", "--threads",
-                             "--duration", str(int(seconds) + 1), "--format", "raw", "--output", str(output)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return subprocess.Popen(
+        [
+            str(executable),
+            "record",
+            "--pid",
+            str(pid),
+            "--nonblocking",
+            "--threads",
+            "--duration",
+            str(int(seconds) + 1),
+            "--format",
+            "raw",
+            "--output",
+            str(output),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
 
 
 def busiest_frames(collapsed: Path, top: int = 12) -> list[tuple[str, float]]:
@@ -347,8 +389,7 @@ def busiest_frames(collapsed: Path, top: int = 12) -> list[tuple[str, float]]:
     return [(frame, count / total) for frame, count in leaves.most_common(top)] if total else []
 
 
-def measure(case: Case, url: str, lane_url: str, authorization: str, args: argparse.Namespace, pid: int | None,
-            data: Path) -> Measured:
+def measure(case: Case, url: str, lane_url: str, authorization: str, args: argparse.Namespace, pid: int | None, data: Path) -> Measured:
     measured = Measured(case)
     load = start_load(case, url, authorization) if case.load else None
     profiler = None
@@ -384,17 +425,30 @@ def summary(measured: Measured) -> dict:
     fresh = [s for s, new in measured.stops if new]
     five = sum(count for (_, outcome), count in measured.statuses.items() if outcome.startswith("5"))
     login_429 = measured.statuses.get((LOGIN, "429"), 0)
-    others = [f"{short(route)} {outcome}: {count}"
-              for (route, outcome), count in sorted(measured.statuses.items())
-              if not outcome.startswith("5") and (route, outcome) != (LOGIN, "429")]
-    stop_failures = sum(count for (route, outcome), count in measured.statuses.items()
-                        if route.startswith("POST") and route.endswith("/stop") and outcome != "200")
-    return dict(p50=percentile(seconds, 0.5) * 1000, p99=percentile(seconds, 0.99) * 1000, max=max(seconds) * 1000,
-                latched_p50=percentile(measured.latched_after, 0.5) * 1000,
-                latched_p99=percentile(measured.latched_after, 0.99) * 1000,
-                p99_kept=percentile(kept, 0.99) * 1000, p99_new=percentile(fresh, 0.99) * 1000, five=five,
-                login_429=login_429, others=others, stop_failures=stop_failures,
-                rate=measured.load_requests / measured.load_seconds if measured.load_seconds else 0.0)
+    others = [
+        f"{short(route)} {outcome}: {count}"
+        for (route, outcome), count in sorted(measured.statuses.items())
+        if not outcome.startswith("5") and (route, outcome) != (LOGIN, "429")
+    ]
+    stop_failures = sum(
+        count
+        for (route, outcome), count in measured.statuses.items()
+        if route.startswith("POST") and route.endswith("/stop") and outcome != "200"
+    )
+    return dict(
+        p50=percentile(seconds, 0.5) * 1000,
+        p99=percentile(seconds, 0.99) * 1000,
+        max=max(seconds) * 1000,
+        latched_p50=percentile(measured.latched_after, 0.5) * 1000,
+        latched_p99=percentile(measured.latched_after, 0.99) * 1000,
+        p99_kept=percentile(kept, 0.99) * 1000,
+        p99_new=percentile(fresh, 0.99) * 1000,
+        five=five,
+        login_429=login_429,
+        others=others,
+        stop_failures=stop_failures,
+        rate=measured.load_requests / measured.load_seconds if measured.load_seconds else 0.0,
+    )
 
 
 def main() -> int:
@@ -406,8 +460,12 @@ def main() -> int:
     parser.add_argument("--readers", type=int, default=50)
     parser.add_argument("--py-spy", action="store_true", help="profile the server during each loaded case")
     parser.add_argument("--only", action="append", help="run only the cases whose name contains this (repeatable)")
-    parser.add_argument("--via", choices=["lane", "api", "both"], default="both",
-                        help="send STOP to its own port, to POST /api/v1/stop, or measure both (default)")
+    parser.add_argument(
+        "--via",
+        choices=["lane", "api", "both"],
+        default="both",
+        help="send STOP to its own port, to POST /api/v1/stop, or measure both (default)",
+    )
     parser.add_argument("--load", choices=["reads", "flood"], help=argparse.SUPPRESS)  # the load process
     parser.add_argument("--url", help=argparse.SUPPRESS)
     parser.add_argument("--clients", type=int, help=argparse.SUPPRESS)
@@ -420,19 +478,26 @@ def main() -> int:
     from bench.bench_console import NODELAY, served_process  # noqa: PLC0415
     from tests.server.console import Console  # noqa: PLC0415
 
-    loads = [Case("idle"), Case(f"reads, {args.readers} clients", "reads", args.readers),
-             Case(f"login flood, {args.flood_clients} clients, 1 address", "flood", args.flood_clients, 1),
-             Case(f"login flood, {args.flood_clients} clients, {args.flood_clients} addresses", "flood",
-                  args.flood_clients, args.flood_clients)]
+    loads = [
+        Case("idle"),
+        Case(f"reads, {args.readers} clients", "reads", args.readers),
+        Case(f"login flood, {args.flood_clients} clients, 1 address", "flood", args.flood_clients, 1),
+        Case(f"login flood, {args.flood_clients} clients, {args.flood_clients} addresses", "flood", args.flood_clients, args.flood_clients),
+    ]
     if args.only:
         loads = [case for case in loads if case.name == "idle" or any(word in case.name for word in args.only)]
     vias = ["lane", "api"] if args.via == "both" else [args.via]
-    cases = [Case(f"{case.name}, STOP {'port' if via == 'lane' else 'via /api/v1/stop'}", case.load, case.clients,
-                  case.addresses, via) for via in vias for case in loads]
+    cases = [
+        Case(f"{case.name}, STOP {'port' if via == 'lane' else 'via /api/v1/stop'}", case.load, case.clients, case.addresses, via)
+        for via in vias
+        for case in loads
+    ]
     data = Path(tempfile.mkdtemp(prefix="bench-stop-"))
     results = []
-    with served_process(data / "data") as (url, announcements), \
-            httpx.Client(base_url=url, timeout=60.0, transport=httpx.HTTPTransport(socket_options=NODELAY)) as setup:
+    with (
+        served_process(data / "data") as (url, announcements),
+        httpx.Client(base_url=url, timeout=60.0, transport=httpx.HTTPTransport(socket_options=NODELAY)) as setup,
+    ):
         running = Console(setup, announcements)  # the first admin: one-time password, then changed
         running.solved_run()  # so that /runs lists a run
         authorization = running.admin["Authorization"]
@@ -443,25 +508,33 @@ def main() -> int:
             results.append(measure(case, url, lane_url, authorization, args, pid, data))
 
     failures = []
-    print(f"STOP: {args.stops} per case over ~{args.duration_s:g} s; `softgrasp serve` default settings "
-          "(Argon2id m=64 MiB, t=3); load in its own process under nice 10; 2 cores shared\n")
-    print("| load | stops | p50 ms | p99 ms | max ms | p99 kept-alive / new conn. ms | latched after p50 / p99 ms | "
-          "5xx | login 429 | other statuses | load req/s | server CPU | event loop on CPU / waiting for CPU |")
+    print(
+        f"STOP: {args.stops} per case over ~{args.duration_s:g} s; `softgrasp serve` default settings "
+        "(Argon2id m=64 MiB, t=3); load in its own process under nice 10; 2 cores shared\n"
+    )
+    print(
+        "| load | stops | p50 ms | p99 ms | max ms | p99 kept-alive / new conn. ms | latched after p50 / p99 ms | "
+        "5xx | login 429 | other statuses | load req/s | server CPU | event loop on CPU / waiting for CPU |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|")
     for measured in results:
         row = summary(measured)
-        print(f"| {measured.case.name} | {len(measured.stops)} | {row['p50']:.1f} | {row['p99']:.1f} | {row['max']:.1f} | "
-              f"{row['p99_kept']:.1f} / {row['p99_new']:.1f} | {row['latched_p50']:.1f} / {row['latched_p99']:.1f} | {row['five']} | {row['login_429']} | "
-              f"{', '.join(row['others'])} | {row['rate']:.0f} | {measured.server_cpu:.0%} | "
-              f"{measured.loop_on_cpu:.0%} / {measured.loop_waiting:.0%} |")
+        print(
+            f"| {measured.case.name} | {len(measured.stops)} | {row['p50']:.1f} | {row['p99']:.1f} | {row['max']:.1f} | "
+            f"{row['p99_kept']:.1f} / {row['p99_new']:.1f} | {row['latched_p50']:.1f} / {row['latched_p99']:.1f} | {row['five']} | {row['login_429']} | "
+            f"{', '.join(row['others'])} | {row['rate']:.0f} | {measured.server_cpu:.0%} | "
+            f"{measured.loop_on_cpu:.0%} / {measured.loop_waiting:.0%} |"
+        )
         if measured.case.load and measured.case.via == "lane" and row["p99"] > STOP_GOAL_P99_MS:
             failures.append(f"{measured.case.name}: STOP p99 {row['p99']:.1f} ms > {STOP_GOAL_P99_MS:g} ms")
         if row["five"]:
             failures.append(f"{measured.case.name}: {row['five']} responses of 5xx")
         if row["stop_failures"]:
             failures.append(f"{measured.case.name}: {row['stop_failures']} STOPs not answered 200 (latch durable)")
-    print("\nclear (untimed by the goal) p50 ms: " + ", ".join(
-        f"{m.case.name}: {sorted(m.clear_ms)[len(m.clear_ms) // 2]:.1f}" for m in results))
+    print(
+        "\nclear (untimed by the goal) p50 ms: "
+        + ", ".join(f"{m.case.name}: {sorted(m.clear_ms)[len(m.clear_ms) // 2]:.1f}" for m in results)
+    )
     for measured in results:
         for refusal, times in measured.refusals.items():
             print(f"{measured.case.name}: {times} x {refusal}")

@@ -38,8 +38,13 @@ from tests.viewer.synthetic import box_tetrahedra, frictional_document, sheet_me
 from tests.viewer.wire import WireClient  # noqa: E402
 
 CHROMIUM_FLAGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-    "--disable-sync", "--no-first-run",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
 ]
 
 
@@ -54,16 +59,34 @@ def solid_model(cells: int, n_frames: int) -> SceneModel:
     for k in range(n_frames):
         s = 0.002 * k / (n_frames - 1)
         displacements = s * np.column_stack([0.5 - nodes[:, 0] / 0.1, 0.1 * nodes[:, 1] / 0.1, 0.2 * nodes[:, 2] / 0.1])
-        frames.append(FrameView(
-            label=f"{k}", phase="squeeze", parameter=s, displacements_m=displacements,
-            fingers={"F1": FingerPose(np.array([-0.02 + s, 0.05, 0.05]), np.array([0.7071, 0.0, 0.7071, 0.0])),
-                     "F2": FingerPose(np.array([0.12 - s, 0.05, 0.05]), np.array([0.7071, 0.0, -0.7071, 0.0]))},
-            contact_nodes=contacts, contact_finger=("F1",) * 20 + ("F2",) * 20,
-            contact_sliding=np.arange(40) % 3 == 0, contact_forces_n=np.tile([[1.0 + k, 0.0, 0.0]], (40, 1)),
-        ))
+        frames.append(
+            FrameView(
+                label=f"{k}",
+                phase="squeeze",
+                parameter=s,
+                displacements_m=displacements,
+                fingers={
+                    "F1": FingerPose(np.array([-0.02 + s, 0.05, 0.05]), np.array([0.7071, 0.0, 0.7071, 0.0])),
+                    "F2": FingerPose(np.array([0.12 - s, 0.05, 0.05]), np.array([0.7071, 0.0, -0.7071, 0.0])),
+                },
+                contact_nodes=contacts,
+                contact_finger=("F1",) * 20 + ("F2",) * 20,
+                contact_sliding=np.arange(40) % 3 == 0,
+                contact_forces_n=np.tile([[1.0 + k, 0.0, 0.0]], (40, 1)),
+            )
+        )
     tips = {"F1": hemisphere_tip(0.02), "F2": hemisphere_tip(0.02)}
-    return SceneModel(geometry=geometry, tips=tips, frames=tuple(frames), events=(), trajectories_m={}, plots=None,
-                      status="synthetic", reason="", table_height_m=0.0)
+    return SceneModel(
+        geometry=geometry,
+        tips=tips,
+        frames=tuple(frames),
+        events=(),
+        trajectories_m={},
+        plots=None,
+        status="synthetic",
+        reason="",
+        table_height_m=0.0,
+    )
 
 
 def measure_switches(switch, tab: WireClient, n_frames: int, repeats: int) -> tuple[list[float], list[float], list[int]]:
@@ -85,8 +108,10 @@ def measure_switches(switch, tab: WireClient, n_frames: int, repeats: int) -> tu
 
 
 def row(label: str, nodes: int, vertices: int, server_s: list[float], arrival_s: list[float], sizes: list[int]) -> str:
-    return (f"| {label} | {nodes:,} | {vertices:,} | {1e3 * statistics.median(server_s):.2f} | {1e3 * max(server_s):.2f} "
-            f"| {1e3 * statistics.median(arrival_s):.1f} | {statistics.median(sizes) / 1e6:.2f} |")
+    return (
+        f"| {label} | {nodes:,} | {vertices:,} | {1e3 * statistics.median(server_s):.2f} | {1e3 * max(server_s):.2f} "
+        f"| {1e3 * statistics.median(arrival_s):.1f} | {statistics.median(sizes) / 1e6:.2f} |"
+    )
 
 
 def bench_session(label: str, scenario: Path, document: dict, repeats: int, folder: Path) -> str:
@@ -173,8 +198,12 @@ def browser_load(url: str, surface_vertices: int) -> dict[str, float]:
             marks = page.evaluate("() => window.__softgraspLoad")
         finally:
             chromium.close()
-    return {"socket": seen["socket"] - start, "message": seen["message"] - start,
-            "mounted": origin_s + marks["mounted"] / 1e3 - start, "drawn": origin_s + marks["drawn"] / 1e3 - start}
+    return {
+        "socket": seen["socket"] - start,
+        "message": seen["message"] - start,
+        "mounted": origin_s + marks["mounted"] / 1e3 - start,
+        "drawn": origin_s + marks["drawn"] / 1e3 - start,
+    }
 
 
 def bench_load(example: str, browser_samples: int, folder: Path) -> str:
@@ -209,8 +238,10 @@ def main() -> None:
             print(bench_solid(cells, args.repeats), flush=True)
         print(bench_pickup(args.repeats, Path(folder)), flush=True)
         print()
-        print("| bundled example | nodes | server: ViewerApp to scene built, s | Chromium: websocket open, s | first message, s "
-              "| surface mounted, s | surface drawn (loaded), s |")
+        print(
+            "| bundled example | nodes | server: ViewerApp to scene built, s | Chromium: websocket open, s | first message, s "
+            "| surface mounted, s | surface drawn (loaded), s |"
+        )
         print("|---|---:|---:|---:|---:|---:|---:|")
         for example in sorted(p.name for p in EXAMPLES.glob("*.json")):
             print(bench_load(example, args.browser, Path(folder)), flush=True)

@@ -66,10 +66,14 @@ class CrashLoopStats:
 
     def summary(self) -> dict[str, float | int]:
         return {
-            "kills": self.kills, "acknowledged_commits": self.acknowledged, "commits_found": self.committed,
+            "kills": self.kills,
+            "acknowledged_commits": self.acknowledged,
+            "commits_found": self.committed,
             "committed_not_acknowledged": self.committed - self.acknowledged,
-            "kills_after_first_ack": self.kills_after_first_ack, "max_wal_bytes": self.max_wal_bytes,
-            "max_check_s": round(self.max_check_s, 4), "elapsed_s": round(self.elapsed_s, 2),
+            "kills_after_first_ack": self.kills_after_first_ack,
+            "max_wal_bytes": self.max_wal_bytes,
+            "max_check_s": round(self.max_check_s, 4),
+            "elapsed_s": round(self.elapsed_s, 2),
         }
 
 
@@ -117,10 +121,17 @@ def run_writer(path: Path, writer_id: int, seed: int, max_commits: int) -> int:
             row = ScenarioRow(name=f"{WRITER_PREFIX}{writer_id}-{os.getpid()}-{seq}", document=document)
             session.add(row)
             session.flush()
-            entry = audit(session, "scenario.create", actor=None, actor_name="crash-writer", target_type="scenario",
-                          target_id=row.id, client=AUDIT_CLIENT, seq=seq)
-            session.execute(update(ScenarioRow).where(ScenarioRow.name == COUNTER_NAME)
-                            .values(version=ScenarioRow.version + 1))
+            entry = audit(
+                session,
+                "scenario.create",
+                actor=None,
+                actor_name="crash-writer",
+                target_type="scenario",
+                target_id=row.id,
+                client=AUDIT_CLIENT,
+                seq=seq,
+            )
+            session.execute(update(ScenarioRow).where(ScenarioRow.name == COUNTER_NAME).values(version=ScenarioRow.version + 1))
             session.flush()
         out.write(f"ack {entry.id} {row.id}\n")
         out.flush()
@@ -132,11 +143,22 @@ class _Writer:
     """One writer subprocess; a thread drains its stdout so the pipe never blocks it."""
 
     def __init__(self, path: Path, writer_id: int, seed: int) -> None:
-        command = [sys.executable, "-m", "bench.crash_loop", "writer", "--database", str(path),
-                   "--writer-id", str(writer_id), "--seed", str(seed)]
+        command = [
+            sys.executable,
+            "-m",
+            "bench.crash_loop",
+            "writer",
+            "--database",
+            str(path),
+            "--writer-id",
+            str(writer_id),
+            "--seed",
+            str(seed),
+        ]
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))}
-        self.process = subprocess.Popen(command, cwd=REPO, env=env, stdin=subprocess.PIPE,
-                                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.process = subprocess.Popen(
+            command, cwd=REPO, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
         self.ready = threading.Event()
         self.acks: list[Ack] = []
         self.other: list[str] = []
@@ -174,8 +196,7 @@ class _Writer:
             if stream is not None:
                 stream.close()
         if self.process.returncode != -signal.SIGKILL or self.other:
-            raise CrashLoopFailure(f"writer ended with {self.process.returncode} before the kill: "
-                                   f"{self.other[-5:]} {stderr[-2000:]}")
+            raise CrashLoopFailure(f"writer ended with {self.process.returncode} before the kill: {self.other[-5:]} {stderr[-2000:]}")
         return self.acks
 
 
@@ -197,8 +218,9 @@ def check_store(path: Path, acked: list[Ack]) -> list[str]:
         if mode != "wal":
             problems.append(f"journal_mode is {mode}, not wal")
         audits = dict(connection.execute("SELECT id, target_id FROM audit_events WHERE client = ?", (AUDIT_CLIENT,)))
-        scenarios = {row[0] for row in connection.execute("SELECT id FROM scenarios WHERE name LIKE ?",
-                                                          (WRITER_PREFIX + "%",)) if row[0] is not None}
+        scenarios = {
+            row[0] for row in connection.execute("SELECT id FROM scenarios WHERE name LIKE ?", (WRITER_PREFIX + "%",)) if row[0] is not None
+        }
         counter = connection.execute("SELECT version FROM scenarios WHERE name = ?", (COUNTER_NAME,)).fetchone()
     finally:
         connection.close()
@@ -222,8 +244,7 @@ def _committed(path: Path) -> int:
         connection.close()
 
 
-def run_crash_loop(directory: Path, kills: int, *, writers: int = 2, max_delay_s: float = 0.25,
-                   seed: int = 0) -> CrashLoopStats:
+def run_crash_loop(directory: Path, kills: int, *, writers: int = 2, max_delay_s: float = 0.25, seed: int = 0) -> CrashLoopStats:
     """Kill ``writers`` concurrent writers ``kills`` times; raise CrashLoopFailure on the first problem."""
     rng = random.Random(seed)
     directory.mkdir(parents=True, exist_ok=True)
@@ -285,8 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="crash-loop-") as scratch:
         directory = args.dir or Path(scratch)
         try:
-            stats = run_crash_loop(directory, args.kills, writers=args.writers, max_delay_s=args.max_delay,
-                                   seed=args.seed)
+            stats = run_crash_loop(directory, args.kills, writers=args.writers, max_delay_s=args.max_delay, seed=args.seed)
         except CrashLoopFailure as failure:
             print(f"FAILED: {failure}")
             return 1

@@ -91,16 +91,31 @@ def run_target(target: str, seconds: int, work: Path, instrument: str) -> dict:
     artifacts = work / target / "artifacts"
     artifacts.mkdir(parents=True, exist_ok=True)
     write_seeds(target, corpus)
-    command = [sys.executable, str(Path(__file__).resolve()), "--child", target, instrument,
-               f"-max_total_time={seconds}", f"-rss_limit_mb={RSS_LIMIT_MB}", f"-timeout={INPUT_TIMEOUT_S}",
-               f"-max_len={MAX_INPUT_BYTES}", f"-artifact_prefix={artifacts}/", "-print_final_stats=1", str(corpus)]
-    completed = subprocess.run(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True,
-                               text=True, timeout=seconds + 300)
+    command = [
+        sys.executable,
+        str(Path(__file__).resolve()),
+        "--child",
+        target,
+        instrument,
+        f"-max_total_time={seconds}",
+        f"-rss_limit_mb={RSS_LIMIT_MB}",
+        f"-timeout={INPUT_TIMEOUT_S}",
+        f"-max_len={MAX_INPUT_BYTES}",
+        f"-artifact_prefix={artifacts}/",
+        "-print_final_stats=1",
+        str(corpus),
+    ]
+    completed = subprocess.run(
+        command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True, text=True, timeout=seconds + 300
+    )
     output = completed.stdout + completed.stderr
     done = DONE_LINE.search(output)
     return {
-        "target": target, "returncode": completed.returncode, "runs": int(done.group(1)) if done else None,
-        "seconds": int(done.group(2)) if done else None, "corpus_files": sum(1 for _ in corpus.iterdir()),
+        "target": target,
+        "returncode": completed.returncode,
+        "runs": int(done.group(1)) if done else None,
+        "seconds": int(done.group(2)) if done else None,
+        "corpus_files": sum(1 for _ in corpus.iterdir()),
         "artifacts": sorted(path.name for path in artifacts.iterdir()),
         "tail": output[-3000:] if completed.returncode != 0 else "",
     }

@@ -401,13 +401,17 @@ class Plot:
     def band(self, y0, y1, color, label):
         x0, x1 = self.x(self.xlim[0]), self.x(self.xlim[1])
         top, bottom = self.y(min(y1, self.ylim[1])), self.y(max(y0, self.ylim[0]))
-        self.items.append(f'<rect x="{x0:.1f}" y="{top:.1f}" width="{x1 - x0:.1f}" height="{bottom - top:.1f}" fill="{color}" opacity="0.35"/>')
+        self.items.append(
+            f'<rect x="{x0:.1f}" y="{top:.1f}" width="{x1 - x0:.1f}" height="{bottom - top:.1f}" fill="{color}" opacity="0.35"/>'
+        )
         self.legend.append(("band", color, label))
 
     def xband(self, x0, x1, color, label):
         left, right = self.x(max(x0, self.xlim[0])), self.x(min(x1, self.xlim[1]))
         top, bottom = self.y(self.ylim[1]), self.y(self.ylim[0])
-        self.items.append(f'<rect x="{left:.1f}" y="{top:.1f}" width="{right - left:.1f}" height="{bottom - top:.1f}" fill="{color}" opacity="0.35"/>')
+        self.items.append(
+            f'<rect x="{left:.1f}" y="{top:.1f}" width="{right - left:.1f}" height="{bottom - top:.1f}" fill="{color}" opacity="0.35"/>'
+        )
         self.legend.append(("band", color, label))
 
     def hline(self, value, color, label=None, dash="6,4"):
@@ -477,7 +481,9 @@ class Plot:
             if kind == "band":
                 out.append(f'<rect x="{lx}" y="{ly - 8}" width="18" height="10" fill="{color}" opacity="0.35"/>')
             elif kind == "dash":
-                out.append(f'<line x1="{lx}" y1="{ly - 3}" x2="{lx + 18}" y2="{ly - 3}" stroke="{color}" stroke-width="1.5" stroke-dasharray="6,4"/>')
+                out.append(
+                    f'<line x1="{lx}" y1="{ly - 3}" x2="{lx + 18}" y2="{ly - 3}" stroke="{color}" stroke-width="1.5" stroke-dasharray="6,4"/>'
+                )
             elif kind == "line":
                 out.append(f'<line x1="{lx}" y1="{ly - 3}" x2="{lx + 18}" y2="{ly - 3}" stroke="{color}" stroke-width="2"/>')
             elif kind == "circle":
@@ -523,6 +529,7 @@ def _wrap(text, width):
 
 def code_state() -> dict:
     """The commit measured and the files changed in the work tree then (read-only git queries)."""
+
     def git(*args):
         try:
             return subprocess.run(["git", *args], check=False, cwd=ROOT, capture_output=True, text=True, timeout=20).stdout
@@ -536,7 +543,13 @@ def code_state() -> dict:
 def study(quick: bool = False) -> dict:
     base = load_example()
     started = time.perf_counter()
-    out: dict = {"code": code_state(), "mu": MU, "cone_deg": CONE_DEG, "push": base["adversary"]["translation"], "printed_squeeze": base["squeeze"]["F1"]}
+    out: dict = {
+        "code": code_state(),
+        "mu": MU,
+        "cone_deg": CONE_DEG,
+        "push": base["adversary"]["translation"],
+        "printed_squeeze": base["squeeze"]["F1"],
+    }
 
     # 1. A's force angle along the push --------------------------------------------------------
     samples = 10 if quick else 25
@@ -583,7 +596,13 @@ def study(quick: bool = False) -> dict:
     a_unit = np.array(base["adversary"]["translation"]) / np.linalg.norm(base["adversary"]["translation"])
     first = solve(base)
     taken = {first["fingers"]["F1"]["node"], first["fingers"]["F2"]["node"]}
-    squeezed = {c["node"] for frame in first["frames"] if frame["phase"] == "squeeze" for name in ("F1", "F2") for c in frame["fingers"][name]["contacts"]}
+    squeezed = {
+        c["node"]
+        for frame in first["frames"]
+        if frame["phase"] == "squeeze"
+        for name in ("F1", "F2")
+        for c in frame["fingers"][name]["contacts"]
+    }
     placements = []
     for node in mesh.boundary.tolist():
         inward = -outward_normal(mesh.nodes, mesh.boundary, node)
@@ -617,7 +636,9 @@ def study(quick: bool = False) -> dict:
             tried += 1
             if best is None or summary["fraction_of_push"] > best["fraction_of_push"]:
                 best = {**summary, "node": row["node"]}
-        lines.append({"offset_mm": 1000 * offset, "F1_point": upper.tolist(), "F2_point": lower.tolist(), "placements_tried": tried, "best": best})
+        lines.append(
+            {"offset_mm": 1000 * offset, "F1_point": upper.tolist(), "F2_point": lower.tolist(), "placements_tried": tried, "best": best}
+        )
     out["grasp_lines_printed_squeeze"] = lines
 
     # 4. The reproduction: smallest deepening, and four meshes -------------------------------------
@@ -630,7 +651,12 @@ def study(quick: bool = False) -> dict:
         else:
             low = middle
     printed_depth = float(np.linalg.norm(base["squeeze"]["F1"]))
-    out["smallest_squeeze_scale"] = {"completes_at": high, "fails_at": low, "printed_depth_mm": 1000 * printed_depth, "depth_mm": 1000 * high * printed_depth}
+    out["smallest_squeeze_scale"] = {
+        "completes_at": high,
+        "fails_at": low,
+        "printed_depth_mm": 1000 * printed_depth,
+        "depth_mm": 1000 * high * printed_depth,
+    }
     out["reproduction_meshes"] = []
     for h in MESHES if not quick else MESHES[:2]:
         doc = variant(base, a_point=IN_CONE_POINT, squeeze_scale=REPRODUCTION_SCALE, edge_length=h)
@@ -673,7 +699,9 @@ def tables(out: dict) -> str:
     md = []
     md.append(f"μ = {MU}: A's cone half-angle atan μ = {CONE_DEG:.2f}°.\n")
     md.append("### A's force along the push (figures a_force_angle.svg, f2_force_angle.svg)\n")
-    md.append("| run | A's normal vs â, ° | stick-trial f_t/f_n of A | A slides from, mm | A all sliding from, mm | outcome | at, mm (of 5.01) | events A B C D |")
+    md.append(
+        "| run | A's normal vs â, ° | stick-trial f_t/f_n of A | A slides from, mm | A all sliding from, mm | outcome | at, mm (of 5.01) | events A B C D |"
+    )
     md.append("|---|---:|---:|---:|---:|---|---:|---|")
     trials = out["stick_trial"]
     for key, label, trial in (
@@ -689,7 +717,9 @@ def tables(out: dict) -> str:
         )
     glued = out["along_push"]["printed_A_glued"]["angle_deg"]["A"]
     if glued:
-        md.append(f"\nPrinted example with A glued: A's force angle from its axis ranges {min(a for _, a in glued):.1f}° … {max(a for _, a in glued):.1f}° over the push it makes (cone {CONE_DEG:.1f}°).")
+        md.append(
+            f"\nPrinted example with A glued: A's force angle from its axis ranges {min(a for _, a in glued):.1f}° … {max(a for _, a in glued):.1f}° over the push it makes (cone {CONE_DEG:.1f}°)."
+        )
     for key in out["along_push"]:
         run = out["along_push"][key]
         md.append(
@@ -697,7 +727,9 @@ def tables(out: dict) -> str:
             f"largest event-parameter difference {run['worst_event_parameter_difference_per_push']:.1e} of the push"
         )
     md.append("\n### Explanations one by one\n")
-    md.append("| case | A | nodes | A's normal vs â, ° | stick-trial f_t/f_n | outcome | at, mm | events A B C D | F1 along d1, N (start → end) | F2 along d2, N | max contact arc, ° | A–F2 centres, mm |")
+    md.append(
+        "| case | A | nodes | A's normal vs â, ° | stick-trial f_t/f_n | outcome | at, mm | events A B C D | F1 along d1, N (start → end) | F2 along d2, N | max contact arc, ° | A–F2 centres, mm |"
+    )
     md.append("|---|---|---:|---:|---:|---|---:|---|---|---|---:|---:|")
     for row in out["explanations"]:
         for where, label in (("printed_A", "printed"), ("in_cone_A", "in cone")):
@@ -710,8 +742,11 @@ def tables(out: dict) -> str:
                 f"{s['travelled_mm']:.2f} | {_counts(s['counts'])} | {f1} | {f2} | {s['max_contact_arc_deg']:.1f} | {s['distance_start_mm']:.1f} |"
             )
     md.append("\n### A's placement along the lower-left arc (printed F1, F2; figure placement_sweep.svg)\n")
-    md.append(f"| node | point, mm | A's normal vs â, ° | stick-trial f_t/f_n | squeeze ×1: outcome, at mm, events | squeeze ×{REPRODUCTION_SCALE:g}: outcome, at mm, events | A–F2 centres, mm | discs overlap | half-discs overlap |")
+    md.append(
+        f"| node | point, mm | A's normal vs â, ° | stick-trial f_t/f_n | squeeze ×1: outcome, at mm, events | squeeze ×{REPRODUCTION_SCALE:g}: outcome, at mm, events | A–F2 centres, mm | discs overlap | half-discs overlap |"
+    )
     md.append("|---:|---|---:|---:|---|---|---:|---|---|")
+
     def cell(s):
         if "refused" in s:
             return "refused (" + s["refused"].split(":")[1].strip()[:40] + ")"
@@ -723,7 +758,8 @@ def tables(out: dict) -> str:
         clearance = (
             f"{known['distance_start_mm']:.1f} | {'yes' if known['discs_overlap_start'] else 'no'} | "
             f"{'yes' if known['half_discs_overlap_start'] or known['half_discs_overlap_end'] else 'no'}"
-            if "refused" not in known else "– | – | –"
+            if "refused" not in known
+            else "– | – | –"
         )
         md.append(
             f"| {row['node']} | ({1000 * row['point'][0]:.1f}, {1000 * row['point'][1]:.1f}) | {row['normal_angle_to_push_deg']:.1f} | {_f(row['stick_trial']['ratio'], 3)} | "
@@ -737,14 +773,18 @@ def tables(out: dict) -> str:
         if b is None:
             md.append(f"| {line['offset_mm']:+.1f} | 0 | – | – | – | – | – |")
             continue
-        md.append(f"| {line['offset_mm']:+.1f} | {line['placements_tried']} | {b['travelled_mm']:.2f} | {b['node']} | {_outcome(b)} | {_counts(b['counts'])} | {b['distance_start_mm']:.1f} |")
+        md.append(
+            f"| {line['offset_mm']:+.1f} | {line['placements_tried']} | {b['travelled_mm']:.2f} | {b['node']} | {_outcome(b)} | {_counts(b['counts'])} | {b['distance_start_mm']:.1f} |"
+        )
     sm = out["smallest_squeeze_scale"]
     md.append(
         f"\nSmallest pre-squeeze with which A (in cone) completes its push: ×{sm['completes_at']:.3f} of the printed {sm['printed_depth_mm']:.2f} mm "
         f"({sm['depth_mm']:.2f} mm); ×{sm['fails_at']:.3f} fails.\n"
     )
     md.append(f"### The reproduction (A in cone, pre-squeeze ×{REPRODUCTION_SCALE:g}) at {len(out['reproduction_meshes'])} meshes\n")
-    md.append("| edge, mm | nodes | outcome | events A B C D | types | F1 along d1, N | F2 along d2, N | d1, d2, mm | work F1, F2, mJ | A–F2 centres start/end, mm | half-discs overlap | max contact arc, ° | solve, s |")
+    md.append(
+        "| edge, mm | nodes | outcome | events A B C D | types | F1 along d1, N | F2 along d2, N | d1, d2, mm | work F1, F2, mJ | A–F2 centres start/end, mm | half-discs overlap | max contact arc, ° | solve, s |"
+    )
     md.append("|---:|---:|---|---|---:|---|---|---|---|---|---|---:|---:|")
     for s in out["reproduction_meshes"]:
         force = s["force_along_translation"]
@@ -763,7 +803,13 @@ def tables(out: dict) -> str:
 def figures(out: dict, directory: Path) -> list[str]:
     written = []
     runs = out["along_push"]
-    plot = Plot("A's force angle from its tip axis along the push", "fraction of A's push a (5.01 mm)", "angle of A's force from its axis, °", (0, 1), (-10, 40))
+    plot = Plot(
+        "A's force angle from its tip axis along the push",
+        "fraction of A's push a (5.01 mm)",
+        "angle of A's force from its axis, °",
+        (0, 1),
+        (-10, 40),
+    )
     plot.band(-CONE_DEG, CONE_DEG, "#9ecae1", f"A's friction cone ±{CONE_DEG:.1f}°")
     plot.hline(runs["printed"]["summary"]["normal_angle_to_push_deg"], "#888888", "printed: â from A's normal")
     plot.line(runs["printed_A_glued"]["angle_deg"]["A"], "#d62728", "printed, A glued: the force A needs to stick")
@@ -773,7 +819,13 @@ def figures(out: dict, directory: Path) -> list[str]:
     (directory / "a_force_angle.svg").write_text(plot.svg())
     written.append("a_force_angle.svg")
 
-    plot = Plot("F2's force angle from its tip axis along the push", "fraction of A's push a (5.01 mm)", "angle of F2's force from its axis, °", (0, 1), (-40, 40))
+    plot = Plot(
+        "F2's force angle from its tip axis along the push",
+        "fraction of A's push a (5.01 mm)",
+        "angle of F2's force from its axis, °",
+        (0, 1),
+        (-40, 40),
+    )
     plot.band(-CONE_DEG, CONE_DEG, "#9ecae1", f"F2's friction cone ±{CONE_DEG:.1f}°")
     plot.line(runs["in_cone_printed_squeeze"]["angle_deg"]["F2"], "#2ca02c", "A in cone, printed squeeze")
     plot.line(runs["reproduced"]["angle_deg"]["F2"], "#1f77b4", f"A in cone, squeeze ×{REPRODUCTION_SCALE:g}")

@@ -99,8 +99,10 @@ def packages(modules: list[Module]) -> dict[str, list[Module]]:
 
 
 def api_nav(modules: list[Module]) -> list[Any]:
-    return [{"Overview": f"{API_DIR}/index.md"},
-            *({package: [{module.name: module.page} for module in members]} for package, members in packages(modules).items())]
+    return [
+        {"Overview": f"{API_DIR}/index.md"},
+        *({package: [{module.name: module.page} for module in members]} for package, members in packages(modules).items()),
+    ]
 
 
 def api_page(module: Module) -> str:
@@ -247,16 +249,24 @@ def scenario_schema() -> dict[str, Any]:
     from app.scenario import scenario_json_schema
 
     document, definitions = scenario_json_schema()
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "softgrasp scenario document",
-            **document, "$defs": definitions}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "softgrasp scenario document",
+        **document,
+        "$defs": definitions,
+    }
 
 
 def result_schema() -> dict[str, Any]:
     from app.results import result_json_schema
 
     document, definitions = result_json_schema()
-    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "softgrasp result document",
-            **document, "$defs": definitions}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": "softgrasp result document",
+        **document,
+        "$defs": definitions,
+    }
 
 
 def table_cell(text: str) -> str:
@@ -286,7 +296,19 @@ def schema_type(schema: dict[str, Any]) -> str:
 
 
 def constraints(schema: dict[str, Any]) -> str:
-    keys = ("minimum", "exclusiveMinimum", "maximum", "exclusiveMaximum", "minLength", "maxLength", "minItems", "maxItems", "pattern", "format", "default")
+    keys = (
+        "minimum",
+        "exclusiveMinimum",
+        "maximum",
+        "exclusiveMaximum",
+        "minLength",
+        "maxLength",
+        "minItems",
+        "maxItems",
+        "pattern",
+        "format",
+        "default",
+    )
     return ", ".join(f"{key} `{json.dumps(schema[key], ensure_ascii=False)}`" for key in keys if key in schema)
 
 
@@ -297,13 +319,19 @@ def http_reference(document: dict[str, Any]) -> str:
         for method, operation in operations.items():
             by_tag.setdefault((operation.get("tags") or ["other"])[0], []).append((method, path, operation))
     operation_count = sum(len(operations) for operations in by_tag.values())
-    lines += [f"{operation_count} operations on {len(document.get('paths', {}))} paths, "
-              f"{len(document.get('components', {}).get('schemas', {}))} schemas (OpenAPI {document.get('openapi', '?')}, "
-              f"API version {document.get('info', {}).get('version', '?')}).", "",
-              "| method | path | summary |", "|---|---|---|"]
+    lines += [
+        f"{operation_count} operations on {len(document.get('paths', {}))} paths, "
+        f"{len(document.get('components', {}).get('schemas', {}))} schemas (OpenAPI {document.get('openapi', '?')}, "
+        f"API version {document.get('info', {}).get('version', '?')}).",
+        "",
+        "| method | path | summary |",
+        "|---|---|---|",
+    ]
     for operations in by_tag.values():
         for method, path, operation in operations:
-            lines.append(f"| `{method.upper()}` | [`{path}`](#{anchor(operation.get('operationId', method + path))}) | {table_cell(operation.get('summary', ''))} |")
+            lines.append(
+                f"| `{method.upper()}` | [`{path}`](#{anchor(operation.get('operationId', method + path))}) | {table_cell(operation.get('summary', ''))} |"
+            )
     lines.append("")
     for tag, operations in by_tag.items():
         lines += [f"## {tag}", ""]
@@ -324,17 +352,22 @@ def http_reference(document: dict[str, Any]) -> str:
                 for parameter in parameters:
                     schema = parameter.get("schema", {})
                     notes = "; ".join(part for part in (table_cell(parameter.get("description", "")), constraints(schema)) if part)
-                    lines.append(f"| `{parameter['name']}` | {parameter['in']} | {'yes' if parameter.get('required') else 'no'} | "
-                                 f"{schema_type(schema)} | {table_cell(notes)} |")
+                    lines.append(
+                        f"| `{parameter['name']}` | {parameter['in']} | {'yes' if parameter.get('required') else 'no'} | "
+                        f"{schema_type(schema)} | {table_cell(notes)} |"
+                    )
                 lines.append("")
             body = operation.get("requestBody")
             if body:
-                contents = ", ".join(f"`{content_type}`: {schema_type(media.get('schema', {}))}"
-                                     for content_type, media in body.get("content", {}).items())
+                contents = ", ".join(
+                    f"`{content_type}`: {schema_type(media.get('schema', {}))}" for content_type, media in body.get("content", {}).items()
+                )
                 lines += [f"Request body{' (required)' if body.get('required') else ''}: {contents}.", ""]
             lines += ["| response | description | body |", "|---|---|---|"]
             for code, response in operation.get("responses", {}).items():
-                bodies = ", ".join(schema_type(media.get("schema", {})) for media in response.get("content", {}).values() if media.get("schema"))
+                bodies = ", ".join(
+                    schema_type(media.get("schema", {})) for media in response.get("content", {}).values() if media.get("schema")
+                )
                 lines.append(f"| {code} | {table_cell(response.get('description', ''))} | {bodies} |")
             lines.append("")
     lines += ["## Schemas", ""]
@@ -372,8 +405,14 @@ class BreaklessLists(Preprocessor):
         for line in lines:
             if FENCE.match(line):
                 fenced = not fenced
-            elif not fenced and LIST_ITEM.match(line) and out and out[-1].strip() and not LIST_ITEM.match(out[-1]) \
-                    and not out[-1].startswith((" ", "\t", "|", "#")):
+            elif (
+                not fenced
+                and LIST_ITEM.match(line)
+                and out
+                and out[-1].strip()
+                and not LIST_ITEM.match(out[-1])
+                and not out[-1].startswith((" ", "\t", "|", "#"))
+            ):
                 out.append("")
             out.append(line)
         return out

@@ -21,8 +21,15 @@ from hardware.simulated import SimulatedRig
 from hardware.transport import LoopbackTransport, SerialTransport, TcpTransport, Transport
 
 
-def _drivers(stack: ExitStack, motion: Transport, system: Transport, serial: Transport, connect_system: Callable[[], Transport],
-             calibration: RigCalibration, facts: DeviceFacts) -> tuple[AdeptCobra, BarrettHand]:
+def _drivers(
+    stack: ExitStack,
+    motion: Transport,
+    system: Transport,
+    serial: Transport,
+    connect_system: Callable[[], Transport],
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+) -> tuple[AdeptCobra, BarrettHand]:
     """Both drivers on their open transports, closed by ``stack``; the hand woken with a bare CR, never
     RESET (which would undo its initialisation); SYSTEM reconnected through ``connect_system`` by the
     arm's driver after a heartbeat failure."""
@@ -34,21 +41,29 @@ def _drivers(stack: ExitStack, motion: Transport, system: Transport, serial: Tra
 
 @contextmanager
 def simulated_devices(
-    calibration: RigCalibration, facts: DeviceFacts, recorder: Recorder, *, rig: SimulatedRig | None = None,
-    time_scale: float = 1.0, contact_counts: int | None = None, gate: MotionGate | None = None,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    recorder: Recorder,
+    *,
+    rig: SimulatedRig | None = None,
+    time_scale: float = 1.0,
+    contact_counts: int | None = None,
+    gate: MotionGate | None = None,
 ) -> Iterator[tuple[AdeptCobra, BarrettHand]]:
     """The drivers on ``rig`` (default: a simulated rig of their own, at home, the hand initialised,
     ``time_scale`` times faster than real time, strain from ``contact_counts``); with ``gate``, every
     byte but a stop is written through it."""
     with ExitStack() as stack:
-        simulated = rig or stack.enter_context(SimulatedRig(calibration, facts, hand_initialized=True, time_scale=time_scale,
-                                                            contact_counts=contact_counts))
+        simulated = rig or stack.enter_context(
+            SimulatedRig(calibration, facts, hand_initialized=True, time_scale=time_scale, contact_counts=contact_counts)
+        )
 
         def connect_system() -> Transport:
             return LoopbackTransport(simulated.arm.connect("system"), device="adept.system", recorder=recorder, gate=gate)
 
-        motion = stack.enter_context(LoopbackTransport(simulated.arm.connect("motion"), device="adept.motion",
-                                                       recorder=recorder, gate=gate))
+        motion = stack.enter_context(
+            LoopbackTransport(simulated.arm.connect("motion"), device="adept.motion", recorder=recorder, gate=gate)
+        )
         system = stack.enter_context(connect_system())
         serial = stack.enter_context(LoopbackTransport(simulated.hand.attach(), device="barrett", recorder=recorder, gate=gate))
         yield _drivers(stack, motion, system, serial, connect_system, calibration, facts)
@@ -56,8 +71,15 @@ def simulated_devices(
 
 @contextmanager
 def real_devices(
-    calibration: RigCalibration, facts: DeviceFacts, recorder: Recorder, *, adept_host: str, barrett_port: str,
-    motion_port: int | None = None, system_port: int | None = None, gate: MotionGate | None = None,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    recorder: Recorder,
+    *,
+    adept_host: str,
+    barrett_port: str,
+    motion_port: int | None = None,
+    system_port: int | None = None,
+    gate: MotionGate | None = None,
 ) -> Iterator[tuple[AdeptCobra, BarrettHand]]:
     """Connect to the Cobra's V+ server and the hand's serial port; both must be named explicitly.
     With ``gate``, every byte but a stop is written through it (the console's stop latch)."""
@@ -66,17 +88,37 @@ def real_devices(
     adept, barrett = facts.adept, facts.barrett
 
     def connect_system() -> Transport:
-        return TcpTransport(adept_host, system_port or adept.system_port, connect_timeout_s=adept.connect_timeout_s,
-                            device="adept.system", recorder=recorder, gate=gate)
+        return TcpTransport(
+            adept_host,
+            system_port or adept.system_port,
+            connect_timeout_s=adept.connect_timeout_s,
+            device="adept.system",
+            recorder=recorder,
+            gate=gate,
+        )
 
     with ExitStack() as stack:
-        motion = stack.enter_context(TcpTransport(
-            adept_host, motion_port or adept.motion_port, connect_timeout_s=adept.connect_timeout_s,
-            device="adept.motion", recorder=recorder, gate=gate,
-        ))
+        motion = stack.enter_context(
+            TcpTransport(
+                adept_host,
+                motion_port or adept.motion_port,
+                connect_timeout_s=adept.connect_timeout_s,
+                device="adept.motion",
+                recorder=recorder,
+                gate=gate,
+            )
+        )
         system = stack.enter_context(connect_system())
-        serial = stack.enter_context(SerialTransport(
-            barrett_port, baud=barrett.baud, bytesize=barrett.bytesize, parity=barrett.parity, stopbits=barrett.stopbits,
-            device="barrett", recorder=recorder, gate=gate,
-        ))
+        serial = stack.enter_context(
+            SerialTransport(
+                barrett_port,
+                baud=barrett.baud,
+                bytesize=barrett.bytesize,
+                parity=barrett.parity,
+                stopbits=barrett.stopbits,
+                device="barrett",
+                recorder=recorder,
+                gate=gate,
+            )
+        )
         yield _drivers(stack, motion, system, serial, connect_system, calibration, facts)

@@ -220,16 +220,22 @@ class RigCalibration:
     def to_canonical_dict(self) -> dict[str, Any]:
         """Every calibrated value, rounded to nanometres / nano-units, for the plan hash."""
         workcell = {**self.workcell.__dict__, "keep_out": [box.__dict__ for box in self.workcell.keep_out]}
-        return _canonical({
-            "name": self.name,
-            "purpose": self.purpose,
-            "cobra": {"T_base_scene": self.cobra.T_base_scene.tolist(), "fingertip_flange_m": self.cobra.fingertip_flange_m,
-                      "tool_yaw_deg": self.cobra.tool_yaw_deg, "elbow": self.cobra.elbow},
-            "barrett": self.barrett.__dict__,
-            "limits": self.limits.__dict__,
-            "home": self.home.__dict__,
-            "workcell": workcell,
-        })
+        return _canonical(
+            {
+                "name": self.name,
+                "purpose": self.purpose,
+                "cobra": {
+                    "T_base_scene": self.cobra.T_base_scene.tolist(),
+                    "fingertip_flange_m": self.cobra.fingertip_flange_m,
+                    "tool_yaw_deg": self.cobra.tool_yaw_deg,
+                    "elbow": self.cobra.elbow,
+                },
+                "barrett": self.barrett.__dict__,
+                "limits": self.limits.__dict__,
+                "home": self.home.__dict__,
+                "workcell": workcell,
+            }
+        )
 
 
 def _canonical(value: Any) -> Any:
@@ -350,7 +356,9 @@ def parse_calibration(data: dict[str, Any], name: str) -> RigCalibration:
         origin, origin_from_f1 = _vector3(_get(barrett, "origin_scene_m", "barrett"), "origin_scene_m"), None
     elif mount == "arm":
         if "origin_scene_m" in barrett:
-            raise ConfigurationError("calibration: [barrett] mount = 'arm' moves the mechanism with F1: give origin_from_f1_m, not origin_scene_m")
+            raise ConfigurationError(
+                "calibration: [barrett] mount = 'arm' moves the mechanism with F1: give origin_from_f1_m, not origin_scene_m"
+            )
         origin, origin_from_f1 = (math.nan, math.nan, math.nan), _vector3(_get(barrett, "origin_from_f1_m", "barrett"), "origin_from_f1_m")
     else:
         raise ConfigurationError(f"calibration: [barrett] mount must be 'scene' or 'arm', not {mount!r}")
@@ -379,7 +387,9 @@ def parse_calibration(data: dict[str, Any], name: str) -> RigCalibration:
     home_cal = HomeCalibration(flange, float(_get(home, "yaw_deg", "home")), int(_get(home, "finger_counts", "home")))
     low, high = console.barrett_open_counts + console.barrett_margin_counts, console.barrett_close_counts - console.barrett_margin_counts
     if not low <= home_cal.finger_counts <= high:
-        raise ConfigurationError(f"calibration: [home] finger_counts {home_cal.finger_counts} outside [{low}, {high}] ([OT, CT] minus the margin)")
+        raise ConfigurationError(
+            f"calibration: [home] finger_counts {home_cal.finger_counts} outside [{low}, {high}] ([OT, CT] minus the margin)"
+        )
     return RigCalibration(str(data.get("name", name)), purpose, cobra_cal, barrett_cal, console, home_cal, _workcell(data))
 
 

@@ -11,7 +11,13 @@ class ArmDevice(Protocol):
     """The Cobra carrying F1 (``AdeptCobra``)."""
 
     def move_line(
-        self, pose: CobraPose, speed_mm_s: float, accel_pct: float, timeout_s: float, *, tolerance_mm: float | None = None,
+        self,
+        pose: CobraPose,
+        speed_mm_s: float,
+        accel_pct: float,
+        timeout_s: float,
+        *,
+        tolerance_mm: float | None = None,
     ) -> CobraPose: ...
 
     def pose(self) -> CobraPose: ...

@@ -67,9 +67,13 @@ class RigReading:
 
     def lines(self) -> list[str]:
         s = self.status
-        lines = [(f"arm status: drives powered {_flag(s.drives_powered)}, e-stop {_flag(s.e_stopped)}, "
-                  f"error code {s.error_code}, in error {_flag(s.in_error)}, in motion {_flag(s.in_motion)}, "
-                  f"mode {MODES.get(s.mode, 'unknown')} ({s.mode}), motion possible {_flag(s.motion_possible)}")]
+        lines = [
+            (
+                f"arm status: drives powered {_flag(s.drives_powered)}, e-stop {_flag(s.e_stopped)}, "
+                f"error code {s.error_code}, in error {_flag(s.in_error)}, in motion {_flag(s.in_motion)}, "
+                f"mode {MODES.get(s.mode, 'unknown')} ({s.mode}), motion possible {_flag(s.motion_possible)}"
+            )
+        ]
         if self.brake_latched:
             lines.append("arm brake latched (a stop, the watchdog or a disconnect): the execution resets it (BRAKE_RESET) first")
         p = self.pose
@@ -80,7 +84,11 @@ class RigReading:
 
 
 def read_rig(
-    arm: ArmDevice, finger: FingerDevice, calibration: RigCalibration, facts: DeviceFacts, *,
+    arm: ArmDevice,
+    finger: FingerDevice,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    *,
     home_pose: CobraPose | None = None,
 ) -> RigReading:
     """Read the rig with read-only exchanges only; never a motion command or a setting.
@@ -103,12 +111,16 @@ def _home_problems(pose: CobraPose, counts: int, home: CobraPose, calibration: R
     problems = []
     off_mm = math.dist(pose.as_tuple()[:3], home.as_tuple()[:3])
     if off_mm > limits.position_tolerance_m * 1000.0:
-        problems.append(f"the arm is at {_mm(pose)}, {off_mm:.3f} mm from the plan's home {_mm(home)} "
-                        f"(tolerance {limits.position_tolerance_m * 1000.0:.3f} mm): bring it home with the teach pendant")
+        problems.append(
+            f"the arm is at {_mm(pose)}, {off_mm:.3f} mm from the plan's home {_mm(home)} "
+            f"(tolerance {limits.position_tolerance_m * 1000.0:.3f} mm): bring it home with the teach pendant"
+        )
     home_counts = calibration.home.finger_counts
     if abs(counts - home_counts) > limits.position_tolerance_counts:
-        problems.append(f"the finger is at {counts} counts, {abs(counts - home_counts)} counts from its home {home_counts} "
-                        f"(tolerance {limits.position_tolerance_counts} counts)")
+        problems.append(
+            f"the finger is at {counts} counts, {abs(counts - home_counts)} counts from its home {home_counts} "
+            f"(tolerance {limits.position_tolerance_counts} counts)"
+        )
     return problems
 
 
@@ -125,8 +137,9 @@ def plan_problems(plan: ExecutionPlan, reading: RigReading, calibration: RigCali
         line = step.cobra
         end_counts = step.barrett.counts if step.barrett else counts
         violations = check_cobra_line(reading.pose, line.target, line.speed_mm_s, calibration, facts, step.start_point, step.index)
-        violations += check_workcell(f"{step.name} from the actual pose", reading.pose, line.target, counts, end_counts,
-                                     calibration, step.start_point, step.index)
+        violations += check_workcell(
+            f"{step.name} from the actual pose", reading.pose, line.target, counts, end_counts, calibration, step.start_point, step.index
+        )
         problems += [f"{step.name} from the actual pose {_mm(reading.pose)}: {v.limit}: {v.detail}" for v in violations]
         break
     margin = calibration.limits.barrett_margin_counts
@@ -165,15 +178,24 @@ class DryRun:
 
 
 def planned_frames(
-    plan: ExecutionPlan, calibration: RigCalibration, facts: DeviceFacts, *, arm_pose: CobraPose, finger_counts: int,
+    plan: ExecutionPlan,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    *,
+    arm_pose: CobraPose,
+    finger_counts: int,
     time_scale: float = DRY_RUN_TIME_SCALE,
 ) -> DryRun:
     """Run ``plan`` through the real drivers and executor against a fresh simulated rig (the arm at
     ``arm_pose``, the finger initialised at ``finger_counts``), ``time_scale`` times faster."""
     recorder = Recorder()
     failure = None
-    with SimulatedRig(calibration, facts, hand_initialized=True, arm_pose=arm_pose, finger_counts=finger_counts,
-                      time_scale=time_scale) as rig, simulated_devices(calibration, facts, recorder, rig=rig) as (arm, finger):
+    with (
+        SimulatedRig(
+            calibration, facts, hand_initialized=True, arm_pose=arm_pose, finger_counts=finger_counts, time_scale=time_scale
+        ) as rig,
+        simulated_devices(calibration, facts, recorder, rig=rig) as (arm, finger),
+    ):
         try:
             Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=time_scale)).run(plan)
         except ExecutionAborted as exc:

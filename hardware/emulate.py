@@ -26,8 +26,9 @@ def build_parser() -> argparse.ArgumentParser:
     barrett = devices.add_parser("barrett", help="BH8-262 supervisory mode on a pseudo-terminal")
     barrett.add_argument("--contact-counts", type=int, default=None, help="finger position where strain starts rising")
     barrett.add_argument("--initialized", action="store_true", help="start as if HI had been run")
-    barrett.add_argument("--echo-during-motion", action="store_true",
-                         help="echo bytes typed during a motion at once (default: after the motion ends)")
+    barrett.add_argument(
+        "--echo-during-motion", action="store_true", help="echo bytes typed during a motion at once (default: after the motion ends)"
+    )
     barrett.add_argument("--fault", choices=[f.value for f in BarrettFault], default=None)
     barrett.add_argument("--fault-after", type=int, default=0, help="commands received before the fault strikes")
     barrett.add_argument("--error-code", type=int, default=16, help="ERR code for --fault error")
@@ -59,7 +60,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.device == "barrett":
             emulator = BarrettEmulator(
-                facts.barrett, time_scale=args.time_scale, contact_counts=args.contact_counts, initialized=args.initialized,
+                facts.barrett,
+                time_scale=args.time_scale,
+                contact_counts=args.contact_counts,
+                initialized=args.initialized,
                 echo_during_motion=args.echo_during_motion,
             )
             with emulator:
@@ -72,13 +76,22 @@ def main(argv: list[str] | None = None) -> int:
             motion = facts.adept.motion_port if args.motion_port is None else args.motion_port
             system = facts.adept.system_port if args.system_port is None else args.system_port
             adept = AdeptEmulator(
-                facts.adept, facts.cobra, motion_port=motion, system_port=system, time_scale=args.time_scale, elbow=args.elbow,
+                facts.adept,
+                facts.cobra,
+                motion_port=motion,
+                system_port=system,
+                time_scale=args.time_scale,
+                elbow=args.elbow,
             )
             with adept:
                 if args.fault:
                     adept.inject(
-                        AdeptFault(args.fault), after_moves=args.fault_after, result=args.error_result, mm=args.fault_mm,
-                        duration_s=args.fault_duration_s, at_once=args.fault_at_once,
+                        AdeptFault(args.fault),
+                        after_moves=args.fault_after,
+                        result=args.error_result,
+                        mm=args.fault_mm,
+                        duration_s=args.fault_duration_s,
+                        at_once=args.fault_at_once,
                     )
                 sys.stdout.write(f"adept emulator on 127.0.0.1: motion port {adept.motion_port}, system port {adept.system_port}\n")
                 sys.stdout.flush()

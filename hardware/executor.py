@@ -82,8 +82,13 @@ def _mm(pose: CobraPose) -> str:
 
 class Executor:
     def __init__(
-        self, arm: ArmDevice, finger: FingerDevice, calibration: RigCalibration, facts: DeviceFacts,
-        recorder: Recorder, settings: ExecutorSettings = ExecutorSettings(),
+        self,
+        arm: ArmDevice,
+        finger: FingerDevice,
+        calibration: RigCalibration,
+        facts: DeviceFacts,
+        recorder: Recorder,
+        settings: ExecutorSettings = ExecutorSettings(),
         on_progress: Callable[[Progress], None] | None = None,
     ) -> None:
         self.arm = arm
@@ -127,8 +132,10 @@ class Executor:
         trajectory_sha256 = plan.trajectory_sha256 if isinstance(plan, ExecutionPlan) else None
         segment_count = sum(step.phase == "segment" for step in plan.steps)
         what = f"of trajectory {trajectory_sha256}" if trajectory_sha256 else "(retract)"
-        self.recorder.event(EXECUTOR, f"plan {plan.sha256} {what}: {len(plan.steps)} step(s), {segment_count} segment(s); "
-                                      f"calibration {plan.calibration_sha256}")
+        self.recorder.event(
+            EXECUTOR,
+            f"plan {plan.sha256} {what}: {len(plan.steps)} step(s), {segment_count} segment(s); calibration {plan.calibration_sha256}",
+        )
         completed = 0
 
         def send_plan() -> ExecutionReport:
@@ -165,8 +172,9 @@ class Executor:
             velocity = self.facts.barrett.velocity_min
             self._call("finger.set_velocity", self.finger.set_velocity, velocity, velocity)
             duration_s = abs(home_counts - limits.barrett_open_counts) / (velocity / self.facts.barrett.control_period_s)
-            return self._call("finger.move_to", self.finger.move_to, home_counts, self._timeout(duration_s),
-                              limits.position_tolerance_counts)
+            return self._call(
+                "finger.move_to", self.finger.move_to, home_counts, self._timeout(duration_s), limits.position_tolerance_counts
+            )
 
         return self._fail_closed(initialize)
 
@@ -208,12 +216,16 @@ class Executor:
         pose = self._call("arm.pose", self.arm.pose)
         off_mm = math.dist(pose.as_tuple()[:3], arm_start.as_tuple()[:3])
         if off_mm > limits.position_tolerance_m * 1000.0:
-            raise NotAtHome(f"the arm is at {_mm(pose)}, {off_mm:.1f} mm from where the plan starts {_mm(arm_start)}; "
-                            "bring it there (teach pendant) before executing")
+            raise NotAtHome(
+                f"the arm is at {_mm(pose)}, {off_mm:.1f} mm from where the plan starts {_mm(arm_start)}; "
+                "bring it there (teach pendant) before executing"
+            )
         counts = self._call("finger.position_counts", self.finger.position_counts)
         if abs(counts - finger_start) > limits.position_tolerance_counts:
-            raise NotAtHome(f"the finger is at {counts} counts, not at the plan's start {finger_start} counts; "
-                            "if the hand was power-cycled, initialise it (HI) first")
+            raise NotAtHome(
+                f"the finger is at {counts} counts, not at the plan's start {finger_start} counts; "
+                "if the hand was power-cycled, initialise it (HI) first"
+            )
 
     def _prepare_finger(self, plan: ExecutionPlan | RetractPlan | None) -> None:
         """Read OT/CT (the driver refuses targets beyond them); check the plan's targets and set HSG."""
@@ -234,8 +246,15 @@ class Executor:
         if segment.cobra is not None:
             move = segment.cobra
             tolerance_mm = self.calibration.limits.position_tolerance_m * 1000.0
-            calls["arm"] = lambda: self._call("arm.move_line", self.arm.move_line, move.target, move.speed_mm_s, move.accel_pct,
-                                              self._timeout(move.duration_s), tolerance_mm=tolerance_mm)
+            calls["arm"] = lambda: self._call(
+                "arm.move_line",
+                self.arm.move_line,
+                move.target,
+                move.speed_mm_s,
+                move.accel_pct,
+                self._timeout(move.duration_s),
+                tolerance_mm=tolerance_mm,
+            )
         if segment.barrett is not None:
             step = segment.barrett
 
@@ -261,8 +280,10 @@ class Executor:
                 raise ExecutionAborted(self._segment_index, "operator stop")
             late_s = time.monotonic() - (began + k * period_s)
             if late_s > late_allowed_s:
-                raise SynchronyLost("barrett", f"stage {k + 1} of {move.stages} started {late_s:.3f} s late "
-                                               f"(allowed {late_allowed_s:.3f} s): F1/F2 synchrony lost")
+                raise SynchronyLost(
+                    "barrett",
+                    f"stage {k + 1} of {move.stages} started {late_s:.3f} s late (allowed {late_allowed_s:.3f} s): F1/F2 synchrony lost",
+                )
             reached = self._call("finger.move_to", self.finger.move_to, target, self._timeout(stage_s), tolerance_counts)
         return reached
 
@@ -308,7 +329,11 @@ class Executor:
         if self.on_progress is None:
             return
         progress = Progress(
-            step.phase, step.index, segments_completed, segment_count, self._call("arm.pose", self.arm.pose),
+            step.phase,
+            step.index,
+            segments_completed,
+            segment_count,
+            self._call("arm.pose", self.arm.pose),
             self._call("finger.position_counts", self.finger.position_counts),
             self._call("finger.strain", self.finger.strain),
         )

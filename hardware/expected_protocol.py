@@ -47,9 +47,7 @@ class ExpectedProtocolTransport(Transport):
         expected, reply = self._script[0]
         assert expected is not None
         if not expected.startswith(bytes(self._sent)):
-            self.mismatch = ProtocolMismatch(
-                f"{self.device}: sent {bytes(self._sent)!r}, expected {expected!r}"
-            )
+            self.mismatch = ProtocolMismatch(f"{self.device}: sent {bytes(self._sent)!r}, expected {expected!r}")
             raise LinkError(self.device, str(self.mismatch))
         if len(self._sent) == len(expected):
             self._script.pop(0)
@@ -86,7 +84,9 @@ class ExpectedProtocolTransport(Transport):
 
 
 @contextmanager
-def expected_protocol(script: Sequence[Exchange], device: str = "expected", recorder: Recorder | None = None) -> Iterator[ExpectedProtocolTransport]:
+def expected_protocol(
+    script: Sequence[Exchange], device: str = "expected", recorder: Recorder | None = None
+) -> Iterator[ExpectedProtocolTransport]:
     """Yield an ``ExpectedProtocolTransport``; on exit, fail unless the script was used up exactly."""
     transport = ExpectedProtocolTransport(script, device, recorder)
     yield transport

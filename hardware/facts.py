@@ -85,9 +85,7 @@ def _build(cls: type, table: dict[str, Any], section: str) -> Any:
     missing = names - set(table)
     extra = set(table) - names
     if missing or extra:
-        raise ConfigurationError(
-            f"[{section}] in {FACTS_FILE}: missing {sorted(missing)}, unknown {sorted(extra)}"
-        )
+        raise ConfigurationError(f"[{section}] in {FACTS_FILE}: missing {sorted(missing)}, unknown {sorted(extra)}")
     values = {}
     for name in names:
         value = table[name]

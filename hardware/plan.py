@@ -182,8 +182,9 @@ def _canonical_move(move: CobraMove | BarrettMove | None) -> dict[str, Any] | No
     if move is None:
         return None
     values = asdict(move)
-    return {k: ([_micro(x) for x in v.values()] if isinstance(v, dict) else (v if isinstance(v, int) else _micro(v)))
-            for k, v in values.items()}
+    return {
+        k: ([_micro(x) for x in v.values()] if isinstance(v, dict) else (v if isinstance(v, int) else _micro(v))) for k, v in values.items()
+    }
 
 
 def _micro(value: float) -> str:
@@ -191,13 +192,29 @@ def _micro(value: float) -> str:
 
 
 def _canonical_steps(steps: tuple[PlannedSegment, ...]) -> list[dict[str, Any]]:
-    return [{"phase": s.phase, "part": s.part, "index": s.index, "start_point": s.start_point, "end_point": s.end_point,
-             "cobra": _canonical_move(s.cobra), "barrett": _canonical_move(s.barrett)} for s in steps]
+    return [
+        {
+            "phase": s.phase,
+            "part": s.part,
+            "index": s.index,
+            "start_point": s.start_point,
+            "end_point": s.end_point,
+            "cobra": _canonical_move(s.cobra),
+            "barrett": _canonical_move(s.barrett),
+        }
+        for s in steps
+    ]
 
 
 def _document(
-    kind: str, calibration: RigCalibration, facts: DeviceFacts, rig: str, steps: tuple[PlannedSegment, ...], hsg: int,
-    speed_scale: float, **specific: Any,
+    kind: str,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    rig: str,
+    steps: tuple[PlannedSegment, ...],
+    hsg: int,
+    speed_scale: float,
+    **specific: Any,
 ) -> dict[str, Any]:
     return {
         "schema": 2,
@@ -213,16 +230,27 @@ def _document(
 
 
 def plan_document(
-    trajectory: Trajectory, calibration: RigCalibration, facts: DeviceFacts, rig: str,
-    steps: tuple[PlannedSegment, ...], hsg: int, speed_scale: float,
+    trajectory: Trajectory,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    rig: str,
+    steps: tuple[PlannedSegment, ...],
+    hsg: int,
+    speed_scale: float,
 ) -> dict[str, Any]:
     """The canonical document whose SHA-256 is the plan hash (µm, µs and micro-degree resolution)."""
     return _document("plan", calibration, facts, rig, steps, hsg, speed_scale, trajectory=trajectory.to_canonical_dict())
 
 
 def retract_document(
-    start_pose: CobraPose, start_counts: int, calibration: RigCalibration, facts: DeviceFacts, rig: str,
-    steps: tuple[PlannedSegment, ...], hsg: int, speed_scale: float,
+    start_pose: CobraPose,
+    start_counts: int,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    rig: str,
+    steps: tuple[PlannedSegment, ...],
+    hsg: int,
+    speed_scale: float,
 ) -> dict[str, Any]:
     """The canonical document whose SHA-256 is the retract plan's hash."""
     start = {"pose": [_micro(v) for v in start_pose.as_tuple()], "counts": start_counts}
@@ -269,8 +297,13 @@ def _xyz(point_mm: Any) -> str:
 
 
 def check_cobra_line(
-    start: CobraPose, end: CobraPose, speed_mm_s: float, calibration: RigCalibration, facts: DeviceFacts,
-    point_index: int, segment_index: int | None,
+    start: CobraPose,
+    end: CobraPose,
+    speed_mm_s: float,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    point_index: int,
+    segment_index: int | None,
 ) -> list[Violation]:
     """Workspace, joint limits and joint speeds at points sampled along the flange line."""
     limits = facts.cobra
@@ -320,16 +353,23 @@ def check_cobra_line(
 
 
 def check_workcell(
-    step_name: str, start: CobraPose, end: CobraPose, start_counts: float, end_counts: float,
-    calibration: RigCalibration, point_index: int, segment_index: int | None,
+    step_name: str,
+    start: CobraPose,
+    end: CobraPose,
+    start_counts: float,
+    end_counts: float,
+    calibration: RigCalibration,
+    point_index: int,
+    segment_index: int | None,
 ) -> list[Violation]:
     """Table clearance, keep-out boxes and finger separation at points sampled along a step in which
     the flange goes from ``start`` to ``end`` and the finger from ``start_counts`` to ``end_counts``,
     both at the same fraction of their moves (the step's devices start together)."""
     workcell, barrett = calibration.workcell, calibration.barrett
     step_mm = calibration.limits.line_sample_step_m * 1000.0
-    travel_mm = max(math.dist(start.as_tuple()[:3], end.as_tuple()[:3]),
-                    abs(barrett.mm_from_counts(end_counts) - barrett.mm_from_counts(start_counts)))
+    travel_mm = max(
+        math.dist(start.as_tuple()[:3], end.as_tuple()[:3]), abs(barrett.mm_from_counts(end_counts) - barrett.mm_from_counts(start_counts))
+    )
     samples = max(1, math.ceil(travel_mm / step_mm)) if travel_mm > 0 else 0
     lowest = workcell.lowest_fingertip_z_mm
     found: dict[tuple[str, str, str], Violation] = {}
@@ -342,23 +382,37 @@ def check_workcell(
         pose = _interpolate(start, end, f)
         f1, f2 = fingertips_base_mm(pose, start_counts + (end_counts - start_counts) * f, calibration)
         where = f", {100 * f:.0f}% along the step" if samples else ""
-        points = (("F1", "the flange", np.asarray(pose.as_tuple()[:3])), ("F1", "F1's fingertip centre", f1),
-                  ("F2", "F2's fingertip centre", f2))
+        points = (
+            ("F1", "the flange", np.asarray(pose.as_tuple()[:3])),
+            ("F1", "F1's fingertip centre", f1),
+            ("F2", "F2's fingertip centre", f2),
+        )
         for finger, label, point in points:
             if label != "the flange" and point[2] < lowest:
-                flag(finger, "table clearance", label,
-                     f"{label} at {_xyz(point)}{where} is {point[2] - workcell.table_z_base_mm:.1f} mm above the table "
-                     f"(z {workcell.table_z_base_mm:.1f} mm) < clearance {workcell.fingertip_clearance_mm:.1f} mm")
+                flag(
+                    finger,
+                    "table clearance",
+                    label,
+                    f"{label} at {_xyz(point)}{where} is {point[2] - workcell.table_z_base_mm:.1f} mm above the table "
+                    f"(z {workcell.table_z_base_mm:.1f} mm) < clearance {workcell.fingertip_clearance_mm:.1f} mm",
+                )
             for box in workcell.keep_out:
                 if box.contains(point):
-                    flag(finger, "keep-out", f"{label} {box.name}",
-                         f"{label} at {_xyz(point)}{where} is inside keep-out box '{box.name}' "
-                         f"{_xyz(box.min_mm)} to {_xyz(box.max_mm)}")
+                    flag(
+                        finger,
+                        "keep-out",
+                        f"{label} {box.name}",
+                        f"{label} at {_xyz(point)}{where} is inside keep-out box '{box.name}' {_xyz(box.min_mm)} to {_xyz(box.max_mm)}",
+                    )
         separation = float(np.linalg.norm(f1 - f2))
         if separation < workcell.min_finger_separation_mm:
-            flag("F2", "finger separation", "",
-                 f"F1 and F2 fingertip centres {separation:.1f} mm apart at F1 {_xyz(f1)}, F2 {_xyz(f2)}{where} "
-                 f"< minimum {workcell.min_finger_separation_mm:.1f} mm")
+            flag(
+                "F2",
+                "finger separation",
+                "",
+                f"F1 and F2 fingertip centres {separation:.1f} mm apart at F1 {_xyz(f1)}, F2 {_xyz(f2)}{where} "
+                f"< minimum {workcell.min_finger_separation_mm:.1f} mm",
+            )
     return list(found.values())
 
 
@@ -406,14 +460,18 @@ class _Planner:
     def check_accel(self, accel_m_s2: float) -> None:
         limits = self.calibration.limits
         if accel_m_s2 > limits.max_accel_m_s2:
-            self.violations.append(Violation("F1", 0, None, "acceleration cap", f"{accel_m_s2:.3f} m/s^2 > {limits.max_accel_m_s2:.3f} m/s^2"))
+            self.violations.append(
+                Violation("F1", 0, None, "acceleration cap", f"{accel_m_s2:.3f} m/s^2 > {limits.max_accel_m_s2:.3f} m/s^2")
+            )
         if self.accel_pct > 100.0:
             self.violations.append(Violation("F1", 0, None, "controller acceleration", f"ACCEL {self.accel_pct:.0f}% > 100%"))
 
     def check_hsg(self) -> None:
         hsg, disable = self.calibration.limits.hsg, self.facts.barrett.hsg_disable_min
         if not 0 <= hsg < disable:
-            self.violations.append(Violation("F2", 0, None, "strain limit (HSG)", f"HSG {hsg} disables the strain stop (must be in [0, {disable - 1}])"))
+            self.violations.append(
+                Violation("F2", 0, None, "strain limit (HSG)", f"HSG {hsg} disables the strain stop (must be in [0, {disable - 1}])")
+            )
 
     def counts_at(self, point: Point3, f1_point: Point3, point_index: int, segment_index: int | None) -> int:
         """The finger's counts for F2 at ``point`` (F1 at ``f1_point``), checked against the range,
@@ -423,25 +481,41 @@ class _Planner:
         mm = mechanism_mm(point, self.calibration, f1_point)
         counts = barrett.counts_from_mm(mm)
         if not low <= counts <= high:
-            self.violations.append(Violation(
-                "F2", point_index, segment_index, "Barrett range [OT, CT] minus margin",
-                f"target {counts:.0f} counts outside [{low}, {high}] (mechanism at {mm:.2f} mm)",
-            ))
+            self.violations.append(
+                Violation(
+                    "F2",
+                    point_index,
+                    segment_index,
+                    "Barrett range [OT, CT] minus margin",
+                    f"target {counts:.0f} counts outside [{low}, {high}] (mechanism at {mm:.2f} mm)",
+                )
+            )
         off_line = barrett.off_line_m(point, f1_point)
         if off_line > limits.off_axis_tolerance_m:
-            self.violations.append(Violation(
-                "F2", point_index, segment_index, "F2 on the mechanism line",
-                f"F2 is {off_line * 1000:.3f} mm from the mechanism's line > {limits.off_axis_tolerance_m * 1000:.3f} mm",
-            ))
+            self.violations.append(
+                Violation(
+                    "F2",
+                    point_index,
+                    segment_index,
+                    "F2 on the mechanism line",
+                    f"F2 is {off_line * 1000:.3f} mm from the mechanism's line > {limits.off_axis_tolerance_m * 1000:.3f} mm",
+                )
+            )
         if not barrett.table_mm[0] <= mm <= barrett.table_mm[-1]:
-            self.violations.append(Violation(
-                "F2", point_index, segment_index, "mechanism calibration table",
-                f"mechanism at {mm:.2f} mm outside the table [{barrett.table_mm[0]}, {barrett.table_mm[-1]}] mm",
-            ))
+            self.violations.append(
+                Violation(
+                    "F2",
+                    point_index,
+                    segment_index,
+                    "mechanism calibration table",
+                    f"mechanism at {mm:.2f} mm outside the table [{barrett.table_mm[0]}, {barrett.table_mm[-1]}] mm",
+                )
+            )
         return round(counts)
 
-    def line(self, name: str, start: CobraPose, target: CobraPose, speed_mm_s: float, point_index: int,
-             segment_index: int | None) -> CobraMove | None:
+    def line(
+        self, name: str, start: CobraPose, target: CobraPose, speed_mm_s: float, point_index: int, segment_index: int | None
+    ) -> CobraMove | None:
         """The flange line, checked against the arm's limits; None when ``start`` and ``target`` coincide."""
         found = check_cobra_line(start, target, speed_mm_s, self.calibration, self.facts, point_index, segment_index)
         self.violations += [replace(v, detail=f"{name}: {v.detail}") for v in found]
@@ -450,21 +524,40 @@ class _Planner:
         distance = math.dist(start.as_tuple()[:3], target.as_tuple()[:3])
         return CobraMove(start, target, speed_mm_s, self.accel_pct, line_duration_s(distance, speed_mm_s, self.accel_mm_s2))
 
-    def finger(self, name: str, start_counts: int, counts: int, velocity: int, point_index: int,
-               segment_index: int | None) -> BarrettMove | None:
+    def finger(
+        self, name: str, start_counts: int, counts: int, velocity: int, point_index: int, segment_index: int | None
+    ) -> BarrettMove | None:
         barrett = self.facts.barrett
         if velocity > barrett.velocity_max:
-            self.violations.append(Violation(
-                "F2", point_index, segment_index, "Barrett velocity",
-                f"{name}: needs {velocity} counts/sample > MCV/MOV maximum {barrett.velocity_max}",
-            ))
+            self.violations.append(
+                Violation(
+                    "F2",
+                    point_index,
+                    segment_index,
+                    "Barrett velocity",
+                    f"{name}: needs {velocity} counts/sample > MCV/MOV maximum {barrett.velocity_max}",
+                )
+            )
         if start_counts == counts:
             return None
         return BarrettMove(start_counts, counts, velocity, abs(counts - start_counts) * barrett.control_period_s / velocity)
 
-    def step(self, phase: Phase, part: str, pose: CobraPose, target: CobraPose, speed_mm_s: float, start_counts: int,
-             counts: int, velocity: int, *, index: int | None = None, start_point: int = 0, end_point: int = 0,
-             point_index: int = 0) -> PlannedSegment:
+    def step(
+        self,
+        phase: Phase,
+        part: str,
+        pose: CobraPose,
+        target: CobraPose,
+        speed_mm_s: float,
+        start_counts: int,
+        counts: int,
+        velocity: int,
+        *,
+        index: int | None = None,
+        start_point: int = 0,
+        end_point: int = 0,
+        point_index: int = 0,
+    ) -> PlannedSegment:
         """One step, its lines checked and the workcell checked along it."""
         name = step_name(phase, part, index)
         cobra = self.line(name, pose, target, speed_mm_s, point_index, index)
@@ -472,28 +565,59 @@ class _Planner:
         self.violations += check_workcell(name, pose, target, start_counts, counts, self.calibration, point_index, index)
         return PlannedSegment(phase, index, start_point, end_point, cobra, barrett, part)
 
-    def finger_step(self, phase: Phase, part: str, pose: CobraPose, start_counts: int, counts: int,
-                    point_index: int) -> PlannedSegment | None:
+    def finger_step(
+        self, phase: Phase, part: str, pose: CobraPose, start_counts: int, counts: int, point_index: int
+    ) -> PlannedSegment | None:
         """The finger alone, the arm still, at the approach speed (scaled)."""
         if start_counts == counts:
             return None
         velocity = self._velocity_at_speed(start_counts, counts, self.approach_speed_mm_s)
-        return self.step(phase, part, pose, pose, 0.0, start_counts, counts, velocity,
-                         start_point=point_index, end_point=point_index, point_index=point_index)
+        return self.step(
+            phase,
+            part,
+            pose,
+            pose,
+            0.0,
+            start_counts,
+            counts,
+            velocity,
+            start_point=point_index,
+            end_point=point_index,
+            point_index=point_index,
+        )
 
-    def legs(self, phase: Phase, start: CobraPose, end: CobraPose, transit_z_mm: float, counts: int,
-             point_index: int) -> list[PlannedSegment]:
+    def legs(
+        self, phase: Phase, start: CobraPose, end: CobraPose, transit_z_mm: float, counts: int, point_index: int
+    ) -> list[PlannedSegment]:
         """The arm alone along axis-aligned legs via ``transit_z_mm``, the finger holding ``counts``."""
         waypoints = transit_waypoints(start, end, transit_z_mm)
         if len(waypoints) == 1 and start.yaw_deg != end.yaw_deg:
-            self.violations.append(Violation(
-                "F1", point_index, None, "tool yaw",
-                f"{phase}: the tool would turn from {start.yaw_deg:.1f} deg to {end.yaw_deg:.1f} deg without moving; "
-                "set the rig's [home] yaw_deg to its tool_yaw_deg",
-            ))
-        return [self.step(phase, _leg_name(a, b), a, b, self.approach_speed_mm_s, counts, counts, self.facts.barrett.velocity_min,
-                          start_point=point_index, end_point=point_index, point_index=point_index)
-                for a, b in itertools.pairwise(waypoints)]
+            self.violations.append(
+                Violation(
+                    "F1",
+                    point_index,
+                    None,
+                    "tool yaw",
+                    f"{phase}: the tool would turn from {start.yaw_deg:.1f} deg to {end.yaw_deg:.1f} deg without moving; "
+                    "set the rig's [home] yaw_deg to its tool_yaw_deg",
+                )
+            )
+        return [
+            self.step(
+                phase,
+                _leg_name(a, b),
+                a,
+                b,
+                self.approach_speed_mm_s,
+                counts,
+                counts,
+                self.facts.barrett.velocity_min,
+                start_point=point_index,
+                end_point=point_index,
+                point_index=point_index,
+            )
+            for a, b in itertools.pairwise(waypoints)
+        ]
 
     def _velocity_at_speed(self, start_counts: int, counts: int, speed_mm_s: float) -> int:
         """The finger's velocity (counts/sample) that moves the mechanism at ``speed_mm_s`` on average."""
@@ -511,7 +635,9 @@ class _Planner:
         for finger, seg in (("F1", s1), ("F2", s2)):
             speed = seg.speed_m_s * self.speed_scale
             if speed > limits.max_speed_m_s:
-                self.violations.append(Violation(finger, seg.end_point, index, "speed cap", f"{speed:.4f} m/s > {limits.max_speed_m_s:.4f} m/s"))
+                self.violations.append(
+                    Violation(finger, seg.end_point, index, "speed cap", f"{speed:.4f} m/s > {limits.max_speed_m_s:.4f} m/s")
+                )
         self._check_mechanism_axis(index, s1, s2)
         target = flange_pose(s1.end_scene_m, self.calibration, self.facts) if s1.length_m > 0 else pose
         target_counts = self.counts_at(s2.end_scene_m, s1.end_scene_m, s2.end_point, index)
@@ -520,8 +646,20 @@ class _Planner:
         planned_s = arm_s if arm_s > 0 else self._mechanism_duration_s(s1, s2)
         needed = abs(target_counts - counts) * self.facts.barrett.control_period_s / planned_s if planned_s > 0 else 0.0
         velocity = max(self.facts.barrett.velocity_min, round(needed))
-        step = self.step("segment", "", pose, target, speed_mm_s, counts, target_counts, velocity, index=index,
-                         start_point=s1.start_point, end_point=s1.end_point, point_index=s1.end_point)
+        step = self.step(
+            "segment",
+            "",
+            pose,
+            target,
+            speed_mm_s,
+            counts,
+            target_counts,
+            velocity,
+            index=index,
+            start_point=s1.start_point,
+            end_point=s1.end_point,
+            point_index=s1.end_point,
+        )
         if self._out_of_time(step) and needed < self.facts.barrett.velocity_min:
             step = self._staged(step, s2.end_point)
         else:
@@ -547,14 +685,18 @@ class _Planner:
         travel = max(abs(b - a) for a, b in itertools.pairwise((move.start_counts, *staged.stage_targets())))
         busy_s = travel * barrett.control_period_s / move.velocity + stage_exchange_s(barrett)
         if busy_s > staged.stage_period_s:
-            self.violations.append(Violation(
-                "F2", point_index, step.index, SYNCHRONY,
-                f"{step.name}: the finger, slower than its slowest velocity {move.velocity} counts/sample, would move in "
-                f"{stages} stages {staged.stage_period_s:.3f} s apart, but a stage takes {busy_s:.3f} s "
-                f"(motion and serial exchange)",
-            ))
+            self.violations.append(
+                Violation(
+                    "F2",
+                    point_index,
+                    step.index,
+                    SYNCHRONY,
+                    f"{step.name}: the finger, slower than its slowest velocity {move.velocity} counts/sample, would move in "
+                    f"{stages} stages {staged.stage_period_s:.3f} s apart, but a stage takes {busy_s:.3f} s "
+                    f"(motion and serial exchange)",
+                )
+            )
         return replace(step, barrett=staged)
-
 
     def _mechanism_duration_s(self, s1: Segment, s2: Segment) -> float:
         """F2's planned time on the segment when the arm is still (so the mechanism's travel is F2's)."""
@@ -567,10 +709,15 @@ class _Planner:
         displacement = barrett.mechanism_displacement_m(s2.start_scene_m, s2.end_scene_m, s1.start_scene_m, s1.end_scene_m)
         off_axis = float(np.linalg.norm(displacement - (displacement @ axis) * axis))
         if off_axis > limits.off_axis_tolerance_m:
-            self.violations.append(Violation(
-                "F2", s2.end_point, index, "F2 along mechanism axis",
-                f"off-axis component {off_axis * 1000:.3f} mm > {limits.off_axis_tolerance_m * 1000:.3f} mm",
-            ))
+            self.violations.append(
+                Violation(
+                    "F2",
+                    s2.end_point,
+                    index,
+                    "F2 along mechanism axis",
+                    f"off-axis component {off_axis * 1000:.3f} mm > {limits.off_axis_tolerance_m * 1000:.3f} mm",
+                )
+            )
 
     def _check_synchrony(self, step: PlannedSegment, needed: float, point_index: int) -> None:
         """Where both devices move, the finger at its integer velocity must take the arm's time."""
@@ -582,19 +729,30 @@ class _Planner:
         barrett = self.facts.barrett
         faster = "the finger" if finger_s < arm_s else "the arm"
         if velocity == barrett.velocity_min and needed < velocity:
-            why = (f"the finger's slowest velocity {velocity} counts/sample (MCV/MOV minimum) moves {velocity / needed:.0f}x "
-                   f"faster than planned ({needed:.2f} counts/sample)")
+            why = (
+                f"the finger's slowest velocity {velocity} counts/sample (MCV/MOV minimum) moves {velocity / needed:.0f}x "
+                f"faster than planned ({needed:.2f} counts/sample)"
+            )
         else:
             why = f"the finger's velocity is rounded to {velocity} counts/sample from {needed:.2f}"
-        self.violations.append(Violation(
-            "F2", point_index, step.index, SYNCHRONY,
-            f"{step.name}: {faster} is faster: the finger takes {finger_s:.3f} s, the arm {arm_s:.3f} s, "
-            f"more apart than the {allowed:.3f} s allowed: {why}",
-        ))
+        self.violations.append(
+            Violation(
+                "F2",
+                point_index,
+                step.index,
+                SYNCHRONY,
+                f"{step.name}: {faster} is faster: the finger takes {finger_s:.3f} s, the arm {arm_s:.3f} s, "
+                f"more apart than the {allowed:.3f} s allowed: {why}",
+            )
+        )
 
 
 def compile_plan(
-    trajectory: Trajectory, calibration: RigCalibration, facts: DeviceFacts, rig: str | None = None, *,
+    trajectory: Trajectory,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    rig: str | None = None,
+    *,
     speed_scale: float = 1.0,
 ) -> ExecutionPlan:
     """Validate ``trajectory`` at ``speed_scale`` (in (0, 1]; ``ValueError`` otherwise); return its
@@ -628,14 +786,28 @@ def compile_plan(
     steps = (*approach, *segments, *retract)
     document = plan_document(trajectory, calibration, facts, rig, steps, calibration.limits.hsg, speed_scale)
     return ExecutionPlan(
-        trajectory.sha256(), rig, home_pose, home_counts, start_counts, calibration.limits.hsg, float(speed_scale),
-        tuple(approach), tuple(segments), tuple(retract), canonical_sha256(document),
+        trajectory.sha256(),
+        rig,
+        home_pose,
+        home_counts,
+        start_counts,
+        calibration.limits.hsg,
+        float(speed_scale),
+        tuple(approach),
+        tuple(segments),
+        tuple(retract),
+        canonical_sha256(document),
         canonical_sha256(calibration.to_canonical_dict()),
     )
 
 
 def compile_retract(
-    arm_pose: CobraPose, finger_counts: int, calibration: RigCalibration, facts: DeviceFacts, rig: str | None = None, *,
+    arm_pose: CobraPose,
+    finger_counts: int,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    rig: str | None = None,
+    *,
     speed_scale: float = 1.0,
 ) -> RetractPlan:
     """The way home from where the devices stopped (after an abort): the finger opens to its home
@@ -658,6 +830,14 @@ def compile_retract(
     rig = rig or calibration.name
     document = retract_document(arm_pose, finger_counts, calibration, facts, rig, steps, limits.hsg, speed_scale)
     return RetractPlan(
-        rig, arm_pose, finger_counts, home_pose, home_counts, limits.hsg, float(speed_scale), steps,
-        canonical_sha256(document), canonical_sha256(calibration.to_canonical_dict()),
+        rig,
+        arm_pose,
+        finger_counts,
+        home_pose,
+        home_counts,
+        limits.hsg,
+        float(speed_scale),
+        steps,
+        canonical_sha256(document),
+        canonical_sha256(calibration.to_canonical_dict()),
     )

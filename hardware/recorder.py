@@ -72,10 +72,7 @@ class Recorder:
     def records(self, device: str | None = None, direction: Direction | None = None) -> tuple[ExchangeRecord, ...]:
         with self._lock:
             selected = tuple(self._records)
-        return tuple(
-            r for r in selected
-            if (device is None or r.device == device) and (direction is None or r.direction == direction)
-        )
+        return tuple(r for r in selected if (device is None or r.device == device) and (direction is None or r.direction == direction))
 
     def close(self) -> None:
         with self._lock:

@@ -112,10 +112,15 @@ def load_log(path: Path) -> tuple[ExchangeRecord, ...]:
             continue
         try:
             entry = json.loads(line)
-            records.append(ExchangeRecord(
-                float(entry["time_unix_s"]), float(entry["time_monotonic_s"]), str(entry["device"]),
-                entry["direction"], bytes.fromhex(entry["hex"]),
-            ))
+            records.append(
+                ExchangeRecord(
+                    float(entry["time_unix_s"]),
+                    float(entry["time_monotonic_s"]),
+                    str(entry["device"]),
+                    entry["direction"],
+                    bytes.fromhex(entry["hex"]),
+                )
+            )
         except (ValueError, KeyError, TypeError) as exc:
             raise ConfigurationError(f"log {path} line {number} is not a device record: {exc}") from exc
     return tuple(records)
@@ -130,7 +135,7 @@ def _adept_frames(chunks: Sequence[ExchangeRecord], byte_order: str) -> list[tup
     cut: list[tuple[bytes, float]] = []
     offset, record = 0, 0
     while offset < len(stream):
-        length = int.from_bytes(stream[offset:offset + 4], byte_order, signed=True) if len(stream) - offset >= 4 else 0
+        length = int.from_bytes(stream[offset : offset + 4], byte_order, signed=True) if len(stream) - offset >= 4 else 0
         end = min(offset + 4 + length, len(stream)) if length >= HEADER_BYTES else len(stream)
         while ends[record] < end:
             record += 1
@@ -194,7 +199,10 @@ def command_frames(records: Sequence[ExchangeRecord], facts: DeviceFacts) -> tup
 
 
 def compare_command_frames(
-    a: Sequence[ExchangeRecord], b: Sequence[ExchangeRecord], *, facts: DeviceFacts | None = None,
+    a: Sequence[ExchangeRecord],
+    b: Sequence[ExchangeRecord],
+    *,
+    facts: DeviceFacts | None = None,
     directions: Sequence[str] = FRAME_DIRECTIONS,
 ) -> list[FrameDifference]:
     """Every difference between the command frames of ``a`` (expected) and ``b``, stream by stream,
@@ -245,8 +253,10 @@ def describe_frame(device: str, direction: str, data: bytes, facts: DeviceFacts)
     try:
         if msg_type == adept.cart_line_msg_type and not reply:
             r = codec.parse_cart_line_request(body)
-            return (f"CART_LINE seq {r.seq} -> {_xyz(r.pose.as_tuple())} at {r.speed_mm_s:.3f} mm/s, "
-                    f"yaw {r.pose.yaw_deg:.3f} deg, accel {r.accel_pct:.1f} %")
+            return (
+                f"CART_LINE seq {r.seq} -> {_xyz(r.pose.as_tuple())} at {r.speed_mm_s:.3f} mm/s, "
+                f"yaw {r.pose.yaw_deg:.3f} deg, accel {r.accel_pct:.1f} %"
+            )
         if msg_type == adept.cart_line_msg_type:
             r2 = codec.parse_cart_line_reply(body)
             meaning = adept.cart_line_results.get(r2.result, "no meaning on record")
@@ -270,20 +280,27 @@ def describe_frame(device: str, direction: str, data: bytes, facts: DeviceFacts)
 
 def render_frames(chosen: Sequence[DeviceFrame], facts: DeviceFacts) -> list[str]:
     """One line per frame: device, direction, meaning, hex."""
-    return [f"{f.device:<12} {f.direction} {f.index:>3}  {describe_frame(f.device, f.direction, f.data, facts)}  [{f.data.hex()}]"
-            for f in chosen]
+    return [
+        f"{f.device:<12} {f.direction} {f.index:>3}  {describe_frame(f.device, f.direction, f.data, facts)}  [{f.data.hex()}]"
+        for f in chosen
+    ]
 
 
 # --- emulators ----------------------------------------------------------------------------------
 @contextmanager
 def fresh_emulators(
-    calibration: RigCalibration, facts: DeviceFacts, *, arm_pose: CobraPose, finger_counts: int,
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    *,
+    arm_pose: CobraPose,
+    finger_counts: int,
     time_scale: float = REPLAY_TIME_SCALE,
 ) -> Iterator[tuple[AdeptEmulator, BarrettEmulator]]:
     """Both emulators on loopback, the arm at ``arm_pose`` and the finger initialised at ``finger_counts``."""
     with ExitStack() as stack:
-        adept = stack.enter_context(AdeptEmulator(facts.adept, facts.cobra, time_scale=time_scale,
-                                                  elbow=calibration.cobra.elbow, home=arm_pose))
+        adept = stack.enter_context(
+            AdeptEmulator(facts.adept, facts.cobra, time_scale=time_scale, elbow=calibration.cobra.elbow, home=arm_pose)
+        )
         barrett = BarrettEmulator(facts.barrett, time_scale=time_scale, initialized=True)
         barrett.motors[motor_key(calibration.barrett.motor)].P = int(finger_counts)
         stack.enter_context(barrett)
@@ -298,8 +315,12 @@ def initial_state(records: Sequence[ExchangeRecord], calibration: RigCalibration
     pose, counts = calibration.home.arm_pose(facts), calibration.home.finger_counts
     all_frames = frames(records, facts)
     for frame in all_frames:
-        if (frame.device == "adept.system" and frame.direction == "rx" and len(frame.data) == 16 + 24
-                and int.from_bytes(frame.data[4:8], adept.byte_order, signed=True) == adept.cart_pose_msg_type):
+        if (
+            frame.device == "adept.system"
+            and frame.direction == "rx"
+            and len(frame.data) == 16 + 24
+            and int.from_bytes(frame.data[4:8], adept.byte_order, signed=True) == adept.cart_pose_msg_type
+        ):
             pose = codec.parse_pose(frame.data[16:])
             break
     query = f"{calibration.barrett.motor}FGET P".encode("ascii")
@@ -307,7 +328,7 @@ def initial_state(records: Sequence[ExchangeRecord], calibration: RigCalibration
         if frame.device != BARRETT or frame.direction != "rx":
             continue
         if frame.data.startswith(query):
-            answer = frame.data[len(query):-len(facts.barrett.prompt)].strip()
+            answer = frame.data[len(query) : -len(facts.barrett.prompt)].strip()
             if answer.lstrip(b"-").isdigit():
                 counts = int(answer)
             break
@@ -360,8 +381,12 @@ class _Replayer:
 
 
 def replay(
-    records: Sequence[ExchangeRecord], calibration: RigCalibration, facts: DeviceFacts, *,
-    time_scale: float = REPLAY_TIME_SCALE, reply_timeout_s: float = REPLAY_REPLY_TIMEOUT_S,
+    records: Sequence[ExchangeRecord],
+    calibration: RigCalibration,
+    facts: DeviceFacts,
+    *,
+    time_scale: float = REPLAY_TIME_SCALE,
+    reply_timeout_s: float = REPLAY_REPLY_TIMEOUT_S,
 ) -> ReplayReport:
     """Feed the log's tx command frames into fresh emulators (started where the log's devices
     were) and compare their answers with the log's rx command frames, byte for byte."""
@@ -373,13 +398,23 @@ def replay(
         with ExitStack() as stack:
             connect = facts.adept.connect_timeout_s
             transports: dict[str, Transport] = {
-                "adept.motion": stack.enter_context(TcpTransport("127.0.0.1", adept.motion_port, connect_timeout_s=connect,
-                                                                 device="adept.motion", recorder=recorder)),
-                "adept.system": stack.enter_context(TcpTransport("127.0.0.1", adept.system_port, connect_timeout_s=connect,
-                                                                 device="adept.system", recorder=recorder)),
-                BARRETT: stack.enter_context(SerialTransport(
-                    barrett.slave_path, baud=facts.barrett.baud, bytesize=facts.barrett.bytesize, parity=facts.barrett.parity,
-                    stopbits=facts.barrett.stopbits, device=BARRETT, recorder=recorder)),
+                "adept.motion": stack.enter_context(
+                    TcpTransport("127.0.0.1", adept.motion_port, connect_timeout_s=connect, device="adept.motion", recorder=recorder)
+                ),
+                "adept.system": stack.enter_context(
+                    TcpTransport("127.0.0.1", adept.system_port, connect_timeout_s=connect, device="adept.system", recorder=recorder)
+                ),
+                BARRETT: stack.enter_context(
+                    SerialTransport(
+                        barrett.slave_path,
+                        baud=facts.barrett.baud,
+                        bytesize=facts.barrett.bytesize,
+                        parity=facts.barrett.parity,
+                        stopbits=facts.barrett.stopbits,
+                        device=BARRETT,
+                        recorder=recorder,
+                    )
+                ),
             }
             with _Replayer(transports, facts, reply_timeout_s) as replayer:
                 for frame in to_send:

@@ -28,14 +28,28 @@ class SimulatedRig:
     position (counts) where the strain starts rising, as against an object; None for none."""
 
     def __init__(
-        self, calibration: RigCalibration, facts: DeviceFacts, *, hand_initialized: bool, arm_pose: CobraPose | None = None,
-        finger_counts: int | None = None, time_scale: float = 1.0, contact_counts: int | None = None,
+        self,
+        calibration: RigCalibration,
+        facts: DeviceFacts,
+        *,
+        hand_initialized: bool,
+        arm_pose: CobraPose | None = None,
+        finger_counts: int | None = None,
+        time_scale: float = 1.0,
+        contact_counts: int | None = None,
     ) -> None:
         self.motor = motor_key(calibration.barrett.motor)
-        self.arm = AdeptEmulator(facts.adept, facts.cobra, time_scale=time_scale, elbow=calibration.cobra.elbow,
-                                 home=arm_pose or calibration.home.arm_pose(facts), listen=False)
-        self.hand = BarrettEmulator(facts.barrett, time_scale=time_scale, contact_counts=contact_counts,
-                                    initialized=hand_initialized, loopback=True)
+        self.arm = AdeptEmulator(
+            facts.adept,
+            facts.cobra,
+            time_scale=time_scale,
+            elbow=calibration.cobra.elbow,
+            home=arm_pose or calibration.home.arm_pose(facts),
+            listen=False,
+        )
+        self.hand = BarrettEmulator(
+            facts.barrett, time_scale=time_scale, contact_counts=contact_counts, initialized=hand_initialized, loopback=True
+        )
         if hand_initialized:
             self.hand.motors[self.motor].P = calibration.home.finger_counts if finger_counts is None else int(finger_counts)
         self._started = False

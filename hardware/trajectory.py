@@ -119,8 +119,12 @@ class FingertipPaths:
         if not indices:
             raise TrajectoryFormatError(f"none of the {len(frames)} frames has both F1 and F2")
         return cls(
-            f1_m=np.array(points["F1"], dtype=float), f2_m=np.array(points["F2"], dtype=float), frames=tuple(indices),
-            phases=tuple(phases), parameters=tuple(float(parameter) for _, parameter, _ in frames), motion=motion,
+            f1_m=np.array(points["F1"], dtype=float),
+            f2_m=np.array(points["F2"], dtype=float),
+            frames=tuple(indices),
+            phases=tuple(phases),
+            parameters=tuple(float(parameter) for _, parameter, _ in frames),
+            motion=motion,
         )
 
 
@@ -170,16 +174,15 @@ class Trajectory:
         return {"F1": self.f1, "F2": self.f2}[name]
 
     @classmethod
-    def from_paths(
-        cls, paths: FingertipPaths, mode: Mode = "per_interval", *, speed_m_s: float, accel_m_s2: float = 0.5
-    ) -> Trajectory:
+    def from_paths(cls, paths: FingertipPaths, mode: Mode = "per_interval", *, speed_m_s: float, accel_m_s2: float = 0.5) -> Trajectory:
         """The trajectory along `paths` in `mode`, the faster finger at `speed_m_s` (m/s) on each segment,
         accelerating at `accel_m_s2` (m/s²)."""
         if mode not in ("per_interval", "straightened"):
             raise TrajectoryFormatError(f"mode must be 'per_interval' or 'straightened', not {mode!r}")
         if not (math.isfinite(speed_m_s) and speed_m_s >= MIN_SPEED_M_S and math.isfinite(accel_m_s2) and accel_m_s2 >= MIN_ACCEL_M_S2):
-            raise TrajectoryFormatError(f"speed {speed_m_s} m/s and accel {accel_m_s2} m/s^2 must be at least "
-                                        f"{MIN_SPEED_M_S} m/s and {MIN_ACCEL_M_S2} m/s^2")
+            raise TrajectoryFormatError(
+                f"speed {speed_m_s} m/s and accel {accel_m_s2} m/s^2 must be at least {MIN_SPEED_M_S} m/s and {MIN_ACCEL_M_S2} m/s^2"
+            )
         points = {name: _points(paths.finger_m(name)) for name in DRIVEN_FINGERS}
         count = len(points["F1"])
         if paths.motion == "pickup":
@@ -265,7 +268,7 @@ def _pickup_pairs(points: Mapping[str, list[Point3]], phases: Sequence[str], mod
         while first < count - 1:
             last, step = first + 1, 1
             while last + step < count and _straight(arrays, first, last + step):  # gallop, then halve: every
-                last += step                                                       # accepted end is checked
+                last += step  # accepted end is checked
                 step *= 2
             while step > 1:
                 step //= 2
@@ -294,7 +297,7 @@ def _straight(points: Mapping[str, np.ndarray], first: int, last: int) -> bool:
     """Whether one straight segment per finger from point ``first`` to ``last``, both run together
     (the same fraction of their segments at every instant) and forward, passes within
     ``STRAIGHT_TOLERANCE_M`` of both fingers' points in between."""
-    paths = {n: points[n][first:last + 1] for n in DRIVEN_FINGERS}
+    paths = {n: points[n][first : last + 1] for n in DRIVEN_FINGERS}
     deltas = {n: path[-1] - path[0] for n, path in paths.items()}
     reference = max(DRIVEN_FINGERS, key=lambda n: float(np.linalg.norm(deltas[n])))
     length = float(np.linalg.norm(deltas[reference]))

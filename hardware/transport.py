@@ -181,8 +181,16 @@ class SerialTransport(Transport):
         self._serial_exception = (serial.SerialException, termios.error)
         try:
             self._serial = serial.Serial(
-                port, baudrate=baud, bytesize=bytesize, parity=parity, stopbits=stopbits,
-                timeout=_POLL_S, write_timeout=5.0, xonxoff=False, rtscts=False, dsrdtr=False,
+                port,
+                baudrate=baud,
+                bytesize=bytesize,
+                parity=parity,
+                stopbits=stopbits,
+                timeout=_POLL_S,
+                write_timeout=5.0,
+                xonxoff=False,
+                rtscts=False,
+                dsrdtr=False,
             )
         except (serial.SerialException, OSError) as exc:
             raise LinkError(device, f"cannot open serial port {port}: {exc}") from exc
@@ -210,8 +218,9 @@ class SerialTransport(Transport):
 class SocketTransport(Transport):
     """A connected stream socket; ``address`` names its peer in messages."""
 
-    def __init__(self, sock: socket.socket, address: object, *, device: str, recorder: Recorder | None = None,
-                 gate: MotionGate | None = None) -> None:
+    def __init__(
+        self, sock: socket.socket, address: object, *, device: str, recorder: Recorder | None = None, gate: MotionGate | None = None
+    ) -> None:
         super().__init__(device, recorder, gate)
         self._socket = sock
         self.address = address
@@ -246,8 +255,14 @@ class TcpTransport(SocketTransport):
     """A TCP connection (the Cobra's V+ server, or the emulator on 127.0.0.1)."""
 
     def __init__(
-        self, host: str, port: int, *, connect_timeout_s: float, device: str = "adept",
-        recorder: Recorder | None = None, gate: MotionGate | None = None,
+        self,
+        host: str,
+        port: int,
+        *,
+        connect_timeout_s: float,
+        device: str = "adept",
+        recorder: Recorder | None = None,
+        gate: MotionGate | None = None,
     ) -> None:
         try:
             connected = socket.create_connection((host, port), timeout=connect_timeout_s)
@@ -261,6 +276,5 @@ class LoopbackTransport(SocketTransport):
     """One end of an in-process socket pair (``socket.socketpair()``): no port, no pty, nothing leaves
     the process; an emulator serves the other end (``AdeptEmulator.connect``, ``BarrettEmulator.attach``)."""
 
-    def __init__(self, sock: socket.socket, *, device: str, recorder: Recorder | None = None,
-                 gate: MotionGate | None = None) -> None:
+    def __init__(self, sock: socket.socket, *, device: str, recorder: Recorder | None = None, gate: MotionGate | None = None) -> None:
         super().__init__(sock, f"the in-process {device} emulator", device=device, recorder=recorder, gate=gate)

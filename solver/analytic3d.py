@@ -280,8 +280,9 @@ def measure_hertz_3d(model: HertzModel, run: SolidAdvance) -> HertzMeasurement3D
     final_radius = hertz_contact_radius(final_load, model.radius, model.E_star)
     errors, element_errors = [], []
     for frame, indices in zip(run.frames, run.frame_events):
-        joined = [run.events[i].node for i in indices
-                  if run.events[i].type == "A" and run.events[i].body == model.problem.bodies[model.body].name]
+        joined = [
+            run.events[i].node for i in indices if run.events[i].type == "A" and run.events[i].body == model.problem.bodies[model.body].name
+        ]
         load = model.load(frame)
         a = hertz_contact_radius(load, model.radius, model.E_star) if load > 0 else 0.0
         if not joined or a < 0.5 * final_radius:

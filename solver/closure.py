@@ -88,8 +88,7 @@ def primitive_wrenches(
     angles = 2.0 * np.pi * np.arange(int(cone_edges)) / int(cone_edges)
     forces = (
         normals[:, None, :]
-        + mu[:, None, None]
-        * (np.cos(angles)[None, :, None] * tangent1[:, None, :] + np.sin(angles)[None, :, None] * tangent2[:, None, :])
+        + mu[:, None, None] * (np.cos(angles)[None, :, None] * tangent1[:, None, :] + np.sin(angles)[None, :, None] * tangent2[:, None, :])
     ).reshape(-1, 3)
     center = points.mean(axis=0)
     spread = max(float(np.linalg.norm(points - center, axis=1).max()), 1e-300)

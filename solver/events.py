@@ -234,7 +234,9 @@ def initial_state(problem: ContactProblem, centers: np.ndarray, contacts: Sequen
             raise ContactInvariantError(
                 f"the tip of {tip_finger.name} overlaps the undeformed object: boundary nodes "
                 f"{_node_list(inside)} are inside it (up to {1e3 * depths.max():.3g} mm deep)",
-                "penetration", {tip_finger.name: tuple(inside.tolist())}, 0.0,
+                "penetration",
+                {tip_finger.name: tuple(inside.tolist())},
+                0.0,
             )
     return ContactState(
         parameter=0.0,
@@ -389,9 +391,7 @@ class _Interval:
                     return coordinates
                 break
         worst = int(self.state.nodes[self.slide[int(np.argmax(np.abs(residual)))]])
-        raise NonConvergenceError(
-            f"slip equations did not converge at parameter {rho:.12g} (node {worst})", node=worst, event="slide"
-        )
+        raise NonConvergenceError(f"slip equations did not converge at parameter {rho:.12g} (node {worst})", node=worst, event="slide")
 
     def snapshot(self, rho: float, guess: np.ndarray) -> _Snapshot:
         """The configuration at ρ, the sliding nodes' λ solved by Newton from `guess`."""
@@ -586,9 +586,7 @@ def _check_frame(
     if rates is not None:
         scale = max(scale, rates.force_scale)
     names = [finger.name for finger in problem.fingers]
-    checks: dict[str, list[tuple[int, int, float]]] = {
-        "tension": [], "cone": [], "off_cone": [], "slip_direction": [], "penetration": []
-    }
+    checks: dict[str, list[tuple[int, int, float]]] = {"tension": [], "cone": [], "off_cone": [], "slip_direction": [], "penetration": []}
     for t, node in enumerate(state.nodes.tolist()):
         k = int(state.finger[t])
         finger = problem.fingers[k]
@@ -635,9 +633,10 @@ def _check_frame(
             f"{name}: nodes {_node_list(np.array(nodes))} (worst {abs(worst[name]):.3g} {unit})" for name, nodes in violations.items()
         )
         raise ContactInvariantError(
-            f"invariant broken at parameter {state.parameter:.12g}: {text} — {per_finger} "
-            f"(force scale {scale:.3g} N)",
-            invariant, violations, state.parameter,
+            f"invariant broken at parameter {state.parameter:.12g}: {text} — {per_finger} (force scale {scale:.3g} N)",
+            invariant,
+            violations,
+            state.parameter,
         )
     if len(forces) == 0:
         return
@@ -650,7 +649,9 @@ def _check_frame(
         raise ContactInvariantError(
             f"invariant broken at parameter {state.parameter:.12g}: the contact forces are not in equilibrium — "
             f"net force ({net[0]:.3g}, {net[1]:.3g}) N, moment {moment:.3g} N·m (force scale {scale:.3g} N)",
-            "equilibrium", {"": ()}, state.parameter,
+            "equilibrium",
+            {"": ()},
+            state.parameter,
         )
 
 

@@ -604,9 +604,7 @@ class _Interval:
         derivatives = np.zeros((self.m, 2, 3))
         normal_derivatives = np.zeros((self.m, 2, 3))
         for _, shape, rows in self.groups:
-            position, derivative, normal_derivative = shape.slide(
-                self.state.relative[rows], self.state.slip_basis[rows], coordinates[rows]
-            )
+            position, derivative, normal_derivative = shape.slide(self.state.relative[rows], self.state.slip_basis[rows], coordinates[rows])
             relative[rows] = position
             normals[rows] = shape.normal(position)
             derivatives[rows] = derivative
@@ -697,9 +695,7 @@ class _Interval:
             J[plane_row[:, None], s_cols] = n
             J[unit_row[:, None], s_cols] = s
             rate_perp = f_rate - np.einsum("ti,ti->t", f_rate, n)[:, None] * n
-            rate[friction_rows] = np.einsum(
-                "tai,ti->ta", B, rate_perp + mu[:, None] * np.einsum("ti,ti->t", f_rate, n)[:, None] * s
-            ) / F
+            rate[friction_rows] = np.einsum("tai,ti->ta", B, rate_perp + mu[:, None] * np.einsum("ti,ti->t", f_rate, n)[:, None] * s) / F
         return values, R, J, rate
 
     def _unknowns(self, coordinates: np.ndarray, slips: np.ndarray, directions: np.ndarray) -> np.ndarray:
@@ -853,8 +849,20 @@ class _Interval:
         load_factor = self.load_factor(rho)
         modes = self.blocks.E.T @ (positions - self.rest).ravel() + load_factor * self.load_modes
         snap = _Snapshot(
-            rho, load_factor, coordinates, positions, forces, normals, np.zeros((self.m, 2)), np.zeros(self.m), directions,
-            self.node_velocity, self.base_force_rates, np.zeros((self.m, 3)), modes, slips,
+            rho,
+            load_factor,
+            coordinates,
+            positions,
+            forces,
+            normals,
+            np.zeros((self.m, 2)),
+            np.zeros(self.m),
+            directions,
+            self.node_velocity,
+            self.base_force_rates,
+            np.zeros((self.m, 3)),
+            modes,
+            slips,
         )
         if len(self.slide):
             jacobian, rates = self.rate_system(snap)
@@ -1022,7 +1030,9 @@ def _slip_layout(p: int, frictional: np.ndarray, frictionless: np.ndarray) -> _S
     pair = np.arange(2)
     return _SlipLayout(
         local_rows=np.column_stack([2 * frictional, 2 * frictional + 1, 2 * p + 2 * q + k, 2 * p + 3 * q + k]).astype(np.int64),
-        local_cols=np.column_stack([2 * frictional, 2 * frictional + 1, 2 * p + k, 2 * p + q + 3 * k[:, None] + np.arange(3)]).astype(np.int64),
+        local_cols=np.column_stack([2 * frictional, 2 * frictional + 1, 2 * p + k, 2 * p + q + 3 * k[:, None] + np.arange(3)]).astype(
+            np.int64
+        ),
         global_rows=np.concatenate([(2 * p + 2 * k[:, None] + pair).ravel(), (2 * frictionless[:, None] + pair).ravel()]).astype(np.int64),
         free_cols=(2 * frictionless[:, None] + pair).ravel().astype(np.int64),
     )
@@ -1134,9 +1144,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
         """Settle `current` (`released`: the nodes its events just released); then every free
         candidate is checked: one inside a body (its A event was missed: not watched) is returned in
         `missed`, the watch set grows by those within the margin."""
-        settled, cascade, watch, interval, start = _settle(
-            problem, configurations, current, watch, velocities, load_rate, length, released
-        )
+        settled, cascade, watch, interval, start = _settle(problem, configurations, current, watch, velocities, load_rate, length, released)
         if _all_watched(problem, settled, watch):
             return settled, cascade, watch, interval, start, watch[:0]
         missed, near = _unwatched(interval, start, watch, margin)
@@ -1191,8 +1199,15 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                 except NonConvergenceError as error:
                     del events[recorded:]
                     stepped, cascade = _step_through(
-                        problem, configurations, applied, np.union1d(watch, released), velocities, load_rate, length,
-                        min(step_fraction * length, end - applied.parameter), error,
+                        problem,
+                        configurations,
+                        applied,
+                        np.union1d(watch, released),
+                        velocities,
+                        load_rate,
+                        length,
+                        min(step_fraction * length, end - applied.parameter),
+                        error,
                     )
                     after, settled, new_watch, new_interval, new_start, missed = settle(stepped, np.union1d(watch, released))
                     if not len(missed):
@@ -1271,11 +1286,16 @@ def check_frame(problem: SolidProblem, state: SolidState, interval: _Interval, s
     net_force = forces.sum(axis=0) + load.sum(axis=0)
     net_moment = np.cross(rest[state.nodes], forces).sum(axis=0) + np.cross(rest, load).sum(axis=0)
     magnitude = np.abs(forces).sum() + np.abs(problem.load).sum()
-    if np.abs(net_force).max() > FRAME_EQUILIBRIUM_TOLERANCE * magnitude or np.abs(net_moment).max() > FRAME_EQUILIBRIUM_TOLERANCE * magnitude * interval.size:
+    if (
+        np.abs(net_force).max() > FRAME_EQUILIBRIUM_TOLERANCE * magnitude
+        or np.abs(net_moment).max() > FRAME_EQUILIBRIUM_TOLERANCE * magnitude * interval.size
+    ):
         raise ContactInvariantError(
             f"frame at parameter {state.parameter:.12g} out of equilibrium: net force {net_force.tolist()} N, "
             f"net moment {net_moment.tolist()} N·m",
-            "equilibrium", {"": ()}, state.parameter,
+            "equilibrium",
+            {"": ()},
+            state.parameter,
         )
 
 
@@ -1414,7 +1434,15 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
 
 
 def _first_crossing(
-    interval, left: _Snapshot, left_values, right: _Snapshot, right_values, crossed: np.ndarray, level: np.ndarray, tie: float, tolerance: float
+    interval,
+    left: _Snapshot,
+    left_values,
+    right: _Snapshot,
+    right_values,
+    crossed: np.ndarray,
+    level: np.ndarray,
+    tie: float,
+    tolerance: float,
 ):
     """The earliest root among the event functions that changed sign on [left, right], and its ties.
 
@@ -1454,7 +1482,14 @@ def _first_crossing(
 
 
 def _refine(
-    interval: _Interval, left: _Snapshot, left_value: float, right: _Snapshot, right_value: float, index: int, level: float, tolerance: float
+    interval: _Interval,
+    left: _Snapshot,
+    left_value: float,
+    right: _Snapshot,
+    right_value: float,
+    index: int,
+    level: float,
+    tolerance: float,
 ):
     """Root (ρ, snapshot there) of event function `index` plus `level`, positive at `left` and ≤ 0 at `right`.
 
@@ -1829,7 +1864,9 @@ def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray):
     weights = trial.mu[rows, None] * n[rows] + directions[rows]
     W = np.einsum("ti,tij->tj", weights, force_columns[rows])
     w0 = np.einsum("ti,ti->t", weights, f_rate[rows])
-    own = (owner[None, :] == rows[:, None]) * np.einsum("ti,ji->tj", trial.mu[rows, None] * f[rows] - f_n[rows, None] * directions[rows], normal_columns)
+    own = (owner[None, :] == rows[:, None]) * np.einsum(
+        "ti,ji->tj", trial.mu[rows, None] * f[rows] - f_n[rows, None] * directions[rows], normal_columns
+    )
     W += own
     # frictionless rows (t, a): t̂_a·(ḟ − f_n dn̂ on its own node) = 0
     E = np.einsum("tai,tij->taj", tangents[free], force_columns[free])

@@ -53,9 +53,7 @@ def triangle_strain_operators(nodes: np.ndarray, triangles: np.ndarray) -> tuple
     return B, areas
 
 
-def plane_stress_stiffness(
-    nodes: np.ndarray, triangles: np.ndarray, E: float, nu: float, thickness: float
-) -> sp.csr_matrix:
+def plane_stress_stiffness(nodes: np.ndarray, triangles: np.ndarray, E: float, nu: float, thickness: float) -> sp.csr_matrix:
     """Stiffness K (2n, 2n) of a thin plate of CST elements: U = ½ δᵀKδ equals the strain energy (3.3).
 
     nodes: (n, 2) float, metres; triangles: (t, 3) int, counter-clockwise; E in Pa; thickness in m.
@@ -71,9 +69,7 @@ def plane_stress_stiffness(
     return assemble(element_matrices, triangles, dofs_per_node=2, n_nodes=len(nodes))
 
 
-def assemble(
-    element_matrices: np.ndarray, elements: np.ndarray, dofs_per_node: int, n_nodes: int
-) -> sp.csr_matrix:
+def assemble(element_matrices: np.ndarray, elements: np.ndarray, dofs_per_node: int, n_nodes: int) -> sp.csr_matrix:
     """Sum element matrices (e, k·d, k·d) over elements (e, k) into a symmetric CSR matrix (n·d, n·d)."""
     element_dofs = (dofs_per_node * elements[:, :, None] + np.arange(dofs_per_node)).reshape(len(elements), -1)
     rows = np.repeat(element_dofs, element_dofs.shape[1], axis=1).ravel()
@@ -124,9 +120,7 @@ def element_strains(nodes: np.ndarray, triangles: np.ndarray, displacements: np.
     return np.einsum("eij,ej->ei", B, element_displacements)
 
 
-def element_stresses(
-    nodes: np.ndarray, triangles: np.ndarray, displacements: np.ndarray, E: float, nu: float
-) -> np.ndarray:
+def element_stresses(nodes: np.ndarray, triangles: np.ndarray, displacements: np.ndarray, E: float, nu: float) -> np.ndarray:
     """Plane stresses (t, 3) = (σx, σy, τxy), Pa, of each CST element (eq. 3.2)."""
     check_material(E, nu)
     return element_strains(nodes, triangles, displacements) @ plane_stress_elasticity(E, nu).T
@@ -224,9 +218,7 @@ def tetrahedral_strains(nodes: np.ndarray, tets: np.ndarray, displacements: np.n
     return np.einsum("eij,ej->ei", B, element_displacements)
 
 
-def tetrahedral_stresses(
-    nodes: np.ndarray, tets: np.ndarray, displacements: np.ndarray, E: float, nu: float
-) -> np.ndarray:
+def tetrahedral_stresses(nodes: np.ndarray, tets: np.ndarray, displacements: np.ndarray, E: float, nu: float) -> np.ndarray:
     """Stresses (t, 6) = (σx, σy, σz, τxy, τxz, τyz), Pa, of each tetrahedron (Hooke's law from 5.2)."""
     return tetrahedral_strains(nodes, tets, displacements) @ isotropic_elasticity(E, nu).T
 

@@ -74,9 +74,7 @@ def arbitrary_resistance_velocities(
         raise UnresistibleError("F2's direction is incompatible with a stable resistance for these contacts")
     d1x, d1y, speed = np.linalg.solve(system, rhs)
     if speed < 0:
-        raise UnresistibleError(
-            f"a stable resistance would move F2 against its given direction ({e2[0]:.3f}, {e2[1]:.3f})"
-        )
+        raise UnresistibleError(f"a stable resistance would move F2 against its given direction ({e2[0]:.3f}, {e2[1]:.3f})")
     return np.array([[d1x, d1y], speed * e2, a_unit])
 
 

@@ -203,15 +203,19 @@ def boundary_loop(triangles: np.ndarray) -> np.ndarray:
         if len(loop) > len(successor):
             raise ValueError("triangles: boundary edges do not close into a loop")
     if len(loop) != len(successor):
-        raise ValueError(
-            "triangles: the boundary has more than one loop (holes or several pieces are not supported)"
-        )
+        raise ValueError("triangles: the boundary has more than one loop (holes or several pieces are not supported)")
     return np.asarray(loop, dtype=np.int64)
 
 
 def check_simplices(
-    nodes: np.ndarray, cells: np.ndarray, signed_measure: Callable[[np.ndarray, np.ndarray], np.ndarray], *, field: str,
-    cell: str, measure: str, orientation: str,
+    nodes: np.ndarray,
+    cells: np.ndarray,
+    signed_measure: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    *,
+    field: str,
+    cell: str,
+    measure: str,
+    orientation: str,
 ) -> None:
     """Checks shared by triangle and tetrahedron meshes, each failure a ValueError naming ``field``.
 
@@ -244,8 +248,15 @@ def _validate_mesh(nodes: np.ndarray, triangles: np.ndarray, boundary: np.ndarra
         raise ValueError("nodes: coordinates must be finite")
     if triangles.ndim != 2 or triangles.shape[1] != 3 or len(triangles) == 0:
         raise ValueError(f"triangles must have shape (t >= 1, 3), got {triangles.shape}")
-    check_simplices(nodes, triangles, signed_areas, field="triangles", cell="triangle", measure="area",
-                    orientation="clockwise); triangles must be counter-clockwise")
+    check_simplices(
+        nodes,
+        triangles,
+        signed_areas,
+        field="triangles",
+        cell="triangle",
+        measure="area",
+        orientation="clockwise); triangles must be counter-clockwise",
+    )
     expected = boundary_loop(triangles)
     if boundary.ndim != 1 or len(boundary) != len(expected):
         raise ValueError(f"boundary must list the {len(expected)} boundary nodes in a loop")
@@ -295,9 +306,7 @@ def _check_simple_polygon(vertices: np.ndarray) -> None:
     crossing = proper | on_segment(a, b, c, o1) | on_segment(a, b, d, o2) | on_segment(c, d, a, o3) | on_segment(c, d, b, o4)
     index = np.arange(k)
     adjacent = (
-        (index[:, None] == index[None, :])
-        | ((index[:, None] + 1) % k == index[None, :])
-        | ((index[None, :] + 1) % k == index[:, None])
+        (index[:, None] == index[None, :]) | ((index[:, None] + 1) % k == index[None, :]) | ((index[None, :] + 1) % k == index[:, None])
     )
     crossing &= ~adjacent
     if np.any(crossing):

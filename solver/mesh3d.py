@@ -335,7 +335,11 @@ def graded_hemisphere_mesh(
     fine_size, fine_radius, coarse_size, gradient = _grading(fine_size, fine_radius, coarse_size or radius / 3, gradient)
     return _graded_occ_mesh(
         lambda occ: occ.addSphere(0.0, 0.0, 0.0, radius, -1, -np.pi / 2, 0.0, 2 * np.pi),
-        np.array([0.0, 0.0, -radius]), fine_size, coarse_size, fine_radius, gradient,
+        np.array([0.0, 0.0, -radius]),
+        fine_size,
+        coarse_size,
+        fine_radius,
+        gradient,
     )
 
 
@@ -353,9 +357,7 @@ def graded_block_mesh(
         raise ValueError(f"size must hold 3 lengths, got {len(lengths)}")
     fine_size, fine_radius, coarse_size, gradient = _grading(fine_size, fine_radius, coarse_size, gradient)
     x, y, z = lengths
-    return _graded_occ_mesh(
-        lambda occ: occ.addBox(-x / 2, -y / 2, -z, x, y, z), np.zeros(3), fine_size, coarse_size, fine_radius, gradient
-    )
+    return _graded_occ_mesh(lambda occ: occ.addBox(-x / 2, -y / 2, -z, x, y, z), np.zeros(3), fine_size, coarse_size, fine_radius, gradient)
 
 
 def _grading(fine_size: float, fine_radius: float, coarse_size: float, gradient: float) -> tuple[float, float, float, float]:
@@ -537,9 +539,7 @@ def _meshed_tetrahedra(gmsh) -> tuple[np.ndarray, np.ndarray]:
     return nodes, tets
 
 
-def _gmsh_tetrahedra(
-    points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool, surface_algorithm: int
-) -> Mesh3D:
+def _gmsh_tetrahedra(points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool, surface_algorithm: int) -> Mesh3D:
     options = {"Mesh.Algorithm": surface_algorithm, "Mesh.MeshSizeMin": edge_length, "Mesh.MeshSizeMax": edge_length}
     with _gmsh_model(options) as gmsh:
         try:
@@ -580,15 +580,17 @@ def _graded_occ_mesh(
         add_volume(occ)
         occ.synchronize()
         tolerance = 1e-9 * coarse_size
-        vertices = [tag for _, tag in gmsh.model.getEntities(0)
-                    if np.linalg.norm(gmsh.model.getValue(0, tag, []) - point) <= tolerance]
+        vertices = [tag for _, tag in gmsh.model.getEntities(0) if np.linalg.norm(gmsh.model.getValue(0, tag, []) - point) <= tolerance]
         if vertices:
             vertex = vertices[0]
         else:
             vertex = occ.addPoint(*point)
             occ.synchronize()
-            faces = [tag for _, tag in gmsh.model.getEntities(2)
-                     if np.linalg.norm(np.asarray(gmsh.model.getClosestPoint(2, tag, point)[0]) - point) <= tolerance]
+            faces = [
+                tag
+                for _, tag in gmsh.model.getEntities(2)
+                if np.linalg.norm(np.asarray(gmsh.model.getClosestPoint(2, tag, point)[0]) - point) <= tolerance
+            ]
             if not faces:
                 raise ValueError(f"point {point.tolist()} is not on the solid's boundary")
             gmsh.model.mesh.embed(0, [vertex], 2, faces[0])
@@ -596,8 +598,13 @@ def _graded_occ_mesh(
         distance = field.add("Distance")
         field.setNumbers(distance, "PointsList", [vertex])
         threshold = field.add("Threshold")
-        for name, value in (("InField", distance), ("SizeMin", fine_size), ("SizeMax", coarse_size),
-                            ("DistMin", fine_radius), ("DistMax", fine_radius + (coarse_size - fine_size) / gradient)):
+        for name, value in (
+            ("InField", distance),
+            ("SizeMin", fine_size),
+            ("SizeMax", coarse_size),
+            ("DistMin", fine_radius),
+            ("DistMax", fine_radius + (coarse_size - fine_size) / gradient),
+        ):
             field.setNumber(threshold, name, value)
         field.setAsBackgroundMesh(threshold)
         try:
@@ -708,8 +715,15 @@ def _validate_mesh(nodes: np.ndarray, tets: np.ndarray, surface: np.ndarray) -> 
         raise ValueError("nodes: coordinates must be finite")
     if surface.min() < 0 or surface.max() >= len(nodes):
         raise ValueError(f"surface: node ids must lie in [0, {len(nodes) - 1}]")
-    check_simplices(nodes, tets, tetrahedron_volumes, field="tets", cell="tetrahedron", measure="volume",
-                    orientation="negative volume); tetrahedra must be positively oriented")
+    check_simplices(
+        nodes,
+        tets,
+        tetrahedron_volumes,
+        field="tets",
+        cell="tetrahedron",
+        measure="volume",
+        orientation="negative volume); tetrahedra must be positively oriented",
+    )
     faces = tets[:, TET_FACES].reshape(-1, 3)
     keys, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
     if np.any(counts > 2):

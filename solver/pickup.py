@@ -290,7 +290,13 @@ def resting_configuration(
     centers = np.array([[0.0, 0.0, solid.table_height]])
     start = initial_solid_state(problem, centers, [solid.table_triangle.tolist()], load_factor=0.0)
     run = advance_solid(
-        problem, start, 1.0, np.zeros((1, 3)), load_rate=1.0, step_fraction=step_fraction, max_events=max_events,
+        problem,
+        start,
+        1.0,
+        np.zeros((1, 3)),
+        load_rate=1.0,
+        step_fraction=step_fraction,
+        max_events=max_events,
         progress=progress,
     )
     if run.stopped is not None or abs(run.state.load_factor - 1.0) > 1e-9:
@@ -310,7 +316,10 @@ def surface_vertex_normals(nodes: np.ndarray, surface: np.ndarray) -> np.ndarray
 
 
 def place_fingers(
-    solid: RestingSolid, rest: SolidState, finger_nodes: tuple[int, int], radius: float,
+    solid: RestingSolid,
+    rest: SolidState,
+    finger_nodes: tuple[int, int],
+    radius: float,
     points: np.ndarray | None = None,
 ) -> np.ndarray:
     """Tip centres (2, 3) on the rested solid, touching it from outside: at its surface points
@@ -408,7 +417,15 @@ def lift_test(
         try:
             if held is None:
                 if len(current.nodes) < 3:
-                    return LiftTest(state.parameter, len(current.nodes), 0, False, "fewer than three finger contacts", tuple(current.nodes.tolist()), criterion=criterion)
+                    return LiftTest(
+                        state.parameter,
+                        len(current.nodes),
+                        0,
+                        False,
+                        "fewer than three finger contacts",
+                        tuple(current.nodes.tolist()),
+                        criterion=criterion,
+                    )
                 held = HeldContacts(fingers, current)
             normal_forces = np.einsum("ij,ij->i", held.forces, held.normals)
             if np.min(normal_forces) < 0:
@@ -421,7 +438,9 @@ def lift_test(
             free_nodes, free_points = held.free_points()
         except ValueError as error:
             holding = current.nodes if held is None else held.nodes
-            return LiftTest(state.parameter, len(holding), 0, False, f"underconstrained: {error}", tuple(holding.tolist()), criterion=criterion)
+            return LiftTest(
+                state.parameter, len(holding), 0, False, f"underconstrained: {error}", tuple(holding.tolist()), criterion=criterion
+            )
         added = []
         for k, body in enumerate(fingers.bodies):
             gaps = body.shape.gap(free_points - current.centers[k])
@@ -453,8 +472,15 @@ def lift_test(
         outside = tangential > mu * normal_forces * (1 + CONE_TOLERANCE)
         node_areas = areas[held.nodes]
         test = LiftTest(
-            state.parameter, len(held.nodes), int(outside.sum()), False, "", tuple(held.nodes.tolist()),
-            float(node_areas.sum()), float(node_areas[outside].sum()), criterion,
+            state.parameter,
+            len(held.nodes),
+            int(outside.sum()),
+            False,
+            "",
+            tuple(held.nodes.tolist()),
+            float(node_areas.sum()),
+            float(node_areas[outside].sum()),
+            criterion,
         )
         passed = test.ratio < eta
         measure = "of the contact area" if criterion == "area" else "of the contacts"
@@ -463,7 +489,9 @@ def lift_test(
             f"({'<' if passed else '>='} η = {eta})"
         )
         return replace(test, passed=passed, reason=reason)
-    return LiftTest(state.parameter, len(current.nodes), 0, False, "finger contacts do not settle", tuple(current.nodes.tolist()), criterion=criterion)
+    return LiftTest(
+        state.parameter, len(current.nodes), 0, False, "finger contacts do not settle", tuple(current.nodes.tolist()), criterion=criterion
+    )
 
 
 def squeeze_state(
@@ -490,16 +518,13 @@ def pick_up(
     mesh = solid.mesh
     surface = mesh.surface_nodes
     finger_nodes = tuple(
-        int(surface[np.argmin(np.linalg.norm(mesh.nodes[surface] - np.asarray(point), axis=1))])
-        for point in parameters.finger_points
+        int(surface[np.argmin(np.linalg.norm(mesh.nodes[surface] - np.asarray(point), axis=1))]) for point in parameters.finger_points
     )
     if finger_nodes[0] == finger_nodes[1]:
         raise ValueError(f"fingers: F1 and F2 snap to the same surface node {finger_nodes[0]}")
     problem = grasp_problem(solid, parameters)
     tic = time.perf_counter()
-    closure = pickup_force_closure(
-        mesh, finger_nodes, tuple(solid.table_triangle.tolist()), parameters.mu_finger, parameters.mu_table
-    )
+    closure = pickup_force_closure(mesh, finger_nodes, tuple(solid.table_triangle.tolist()), parameters.mu_finger, parameters.mu_table)
     timings["force_closure"] = time.perf_counter() - tic
     result = PickupResult("no_force_closure", "", solid, finger_nodes, closure, problem.bodies, timings=timings)
     if not closure.force_closure:
@@ -534,8 +559,13 @@ def pick_up(
         squeeze = SolidAdvance(start, (), (start,), ((),), "lift test passed")
     else:
         squeeze = advance_solid(
-            problem, start, parameters.max_depth, velocities, stop=test_after_update,
-            progress=None if progress is None else (lambda fraction: progress("squeeze", fraction)), **engine,
+            problem,
+            start,
+            parameters.max_depth,
+            velocities,
+            stop=test_after_update,
+            progress=None if progress is None else (lambda fraction: progress("squeeze", fraction)),
+            **engine,
         )
     timings["squeeze"] = time.perf_counter() - tic
     phases["squeeze"] = squeeze
@@ -549,7 +579,11 @@ def pick_up(
     lifted = lift_off(problem, squeeze.state, parameters, progress)
     timings["lift"] = time.perf_counter() - tic
     return replace(
-        result, status=lifted.status, reason=lifted.reason, phases={**phases, **lifted.phases}, lift_depth=lift_depth,
+        result,
+        status=lifted.status,
+        reason=lifted.reason,
+        phases={**phases, **lifted.phases},
+        lift_depth=lift_depth,
         release_height=lifted.release_height,
     )
 
@@ -595,8 +629,14 @@ def _pick_up_by_trial_lifts(solid, problem, start, velocities, parameters, resul
         return None
 
     squeeze = advance_solid(
-        problem, start, parameters.max_depth, velocities, stop=stop, step_fraction=parameters.step_fraction,
-        max_events=parameters.max_events, progress=None if progress is None else (lambda fraction: progress("squeeze", fraction)),
+        problem,
+        start,
+        parameters.max_depth,
+        velocities,
+        stop=stop,
+        step_fraction=parameters.step_fraction,
+        max_events=parameters.max_events,
+        progress=None if progress is None else (lambda fraction: progress("squeeze", fraction)),
     )
     timings["squeeze"] = time.perf_counter() - tic
     if squeeze.stopped != "lift test passed":
@@ -621,8 +661,13 @@ def _pick_up_by_trial_lifts(solid, problem, start, velocities, parameters, resul
     )
     lifted = trials[frames[first].parameter]
     return replace(
-        result, status=lifted.status, reason=lifted.reason, phases={**phases, **lifted.phases}, lift_tests=tuple(tests),
-        lift_depth=frames[first].parameter, release_height=lifted.release_height,
+        result,
+        status=lifted.status,
+        reason=lifted.reason,
+        phases={**phases, **lifted.phases},
+        lift_tests=tuple(tests),
+        lift_depth=frames[first].parameter,
+        release_height=lifted.release_height,
     )
 
 
@@ -659,8 +704,13 @@ def lift_off(
         return slipped(state) or (None if np.any(state.body == TABLE) else "released")
 
     lift = advance_solid(
-        problem, replace(squeezed, parameter=0.0), parameters.lift_height, up, stop=lift_stop,
-        progress=None if progress is None else (lambda fraction: progress("lift", fraction)), **engine,
+        problem,
+        replace(squeezed, parameter=0.0),
+        parameters.lift_height,
+        up,
+        stop=lift_stop,
+        progress=None if progress is None else (lambda fraction: progress("lift", fraction)),
+        **engine,
     )
     phases = {"lift": lift}
     if lift.stopped is not None and lift.stopped != "released":
@@ -669,12 +719,19 @@ def lift_off(
         return LiftOff("not_released", f"still on the table at lift height {parameters.lift_height} m", phases, None)
     release = lift.state.parameter
     carry = advance_solid(
-        problem, lift.state, parameters.lift_height - release, up, stop=slipped,
-        progress=None if progress is None else (lambda fraction: progress("carry", fraction)), **engine,
+        problem,
+        lift.state,
+        parameters.lift_height - release,
+        up,
+        stop=slipped,
+        progress=None if progress is None else (lambda fraction: progress("carry", fraction)),
+        **engine,
     )
     phases["carry"] = carry
     if carry.stopped is not None:
         return LiftOff("slipped", f"after release at lift height {release:.6g} m: {carry.stopped}", phases, release)
     if np.any(carry.state.body == TABLE):
-        return LiftOff("not_released", f"released at lift height {release:.6g} m, back on the table at {parameters.lift_height} m", phases, release)
+        return LiftOff(
+            "not_released", f"released at lift height {release:.6g} m, back on the table at {parameters.lift_height} m", phases, release
+        )
     return LiftOff("lifted", f"released from the table at lift height {release:.6g} m", phases, release)

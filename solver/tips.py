@@ -82,7 +82,6 @@ class CircularTip(RoundTip):
         return self.radius * relative / np.linalg.norm(relative)
 
 
-
 @dataclass(frozen=True)
 class FlatTip:
     """A rigid flat platen (a half-plane) through the tip centre; `normal` points into the object."""

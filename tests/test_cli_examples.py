@@ -26,9 +26,7 @@ EXAMPLES = sorted((ROOT / "examples").glob("*.json"))
 
 
 def softgrasp(*arguments: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *arguments], cwd=ROOT, capture_output=True, text=True, timeout=120, check=False
-    )
+    return subprocess.run([sys.executable, "-m", "app.cli", *arguments], cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,11 @@ def test_frictional_three_contact_grasps_are_force_closure(configuration):
         pinch_and_table(0.0),
         (np.array([[0.0, R, 0.0], [0.0, -R, 0.0]]), np.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]]), 2.0),  # no torque about the finger axis
         (np.array([[0.0, R, 0.0], [0.0, 0.0, 0.0], [0.0, -R, 0.0]]), np.array([[0, -1.0, 0], [0, 0, 1.0], [0, 1.0, 0]]), 0.8),  # collinear
-        (np.array([[0.0, 0.0, -R], [0.02, 0.0, -R], [0.0, 0.02, -R]]), np.tile([0.0, 0.0, 1.0], (3, 1)), 0.8),  # all on the table: cannot pull down
+        (
+            np.array([[0.0, 0.0, -R], [0.02, 0.0, -R], [0.0, 0.02, -R]]),
+            np.tile([0.0, 0.0, 1.0], (3, 1)),
+            0.8,
+        ),  # all on the table: cannot pull down
     ],
 )
 def test_grasps_that_cannot_resist_some_wrench_are_not_force_closure(configuration):

@@ -111,7 +111,10 @@ def test_graded_meshes_meet_the_quality_bounds(sphere_series, block_series):
         assert model.mesh.dihedral_angles_deg().min() >= bounds.min_dihedral_deg
         # Locally refined: the elements at the contact are at least 5 times smaller than the largest.
         lengths = np.linalg.norm(model.mesh.nodes[model.mesh.surface] - model.mesh.nodes[np.roll(model.mesh.surface, 1, axis=1)], axis=2)
-        near = np.linalg.norm(model.mesh.nodes[model.mesh.surface].mean(axis=1) - model.mesh.nodes[model.center_node], axis=1) < model.target_radius
+        near = (
+            np.linalg.norm(model.mesh.nodes[model.mesh.surface].mean(axis=1) - model.mesh.nodes[model.center_node], axis=1)
+            < model.target_radius
+        )
         assert np.median(lengths[near]) < 1.25 * model.spacing and lengths.max() > 5 * model.spacing
 
 

@@ -204,7 +204,11 @@ def test_tip_surface_derivatives_and_gap_rates(tip):
     rng = np.random.default_rng(0)
     lam = rng.uniform(-3.0, 3.0, 7) if isinstance(tip, CircularTip) else rng.uniform(-0.05, 0.05, 7)
     h = 1e-6
-    for function, derivative in ((tip.point, tip.point_derivative), (tip.normal, tip.normal_derivative), (tip.tangent, tip.tangent_derivative)):
+    for function, derivative in (
+        (tip.point, tip.point_derivative),
+        (tip.normal, tip.normal_derivative),
+        (tip.tangent, tip.tangent_derivative),
+    ):
         numeric = (function(lam + h) - function(lam - h)) / (2 * h)
         np.testing.assert_allclose(derivative(lam), numeric, rtol=0, atol=1e-8)
     np.testing.assert_allclose(np.einsum("ij,ij->i", tip.normal(lam), tip.tangent(lam)), 0.0, atol=1e-15)

@@ -17,9 +17,16 @@ from solver.tips3d import HemisphericalTip, Platen
 
 UP = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
 PARAMETERS = PickupParameters(
-    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)), tip_radius=0.02, mu_finger=0.8,
-    mu_table=0.8, d1=(-0.0505, 0.9570, -0.2856), d2=(-0.0196, -0.9331, -0.3590), max_depth=0.025, lift_height=0.02,
-    lift_criterion="count", placement="node",
+    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)),
+    tip_radius=0.02,
+    mu_finger=0.8,
+    mu_table=0.8,
+    d1=(-0.0505, 0.9570, -0.2856),
+    d2=(-0.0196, -0.9331, -0.3590),
+    max_depth=0.025,
+    lift_height=0.02,
+    lift_criterion="count",
+    placement="node",
 )
 
 
@@ -89,11 +96,13 @@ def test_snapshot_rates_are_the_derivatives_of_a_short_implicit_step(sliding_int
         errors = []
         for h in (1e-7, 1e-8):
             coordinates, slips, _, values = interval.solve_sliding(snap.rho + h, snap)
-            errors.append(max(
-                np.abs((values[4] - snap.forces) / h - snap.force_rates).max() / np.abs(snap.force_rates).max(),
-                np.abs((coordinates - snap.coordinates) / h - snap.coordinate_rates).max() / np.abs(snap.coordinate_rates).max(),
-                np.abs(slips / h - snap.slip_rates).max() / np.abs(snap.slip_rates).max(),
-            ))
+            errors.append(
+                max(
+                    np.abs((values[4] - snap.forces) / h - snap.force_rates).max() / np.abs(snap.force_rates).max(),
+                    np.abs((coordinates - snap.coordinates) / h - snap.coordinate_rates).max() / np.abs(snap.coordinate_rates).max(),
+                    np.abs(slips / h - snap.slip_rates).max() / np.abs(snap.slip_rates).max(),
+                )
+            )
         assert errors[1] <= 1e-3
         assert errors[1] <= 0.3 * errors[0] or errors[1] <= 1e-7  # the difference converges to the rate at first order
 

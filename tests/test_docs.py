@@ -28,9 +28,14 @@ API_PACKAGES = ("solver", "app", "hardware")
 @pytest.fixture(scope="module")
 def site(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("site")
-    build = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)], cwd=ROOT,
-                           capture_output=True, text=True, timeout=BUILD_TIMEOUT_S,
-                           env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
+    build = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=BUILD_TIMEOUT_S,
+        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
+    )
     assert build.returncode == 0, f"mkdocs build --strict failed:\n{build.stdout[-3000:]}\n{build.stderr[-6000:]}"
     assert "WARNING" not in build.stderr, build.stderr
     return out
@@ -135,8 +140,14 @@ def real_commands(monkeypatch) -> dict[str, argparse.ArgumentParser]:
 
 def test_the_cli_reference_names_every_command_and_option_of_the_real_parser(site, monkeypatch):
     commands = real_commands(monkeypatch)
-    assert {"softgrasp solve", "softgrasp serve", "softgrasp view", "softgrasp user add", "softgrasp rig check",
-            "softgrasp emulate adept"} <= set(commands)
+    assert {
+        "softgrasp solve",
+        "softgrasp serve",
+        "softgrasp view",
+        "softgrasp user add",
+        "softgrasp rig check",
+        "softgrasp emulate adept",
+    } <= set(commands)
     page = built(site, "reference/cli.md")
     source, text = page.read_text(encoding="utf-8"), page_text(page)
     for name, parser in commands.items():
@@ -144,8 +155,9 @@ def test_the_cli_reference_names_every_command_and_option_of_the_real_parser(sit
         assert f'id="{anchor}"' in source, f"no section for {name}"
         assert f"usage: {parser.prog}" in text, f"no usage of {name}"
         options = [option for action in parser._actions for option in action.option_strings]
-        options += [action.dest for action in parser._actions if not action.option_strings
-                    and not isinstance(action, argparse._SubParsersAction)]
+        options += [
+            action.dest for action in parser._actions if not action.option_strings and not isinstance(action, argparse._SubParsersAction)
+        ]
         section = text.split(f"usage: {parser.prog} ", 1)[1].split("usage: ", 1)[0]  # up to the next command's usage
         for option in options:
             assert option in section, f"{name}: {option} is missing from its reference"

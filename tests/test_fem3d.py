@@ -64,9 +64,7 @@ def test_patch_test_reproduces_constant_strain_on_a_distorted_tet_mesh(distorted
 
 def energy_density_eq_5_2(strain, E, nu):
     ex, ey, ez, gxy, gxz, gyz = strain
-    return E / (2 * (1 + nu)) * (
-        ex**2 + ey**2 + ez**2 + nu / (1 - 2 * nu) * (ex + ey + ez) ** 2 + 0.5 * (gxy**2 + gxz**2 + gyz**2)
-    )
+    return E / (2 * (1 + nu)) * (ex**2 + ey**2 + ez**2 + nu / (1 - 2 * nu) * (ex + ey + ez) ** 2 + 0.5 * (gxy**2 + gxz**2 + gyz**2))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

@@ -97,8 +97,7 @@ def fine_sphere():
     problem = grasp_problem(solid, parameters)
     surface = solid.mesh.surface_nodes
     fingers = tuple(
-        int(surface[np.argmin(np.linalg.norm(solid.mesh.nodes[surface] - np.asarray(point), axis=1))])
-        for point in parameters.finger_points
+        int(surface[np.argmin(np.linalg.norm(solid.mesh.nodes[surface] - np.asarray(point), axis=1))]) for point in parameters.finger_points
     )
     rest = resting_configuration(solid, parameters.mu_table)
     start = squeeze_state(problem, rest.state, place_fingers(solid, rest.state, fingers, parameters.tip_radius), fingers)

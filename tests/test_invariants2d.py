@@ -101,7 +101,7 @@ def test_a_tip_that_fits_the_notch_gives_a_run_whose_every_frame_holds_the_invar
     scenario, model, nodes = notch_run(0.0025)
     run = run_frictional(scenario, model.mesh, model.reduction, nodes)
     assert run.status == "completed"
-    (phase, squeeze), = run.phases
+    ((phase, squeeze),) = run.phases
     problem = run.problems[phase]
     kinds = {event.type for event in squeeze.events}
     assert {"A", "C"} <= kinds  # the contact grows into the notch and slides on its flanks

@@ -17,8 +17,14 @@ from solver.pickup import PickupParameters, grasp_problem, pick_up, resting_soli
 
 UP = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
 PARAMETERS = dict(
-    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)), tip_radius=0.02, mu_finger=0.8,
-    mu_table=0.8, d1=(-0.0505, 0.9570, -0.2856), d2=(-0.0196, -0.9331, -0.3590), max_depth=0.025, lift_height=0.02,
+    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)),
+    tip_radius=0.02,
+    mu_finger=0.8,
+    mu_table=0.8,
+    d1=(-0.0505, 0.9570, -0.2856),
+    d2=(-0.0196, -0.9331, -0.3590),
+    max_depth=0.025,
+    lift_height=0.02,
     placement="node",
 )
 

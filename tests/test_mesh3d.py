@@ -242,8 +242,6 @@ def test_meshing_keeps_a_closed_socket_an_exception_not_a_kill(where):
     import subprocess
     import sys
 
-    done = subprocess.run(
-        [sys.executable, "-c", _WRITE_AFTER_MESHING, where], capture_output=True, text=True, timeout=120
-    )
+    done = subprocess.run([sys.executable, "-c", _WRITE_AFTER_MESHING, where], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, f"exit {done.returncode}: {done.stderr[-500:]}"
     assert done.stdout.strip() == "BrokenPipeError"

@@ -33,9 +33,18 @@ def thesis_run():
     solid = resting_solid(sphere_mesh(RADIUS), E, NU, MASS)
     plan, fingers = scenario.pickup, scenario.fingers
     parameters = PickupParameters(
-        finger_points=(fingers.F1.point, fingers.F2.point), tip_radius=fingers.tip_radius, mu_finger=fingers.mu,
-        mu_table=plan.table_mu, d1=plan.d1, d2=plan.d2, s=plan.s, max_depth=plan.max_depth, eta=plan.eta,
-        lift_height=plan.lift_height, lift_criterion="count", placement=fingers.placement,
+        finger_points=(fingers.F1.point, fingers.F2.point),
+        tip_radius=fingers.tip_radius,
+        mu_finger=fingers.mu,
+        mu_table=plan.table_mu,
+        d1=plan.d1,
+        d2=plan.d2,
+        s=plan.s,
+        max_depth=plan.max_depth,
+        eta=plan.eta,
+        lift_height=plan.lift_height,
+        lift_criterion="count",
+        placement=fingers.placement,
     )
     result = pick_up(solid, parameters)
     return scenario, solid, parameters, result, pickup_result(scenario, result).model_dump(mode="json")
@@ -255,9 +264,13 @@ def test_agrees_with_brute_force_load_increments(small_solid):
             relative[:, 2] = 0.0
             nodes = np.concatenate([state.nodes[keep], below])
             state = replace(
-                state, nodes=nodes, body=np.zeros(len(nodes), dtype=np.int64),
-                slip_dofs=np.zeros(len(nodes), dtype=np.int64), slip_basis=np.zeros((len(nodes), 2, 3)),
-                relative=relative, forces=np.zeros((len(nodes), 3)),
+                state,
+                nodes=nodes,
+                body=np.zeros(len(nodes), dtype=np.int64),
+                slip_dofs=np.zeros(len(nodes), dtype=np.int64),
+                slip_basis=np.zeros((len(nodes), 2, 3)),
+                relative=relative,
+                forces=np.zeros((len(nodes), 3)),
             )
         state = replace(state, forces=contact_solution(problem, state).forces)
     event = run.state
@@ -298,9 +311,7 @@ def test_surface_placement_is_the_same_grasp_on_every_mesh():
         rest = resting_configuration(solid, MU).state
         surface = solid.mesh.surface_nodes
         nodes = tuple(int(surface[np.argmin(np.linalg.norm(solid.mesh.nodes[surface] - p, axis=1))]) for p in points)
-        placed[resolution] = {
-            "surface": place_fingers(solid, rest, nodes, 0.02, points), "node": place_fingers(solid, rest, nodes, 0.02)
-        }
+        placed[resolution] = {"surface": place_fingers(solid, rest, nodes, 0.02, points), "node": place_fingers(solid, rest, nodes, 0.02)}
         deformed = solid.mesh.nodes + rest.displacements
         for center in placed[resolution]["surface"]:
             gaps = np.linalg.norm(deformed[surface] - center, axis=1) - 0.02
@@ -327,7 +338,9 @@ def test_contact_triangles_counts_full_faces():
 
 def test_pickup_scenario_validation_names_the_field():
     document = {
-        "schema": 1, "analysis": "pickup", "object": {"shape": "sphere", "radius": 0.05},
+        "schema": 1,
+        "analysis": "pickup",
+        "object": {"shape": "sphere", "radius": 0.05},
         "material": {"E": 5e4, "nu": 0.03, "mass": 0.42},
         "fingers": {"F1": {"point": [0, -0.05, 0]}, "F2": {"node": 3}, "tip_radius": 0.02, "mu": 0.8},
         "pickup": {"d1": [0, 1, 0], "d2": [0, -1, 0], "max_depth": 0.02, "lift_height": 0.02, "table_mu": 0.8},
@@ -347,12 +360,16 @@ def test_solve_scenario_dispatches_pickup_and_the_document_is_json():
 
     from app.solve import solve_scenario
 
-    scenario = parse_scenario({
-        "schema": 1, "analysis": "pickup", "object": {"shape": "sphere", "radius": 0.05, "resolution": 150},
-        "material": {"E": 5e4, "nu": 0.3, "mass": 0.42},
-        "fingers": {"F1": {"point": [0, -0.05, 0]}, "F2": {"point": [0, 0.05, 0]}, "tip_radius": 0.01, "mu": 0.8},
-        "pickup": {"d1": [0, 1, 0], "d2": [0, -1, 0], "max_depth": 0.001, "lift_height": 0.01, "table_mu": 0.8},
-    })
+    scenario = parse_scenario(
+        {
+            "schema": 1,
+            "analysis": "pickup",
+            "object": {"shape": "sphere", "radius": 0.05, "resolution": 150},
+            "material": {"E": 5e4, "nu": 0.3, "mass": 0.42},
+            "fingers": {"F1": {"point": [0, -0.05, 0]}, "F2": {"point": [0, 0.05, 0]}, "tip_radius": 0.01, "mu": 0.8},
+            "pickup": {"d1": [0, 1, 0], "d2": [0, -1, 0], "max_depth": 0.001, "lift_height": 0.01, "table_mu": 0.8},
+        }
+    )
     document = json.loads(json.dumps(solve_scenario(scenario), allow_nan=False))
     assert document["analysis"] == "pickup" and document["status"] == "too_deep"
     assert [f["phase"] for f in document["frames"]][0] == "rest"

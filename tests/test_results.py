@@ -79,21 +79,33 @@ def changed(document: dict, change) -> dict:
     return copied
 
 
-@pytest.mark.parametrize(("change", "location", "message"), [
-    (lambda d: d["frames"][3]["fingers"]["F1"].pop("position"), ("frictional", "frames", 3, "fingers", "F1", "position"),
-     "frames.3.fingers.F1.position: Field required"),
-    (lambda d: d["frames"][0].update(parameter=float("nan")), ("frictional", "frames", 0, "parameter"),
-     "frames.0.parameter: Input should be a finite number"),
-    (lambda d: d["events"][0].update(finger="F3"), ("frictional", "events", 0, "finger"), "events.0.finger: Input should be"),
-    (lambda d: d["phases"]["squeeze"]["counts"].pop("C"), ("frictional", "phases", "squeeze", "counts", "C"),
-     "phases.squeeze.counts.C: Field required"),
-    (lambda d: d.update(schema=2), ("frictional", "schema"), "schema: Input should be 1"),
-    (lambda d: d.update(dimension=2), ("frictional", "dimension"), "dimension: Extra inputs are not permitted"),
-    (lambda d: d["frames"][2]["events"].append(999), ("frictional",), "frames.2.events: event 999 is not among the 38 events"),
-    (lambda d: d["frames"][1]["displacements"].pop(), ("frictional",), "frames.1.displacements: 2039 rows for 2040 mesh nodes"),
-    (lambda d: d["trajectories"]["F1"].pop(0), ("frictional",), "trajectories.F1: 32 points for the 33 frames F1 is in"),
-    (lambda d: d["trajectories"]["F2"][4].__setitem__(0, 0.0), ("frictional",), "trajectories.F2.4: [0.0, "),
-])
+@pytest.mark.parametrize(
+    ("change", "location", "message"),
+    [
+        (
+            lambda d: d["frames"][3]["fingers"]["F1"].pop("position"),
+            ("frictional", "frames", 3, "fingers", "F1", "position"),
+            "frames.3.fingers.F1.position: Field required",
+        ),
+        (
+            lambda d: d["frames"][0].update(parameter=float("nan")),
+            ("frictional", "frames", 0, "parameter"),
+            "frames.0.parameter: Input should be a finite number",
+        ),
+        (lambda d: d["events"][0].update(finger="F3"), ("frictional", "events", 0, "finger"), "events.0.finger: Input should be"),
+        (
+            lambda d: d["phases"]["squeeze"]["counts"].pop("C"),
+            ("frictional", "phases", "squeeze", "counts", "C"),
+            "phases.squeeze.counts.C: Field required",
+        ),
+        (lambda d: d.update(schema=2), ("frictional", "schema"), "schema: Input should be 1"),
+        (lambda d: d.update(dimension=2), ("frictional", "dimension"), "dimension: Extra inputs are not permitted"),
+        (lambda d: d["frames"][2]["events"].append(999), ("frictional",), "frames.2.events: event 999 is not among the 38 events"),
+        (lambda d: d["frames"][1]["displacements"].pop(), ("frictional",), "frames.1.displacements: 2039 rows for 2040 mesh nodes"),
+        (lambda d: d["trajectories"]["F1"].pop(0), ("frictional",), "trajectories.F1: 32 points for the 33 frames F1 is in"),
+        (lambda d: d["trajectories"]["F2"][4].__setitem__(0, 0.0), ("frictional",), "trajectories.F2.4: [0.0, "),
+    ],
+)
 def test_a_malformed_document_is_refused_naming_the_field(documents, change, location, message):
     document = changed(documents["resist_convex.json"], change)
     with pytest.raises(ValidationError) as refused:

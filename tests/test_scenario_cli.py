@@ -89,7 +89,11 @@ def test_cli_reports_bad_scenario_without_traceback(tmp_path, capsys):
         (lambda s: s["squeeze"].update(F2=[0.0, float("inf")]), "squeeze.F2", "finite"),
         (lambda s: s["adversary"].update(kind="arbitrary"), "adversary", "f2_direction is required"),
         (lambda s: s["adversary"].update(translation=[0.0, 0.0]), "adversary", "non-zero"),
-        (lambda s: s["solver"].update(step_fraction=0.0) if "solver" in s else s.update(solver={"step_fraction": 0.0}), "solver.step_fraction", "greater than 0"),
+        (
+            lambda s: s["solver"].update(step_fraction=0.0) if "solver" in s else s.update(solver={"step_fraction": 0.0}),
+            "solver.step_fraction",
+            "greater than 0",
+        ),
         (lambda s: s["fingers"]["A"].update(tip_radius=-0.02), "fingers.A.tip_radius", "greater than 0"),
         (lambda s: s.update(analysis="frictional", squeeze=None, adversary=None), "scenario", "needs a squeeze"),
     ],
@@ -165,7 +169,9 @@ def test_a_pickup_finger_point_far_from_the_solid_is_refused_before_solving():
     with pytest.raises(ScenarioError) as error:
         solve_scenario(parse_scenario(scenario))
     message = str(error.value)
-    assert message.startswith("fingers.F2.point: 0.95") and message.endswith("m from the object's surface at rest (tolerance: tip_radius 0.02 m)")
+    assert message.startswith("fingers.F2.point: 0.95") and message.endswith(
+        "m from the object's surface at rest (tolerance: tip_radius 0.02 m)"
+    )
 
 
 @pytest.mark.parametrize(("height", "accepted"), [(0.02, True), (0.0201, False), (-0.02, True), (-0.0201, False)])

@@ -31,8 +31,17 @@ def ensure_admin(database: Database, passwords: Passwords, announce: Callable[[s
         admin = User(username=BOOTSTRAP_ADMIN, password_hash=passwords.hash(password), role="admin", must_change_password=True)
         session.add(admin)
         session.flush()
-        audit(session, "user.create", actor=None, actor_name="server", target_type="user", target_id=admin.id,
-              username=BOOTSTRAP_ADMIN, role="admin", reason="first start with an empty store")
+        audit(
+            session,
+            "user.create",
+            actor=None,
+            actor_name="server",
+            target_type="user",
+            target_id=admin.id,
+            username=BOOTSTRAP_ADMIN,
+            role="admin",
+            reason="first start with an empty store",
+        )
     announce(f"softgrasp: created user 'admin' with one-time password: {password}  (change it at first login)")
     return True
 
@@ -53,8 +62,16 @@ def load_examples(database: Database, examples_dir: Path) -> list[str]:
             row = ScenarioRow(name=path.stem, document=document)
             session.add(row)
             session.flush()
-            audit(session, "scenario.create", actor=None, actor_name="server", target_type="scenario", target_id=row.id,
-                  name=path.stem, source="bundled example")
+            audit(
+                session,
+                "scenario.create",
+                actor=None,
+                actor_name="server",
+                target_type="scenario",
+                target_id=row.id,
+                name=path.stem,
+                source="bundled example",
+            )
             added.append(path.stem)
     return added
 
@@ -65,8 +82,17 @@ def fail_interrupted_runs(database: Database) -> list[int]:
     with database.write_sessions.begin() as session:
         left = list(session.scalars(select(RunRow.id).where(RunRow.state.in_(unfinished))))
         for run_id in left:
-            move_run(session, run_id, unfinished, RunState.FAILED, error="the server stopped before the solve finished",
-                     finished_at=utc_now())
-            audit(session, "run.failed", actor=None, actor_name="server", target_type="run", target_id=run_id,
-                  outcome="failed", reason="server restarted")
+            move_run(
+                session, run_id, unfinished, RunState.FAILED, error="the server stopped before the solve finished", finished_at=utc_now()
+            )
+            audit(
+                session,
+                "run.failed",
+                actor=None,
+                actor_name="server",
+                target_type="run",
+                target_id=run_id,
+                outcome="failed",
+                reason="server restarted",
+            )
     return left

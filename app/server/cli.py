@@ -21,14 +21,22 @@ log = logging.getLogger(__name__)
 def add_serve_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1)")
     parser.add_argument("--port", type=int, default=8000, help="port (default 8000; 0 = any free port, printed)")
-    parser.add_argument("--stop-port", type=int, default=None,
-                        help="STOP's own listener (POST /stop, no token; default: port + 1, or any free port with --port 0)")
+    parser.add_argument(
+        "--stop-port",
+        type=int,
+        default=None,
+        help="STOP's own listener (POST /stop, no token; default: port + 1, or any free port with --port 0)",
+    )
     parser.add_argument("--data", type=Path, help="data folder (default $XDG_DATA_HOME/softgrasp/server)")
     parser.add_argument("--database-url", help="SQLAlchemy URL of a server database, e.g. postgresql+psycopg://user@host/db")
     parser.add_argument("--allow-non-loopback", action="store_true", help="allow --host to be a non-loopback address (logs a warning)")
     parser.add_argument("--backend", choices=("simulated", "real"), default="simulated", help="devices (default simulated)")
-    parser.add_argument("--rig", type=Path, help="rig calibration TOML (simulated backend: default hardware/rigs/simulated.toml; "
-                                                 "real backend: required, a measured rig's file with purpose = \"real\")")
+    parser.add_argument(
+        "--rig",
+        type=Path,
+        help="rig calibration TOML (simulated backend: default hardware/rigs/simulated.toml; "
+        'real backend: required, a measured rig\'s file with purpose = "real")',
+    )
     parser.add_argument("--adept-host", help="Cobra V+ server host (real backend; an emulator's 127.0.0.1)")
     parser.add_argument("--adept-motion-port", type=int, help="Cobra MOTION port (default from the facts file)")
     parser.add_argument("--adept-system-port", type=int, help="Cobra SYSTEM port (default from the facts file)")
@@ -78,15 +86,26 @@ def run_serve(args: argparse.Namespace) -> int:
 
     if not is_loopback(args.host) and args.allow_non_loopback:
         log.warning("binding the operator console to non-loopback address %s: anyone who can reach it may try to log in", args.host)
-    settings = _settings({
-        "data_dir": args.data, "database_url": args.database_url, "host": args.host, "port": args.port,
-        "stop_port": args.stop_port if args.stop_port is not None else (args.port + 1 if 0 < args.port < 65535 else 0),
-        "allow_non_loopback": args.allow_non_loopback, "backend": args.backend, "rig_file": args.rig,
-        "adept_host": args.adept_host, "adept_motion_port": args.adept_motion_port,
-        "adept_system_port": args.adept_system_port, "barrett_port": args.barrett_port,
-        "device_time_scale": args.time_scale, "viewer": not args.no_viewer, "viewer_port": args.viewer_port,
-        "solve_time_limit_s": args.solve_time_limit,
-    })
+    settings = _settings(
+        {
+            "data_dir": args.data,
+            "database_url": args.database_url,
+            "host": args.host,
+            "port": args.port,
+            "stop_port": args.stop_port if args.stop_port is not None else (args.port + 1 if 0 < args.port < 65535 else 0),
+            "allow_non_loopback": args.allow_non_loopback,
+            "backend": args.backend,
+            "rig_file": args.rig,
+            "adept_host": args.adept_host,
+            "adept_motion_port": args.adept_motion_port,
+            "adept_system_port": args.adept_system_port,
+            "barrett_port": args.barrett_port,
+            "device_time_scale": args.time_scale,
+            "viewer": not args.no_viewer,
+            "viewer_port": args.viewer_port,
+            "solve_time_limit_s": args.solve_time_limit,
+        }
+    )
     if settings is None:
         return 2
     from app.server.rig import load_checked_calibration
@@ -114,8 +133,16 @@ def run_serve(args: argparse.Namespace) -> int:
     sys.setswitchinterval(STOP_SWITCH_INTERVAL_S)
     # proxy_headers off: uvicorn would otherwise take X-Forwarded-For from any local process as the
     # client address, and the audit log records that address.
-    config = uvicorn.Config(app, loop="uvloop", http="httptools", proxy_headers=False, log_level="info" if args.verbose else "warning", lifespan="on", timeout_graceful_shutdown=5,
-                            access_log=bool(args.verbose))
+    config = uvicorn.Config(
+        app,
+        loop="uvloop",
+        http="httptools",
+        proxy_headers=False,
+        log_level="info" if args.verbose else "warning",
+        lifespan="on",
+        timeout_graceful_shutdown=5,
+        access_log=bool(args.verbose),
+    )
     uvicorn.Server(config).run(sockets=[listener])
     return 0
 
@@ -146,8 +173,16 @@ def run_user_add(args: argparse.Namespace) -> int:
             user = User(username=body.username, password_hash=make_passwords(settings).hash(body.password), role=body.role)
             session.add(user)
             session.flush()
-            audit(session, "user.create", actor=None, actor_name="softgrasp user add", target_type="user", target_id=user.id,
-                  username=body.username, role=body.role)
+            audit(
+                session,
+                "user.create",
+                actor=None,
+                actor_name="softgrasp user add",
+                target_type="user",
+                target_id=user.id,
+                username=body.username,
+                role=body.role,
+            )
     except IntegrityError:
         print(f"softgrasp: user {body.username!r} exists (usernames are compared ignoring case and width)", file=sys.stderr)
         return 1

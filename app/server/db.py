@@ -49,8 +49,9 @@ class Database:
     read_sessions: sessionmaker[Session]
     read_placement: ReadPlacement
 
-    async def read(self, query: Callable[Concatenate[Connection, Arguments], Found], *args: Arguments.args,
-                   **kwargs: Arguments.kwargs) -> Found:
+    async def read(
+        self, query: Callable[Concatenate[Connection, Arguments], Found], *args: Arguments.args, **kwargs: Arguments.kwargs
+    ) -> Found:
         """``query(connection, *args, **kwargs)`` in a read transaction of its own, placed by ``read_placement``.
 
         Its statements share one read transaction (on SQLite one snapshot); it returns plain values
@@ -60,8 +61,7 @@ class Database:
             return self._read(query, *args, **kwargs)
         return await to_thread.run_sync(lambda: self._read(query, *args, **kwargs))
 
-    def _read(self, query: Callable[Concatenate[Connection, Arguments], Found], *args: Arguments.args,
-              **kwargs: Arguments.kwargs) -> Found:
+    def _read(self, query: Callable[Concatenate[Connection, Arguments], Found], *args: Arguments.args, **kwargs: Arguments.kwargs) -> Found:
         with self.read_engine.connect() as connection:
             return query(connection, *args, **kwargs)
 
@@ -77,7 +77,10 @@ class Database:
 
 def _sqlite_engine(url: str, *, immediate: bool) -> Engine:
     engine = create_engine(
-        url, connect_args={"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000}, pool_size=20, max_overflow=20,
+        url,
+        connect_args={"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000},
+        pool_size=20,
+        max_overflow=20,
     )
 
     @event.listens_for(engine, "connect")

@@ -76,14 +76,16 @@ def client_address(request: Request) -> str:
 
 
 UNAUTHENTICATED = HTTPException(
-    status.HTTP_401_UNAUTHORIZED, "not authenticated: send 'Authorization: Bearer <token>' from POST /api/v1/auth/token",
+    status.HTTP_401_UNAUTHORIZED,
+    "not authenticated: send 'Authorization: Bearer <token>' from POST /api/v1/auth/token",
     headers={"WWW-Authenticate": "Bearer"},
 )
 
 
 TOKEN_PRINCIPAL = (
     select(Token.revoked_at, Token.expires_at, *(getattr(User, name) for name in Principal.__dataclass_fields__))
-    .join(User, User.id == Token.user_id).where(Token.token_sha256 == bindparam("digest"))
+    .join(User, User.id == Token.user_id)
+    .where(Token.token_sha256 == bindparam("digest"))
 )
 
 
@@ -128,12 +130,22 @@ async def authenticated_user(request: Request, credentials: Credentials) -> Prin
 AnyAuthenticatedUser = Annotated[Principal, Depends(authenticated_user)]
 
 
-def refuse(services: Services, user: Principal | User | None, request: Request, message: str,
-           code: int = status.HTTP_403_FORBIDDEN) -> None:
+def refuse(
+    services: Services, user: Principal | User | None, request: Request, message: str, code: int = status.HTTP_403_FORBIDDEN
+) -> None:
     """Audit a refusal in its own transaction, then raise it."""
     with services.database.write_sessions.begin() as session:
-        audit(session, "refused", actor=user, outcome="refused", client=client_address(request),
-              method=request.method, path=request.url.path, status=code, reason=message)
+        audit(
+            session,
+            "refused",
+            actor=user,
+            outcome="refused",
+            client=client_address(request),
+            method=request.method,
+            path=request.url.path,
+            status=code,
+            reason=message,
+        )
     raise HTTPException(code, message)
 
 
@@ -150,7 +162,8 @@ def role_at_least(role: str) -> Callable[..., Coroutine[Any, Any, Principal]]:
         user = await _principal(services, credentials)
         if user.must_change_password:
             await run_in_threadpool(
-                refuse, services, user, request, "password change required before anything else (POST /api/v1/auth/password)")
+                refuse, services, user, request, "password change required before anything else (POST /api/v1/auth/password)"
+            )
         if ROLES.index(user.role) < rank:
             await run_in_threadpool(refuse, services, user, request, f"role '{user.role}' may not do this; it needs '{role}' or higher")
         return user

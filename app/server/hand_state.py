@@ -92,8 +92,10 @@ class HandState:
             data = json.loads(self.path.read_text(encoding="utf-8"))
             return HandRecord(
                 initialized=data["initialized"] is True,
-                initialized_at=_time(data.get("initialized_at")), initialized_by=data.get("initialized_by"),
-                cleared_at=_time(data.get("cleared_at")), cleared_reason=data.get("cleared_reason"),
+                initialized_at=_time(data.get("initialized_at")),
+                initialized_by=data.get("initialized_by"),
+                cleared_at=_time(data.get("cleared_at")),
+                cleared_reason=data.get("cleared_reason"),
             )
         except (OSError, ValueError, KeyError, TypeError) as error:
             log.error("hand state %s unreadable (%s): the hand counts as not initialised", self.path, error)

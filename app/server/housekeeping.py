@@ -30,7 +30,8 @@ def purge_expired(database: Database, now: datetime, idempotency_ttl_s: float) -
     with database.write_sessions.begin() as session:
         tokens = session.execute(delete(Token).where(Token.expires_at < now)).rowcount
         keys = session.execute(
-            delete(IdempotencyRow).where(IdempotencyRow.created_at < now - timedelta(seconds=idempotency_ttl_s))).rowcount
+            delete(IdempotencyRow).where(IdempotencyRow.created_at < now - timedelta(seconds=idempotency_ttl_s))
+        ).rowcount
         if tokens or keys:
             audit(session, "housekeeping.purge", actor=None, actor_name="softgrasp", tokens=tokens, idempotency_keys=keys)
     if tokens or keys:

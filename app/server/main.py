@@ -70,13 +70,21 @@ def build_services(settings: ServerSettings) -> Services:
     database = open_database(settings.resolved_database_url)
     board = ProgressBoard()
     rig = load_rig(settings)
-    pool = SolvePool(workers=settings.solver_workers, queue_size=settings.solver_queue_size,
-                     limits=SolveLimits(time_limit_s=settings.solve_time_limit_s, memory_limit_mb=settings.solve_memory_limit_mb))
+    pool = SolvePool(
+        workers=settings.solver_workers,
+        queue_size=settings.solver_queue_size,
+        limits=SolveLimits(time_limit_s=settings.solve_time_limit_s, memory_limit_mb=settings.solve_memory_limit_mb),
+    )
     return Services(
-        settings=settings, database=database, passwords=make_passwords(settings), rig=rig, board=board,
+        settings=settings,
+        database=database,
+        passwords=make_passwords(settings),
+        rig=rig,
+        board=board,
         solver=RunSolver(database, board, pool),
-        executions=ExecutionManager(database, rig, board, settings.executions_dir,
-                                    StopLatch(settings.data_dir / "stop-latch.json", rig.gate)),
+        executions=ExecutionManager(
+            database, rig, board, settings.executions_dir, StopLatch(settings.data_dir / "stop-latch.json", rig.gate)
+        ),
         login_limits=LoginLimits.for_settings(settings, LOGIN_WINDOW_S),
         tokens=TokenCache(settings.token_cache_ttl_s),
     )
@@ -100,8 +108,12 @@ def start_services(services: Services, announce: Callable[[str], None]) -> None:
 
         settings.viewer_saved_dir.mkdir(parents=True, exist_ok=True)
         # The viewer's Run shares the console's solve pool: its queue, workers and limits.
-        services.viewer = ViewerApp(ViewerConfig(host="127.0.0.1", port=settings.viewer_port, examples_dir=settings.examples_dir,
-                                                 saved_dir=settings.viewer_saved_dir), pool=services.solver.pool)
+        services.viewer = ViewerApp(
+            ViewerConfig(
+                host="127.0.0.1", port=settings.viewer_port, examples_dir=settings.examples_dir, saved_dir=settings.viewer_saved_dir
+            ),
+            pool=services.solver.pool,
+        )
     announce(f"softgrasp console: http://{settings.host}:{settings.port}/  (API {API_PREFIX}, schema {API_PREFIX}/openapi.json)")
     if services.viewer_url:
         announce(f"softgrasp viewer: {services.viewer_url}")
@@ -119,8 +131,13 @@ async def purge_periodically(services: Services) -> None:
 
 def start_stop_lane(services: Services, loop: asyncio.AbstractEventLoop, announce: Callable[[str], None]) -> None:
     settings = services.settings
-    services.stop_lane = StopLane(settings.host, settings.stop_port, services.executions,
-                                  audit_on(loop, audit_stop, services), allowed_origin=f"http://{settings.host}:{settings.port}")
+    services.stop_lane = StopLane(
+        settings.host,
+        settings.stop_port,
+        services.executions,
+        audit_on(loop, audit_stop, services),
+        allowed_origin=f"http://{settings.host}:{settings.port}",
+    )
     services.stop_lane.start()
     announce(f"softgrasp STOP: POST {services.stop_lane.url}  (no token needed; also POST {API_PREFIX}/stop)")
 
@@ -183,10 +200,15 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
         components = schema.setdefault("components", {}).setdefault("schemas", {})
         components["ErrorPublic"] = ErrorPublic.model_json_schema()
         documents = {
-            SCENARIO_DOCUMENT_SCHEMA: (scenario_json_schema, "a scenario document (\"schema\": 1, see docs/reference/scenario-format.md): "
-                                       "2D (analysis frictional or fixed_contacts) or 3D pickup"),
-            RESULT_DOCUMENT_SCHEMA: (result_json_schema, "a result document (\"schema\": 1, see docs/reference/scenario-format.md): "
-                                     "one of the three analyses, told apart by analysis"),
+            SCENARIO_DOCUMENT_SCHEMA: (
+                scenario_json_schema,
+                'a scenario document ("schema": 1, see docs/reference/scenario-format.md): '
+                "2D (analysis frictional or fixed_contacts) or 3D pickup",
+            ),
+            RESULT_DOCUMENT_SCHEMA: (
+                result_json_schema,
+                'a result document ("schema": 1, see docs/reference/scenario-format.md): one of the three analyses, told apart by analysis',
+            ),
         }
         for name, (json_schema, description) in documents.items():
             document, definitions = json_schema(ref_template="#/components/schemas/{model}")
@@ -195,8 +217,12 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
                 raise RuntimeError(f"{name} models named like other API schemas: {clashes}")
             components.update(definitions)
             components[name] = {"title": name, **document, "description": description}
-        optional_auth = {(method.lower(), route.path_format) for route in api_routes(app)
-                         for method in route.methods if not _requires_a_user(route.dependant)}
+        optional_auth = {
+            (method.lower(), route.path_format)
+            for route in api_routes(app)
+            for method in route.methods
+            if not _requires_a_user(route.dependant)
+        }
         for path, operations in schema.get("paths", {}).items():
             for method, operation in operations.items():
                 if (method, path) in optional_auth and operation.get("security") and {} not in operation["security"]:
@@ -228,9 +254,10 @@ class ApiFallback:
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         request = Request(scope, receive)
         path, root = scope["path"], scope.get("root_path", "")
-        path = path[len(root):] if root and path.startswith(root) else path  # as the routes match it
-        allowed = sorted({method for route in api_routes(self.app, Route) if route.methods and route.path_regex.match(path)
-                          for method in route.methods})
+        path = path[len(root) :] if root and path.startswith(root) else path  # as the routes match it
+        allowed = sorted(
+            {method for route in api_routes(self.app, Route) if route.methods and route.path_regex.match(path) for method in route.methods}
+        )
         response: Response
         if not allowed:
             response = JSONResponse({"detail": f"no API path {path}"}, status_code=404)
@@ -238,13 +265,18 @@ class ApiFallback:
             response = Response(status_code=204, headers={"Allow": ", ".join([*allowed, "OPTIONS"])})
         else:
             allow = ", ".join([*allowed, "OPTIONS"])
-            response = JSONResponse({"detail": f"method {request.method} not allowed here; allowed: {allow}"},
-                                    status_code=405, headers={"Allow": allow})
+            response = JSONResponse(
+                {"detail": f"method {request.method} not allowed here; allowed: {allow}"}, status_code=405, headers={"Allow": allow}
+            )
         await response(scope, receive, send)
 
 
-def create_app(settings: ServerSettings | None = None, *, announce: Callable[[str], None] = announce_on_stderr,
-               after_start: Callable[[], None] = lambda: None) -> FastAPI:
+def create_app(
+    settings: ServerSettings | None = None,
+    *,
+    announce: Callable[[str], None] = announce_on_stderr,
+    after_start: Callable[[], None] = lambda: None,
+) -> FastAPI:
     """The console's ASGI app; ``after_start`` runs once the services are up, before the first request."""
     settings = settings or get_settings()
 
@@ -268,12 +300,16 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
             stop_services(services)
 
     app = FastAPI(
-        title="softgrasp operator console", version=VERSION, lifespan=lifespan, docs_url=None, redoc_url=None,
+        title="softgrasp operator console",
+        version=VERSION,
+        lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
         openapi_url=f"{API_PREFIX}/openapi.json",
         description="Scenarios, solver runs, trajectories, approvals and executions on the configured rig. "
-                    "Bearer tokens from POST /api/v1/auth/token; roles viewer < planner < operator < admin. "
-                    "OPTIONS on an API path answers 204 with Allow, another undeclared method 405 with Allow; no CORS "
-                    "(the console is same-origin). Bodies over the limit are 413 whether sent with Content-Length or chunked.",
+        "Bearer tokens from POST /api/v1/auth/token; roles viewer < planner < operator < admin. "
+        "OPTIONS on an API path answers 204 with Allow, another undeclared method 405 with Allow; no CORS "
+        "(the console is same-origin). Bodies over the limit are 413 whether sent with Content-Length or chunked.",
     )
     # Settings live on the app, not in dependency_overrides: any override makes FastAPI re-analyse
     # every dependency of every request (a third of the CPU time per request, measured).
@@ -283,8 +319,13 @@ def create_app(settings: ServerSettings | None = None, *, announce: Callable[[st
 
     @app.get(f"{API_PREFIX}/info", response_model=ServerInfo, tags=["info"])
     async def info(user: Viewer, services: ServicesDep) -> ServerInfo:
-        return ServerInfo(version=VERSION, rig=services.rig.name, backend=services.settings.backend,
-                          viewer_url=services.viewer_url, database=services.database.write_engine.dialect.name)
+        return ServerInfo(
+            version=VERSION,
+            rig=services.rig.name,
+            backend=services.settings.backend,
+            viewer_url=services.viewer_url,
+            database=services.database.write_engine.dialect.name,
+        )
 
     app.add_exception_handler(Refusal, refusal_response)
 

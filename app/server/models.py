@@ -14,8 +14,19 @@ from enum import StrEnum
 from typing import Any
 
 from sqlalchemy import (
-    JSON, Boolean, DateTime, Float, ForeignKey, Index, Integer, LargeBinary, String, Text, TypeDecorator,
-    UniqueConstraint, text,
+    JSON,
+    Boolean,
+    DateTime,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    TypeDecorator,
+    UniqueConstraint,
+    text,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, validates
 
@@ -198,8 +209,13 @@ class ExecutionRow(Base):
     __tablename__ = "executions"
     __table_args__ = (
         # At most one execution per rig may be executing: the database enforces it.
-        Index("uq_executions_one_per_rig", "rig", unique=True,
-              sqlite_where=text("state = 'executing'"), postgresql_where=text("state = 'executing'")),
+        Index(
+            "uq_executions_one_per_rig",
+            "rig",
+            unique=True,
+            sqlite_where=text("state = 'executing'"),
+            postgresql_where=text("state = 'executing'"),
+        ),
     )
     id: Mapped[int] = mapped_column(primary_key=True)
     approval_id: Mapped[int] = mapped_column(ForeignKey("approvals.id"), unique=True)

@@ -68,8 +68,9 @@ class TokenCache:
                 self._lookups[token_sha256] = task
         return await asyncio.shield(task)
 
-    async def _look_up(self, token_sha256: str, lookup: Callable[[], Awaitable[tuple[Principal, datetime] | None]],
-                       generation: int) -> Principal | None:
+    async def _look_up(
+        self, token_sha256: str, lookup: Callable[[], Awaitable[tuple[Principal, datetime] | None]], generation: int
+    ) -> Principal | None:
         try:
             found = await lookup()
         finally:

@@ -96,8 +96,7 @@ class LoginRefused:
 class LoginAttempt:
     """The slots one login attempt holds: they stay recorded as a failure unless ``give_back`` returns them."""
 
-    def __init__(self, limits: LoginLimits, username_key: str, username_stamp: float, address: str,
-                 address_stamp: float) -> None:
+    def __init__(self, limits: LoginLimits, username_key: str, username_stamp: float, address: str, address_stamp: float) -> None:
         self._limits = limits
         self._username = (username_key, username_stamp)
         self._address = (address, address_stamp)

@@ -87,9 +87,14 @@ class Rig:
             return simulated_devices(self.calibration, self.facts, recorder, rig=self.simulated, gate=gate)
         assert self.settings.adept_host is not None and self.settings.barrett_port is not None
         return real_devices(
-            self.calibration, self.facts, recorder, adept_host=self.settings.adept_host,
-            barrett_port=self.settings.barrett_port, motion_port=self.settings.adept_motion_port,
-            system_port=self.settings.adept_system_port, gate=gate,
+            self.calibration,
+            self.facts,
+            recorder,
+            adept_host=self.settings.adept_host,
+            barrett_port=self.settings.barrett_port,
+            motion_port=self.settings.adept_motion_port,
+            system_port=self.settings.adept_system_port,
+            gate=gate,
         )
 
     def close(self) -> None:
@@ -115,8 +120,9 @@ class Rig:
 
     def retract_plan(self, reading: RigReading, speed_scale: float = 1.0) -> RetractPlan:
         """Release the finger and bring the arm home from where ``reading`` found the devices."""
-        return compile_retract(reading.pose, reading.finger_counts, self.calibration, self.facts, rig=self.identity,
-                               speed_scale=speed_scale)
+        return compile_retract(
+            reading.pose, reading.finger_counts, self.calibration, self.facts, rig=self.identity, speed_scale=speed_scale
+        )
 
     def dry_run(self, plan: ExecutionPlan, reading: RigReading) -> DryRun:
         """The exact frames ``plan`` would send, run against emulators started in the state read."""
@@ -128,58 +134,101 @@ class Rig:
             plan = self.plan(trajectory)
         except TrajectoryValidationError as error:
             violations = [ViolationPublic(**v.__dict__) for v in error.violations]
-            return ValidationReport(valid=False, rig=self.name, violations=violations,
-                                    segment_count=trajectory.segment_count, duration_s=None, fingers=fingers)
+            return ValidationReport(
+                valid=False, rig=self.name, violations=violations, segment_count=trajectory.segment_count, duration_s=None, fingers=fingers
+            )
         duration_s = sum(segment.duration_s for segment in plan.segments)
-        return ValidationReport(valid=True, rig=self.name, violations=[], segment_count=len(plan.segments),
-                                duration_s=round(duration_s, 3), fingers=fingers)
+        return ValidationReport(
+            valid=True, rig=self.name, violations=[], segment_count=len(plan.segments), duration_s=round(duration_s, 3), fingers=fingers
+        )
 
     def steps_public(self, steps: tuple[PlannedSegment, ...]) -> list[PlanStepPublic]:
-        return [PlanStepPublic(phase=s.phase, part=s.part, segment_index=s.index, arm=_arm_move(s.cobra),
-                               finger=self._finger_move(s.barrett), duration_s=round(s.duration_s, 3)) for s in steps]
+        return [
+            PlanStepPublic(
+                phase=s.phase,
+                part=s.part,
+                segment_index=s.index,
+                arm=_arm_move(s.cobra),
+                finger=self._finger_move(s.barrett),
+                duration_s=round(s.duration_s, 3),
+            )
+            for s in steps
+        ]
 
     def plan_public(self, plan: ExecutionPlan) -> PlanPublic:
         steps = self.steps_public(plan.steps)
         return PlanPublic(
-            sha256=plan.sha256, calibration_sha256=plan.calibration_sha256, trajectory_sha256=plan.trajectory_sha256,
-            rig=plan.rig, speed_scale=plan.speed_scale, home_mm=[round(v, 3) for v in plan.home_pose.as_tuple()[:3]],
-            hsg=plan.hsg, steps=steps, arm_travel_mm=_arm_travel(steps), finger_travel_mm=_finger_travel(steps),
+            sha256=plan.sha256,
+            calibration_sha256=plan.calibration_sha256,
+            trajectory_sha256=plan.trajectory_sha256,
+            rig=plan.rig,
+            speed_scale=plan.speed_scale,
+            home_mm=[round(v, 3) for v in plan.home_pose.as_tuple()[:3]],
+            hsg=plan.hsg,
+            steps=steps,
+            arm_travel_mm=_arm_travel(steps),
+            finger_travel_mm=_finger_travel(steps),
             duration_s=round(plan.duration_s, 3),
         )
 
     def retract_public(self, plan: RetractPlan, reading: RigReading) -> RetractPublic:
         steps = self.steps_public(plan.steps)
         return RetractPublic(
-            sha256=plan.sha256, rig=self.identity, speed_scale=plan.speed_scale, reading=reading_public(reading),
-            home_mm=[round(v, 3) for v in plan.home_pose.as_tuple()[:3]], home_finger_counts=plan.home_counts, steps=steps, arm_travel_mm=_arm_travel(steps),
-            finger_travel_mm=_finger_travel(steps), duration_s=round(plan.duration_s, 3),
+            sha256=plan.sha256,
+            rig=self.identity,
+            speed_scale=plan.speed_scale,
+            reading=reading_public(reading),
+            home_mm=[round(v, 3) for v in plan.home_pose.as_tuple()[:3]],
+            home_finger_counts=plan.home_counts,
+            steps=steps,
+            arm_travel_mm=_arm_travel(steps),
+            finger_travel_mm=_finger_travel(steps),
+            duration_s=round(plan.duration_s, 3),
         )
 
     def dry_run_public(self, plan: ExecutionPlan, reading: RigReading, dry_run: DryRun) -> DryRunPublic:
-        frames = [FramePublic(device=f.device, index=f.index, meaning=describe_frame(f.device, f.direction, f.data, self.facts),
-                              hex=f.data.hex()) for f in dry_run.sent()]
-        return DryRunPublic(plan_sha256=plan.sha256, speed_scale=plan.speed_scale, reading=reading_public(reading),
-                            plan_problems=plan_problems(plan, reading, self.calibration, self.facts), frames=frames,
-                            failure=dry_run.failure)
+        frames = [
+            FramePublic(device=f.device, index=f.index, meaning=describe_frame(f.device, f.direction, f.data, self.facts), hex=f.data.hex())
+            for f in dry_run.sent()
+        ]
+        return DryRunPublic(
+            plan_sha256=plan.sha256,
+            speed_scale=plan.speed_scale,
+            reading=reading_public(reading),
+            plan_problems=plan_problems(plan, reading, self.calibration, self.facts),
+            frames=frames,
+            failure=dry_run.failure,
+        )
 
     def _finger_move(self, move: BarrettMove | None) -> FingerMovePublic | None:
         if move is None:
             return None
         barrett = self.calibration.barrett
         travel_mm = abs(barrett.mm_from_counts(move.counts) - barrett.mm_from_counts(move.start_counts))
-        return FingerMovePublic(from_counts=move.start_counts, to_counts=move.counts, travel_mm=round(travel_mm, 3),
-                                velocity_counts_per_period=move.velocity, duration_s=round(move.duration_s, 3),
-                                stages=move.stages)
+        return FingerMovePublic(
+            from_counts=move.start_counts,
+            to_counts=move.counts,
+            travel_mm=round(travel_mm, 3),
+            velocity_counts_per_period=move.velocity,
+            duration_s=round(move.duration_s, 3),
+            stages=move.stages,
+        )
 
 
 def reading_public(reading: RigReading) -> RigReadingPublic:
     status = RigStatusPublic(**reading.status.__dict__) if reading.status is not None else None
     pose = reading.pose
     return RigReadingPublic(
-        status=status, pose_mm=[round(v, 3) for v in pose.as_tuple()[:3]], yaw_deg=round(pose.yaw_deg, 3),
-        pitch_deg=round(pose.pitch_deg, 3), roll_deg=round(pose.roll_deg, 3), finger_counts=reading.finger_counts,
-        finger_open_counts=reading.finger_open_counts, finger_close_counts=reading.finger_close_counts,
-        problems=list(reading.problems), lines=reading.lines(),
+        status=status,
+        pose_mm=[round(v, 3) for v in pose.as_tuple()[:3]],
+        yaw_deg=round(pose.yaw_deg, 3),
+        pitch_deg=round(pose.pitch_deg, 3),
+        roll_deg=round(pose.roll_deg, 3),
+        finger_counts=reading.finger_counts,
+        finger_open_counts=reading.finger_open_counts,
+        finger_close_counts=reading.finger_close_counts,
+        problems=list(reading.problems),
+        lines=reading.lines(),
     )
 
 
@@ -195,8 +244,11 @@ def _arm_move(move: CobraMove | None) -> ArmMovePublic | None:
     if move is None:
         return None
     return ArmMovePublic(
-        from_mm=[round(v, 3) for v in move.start.as_tuple()[:3]], to_mm=[round(v, 3) for v in move.target.as_tuple()[:3]],
-        distance_mm=round(move.distance_mm, 3), speed_mm_s=round(move.speed_mm_s, 3), accel_pct=round(move.accel_pct, 3),
+        from_mm=[round(v, 3) for v in move.start.as_tuple()[:3]],
+        to_mm=[round(v, 3) for v in move.target.as_tuple()[:3]],
+        distance_mm=round(move.distance_mm, 3),
+        speed_mm_s=round(move.speed_mm_s, 3),
+        accel_pct=round(move.accel_pct, 3),
         duration_s=round(move.duration_s, 3),
     )
 
@@ -206,8 +258,11 @@ def _motion(trajectory: Trajectory, name: str) -> FingerMotion:
     travel_m = sum(segment.length_m for segment in path.segments)
     speed_m_s = max((segment.speed_m_s for segment in path.segments), default=0.0)
     return FingerMotion(
-        device=DEVICE_OF_FINGER[name], travel_mm=round(travel_m * 1000.0, 4), max_speed_mm_s=round(speed_m_s * 1000.0, 4),
-        start_scene_m=[round(v, 9) for v in path.start_scene_m], end_scene_m=[round(v, 9) for v in path.end_scene_m],
+        device=DEVICE_OF_FINGER[name],
+        travel_mm=round(travel_m * 1000.0, 4),
+        max_speed_mm_s=round(speed_m_s * 1000.0, 4),
+        start_scene_m=[round(v, 9) for v in path.start_scene_m],
+        end_scene_m=[round(v, 9) for v in path.end_scene_m],
     )
 
 
@@ -220,10 +275,15 @@ def load_checked_calibration(settings: ServerSettings) -> RigCalibration:
         raise SettingsError(f"rig_file: {where}: {error}") from None
     accepted = PURPOSES_OF_BACKEND[settings.backend]
     if calibration.purpose not in accepted:
-        hint = ("the real backend needs the measured rig's file (purpose = \"real\"), never a simulated or test rig"
-                if settings.backend == "real" else "a real rig's file is for the real backend; use a simulated or test rig")
-        raise SettingsError(f"rig_file: {where} is rig '{calibration.name}' with purpose {calibration.purpose!r}; "
-                            f"the {settings.backend} backend accepts {' or '.join(repr(p) for p in accepted)}: {hint}")
+        hint = (
+            'the real backend needs the measured rig\'s file (purpose = "real"), never a simulated or test rig'
+            if settings.backend == "real"
+            else "a real rig's file is for the real backend; use a simulated or test rig"
+        )
+        raise SettingsError(
+            f"rig_file: {where} is rig '{calibration.name}' with purpose {calibration.purpose!r}; "
+            f"the {settings.backend} backend accepts {' or '.join(repr(p) for p in accepted)}: {hint}"
+        )
     return calibration
 
 

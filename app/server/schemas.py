@@ -31,8 +31,9 @@ ScenarioName = Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-
 RowId = Annotated[int, Field(ge=1, le=2**53)]
 # At least 1 %: below it a step's duration is no longer a finite number of seconds a device could wait.
 MIN_SPEED_SCALE = 0.01
-SpeedScale = Annotated[float, Field(ge=MIN_SPEED_SCALE, le=1.0,
-                                    description="fraction of full speed, 0.01 <= s <= 1 (e.g. 0.1 for a first run)")]
+SpeedScale = Annotated[
+    float, Field(ge=MIN_SPEED_SCALE, le=1.0, description="fraction of full speed, 0.01 <= s <= 1 (e.g. 0.1 for a first run)")
+]
 
 
 # A scenario document: validated by the scenario models (strictly, in routes/scenarios.py). A result
@@ -218,8 +219,10 @@ class FingerMovePublic(BaseModel):
     travel_mm: float
     velocity_counts_per_period: int
     duration_s: float
-    stages: int = Field(default=1, description="slower than the finger's slowest velocity: sent as this many equal "
-                                               "moves, each started on schedule (1: one move)")
+    stages: int = Field(
+        default=1,
+        description="slower than the finger's slowest velocity: sent as this many equal moves, each started on schedule (1: one move)",
+    )
 
 
 class PlanStepPublic(BaseModel):
@@ -434,7 +437,8 @@ class RetractRequest(Input):
 
 class HandInitializeRequest(Input):
     confirm_fingers_move: Annotated[Literal[True], BeforeValidator(_true_only)] = Field(
-        description="HI runs the finger to its mechanical stops, then to its home counts: keep the fingers clear")
+        description="HI runs the finger to its mechanical stops, then to its home counts: keep the fingers clear"
+    )
 
 
 class HandStatePublic(BaseModel):

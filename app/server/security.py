@@ -102,12 +102,21 @@ class Passwords:
 
 
 def make_passwords(settings: ServerSettings) -> Passwords:
-    hasher = PasswordHash((Argon2Hasher(
-        time_cost=settings.argon2_time_cost, memory_cost=settings.argon2_memory_kib,
-        parallelism=settings.argon2_parallelism,
-    ),))
-    return Passwords(hasher, hasher.hash(secrets.token_urlsafe(16)), workers=settings.password_hash_workers,
-                     max_pending=settings.password_hash_max_pending)
+    hasher = PasswordHash(
+        (
+            Argon2Hasher(
+                time_cost=settings.argon2_time_cost,
+                memory_cost=settings.argon2_memory_kib,
+                parallelism=settings.argon2_parallelism,
+            ),
+        )
+    )
+    return Passwords(
+        hasher,
+        hasher.hash(secrets.token_urlsafe(16)),
+        workers=settings.password_hash_workers,
+        max_pending=settings.password_hash_max_pending,
+    )
 
 
 def revoke_user_tokens(session: Session, user_id: int) -> int:

@@ -108,11 +108,13 @@ class ServerSettings(BaseModel):
         if self.backend == "real" and (not self.adept_host or not self.barrett_port):
             raise SettingsError("backend: 'real' needs adept_host (--adept-host) and barrett_port (--barrett-port)")
         if self.backend == "real" and self.rig_file is None:
-            raise SettingsError("rig_file: the real backend needs the real rig's calibration file (--rig); "
-                                "it never falls back to the simulated rig")
+            raise SettingsError(
+                "rig_file: the real backend needs the real rig's calibration file (--rig); it never falls back to the simulated rig"
+            )
         if self.backend == "real" and self.device_time_scale != 1.0:
-            raise SettingsError(f"device_time_scale: {self.device_time_scale} would shorten every device timeout; "
-                                "the real backend runs in real time (1.0)")
+            raise SettingsError(
+                f"device_time_scale: {self.device_time_scale} would shorten every device timeout; the real backend runs in real time (1.0)"
+            )
         return self
 
     @property

@@ -60,8 +60,7 @@ class IllegalTransition(ValueError):
         super().__init__(f"{kind} state {begin} -> {target.value} is not allowed")
 
 
-def check_transition(kind: str, table: Mapping[Any, frozenset[Any]], initial: StrEnum,
-                     source: StrEnum | None, target: StrEnum) -> None:
+def check_transition(kind: str, table: Mapping[Any, frozenset[Any]], initial: StrEnum, source: StrEnum | None, target: StrEnum) -> None:
     """``IllegalTransition`` unless ``table`` allows ``source`` -> ``target`` (a new row: only ``initial``)."""
     allowed = {initial} if source is None else table[source]
     if target not in allowed:

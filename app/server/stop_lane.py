@@ -34,8 +34,12 @@ Audit = Callable[[StopOutcome, str, "str | None"], None]
 
 def stop_answer(outcome: StopOutcome) -> dict[str, Any]:
     """The body of every STOP answer, on either port (``StopPublic``)."""
-    return {"stop_id": outcome.record.stop_id, "stopped_execution_ids": outcome.stopped_execution_ids,
-            "devices_stopped": outcome.devices_stopped, "latch_durable": outcome.latch_durable}
+    return {
+        "stop_id": outcome.record.stop_id,
+        "stopped_execution_ids": outcome.stopped_execution_ids,
+        "devices_stopped": outcome.devices_stopped,
+        "latch_durable": outcome.latch_durable,
+    }
 
 
 class StopLane:
@@ -47,8 +51,7 @@ class StopLane:
         self.allowed_origin = allowed_origin
         self._slots = threading.BoundedSemaphore(MAX_CONNECTIONS)
         self._server = _Server((host, port), _handler_for(self))
-        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.2},
-                                        name="stop-lane", daemon=True)
+        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.2}, name="stop-lane", daemon=True)
 
     @property
     def url(self) -> str:
@@ -91,8 +94,7 @@ def _handler_for(lane: StopLane) -> type[BaseHTTPRequestHandler]:
 
         def handle(self) -> None:
             if not self.admitted:
-                log.warning("stop lane: more than %d connections at once; closing one from %s", MAX_CONNECTIONS,
-                            self.client_address[0])
+                log.warning("stop lane: more than %d connections at once; closing one from %s", MAX_CONNECTIONS, self.client_address[0])
                 self.close_connection = True
                 return
             super().handle()

@@ -52,8 +52,7 @@ class StopLatch:
         self._fd: int | None = None
         if self._record.engaged:
             gate.latch(self.refusal())
-            log.warning("the rig is latched by %s (from before this start); clear it with POST /api/v1/stop/clear",
-                        self._record.describe())
+            log.warning("the rig is latched by %s (from before this start); clear it with POST /api/v1/stop/clear", self._record.describe())
 
     @property
     def record(self) -> StopRecord:

@@ -40,6 +40,5 @@ def move_execution(session: Session, execution_id: int, target: ExecutionState, 
     """Move execution ``execution_id`` from executing to ``target`` (setting ``values`` too); False if it had ended."""
     source = ExecutionState.EXECUTING
     check_transition("execution", EXECUTION_TRANSITIONS, EXECUTION_INITIAL, source, target)
-    statement = (update(ExecutionRow).where(ExecutionRow.id == execution_id, ExecutionRow.state == source)
-                 .values(state=target, **values))
+    statement = update(ExecutionRow).where(ExecutionRow.id == execution_id, ExecutionRow.state == source).values(state=target, **values)
     return session.execute(statement).rowcount == 1

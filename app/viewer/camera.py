@@ -63,13 +63,18 @@ def initial_view(model: SceneModel, aspect: float = ASSUMED_ASPECT) -> CameraVie
     relative = points - center
     x, y, depth = np.abs(relative @ across), np.abs(relative @ camera_up), relative @ forward
     tan_half_v = np.tan(np.radians(FOV_DEG) / 2)
-    distance = float(max(
-        np.max(x / (FILL * tan_half_v * aspect) - depth),
-        np.max(y / (FILL * tan_half_v) - depth),
-        1e-3,
-    ))
+    distance = float(
+        max(
+            np.max(x / (FILL * tan_half_v * aspect) - depth),
+            np.max(y / (FILL * tan_half_v) - depth),
+            1e-3,
+        )
+    )
     size = float(np.linalg.norm(np.ptp(points, axis=0)))
     return CameraView(
-        position_m=center - distance * forward, look_at_m=center, fov_rad=float(np.radians(FOV_DEG)),
-        near_m=0.01 * size, far_m=100.0 * (distance + size),
+        position_m=center - distance * forward,
+        look_at_m=center,
+        fov_rad=float(np.radians(FOV_DEG)),
+        near_m=0.01 * size,
+        far_m=100.0 * (distance + size),
     )

@@ -130,6 +130,20 @@ class Stop:
 
 
 Command = (
-    SelectFrame | StepEvent | TogglePlay | SetView | PickOnSurface | DragPlacement | EditScenario | LoadScenario
-    | SaveScenario | Run | Cancel | RunProgress | RunFinished | ShowResult | Barrier | Stop
+    SelectFrame
+    | StepEvent
+    | TogglePlay
+    | SetView
+    | PickOnSurface
+    | DragPlacement
+    | EditScenario
+    | LoadScenario
+    | SaveScenario
+    | Run
+    | Cancel
+    | RunProgress
+    | RunFinished
+    | ShowResult
+    | Barrier
+    | Stop
 )

@@ -15,7 +15,16 @@ import viser
 
 from app.scenario import PickupScenario, Scenario
 from app.viewer.commands import (
-    Cancel, Command, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, SetView, StepEvent, TogglePlay,
+    Cancel,
+    Command,
+    EditScenario,
+    LoadScenario,
+    Run,
+    SaveScenario,
+    SelectFrame,
+    SetView,
+    StepEvent,
+    TogglePlay,
 )
 from app.viewer.planar import FINGER_ORDER
 from app.viewer.scene import FINGER_RGB, SLIDE_RGB, STICK_RGB, ViewOptions
@@ -33,6 +42,7 @@ def css(rgb: tuple[int, int, int]) -> str:
 
 def legend_html(bodies: tuple[str, ...] = FINGER_ORDER) -> str:
     """The scene legend for the drawn `bodies` (fingertips, and "table" when there is one)."""
+
     def swatch(rgb: tuple[int, int, int], text: str, shape: str = "50%") -> str:
         return (
             f'<span style="display:inline-block;width:0.8em;height:0.8em;border-radius:{shape};'
@@ -71,7 +81,12 @@ class Panels:
             self.speed = gui.add_slider("Speed (frames/s)", min=0.5, max=30.0, step=0.5, initial_value=4.0)
             self.force_scale = gui.add_slider("Force arrows ×", min=0.1, max=5.0, step=0.1, initial_value=1.0)
             self.deformation_scale = gui.add_slider(
-                "Deformation ×", min=1.0, max=20.0, step=1.0, initial_value=1.0, hint="magnifies displacements and tip travel (display only)",
+                "Deformation ×",
+                min=1.0,
+                max=20.0,
+                step=1.0,
+                initial_value=1.0,
+                hint="magnifies displacements and tip travel (display only)",
             )
             self.outline = gui.add_checkbox("Undeformed outline", initial_value=False)
             self.legend = gui.add_html(legend_html())
@@ -81,7 +96,9 @@ class Panels:
             self.save_name = gui.add_text("Save as", initial_value="my_scenario")
             self.save = gui.add_button("Save scenario", icon=viser.Icon.DEVICE_FLOPPY)
             self.place = gui.add_dropdown("Click places", options=FINGER_ORDER, initial_value="F1")
-            gui.add_markdown("Click the object to put that finger's first contact on the nearest boundary (2D) or surface (3D) node, or tick *Placement gizmos* and drag one.")
+            gui.add_markdown(
+                "Click the object to put that finger's first contact on the nearest boundary (2D) or surface (3D) node, or tick *Placement gizmos* and drag one."
+            )
             self.gizmos = gui.add_checkbox("Placement gizmos", initial_value=False)
             self.finger_inputs: dict[str, dict[str, viser.GuiInputHandle]] = {}
             self.finger_folders: dict[str, viser.GuiFolderHandle] = {}
@@ -138,8 +155,13 @@ class Panels:
         )
         zeros = np.zeros(2)
         return gui.add_uplot(
-            data=(np.array([0.0, 1.0]), zeros, zeros, zeros), series=series, title=title,
-            scales={"x": {"time": False, "auto": True}}, legend={"show": True}, aspect=1.3, visible=False,
+            data=(np.array([0.0, 1.0]), zeros, zeros, zeros),
+            series=series,
+            title=title,
+            scales={"x": {"time": False, "auto": True}},
+            legend={"show": True},
+            aspect=1.3,
+            visible=False,
         )
 
     def _bind(self) -> None:
@@ -170,13 +192,21 @@ class Panels:
         on(self.save, lambda client: SaveScenario(self.save_name.value, client), click=True)
         for name, inputs in self.finger_inputs.items():
             for field, handle in inputs.items():
-                on(handle, lambda client, name=name, field=field, handle=handle: EditScenario(("fingers", name, field), handle.value, client), typed=True)
+                on(
+                    handle,
+                    lambda client, name=name, field=field, handle=handle: EditScenario(("fingers", name, field), handle.value, client),
+                    typed=True,
+                )
         for key, handle in self.material.items():
             on(handle, lambda client, key=key, handle=handle: EditScenario(("material", key), float(handle.value), client), typed=True)
         for handle in (self.squeeze_kind, self.squeeze_depth, self.squeeze_f1, self.squeeze_f2):
             on(handle, lambda client: EditScenario(("squeeze",), self.squeeze_section(), client), typed=handle is not self.squeeze_kind)
         for handle in (self.adversary_kind, self.adversary_translation, self.adversary_f2):
-            on(handle, lambda client: EditScenario(("adversary",), self.adversary_section(), client), typed=handle is not self.adversary_kind)
+            on(
+                handle,
+                lambda client: EditScenario(("adversary",), self.adversary_section(), client),
+                typed=handle is not self.adversary_kind,
+            )
         for key, handle in self.pickup_tips.items():
             on(handle, lambda client, key=key, handle=handle: EditScenario(("fingers", key), float(handle.value), client), typed=True)
         for key, handle in self.pickup_plan.items():
@@ -302,14 +332,18 @@ class Panels:
     def show_frame(self, model: SceneModel, index: int, status: str) -> None:
         frame = model.frames[index]
         self.frame.value = index
-        self.frame_label.content = f"**{frame.label}**  \n{frame.phase}, parameter {frame.parameter * 1e3:.4g} mm, frame {index + 1} of {len(model.frames)}"
+        self.frame_label.content = (
+            f"**{frame.label}**  \n{frame.phase}, parameter {frame.parameter * 1e3:.4g} mm, frame {index + 1} of {len(model.frames)}"
+        )
         self.status.content = status
         self.events.content = event_table(model, index)
 
     def view_options(self) -> ViewOptions:
         return ViewOptions(
-            force_scale=float(self.force_scale.value), deformation_scale=float(self.deformation_scale.value),
-            show_outline=bool(self.outline.value), show_gizmos=bool(self.gizmos.value),
+            force_scale=float(self.force_scale.value),
+            deformation_scale=float(self.deformation_scale.value),
+            show_outline=bool(self.outline.value),
+            show_gizmos=bool(self.gizmos.value),
         )
 
     def set_running(self, running: bool) -> None:
@@ -335,7 +369,9 @@ def event_table(model: SceneModel, index: int) -> str:
     rows = ["| | # | frame | type | finger | node | p (mm) | phase |", "|---|---|---|---|---|---|---|---|"]
     for k, event in enumerate(model.events[:EVENT_ROWS_SHOWN]):
         mark = "▶" if event.frame == index else ""
-        rows.append(f"| {mark} | {k} | {event.frame} | {event.kind} | {event.finger} | {event.node} | {event.parameter * 1e3:.4g} | {event.phase} |")
+        rows.append(
+            f"| {mark} | {k} | {event.frame} | {event.kind} | {event.finger} | {event.node} | {event.parameter * 1e3:.4g} | {event.phase} |"
+        )
     if len(model.events) > EVENT_ROWS_SHOWN:
         rows.append(f"\n… and {len(model.events) - EVENT_ROWS_SHOWN} more")
     return "\n".join(rows)

@@ -49,7 +49,9 @@ def planar_tips(radii_m: dict[str, float], thickness_m: float) -> dict[str, TipS
 def aimed_pose(center_m: np.ndarray, target_m: np.ndarray) -> FingerPose:
     """A tip at `center_m` (2,) with its curved side turned towards `target_m` (2,)."""
     direction = np.asarray(target_m, dtype=float) - np.asarray(center_m, dtype=float)
-    return FingerPose(position_m=np.array([center_m[0], center_m[1], 0.0]), wxyz=rotation_about_z_wxyz(float(np.arctan2(direction[1], direction[0]))))
+    return FingerPose(
+        position_m=np.array([center_m[0], center_m[1], 0.0]), wxyz=rotation_about_z_wxyz(float(np.arctan2(direction[1], direction[0])))
+    )
 
 
 def model_from_frictional_result(result: FrictionalResult) -> SceneModel:
@@ -139,8 +141,14 @@ def model_from_scenario(scenario: Scenario, mesh: Mesh2D, placements: dict[str, 
     }
     frame = FrameView.unsolved(mesh.nodes, fingers, placements)
     return SceneModel(
-        geometry=geometry, tips=planar_tips(radii, thickness), frames=(frame,), events=(), trajectories_m={},
-        plots=None, status="not solved", reason="press Run",
+        geometry=geometry,
+        tips=planar_tips(radii, thickness),
+        frames=(frame,),
+        events=(),
+        trajectories_m={},
+        plots=None,
+        status="not solved",
+        reason="press Run",
     )
 
 
@@ -166,6 +174,12 @@ def model_from_fixed_contacts(result: FixedContactsResult, scenario: Scenario, m
     )
     reason = f"work {result.resistance.work:.3g} J" if result.resistance is not None else ""
     return SceneModel(
-        geometry=preview.geometry, tips=preview.tips, frames=(shown,), events=(), trajectories_m={},
-        plots=None, status=result.status, reason=reason,
+        geometry=preview.geometry,
+        tips=preview.tips,
+        frames=(shown,),
+        events=(),
+        trajectories_m={},
+        plots=None,
+        status=result.status,
+        reason=reason,
     )

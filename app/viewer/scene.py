@@ -77,30 +77,55 @@ class GraspScene:
                     handle.remove()
             self.tips, self.trajectories, self.gizmos, self.table, self.placement_markers = {}, {}, {}, None, {}
             self.surface = scene.add_mesh_simple(
-                "/object/surface", geometry.rest_vertices_m, geometry.faces, color=OBJECT_RGB,
-                cast_shadow=False, receive_shadow=False,
+                "/object/surface",
+                geometry.rest_vertices_m,
+                geometry.faces,
+                color=OBJECT_RGB,
+                cast_shadow=False,
+                receive_shadow=False,
             )
             self.surface.on_click(self._on_surface_click)
             self.edge = scene.add_line_segments(
-                "/object/edge", geometry.edge_segments_m(np.zeros((len(geometry.marker_nodes_m), 3))), colors=EDGE_RGB,
-                thickness=1.5, thickness_units="screen",
+                "/object/edge",
+                geometry.edge_segments_m(np.zeros((len(geometry.marker_nodes_m), 3))),
+                colors=EDGE_RGB,
+                thickness=1.5,
+                thickness_units="screen",
             )
             self.outline = scene.add_line_segments(
-                "/object/outline", geometry.edge_segments_m(np.zeros((len(geometry.marker_nodes_m), 3))), colors=OUTLINE_RGB, thickness=2.0,
-                thickness_units="screen", visible=options.show_outline,
+                "/object/outline",
+                geometry.edge_segments_m(np.zeros((len(geometry.marker_nodes_m), 3))),
+                colors=OUTLINE_RGB,
+                thickness=2.0,
+                thickness_units="screen",
+                visible=options.show_outline,
             )
             empty = np.zeros((0, 3), dtype=np.float32)
-            self.stick = scene.add_point_cloud("/contacts/stick", empty, colors=STICK_RGB, point_size=marker_size, point_shape="circle", precision="float32")
-            self.slide = scene.add_point_cloud("/contacts/slide", empty, colors=SLIDE_RGB, point_size=marker_size, point_shape="diamond", precision="float32")
+            self.stick = scene.add_point_cloud(
+                "/contacts/stick", empty, colors=STICK_RGB, point_size=marker_size, point_shape="circle", precision="float32"
+            )
+            self.slide = scene.add_point_cloud(
+                "/contacts/slide", empty, colors=SLIDE_RGB, point_size=marker_size, point_shape="diamond", precision="float32"
+            )
             shaft = 0.004 * geometry.size_m
             self.forces = scene.add_arrows(
-                "/forces", np.zeros((0, 2, 3), dtype=np.float32), colors=(0, 0, 0),
-                shaft_radius=shaft, head_radius=2.5 * shaft, head_length=6 * shaft,
+                "/forces",
+                np.zeros((0, 2, 3), dtype=np.float32),
+                colors=(0, 0, 0),
+                shaft_radius=shaft,
+                head_radius=2.5 * shaft,
+                head_length=6 * shaft,
             )
             self.tips = {
                 name: scene.add_mesh_simple(
-                    f"/fingers/{name}", tip.vertices_m, tip.faces, color=FINGER_RGB.get(name, FINGER_RGB["table"]),
-                    opacity=TIP_OPACITY, cast_shadow=False, receive_shadow=False, visible=False,
+                    f"/fingers/{name}",
+                    tip.vertices_m,
+                    tip.faces,
+                    color=FINGER_RGB.get(name, FINGER_RGB["table"]),
+                    opacity=TIP_OPACITY,
+                    cast_shadow=False,
+                    receive_shadow=False,
+                    visible=False,
                 )
                 for name, tip in model.tips.items()
             }
@@ -112,13 +137,22 @@ class GraspScene:
             for name, path in model.trajectories_m.items():
                 if len(path) >= 2:
                     self.trajectories[name] = scene.add_line_segments(
-                        f"/trajectories/{name}", self._trajectory_segments(name, path, options.deformation_scale),
-                        colors=ARROW_RGB.get(name, (0, 0, 0)), thickness=3.0, thickness_units="screen",
+                        f"/trajectories/{name}",
+                        self._trajectory_segments(name, path, options.deformation_scale),
+                        colors=ARROW_RGB.get(name, (0, 0, 0)),
+                        thickness=3.0,
+                        thickness_units="screen",
                     )
             if model.table_height_m is not None:
                 vertices, faces = table_slab(geometry.rest_vertices_m, model.table_height_m, 3 * geometry.size_m)
                 self.table = scene.add_mesh_simple(
-                    "/table", vertices, faces, color=TABLE_RGB, opacity=TIP_OPACITY, cast_shadow=False, receive_shadow=False,
+                    "/table",
+                    vertices,
+                    faces,
+                    color=TABLE_RGB,
+                    opacity=TIP_OPACITY,
+                    cast_shadow=False,
+                    receive_shadow=False,
                 )
             self.model = model
             self.show(0, options)
@@ -135,7 +169,10 @@ class GraspScene:
         with self.server.atomic():
             self.surface.vertices = geometry.surface_vertices_m(displacements)
             self.edge.points = geometry.edge_segments_m(displacements)
-            points = geometry.marker_positions_m(frame.contact_nodes, displacements) + geometry.standoff_m() * geometry.outward[frame.contact_nodes]
+            points = (
+                geometry.marker_positions_m(frame.contact_nodes, displacements)
+                + geometry.standoff_m() * geometry.outward[frame.contact_nodes]
+            )
             self.stick.points = points[~frame.contact_sliding]
             self.slide.points = points[frame.contact_sliding]
             scale = model.force_scale_m_per_n * options.force_scale
@@ -143,7 +180,8 @@ class GraspScene:
             forces = frame.contact_forces_n[loaded].astype(np.float32)
             self.forces.points = np.stack([points[loaded] - scale * forces, points[loaded]], axis=1)
             self.forces.colors = np.array(
-                [ARROW_RGB.get(name, (0, 0, 0)) for name, on in zip(frame.contact_finger, loaded) if on], dtype=np.uint8,
+                [ARROW_RGB.get(name, (0, 0, 0)) for name, on in zip(frame.contact_finger, loaded) if on],
+                dtype=np.uint8,
             ).reshape(-1, 3)
             self.outline.visible = options.show_outline
             for name, tip in self.tips.items():
@@ -180,8 +218,12 @@ class GraspScene:
                     self.placement_markers[name].points = point
                 else:
                     self.placement_markers[name] = scene.add_point_cloud(
-                        f"/placements/{name}", point, colors=FINGER_RGB.get(name, (0, 0, 0)), point_size=0.035 * size,
-                        point_shape="circle", precision="float32",
+                        f"/placements/{name}",
+                        point,
+                        colors=FINGER_RGB.get(name, (0, 0, 0)),
+                        point_size=0.035 * size,
+                        point_shape="circle",
+                        precision="float32",
                     )
             for name in set(self.placement_markers) - set(positions_m):
                 self.placement_markers.pop(name).remove()
@@ -191,7 +233,11 @@ class GraspScene:
             for name, position in positions_m.items():
                 if name not in self.gizmos:
                     gizmo = scene.add_transform_controls(
-                        f"/gizmos/{name}", scale=0.04 * size, disable_rotations=True, active_axes=(True, True, False), position=position,
+                        f"/gizmos/{name}",
+                        scale=0.04 * size,
+                        disable_rotations=True,
+                        active_axes=(True, True, False),
+                        position=position,
                         visible=show_gizmos,
                     )
                     gizmo.on_update(lambda event, name=name: self._on_gizmo_drag(name, event))

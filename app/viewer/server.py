@@ -73,8 +73,13 @@ class ViewerApp:
         labels = list(library.entries())
         preferred = f"example: {DEFAULT_EXAMPLE}"
         initial = (
-            f"file: {config.scenario}" if config.scenario is not None
-            else preferred if preferred in labels else labels[0] if labels else None
+            f"file: {config.scenario}"
+            if config.scenario is not None
+            else preferred
+            if preferred in labels
+            else labels[0]
+            if labels
+            else None
         )
         self.session.start(initial)
         if config.run_on_start and initial is not None:

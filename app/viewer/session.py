@@ -28,8 +28,23 @@ from app.solve import build_mesh, first_contacts
 from app.solve_pool import QueueFull, SolveFunction, SolveJob, SolveOutcome, SolvePool
 from app.viewer.camera import initial_view
 from app.viewer.commands import (
-    Barrier, Cancel, Command, DragPlacement, EditScenario, LoadScenario, PickOnSurface, Run, RunFinished, ShowResult,
-    RunProgress, SaveScenario, SelectFrame, SetView, StepEvent, Stop, TogglePlay,
+    Barrier,
+    Cancel,
+    Command,
+    DragPlacement,
+    EditScenario,
+    LoadScenario,
+    PickOnSurface,
+    Run,
+    RunFinished,
+    ShowResult,
+    RunProgress,
+    SaveScenario,
+    SelectFrame,
+    SetView,
+    StepEvent,
+    Stop,
+    TogglePlay,
 )
 from app.viewer.library import ScenarioLibrary, scenario_document
 from app.viewer.panels import Panels
@@ -48,8 +63,7 @@ class ViewerRun:
     """One Run on the solve pool; its progress (at most every `progress_interval_s`) and its one outcome
     come back to the session as `RunProgress` and `RunFinished` commands."""
 
-    def __init__(self, number: int, scenario: AnyScenario, submit: Callable[[Command], None],
-                 progress_interval_s: float = 0.1) -> None:
+    def __init__(self, number: int, scenario: AnyScenario, submit: Callable[[Command], None], progress_interval_s: float = 0.1) -> None:
         self.number = number
         self.scenario = scenario
         self._submit = submit
@@ -87,8 +101,7 @@ class ViewerSession:
     """Scenario, mesh, placements, shown model and frame, playback and the running solve; all written by the
     writer thread only (start() launches it). `solve` (default `app.solve.solve_result`) runs on `pool`."""
 
-    def __init__(self, server: viser.ViserServer, library: ScenarioLibrary, pool: SolvePool,
-                 solve: SolveFunction | None = None) -> None:
+    def __init__(self, server: viser.ViserServer, library: ScenarioLibrary, pool: SolvePool, solve: SolveFunction | None = None) -> None:
         self.server = server
         self.library = library
         self.pool = pool
@@ -424,8 +437,13 @@ class ViewerSession:
         model = self.model_of_result(outcome.result, job.scenario)
         self.edited_since_run = job.scenario != self.scenario
         self.show_model(model)
-        self.notify(None, "Solved", f"{model.status}: {model.reason} ({len(model.frames)} frames, {len(model.events)} events)",
-                    color="green", auto_close_seconds=5.0)
+        self.notify(
+            None,
+            "Solved",
+            f"{model.status}: {model.reason} ({len(model.frames)} frames, {len(model.events)} events)",
+            color="green",
+            auto_close_seconds=5.0,
+        )
 
     def model_of_result(self, result: Result, scenario: AnyScenario) -> SceneModel:
         if isinstance(result, FrictionalResult):
@@ -435,8 +453,9 @@ class ViewerSession:
         mesh = self.mesh if scenario.object == self.scenario.object else build_mesh(scenario.object)
         return model_from_fixed_contacts(result, scenario, mesh, first_contacts(scenario, mesh))
 
-    def notify(self, client: viser.ClientHandle | None, title: str, body: str, *, color: str | None = None,
-               auto_close_seconds: float | None = 8.0) -> None:
+    def notify(
+        self, client: viser.ClientHandle | None, title: str, body: str, *, color: str | None = None, auto_close_seconds: float | None = 8.0
+    ) -> None:
         """A notification on `client`'s tab, or on every tab when client is None."""
         targets = [client] if client is not None else list(self.server.get_clients().values())
         for target in targets:

@@ -107,7 +107,8 @@ def pickup_frame_view(frame: PickupFrame, aims: dict[str, np.ndarray], label: st
         displacements_m=np.asarray(frame.displacements, dtype=float),
         fingers={
             name: FingerPose(position_m=np.asarray(body.position, dtype=float), wxyz=aims[name])
-            for name, body in frame.bodies.items() if name in aims
+            for name, body in frame.bodies.items()
+            if name in aims
         },
         contact_nodes=np.array([c.node for _, c in contacts], dtype=np.int64),
         contact_finger=tuple(name for name, _ in contacts),
@@ -198,6 +199,13 @@ def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D, table_hei
         planned[name] = np.array([start, start + plan.max_depth * velocities[name]], dtype=np.float32)
     frame = FrameView.unsolved(mesh.nodes, fingers, placements)
     return SceneModel(
-        geometry=geometry, tips={name: hemisphere_tip(radius) for name in fingers}, frames=(frame,), events=(),
-        trajectories_m=planned, plots=None, status="not solved", reason="press Run", table_height_m=table_height_m,
+        geometry=geometry,
+        tips={name: hemisphere_tip(radius) for name in fingers},
+        frames=(frame,),
+        events=(),
+        trajectories_m=planned,
+        plots=None,
+        status="not solved",
+        reason="press Run",
+        table_height_m=table_height_m,
     )

@@ -93,7 +93,12 @@ def distance_to_segment_mm(point: CobraPose, start: CobraPose, end: CobraPose) -
 
 
 def cart_line_outcome(
-    request: CartLineRequest, reply_code: int, reply: CartLineReply, facts: AdeptFacts, *, link_lost: object = None,
+    request: CartLineRequest,
+    reply_code: int,
+    reply: CartLineReply,
+    facts: AdeptFacts,
+    *,
+    link_lost: object = None,
 ) -> CobraPose:
     """The pose a CART_LINE reached, or its typed error (``link_lost``: why SYSTEM was lost, if it was)."""
     what = f"CART_LINE {request.seq}"
@@ -117,8 +122,9 @@ def check_goal(request: CartLineRequest, reached: CobraPose, tolerance_mm: float
         return
     miss = math.dist(reached.as_tuple()[:3], request.pose.as_tuple()[:3])
     if miss > tolerance_mm:
-        raise GoalMissed(DEVICE, f"CART_LINE {request.seq} reached {reached}, {miss:.2f} mm from its goal "
-                                 f"(tolerance {tolerance_mm:.2f} mm)")
+        raise GoalMissed(
+            DEVICE, f"CART_LINE {request.seq} reached {reached}, {miss:.2f} mm from its goal (tolerance {tolerance_mm:.2f} mm)"
+        )
 
 
 class AdeptCobra:
@@ -132,7 +138,12 @@ class AdeptCobra:
     """
 
     def __init__(
-        self, motion: Transport, system: Transport, facts: AdeptFacts, *, heartbeat: bool = True,
+        self,
+        motion: Transport,
+        system: Transport,
+        facts: AdeptFacts,
+        *,
+        heartbeat: bool = True,
         reconnect_system: Callable[[], Transport] | None = None,
     ) -> None:
         self.motion = motion
@@ -155,7 +166,13 @@ class AdeptCobra:
 
     # --- system connection --------------------------------------------------------------------
     def _system_call(
-        self, frame: Frame, what: str, timeout_s: float | None = None, *, stop: bool = False, read_only: bool = False,
+        self,
+        frame: Frame,
+        what: str,
+        timeout_s: float | None = None,
+        *,
+        stop: bool = False,
+        read_only: bool = False,
     ) -> Frame:
         with self._system_lock:
             if self.system.closed:
@@ -181,8 +198,7 @@ class AdeptCobra:
     def _check_reply(self, reply: Frame, msg_type: int, what: str) -> None:
         if reply.msg_type != msg_type or reply.comm_type != CommType.SERVICE_REPLY:
             raise ProtocolError(
-                DEVICE, f"{what}: reply has msg_type {reply.msg_type}, comm_type {reply.comm_type}; "
-                f"expected {msg_type} SERVICE_REPLY"
+                DEVICE, f"{what}: reply has msg_type {reply.msg_type}, comm_type {reply.comm_type}; expected {msg_type} SERVICE_REPLY"
             )
         if reply.reply_code not in (ReplyCode.SUCCESS, ReplyCode.FAILURE):
             raise ProtocolError(DEVICE, f"{what}: reply code {reply.reply_code} is neither SUCCESS nor FAILURE")
@@ -287,13 +303,18 @@ class AdeptCobra:
         age = math.inf if last is None else time.monotonic() - last
         if age > fresh_for_s:
             raise HeartbeatLost(
-                DEVICE, f"{what} refused: last SYSTEM reply {age:.2f} s ago, the watchdog may have braked "
-                f"(fresh for {fresh_for_s:.2f} s)"
+                DEVICE, f"{what} refused: last SYSTEM reply {age:.2f} s ago, the watchdog may have braked (fresh for {fresh_for_s:.2f} s)"
             )
 
     # --- motion connection --------------------------------------------------------------------
     def move_line(
-        self, pose: CobraPose, speed_mm_s: float, accel_pct: float, timeout_s: float, *, tolerance_mm: float | None = None,
+        self,
+        pose: CobraPose,
+        speed_mm_s: float,
+        accel_pct: float,
+        timeout_s: float,
+        *,
+        tolerance_mm: float | None = None,
     ) -> CobraPose:
         """Straight-line move of the flange; blocks until the V+ server reports the motion ended.
 
@@ -353,8 +374,9 @@ class AdeptCobra:
         except DeviceError as exc:
             log.warning("adept: no reply to the deviated CART_LINE %d after the stop: %s", request.seq, exc)
         raise PathDeviation(
-            DEVICE, f"CART_LINE {request.seq} left its line from {start} to {request.pose} by {deviation:.2f} mm "
-            f"(tolerance {tolerance_mm:.2f} mm) at {now}; stopped"
+            DEVICE,
+            f"CART_LINE {request.seq} left its line from {start} to {request.pose} by {deviation:.2f} mm "
+            f"(tolerance {tolerance_mm:.2f} mm) at {now}; stopped",
         )
 
     def _read_cart_line_reply(self, seq: int) -> Frame:

@@ -231,7 +231,8 @@ class AdeptEmulator:
     def frames_received(self, connection: str, msg_type: int | None = None, *, after_s: float = 0.0) -> list[ReceivedFrame]:
         """Frames received on ``connection`` ("motion" or "system"), optionally of one type, since ``after_s``."""
         return [
-            r for r in list(self.received)
+            r
+            for r in list(self.received)
             if r.connection == connection and r.time_monotonic_s >= after_s and (msg_type is None or r.frame.msg_type == msg_type)
         ]
 
@@ -245,7 +246,8 @@ class AdeptEmulator:
 
     def stops_received(self, *, after_s: float = 0.0) -> list[ReceivedFrame]:
         return [
-            r for r in self.frames_received("system", MsgType.JOINT_TRAJ_PT, after_s=after_s)
+            r
+            for r in self.frames_received("system", MsgType.JOINT_TRAJ_PT, after_s=after_s)
             if len(r.frame.body) == 52 and self.codec.parse_joint_traj_pt_seq(r.frame.body) == STOP_TRAJECTORY_SEQ
         ]
 
@@ -282,8 +284,14 @@ class AdeptEmulator:
 
     # --- faults -------------------------------------------------------------------------------
     def inject(
-        self, fault: AdeptFault, *, after_moves: int = 0, result: int = RESULT_UNREACHABLE, mm: float = 0.0,
-        duration_s: float = 0.0, at_once: bool = False,
+        self,
+        fault: AdeptFault,
+        *,
+        after_moves: int = 0,
+        result: int = RESULT_UNREACHABLE,
+        mm: float = 0.0,
+        duration_s: float = 0.0,
+        at_once: bool = False,
     ) -> None:
         """Trigger ``fault`` on the CART_LINE request that follows ``after_moves`` more requests.
 
@@ -375,7 +383,13 @@ class AdeptEmulator:
         fields = [int.from_bytes(rest[i : i + 4], self.facts.byte_order, signed=True) for i in (0, 4, 8)]
         frame = Frame(fields[0], fields[1], fields[2], rest[HEADER_BYTES:])
         self.received.append(ReceivedFrame(time.monotonic(), connection.name, frame, connection.clients_accepted))
-        log.info("adept emulator received on %s: type %d comm %d, %d body bytes", connection.name, frame.msg_type, frame.comm_type, len(frame.body))
+        log.info(
+            "adept emulator received on %s: type %d comm %d, %d body bytes",
+            connection.name,
+            frame.msg_type,
+            frame.comm_type,
+            len(frame.body),
+        )
         return frame
 
     def _send(self, client: socket.socket, data: bytes) -> None:

@@ -140,7 +140,9 @@ class Codec:
     def status_request(self) -> Frame:
         return Frame(MsgType.STATUS, CommType.SERVICE_REQUEST, ReplyCode.INVALID)
 
-    def joint_traj_pt_body(self, seq: int, joints: tuple[float, ...] = (0.0,) * JOINT_COUNT, velocity: float = 0.0, duration_s: float = 0.0) -> bytes:
+    def joint_traj_pt_body(
+        self, seq: int, joints: tuple[float, ...] = (0.0,) * JOINT_COUNT, velocity: float = 0.0, duration_s: float = 0.0
+    ) -> bytes:
         return self._pack("i10fff", seq, *joints, velocity, duration_s)
 
     def stop_request(self) -> Frame:
@@ -151,8 +153,14 @@ class Codec:
 
     def status_body(self, status: RobotStatus) -> bytes:
         return self._pack(
-            "7i", status.drives_powered, status.e_stopped, status.error_code, status.in_error,
-            status.in_motion, status.mode, status.motion_possible,
+            "7i",
+            status.drives_powered,
+            status.e_stopped,
+            status.error_code,
+            status.in_error,
+            status.in_motion,
+            status.mode,
+            status.motion_possible,
         )
 
     def parse_status(self, body: bytes) -> RobotStatus:

@@ -24,7 +24,13 @@ import threading
 from dataclasses import dataclass
 
 from hardware.errors import (
-    BarrettHandError, DeviceError, DeviceLimitError, LinkError, MotionStopped, ProtocolError, StopEngaged,
+    BarrettHandError,
+    DeviceError,
+    DeviceLimitError,
+    LinkError,
+    MotionStopped,
+    ProtocolError,
+    StopEngaged,
 )
 from hardware.facts import BarrettFacts
 from hardware.transport import Transport
@@ -222,9 +228,7 @@ class BarrettHand:
     def set_velocity(self, close_velocity: int, open_velocity: int) -> None:
         for name, value in (("MCV", close_velocity), ("MOV", open_velocity)):
             if not self.facts.velocity_min <= value <= self.facts.velocity_max:
-                raise DeviceLimitError(
-                    DEVICE, f"{name} {value} outside [{self.facts.velocity_min}, {self.facts.velocity_max}]"
-                )
+                raise DeviceLimitError(DEVICE, f"{name} {value} outside [{self.facts.velocity_min}, {self.facts.velocity_max}]")
             self.set_property(name, value)
 
     def set_strain_limit(self, hsg: int) -> None:

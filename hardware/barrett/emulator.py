@@ -489,7 +489,12 @@ class BarrettEmulator:
 
     # --- motion -------------------------------------------------------------------------------
     def _start_motion(
-        self, command: str, motors: list[str], targets: dict[str, int], duration_s: float, initialize: bool = False,
+        self,
+        command: str,
+        motors: list[str],
+        targets: dict[str, int],
+        duration_s: float,
+        initialize: bool = False,
     ) -> None:
         for key in motors:
             motor = self.motors[key]
@@ -525,10 +530,16 @@ class BarrettEmulator:
             self.motors[key].P = round(start + (target - start) * fraction)
             if motion.initialize and not stopped:
                 self.motors[key].initialized = True
-        self.motions.append(MotionRecord(
-            motion.command, motion.start_s, time.monotonic(), dict(motion.start_counts),
-            {key: self.motors[key].P for key in motion.target_counts}, stopped,
-        ))
+        self.motions.append(
+            MotionRecord(
+                motion.command,
+                motion.start_s,
+                time.monotonic(),
+                dict(motion.start_counts),
+                {key: self.motors[key].P for key in motion.target_counts},
+                stopped,
+            )
+        )
         self._motion = None
         self._reply(None)
         for index, line in enumerate(motion.deferred_lines):

@@ -22,7 +22,7 @@ TIME_SCALE = 20.0
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--robot-address", default=None, help="host of the Cobra's V+ server: enables real-device tests")
     parser.addoption("--hand-port", default=None, help="serial port of the Barrett Hand: enables real-device tests")
-    parser.addoption("--rig", default=None, help="the real rig's calibration file (purpose = \"real\"): required by real-device tests")
+    parser.addoption("--rig", default=None, help='the real rig\'s calibration file (purpose = "real"): required by real-device tests')
 
 
 @pytest.fixture(scope="session")
@@ -47,8 +47,14 @@ def small_paths(f1=SMALL_F1, f2=SMALL_F2) -> FingertipPaths:
     """F1's and F2's tip centres (m) at frames 0, 1, ... with parameters evenly from 0 to 1; by default two
     intervals: F1 advances 4 mm along scene x, F2 advances 5 mm toward it along its axis."""
     count = len(f1)
-    return FingertipPaths(f1_m=np.array(f1, dtype=float), f2_m=np.array(f2, dtype=float), frames=tuple(range(count)),
-                          phases=("squeeze",) * count, parameters=tuple(k / (count - 1) for k in range(count)), motion="planar")
+    return FingertipPaths(
+        f1_m=np.array(f1, dtype=float),
+        f2_m=np.array(f2, dtype=float),
+        frames=tuple(range(count)),
+        phases=("squeeze",) * count,
+        parameters=tuple(k / (count - 1) for k in range(count)),
+        motion="planar",
+    )
 
 
 def small_result() -> dict:
@@ -56,24 +62,41 @@ def small_result() -> dict:
     a one-triangle sheet, one frame per point, no contacts and no events."""
     nodes = [(0.0, 0.05), (0.01, 0.05), (0.0, 0.06)]
     frames = [
-        FrictionalFrame(phase="squeeze", parameter=k / (len(SMALL_F1) - 1), events=[], displacements=[(0.0, 0.0)] * len(nodes),
-                        bodies={"F1": PlanarBody(position=a, contacts=[], force=(0.0, 0.0)),
-                                "F2": PlanarBody(position=b, contacts=[], force=(0.0, 0.0))},
-                        work={"F1": 0.0, "F2": 0.0})
+        FrictionalFrame(
+            phase="squeeze",
+            parameter=k / (len(SMALL_F1) - 1),
+            events=[],
+            displacements=[(0.0, 0.0)] * len(nodes),
+            bodies={
+                "F1": PlanarBody(position=a, contacts=[], force=(0.0, 0.0)),
+                "F2": PlanarBody(position=b, contacts=[], force=(0.0, 0.0)),
+            },
+            work={"F1": 0.0, "F2": 0.0},
+        )
         for k, (a, b) in enumerate(zip(SMALL_F1, SMALL_F2))
     ]
     counts = EventCounts(A=0, B=0, C=0, D=0)
     work = {"F1": 0.0, "F2": 0.0}
     translations = {name: tuple(np.subtract(path[-1], path[0])) for name, path in (("F1", SMALL_F1), ("F2", SMALL_F2))}
     return FrictionalResult(
-        analysis="frictional", name="small", status="completed", reason="squeeze completed",
+        analysis="frictional",
+        name="small",
+        status="completed",
+        reason="squeeze completed",
         mesh=PlanarMesh(nodes=nodes, triangles=[(0, 1, 2)], boundary=[0, 1, 2]),
         material=Material(E=2.0e5, nu=0.3, thickness=0.01),
         fingers={name: PlacedFinger(node=k, tip_radius=0.02, mu=0.4) for k, name in enumerate(("F1", "F2"))},
-        events=[], frames=frames, trajectories={"F1": list(SMALL_F1), "F2": list(SMALL_F2)},
-        phases={"squeeze": FrictionalPhase(parameter_range=(0.0, 1.0), counts=counts, work=work, translations=translations,
-                                           force_along_translation={})},
-        work=work, counts=counts, force_along_translation={},
+        events=[],
+        frames=frames,
+        trajectories={"F1": list(SMALL_F1), "F2": list(SMALL_F2)},
+        phases={
+            "squeeze": FrictionalPhase(
+                parameter_range=(0.0, 1.0), counts=counts, work=work, translations=translations, force_along_translation={}
+            )
+        },
+        work=work,
+        counts=counts,
+        force_along_translation={},
     ).model_dump(mode="json")
 
 

@@ -29,15 +29,15 @@ from hardware.errors import (
 )
 from hardware.expected_protocol import ExpectedProtocolTransport, expected_protocol
 
-PING_REQUEST = bytes.fromhex("0c000000" "01000000" "02000000" "00000000")
-PING_REPLY = bytes.fromhex("0c000000" "01000000" "03000000" "01000000")
-STOP_REQUEST = bytes.fromhex("40000000" "0b000000" "02000000" "00000000" "fcffffff") + bytes(48)
-STOP_REPLY = bytes.fromhex("40000000" "0b000000" "03000000" "01000000" "fcffffff") + bytes(48)
-BRAKE_RESET_REQUEST = bytes.fromhex("0c000000" "b3040000" "02000000" "00000000")
-BRAKE_RESET_REPLY = bytes.fromhex("0c000000" "b3040000" "03000000" "01000000")
-BRAKE_RESET_REFUSED = bytes.fromhex("0c000000" "b3040000" "03000000" "02000000")
-POSE_REQUEST = bytes.fromhex("0c000000" "b2040000" "02000000" "00000000")
-STATUS_REQUEST = bytes.fromhex("0c000000" "0d000000" "02000000" "00000000")
+PING_REQUEST = bytes.fromhex("0c000000010000000200000000000000")
+PING_REPLY = bytes.fromhex("0c000000010000000300000001000000")
+STOP_REQUEST = bytes.fromhex("400000000b0000000200000000000000fcffffff") + bytes(48)
+STOP_REPLY = bytes.fromhex("400000000b0000000300000001000000fcffffff") + bytes(48)
+BRAKE_RESET_REQUEST = bytes.fromhex("0c000000b30400000200000000000000")
+BRAKE_RESET_REPLY = bytes.fromhex("0c000000b30400000300000001000000")
+BRAKE_RESET_REFUSED = bytes.fromhex("0c000000b30400000300000002000000")
+POSE_REQUEST = bytes.fromhex("0c000000b20400000200000000000000")
+STATUS_REQUEST = bytes.fromhex("0c0000000d0000000200000000000000")
 POSE = CobraPose(402.0, 0.0, 200.0, 0.0, 180.0, 0.0)
 READY = RobotStatus(drives_powered=1, e_stopped=0, error_code=0, in_error=0, in_motion=0, mode=2, motion_possible=1)
 # A move is written only after a fresh SYSTEM reply: each move below follows a PING.
@@ -64,7 +64,15 @@ def fresh_arm(motion, system, facts) -> AdeptCobra:
 
 
 def status_reply(status: RobotStatus) -> bytes:
-    fields = (status.drives_powered, status.e_stopped, status.error_code, status.in_error, status.in_motion, status.mode, status.motion_possible)
+    fields = (
+        status.drives_powered,
+        status.e_stopped,
+        status.error_code,
+        status.in_error,
+        status.in_motion,
+        status.mode,
+        status.motion_possible,
+    )
     return struct.pack("<iiii", 40, 13, 3, 1) + struct.pack("<7i", *fields)
 
 
@@ -87,7 +95,7 @@ def test_stop_request_is_seq_minus_4_with_length_64(facts):
 
 
 def test_status_request_and_reply(facts):
-    request = bytes.fromhex("0c000000" "0d000000" "02000000" "00000000")
+    request = bytes.fromhex("0c0000000d0000000200000000000000")
     reply = struct.pack("<iiii", 40, 13, 3, 1) + struct.pack("<7i", 1, 0, 0, 0, 1, 2, 1)
     with expected_protocol([]) as motion, expected_protocol([(request, reply)]) as system:
         status = arm(motion, system, facts).status()
@@ -104,7 +112,12 @@ def test_cart_line_exchange_returns_reached_pose(facts):
 
 @pytest.mark.parametrize(
     ("result", "error", "text"),
-    [(1, AdeptFailure, "not reachable"), (2, MotionStopped, "stopped"), (3, EmergencyStop, "emergency stop"), (9, AdeptFailure, "no meaning")],
+    [
+        (1, AdeptFailure, "not reachable"),
+        (2, MotionStopped, "stopped"),
+        (3, EmergencyStop, "emergency stop"),
+        (9, AdeptFailure, "no meaning"),
+    ],
 )
 def test_failure_results_raise_typed_errors(facts, result, error, text):
     script = [(cart_line_request_bytes(0, POSE, 6.5, 50.0), cart_line_reply_bytes(0, 2, result, POSE))]
@@ -143,7 +156,7 @@ def test_codec_round_trips_in_both_byte_orders(facts):
         with expected_protocol([(None, codec.encode(frame))]) as transport:
             parsed = codec.read_frame(transport, 0.1)
         assert parsed == frame and codec.parse_cart_line_reply(parsed.body) == reply
-    assert Codec("big", 1201, 1202, 1203).encode(Frame(1, 2, 0)) == bytes.fromhex("0000000c" "00000001" "00000002" "00000000")
+    assert Codec("big", 1201, 1202, 1203).encode(Frame(1, 2, 0)) == bytes.fromhex("0000000c000000010000000200000000")
 
 
 def test_brake_reset_frames_are_exact(facts):
@@ -203,7 +216,10 @@ def test_require_ready_reads_status_and_names_problems(facts):
         ({"in_motion": 1}, ["arm already in motion"]),
         ({"motion_possible": 0}, ["brake latched (BRAKE_RESET needed)"]),
         ({"drives_powered": -1, "mode": -1, "motion_possible": -1}, ["drive power unknown", "mode unknown", "motion possible unknown"]),
-        ({"e_stopped": -1, "in_error": -1, "in_motion": -1}, ["e-stop state unknown", "controller error state unknown", "motion state unknown"]),
+        (
+            {"e_stopped": -1, "in_error": -1, "in_motion": -1},
+            ["e-stop state unknown", "controller error state unknown", "motion state unknown"],
+        ),
     ],
 )
 def test_readiness_problems(changes, reasons):

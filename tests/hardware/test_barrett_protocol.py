@@ -78,12 +78,15 @@ class PacedProtocol(ExpectedProtocolTransport):
 LIMITS = [(b"2FGET OT\r", b"2FGET OT\n\r0\n\r=> "), (b"2FGET CT\r", b"2FGET CT\n\r17800\n\r=> ")]
 
 
-@pytest.mark.parametrize("after_stop", [
-    pytest.param(b"\n\r=> 2T\n\r=> ", id="echo-after-the-motion"),
-    pytest.param(b"2T\n\r=> \n\r=> ", id="echo-at-once"),
-    pytest.param(b"2T\n\rERR 16\n\r=> \n\r=> ", id="echo-at-once-and-err-16"),
-    pytest.param(b"\n\r2T=> \n\r=> ", id="echo-inside-the-reply"),
-])
+@pytest.mark.parametrize(
+    "after_stop",
+    [
+        pytest.param(b"\n\r=> 2T\n\r=> ", id="echo-after-the-motion"),
+        pytest.param(b"2T\n\r=> \n\r=> ", id="echo-at-once"),
+        pytest.param(b"2T\n\rERR 16\n\r=> \n\r=> ", id="echo-at-once-and-err-16"),
+        pytest.param(b"\n\r2T=> \n\r=> ", id="echo-inside-the-reply"),
+    ],
+)
 def test_stop_during_a_move_accepts_the_stop_echo_wherever_it_lands(facts, after_stop):
     script = [
         *LIMITS,

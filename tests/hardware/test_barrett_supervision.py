@@ -33,13 +33,20 @@ def barrett_facts(facts):
 
 @contextmanager
 def rig(
-    barrett_facts, gate: MotionGate | None = None, **emulator_options,
+    barrett_facts,
+    gate: MotionGate | None = None,
+    **emulator_options,
 ) -> Iterator[tuple[BarrettEmulator, BarrettHand, Recorder]]:
     recorder = Recorder()
     with BarrettEmulator(barrett_facts, time_scale=1.0, **emulator_options) as emulator:
         transport = SerialTransport(
-            emulator.slave_path, baud=barrett_facts.baud, bytesize=barrett_facts.bytesize,
-            parity=barrett_facts.parity, stopbits=barrett_facts.stopbits, recorder=recorder, gate=gate,
+            emulator.slave_path,
+            baud=barrett_facts.baud,
+            bytesize=barrett_facts.bytesize,
+            parity=barrett_facts.parity,
+            stopbits=barrett_facts.stopbits,
+            recorder=recorder,
+            gate=gate,
         )
         hand = BarrettHand(transport, barrett_facts, motor="2")
         try:

@@ -30,8 +30,15 @@ def read_from(calibration, facts, *, arm_pose=None, finger_counts=None):
 
 
 def read(calibration, facts, adept, barrett):
-    with real_devices(calibration, facts, Recorder(), adept_host="127.0.0.1", barrett_port=barrett.slave_path,
-                      motion_port=adept.motion_port, system_port=adept.system_port) as (arm, finger):
+    with real_devices(
+        calibration,
+        facts,
+        Recorder(),
+        adept_host="127.0.0.1",
+        barrett_port=barrett.slave_path,
+        motion_port=adept.motion_port,
+        system_port=adept.system_port,
+    ) as (arm, finger):
         return read_rig(arm, finger, calibration, facts)
 
 
@@ -61,7 +68,10 @@ def test_reading_the_rig_at_home_makes_read_only_exchanges(calibration, facts):
     assert reading.status is not None and reading.status.drives_powered == 1 and reading.status.mode == 2
     assert reading.pose.as_tuple()[:3] == pytest.approx(calibration.home.flange_base_mm, abs=1e-3)
     assert (reading.finger_counts, reading.finger_open_counts, reading.finger_close_counts) == (
-        calibration.home.finger_counts, 0, facts.barrett.finger_counts_max)
+        calibration.home.finger_counts,
+        0,
+        facts.barrett.finger_counts_max,
+    )
     assert any(line.startswith("arm status: drives powered yes, e-stop no") for line in reading.lines())
     assert not reading.brake_latched
 
@@ -92,8 +102,7 @@ def test_reading_names_an_arm_and_a_finger_away_from_home_and_an_e_stop(calibrat
 def test_two_dry_runs_send_the_plans_frames_byte_for_byte(calibration, facts):
     plan = compile_plan(Trajectory.from_paths(small_paths(), speed_m_s=0.01), calibration, facts)
     home = calibration.home.arm_pose(facts)
-    runs = [planned_frames(plan, calibration, facts, arm_pose=home, finger_counts=calibration.home.finger_counts)
-            for _ in range(2)]
+    runs = [planned_frames(plan, calibration, facts, arm_pose=home, finger_counts=calibration.home.finger_counts) for _ in range(2)]
     assert all(run.failure is None for run in runs)
     assert compare_command_frames(runs[0].records, runs[1].records, facts=facts) == []
     streams = {(f.device, f.direction) for f in runs[0].command_frames()}
@@ -101,8 +110,7 @@ def test_two_dry_runs_send_the_plans_frames_byte_for_byte(calibration, facts):
     lines = [struct.unpack("<i6fffi", f.data[16:]) for f in runs[0].sent() if f.device == "adept.motion"]
     planned = [s.cobra for s in plan.steps if s.cobra is not None]
     assert [line[0] for line in lines] == list(range(len(planned)))
-    assert [v for line in lines for v in line[1:4]] == pytest.approx(
-        [v for m in planned for v in m.target.as_tuple()[:3]], abs=1e-3)
+    assert [v for line in lines for v in line[1:4]] == pytest.approx([v for m in planned for v in m.target.as_tuple()[:3]], abs=1e-3)
     assert [line[7] for line in lines] == pytest.approx([m.speed_mm_s for m in planned], abs=1e-4)
     sent = [f.data for f in runs[0].sent() if f.device == "barrett"]
     assert b"2M 10950\r" in sent and b"2FSET HSG 180\r" in sent

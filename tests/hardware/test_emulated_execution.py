@@ -56,8 +56,13 @@ REAL_TIME = ExecutorSettings(time_scale=1.0, reply_margin_s=1.0, stop_join_timeo
 def devices(calibration, facts, adept_emulator, barrett_emulator, recorder):
     """Both drivers on the emulators, the hand initialised (HI, then home) as an operator would."""
     with real_devices(
-        calibration, facts, recorder, adept_host="127.0.0.1", barrett_port=barrett_emulator.slave_path,
-        motion_port=adept_emulator.motion_port, system_port=adept_emulator.system_port,
+        calibration,
+        facts,
+        recorder,
+        adept_host="127.0.0.1",
+        barrett_port=barrett_emulator.slave_path,
+        motion_port=adept_emulator.motion_port,
+        system_port=adept_emulator.system_port,
     ) as (arm, hand):
         Executor(arm, hand, calibration, facts, recorder, FAST).initialize_hand()
         yield arm, hand
@@ -295,12 +300,22 @@ def test_a_staged_finger_move_keeps_the_arms_time_at_real_speed(near_home, facts
     with devices(near_home, facts, adept_emulator, barrett_emulator, recorder) as (arm, hand):
         at_real_speed(adept_emulator, barrett_emulator)
         Executor(arm, hand, near_home, facts, recorder, REAL_TIME).run(plan)
-    (arm_line,) = [m for m in adept_emulator.moves_received() if m.pose.x_mm == pytest.approx(segment.cobra.target.x_mm, abs=1e-3)
-                   and m.speed_mm_s == pytest.approx(segment.cobra.speed_mm_s, rel=1e-6)]
-    arm_started = next(r.time_monotonic_s for r in adept_emulator.frames_received("motion", facts.adept.cart_line_msg_type)
-                       if adept_emulator.codec.parse_cart_line_request(r.frame.body).seq == arm_line.seq)
-    stages = [m for m in barrett_emulator.motions if m.command.startswith("2M ") and int(m.command.split()[1]) in move.stage_targets()
-              and m.start_s >= arm_started - 0.05]
+    (arm_line,) = [
+        m
+        for m in adept_emulator.moves_received()
+        if m.pose.x_mm == pytest.approx(segment.cobra.target.x_mm, abs=1e-3)
+        and m.speed_mm_s == pytest.approx(segment.cobra.speed_mm_s, rel=1e-6)
+    ]
+    arm_started = next(
+        r.time_monotonic_s
+        for r in adept_emulator.frames_received("motion", facts.adept.cart_line_msg_type)
+        if adept_emulator.codec.parse_cart_line_request(r.frame.body).seq == arm_line.seq
+    )
+    stages = [
+        m
+        for m in barrett_emulator.motions
+        if m.command.startswith("2M ") and int(m.command.split()[1]) in move.stage_targets() and m.start_s >= arm_started - 0.05
+    ]
     assert [int(m.command.split()[1]) for m in stages] == list(move.stage_targets())
     allowed = near_home.limits.sync_tolerance_for(segment.cobra.duration_s)
     for k, stage in enumerate(stages):

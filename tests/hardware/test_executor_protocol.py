@@ -38,8 +38,12 @@ APPROACH_MM_S = 20.0
 LATCHED = READY.__class__(**{**READY.__dict__, "motion_possible": 0})
 
 # STATUS (ready but for the brake latch a disconnect left), BRAKE_RESET, STATUS again, the start pose.
-READINESS = [(STATUS_REQUEST, status_reply(LATCHED)), (BRAKE_RESET_REQUEST, BRAKE_RESET_REPLY),
-             (STATUS_REQUEST, status_reply(READY)), (POSE_REQUEST, pose_reply(HOME))]
+READINESS = [
+    (STATUS_REQUEST, status_reply(LATCHED)),
+    (BRAKE_RESET_REQUEST, BRAKE_RESET_REPLY),
+    (STATUS_REQUEST, status_reply(READY)),
+    (POSE_REQUEST, pose_reply(HOME)),
+]
 
 
 def hand_pair(command: str, output: str = "") -> tuple[bytes, bytes]:
@@ -47,24 +51,30 @@ def hand_pair(command: str, output: str = "") -> tuple[bytes, bytes]:
     return (f"{command}\r".encode(), f"{command}{body}\n\r=> ".encode())
 
 
-HAND_SETUP = [hand_pair("2FGET P", "300"), hand_pair("2FGET OT", "0"), hand_pair("2FGET CT", "17800"),
-              hand_pair("2FSET HSG 180")]
+HAND_SETUP = [hand_pair("2FGET P", "300"), hand_pair("2FGET OT", "0"), hand_pair("2FGET CT", "17800"), hand_pair("2FSET HSG 180")]
 
 
 def hand_move(velocity: int, counts: int, reached: int) -> list[tuple[bytes, bytes]]:
-    return [hand_pair(f"2FSET MCV {velocity}"), hand_pair(f"2FSET MOV {velocity}"), hand_pair(f"2M {counts}"),
-            hand_pair("2FGET P", str(reached))]
+    return [
+        hand_pair(f"2FSET MCV {velocity}"),
+        hand_pair(f"2FSET MOV {velocity}"),
+        hand_pair(f"2M {counts}"),
+        hand_pair("2FGET P", str(reached)),
+    ]
 
 
 FINGER_TO_START = hand_move(31, 9300, 9300)
 
 
-def arm_line(seq: int, start: CobraPose, target: CobraPose, speed: float, reached: CobraPose | None = None,
-             result: int = 0) -> tuple[list, list]:
+def arm_line(
+    seq: int, start: CobraPose, target: CobraPose, speed: float, reached: CobraPose | None = None, result: int = 0
+) -> tuple[list, list]:
     """A supervised line: the start pose read on SYSTEM, the CART_LINE and its reply on MOTION."""
     code = 1 if result == 0 else 2
-    return ([(POSE_REQUEST, pose_reply(start))],
-            [(cart_line_request_bytes(seq, target, speed, 50.0), cart_line_reply_bytes(seq, code, result, reached or target))])
+    return (
+        [(POSE_REQUEST, pose_reply(start))],
+        [(cart_line_request_bytes(seq, target, speed, 50.0), cart_line_reply_bytes(seq, code, result, reached or target))],
+    )
 
 
 def trajectory(f1_end: list[float], f2_end: list[float]) -> Trajectory:
@@ -91,8 +101,12 @@ def run(calibration, facts, motion_script, system_script, hand_script, traj):
 def test_approved_plan_exchange(calibration, facts):
     """Readiness and brake reset, start check, limits, the finger to its start, the descent, the
     segment (both devices), release, rise and return home: each byte as the devices see it."""
-    lines = [arm_line(0, HOME, START, APPROACH_MM_S), arm_line(1, START, END, 8.0), arm_line(2, END, ABOVE_END, APPROACH_MM_S),
-             arm_line(3, ABOVE_END, HOME, APPROACH_MM_S)]
+    lines = [
+        arm_line(0, HOME, START, APPROACH_MM_S),
+        arm_line(1, START, END, 8.0),
+        arm_line(2, END, ABOVE_END, APPROACH_MM_S),
+        arm_line(3, ABOVE_END, HOME, APPROACH_MM_S),
+    ]
     system = READINESS + [frame for poses, _ in lines for frame in poses] + [(POSE_REQUEST, pose_reply(HOME))]
     motion = [frame for _, moves in lines for frame in moves]
     hand = HAND_SETUP + FINGER_TO_START + hand_move(16, 10950, 10948) + hand_move(31, 300, 300) + [hand_pair("2FGET P", "300")]
@@ -121,8 +135,9 @@ def test_arm_not_at_home_moves_nothing(calibration, facts):
 def test_finger_not_at_home_moves_nothing(calibration, facts):
     """After a power cycle the finger is not where the plan starts: refused, with the fix named."""
     system = READINESS + [(STOP_REQUEST, STOP_REPLY)]
-    outcome, recorder = run(calibration, facts, [], system, [hand_pair("2FGET P", "0"), hand_pair("2T")],
-                            trajectory([0.004, 0.0], [0.025, 0.0]))
+    outcome, recorder = run(
+        calibration, facts, [], system, [hand_pair("2FGET P", "0"), hand_pair("2T")], trajectory([0.004, 0.0], [0.025, 0.0])
+    )
     assert isinstance(outcome, ExecutionAborted) and "initialise it (HI)" in str(outcome.cause)
     assert [r.data for r in recorder.records(direction="tx") if r.device == "barrett"] == [b"2FGET P\r", b"2T\r"]
 
@@ -139,12 +154,16 @@ def test_arm_failure_stops_both_and_sends_nothing_more(calibration, facts):
 def test_hand_error_stops_both_and_sends_nothing_more(calibration, facts):
     descend = arm_line(0, HOME, START, APPROACH_MM_S)
     system = READINESS + descend[0] + [(STOP_REQUEST, STOP_REPLY)]
-    hand = HAND_SETUP + FINGER_TO_START + [
-        hand_pair("2FSET MCV 17"),
-        hand_pair("2FSET MOV 17"),
-        (b"2M 10950\r", b"2M 10950\n\rERR 16\n\r=> "),
-        hand_pair("2T"),
-    ]
+    hand = (
+        HAND_SETUP
+        + FINGER_TO_START
+        + [
+            hand_pair("2FSET MCV 17"),
+            hand_pair("2FSET MOV 17"),
+            (b"2M 10950\r", b"2M 10950\n\rERR 16\n\r=> "),
+            hand_pair("2T"),
+        ]
+    )
     outcome, _ = run(calibration, facts, descend[1], system, hand, trajectory([0.0, 0.0], [0.025, 0.0]))
     assert isinstance(outcome, ExecutionAborted)
     assert isinstance(outcome.cause, BarrettHandError) and outcome.cause.code == 16
@@ -157,7 +176,13 @@ def test_operator_abort_before_start_sends_only_stops(calibration, facts):
         expected_protocol([(STOP_REQUEST, STOP_REPLY), (STOP_REQUEST, STOP_REPLY)], "adept.system", recorder) as system,
         expected_protocol([hand_pair("2T"), hand_pair("2T")], "barrett", recorder) as serial,
     ):
-        executor = Executor(AdeptCobra(motion, system, facts.adept, heartbeat=False), BarrettHand(serial, facts.barrett, motor="2"), calibration, facts, recorder)
+        executor = Executor(
+            AdeptCobra(motion, system, facts.adept, heartbeat=False),
+            BarrettHand(serial, facts.barrett, motor="2"),
+            calibration,
+            facts,
+            recorder,
+        )
         executor.abort()
         with pytest.raises(ExecutionAborted, match="operator stop"):
             executor.run(trajectory([0.004, 0.0], [0.025, 0.0]))

@@ -22,7 +22,8 @@ def test_bundled_example_runs_on_the_simulated_rig_with_tight_reply_margins():
     recorder = Recorder()
     scale = 40.0
     with simulated_devices(calibration, facts, recorder, time_scale=scale) as (arm, finger):
-        executor = Executor(arm, finger, calibration, facts, recorder,
-                            ExecutorSettings(time_scale=scale, reply_fraction=0.0, reply_margin_s=0.05))
+        executor = Executor(
+            arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=scale, reply_fraction=0.0, reply_margin_s=0.05)
+        )
         report = executor.run(trajectory)
     assert report.segments_completed == trajectory.segment_count

@@ -158,8 +158,9 @@ def test_the_pickup_plan_keeps_the_fingertips_above_the_table_and_apart(paths, p
     for step in plan.steps:
         pose = step.cobra.target if step.cobra else pose
         counts = step.barrett.counts if step.barrett else counts
-        f1, f2 = ((pickup_rig.cobra.T_base_scene @ np.array([*tip, 1.0]))[:3] * 1000.0
-                  for tip in fingertips(pose, counts, pickup_rig, facts))
+        f1, f2 = (
+            (pickup_rig.cobra.T_base_scene @ np.array([*tip, 1.0]))[:3] * 1000.0 for tip in fingertips(pose, counts, pickup_rig, facts)
+        )
         lowest_mm = min(lowest_mm, f1[2], f2[2])
         assert np.linalg.norm(f1 - f2) >= workcell.min_finger_separation_mm, step.name
     assert lowest_mm >= workcell.table_z_base_mm + workcell.fingertip_clearance_mm
@@ -173,8 +174,9 @@ def test_the_simulated_pickup_rig_executes_it_and_the_fingers_end_where_the_traj
     recorder = Recorder()
     progress = []
     with simulated_devices(pickup_rig, facts, recorder, time_scale=TIME_SCALE) as (arm, finger):
-        report = Executor(arm, finger, pickup_rig, facts, recorder, ExecutorSettings(time_scale=TIME_SCALE),
-                          on_progress=progress.append).run(traj)
+        report = Executor(
+            arm, finger, pickup_rig, facts, recorder, ExecutorSettings(time_scale=TIME_SCALE), on_progress=progress.append
+        ).run(traj)
     assert report.segments_completed == traj.segment_count == 2
     after = {p.segment_index: p for p in progress if p.segment_index is not None}
     count_mm = 1.0 / max(np.diff(pickup_rig.barrett.table_counts) / np.diff(pickup_rig.barrett.table_mm))  # one count
@@ -194,7 +196,8 @@ def test_the_mechanism_mount_is_parsed_and_defaults_to_the_scene():
     assert load_calibration().barrett.mount == "scene" and not load_calibration().barrett.carried_by_arm
     carried = parse_calibration(data, "pickup").barrett
     assert carried.carried_by_arm and carried.origin_at([0.01, 0.0, 0.0]) == pytest.approx(
-        np.add(data["barrett"]["origin_from_f1_m"], [0.01, 0.0, 0.0]))
+        np.add(data["barrett"]["origin_from_f1_m"], [0.01, 0.0, 0.0])
+    )
     for change, message in (
         (lambda b: b.update(mount="table"), "mount must be"),
         (lambda b: b.update(origin_scene_m=[0.0, 0.0, 0.0]), "not origin_scene_m"),

@@ -41,10 +41,21 @@ def execution_log(tmp_path, calibration, facts, plan) -> Path:
     """An execution of the plan on the emulators (arm and finger at home), recorded to JSONL."""
     path = tmp_path / "execution.jsonl"
     home = calibration.home.arm_pose(facts)
-    with fresh_emulators(calibration, facts, arm_pose=home, finger_counts=finger_start(plan, calibration),
-                         time_scale=EXECUTION_TIME_SCALE) as (adept, barrett), Recorder(path) as recorder:
-        with real_devices(calibration, facts, recorder, adept_host="127.0.0.1", barrett_port=barrett.slave_path,
-                          motion_port=adept.motion_port, system_port=adept.system_port) as (arm, finger):
+    with (
+        fresh_emulators(
+            calibration, facts, arm_pose=home, finger_counts=finger_start(plan, calibration), time_scale=EXECUTION_TIME_SCALE
+        ) as (adept, barrett),
+        Recorder(path) as recorder,
+    ):
+        with real_devices(
+            calibration,
+            facts,
+            recorder,
+            adept_host="127.0.0.1",
+            barrett_port=barrett.slave_path,
+            motion_port=adept.motion_port,
+            system_port=adept.system_port,
+        ) as (arm, finger):
             Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=EXECUTION_TIME_SCALE)).run(plan)
         assert (adept.pose.x_mm, adept.pose.z_mm) == pytest.approx((400.0, 300.0), abs=0.01)
     return path
@@ -62,8 +73,7 @@ def altered(records, device: str, select, change) -> tuple[tuple[ExchangeRecord,
         if record.device == device and record.direction == "tx":
             if index is None and select(record.data):
                 index = count
-                record = ExchangeRecord(record.time_unix_s, record.time_monotonic_s, record.device, record.direction,
-                                        change(record.data))
+                record = ExchangeRecord(record.time_unix_s, record.time_monotonic_s, record.device, record.direction, change(record.data))
             count += 1
         out.append(record)
     assert index is not None

@@ -25,8 +25,9 @@ def test_simulated_run_ends_where_planned_and_records_commands(calibration, fact
     recorder = Recorder()
     progress = []
     with simulated_devices(calibration, facts, recorder, time_scale=20.0) as (arm, finger):
-        report = Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0),
-                          on_progress=progress.append).run(Trajectory.from_paths(small_paths(), speed_m_s=0.01))
+        report = Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0), on_progress=progress.append).run(
+            Trajectory.from_paths(small_paths(), speed_m_s=0.01)
+        )
     squeezed = [p for p in progress if p.phase == "segment"][-1]
     assert squeezed.flange_pose.x_mm == pytest.approx(404.0) and squeezed.finger_counts == 10950
     assert report.final_pose.as_tuple()[:3] == pytest.approx(calibration.home.flange_base_mm)
@@ -38,8 +39,10 @@ def test_simulated_run_ends_where_planned_and_records_commands(calibration, fact
 
 def test_simulated_stop_during_move(calibration, facts):
     recorder = Recorder()
-    with SimulatedRig(calibration, facts, hand_initialized=True) as rig, \
-            simulated_devices(calibration, facts, recorder, rig=rig) as (arm, finger):
+    with (
+        SimulatedRig(calibration, facts, hand_initialized=True) as rig,
+        simulated_devices(calibration, facts, recorder, rig=rig) as (arm, finger),
+    ):
         executor = Executor(arm, finger, calibration, facts, recorder)
         aborted_at: list[float] = []
 
@@ -65,8 +68,10 @@ def test_simulated_stop_during_move(calibration, facts):
 
 def test_simulated_strain_limit_ends_the_squeeze(calibration, facts):
     recorder = Recorder()
-    with SimulatedRig(calibration, facts, hand_initialized=True, time_scale=20.0, contact_counts=6000) as rig, \
-            simulated_devices(calibration, facts, recorder, rig=rig) as (arm, finger):
+    with (
+        SimulatedRig(calibration, facts, hand_initialized=True, time_scale=20.0, contact_counts=6000) as rig,
+        simulated_devices(calibration, facts, recorder, rig=rig) as (arm, finger),
+    ):
         with pytest.raises(ExecutionAborted, match="strain limit"):
             Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0)).run(
                 Trajectory.from_paths(small_paths(), speed_m_s=0.01)
@@ -93,7 +98,8 @@ def test_the_simulated_rig_is_the_drivers_on_emulators_that_outlive_each_session
         recorder = Recorder()
         with simulated_devices(calibration, facts, recorder, rig=rig) as (arm, finger):
             report = Executor(arm, finger, calibration, facts, recorder, ExecutorSettings(time_scale=20.0)).run(
-                Trajectory.from_paths(small_paths(), speed_m_s=0.01))
+                Trajectory.from_paths(small_paths(), speed_m_s=0.01)
+            )
         assert report.segments_completed == 2 and rig.hand.hi_count["2"] == 1  # the next session kept the initialisation
         first_move = rig.arm.frames_received("motion", facts.adept.cart_line_msg_type, after_s=between)[0]
         reset = rig.arm.frames_received("system", facts.adept.brake_reset_msg_type, after_s=between)
@@ -125,4 +131,3 @@ def test_library_code_never_prints():
         tree = ast.parse(path.read_text())
         calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "print"]
         assert not calls, f"print() in {path}"
-

@@ -55,15 +55,24 @@ def test_canonical_json_is_stable_and_hashable():
     ],
 )
 def test_malformed_paths_are_refused(change, message):
-    fields = dict(f1_m=np.array(SMALL_F1), f2_m=np.array(SMALL_F2), frames=(0, 1, 2), phases=("squeeze",) * 3,
-                  parameters=(0.0, 0.5, 1.0), motion="planar")
+    fields = dict(
+        f1_m=np.array(SMALL_F1),
+        f2_m=np.array(SMALL_F2),
+        frames=(0, 1, 2),
+        phases=("squeeze",) * 3,
+        parameters=(0.0, 0.5, 1.0),
+        motion="planar",
+    )
     with pytest.raises(TrajectoryFormatError, match=message):
         FingertipPaths(**{**fields, **change})
 
 
 def test_paths_from_frames_take_the_frames_with_both_driven_fingers():
-    frames = [("rest", 0.0, {"table": (0.0, 0.0, 0.0)}), ("squeeze", 0.0, {"F1": (0.0, 0.0, 0.0), "F2": (0.1, 0.0, 0.0), "table": (0.0, 0.0, 0.0)}),
-              ("squeeze", 0.5, {"F1": (0.01, 0.0, 0.0), "F2": (0.09, 0.0, 0.0)})]
+    frames = [
+        ("rest", 0.0, {"table": (0.0, 0.0, 0.0)}),
+        ("squeeze", 0.0, {"F1": (0.0, 0.0, 0.0), "F2": (0.1, 0.0, 0.0), "table": (0.0, 0.0, 0.0)}),
+        ("squeeze", 0.5, {"F1": (0.01, 0.0, 0.0), "F2": (0.09, 0.0, 0.0)}),
+    ]
     paths = FingertipPaths.from_frames(frames, "pickup")
     assert paths.frames == (1, 2) and paths.phases == ("squeeze", "squeeze") and paths.parameters == (0.0, 0.0, 0.5)
     assert paths.f2_m.tolist() == [[0.1, 0.0, 0.0], [0.09, 0.0, 0.0]]
@@ -83,16 +92,22 @@ def test_speeds_and_accelerations_without_a_finite_duration_are_refused(speed_m_
 
 def test_two_dimensional_hashes_are_unchanged_by_the_pickup_support():
     """Pinned from before 3D pickups could be derived (the 2D path and its canonical form are as they were)."""
-    assert Trajectory.from_paths(small_paths(), speed_m_s=0.01).sha256() == \
-        "891e97da5f9fbf078afca711fb4b291e43c5feea1a5ae031baa88efbf73828be"
-    assert Trajectory.from_paths(small_paths(), mode="straightened", speed_m_s=0.01).sha256() == \
-        "05ea5e8a58dcfa2432a056b49f37ed4de300aad9ee6cbf6fdffc9b383fcbe848"
+    assert (
+        Trajectory.from_paths(small_paths(), speed_m_s=0.01).sha256() == "891e97da5f9fbf078afca711fb4b291e43c5feea1a5ae031baa88efbf73828be"
+    )
+    assert (
+        Trajectory.from_paths(small_paths(), mode="straightened", speed_m_s=0.01).sha256()
+        == "05ea5e8a58dcfa2432a056b49f37ed4de300aad9ee6cbf6fdffc9b383fcbe848"
+    )
 
 
 def pickup_paths(f1: list[list[float]], f2: list[list[float]], phases: list[str], rest_frames: int = 2) -> FingertipPaths:
     """A pickup's paths: `rest_frames` frames without fingertips, then one frame per point."""
     return FingertipPaths(
-        f1_m=np.array(f1), f2_m=np.array(f2), frames=tuple(range(rest_frames, rest_frames + len(f1))), phases=tuple(phases),
+        f1_m=np.array(f1),
+        f2_m=np.array(f2),
+        frames=tuple(range(rest_frames, rest_frames + len(f1))),
+        phases=tuple(phases),
         parameters=tuple(k / max(1, rest_frames - 1) for k in range(rest_frames)) + tuple(float(k) for k in range(len(f1))),
         motion="pickup",
     )

@@ -69,8 +69,9 @@ def test_barrett_velocity_above_range_is_refused(calibration, facts):
     """F2 alone (the arm still) planned at 5 m/s: 990 counts in 0.6 ms need 8250 counts/sample."""
     fast = replace(calibration, limits=replace(calibration.limits, max_speed_m_s=10.0))
     error = violations(fast, facts, small_paths(f1=[[0.0, 0.0]] * 3), speed_m_s=5.0)
-    assert any(v.limit == "Barrett velocity" and v.segment_index == 0 and "8250 counts/sample" in v.detail
-               for v in error.violations), str(error)
+    assert any(v.limit == "Barrett velocity" and v.segment_index == 0 and "8250 counts/sample" in v.detail for v in error.violations), str(
+        error
+    )
 
 
 def test_valid_trajectory_compiles(calibration, facts):
@@ -81,8 +82,18 @@ def test_valid_trajectory_compiles(calibration, facts):
 
 def test_refused_trajectory_sends_no_byte(calibration, facts):
     recorder = Recorder()
-    with expected_protocol([], "adept.motion", recorder) as motion, expected_protocol([], "adept.system", recorder) as system, expected_protocol([], "barrett", recorder) as serial:
-        executor = Executor(AdeptCobra(motion, system, facts.adept, heartbeat=False), BarrettHand(serial, facts.barrett, motor="2"), calibration, facts, recorder)
+    with (
+        expected_protocol([], "adept.motion", recorder) as motion,
+        expected_protocol([], "adept.system", recorder) as system,
+        expected_protocol([], "barrett", recorder) as serial,
+    ):
+        executor = Executor(
+            AdeptCobra(motion, system, facts.adept, heartbeat=False),
+            BarrettHand(serial, facts.barrett, motor="2"),
+            calibration,
+            facts,
+            recorder,
+        )
         with pytest.raises(TrajectoryValidationError):
             executor.run(Trajectory.from_paths(with_point("F1", 2, [0.21, 0.0]), speed_m_s=0.01))
     assert recorder.records(direction="tx") == ()

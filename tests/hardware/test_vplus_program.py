@@ -137,8 +137,10 @@ def test_frames_back_to_back_in_one_write_lose_no_byte(system: socket.socket, mo
     system.sendall(request(PING) + request(STATUS) + request(CART_POSE) + request(PING))
     replies = [read_frame(system) for _ in range(4)]
     assert replies == [
-        frame(PING, REPLY, SUCCESS), status_reply(1, 0, 0, 0, 0, 2, 1),
-        frame(CART_POSE, REPLY, SUCCESS, struct.pack("<6f", *START)), frame(PING, REPLY, SUCCESS),
+        frame(PING, REPLY, SUCCESS),
+        status_reply(1, 0, 0, 0, 0, 2, 1),
+        frame(CART_POSE, REPLY, SUCCESS, struct.pack("<6f", *START)),
+        frame(PING, REPLY, SUCCESS),
     ]
     motion.sendall(request(PING) + request(PING))
     assert [read_frame(motion), read_frame(motion)] == [frame(PING, REPLY, SUCCESS)] * 2
@@ -159,9 +161,7 @@ def test_status_reports_the_controller_state(system: socket.socket, robot: SimRo
     assert call(system, request(STATUS)) == status_reply(*expected)
 
 
-def test_cart_line_answers_after_the_motion_with_the_reached_pose(
-    system: socket.socket, motion: socket.socket, robot: SimRobot
-) -> None:
+def test_cart_line_answers_after_the_motion_with_the_reached_pose(system: socket.socket, motion: socket.socket, robot: SimRobot) -> None:
     target = (330.0, 0.0, 300.0, 0.0, 180.0, 0.0)
     motion.sendall(cart_line(7, target, 150.0))  # 30 mm: 0.2 s
     assert silent(motion, 0.08)
@@ -181,9 +181,7 @@ def test_refusals_unreachable_malformed_and_drives_off(motion: socket.socket, ro
     assert robot.moves == []
 
 
-def test_stop_brakes_mid_move_latches_until_brake_reset(
-    system: socket.socket, motion: socket.socket, robot: SimRobot
-) -> None:
+def test_stop_brakes_mid_move_latches_until_brake_reset(system: socket.socket, motion: socket.socket, robot: SimRobot) -> None:
     target = (360.0, 0.0, 300.0, 0.0, 180.0, 0.0)
     motion.sendall(cart_line(1, target, 200.0))  # 60 mm: 0.3 s
     time.sleep(0.1)
@@ -203,9 +201,7 @@ def test_stop_brakes_mid_move_latches_until_brake_reset(
     assert call(motion, cart_line(3, target, 400.0)) == cart_line_reply(3, 0, target)
 
 
-def test_brake_reset_is_refused_while_motion_is_impossible(
-    system: socket.socket, motion: socket.socket, robot: SimRobot
-) -> None:
+def test_brake_reset_is_refused_while_motion_is_impossible(system: socket.socket, motion: socket.socket, robot: SimRobot) -> None:
     call(system, request(STOP_MSG, STOP_BODY))
     robot.set(estop=True)
     assert call(system, request(BRAKE_RESET)) == frame(BRAKE_RESET, REPLY, FAILURE)
@@ -214,9 +210,7 @@ def test_brake_reset_is_refused_while_motion_is_impossible(
     assert call(system, request(BRAKE_RESET)) == frame(BRAKE_RESET, REPLY, SUCCESS)
 
 
-def test_watchdog_latches_and_rearms_with_the_next_message(
-    system: socket.socket, motion: socket.socket, robot: SimRobot
-) -> None:
+def test_watchdog_latches_and_rearms_with_the_next_message(system: socket.socket, motion: socket.socket, robot: SimRobot) -> None:
     target = (310.0, 0.0, 300.0, 0.0, 180.0, 0.0)
     assert call(system, request(PING)) == frame(PING, REPLY, SUCCESS)
     time.sleep(0.65)
@@ -248,9 +242,7 @@ def test_motion_client_reconnects_and_is_served(controller: Interpreter, robot: 
         assert call(second, cart_line(2, target, 200.0)) == cart_line_reply(2, 0, target)
 
 
-def test_losing_the_system_client_latches_and_a_new_one_is_served(
-    controller: Interpreter, motion: socket.socket, robot: SimRobot
-) -> None:
+def test_losing_the_system_client_latches_and_a_new_one_is_served(controller: Interpreter, motion: socket.socket, robot: SimRobot) -> None:
     with connect(controller.port(SYSTEM)) as first:
         assert call(first, request(PING)) == frame(PING, REPLY, SUCCESS)
     controller.wait_opened(SYSTEM, times=2)

@@ -30,10 +30,10 @@ def real_rig(pytestconfig):
     if not robot or not hand:
         pytest.skip("real-device test: pass --robot-address, --hand-port and --rig")
     if not rig_file:
-        raise ConfigurationError("real-device tests need --rig: the real rig's calibration file (purpose = \"real\")")
+        raise ConfigurationError('real-device tests need --rig: the real rig\'s calibration file (purpose = "real")')
     calibration = load_calibration(Path(rig_file))
     if calibration.purpose != "real":
-        raise ConfigurationError(f"--rig {rig_file} is a {calibration.purpose} rig; the real devices need purpose = \"real\"")
+        raise ConfigurationError(f'--rig {rig_file} is a {calibration.purpose} rig; the real devices need purpose = "real"')
     return robot, hand, calibration
 
 
@@ -51,8 +51,7 @@ def test_small_trajectory_on_the_real_rig_at_a_tenth_of_the_speed(real_rig, fact
     """The hand must have been initialised (HI) since its power-up, e.g. from the console."""
     robot, hand_port, calibration = real_rig
     recorder = Recorder()
-    plan = compile_plan(Trajectory.from_paths(small_paths(), speed_m_s=0.005), calibration, facts,
-                        speed_scale=FIRST_RUN_SPEED_SCALE)
+    plan = compile_plan(Trajectory.from_paths(small_paths(), speed_m_s=0.005), calibration, facts, speed_scale=FIRST_RUN_SPEED_SCALE)
     with real_devices(calibration, facts, recorder, adept_host=robot, barrett_port=hand_port) as (arm, hand):
         report = Executor(arm, hand, calibration, facts, recorder, ExecutorSettings()).run(plan)
     assert report.segments_completed == 2

@@ -81,17 +81,20 @@ def test_every_rig_file_states_its_purpose(path, purpose):
     assert load_calibration(path).purpose == purpose
 
 
-@pytest.mark.parametrize(("change", "message"), [
-    (lambda d: d.pop("purpose"), "lacks the top-level 'purpose'"),
-    (lambda d: d.update(purpose="production"), "'purpose' must be one of"),
-    (lambda d: d.pop("workcell"), "lacks 'workcell'"),
-    (lambda d: d["workcell"].pop("safe_z_base_mm"), "lacks 'safe_z_base_mm'"),
-    (lambda d: d["workcell"].update(approach="diagonal"), "approach must be one of"),
-    (lambda d: d["workcell"].update(table_z="95"), "unknown keys"),
-    (lambda d: d["workcell"]["keep_out"][0].update(min_mm=[700.0, 0.0, 0.0]), "must be below max_mm"),
-    (lambda d: d["workcell"]["keep_out"].append(dict(d["workcell"]["keep_out"][0])), "names must be unique"),
-    (lambda d: d["limits"].pop("sync_tolerance_s"), "sync_tolerance_s"),
-])
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda d: d.pop("purpose"), "lacks the top-level 'purpose'"),
+        (lambda d: d.update(purpose="production"), "'purpose' must be one of"),
+        (lambda d: d.pop("workcell"), "lacks 'workcell'"),
+        (lambda d: d["workcell"].pop("safe_z_base_mm"), "lacks 'safe_z_base_mm'"),
+        (lambda d: d["workcell"].update(approach="diagonal"), "approach must be one of"),
+        (lambda d: d["workcell"].update(table_z="95"), "unknown keys"),
+        (lambda d: d["workcell"]["keep_out"][0].update(min_mm=[700.0, 0.0, 0.0]), "must be below max_mm"),
+        (lambda d: d["workcell"]["keep_out"].append(dict(d["workcell"]["keep_out"][0])), "names must be unique"),
+        (lambda d: d["limits"].pop("sync_tolerance_s"), "sync_tolerance_s"),
+    ],
+)
 def test_a_broken_purpose_or_workcell_is_refused(change, message):
     data = tomllib.loads(TEST_RIG.read_text())
     change(data)
@@ -102,8 +105,11 @@ def test_a_broken_purpose_or_workcell_is_refused(change, message):
 def test_purpose_and_workcell_are_part_of_the_calibration_and_plan_hash(calibration, facts):
     plan = plan_for(calibration, facts)
     box = KeepOutBox("post", (100.0, 100.0, 0.0), (120.0, 120.0, 400.0))
-    for changed in (replace(calibration, purpose="real"), with_workcell(calibration, keep_out=(box,)),
-                    with_workcell(calibration, fingertip_clearance_mm=3.0)):
+    for changed in (
+        replace(calibration, purpose="real"),
+        with_workcell(calibration, keep_out=(box,)),
+        with_workcell(calibration, fingertip_clearance_mm=3.0),
+    ):
         other = plan_for(changed, facts)
         assert other.calibration_sha256 != plan.calibration_sha256 and other.sha256 != plan.sha256
 
@@ -175,8 +181,7 @@ def test_a_fingertip_in_a_keep_out_box_is_refused(calibration, facts):
 def test_the_table_clearance_is_refused_where_the_fingertips_come_too_low(calibration, facts):
     # the scene plane (the fingertips' height) is base z 100: a table at 98 leaves 2 mm < 4 mm
     error = refused(with_workcell(calibration, table_z_base_mm=98.0), facts)
-    table = {(v.finger, v.detail.split(":")[0] + ":" + v.detail.split(":")[1]) for v in error.violations
-             if v.limit == "table clearance"}
+    table = {(v.finger, v.detail.split(":")[0] + ":" + v.detail.split(":")[1]) for v in error.violations if v.limit == "table clearance"}
     assert ("F1", "approach: descend") in table  # F1 reaches the plane at the end of the descent
     assert ("F2", "approach: finger to start") in table  # F2 runs in the plane
     assert all("above the table (z 98.0 mm) < clearance 4.0 mm" in v.detail for v in error.violations)
@@ -318,12 +323,15 @@ def test_the_retract_opens_the_finger_first_then_rises_translates_and_ends_at_ho
     assert up.cobra.start == stopped and arm_direction(up) == "vertical" and up.cobra.target.z_mm == 300.0
     assert arm_direction(across) == "horizontal" and across.cobra.target == retract.home_pose
     assert retract.home_pose == offset_home.home.arm_pose(facts) and retract.duration_s == pytest.approx(
-        sum(s.duration_s for s in retract.steps))
+        sum(s.duration_s for s in retract.steps)
+    )
     # its hash names where it starts and how fast it goes
     assert compile_retract(stopped, 10300, offset_home, facts).sha256 == retract.sha256
-    others = {compile_retract(stopped, 10290, offset_home, facts).sha256,
-              compile_retract(replace(stopped, x_mm=401.0), 10300, offset_home, facts).sha256,
-              compile_retract(stopped, 10300, offset_home, facts, speed_scale=0.5).sha256}
+    others = {
+        compile_retract(stopped, 10290, offset_home, facts).sha256,
+        compile_retract(replace(stopped, x_mm=401.0), 10300, offset_home, facts).sha256,
+        compile_retract(stopped, 10300, offset_home, facts, speed_scale=0.5).sha256,
+    }
     assert retract.sha256 not in others and len(others) == 3
 
 
@@ -339,7 +347,8 @@ def test_no_safe_retract_is_refused_with_the_reasons(offset_home, facts):
     with pytest.raises(TrajectoryValidationError) as info:
         compile_retract(stopped_pose(402.0, 0.0, 200.0), 10300, with_workcell(offset_home, keep_out=(box,)), facts)
     assert [(v.limit, v.detail.split(":")[0] + ":" + v.detail.split(":")[1]) for v in info.value.violations] == [
-        ("keep-out", "return: rise")]
+        ("keep-out", "return: rise")
+    ]
     with pytest.raises(TrajectoryValidationError) as info:
         compile_retract(stopped_pose(700.0, 0.0, 200.0), 10300, offset_home, facts)
     assert {v.limit for v in info.value.violations} >= {"reach"}

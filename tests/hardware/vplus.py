@@ -109,8 +109,23 @@ class Unary:
 
 
 FUNCTIONS = {
-    "TIMER", "GETC", "IOSTAT", "LEN", "$MID", "$CHR", "$LNGB", "LNGB", "$FLTB", "FLTB", "$ENCODE",
-    "$ERROR", "SWITCH", "STATE", "ERROR", "INRANGE", "TRANS",
+    "TIMER",
+    "GETC",
+    "IOSTAT",
+    "LEN",
+    "$MID",
+    "$CHR",
+    "$LNGB",
+    "LNGB",
+    "$FLTB",
+    "FLTB",
+    "$ENCODE",
+    "$ERROR",
+    "SWITCH",
+    "STATE",
+    "ERROR",
+    "INRANGE",
+    "TRANS",
 }
 _RELOPS = {"==", "<>", "<", ">", "<=", ">="}
 
@@ -140,7 +155,7 @@ class Parser:
 
     def done(self) -> None:
         if self.peek() is not None:
-            raise VPlusError(f"{self.where}: unexpected {self.tokens[self.pos:]}")
+            raise VPlusError(f"{self.where}: unexpected {self.tokens[self.pos :]}")
 
     def expr(self) -> Any:
         node = self.and_expr()
@@ -908,7 +923,7 @@ class Interpreter:
             return float(len(values[0]))
         if name == "$MID":
             text, first, count = values[0], int(values[1]), int(values[2])
-            return text[first - 1:first - 1 + count]
+            return text[first - 1 : first - 1 + count]
         if name == "$CHR":
             return bytes([int(values[0])])
         if name == "$LNGB":

@@ -32,8 +32,13 @@ REQUEST_TIMEOUT_S = 20.0
 def fast_settings(data_dir: Path, **overrides: Any) -> ServerSettings:
     """OWASP-minimum Argon2 (the floor the settings allow), no viewer, devices 50x faster than real."""
     values: dict[str, Any] = dict(
-        data_dir=data_dir, viewer=False, argon2_memory_kib=ARGON2_MIN_MEMORY_KIB, argon2_time_cost=ARGON2_MIN_TIME_COST,
-        device_time_scale=50.0, solve_time_limit_s=60.0, login_attempts_per_minute=1000,
+        data_dir=data_dir,
+        viewer=False,
+        argon2_memory_kib=ARGON2_MIN_MEMORY_KIB,
+        argon2_time_cost=ARGON2_MIN_TIME_COST,
+        device_time_scale=50.0,
+        solve_time_limit_s=60.0,
+        login_attempts_per_minute=1000,
     )
     values.update(overrides)
     return ServerSettings(**values)
@@ -95,7 +100,9 @@ class Console:
     def user(self, role: str, username: str | None = None) -> dict[str, str]:
         """Create a user of ``role`` (password changed) and return its auth headers."""
         username = username or f"{role}-{time.monotonic_ns()}"
-        created = self.client.post("/api/v1/users", headers=self.admin, json={"username": username, "password": USER_PASSWORD, "role": role})
+        created = self.client.post(
+            "/api/v1/users", headers=self.admin, json={"username": username, "password": USER_PASSWORD, "role": role}
+        )
         assert created.status_code == 201, created.text
         return self.change_password(self.login(username, USER_PASSWORD), USER_PASSWORD, USER_PASSWORD + "-2")
 
@@ -130,20 +137,29 @@ class Console:
         return response.json()
 
     def plan(self, trajectory: dict, speed_scale: float = 1.0) -> dict:
-        response = self.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin,
-                                   params={"speed_scale": speed_scale})
+        response = self.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin, params={"speed_scale": speed_scale})
         assert response.status_code == 200, response.text
         return response.json()
 
-    def approve(self, trajectory: dict, headers: dict[str, str] | None = None, plan_sha256: str | None = None,
-                speed_scale: float = 1.0) -> httpx.Response:
+    def approve(
+        self, trajectory: dict, headers: dict[str, str] | None = None, plan_sha256: str | None = None, speed_scale: float = 1.0
+    ) -> httpx.Response:
         if plan_sha256 is None:  # the plan's hash, or any hash where there is no plan (the approval must refuse)
-            response = self.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin,
-                                       params={"speed_scale": speed_scale})
+            response = self.client.get(
+                f"/api/v1/trajectories/{trajectory['id']}/plan", headers=self.admin, params={"speed_scale": speed_scale}
+            )
             plan_sha256 = response.json()["sha256"] if response.status_code == 200 else "0" * 64
-        return self.client.post("/api/v1/approvals", headers=headers or self.admin,
-                                json={"trajectory_id": trajectory["id"], "trajectory_sha256": trajectory["sha256"],
-                                      "plan_sha256": plan_sha256, "speed_scale": speed_scale, "confirm": True})
+        return self.client.post(
+            "/api/v1/approvals",
+            headers=headers or self.admin,
+            json={
+                "trajectory_id": trajectory["id"],
+                "trajectory_sha256": trajectory["sha256"],
+                "plan_sha256": plan_sha256,
+                "speed_scale": speed_scale,
+                "confirm": True,
+            },
+        )
 
     def rig(self) -> dict:
         return self.client.get("/api/v1/rig", headers=self.admin).json()
@@ -152,8 +168,9 @@ class Console:
         return self.client.get(f"/api/v1/rig/procedures/{procedure_id}", headers=self.admin).json()
 
     def wait_procedure(self, procedure_id: int, timeout_s: float = 30.0) -> dict:
-        return wait_for(lambda: (p := self.procedure(procedure_id))["state"] != "running" and p, timeout_s,
-                        what=f"procedure {procedure_id}")
+        return wait_for(
+            lambda: (p := self.procedure(procedure_id))["state"] != "running" and p, timeout_s, what=f"procedure {procedure_id}"
+        )
 
     def initialize_hand(self, headers: dict[str, str] | None = None) -> dict:
         """The operator-confirmed HI, waited for; returns the ended procedure."""
@@ -163,22 +180,27 @@ class Console:
         assert done["state"] == "succeeded", done
         return done
 
-    def execute(self, approval_id: int, sha256: str, key: str | None, headers: dict[str, str] | None = None,
-                *, initialize: bool = True) -> httpx.Response:
+    def execute(
+        self, approval_id: int, sha256: str, key: str | None, headers: dict[str, str] | None = None, *, initialize: bool = True
+    ) -> httpx.Response:
         """POST /executions; with ``initialize`` the hand is initialised first if the rig says it is not
         (and is not stopped: then the execution is refused for the stop, which the caller expects)."""
         if initialize and not (rig := self.rig())["hand"]["initialized"] and not rig["stop_engaged"]:
             self.initialize_hand()
         extra = {"Idempotency-Key": key} if key is not None else {}
-        return self.client.post("/api/v1/executions", headers={**(headers or self.admin), **extra},
-                                json={"approval_id": approval_id, "trajectory_sha256": sha256})
+        return self.client.post(
+            "/api/v1/executions",
+            headers={**(headers or self.admin), **extra},
+            json={"approval_id": approval_id, "trajectory_sha256": sha256},
+        )
 
     def execution(self, execution_id: int) -> dict:
         return self.client.get(f"/api/v1/executions/{execution_id}", headers=self.admin).json()
 
     def wait_execution(self, execution_id: int, timeout_s: float = 30.0) -> dict:
-        return wait_for(lambda: (e := self.execution(execution_id))["state"] != "executing" and e, timeout_s,
-                        what=f"execution {execution_id}")
+        return wait_for(
+            lambda: (e := self.execution(execution_id))["state"] != "executing" and e, timeout_s, what=f"execution {execution_id}"
+        )
 
     def audit(self, action: str | None = None) -> list[dict]:
         params = {"limit": 1000, **({"action": action} if action else {})}

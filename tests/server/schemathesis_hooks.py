@@ -34,8 +34,7 @@ def ascii_stl(draw: st.DrawFn) -> bytes:
     faces = draw(st.lists(st.tuples(point, point, point), min_size=1, max_size=MAX_FACES))
     lines = ["solid fuzz"]
     for triangle in faces:
-        lines += ["facet normal 0 0 0", "outer loop", *(f"vertex {x:.9g} {y:.9g} {z:.9g}" for x, y, z in triangle),
-                  "endloop", "endfacet"]
+        lines += ["facet normal 0 0 0", "outer loop", *(f"vertex {x:.9g} {y:.9g} {z:.9g}" for x, y, z in triangle), "endloop", "endfacet"]
     return ("\n".join([*lines, "endsolid fuzz"]) + "\n").encode()
 
 

@@ -48,8 +48,9 @@ def test_forced_password_change_blocks_everything_but_me_password_and_stop(app_c
     assert wrong.status_code == 403
     short = client.post("/api/v1/auth/password", headers=headers, json={"current_password": USER_PASSWORD, "new_password": "short"})
     assert short.status_code == 422 and "new_password" in short.json()["detail"]
-    changed = client.post("/api/v1/auth/password", headers=headers,
-                          json={"current_password": USER_PASSWORD, "new_password": "a-new-password-1"})
+    changed = client.post(
+        "/api/v1/auth/password", headers=headers, json={"current_password": USER_PASSWORD, "new_password": "a-new-password-1"}
+    )
     assert changed.status_code == 200 and changed.json()["user"]["must_change_password"] is False
     assert client.get("/api/v1/scenarios", headers=headers).status_code == 401  # every token of the user was revoked
     fresh = {"Authorization": f"Bearer {changed.json()['access_token']}"}
@@ -162,8 +163,9 @@ def test_a_password_change_revokes_every_token_of_the_user_and_returns_the_new_o
     first, second, third = (app_console.login("olga", CHANGED_PASSWORD) for _ in range(3))
     bystander = app_console.user("viewer", username="vera")
     assert all(me_status(client, headers) == 200 for headers in (first, second, third))  # in the token cache now
-    changed = client.post("/api/v1/auth/password", headers=first,
-                          json={"current_password": CHANGED_PASSWORD, "new_password": "olgas-third-password"})
+    changed = client.post(
+        "/api/v1/auth/password", headers=first, json={"current_password": CHANGED_PASSWORD, "new_password": "olgas-third-password"}
+    )
     assert changed.status_code == 200
     assert [me_status(client, headers) for headers in (first, second, third)] == [401, 401, 401]
     assert me_status(client, {"Authorization": f"Bearer {changed.json()['access_token']}"}) == 200
@@ -241,7 +243,9 @@ def test_a_login_racing_a_password_change_gets_no_token_that_outlives_the_change
 
         def attempt(i: int):  # type: ignore[no-untyped-def]
             if i == 0:
-                return client.post("/api/v1/auth/password", headers=changer, json={"current_password": password, "new_password": new_password})
+                return client.post(
+                    "/api/v1/auth/password", headers=changer, json={"current_password": password, "new_password": new_password}
+                )
             return client.post("/api/v1/auth/token", json={"username": "lena", "password": password})
 
         with ThreadPoolExecutor(6) as threads:
@@ -249,8 +253,9 @@ def test_a_login_racing_a_password_change_gets_no_token_that_outlives_the_change
         assert responses[0].status_code == 200, responses[0].text
         logins = responses[1:]
         assert {r.status_code for r in logins} <= {200, 401}
-        outlived = [r for r in logins if r.status_code == 200
-                    and me_status(client, {"Authorization": f"Bearer {r.json()['access_token']}"}) != 401]
+        outlived = [
+            r for r in logins if r.status_code == 200 and me_status(client, {"Authorization": f"Bearer {r.json()['access_token']}"}) != 401
+        ]
         assert not outlived, round_number
         assert me_status(client, changer) == 401  # the change revoked the token that made it, too
         assert me_status(client, {"Authorization": f"Bearer {responses[0].json()['access_token']}"}) == 200
@@ -260,15 +265,25 @@ def test_a_login_racing_a_password_change_gets_no_token_that_outlives_the_change
 def test_usernames_are_unique_after_case_and_width_folding_and_any_spelling_logs_in(app_console):
     client = app_console.client
     for taken in ("ADMIN", "Admin"):
-        response = client.post("/api/v1/users", headers=app_console.admin, json={"username": taken, "password": USER_PASSWORD, "role": "viewer"})
+        response = client.post(
+            "/api/v1/users", headers=app_console.admin, json={"username": taken, "password": USER_PASSWORD, "role": "viewer"}
+        )
         assert response.status_code == 409 and response.json()["detail"].startswith("username:"), response.text
-    fullwidth = client.post("/api/v1/users", headers=app_console.admin, json={"username": "ａｄｍｉｎ", "password": USER_PASSWORD, "role": "viewer"})
+    fullwidth = client.post(
+        "/api/v1/users", headers=app_console.admin, json={"username": "ａｄｍｉｎ", "password": USER_PASSWORD, "role": "viewer"}
+    )
     assert fullwidth.status_code == 422 and "username" in fullwidth.json()["detail"]
     app_console.user("viewer", username="Carol")
-    assert client.post("/api/v1/users", headers=app_console.admin,
-                       json={"username": "CAROL", "password": USER_PASSWORD, "role": "viewer"}).status_code == 409
-    carol = {client.get("/api/v1/auth/me", headers=app_console.login(spelling, CHANGED_PASSWORD)).json()["username"]
-             for spelling in ("Carol", "carol", "CAROL", "ｃａｒｏｌ", "Ｃarol")}
+    assert (
+        client.post(
+            "/api/v1/users", headers=app_console.admin, json={"username": "CAROL", "password": USER_PASSWORD, "role": "viewer"}
+        ).status_code
+        == 409
+    )
+    carol = {
+        client.get("/api/v1/auth/me", headers=app_console.login(spelling, CHANGED_PASSWORD)).json()["username"]
+        for spelling in ("Carol", "carol", "CAROL", "ｃａｒｏｌ", "Ｃarol")
+    }
     assert carol == {"Carol"}
     assert client.get("/api/v1/auth/me", headers=app_console.login("ＡＤＭＩＮ", ADMIN_PASSWORD)).json()["username"] == "admin"
 
@@ -289,8 +304,9 @@ def test_user_add_refuses_a_username_that_folds_to_an_existing_one(tmp_path, mon
 
     def add(username: str) -> int:
         monkeypatch.setattr(sys, "stdin", io.StringIO(USER_PASSWORD + "\n"))
-        return run_user_add(argparse.Namespace(data=tmp_path / "data", database_url=None, username=username, role="viewer",
-                                               password_stdin=True))
+        return run_user_add(
+            argparse.Namespace(data=tmp_path / "data", database_url=None, username=username, role="viewer", password_stdin=True)
+        )
 
     assert add("chief") == 0
     capsys.readouterr()
@@ -304,12 +320,21 @@ def test_migration_0003_keys_existing_users_and_shuts_out_those_that_collide(tmp
         migrate.upgrade(database, "0002")
         with database.write_engine.begin() as connection:
             for username in ("admin", "ADMIN", "ａｄｍｉｎ", "bob"):
-                connection.execute(text("INSERT INTO users (username, password_hash, role, must_change_password, disabled, created_at) "
-                                        "VALUES (:name, 'x', 'admin', 0, 0, '2026-12-01 00:00:00')"), {"name": username})
+                connection.execute(
+                    text(
+                        "INSERT INTO users (username, password_hash, role, must_change_password, disabled, created_at) "
+                        "VALUES (:name, 'x', 'admin', 0, 0, '2026-12-01 00:00:00')"
+                    ),
+                    {"name": username},
+                )
             for digest, user_id in (("a" * 64, 1), ("b" * 64, 2), ("c" * 64, 3)):
-                connection.execute(text("INSERT INTO tokens (token_sha256, user_id, created_at, expires_at) "
-                                        "VALUES (:digest, :user_id, '2026-12-01 00:00:00', '2999-01-01 00:00:00')"),
-                                   {"digest": digest, "user_id": user_id})
+                connection.execute(
+                    text(
+                        "INSERT INTO tokens (token_sha256, user_id, created_at, expires_at) "
+                        "VALUES (:digest, :user_id, '2026-12-01 00:00:00', '2999-01-01 00:00:00')"
+                    ),
+                    {"digest": digest, "user_id": user_id},
+                )
         for _ in range(2):  # upgrade, downgrade, upgrade again: the same outcome, no row lost
             migrate.upgrade(database, "0003")
             with database.read_engine.connect() as connection:

@@ -19,8 +19,13 @@ from tests.server.console import fast_settings, live_server
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-    "--disable-sync", "--no-first-run",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
 ]
 NEW_PASSWORD = "browser-admin-password"
 SLOW_MS = 60_000  # a solve or an execution on shared cores (Playwright's expect waits 5 s by default)
@@ -40,10 +45,15 @@ def shoot(page, path: Path) -> None:
 def shoot_element(page, locator, path: Path, margin: int = 8) -> None:
     """One element, cut from a full-page screenshot (so the sticky header cannot cover it)."""
     page.evaluate("window.scrollTo(0, 0)")
-    box = locator.evaluate("e => { const r = e.getBoundingClientRect();"
-                           " return { x: r.x + scrollX, y: r.y + scrollY, width: r.width, height: r.height }; }")
-    clip = {"x": max(0, box["x"] - margin), "y": max(0, box["y"] - margin),
-            "width": box["width"] + 2 * margin, "height": box["height"] + 2 * margin}
+    box = locator.evaluate(
+        "e => { const r = e.getBoundingClientRect(); return { x: r.x + scrollX, y: r.y + scrollY, width: r.width, height: r.height }; }"
+    )
+    clip = {
+        "x": max(0, box["x"] - margin),
+        "y": max(0, box["y"] - margin),
+        "width": box["width"] + 2 * margin,
+        "height": box["height"] + 2 * margin,
+    }
     page.screenshot(path=str(path), full_page=True, clip=clip)
 
 

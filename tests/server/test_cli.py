@@ -14,8 +14,9 @@ ENV = {**os.environ, "PYTHONPATH": str(REPO)}
 
 
 def softgrasp(*args: str, stdin: str | None = None, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=REPO, env=ENV, input=stdin, capture_output=True,
-                          text=True, timeout=timeout_s)
+    return subprocess.run(
+        [sys.executable, "-m", "app.cli", *args], cwd=REPO, env=ENV, input=stdin, capture_output=True, text=True, timeout=timeout_s
+    )
 
 
 def test_user_add_creates_the_first_admin_and_serve_prints_its_urls(tmp_path):
@@ -26,8 +27,14 @@ def test_user_add_creates_the_first_admin_and_serve_prints_its_urls(tmp_path):
     assert again.returncode == 1 and "exists" in again.stderr
     weak = softgrasp("user", "add", "x", "--role", "viewer", "--data", str(data), "--password-stdin", stdin="short\n")
     assert weak.returncode == 2 and "password" in weak.stderr
-    server = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data", str(data)], cwd=REPO, env=ENV,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    server = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data", str(data)],
+        cwd=REPO,
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         lines = []
         while not any(line.startswith("softgrasp viewer:") for line in lines):

@@ -55,9 +55,14 @@ def test_a_bool_or_string_is_not_a_speed(api, value):
     assert response.json()["detail"].startswith("body.speed_m_s: Input should be a valid number"), response.text
 
 
-@pytest.mark.parametrize("body, field", [
-    ({"scenario_id": True}, "body.scenario_id"), ({"scenario_id": "1"}, "body.scenario_id"), ({"scenario_id": 1.5}, "body.scenario_id"),
-])
+@pytest.mark.parametrize(
+    "body, field",
+    [
+        ({"scenario_id": True}, "body.scenario_id"),
+        ({"scenario_id": "1"}, "body.scenario_id"),
+        ({"scenario_id": 1.5}, "body.scenario_id"),
+    ],
+)
 def test_a_bool_string_or_fraction_is_not_an_id(api, body, field):
     response = api.client.post("/api/v1/runs", headers=api.admin, json=body)
     assert response.status_code == 422 and response.json()["detail"].startswith(f"{field}: Input should be a valid integer"), response.text
@@ -73,13 +78,16 @@ def test_json_integers_and_integral_numbers_are_numbers(api):
     assert created.json()["document"]["material"]["thickness"] == 1.0 and created.json()["document"]["solver"]["max_events"] == 100
 
 
-@pytest.mark.parametrize("path, value, message", [
-    ("material.E", True, "document.material.E: Input should be a valid number"),
-    ("material.E", "2e5", "document.material.E: Input should be a valid number"),
-    ("fingers.F1.node", True, "document.fingers.F1.node: Input should be a valid integer"),
-    ("schema", True, "document.schema: Input should be 1"),
-    ("material.nu", 0.7, "document.material.nu: Input should be less than 0.5"),
-])
+@pytest.mark.parametrize(
+    "path, value, message",
+    [
+        ("material.E", True, "document.material.E: Input should be a valid number"),
+        ("material.E", "2e5", "document.material.E: Input should be a valid number"),
+        ("fingers.F1.node", True, "document.fingers.F1.node: Input should be a valid integer"),
+        ("schema", True, "document.schema: Input should be 1"),
+        ("material.nu", 0.7, "document.material.nu: Input should be less than 0.5"),
+    ],
+)
 def test_scenario_documents_are_read_strictly(api, path, value, message):
     document = with_value(EXAMPLE, path, value)
     response = api.client.post("/api/v1/scenarios", headers=api.admin, json={"name": "strict", "document": document})
@@ -105,8 +113,10 @@ def raw_request(url: str, head: str, chunks, token: str) -> tuple[int, bytes]:
     """Send a request by hand, reading the answer as soon as the server gives one (it may stop reading)."""
     parts = urlsplit(url)
     with socket.create_connection((parts.hostname, parts.port), timeout=REQUEST_TIMEOUT_S) as connection:
-        connection.sendall(f"{head}\r\nHost: {parts.netloc}\r\nAuthorization: Bearer {token}\r\n"
-                           "Content-Type: application/json\r\nConnection: close\r\n\r\n".encode())
+        connection.sendall(
+            f"{head}\r\nHost: {parts.netloc}\r\nAuthorization: Bearer {token}\r\n"
+            "Content-Type: application/json\r\nConnection: close\r\n\r\n".encode()
+        )
         for chunk in chunks:
             if select.select([connection], [], [], 0)[0]:  # answered already: stop sending
                 break
@@ -134,8 +144,10 @@ def chunked(total: int, size: int = 256 * 1024):
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory):
-    with (live_server(fast_settings(tmp_path_factory.mktemp("served") / "data")) as (url, announcements),
-          httpx.Client(base_url=url, timeout=REQUEST_TIMEOUT_S) as client):
+    with (
+        live_server(fast_settings(tmp_path_factory.mktemp("served") / "data")) as (url, announcements),
+        httpx.Client(base_url=url, timeout=REQUEST_TIMEOUT_S) as client,
+    ):
         yield url, Console(client, announcements).admin["Authorization"].split()[1]
 
 
@@ -156,7 +168,7 @@ def test_a_declared_oversize_body_is_413_before_it_is_sent(served):
 def test_a_chunked_body_within_the_limit_reaches_the_route(served):
     url, token = served
     body = json.dumps({"name": "chunked", "document": EXAMPLE}).encode()
-    pieces = [f"{len(body[i:i + 100]):x}\r\n".encode() + body[i:i + 100] + b"\r\n" for i in range(0, len(body), 100)]
+    pieces = [f"{len(body[i : i + 100]):x}\r\n".encode() + body[i : i + 100] + b"\r\n" for i in range(0, len(body), 100)]
     status, answer = raw_request(url, "POST /api/v1/scenarios HTTP/1.1\r\nTransfer-Encoding: chunked", [*pieces, b"0\r\n\r\n"], token)
     assert status == 201, answer[:500]
 
@@ -174,10 +186,15 @@ def declared_methods(published: dict, path: str) -> set[str]:
     return {method.upper() for method in published["paths"][path]}
 
 
-@pytest.mark.parametrize("template, concrete", [
-    ("/api/v1/scenarios", "/api/v1/scenarios"), ("/api/v1/scenarios/{scenario_id}", "/api/v1/scenarios/1"),
-    ("/api/v1/runs/{run_id}/trajectories", "/api/v1/runs/12345/trajectories"), ("/api/v1/stop", "/api/v1/stop"),
-])
+@pytest.mark.parametrize(
+    "template, concrete",
+    [
+        ("/api/v1/scenarios", "/api/v1/scenarios"),
+        ("/api/v1/scenarios/{scenario_id}", "/api/v1/scenarios/1"),
+        ("/api/v1/runs/{run_id}/trajectories", "/api/v1/runs/12345/trajectories"),
+        ("/api/v1/stop", "/api/v1/stop"),
+    ],
+)
 def test_options_on_an_api_path_is_204_with_the_documented_methods(api, published, template, concrete):
     response = api.client.options(concrete, headers={"Origin": "https://elsewhere.example", "Access-Control-Request-Method": "POST"})
     assert response.status_code == 204, response.text
@@ -220,11 +237,16 @@ def test_meshes_upload_by_media_type_and_the_first_api_still_works(api):
     obj = b"v 0 0 0\nv 0.01 0 0\nv 0 0.01 0\nf 1 2 3\n"
     by_type = api.client.post("/api/v1/scenarios/1/meshes", headers={**api.admin, "Content-Type": "model/obj"}, content=obj)
     assert by_type.status_code == 201 and by_type.json()["file_type"] == "obj", by_type.text
-    legacy = api.client.post("/api/v1/scenarios/1/meshes", params={"file_type": "obj"},
-                             headers={**api.admin, "Content-Type": "application/octet-stream"}, content=obj)
+    legacy = api.client.post(
+        "/api/v1/scenarios/1/meshes",
+        params={"file_type": "obj"},
+        headers={**api.admin, "Content-Type": "application/octet-stream"},
+        content=obj,
+    )
     assert legacy.status_code == 201, legacy.text
-    contradicting = api.client.post("/api/v1/scenarios/1/meshes", params={"file_type": "stl"},
-                                    headers={**api.admin, "Content-Type": "model/obj"}, content=obj)
+    contradicting = api.client.post(
+        "/api/v1/scenarios/1/meshes", params={"file_type": "stl"}, headers={**api.admin, "Content-Type": "model/obj"}, content=obj
+    )
     assert contradicting.status_code == 415
 
 
@@ -246,17 +268,20 @@ def test_scenario_documents_are_published_as_the_scenario_models(published):
         assert validator.is_valid(json.loads(path.read_text())), path.name
 
 
-@pytest.mark.parametrize("path, value", [
-    ("fingers.F1", {"node": 3, "point": [0.0, 0.0]}),         # exactly one placement
-    ("fingers.F1", {"tip_radius": 0.02}),
-    ("squeeze", {"kind": "given", "F1": [0, 0], "F2": [0.0, -0.0]}),  # a given squeeze that moves nothing
-    ("squeeze", {"kind": "stable"}),                          # no depth
-    ("adversary", {"translation": [0.0, 0.0]}),
-    ("adversary", {"translation": [0.01, 0], "kind": "arbitrary"}),  # arbitrary needs f2_direction
-    ("analysis", "fixed_contacts"),                           # fixed contacts take no squeeze
-    ("object.shape", "sphere"),
-    ("material.E", True),
-])
+@pytest.mark.parametrize(
+    "path, value",
+    [
+        ("fingers.F1", {"node": 3, "point": [0.0, 0.0]}),  # exactly one placement
+        ("fingers.F1", {"tip_radius": 0.02}),
+        ("squeeze", {"kind": "given", "F1": [0, 0], "F2": [0.0, -0.0]}),  # a given squeeze that moves nothing
+        ("squeeze", {"kind": "stable"}),  # no depth
+        ("adversary", {"translation": [0.0, 0.0]}),
+        ("adversary", {"translation": [0.01, 0], "kind": "arbitrary"}),  # arbitrary needs f2_direction
+        ("analysis", "fixed_contacts"),  # fixed contacts take no squeeze
+        ("object.shape", "sphere"),
+        ("material.E", True),
+    ],
+)
 def test_the_published_schema_refuses_what_the_server_refuses(api, published, path, value):
     document = with_value(EXAMPLE, path, value)
     assert not document_validator(published).is_valid(document)
@@ -264,12 +289,15 @@ def test_the_published_schema_refuses_what_the_server_refuses(api, published, pa
     assert response.status_code == 422, response.text
 
 
-@pytest.mark.parametrize("path, value", [
-    ("fingers.F1", {"node": 3, "point": None}),
-    ("squeeze", {"kind": "given", "F1": [0, 0], "F2": [0, 0.001], "depth": None}),
-    ("adversary", {"translation": [0.0, -0.01], "kind": "arbitrary", "f2_direction": [1, 0]}),
-    ("solver", {"max_events": 10}),
-])
+@pytest.mark.parametrize(
+    "path, value",
+    [
+        ("fingers.F1", {"node": 3, "point": None}),
+        ("squeeze", {"kind": "given", "F1": [0, 0], "F2": [0, 0.001], "depth": None}),
+        ("adversary", {"translation": [0.0, -0.01], "kind": "arbitrary", "f2_direction": [1, 0]}),
+        ("solver", {"max_events": 10}),
+    ],
+)
 def test_the_published_schema_accepts_what_the_server_accepts(api, published, path, value):
     document = with_value(EXAMPLE, path, value)
     assert document_validator(published).is_valid(document)

@@ -27,8 +27,10 @@ def test_the_checker_reports_lost_and_torn_writes(tmp_path):
     assert any("audit row 999" in problem for problem in lost) and any("scenario 998" in problem for problem in lost)
     connection = sqlite3.connect(path)
     with connection:
-        connection.execute("INSERT INTO scenarios (name, document, version, created_at, updated_at) "
-                           "VALUES ('crash-writer-torn', '{}', 1, '2026-01-01', '2026-01-01')")
+        connection.execute(
+            "INSERT INTO scenarios (name, document, version, created_at, updated_at) "
+            "VALUES ('crash-writer-torn', '{}', 1, '2026-01-01', '2026-01-01')"
+        )
     connection.close()
     torn = check_store(path, [])
     assert any("torn" in problem for problem in torn) and any("counter" in problem for problem in torn)

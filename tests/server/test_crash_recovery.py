@@ -30,11 +30,32 @@ class Serve:
     def __init__(self, data: Path, adept: AdeptEmulator, barrett: BarrettEmulator) -> None:
         # The real backend runs in real time (the emulators run 2x faster) and needs a "real" rig file.
         rig = real_rig_file(data.parent / "rigs")
-        command = [sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data", str(data), "--no-viewer",
-                   "--backend", "real", "--rig", str(rig), "--adept-host", "127.0.0.1", "--adept-motion-port", str(adept.motion_port),
-                   "--adept-system-port", str(adept.system_port), "--barrett-port", barrett.slave_path]
-        self.process = subprocess.Popen(command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)},
-                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        command = [
+            sys.executable,
+            "-m",
+            "app.cli",
+            "serve",
+            "--port",
+            "0",
+            "--data",
+            str(data),
+            "--no-viewer",
+            "--backend",
+            "real",
+            "--rig",
+            str(rig),
+            "--adept-host",
+            "127.0.0.1",
+            "--adept-motion-port",
+            str(adept.motion_port),
+            "--adept-system-port",
+            str(adept.system_port),
+            "--barrett-port",
+            barrett.slave_path,
+        ]
+        self.process = subprocess.Popen(
+            command, cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+        )
         self.lines: list[str] = []
         deadline = time.monotonic() + 60
         while not any(line.startswith("softgrasp console:") for line in self.lines):
@@ -59,8 +80,14 @@ class Serve:
 
 
 def adept_stops(adept: AdeptEmulator, after_s: float) -> int:
-    return sum(1 for r in adept.received if r.time_monotonic_s >= after_s and r.connection == "system"
-               and r.frame.msg_type == MsgType.JOINT_TRAJ_PT and r.frame.body[:4] == STOP_SEQ_BYTES)
+    return sum(
+        1
+        for r in adept.received
+        if r.time_monotonic_s >= after_s
+        and r.connection == "system"
+        and r.frame.msg_type == MsgType.JOINT_TRAJ_PT
+        and r.frame.body[:4] == STOP_SEQ_BYTES
+    )
 
 
 def barrett_stops(barrett: BarrettEmulator, after_s: float) -> int:
@@ -74,8 +101,10 @@ def cart_lines(adept: AdeptEmulator) -> int:
 def test_kill_9_during_execution_then_restart(tmp_path):
     facts = load_facts()
     data = tmp_path / "data"
-    with AdeptEmulator(facts.adept, facts.cobra, time_scale=2.0) as adept, \
-            BarrettEmulator(facts.barrett, time_scale=2.0, initialized=True) as barrett:
+    with (
+        AdeptEmulator(facts.adept, facts.cobra, time_scale=2.0) as adept,
+        BarrettEmulator(facts.barrett, time_scale=2.0, initialized=True) as barrett,
+    ):
         first = Serve(data, adept, barrett)
         try:
             with httpx.Client(base_url=first.url, timeout=20.0) as client:
@@ -87,8 +116,12 @@ def test_kill_9_during_execution_then_restart(tmp_path):
                 execution = running.execute(approval["id"], trajectory["sha256"], "crash").json()
                 # Killed on the approach's first arm line: its first step (the finger to its start) is committed.
                 wait_for(lambda: cart_lines(adept) > 0, 20.0, interval_s=0.005, what="the first CART_LINE")
-                progressed = wait_for(lambda: (e := running.execution(execution["id"]))["phase"] is not None and e,
-                                      30.0, interval_s=0.005, what="the first committed step")
+                progressed = wait_for(
+                    lambda: (e := running.execution(execution["id"]))["phase"] is not None and e,
+                    30.0,
+                    interval_s=0.005,
+                    what="the first committed step",
+                )
                 assert progressed["state"] == "executing" and progressed["phase"] == "approach"
                 audit_rows = len(running.audit())
         finally:
@@ -123,8 +156,7 @@ def test_kill_9_during_execution_then_restart(tmp_path):
 
 def test_sigterm_during_execution_is_recorded_as_server_shutdown(tmp_path):
     facts = load_facts()
-    with AdeptEmulator(facts.adept, facts.cobra, time_scale=2.0) as adept, \
-            BarrettEmulator(facts.barrett, time_scale=2.0) as barrett:
+    with AdeptEmulator(facts.adept, facts.cobra, time_scale=2.0) as adept, BarrettEmulator(facts.barrett, time_scale=2.0) as barrett:
         serve = Serve(tmp_path / "data", adept, barrett)
         try:
             with httpx.Client(base_url=serve.url, timeout=20.0) as client:

@@ -17,31 +17,55 @@ REPO = Path(__file__).resolve().parents[2]
 FUZZ_SECONDS = 5
 
 
-@pytest.mark.parametrize("document", [
-    b"\xff\xfe\x00",  # a UTF-16 byte-order mark, then a truncated code unit: UnicodeDecodeError
-    b"[" * 100_000,  # RecursionError in json
-    b'{"a":' * 5_000,
-    "[" * 100_000,
-], ids=["utf16-truncated", "deep-array", "deep-object", "deep-array-str"])
+@pytest.mark.parametrize(
+    "document",
+    [
+        b"\xff\xfe\x00",  # a UTF-16 byte-order mark, then a truncated code unit: UnicodeDecodeError
+        b"[" * 100_000,  # RecursionError in json
+        b'{"a":' * 5_000,
+        "[" * 100_000,
+    ],
+    ids=["utf16-truncated", "deep-array", "deep-object", "deep-array-str"],
+)
 def test_scenario_parser_refuses_undecodable_and_deeply_nested_input(document):
     with pytest.raises(ScenarioError):
         parse_scenario(document)
 
 
-@pytest.mark.parametrize(("data", "file_type"), [
-    (b"\x00" * 83, "stl"), (b"solid x\nfacet normal 0 0 0\nendsolid", "stl"), (b"v 0 0 0\nf 1 2 3\n", "obj"),
-    (b"v nan 0 0\nv 0 1 0\nv 1 0 0\nf 1 2 3\n", "obj"),
-], ids=["short-binary-stl", "ascii-stl-no-vertices", "obj-missing-vertices", "obj-nan"])
+@pytest.mark.parametrize(
+    ("data", "file_type"),
+    [
+        (b"\x00" * 83, "stl"),
+        (b"solid x\nfacet normal 0 0 0\nendsolid", "stl"),
+        (b"v 0 0 0\nf 1 2 3\n", "obj"),
+        (b"v nan 0 0\nv 0 1 0\nv 1 0 0\nf 1 2 3\n", "obj"),
+    ],
+    ids=["short-binary-stl", "ascii-stl-no-vertices", "obj-missing-vertices", "obj-nan"],
+)
 def test_mesh_parser_refuses_malformed_input_with_mesh_error(data, file_type):
     with pytest.raises(MeshError):
         parse_mesh(data, file_type, max_faces=100)
 
 
 def test_atheris_finds_no_crash_in_either_parser(tmp_path):
-    command = [sys.executable, str(REPO / "bench" / "fuzz_parsers.py"), "--seconds", str(FUZZ_SECONDS),
-               "--instrument", "app", "--work", str(tmp_path)]
-    completed = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=120,
-                               env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO), "HOME": str(tmp_path)})
+    command = [
+        sys.executable,
+        str(REPO / "bench" / "fuzz_parsers.py"),
+        "--seconds",
+        str(FUZZ_SECONDS),
+        "--instrument",
+        "app",
+        "--work",
+        str(tmp_path),
+    ]
+    completed = subprocess.run(
+        command,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={"PATH": "/usr/bin:/bin", "PYTHONPATH": str(REPO), "HOME": str(tmp_path)},
+    )
     results = {r["target"]: r for r in map(json.loads, completed.stdout.splitlines())}
     assert set(results) == {"scenario", "mesh"}, completed.stdout + completed.stderr
     for result in results.values():

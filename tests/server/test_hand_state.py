@@ -33,14 +33,23 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def real_settings(tmp_path, adept: AdeptEmulator, barrett: BarrettEmulator):  # type: ignore[no-untyped-def]
-    return fast_settings(tmp_path / "data", backend="real", rig_file=real_rig_file(tmp_path / "rigs"), adept_host="127.0.0.1",
-                         adept_motion_port=adept.motion_port, adept_system_port=adept.system_port,
-                         barrett_port=barrett.slave_path, device_time_scale=1.0)
+    return fast_settings(
+        tmp_path / "data",
+        backend="real",
+        rig_file=real_rig_file(tmp_path / "rigs"),
+        adept_host="127.0.0.1",
+        adept_motion_port=adept.motion_port,
+        adept_system_port=adept.system_port,
+        barrett_port=barrett.slave_path,
+        device_time_scale=1.0,
+    )
 
 
 def test_hand_initialisation_sets_the_strain_stop_first_and_is_durable(tmp_path):
-    with AdeptEmulator(FACTS.adept, FACTS.cobra, time_scale=25.0) as adept, \
-            BarrettEmulator(FACTS.barrett, time_scale=25.0, hi_duration_s=0.1) as barrett:
+    with (
+        AdeptEmulator(FACTS.adept, FACTS.cobra, time_scale=25.0) as adept,
+        BarrettEmulator(FACTS.barrett, time_scale=25.0, hi_duration_s=0.1) as barrett,
+    ):
         settings = real_settings(tmp_path, adept, barrett)
         with live_server(settings) as (url, announcements), httpx.Client(base_url=url, timeout=20.0) as client:
             running = Console(client, announcements)
@@ -67,10 +76,12 @@ def test_hand_initialisation_sets_the_strain_stop_first_and_is_durable(tmp_path)
 
 
 def test_stop_during_hand_initialisation_aborts_it_and_leaves_it_not_initialised(tmp_path):
-    with AdeptEmulator(FACTS.adept, FACTS.cobra, time_scale=25.0) as adept, \
-            BarrettEmulator(FACTS.barrett, time_scale=1.0, hi_duration_s=3.0) as barrett, \
-            live_server(real_settings(tmp_path, adept, barrett)) as (url, announcements), \
-            httpx.Client(base_url=url, timeout=20.0) as client:
+    with (
+        AdeptEmulator(FACTS.adept, FACTS.cobra, time_scale=25.0) as adept,
+        BarrettEmulator(FACTS.barrett, time_scale=1.0, hi_duration_s=3.0) as barrett,
+        live_server(real_settings(tmp_path, adept, barrett)) as (url, announcements),
+        httpx.Client(base_url=url, timeout=20.0) as client,
+    ):
         running = Console(client, announcements)
         started = client.post("/api/v1/rig/hand/initialize", headers=running.admin, json={"confirm_fingers_move": True}).json()
         wait_for(lambda: any(text.strip() == "2HI" for _, text in barrett.received), 20.0, what="HI typed")
@@ -114,9 +125,31 @@ def test_the_real_backend_refuses_simulated_and_test_rig_files(tmp_path):
     assert load_rig(fast_settings(tmp_path / "d", rig_file=real_rig_file(tmp_path / "rigs"), **base)).purpose == "real"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     for extra in ([], ["--rig", str(REPO / "hardware" / "rigs" / "simulated.toml")]):
-        served = subprocess.run([sys.executable, "-m", "app.cli", "serve", "--port", "0", "--data", str(tmp_path / "d"),
-                                 "--no-viewer", "--backend", "real", "--adept-host", "127.0.0.1", "--barrett-port", "/dev/null",
-                                 *extra], cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+        served = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "app.cli",
+                "serve",
+                "--port",
+                "0",
+                "--data",
+                str(tmp_path / "d"),
+                "--no-viewer",
+                "--backend",
+                "real",
+                "--adept-host",
+                "127.0.0.1",
+                "--barrett-port",
+                "/dev/null",
+                *extra,
+            ],
+            cwd=REPO,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert served.returncode == 2 and served.stdout == "", served
         lines = served.stderr.strip().splitlines()
         assert len(lines) == 1 and "rig_file" in lines[0], lines

@@ -22,7 +22,9 @@ def imported_modules(path: Path) -> set[str]:
 
 def test_no_route_module_imports_another():
     routes = {f"app.server.routes.{path.stem}" for path in (SERVER / "routes").glob("*.py")} - {
-        "app.server.routes.__init__", "app.server.routes.common"}
+        "app.server.routes.__init__",
+        "app.server.routes.common",
+    }
     for path in (SERVER / "routes").glob("*.py"):
         assert not imported_modules(path) & routes, f"{path.name} imports another route module"
 

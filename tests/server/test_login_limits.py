@@ -74,8 +74,9 @@ def concurrently(count: int, attempt, max_start_delay_s: float = 0.01) -> list: 
 @pytest.fixture
 def limited(tmp_path) -> Iterator[Console]:
     """5 failed logins a minute per username, the address limit and the hash cap out of the way."""
-    settings = fast_settings(tmp_path / "data", login_attempts_per_minute=5, login_attempts_per_address_per_minute=10_000,
-                             password_hash_max_pending=64)
+    settings = fast_settings(
+        tmp_path / "data", login_attempts_per_minute=5, login_attempts_per_address_per_minute=10_000, password_hash_max_pending=64
+    )
     with console(settings) as running:
         yield running
 
@@ -83,8 +84,9 @@ def limited(tmp_path) -> Iterator[Console]:
 def test_thirty_concurrent_wrong_passwords_for_one_user_check_five_hashes_and_refuse_the_rest(limited, monkeypatch):
     for round_number in range(5):  # a fresh user per round: each round starts with an empty window
         username = f"target-{round_number}"
-        created = limited.client.post("/api/v1/users", headers=limited.admin,
-                                      json={"username": username, "password": USER_PASSWORD, "role": "viewer"})
+        created = limited.client.post(
+            "/api/v1/users", headers=limited.admin, json={"username": username, "password": USER_PASSWORD, "role": "viewer"}
+        )
         assert created.status_code == 201, created.text
         counting = count_verifications(limited, monkeypatch, delay_s=(0.0, 0.03))
         responses = concurrently(30, lambda i: limited.client.post(TOKEN_URL, json={"username": username, "password": f"wrong-{i}"}))
@@ -105,8 +107,9 @@ def test_every_spelling_of_a_username_shares_its_limit(limited, monkeypatch):
 
 
 def test_random_usernames_from_one_address_are_limited_per_address(tmp_path, monkeypatch):
-    settings = fast_settings(tmp_path / "data", login_attempts_per_minute=1000, login_attempts_per_address_per_minute=5,
-                             password_hash_max_pending=64)
+    settings = fast_settings(
+        tmp_path / "data", login_attempts_per_minute=1000, login_attempts_per_address_per_minute=5, password_hash_max_pending=64
+    )
     with console(settings) as running:
         counting = count_verifications(running, monkeypatch, delay_s=(0.0, 0.03))
         for round_number in range(3):  # each round from an address of its own, so each starts with an empty window
@@ -115,7 +118,9 @@ def test_random_usernames_from_one_address_are_limited_per_address(tmp_path, mon
             responses = concurrently(24, lambda i: attacker.post(TOKEN_URL, json={"username": f"guess-{random.random()}", "password": "x"}))
             assert counting.checks - checks_before == 5, round_number
             assert Counter(r.status_code for r in responses) == {401: 5, 429: 19}, round_number
-            assert {r.json()["detail"].split(";")[0] for r in responses if r.status_code == 429} == {"too many failed logins for this address"}
+            assert {r.json()["detail"].split(";")[0] for r in responses if r.status_code == 429} == {
+                "too many failed logins for this address"
+            }
         bystander = from_address(running, "198.51.100.7")
         assert bystander.post(TOKEN_URL, json={"username": "admin", "password": ADMIN_PASSWORD}).status_code == 200
         refused = [a for a in running.audit("login") if a["detail"].get("reason") == "too many failed logins for this address"]
@@ -132,8 +137,13 @@ def test_successful_logins_count_against_no_limit(tmp_path):
 
 
 def test_beyond_the_hash_cap_logins_get_429_at_once_without_hashing(tmp_path, monkeypatch):
-    settings = fast_settings(tmp_path / "data", login_attempts_per_minute=1000, login_attempts_per_address_per_minute=10_000,
-                             password_hash_workers=1, password_hash_max_pending=2)
+    settings = fast_settings(
+        tmp_path / "data",
+        login_attempts_per_minute=1000,
+        login_attempts_per_address_per_minute=10_000,
+        password_hash_workers=1,
+        password_hash_max_pending=2,
+    )
     with console(settings) as running:
         gate = threading.Event()
         counting = count_verifications(running, monkeypatch, gate=gate)
@@ -144,10 +154,14 @@ def test_beyond_the_hash_cap_logins_get_429_at_once_without_hashing(tmp_path, mo
             started = time.monotonic()
             refused = concurrently(10, lambda i: running.client.post(TOKEN_URL, json={"username": f"flood-{i}", "password": "x"}))
             refused_within_s = time.monotonic() - started
-            create = running.client.post("/api/v1/users", headers=running.admin,
-                                         json={"username": "while-busy", "password": USER_PASSWORD, "role": "viewer"})
-            change = running.client.post("/api/v1/auth/password", headers=running.admin,
-                                         json={"current_password": ADMIN_PASSWORD, "new_password": ADMIN_PASSWORD + "-x"})
+            create = running.client.post(
+                "/api/v1/users", headers=running.admin, json={"username": "while-busy", "password": USER_PASSWORD, "role": "viewer"}
+            )
+            change = running.client.post(
+                "/api/v1/auth/password",
+                headers=running.admin,
+                json={"current_password": ADMIN_PASSWORD, "new_password": ADMIN_PASSWORD + "-x"},
+            )
             assert not any(future.done() for future in checked)  # answered while both hashes were still held
             gate.set()
             assert [future.result().status_code for future in checked] == [401, 401]
@@ -166,8 +180,9 @@ def test_a_login_flood_hashes_on_its_own_pool_and_leaves_the_shared_thread_pool_
     waited behind them. Here the checks run on the password pool only, and the shared pool's
     threads in use are sampled throughout the flood.
     """
-    settings = fast_settings(tmp_path / "data", login_attempts_per_minute=1000, login_attempts_per_address_per_minute=10_000,
-                             password_hash_max_pending=8)
+    settings = fast_settings(
+        tmp_path / "data", login_attempts_per_minute=1000, login_attempts_per_address_per_minute=10_000, password_hash_max_pending=8
+    )
     with console(settings) as running:
         counting = count_verifications(running, monkeypatch, delay_s=(0.3, 0.3))
         portal = running.client.portal

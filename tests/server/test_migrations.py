@@ -43,8 +43,13 @@ def populated_store(tmp_path_factory) -> Path:
     return data / "softgrasp.sqlite3"
 
 
-PLAN_COLUMNS = {("approvals", "plan_sha256"), ("approvals", "calibration_sha256"), ("executions", "plan_sha256"),
-                ("executions", "calibration_sha256"), ("executions", "phase")}
+PLAN_COLUMNS = {
+    ("approvals", "plan_sha256"),
+    ("approvals", "calibration_sha256"),
+    ("executions", "plan_sha256"),
+    ("executions", "calibration_sha256"),
+    ("executions", "phase"),
+}
 SPEED_COLUMNS = {("approvals", "speed_scale"), ("executions", "speed_scale")}
 
 
@@ -59,8 +64,10 @@ def test_downgrade_one_revision_and_upgrade_again_lose_no_rows(populated_store, 
     with sqlite3.connect(populated_store) as source, sqlite3.connect(copy) as target:
         source.backup(target)
     before = row_counts(copy)
-    assert all(before[table] > 0 for table in ("users", "tokens", "runs", "trajectories", "approvals", "executions",
-                                                "idempotency_keys", "audit_events"))
+    assert all(
+        before[table] > 0
+        for table in ("users", "tokens", "runs", "trajectories", "approvals", "executions", "idempotency_keys", "audit_events")
+    )
     database = open_database(f"sqlite:///{copy}")
     head = migrate.head_revision()
     try:
@@ -100,14 +107,18 @@ def test_purge_deletes_only_expired_tokens_and_old_idempotency_keys(tmp_path):
             user = User(username="u", password_hash="x", role="viewer")
             session.add(user)
             session.flush()
-            session.add_all([
-                Token(token_sha256="a" * 64, user_id=user.id, expires_at=now - timedelta(seconds=1)),
-                Token(token_sha256="b" * 64, user_id=user.id, expires_at=now + timedelta(hours=1)),
-                IdempotencyRow(user_id=user.id, key="old", fingerprint="f", status_code=201, response="{}",
-                               created_at=now - timedelta(hours=25)),
-                IdempotencyRow(user_id=user.id, key="new", fingerprint="f", status_code=201, response="{}",
-                               created_at=now - timedelta(hours=23)),
-            ])
+            session.add_all(
+                [
+                    Token(token_sha256="a" * 64, user_id=user.id, expires_at=now - timedelta(seconds=1)),
+                    Token(token_sha256="b" * 64, user_id=user.id, expires_at=now + timedelta(hours=1)),
+                    IdempotencyRow(
+                        user_id=user.id, key="old", fingerprint="f", status_code=201, response="{}", created_at=now - timedelta(hours=25)
+                    ),
+                    IdempotencyRow(
+                        user_id=user.id, key="new", fingerprint="f", status_code=201, response="{}", created_at=now - timedelta(hours=23)
+                    ),
+                ]
+            )
         purged = purge_expired(database, now, idempotency_ttl_s=24 * 3600)
         assert (purged.tokens, purged.idempotency_keys) == (1, 1)
         with database.read_sessions() as session:

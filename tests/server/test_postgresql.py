@@ -38,12 +38,17 @@ def postgres_url() -> Iterator[str]:
     as_postgres = ["runuser", "-u", "postgres", "--"] if os.geteuid() == 0 else []
     if as_postgres:
         shutil.chown(cluster, "postgres", "postgres")
-    subprocess.run([*as_postgres, str(bin_dir / "initdb"), "-D", str(cluster), "-A", "trust", "-U", "postgres", "--no-sync"],
-                   check=True, capture_output=True, timeout=120)
+    subprocess.run(
+        [*as_postgres, str(bin_dir / "initdb"), "-D", str(cluster), "-A", "trust", "-U", "postgres", "--no-sync"],
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
     port = free_port()
     server = subprocess.Popen(
         [*as_postgres, str(bin_dir / "postgres"), "-D", str(cluster), "-h", "127.0.0.1", "-p", str(port), "-k", str(cluster)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     try:
         deadline = time.monotonic() + 60

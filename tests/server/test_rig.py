@@ -27,8 +27,11 @@ def sent_cart_lines(running: Console, execution_id: int) -> list:  # type: ignor
     settings = running.client.app.state.services.settings
     records = load_log(settings.executions_dir / f"execution-{execution_id}.jsonl")
     codec = Codec.for_facts(FACTS.adept)
-    return [codec.parse_cart_line_request(f.data[16:]) for f in command_frames(records, FACTS)
-            if f.device == "adept.motion" and f.direction == "tx"]
+    return [
+        codec.parse_cart_line_request(f.data[16:])
+        for f in command_frames(records, FACTS)
+        if f.device == "adept.motion" and f.direction == "tx"
+    ]
 
 
 @pytest.fixture
@@ -107,8 +110,9 @@ def test_speed_scale_is_bound_into_the_approval_and_scales_what_is_sent(app_cons
     tenth = app_console.plan(trajectory, speed_scale=0.1)
     assert full["speed_scale"] == 1.0 and tenth["speed_scale"] == 0.1 and tenth["sha256"] != full["sha256"]
     for bad in (0, 5e-324, 0.009, -0.1, 1.01, "x"):
-        response = app_console.client.get(f"/api/v1/trajectories/{trajectory['id']}/plan", headers=app_console.admin,
-                                          params={"speed_scale": bad})
+        response = app_console.client.get(
+            f"/api/v1/trajectories/{trajectory['id']}/plan", headers=app_console.admin, params={"speed_scale": bad}
+        )
         assert response.status_code == 422 and "speed_scale" in response.json()["detail"]
     mixed = app_console.approve(trajectory, plan_sha256=full["sha256"], speed_scale=0.1)
     assert mixed.status_code == 409 and "speed scale 0.1" in mixed.json()["detail"]
@@ -127,8 +131,9 @@ def test_dry_run_reads_the_rig_and_lists_the_frames_without_moving_it(app_consol
     app_console.initialize_hand()
     state = simulated(app_console)
     before = (state.arm.pose, state.finger_counts)
-    response = app_console.client.get(f"/api/v1/trajectories/{trajectory['id']}/dry-run", headers=app_console.admin,
-                                      params={"speed_scale": 0.5})
+    response = app_console.client.get(
+        f"/api/v1/trajectories/{trajectory['id']}/dry-run", headers=app_console.admin, params={"speed_scale": 0.5}
+    )
     assert response.status_code == 200, response.text
     dry = response.json()
     assert dry["plan_sha256"] == app_console.plan(trajectory, speed_scale=0.5)["sha256"] and dry["failure"] is None
@@ -140,8 +145,9 @@ def test_dry_run_reads_the_rig_and_lists_the_frames_without_moving_it(app_consol
     assert any(f["device"] == "barrett" and "HSG" in f["meaning"] for f in dry["frames"])
     assert (state.arm.pose, state.finger_counts) == before  # the simulated rig did not move
     assert app_console.client.get(f"/api/v1/trajectories/{trajectory['id']}/dry-run", headers=app_console.user("viewer")).status_code == 403
-    too_fast = app_console.client.get(f"/api/v1/trajectories/{trajectory['id']}/dry-run", headers=app_console.admin,
-                                      params={"speed_scale": 2})
+    too_fast = app_console.client.get(
+        f"/api/v1/trajectories/{trajectory['id']}/dry-run", headers=app_console.admin, params={"speed_scale": 2}
+    )
     assert too_fast.status_code == 422 and "speed_scale" in too_fast.json()["detail"]
 
 
@@ -150,11 +156,15 @@ def test_retract_after_an_abort_brings_the_arm_and_the_finger_home(slow_console)
     state = simulated(app_console)
     stop_on_the_way(app_console)
     home = (400.0, 0.0, 300.0)
-    assert tuple(round(v, 1) for v in (state.arm.pose.x_mm, state.arm.pose.y_mm, state.arm.pose.z_mm)) != home or round(state.finger_counts) != 300
+    assert (
+        tuple(round(v, 1) for v in (state.arm.pose.x_mm, state.arm.pose.y_mm, state.arm.pose.z_mm)) != home
+        or round(state.finger_counts) != 300
+    )
     latched = app_console.client.get("/api/v1/rig/retract", headers=app_console.admin)  # reading is allowed while stopped
     assert latched.status_code == 200, latched.text
-    refused_latched = app_console.client.post("/api/v1/rig/retract", headers=app_console.admin,
-                                              json={"plan_sha256": latched.json()["sha256"], "confirm": True})
+    refused_latched = app_console.client.post(
+        "/api/v1/rig/retract", headers=app_console.admin, json={"plan_sha256": latched.json()["sha256"], "confirm": True}
+    )
     assert refused_latched.status_code == 409 and "STOP #1" in refused_latched.json()["detail"]
     app_console.client.post("/api/v1/stop/clear", headers=app_console.admin, json={"reason": "checked the cell"})
     review = app_console.client.get("/api/v1/rig/retract", headers=app_console.admin)
@@ -162,15 +172,19 @@ def test_retract_after_an_abort_brings_the_arm_and_the_finger_home(slow_console)
     retract = review.json()
     assert retract["reading"]["finger_counts"] == round(state.finger_counts) and retract["home_mm"] == list(home)
     assert [s["phase"] for s in retract["steps"]][-1] == "return" and retract["steps"][0]["phase"] == "release"
-    wrong = app_console.client.post("/api/v1/rig/retract", headers=app_console.admin,
-                                    json={"plan_sha256": "0" * 64, "confirm": True})
+    wrong = app_console.client.post("/api/v1/rig/retract", headers=app_console.admin, json={"plan_sha256": "0" * 64, "confirm": True})
     assert wrong.status_code == 409 and "plan_sha256" in wrong.json()["detail"]
-    other_scale = app_console.client.post("/api/v1/rig/retract", headers=app_console.admin,
-                                          json={"plan_sha256": retract["sha256"], "speed_scale": 0.5, "confirm": True})
+    other_scale = app_console.client.post(
+        "/api/v1/rig/retract", headers=app_console.admin, json={"plan_sha256": retract["sha256"], "speed_scale": 0.5, "confirm": True}
+    )
     assert other_scale.status_code == 409
-    assert app_console.client.post("/api/v1/rig/retract", headers=app_console.admin,
-                                   json={"plan_sha256": retract["sha256"]}).status_code == 422
-    ran = app_console.client.post("/api/v1/rig/retract", headers=app_console.admin, json={"plan_sha256": retract["sha256"], "confirm": True})
+    assert (
+        app_console.client.post("/api/v1/rig/retract", headers=app_console.admin, json={"plan_sha256": retract["sha256"]}).status_code
+        == 422
+    )
+    ran = app_console.client.post(
+        "/api/v1/rig/retract", headers=app_console.admin, json={"plan_sha256": retract["sha256"], "confirm": True}
+    )
     assert ran.status_code == 202, ran.text
     done = app_console.wait_procedure(ran.json()["id"])
     assert done["state"] == "succeeded" and done["plan_sha256"] == retract["sha256"], done
@@ -178,7 +192,9 @@ def test_retract_after_an_abort_brings_the_arm_and_the_finger_home(slow_console)
     assert round(state.finger_counts) == 300
     nothing = app_console.client.get("/api/v1/rig/retract", headers=app_console.admin).json()
     assert nothing["steps"] == []
-    refused = app_console.client.post("/api/v1/rig/retract", headers=app_console.admin, json={"plan_sha256": nothing["sha256"], "confirm": True})
+    refused = app_console.client.post(
+        "/api/v1/rig/retract", headers=app_console.admin, json={"plan_sha256": nothing["sha256"], "confirm": True}
+    )
     assert refused.status_code == 409 and "nothing to retract" in refused.json()["detail"]
     trajectory = app_console.trajectory(app_console.solved_run(), speed_m_s=0.05)
     again = app_console.execute(app_console.approve(trajectory).json()["id"], trajectory["sha256"], "after-retract")
@@ -193,10 +209,14 @@ def test_stop_during_a_retract_aborts_it(slow_console):
     retract = running.client.get("/api/v1/rig/retract", headers=running.admin, params={"speed_scale": 0.2}).json()
     arm_legs = [s for s in retract["steps"] if s["phase"] == "return"]
     began_s = time.monotonic()
-    ran = running.client.post("/api/v1/rig/retract", headers=running.admin,
-                              json={"plan_sha256": retract["sha256"], "speed_scale": 0.2, "confirm": True}).json()
-    wait_for(lambda: running.client.app.state.services.board.read("procedure", ran["id"])[1].get("phase") != "connecting",
-             20.0, what="the retract's first step")
+    ran = running.client.post(
+        "/api/v1/rig/retract", headers=running.admin, json={"plan_sha256": retract["sha256"], "speed_scale": 0.2, "confirm": True}
+    ).json()
+    wait_for(
+        lambda: running.client.app.state.services.board.read("procedure", ran["id"])[1].get("phase") != "connecting",
+        20.0,
+        what="the retract's first step",
+    )
     stopped = running.client.post("/api/v1/stop").json()
     assert stopped["stopped_execution_ids"] == []
     done = running.wait_procedure(ran["id"], timeout_s=10.0)

@@ -10,29 +10,51 @@ from app.server.models import ROLES
 
 # Minimum role per (method, path); "any" = every authenticated user. Every API route must be listed.
 REQUIRED = {
-    ("POST", "/api/v1/auth/logout"): "any", ("GET", "/api/v1/auth/me"): "any", ("POST", "/api/v1/auth/password"): "any",
-    ("GET", "/api/v1/stop"): "viewer", ("POST", "/api/v1/stop/clear"): "operator",
-    ("GET", "/api/v1/users"): "admin", ("POST", "/api/v1/users"): "admin", ("PATCH", "/api/v1/users/{user_id}"): "admin",
-    ("GET", "/api/v1/scenarios"): "viewer", ("POST", "/api/v1/scenarios"): "planner",
-    ("GET", "/api/v1/scenarios/{scenario_id}"): "viewer", ("PUT", "/api/v1/scenarios/{scenario_id}"): "planner",
+    ("POST", "/api/v1/auth/logout"): "any",
+    ("GET", "/api/v1/auth/me"): "any",
+    ("POST", "/api/v1/auth/password"): "any",
+    ("GET", "/api/v1/stop"): "viewer",
+    ("POST", "/api/v1/stop/clear"): "operator",
+    ("GET", "/api/v1/users"): "admin",
+    ("POST", "/api/v1/users"): "admin",
+    ("PATCH", "/api/v1/users/{user_id}"): "admin",
+    ("GET", "/api/v1/scenarios"): "viewer",
+    ("POST", "/api/v1/scenarios"): "planner",
+    ("GET", "/api/v1/scenarios/{scenario_id}"): "viewer",
+    ("PUT", "/api/v1/scenarios/{scenario_id}"): "planner",
     ("DELETE", "/api/v1/scenarios/{scenario_id}"): "planner",
-    ("POST", "/api/v1/scenarios/{scenario_id}/meshes"): "planner", ("GET", "/api/v1/scenarios/{scenario_id}/meshes"): "viewer",
-    ("GET", "/api/v1/runs"): "viewer", ("POST", "/api/v1/runs"): "planner", ("GET", "/api/v1/runs/{run_id}"): "viewer",
-    ("GET", "/api/v1/runs/{run_id}/result"): "viewer", ("GET", "/api/v1/runs/{run_id}/scenario"): "viewer",
-    ("POST", "/api/v1/runs/{run_id}/cancel"): "planner", ("GET", "/api/v1/runs/{run_id}/events"): "viewer",
+    ("POST", "/api/v1/scenarios/{scenario_id}/meshes"): "planner",
+    ("GET", "/api/v1/scenarios/{scenario_id}/meshes"): "viewer",
+    ("GET", "/api/v1/runs"): "viewer",
+    ("POST", "/api/v1/runs"): "planner",
+    ("GET", "/api/v1/runs/{run_id}"): "viewer",
+    ("GET", "/api/v1/runs/{run_id}/result"): "viewer",
+    ("GET", "/api/v1/runs/{run_id}/scenario"): "viewer",
+    ("POST", "/api/v1/runs/{run_id}/cancel"): "planner",
+    ("GET", "/api/v1/runs/{run_id}/events"): "viewer",
     ("POST", "/api/v1/runs/{run_id}/view"): "viewer",
-    ("POST", "/api/v1/runs/{run_id}/trajectories"): "planner", ("GET", "/api/v1/runs/{run_id}/trajectories"): "viewer",
-    ("GET", "/api/v1/trajectories/{trajectory_id}"): "viewer", ("GET", "/api/v1/trajectories/{trajectory_id}/canonical"): "viewer",
+    ("POST", "/api/v1/runs/{run_id}/trajectories"): "planner",
+    ("GET", "/api/v1/runs/{run_id}/trajectories"): "viewer",
+    ("GET", "/api/v1/trajectories/{trajectory_id}"): "viewer",
+    ("GET", "/api/v1/trajectories/{trajectory_id}/canonical"): "viewer",
     ("GET", "/api/v1/trajectories/{trajectory_id}/plan"): "viewer",
     ("GET", "/api/v1/trajectories/{trajectory_id}/dry-run"): "operator",
-    ("GET", "/api/v1/rig"): "viewer", ("POST", "/api/v1/rig/hand/initialize"): "operator",
-    ("GET", "/api/v1/rig/retract"): "operator", ("POST", "/api/v1/rig/retract"): "operator",
-    ("GET", "/api/v1/rig/procedures/{procedure_id}"): "viewer", ("GET", "/api/v1/rig/procedures/{procedure_id}/events"): "viewer",
-    ("POST", "/api/v1/approvals"): "operator", ("GET", "/api/v1/approvals"): "viewer",
-    ("GET", "/api/v1/approvals/{approval_id}"): "viewer", ("POST", "/api/v1/approvals/{approval_id}/revoke"): "operator",
-    ("POST", "/api/v1/executions"): "operator", ("GET", "/api/v1/executions"): "viewer",
-    ("GET", "/api/v1/executions/{execution_id}"): "viewer", ("GET", "/api/v1/executions/{execution_id}/events"): "viewer",
-    ("GET", "/api/v1/audit"): "operator", ("GET", "/api/v1/info"): "viewer",
+    ("GET", "/api/v1/rig"): "viewer",
+    ("POST", "/api/v1/rig/hand/initialize"): "operator",
+    ("GET", "/api/v1/rig/retract"): "operator",
+    ("POST", "/api/v1/rig/retract"): "operator",
+    ("GET", "/api/v1/rig/procedures/{procedure_id}"): "viewer",
+    ("GET", "/api/v1/rig/procedures/{procedure_id}/events"): "viewer",
+    ("POST", "/api/v1/approvals"): "operator",
+    ("GET", "/api/v1/approvals"): "viewer",
+    ("GET", "/api/v1/approvals/{approval_id}"): "viewer",
+    ("POST", "/api/v1/approvals/{approval_id}/revoke"): "operator",
+    ("POST", "/api/v1/executions"): "operator",
+    ("GET", "/api/v1/executions"): "viewer",
+    ("GET", "/api/v1/executions/{execution_id}"): "viewer",
+    ("GET", "/api/v1/executions/{execution_id}/events"): "viewer",
+    ("GET", "/api/v1/audit"): "operator",
+    ("GET", "/api/v1/info"): "viewer",
 }
 # STOP is the safe direction: anyone who reaches the console may send it (audited with address and user).
 PUBLIC = {("POST", "/api/v1/auth/token"), ("POST", "/api/v1/stop"), ("GET", "/api/v1/stop/lane")}
@@ -70,8 +92,9 @@ def test_lower_roles_get_403_and_the_required_role_gets_through(app_console):
             continue
         rank = ROLES.index(required)
         for role in ROLES:
-            response = client.request(method, concrete(path), headers=headers[role], json={},
-                                      params={"file_type": "stl"} if path.endswith("/meshes") else None)
+            response = client.request(
+                method, concrete(path), headers=headers[role], json={}, params={"file_type": "stl"} if path.endswith("/meshes") else None
+            )
             if ROLES.index(role) < rank:
                 assert response.status_code == 403, (method, path, role, response.status_code)
                 assert required in response.json()["detail"]

@@ -13,7 +13,7 @@ from tests.server.console import console, fast_settings, slow_scenario, wait_for
 
 
 def sse_events(text: str) -> list[dict]:
-    return [json.loads(line[len("data: "):]) for line in text.splitlines() if line.startswith("data: ")]
+    return [json.loads(line[len("data: ") :]) for line in text.splitlines() if line.startswith("data: ")]
 
 
 def test_a_run_solves_in_a_worker_and_streams_progress(app_console):
@@ -33,7 +33,10 @@ def test_a_run_solves_in_a_worker_and_streams_progress(app_console):
     assert schema.is_valid(result) and not schema.is_valid({**result, "analysis": "pickup"})
     assert client.get(f"/api/v1/runs/{run_id}/scenario", headers=admin).json()["name"] == "resist_convex"
     assert client.get("/api/v1/runs", headers=admin).json()["data"][0]["id"] == run_id
-    assert [a["action"] for a in app_console.audit() if a["target_type"] == "run" and a["target_id"] == run_id] == ["run.solved", "run.start"]
+    assert [a["action"] for a in app_console.audit() if a["target_type"] == "run" and a["target_id"] == run_id] == [
+        "run.solved",
+        "run.start",
+    ]
 
 
 def test_invalid_run_and_unsolved_result(app_console):

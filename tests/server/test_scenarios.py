@@ -35,11 +35,14 @@ def test_crud_with_optimistic_versions(app_console):
     assert actions == ["scenario.delete", "scenario.update", "scenario.create"]
 
 
-@pytest.mark.parametrize("field, value, named", [
-    ("material.nu", 0.7, "document.material.nu"),
-    ("material.E", -1.0, "document.material.E"),
-    ("fingers.F1.mu", "high", "document.fingers.F1.mu"),
-])
+@pytest.mark.parametrize(
+    "field, value, named",
+    [
+        ("material.nu", 0.7, "document.material.nu"),
+        ("material.E", -1.0, "document.material.E"),
+        ("fingers.F1.mu", "high", "document.fingers.F1.mu"),
+    ],
+)
 def test_invalid_documents_get_422_naming_the_field(app_console, field, value, named):
     document = json.loads(json.dumps(EXAMPLE))
     *parents, leaf = field.split(".")
@@ -58,8 +61,11 @@ def test_non_finite_numbers_in_raw_json_get_422_never_500(app_console, literal):
     assert literal in text
     response = app_console.client.post("/api/v1/scenarios", headers={**app_console.admin, "Content-Type": "application/json"}, content=text)
     assert response.status_code == 422 and "document.material.E" in response.json()["detail"], response.text
-    trajectory = app_console.client.post("/api/v1/runs/1/trajectories", headers={**app_console.admin, "Content-Type": "application/json"},
-                                         content=f'{{"speed_m_s": {literal}}}')
+    trajectory = app_console.client.post(
+        "/api/v1/runs/1/trajectories",
+        headers={**app_console.admin, "Content-Type": "application/json"},
+        content=f'{{"speed_m_s": {literal}}}',
+    )
     assert trajectory.status_code == 422 and "speed_m_s" in trajectory.json()["detail"]
 
 
@@ -71,7 +77,7 @@ def test_huge_integers_and_ids_get_422(app_console):
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(value=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-10**40, max_value=10**40)))
+@given(value=st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(min_value=-(10**40), max_value=10**40)))
 def test_any_number_in_a_float_field_is_accepted_or_422(app_console, value):
     document = json.loads(json.dumps(EXAMPLE))
     document["fingers"]["F1"]["tip_radius"] = value
@@ -85,8 +91,12 @@ def box_stl() -> bytes:
 
 
 def upload(app_console, data: bytes, file_type: str = "stl", scenario_id: int = 1):
-    return app_console.client.post(f"/api/v1/scenarios/{scenario_id}/meshes", params={"file_type": file_type},
-                                   headers={**app_console.admin, "Content-Type": "application/octet-stream"}, content=data)
+    return app_console.client.post(
+        f"/api/v1/scenarios/{scenario_id}/meshes",
+        params={"file_type": file_type},
+        headers={**app_console.admin, "Content-Type": "application/octet-stream"},
+        content=data,
+    )
 
 
 def test_mesh_uploads_stl_and_obj(app_console):
@@ -112,9 +122,12 @@ def test_mesh_limits(tmp_path):
         too_many = upload(running, sphere)
         assert too_many.status_code == 422 and "limit of 50" in too_many.json()["detail"]
         assert upload(running, b"\0" * 5000).status_code == 413
-        streamed = running.client.post("/api/v1/scenarios/1/meshes", params={"file_type": "stl"},
-                                       headers={**running.admin, "Content-Type": "application/octet-stream"},
-                                       content=iter([b"\0" * 1000] * 6))
+        streamed = running.client.post(
+            "/api/v1/scenarios/1/meshes",
+            params={"file_type": "stl"},
+            headers={**running.admin, "Content-Type": "application/octet-stream"},
+            content=iter([b"\0" * 1000] * 6),
+        )
         assert streamed.status_code == 413
         assert upload(running, b"PK\x03\x04zipfile", "zip").status_code == 422
         assert upload(running, b"v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n", "obj").status_code == 422

@@ -44,8 +44,9 @@ MIN_CASES = 2000
 def served(tmp_path_factory):
     # A short solver queue, solve time limit and progress streams: fuzzed POST /runs get 429 rather than
     # queueing solves of absurd (valid) scenarios for minutes, and a stream of a run that never ends closes after 2 s.
-    settings = fast_settings(tmp_path_factory.mktemp("contract") / "data", solver_queue_size=2, sse_max_duration_s=2.0,
-                             solve_time_limit_s=15.0)
+    settings = fast_settings(
+        tmp_path_factory.mktemp("contract") / "data", solver_queue_size=2, sse_max_duration_s=2.0, solve_time_limit_s=15.0
+    )
     with live_server(settings) as (url, announcements), httpx.Client(base_url=url, timeout=REQUEST_TIMEOUT_S) as client:
         running = Console(client, announcements)
         trajectory = running.trajectory(running.solved_run())
@@ -76,13 +77,20 @@ def read_report(report_dir: Path) -> tuple[Counter[str], Counter[str], list[str]
             for check in checks:
                 if check["status"] != "success":
                     failure = (check.get("failure_info") or {}).get("failure", {})
-                    failures.append(f"{failure.get('operation', recorder['label'])}: {check['name']} "
-                                    f"{failure.get('code', '')} {failure.get('message', '')}".strip())
+                    failures.append(
+                        f"{failure.get('operation', recorder['label'])}: {check['name']} "
+                        f"{failure.get('code', '')} {failure.get('message', '')}".strip()
+                    )
         for case_id, interaction in recorder.get("interactions", {}).items():
             case = recorder["cases"].get(case_id, {}).get("value", {})
             if interaction.get("response") and case:
-                responses.append({"operation": f"{case['method']} {case['path']}", "phase": finished["phase"],
-                                  "status": interaction["response"]["status_code"]})
+                responses.append(
+                    {
+                        "operation": f"{case['method']} {case['path']}",
+                        "phase": finished["phase"],
+                        "status": interaction["response"]["status_code"],
+                    }
+                )
     return phases, operations, failures, responses
 
 
@@ -91,17 +99,39 @@ def test_schemathesis_with_every_check_finds_nothing(served, tmp_path):
     published = httpx.get(f"{url}/api/v1/openapi.json", timeout=REQUEST_TIMEOUT_S).json()
     # Run from the test's own folder (schemathesis keeps a cache in the working directory), the
     # repository on the path for the hooks module.
-    env = {**os.environ, "SOFTGRASP_TOKEN": admin["Authorization"].split()[1],
-           "SOFTGRASP_SPARE_TOKEN": spare["Authorization"].split()[1], "NO_COLOR": "1",
-           "PYTHONPATH": os.pathsep.join([str(REPOSITORY), *filter(None, [os.environ.get("PYTHONPATH")])])}
-    command = [sys.executable, "-m", "schemathesis.cli", "--config-file", str(CONFIG), "run", f"{url}/api/v1/openapi.json",
-               "--checks", "all", "--max-examples", str(EXAMPLES_PER_OPERATION), "--seed", SEED, "--workers", WORKERS,
-               "--report", "ndjson", "--report-dir", str(tmp_path / "report")]
+    env = {
+        **os.environ,
+        "SOFTGRASP_TOKEN": admin["Authorization"].split()[1],
+        "SOFTGRASP_SPARE_TOKEN": spare["Authorization"].split()[1],
+        "NO_COLOR": "1",
+        "PYTHONPATH": os.pathsep.join([str(REPOSITORY), *filter(None, [os.environ.get("PYTHONPATH")])]),
+    }
+    command = [
+        sys.executable,
+        "-m",
+        "schemathesis.cli",
+        "--config-file",
+        str(CONFIG),
+        "run",
+        f"{url}/api/v1/openapi.json",
+        "--checks",
+        "all",
+        "--max-examples",
+        str(EXAMPLES_PER_OPERATION),
+        "--seed",
+        SEED,
+        "--workers",
+        WORKERS,
+        "--report",
+        "ndjson",
+        "--report-dir",
+        str(tmp_path / "report"),
+    ]
     ran = subprocess.run(command, check=False, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
     output = ran.stdout + ran.stderr
 
     phases, operations, failures, responses = read_report(tmp_path / "report")
-    details = output[output.find("= FAILURES ="):][:6000] if "= FAILURES =" in output else output[-6000:]
+    details = output[output.find("= FAILURES =") :][:6000] if "= FAILURES =" in output else output[-6000:]
     assert ran.returncode == 0 and not failures, "\n".join([*failures[:20], details])
     assert "Schema Error" not in output and "Errors:" not in output, output[-6000:]
 

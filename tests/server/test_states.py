@@ -40,17 +40,34 @@ def store(tmp_path_factory) -> Iterator[tuple[Database, int, int]]:
         run = RunRow(scenario_name="s", scenario_document="{}", state=RunState.QUEUED, created_by=user.id)
         session.add(run)
         session.flush()
-        trajectory = TrajectoryRow(run_id=run.id, mode="per_interval", speed_m_s=0.01, accel_m_s2=0.1, sha256="0" * 64,
-                                   canonical_json="{}", rig="simulated", valid=True, report="{}")
+        trajectory = TrajectoryRow(
+            run_id=run.id,
+            mode="per_interval",
+            speed_m_s=0.01,
+            accel_m_s2=0.1,
+            sha256="0" * 64,
+            canonical_json="{}",
+            rig="simulated",
+            valid=True,
+            report="{}",
+        )
         session.add(trajectory)
         session.flush()
-        approval = ApprovalRow(trajectory_id=trajectory.id, trajectory_sha256="0" * 64, approved_by=user.id,
-                               expires_at=utc_now() + timedelta(hours=1))
+        approval = ApprovalRow(
+            trajectory_id=trajectory.id, trajectory_sha256="0" * 64, approved_by=user.id, expires_at=utc_now() + timedelta(hours=1)
+        )
         session.add(approval)
         session.flush()
-        execution = ExecutionRow(approval_id=approval.id, trajectory_id=trajectory.id, trajectory_sha256="0" * 64,
-                                 rig="simulated", backend="simulated", state=ExecutionState.EXECUTING, segment_count=1,
-                                 started_by=user.id)
+        execution = ExecutionRow(
+            approval_id=approval.id,
+            trajectory_id=trajectory.id,
+            trajectory_sha256="0" * 64,
+            rig="simulated",
+            backend="simulated",
+            state=ExecutionState.EXECUTING,
+            segment_count=1,
+            started_by=user.id,
+        )
         session.add(execution)
         session.flush()
         ids = run.id, execution.id

@@ -30,9 +30,13 @@ STOP_SEQ_BYTES = (-4).to_bytes(4, "little", signed=True)
 def adept_non_stops_after(adept: AdeptEmulator, after_s: float) -> list[str]:
     """Frames after ``after_s`` that are neither a stop nor a query that cannot move the arm."""
     queries = (MsgType.PING, MsgType.STATUS, load_facts().adept.cart_pose_msg_type)
-    return [f"{r.connection} msg_type {r.frame.msg_type}" for r in adept.received if r.time_monotonic_s > after_s
-            and not (r.frame.msg_type == MsgType.JOINT_TRAJ_PT and r.frame.body[:4] == STOP_SEQ_BYTES)
-            and r.frame.msg_type not in queries]
+    return [
+        f"{r.connection} msg_type {r.frame.msg_type}"
+        for r in adept.received
+        if r.time_monotonic_s > after_s
+        and not (r.frame.msg_type == MsgType.JOINT_TRAJ_PT and r.frame.body[:4] == STOP_SEQ_BYTES)
+        and r.frame.msg_type not in queries
+    ]
 
 
 def barrett_non_stops_after(barrett: BarrettEmulator, after_s: float) -> list[str]:
@@ -42,9 +46,16 @@ def barrett_non_stops_after(barrett: BarrettEmulator, after_s: float) -> list[st
 
 def emulated_settings(tmp_path, adept: AdeptEmulator, barrett: BarrettEmulator) -> ServerSettings:
     """The real backend on the emulators (which run 25x faster): a "real" rig file, real-time host timeouts."""
-    return fast_settings(tmp_path / "data", backend="real", rig_file=real_rig_file(tmp_path / "rigs"), adept_host="127.0.0.1",
-                         adept_motion_port=adept.motion_port, adept_system_port=adept.system_port,
-                         barrett_port=barrett.slave_path, device_time_scale=1.0)
+    return fast_settings(
+        tmp_path / "data",
+        backend="real",
+        rig_file=real_rig_file(tmp_path / "rigs"),
+        adept_host="127.0.0.1",
+        adept_motion_port=adept.motion_port,
+        adept_system_port=adept.system_port,
+        barrett_port=barrett.slave_path,
+        device_time_scale=1.0,
+    )
 
 
 def test_stop_during_a_starting_execution_lets_no_motion_byte_through(tmp_path):
@@ -52,10 +63,13 @@ def test_stop_during_a_starting_execution_lets_no_motion_byte_through(tmp_path):
     home = load_calibration().home.arm_pose(facts)
     home_counts = load_calibration().home.finger_counts
     rng = random.Random(11)
-    with AdeptEmulator(facts.adept, facts.cobra, time_scale=25.0, home=home) as adept, \
-            BarrettEmulator(facts.barrett, time_scale=25.0, hi_duration_s=0.2) as barrett, \
-            live_server(emulated_settings(tmp_path, adept, barrett)) as (url, announcements), \
-            httpx.Client(base_url=url, timeout=20.0) as client, httpx.Client(base_url=url, timeout=20.0) as stopper:
+    with (
+        AdeptEmulator(facts.adept, facts.cobra, time_scale=25.0, home=home) as adept,
+        BarrettEmulator(facts.barrett, time_scale=25.0, hi_duration_s=0.2) as barrett,
+        live_server(emulated_settings(tmp_path, adept, barrett)) as (url, announcements),
+        httpx.Client(base_url=url, timeout=20.0) as client,
+        httpx.Client(base_url=url, timeout=20.0) as stopper,
+    ):
         running = Console(client, announcements)
         trajectory = running.trajectory(running.solved_run(), speed_m_s=0.01)
         running.initialize_hand()  # once per power-up, before the rounds (a STOP aborts it like an execution)
@@ -65,8 +79,11 @@ def test_stop_during_a_starting_execution_lets_no_motion_byte_through(tmp_path):
             barrett.motors["2"].P = home_counts  # and the finger to its home counts
             approval = running.approve(trajectory).json()
             started: list[httpx.Response] = []
-            starter = threading.Thread(target=lambda: started.append(
-                running.execute(approval["id"], trajectory["sha256"], f"race-{round_index}", initialize=False)))
+            starter = threading.Thread(
+                target=lambda: started.append(
+                    running.execute(approval["id"], trajectory["sha256"], f"race-{round_index}", initialize=False)
+                )
+            )
             starter.start()
             time.sleep(rng.uniform(0.0, 0.12))
             stop = stopper.post("/api/v1/stop")  # no token: STOP is open to anyone who reaches the console
@@ -139,8 +156,7 @@ def test_a_calibration_change_changes_the_plan_and_nothing_moves(tmp_path):
         assert approach["from_mm"] == plan["home_mm"] and plan["steps"][2]["arm"]["distance_mm"] == 100.0  # the descent is shown
         approval = running.approve(trajectory).json()
         assert approval["plan_sha256"] == plan["sha256"]
-    rig.write_text(rig.read_text().replace("translation_base_scene_m = [0.40, 0.0, 0.10]",
-                                           "translation_base_scene_m = [0.45, 0.0, 0.10]"))
+    rig.write_text(rig.read_text().replace("translation_base_scene_m = [0.40, 0.0, 0.10]", "translation_base_scene_m = [0.45, 0.0, 0.10]"))
     with live_server(settings) as (url, _), httpx.Client(base_url=url, timeout=20.0) as client:
         running.client = client
         shifted = running.plan(trajectory)
@@ -155,13 +171,16 @@ def test_a_calibration_change_changes_the_plan_and_nothing_moves(tmp_path):
 
 
 def test_progress_is_committed_step_by_step(tmp_path):
-    with live_server(fast_settings(tmp_path / "data", device_time_scale=5.0)) as (url, announcements), \
-            httpx.Client(base_url=url, timeout=20.0) as client:
+    with (
+        live_server(fast_settings(tmp_path / "data", device_time_scale=5.0)) as (url, announcements),
+        httpx.Client(base_url=url, timeout=20.0) as client,
+    ):
         running = Console(client, announcements)
         trajectory = running.trajectory(running.solved_run(), speed_m_s=0.005)
         started = running.execute(running.approve(trajectory).json()["id"], trajectory["sha256"], "progress").json()
-        seen = wait_for(lambda: (e := running.execution(started["id"]))["segments_completed"] >= 2 and e, 30.0,
-                        what="two committed segments")
+        seen = wait_for(
+            lambda: (e := running.execution(started["id"]))["segments_completed"] >= 2 and e, 30.0, what="two committed segments"
+        )
         assert seen["state"] == "executing" and seen["phase"] == "segment"
         done = running.wait_execution(started["id"])
         segments = trajectory["report"]["segment_count"]
@@ -214,8 +233,10 @@ def test_an_unreadable_latch_file_starts_latched(tmp_path):
 
 def test_stop_port_stops_an_execution_and_answers_only_stop(tmp_path):
     """STOP's own listener: no token, latches and aborts like POST /api/v1/stop; CORS only for the console."""
-    with live_server(fast_settings(tmp_path / "data", device_time_scale=5.0)) as (url, announcements), \
-            httpx.Client(base_url=url, timeout=20.0) as client:
+    with (
+        live_server(fast_settings(tmp_path / "data", device_time_scale=5.0)) as (url, announcements),
+        httpx.Client(base_url=url, timeout=20.0) as client,
+    ):
         running = Console(client, announcements)
         lane = client.get("/api/v1/stop/lane").json()["url"]
         assert any(lane in line for line in announcements)

@@ -43,9 +43,19 @@ def test_every_small_read_answers_the_same_from_the_event_loop_and_from_the_thre
     execution = app_console.execute(approval["id"], trajectory["sha256"], "store-reads-1").json()
     app_console.wait_execution(execution["id"])
     scenario_id = app_console.scenario_id("resist_convex")
-    paths = ["/api/v1/info", "/api/v1/auth/me", "/api/v1/scenarios", f"/api/v1/scenarios/{scenario_id}/meshes",
-             "/api/v1/scenarios/999999/meshes", "/api/v1/runs", f"/api/v1/runs/{run_id}", "/api/v1/runs/999999",
-             "/api/v1/executions", f"/api/v1/executions/{execution['id']}", "/api/v1/executions/999999"]
+    paths = [
+        "/api/v1/info",
+        "/api/v1/auth/me",
+        "/api/v1/scenarios",
+        f"/api/v1/scenarios/{scenario_id}/meshes",
+        "/api/v1/scenarios/999999/meshes",
+        "/api/v1/runs",
+        f"/api/v1/runs/{run_id}",
+        "/api/v1/runs/999999",
+        "/api/v1/executions",
+        f"/api/v1/executions/{execution['id']}",
+        "/api/v1/executions/999999",
+    ]
 
     def answers() -> list[tuple[int, object]]:
         return [(response.status_code, response.json()) for response in (client.get(path, headers=admin) for path in paths)]

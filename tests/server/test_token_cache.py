@@ -9,8 +9,14 @@ import pytest
 
 from app.server.principals import Principal, TokenCache
 
-ALICE = Principal(id=7, username="alice", role="operator", disabled=False, must_change_password=False,
-                  created_at=datetime(2026, 1, 1, tzinfo=timezone.utc))
+ALICE = Principal(
+    id=7,
+    username="alice",
+    role="operator",
+    disabled=False,
+    must_change_password=False,
+    created_at=datetime(2026, 1, 1, tzinfo=timezone.utc),
+)
 TOKEN_EXPIRY = datetime.now(timezone.utc) + timedelta(hours=1)
 
 
@@ -118,8 +124,7 @@ def test_forgetting_a_user_drops_every_token_of_theirs_and_only_theirs():
 
     async def scenario() -> None:
         cache = TokenCache(ttl_s=60)
-        bob = Principal(id=8, username="bob", role="viewer", disabled=False, must_change_password=False,
-                        created_at=ALICE.created_at)
+        bob = Principal(id=8, username="bob", role="viewer", disabled=False, must_change_password=False, created_at=ALICE.created_at)
         answers = {"alice-1": ALICE, "alice-2": ALICE, "bob-1": bob}
         for digest, principal in answers.items():
             lookup = CountingLookup([(principal, TOKEN_EXPIRY)])

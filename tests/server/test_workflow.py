@@ -64,8 +64,11 @@ def test_nobody_approves_an_invalid_trajectory_or_a_wrong_hash(app_console):
     wrong = app_console.approve({**good, "sha256": "0" * 64})
     assert wrong.status_code == 409 and "not the hash" in wrong.json()["detail"]
     assert app_console.approve({**good, "id": 999}).status_code == 404
-    unconfirmed = app_console.client.post("/api/v1/approvals", headers=app_console.admin,
-                                          json={"trajectory_id": good["id"], "trajectory_sha256": good["sha256"], "confirm": False})
+    unconfirmed = app_console.client.post(
+        "/api/v1/approvals",
+        headers=app_console.admin,
+        json={"trajectory_id": good["id"], "trajectory_sha256": good["sha256"], "confirm": False},
+    )
     assert unconfirmed.status_code == 422
     assert [a["outcome"] for a in app_console.audit("approval.create")] == ["refused"] * 3
 
@@ -102,8 +105,9 @@ def test_revoked_and_expired_approvals_are_refused(tmp_path):
         assert running.execute(first["id"], trajectory["sha256"], "k-revoked").status_code == 409
         second = running.approve(trajectory).json()
         assert second["approved_by"] == "admin"
-        wait_for(lambda: not running.client.get(f"/api/v1/approvals/{second['id']}", headers=running.admin).json()["active"], 3.0,
-                 what="expiry")
+        wait_for(
+            lambda: not running.client.get(f"/api/v1/approvals/{second['id']}", headers=running.admin).json()["active"], 3.0, what="expiry"
+        )
         expired = running.execute(second["id"], trajectory["sha256"], "k-expired")
         assert expired.status_code == 409 and "expired" in expired.json()["detail"]
         assert running.client.get("/api/v1/executions", headers=running.admin).json()["count"] == 0
@@ -163,8 +167,7 @@ def test_hundred_concurrent_duplicate_executes_start_exactly_one(tmp_path):
             assert client.get("/api/v1/executions", headers=running.admin).json()["count"] == 1
             running.wait_execution(fresh[0].json()["id"])
             # One hardware start: the execution manager opens one device log per started execution.
-            assert [p.name for p in (data / "executions").glob("execution-*.jsonl")] == [
-                f"execution-{fresh[0].json()['id']}.jsonl"]
+            assert [p.name for p in (data / "executions").glob("execution-*.jsonl")] == [f"execution-{fresh[0].json()['id']}.jsonl"]
             other = running.execute(approval["id"], "a" * 64, "same-key")
             assert other.status_code == 422
 

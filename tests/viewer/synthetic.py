@@ -26,7 +26,9 @@ def frictional_document(mesh: Mesh2D, n_frames: int, thickness_m: float = 0.01) 
         s = depth * k / max(n_frames - 1, 1)
         displacements = s * np.column_stack([0.1 * nodes[:, 0] * nodes[:, 1] / 0.05**2, -0.2 * nodes[:, 1] / 0.05])
         if k > 0:
-            events.append({"type": "A", "finger": "F1" if k % 2 else "F2", "node": bottom if k % 2 else top, "parameter": s, "phase": "squeeze"})
+            events.append(
+                {"type": "A", "finger": "F1" if k % 2 else "F2", "node": bottom if k % 2 else top, "parameter": s, "phase": "squeeze"}
+            )
         fingers, work = {}, {}
         for name, node, sign in (("F1", bottom, -1.0), ("F2", top, 1.0)):
             force = [0.0, -sign * 50.0 * s]
@@ -34,16 +36,29 @@ def frictional_document(mesh: Mesh2D, n_frames: int, thickness_m: float = 0.01) 
             mode = "slide" if (name == "F2" and k % 3 == 2) else "stick"
             fingers[name] = {"position": center.tolist(), "contacts": [{"node": node, "mode": mode, "force": force}], "force": force}
             work[name] = 0.5 * float(np.dot(force, displacements[node]))  # force and displacement both grow linearly
-        frames.append({"phase": "squeeze", "parameter": s, "events": [len(events) - 1] if k > 0 else [], "fingers": fingers,
-                       "work": work, "displacements": displacements.tolist()})
-    translations = {name: np.subtract(frames[-1]["fingers"][name]["position"], frames[0]["fingers"][name]["position"]) for name in ("F1", "F2")}
+        frames.append(
+            {
+                "phase": "squeeze",
+                "parameter": s,
+                "events": [len(events) - 1] if k > 0 else [],
+                "fingers": fingers,
+                "work": work,
+                "displacements": displacements.tolist(),
+            }
+        )
+    translations = {
+        name: np.subtract(frames[-1]["fingers"][name]["position"], frames[0]["fingers"][name]["position"]) for name in ("F1", "F2")
+    }
     summary = {
         "parameter_range": [0.0, depth],
         "counts": {"A": len(events), "B": 0, "C": 0, "D": 0},
         "work": frames[-1]["work"],
         "translations": {name: translation.tolist() for name, translation in translations.items()},
         "force_along_translation": {
-            name: {edge: float(np.dot(frames[k]["fingers"][name]["force"], translation) / np.linalg.norm(translation)) for edge, k in (("start", 0), ("end", -1))}
+            name: {
+                edge: float(np.dot(frames[k]["fingers"][name]["force"], translation) / np.linalg.norm(translation))
+                for edge, k in (("start", 0), ("end", -1))
+            }
             for name, translation in translations.items()
         },
     }

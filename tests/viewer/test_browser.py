@@ -16,8 +16,13 @@ from tests.viewer.conftest import run_to_completion
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = [
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-    "--disable-sync", "--no-first-run",
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
 ]
 SURFACE_MOUNTED = "() => window.__viserMutable?.nodeRefFromName?.['/object/surface'] !== undefined"
 SURFACE_POSITIONS = """() => { let out = null;
@@ -109,7 +114,9 @@ def test_browser_shows_a_3d_pickup_result(chromium, pickup_viewer, tmp_path, pic
         page.goto(pickup_viewer.url)
         page.wait_for_function(SURFACE_MOUNTED, timeout=30_000)
         close_software_webgl_toast(page)
-        canvas = page.evaluate("() => { const r = window.__viserMutable.canvas.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; }")
+        canvas = page.evaluate(
+            "() => { const r = window.__viserMutable.canvas.getBoundingClientRect(); return [r.left, r.top, r.right, r.bottom]; }"
+        )
         center = np.array(pickup_document["mesh"]["nodes"]).mean(axis=0)
         x, y = page.evaluate(WORLD_TO_PIXELS, center.tolist())
         assert canvas[0] < x < canvas[2] and canvas[1] < y < canvas[3], "the initial camera shows the object"

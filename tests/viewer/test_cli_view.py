@@ -33,7 +33,11 @@ def test_view_serves_the_client_and_prints_the_bound_port(tmp_path):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "XDG_DATA_HOME": str(tmp_path)}
     process = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "view", "--port", "0", str(EXAMPLES / "resist_convex.json")],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         match = read_line_matching(process, r"softgrasp viewer: (http://127\.0\.0\.1:(\d+)/)", 30.0)
@@ -53,7 +57,11 @@ def test_view_refuses_an_invalid_scenario_without_a_traceback(tmp_path):
     bad.write_text('{"schema": 1, "object": {"shape": "ellipse"}}')
     result = subprocess.run(
         [sys.executable, "-m", "app.cli", "view", "--port", "0", str(bad)],
-        cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True, text=True, timeout=30,
+        cwd=ROOT,
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=30,
     )
     assert result.returncode == 2
     assert "invalid scenario" in result.stderr and "Traceback" not in result.stderr

@@ -15,7 +15,16 @@ from app.solve import solve_scenario
 from app.solve_pool import SolveLimits
 from solver.fem import GRAVITY
 from app.viewer.commands import (
-    Cancel, DragPlacement, EditScenario, LoadScenario, Run, SaveScenario, SelectFrame, ShowResult, StepEvent, TogglePlay,
+    Cancel,
+    DragPlacement,
+    EditScenario,
+    LoadScenario,
+    Run,
+    SaveScenario,
+    SelectFrame,
+    ShowResult,
+    StepEvent,
+    TogglePlay,
 )
 from app.viewer.panels import TYPING_SETTLE_S
 from tests.viewer.conftest import EXAMPLES, run_to_completion, start_viewer
@@ -66,7 +75,9 @@ def test_frame_handles_equal_the_frame_data(viewer, resist_document, index):
     np.testing.assert_allclose(session.scene.surface.vertices, extruded(deformed, thickness), atol=1e-7)
     size = session.model.geometry.size_m
     contacts = [c for finger in frame["fingers"].values() for c in finger["contacts"]]
-    expected = {mode: [[*deformed[c["node"]], thickness + 0.01 * size] for c in contacts if c["mode"] == mode] for mode in ("stick", "slide")}
+    expected = {
+        mode: [[*deformed[c["node"]], thickness + 0.01 * size] for c in contacts if c["mode"] == mode] for mode in ("stick", "slide")
+    }
     np.testing.assert_allclose(sorted_rows(session.scene.stick.points), sorted_rows(expected["stick"]), atol=1e-6)
     np.testing.assert_allclose(sorted_rows(session.scene.slide.points), sorted_rows(expected["slide"]), atol=1e-6)
     arrows = session.scene.forces.points
@@ -93,7 +104,9 @@ def test_slider_moved_from_a_tab_shows_that_frame(viewer, resist_document):
     assert session.wait_idle()
     assert session.frame == 3
     displacements = np.array(resist_document["frames"][3]["displacements"])
-    np.testing.assert_allclose(session.scene.surface.vertices[: len(displacements), :2], np.array(resist_document["mesh"]["nodes"]) + displacements, atol=1e-7)
+    np.testing.assert_allclose(
+        session.scene.surface.vertices[: len(displacements), :2], np.array(resist_document["mesh"]["nodes"]) + displacements, atol=1e-7
+    )
 
 
 def test_click_ray_through_a_node_places_the_finger_on_it(viewer):
@@ -354,7 +367,9 @@ def test_a_3d_pickup_example_previews_the_rested_object_and_places_fingers(viewe
         assert mesh.nodes[:, 2].min() == pytest.approx(height, abs=1e-9), "the object stands on the table"
         table = session.scene.table
         assert table.vertices[:, 2].max() == pytest.approx(height, abs=1e-7), "the table's top is the solve's table height"
-        assert np.all(table.vertices[:, :2].min(axis=0) < mesh.nodes[:, :2].min(axis=0)) and np.all(table.vertices[:, :2].max(axis=0) > mesh.nodes[:, :2].max(axis=0))
+        assert np.all(table.vertices[:, :2].min(axis=0) < mesh.nodes[:, :2].min(axis=0)) and np.all(
+            table.vertices[:, :2].max(axis=0) > mesh.nodes[:, :2].max(axis=0)
+        )
         assert set(session.placements) == {"F1", "F2"}
         for name, node in session.placements.items():
             point = np.asarray(getattr(scenario.fingers, name).point)
@@ -416,7 +431,9 @@ def assert_pickup_frame_shown(session, document, index):
             offset = handle.points - deformed[node]
             k = np.argmin(np.linalg.norm(offset, axis=1))
             assert np.linalg.norm(offset[k]) == pytest.approx(standoff, rel=1e-4), "a marker stands off its node"
-            assert offset[k] @ (deformed[node] - centroid) > 0.9 * standoff * np.linalg.norm(deformed[node] - centroid), "outside the sphere"
+            assert offset[k] @ (deformed[node] - centroid) > 0.9 * standoff * np.linalg.norm(deformed[node] - centroid), (
+                "outside the sphere"
+            )
     arrows = session.scene.forces.points
     forces = np.array([c["force"] for c in contacts if any(c["force"])]).reshape(-1, 3)
     assert arrows.shape == (len(forces), 2, 3), "one arrow per loaded contact"
@@ -487,7 +504,9 @@ def test_a_pickup_result_is_shown_from_the_console_command(viewer, pickup_docume
     session.submit(ShowResult(scenario, parse_result(pickup_document), "run 7: pickup_sphere"))
     assert session.wait_idle()
     assert session.scenario == scenario and session.model.status == pickup_document["status"]
-    assert len(session.model.frames) == len(pickup_document["frames"]) and session.model.table_height_m == pickup_document["table"]["height"]
+    assert (
+        len(session.model.frames) == len(pickup_document["frames"]) and session.model.table_height_m == pickup_document["table"]["height"]
+    )
     assert "run 7" in session.panels.edit_line.content
 
 
@@ -508,16 +527,27 @@ def test_real_pickup_solve_replaces_the_timeline(tmp_path, pickup_document):
 
 
 SMALL_PICKUP = {
-    "schema": 1, "name": "small_sphere", "analysis": "pickup", "object": {"shape": "sphere", "radius": 0.05, "resolution": 150},
+    "schema": 1,
+    "name": "small_sphere",
+    "analysis": "pickup",
+    "object": {"shape": "sphere", "radius": 0.05, "resolution": 150},
     "material": {"E": 5e4, "nu": 0.3, "mass": 0.42},
     "fingers": {"F1": {"point": [0, -0.05, 0]}, "F2": {"point": [0, 0.05, 0]}, "tip_radius": 0.01, "mu": 0.8},
     "pickup": {"d1": [0, 1, 0], "d2": [0, -1, 0], "max_depth": 0.001, "lift_height": 0.01, "table_mu": 0.8},
 }
 PICKUP_EDITS = {  # widget (folder, key) -> a valid new value
-    ("material", "mass"): 0.3, ("material", "E"): 6.0e4, ("material", "nu"): 0.25,
-    ("tips", "tip_radius"): 0.012, ("tips", "mu"): 0.7,
-    ("plan", "d1"): (0.0, 1.0, -0.2), ("plan", "d2"): (0.0, -1.0, -0.2), ("plan", "s"): 0.5, ("plan", "max_depth"): 0.003,
-    ("plan", "eta"): 0.3, ("plan", "lift_height"): 0.015, ("plan", "table_mu"): 0.6,
+    ("material", "mass"): 0.3,
+    ("material", "E"): 6.0e4,
+    ("material", "nu"): 0.25,
+    ("tips", "tip_radius"): 0.012,
+    ("tips", "mu"): 0.7,
+    ("plan", "d1"): (0.0, 1.0, -0.2),
+    ("plan", "d2"): (0.0, -1.0, -0.2),
+    ("plan", "s"): 0.5,
+    ("plan", "max_depth"): 0.003,
+    ("plan", "eta"): 0.3,
+    ("plan", "lift_height"): 0.015,
+    ("plan", "table_mu"): 0.6,
 }
 
 
@@ -578,7 +608,14 @@ def test_pickup_widgets_edit_the_scenario_and_the_schema_refuses_invalid_values(
     assert (scenario.fingers.tip_radius, scenario.fingers.mu) == (0.012, 0.7)
     plan = scenario.pickup
     assert (plan.d1, plan.d2, plan.s, plan.max_depth, plan.eta, plan.lift_height, plan.table_mu) == (
-        (0.0, 1.0, -0.2), (0.0, -1.0, -0.2), 0.5, 0.003, 0.3, 0.015, 0.6)
+        (0.0, 1.0, -0.2),
+        (0.0, -1.0, -0.2),
+        0.5,
+        0.003,
+        0.3,
+        0.015,
+        0.6,
+    )
     assert scenario.fingers.F1.point == tuple(SMALL_PICKUP["fingers"]["F1"]["point"]), "placements are kept"
     model = session.model
     assert model.frames[0].phase == "preview" and model.tips["F1"].radius_m == 0.012
@@ -611,10 +648,16 @@ def test_a_run_after_pickup_edits_solves_the_edited_scenario(small_pickup):
     weight = 0.3 * GRAVITY
     rest = [f for f in frames if f["phase"] == "rest"][-1]
     assert rest["load_factor"] == 1.0
-    np.testing.assert_allclose(rest["bodies"]["table"]["force"], [0.0, 0.0, weight], atol=1e-9 * weight), "the table carries the edited mass"
+    (
+        np.testing.assert_allclose(rest["bodies"]["table"]["force"], [0.0, 0.0, weight], atol=1e-9 * weight),
+        "the table carries the edited mass",
+    )
     for frame in frames:
         total = sum(np.array(body["force"]) for body in frame["bodies"].values())
-        np.testing.assert_allclose(total, [0.0, 0.0, frame["load_factor"] * weight], atol=1e-8 * weight), "equilibrium with the edited weight"
+        (
+            np.testing.assert_allclose(total, [0.0, 0.0, frame["load_factor"] * weight], atol=1e-8 * weight),
+            "equilibrium with the edited weight",
+        )
     squeeze = [f for f in frames if f["phase"] == "squeeze"]
     travel = {name: np.subtract(squeeze[-1]["bodies"][name]["position"], squeeze[0]["bodies"][name]["position"]) for name in ("F1", "F2")}
     depth = np.linalg.norm(travel["F1"])

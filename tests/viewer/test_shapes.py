@@ -5,7 +5,12 @@ import pytest
 
 from app.viewer.planar import planar_geometry
 from app.viewer.shapes import (
-    extrude_planar_mesh, half_disc_prism, rotation_about_z_wxyz, table_slab, tetrahedra_surface, vertex_normals,
+    extrude_planar_mesh,
+    half_disc_prism,
+    rotation_about_z_wxyz,
+    table_slab,
+    tetrahedra_surface,
+    vertex_normals,
 )
 from app.viewer.solid import hemisphere_tip, solid_geometry
 from solver.mesh import ellipse_mesh

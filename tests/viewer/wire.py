@@ -24,12 +24,22 @@ class WireClient:
     def __init__(self, server: viser.ViserServer, timeout_s: float = 10.0) -> None:
         before = set(server.get_clients())
         self.connection = websockets.sync.client.connect(
-            f"ws://127.0.0.1:{server.get_port()}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
-            compression=None, open_timeout=timeout_s,
+            f"ws://127.0.0.1:{server.get_port()}",
+            subprotocols=[f"viser-v{viser.__version__}"],
+            max_size=None,
+            compression=None,
+            open_timeout=timeout_s,
         )
         camera = {
-            "type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0), "position": (0.0, -0.1, 0.2), "fov": 1.0,
-            "near": 0.01, "far": 100.0, "image_height": 600, "image_width": 800, "look_at": (0.0, 0.0, 0.0),
+            "type": "ViewerCameraMessage",
+            "wxyz": (1.0, 0.0, 0.0, 0.0),
+            "position": (0.0, -0.1, 0.2),
+            "fov": 1.0,
+            "near": 0.01,
+            "far": 100.0,
+            "image_height": 600,
+            "image_width": 800,
+            "look_at": (0.0, 0.0, 0.0),
             "up_direction": (0.0, 0.0, 1.0),
         }
         self.connection.send(msgspec.msgpack.encode(camera))

@@ -22,7 +22,9 @@ def approve(body: ApprovalCreate, user: Operator, request: Request, services: Se
 
 @router.get("", response_model=list[ApprovalPublic])
 def list_approvals(
-    user: Viewer, session: ReadSession, trajectory_id: Annotated[int | None, Query(ge=1, le=2**53)] = None,
+    user: Viewer,
+    session: ReadSession,
+    trajectory_id: Annotated[int | None, Query(ge=1, le=2**53)] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
 ) -> list[ApprovalPublic]:
     return approvals.approvals(session, trajectory_id, limit)

@@ -30,9 +30,11 @@ async def me(user: AnyAuthenticatedUser) -> UserPublic:
     return UserPublic.model_validate(user)
 
 
-@router.post("/password", response_model=TokenPublic,
-             responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}, 409: {"model": ErrorPublic},
-                        429: {"model": ErrorPublic}})
+@router.post(
+    "/password",
+    response_model=TokenPublic,
+    responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 429: {"model": ErrorPublic}},
+)
 async def change_password(body: PasswordChange, user: AnyAuthenticatedUser, request: Request, services: ServicesDep) -> TokenPublic:
     """Set a new password. Every token of the user is revoked, the one making the change too; the answer
     carries the new token, the only one valid now."""

@@ -20,8 +20,7 @@ from app.server.services.refusals import Reason, Refusal, not_found
 from app.server.workers.progress import ProgressBoard
 
 PathId = Annotated[int, Path(ge=1, le=2**53)]
-SpeedScaleQuery = Annotated[float, Query(ge=MIN_SPEED_SCALE, le=1.0,
-                                         description="fraction of full speed the plan runs at, 0.01 <= s <= 1")]
+SpeedScaleQuery = Annotated[float, Query(ge=MIN_SPEED_SCALE, le=1.0, description="fraction of full speed the plan runs at, 0.01 <= s <= 1")]
 STREAM_POLL_S = 0.05
 STREAM_KEEPALIVE_S = 10.0
 
@@ -65,7 +64,11 @@ def _event(state: dict[str, Any]) -> str:
 
 
 def progress_stream(
-    board: ProgressBoard, kind: str, item_id: int, stored_state: dict[str, Any], max_duration_s: float,
+    board: ProgressBoard,
+    kind: str,
+    item_id: int,
+    stored_state: dict[str, Any],
+    max_duration_s: float,
 ) -> StreamingResponse:
     """``text/event-stream`` of ``progress`` events until a terminal state (or ``max_duration_s``).
 

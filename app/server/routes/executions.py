@@ -24,14 +24,32 @@ EXECUTION_STATUS = select(*public_columns(ExecutionRow, ExecutionPublic)).where(
 IDEMPOTENCY_KEY_MAX = 255
 
 
-@router.post("", response_model=ExecutionPublic, status_code=201, responses={
-    400: {"model": ErrorPublic}, 404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": ErrorPublic},
-})
+@router.post(
+    "",
+    response_model=ExecutionPublic,
+    status_code=201,
+    responses={
+        400: {"model": ErrorPublic},
+        404: {"model": ErrorPublic},
+        409: {"model": ErrorPublic},
+        422: {"model": ErrorPublic},
+    },
+)
 def start_execution(
-    body: ExecutionCreate, user: Operator, request: Request, services: ServicesDep, session: WriteSession,
-    idempotency_key: Annotated[str, Header(alias="Idempotency-Key", min_length=1, max_length=IDEMPOTENCY_KEY_MAX,
-                                           description="a fresh random value per intended execution; "
-                                                       "the same key with the same request replays the response")],
+    body: ExecutionCreate,
+    user: Operator,
+    request: Request,
+    services: ServicesDep,
+    session: WriteSession,
+    idempotency_key: Annotated[
+        str,
+        Header(
+            alias="Idempotency-Key",
+            min_length=1,
+            max_length=IDEMPOTENCY_KEY_MAX,
+            description="a fresh random value per intended execution; the same key with the same request replays the response",
+        ),
+    ],
 ) -> JSONResponse:
     answer = executions.start(services, session, user, body, idempotency_key, client_address(request))
     headers = {"Idempotent-Replayed": "true"} if answer.replayed else None
@@ -57,10 +75,14 @@ def execution_status(connection: Connection, execution_id: int) -> ExecutionPubl
     return ExecutionPublic.model_validate(first_or_404(connection, EXECUTION_STATUS, execution_id, "execution"))
 
 
-@router.get("/{execution_id}/events", response_class=StreamingResponse, responses={
-    200: {"content": {"text/event-stream": {}}, "description": "progress events until the execution ends"},
-    404: {"model": ErrorPublic},
-})
+@router.get(
+    "/{execution_id}/events",
+    response_class=StreamingResponse,
+    responses={
+        200: {"content": {"text/event-stream": {}}, "description": "progress events until the execution ends"},
+        404: {"model": ErrorPublic},
+    },
+)
 async def execution_events(execution_id: PathId, user: Viewer, services: ServicesDep) -> StreamingResponse:
     stored = (await services.database.read(execution_status, execution_id)).model_dump(mode="json")
     return progress_stream(services.board, "execution", execution_id, stored, services.settings.sse_max_duration_s)

@@ -33,8 +33,12 @@ async def read_rig_state(user: Viewer, services: ServicesDep) -> RigPublic:
     return rig.rig_state(services)
 
 
-@router.post("/hand/initialize", response_model=ProcedurePublic, status_code=202,
-             responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}})
+@router.post(
+    "/hand/initialize",
+    response_model=ProcedurePublic,
+    status_code=202,
+    responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}},
+)
 def initialize_hand(body: HandInitializeRequest, user: Operator, request: Request, services: ServicesDep) -> ProcedurePublic:
     """The hand's initialisation: HSG first (the strain stop), HI (the finger runs to its stops),
     then the finger to its home counts. Once per power-up; the record is cleared first, so a
@@ -49,8 +53,9 @@ def review_retract(user: Operator, services: ServicesDep, speed_scale: SpeedScal
     return rig.review_retract(services, speed_scale)
 
 
-@router.post("/retract", response_model=ProcedurePublic, status_code=202,
-             responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}})
+@router.post(
+    "/retract", response_model=ProcedurePublic, status_code=202, responses={409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}}
+)
 def run_retract(body: RetractRequest, user: Operator, request: Request, services: ServicesDep) -> ProcedurePublic:
     """Re-read the devices, recompile the retract and run it only if its hash is the one reviewed."""
     return rig.run_retract(services, body.plan_sha256, body.speed_scale, user, client_address(request))
@@ -61,10 +66,14 @@ async def read_procedure(procedure_id: PathId, user: Viewer, services: ServicesD
     return rig.procedure(services, procedure_id)
 
 
-@router.get("/procedures/{procedure_id}/events", response_class=StreamingResponse, responses={
-    200: {"content": {"text/event-stream": {}}, "description": "progress events until the procedure ends"},
-    404: {"model": ErrorPublic},
-})
+@router.get(
+    "/procedures/{procedure_id}/events",
+    response_class=StreamingResponse,
+    responses={
+        200: {"content": {"text/event-stream": {}}, "description": "progress events until the procedure ends"},
+        404: {"model": ErrorPublic},
+    },
+)
 async def procedure_events(procedure_id: PathId, user: Viewer, services: ServicesDep) -> StreamingResponse:
     stored = rig.procedure(services, procedure_id).model_dump(mode="json")
     return progress_stream(services.board, "procedure", procedure_id, stored, services.settings.sse_max_duration_s)

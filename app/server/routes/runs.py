@@ -27,7 +27,9 @@ RUN_STATUS = select(*public_columns(RunRow, RunPublic)).where(RunRow.id == bindp
 
 @router.get("", response_model=RunList)
 async def list_runs(
-    user: Viewer, services: ServicesDep, limit: Annotated[int, Query(ge=1, le=500)] = 50,
+    user: Viewer,
+    services: ServicesDep,
+    limit: Annotated[int, Query(ge=1, le=500)] = 50,
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> RunList:
     return await services.database.read(run_page, limit, offset)
@@ -38,8 +40,7 @@ def run_page(connection: Connection, limit: int, offset: int) -> RunList:
     return RunList(data=[RunPublic.model_validate(r) for r in rows], count=connection.scalar(RUN_COUNT) or 0)
 
 
-@router.post("", response_model=RunPublic, status_code=202,
-             responses={404: {"model": ErrorPublic}, 429: {"model": ErrorPublic}})
+@router.post("", response_model=RunPublic, status_code=202, responses={404: {"model": ErrorPublic}, 429: {"model": ErrorPublic}})
 def start_run(body: RunCreate, user: Planner, request: Request, services: ServicesDep, session: WriteSession) -> RunRow:
     return runs.start(services, session, body.scenario_id, user, client_address(request))
 
@@ -80,10 +81,14 @@ def cancel_run(run_id: PathId, user: Planner, request: Request, services: Servic
     return runs.cancel(services, session, run_id, user, client_address(request))
 
 
-@router.get("/{run_id}/events", response_class=StreamingResponse, responses={
-    200: {"content": {"text/event-stream": {}}, "description": "progress events until the run ends"},
-    404: {"model": ErrorPublic},
-})
+@router.get(
+    "/{run_id}/events",
+    response_class=StreamingResponse,
+    responses={
+        200: {"content": {"text/event-stream": {}}, "description": "progress events until the run ends"},
+        404: {"model": ErrorPublic},
+    },
+)
 async def run_events(run_id: PathId, user: Viewer, services: ServicesDep) -> StreamingResponse:
     run = await services.database.read(run_status, run_id)
     stored = {"id": run.id, "state": run.state, "phase": run.phase, "fraction": run.progress_fraction, "error": run.error}

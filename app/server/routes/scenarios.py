@@ -27,8 +27,9 @@ from app.server.services.scenarios import mesh_public
 
 router = APIRouter(prefix="/scenarios", tags=["scenarios"], responses={401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}})
 
-SCENARIO_PAGE = (select(*public_columns(ScenarioRow, ScenarioSummary)).order_by(ScenarioRow.name)
-                 .limit(bindparam("limit")).offset(bindparam("offset")))
+SCENARIO_PAGE = (
+    select(*public_columns(ScenarioRow, ScenarioSummary)).order_by(ScenarioRow.name).limit(bindparam("limit")).offset(bindparam("offset"))
+)
 SCENARIO_COUNT = select(func.count()).select_from(ScenarioRow)
 SCENARIO_EXISTS = select(ScenarioRow.id).where(ScenarioRow.id == bindparam("id"))
 SCENARIO_MESHES = select(*public_columns(MeshRow, MeshPublic)).where(MeshRow.scenario_id == bindparam("id")).order_by(MeshRow.id)
@@ -36,7 +37,9 @@ SCENARIO_MESHES = select(*public_columns(MeshRow, MeshPublic)).where(MeshRow.sce
 
 @router.get("", response_model=ScenarioList)
 async def list_scenarios(
-    user: Viewer, services: ServicesDep, limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    user: Viewer,
+    services: ServicesDep,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
     offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
 ) -> ScenarioList:
     return await services.database.read(scenario_page, limit, offset)
@@ -57,8 +60,11 @@ def read_scenario(scenario_id: PathId, user: Viewer, session: ReadSession) -> Sc
     return scenarios.read(session, scenario_id)
 
 
-@router.put("/{scenario_id}", response_model=ScenarioPublic,
-            responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}})
+@router.put(
+    "/{scenario_id}",
+    response_model=ScenarioPublic,
+    responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}, 422: {"model": ErrorPublic}},
+)
 def update_scenario(scenario_id: PathId, body: ScenarioUpdate, user: Planner, request: Request, session: WriteSession) -> ScenarioPublic:
     return scenarios.change(session, scenario_id, body, user, client_address(request))
 
@@ -73,10 +79,14 @@ def delete_scenario(scenario_id: PathId, user: Planner, request: Request, sessio
 # version send application/octet-stream with ?file_type=stl|obj; that still works, unpublished.
 MESH_MEDIA_TYPES: dict[str, MeshFileType] = {"model/stl": "stl", "model/obj": "obj"}
 MESH_UPLOAD_BODY = {
-    "requestBody": {"required": True, "description": "the mesh file's bytes; 422 if they do not parse as a mesh of that format", "content": {
-        "model/stl": {"schema": {"type": "string", "format": "binary", "description": "binary or ASCII STL"}},
-        "model/obj": {"schema": {"type": "string", "format": "binary", "description": "Wavefront OBJ (UTF-8 text)"}},
-    }},
+    "requestBody": {
+        "required": True,
+        "description": "the mesh file's bytes; 422 if they do not parse as a mesh of that format",
+        "content": {
+            "model/stl": {"schema": {"type": "string", "format": "binary", "description": "binary or ASCII STL"}},
+            "model/obj": {"schema": {"type": "string", "format": "binary", "description": "Wavefront OBJ (UTF-8 text)"}},
+        },
+    },
 }
 
 
@@ -86,20 +96,34 @@ def mesh_file_type(request: Request, legacy_file_type: MeshFileType | None) -> M
     if file_type is None and media_type in ("", "application/octet-stream") and legacy_file_type is not None:
         return legacy_file_type
     if file_type is None or legacy_file_type not in (None, file_type):
-        raise HTTPException(status.HTTP_415_UNSUPPORTED_MEDIA_TYPE,
-                            f"Content-Type: send a mesh as model/stl or model/obj, not {media_type or 'no media type'}"
-                            + (f" with file_type={legacy_file_type}" if legacy_file_type else ""))
+        raise HTTPException(
+            status.HTTP_415_UNSUPPORTED_MEDIA_TYPE,
+            f"Content-Type: send a mesh as model/stl or model/obj, not {media_type or 'no media type'}"
+            + (f" with file_type={legacy_file_type}" if legacy_file_type else ""),
+        )
     return file_type
 
 
 @router.post(
-    "/{scenario_id}/meshes", response_model=MeshPublic, status_code=201, openapi_extra=MESH_UPLOAD_BODY,
-    responses={404: {"model": ErrorPublic}, 413: {"model": ErrorPublic}, 415: {"model": ErrorPublic},
-               422: {"model": ErrorPublic, "description": "the bytes are not a valid mesh of that format (malformed, "
-                                                          "not finite, no triangles, more than max_mesh_faces)"}},
+    "/{scenario_id}/meshes",
+    response_model=MeshPublic,
+    status_code=201,
+    openapi_extra=MESH_UPLOAD_BODY,
+    responses={
+        404: {"model": ErrorPublic},
+        413: {"model": ErrorPublic},
+        415: {"model": ErrorPublic},
+        422: {
+            "model": ErrorPublic,
+            "description": "the bytes are not a valid mesh of that format (malformed, not finite, no triangles, more than max_mesh_faces)",
+        },
+    },
 )
 async def upload_mesh(
-    scenario_id: PathId, user: Planner, request: Request, services: ServicesDep,
+    scenario_id: PathId,
+    user: Planner,
+    request: Request,
+    services: ServicesDep,
     file_type: Annotated[MeshFileType | None, Query(include_in_schema=False)] = None,
 ) -> MeshPublic:
     """The mesh file as the body, its format as the media type (``model/stl``, ``model/obj``; anything else

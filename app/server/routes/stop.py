@@ -49,15 +49,26 @@ async def stop_state(user: Viewer, services: ServicesDep) -> StopStatePublic:
     return stop_state_public(services.executions.latch.record)
 
 
-@router.post("/stop/clear", response_model=StopStatePublic, responses={
-    401: {"model": ErrorPublic}, 403: {"model": ErrorPublic}, 409: {"model": ErrorPublic},
-})
+@router.post(
+    "/stop/clear",
+    response_model=StopStatePublic,
+    responses={
+        401: {"model": ErrorPublic},
+        403: {"model": ErrorPublic},
+        409: {"model": ErrorPublic},
+    },
+)
 def clear_stop(body: StopClear, user: Operator, request: Request, services: ServicesDep, session: WriteSession) -> StopStatePublic:
     return stop_state_public(stop_rules.clear(services, session, body.reason, user, client_address(request)))
 
 
 def stop_state_public(record: StopRecord) -> StopStatePublic:
     return StopStatePublic(
-        engaged=record.engaged, stop_id=record.stop_id or None, stopped_at=record.stopped_at, stopped_from=record.stopped_from,
-        cleared_at=record.cleared_at, cleared_by=record.cleared_by, clear_reason=record.clear_reason,
+        engaged=record.engaged,
+        stop_id=record.stop_id or None,
+        stopped_at=record.stopped_at,
+        stopped_from=record.stopped_from,
+        cleared_at=record.cleared_at,
+        cleared_by=record.cleared_by,
+        clear_reason=record.clear_reason,
     )

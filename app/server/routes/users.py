@@ -27,6 +27,11 @@ async def create_user(body: UserCreate, admin: Admin, request: Request, services
 
 @router.patch("/{user_id}", response_model=UserPublic, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
 def update_user(
-    user_id: PathId, body: UserUpdate, admin: Admin, request: Request, services: ServicesDep, session: WriteSession,
+    user_id: PathId,
+    body: UserUpdate,
+    admin: Admin,
+    request: Request,
+    services: ServicesDep,
+    session: WriteSession,
 ) -> User:
     return users.change(services, session, user_id, body, admin, client_address(request))

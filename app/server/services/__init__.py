@@ -38,8 +38,7 @@ class ViewerPort(Protocol):
         """Show ``result`` of ``scenario`` on every open viewer tab, titled ``label``."""
         ...
 
-    def stop(self) -> None:
-        ...
+    def stop(self) -> None: ...
 
 
 @dataclass

@@ -25,22 +25,33 @@ def is_active(approval: ApprovalRow, used: bool, now: datetime | None = None) ->
 
 
 def approval_public(session: Session, approval: ApprovalRow) -> ApprovalPublic:
-    names = dict(session.execute(select(User.id, User.username).where(User.id.in_([approval.approved_by, approval.revoked_by or -1]))).all())
+    names = dict(
+        session.execute(select(User.id, User.username).where(User.id.in_([approval.approved_by, approval.revoked_by or -1]))).all()
+    )
     execution_id = session.scalar(select(ExecutionRow.id).where(ExecutionRow.approval_id == approval.id))
     return ApprovalPublic(
-        id=approval.id, trajectory_id=approval.trajectory_id, trajectory_sha256=approval.trajectory_sha256,
-        plan_sha256=approval.plan_sha256, calibration_sha256=approval.calibration_sha256, speed_scale=approval.speed_scale,
-        approved_by=names.get(approval.approved_by, "?"), created_at=approval.created_at, expires_at=approval.expires_at,
-        revoked_at=approval.revoked_at, revoked_by=names.get(approval.revoked_by) if approval.revoked_by else None,
-        used_by_execution=execution_id, active=is_active(approval, execution_id is not None),
+        id=approval.id,
+        trajectory_id=approval.trajectory_id,
+        trajectory_sha256=approval.trajectory_sha256,
+        plan_sha256=approval.plan_sha256,
+        calibration_sha256=approval.calibration_sha256,
+        speed_scale=approval.speed_scale,
+        approved_by=names.get(approval.approved_by, "?"),
+        created_at=approval.created_at,
+        expires_at=approval.expires_at,
+        revoked_at=approval.revoked_at,
+        revoked_by=names.get(approval.revoked_by) if approval.revoked_by else None,
+        used_by_execution=execution_id,
+        active=is_active(approval, execution_id is not None),
     )
 
 
 def active_approval(session: Session, trajectory_id: int) -> ApprovalRow | None:
     now = datetime.now(timezone.utc)
     candidates = session.scalars(
-        select(ApprovalRow).where(ApprovalRow.trajectory_id == trajectory_id, ApprovalRow.revoked_at.is_(None),
-                                  ApprovalRow.expires_at > now)
+        select(ApprovalRow).where(
+            ApprovalRow.trajectory_id == trajectory_id, ApprovalRow.revoked_at.is_(None), ApprovalRow.expires_at > now
+        )
     ).all()
     used = set(session.scalars(select(ExecutionRow.approval_id).where(ExecutionRow.approval_id.in_([c.id for c in candidates]))))
     return next((c for c in candidates if c.id not in used), None)
@@ -63,9 +74,11 @@ def _check_approvable(services: Services, session: Session, body: ApprovalCreate
     if plan is None:
         raise conflict(problem)
     if plan.sha256 != body.plan_sha256:
-        raise conflict(f"plan_sha256: the plan of trajectory {trajectory.id} on this rig at speed scale "
-                       f"{body.speed_scale:g} is {plan.sha256}, not {body.plan_sha256} (another speed scale, "
-                       "or the calibration, limits or rig changed): review it again")
+        raise conflict(
+            f"plan_sha256: the plan of trajectory {trajectory.id} on this rig at speed scale "
+            f"{body.speed_scale:g} is {plan.sha256}, not {body.plan_sha256} (another speed scale, "
+            "or the calibration, limits or rig changed): review it again"
+        )
     return trajectory, plan.sha256, plan.calibration_sha256
 
 
@@ -75,22 +88,45 @@ def approve(services: Services, session: Session, body: ApprovalCreate, user: Pr
         try:
             trajectory, plan_sha256, calibration_sha256 = _check_approvable(services, session, body)
         except Refusal as refusal:
-            audit(session, "approval.create", actor=user, outcome="refused", target_type="trajectory",
-                  target_id=body.trajectory_id, client=client, sha256=body.trajectory_sha256, reason=refusal.message)
+            audit(
+                session,
+                "approval.create",
+                actor=user,
+                outcome="refused",
+                target_type="trajectory",
+                target_id=body.trajectory_id,
+                client=client,
+                sha256=body.trajectory_sha256,
+                reason=refusal.message,
+            )
             refused = refusal
         else:
             refused = None
             approval = ApprovalRow(
-                trajectory_id=trajectory.id, trajectory_sha256=trajectory.sha256, plan_sha256=plan_sha256,
-                calibration_sha256=calibration_sha256, speed_scale=body.speed_scale, approved_by=user.id,
+                trajectory_id=trajectory.id,
+                trajectory_sha256=trajectory.sha256,
+                plan_sha256=plan_sha256,
+                calibration_sha256=calibration_sha256,
+                speed_scale=body.speed_scale,
+                approved_by=user.id,
                 expires_at=datetime.now(timezone.utc) + timedelta(seconds=services.settings.approval_ttl_s),
             )
             session.add(approval)
             session.flush()
-            audit(session, "approval.create", actor=user, target_type="approval", target_id=approval.id, client=client,
-                  trajectory_id=trajectory.id, sha256=trajectory.sha256, plan_sha256=plan_sha256,
-                  calibration_sha256=calibration_sha256, speed_scale=body.speed_scale,
-                  expires_at=approval.expires_at.isoformat())
+            audit(
+                session,
+                "approval.create",
+                actor=user,
+                target_type="approval",
+                target_id=approval.id,
+                client=client,
+                trajectory_id=trajectory.id,
+                sha256=trajectory.sha256,
+                plan_sha256=plan_sha256,
+                calibration_sha256=calibration_sha256,
+                speed_scale=body.speed_scale,
+                expires_at=approval.expires_at.isoformat(),
+            )
             result = approval_public(session, approval)
     if refused is not None:
         raise refused
@@ -115,8 +151,16 @@ def revoke(session: Session, approval_id: int, user: Principal, client: str) -> 
         approval = found(session, ApprovalRow, approval_id, "approval")
         refused = "it is already revoked" if approval.revoked_at is not None else None
         if refused:
-            audit(session, "approval.revoke", actor=user, outcome="refused", target_type="approval", target_id=approval_id,
-                  client=client, reason=refused)
+            audit(
+                session,
+                "approval.revoke",
+                actor=user,
+                outcome="refused",
+                target_type="approval",
+                target_id=approval_id,
+                client=client,
+                reason=refused,
+            )
         else:
             approval.revoked_at = datetime.now(timezone.utc)
             approval.revoked_by = user.id

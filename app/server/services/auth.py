@@ -104,8 +104,9 @@ async def login(services: Services, body: LoginRequest, client: str) -> TokenPub
         raise wrong_credentials()
     issued = await run_in_threadpool(_issue_token, services, user.id, password_hash, client)
     if issued is None:
-        await run_in_threadpool(_audit_refused_login, services, user, body.username, client,
-                                "password changed or account disabled during the login")
+        await run_in_threadpool(
+            _audit_refused_login, services, user, body.username, client, "password changed or account disabled during the login"
+        )
         raise wrong_credentials()
     attempt.give_back()
     token, expires_at, user = issued
@@ -115,8 +116,11 @@ async def login(services: Services, body: LoginRequest, client: str) -> TokenPub
 def logout(services: Services, session: Session, token_digest: str, user: Principal, client: str) -> None:
     """Revoke the token whose SHA-256 is ``token_digest``."""
     with session.begin():
-        session.execute(update(Token).where(Token.token_sha256 == token_digest, Token.revoked_at.is_(None))
-                        .values(revoked_at=datetime.now(timezone.utc)))
+        session.execute(
+            update(Token)
+            .where(Token.token_sha256 == token_digest, Token.revoked_at.is_(None))
+            .values(revoked_at=datetime.now(timezone.utc))
+        )
         audit(session, "logout", actor=user, client=client)
     services.tokens.forget_token(token_digest)
 
@@ -126,13 +130,15 @@ def _audit_refused_password_change(services: Services, user: Principal, client: 
         audit(session, "password.change", actor=user, outcome="refused", client=client, reason=reason)
 
 
-def _store_new_password(services: Services, user: Principal, old_hash: str, new_hash: str,
-                        client: str) -> tuple[str, datetime] | None:
+def _store_new_password(services: Services, user: Principal, old_hash: str, new_hash: str, client: str) -> tuple[str, datetime] | None:
     """Replace ``old_hash`` (None if it is no longer the stored one), revoke every token of the user, the
     one making the change included, and issue the one token that is valid now; one transaction."""
     with services.database.write_sessions.begin() as session:
-        replaced = session.execute(update(User).where(User.id == user.id, User.password_hash == old_hash)
-                                   .values(password_hash=new_hash, must_change_password=False)).rowcount
+        replaced = session.execute(
+            update(User)
+            .where(User.id == user.id, User.password_hash == old_hash)
+            .values(password_hash=new_hash, must_change_password=False)
+        ).rowcount
         if not replaced:
             return None
         revoked = revoke_user_tokens(session, user.id)
@@ -158,5 +164,4 @@ async def change_password(services: Services, body: PasswordChange, user: Princi
     if stored is None:
         raise conflict("current_password: the password was changed meanwhile; log in again")
     token, expires_at = stored
-    return TokenPublic(access_token=token, expires_at=expires_at,
-                       user=UserPublic.model_validate(replace(user, must_change_password=False)))
+    return TokenPublic(access_token=token, expires_at=expires_at, user=UserPublic.model_validate(replace(user, must_change_password=False)))

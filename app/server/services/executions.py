@@ -26,8 +26,7 @@ from app.server.states import ExecutionState
 from app.server.workers.execution import RigBusy
 from hardware.plan import ExecutionPlan
 
-HAND_FIX = ("initialise it first: POST /api/v1/rig/hand/initialize (operator; the fingers move), "
-            "or \"Initialise hand…\" in the console")
+HAND_FIX = 'initialise it first: POST /api/v1/rig/hand/initialize (operator; the fingers move), or "Initialise hand…" in the console'
 # What an idempotency record replays: the answer given to the first request (201 Created).
 CREATED_STATUS = 201
 
@@ -52,8 +51,9 @@ def replay(record: IdempotencyRow, request_fingerprint: str) -> StartAnswer:
     return StartAnswer(json.loads(record.response), record.status_code, replayed=True)
 
 
-def check_and_create(services: Services, session: Session, user: Principal, body: ExecutionCreate, key: str,
-                     request_fingerprint: str) -> tuple[StartAnswer, int | None, ExecutionPlan | None]:
+def check_and_create(
+    services: Services, session: Session, user: Principal, body: ExecutionCreate, key: str, request_fingerprint: str
+) -> tuple[StartAnswer, int | None, ExecutionPlan | None]:
     """One transaction: replay, refuse (``Refusal``), or create the execution as executing."""
     record = session.scalars(select(IdempotencyRow).where(IdempotencyRow.user_id == user.id, IdempotencyRow.key == key)).first()
     if record is not None:
@@ -86,29 +86,45 @@ def check_and_create(services: Services, session: Session, user: Principal, body
     if plan is None:
         raise conflict(problem)
     if plan.sha256 != approval.plan_sha256:
-        raise conflict(f"the plan recompiled now at the approved speed scale {approval.speed_scale:g} hashes to "
-                       f"{plan.sha256}, not the approved {approval.plan_sha256} "
-                       "(calibration, limits or rig changed); nothing was sent: review it and approve again")
-    busy = session.scalar(select(ExecutionRow.id).where(ExecutionRow.rig == services.rig.name,
-                                                        ExecutionRow.state == ExecutionState.EXECUTING))
+        raise conflict(
+            f"the plan recompiled now at the approved speed scale {approval.speed_scale:g} hashes to "
+            f"{plan.sha256}, not the approved {approval.plan_sha256} "
+            "(calibration, limits or rig changed); nothing was sent: review it and approve again"
+        )
+    busy = session.scalar(
+        select(ExecutionRow.id).where(ExecutionRow.rig == services.rig.name, ExecutionRow.state == ExecutionState.EXECUTING)
+    )
     if busy is not None:
         raise conflict(f"rig '{services.rig.name}' is busy with execution {busy}")
     execution = ExecutionRow(
-        approval_id=approval.id, trajectory_id=trajectory_row.id, trajectory_sha256=approval.trajectory_sha256,
-        rig=services.rig.name, backend=services.settings.backend, state=ExecutionState.EXECUTING,
-        segment_count=len(plan.segments), plan_sha256=plan.sha256, calibration_sha256=plan.calibration_sha256,
-        speed_scale=approval.speed_scale, started_by=user.id,
+        approval_id=approval.id,
+        trajectory_id=trajectory_row.id,
+        trajectory_sha256=approval.trajectory_sha256,
+        rig=services.rig.name,
+        backend=services.settings.backend,
+        state=ExecutionState.EXECUTING,
+        segment_count=len(plan.segments),
+        plan_sha256=plan.sha256,
+        calibration_sha256=plan.calibration_sha256,
+        speed_scale=approval.speed_scale,
+        started_by=user.id,
     )
     session.add(execution)
     session.flush()
     document = ExecutionPublic.model_validate(execution).model_dump(mode="json")
-    session.add(IdempotencyRow(user_id=user.id, key=key, fingerprint=request_fingerprint, status_code=CREATED_STATUS,
-                               response=json.dumps(document, allow_nan=False)))
+    session.add(
+        IdempotencyRow(
+            user_id=user.id,
+            key=key,
+            fingerprint=request_fingerprint,
+            status_code=CREATED_STATUS,
+            response=json.dumps(document, allow_nan=False),
+        )
+    )
     return StartAnswer(document), execution.id, plan
 
 
-def start(services: Services, session: Session, user: Principal, body: ExecutionCreate, idempotency_key: str,
-          client: str) -> StartAnswer:
+def start(services: Services, session: Session, user: Principal, body: ExecutionCreate, idempotency_key: str, client: str) -> StartAnswer:
     """Check, create and start the execution, or replay the answer to the same key; a refusal is audited, then raised."""
     request_fingerprint = fingerprint(body)
     try:
@@ -121,27 +137,55 @@ def start(services: Services, session: Session, user: Principal, body: Execution
     except Refusal as caught:
         refusal = caught
     with services.database.write_sessions.begin() as audit_session:
-        audit(audit_session, "execution.start", actor=user, outcome="refused", target_type="approval",
-              target_id=body.approval_id, client=client, sha256=body.trajectory_sha256, refusal=refusal.reason,
-              reason=refusal.message)
+        audit(
+            audit_session,
+            "execution.start",
+            actor=user,
+            outcome="refused",
+            target_type="approval",
+            target_id=body.approval_id,
+            client=client,
+            sha256=body.trajectory_sha256,
+            refusal=refusal.reason,
+            reason=refusal.message,
+        )
     raise refusal from None
 
 
-def _create_and_start(services: Services, session: Session, user: Principal, body: ExecutionCreate, idempotency_key: str,
-                      request_fingerprint: str, client: str) -> StartAnswer:
+def _create_and_start(
+    services: Services,
+    session: Session,
+    user: Principal,
+    body: ExecutionCreate,
+    idempotency_key: str,
+    request_fingerprint: str,
+    client: str,
+) -> StartAnswer:
     """Commit the execution (or replay, or raise ``Refusal``), then start it: inside the rig claim."""
     try:
         with session.begin():
             answer, execution_id, plan = check_and_create(services, session, user, body, idempotency_key, request_fingerprint)
             if execution_id is not None and plan is not None:
-                audit(session, "execution.start", actor=user, target_type="execution", target_id=execution_id, client=client,
-                      approval_id=body.approval_id, sha256=body.trajectory_sha256, rig=services.rig.name,
-                      plan_sha256=plan.sha256, calibration_sha256=plan.calibration_sha256, speed_scale=plan.speed_scale)
+                audit(
+                    session,
+                    "execution.start",
+                    actor=user,
+                    target_type="execution",
+                    target_id=execution_id,
+                    client=client,
+                    approval_id=body.approval_id,
+                    sha256=body.trajectory_sha256,
+                    rig=services.rig.name,
+                    plan_sha256=plan.sha256,
+                    calibration_sha256=plan.calibration_sha256,
+                    speed_scale=plan.speed_scale,
+                )
     except IntegrityError:
         # A concurrent request (PostgreSQL) won the race for this key or for the rig.
         with session.begin():
-            record = session.scalars(select(IdempotencyRow).where(
-                IdempotencyRow.user_id == user.id, IdempotencyRow.key == idempotency_key)).first()
+            record = session.scalars(
+                select(IdempotencyRow).where(IdempotencyRow.user_id == user.id, IdempotencyRow.key == idempotency_key)
+            ).first()
             if record is None:
                 raise conflict(f"rig '{services.rig.name}' is busy or the approval was just used") from None
             return replay(record, request_fingerprint)

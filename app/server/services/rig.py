@@ -27,23 +27,42 @@ from hardware.plan import RetractPlan
 
 def hand_public(rig: Rig) -> HandStatePublic:
     record = rig.hand.record
-    return HandStatePublic(initialized=record.initialized, initialized_at=record.initialized_at,
-                           initialized_by=record.initialized_by, cleared_at=record.cleared_at,
-                           cleared_reason=record.cleared_reason, durable=rig.hand.path is not None)
+    return HandStatePublic(
+        initialized=record.initialized,
+        initialized_at=record.initialized_at,
+        initialized_by=record.initialized_by,
+        cleared_at=record.cleared_at,
+        cleared_reason=record.cleared_reason,
+        durable=rig.hand.path is not None,
+    )
 
 
 def procedure_public(procedure: Procedure) -> ProcedurePublic:
-    return ProcedurePublic(id=procedure.id, kind=procedure.kind, state=procedure.state, detail=procedure.detail,
-                           plan_sha256=procedure.plan_sha256, started_by=procedure.started_by,
-                           started_at=procedure.started_at, finished_at=procedure.finished_at)
+    return ProcedurePublic(
+        id=procedure.id,
+        kind=procedure.kind,
+        state=procedure.state,
+        detail=procedure.detail,
+        plan_sha256=procedure.plan_sha256,
+        started_by=procedure.started_by,
+        started_at=procedure.started_at,
+        finished_at=procedure.finished_at,
+    )
 
 
 def rig_state(services: Services) -> RigPublic:
     rig = services.rig
     last = services.executions.last_procedure
-    return RigPublic(name=rig.name, backend=services.settings.backend, purpose=rig.purpose, identity=rig.identity,
-                     hand=hand_public(rig), stop_engaged=rig.gate.reason is not None,
-                     busy=services.executions.busy_reason(), last_procedure=procedure_public(last) if last else None)
+    return RigPublic(
+        name=rig.name,
+        backend=services.settings.backend,
+        purpose=rig.purpose,
+        identity=rig.identity,
+        hand=hand_public(rig),
+        stop_engaged=rig.gate.reason is not None,
+        busy=services.executions.busy_reason(),
+        last_procedure=procedure_public(last) if last else None,
+    )
 
 
 def procedure(services: Services, procedure_id: int) -> ProcedurePublic:
@@ -60,16 +79,23 @@ def _refused(services: Services, user: Principal, client: str, action: str, refu
     return refusal
 
 
-def _start(services: Services, user: Principal, client: str, action: str, kind: ProcedureKind,
-           work: Callable[[Executor], str], plan_sha256: str | None = None, **detail: object) -> ProcedurePublic:
+def _start(
+    services: Services,
+    user: Principal,
+    client: str,
+    action: str,
+    kind: ProcedureKind,
+    work: Callable[[Executor], str],
+    plan_sha256: str | None = None,
+    **detail: object,
+) -> ProcedurePublic:
     """Start the procedure (``CONFLICT`` while the rig is held or latched), audit who started it."""
     try:
         started = services.executions.start_procedure(kind, user.username, work, plan_sha256)
     except RigBusy as busy:
         raise _refused(services, user, client, action, conflict(str(busy))) from None
     with services.database.write_sessions.begin() as session:
-        audit(session, action, actor=user, target_type="procedure", target_id=started.id, client=client,
-              plan_sha256=plan_sha256, **detail)
+        audit(session, action, actor=user, target_type="procedure", target_id=started.id, client=client, plan_sha256=plan_sha256, **detail)
     return procedure_public(started)
 
 
@@ -101,8 +127,9 @@ def _read_retract(services: Services, speed_scale: float) -> tuple[RigReading, R
     try:
         return reading, rig.retract_plan(reading, speed_scale)
     except TrajectoryValidationError as error:
-        raise conflict(f"no safe retract from {reading_public(reading).pose_mm} mm: {error}; "
-                       "bring the arm home with the teach pendant") from None
+        raise conflict(
+            f"no safe retract from {reading_public(reading).pose_mm} mm: {error}; bring the arm home with the teach pendant"
+        ) from None
 
 
 def review_retract(services: Services, speed_scale: float) -> RetractPublic:
@@ -121,8 +148,10 @@ def run_retract(services: Services, plan_sha256: str, speed_scale: float, user: 
     rig = services.rig
     problem = None
     if plan.sha256 != plan_sha256:
-        problem = (f"plan_sha256: the retract from where the devices are now hashes to {plan.sha256}, not the reviewed "
-                   f"{plan_sha256} (they moved since): review it again")
+        problem = (
+            f"plan_sha256: the retract from where the devices are now hashes to {plan.sha256}, not the reviewed "
+            f"{plan_sha256} (they moved since): review it again"
+        )
     elif not plan.steps:
         problem = "nothing to retract: the arm is home and the finger at its home counts"
     elif any(step.barrett for step in plan.steps) and not rig.hand.initialized:
@@ -135,5 +164,15 @@ def run_retract(services: Services, plan_sha256: str, speed_scale: float, user: 
         x, y, z = report.final_pose.as_tuple()[:3]
         return f"retracted: the arm at ({x:.1f}, {y:.1f}, {z:.1f}) mm, the finger at {report.final_counts} counts"
 
-    return _start(services, user, client, action, "retract", work, plan.sha256, speed_scale=speed_scale,
-                  from_mm=reading_public(reading).pose_mm, from_counts=reading.finger_counts)
+    return _start(
+        services,
+        user,
+        client,
+        action,
+        "retract",
+        work,
+        plan.sha256,
+        speed_scale=speed_scale,
+        from_mm=reading_public(reading).pose_mm,
+        from_counts=reading.finger_counts,
+    )

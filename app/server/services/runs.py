@@ -24,18 +24,39 @@ def start(services: Services, session: Session, scenario_id: int, user: Principa
         services.solver.reserve()
     except QueueFull as full:
         with session.begin():
-            audit(session, "run.start", actor=user, outcome="refused", target_type="scenario", target_id=scenario_id,
-                  client=client, reason=str(full))
+            audit(
+                session,
+                "run.start",
+                actor=user,
+                outcome="refused",
+                target_type="scenario",
+                target_id=scenario_id,
+                client=client,
+                reason=str(full),
+            )
         raise Refusal(Reason.BUSY, str(full), retry_after_s=QUEUE_FULL_RETRY_AFTER_S) from None
     try:
         with session.begin():
             scenario = found(session, ScenarioRow, scenario_id, "scenario")
-            run = RunRow(scenario_id=scenario.id, scenario_name=scenario.name, scenario_document=scenario.document,
-                         state=RunState.QUEUED, created_by=user.id)
+            run = RunRow(
+                scenario_id=scenario.id,
+                scenario_name=scenario.name,
+                scenario_document=scenario.document,
+                state=RunState.QUEUED,
+                created_by=user.id,
+            )
             session.add(run)
             session.flush()
-            audit(session, "run.start", actor=user, target_type="run", target_id=run.id, client=client,
-                  scenario_id=scenario.id, scenario_version=scenario.version)
+            audit(
+                session,
+                "run.start",
+                actor=user,
+                target_type="run",
+                target_id=run.id,
+                client=client,
+                scenario_id=scenario.id,
+                scenario_version=scenario.version,
+            )
     except BaseException:
         services.solver.release()
         raise
@@ -74,8 +95,16 @@ def cancel(services: Services, session: Session, run_id: int, user: Principal, c
     with session.begin():
         run = found(session, RunRow, run_id, "run")
         if run.state not in (RunState.QUEUED, RunState.SOLVING):
-            audit(session, "run.cancel", actor=user, outcome="refused", target_type="run", target_id=run_id,
-                  client=client, reason=f"run is {run.state}")
+            audit(
+                session,
+                "run.cancel",
+                actor=user,
+                outcome="refused",
+                target_type="run",
+                target_id=run_id,
+                client=client,
+                reason=f"run is {run.state}",
+            )
             refused = run.state
         else:
             refused = None

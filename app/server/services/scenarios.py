@@ -50,8 +50,14 @@ def canonical_document(document: dict[str, Any]) -> str:
 
 
 def scenario_public(row: ScenarioRow) -> ScenarioPublic:
-    return ScenarioPublic(id=row.id, name=row.name, version=row.version, created_at=row.created_at,
-                          updated_at=row.updated_at, document=json.loads(row.document))
+    return ScenarioPublic(
+        id=row.id,
+        name=row.name,
+        version=row.version,
+        created_at=row.created_at,
+        updated_at=row.updated_at,
+        document=json.loads(row.document),
+    )
 
 
 def name_taken(name: str | None) -> Refusal:
@@ -90,8 +96,16 @@ def change(session: Session, scenario_id: int, body: ScenarioUpdate, user: Princ
             ).rowcount
             if changed != 1:
                 raise conflict(f"version: scenario {scenario_id} is not at version {body.version} any more")
-            audit(session, "scenario.update", actor=user, target_type="scenario", target_id=scenario_id, client=client,
-                  version=body.version + 1, fields=sorted(k for k in ("name", "document") if k in values))
+            audit(
+                session,
+                "scenario.update",
+                actor=user,
+                target_type="scenario",
+                target_id=scenario_id,
+                client=client,
+                version=body.version + 1,
+                fields=sorted(k for k in ("name", "document") if k in values),
+            )
     except IntegrityError:
         raise name_taken(body.name) from None
     with session.begin():
@@ -106,13 +120,20 @@ def delete(session: Session, scenario_id: int, user: Principal, client: str) -> 
 
 
 def mesh_public(row: MeshRow) -> MeshPublic:
-    return MeshPublic(id=row.id, scenario_id=row.scenario_id, file_type=row.file_type, size_bytes=row.size_bytes,  # type: ignore[arg-type]
-                      sha256=row.sha256, vertex_count=row.vertex_count, face_count=row.face_count,
-                      bounds_m=json.loads(row.bounds_m), created_at=row.created_at)
+    return MeshPublic(
+        id=row.id,
+        scenario_id=row.scenario_id,
+        file_type=row.file_type,
+        size_bytes=row.size_bytes,  # type: ignore[arg-type]
+        sha256=row.sha256,
+        vertex_count=row.vertex_count,
+        face_count=row.face_count,
+        bounds_m=json.loads(row.bounds_m),
+        created_at=row.created_at,
+    )
 
 
-def add_mesh(services: Services, scenario_id: int, data: bytes, file_type: MeshFileType, user: Principal,
-             client: str) -> MeshPublic:
+def add_mesh(services: Services, scenario_id: int, data: bytes, file_type: MeshFileType, user: Principal, client: str) -> MeshPublic:
     """Store a mesh file of the scenario; ``INVALID`` unless the bytes parse as a mesh of ``file_type``
     (finite, with triangles, at most ``max_mesh_faces``). Blocking: call it off the event loop."""
     try:
@@ -121,11 +142,28 @@ def add_mesh(services: Services, scenario_id: int, data: bytes, file_type: MeshF
         raise invalid(str(error)) from None
     with services.database.write_sessions.begin() as session:
         found(session, ScenarioRow, scenario_id, "scenario")
-        row = MeshRow(scenario_id=scenario_id, file_type=file_type, size_bytes=len(data), sha256=parsed.sha256,
-                      vertex_count=len(parsed.vertices), face_count=len(parsed.faces),
-                      bounds_m=json.dumps(parsed.bounds_m, allow_nan=False), data=data, created_by=user.id)
+        row = MeshRow(
+            scenario_id=scenario_id,
+            file_type=file_type,
+            size_bytes=len(data),
+            sha256=parsed.sha256,
+            vertex_count=len(parsed.vertices),
+            face_count=len(parsed.faces),
+            bounds_m=json.dumps(parsed.bounds_m, allow_nan=False),
+            data=data,
+            created_by=user.id,
+        )
         session.add(row)
         session.flush()
-        audit(session, "mesh.upload", actor=user, target_type="scenario", target_id=scenario_id, client=client,
-              mesh_id=row.id, sha256=parsed.sha256, faces=len(parsed.faces))
+        audit(
+            session,
+            "mesh.upload",
+            actor=user,
+            target_type="scenario",
+            target_id=scenario_id,
+            client=client,
+            mesh_id=row.id,
+            sha256=parsed.sha256,
+            faces=len(parsed.faces),
+        )
         return mesh_public(row)

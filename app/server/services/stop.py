@@ -24,10 +24,18 @@ log = logging.getLogger(__name__)
 def record_stop(services: Services, outcome: StopOutcome, client: str, user: Principal | None) -> None:
     """The audit row of a STOP: who stopped (``None``: anonymous), from where, and what stopped."""
     with services.database.write_sessions.begin() as session:
-        audit(session, "stop", actor=user, actor_name=None if user else "anonymous",
-              outcome="ok" if outcome.devices_stopped else "failed", client=client, stop_id=outcome.record.stop_id,
-              executions=outcome.stopped_execution_ids, device_error=outcome.device_error,
-              latch_durable=outcome.latch_durable)
+        audit(
+            session,
+            "stop",
+            actor=user,
+            actor_name=None if user else "anonymous",
+            outcome="ok" if outcome.devices_stopped else "failed",
+            client=client,
+            stop_id=outcome.record.stop_id,
+            executions=outcome.stopped_execution_ids,
+            device_error=outcome.device_error,
+            latch_durable=outcome.latch_durable,
+        )
 
 
 def clear(services: Services, session: Session, reason: str, user: Principal, client: str) -> StopRecord:

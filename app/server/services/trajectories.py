@@ -27,8 +27,16 @@ log = logging.getLogger(__name__)
 
 def trajectory_public(row: TrajectoryRow) -> TrajectoryPublic:
     return TrajectoryPublic(
-        id=row.id, run_id=row.run_id, mode=row.mode, speed_m_s=row.speed_m_s, accel_m_s2=row.accel_m_s2, sha256=row.sha256,
-        rig=row.rig, valid=row.valid, report=ValidationReport.model_validate_json(row.report), created_at=row.created_at,
+        id=row.id,
+        run_id=row.run_id,
+        mode=row.mode,
+        speed_m_s=row.speed_m_s,
+        accel_m_s2=row.accel_m_s2,
+        sha256=row.sha256,
+        rig=row.rig,
+        valid=row.valid,
+        report=ValidationReport.model_validate_json(row.report),
+        created_at=row.created_at,
     )
 
 
@@ -39,8 +47,12 @@ def rebuild(run: RunRow, row: TrajectoryRow) -> Trajectory:
     return Trajectory.from_paths(paths, mode=row.mode, speed_m_s=row.speed_m_s, accel_m_s2=row.accel_m_s2)  # type: ignore[arg-type]
 
 
-def current_plan(services: Services, run: RunRow | None, row: TrajectoryRow, speed_scale: float = 1.0,
-                 ) -> tuple[ExecutionPlan, None] | tuple[None, str]:
+def current_plan(
+    services: Services,
+    run: RunRow | None,
+    row: TrajectoryRow,
+    speed_scale: float = 1.0,
+) -> tuple[ExecutionPlan, None] | tuple[None, str]:
     """The device plan of a stored trajectory on the configured rig now at ``speed_scale``, or why there is none."""
     if run is None or run.result is None:
         return None, f"the run of trajectory {row.id} no longer exists"
@@ -87,8 +99,7 @@ def dry_run(services: Services, session: Session, trajectory_id: int, speed_scal
         raise conflict(f"the rig could not be read: {type(error).__name__}: {error}") from None
 
 
-def derive(services: Services, session: Session, run_id: int, body: TrajectoryCreate, user: Principal,
-           client: str) -> TrajectoryPublic:
+def derive(services: Services, session: Session, run_id: int, body: TrajectoryCreate, user: Principal, client: str) -> TrajectoryPublic:
     """The trajectory of a solved run (the stored one if the same was derived for this rig before), validated on the rig."""
     with services.database.read_sessions() as read:
         run = found(read, RunRow, run_id, "run")
@@ -106,14 +117,31 @@ def derive(services: Services, session: Session, run_id: int, body: TrajectoryCr
         if existing is not None and existing.rig == report.rig:
             return trajectory_public(existing)
         row = TrajectoryRow(
-            run_id=run_id, mode=body.mode, speed_m_s=body.speed_m_s, accel_m_s2=body.accel_m_s2, sha256=sha256,
-            canonical_json=trajectory.to_canonical_json(), rig=report.rig, valid=report.valid,
-            report=report.model_dump_json(), created_by=user.id,
+            run_id=run_id,
+            mode=body.mode,
+            speed_m_s=body.speed_m_s,
+            accel_m_s2=body.accel_m_s2,
+            sha256=sha256,
+            canonical_json=trajectory.to_canonical_json(),
+            rig=report.rig,
+            valid=report.valid,
+            report=report.model_dump_json(),
+            created_by=user.id,
         )
         session.add(row)
         session.flush()
-        audit(session, "trajectory.derive", actor=user, target_type="trajectory", target_id=row.id,
-              client=client, run_id=run_id, sha256=sha256, valid=report.valid, violations=len(report.violations))
+        audit(
+            session,
+            "trajectory.derive",
+            actor=user,
+            target_type="trajectory",
+            target_id=row.id,
+            client=client,
+            run_id=run_id,
+            sha256=sha256,
+            valid=report.valid,
+            violations=len(report.violations),
+        )
     return trajectory_public(row)
 
 

@@ -52,8 +52,16 @@ def _insert(services: Services, admin: Principal, body: UserCreate, password_has
         with services.database.write_sessions.begin() as session:
             session.add(user)
             session.flush()
-            audit(session, "user.create", actor=admin, target_type="user", target_id=user.id, client=client,
-                  username=body.username, role=body.role)
+            audit(
+                session,
+                "user.create",
+                actor=admin,
+                target_type="user",
+                target_id=user.id,
+                client=client,
+                username=body.username,
+                role=body.role,
+            )
     except IntegrityError:
         raise conflict(f"username: {body.username!r} is taken (usernames are compared ignoring case and width)") from None
     return user
@@ -76,7 +84,6 @@ def change(services: Services, session: Session, user_id: int, body: UserUpdate,
             setattr(user, name, value)
         # Any change of role or disabled flag logs the user out everywhere: no token outlives it.
         revoked = revoke_user_tokens(session, user.id) if access_changes else 0
-        audit(session, "user.update", actor=admin, target_type="user", target_id=user.id, client=client,
-              revoked_tokens=revoked, **changes)
+        audit(session, "user.update", actor=admin, target_type="user", target_id=user.id, client=client, revoked_tokens=revoked, **changes)
     services.tokens.forget_user(user.id)
     return user

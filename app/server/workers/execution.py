@@ -128,10 +128,23 @@ class ExecutionManager:
         with self.database.write_sessions.begin() as session:
             left = session.scalars(select(ExecutionRow.id).where(ExecutionRow.state == ExecutionState.EXECUTING)).all()
             for execution_id in left:
-                move_execution(session, execution_id, ExecutionState.ABORTED, finished_at=utc_now(),
-                               detail="aborted at restart: the server stopped during the execution")
-                audit(session, "execution.aborted", actor=None, actor_name="server", target_type="execution",
-                      target_id=execution_id, outcome="failed", reason="server restarted during the execution")
+                move_execution(
+                    session,
+                    execution_id,
+                    ExecutionState.ABORTED,
+                    finished_at=utc_now(),
+                    detail="aborted at restart: the server stopped during the execution",
+                )
+                audit(
+                    session,
+                    "execution.aborted",
+                    actor=None,
+                    actor_name="server",
+                    target_type="execution",
+                    target_id=execution_id,
+                    outcome="failed",
+                    reason="server restarted during the execution",
+                )
         if left:
             log.warning("aborted %d execution(s) left running by a previous server: %s", len(left), list(left))
         return list(left)
@@ -193,8 +206,9 @@ class ExecutionManager:
             self._release()
 
     # --- procedures ------------------------------------------------------------------------------
-    def start_procedure(self, kind: ProcedureKind, started_by: str, work: Callable[[Executor], str],
-                        plan_sha256: str | None = None) -> Procedure:
+    def start_procedure(
+        self, kind: ProcedureKind, started_by: str, work: Callable[[Executor], str], plan_sha256: str | None = None
+    ) -> Procedure:
         """Run ``work`` (returning the outcome's detail) on an executor over the rig's devices, in
         a thread of its own; refused (``RigBusy``) while the rig is held or the stop latch is engaged."""
         with self._lock:
@@ -202,8 +216,9 @@ class ExecutionManager:
             procedure = Procedure(self._procedure_ids, kind, started_by, plan_sha256)
         self._hold(f"{kind} (procedure {procedure.id})", moves=True)
         active = ActiveExecution(procedure.id, label=f"procedure ({kind})")
-        thread = threading.Thread(target=self._run_procedure, args=(active, procedure, work),
-                                  name=f"procedure-{procedure.id}-{kind}", daemon=True)
+        thread = threading.Thread(
+            target=self._run_procedure, args=(active, procedure, work), name=f"procedure-{procedure.id}-{kind}", daemon=True
+        )
         active.thread = thread
         with self._lock:
             self._procedures[procedure.id] = active
@@ -226,13 +241,13 @@ class ExecutionManager:
             return self._recent[max(self._recent)] if self._recent else None
 
     @contextmanager
-    def _executor(self, active: ActiveExecution, recorder: Recorder,
-                  on_progress: Callable[[Progress], None]) -> Iterator[Executor]:
+    def _executor(self, active: ActiveExecution, recorder: Recorder, on_progress: Callable[[Progress], None]) -> Iterator[Executor]:
         """The rig's devices opened and an executor on them, registered so that a stop aborts it
         (at once, if the stop came first); closing the devices stops them."""
         with self.rig.devices(recorder) as (arm, finger):
-            executor = Executor(arm, finger, self.rig.calibration, self.rig.facts, recorder,
-                                self.executor_settings, on_progress=on_progress)
+            executor = Executor(
+                arm, finger, self.rig.calibration, self.rig.facts, recorder, self.executor_settings, on_progress=on_progress
+            )
             with active.lock:
                 active.executor = executor
             if active.stop_requested.is_set():
@@ -253,9 +268,14 @@ class ExecutionManager:
         state, detail = "failed", ""
 
         def on_progress(progress: Progress) -> None:
-            self.board.publish("procedure", procedure.id, state="running", phase=progress.phase,
-                               flange_pose_mm=[round(v, 3) for v in progress.flange_pose.as_tuple()[:3]],
-                               finger_counts=progress.finger_counts)
+            self.board.publish(
+                "procedure",
+                procedure.id,
+                state="running",
+                phase=progress.phase,
+                flange_pose_mm=[round(v, 3) for v in progress.flange_pose.as_tuple()[:3]],
+                finger_counts=progress.finger_counts,
+            )
 
         try:
             path = self.log_dir / f"procedure-{procedure.id}-{procedure.kind}.jsonl"
@@ -280,9 +300,18 @@ class ExecutionManager:
     def _finish_procedure(self, procedure: Procedure) -> None:
         try:
             with self.database.write_sessions.begin() as session:
-                audit(session, f"rig.{procedure.kind}.{procedure.state}", actor=None, actor_name="executor",
-                      target_type="procedure", target_id=procedure.id, outcome="ok" if procedure.state == "succeeded" else "failed",
-                      detail_text=procedure.detail, started_by=procedure.started_by, plan_sha256=procedure.plan_sha256)
+                audit(
+                    session,
+                    f"rig.{procedure.kind}.{procedure.state}",
+                    actor=None,
+                    actor_name="executor",
+                    target_type="procedure",
+                    target_id=procedure.id,
+                    outcome="ok" if procedure.state == "succeeded" else "failed",
+                    detail_text=procedure.detail,
+                    started_by=procedure.started_by,
+                    plan_sha256=procedure.plan_sha256,
+                )
         finally:
             self.board.publish("procedure", procedure.id, state=procedure.state, detail=procedure.detail)
             log.info("procedure %d (%s) %s: %s", procedure.id, procedure.kind, procedure.state, procedure.detail)
@@ -295,8 +324,14 @@ class ExecutionManager:
             self._active[execution_id] = active
         if self.rig.gate.reason is not None:
             self._request_stop(active, self.rig.gate.reason)
-        self.board.publish("execution", execution_id, state=ExecutionState.EXECUTING, segments_completed=0,
-                           segment_count=len(plan.segments), phase="connecting")
+        self.board.publish(
+            "execution",
+            execution_id,
+            state=ExecutionState.EXECUTING,
+            segments_completed=0,
+            segment_count=len(plan.segments),
+            phase="connecting",
+        )
         thread.start()
 
     def active_ids(self) -> list[int]:
@@ -409,20 +444,34 @@ class ExecutionManager:
         """Commit each completed step as it completes, then publish it."""
         with self.database.write_sessions.begin() as session:
             session.execute(
-                update(ExecutionRow).where(ExecutionRow.id == execution_id, ExecutionRow.state == ExecutionState.EXECUTING)
+                update(ExecutionRow)
+                .where(ExecutionRow.id == execution_id, ExecutionRow.state == ExecutionState.EXECUTING)
                 .values(segments_completed=progress.segments_completed, phase=progress.phase)
             )
         self.board.publish(
-            "execution", execution_id, state=ExecutionState.EXECUTING, segments_completed=progress.segments_completed,
-            segment_count=progress.segment_count, phase=progress.phase,
+            "execution",
+            execution_id,
+            state=ExecutionState.EXECUTING,
+            segments_completed=progress.segments_completed,
+            segment_count=progress.segment_count,
+            phase=progress.phase,
             flange_pose_mm=[round(v, 3) for v in progress.flange_pose.as_tuple()[:3]],
-            finger_counts=progress.finger_counts, finger_strain=progress.finger_strain,
+            finger_counts=progress.finger_counts,
+            finger_strain=progress.finger_strain,
         )
 
     def _finish(self, execution_id: int, state: ExecutionState, detail: str, completed: int) -> None:
         with self.database.write_sessions.begin() as session:
             move_execution(session, execution_id, state, detail=detail, segments_completed=completed, finished_at=utc_now())
-            audit(session, f"execution.{state}", actor=None, actor_name="executor", target_type="execution",
-                  target_id=execution_id, outcome="ok" if state is ExecutionState.SUCCEEDED else "failed", detail_text=detail)
+            audit(
+                session,
+                f"execution.{state}",
+                actor=None,
+                actor_name="executor",
+                target_type="execution",
+                target_id=execution_id,
+                outcome="ok" if state is ExecutionState.SUCCEEDED else "failed",
+                detail_text=detail,
+            )
         self.board.publish("execution", execution_id, state=state, detail=detail, segments_completed=completed)
         log.info("execution %d %s: %s", execution_id, state, detail)

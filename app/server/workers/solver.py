@@ -79,8 +79,16 @@ class RunSolver:
                 sources = (RunState.SOLVING,) if state is RunState.SOLVED else UNFINISHED
                 moved = move_run(session, run_id, sources, state, **values)
                 if moved:
-                    audit(session, f"run.{state}", actor=None, actor_name="solver", target_type="run", target_id=run_id,
-                          outcome="ok" if state is RunState.SOLVED else "failed", error=outcome.error)
+                    audit(
+                        session,
+                        f"run.{state}",
+                        actor=None,
+                        actor_name="solver",
+                        target_type="run",
+                        target_id=run_id,
+                        outcome="ok" if state is RunState.SOLVED else "failed",
+                        error=outcome.error,
+                    )
         finally:
             self._forget(run_id)
         self.board.publish("run", run_id, state=state, error=outcome.error, fraction=1.0 if state is RunState.SOLVED else None)

@@ -12,14 +12,19 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = '0004'
-down_revision = '0003'
+revision = "0004"
+down_revision = "0003"
 branch_labels = None
 depends_on = None
 
 
-COLUMNS = (('approvals', 'plan_sha256', 64), ('approvals', 'calibration_sha256', 64),
-           ('executions', 'plan_sha256', 64), ('executions', 'calibration_sha256', 64), ('executions', 'phase', 16))
+COLUMNS = (
+    ("approvals", "plan_sha256", 64),
+    ("approvals", "calibration_sha256", 64),
+    ("executions", "plan_sha256", 64),
+    ("executions", "calibration_sha256", 64),
+    ("executions", "phase", 16),
+)
 
 
 def upgrade() -> None:

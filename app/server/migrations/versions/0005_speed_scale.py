@@ -13,22 +13,22 @@ from __future__ import annotations
 import sqlalchemy as sa
 from alembic import op
 
-revision = '0005'
-down_revision = '0004'
+revision = "0005"
+down_revision = "0004"
 branch_labels = None
 depends_on = None
 
 
-TABLES = ('approvals', 'executions')
+TABLES = ("approvals", "executions")
 
 
 def upgrade() -> None:
     # Plain ADD/DROP COLUMN, as in 0004: a batch rebuild of ``executions`` would have to recreate
     # its partial unique index by hand.
     for table in TABLES:
-        op.add_column(table, sa.Column('speed_scale', sa.Float(), nullable=False, server_default=sa.text('1.0')))
+        op.add_column(table, sa.Column("speed_scale", sa.Float(), nullable=False, server_default=sa.text("1.0")))
 
 
 def downgrade() -> None:
     for table in reversed(TABLES):
-        op.drop_column(table, 'speed_scale')
+        op.drop_column(table, "speed_scale")
