@@ -88,6 +88,7 @@ nav:
       - Manage users and accounts: how-to/users.md
       - Use PostgreSQL: how-to/postgresql.md
       - Use the viewer: how-to/viewer.md
+      - Install from a wheel: how-to/wheel.md
   - Reference:
       - reference/index.md
       - Scenario and result format: reference/scenario-format.md

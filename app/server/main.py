@@ -24,6 +24,7 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
 from fastapi.routing import APIRoute
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Route
 from starlette.types import Receive, Scope, Send
 
@@ -59,6 +60,17 @@ log = logging.getLogger(__name__)
 API_PREFIX = "/api/v1"
 VERSION = "1.0.0"
 COMMON_ERRORS = ("401", "413", "422")
+
+
+class ConsoleFiles(StaticFiles):
+    """The console's static files. The folder is the package `app.static` (static/__init__.py lets the
+    editable install map it): its Python files and caches are not the console's and are not served."""
+
+    async def get_response(self, path: str, scope: Scope) -> Response:
+        parts = path.replace("\\", "/").split("/")
+        if path.endswith((".py", ".pyc")) or "__pycache__" in parts:
+            raise StarletteHTTPException(status_code=404)
+        return await super().get_response(path, scope)
 
 
 def announce_on_stderr(message: str) -> None:
@@ -337,7 +349,7 @@ def create_app(
     # After every API route: what under /api/ none of them matched is answered here, never by the
     # console's static files (which would say 405 "GET, HEAD" for any other method on an API path).
     app.router.add_route("/api/{rest:path}", ApiFallback(app), include_in_schema=False)  # type: ignore[arg-type]
-    app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="console")
+    app.mount("/", ConsoleFiles(directory=settings.static_dir, html=True), name="console")
     app.add_middleware(BodyLimitMiddleware, default_limit_bytes=settings.max_body_bytes, mesh_limit_bytes=settings.max_mesh_bytes)
     app.add_middleware(SecurityHeadersMiddleware, stop_origin=lambda: getattr(app.state, "stop_origin", None))
     return app

@@ -15,6 +15,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from app.resources import examples_root, static_root
+
 Backend = Literal["simulated", "real"]
 
 # OWASP password storage minimums for Argon2id: m = 19 MiB, t = 2, p = 1.
@@ -50,8 +52,8 @@ class ServerSettings(BaseModel):
     stop_port: int = Field(default=0, ge=0, le=65535, description="STOP's own listener (0: any free port; `serve` uses port + 1)")
     allow_non_loopback: bool = False
     load_examples: bool = True
-    examples_dir: Path = Path(__file__).resolve().parents[2] / "examples"
-    static_dir: Path = Path(__file__).resolve().parents[2] / "static"
+    examples_dir: Path = Field(default_factory=examples_root)
+    static_dir: Path = Field(default_factory=static_root)
 
     token_ttl_s: float = Field(default=8 * 3600, gt=0, le=7 * 24 * 3600)
     # How long a token's user may be answered from memory (see app/server/principals.py); 0 disables.

@@ -12,7 +12,6 @@ from app.scenario import Scenario, ScenarioError, load_scenario
 
 log = logging.getLogger(__name__)
 
-BUNDLED_EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 SAVE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 
 

@@ -15,11 +15,12 @@ from pathlib import Path
 
 import viser
 
+from app.resources import examples_root
 from app.results import Result
 from app.scenario import AnyScenario, load_scenario
 from app.solve_pool import SolveFunction, SolveLimits, SolvePool
 from app.viewer.commands import Run, ShowResult
-from app.viewer.library import BUNDLED_EXAMPLES, ScenarioLibrary
+from app.viewer.library import ScenarioLibrary
 from app.viewer.session import ViewerSession
 
 log = logging.getLogger(__name__)
@@ -41,7 +42,7 @@ class ViewerConfig:
     host: str = "127.0.0.1"
     port: int = 8080
     scenario: Path | None = None
-    examples_dir: Path = BUNDLED_EXAMPLES
+    examples_dir: Path = field(default_factory=examples_root)
     saved_dir: Path = field(default_factory=default_saved_dir)
     run_on_start: bool = False
     solve_limits: SolveLimits = field(default_factory=SolveLimits)
