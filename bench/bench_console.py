@@ -1,6 +1,6 @@
 """API latency and throughput of the operator console on 127.0.0.1 (uvicorn, SQLite).
 
-    PYTHONPATH=. .venv/bin/python bench/bench_console.py [--clients 50] [--duration-s 60] [--wrk] [--in-process]
+    .venv/bin/python -m bench.bench_console [--clients 50] [--duration-s 60] [--wrk] [--in-process]
 
 By default the server is `softgrasp serve` in its own process, as operators run it, and this script
 is the client. `--in-process` hosts uvicorn in a thread of this process instead (as the tests do):

@@ -7,20 +7,23 @@ cost per event: per phase, and by tenth of the run (the wall time from one event
 next, including the lift test after it, averaged over consecutive tenths of all the events), to
 show that it does not grow with the number of events. The spectral method (the thesis') is run on
 the same mesh where its dense matrices fit in memory (`--max-spectral-gb`); otherwise the memory it
-would need is printed. Prints Markdown tables.
+would need is printed. Prints Markdown tables and writes the raw numbers to `--json`, which
+`bench.figures` plots.
 
-    PYTHONPATH=. .venv/bin/python bench/bench_pickup.py                     # §5.5 mesh, sparse and spectral
-    PYTHONPATH=. .venv/bin/python bench/bench_pickup.py --nodes 20000        # a sphere of about 20k nodes
-    PYTHONPATH=. .venv/bin/python bench/bench_pickup.py --resolutions 328 1500 --method sparse
+    .venv/bin/python -m bench.bench_pickup                                  # §5.5 mesh, sparse and spectral
+    .venv/bin/python -m bench.bench_pickup --nodes 20000                    # a sphere of about 20k nodes
+    .venv/bin/python -m bench.bench_pickup --resolutions 328 1500 --method sparse
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import multiprocessing
 import resource
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -145,6 +148,7 @@ def main() -> None:
     parser.add_argument("--nodes", type=int, nargs="*", default=[], help="cases of about this many nodes (uniform mesh)")
     parser.add_argument("--method", choices=("sparse", "spectral", "both"), default="both")
     parser.add_argument("--max-spectral-gb", type=float, default=2.0, help="run the spectral method only below this dense memory")
+    parser.add_argument("--json", type=Path, default=Path("bench/out/pickup.json"), help="where to write the raw numbers")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     resolutions = list(args.resolutions if args.resolutions is not None else ([] if args.nodes else [THESIS_RESOLUTION]))
@@ -200,6 +204,8 @@ def main() -> None:
             ratio = f"{row['solve_s'] / sparse_solve[row['resolution']]:.1f}×, {row['total_s'] / sparse_total[row['resolution']]:.1f}×"
         tenths = ", ".join(f"{t:.1f} ({c:.0f})" for t, c in zip(row["tenths"], row["contact_tenths"]))
         print(f"| {row['resolution']} | {row['method']} | {phases} | {tenths} | {ratio} |")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(rows, indent=1) + "\n")
 
 
 if __name__ == "__main__":

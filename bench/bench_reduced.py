@@ -5,7 +5,7 @@ memory is its own): mesh + stiffness assembly, the factorisation (sparse: ground
 spectral: dense eigendecomposition), and `reduced_stiffness` for contact sets of 2 and 40 nodes.
 Prints a Markdown table; `--max-spectral-nodes` bounds the dense method (memory 8·(2n)² bytes).
 
-    PYTHONPATH=. .venv/bin/python bench/bench_reduced.py [--sizes 200 800 3000 12000 50000]
+    .venv/bin/python -m bench.bench_reduced [--sizes 200 800 3000 12000 50000]
 """
 
 from __future__ import annotations

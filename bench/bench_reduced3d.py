@@ -7,7 +7,7 @@ eigendecomposition), the gravity deflection D = K⁺G (one solve), and `reduced_
 contact sets of 3 and 40 surface nodes (fresh DOFs: one solve each plus the dense reduction).
 Prints a Markdown table.
 
-    PYTHONPATH=. .venv/bin/python bench/bench_reduced3d.py [--resolutions 328 1500 4000 7000]
+    .venv/bin/python -m bench.bench_reduced3d [--resolutions 328 1500 4000 7000]
 """
 
 from __future__ import annotations

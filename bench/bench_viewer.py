@@ -9,7 +9,7 @@ a freshly launched headless Chromium, split into phases (see `browser_load`; "lo
 the complete object surface has been drawn). Prints Markdown tables. Targets (issue 5): 3D 20k-node frame
 switch < 20 ms; load < 1 s.
 
-    .venv/bin/python bench/bench_viewer.py [--repeats 20] [--browser 5]
+    .venv/bin/python -m bench.bench_viewer [--repeats 20] [--browser 5]
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ Any other exception, a hang past ``-timeout`` or memory over ``-rss_limit_mb`` i
 writes the input to ``crash-*``/``timeout-*``/``oom-*`` in the artifact folder and the run exits non-zero.
 Seeds: the bundled examples and small STL (binary, ASCII) and OBJ files.
 
-    .venv/bin/python bench/fuzz_parsers.py --seconds 600 [--target scenario|mesh|all] [--instrument app|app+trimesh]
+    .venv/bin/python -m bench.fuzz_parsers --seconds 600 [--target scenario|mesh|all] [--instrument app|app+trimesh]
         [--work DIR]
 
 Prints one JSON line per target (runs, corpus size, crash artifacts); exits 1 if any target crashed.
