@@ -12,11 +12,12 @@ tip and graded away from it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from solver.events import ContactProblem, ContactState, FingerModel, advance, initial_state
+from solver.events import Advance, ContactProblem, ContactState, FingerModel, advance, initial_state
 from solver.fem import plane_stress_stiffness
 from solver.mesh import Mesh2D, polygon_mesh
 from solver.reduced import ContactReduction
@@ -151,7 +152,9 @@ def platen_block(
     return PlatenBlock(problem, state, width, height)
 
 
-def press_until_half_width(block: IndentationBlock, elements: int, depth_limit: float | None = None, progress=None):
+def press_until_half_width(
+    block: IndentationBlock, elements: int, depth_limit: float | None = None, progress: Callable[[float], None] | None = None
+) -> Advance:
     """Push the tip straight down until contact nodes at ±(elements·spacing) have joined; the run.
 
     depth_limit (m) bounds the travel (default 20 b²/R, far beyond what Hertz needs).
@@ -181,7 +184,7 @@ class HertzMeasurement:
     peak_pressure_error: float
 
 
-def measure_hertz(elements: int, **block_options) -> HertzMeasurement:
+def measure_hertz(elements: int, **block_options: float) -> HertzMeasurement:
     """Half-width b (the joining node's |x|) and peak pressure (summit force / spacing / thickness)."""
     block = indentation_block(elements, **block_options)
     run = press_until_half_width(block, elements)
@@ -213,10 +216,10 @@ class StickZone:
     expected: float  # √(1 − Q/(μP))
     offset: float  # centre of the stick zone relative to the tip axis, per b
     normal_load_ratio: float  # P/P0: the drop of P under displacement control
-    stick_nodes: frozenset  # the contiguous sticking run under the tip
+    stick_nodes: frozenset[int]  # the contiguous sticking run under the tip
 
 
-def cattaneo_stick_zones(elements: int = 16, mu: float = 0.5, final_ratio: float = 0.85, **block_options) -> list[StickZone]:
+def cattaneo_stick_zones(elements: int = 16, mu: float = 0.5, final_ratio: float = 0.85, **block_options: float) -> list[StickZone]:
     """Normal load (frictionless, as Cattaneo–Mindlin assume), then the tip moves sideways with μ.
 
     Returns the stick zone at every frame of the tangential phase with a C event. At such a frame

@@ -30,6 +30,7 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
+import numpy.typing as npt
 
 from solver.events3d import Body, SolidAdvance, SolidProblem, SolidState, advance_solid, initial_solid_state
 from solver.fem import GRAVITY, gravity_loads, tetrahedral_stiffness
@@ -72,7 +73,7 @@ def hertz_peak_pressure(load: float, radius: float, E_star: float) -> float:
     return 3.0 * load / (2.0 * np.pi * hertz_contact_radius(load, radius, E_star) ** 2)
 
 
-def hertz_surface_deflection(r: np.ndarray, load: float, radius: float, E_star: float) -> np.ndarray:
+def hertz_surface_deflection(r: npt.NDArray[np.float64], load: float, radius: float, E_star: float) -> npt.NDArray[np.float64]:
     """Normal surface deflection u(r) (m) of the elastic half-space under the Hertz pressure, at distances r (m).
 
     Johnson eq. 3.41: u = πp0(2a² − r²)/(4aE*) for r ≤ a, and
@@ -84,7 +85,8 @@ def hertz_surface_deflection(r: np.ndarray, load: float, radius: float, E_star: 
     outside = np.maximum(r, a)
     inner = np.pi * p0 * (2 * a**2 - r**2) / (4 * a * E_star)
     outer = p0 * ((2 * a**2 - outside**2) * np.arcsin(a / outside) + a * np.sqrt(outside**2 - a**2)) / (2 * a * E_star)
-    return np.where(r <= a, inner, outer)
+    deflection: npt.NDArray[np.float64] = np.where(r <= a, inner, outer)
+    return deflection
 
 
 def mindlin_stick_ratio(tangential_over_limit: float) -> float:
@@ -114,10 +116,10 @@ class HertzModel:
     mesh: Mesh3D
     problem: SolidProblem
     state: SolidState
-    velocities: np.ndarray
+    velocities: npt.NDArray[np.float64]
     body: int
     center_node: int
-    normal: np.ndarray
+    normal: npt.NDArray[np.float64]
     radius: float
     E: float
     nu: float
@@ -217,7 +219,12 @@ def _target(contact_elements: float, contact_ratio: float, radius: float) -> tup
 
 
 def _problem(
-    mesh: Mesh3D, E: float, nu: float, candidates: np.ndarray, bodies: tuple[Body, ...], load: np.ndarray | None = None
+    mesh: Mesh3D,
+    E: float,
+    nu: float,
+    candidates: npt.NDArray[np.int64],
+    bodies: tuple[Body, ...],
+    load: npt.NDArray[np.float64] | None = None,
 ) -> SolidProblem:
     reduction = ContactReduction(tetrahedral_stiffness(mesh.nodes, mesh.tets, E, nu), mesh.nodes)
     return SolidProblem(reduction, candidates, bodies, np.zeros(mesh.nodes.size) if load is None else load)
@@ -238,17 +245,19 @@ def press(model: HertzModel, contact_radius: float | None = None, progress: Call
 
 
 # --------------------------------------------------------------------------- measurements
-def contact_center(model: HertzModel, state: SolidState) -> np.ndarray:
+def contact_center(model: HertzModel, state: SolidState) -> npt.NDArray[np.float64]:
     """The centre of pressure (3,) of the measured contact, deformed positions, metres."""
     mine = state.body == model.body
     positions = model.mesh.nodes[state.nodes[mine]] + state.displacements[state.nodes[mine]]
     weights = state.forces[mine] @ model.normal
-    return weights @ positions / weights.sum()
+    center: npt.NDArray[np.float64] = weights @ positions / weights.sum()
+    return center
 
 
-def _in_plane_distance(model: HertzModel, points: np.ndarray, center: np.ndarray) -> np.ndarray:
+def _in_plane_distance(model: HertzModel, points: npt.NDArray[np.float64], center: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     offset = points - center
-    return np.linalg.norm(offset - np.outer(offset @ model.normal, model.normal), axis=1)
+    distances: npt.NDArray[np.float64] = np.linalg.norm(offset - np.outer(offset @ model.normal, model.normal), axis=1)
+    return distances
 
 
 @dataclass(frozen=True)
@@ -278,7 +287,8 @@ def measure_hertz_3d(model: HertzModel, run: SolidAdvance) -> HertzMeasurement3D
     rest = model.mesh.nodes
     final_load = model.load(run.state)
     final_radius = hertz_contact_radius(final_load, model.radius, model.E_star)
-    errors, element_errors = [], []
+    errors: list[float] = []
+    element_errors: list[float] = []
     for frame, indices in zip(run.frames, run.frame_events):
         joined = [
             run.events[i].node for i in indices if run.events[i].type == "A" and run.events[i].body == model.problem.bodies[model.body].name
@@ -342,7 +352,7 @@ class StickZone3D:
     expected: float  # (1 − Q/(μP))^(1/3)
     offset: float
     normal_load_ratio: float  # P/P0: the change of P under displacement control
-    stick_nodes: frozenset
+    stick_nodes: frozenset[int]
 
 
 @dataclass(frozen=True, eq=False)
@@ -364,7 +374,7 @@ def cattaneo_stick_zones_3d(
     nu: float = 0.45,
     final_ratio: float = 0.85,
     preload: float = 3.0,
-    **block_options,
+    **block_options: float,
 ) -> CattaneoRun:
     """Normal load with a frictionless tip (as Cattaneo and Mindlin assume), then friction μ and the tip moves along +x.
 

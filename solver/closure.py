@@ -32,6 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from scipy.optimize import linprog
 
 from solver.mesh3d import Mesh3D
@@ -57,11 +58,11 @@ class ClosureResult:
 
 
 def primitive_wrenches(
-    points: np.ndarray,
-    inward_normals: np.ndarray,
-    friction: float | np.ndarray,
+    points: npt.NDArray[np.float64],
+    inward_normals: npt.NDArray[np.float64],
+    friction: float | npt.NDArray[np.float64],
     cone_edges: int = DEFAULT_CONE_EDGES,
-) -> np.ndarray:
+) -> npt.NDArray[np.float64]:
     """Primitive wrenches (6, k·cone_edges) of the linearised friction cones, torque rows scaled by length.
 
     points: (k, 3) float, metres; inward_normals: (k, 3), pointing into the object;
@@ -97,9 +98,9 @@ def primitive_wrenches(
 
 
 def force_closure(
-    points: np.ndarray,
-    inward_normals: np.ndarray,
-    friction: float | np.ndarray,
+    points: npt.NDArray[np.float64],
+    inward_normals: npt.NDArray[np.float64],
+    friction: float | npt.NDArray[np.float64],
     cone_edges: int = DEFAULT_CONE_EDGES,
 ) -> ClosureResult:
     """Whether frictional point contacts hold a rigid body in force closure (see the module docstring)."""
@@ -130,6 +131,7 @@ def force_closure(
     elif result.status != 0:
         raise RuntimeError(f"force-closure LP failed: {result.message}")
     else:
+        assert result.x is not None  # status 0: HiGHS returns the optimum
         margin = max(0.0, float(result.x[-1]))
     closure = rank == 6 and margin > _MARGIN_TOLERANCE / count
     return ClosureResult(force_closure=closure, rank=rank, margin=margin)
@@ -172,7 +174,7 @@ def pickup_force_closure(
     return force_closure(points, normals, friction, cone_edges)
 
 
-def _as_vectors(values: np.ndarray, name: str) -> np.ndarray:
+def _as_vectors(values: npt.NDArray[np.float64], name: str) -> npt.NDArray[np.float64]:
     array = np.asarray(values, dtype=float)
     if array.ndim != 2 or array.shape[1] != 3 or len(array) == 0:
         raise ValueError(f"{name} must have shape (k >= 1, 3), got {array.shape}")

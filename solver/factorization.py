@@ -13,13 +13,14 @@ import logging
 from typing import Callable, Literal
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 log = logging.getLogger(__name__)
 
 Backend = Literal["auto", "cholmod", "superlu"]
-Solve = Callable[[np.ndarray], np.ndarray]
+Solve = Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]]
 
 
 def cholmod_available() -> bool:

@@ -8,6 +8,7 @@ Units: metres, pascals, newtons, joules.
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 import scipy.sparse as sp
 
 GRAVITY = 9.8
@@ -28,12 +29,15 @@ def check_material(E: float, nu: float, thickness: float | None = None) -> None:
         raise ValueError(f"thickness (m) must be positive and finite, got {thickness}")
 
 
-def plane_stress_elasticity(E: float, nu: float) -> np.ndarray:
+def plane_stress_elasticity(E: float, nu: float) -> npt.NDArray[np.float64]:
     """(3, 3) matrix D with (σx, σy, τxy) = D (εx, εy, γxy): Hooke's law (3.2) in plane stress."""
-    return E / (1.0 - nu**2) * np.array([[1.0, nu, 0.0], [nu, 1.0, 0.0], [0.0, 0.0, 0.5 * (1.0 - nu)]])
+    D: npt.NDArray[np.float64] = E / (1.0 - nu**2) * np.array([[1.0, nu, 0.0], [nu, 1.0, 0.0], [0.0, 0.0, 0.5 * (1.0 - nu)]])
+    return D
 
 
-def triangle_strain_operators(nodes: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def triangle_strain_operators(
+    nodes: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Constant strain-displacement matrices of linear triangles (eq. 3.1).
 
     Returns `(B, areas)`: B (t, 3, 6) maps an element's DOFs (x0, y0, x1, y1, x2, y2), metres, to
@@ -53,7 +57,9 @@ def triangle_strain_operators(nodes: np.ndarray, triangles: np.ndarray) -> tuple
     return B, areas
 
 
-def plane_stress_stiffness(nodes: np.ndarray, triangles: np.ndarray, E: float, nu: float, thickness: float) -> sp.csr_matrix:
+def plane_stress_stiffness(
+    nodes: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64], E: float, nu: float, thickness: float
+) -> sp.csr_matrix:
     """Stiffness K (2n, 2n) of a thin plate of CST elements: U = ½ δᵀKδ equals the strain energy (3.3).
 
     nodes: (n, 2) float, metres; triangles: (t, 3) int, counter-clockwise; E in Pa; thickness in m.
@@ -69,7 +75,7 @@ def plane_stress_stiffness(nodes: np.ndarray, triangles: np.ndarray, E: float, n
     return assemble(element_matrices, triangles, dofs_per_node=2, n_nodes=len(nodes))
 
 
-def assemble(element_matrices: np.ndarray, elements: np.ndarray, dofs_per_node: int, n_nodes: int) -> sp.csr_matrix:
+def assemble(element_matrices: npt.NDArray[np.float64], elements: npt.NDArray[np.int64], dofs_per_node: int, n_nodes: int) -> sp.csr_matrix:
     """Sum element matrices (e, k·d, k·d) over elements (e, k) into a symmetric CSR matrix (n·d, n·d)."""
     element_dofs = (dofs_per_node * elements[:, :, None] + np.arange(dofs_per_node)).reshape(len(elements), -1)
     rows = np.repeat(element_dofs, element_dofs.shape[1], axis=1).ravel()
@@ -80,7 +86,7 @@ def assemble(element_matrices: np.ndarray, elements: np.ndarray, dofs_per_node: 
     return matrix
 
 
-def rigid_modes(nodes: np.ndarray) -> np.ndarray:
+def rigid_modes(nodes: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Orthonormal basis (n·d, r) of the rigid-body displacements: the null space of K (eq. 3.7).
 
     2D (r = 3): x translation, y translation, then the rotation field (−y, x) made orthogonal to
@@ -113,20 +119,25 @@ def rigid_modes(nodes: np.ndarray) -> np.ndarray:
     return np.column_stack(basis)
 
 
-def element_strains(nodes: np.ndarray, triangles: np.ndarray, displacements: np.ndarray) -> np.ndarray:
+def element_strains(
+    nodes: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64], displacements: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
     """Strains (t, 3) = (εx, εy, γxy) of each CST element under nodal displacements (n, 2), metres."""
     B, _ = triangle_strain_operators(np.asarray(nodes, float), np.asarray(triangles, np.int64))
     element_displacements = np.asarray(displacements, float)[triangles].reshape(len(triangles), 6)
-    return np.einsum("eij,ej->ei", B, element_displacements)
+    strains: npt.NDArray[np.float64] = np.einsum("eij,ej->ei", B, element_displacements)
+    return strains
 
 
-def element_stresses(nodes: np.ndarray, triangles: np.ndarray, displacements: np.ndarray, E: float, nu: float) -> np.ndarray:
+def element_stresses(
+    nodes: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64], displacements: npt.NDArray[np.float64], E: float, nu: float
+) -> npt.NDArray[np.float64]:
     """Plane stresses (t, 3) = (σx, σy, τxy), Pa, of each CST element (eq. 3.2)."""
     check_material(E, nu)
     return element_strains(nodes, triangles, displacements) @ plane_stress_elasticity(E, nu).T
 
 
-def isotropic_elasticity(E: float, nu: float) -> np.ndarray:
+def isotropic_elasticity(E: float, nu: float) -> npt.NDArray[np.float64]:
     """(6, 6) matrix D with σ = D ε for ε = (εx, εy, εz, γxy, γxz, γyz), the order of (5.1).
 
     It is the Hessian of the strain-energy density of (5.2): with G = E / (2(1 + ν)) and
@@ -142,16 +153,19 @@ def isotropic_elasticity(E: float, nu: float) -> np.ndarray:
     return D
 
 
-def tetrahedron_volumes(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
+def tetrahedron_volumes(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
     """Signed volumes (t,), m³, of tetrahedra (t, 4) over nodes (n, 3); positive when positively oriented.
 
     Tetrahedron (a, b, c, d) is positively oriented when det[b − a, c − a, d − a] > 0.
     """
     corners = np.asarray(nodes, dtype=float)[np.asarray(tets, dtype=np.int64)]
-    return np.linalg.det(corners[:, 1:] - corners[:, :1]) / 6.0
+    volumes: npt.NDArray[np.float64] = np.linalg.det(corners[:, 1:] - corners[:, :1]) / 6.0
+    return volumes
 
 
-def tetrahedral_strain_operators(nodes: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tetrahedral_strain_operators(
+    nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Constant strain-displacement matrices of linear tetrahedra (eq. 5.1).
 
     Returns `(B, volumes)`: B (t, 6, 12) maps an element's DOFs (x0, y0, z0, ..., z3), metres, to
@@ -175,7 +189,7 @@ def tetrahedral_strain_operators(nodes: np.ndarray, tets: np.ndarray) -> tuple[n
     return B, volumes
 
 
-def tetrahedral_stiffness(nodes: np.ndarray, tets: np.ndarray, E: float, nu: float) -> sp.csr_matrix:
+def tetrahedral_stiffness(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64], E: float, nu: float) -> sp.csr_matrix:
     """Stiffness K (3n, 3n) of a solid of linear tetrahedra: U = ½ ΔᵀKΔ equals the strain energy (5.2).
 
     nodes: (n, 3) float, metres; tets: (t, 4) int, positively oriented; E in Pa. DOFs node-major.
@@ -189,7 +203,7 @@ def tetrahedral_stiffness(nodes: np.ndarray, tets: np.ndarray, E: float, nu: flo
     return assemble(element_matrices, tets, dofs_per_node=3, n_nodes=len(nodes))
 
 
-def gravity_loads(nodes: np.ndarray, tets: np.ndarray, mass: float) -> np.ndarray:
+def gravity_loads(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64], mass: float) -> npt.NDArray[np.float64]:
     """Nodal gravity G (3n,), newtons, of a solid of uniform density (§5.2).
 
     Each tetrahedron weighs m·g·V_e/V (V the total volume, g = `GRAVITY`) along −z, shared equally
@@ -210,20 +224,25 @@ def gravity_loads(nodes: np.ndarray, tets: np.ndarray, mass: float) -> np.ndarra
     return loads.ravel()
 
 
-def tetrahedral_strains(nodes: np.ndarray, tets: np.ndarray, displacements: np.ndarray) -> np.ndarray:
+def tetrahedral_strains(
+    nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64], displacements: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
     """Strains (t, 6) = (εx, εy, εz, γxy, γxz, γyz) of each tetrahedron under displacements (n, 3), metres."""
     nodes, tets = _check_tet_arrays(nodes, tets)
     B, _ = tetrahedral_strain_operators(nodes, tets)
     element_displacements = np.asarray(displacements, float)[tets].reshape(len(tets), 12)
-    return np.einsum("eij,ej->ei", B, element_displacements)
+    strains: npt.NDArray[np.float64] = np.einsum("eij,ej->ei", B, element_displacements)
+    return strains
 
 
-def tetrahedral_stresses(nodes: np.ndarray, tets: np.ndarray, displacements: np.ndarray, E: float, nu: float) -> np.ndarray:
+def tetrahedral_stresses(
+    nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64], displacements: npt.NDArray[np.float64], E: float, nu: float
+) -> npt.NDArray[np.float64]:
     """Stresses (t, 6) = (σx, σy, σz, τxy, τxz, τyz), Pa, of each tetrahedron (Hooke's law from 5.2)."""
     return tetrahedral_strains(nodes, tets, displacements) @ isotropic_elasticity(E, nu).T
 
 
-def _check_tet_arrays(nodes: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _check_tet_arrays(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     nodes = np.asarray(nodes, dtype=float)
     tets = np.asarray(tets)
     if nodes.ndim != 2 or nodes.shape[1] != 3:
@@ -237,6 +256,6 @@ def _check_tet_arrays(nodes: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, 
     return nodes, tets.astype(np.int64)
 
 
-def _check_positive_volumes(volumes: np.ndarray) -> None:
+def _check_positive_volumes(volumes: npt.NDArray[np.float64]) -> None:
     if np.any(volumes <= 0):
         raise ValueError(f"tets: tetrahedron {int(np.flatnonzero(volumes <= 0)[0])} is inverted or degenerate")

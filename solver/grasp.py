@@ -6,12 +6,13 @@ Fingers are indexed in a `ContactProblem` as F1 = 0, F2 = 1 and the adversary A 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from solver.events import Advance, AdvanceStopped, ContactProblem, ContactState, advance
-from solver.resistance import finger_selection, optimal_resistance
+from solver.resistance import ResistanceKind, finger_selection, optimal_resistance
 
 F1, F2, ADVERSARY = 0, 1, 2
 ResistanceStrategy = Literal["stable", "pure", "arbitrary"]
@@ -21,7 +22,7 @@ class UnresistibleError(AdvanceStopped):
     """No translation of F1 and F2 meets the resistance constraint for the current contact sets."""
 
 
-def outward_normal(nodes: np.ndarray, boundary: np.ndarray, node: int) -> np.ndarray:
+def outward_normal(nodes: npt.NDArray[np.float64], boundary: npt.NDArray[np.int64], node: int) -> npt.NDArray[np.float64]:
     """Outward unit normal (2,) of the boundary at `node`: the normal of the chord of its two neighbours.
 
     nodes: (n, 2) current node positions, metres; boundary: counter-clockwise loop.
@@ -30,15 +31,19 @@ def outward_normal(nodes: np.ndarray, boundary: np.ndarray, node: int) -> np.nda
     k = loop.index(node)
     chord = nodes[loop[(k + 1) % len(loop)]] - nodes[loop[k - 1]]
     normal = np.array([chord[1], -chord[0]])
-    return normal / np.linalg.norm(normal)
+    unit_normal: npt.NDArray[np.float64] = normal / np.linalg.norm(normal)
+    return unit_normal
 
 
-def touching_center(nodes: np.ndarray, boundary: np.ndarray, node: int, radius: float) -> np.ndarray:
+def touching_center(nodes: npt.NDArray[np.float64], boundary: npt.NDArray[np.int64], node: int, radius: float) -> npt.NDArray[np.float64]:
     """Centre (2,) of a circular tip of `radius` touching the boundary at `node` from outside."""
-    return nodes[node] + radius * outward_normal(nodes, boundary, node)
+    center: npt.NDArray[np.float64] = nodes[node] + radius * outward_normal(nodes, boundary, node)
+    return center
 
 
-def stable_resistance_velocities(problem: ContactProblem, state: ContactState, a_unit: np.ndarray, kind: str) -> np.ndarray:
+def stable_resistance_velocities(
+    problem: ContactProblem, state: ContactState, a_unit: npt.NDArray[np.float64], kind: ResistanceKind
+) -> npt.NDArray[np.float64]:
     """(3, 2) velocities of F1, F2, A per unit adversary translation: ψ1, ψ2 of eq. 4.13, then â.
 
     Every contact node, sticking or sliding, is treated as moving with its finger (4.13), and ψ1, ψ2
@@ -54,8 +59,8 @@ def stable_resistance_velocities(problem: ContactProblem, state: ContactState, a
 
 
 def arbitrary_resistance_velocities(
-    problem: ContactProblem, state: ContactState, a_unit: np.ndarray, f2_direction: np.ndarray
-) -> np.ndarray:
+    problem: ContactProblem, state: ContactState, a_unit: npt.NDArray[np.float64], f2_direction: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
     """(3, 2) velocities with F2 along the given direction and d1 from the stable condition (§4.4).
 
     Unknowns d1 (2) and the F2 speed λ: Bᵀ(d1 on I, λ ê2 on J, â on K) = 0 — three equations.
@@ -90,10 +95,10 @@ class ResistanceRun:
 def resist_adversary(
     problem: ContactProblem,
     state: ContactState,
-    a: np.ndarray,
+    a: npt.NDArray[np.float64],
     strategy: ResistanceStrategy = "stable",
-    f2_direction: np.ndarray | None = None,
-    **engine,
+    f2_direction: npt.NDArray[np.float64] | None = None,
+    **engine: Any,
 ) -> ResistanceRun:
     """Algorithm 1: A translates by a (metres) from `state`; F1, F2 resist, re-planned after every event.
 

@@ -13,15 +13,16 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import numpy.typing as npt
 
-from solver.events import ContactProblem, ContactState, NonConvergenceError, _Interval, _state_at
+from solver.events import ContactProblem, ContactState, NonConvergenceError, _Interval, _Snapshot, _state_at
 
 
 def incremental_advance(
     problem: ContactProblem,
     state: ContactState,
     length: float,
-    velocities: np.ndarray,
+    velocities: npt.NDArray[np.float64],
     increments: int = 2000,
     max_corrections: int = 60,
 ) -> ContactState:
@@ -34,7 +35,9 @@ def incremental_advance(
     return state
 
 
-def _increment(problem, state, velocities, step, size, max_corrections) -> ContactState:
+def _increment(
+    problem: ContactProblem, state: ContactState, velocities: npt.NDArray[np.float64], step: float, size: float, max_corrections: int
+) -> ContactState:
     trial = state
     for _ in range(max_corrections):
         interval = _Interval(problem, trial, velocities)
@@ -51,7 +54,7 @@ def _increment(problem, state, velocities, step, size, max_corrections) -> Conta
     raise NonConvergenceError(f"active set did not settle in {max_corrections} corrections at {state.parameter:.6g}")
 
 
-def _correct(problem: ContactProblem, interval: _Interval, state: ContactState, snap, size) -> ContactState | None:
+def _correct(problem: ContactProblem, interval: _Interval, state: ContactState, snap: _Snapshot, size: float) -> ContactState | None:
     """The configuration at the increment's start corrected for violations seen at its end, or None."""
     normals, tangents = interval.normals_tangents(snap.coordinates)
     f_n = np.einsum("ij,ij->i", snap.forces, normals)
@@ -67,15 +70,15 @@ def _correct(problem: ContactProblem, interval: _Interval, state: ContactState, 
             keep[t], changed = False, True
         elif not sliding[t] and abs(f_t[t]) > interval.mu[t] * f_n[t] + tolerance:
             sliding[t], sign[t], changed = True, -np.sign(f_t[t]), True
-    for k, t in enumerate(interval.slide):
-        if keep[t] and interval.mu[t] > 0 and sign[t] * (snap.coordinates[k] - interval.start_coordinates[k]) < 0:
-            sliding[t], sign[t], changed = False, 0.0, True
+    for k, row in enumerate(interval.slide):
+        if keep[row] and interval.mu[row] > 0 and sign[row] * (snap.coordinates[k] - interval.start_coordinates[k]) < 0:
+            sliding[row], sign[row], changed = False, 0.0, True
     added_nodes, added_fingers, added_relative = [], [], []
     if len(interval.free_boundary):
         points, _ = interval.free_points(snap)
         centers = interval.centers(snap.rho)
         for k, finger in enumerate(problem.fingers):
-            if finger.bonded:
+            if finger.tip is None:  # bonded
                 continue
             gaps = finger.tip.gap(points - centers[k])
             for q in np.flatnonzero(gaps < -1e-12 * size):

@@ -11,6 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 import triangle
 
 DEFAULT_MIN_ANGLE_DEG = 20.0
@@ -27,9 +28,9 @@ class Mesh2D:
     boundary: (b,) int, the boundary node loop, counter-clockwise (first node not repeated)
     """
 
-    nodes: np.ndarray
-    triangles: np.ndarray
-    boundary: np.ndarray
+    nodes: npt.NDArray[np.float64]
+    triangles: npt.NDArray[np.int64]
+    boundary: npt.NDArray[np.int64]
 
     def __post_init__(self) -> None:
         nodes = np.array(self.nodes, dtype=float)
@@ -48,28 +49,29 @@ class Mesh2D:
     def dimension(self) -> int:
         return 2
 
-    def triangle_areas(self) -> np.ndarray:
+    def triangle_areas(self) -> npt.NDArray[np.float64]:
         """(t,) float, m²: signed areas (positive for counter-clockwise triangles)."""
         return signed_areas(self.nodes, self.triangles)
 
-    def min_angles_deg(self) -> np.ndarray:
+    def min_angles_deg(self) -> npt.NDArray[np.float64]:
         """(t,) float, degrees: the smallest interior angle of each triangle."""
         return triangle_min_angles_deg(self.nodes, self.triangles)
 
-    def boundary_edge_lengths(self) -> np.ndarray:
+    def boundary_edge_lengths(self) -> npt.NDArray[np.float64]:
         """(b,) float, metres: length of boundary edge (boundary[k], boundary[k+1])."""
         loop = self.nodes[self.boundary]
-        return np.linalg.norm(np.roll(loop, -1, axis=0) - loop, axis=1)
+        lengths: npt.NDArray[np.float64] = np.linalg.norm(np.roll(loop, -1, axis=0) - loop, axis=1)
+        return lengths
 
 
-def signed_areas(nodes: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+def signed_areas(nodes: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
     """Signed areas (t,) in m² of triangles (t, 3) over nodes (n, 2); positive when counter-clockwise."""
     p0, p1, p2 = (nodes[triangles[:, k]] for k in range(3))
     e1, e2 = p1 - p0, p2 - p0
     return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
 
 
-def triangle_min_angles_deg(nodes: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+def triangle_min_angles_deg(nodes: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
     """Smallest interior angle (t,) in degrees of each triangle."""
     corners = nodes[triangles]  # (t, 3, 2)
     angles = []
@@ -78,14 +80,15 @@ def triangle_min_angles_deg(nodes: np.ndarray, triangles: np.ndarray) -> np.ndar
         v = corners[:, (k + 2) % 3] - corners[:, k]
         cos = np.einsum("ij,ij->i", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
         angles.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
-    return np.min(angles, axis=0)
+    smallest: npt.NDArray[np.float64] = np.min(angles, axis=0)
+    return smallest
 
 
 def polygon_mesh(
-    vertices: np.ndarray,
+    vertices: npt.NDArray[np.float64],
     edge_length: float,
     min_angle_deg: float = DEFAULT_MIN_ANGLE_DEG,
-    interior_points: np.ndarray | None = None,
+    interior_points: npt.NDArray[np.float64] | None = None,
 ) -> Mesh2D:
     """Quality triangle mesh of the simple polygon `vertices` ((k, 2) float, metres, either orientation).
 
@@ -149,7 +152,7 @@ def ellipse_mesh(
     return polygon_mesh(outline, edge_length, min_angle_deg)
 
 
-def ellipse_outline(semi_a: float, semi_b: float, spacing: float) -> np.ndarray:
+def ellipse_outline(semi_a: float, semi_b: float, spacing: float) -> npt.NDArray[np.float64]:
     """Counter-clockwise points (k, 2) on the ellipse, equally spaced in arc length at about `spacing`."""
     fine = np.linspace(0.0, 2.0 * np.pi, 4096, endpoint=False)
     points = np.column_stack([semi_a * np.cos(fine), semi_b * np.sin(fine)])
@@ -161,7 +164,7 @@ def ellipse_outline(semi_a: float, semi_b: float, spacing: float) -> np.ndarray:
     return np.column_stack([semi_a * np.cos(angles), semi_b * np.sin(angles)])
 
 
-def points_in_polygon(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+def points_in_polygon(points: npt.NDArray[np.float64], vertices: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
     """(p,) bool: which points (p, 2) lie strictly inside the polygon (k, 2) (even–odd ray casting)."""
     start, end = vertices, np.roll(vertices, -1, axis=0)
     x, y = points[:, 0:1], points[:, 1:2]
@@ -170,16 +173,17 @@ def points_in_polygon(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
         crossing_x = start[None, :, 0] + (y - start[None, :, 1]) * (end[None, :, 0] - start[None, :, 0]) / (
             end[None, :, 1] - start[None, :, 1]
         )
-    return np.count_nonzero(straddles & (x < crossing_x), axis=1) % 2 == 1
+    inside: npt.NDArray[np.bool_] = np.count_nonzero(straddles & (x < crossing_x), axis=1) % 2 == 1
+    return inside
 
 
-def polygon_signed_area(vertices: np.ndarray) -> float:
+def polygon_signed_area(vertices: npt.NDArray[np.float64]) -> float:
     """Shoelace area of a closed polygon (k, 2), m²; positive when counter-clockwise."""
     x, y = vertices[:, 0], vertices[:, 1]
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def boundary_loop(triangles: np.ndarray) -> np.ndarray:
+def boundary_loop(triangles: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     """The counter-clockwise boundary node loop of a triangulated simply connected region.
 
     Edges used by exactly one triangle form the boundary; traversed in each counter-clockwise
@@ -208,9 +212,9 @@ def boundary_loop(triangles: np.ndarray) -> np.ndarray:
 
 
 def check_simplices(
-    nodes: np.ndarray,
-    cells: np.ndarray,
-    signed_measure: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    nodes: npt.NDArray[np.float64],
+    cells: npt.NDArray[np.int64],
+    signed_measure: Callable[[npt.NDArray[np.float64], npt.NDArray[np.int64]], npt.NDArray[np.float64]],
     *,
     field: str,
     cell: str,
@@ -241,7 +245,7 @@ def check_simplices(
         raise ValueError(f"{field}: {cell} {int(np.flatnonzero(signed_measures < 0)[0])} is inverted ({orientation}")
 
 
-def _validate_mesh(nodes: np.ndarray, triangles: np.ndarray, boundary: np.ndarray) -> None:
+def _validate_mesh(nodes: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64], boundary: npt.NDArray[np.int64]) -> None:
     if nodes.ndim != 2 or nodes.shape[1] != 2 or len(nodes) < 3:
         raise ValueError(f"nodes must have shape (n >= 3, 2), got {nodes.shape}")
     if not np.all(np.isfinite(nodes)):
@@ -265,7 +269,7 @@ def _validate_mesh(nodes: np.ndarray, triangles: np.ndarray, boundary: np.ndarra
         raise ValueError("boundary: not the mesh's counter-clockwise boundary node loop")
 
 
-def _as_points(points: np.ndarray, name: str) -> np.ndarray:
+def _as_points(points: npt.NDArray[np.float64], name: str) -> npt.NDArray[np.float64]:
     array = np.asarray(points, dtype=float)
     if array.ndim != 2 or array.shape[1] != 2:
         raise ValueError(f"{name} must have shape (k, 2), got {array.shape}")
@@ -281,7 +285,7 @@ def _positive_finite(value: float, name: str) -> float:
     return value
 
 
-def _check_simple_polygon(vertices: np.ndarray) -> None:
+def _check_simple_polygon(vertices: npt.NDArray[np.float64]) -> None:
     """Raise ValueError if two non-adjacent edges of the closed polygon touch or cross."""
     k = len(vertices)
     start, end = vertices, np.roll(vertices, -1, axis=0)
@@ -291,17 +295,20 @@ def _check_simple_polygon(vertices: np.ndarray) -> None:
     a, b = start[:, None, :], end[:, None, :]
     c, d = start[None, :, :], end[None, :, :]
 
-    def orient(p, q, r):
+    def orient(p: npt.NDArray[np.float64], q: npt.NDArray[np.float64], r: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
 
     o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
     scale = np.ptp(vertices, axis=0).max() ** 2 * 1e-14
     proper = (o1 * o2 < 0) & (o3 * o4 < 0) & (np.abs(o1) > scale) & (np.abs(o2) > scale)
 
-    def on_segment(p, q, r, o):
+    def on_segment(
+        p: npt.NDArray[np.float64], q: npt.NDArray[np.float64], r: npt.NDArray[np.float64], o: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.bool_]:
         """r lies on segment pq (given orient(p, q, r) = o ≈ 0)."""
         inside = np.all((np.minimum(p, q) - 1e-12 <= r) & (r <= np.maximum(p, q) + 1e-12), axis=-1)
-        return (np.abs(o) <= scale) & inside
+        on: npt.NDArray[np.bool_] = (np.abs(o) <= scale) & inside
+        return on
 
     crossing = proper | on_segment(a, b, c, o1) | on_segment(a, b, d, o2) | on_segment(c, d, a, o3) | on_segment(c, d, b, o4)
     index = np.arange(k)
@@ -314,15 +321,16 @@ def _check_simple_polygon(vertices: np.ndarray) -> None:
         raise ValueError(f"vertices: the polygon is self-intersecting (edges {int(i)} and {int(j)} meet)")
 
 
-def _polygon_interior_angles_deg(vertices: np.ndarray) -> np.ndarray:
+def _polygon_interior_angles_deg(vertices: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Interior angles (k,) in degrees at each vertex of a counter-clockwise polygon."""
     previous = np.roll(vertices, 1, axis=0) - vertices
     following = np.roll(vertices, -1, axis=0) - vertices
     angle = np.arctan2(previous[:, 1], previous[:, 0]) - np.arctan2(following[:, 1], following[:, 0])
-    return np.degrees(np.mod(angle, 2.0 * np.pi))
+    angles: npt.NDArray[np.float64] = np.degrees(np.mod(angle, 2.0 * np.pi))
+    return angles
 
 
-def _subdivide_closed_polyline(vertices: np.ndarray, edge_length: float) -> np.ndarray:
+def _subdivide_closed_polyline(vertices: npt.NDArray[np.float64], edge_length: float) -> npt.NDArray[np.float64]:
     pieces = []
     for start, end in zip(vertices, np.roll(vertices, -1, axis=0)):
         count = max(1, int(np.ceil(np.linalg.norm(end - start) / edge_length - 1e-9)))
@@ -331,7 +339,7 @@ def _subdivide_closed_polyline(vertices: np.ndarray, edge_length: float) -> np.n
     return np.concatenate(pieces)
 
 
-def distance_to_boundary(mesh: Mesh2D, point) -> float:
+def distance_to_boundary(mesh: Mesh2D, point: npt.ArrayLike) -> float:
     """Distance (m) from `point` (2,) to the mesh's boundary polygon (its edges), inside or outside."""
     start = mesh.nodes[mesh.boundary]
     edge = np.roll(start, -1, axis=0) - start

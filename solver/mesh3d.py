@@ -31,9 +31,11 @@ import uuid
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from types import ModuleType
+from typing import Any, Callable, Iterator
 
 import numpy as np
+import numpy.typing as npt
 from scipy.spatial import ConvexHull
 
 from solver.fem import TET_FACES, tetrahedron_volumes
@@ -79,9 +81,9 @@ class Mesh3D:
     surface: (f, 3) int, the boundary triangles, counter-clockwise seen from outside (outward normals)
     """
 
-    nodes: np.ndarray
-    tets: np.ndarray
-    surface: np.ndarray
+    nodes: npt.NDArray[np.float64]
+    tets: npt.NDArray[np.int64]
+    surface: npt.NDArray[np.int64]
 
     def __post_init__(self) -> None:
         nodes = np.array(self.nodes, dtype=float)
@@ -93,7 +95,7 @@ class Mesh3D:
             object.__setattr__(self, name, value)
 
     @classmethod
-    def from_tets(cls, nodes: np.ndarray, tets: np.ndarray) -> Mesh3D:
+    def from_tets(cls, nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64]) -> Mesh3D:
         """The mesh of `tets` (t, 4) over `nodes` (n, 3), its surface the tetrahedra's boundary faces."""
         tets = _as_index_array(tets, "tets", 4)
         return cls(nodes=nodes, tets=tets, surface=boundary_faces(tets))
@@ -107,11 +109,11 @@ class Mesh3D:
         return 3
 
     @property
-    def surface_nodes(self) -> np.ndarray:
+    def surface_nodes(self) -> npt.NDArray[np.int64]:
         """(s,) int, sorted ids of the nodes on the surface."""
         return np.unique(self.surface)
 
-    def tet_volumes(self) -> np.ndarray:
+    def tet_volumes(self) -> npt.NDArray[np.float64]:
         """(t,) float, m³: element volumes (positive)."""
         return tetrahedron_volumes(self.nodes, self.tets)
 
@@ -120,13 +122,14 @@ class Mesh3D:
         """Total volume, m³."""
         return float(self.tet_volumes().sum())
 
-    def center_of_mass(self) -> np.ndarray:
+    def center_of_mass(self) -> npt.NDArray[np.float64]:
         """(3,) float, metres: the centroid of the solid (uniform density)."""
         volumes = self.tet_volumes()
         centroids = self.nodes[self.tets].mean(axis=1)
-        return volumes @ centroids / volumes.sum()
+        center: npt.NDArray[np.float64] = volumes @ centroids / volumes.sum()
+        return center
 
-    def surface_vertex_areas(self) -> np.ndarray:
+    def surface_vertex_areas(self) -> npt.NDArray[np.float64]:
         """(n,) m²: the tributary surface area of each node, a third of every surface triangle at each of its vertices (0 inside)."""
         corners = self.nodes[self.surface]
         areas = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
@@ -135,33 +138,36 @@ class Mesh3D:
             np.add.at(result, self.surface[:, k], areas / 3.0)
         return result
 
-    def surface_normals(self) -> np.ndarray:
+    def surface_normals(self) -> npt.NDArray[np.float64]:
         """(f, 3) float: unit outward normals of the surface triangles."""
         p0, p1, p2 = (self.nodes[self.surface[:, k]] for k in range(3))
         normals = np.cross(p1 - p0, p2 - p0)
-        return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        unit_normals: npt.NDArray[np.float64] = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+        return unit_normals
 
-    def radius_edge_ratios(self) -> np.ndarray:
+    def radius_edge_ratios(self) -> npt.NDArray[np.float64]:
         """(t,) float: circumradius over shortest edge of each tetrahedron."""
         return radius_edge_ratios(self.nodes, self.tets)
 
-    def dihedral_angles_deg(self) -> np.ndarray:
+    def dihedral_angles_deg(self) -> npt.NDArray[np.float64]:
         """(t, 6) float, degrees: the six dihedral angles of each tetrahedron."""
         return dihedral_angles_deg(self.nodes, self.tets)
 
-    def translated(self, offset: np.ndarray) -> Mesh3D:
+    def translated(self, offset: npt.NDArray[np.float64]) -> Mesh3D:
         """The same mesh moved by `offset` (3,), metres."""
         return Mesh3D(self.nodes + np.asarray(offset, dtype=float), self.tets, self.surface)
 
 
 # --------------------------------------------------------------------------- geometry and quality
-def distance_to_surface(nodes: np.ndarray, surface: np.ndarray, point) -> float:
+def distance_to_surface(nodes: npt.NDArray[np.float64], surface: npt.NDArray[np.int64], point: npt.ArrayLike) -> float:
     """Distance (m) from `point` (3,) to a triangulated surface (nodes (n, 3), triangles (f, 3))."""
     closest, _ = closest_surface_point(nodes, surface, point)
     return float(np.linalg.norm(np.asarray(point, dtype=float) - closest))
 
 
-def closest_surface_point(nodes: np.ndarray, surface: np.ndarray, point) -> tuple[np.ndarray, int]:
+def closest_surface_point(
+    nodes: npt.NDArray[np.float64], surface: npt.NDArray[np.int64], point: npt.ArrayLike
+) -> tuple[npt.NDArray[np.float64], int]:
     """The point (3,) of a triangulated surface (nodes (n, 3), triangles (f, 3)) nearest to `point`
     (3,), and the index of the triangle it lies on.
 
@@ -188,14 +194,15 @@ def closest_surface_point(nodes: np.ndarray, surface: np.ndarray, point) -> tupl
     return points[which, triangle].copy(), int(triangle)
 
 
-def boundary_faces(tets: np.ndarray) -> np.ndarray:
+def boundary_faces(tets: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     """Faces (f, 3) used by exactly one tetrahedron, oriented outward (tets positively oriented)."""
     faces = np.asarray(tets)[:, TET_FACES].reshape(-1, 3)
     _, inverse, counts = np.unique(np.sort(faces, axis=1), axis=0, return_inverse=True, return_counts=True)
-    return faces[counts[inverse.ravel()] == 1]
+    boundary: npt.NDArray[np.int64] = faces[counts[inverse.ravel()] == 1]
+    return boundary
 
 
-def radius_edge_ratios(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
+def radius_edge_ratios(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
     """Circumradius over shortest edge (t,) of tetrahedra (t, 4) over nodes (n, 3).
 
     The circumcentre c solves 2(p_k − p_0)·(c − p_0) = |p_k − p_0|², k = 1, 2, 3.
@@ -204,10 +211,11 @@ def radius_edge_ratios(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
     edges = corners[:, 1:] - corners[:, :1]
     offset = np.linalg.solve(2.0 * edges, np.einsum("tij,tij->ti", edges, edges)[..., None])[..., 0]
     lengths = np.linalg.norm(corners[:, _TET_EDGES[:, 1]] - corners[:, _TET_EDGES[:, 0]], axis=2)
-    return np.linalg.norm(offset, axis=1) / lengths.min(axis=1)
+    ratios: npt.NDArray[np.float64] = np.linalg.norm(offset, axis=1) / lengths.min(axis=1)
+    return ratios
 
 
-def dihedral_angles_deg(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
+def dihedral_angles_deg(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
     """Dihedral angles (t, 6), degrees, of tetrahedra (t, 4): π minus the angle between outward face normals."""
     corners = np.asarray(nodes, dtype=float)[tets]
     normals = []
@@ -215,7 +223,8 @@ def dihedral_angles_deg(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
         normal = np.cross(corners[:, b] - corners[:, a], corners[:, c] - corners[:, a])
         normals.append(normal / np.linalg.norm(normal, axis=1, keepdims=True))
     cosines = np.stack([np.einsum("ij,ij->i", normals[i], normals[j]) for i, j in _EDGE_FACE_PAIRS], axis=1)
-    return np.degrees(np.pi - np.arccos(np.clip(cosines, -1.0, 1.0)))
+    angles: npt.NDArray[np.float64] = np.degrees(np.pi - np.arccos(np.clip(cosines, -1.0, 1.0)))
+    return angles
 
 
 def check_quality(mesh: Mesh3D, bounds: QualityBounds = QualityBounds()) -> None:
@@ -312,11 +321,11 @@ def box_mesh(
     stride = np.array([(cells[1] + 1) * (cells[2] + 1), cells[2] + 1, 1])
     origins = np.stack(np.meshgrid(*(np.arange(c) for c in cells), indexing="ij"), axis=-1).reshape(-1, 3) @ stride
     unit = np.eye(3, dtype=np.int64)
-    tets = []
+    tets_by_permutation = []
     for permutation in ([0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]):
         corners = np.cumsum(np.vstack([np.zeros(3, np.int64), unit[permutation]]), axis=0) @ stride
-        tets.append(origins[:, None] + corners[None, :])
-    tets = np.concatenate(tets)
+        tets_by_permutation.append(origins[:, None] + corners[None, :])
+    tets = np.concatenate(tets_by_permutation)
     negative = tetrahedron_volumes(grid, tets) < 0
     tets[negative] = tets[negative][:, [0, 2, 1, 3]]
     return Mesh3D.from_tets(grid + _point(center, "center"), tets)
@@ -438,7 +447,7 @@ def mesh_from_surface(
 
 
 # --------------------------------------------------------------------------- meshing internals
-def _tetrahedralise(points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool) -> Mesh3D:
+def _tetrahedralise(points: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64], edge_length: float, remesh: bool) -> Mesh3D:
     """Gmsh's 3D Delaunay mesh (with Netgen optimisation) of the solid bounded by outward `triangles`.
 
     When the surface is remeshed, Gmsh's surface algorithms MeshAdapt, Frontal-Delaunay and
@@ -459,7 +468,7 @@ def _tetrahedralise(points: np.ndarray, triangles: np.ndarray, edge_length: floa
     raise failures[-1]
 
 
-def _initialize_gmsh(gmsh) -> None:
+def _initialize_gmsh(gmsh: ModuleType) -> None:
     """`gmsh.initialize()`, keeping the process' SIGPIPE disposition.
 
     Gmsh's initialisation resets SIGPIPE to its default action (terminate the process) and never
@@ -483,7 +492,7 @@ def _initialize_gmsh(gmsh) -> None:
 
 
 @contextmanager
-def _gmsh_model(options: dict[str, float]):
+def _gmsh_model(options: dict[str, float]) -> Iterator[ModuleType]:
     """A fresh Gmsh model with `options` set over the defaults below; removed afterwards.
 
     Defaults: one thread, no terminal output, Delaunay 3D with Gmsh's and Netgen's optimisers,
@@ -520,7 +529,7 @@ def _gmsh_model(options: dict[str, float]):
             gmsh.finalize()
 
 
-def _meshed_tetrahedra(gmsh) -> tuple[np.ndarray, np.ndarray]:
+def _meshed_tetrahedra(gmsh: ModuleType) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
     """Nodes (n, 3) and positively oriented tets (t, 4) of the current Gmsh model's 3D mesh, unused nodes dropped."""
     node_tags, coordinates, _ = gmsh.model.mesh.getNodes()
     _, element_nodes = gmsh.model.mesh.getElementsByType(4)
@@ -539,7 +548,9 @@ def _meshed_tetrahedra(gmsh) -> tuple[np.ndarray, np.ndarray]:
     return nodes, tets
 
 
-def _gmsh_tetrahedra(points: np.ndarray, triangles: np.ndarray, edge_length: float, remesh: bool, surface_algorithm: int) -> Mesh3D:
+def _gmsh_tetrahedra(
+    points: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64], edge_length: float, remesh: bool, surface_algorithm: int
+) -> Mesh3D:
     options = {"Mesh.Algorithm": surface_algorithm, "Mesh.MeshSizeMin": edge_length, "Mesh.MeshSizeMax": edge_length}
     with _gmsh_model(options) as gmsh:
         try:
@@ -566,7 +577,12 @@ def _gmsh_tetrahedra(points: np.ndarray, triangles: np.ndarray, edge_length: flo
 
 
 def _graded_occ_mesh(
-    add_volume: Callable, point: np.ndarray, fine_size: float, coarse_size: float, fine_radius: float, gradient: float
+    add_volume: Callable[[Any], object],
+    point: npt.NDArray[np.float64],
+    fine_size: float,
+    coarse_size: float,
+    fine_radius: float,
+    gradient: float,
 ) -> Mesh3D:
     """Gmsh mesh of the OpenCASCADE solid made by `add_volume(gmsh.model.occ)`, graded about `point` (3,).
 
@@ -618,7 +634,7 @@ def _graded_occ_mesh(
     return mesh
 
 
-def _fibonacci_sphere(count: int) -> np.ndarray:
+def _fibonacci_sphere(count: int) -> npt.NDArray[np.float64]:
     """(count, 3) nearly uniform unit vectors: the Fibonacci (golden-angle) lattice."""
     index = np.arange(count) + 0.5
     z = 1.0 - 2.0 * index / count
@@ -627,7 +643,7 @@ def _fibonacci_sphere(count: int) -> np.ndarray:
     return np.column_stack([rho * np.cos(phi), rho * np.sin(phi), z])
 
 
-def _outward_hull(points: np.ndarray) -> np.ndarray:
+def _outward_hull(points: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
     """Convex-hull triangles (f, 3) of points in convex position, oriented outward."""
     triangles = ConvexHull(points).simplices.astype(np.int64)
     corners = points[triangles]
@@ -642,20 +658,20 @@ def _surface_spacing(area: float, count: int) -> float:
     return float(np.sqrt(area / (count * np.sqrt(3.0) / 2.0)))
 
 
-def _ellipsoid_area(axes: np.ndarray) -> float:
+def _ellipsoid_area(axes: npt.NDArray[np.float64]) -> float:
     """Surface area of an ellipsoid, m² (Knud Thomsen's formula, relative error ≤ 1.1 %)."""
     p = 1.6075
     a, b, c = axes**p
     return float(4.0 * np.pi * ((a * b + a * c + b * c) / 3.0) ** (1.0 / p))
 
 
-def _enclosed_volume(points: np.ndarray, triangles: np.ndarray) -> float:
+def _enclosed_volume(points: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64]) -> float:
     """Signed volume, m³, enclosed by a closed triangulated surface (positive for outward orientation)."""
     corners = points[triangles]
     return float(np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])).sum() / 6.0)
 
 
-def _check_no_self_intersections(points: np.ndarray, triangles: np.ndarray) -> None:
+def _check_no_self_intersections(points: npt.NDArray[np.float64], triangles: npt.NDArray[np.int64]) -> None:
     """Raise ValueError if two triangles that share no vertex intersect.
 
     Candidate pairs come from overlapping bounding boxes (a sort-and-sweep along x); each is tested
@@ -685,7 +701,7 @@ def _check_no_self_intersections(points: np.ndarray, triangles: np.ndarray) -> N
             raise ValueError(f"source: the surface is self-intersecting (triangles {a} and {b} cross)")
 
 
-def _edges_cross_triangles(edge_triangles: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+def _edges_cross_triangles(edge_triangles: npt.NDArray[np.float64], triangles: npt.NDArray[np.float64]) -> npt.NDArray[np.bool_]:
     """(k,) bool: does any edge of edge_triangles[k] (3, 3) cross triangles[k] (3, 3)? (Möller–Trumbore)"""
     hit = np.zeros(len(triangles), dtype=bool)
     a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
@@ -708,7 +724,7 @@ def _edges_cross_triangles(edge_triangles: np.ndarray, triangles: np.ndarray) ->
 
 
 # --------------------------------------------------------------------------- validation
-def _validate_mesh(nodes: np.ndarray, tets: np.ndarray, surface: np.ndarray) -> None:
+def _validate_mesh(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64], surface: npt.NDArray[np.int64]) -> None:
     if nodes.ndim != 2 or nodes.shape[1] != 3 or len(nodes) < 4:
         raise ValueError(f"nodes must have shape (n >= 4, 3), got {nodes.shape}")
     if not np.all(np.isfinite(nodes)):
@@ -749,7 +765,7 @@ def _validate_mesh(nodes: np.ndarray, tets: np.ndarray, surface: np.ndarray) -> 
         )
 
 
-def _check_closed_surface(surface: np.ndarray) -> None:
+def _check_closed_surface(surface: npt.NDArray[np.int64]) -> None:
     """Raise ValueError unless every directed surface edge appears once and its reverse once."""
     directed = np.concatenate([surface[:, [0, 1]], surface[:, [1, 2]], surface[:, [2, 0]]])
     unique_directed, counts = np.unique(directed, axis=0, return_counts=True)
@@ -762,10 +778,11 @@ def _check_closed_surface(surface: np.ndarray) -> None:
             raise ValueError(f"surface: not closed, edge ({a}, {b}) borders only one triangle")
 
 
-def _permutation_parity(faces: np.ndarray) -> np.ndarray:
+def _permutation_parity(faces: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
     """(f,) int: 0 when the face's cyclic order equals that of its sorted vertices, else 1."""
     a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
-    return ((a > b).astype(int) + (a > c) + (b > c)) % 2
+    parity: npt.NDArray[np.int64] = ((a > b).astype(int) + (a > c) + (b > c)) % 2
+    return parity
 
 
 def _rotate_to_min(face: list[int]) -> list[int]:
@@ -773,7 +790,7 @@ def _rotate_to_min(face: list[int]) -> list[int]:
     return face[k:] + face[:k]
 
 
-def _as_index_array(values: np.ndarray, name: str, width: int) -> np.ndarray:
+def _as_index_array(values: npt.ArrayLike, name: str, width: int) -> npt.NDArray[np.int64]:
     array = np.asarray(values)
     if array.ndim != 2 or array.shape[1] != width or len(array) == 0:
         raise ValueError(f"{name} must have shape (k >= 1, {width}), got {array.shape}")
@@ -789,7 +806,7 @@ def _positive_finite(value: float, name: str) -> float:
     return value
 
 
-def _point(value: tuple[float, float, float], name: str) -> np.ndarray:
+def _point(value: tuple[float, float, float], name: str) -> npt.NDArray[np.float64]:
     array = np.asarray(value, dtype=float)
     if array.shape != (3,) or not np.all(np.isfinite(array)):
         raise ValueError(f"{name} must be 3 finite coordinates, got {value}")

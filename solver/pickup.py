@@ -48,9 +48,10 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field, replace
-from typing import Callable, Literal
+from typing import Callable, Literal, TypedDict, cast
 
 import numpy as np
+import numpy.typing as npt
 
 from solver.closure import ClosureResult, pickup_force_closure
 from solver.events3d import (
@@ -64,6 +65,7 @@ from solver.events3d import (
     advance_solid,
     initial_solid_state,
 )
+from solver.factorization import Backend
 from solver.fem import gravity_loads, tetrahedral_stiffness
 from solver.mesh3d import Mesh3D, closest_surface_point, distance_to_surface
 from solver.reduced import ContactReduction
@@ -143,6 +145,13 @@ class PickupParameters:
             raise ValueError(f"finger_points must be two finite 3D points, got {self.finger_points}")
 
 
+class _EngineOptions(TypedDict):
+    """The event engine's settings from `PickupParameters` that every phase is run with."""
+
+    step_fraction: float
+    max_events: int
+
+
 @dataclass(frozen=True, eq=False)
 class RestingSolid:
     """The solid turned to stand on a surface triangle, with its stiffness reduction and weight.
@@ -154,13 +163,13 @@ class RestingSolid:
     """
 
     mesh: Mesh3D
-    rotation: np.ndarray
-    table_triangle: np.ndarray
+    rotation: npt.NDArray[np.float64]
+    table_triangle: npt.NDArray[np.int64]
     table_height: float
     reduction: ContactReduction
-    load: np.ndarray
+    load: npt.NDArray[np.float64]
     mass: float
-    surface_areas: np.ndarray
+    surface_areas: npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -206,7 +215,7 @@ class PickupResult:
 # --------------------------------------------------------------------------- the resting solid
 
 
-def resting_solid(mesh: Mesh3D, E: float, nu: float, mass: float, factorization: str = "auto") -> RestingSolid:
+def resting_solid(mesh: Mesh3D, E: float, nu: float, mass: float, factorization: Backend = "auto") -> RestingSolid:
     """Turn `mesh` onto the surface triangle under its centre of mass (`resting_pose`) and factor its
     stiffness with gravity."""
     if not (np.isfinite(mass) and mass > 0):
@@ -220,7 +229,7 @@ def resting_solid(mesh: Mesh3D, E: float, nu: float, mass: float, factorization:
     return RestingSolid(solid_mesh, rotation, triangle, height, reduction, load, float(mass), solid_mesh.surface_vertex_areas())
 
 
-def resting_pose(mesh: Mesh3D) -> tuple[Mesh3D, np.ndarray, np.ndarray, float]:
+def resting_pose(mesh: Mesh3D) -> tuple[Mesh3D, npt.NDArray[np.float64], npt.NDArray[np.int64], float]:
     """The mesh turned to stand on the table: (turned mesh, rotation R, table triangle (3,), table height).
 
     Candidates are the surface triangles facing down whose vertical projection contains the centre
@@ -245,7 +254,7 @@ def resting_pose(mesh: Mesh3D) -> tuple[Mesh3D, np.ndarray, np.ndarray, float]:
     raise ValueError("object: no surface triangle under the centre of mass can stand flat on the table")
 
 
-def _rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _rotation_onto(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """The smallest rotation (3, 3) taking unit vector a onto unit vector b (Rodrigues)."""
     a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
     axis = np.cross(a, b)
@@ -259,10 +268,11 @@ def _rotation_onto(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     k = axis / sine
     cross = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     angle = np.arctan2(sine, cosine)
-    return np.eye(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
+    rotation: npt.NDArray[np.float64] = np.eye(3) + np.sin(angle) * cross + (1 - np.cos(angle)) * cross @ cross
+    return rotation
 
 
-def _barycentric_min(triangle: np.ndarray, point: np.ndarray) -> float:
+def _barycentric_min(triangle: npt.NDArray[np.float64], point: npt.NDArray[np.float64]) -> float:
     """Smallest barycentric coordinate of `point` (2,) in the planar triangle (3, 2)."""
     T = np.column_stack([triangle[1] - triangle[0], triangle[2] - triangle[0]])
     if abs(np.linalg.det(T)) < 1e-300:
@@ -304,7 +314,7 @@ def resting_configuration(
     return run
 
 
-def surface_vertex_normals(nodes: np.ndarray, surface: np.ndarray) -> np.ndarray:
+def surface_vertex_normals(nodes: npt.NDArray[np.float64], surface: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
     """Area-weighted outward unit normals (n, 3) at the surface vertices of the (deformed) surface."""
     corners = nodes[surface]
     area_normals = 0.5 * np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
@@ -312,7 +322,8 @@ def surface_vertex_normals(nodes: np.ndarray, surface: np.ndarray) -> np.ndarray
     for k in range(3):
         np.add.at(normals, surface[:, k], area_normals)
     lengths = np.linalg.norm(normals, axis=1, keepdims=True)
-    return np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
+    unit_normals: npt.NDArray[np.float64] = np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
+    return unit_normals
 
 
 def place_fingers(
@@ -320,8 +331,8 @@ def place_fingers(
     rest: SolidState,
     finger_nodes: tuple[int, int],
     radius: float,
-    points: np.ndarray | None = None,
-) -> np.ndarray:
+    points: npt.NDArray[np.float64] | None = None,
+) -> npt.NDArray[np.float64]:
     """Tip centres (2, 3) on the rested solid, touching it from outside: at its surface points
     nearest to `points` (2, 3), m, along the surface normal there (`_touching_center`), or without
     `points` at the `finger_nodes` along the vertex normals."""
@@ -344,7 +355,13 @@ def place_fingers(
     return centers
 
 
-def _touching_center(nodes: np.ndarray, surface: np.ndarray, normals: np.ndarray, point: np.ndarray, radius: float) -> np.ndarray:
+def _touching_center(
+    nodes: npt.NDArray[np.float64],
+    surface: npt.NDArray[np.int64],
+    normals: npt.NDArray[np.float64],
+    point: npt.NDArray[np.float64],
+    radius: float,
+) -> npt.NDArray[np.float64]:
     """The centre (3,) of a sphere of `radius` that touches the triangulated surface (nodes (n, 3),
     triangles (f, 3), vertex normals (n, 3)) without overlapping it, on the line through the surface
     point q nearest to `point` along the surface normal there (the vertex normals interpolated at q:
@@ -365,7 +382,8 @@ def _touching_center(nodes: np.ndarray, surface: np.ndarray, normals: np.ndarray
             low = middle
         else:
             high = middle
-    return q + high * normal
+    center: npt.NDArray[np.float64] = q + high * normal
+    return center
 
 
 def grasp_problem(solid: RestingSolid, parameters: PickupParameters) -> SolidProblem:
@@ -381,7 +399,7 @@ def lift_test(
     problem: SolidProblem,
     state: SolidState,
     eta: float,
-    areas: np.ndarray,
+    areas: npt.NDArray[np.float64],
     criterion: LiftCriterion = "area",
     max_rounds: int | None = None,
 ) -> LiftTest:
@@ -448,18 +466,18 @@ def lift_test(
                 added.append((float(gaps[q]), int(free_nodes[q]), k, free_points[q]))
         if added:
             seen = set()
-            nodes, body, relative = list(held.nodes), list(current.body[held.active]), list(held.relative)
+            nodes, body_ids, relative = list(held.nodes), list(current.body[held.active]), list(held.relative)
             for _, node, k, point in sorted(added):
                 if node in seen:
                     continue
                 seen.add(node)
                 nodes.append(node)
-                body.append(k)
+                body_ids.append(k)
                 relative.append(fingers.bodies[k].shape.project(point - current.centers[k]))
             current = replace(
                 current,
                 nodes=np.array(nodes, dtype=np.int64),
-                body=np.array(body, dtype=np.int64),
+                body=np.array(body_ids, dtype=np.int64),
                 slip_dofs=np.zeros(len(nodes), dtype=np.int64),
                 slip_basis=np.zeros((len(nodes), 2, 3)),
                 relative=np.array(relative),
@@ -495,7 +513,7 @@ def lift_test(
 
 
 def squeeze_state(
-    problem: SolidProblem, rest: SolidState, centers: np.ndarray, finger_nodes: tuple[int, int], placement: Placement = "node"
+    problem: SolidProblem, rest: SolidState, centers: npt.NDArray[np.float64], finger_nodes: tuple[int, int], placement: Placement = "node"
 ) -> SolidState:
     """The rested solid with both fingertips touching it (all contacts sticking), parameter 0: at
     `finger_nodes` ("node" placement), or between nodes ("surface": no finger contact yet)."""
@@ -517,8 +535,11 @@ def pick_up(
     timings: dict[str, float] = {}
     mesh = solid.mesh
     surface = mesh.surface_nodes
-    finger_nodes = tuple(
-        int(surface[np.argmin(np.linalg.norm(mesh.nodes[surface] - np.asarray(point), axis=1))]) for point in parameters.finger_points
+    finger_nodes = cast(
+        "tuple[int, int]",
+        tuple(
+            int(surface[np.argmin(np.linalg.norm(mesh.nodes[surface] - np.asarray(point), axis=1))]) for point in parameters.finger_points
+        ),
     )
     if finger_nodes[0] == finger_nodes[1]:
         raise ValueError(f"fingers: F1 and F2 snap to the same surface node {finger_nodes[0]}")
@@ -526,10 +547,11 @@ def pick_up(
     tic = time.perf_counter()
     closure = pickup_force_closure(mesh, finger_nodes, tuple(solid.table_triangle.tolist()), parameters.mu_finger, parameters.mu_table)
     timings["force_closure"] = time.perf_counter() - tic
-    result = PickupResult("no_force_closure", "", solid, finger_nodes, closure, problem.bodies, timings=timings)
+    bodies = cast("tuple[Body, Body, Body]", problem.bodies)  # grasp_problem's F1, F2, table
+    result = PickupResult("no_force_closure", "", solid, finger_nodes, closure, bodies, timings=timings)
     if not closure.force_closure:
         return replace(result, reason="p_i, p_j and the table triangle are not force closure on the rigid shape")
-    engine = dict(step_fraction=parameters.step_fraction, max_events=parameters.max_events)
+    engine: _EngineOptions = dict(step_fraction=parameters.step_fraction, max_events=parameters.max_events)
 
     tic = time.perf_counter()
     rest = resting_configuration(
@@ -588,7 +610,18 @@ def pick_up(
     )
 
 
-def _pick_up_by_trial_lifts(solid, problem, start, velocities, parameters, result, phases, timings, tic, progress) -> PickupResult:
+def _pick_up_by_trial_lifts(
+    solid: RestingSolid,
+    problem: SolidProblem,
+    start: SolidState,
+    velocities: npt.NDArray[np.float64],
+    parameters: PickupParameters,
+    result: PickupResult,
+    phases: dict[str, SolidAdvance],
+    timings: dict[str, float],
+    tic: float,
+    progress: Callable[[str, float], None] | None,
+) -> PickupResult:
     """Steps 3–5 with the physical lift test ("trial"): a configuration passes when lifting from it
     succeeds (`lift_off` ends "lifted").
 
@@ -691,7 +724,7 @@ def lift_off(
 ) -> LiftOff:
     """Both fingertips translate upward from `squeezed` (parameter: the lift height, from 0); the
     statuses are those of the module docstring."""
-    engine = dict(step_fraction=parameters.step_fraction, max_events=parameters.max_events)
+    engine: _EngineOptions = dict(step_fraction=parameters.step_fraction, max_events=parameters.max_events)
     up = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
 
     def slipped(state: SolidState) -> str | None:

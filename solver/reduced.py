@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.linalg.blas import dgemm
@@ -67,12 +68,12 @@ class ContactBlocks:
     H: (r, r) the remaining block of M⁻¹ (5.9), −(BᵀA⁻¹B)⁻¹ = −EᵀAE, metres per newton
     """
 
-    contact_nodes: np.ndarray
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    E: np.ndarray
-    H: np.ndarray
+    contact_nodes: npt.NDArray[np.int64]
+    A: npt.NDArray[np.float64]
+    B: npt.NDArray[np.float64]
+    C: npt.NDArray[np.float64]
+    E: npt.NDArray[np.float64]
+    H: npt.NDArray[np.float64]
 
 
 class ContactReduction:
@@ -85,8 +86,8 @@ class ContactReduction:
 
     def __init__(
         self,
-        K: sp.spmatrix | np.ndarray,
-        nodes: np.ndarray,
+        K: sp.spmatrix | npt.NDArray[np.float64],
+        nodes: npt.NDArray[np.float64],
         method: Method = "sparse",
         factorization: Backend = "auto",
     ) -> None:
@@ -96,7 +97,8 @@ class ContactReduction:
         if method not in ("sparse", "spectral"):
             raise ValueError(f"method must be 'sparse' or 'spectral', got {method!r}")
         n, d = nodes.shape
-        K = sp.csr_matrix(K, dtype=float)
+        # scipy-stubs' csr_matrix() takes its private _spbase only, not sp.spmatrix, though every spmatrix is one.
+        K = sp.csr_matrix(K, dtype=float)  # type: ignore[arg-type]
         if K.shape != (n * d, n * d):
             raise ValueError(f"K must have shape ({n * d}, {n * d}) for {n} nodes in {d}D, got {K.shape}")
         if not np.all(np.isfinite(K.data)):
@@ -112,12 +114,12 @@ class ContactReduction:
         self._slots: dict[int, int] = {}
         self._recent_blocks: dict[bytes, ContactBlocks] = {}
         self._block_changes: dict[bytes, int] = {}
-        self._chunks: list[np.ndarray] = []
+        self._chunks: list[npt.NDArray[np.float64]] = []
         self._n_columns = 0
-        self._row_order: np.ndarray | None = None  # block row k holds natural DOF _row_order[k]
-        self._row_position: np.ndarray | None = None
+        self._row_order: npt.NDArray[np.int64] | None = None  # block row k holds natural DOF _row_order[k]
+        self._row_position: npt.NDArray[np.int64] | None = None
         self._priority = 0
-        self._deflections: dict[str, np.ndarray] = {}
+        self._deflections: dict[str, npt.NDArray[np.float64]] = {}
         if method == "spectral":
             self._init_spectral(K)
         else:
@@ -140,15 +142,17 @@ class ContactReduction:
         self._solve_free = factorize(K[free][:, free], factorization)
 
     # ----------------------------------------------------------------- flexibility
-    def flexibility(self, dofs: np.ndarray) -> np.ndarray:
+    def flexibility(self, dofs: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
         """Columns K⁺[:, dofs] (n·d, k), metres per newton; new DOFs cost one solve each, then cached."""
         return self._gather(None, self._cached_slots(dofs))
 
-    def flexibility_block(self, rows: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+    def flexibility_block(self, rows: npt.NDArray[np.int64], dofs: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
         """K⁺[rows, dofs] (r, k) without forming the full columns."""
         return self._gather(np.asarray(rows, dtype=np.int64), self._cached_slots(dofs))
 
-    def apply_flexibility(self, dofs: np.ndarray, forces: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+    def apply_flexibility(
+        self, dofs: npt.NDArray[np.int64], forces: npt.NDArray[np.float64], rows: npt.NDArray[np.int64] | None = None
+    ) -> npt.NDArray[np.float64]:
         """K⁺[rows, dofs] @ forces: the compliant part of the field for forces at `dofs`, at every DOF
         (n·d,) or at `rows` (r,) only (fastest for the rows given to `prioritize_rows`)."""
         slots = np.asarray(self._cached_slots(dofs), dtype=np.int64)
@@ -174,16 +178,16 @@ class ContactReduction:
                 result += block @ weights
         return result if internal is not None or self._row_order is None else result[self._row_position]
 
-    def cache_columns(self, dofs: np.ndarray) -> None:
+    def cache_columns(self, dofs: npt.NDArray[np.int64]) -> None:
         """Compute the K⁺ columns of `dofs` not cached yet in one solve with several right-hand sides
         (a hint for DOFs about to be needed: a blocked solve costs much less per column)."""
         self._cached_slots(dofs)
 
-    def is_cached(self, dofs: np.ndarray) -> np.ndarray:
+    def is_cached(self, dofs: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
         """(k,) bool: whether the K⁺ column of each DOF is cached."""
         return np.array([int(dof) in self._slots for dof in np.asarray(dofs).ravel()], dtype=bool)
 
-    def apply_flexibility_batch(self, dofs: list[np.ndarray], forces: list[np.ndarray]) -> np.ndarray:
+    def apply_flexibility_batch(self, dofs: list[npt.NDArray[np.int64]], forces: list[npt.NDArray[np.float64]]) -> npt.NDArray[np.float64]:
         """Columns K⁺[:, dofs[k]] @ forces[k] (n·d, K) for K force sets at once: one blocked product per
         column block instead of K matrix–vector products (each reads every cached column)."""
         slots = [np.asarray(self._cached_slots(d), dtype=np.int64) for d in dofs]
@@ -197,7 +201,7 @@ class ContactReduction:
                 result += block[:, : len(part)] @ part
         return result if self._row_order is None else result[self._row_position]
 
-    def prioritize_rows(self, rows: np.ndarray) -> None:
+    def prioritize_rows(self, rows: npt.NDArray[np.int64]) -> None:
         """Store the cached columns with `rows` (distinct DOF indices) first, so that products and
         blocks restricted to them (e.g. the DOFs of nodes that may come into contact) read one
         contiguous part of each column block. Results do not change."""
@@ -213,21 +217,21 @@ class ContactReduction:
             self._chunks = [block[old_position[order]] for block in self._chunks]
         self._row_order, self._row_position, self._priority = order, position, len(rows)
 
-    def _internal_rows(self, rows: np.ndarray | None):
+    def _internal_rows(self, rows: npt.NDArray[np.int64] | None) -> npt.NDArray[np.int64] | slice | None:
         """Positions in the column blocks of natural DOF `rows`: None (all, block order), a prefix slice, or indices."""
         if rows is None:
             return None
         rows = np.asarray(rows, dtype=np.int64)
-        if self._row_order is None:
+        if self._row_position is None:
             return rows
         positions = self._row_position[rows]
         if len(positions) == self._priority and np.array_equal(positions, np.arange(self._priority)):
             return slice(0, self._priority)
         return positions
 
-    def _gather(self, rows: np.ndarray | None, slots: list[int]) -> np.ndarray:
-        """Cached columns at `slots` (restricted to `rows` if given), in slot order."""
-        slots = np.asarray(slots, dtype=np.int64)
+    def _gather(self, rows: npt.NDArray[np.int64] | None, slot_list: list[int]) -> npt.NDArray[np.float64]:
+        """Cached columns at `slot_list` (restricted to `rows` if given), in slot order."""
+        slots = np.asarray(slot_list, dtype=np.int64)
         internal = self._internal_rows(rows)
         size = self.n_nodes * self.dimension if rows is None else len(rows)
         out = np.empty((size, len(slots)))
@@ -246,7 +250,7 @@ class ContactReduction:
             out = out[self._row_position]
         return out
 
-    def _cached_slots(self, dofs: np.ndarray) -> list[int]:
+    def _cached_slots(self, dofs: npt.NDArray[np.int64]) -> list[int]:
         dofs = np.asarray(dofs, dtype=np.int64)
         new = [int(dof) for dof in dict.fromkeys(dofs.tolist()) if dof not in self._slots]
         if new:
@@ -266,11 +270,12 @@ class ContactReduction:
             self._slots.update({dof: start + k for k, dof in enumerate(new)})
         return [self._slots[int(dof)] for dof in dofs]
 
-    def _pseudo_inverse_columns(self, dofs: np.ndarray) -> np.ndarray:
+    def _pseudo_inverse_columns(self, dofs: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
         Q = self.rigid_modes
         if self.method == "spectral":
             V, inverse_eigenvalues = self._eigenvectors, 1.0 / self._eigenvalues
-            return V @ (inverse_eigenvalues[:, None] * V[dofs].T)
+            columns: npt.NDArray[np.float64] = V @ (inverse_eigenvalues[:, None] * V[dofs].T)
+            return columns
         # K⁺ e = P G P e, with P = I − QQᵀ and G the grounded inverse padded with zeros.
         projected = -Q @ Q[dofs].T
         projected[dofs, np.arange(len(dofs))] += 1.0
@@ -278,7 +283,7 @@ class ContactReduction:
         grounded[self._free] = self._solve_free(projected[self._free])
         return grounded - Q @ (Q.T @ grounded)
 
-    def load_deflection(self, load: np.ndarray) -> np.ndarray:
+    def load_deflection(self, load: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """D = K⁺ L (n·d,), metres, for a body load L (n·d,), newtons: the D of (5.6).
 
         The deflection of the free body under the self-equilibrated part P L of the load (K⁺ = K⁺P).
@@ -301,7 +306,7 @@ class ContactReduction:
             self._deflections[key] = deflection
         return self._deflections[key]
 
-    def check_load(self, load: np.ndarray) -> np.ndarray:
+    def check_load(self, load: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Validated flat body load (n·d,) float, newtons, from an (n·d,) or (n, d) array."""
         array = np.asarray(load, dtype=float)
         size = self.n_nodes * self.dimension
@@ -312,12 +317,13 @@ class ContactReduction:
         return array.ravel()
 
     # ----------------------------------------------------------------- reduction
-    def contact_dofs(self, contact_nodes: np.ndarray) -> np.ndarray:
+    def contact_dofs(self, contact_nodes: npt.NDArray[np.int64]) -> npt.NDArray[np.int64]:
         """DOF indices (d·m,) of the contact nodes, node-major."""
         contact_nodes = check_contact_nodes(contact_nodes, self.n_nodes)
-        return (self.dimension * contact_nodes[:, None] + np.arange(self.dimension)).ravel()
+        dofs: npt.NDArray[np.int64] = (self.dimension * contact_nodes[:, None] + np.arange(self.dimension)).ravel()
+        return dofs
 
-    def blocks(self, contact_nodes: np.ndarray) -> ContactBlocks:
+    def blocks(self, contact_nodes: npt.NDArray[np.int64]) -> ContactBlocks:
         """A, B, C, E, H of (3.8)–(3.9) for the contact nodes in the order given (recent sets are cached).
 
         Sparse method: a set that differs from a cached one by a few nodes is derived from it by
@@ -340,7 +346,7 @@ class ContactReduction:
         self._recent_blocks[key] = blocks
         return blocks
 
-    def _reduce(self, contact_nodes: np.ndarray) -> ContactBlocks:
+    def _reduce(self, contact_nodes: npt.NDArray[np.int64]) -> ContactBlocks:
         dofs = self.contact_dofs(contact_nodes)
         A = self.flexibility_block(dofs, dofs)
         A = 0.5 * (A + A.T)
@@ -352,7 +358,7 @@ class ContactReduction:
             C, E, H = _schur_reduce(A, B)
         return _frozen_blocks(contact_nodes, A, B, C, E, H)
 
-    def _derived_blocks(self, contact_nodes: np.ndarray) -> tuple[ContactBlocks, int] | None:
+    def _derived_blocks(self, contact_nodes: npt.NDArray[np.int64]) -> tuple[ContactBlocks, int] | None:
         """Blocks of `contact_nodes` updated from the cached set nearest to it, with the changes so far; None if none is near.
 
         M⁻¹ = [[C, E], [Eᵀ, H]] of the cached set loses the rows and columns R of removed nodes by
@@ -370,7 +376,7 @@ class ContactReduction:
             changes = len(have) + m - 2 * len(wanted.intersection(have.tolist()))
             if changes < fewest and self._block_changes[key] + changes <= MAX_DERIVED_CHANGES:
                 base, base_key, fewest = cached, key, changes
-        if base is None:
+        if base is None or base_key is None:
             return None
         dofs = self.contact_dofs(contact_nodes)
         B = self.rigid_modes[dofs]
@@ -414,13 +420,16 @@ class ContactReduction:
         C, E, H = result[:contact, :contact], result[:contact, contact:], result[contact:, contact:]
         return _frozen_blocks(contact_nodes, flexibility, B, C, E, H), self._block_changes[base_key] + fewest
 
-    def reduced_stiffness(self, contact_nodes: np.ndarray) -> np.ndarray:
+    def reduced_stiffness(self, contact_nodes: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
         """The reduced stiffness C (d·m, d·m) of (3.9), N/m, rows in the order of `contact_nodes`."""
         return self.blocks(contact_nodes).C
 
     def solve(
-        self, contact_nodes: np.ndarray, contact_displacements: np.ndarray, load: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self,
+        contact_nodes: npt.NDArray[np.int64],
+        contact_displacements: npt.NDArray[np.float64],
+        load: npt.NDArray[np.float64] | None = None,
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """Deformation under specified contact displacements (3.10; with a load, 5.6–5.10).
 
         contact_displacements: (m, d) float, metres. load: optional external body force on the
@@ -440,8 +449,8 @@ class ContactReduction:
         return field, forces.reshape(m, self.dimension)
 
     def deformation(
-        self, blocks: ContactBlocks, contact_displacements: np.ndarray, load: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self, blocks: ContactBlocks, contact_displacements: npt.NDArray[np.float64], load: npt.NDArray[np.float64] | None = None
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """Field (n, d) and contact forces (d·m,) for flat contact displacements δ̄ (d·m,), metres.
 
         Without a load: f̄ = C δ̄, β = Eᵀ δ̄ and δ = K⁺[:, c] f̄ + Q β (3.10). With a body load L
@@ -464,7 +473,7 @@ class ContactReduction:
         return field.reshape(self.n_nodes, self.dimension), forces
 
 
-def check_contact_nodes(contact_nodes: np.ndarray, n_nodes: int, minimum: int = 2) -> np.ndarray:
+def check_contact_nodes(contact_nodes: npt.NDArray[np.int64], n_nodes: int, minimum: int = 2) -> npt.NDArray[np.int64]:
     """Validated (m,) int64 contact node ids: at least `minimum`, no repeats, each in [0, n_nodes)."""
     array = np.asarray(contact_nodes)
     if array.ndim != 1:
@@ -485,7 +494,7 @@ def check_contact_nodes(contact_nodes: np.ndarray, n_nodes: int, minimum: int = 
     return array
 
 
-def grounding_dofs(nodes: np.ndarray, modes: np.ndarray) -> np.ndarray:
+def grounding_dofs(nodes: npt.NDArray[np.float64], modes: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
     """r DOFs (sorted) whose pinning removes every rigid motion, chosen well-conditioned.
 
     Candidates are the DOFs of a few mutually distant nodes; pivoted QR on their rigid-mode rows
@@ -509,7 +518,7 @@ def grounding_dofs(nodes: np.ndarray, modes: np.ndarray) -> np.ndarray:
     return pinned
 
 
-def _check_rank(B: np.ndarray) -> None:
+def _check_rank(B: npt.NDArray[np.float64]) -> None:
     """Raise ValueError unless the contact rows B of the rigid modes have full column rank (Theorem 5.3.1)."""
     r = B.shape[1]
     singular = np.linalg.svd(B, compute_uv=False)
@@ -521,7 +530,7 @@ def _check_rank(B: np.ndarray) -> None:
         )
 
 
-def _runs(index: np.ndarray) -> list[tuple[int, int, int]]:
+def _runs(index: npt.NDArray[np.int64]) -> list[tuple[int, int, int]]:
     """Maximal runs of consecutive values in `index`: (position, first value, length)."""
     if not len(index):
         return []
@@ -531,7 +540,7 @@ def _runs(index: np.ndarray) -> list[tuple[int, int, int]]:
     return [(int(s), int(index[s]), int(n)) for s, n in zip(starts, lengths)]
 
 
-def _take(matrix: np.ndarray, index: np.ndarray) -> np.ndarray:
+def _take(matrix: npt.NDArray[np.float64], index: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
     """matrix[np.ix_(index, index)], by block copies when `index` is a few runs (as after one node leaves)."""
     runs = _runs(index)
     if len(runs) > 8:
@@ -543,7 +552,7 @@ def _take(matrix: np.ndarray, index: np.ndarray) -> np.ndarray:
     return out
 
 
-def _put(matrix: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
+def _put(matrix: npt.NDArray[np.float64], index: npt.NDArray[np.int64], values: npt.NDArray[np.float64]) -> None:
     """matrix[np.ix_(index, index)] = values, by block copies when `index` is a few runs."""
     runs = _runs(index)
     if len(runs) > 8:
@@ -554,7 +563,7 @@ def _put(matrix: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
             matrix[a : a + n, b : b + k] = values[i : i + n, j : j + k]
 
 
-def _add_product(matrix: np.ndarray, left: np.ndarray, right: np.ndarray) -> None:
+def _add_product(matrix: npt.NDArray[np.float64], left: npt.NDArray[np.float64], right: npt.NDArray[np.float64]) -> None:
     """matrix += left @ rightᵀ in place (a BLAS rank-k update, no (n, n) temporary); matrix C-contiguous."""
     if not matrix.flags.c_contiguous:
         matrix += left @ right.T
@@ -563,7 +572,7 @@ def _add_product(matrix: np.ndarray, left: np.ndarray, right: np.ndarray) -> Non
     dgemm(1.0, right, left, beta=1.0, c=matrix.T, trans_b=True, overwrite_c=True)
 
 
-def _bordered_inverse(blocks: ContactBlocks) -> np.ndarray:
+def _bordered_inverse(blocks: ContactBlocks) -> npt.NDArray[np.float64]:
     """M⁻¹ = [[C, E], [Eᵀ, H]] of a contact set: the array C, E and H are views of when they were derived."""
     base = blocks.C.base
     size = len(blocks.C) + blocks.H.shape[0]
@@ -572,13 +581,22 @@ def _bordered_inverse(blocks: ContactBlocks) -> np.ndarray:
     return np.block([[blocks.C, blocks.E], [blocks.E.T, blocks.H]])
 
 
-def _frozen_blocks(contact_nodes, A, B, C, E, H) -> ContactBlocks:
+def _frozen_blocks(
+    contact_nodes: npt.NDArray[np.int64],
+    A: npt.NDArray[np.float64],
+    B: npt.NDArray[np.float64],
+    C: npt.NDArray[np.float64],
+    E: npt.NDArray[np.float64],
+    H: npt.NDArray[np.float64],
+) -> ContactBlocks:
     for array in (contact_nodes, A, B, C, E, H):
         array.setflags(write=False)
     return ContactBlocks(contact_nodes=contact_nodes, A=A, B=B, C=C, E=E, H=H)
 
 
-def _invert_bordered(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _invert_bordered(
+    A: npt.NDArray[np.float64], B: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """C, E and H as blocks of M⁻¹, M = [[A, B], [Bᵀ, 0]] inverted densely (3.8)–(3.9), (5.8)–(5.9)."""
     size, r = B.shape
     M = np.block([[A, B], [B.T, np.zeros((r, r))]])
@@ -588,7 +606,9 @@ def _invert_bordered(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return 0.5 * (C + C.T), M_inverse[:size, size:], 0.5 * (H + H.T)
 
 
-def _schur_reduce(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _schur_reduce(
+    A: npt.NDArray[np.float64], B: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """C = A⁻¹ − A⁻¹B S⁻¹BᵀA⁻¹, E = A⁻¹B S⁻¹ and H = −S⁻¹ with S = BᵀA⁻¹B: the same blocks, via Cholesky of A."""
     factor = sla.cho_factor(A)
     A_inverse_B = sla.cho_solve(factor, B)

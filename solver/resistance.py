@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from solver.reduced import ContactReduction
 
@@ -38,15 +39,15 @@ class ResistanceResult:
 
     kind: str
     resistible: bool
-    contact_nodes: np.ndarray
-    d1: np.ndarray | None
-    d2: np.ndarray | None
+    contact_nodes: npt.NDArray[np.int64]
+    d1: npt.NDArray[np.float64] | None
+    d2: npt.NDArray[np.float64] | None
     work: float | None
-    work_per_finger: np.ndarray | None
-    forces: np.ndarray | None
+    work_per_finger: npt.NDArray[np.float64] | None
+    forces: npt.NDArray[np.float64] | None
 
 
-def finger_selection(sizes: tuple[int, ...], dimension: int) -> np.ndarray:
+def finger_selection(sizes: tuple[int, ...], dimension: int) -> npt.NDArray[np.float64]:
     """(d·Σsizes, d·len(sizes)) 0/1 matrix copying each finger's translation to each of its nodes (4.9)."""
     rows = []
     for finger, size in enumerate(sizes):
@@ -61,7 +62,7 @@ def optimal_resistance(
     I: list[int],
     J: list[int],
     K: list[int],
-    a: np.ndarray,
+    a: npt.NDArray[np.float64],
     kind: ResistanceKind = "stable",
 ) -> ResistanceResult:
     """Minimum-work translations d1 (F1 on nodes I) and d2 (F2 on nodes J) against a (adversary on K).
@@ -75,8 +76,8 @@ def optimal_resistance(
     a = np.asarray(a, dtype=float)
     if a.shape != (d,) or not np.all(np.isfinite(a)):
         raise ValueError(f"a must be a finite vector of length {d}, got {a!r}")
-    for name, nodes in (("I", I), ("J", J), ("K", K)):
-        if len(nodes) == 0:
+    for name, finger_nodes in (("I", I), ("J", J), ("K", K)):
+        if len(finger_nodes) == 0:
             raise ValueError(f"{name}: each finger needs at least one contact node")
     nodes = np.concatenate([np.asarray(I), np.asarray(J), np.asarray(K)]).astype(np.int64)
     blocks = red.blocks(nodes)  # validates ids and repeats across the three sets
@@ -119,7 +120,15 @@ def optimal_resistance(
     )
 
 
-def resistance_work(red: ContactReduction, I, J, K, d1, d2, a) -> float:
+def resistance_work(
+    red: ContactReduction,
+    I: list[int],
+    J: list[int],
+    K: list[int],
+    d1: npt.NDArray[np.float64],
+    d2: npt.NDArray[np.float64],
+    a: npt.ArrayLike,
+) -> float:
     """W_F of (4.2)/(4.9) for given translations d1, d2, a (metres): ½ (d̄_F)ᵀ C δ̄, joules."""
     d = red.dimension
     nodes = np.concatenate([np.asarray(I), np.asarray(J), np.asarray(K)]).astype(np.int64)
@@ -129,7 +138,7 @@ def resistance_work(red: ContactReduction, I, J, K, d1, d2, a) -> float:
     return float(0.5 * fingers @ C @ (fingers + selection[:, 2 * d :] @ np.asarray(a, float)))
 
 
-def _null_space(matrix: np.ndarray) -> np.ndarray:
+def _null_space(matrix: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     _, singular, vt = np.linalg.svd(matrix)
     rank = int(np.sum(singular > 1e-10 * singular[0])) if singular.size and singular[0] > 0 else 0
     return vt[rank:].T

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from solver.reduced import ContactReduction
 
@@ -20,18 +21,19 @@ class SqueezeResult:
 
     kind: str
     nodes: tuple[int, int]
-    direction: np.ndarray
+    direction: npt.NDArray[np.float64]
     energy_per_rho2: float
-    contact_forces: np.ndarray
+    contact_forces: npt.NDArray[np.float64]
 
 
-def stable_squeeze_direction(p_i: np.ndarray, p_j: np.ndarray) -> np.ndarray:
+def stable_squeeze_direction(p_i: npt.NDArray[np.float64], p_j: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """û of (3.14): the fingers approach each other along the line through p_i and p_j."""
     p_i, p_j = np.asarray(p_i, float), np.asarray(p_j, float)
     separation = np.linalg.norm(p_i - p_j)
     if separation == 0.0:
         raise ValueError("nodes i and j coincide: a squeeze needs two distinct contact points")
-    return np.concatenate([p_j - p_i, p_i - p_j]) / (np.sqrt(2.0) * separation)
+    direction: npt.NDArray[np.float64] = np.concatenate([p_j - p_i, p_i - p_j]) / (np.sqrt(2.0) * separation)
+    return direction
 
 
 def stable_squeeze(red: ContactReduction, i: int, j: int) -> SqueezeResult:
