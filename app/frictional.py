@@ -21,17 +21,10 @@ from app.results import (
     PlanarMesh,
 )
 from app.scenario import Scenario, ScenarioError
-from solver.events import (
-    Advance,
-    ContactInvariantError,
-    ContactProblem,
-    ContactState,
-    FingerModel,
-    NonConvergenceError,
-    advance,
-    initial_state,
-    nodes_inside_tip,
-)
+from solver.contact.engine import ContactInvariantError, NonConvergenceError
+from solver.contact.planar import advance, initial_state
+from solver.contact.planar_frames import nodes_inside_tip
+from solver.contact.planar_state import Advance, ContactProblem, ContactState, FingerModel
 from solver.grasp import ADVERSARY, outward_normal, resist_adversary, touching_center
 from solver.mesh import Mesh2D
 from solver.reduced import ContactReduction

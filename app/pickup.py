@@ -27,7 +27,8 @@ from app.results import (
     Table,
 )
 from app.scenario import BoxSolid, EllipsoidSolid, PickupScenario, ScenarioError, SphereSolid, check_placement
-from solver.events3d import NonConvergenceError, SolidAdvance, SolidState
+from solver.contact.engine import NonConvergenceError
+from solver.contact.solid_state import SolidAdvance, SolidState
 from solver.mesh3d import Mesh3D, box_mesh, distance_to_surface, ellipsoid_mesh, mesh_from_surface, sphere_mesh
 from solver.pickup import BODY_NAMES, PickupParameters, pick_up, resting_pose, resting_solid
 from solver.pickup import PickupResult as PickupRun

@@ -26,7 +26,7 @@ from pydantic import ConfigDict, Field, TypeAdapter, ValidationError, model_vali
 from app.scenario import SCHEMA_VERSION, Material, Point2, Point3, SolidMaterial, Strict
 from hardware.errors import TrajectoryFormatError
 from hardware.trajectory import FingertipPaths
-from solver.events import EventType
+from solver.contact.engine import EventType
 from solver.pickup import LiftCriterion, Status as PickupStatus
 from solver.resistance import ResistanceKind
 

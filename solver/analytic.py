@@ -16,7 +16,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from solver.events import ContactProblem, ContactState, FingerModel, advance, initial_state
+from solver.contact.planar import advance, initial_state
+from solver.contact.planar_state import ContactProblem, ContactState, FingerModel
 from solver.fem import plane_stress_stiffness
 from solver.mesh import Mesh2D, polygon_mesh
 from solver.reduced import ContactReduction

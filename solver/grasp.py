@@ -10,7 +10,9 @@ from typing import Literal
 
 import numpy as np
 
-from solver.events import Advance, AdvanceStopped, ContactProblem, ContactState, advance
+from solver.contact.engine import AdvanceStopped
+from solver.contact.planar import advance
+from solver.contact.planar_state import Advance, ContactProblem, ContactState
 from solver.resistance import finger_selection, optimal_resistance
 
 F1, F2, ADVERSARY = 0, 1, 2

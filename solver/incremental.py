@@ -14,7 +14,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from solver.events import ContactProblem, ContactState, NonConvergenceError, _Interval, _state_at
+from solver.contact.engine import NonConvergenceError
+from solver.contact.planar_interval import _Interval, _state_at
+from solver.contact.planar_state import ContactProblem, ContactState
 
 
 def incremental_advance(

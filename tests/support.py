@@ -47,7 +47,8 @@ def check_mechanics(problem, frame, tolerance=1e-8):
 def oblique_push(length: float = 0.006):
     """F1 pushes obliquely, (1, 0.15) per unit ρ, into an elliptical sheet (μ = 0.1) while F2 holds:
     (problem, run, velocities) with sticking and sliding contacts."""
-    from solver.events import ContactProblem, FingerModel, advance, initial_state
+    from solver.contact.planar import advance, initial_state
+    from solver.contact.planar_state import ContactProblem, FingerModel
     from solver.fem import plane_stress_stiffness
     from solver.mesh import ellipse_mesh
     from solver.reduced import ContactReduction

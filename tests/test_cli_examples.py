@@ -19,7 +19,7 @@ import app.cli
 from app.cli import main, summarize
 from app.results import parse_result
 from app.scenario import parse_scenario
-from solver.events import NonConvergenceError
+from solver.contact.engine import NonConvergenceError
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.json"))

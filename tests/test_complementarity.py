@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from solver.complementarity import ComplementarityError, solve_lcp
+from solver.contact.modes import ComplementarityError, solve_lcp
 
 
 def all_solutions(M, q):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from solver.analytic import cattaneo_stick_zones, measure_hertz, platen_block
-from solver.events import advance
+from solver.contact.planar import advance
 
 
 @pytest.fixture(scope="module")

@@ -18,7 +18,7 @@ from solver.analytic3d import (
     mindlin_stick_ratio,
     press,
 )
-from solver.events3d import slip_opposition
+from solver.contact.solid import slip_opposition
 from solver.mesh3d import QualityBounds
 from solver.tips3d import HemisphericalTip, Platen, TablePlane
 

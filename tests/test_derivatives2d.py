@@ -12,9 +12,7 @@ import pytest
 from app.frictional import run_frictional, squeeze_velocities
 from app.scenario import parse_scenario
 from app.solve import build_model, first_contacts
-from solver.events import (
-    _make_interval,
-)
+from solver.contact.planar_interval import _make_interval
 from solver.grasp import stable_resistance_velocities
 from solver.tips import CircularTip, FlatTip
 from tests.support import oblique_push

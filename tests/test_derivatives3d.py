@@ -10,7 +10,8 @@ and the shapes' gap rates and slide derivatives.
 import numpy as np
 import pytest
 
-from solver.events3d import _Interval, _solve_slip_system
+from solver.contact.slip import _solve_slip_system
+from solver.contact.solid_interval import _Interval
 from solver.mesh3d import sphere_mesh
 from solver.pickup import PickupParameters, grasp_problem, pick_up, resting_solid
 from solver.tips3d import HemisphericalTip, Platen

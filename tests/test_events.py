@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from solver.events import ContactProblem, FingerModel, NonConvergenceError, advance, initial_state
+from solver.contact.engine import NonConvergenceError
+from solver.contact.planar import advance, initial_state
+from solver.contact.planar_state import ContactProblem, FingerModel
 from solver.fem import plane_stress_stiffness
 from solver.grasp import touching_center
 from solver.incremental import incremental_advance

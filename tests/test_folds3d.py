@@ -15,8 +15,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from solver.events import NonConvergenceError
-from solver.events3d import ARM_LEVEL, _next_event, _NoContinuation, advance_solid
+from solver.contact.engine import NonConvergenceError
+from solver.contact.solid import advance_solid
+from solver.contact.solid_events import _next_event, _NoContinuation
+from solver.contact.tolerances import ARM_LEVEL
 from solver.mesh3d import sphere_mesh
 from solver.pickup import PickupParameters, grasp_problem, lift_off, place_fingers, resting_configuration, resting_solid, squeeze_state
 
@@ -114,7 +116,7 @@ def test_a_fold_of_the_sliding_path_is_stepped_through(fine_sphere, caplog):
     its physical end (every contact on F1 slides), through one implicit step, with every frame
     checked; after the step the contacts carry the weight."""
     problem, parameters, squeezed = fine_sphere
-    with caplog.at_level(logging.DEBUG, logger="solver.events3d"):
+    with caplog.at_level(logging.DEBUG, logger="solver.contact"):
         trial = lift_off(problem, squeezed, parameters)
     assert trial.status == "slipped" and "every contact on F1 slides" in trial.reason
     steps = [record.getMessage() for record in caplog.records if "stepped through" in record.getMessage()]

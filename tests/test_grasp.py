@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from app.frictional import add_adversary
-from solver.events import ContactProblem, FingerModel, advance, initial_state
+from solver.contact.planar import advance, initial_state
+from solver.contact.planar_state import ContactProblem, FingerModel
 from solver.fem import plane_stress_stiffness
 from solver.grasp import ADVERSARY, F1, F2, resist_adversary, touching_center
 from solver.mesh import ellipse_mesh

@@ -13,14 +13,10 @@ from app.frictional import run_frictional, squeeze_velocities
 from app.scenario import ScenarioError, parse_scenario
 from app.solve import build_model, first_contacts, solve_scenario
 from solver.analytic import platen_block
-from solver.events import (
-    ContactInvariantError,
-    ContactProblem,
-    FingerModel,
-    advance,
-    check_invariants,
-    initial_state,
-)
+from solver.contact.engine import ContactInvariantError
+from solver.contact.planar import advance, initial_state
+from solver.contact.planar_frames import check_invariants
+from solver.contact.planar_state import ContactProblem, FingerModel
 from solver.grasp import stable_resistance_velocities, touching_center
 from solver.tips import CircularTip
 from tests.support import check_mechanics, oblique_push

@@ -10,8 +10,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from solver.events import ContactInvariantError
-from solver.events3d import _Interval, check_frame
+from solver.contact.engine import ContactInvariantError
+from solver.contact.solid_frames import check_frame
+from solver.contact.solid_interval import _Interval
 from solver.mesh3d import sphere_mesh
 from solver.pickup import PickupParameters, grasp_problem, pick_up, resting_solid
 

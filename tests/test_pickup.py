@@ -8,7 +8,9 @@ import pytest
 
 from app.pickup import contact_triangles, pickup_result
 from app.scenario import PickupScenario, ScenarioError, load_scenario, parse_scenario
-from solver.events3d import SolidProblem, advance_solid, contact_solution, slip_opposition
+from solver.contact.held import contact_solution
+from solver.contact.solid import advance_solid, slip_opposition
+from solver.contact.solid_state import SolidProblem
 from solver.fem import GRAVITY
 from solver.mesh3d import sphere_mesh
 from solver.pickup import (

@@ -1,0 +1,175 @@
+"""Event-driven quasi-static frictional contact under displacement control (thesis §4.3).
+
+Rigid fingers translate with given velocities per unit parameter ρ. Each contact node either
+sticks (moves with its finger) or slides (stays on the tip surface at an unknown coordinate λ,
+its force on the Coulomb cone boundary opposite to its slip). Between events the contact sets and
+modes are fixed; the next event is located exactly:
+
+- **A** a free boundary node reaches a fingertip (new contact, sticking at first);
+- **B** a contact node's normal force reaches zero (contact breaks);
+- **C** a sticking node's force reaches the friction-cone boundary (stick → slip);
+- **D** a sliding node's slip rate dλ/dρ reaches zero (slip → stick).
+
+While every contact node sticks the contact displacements, forces and field are affine in ρ, so B
+and C have linear roots and A a closed-form quadratic root. With sliding nodes the slip equations
+f·(t̂ + sμn̂) = 0 are solved by Newton in λ (continuation in ρ, seeded from the previous sample),
+event functions are bracketed on samples of width `step_fraction`·length and refined by Brent.
+Events closer than `tie_fraction`·length are processed together in a fixed order (type, finger,
+node); transitions that are inconsistent as soon as they are made (a new contact that would pull,
+a stuck node whose force leaves the cone at once, a slip that would reverse) cascade at the same ρ.
+
+Invariants, enforced (`check_invariants`, tolerances `INVARIANT_TOLERANCES`): every frame is checked
+before it is recorded — normal forces compressive, sticking forces inside their cones, sliding ones
+on them and opposing a slip that goes the recorded way, no free boundary node inside a tip, the
+contact forces in equilibrium (the 2D free body: Σf = 0 and Σ x×f = 0) — and a violation raises
+`ContactInvariantError` instead of producing a result. The initial contact set is made by the same
+rules as later events: `initial_state` refuses tips that overlap the undeformed object, and the
+start of `advance` settles the zero-length transitions (a touching node that the motion presses
+joins, a node that would pull leaves, a stuck node whose force would leave the cone slips).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from solver.contact.engine import AdvanceStopped, ContactEvent, ContactInvariantError, check_event_count
+from solver.contact.planar_frames import _check_frame, _node_list, nodes_inside_tip
+from solver.contact.planar_interval import FrameRates, _apply, _make_interval, _next_event, _settle, _slip_rates, _state_at
+from solver.contact.planar_state import Advance, ContactProblem, ContactState, Velocities
+
+
+def initial_state(problem: ContactProblem, centers: np.ndarray, contacts: Sequence[Sequence[int]]) -> ContactState:
+    """Undeformed object touching finger k at the nodes contacts[k], all sticking, no force.
+
+    A tip that overlaps the undeformed object (a boundary node other than its contacts inside it,
+    e.g. a round tip at the apex of a concave notch narrower than the tip) is refused with a
+    `ContactInvariantError` naming the finger and the nodes. It is not resolved into a contact set:
+    a rigid tip cannot reach that position from outside without touching those nodes first, and
+    with friction the state it would then reach depends on the path of approach, which the
+    placement does not give. Place the tip elsewhere or make it smaller. The nodes that do touch
+    (within the engine's tolerance) join or leave by the event rules at the start of `advance`.
+    """
+    centers = np.asarray(centers, dtype=float)
+    if centers.shape != (len(problem.fingers), 2):
+        raise ValueError(f"centers must have shape ({len(problem.fingers)}, 2), got {centers.shape}")
+    nodes = np.concatenate([np.asarray(c, dtype=np.int64) for c in contacts])
+    finger = np.concatenate([np.full(len(c), k) for k, c in enumerate(contacts)]).astype(np.int64)
+    for k, tip_finger in enumerate(problem.fingers):
+        if tip_finger.bonded:
+            continue
+        inside, depths = nodes_inside_tip(problem, problem.rest, centers[k], tip_finger.tip, nodes[finger == k])
+        if len(inside):
+            raise ContactInvariantError(
+                f"the tip of {tip_finger.name} overlaps the undeformed object: boundary nodes "
+                f"{_node_list(inside)} are inside it (up to {1e3 * depths.max():.3g} mm deep)",
+                "penetration",
+                {tip_finger.name: tuple(inside.tolist())},
+                0.0,
+            )
+    return ContactState(
+        parameter=0.0,
+        centers=centers,
+        nodes=nodes,
+        finger=finger,
+        sliding=np.zeros(len(nodes), bool),
+        slip_sign=np.zeros(len(nodes)),
+        relative=problem.rest[nodes] - centers[finger],
+        forces=np.zeros((len(nodes), 2)),
+        displacements=np.zeros_like(problem.rest),
+    )
+
+
+def advance(
+    problem: ContactProblem,
+    state: ContactState,
+    length: float,
+    velocities: Velocities,
+    *,
+    step_fraction: float = 0.02,
+    tie_fraction: float = 1e-9,
+    stop: Callable[[ContactState], str | None] | None = None,
+    max_events: int = 5000,
+    progress: Callable[[float], None] | None = None,
+) -> Advance:
+    """Translate the fingers by velocities·ρ for ρ over [state.parameter, state.parameter + length].
+
+    velocities: (f, 2) metres per unit ρ, or a callable giving them from the state at the start of
+    each interval (Algorithm 1 recomputes the resisting fingers' directions after every event).
+    stop: called after every event; a returned string ends the run with that reason.
+    progress: called with the fraction of `length` done after every interval (it may raise to cancel).
+    Returns the final state, the events, the frames and the work (4.12) done by each finger, J.
+    """
+    # Many small dense matrices: threaded BLAS only adds synchronisation (10× slower on a
+    # loaded 2-core machine), so the engine runs with one BLAS thread.
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _advance(problem, state, length, velocities, step_fraction, tie_fraction, stop, max_events, progress)
+
+
+def _advance(problem, state, length, velocities, step_fraction, tie_fraction, stop, max_events, progress) -> Advance:
+    if not (np.isfinite(length) and length >= 0):
+        raise ValueError(f"length must be finite and >= 0, got {length}")
+    if not 0 < step_fraction <= 1:
+        raise ValueError(f"step_fraction must be in (0, 1], got {step_fraction}")
+    velocity_of = velocities if callable(velocities) else (lambda _state, v=np.asarray(velocities, float): v)
+    start_parameter = state.parameter
+    end = start_parameter + length
+    tolerance = 1e-12 * max(length, 1e-300)
+    tie = tie_fraction * max(length, 1e-300)
+    events: list[ContactEvent] = []
+    _check_frame(problem, state, None)  # the start: no tension, no tip overlapping the object, balanced
+    frames = [state]
+    frame_events: list[tuple[int, ...]] = [()]
+    work = np.zeros(len(problem.fingers))
+    frame_work = [work.copy()]
+    stopped = None
+    rates: FrameRates | None = None  # of `state`, when known
+
+    framed = 0  # events up to this index belong to recorded frames
+
+    def record(current: ContactState, current_rates: FrameRates | None) -> None:
+        """Check the frame's invariants (ContactInvariantError if broken), then keep it."""
+        nonlocal framed
+        _check_frame(problem, current, current_rates)
+        frames.append(current)
+        frame_events.append(tuple(range(framed, len(events))))
+        frame_work.append(work.copy())
+        framed = len(events)
+
+    try:
+        state, cascade, rates = _settle(problem, state, velocity_of, length)
+        events.extend(cascade)
+        if cascade:
+            record(state, rates)
+            if stop is not None:  # the starting cascade may already end the run (a finger sliding from ρ = 0)
+                stopped = stop(state)
+        while stopped is None and state.parameter < end - tolerance and length > 0:
+            if len(state.nodes) < 2:
+                stopped = "contact lost"
+                break
+            rates = None
+            interval = _make_interval(problem, state, velocity_of(state), length)
+            hit, final, interval_work = _next_event(interval, end, step_fraction * length, tie, tolerance)
+            work += interval_work
+            state = _state_at(interval, final)
+            if progress is not None:
+                progress((state.parameter - start_parameter) / length)
+            if hit is None:
+                rates = _slip_rates(interval, final)
+                break
+            events.extend(ContactEvent(kind, problem.fingers[finger].name, node, final.rho) for kind, node, finger in hit)
+            state = _apply(problem, interval, state, final, hit)
+            state, cascade, rates = _settle(problem, state, velocity_of, length)
+            events.extend(cascade)
+            record(state, rates)
+            check_event_count(events, max_events)
+            if stop is not None and (reason := stop(state)) is not None:
+                stopped = reason
+                break
+    except AdvanceStopped as reason:
+        stopped = str(reason)
+    if frames[-1] is not state or framed < len(events):
+        record(state, rates)
+    return Advance(state, tuple(events), tuple(frames), tuple(frame_events), tuple(frame_work), work, stopped)

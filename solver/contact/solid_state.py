@@ -1,0 +1,123 @@
+"""What the solid engine works on and returns: the problem, the state at one parameter value, the run's outcome."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from solver.reduced import ContactReduction
+from solver.tips3d import ContactShape
+from solver.contact.engine import EventType
+from solver.contact.fields import DeferredField
+
+
+@dataclass(frozen=True)
+class Body:
+    """A rigid contact body: its shape and Coulomb coefficient μ (0: frictionless)."""
+
+    name: str
+    shape: ContactShape
+    mu: float
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.mu) and self.mu >= 0.0):
+            raise ValueError(f"mu of body {self.name} must be finite and >= 0, got {self.mu}")
+
+
+@dataclass(frozen=True, eq=False)
+class SolidProblem:
+    """What stays fixed: the factored solid, its candidate contact nodes, the bodies and the load.
+
+    candidates: (s,) surface node ids that may come into contact; load: (3n,) body force, N.
+    """
+
+    reduction: ContactReduction
+    candidates: np.ndarray
+    bodies: tuple[Body, ...]
+    load: np.ndarray
+
+    @property
+    def rest(self) -> np.ndarray:
+        return self.reduction.nodes
+
+
+@dataclass(frozen=True, eq=False)
+class SolidState:
+    """The solid and its contacts at one parameter value.
+
+    load_factor: λ, the fraction of the load applied
+    centers: (b, 3) body reference points (tip centres; a point of the table plane), metres
+    nodes: (m,) contact node ids; body: (m,) index of the body each touches
+    slip_dofs: (m,) 0 sticking, 1 sliding under Coulomb friction, 2 sliding frictionlessly
+    slip_basis: (m, 2, 3) of a slider, the two orthonormal tangents of its body's surface at its
+        position: the axes of its two slip coordinates (zero rows for sticking nodes)
+    relative: (m, 3) node position relative to its body's reference point, metres
+    forces: (m, 3) force each body exerts on each contact node, newtons
+    displacement_field: the (n, 3) nodal displacement field, metres, or the engine's recipe for it
+    (`DeferredField`), evaluated on first use of `displacements`; the frames `advance_solid`
+    returns are evaluated together, in a few matrix products instead of one per frame.
+    slip_velocities: (m, 3) each slider's velocity relative to its body, metres per unit parameter:
+        for a frictional slider its slip rate along the slip direction ŝ of the step that ended
+        here (zero for sticking nodes; None where the engine has not computed it)
+    """
+
+    parameter: float
+    load_factor: float
+    centers: np.ndarray
+    nodes: np.ndarray
+    body: np.ndarray
+    slip_dofs: np.ndarray
+    slip_basis: np.ndarray
+    relative: np.ndarray
+    forces: np.ndarray
+    displacement_field: np.ndarray | DeferredField
+    slip_velocities: np.ndarray | None = None
+
+    @property
+    def displacements(self) -> np.ndarray:
+        """(n, 3) nodal displacement field, metres."""
+        field = self.displacement_field
+        if isinstance(field, DeferredField):
+            field = field.evaluate()
+            object.__setattr__(self, "displacement_field", field)
+        return field
+
+    @property
+    def sliding(self) -> np.ndarray:
+        return self.slip_dofs > 0
+
+    def contacts_of(self, body: int) -> np.ndarray:
+        return self.nodes[self.body == body]
+
+    def all_sliding(self, body: int) -> bool:
+        """True when the body touches the solid and every one of its contact nodes slides."""
+        mine = self.body == body
+        return bool(np.any(mine) and np.all(self.slip_dofs[mine] > 0))
+
+    def body_force(self, body: int) -> np.ndarray:
+        """Total force (3,) the body exerts on the solid, newtons."""
+        return self.forces[self.body == body].sum(axis=0)
+
+
+@dataclass(frozen=True)
+class ContactEvent3D:
+    type: EventType
+    body: str
+    node: int
+    parameter: float
+
+
+@dataclass(frozen=True, eq=False)
+class SolidAdvance:
+    """The outcome of `advance_solid`: final state, events, frames (start, one per event time, end)."""
+
+    state: SolidState
+    events: tuple[ContactEvent3D, ...]
+    frames: tuple[SolidState, ...]
+    frame_events: tuple[tuple[int, ...], ...]
+    stopped: str | None
+
+
+class _Underconstrained(Exception):
+    """The contact set does not fix the rigid motions (raised from ContactReduction.blocks)."""
