@@ -21,10 +21,10 @@ from app.results import (
     PlanarMesh,
 )
 from app.scenario import Scenario, ScenarioError
-from solver.contact.engine import ContactInvariantError, NonConvergenceError
+from solver.contact.engine import Body, ContactInvariantError, NonConvergenceError
 from solver.contact.planar import advance, initial_state
 from solver.contact.planar_frames import nodes_inside_tip
-from solver.contact.planar_state import Advance, ContactProblem, ContactState, FingerModel
+from solver.contact.planar_state import Advance, ContactProblem, ContactState
 from solver.grasp import ADVERSARY, outward_normal, resist_adversary, touching_center
 from solver.mesh import Mesh2D
 from solver.reduced import ContactReduction
@@ -54,15 +54,15 @@ def check_tip_fits(problem: ContactProblem, positions: np.ndarray, finger: int, 
     """Refuse (ScenarioError naming `fingers.<name>`) a tip centred at `center` to touch `node` that
     overlaps the object, whose nodes are at `positions` (n, 2): see `solver.events.initial_state`
     for why an overlap is refused rather than resolved."""
-    model = problem.fingers[finger]
-    inside, depths = nodes_inside_tip(problem, positions, center, model.tip, np.array([node]))
+    model = problem.bodies[finger]
+    inside, depths = nodes_inside_tip(problem, positions, center, model.shape, np.array([node]))
     if len(inside) == 0:
         return
     others = positions[np.setdiff1d(problem.boundary, [node])]
     fits = largest_touching_radius(positions[node], outward_normal(positions, problem.boundary, node), others)
     listed = ", ".join(str(int(q)) for q in inside)
     raise ScenarioError(
-        f"fingers.{model.name}: its tip (tip_radius {model.tip.radius:.6g} m) touching node {node} overlaps the "
+        f"fingers.{model.name}: its tip (tip_radius {model.shape.radius:.6g} m) touching node {node} overlaps the "
         f"object: boundary nodes {listed} are inside it (up to {1e3 * depths.max():.3g} mm deep); a round tip "
         f"touching node {node} along the boundary normal fits up to radius {fits:.6g} m — place it elsewhere or make it smaller"
     )
@@ -78,7 +78,7 @@ def add_adversary(state: ContactState, mesh: Mesh2D, node: int, radius: float) -
         state,
         centers=np.vstack([state.centers, center]),
         nodes=np.append(state.nodes, node),
-        finger=np.append(state.finger, ADVERSARY),
+        body=np.append(state.body, ADVERSARY),
         sliding=np.append(state.sliding, False),
         slip_sign=np.append(state.slip_sign, 0.0),
         relative=np.vstack([state.relative, deformed[node] - center]),
@@ -91,7 +91,7 @@ class FrictionalRun:
     """The engine's record of a frictional scenario: the fingers, the problems of the phases, each
     phase's run (squeeze, resistance) in order, and Algorithm 1's status and reason."""
 
-    models: tuple[FingerModel, ...]
+    models: tuple[Body, ...]
     problems: dict[str, ContactProblem]
     phases: tuple[tuple[str, Advance], ...]
     status: str
@@ -114,14 +114,14 @@ def run_frictional(
     starting `solver:`."""
     fingers = scenario.fingers
     models = tuple(
-        FingerModel(name, CircularTip(getattr(fingers, name).tip_radius), getattr(fingers, name).mu)
+        Body(name, CircularTip(getattr(fingers, name).tip_radius), getattr(fingers, name).mu)
         for name in FINGER_NAMES
         if getattr(fingers, name) is not None
     )
     grasping = ContactProblem(red, mesh.boundary, models[:2])
     problems = {"squeeze": grasping}
     centers = np.array(
-        [touching_center(mesh.nodes, mesh.boundary, nodes[name], models[k].tip.radius) for k, name in enumerate(("F1", "F2"))]
+        [touching_center(mesh.nodes, mesh.boundary, nodes[name], models[k].shape.radius) for k, name in enumerate(("F1", "F2"))]
     )
     for k, name in enumerate(("F1", "F2")):
         check_tip_fits(grasping, mesh.nodes, k, nodes[name], centers[k])
@@ -140,7 +140,7 @@ def run_frictional(
         if scenario.adversary is not None and status != "failed":
             problem = ContactProblem(red, mesh.boundary, models)
             problems["resistance"] = problem
-            start = add_adversary(replace(state, parameter=0.0), mesh, nodes["A"], models[ADVERSARY].tip.radius)
+            start = add_adversary(replace(state, parameter=0.0), mesh, nodes["A"], models[ADVERSARY].shape.radius)
             check_tip_fits(problem, mesh.nodes + start.displacements, ADVERSARY, nodes["A"], start.centers[ADVERSARY])
             adversary = scenario.adversary
             run = resist_adversary(
@@ -166,7 +166,7 @@ def frictional_result(scenario: Scenario, mesh: Mesh2D, nodes: dict[str, int], r
     frames: list[FrictionalFrame] = []
     for phase, phase_run in run.phases:
         offset = len(events)
-        events += [FrictionalEvent(type=e.type, body=e.finger, node=e.node, parameter=e.parameter, phase=phase) for e in phase_run.events]
+        events += [FrictionalEvent(type=e.type, body=e.body, node=e.node, parameter=e.parameter, phase=phase) for e in phase_run.events]
         frames += [
             frictional_frame(frame, models, phase, [offset + k for k in indices], work)
             for frame, indices, work in zip(phase_run.frames, phase_run.frame_events, phase_run.frame_work)
@@ -180,7 +180,7 @@ def frictional_result(scenario: Scenario, mesh: Mesh2D, nodes: dict[str, int], r
         reason=run.reason,
         mesh=PlanarMesh(nodes=mesh.nodes.tolist(), triangles=mesh.triangles.tolist(), boundary=mesh.boundary.tolist()),
         material=scenario.material,
-        fingers={m.name: PlacedFinger(node=nodes[m.name], tip_radius=m.tip.radius, mu=m.mu) for m in models},
+        fingers={m.name: PlacedFinger(node=nodes[m.name], tip_radius=m.shape.radius, mu=m.mu) for m in models},
         events=events,
         frames=frames,
         trajectories={m.name: [f.bodies[m.name].position for f in frames if m.name in f.bodies] for m in models},
@@ -191,7 +191,7 @@ def frictional_result(scenario: Scenario, mesh: Mesh2D, nodes: dict[str, int], r
     )
 
 
-def phase_summary(run: Advance, models: tuple[FingerModel, ...]) -> FrictionalPhase:
+def phase_summary(run: Advance, models: tuple[Body, ...]) -> FrictionalPhase:
     """A phase's parameter range, event counts and, per finger, its work, translation and the force along it
     at the phase's start and end (a finger that does not move has no force along its translation)."""
     first, last = run.frames[0], run.frames[-1]
@@ -203,7 +203,7 @@ def phase_summary(run: Advance, models: tuple[FingerModel, ...]) -> FrictionalPh
         distance = np.linalg.norm(translation)
         if distance > 0:
             unit = translation / distance
-            along[model.name] = ForceAlongTranslation(start=float(first.finger_force(k) @ unit), end=float(last.finger_force(k) @ unit))
+            along[model.name] = ForceAlongTranslation(start=float(first.body_force(k) @ unit), end=float(last.body_force(k) @ unit))
     return FrictionalPhase(
         parameter_range=(first.parameter, last.parameter),
         counts=EventCounts(**{kind: counts.get(kind, 0) for kind in "ABCD"}),
@@ -214,20 +214,20 @@ def phase_summary(run: Advance, models: tuple[FingerModel, ...]) -> FrictionalPh
 
 
 def frictional_frame(
-    state: ContactState, models: tuple[FingerModel, ...], phase: str, event_indices: list[int], work: np.ndarray
+    state: ContactState, models: tuple[Body, ...], phase: str, event_indices: list[int], work: np.ndarray
 ) -> FrictionalFrame:
     """One frame: each tip present (centre, contacts with their mode and force, total force), the (n, 2)
     displacements and each finger's accumulated `work` (f,) J."""
     bodies = {}
     for k in range(len(state.centers)):
-        mine = np.flatnonzero(state.finger == k)
+        mine = np.flatnonzero(state.body == k)
         bodies[models[k].name] = PlanarBody(
             position=state.centers[k].tolist(),
             contacts=[
                 PlanarContact(node=int(state.nodes[t]), mode="slide" if state.sliding[t] else "stick", force=state.forces[t].tolist())
                 for t in mine
             ],
-            force=state.finger_force(k).tolist(),
+            force=state.body_force(k).tolist(),
         )
     return FrictionalFrame(
         phase=phase,

@@ -16,8 +16,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from solver.contact.engine import Body
 from solver.contact.planar import advance, initial_state
-from solver.contact.planar_state import ContactProblem, ContactState, FingerModel
+from solver.contact.planar_state import ContactProblem, ContactState
 from solver.fem import plane_stress_stiffness
 from solver.mesh import Mesh2D, polygon_mesh
 from solver.reduced import ContactReduction
@@ -96,7 +97,7 @@ def indentation_block(
     mesh = polygon_mesh(vertices, edge_length=coarse, interior_points=refinement)
     K = plane_stress_stiffness(mesh.nodes, mesh.triangles, E, nu, thickness)
     red = ContactReduction(K, mesh.nodes)
-    fingers = (FingerModel("tip", CircularTip(radius), mu), FingerModel("base", None))
+    fingers = (Body("tip", CircularTip(radius), mu), Body("base", None))
     problem = ContactProblem(red, mesh.boundary, fingers)
     summit = int(np.argmin(np.linalg.norm(mesh.nodes, axis=1)))
     base = mesh.boundary[np.abs(mesh.nodes[mesh.boundary, 1] + depth) < 1e-12 * depth]
@@ -137,9 +138,9 @@ def platen_block(
     top_tip = None if mu is None else FlatTip((0.0, -1.0))
     bottom_tip = None if mu is None else FlatTip((0.0, 1.0))
     fingers = (
-        FingerModel("top", top_tip, 0.0 if mu is None else mu),
-        FingerModel("bottom", bottom_tip, 0.0 if mu is None else mu),
-        FingerModel("pin", None),
+        Body("top", top_tip, 0.0 if mu is None else mu),
+        Body("bottom", bottom_tip, 0.0 if mu is None else mu),
+        Body("pin", None),
     )
     problem = ContactProblem(red, mesh.boundary, fingers)
     y = mesh.nodes[mesh.boundary, 1]
@@ -162,7 +163,7 @@ def press_until_half_width(block: IndentationBlock, elements: int, depth_limit: 
     half_width = elements * block.spacing
 
     def reached(state: ContactState) -> str | None:
-        touching = x[state.nodes[state.finger == 0]]
+        touching = x[state.nodes[state.body == 0]]
         return "half-width reached" if touching.max() > edge and touching.min() < -edge else None
 
     limit = depth_limit if depth_limit is not None else 20.0 * half_width**2 / block.radius
@@ -192,9 +193,9 @@ def measure_hertz(elements: int, **block_options) -> HertzMeasurement:
     for frame, indices in zip(run.frames, run.frame_events):
         for index in indices:
             event = run.events[index]
-            if event.type != "A" or event.finger != "tip" or abs(abs(x[event.node]) - elements * block.spacing) > 1e-9 * block.spacing:
+            if event.type != "A" or event.body != "tip" or abs(abs(x[event.node]) - elements * block.spacing) > 1e-9 * block.spacing:
                 continue
-            load = -frame.finger_force(0)[1] / block.thickness
+            load = -frame.body_force(0)[1] / block.thickness
             b = hertz_half_width(load, block.radius, block.E)
             summit_force = -frame.forces[list(frame.nodes).index(summit)][1]
             pressure = summit_force / (block.spacing * block.thickness)
@@ -226,13 +227,13 @@ def cattaneo_stick_zones(elements: int = 16, mu: float = 0.5, final_ratio: float
     """
     block = indentation_block(elements, mu=0.0, **block_options)
     normal = press_until_half_width(block, elements).state
-    fingers = (FingerModel("tip", block.problem.fingers[0].tip, mu), block.problem.fingers[1])
+    fingers = (Body("tip", block.problem.bodies[0].shape, mu), block.problem.bodies[1])
     problem = ContactProblem(block.problem.reduction, block.problem.boundary, fingers)
     start = replace(normal, sliding=np.zeros(len(normal.nodes), bool), slip_sign=np.zeros(len(normal.nodes)))
-    initial_load = -start.finger_force(0)[1]
+    initial_load = -start.body_force(0)[1]
 
     def nearly_sliding(state: ContactState) -> str | None:
-        force = state.finger_force(0)
+        force = state.body_force(0)
         return "Q reached" if force[0] >= final_ratio * mu * -force[1] else None
 
     run = advance(problem, start, 0.5 * block.spacing * elements, np.array([[1.0, 0.0], [0.0, 0.0]]), stop=nearly_sliding)
@@ -242,7 +243,7 @@ def cattaneo_stick_zones(elements: int = 16, mu: float = 0.5, final_ratio: float
         slips = [run.events[i] for i in indices if run.events[i].type == "C"]
         if not slips:
             continue
-        tip = frame.finger == 0
+        tip = frame.body == 0
         nodes, sliding = frame.nodes[tip], frame.sliding[tip]
         order = np.argsort(x[nodes])
         nodes, sliding, positions = nodes[order], sliding[order], x[nodes[order]]
@@ -261,7 +262,7 @@ def cattaneo_stick_zones(elements: int = 16, mu: float = 0.5, final_ratio: float
                     left = x[event.node]
                 else:
                     right = x[event.node]
-        force = frame.finger_force(0)
+        force = frame.body_force(0)
         load = -force[1]
         ratio = force[0] / (mu * load)
         b = hertz_half_width(load / block.thickness, block.radius, block.E)

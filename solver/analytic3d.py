@@ -31,8 +31,9 @@ from typing import Callable
 
 import numpy as np
 
+from solver.contact.engine import Body
 from solver.contact.solid import advance_solid, initial_solid_state
-from solver.contact.solid_state import Body, SolidAdvance, SolidProblem, SolidState
+from solver.contact.solid_state import SolidAdvance, SolidProblem, SolidState
 from solver.fem import GRAVITY, gravity_loads, tetrahedral_stiffness
 from solver.mesh3d import Mesh3D, graded_block_mesh, graded_hemisphere_mesh
 from solver.reduced import ContactReduction

@@ -76,21 +76,21 @@ def _correct(problem: ContactProblem, interval: _Interval, state: ContactState, 
     if len(interval.free_boundary):
         points, _ = interval.free_points(snap)
         centers = interval.centers(snap.rho)
-        for k, finger in enumerate(problem.fingers):
+        for k, finger in enumerate(problem.bodies):
             if finger.bonded:
                 continue
-            gaps = finger.tip.gap(points - centers[k])
+            gaps = finger.shape.gap(points - centers[k])
             for q in np.flatnonzero(gaps < -1e-12 * size):
                 added_nodes.append(int(interval.free_boundary[q]))
                 added_fingers.append(k)
-                added_relative.append(finger.tip.project(points[q] - centers[k]))
+                added_relative.append(finger.shape.project(points[q] - centers[k]))
                 changed = True
     if not changed:
         return None
     return replace(
         state,
         nodes=np.concatenate([state.nodes[keep], np.array(added_nodes, dtype=np.int64)]),
-        finger=np.concatenate([state.finger[keep], np.array(added_fingers, dtype=np.int64)]),
+        body=np.concatenate([state.body[keep], np.array(added_fingers, dtype=np.int64)]),
         sliding=np.concatenate([sliding[keep], np.zeros(len(added_nodes), bool)]),
         slip_sign=np.concatenate([sign[keep], np.zeros(len(added_nodes))]),
         relative=np.vstack([relative[keep], np.array(added_relative).reshape(-1, 2)]),

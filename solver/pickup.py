@@ -53,10 +53,10 @@ from typing import Callable, Literal
 import numpy as np
 
 from solver.closure import ClosureResult, pickup_force_closure
-from solver.contact.engine import ContactInvariantError, NonConvergenceError
+from solver.contact.engine import Body, ContactInvariantError, NonConvergenceError
 from solver.contact.held import HeldContacts
 from solver.contact.solid import advance_solid, initial_solid_state
-from solver.contact.solid_state import Body, SolidAdvance, SolidProblem, SolidState
+from solver.contact.solid_state import SolidAdvance, SolidProblem, SolidState
 from solver.fem import gravity_loads, tetrahedral_stiffness
 from solver.mesh3d import Mesh3D, closest_surface_point, distance_to_surface
 from solver.reduced import ContactReduction

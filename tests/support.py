@@ -26,11 +26,11 @@ def check_mechanics(problem, frame, tolerance=1e-8):
     assert np.abs(forces.sum(axis=0)).max() <= tolerance * scale
     assert abs(cross2(rest[frame.nodes], forces).sum()) <= tolerance * scale * np.abs(rest).max()
     for t, node in enumerate(frame.nodes):
-        finger = problem.fingers[frame.finger[t]]
-        tip = finger.tip
+        finger = problem.bodies[frame.body[t]]
+        tip = finger.shape
         relative = frame.relative[t]
         assert abs(tip.gap(relative[None])[0]) < 1e-12  # contact nodes lie on the tip surface
-        np.testing.assert_allclose(rest[node] + frame.displacements[node], frame.centers[frame.finger[t]] + relative, atol=1e-15)
+        np.testing.assert_allclose(rest[node] + frame.displacements[node], frame.centers[frame.body[t]] + relative, atol=1e-15)
         normal, tangent = tip.normal(tip.coordinate(relative)), tip.tangent(tip.coordinate(relative))
         f_n, f_t = forces[t] @ normal, forces[t] @ tangent
         assert f_n >= -1e-9 * scale  # compressive
@@ -40,24 +40,25 @@ def check_mechanics(problem, frame, tolerance=1e-8):
             assert abs(f_t) <= finger.mu * f_n + 1e-9 * scale
     free = np.setdiff1d(problem.boundary, frame.nodes)
     points = rest[free] + frame.displacements[free]
-    for k, finger in enumerate(problem.fingers):
-        assert finger.tip.gap(points - frame.centers[k]).min() > -1e-12
+    for k, finger in enumerate(problem.bodies):
+        assert finger.shape.gap(points - frame.centers[k]).min() > -1e-12
 
 
 def oblique_push(length: float = 0.006):
     """F1 pushes obliquely, (1, 0.15) per unit ρ, into an elliptical sheet (μ = 0.1) while F2 holds:
     (problem, run, velocities) with sticking and sliding contacts."""
+    from solver.contact.engine import Body
     from solver.contact.planar import advance, initial_state
-    from solver.contact.planar_state import ContactProblem, FingerModel
+    from solver.contact.planar_state import ContactProblem
     from solver.fem import plane_stress_stiffness
+    from solver.grasp import touching_center
     from solver.mesh import ellipse_mesh
     from solver.reduced import ContactReduction
-    from solver.grasp import touching_center
     from solver.tips import CircularTip
 
     mesh = ellipse_mesh((0.05, 0.04), 0.004)
     red = ContactReduction(plane_stress_stiffness(mesh.nodes, mesh.triangles, **FOAM), mesh.nodes)
-    fingers = (FingerModel("F1", CircularTip(0.02), 0.1), FingerModel("F2", CircularTip(0.02), 0.1))
+    fingers = (Body("F1", CircularTip(0.02), 0.1), Body("F2", CircularTip(0.02), 0.1))
     problem = ContactProblem(red, mesh.boundary, fingers)
     i, j = boundary_node_near(mesh, (-0.05, 0.0)), boundary_node_near(mesh, (0.05, 0.0))
     centers = np.array([touching_center(mesh.nodes, mesh.boundary, n, 0.02) for n in (i, j)])

@@ -51,7 +51,7 @@ def test_stick_zone_shrinks_monotonically_and_sits_toward_the_trailing_edge(stic
 def platen_force(mu):
     block = platen_block(mu)
     run = advance(block.problem, block.state, 1e-4, np.array([[0.0, -1.0], [0.0, 0.0], [0.0, 0.0]]))
-    return -run.state.finger_force(0)[1], block
+    return -run.state.body_force(0)[1], block
 
 
 def test_frictionless_platens_compress_uniformly():

@@ -145,8 +145,8 @@ def test_free_node_rates_and_gap_rates_are_the_derivatives_along_the_parameter(o
         points, rates = interval.free_points(snap)
         numeric = (interval.free_points(shots[1])[0] - interval.free_points(shots[-1])[0]) / (2 * h)
         np.testing.assert_allclose(rates, numeric, rtol=0, atol=1e-5 * np.abs(rates).max())
-        for k, finger in enumerate(problem.fingers):
-            tip = finger.tip
+        for k, finger in enumerate(problem.bodies):
+            tip = finger.shape
             gap_rate = tip.gap_rate(points - interval.centers(rho)[k], rates - interval.velocities[k])
             gaps = {sign: tip.gap(interval.free_points(shots[sign])[0] - interval.centers(rho + sign * h)[k]) for sign in (1, -1)}
             numeric = (gaps[1] - gaps[-1]) / (2 * h)
@@ -166,7 +166,7 @@ def test_event_function_rates_used_by_the_zero_length_rules(oblique_states, exam
         normals, tangents = interval.normals_tangents(snap.coordinates)
         slide_index = {int(t): k for k, t in enumerate(interval.slide)}
         for t, node in enumerate(state.nodes.tolist()):
-            finger = int(state.finger[t])
+            finger = int(state.body[t])
             f_n_rate = snap.force_rates[t] @ normals[t]
             if t in slide_index:
                 tip = interval.tips[t]

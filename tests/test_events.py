@@ -3,16 +3,15 @@
 import numpy as np
 import pytest
 
-from solver.contact.engine import NonConvergenceError
+from solver.contact.engine import Body, NonConvergenceError
 from solver.contact.planar import advance, initial_state
-from solver.contact.planar_state import ContactProblem, FingerModel
+from solver.contact.planar_state import ContactProblem
 from solver.fem import plane_stress_stiffness
 from solver.grasp import touching_center
 from solver.incremental import incremental_advance
 from solver.mesh import ellipse_mesh
 from solver.reduced import ContactReduction
 from solver.tips import CircularTip
-
 from tests.support import FOAM, boundary_node_near, check_mechanics
 
 RADIUS = 0.02
@@ -28,7 +27,7 @@ def disc():
 def squeeze_setup(disc, mu):
     mesh, red = disc
     i, j = boundary_node_near(mesh, (-0.05, 0.0)), boundary_node_near(mesh, (0.05, 0.0))
-    fingers = (FingerModel("F1", CircularTip(RADIUS), mu), FingerModel("F2", CircularTip(RADIUS), mu))
+    fingers = (Body("F1", CircularTip(RADIUS), mu), Body("F2", CircularTip(RADIUS), mu))
     problem = ContactProblem(red, mesh.boundary, fingers)
     centers = np.array([touching_center(mesh.nodes, mesh.boundary, n, RADIUS) for n in (i, j)])
     return problem, initial_state(problem, centers, [[i], [j]])
@@ -61,7 +60,7 @@ def test_sliding_nodes_move_in_the_sense_their_friction_opposes(oblique_run):
             if not before.sliding[t] or node not in after.nodes:
                 continue
             u = list(after.nodes).index(node)
-            tip = problem.fingers[before.finger[t]].tip
+            tip = problem.bodies[before.body[t]].shape
             moved = tip.coordinate(after.relative[u]) - tip.coordinate(before.relative[t])
             assert before.slip_sign[t] * moved >= -1e-12
 
@@ -69,7 +68,7 @@ def test_sliding_nodes_move_in_the_sense_their_friction_opposes(oblique_run):
 def test_result_does_not_change_when_the_step_is_ten_times_smaller(disc, oblique_run):
     problem, state, coarse = oblique_run
     fine = advance(problem, state, DEPTH, OBLIQUE, step_fraction=0.002)
-    assert [(e.type, e.finger, e.node) for e in fine.events] == [(e.type, e.finger, e.node) for e in coarse.events]
+    assert [(e.type, e.body, e.node) for e in fine.events] == [(e.type, e.body, e.node) for e in coarse.events]
     for a, b in zip(fine.events, coarse.events):
         assert abs(a.parameter - b.parameter) <= 1e-10 * DEPTH
     np.testing.assert_array_equal(fine.state.nodes, coarse.state.nodes)
@@ -84,9 +83,9 @@ def test_events_are_located_to_1e10_of_the_range(oblique_run):
     for event in [e for e in run.events if e.parameter > 0][:4]:
         before = advance(problem, state, event.parameter - 1e-10 * DEPTH, OBLIQUE)
         after = advance(problem, state, event.parameter + 1e-10 * DEPTH, OBLIQUE)
-        key = (event.type, event.finger, event.node)
-        assert key not in [(e.type, e.finger, e.node) for e in before.events if e.parameter == event.parameter]
-        assert key in [(e.type, e.finger, e.node) for e in after.events]
+        key = (event.type, event.body, event.node)
+        assert key not in [(e.type, e.body, e.node) for e in before.events if e.parameter == event.parameter]
+        assert key in [(e.type, e.body, e.node) for e in after.events]
 
 
 def test_event_driven_run_matches_a_brute_force_run_with_small_increments(oblique_run):
@@ -109,7 +108,7 @@ def test_work_equals_the_integral_of_force_over_displacement(oblique_run, disc):
     work = np.zeros(2)
     for a, b in zip(states[:-1], states[1:]):
         for k in range(2):
-            common = np.intersect1d(a.nodes[a.finger == k], b.nodes[b.finger == k])
+            common = np.intersect1d(a.nodes[a.body == k], b.nodes[b.body == k])
             for node in common:
                 fa, fb = a.forces[list(a.nodes).index(node)], b.forces[list(b.nodes).index(node)]
                 work[k] += 0.5 * (fa + fb) @ (b.displacements[node] - a.displacements[node])
@@ -152,11 +151,9 @@ def test_simultaneous_events_are_processed_together_in_a_fixed_order():
     velocities = np.array([[0.0, -1.0], [0.0, 0.0], [0.0, 0.0]])
     first = advance(block.problem, block.state, 1e-4, velocities)
     again = advance(block.problem, block.state, 1e-4, velocities)
-    assert [(e.type, e.finger, e.node, e.parameter) for e in first.events] == [
-        (e.type, e.finger, e.node, e.parameter) for e in again.events
-    ]
+    assert [(e.type, e.body, e.node, e.parameter) for e in first.events] == [(e.type, e.body, e.node, e.parameter) for e in again.events]
     opening = [first.events[i] for i in first.frame_events[1]]
     assert len(opening) == len(block.state.nodes) - 1  # every platen node but the pin, in one frame
     assert {e.parameter for e in opening} == {0.0} and {e.type for e in opening} == {"C"}
-    order = [(["top", "bottom", "pin"].index(e.finger), e.node) for e in opening]
+    order = [(["top", "bottom", "pin"].index(e.body), e.node) for e in opening]
     assert order == sorted(order)

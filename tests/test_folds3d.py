@@ -21,7 +21,6 @@ from solver.contact.solid_events import _next_event, _NoContinuation
 from solver.contact.tolerances import ARM_LEVEL
 from solver.mesh3d import sphere_mesh
 from solver.pickup import PickupParameters, grasp_problem, lift_off, place_fingers, resting_configuration, resting_solid, squeeze_state
-
 from tests.test_invariants3d import PARAMETERS
 
 

@@ -4,15 +4,15 @@ import numpy as np
 import pytest
 
 from app.frictional import add_adversary
+from solver.contact.engine import Body
 from solver.contact.planar import advance, initial_state
-from solver.contact.planar_state import ContactProblem, FingerModel
+from solver.contact.planar_state import ContactProblem
 from solver.fem import plane_stress_stiffness
 from solver.grasp import ADVERSARY, F1, F2, resist_adversary, touching_center
 from solver.mesh import ellipse_mesh
 from solver.reduced import ContactReduction
 from solver.resistance import resistance_work
 from solver.tips import CircularTip
-
 from tests.support import FOAM, boundary_node_near, check_mechanics, cross2
 
 A_TRANSLATION = np.array([0.0024, 0.0044])
@@ -23,7 +23,7 @@ def grasped():
     """An elliptical sheet squeezed between F1 (below) and F2 (above), A touching it at the lower left."""
     mesh = ellipse_mesh((0.05, 0.045), 0.004)
     red = ContactReduction(plane_stress_stiffness(mesh.nodes, mesh.triangles, **FOAM), mesh.nodes)
-    fingers = tuple(FingerModel(name, CircularTip(0.02), 0.4) for name in ("F1", "F2", "A"))
+    fingers = tuple(Body(name, CircularTip(0.02), 0.4) for name in ("F1", "F2", "A"))
     i, j, k = (boundary_node_near(mesh, p) for p in [(-0.008, -0.045), (0.008, 0.045), (-0.035, -0.032)])
     pair = ContactProblem(red, mesh.boundary, fingers[:2])
     centers = np.array([touching_center(mesh.nodes, mesh.boundary, n, 0.02) for n in (i, j)])
@@ -61,10 +61,10 @@ def test_stable_resistance_moves_the_fingers_as_eq_4_10_demands_in_every_interva
         moves = after.centers - before.centers
         if np.linalg.norm(moves[ADVERSARY]) < 1e-12:
             continue
-        counts = [np.count_nonzero(before.finger == k) for k in (F1, F2, ADVERSARY)]
+        counts = [np.count_nonzero(before.body == k) for k in (F1, F2, ADVERSARY)]
         total = sum(count * moves[k] for k, count in zip((F1, F2, ADVERSARY), counts))
         np.testing.assert_allclose(total, 0.0, atol=1e-12)
-        moment = sum(cross2(mesh.nodes[before.nodes[before.finger == k]], moves[k]).sum() for k in (F1, F2, ADVERSARY))
+        moment = sum(cross2(mesh.nodes[before.nodes[before.body == k]], moves[k]).sum() for k in (F1, F2, ADVERSARY))
         assert abs(moment) < 1e-13
 
 
@@ -75,7 +75,7 @@ def test_pure_resistance_leaves_no_rigid_body_motion_in_every_interval(grasped, 
         if np.linalg.norm(moves[ADVERSARY]) < 1e-12:
             continue
         blocks = problem.reduction.blocks(before.nodes)
-        delta = moves[before.finger].ravel()
+        delta = moves[before.body].ravel()
         assert np.abs(blocks.E.T @ delta).max() < 1e-9 * np.linalg.norm(delta)
 
 
@@ -89,9 +89,9 @@ def test_the_adversary_moves_along_a_and_the_run_ends_by_the_rules(runs):
         if run.reason == "A completed its translation":
             np.testing.assert_allclose(travel, A_TRANSLATION, atol=1e-15)
         elif run.status == "resisted":
-            assert last.all_sliding(ADVERSARY) or not np.any(last.finger == ADVERSARY)
+            assert last.all_sliding(ADVERSARY) or not np.any(last.body == ADVERSARY)
         else:
-            assert any(last.all_sliding(k) or not np.any(last.finger == k) for k in (F1, F2))
+            assert any(last.all_sliding(k) or not np.any(last.body == k) for k in (F1, F2))
         assert run.status in ("resisted", "failed")
 
 

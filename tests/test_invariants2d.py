@@ -13,10 +13,10 @@ from app.frictional import run_frictional, squeeze_velocities
 from app.scenario import ScenarioError, parse_scenario
 from app.solve import build_model, first_contacts, solve_scenario
 from solver.analytic import platen_block
-from solver.contact.engine import ContactInvariantError
+from solver.contact.engine import Body, ContactInvariantError
 from solver.contact.planar import advance, initial_state
 from solver.contact.planar_frames import check_invariants
-from solver.contact.planar_state import ContactProblem, FingerModel
+from solver.contact.planar_state import ContactProblem
 from solver.grasp import stable_resistance_velocities, touching_center
 from solver.tips import CircularTip
 from tests.support import check_mechanics, oblique_push
@@ -59,13 +59,11 @@ def test_a_tip_overlapping_a_v_notch_is_refused_naming_the_finger_and_the_nodes(
     distance = np.linalg.norm(mesh.nodes[mesh.boundary] - center, axis=1)
     expected = sorted(int(q) for q in mesh.boundary[distance < 0.02 - 1e-9] if q != apex)
     assert len(expected) == 14  # seven flank nodes each side
-    problem = ContactProblem(
-        model.reduction, mesh.boundary, (FingerModel("F1", CircularTip(0.02), 0.4), FingerModel("F2", CircularTip(0.02), 0.4))
-    )
+    problem = ContactProblem(model.reduction, mesh.boundary, (Body("F1", CircularTip(0.02), 0.4), Body("F2", CircularTip(0.02), 0.4)))
     centers = np.array([touching_center(mesh.nodes, mesh.boundary, nodes[name], 0.02) for name in ("F1", "F2")])
     with pytest.raises(ContactInvariantError) as error:
         initial_state(problem, centers, [[apex], [nodes["F2"]]])
-    assert error.value.invariant == "penetration" and error.value.finger == "F1"
+    assert error.value.invariant == "penetration" and error.value.body == "F1"
     assert sorted(error.value.nodes) == expected
     with pytest.raises(ScenarioError) as refused:
         solve_scenario(scenario)
@@ -118,8 +116,8 @@ def test_touching_nodes_join_at_the_start_by_the_event_rules():
     the press drives them in, so they join at ρ = 0 (events A), all compressive, before any travel."""
     block = platen_block(0.3)
     rest = block.problem.rest
-    problem = ContactProblem(block.problem.reduction, block.problem.boundary, block.problem.fingers[:2])
-    edges = [block.state.nodes[block.state.finger == k] for k in (0, 1)]
+    problem = ContactProblem(block.problem.reduction, block.problem.boundary, block.problem.bodies[:2])
+    edges = [block.state.nodes[block.state.body == k] for k in (0, 1)]
     middle = [int(edge[np.argmin(np.abs(rest[edge, 0]))]) for edge in edges]
     state = initial_state(problem, block.state.centers[:2], [[middle[0]], [middle[1]]])
     run = advance(problem, state, 1e-4, np.array([[0.0, -1.0], [0.0, 0.0]]))
@@ -143,7 +141,7 @@ def oblique():
 
 
 def normal_tangent(problem, frame, t):
-    tip = problem.fingers[frame.finger[t]].tip
+    tip = problem.bodies[frame.body[t]].shape
     coordinate = tip.coordinate(frame.relative[t])
     return tip.normal(coordinate), tip.tangent(coordinate)
 
@@ -168,7 +166,7 @@ def test_the_checker_refuses_a_tensile_contact(oblique):
     with pytest.raises(ContactInvariantError) as error:
         check_invariants(problem, with_force(frame, t, f - 2 * (f @ n) * n))  # normal component reversed
     assert error.value.invariant == "tension"
-    assert error.value.violations == {problem.fingers[frame.finger[t]].name: (int(frame.nodes[t]),)}
+    assert error.value.violations == {problem.bodies[frame.body[t]].name: (int(frame.nodes[t]),)}
     assert str(frame.nodes[t]) in str(error.value)
 
 
@@ -207,20 +205,20 @@ def test_the_checker_refuses_a_slip_against_its_friction(oblique):
 
 def test_the_checker_refuses_a_penetrating_tip(oblique):
     problem, frame, _ = oblique
-    free = np.setdiff1d(problem.boundary, frame.nodes[frame.finger == 1])
-    tip = problem.fingers[1].tip
+    free = np.setdiff1d(problem.boundary, frame.nodes[frame.body == 1])
+    tip = problem.bodies[1].shape
     closest = tip.gap(problem.rest[free] + frame.displacements[free] - frame.centers[1]).min()
     centers = frame.centers.copy()
     centers[1] += np.array([-(closest + 5e-4), 0.0])  # F2 (at +x, pressing along −x) moved into the sheet
     with pytest.raises(ContactInvariantError) as error:
         check_invariants(problem, replace(frame, centers=centers))
-    assert error.value.invariant == "penetration" and error.value.finger == "F2" and len(error.value.nodes) >= 1
+    assert error.value.invariant == "penetration" and error.value.body == "F2" and len(error.value.nodes) >= 1
 
 
 def test_the_checker_refuses_unbalanced_forces(oblique):
     problem, frame, _ = oblique
     forces = frame.forces.copy()
-    forces[frame.finger == 0] *= 1.001  # cones are homogeneous: only the balance breaks
+    forces[frame.body == 0] *= 1.001  # cones are homogeneous: only the balance breaks
     with pytest.raises(ContactInvariantError) as error:
         check_invariants(problem, replace(frame, forces=forces))
     assert error.value.invariant == "equilibrium"

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solver.reduced import ContactBlocks, ContactReduction
 from solver.contact.solid_state import SolidProblem, _Underconstrained
+from solver.reduced import ContactBlocks, ContactReduction
 
 
 @dataclass(frozen=True, eq=False)

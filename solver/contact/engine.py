@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import TYPE_CHECKING, Callable, Literal
 
 import numpy as np
 from scipy.optimize import brentq
+
+if TYPE_CHECKING:
+    from solver.tips import TipShape
+    from solver.tips3d import ContactShape
 
 
 EventType = Literal["A", "B", "C", "D"]
@@ -32,22 +36,45 @@ class ContactInvariantError(ValueError):
     """A contact state that breaks one of the engine's invariants (see `check_invariants`).
 
     invariant: "penetration", "tension", "cone", "off_cone", "slip_direction" or "equilibrium";
-    violations: finger name → node ids that break it (an empty tuple for the whole-body
-    equilibrium, under the finger name ""); finger, nodes: the first entry; parameter: ρ of the state.
+    violations: body name → node ids that break it (an empty tuple for the whole-body
+    equilibrium, under the body name ""); body, nodes: the first entry; parameter: ρ of the state.
     """
 
     def __init__(self, message: str, invariant: str, violations: dict[str, tuple[int, ...]], parameter: float) -> None:
         super().__init__(message)
         self.invariant = invariant
         self.violations = dict(violations)
-        self.finger, self.nodes = next(iter(self.violations.items()), ("", ()))
+        self.body, self.nodes = next(iter(self.violations.items()), ("", ()))
         self.parameter = parameter
+
+
+@dataclass(frozen=True)
+class Body:
+    """A rigid contact body (a fingertip, a finger's platen, the table): its shape and Coulomb coefficient μ.
+
+    shape: the surface contact nodes stick to or slide on, in the body's frame: a planar
+    `solver.tips.TipShape` or a solid `solver.tips3d.ContactShape`; None (planar engine only) makes
+    a bonded support whose nodes never slide and never release (glue).
+    mu: ≥ 0, 0 frictionless; np.inf (planar engine only): never slides.
+    """
+
+    name: str
+    shape: TipShape | ContactShape | None
+    mu: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (self.mu >= 0.0):  # also refuses NaN
+            raise ValueError(f"mu of body {self.name} must be >= 0, got {self.mu}")
+
+    @property
+    def bonded(self) -> bool:
+        return self.shape is None
 
 
 @dataclass(frozen=True)
 class ContactEvent:
     type: EventType
-    finger: str
+    body: str
     node: int
     parameter: float
 
@@ -68,7 +95,7 @@ def _earliest(roots, tie: float):
         return None, None
     first = min(root[0] for root in roots)
     together = sorted(
-        {(kind, node, finger) for rho, kind, node, finger in roots if rho <= first + tie},
+        {(kind, node, body) for rho, kind, node, body in roots if rho <= first + tie},
         key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]),
     )
     return together, first

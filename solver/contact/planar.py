@@ -1,7 +1,7 @@
 """Event-driven quasi-static frictional contact under displacement control (thesis §4.3).
 
-Rigid fingers translate with given velocities per unit parameter ρ. Each contact node either
-sticks (moves with its finger) or slides (stays on the tip surface at an unknown coordinate λ,
+Rigid bodies translate with given velocities per unit parameter ρ. Each contact node either
+sticks (moves with its body) or slides (stays on the tip surface at an unknown coordinate λ,
 its force on the Coulomb cone boundary opposite to its slip). Between events the contact sets and
 modes are fixed; the next event is located exactly:
 
@@ -14,7 +14,7 @@ While every contact node sticks the contact displacements, forces and field are 
 and C have linear roots and A a closed-form quadratic root. With sliding nodes the slip equations
 f·(t̂ + sμn̂) = 0 are solved by Newton in λ (continuation in ρ, seeded from the previous sample),
 event functions are bracketed on samples of width `step_fraction`·length and refined by Brent.
-Events closer than `tie_fraction`·length are processed together in a fixed order (type, finger,
+Events closer than `tie_fraction`·length are processed together in a fixed order (type, body,
 node); transitions that are inconsistent as soon as they are made (a new contact that would pull,
 a stuck node whose force leaves the cone at once, a slip that would reverse) cascade at the same ρ.
 
@@ -42,41 +42,41 @@ from solver.contact.planar_state import Advance, ContactProblem, ContactState, V
 
 
 def initial_state(problem: ContactProblem, centers: np.ndarray, contacts: Sequence[Sequence[int]]) -> ContactState:
-    """Undeformed object touching finger k at the nodes contacts[k], all sticking, no force.
+    """Undeformed object touching body k at the nodes contacts[k], all sticking, no force.
 
     A tip that overlaps the undeformed object (a boundary node other than its contacts inside it,
     e.g. a round tip at the apex of a concave notch narrower than the tip) is refused with a
-    `ContactInvariantError` naming the finger and the nodes. It is not resolved into a contact set:
+    `ContactInvariantError` naming the body and the nodes. It is not resolved into a contact set:
     a rigid tip cannot reach that position from outside without touching those nodes first, and
     with friction the state it would then reach depends on the path of approach, which the
     placement does not give. Place the tip elsewhere or make it smaller. The nodes that do touch
     (within the engine's tolerance) join or leave by the event rules at the start of `advance`.
     """
     centers = np.asarray(centers, dtype=float)
-    if centers.shape != (len(problem.fingers), 2):
-        raise ValueError(f"centers must have shape ({len(problem.fingers)}, 2), got {centers.shape}")
+    if centers.shape != (len(problem.bodies), 2):
+        raise ValueError(f"centers must have shape ({len(problem.bodies)}, 2), got {centers.shape}")
     nodes = np.concatenate([np.asarray(c, dtype=np.int64) for c in contacts])
-    finger = np.concatenate([np.full(len(c), k) for k, c in enumerate(contacts)]).astype(np.int64)
-    for k, tip_finger in enumerate(problem.fingers):
-        if tip_finger.bonded:
+    body = np.concatenate([np.full(len(c), k) for k, c in enumerate(contacts)]).astype(np.int64)
+    for k, tip_body in enumerate(problem.bodies):
+        if tip_body.bonded:
             continue
-        inside, depths = nodes_inside_tip(problem, problem.rest, centers[k], tip_finger.tip, nodes[finger == k])
+        inside, depths = nodes_inside_tip(problem, problem.rest, centers[k], tip_body.shape, nodes[body == k])
         if len(inside):
             raise ContactInvariantError(
-                f"the tip of {tip_finger.name} overlaps the undeformed object: boundary nodes "
+                f"the tip of {tip_body.name} overlaps the undeformed object: boundary nodes "
                 f"{_node_list(inside)} are inside it (up to {1e3 * depths.max():.3g} mm deep)",
                 "penetration",
-                {tip_finger.name: tuple(inside.tolist())},
+                {tip_body.name: tuple(inside.tolist())},
                 0.0,
             )
     return ContactState(
         parameter=0.0,
         centers=centers,
         nodes=nodes,
-        finger=finger,
+        body=body,
         sliding=np.zeros(len(nodes), bool),
         slip_sign=np.zeros(len(nodes)),
-        relative=problem.rest[nodes] - centers[finger],
+        relative=problem.rest[nodes] - centers[body],
         forces=np.zeros((len(nodes), 2)),
         displacements=np.zeros_like(problem.rest),
     )
@@ -94,13 +94,13 @@ def advance(
     max_events: int = 5000,
     progress: Callable[[float], None] | None = None,
 ) -> Advance:
-    """Translate the fingers by velocities·ρ for ρ over [state.parameter, state.parameter + length].
+    """Translate the bodies by velocities·ρ for ρ over [state.parameter, state.parameter + length].
 
     velocities: (f, 2) metres per unit ρ, or a callable giving them from the state at the start of
-    each interval (Algorithm 1 recomputes the resisting fingers' directions after every event).
+    each interval (Algorithm 1 recomputes the resisting bodies' directions after every event).
     stop: called after every event; a returned string ends the run with that reason.
     progress: called with the fraction of `length` done after every interval (it may raise to cancel).
-    Returns the final state, the events, the frames and the work (4.12) done by each finger, J.
+    Returns the final state, the events, the frames and the work (4.12) done by each body, J.
     """
     # Many small dense matrices: threaded BLAS only adds synchronisation (10× slower on a
     # loaded 2-core machine), so the engine runs with one BLAS thread.
@@ -122,7 +122,7 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
     _check_frame(problem, state, None)  # the start: no tension, no tip overlapping the object, balanced
     frames = [state]
     frame_events: list[tuple[int, ...]] = [()]
-    work = np.zeros(len(problem.fingers))
+    work = np.zeros(len(problem.bodies))
     frame_work = [work.copy()]
     stopped = None
     rates: FrameRates | None = None  # of `state`, when known
@@ -143,7 +143,7 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
         events.extend(cascade)
         if cascade:
             record(state, rates)
-            if stop is not None:  # the starting cascade may already end the run (a finger sliding from ρ = 0)
+            if stop is not None:  # the starting cascade may already end the run (a body sliding from ρ = 0)
                 stopped = stop(state)
         while stopped is None and state.parameter < end - tolerance and length > 0:
             if len(state.nodes) < 2:
@@ -159,7 +159,7 @@ def _advance(problem, state, length, velocities, step_fraction, tie_fraction, st
             if hit is None:
                 rates = _slip_rates(interval, final)
                 break
-            events.extend(ContactEvent(kind, problem.fingers[finger].name, node, final.rho) for kind, node, finger in hit)
+            events.extend(ContactEvent(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
             state = _apply(problem, interval, state, final, hit)
             state, cascade, rates = _settle(problem, state, velocity_of, length)
             events.extend(cascade)

@@ -6,10 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solver.tips import TipShape
 from solver.contact.engine import ContactInvariantError
 from solver.contact.planar_interval import FrameRates, _Interval, _slip_rates
 from solver.contact.planar_state import ContactProblem, ContactState
+from solver.tips import TipShape
 
 
 @dataclass(frozen=True)
@@ -20,7 +20,7 @@ class InvariantTolerances:
     records the frame, the larger of that and the interval's force scale |C|·|v|·length (the forces
     the motion over the whole range would make), so that the round-off forces of a contact that has
     just started are not judged against themselves. L is the object's size (largest extent of its
-    rest nodes, m), V the fastest finger's speed (m per unit ρ).
+    rest nodes, m), V the fastest body's speed (m per unit ρ).
 
     force: normal forces f_n ≥ −force·F and sticking forces |f_t| ≤ μ f_n + force·F. Events are
         located to 1e-12 of the range, but events within the tie tolerance of `advance` (1e-9 of
@@ -79,7 +79,7 @@ def nodes_inside_tip(
 
 
 def slip_rates(problem: ContactProblem, state: ContactState, velocities: np.ndarray) -> FrameRates:
-    """The slip rates of `state`'s sliding nodes when the fingers move with `velocities` (f, 2), at
+    """The slip rates of `state`'s sliding nodes when the bodies move with `velocities` (f, 2), at
     the state's own surface coordinates (the slip equations are not re-solved)."""
     if len(state.nodes) < 2 or not state.sliding.any():
         return FrameRates(np.zeros(len(state.nodes)), float(np.linalg.norm(velocities, axis=1).max()))
@@ -96,7 +96,7 @@ def check_invariants(
 ) -> None:
     """Raise `ContactInvariantError` unless `state` is a mechanically valid frame.
 
-    Checked, in this order (the first one broken is reported, with every finger and node breaking
+    Checked, in this order (the first one broken is reported, with every body and node breaking
     it): compressive normal forces (bonded supports exempt), sticking forces inside the Coulomb cone
     |f_t| ≤ μ f_n, sliding forces on it opposing the recorded slip sense, f_t = −s μ f_n (thesis
     §4.3: friction opposes the slip), with `velocities` (f, 2) the slip going the recorded way
@@ -115,32 +115,32 @@ def _check_frame(
     scale = float(np.linalg.norm(forces, axis=1).max()) if len(forces) else 0.0
     if rates is not None:
         scale = max(scale, rates.force_scale)
-    names = [finger.name for finger in problem.fingers]
+    names = [body.name for body in problem.bodies]
     checks: dict[str, list[tuple[int, int, float]]] = {"tension": [], "cone": [], "off_cone": [], "slip_direction": [], "penetration": []}
     for t, node in enumerate(state.nodes.tolist()):
-        k = int(state.finger[t])
-        finger = problem.fingers[k]
-        if finger.bonded:
+        k = int(state.body[t])
+        body = problem.bodies[k]
+        if body.bonded:
             continue
-        coordinate = finger.tip.coordinate(state.relative[t])
-        f_n = float(forces[t] @ finger.tip.normal(coordinate))
-        f_t = float(forces[t] @ finger.tip.tangent(coordinate))
+        coordinate = body.shape.coordinate(state.relative[t])
+        f_n = float(forces[t] @ body.shape.normal(coordinate))
+        f_t = float(forces[t] @ body.shape.tangent(coordinate))
         if f_n < -tolerances.force * scale:
             checks["tension"].append((k, node, f_n))
-        if not np.isfinite(finger.mu):
+        if not np.isfinite(body.mu):
             continue
         if state.sliding[t]:
-            miss = f_t + state.slip_sign[t] * finger.mu * f_n
+            miss = f_t + state.slip_sign[t] * body.mu * f_n
             if abs(miss) > tolerances.cone * scale:
                 checks["off_cone"].append((k, node, miss))
             if rates is not None and rates.speeds[t] < -tolerances.slip * rates.reference:
                 checks["slip_direction"].append((k, node, rates.speeds[t]))
-        elif abs(f_t) > finger.mu * f_n + tolerances.force * scale:
-            checks["cone"].append((k, node, abs(f_t) - finger.mu * f_n))
+        elif abs(f_t) > body.mu * f_n + tolerances.force * scale:
+            checks["cone"].append((k, node, abs(f_t) - body.mu * f_n))
     positions = problem.rest + state.displacements
-    for k, finger in enumerate(problem.fingers):
-        if not finger.bonded:
-            inside, depths = nodes_inside_tip(problem, positions, state.centers[k], finger.tip, state.nodes[state.finger == k], tolerances)
+    for k, body in enumerate(problem.bodies):
+        if not body.bonded:
+            inside, depths = nodes_inside_tip(problem, positions, state.centers[k], body.shape, state.nodes[state.body == k], tolerances)
             checks["penetration"].extend((k, int(q), -depth) for q, depth in zip(inside, depths))
     describe = {
         "tension": ("normal force is tensile", "N"),

@@ -8,9 +8,9 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import brentq
 
-from solver.reduced import ContactBlocks
-from solver.contact.engine import ContactEvent, EVENT_ORDER, EventType, NonConvergenceError, _earliest
+from solver.contact.engine import EVENT_ORDER, ContactEvent, EventType, NonConvergenceError, _earliest
 from solver.contact.planar_state import ContactProblem, ContactState
+from solver.reduced import ContactBlocks
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,21 +37,21 @@ class _Interval:
         m = len(state.nodes)
         self.C4 = self.blocks.C.reshape(m, 2, m, 2)
         self.rest = problem.rest[state.nodes]
-        self.node_velocity = self.velocities[state.finger]
+        self.node_velocity = self.velocities[state.body]
         self.slide = np.flatnonzero(state.sliding)
         self.stick = np.flatnonzero(~state.sliding)
-        fingers = problem.fingers
-        self.tips = [fingers[k].tip for k in state.finger]
-        self.mu = np.array([fingers[k].mu for k in state.finger])
-        self.bonded = np.array([fingers[k].bonded for k in state.finger], dtype=bool)
-        # Per finger with a tip: its contact rows, and the positions of its sliding rows in `slide`.
+        bodies = problem.bodies
+        self.tips = [bodies[k].shape for k in state.body]
+        self.mu = np.array([bodies[k].mu for k in state.body])
+        self.bonded = np.array([bodies[k].bonded for k in state.body], dtype=bool)
+        # Per body with a tip: its contact rows, and the positions of its sliding rows in `slide`.
         self.groups = []
-        for k, finger in enumerate(fingers):
-            rows = np.flatnonzero(state.finger == k)
-            if finger.tip is None or len(rows) == 0:
+        for k, body in enumerate(bodies):
+            rows = np.flatnonzero(state.body == k)
+            if body.shape is None or len(rows) == 0:
                 continue
-            sliding_positions = np.flatnonzero(state.finger[self.slide] == k)
-            self.groups.append((finger.tip, k, rows, sliding_positions))
+            sliding_positions = np.flatnonzero(state.body[self.slide] == k)
+            self.groups.append((body.shape, k, rows, sliding_positions))
         self.stick_coordinates = np.zeros(m)
         for tip, _, rows, _ in self.groups:
             self.stick_coordinates[rows] = tip.coordinate(state.relative[rows])
@@ -75,7 +75,7 @@ class _Interval:
 
     def positions(self, rho: float, coordinates: np.ndarray) -> np.ndarray:
         centers = self.centers(rho)
-        positions = centers[self.state.finger] + self.state.relative
+        positions = centers[self.state.body] + self.state.relative
         for tip, k, _, sliding_positions in self.groups:
             if len(sliding_positions):
                 positions[self.slide[sliding_positions]] = centers[k] + tip.point(coordinates[sliding_positions])
@@ -192,74 +192,74 @@ class _Interval:
     def event_values(self, snap: _Snapshot) -> tuple[np.ndarray, list[tuple[EventType, int, int]]]:
         """B: f_n; C: μf_n − |f_t| (per force scale); D: s·slip rate (per size/length); A: gap (per size).
 
-        Labels are (type, node id, finger index).
+        Labels are (type, node id, body index).
         """
         normals, tangents = self.normals_tangents(snap.coordinates)
         f_n = np.einsum("ij,ij->i", snap.forces, normals) / self.force_scale
         f_t = np.einsum("ij,ij->i", snap.forces, tangents) / self.force_scale
         values: list[float] = []
         labels: list[tuple[EventType, int, int]] = []
-        nodes, fingers = self.state.nodes, self.state.finger
+        nodes, bodies = self.state.nodes, self.state.body
         for t in range(len(nodes)):
             if self.bonded[t]:
                 continue
             values.append(f_n[t])
-            labels.append(("B", int(nodes[t]), int(fingers[t])))
+            labels.append(("B", int(nodes[t]), int(bodies[t])))
             if not self.state.sliding[t] and np.isfinite(self.mu[t]):
                 values.append(self.mu[t] * f_n[t] - abs(f_t[t]))
-                labels.append(("C", int(nodes[t]), int(fingers[t])))
+                labels.append(("C", int(nodes[t]), int(bodies[t])))
         for k, t in enumerate(self.slide):
             if self.mu[t] > 0:
                 speed = np.linalg.norm(self.tips[t].point_derivative(snap.coordinates[k]))
                 values.append(self.state.slip_sign[t] * snap.coordinate_rates[k] * speed * self.length / self.size)
-                labels.append(("D", int(nodes[t]), int(fingers[t])))
+                labels.append(("D", int(nodes[t]), int(bodies[t])))
         if len(self.free_boundary):
             points, _ = self.free_points(snap)
             centers = self.centers(snap.rho)
-            for k, finger in enumerate(self.problem.fingers):
-                if finger.bonded:
+            for k, body in enumerate(self.problem.bodies):
+                if body.bonded:
                     continue
-                values.extend((finger.tip.gap(points - centers[k]) / self.size).tolist())
+                values.extend((body.shape.gap(points - centers[k]) / self.size).tolist())
                 labels.extend(("A", int(q), k) for q in self.free_boundary)
         return np.array(values), labels
 
     def affine_roots(self, snap: _Snapshot, horizon: float) -> list[tuple[float, EventType, int, int]]:
-        """Exact next roots (ρ, type, node, finger) when every contact node sticks.
+        """Exact next roots (ρ, type, node, body) when every contact node sticks.
 
         Contact forces and free-node positions are affine in ρ: B and C have linear roots and A
         the tip's closed-form entry root (a quadratic for a circular tip).
         """
         normals, tangents = self.normals_tangents(snap.coordinates)
         roots: list[tuple[float, EventType, int, int]] = []
-        nodes, fingers = self.state.nodes, self.state.finger
+        nodes, bodies = self.state.nodes, self.state.body
         for t in range(len(nodes)):
             if self.bonded[t]:
                 continue
             f_n, df_n = snap.forces[t] @ normals[t], snap.force_rates[t] @ normals[t]
             if df_n < 0 and f_n > 0:
-                roots.append((-f_n / df_n, "B", int(nodes[t]), int(fingers[t])))
+                roots.append((-f_n / df_n, "B", int(nodes[t]), int(bodies[t])))
             if np.isfinite(self.mu[t]):
                 f_t, df_t = snap.forces[t] @ tangents[t], snap.force_rates[t] @ tangents[t]
                 for sign in (1.0, -1.0):
                     g, dg = self.mu[t] * f_n - sign * f_t, self.mu[t] * df_n - sign * df_t
                     if dg < 0 and g > 0:
-                        roots.append((-g / dg, "C", int(nodes[t]), int(fingers[t])))
+                        roots.append((-g / dg, "C", int(nodes[t]), int(bodies[t])))
         if len(self.free_boundary):
             points, rates = self.free_points(snap)
             centers = self.centers(snap.rho)
-            for k, finger in enumerate(self.problem.fingers):
-                if finger.bonded:
+            for k, body in enumerate(self.problem.bodies):
+                if body.bonded:
                     continue
-                entry = finger.tip.entry_parameter(points - centers[k], rates - self.velocities[k])
+                entry = body.shape.entry_parameter(points - centers[k], rates - self.velocities[k])
                 for q in np.flatnonzero(entry <= horizon):
                     roots.append((float(entry[q]), "A", int(self.free_boundary[q]), k))
-        return [(snap.rho + s, kind, node, finger) for s, kind, node, finger in roots if s <= horizon]
+        return [(snap.rho + s, kind, node, body) for s, kind, node, body in roots if s <= horizon]
 
 
 @dataclass(frozen=True, eq=False)
 class FrameRates:
     """What the motion at a frame adds to its check: signed slip speeds of the contact nodes,
-    s·|∂x/∂λ|·dλ/dρ (m per unit ρ, 0 when sticking), the fastest finger's speed V (m per unit ρ) and
+    s·|∂x/∂λ|·dλ/dρ (m per unit ρ, 0 when sticking), the fastest body's speed V (m per unit ρ) and
     the interval's force scale (N, see `InvariantTolerances`)."""
 
     speeds: np.ndarray
@@ -286,19 +286,19 @@ def _make_interval(problem, state, velocities, length) -> _Interval:
 
 
 def _next_event(interval: _Interval, end: float, step: float, tie: float, tolerance: float):
-    """Locate the first event in (ρ_l, end]; return (events or None, snapshot there, work per finger)."""
+    """Locate the first event in (ρ_l, end]; return (events or None, snapshot there, work per body)."""
     rho0 = interval.state.parameter
     start = interval.snapshot(rho0, interval.start_coordinates)
-    fingers = len(interval.problem.fingers)
+    bodies = len(interval.problem.bodies)
     if len(interval.slide) == 0:
         roots = [r for r in interval.affine_roots(start, end - rho0) if r[0] > rho0 + tolerance]
         hit, rho_hit = _earliest(roots, tie)
         rho_stop = rho_hit if hit else end
         final = interval.snapshot(rho_stop, start.coordinates)
-        return hit, final, _trapezoid_work(interval, start, final, fingers)
+        return hit, final, _trapezoid_work(interval, start, final, bodies)
     values0, labels = interval.event_values(start)
     armed = values0 > 1e-9
-    work = np.zeros(fingers)
+    work = np.zeros(bodies)
     previous = start
     rho = rho0
     while rho < end - tolerance:
@@ -312,14 +312,14 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
             for index in crossed:
                 function = _event_function(interval, previous, index)
                 root = brentq(function, previous.rho, current.rho, xtol=tolerance, rtol=4 * np.finfo(float).eps)
-                kind, node, finger = labels[index]
-                roots.append((root, kind, node, finger))
+                kind, node, body = labels[index]
+                roots.append((root, kind, node, body))
             hit, rho_hit = _earliest(roots, tie)
             guess = previous.coordinates + previous.coordinate_rates * (rho_hit - previous.rho)
             final = interval.snapshot(rho_hit, guess)
-            work += _simpson_work(interval, previous, final, fingers)
+            work += _simpson_work(interval, previous, final, bodies)
             return hit, final, work
-        work += _simpson_work(interval, previous, current, fingers)
+        work += _simpson_work(interval, previous, current, bodies)
         armed |= values > 1e-9
         previous, rho = current, rho_next
     return None, previous, work
@@ -333,23 +333,23 @@ def _event_function(interval: _Interval, left: _Snapshot, index: int) -> Callabl
     return value
 
 
-def _trapezoid_work(interval: _Interval, a: _Snapshot, b: _Snapshot, fingers: int) -> np.ndarray:
-    """Σ_t ∫ f_t·dδ_t per finger; exact for an affine interval (eq. 4.12)."""
+def _trapezoid_work(interval: _Interval, a: _Snapshot, b: _Snapshot, bodies: int) -> np.ndarray:
+    """Σ_t ∫ f_t·dδ_t per body; exact for an affine interval (eq. 4.12)."""
     per_node = 0.5 * np.einsum("ij,ij->i", a.forces + b.forces, b.positions - a.positions)
-    return np.bincount(interval.state.finger, weights=per_node, minlength=fingers)
+    return np.bincount(interval.state.body, weights=per_node, minlength=bodies)
 
 
-def _simpson_work(interval: _Interval, a: _Snapshot, b: _Snapshot, fingers: int) -> np.ndarray:
+def _simpson_work(interval: _Interval, a: _Snapshot, b: _Snapshot, bodies: int) -> np.ndarray:
     mid_rho = 0.5 * (a.rho + b.rho)
     mid = interval.snapshot(mid_rho, a.coordinates + a.coordinate_rates * (mid_rho - a.rho))
     power = [np.einsum("ij,ij->i", s.forces, s.position_rates) for s in (a, mid, b)]
     per_node = (b.rho - a.rho) / 6.0 * (power[0] + 4.0 * power[1] + power[2])
-    return np.bincount(interval.state.finger, weights=per_node, minlength=fingers)
+    return np.bincount(interval.state.body, weights=per_node, minlength=bodies)
 
 
 def _state_at(interval: _Interval, snap: _Snapshot) -> ContactState:
     state = interval.state
-    relative = snap.positions - interval.centers(snap.rho)[state.finger]
+    relative = snap.positions - interval.centers(snap.rho)[state.body]
     red = interval.problem.reduction
     field, _ = red.deformation(interval.blocks, (snap.positions - interval.rest).ravel())
     return replace(
@@ -364,7 +364,7 @@ def _state_at(interval: _Interval, snap: _Snapshot) -> ContactState:
 
 def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, snap: _Snapshot, hit) -> ContactState:
     """Make the transitions of simultaneous events; the field is continuous across them."""
-    nodes, finger = list(state.nodes), list(state.finger)
+    nodes, body = list(state.nodes), list(state.body)
     sliding, sign, relative = list(state.sliding), list(state.slip_sign), list(state.relative)
     forces = list(state.forces)
     normals, tangents = interval.normals_tangents(snap.coordinates)
@@ -386,10 +386,10 @@ def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, sn
             sign[t] = 0.0
     for kind, node, k in hit:
         if kind == "A":
-            tip = problem.fingers[k].tip
+            tip = problem.bodies[k].shape
             point = problem.rest[node] + state.displacements[node]
             nodes.append(node)
-            finger.append(k)
+            body.append(k)
             sliding.append(False)
             sign.append(0.0)
             relative.append(tip.project(point - state.centers[k]))
@@ -401,7 +401,7 @@ def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, sn
         replace(
             state,
             nodes=np.array([nodes[t] for t in keep], dtype=np.int64),
-            finger=np.array([finger[t] for t in keep], dtype=np.int64),
+            body=np.array([body[t] for t in keep], dtype=np.int64),
             sliding=np.array([sliding[t] for t in keep], dtype=bool),
             slip_sign=np.array([sign[t] for t in keep], dtype=float),
             relative=np.array([relative[t] for t in keep]).reshape(-1, 2),
@@ -439,7 +439,7 @@ def _settle(problem, state, velocity_of, length, max_rounds: int | None = None):
         hit = _immediate(interval, snap)
         if not hit:
             return state, events, _slip_rates(interval, snap)
-        for kind, node, finger in hit:
+        for kind, node, body in hit:
             key = (kind, node)
             seen[key] = seen.get(key, 0) + 1
             if seen[key] > 2:
@@ -448,7 +448,7 @@ def _settle(problem, state, velocity_of, length, max_rounds: int | None = None):
                     node=node,
                     event=kind,
                 )
-            events.append(ContactEvent(kind, problem.fingers[finger].name, node, state.parameter))
+            events.append(ContactEvent(kind, problem.bodies[body].name, node, state.parameter))
         state = _apply(problem, interval, state, snap, hit)
     raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
 
@@ -461,29 +461,29 @@ def _immediate(interval: _Interval, snap: _Snapshot):
     for t in range(len(interval.state.nodes)):
         if interval.bonded[t]:
             continue
-        node, finger = int(interval.state.nodes[t]), int(interval.state.finger[t])
+        node, body = int(interval.state.nodes[t]), int(interval.state.body[t])
         f_n, df_n = snap.forces[t] @ normals[t], snap.force_rates[t] @ normals[t]
         if f_n <= 1e-9 * scale and df_n < 0:
-            hit.append(("B", node, finger))
+            hit.append(("B", node, body))
             continue
         if not interval.state.sliding[t] and np.isfinite(interval.mu[t]):
             f_t, df_t = snap.forces[t] @ tangents[t], snap.force_rates[t] @ tangents[t]
             g = interval.mu[t] * f_n - abs(f_t)
             dg = interval.mu[t] * df_n - (np.sign(f_t) * df_t if abs(f_t) > 1e-12 * scale else abs(df_t))
             if g <= 1e-9 * scale and dg < 0:
-                hit.append(("C", node, finger))
+                hit.append(("C", node, body))
     for k, t in enumerate(interval.slide):
         if interval.mu[t] > 0 and interval.state.slip_sign[t] * snap.coordinate_rates[k] < 0:
-            hit.append(("D", int(interval.state.nodes[t]), int(interval.state.finger[t])))
+            hit.append(("D", int(interval.state.nodes[t]), int(interval.state.body[t])))
     if len(interval.free_boundary):
         points, rates = interval.free_points(snap)
         centers = interval.centers(snap.rho)
-        for k, finger in enumerate(interval.problem.fingers):
-            if finger.bonded:
+        for k, body in enumerate(interval.problem.bodies):
+            if body.bonded:
                 continue
             relative = points - centers[k]
-            gap = finger.tip.gap(relative)
-            gap_rate = finger.tip.gap_rate(relative, rates - interval.velocities[k])
+            gap = body.shape.gap(relative)
+            gap_rate = body.shape.gap_rate(relative, rates - interval.velocities[k])
             touching = np.flatnonzero((gap <= 1e-9 * interval.size) & (gap_rate < 0))
             hit.extend(("A", int(interval.free_boundary[q]), k) for q in touching)
     return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))

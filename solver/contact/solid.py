@@ -54,11 +54,11 @@ from threadpoolctl import threadpool_limits
 from solver.contact.configuration import _Configurations
 from solver.contact.engine import AdvanceStopped, NonConvergenceError, check_event_count
 from solver.contact.fields import DeferredField, evaluate_fields
-from solver.contact.solid_events import _NoContinuation, _next_event
+from solver.contact.solid_events import _next_event, _NoContinuation
 from solver.contact.solid_frames import _all_watched, _check_progress, _nearest_gaps, _unwatched, check_frame
 from solver.contact.solid_interval import _state_at
 from solver.contact.solid_settle import _apply, _make_interval, _recompute, _rewatch, _settle, _step_through
-from solver.contact.solid_state import ContactEvent3D, SolidAdvance, SolidProblem, SolidState, _Underconstrained
+from solver.contact.solid_state import ContactEvent, SolidAdvance, SolidProblem, SolidState, _Underconstrained
 from solver.contact.tolerances import WATCH_ALL, WATCH_MARGIN
 
 
@@ -163,7 +163,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
     end = start_parameter + length
     tolerance = 1e-12 * max(length, 1e-300)
     tie = tie_fraction * max(length, 1e-300)
-    events: list[ContactEvent3D] = []
+    events: list[ContactEvent] = []
     frames = [state]
     frame_events: list[tuple[int, ...]] = [()]
     stopped = None
@@ -221,7 +221,7 @@ def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_f
                 break
             applied = _apply(problem, interval, _state_at(interval, final), final, hit)
             released = np.setdiff1d(state.nodes, applied.nodes)  # watched from now on
-            hit_events = [ContactEvent3D(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit]
+            hit_events = [ContactEvent(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit]
             recorded = len(events)
             try:
                 try:

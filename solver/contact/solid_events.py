@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from solver.contact.engine import EVENT_ORDER, NonConvergenceError, _earliest, _root

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 
-from solver.reduced import ContactReduction
 from solver.contact.engine import ContactInvariantError, NonConvergenceError
 from solver.contact.solid_interval import _Interval, _Snapshot
-from solver.contact.solid_state import ContactEvent3D, SolidProblem, SolidState
+from solver.contact.solid_state import ContactEvent, SolidProblem, SolidState
 from solver.contact.tolerances import FRAME_EQUILIBRIUM_TOLERANCE, FRAME_FORCE_TOLERANCE, FRAME_GAP_TOLERANCE, MAX_REPEATS, RATE_TOLERANCE
+from solver.reduced import ContactReduction
 
 
 def check_frame(problem: SolidProblem, state: SolidState, interval: _Interval, snap: _Snapshot) -> None:
@@ -68,7 +67,7 @@ def _invariant_error(problem: SolidProblem, invariant: str, nodes: np.ndarray, b
     raise ContactInvariantError(f"frame at parameter {parameter:.12g} breaks '{invariant}' ({described})", invariant, violations, parameter)
 
 
-def _check_progress(events: list[ContactEvent3D], new: int, tie: float) -> None:
+def _check_progress(events: list[ContactEvent], new: int, tie: float) -> None:
     """Raise NonConvergenceError when the events from index `new` on repeat, at the parameter of the
     events before them (within `tie`), a transition made there more than MAX_REPEATS times: a stick
     ↔ slip cycle across intervals of zero length (the rate problem says slide, every step says the

@@ -7,13 +7,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from solver.reduced import ContactReduction
 from solver.contact.configuration import _Configurations
 from solver.contact.engine import EVENT_ORDER, NonConvergenceError
 from solver.contact.modes import _friction_modes
 from solver.contact.solid_interval import _Interval, _Snapshot, _state_at
-from solver.contact.solid_state import ContactEvent3D, SolidProblem, SolidState, _Underconstrained
+from solver.contact.solid_state import ContactEvent, SolidProblem, SolidState, _Underconstrained
 from solver.contact.tolerances import ARM_LEVEL, IMPLICIT_STEP, MAX_REPEATS, PREFETCH_NODES, RATE_TOLERANCE
+from solver.reduced import ContactReduction
 
 log = logging.getLogger(__name__)
 
@@ -104,7 +104,7 @@ def _settle(problem, configurations, state, watch, velocities, load_rate, length
     field, events, the watch set with the nodes released, the interval from the settled state,
     its start snapshot).
     """
-    events: list[ContactEvent3D] = []
+    events: list[ContactEvent] = []
     rounds = max_rounds or 4 * (len(state.nodes) + 5)
     seen: dict[tuple[str, int], int] = {}
     for _ in range(rounds):
@@ -124,7 +124,7 @@ def _settle(problem, configurations, state, watch, velocities, load_rate, length
                     node=node,
                     event=kind,
                 )
-            events.append(ContactEvent3D(kind, problem.bodies[body].name, node, state.parameter))
+            events.append(ContactEvent(kind, problem.bodies[body].name, node, state.parameter))
         letting_go = [node for kind, node, _ in hit if kind == "B"]
         if letting_go:
             watch = np.union1d(watch, letting_go)
@@ -174,7 +174,7 @@ def _implicit_step(problem, configurations, state, watch, velocities, load_rate,
         current = _apply(problem, interval, current, None, hit)
         if current.slip_dofs.tobytes() in seen:
             raise NonConvergenceError(f"the stick/slip modes of an implicit step from parameter {state.parameter:.12g} cycle")
-        events.extend(ContactEvent3D(kind, problem.bodies[body].name, node, state.parameter) for kind, node, body in hit)
+        events.extend(ContactEvent(kind, problem.bodies[body].name, node, state.parameter) for kind, node, body in hit)
 
 
 def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = frozenset()):

@@ -6,23 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solver.reduced import ContactReduction
-from solver.tips3d import ContactShape
-from solver.contact.engine import EventType
+from solver.contact.engine import Body, ContactEvent
 from solver.contact.fields import DeferredField
-
-
-@dataclass(frozen=True)
-class Body:
-    """A rigid contact body: its shape and Coulomb coefficient μ (0: frictionless)."""
-
-    name: str
-    shape: ContactShape
-    mu: float
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.mu) and self.mu >= 0.0):
-            raise ValueError(f"mu of body {self.name} must be finite and >= 0, got {self.mu}")
+from solver.reduced import ContactReduction
 
 
 @dataclass(frozen=True, eq=False)
@@ -36,6 +22,11 @@ class SolidProblem:
     candidates: np.ndarray
     bodies: tuple[Body, ...]
     load: np.ndarray
+
+    def __post_init__(self) -> None:
+        for body in self.bodies:
+            if body.shape is None or not np.isfinite(body.mu):
+                raise ValueError(f"body {body.name}: a solid's contact body needs a shape and a finite mu, got {body.shape}, {body.mu}")
 
     @property
     def rest(self) -> np.ndarray:
@@ -100,20 +91,12 @@ class SolidState:
         return self.forces[self.body == body].sum(axis=0)
 
 
-@dataclass(frozen=True)
-class ContactEvent3D:
-    type: EventType
-    body: str
-    node: int
-    parameter: float
-
-
 @dataclass(frozen=True, eq=False)
 class SolidAdvance:
     """The outcome of `advance_solid`: final state, events, frames (start, one per event time, end)."""
 
     state: SolidState
-    events: tuple[ContactEvent3D, ...]
+    events: tuple[ContactEvent, ...]
     frames: tuple[SolidState, ...]
     frame_events: tuple[tuple[int, ...], ...]
     stopped: str | None

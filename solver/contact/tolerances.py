@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 SLIP_TOLERANCE = 1e-13
 """The slip equations are solved to this residual: forces per the interval's force scale (the cone
 to 1e-13 of it), displacements per the solid's size."""
