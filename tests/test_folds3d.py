@@ -1,8 +1,8 @@
 """Where the rates alone cannot decide: event functions that start at zero, and folds of the sliding
 path (issue 13: the trial lifts on fine spheres that the engine could not follow).
 
-- An event function within ARM_LEVEL of zero at an interval's start (a node that has just joined,
-  a slider that has just started) is located where it falls ARM_LEVEL below its start, not ignored
+- An event function within TOLERANCES.arm_level of zero at an interval's start (a node that has just joined,
+  a slider that has just started) is located where it falls TOLERANCES.arm_level below its start, not ignored
   until the frame check finds its node in tension, outside its cone or sliding backwards.
 - At a fold of the sliding path (a slider that softens as it slides over a curved tip: the rate
   problem says slide, every step says the slip reverses) the engine takes one backward-Euler step
@@ -18,7 +18,7 @@ import pytest
 from solver.contact.engine import NonConvergenceError
 from solver.contact.solid import advance_solid
 from solver.contact.solid_events import _next_event, _NoContinuation
-from solver.contact.tolerances import ARM_LEVEL
+from solver.contact.tolerances import TOLERANCES
 from solver.mesh3d import sphere_mesh
 from solver.pickup import PickupParameters, grasp_problem, lift_off, place_fingers, resting_configuration, resting_solid, squeeze_state
 from tests.test_invariants3d import PARAMETERS
@@ -56,21 +56,21 @@ class _Functions:
 
 def test_a_function_that_starts_at_zero_and_turns_negative_is_located():
     """g₁ = −ρ² starts at zero with a zero rate (consistent by its rates) and is negative at once:
-    its event is where it reaches −ARM_LEVEL, ρ = √ARM_LEVEL, long before g₀ = 1 − ρ reaches zero."""
+    its event is where it reaches −TOLERANCES.arm_level, ρ = √TOLERANCES.arm_level, long before g₀ = 1 − ρ reaches zero."""
     interval = _Functions([(lambda r: 1.0 - r, lambda r: -1.0), (lambda r: -r * r, lambda r: -2.0 * r)])
     hit, at = _next_event(interval, interval.snapshot(0.0), 2.0, 0.02, 1e-12, 1e-15)
     assert hit == [("C", 1, 0)]
-    assert at.rho == pytest.approx(np.sqrt(ARM_LEVEL), rel=1e-9)
+    assert at.rho == pytest.approx(np.sqrt(TOLERANCES.arm_level), rel=1e-9)
 
 
 def test_a_function_slightly_below_zero_at_the_start_is_located_below_its_start():
     """A just-released node may start a little inside a body (within the release tolerance): its
-    gap is located when it falls ARM_LEVEL below where it started, not at the interval's start."""
+    gap is located when it falls TOLERANCES.arm_level below where it started, not at the interval's start."""
     start = -5e-7
     interval = _Functions([(lambda r: 1.0 - r, lambda r: -1.0), (lambda r: start - 1e-6 * r, lambda r: -1e-6)])
     hit, at = _next_event(interval, interval.snapshot(0.0), 2.0, 0.02, 1e-12, 1e-15)
     assert hit == [("C", 1, 0)]
-    assert at.rho == pytest.approx(ARM_LEVEL / 1e-6, rel=1e-6)
+    assert at.rho == pytest.approx(TOLERANCES.arm_level / 1e-6, rel=1e-6)
 
 
 def test_armed_functions_are_located_at_zero():

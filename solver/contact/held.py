@@ -10,6 +10,7 @@ from solver.contact.configuration import _configuration
 from solver.contact.solid_frames import _candidate_points
 from solver.contact.solid_interval import _Interval, _Snapshot, _state_at
 from solver.contact.solid_state import SolidProblem, SolidState, _Underconstrained
+from solver.contact.tolerances import TOLERANCES
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,7 +88,7 @@ class HeldContacts:
         self.active[t] = False
         rigid = self.interval.problem.reduction.rigid_modes[(3 * self.nodes[:, None] + np.arange(3)).ravel()]
         singular = np.linalg.svd(rigid, compute_uv=False)
-        if len(self.nodes) < 3 or singular[-1] <= 1e-10 * singular[0]:
+        if len(self.nodes) < 3 or singular[-1] <= TOLERANCES.rigid_rank * singular[0]:
             raise ValueError("contact_nodes: the contact set does not fix the rigid motions (Theorem 5.3.1)")
         released = (3 * np.flatnonzero(~self.active)[:, None] + np.arange(3)).ravel()
         holding = np.ones(len(self._base), dtype=bool)

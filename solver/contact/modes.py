@@ -13,7 +13,11 @@ import numpy as np
 
 from solver.contact.engine import NonConvergenceError
 from solver.contact.solid_interval import _Interval, _Snapshot, _state_at
-from solver.contact.tolerances import RATE_TOLERANCE
+from solver.contact.tolerances import TOLERANCES
+
+PIVOT_TOLERANCE = 1e-12
+"""Lemke's method: a column entry below this fraction of the problem's scale is not a pivot, and ratios
+within this fraction of the best are ties (broken lexicographically): round-off in a problem scaled to 1."""
 
 
 class ComplementarityError(ValueError):
@@ -42,7 +46,7 @@ def solve_lcp(M: np.ndarray, q: np.ndarray, max_pivots: int | None = None) -> np
     basis = list(range(n))
     row = int(np.argmin(q))
     entering = 2 * n
-    scale = max(np.abs(M).max(), np.abs(q).max(), 1e-300)
+    scale = max(np.abs(M).max(), np.abs(q).max(), np.finfo(float).tiny)
     for _ in range(max_pivots or 50 * n):
         _pivot(tableau, row, entering)
         leaving = basis[row]
@@ -51,7 +55,7 @@ def solve_lcp(M: np.ndarray, q: np.ndarray, max_pivots: int | None = None) -> np
             break
         entering = leaving + n if leaving < n else leaving - n
         column = tableau[:, entering]
-        candidates = np.flatnonzero(column > 1e-12 * scale)
+        candidates = np.flatnonzero(column > PIVOT_TOLERANCE * scale)
         if not len(candidates):
             raise ComplementarityError("Lemke's method ended on a secondary ray (no complementary solution found)")
         row = _lexicographic_ratio(tableau, candidates, column, n)
@@ -73,12 +77,12 @@ def _lexicographic_ratio(tableau: np.ndarray, candidates: np.ndarray, column: np
     """Row of the minimum ratio q_i / column_i among `candidates`, ties broken on the w-columns (lexicographic rule)."""
     ratios = tableau[candidates, -1] / column[candidates]
     best = ratios.min()
-    tied = candidates[ratios <= best + 1e-12 * max(abs(best), 1.0)]
+    tied = candidates[ratios <= best + PIVOT_TOLERANCE * max(abs(best), 1.0)]
     for k in range(n):
         if len(tied) == 1:
             break
         values = tableau[tied, k] / column[tied]
-        tied = tied[values <= values.min() + 1e-12 * max(abs(values.min()), 1.0)]
+        tied = tied[values <= values.min() + PIVOT_TOLERANCE * max(abs(values.min()), 1.0)]
     return int(tied[0])
 
 
@@ -136,7 +140,7 @@ def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray):
         q = q - W[:, q_count:] @ coupling[:, -1]
     scale = trial.force_scale
     try:
-        sliding = solve_lcp(M / scale, q / scale) * trial.length / trial.size > RATE_TOLERANCE
+        sliding = solve_lcp(M / scale, q / scale) * trial.length / trial.size > TOLERANCES.rate
     except ComplementarityError:
         # A slider's own cone function can fall as it slides over a curved tip under a large nodal
         # force (the tip's normal turns toward the slip by dz/r: −(1 + μ²) f_n/r per unit slip,

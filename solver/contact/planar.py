@@ -35,10 +35,11 @@ from typing import Callable, Sequence
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from solver.contact.engine import AdvanceStopped, ContactEvent, ContactInvariantError, check_event_count
+from solver.contact.engine import AdvanceStopped, ContactEvent, ContactInvariantError, Phase, RunEnded, Step, make_phase, run_events
 from solver.contact.planar_frames import _check_frame, _node_list, nodes_inside_tip
 from solver.contact.planar_interval import FrameRates, _apply, _make_interval, _next_event, _settle, _slip_rates, _state_at
 from solver.contact.planar_state import Advance, ContactProblem, ContactState, Velocities
+from solver.contact.tolerances import TOLERANCES
 
 
 def initial_state(problem: ContactProblem, centers: np.ndarray, contacts: Sequence[Sequence[int]]) -> ContactState:
@@ -89,7 +90,7 @@ def advance(
     velocities: Velocities,
     *,
     step_fraction: float = 0.02,
-    tie_fraction: float = 1e-9,
+    tie_fraction: float = TOLERANCES.tie,
     stop: Callable[[ContactState], str | None] | None = None,
     max_events: int = 5000,
     progress: Callable[[float], None] | None = None,
@@ -104,72 +105,57 @@ def advance(
     """
     # Many small dense matrices: threaded BLAS only adds synchronisation (10× slower on a
     # loaded 2-core machine), so the engine runs with one BLAS thread.
+    phase = make_phase(state.parameter, length, step_fraction, tie_fraction)
+    model = _PlanarModel(problem, velocities, phase)
     with threadpool_limits(limits=1, user_api="blas"):
-        return _advance(problem, state, length, velocities, step_fraction, tie_fraction, stop, max_events, progress)
+        run = run_events(model, state, phase, stop=stop, max_events=max_events, progress=progress)
+    return Advance(run.state, run.events, run.frames, run.frame_events, tuple(model.frame_work), model.work, run.stopped)
 
 
-def _advance(problem, state, length, velocities, step_fraction, tie_fraction, stop, max_events, progress) -> Advance:
-    if not (np.isfinite(length) and length >= 0):
-        raise ValueError(f"length must be finite and >= 0, got {length}")
-    if not 0 < step_fraction <= 1:
-        raise ValueError(f"step_fraction must be in (0, 1], got {step_fraction}")
-    velocity_of = velocities if callable(velocities) else (lambda _state, v=np.asarray(velocities, float): v)
-    start_parameter = state.parameter
-    end = start_parameter + length
-    tolerance = 1e-12 * max(length, 1e-300)
-    tie = tie_fraction * max(length, 1e-300)
-    events: list[ContactEvent] = []
-    _check_frame(problem, state, None)  # the start: no tension, no tip overlapping the object, balanced
-    frames = [state]
-    frame_events: list[tuple[int, ...]] = [()]
-    work = np.zeros(len(problem.bodies))
-    frame_work = [work.copy()]
-    stopped = None
-    rates: FrameRates | None = None  # of `state`, when known
+class _PlanarModel:
+    """The planar engine as an interval model of `run_events`; it keeps the work done per body (4.12)
+    and the slip rates of the last settled state (for its frame check)."""
 
-    framed = 0  # events up to this index belong to recorded frames
+    def __init__(self, problem: ContactProblem, velocities: Velocities, phase: Phase) -> None:
+        self.problem = problem
+        self.velocity_of = velocities if callable(velocities) else (lambda _state, v=np.asarray(velocities, float): v)
+        self.phase = phase
+        self.work = np.zeros(len(problem.bodies))
+        self.frame_work = [self.work.copy()]
+        self.rates: FrameRates | None = None  # of the last state, when known
 
-    def record(current: ContactState, current_rates: FrameRates | None) -> None:
-        """Check the frame's invariants (ContactInvariantError if broken), then keep it."""
-        nonlocal framed
-        _check_frame(problem, current, current_rates)
-        frames.append(current)
-        frame_events.append(tuple(range(framed, len(events))))
-        frame_work.append(work.copy())
-        framed = len(events)
+    def parameter(self, state: ContactState) -> float:
+        return state.parameter
 
-    try:
-        state, cascade, rates = _settle(problem, state, velocity_of, length)
-        events.extend(cascade)
-        if cascade:
-            record(state, rates)
-            if stop is not None:  # the starting cascade may already end the run (a body sliding from ρ = 0)
-                stopped = stop(state)
-        while stopped is None and state.parameter < end - tolerance and length > 0:
-            if len(state.nodes) < 2:
-                stopped = "contact lost"
-                break
-            rates = None
-            interval = _make_interval(problem, state, velocity_of(state), length)
-            hit, final, interval_work = _next_event(interval, end, step_fraction * length, tie, tolerance)
-            work += interval_work
-            state = _state_at(interval, final)
-            if progress is not None:
-                progress((state.parameter - start_parameter) / length)
-            if hit is None:
-                rates = _slip_rates(interval, final)
-                break
-            events.extend(ContactEvent(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
-            state = _apply(problem, interval, state, final, hit)
-            state, cascade, rates = _settle(problem, state, velocity_of, length)
-            events.extend(cascade)
-            record(state, rates)
-            check_event_count(events, max_events)
-            if stop is not None and (reason := stop(state)) is not None:
-                stopped = reason
-                break
-    except AdvanceStopped as reason:
-        stopped = str(reason)
-    if frames[-1] is not state or framed < len(events):
-        record(state, rates)
-    return Advance(state, tuple(events), tuple(frames), tuple(frame_events), tuple(frame_work), work, stopped)
+    def begin(self, state: ContactState) -> Step[ContactState]:
+        _check_frame(self.problem, state, None)  # the start: no tension, no tip overlapping the object, balanced
+        state, cascade, self.rates = _settle(self.problem, state, self.velocity_of, self.phase.length)
+        return Step(state, tuple(cascade))
+
+    def step(self, state: ContactState) -> Step[ContactState]:
+        if len(state.nodes) < 2:
+            raise RunEnded("contact lost", state)
+        phase, problem = self.phase, self.problem
+        self.rates = None
+        interval = _make_interval(problem, state, self.velocity_of(state), phase.length)
+        hit, final, interval_work = _next_event(interval, phase.end, phase.step, phase.tie, phase.located)
+        self.work += interval_work
+        state = _state_at(interval, final)
+        if hit is None:
+            self.rates = _slip_rates(interval, final)
+            return Step(state, (), end=True)
+        located = tuple(ContactEvent(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
+        state = _apply(problem, interval, state, final, hit)
+        try:
+            state, cascade, self.rates = _settle(problem, state, self.velocity_of, phase.length)
+        except AdvanceStopped as reason:  # from the velocities of the new configuration
+            raise RunEnded(str(reason), state, located) from None
+        return Step(state, located + tuple(cascade))
+
+    def frame(self, state: ContactState) -> None:
+        """Check the frame's invariants (ContactInvariantError if broken) and note the work done up to it."""
+        _check_frame(self.problem, state, self.rates)
+        self.frame_work.append(self.work.copy())
+
+    def finish(self, frames: Sequence[ContactState]) -> None:
+        pass

@@ -2,53 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 
 import numpy as np
 
 from solver.contact.engine import ContactInvariantError
+from solver.contact.tolerances import PLANAR_INVARIANTS, InvariantTolerances
 from solver.contact.planar_interval import FrameRates, _Interval, _slip_rates
 from solver.contact.planar_state import ContactProblem, ContactState
 from solver.tips import TipShape
-
-
-@dataclass(frozen=True)
-class InvariantTolerances:
-    """Tolerances of the per-frame invariant check, each relative to a scale of the frame.
-
-    F is the frame's force scale (N): its largest contact-force magnitude or, when the engine
-    records the frame, the larger of that and the interval's force scale |C|·|v|·length (the forces
-    the motion over the whole range would make), so that the round-off forces of a contact that has
-    just started are not judged against themselves. L is the object's size (largest extent of its
-    rest nodes, m), V the fastest body's speed (m per unit ρ).
-
-    force: normal forces f_n ≥ −force·F and sticking forces |f_t| ≤ μ f_n + force·F. Events are
-        located to 1e-12 of the range, but events within the tie tolerance of `advance` (1e-9 of
-        the range) are made together at the earliest: a node that joins up to that much early is
-        pulled onto its tip from a gap of that order and starts with a tension of order 1e-9 of
-        the force scale (measured: 5.8e-9 on the 32-elements-per-b Hertz run, where two symmetric
-        nodes join together). 1e-7 leaves a margin and still catches any physical tension (a tip
-        overlapping a 90° V-notch, snapped into contact, made the apex carry −1.0 F).
-    cone: sliding forces on their cone, |f_t + s μ f_n| ≤ cone·F, with s the recorded slip sense
-        (the friction opposes the slip). The slip Newton accepts residuals up to 1e-8 of its force
-        scale when it stagnates at round-off, hence the looser bound.
-    slip: a sliding node's slip speed in its recorded sense, s·|∂x/∂λ|·dλ/dρ ≥ −slip·V (event D is
-        taken as soon as it would reverse, so it is ≥ 0 in a settled frame).
-    penetration: every boundary node not in contact with a tip has gap ≥ −penetration·L to it: the
-        engine's own touching tolerance (a node within 1e-9·L of a tip is taken as touching it).
-    equilibrium: |Σ f| ≤ equilibrium·F and |Σ (x − x̄) × f| ≤ equilibrium·F·L over all contact
-        forces (rest positions x, linear elasticity): the reduced stiffness balances to round-off,
-        summed over up to hundreds of contacts.
-    """
-
-    force: float = 1e-7
-    cone: float = 1e-8
-    slip: float = 1e-9
-    penetration: float = 1e-9
-    equilibrium: float = 1e-8
-
-
-INVARIANT_TOLERANCES = InvariantTolerances()
 
 
 def _node_list(nodes: np.ndarray) -> str:
@@ -66,7 +27,7 @@ def nodes_inside_tip(
     center: np.ndarray,
     tip: TipShape,
     contacts: np.ndarray,
-    tolerances: InvariantTolerances = INVARIANT_TOLERANCES,
+    tolerances: InvariantTolerances = PLANAR_INVARIANTS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Boundary nodes other than `contacts` that lie inside `tip` centred at `center`, and their depths (m).
 
@@ -92,7 +53,7 @@ def check_invariants(
     problem: ContactProblem,
     state: ContactState,
     velocities: np.ndarray | None = None,
-    tolerances: InvariantTolerances = INVARIANT_TOLERANCES,
+    tolerances: InvariantTolerances = PLANAR_INVARIANTS,
 ) -> None:
     """Raise `ContactInvariantError` unless `state` is a mechanically valid frame.
 
@@ -109,7 +70,7 @@ def check_invariants(
 
 
 def _check_frame(
-    problem: ContactProblem, state: ContactState, rates: FrameRates | None, tolerances: InvariantTolerances = INVARIANT_TOLERANCES
+    problem: ContactProblem, state: ContactState, rates: FrameRates | None, tolerances: InvariantTolerances = PLANAR_INVARIANTS
 ) -> None:
     forces = state.forces
     scale = float(np.linalg.norm(forces, axis=1).max()) if len(forces) else 0.0

@@ -10,6 +10,7 @@ from scipy.optimize import brentq
 
 from solver.contact.engine import EVENT_ORDER, ContactEvent, EventType, NonConvergenceError, _earliest
 from solver.contact.planar_state import ContactProblem, ContactState
+from solver.contact.tolerances import TOLERANCES
 from solver.reduced import ContactBlocks
 
 
@@ -125,11 +126,11 @@ class _Interval:
         coordinates = np.array(guess, dtype=float)
         if len(self.slide) == 0:
             return coordinates
-        scale = max(self.force_scale, 1e-300)
+        scale = max(self.force_scale, TOLERANCES.scale_floor)
         for _ in range(60):
             forces = self.forces(self.positions(rho, coordinates))
             residual, jacobian, _, _ = self._slide_residual_jacobian(forces, coordinates)
-            if np.max(np.abs(residual)) <= 1e-11 * scale:
+            if np.max(np.abs(residual)) <= TOLERANCES.planar_slip_residual * scale:
                 return coordinates
             try:
                 step = np.linalg.solve(jacobian, -residual)
@@ -146,7 +147,7 @@ class _Interval:
             if np.max(np.abs(shrink * step)) < 1e-15:
                 forces = self.forces(self.positions(rho, coordinates))
                 residual = self._slide_residual_jacobian(forces, coordinates)[0]
-                if np.max(np.abs(residual)) <= 1e-8 * scale:
+                if np.max(np.abs(residual)) <= TOLERANCES.planar_slip_accept * scale:
                     return coordinates
                 break
         worst = int(self.state.nodes[self.slide[int(np.argmax(np.abs(residual)))]])
@@ -279,8 +280,8 @@ def _slip_rates(interval: _Interval, snap: _Snapshot) -> FrameRates:
 
 def _make_interval(problem, state, velocities, length) -> _Interval:
     interval = _Interval(problem, state, velocities)
-    rates_scale = np.abs(interval.blocks.C).max() * max(np.abs(velocities).max(), 1e-300) * length
-    interval.force_scale = max(np.abs(state.forces).max() if len(state.forces) else 0.0, rates_scale, 1e-300)
+    rates_scale = np.abs(interval.blocks.C).max() * max(np.abs(velocities).max(), TOLERANCES.scale_floor) * length
+    interval.force_scale = max(np.abs(state.forces).max() if len(state.forces) else 0.0, rates_scale, TOLERANCES.scale_floor)
     interval.length = length
     return interval
 
@@ -297,7 +298,7 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
         final = interval.snapshot(rho_stop, start.coordinates)
         return hit, final, _trapezoid_work(interval, start, final, bodies)
     values0, labels = interval.event_values(start)
-    armed = values0 > 1e-9
+    armed = values0 > TOLERANCES.arm_level
     work = np.zeros(bodies)
     previous = start
     rho = rho0
@@ -320,7 +321,7 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
             work += _simpson_work(interval, previous, final, bodies)
             return hit, final, work
         work += _simpson_work(interval, previous, current, bodies)
-        armed |= values > 1e-9
+        armed |= values > TOLERANCES.arm_level
         previous, rho = current, rho_next
     return None, previous, work
 
@@ -378,7 +379,7 @@ def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, sn
         elif kind == "C":
             # The node slips against its tangential force; a new contact has none yet, so its rate decides.
             f_t = snap.forces[t] @ tangents[t]
-            pull = f_t if abs(f_t) > 1e-12 * interval.force_scale else snap.force_rates[t] @ tangents[t]
+            pull = f_t if abs(f_t) > TOLERANCES.direction * interval.force_scale else snap.force_rates[t] @ tangents[t]
             sliding[t] = True
             sign[t] = -1.0 if pull >= 0 else 1.0
         elif kind == "D":
@@ -413,7 +414,7 @@ def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, sn
 def _recompute(problem: ContactProblem, force_scale: float, state: ContactState) -> ContactState:
     """Forces and field of a state whose contact configuration just changed (same ρ, same positions).
 
-    force_scale (N) sets the slip equations' tolerance: forces below 1e-11 of it are round-off.
+    force_scale (N) sets the slip equations' tolerance: forces below `EngineTolerances.planar_slip_residual` of it are round-off.
     """
     if len(state.nodes) < 2:
         return state
@@ -463,14 +464,14 @@ def _immediate(interval: _Interval, snap: _Snapshot):
             continue
         node, body = int(interval.state.nodes[t]), int(interval.state.body[t])
         f_n, df_n = snap.forces[t] @ normals[t], snap.force_rates[t] @ normals[t]
-        if f_n <= 1e-9 * scale and df_n < 0:
+        if f_n <= TOLERANCES.at_limit * scale and df_n < 0:
             hit.append(("B", node, body))
             continue
         if not interval.state.sliding[t] and np.isfinite(interval.mu[t]):
             f_t, df_t = snap.forces[t] @ tangents[t], snap.force_rates[t] @ tangents[t]
             g = interval.mu[t] * f_n - abs(f_t)
-            dg = interval.mu[t] * df_n - (np.sign(f_t) * df_t if abs(f_t) > 1e-12 * scale else abs(df_t))
-            if g <= 1e-9 * scale and dg < 0:
+            dg = interval.mu[t] * df_n - (np.sign(f_t) * df_t if abs(f_t) > TOLERANCES.direction * scale else abs(df_t))
+            if g <= TOLERANCES.at_limit * scale and dg < 0:
                 hit.append(("C", node, body))
     for k, t in enumerate(interval.slide):
         if interval.mu[t] > 0 and interval.state.slip_sign[t] * snap.coordinate_rates[k] < 0:
@@ -484,6 +485,6 @@ def _immediate(interval: _Interval, snap: _Snapshot):
             relative = points - centers[k]
             gap = body.shape.gap(relative)
             gap_rate = body.shape.gap_rate(relative, rates - interval.velocities[k])
-            touching = np.flatnonzero((gap <= 1e-9 * interval.size) & (gap_rate < 0))
+            touching = np.flatnonzero((gap <= TOLERANCES.at_limit * interval.size) & (gap_rate < 0))
             hit.extend(("A", int(interval.free_boundary[q]), k) for q in touching)
     return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from solver.contact.tolerances import TOLERANCES
 
 
 @dataclass(frozen=True)
@@ -48,7 +49,7 @@ def _solve_slip_system(layout: _SlipLayout, jacobian: np.ndarray, rhs: np.ndarra
         return np.linalg.solve(jacobian, rhs)
     rows, cols = layout.local_rows, layout.local_cols
     U, S, Vt = np.linalg.svd(jacobian[rows[:, :, None], cols[:, None, :]])  # (q, 4, 4), (q, 4), (q, 6, 6)
-    if not S[:, -1].min() > 1e-12 * S[:, 0].max():
+    if not S[:, -1].min() > TOLERANCES.null_rank * S[:, 0].max():
         return np.linalg.solve(jacobian, rhs)
     x = np.zeros(len(rhs))
     x[cols] = np.einsum("qji,qj->qi", Vt[:, :4, :], np.einsum("qij,qi->qj", U, rhs[rows]) / S)
@@ -71,7 +72,7 @@ def _cone_exit(mu: float, f_n: float, df_n: float, f_t: np.ndarray, df_t: np.nda
     c = mu * mu * f_n * f_n - f_t @ f_t
     if not (f_n > 0 and c > 0):
         return None
-    if abs(a) <= 1e-14 * max(abs(b), abs(c), 1e-300):
+    if abs(a) <= 1e-14 * max(abs(b), abs(c), TOLERANCES.scale_floor):
         candidates = [-c / b] if b < 0 else []
     else:
         discriminant = b * b - 4.0 * a * c

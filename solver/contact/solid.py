@@ -39,7 +39,7 @@ the run with `stopped` = "underconstrained ...".
 
 Cost (docs/benchmarks/pickup.md): the blocks of a contact set are updated from the previous
 set's (`ContactReduction.blocks`); free nodes move by K⁺ f̄ + λD + Q b, evaluated for the nodes
-within `WATCH_MARGIN` of a body inside an interval and for every candidate once per event time
+within `TOLERANCES.watch_margin` of a body inside an interval and for every candidate once per event time
 (an interval that missed one is redone with it watched); the (n, 3) field of a state is deferred
 (`DeferredField`) and the frames' fields are evaluated together at the end of a run.
 """
@@ -52,14 +52,14 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from solver.contact.configuration import _Configurations
-from solver.contact.engine import AdvanceStopped, NonConvergenceError, check_event_count
+from solver.contact.engine import ContactEvent, NonConvergenceError, RunEnded, Step, make_phase, run_events
 from solver.contact.fields import DeferredField, evaluate_fields
 from solver.contact.solid_events import _next_event, _NoContinuation
 from solver.contact.solid_frames import _all_watched, _check_progress, _nearest_gaps, _unwatched, check_frame
-from solver.contact.solid_interval import _state_at
-from solver.contact.solid_settle import _apply, _make_interval, _recompute, _rewatch, _settle, _step_through
-from solver.contact.solid_state import ContactEvent, SolidAdvance, SolidProblem, SolidState, _Underconstrained
-from solver.contact.tolerances import WATCH_ALL, WATCH_MARGIN
+from solver.contact.solid_interval import _Interval, _Snapshot, _state_at
+from solver.contact.solid_settle import SolidRun, _apply, _make_interval, _recompute, _rewatch, _settle, _step_through
+from solver.contact.solid_state import SolidAdvance, SolidProblem, SolidState, _Underconstrained
+from solver.contact.tolerances import TOLERANCES
 
 
 def initial_solid_state(
@@ -120,8 +120,8 @@ def slip_opposition(problem: SolidProblem, state: SolidState) -> np.ndarray:
     normals = np.array([problem.bodies[state.body[t]].shape.normal(state.relative[t][None])[0] for t in rows]).reshape(-1, 3)
     tangential = forces - np.einsum("ij,ij->i", forces, normals)[:, None] * normals
     size, speed = np.linalg.norm(tangential, axis=1), np.linalg.norm(velocities, axis=1)
-    negligible = (size <= 1e-9 * (np.abs(state.forces).max() if len(state.forces) else 0.0)) | (speed <= 1e-9)
-    cosine = -np.einsum("ij,ij->i", tangential, velocities) / np.maximum(size * speed, 1e-300)
+    negligible = (size <= TOLERANCES.at_limit * (np.abs(state.forces).max() if len(state.forces) else 0.0)) | (speed <= TOLERANCES.at_limit)
+    cosine = -np.einsum("ij,ij->i", tangential, velocities) / np.maximum(size * speed, TOLERANCES.scale_floor)
     return np.where(negligible, 1.0, cosine)
 
 
@@ -133,7 +133,7 @@ def advance_solid(
     *,
     load_rate: float = 0.0,
     step_fraction: float = 0.02,
-    tie_fraction: float = 1e-9,
+    tie_fraction: float = TOLERANCES.tie,
     stop: Callable[[SolidState], str | None] | None = None,
     max_events: int = 5000,
     progress: Callable[[float], None] | None = None,
@@ -148,131 +148,120 @@ def advance_solid(
     velocities = np.asarray(velocities, dtype=float)
     if velocities.shape != (len(problem.bodies), 3) or not np.all(np.isfinite(velocities)):
         raise ValueError(f"velocities must be finite with shape ({len(problem.bodies)}, 3), got {velocities.shape}")
-    if not (np.isfinite(length) and length >= 0):
-        raise ValueError(f"length must be finite and >= 0, got {length}")
-    if not 0 < step_fraction <= 1:
-        raise ValueError(f"step_fraction must be in (0, 1], got {step_fraction}")
     if not np.isfinite(load_rate):
         raise ValueError(f"load_rate must be finite, got {load_rate}")
+    phase = make_phase(state.parameter, length, step_fraction, tie_fraction)
+    model = _SolidModel(SolidRun(problem, _Configurations(problem), velocities, float(load_rate), phase))
     with threadpool_limits(limits=1, user_api="blas"):
-        return _advance(problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress)
+        run = run_events(model, state, phase, stop=stop, max_events=max_events, progress=progress)
+    return SolidAdvance(run.state, run.events, run.frames, run.frame_events, run.stopped)
 
 
-def _advance(problem, state, length, velocities, load_rate, step_fraction, tie_fraction, stop, max_events, progress):
-    start_parameter = state.parameter
-    end = start_parameter + length
-    tolerance = 1e-12 * max(length, 1e-300)
-    tie = tie_fraction * max(length, 1e-300)
-    events: list[ContactEvent] = []
-    frames = [state]
-    frame_events: list[tuple[int, ...]] = [()]
-    stopped = None
-    framed = 0
-    configurations = _Configurations(problem)
-    margin = WATCH_MARGIN * float(np.ptp(problem.rest, axis=0).max())
+class _SolidModel:
+    """The solid engine as an interval model of `run_events`. Between event times it keeps the watch
+    set (free candidates looked at for event A inside an interval), the interval from the last state
+    and its start snapshot, and the events so far (a cascade that repeats at one instant is refused)."""
 
-    def record(current: SolidState) -> None:
-        nonlocal framed
-        frames.append(current)
-        frame_events.append(tuple(range(framed, len(events))))
-        framed = len(events)
+    def __init__(self, run: SolidRun) -> None:
+        self.run = run
+        problem = run.problem
+        size = float(np.ptp(problem.rest, axis=0).max())
+        self.margin = np.inf if len(problem.candidates) <= TOLERANCES.watch_all else TOLERANCES.watch_margin * size
+        self.watch = problem.candidates[:0]
+        self.interval: _Interval | None = None
+        self.start: _Snapshot | None = None
+        self.history: list[ContactEvent] = []
 
-    def settle(current: SolidState, watch: np.ndarray, released: frozenset = frozenset()):
-        """Settle `current` (`released`: the nodes its events just released); then every free
-        candidate is checked: one inside a body (its A event was missed: not watched) is returned in
-        `missed`, the watch set grows by those within the margin."""
-        settled, cascade, watch, interval, start = _settle(problem, configurations, current, watch, velocities, load_rate, length, released)
-        if _all_watched(problem, settled, watch):
-            return settled, cascade, watch, interval, start, watch[:0]
-        missed, near = _unwatched(interval, start, watch, margin)
-        if len(near):
-            watch = np.union1d(watch, near)
-            interval = _make_interval(problem, configurations, settled, watch, velocities, load_rate, length)
-            start = interval.snapshot(settled.parameter)
-        return settled, cascade, watch, interval, start, missed
+    def parameter(self, state: SolidState) -> float:
+        return state.parameter
 
-    try:
+    def begin(self, state: SolidState) -> Step[SolidState]:
+        problem = self.run.problem
         free = np.setdiff1d(problem.candidates, state.nodes)
-        if len(problem.candidates) <= WATCH_ALL:
-            margin = np.inf
-        watch = free[_nearest_gaps(problem, free, problem.rest[free] + state.displacements[free], state.centers) < margin]
-        state, cascade, watch, interval, start, _ = settle(state, watch)
-        check_frame(problem, state, interval, start)
-        events.extend(cascade)
-        if events:
-            record(state)
-            if stop is not None:  # the starting cascade may already end the run
-                stopped = stop(state)
-        while stopped is None and state.parameter < end - tolerance and length > 0:
-            stall = None
+        self.watch = free[_nearest_gaps(problem, free, problem.rest[free] + state.displacements[free], state.centers) < self.margin]
+        try:
+            settled, cascade, _, (self.watch, self.interval, self.start) = self._settle(state, self.watch)
+        except _Underconstrained as error:
+            raise RunEnded(f"underconstrained: {error}", state) from None
+        check_frame(problem, settled, self.interval, self.start)
+        self.history.extend(cascade)
+        return Step(settled, tuple(cascade))
+
+    def step(self, state: SolidState) -> Step[SolidState]:
+        try:
+            while True:
+                outcome = self._try_step(state)
+                if outcome is not None:
+                    return outcome
+        except _Underconstrained as error:
+            raise RunEnded(f"underconstrained: {error}", state) from None
+
+    def _try_step(self, state: SolidState) -> Step[SolidState] | None:
+        """One attempt at the next event time from `state`; None when an unwatched node entered a body
+        on the way (the watch set has grown by it and the attempt must be redone)."""
+        run, phase = self.run, self.run.phase
+        problem, interval, start = run.problem, self.interval, self.start
+        stall = None
+        try:
+            hit, final = _next_event(interval, start, phase.end, phase.step, phase.tie, phase.located)
+        except _NoContinuation as error:  # stepped through from where the sliders' path stops
+            stall, hit, final = error, [], error.snapshot
+        if hit is None:
+            missed = self.watch[:0] if _all_watched(problem, state, self.watch) else _unwatched(interval, final, self.watch, self.margin)[0]
+            if len(missed):  # an unwatched node entered a body before the end: redo with it watched
+                self.watch, self.interval, self.start = _rewatch(run, state, self.watch, missed)
+                return None
+            state = _state_at(interval, final)
+            check_frame(problem, state, interval, final)
+            return Step(state, (), end=True)
+        applied = _apply(problem, interval, _state_at(interval, final), final, hit)
+        released = np.setdiff1d(state.nodes, applied.nodes)  # watched from now on
+        watch = np.union1d(self.watch, released)
+        located = tuple(ContactEvent(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit)
+        try:
             try:
-                hit, final = _next_event(interval, start, end, step_fraction * length, tie, tolerance)
-            except _NoContinuation as error:  # stepped through from where the sliders' path stops
-                stall, hit, final = error, [], error.snapshot
-            if progress is not None:
-                progress((final.rho - start_parameter) / length)
-            if hit is None:
-                missed = watch[:0] if _all_watched(problem, state, watch) else _unwatched(interval, final, watch, margin)[0]
-                if len(missed):  # an unwatched node entered a body before the end: redo with it watched
-                    watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length)
-                    continue
-                state = _state_at(interval, final)
-                check_frame(problem, state, interval, final)
-                break
-            applied = _apply(problem, interval, _state_at(interval, final), final, hit)
-            released = np.setdiff1d(state.nodes, applied.nodes)  # watched from now on
-            hit_events = [ContactEvent(kind, problem.bodies[body].name, node, final.rho) for kind, node, body in hit]
-            recorded = len(events)
-            try:
-                try:
-                    if stall is not None:
-                        raise stall.error
-                    after, cascade, new_watch, new_interval, new_start, missed = settle(
-                        applied, np.union1d(watch, released), frozenset(released.tolist())
-                    )
-                    if not len(missed):
-                        events.extend(hit_events + cascade)
-                        _check_progress(events, framed, tie)
-                except NonConvergenceError as error:
-                    del events[recorded:]
-                    stepped, cascade = _step_through(
-                        problem,
-                        configurations,
-                        applied,
-                        np.union1d(watch, released),
-                        velocities,
-                        load_rate,
-                        length,
-                        min(step_fraction * length, end - applied.parameter),
-                        error,
-                    )
-                    after, settled, new_watch, new_interval, new_start, missed = settle(stepped, np.union1d(watch, released))
-                    if not len(missed):
-                        events.extend(hit_events + cascade + settled)
-            except _Underconstrained:
-                # The run ends on the configuration these events made (its field: the one at the events).
-                del events[recorded:]
-                events.extend(hit_events)
-                state = applied
-                raise
-            if len(missed):
-                watch, interval, start = _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length)
-                continue
-            state, watch, interval, start = after, new_watch, new_interval, new_start
-            check_frame(problem, state, interval, start)
-            record(state)
-            check_event_count(events, max_events)
-            if stop is not None and (reason := stop(state)) is not None:
-                stopped = reason
-                break
-    except AdvanceStopped as reason:
-        stopped = str(reason)
-    except _Underconstrained as error:
-        stopped = f"underconstrained: {error}"
-    if frames[-1] is not state or framed < len(events):
-        record(state)
-    _evaluate_states(frames)
-    return SolidAdvance(state, tuple(events), tuple(frames), tuple(frame_events), stopped)
+                if stall is not None:
+                    raise stall.error
+                after, cascade, missed, settled_interval = self._settle(applied, watch, frozenset(released.tolist()))
+                made = located + tuple(cascade)
+                if not len(missed):
+                    _check_progress([*self.history, *made], len(self.history), phase.tie)
+            except NonConvergenceError as error:
+                stepped, cascade = _step_through(run, applied, watch, min(phase.step, phase.end - applied.parameter), error)
+                after, settled, missed, settled_interval = self._settle(stepped, watch)
+                made = located + tuple(cascade) + tuple(settled)
+        except _Underconstrained as error:
+            # The run ends on the configuration these events made (its field: the one at the events).
+            raise RunEnded(f"underconstrained: {error}", applied, located) from None
+        if len(missed):
+            self.watch, self.interval, self.start = _rewatch(run, state, self.watch, missed)
+            return None
+        self.watch, self.interval, self.start = settled_interval
+        check_frame(problem, after, self.interval, self.start)
+        self.history.extend(made)
+        return Step(after, made)
+
+    def _settle(self, state: SolidState, watch: np.ndarray, released: frozenset = frozenset()):
+        """Settle `state` (`released`: the nodes its events just released) and keep the interval from
+        it; then every free candidate is checked: one inside a body (its A event was missed: not
+        watched) is returned in `missed`, the watch set grows by those within the margin.
+        Returns (settled state, its cascade, missed, (watch, interval, start snapshot) from it)."""
+        run = self.run
+        settled, cascade, watch, interval, start = _settle(run, state, watch, released)
+        missed = watch[:0]
+        if not _all_watched(run.problem, settled, watch):
+            missed, near = _unwatched(interval, start, watch, self.margin)
+            if len(near):
+                watch = np.union1d(watch, near)
+                interval = _make_interval(run, settled, watch)
+                start = interval.snapshot(settled.parameter)
+        return settled, cascade, missed, (watch, interval, start)
+
+    def frame(self, state: SolidState) -> None:
+        """Nothing: the model checks each frame where it has the frame's interval and snapshot."""
+
+    def finish(self, frames: Sequence[SolidState]) -> None:
+        _evaluate_states(frames)
 
 
 def _evaluate_states(states: Sequence[SolidState], batch: int = 64) -> None:

@@ -6,7 +6,7 @@ import numpy as np
 
 from solver.contact.engine import EVENT_ORDER, NonConvergenceError, _earliest, _root
 from solver.contact.solid_interval import _Interval, _Snapshot
-from solver.contact.tolerances import ARM_LEVEL
+from solver.contact.tolerances import TOLERANCES
 
 
 def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, tie: float, tolerance: float):
@@ -18,9 +18,9 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
         final = interval.snapshot(rho_hit if hit else end)
         return hit, final
     values0 = interval.event_values(start)
-    armed = values0 > ARM_LEVEL
-    # An unarmed function is located where it falls ARM_LEVEL below its start (or below zero).
-    level = np.where(armed, 0.0, ARM_LEVEL + np.maximum(-values0, 0.0))
+    armed = values0 > TOLERANCES.arm_level
+    # An unarmed function is located where it falls TOLERANCES.arm_level below its start (or below zero).
+    level = np.where(armed, 0.0, TOLERANCES.arm_level + np.maximum(-values0, 0.0))
     previous, previous_values, rho = start, values0, rho0
     while rho < end - tolerance:
         rho_next = rho + step if rho + step < end - tolerance else end
@@ -36,7 +36,7 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
             # The slip system has no solution beyond ρ_c: a sliding node's force has reached the
             # cone's apex (f = 0), i.e. its contact breaks there (event B at the domain boundary).
             f_n = np.einsum("ij,ij->i", current.forces, current.normals) / interval.force_scale
-            apex = [t for t in interval.slide if f_n[t] <= 1e-7]
+            apex = [t for t in interval.slide if f_n[t] <= TOLERANCES.apex_break]
             if not apex:
                 raise _NoContinuation(current, failure)
             nodes, bodies = interval.state.nodes, interval.state.body
@@ -46,7 +46,7 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
                 return _first_crossing(interval, previous, previous_values + level, current, values + level, crossed, level, tie, tolerance)
             except NonConvergenceError as error:
                 raise _NoContinuation(previous, error) from None
-        level[values > ARM_LEVEL] = 0.0
+        level[values > TOLERANCES.arm_level] = 0.0
         previous, previous_values, rho = current, values, rho_next
     return None, previous
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from solver.contact.engine import ContactInvariantError, NonConvergenceError
+from solver.contact.engine import ContactEvent, ContactInvariantError, NonConvergenceError
 from solver.contact.solid_interval import _Interval, _Snapshot
-from solver.contact.solid_state import ContactEvent, SolidProblem, SolidState
-from solver.contact.tolerances import FRAME_EQUILIBRIUM_TOLERANCE, FRAME_FORCE_TOLERANCE, FRAME_GAP_TOLERANCE, MAX_REPEATS, RATE_TOLERANCE
+from solver.contact.solid_state import SolidProblem, SolidState
+from solver.contact.tolerances import SOLID_INVARIANTS, TOLERANCES
 from solver.reduced import ContactReduction
 
 
@@ -16,10 +16,11 @@ def check_frame(problem: SolidProblem, state: SolidState, interval: _Interval, s
     valid frame: compressive normal forces, sticking forces inside the Coulomb cone, frictional
     sliders on it with their friction opposite their slip (f⊥ = −μ f_n ŝ, slip rate ≥ 0), no free
     candidate node inside a body, and equilibrium of the contact forces with the load (tolerances:
-    FRAME_FORCE_TOLERANCE, FRAME_GAP_TOLERANCE, FRAME_EQUILIBRIUM_TOLERANCE, RATE_TOLERANCE)."""
+    `SOLID_INVARIANTS`)."""
     forces, normals = snap.forces, snap.normals
     scale = max(interval.force_scale, float(np.abs(forces).max()) if len(forces) else 0.0)
-    tolerance = FRAME_FORCE_TOLERANCE * scale
+    bounds = SOLID_INVARIANTS
+    tolerance, cone = bounds.force * scale, bounds.cone * scale
     f_n = np.einsum("ij,ij->i", forces, normals)
     tangential = forces - f_n[:, None] * normals
     size = np.linalg.norm(tangential, axis=1)
@@ -27,9 +28,9 @@ def check_frame(problem: SolidProblem, state: SolidState, interval: _Interval, s
     checks = {
         "tension": f_n < -tolerance,
         "cone": (dofs == 0) & (size > mu * f_n + tolerance),
-        "off_cone": (dofs == 1) & (np.linalg.norm(tangential + (mu * f_n)[:, None] * snap.directions, axis=1) > tolerance),
-        "slip_direction": (dofs == 1) & (snap.slip_rates * interval.length < -RATE_TOLERANCE),
-        "frictionless": (dofs == 2) & (size > tolerance),
+        "off_cone": (dofs == 1) & (np.linalg.norm(tangential + (mu * f_n)[:, None] * snap.directions, axis=1) > cone),
+        "slip_direction": (dofs == 1) & (snap.slip_rates * interval.length < -bounds.slip),
+        "frictionless": (dofs == 2) & (size > cone),
     }
     for invariant, broken in checks.items():
         if np.any(broken):
@@ -37,7 +38,7 @@ def check_frame(problem: SolidProblem, state: SolidState, interval: _Interval, s
     free, points = _candidate_points(interval, snap)
     centers = interval.centers(snap.rho)
     for k, body in enumerate(problem.bodies):
-        inside = body.shape.gap(points - centers[k]) < -FRAME_GAP_TOLERANCE * interval.size
+        inside = body.shape.gap(points - centers[k]) < -bounds.penetration * interval.size
         if np.any(inside):
             _invariant_error(problem, "penetration", free[inside], np.full(int(inside.sum()), k), state.parameter)
     rest = problem.rest - problem.rest.mean(axis=0)
@@ -46,8 +47,8 @@ def check_frame(problem: SolidProblem, state: SolidState, interval: _Interval, s
     net_moment = np.cross(rest[state.nodes], forces).sum(axis=0) + np.cross(rest, load).sum(axis=0)
     magnitude = np.abs(forces).sum() + np.abs(problem.load).sum()
     if (
-        np.abs(net_force).max() > FRAME_EQUILIBRIUM_TOLERANCE * magnitude
-        or np.abs(net_moment).max() > FRAME_EQUILIBRIUM_TOLERANCE * magnitude * interval.size
+        np.abs(net_force).max() > bounds.equilibrium * magnitude
+        or np.abs(net_moment).max() > bounds.equilibrium * magnitude * interval.size
     ):
         raise ContactInvariantError(
             f"frame at parameter {state.parameter:.12g} out of equilibrium: net force {net_force.tolist()} N, "
@@ -69,7 +70,7 @@ def _invariant_error(problem: SolidProblem, invariant: str, nodes: np.ndarray, b
 
 def _check_progress(events: list[ContactEvent], new: int, tie: float) -> None:
     """Raise NonConvergenceError when the events from index `new` on repeat, at the parameter of the
-    events before them (within `tie`), a transition made there more than MAX_REPEATS times: a stick
+    events before them (within `tie`), a transition made there more than TOLERANCES.max_repeats times: a stick
     ↔ slip cycle across intervals of zero length (the rate problem says slide, every step says the
     slip reverses: a slider that softens as it slides, with no quasi-static continuation)."""
     if not events[new:]:
@@ -80,13 +81,13 @@ def _check_progress(events: list[ContactEvent], new: int, tie: float) -> None:
         if abs(event.parameter - rho) > tie:
             break
         at_instant.append(event)
-    if len(at_instant) <= MAX_REPEATS:
+    if len(at_instant) <= TOLERANCES.max_repeats:
         return
     counts: dict[tuple[str, int], int] = {}
     for event in at_instant:
         counts[(event.type, event.node)] = counts.get((event.type, event.node), 0) + 1
     (kind, node), repeats = max(counts.items(), key=lambda item: item[1])
-    if repeats > MAX_REPEATS:
+    if repeats > TOLERANCES.max_repeats:
         raise NonConvergenceError(
             f"event {kind} at node {node} repeats {repeats} times at parameter {rho:.12g}: stick and slip "
             "alternate without progress (no quasi-static continuation)",
@@ -129,4 +130,4 @@ def _unwatched(interval: _Interval, snap: _Snapshot, watch: np.ndarray, margin: 
     free, points = _candidate_points(interval, snap)
     outside = ~np.isin(free, watch)
     gaps = _nearest_gaps(interval.problem, free[outside], points[outside], interval.centers(snap.rho))
-    return free[outside][gaps <= -1e-9 * interval.size], free[outside][gaps < margin]
+    return free[outside][gaps <= -TOLERANCES.at_limit * interval.size], free[outside][gaps < margin]

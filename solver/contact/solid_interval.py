@@ -12,7 +12,7 @@ from solver.contact.engine import EventType, NonConvergenceError
 from solver.contact.fields import DeferredField
 from solver.contact.slip import _cone_exit, _slip_layout, _solve_slip_system
 from solver.contact.solid_state import SolidProblem, SolidState
-from solver.contact.tolerances import APEX_FRACTION, APEX_STEP, MAX_SLIP_STEP, SLIP_ACCEPT, SLIP_TOLERANCE
+from solver.contact.tolerances import TOLERANCES
 
 log = logging.getLogger(__name__)
 
@@ -225,7 +225,7 @@ class _Interval:
         for source in (self.base_force_rates, forces):
             tangential = source - np.einsum("ij,ij->i", source, normals)[:, None] * normals
             size = np.linalg.norm(tangential, axis=1)
-            use = size > 1e-12 * self.force_scale
+            use = size > TOLERANCES.direction * self.force_scale
             directions[use] = -tangential[use] / size[use, None]
         return directions
 
@@ -261,7 +261,7 @@ class _Interval:
             values, residual, jacobian = first
             for _ in range(50):
                 size = np.max(np.abs(residual))
-                if size <= SLIP_TOLERANCE:
+                if size <= TOLERANCES.slip_residual:
                     return (*self._split(x), values)
                 if size < best[0]:
                     best = (size, x, values)
@@ -269,7 +269,7 @@ class _Interval:
                     step = _solve_slip_system(self.layout, jacobian, -residual)
                 except np.linalg.LinAlgError:
                     break
-                if not (np.all(np.isfinite(step)) and np.max(np.abs(step)) <= MAX_SLIP_STEP):
+                if not (np.all(np.isfinite(step)) and np.max(np.abs(step)) <= TOLERANCES.max_slip_step):
                     break
                 shrink = 1.0
                 while True:
@@ -279,11 +279,11 @@ class _Interval:
                         break
                     shrink *= 0.5
                 x, values, residual, jacobian = trial, trial_values, trial_residual, trial_jacobian
-                if not (np.all(np.isfinite(residual)) and np.linalg.norm(residual) <= 1e3 * max(initial, SLIP_TOLERANCE)):
+                if not (np.all(np.isfinite(residual)) and np.linalg.norm(residual) <= 1e3 * max(initial, TOLERANCES.slip_residual)):
                     break
                 if np.max(np.abs(shrink * step)) < 1e-15:
                     break
-        if best[0] <= SLIP_ACCEPT:
+        if best[0] <= TOLERANCES.slip_accept:
             return (*self._split(best[1]), best[2])
         node = int(self.state.nodes[self._row_node(int(np.argmax(np.abs(residual))))])
         raise NonConvergenceError(f"slip equations did not converge at parameter {rho:.12g} (node {node})", node=node, event="slide")
@@ -318,7 +318,7 @@ class _Interval:
         if velocities is not None:
             tangential = self.state.forces - np.einsum("ij,ij->i", self.state.forces, self.stick_normals)[:, None] * self.stick_normals
             speed = np.linalg.norm(velocities, axis=1)
-            use = (np.linalg.norm(tangential, axis=1) <= 1e-12 * self.force_scale) & (speed > 1e-9)
+            use = (np.linalg.norm(tangential, axis=1) <= TOLERANCES.direction * self.force_scale) & (speed > TOLERANCES.at_limit)
             directions[use] = velocities[use] / speed[use, None]
         return directions
 
@@ -344,12 +344,12 @@ class _Interval:
         return jacobian, rates
 
     def _apex_rows(self, snap: _Snapshot) -> np.ndarray:
-        """(f,) which frictional sliders are at the cone's apex, μ f_n ≤ APEX_FRACTION of the force
+        """(f,) which frictional sliders are at the cone's apex, μ f_n ≤ TOLERANCES.apex of the force
         scale (as a node that has just joined with no force): their slip direction is not
         determined by their force."""
         rows = self.frictional
         f_n = np.einsum("ij,ij->i", snap.forces[rows], snap.normals[rows])
-        return self.mu[rows] * f_n <= APEX_FRACTION * self.force_scale
+        return self.mu[rows] * f_n <= TOLERANCES.apex * self.force_scale
 
     def snapshot(self, rho: float, base: _Snapshot | None = None) -> _Snapshot:
         """The configuration at ρ, its sliders stepped from `base` (a snapshot at ρ_b ≤ ρ; None: the interval's start)."""
@@ -382,7 +382,7 @@ class _Interval:
                 # the implicit solution) from the rates with the direction held, unless that step
                 # does not solve or ends on the branch where an apex slider's friction would drive
                 # its slip (γ < 0): then the rates with the direction held.
-                h = APEX_STEP * self.length
+                h = TOLERANCES.apex_step * self.length
                 try:
                     stepped = self.solve_sliding(rho + h, replace(snap, coordinate_rates=coordinate_rates, slip_rates=slip_rates))
                 except NonConvergenceError:

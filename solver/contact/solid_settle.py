@@ -5,17 +5,31 @@ from __future__ import annotations
 import logging
 from dataclasses import replace
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from solver.contact.configuration import _Configurations
-from solver.contact.engine import EVENT_ORDER, NonConvergenceError
+from solver.contact.engine import ContactEvent, EVENT_ORDER, NonConvergenceError, Phase
 from solver.contact.modes import _friction_modes
 from solver.contact.solid_interval import _Interval, _Snapshot, _state_at
-from solver.contact.solid_state import ContactEvent, SolidProblem, SolidState, _Underconstrained
-from solver.contact.tolerances import ARM_LEVEL, IMPLICIT_STEP, MAX_REPEATS, PREFETCH_NODES, RATE_TOLERANCE
+from solver.contact.solid_state import SolidProblem, SolidState, _Underconstrained
+from solver.contact.tolerances import SOLID_INVARIANTS, TOLERANCES
 from solver.reduced import ContactReduction
 
 log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class SolidRun:
+    """What every interval of one `advance_solid` call shares: the problem, its configuration cache,
+    the bodies' velocities (b, 3) in metres per unit ρ, the load factor's rate per unit ρ, the phase."""
+
+    problem: SolidProblem
+    configurations: _Configurations
+    velocities: np.ndarray
+    load_rate: float
+    phase: Phase
 
 
 def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: _Snapshot, hit) -> SolidState:
@@ -83,7 +97,7 @@ def _prefetch_columns(interval: _Interval, snap: _Snapshot, joining: list[int]) 
     dofs = (3 * nodes[:, None] + np.arange(3)).ravel()
     new = dofs[~red.is_cached(dofs)]
     if len(new):
-        red.cache_columns(new[: 3 * (len(joining) + PREFETCH_NODES)])
+        red.cache_columns(new[: 3 * (len(joining) + TOLERANCES.prefetch_nodes)])
 
 
 def _recompute(problem: SolidProblem, force_scale: float, state: SolidState) -> SolidState:
@@ -93,11 +107,11 @@ def _recompute(problem: SolidProblem, force_scale: float, state: SolidState) -> 
     except _Underconstrained:
         return state
     load_scale = np.abs(interval.load_forces).max() * state.load_factor
-    interval.force_scale = max(force_scale, load_scale, 1e-300)
+    interval.force_scale = max(force_scale, load_scale, TOLERANCES.scale_floor)
     return _state_at(interval, interval.snapshot(state.parameter))
 
 
-def _settle(problem, configurations, state, watch, velocities, load_rate, length, released=frozenset(), max_rounds: int | None = None):
+def _settle(run: SolidRun, state: SolidState, watch: np.ndarray, released: frozenset = frozenset(), max_rounds: int | None = None):
     """Cascade the zero-length transitions a new configuration needs at once.
 
     released: nodes the events that led here released. Returns (settled state with forces and
@@ -108,7 +122,7 @@ def _settle(problem, configurations, state, watch, velocities, load_rate, length
     rounds = max_rounds or 4 * (len(state.nodes) + 5)
     seen: dict[tuple[str, int], int] = {}
     for _ in range(rounds):
-        interval = _make_interval(problem, configurations, state, watch, velocities, load_rate, length)
+        interval = _make_interval(run, state, watch)
         snap = interval.snapshot(state.parameter)
         hit = _immediate(interval, snap, released | {node for kind, node in seen if kind == "B"})
         if not hit:
@@ -118,30 +132,30 @@ def _settle(problem, configurations, state, watch, velocities, load_rate, length
         for kind, node, body in hit:
             key = (kind, node)
             seen[key] = seen.get(key, 0) + 1
-            if seen[key] > MAX_REPEATS:
+            if seen[key] > TOLERANCES.max_repeats:
                 raise NonConvergenceError(
                     f"event {kind} at node {node} repeats without progress at parameter {state.parameter:.12g}",
                     node=node,
                     event=kind,
                 )
-            events.append(ContactEvent(kind, problem.bodies[body].name, node, state.parameter))
+            events.append(ContactEvent(kind, run.problem.bodies[body].name, node, state.parameter))
         letting_go = [node for kind, node, _ in hit if kind == "B"]
         if letting_go:
             watch = np.union1d(watch, letting_go)
-        state = _apply(problem, interval, _state_at(interval, snap), snap, hit)
+        state = _apply(run.problem, interval, _state_at(interval, snap), snap, hit)
     raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
 
 
-def _step_through(problem, configurations, state, watch, velocities, load_rate, length, max_step, error):
+def _step_through(run: SolidRun, state: SolidState, watch: np.ndarray, max_step: float, error: NonConvergenceError):
     """One backward-Euler step past an instant where the rate problem has no continuation (a fold of
     the sliding path, where a slider softens as it slides: stick and slip alternate, or the slip
     equations have no solution at zero length; `error` says which). Returns the state at ρ + h and
     the stick/slip transitions made at ρ for the step (`_implicit_step`); raises `error` if no
     step up to `max_step` (at most to the end of the phase) solves."""
-    h = min(IMPLICIT_STEP * length, max_step)
+    h = min(TOLERANCES.implicit_step * run.phase.length, max_step)
     while h > 0:
         try:
-            stepped, events = _implicit_step(problem, configurations, state, watch, velocities, load_rate, length, h)
+            stepped, events = _implicit_step(run, state, watch, h)
         except NonConvergenceError:
             if h >= max_step:
                 break
@@ -152,29 +166,29 @@ def _step_through(problem, configurations, state, watch, velocities, load_rate, 
     raise error
 
 
-def _implicit_step(problem, configurations, state, watch, velocities, load_rate, length, h):
+def _implicit_step(run: SolidRun, state: SolidState, watch: np.ndarray, h: float):
     """The step from `state` (at ρ) to ρ + h with its stick/slip modes found by an active set on the
     step's end: a sticking node whose force ends outside its cone slides for the step, a slider
     whose step runs against its friction (γ < 0) sticks, until the modes repeat or hold."""
     current, events, seen = state, [], set()
     rho = state.parameter + h
     while True:
-        interval = _make_interval(problem, configurations, current, watch, velocities, load_rate, length)
+        interval = _make_interval(run, current, watch)
         _, slips, _, (_, normals, _, _, forces) = interval.solve_sliding(rho, None)
         f_n = np.einsum("ij,ij->i", forces, normals)
         size = np.linalg.norm(forces - f_n[:, None] * normals, axis=1)
         dofs = current.slip_dofs
-        slide = (dofs == 0) & (interval.mu > 0) & (size > interval.mu * f_n + ARM_LEVEL * interval.force_scale)
-        stick = (dofs == 1) & (slips < -ARM_LEVEL)
+        slide = (dofs == 0) & (interval.mu > 0) & (size > interval.mu * f_n + TOLERANCES.arm_level * interval.force_scale)
+        stick = (dofs == 1) & (slips < -TOLERANCES.arm_level)
         hit = [("C", int(current.nodes[t]), int(current.body[t])) for t in np.flatnonzero(slide)]
         hit += [("D", int(current.nodes[t]), int(current.body[t])) for t in np.flatnonzero(stick)]
         if not hit:
             return _state_at(interval, interval.snapshot(rho)), events
         seen.add(dofs.tobytes())
-        current = _apply(problem, interval, current, None, hit)
+        current = _apply(run.problem, interval, current, None, hit)
         if current.slip_dofs.tobytes() in seen:
             raise NonConvergenceError(f"the stick/slip modes of an implicit step from parameter {state.parameter:.12g} cycle")
-        events.extend(ContactEvent(kind, problem.bodies[body].name, node, state.parameter) for kind, node, body in hit)
+        events.extend(ContactEvent(kind, run.problem.bodies[body].name, node, state.parameter) for kind, node, body in hit)
 
 
 def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = frozenset()):
@@ -185,38 +199,39 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
     C) come first. Only then, if a sticking node on its cone would leave it or a slip would
     reverse, the stick/slip modes of every node on its cone are chosen together
     (`_friction_modes`): flipping them one at a time can cycle. A rate counts as moving the wrong
-    way only beyond RATE_TOLERANCE (its change over the phase against its scale): a rate that is
+    way only beyond TOLERANCES.rate (its change over the phase against its scale): a rate that is
     zero but for round-off (as every slip rate while the solid is carried rigidly) decides nothing.
     """
     scale = interval.force_scale
-    force_rate_tolerance = RATE_TOLERANCE * scale / interval.length
-    gap_rate_tolerance = RATE_TOLERANCE * interval.size / interval.length
+    at_limit = TOLERANCES.at_limit * scale
+    force_rate_tolerance = TOLERANCES.rate * scale / interval.length
+    gap_rate_tolerance = TOLERANCES.rate * interval.size / interval.length
     nodes, bodies = interval.state.nodes, interval.state.body
     f_n = np.einsum("ij,ij->i", snap.forces, snap.normals)
     df_n = np.einsum("ij,ij->i", snap.force_rates, snap.normals)
-    release = (f_n <= 1e-9 * scale) & ((df_n < -force_rate_tolerance) | (f_n < -1e-9 * scale))
+    release = (f_n <= at_limit) & ((df_n < -force_rate_tolerance) | (f_n < -at_limit))
     tangential = snap.forces - f_n[:, None] * snap.normals
     tangential_rate = snap.force_rates - df_n[:, None] * snap.normals
     size = np.linalg.norm(tangential, axis=1)
     g = interval.mu * f_n - size
-    along = np.einsum("ij,ij->i", tangential, tangential_rate) / np.maximum(size, 1e-300)
-    dg = interval.mu * df_n - np.where(size > 1e-12 * scale, along, np.linalg.norm(tangential_rate, axis=1))
+    along = np.einsum("ij,ij->i", tangential, tangential_rate) / np.maximum(size, TOLERANCES.scale_floor)
+    dg = interval.mu * df_n - np.where(size > TOLERANCES.direction * scale, along, np.linalg.norm(tangential_rate, axis=1))
     # A sticking node at the cone's apex (f = 0) whose force would leave the cone sideways, or that
     # was released earlier in this cascade and came back, slides before it is released: held in
     # all three directions it may pull, sliding it may not (neither free nor sticking is consistent).
     returned = np.isin(nodes, list(released)) & (interval.mu > 0)
-    apex = release & (interval.state.slip_dofs == 0) & (np.abs(f_n) <= 1e-9 * scale)
-    apex_slip = apex & (((size <= 1e-9 * scale) & (dg < -force_rate_tolerance)) | returned)
+    apex = release & (interval.state.slip_dofs == 0) & (np.abs(f_n) <= at_limit)
+    apex_slip = apex & (((size <= at_limit) & (dg < -force_rate_tolerance)) | returned)
     # A slider at the apex that came back the same way keeps sliding (with its force at the apex):
     # released it penetrates, sticking it leaves its cone, and releasing it again would cycle.
-    grazing = release & returned & (interval.state.slip_dofs == 1) & (np.abs(f_n) <= 1e-9 * scale)
+    grazing = release & returned & (interval.state.slip_dofs == 1) & (np.abs(f_n) <= at_limit)
     release &= ~(apex_slip | grazing)
     sticking = ~release & (interval.state.slip_dofs == 0)
-    outside = sticking & (g < -1e-9 * scale)
-    on_cone = sticking & ~outside & (g <= 1e-9 * scale)
+    outside = sticking & (g < -at_limit)
+    on_cone = sticking & ~outside & (g <= at_limit)
     hit = [("B", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(release)]
     hit.extend(("C", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(outside))
-    reversing = snap.slip_rates[interval.frictional] * interval.length < -RATE_TOLERANCE
+    reversing = snap.slip_rates[interval.frictional] * interval.length < -TOLERANCES.rate
     if len(interval.free):
         points, rates = interval.free_points(snap)
         centers = interval.centers(snap.rho)
@@ -227,10 +242,10 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
             # Inside a body (moved there by a zero-length slip of the others) or reaching it. A node
             # just released sits where its last, tolerance-sized force left it: only a clear
             # penetration brings it back at once (held, it pulls; free, it may still close: the
-            # A event of the next interval takes it back once it is ARM_LEVEL inside).
+            # A event of the next interval takes it back once it is TOLERANCES.arm_level inside).
             just_released = np.isin(interval.free, list(released))
-            inside = gap < np.where(just_released, -1e-6, -1e-9) * interval.size
-            reaching = (gap <= 1e-9 * interval.size) & (gap_rate < -gap_rate_tolerance) & ~just_released
+            inside = gap < np.where(just_released, -SOLID_INVARIANTS.penetration, -TOLERANCES.at_limit) * interval.size
+            reaching = (gap <= TOLERANCES.at_limit * interval.size) & (gap_rate < -gap_rate_tolerance) & ~just_released
             touching = np.flatnonzero(inside | reaching)
             hit.extend(("A", int(interval.free[q]), k) for q in touching)
     if not hit and (np.any(on_cone & (dg < -force_rate_tolerance)) or np.any(reversing)):
@@ -238,19 +253,21 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
     return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))
 
 
-def _make_interval(problem, configurations: _Configurations, state, watch, velocities, load_rate, length) -> _Interval:
-    interval = _Interval(problem, state, velocities, load_rate, configurations.get(state.nodes, watch))
+def _make_interval(run: SolidRun, state: SolidState, watch: np.ndarray) -> _Interval:
+    """The interval from `state`, A events looked for among `watch`, with the run's scales."""
+    velocities, load_rate, length = run.velocities, run.load_rate, run.phase.length
+    interval = _Interval(run.problem, state, velocities, load_rate, run.configurations.get(state.nodes, watch))
     rate_scale = np.abs(interval.blocks.C).max() * np.abs(velocities).max() * length
     load_scale = np.abs(interval.load_forces).max() * max(abs(load_rate) * length, state.load_factor)
     current = np.abs(state.forces).max() if len(state.forces) else 0.0
-    interval.force_scale = max(current, rate_scale, load_scale, 1e-300)
+    interval.force_scale = max(current, rate_scale, load_scale, TOLERANCES.scale_floor)
     interval.length = length if length > 0 else 1.0
     return interval
 
 
-def _rewatch(problem, configurations, state, watch, missed, velocities, load_rate, length):
+def _rewatch(run: SolidRun, state: SolidState, watch: np.ndarray, missed: np.ndarray):
     """The interval from `state` again, watching the `missed` nodes too; (watch, interval, start snapshot)."""
     watch = np.union1d(watch, missed)
     log.debug("redoing the interval from parameter %.12g watching nodes %s", state.parameter, missed.tolist())
-    interval = _make_interval(problem, configurations, state, watch, velocities, load_rate, length)
+    interval = _make_interval(run, state, watch)
     return watch, interval, interval.snapshot(state.parameter)
