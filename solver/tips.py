@@ -10,8 +10,11 @@ All positions are relative to the tip centre, metres.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from solver.halfspace import HalfSpace
 
 
 @dataclass(frozen=True)
@@ -83,31 +86,19 @@ class CircularTip(RoundTip):
 
 
 @dataclass(frozen=True)
-class FlatTip:
-    """A rigid flat platen (a half-plane) through the tip centre; `normal` points into the object."""
+class FlatTip(HalfSpace):
+    """A rigid flat platen (a half-plane) through the tip centre; `normal` points into the object.
+
+    Its surface coordinate is the distance along the tangent t̂ (n̂ turned by +90°) from the centre.
+    """
 
     normal_vector: tuple[float, float]
-
-    def __post_init__(self) -> None:
-        vector = np.asarray(self.normal_vector, float)
-        if vector.shape != (2,) or not np.all(np.isfinite(vector)) or np.linalg.norm(vector) == 0:
-            raise ValueError(f"normal_vector must be a finite non-zero 2-vector, got {self.normal_vector}")
-        object.__setattr__(self, "normal_vector", tuple(vector / np.linalg.norm(vector)))
-
-    @property
-    def _n(self) -> np.ndarray:
-        return np.asarray(self.normal_vector)
+    dimension: ClassVar[int] = 2
 
     @property
     def _t(self) -> np.ndarray:
-        n = self._n
+        n = self.unit_normal
         return np.array([-n[1], n[0]])
-
-    def gap(self, relative: np.ndarray) -> np.ndarray:
-        return relative @ self._n
-
-    def gap_rate(self, relative: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        return rate @ self._n
 
     def coordinate(self, relative: np.ndarray) -> np.ndarray:
         return relative @ self._t
@@ -119,7 +110,7 @@ class FlatTip:
         return np.broadcast_to(self._t, np.shape(coordinate) + (2,)).copy()
 
     def normal(self, coordinate: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(self._n, np.shape(coordinate) + (2,)).copy()
+        return np.broadcast_to(self.unit_normal, np.shape(coordinate) + (2,)).copy()
 
     def tangent(self, coordinate: np.ndarray) -> np.ndarray:
         return np.broadcast_to(self._t, np.shape(coordinate) + (2,)).copy()
@@ -129,15 +120,6 @@ class FlatTip:
 
     def tangent_derivative(self, coordinate: np.ndarray) -> np.ndarray:
         return np.zeros(np.shape(coordinate) + (2,))
-
-    def project(self, relative: np.ndarray) -> np.ndarray:
-        return relative - (relative @ self._n) * self._n
-
-    def entry_parameter(self, start: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        """For points moving as start + rate·s (k, 2), the first s > 0 at which each crosses the platen."""
-        gap, gap_rate = start @ self._n, rate @ self._n
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where((gap > 0) & (gap_rate < 0), -gap / gap_rate, np.inf)
 
 
 TipShape = CircularTip | FlatTip

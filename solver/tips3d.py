@@ -18,8 +18,11 @@ surface as a function of two slip coordinates ξ = (ξ₁, ξ₂), metres along 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
+
+from solver.halfspace import HalfSpace
 
 from solver.tips import RoundTip
 
@@ -55,41 +58,17 @@ class HemisphericalTip(RoundTip):
 
 
 @dataclass(frozen=True)
-class Platen:
+class Platen(HalfSpace):
     """A rigid plane through the body's reference point; `normal_vector` points from it into the object.
 
     The table is the platen with normal +z (`TablePlane`); a plate pressing from above has −z.
     """
 
     normal_vector: tuple[float, float, float]
-
-    def __post_init__(self) -> None:
-        vector = np.asarray(self.normal_vector, dtype=float)
-        if vector.shape != (3,) or not np.all(np.isfinite(vector)) or np.linalg.norm(vector) == 0:
-            raise ValueError(f"normal_vector must be a finite non-zero 3-vector, got {self.normal_vector}")
-        object.__setattr__(self, "normal_vector", tuple(float(v) for v in vector / np.linalg.norm(vector)))
-
-    @property
-    def unit_normal(self) -> np.ndarray:
-        return np.array(self.normal_vector)
-
-    def gap(self, relative: np.ndarray) -> np.ndarray:
-        return relative @ self.unit_normal
-
-    def gap_rate(self, relative: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        return rate @ self.unit_normal
+    dimension: ClassVar[int] = 3
 
     def normal(self, relative: np.ndarray) -> np.ndarray:
         return np.broadcast_to(self.unit_normal, np.shape(relative)).copy()
-
-    def project(self, relative: np.ndarray) -> np.ndarray:
-        return relative - (relative @ self.unit_normal) * self.unit_normal
-
-    def entry_parameter(self, start: np.ndarray, rate: np.ndarray) -> np.ndarray:
-        """For points moving as start + rate·s (k, 3), the first s > 0 at which each reaches the plane."""
-        gap, gap_rate = start @ self.unit_normal, rate @ self.unit_normal
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where((gap > 0) & (gap_rate < 0), -gap / gap_rate, np.inf)
 
     def tangent_basis(self, relative: np.ndarray) -> np.ndarray:
         """(k, 2, 3) two orthonormal in-plane unit vectors (x̂ and ŷ for a horizontal plane) for points (k, 3)."""

@@ -261,13 +261,4 @@ class _SolidModel:
         """Nothing: the model checks each frame where it has the frame's interval and snapshot."""
 
     def finish(self, frames: Sequence[SolidState]) -> None:
-        _evaluate_states(frames)
-
-
-def _evaluate_states(states: Sequence[SolidState], batch: int = 64) -> None:
-    """Evaluate the deferred fields of `states` in blocks of `batch` (bounded temporary memory)."""
-    pending = [s for s in dict.fromkeys(states) if isinstance(s.displacement_field, DeferredField)]
-    for start in range(0, len(pending), batch):
-        group = pending[start : start + batch]
-        for state, array in zip(group, evaluate_fields([s.displacement_field for s in group])):
-            object.__setattr__(state, "displacement_field", array)
+        evaluate_fields([s.displacement_field for s in frames if isinstance(s.displacement_field, DeferredField)])

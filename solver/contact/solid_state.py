@@ -69,10 +69,7 @@ class SolidState:
     def displacements(self) -> np.ndarray:
         """(n, 3) nodal displacement field, metres."""
         field = self.displacement_field
-        if isinstance(field, DeferredField):
-            field = field.evaluate()
-            object.__setattr__(self, "displacement_field", field)
-        return field
+        return field.evaluate() if isinstance(field, DeferredField) else field
 
     @property
     def sliding(self) -> np.ndarray:
