@@ -52,7 +52,7 @@ def squeeze_velocities(scenario: Scenario, red: ContactReduction, i: int, j: int
 
 def check_tip_fits(problem: ContactProblem, positions: np.ndarray, finger: int, node: int, center: np.ndarray) -> None:
     """Refuse (ScenarioError naming `fingers.<name>`) a tip centred at `center` to touch `node` that
-    overlaps the object, whose nodes are at `positions` (n, 2): see `solver.events.initial_state`
+    overlaps the object, whose nodes are at `positions` (n, 2): see `solver.contact.planar.initial_state`
     for why an overlap is refused rather than resolved."""
     model = problem.bodies[finger]
     inside, depths = nodes_inside_tip(problem, positions, center, model.shape, np.array([node]))
@@ -109,7 +109,7 @@ def run_frictional(
     scenario: Scenario, mesh: Mesh2D, red: ContactReduction, nodes: dict[str, int], progress: Progress | None = None
 ) -> FrictionalRun:
     """The engine runs of `solve_frictional`. Every frame satisfies the engine's invariants
-    (`solver.events.check_invariants`); a tip that overlaps the object where it is placed is refused
+    (`solver.contact.planar.check_invariants`); a tip that overlaps the object where it is placed is refused
     with a ScenarioError naming `fingers.<name>`, and a broken invariant or a stalled engine with one
     starting `solver:`."""
     fingers = scenario.fingers

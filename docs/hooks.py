@@ -57,7 +57,7 @@ HELP_COLUMNS = "80"  # argparse wraps at COLUMNS − 2: the width of a code bloc
 
 @dataclass(frozen=True)
 class Module:
-    name: str  # dotted, e.g. solver.events3d
+    name: str  # dotted, e.g. solver.contact.solid
     path: Path
     summary: str  # first line of the module docstring
 

@@ -8,7 +8,7 @@
   when the normal and tangential problems uncouple, i.e. Dundurs' β = 0; a rigid body on an
   elastic one has β = (1 − 2ν)/(2(1 − ν)) (0.091 at ν = 0.45).
 
-Two set-ups, both driven by `solver.events3d.advance_solid` (the product's engine):
+Two set-ups, both driven by `solver.contact.solid.advance_solid` (the product's engine):
 
 `hemisphere_on_plane`: an elastic hemisphere (the lower half of a sphere of radius R, refined at
 its pole) between a frictionless rigid table (the Hertz contact) and a rigid platen bonded to its

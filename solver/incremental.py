@@ -1,6 +1,6 @@
 """Brute-force reference for the event engine: small fixed increments with an active-set check.
 
-The slow, literal alternative to `solver.events.advance`: the fingers move by fixed increments;
+The slow, literal alternative to `solver.contact.planar.advance`: the fingers move by fixed increments;
 after each one, contact modes are corrected until no constraint is violated — a penetrating
 free node is added (sticking, projected onto the tip), a pulling node released, a stuck node whose
 force left the friction cone set sliding, a slide that reversed stuck. Events are never located,

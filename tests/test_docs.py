@@ -83,7 +83,7 @@ def public_modules() -> list[str]:
 
 def test_every_public_module_has_a_rendered_api_page_in_the_navigation(site):
     modules = public_modules()
-    assert {"solver.reduced", "solver.events", "solver.pickup", "app.cli", "app.server.main"} <= set(modules)
+    assert {"solver.reduced", "solver.contact.planar", "solver.pickup", "app.cli", "app.server.main"} <= set(modules)
     navigation = (site / "index.html").read_text(encoding="utf-8")
     for name in modules:
         page = site / "reference" / "python" / f"{name}.html"

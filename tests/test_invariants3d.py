@@ -1,4 +1,4 @@
-"""The 3D engine checks every frame before recording it (`solver.events3d.check_frame`), and the
+"""The 3D engine checks every frame before recording it (`solver.contact.solid.check_frame`), and the
 lift decision holds under refinement (issue 13).
 
 The checker is shown to pass the engine's frames and to refuse hand-broken copies of them, one

@@ -1,7 +1,7 @@
 """Linear complementarity problems: find z ≥ 0 with w = M z + q ≥ 0 and zᵀw = 0.
 
 Used by the 3D event engine to choose consistent stick/slip modes for the rate problem at an
-instant where several contact nodes are on their friction cones at once (`solver.events3d`):
+instant where several contact nodes are on their friction cones at once (`solver.contact.solid`):
 z are slip rates, w the rates of the cone functions of the nodes that stick.
 """
 

@@ -18,7 +18,7 @@ Events closer than `tie_fraction`·length are processed together in a fixed orde
 node); transitions that are inconsistent as soon as they are made (a new contact that would pull,
 a stuck node whose force leaves the cone at once, a slip that would reverse) cascade at the same ρ.
 
-Invariants, enforced (`check_invariants`, tolerances `INVARIANT_TOLERANCES`): every frame is checked
+Invariants, enforced (`check_invariants`, tolerances `PLANAR_INVARIANTS`): every frame is checked
 before it is recorded — normal forces compressive, sticking forces inside their cones, sliding ones
 on them and opposing a slip that goes the recorded way, no free boundary node inside a tip, the
 contact forces in equilibrium (the 2D free body: Σf = 0 and Σ x×f = 0) — and a violation raises

@@ -1,6 +1,6 @@
 """Event-driven quasi-static frictional contact of a solid under gravity (thesis §5.4.1–5.4.2).
 
-The 3D counterpart of `solver.events` (same structure: intervals of fixed contact configuration,
+The 3D counterpart of `solver.contact.planar` (same structure: intervals of fixed contact configuration,
 events located exactly, zero-length cascades settled at once). Rigid bodies — hemispherical
 fingertips and the table plane (`solver.tips3d`) — translate with velocities per unit parameter
 ρ, and the gravity load L may be ramped with it (load factor λ(ρ) = λ₀ + λ′(ρ − ρ₀)), which is how
@@ -33,7 +33,7 @@ Ties closer than `tie_fraction`·length are processed together in the order (typ
 node). A new configuration is settled at once (zero-length cascades): contact changes (B, A)
 first, then, when nodes on their friction cones are involved, their stick/slip modes are chosen
 together as the solution of the rate problem's linear complementarity problem (Lemke's method,
-`solver.complementarity`) instead of flipping them one at a time, which can cycle. A contact set
+`solver.contact.modes`) instead of flipping them one at a time, which can cycle. A contact set
 that no longer fixes the rigid motions (fewer than three non-collinear nodes, Theorem 5.3.1) ends
 the run with `stopped` = "underconstrained ...".
 
