@@ -1,7 +1,7 @@
 """Finite-difference checks of the analytic derivatives the 3D engine uses (issue 13).
 
 On configurations of the §5.5 pickup with frictional sliders on both fingertips and the table:
-the Jacobian of the slip equations (`_Interval.slip_system`, the Newton matrix) and their
+the Jacobian of the slip equations (`solver.contact.slip.slip_system`, the Newton matrix) and their
 parameter derivative, the rates of a snapshot (the linearised rate problem) against a short
 implicit step, the event functions' rates (B, C on contacts, A on free nodes) along the path,
 and the shapes' gap rates and slide derivatives.
@@ -10,7 +10,7 @@ and the shapes' gap rates and slide derivatives.
 import numpy as np
 import pytest
 
-from solver.contact.slip import _solve_slip_system
+from solver.contact.slip import _solve_slip_system, slip_system
 from solver.contact.solid_interval import _Interval
 from solver.mesh3d import sphere_mesh
 from solver.pickup import PickupParameters, grasp_problem, pick_up, resting_solid
@@ -58,9 +58,9 @@ def test_the_slip_jacobian_is_the_derivative_of_the_slip_equations(sliding_inter
         rho = snap.rho + 1e-4
 
         def residual(vector, at=rho):
-            return interval.slip_system(at, *interval._split(vector), base)[1]
+            return slip_system(interval, at, *interval._split(vector), base)[1]
 
-        _, _, jacobian, rate = interval.slip_system(rho, *interval._split(x), base)
+        _, _, jacobian, rate = slip_system(interval, rho, *interval._split(x), base)
         h = 1e-7
         numeric = np.column_stack([(residual(x + h * e) - residual(x - h * e)) / (2 * h) for e in np.eye(len(x))])
         assert np.abs(numeric - jacobian).max() <= 1e-6 * max(1.0, np.abs(jacobian).max())
@@ -75,7 +75,7 @@ def test_the_condensed_newton_solve_is_the_full_solve(sliding_intervals):
     for interval, snap in sliding_intervals[:4]:
         base = snap.positions - interval.centers(snap.rho)[interval.state.body]
         x = interval._unknowns(snap.coordinates, np.full(interval.m, 1e-4), snap.directions)
-        _, residual, jacobian, _ = interval.slip_system(snap.rho + 1e-4, *interval._split(x), base)
+        _, residual, jacobian, _ = slip_system(interval, snap.rho + 1e-4, *interval._split(x), base)
         layout = interval.layout
         for rows, cols in zip(layout.local_rows, layout.local_cols):
             outside = np.delete(jacobian[rows], cols, axis=1)

@@ -1,16 +1,21 @@
-"""The condensed slip system of the solid engine's sliders and the friction cone's exit parameter."""
+"""The solid engine's slip system: the sliders' equations and their Jacobian, the condensed solve, the friction cone's exit."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
 from solver.contact.tolerances import TOLERANCES
+
+if TYPE_CHECKING:
+    from solver.contact.solid_interval import _Interval
 
 
 @dataclass(frozen=True)
 class _SlipLayout:
-    """Where the equations and unknowns of `_Interval.slip_system` sit, for `_solve_slip_system`.
+    """Where the equations and unknowns of `slip_system` sit, for `_solve_slip_system`.
 
     local_rows: (f, 4) a frictional slider's own equations (its two slip rows, ŝ·n̂ and |ŝ|), which
     involve only its own unknowns, local_cols: (f, 6) (its ξ, γ and ŝ); global_rows: the friction
@@ -83,3 +88,87 @@ def _cone_exit(mu: float, f_n: float, df_n: float, f_t: np.ndarray, df_t: np.nda
         candidates = [q / a, c / q] if q != 0 else [-b / (2 * a)]
     valid = [s for s in candidates if s > 0 and f_n + s * df_n > 0]
     return min(valid) if valid else None
+
+
+def slip_system(interval: _Interval, rho: float, coordinates: np.ndarray, slips: np.ndarray, directions: np.ndarray, base: np.ndarray):
+    """The slip equations of a step from body-relative positions `base` (m, 3) to ρ: the geometry
+    and forces at the unknowns x = (ξ of the p sliders, two each; then the slip γ and the unit
+    slip direction ŝ (3) of the f frictional ones), the residual R, ∂R/∂x and ∂R/∂ρ (per force
+    scale or per solid size).
+
+    A frictionless slider: f·∂q/∂ξ = 0 (two rows). A frictional slider, the circular cone with
+    the slip direction an unknown (the thesis' 5.11/5.13 with ŝ free): its friction opposes its
+    slip with the full cone value, f⊥ + μ f_n ŝ = 0, and its step (body-relative, projected on
+    the tangent plane P = I − n̂n̂ᵀ at its new position) runs along ŝ, PΔq/size − γŝ = 0 (two
+    rows each, in the tangents B of its slip basis, which are independent on the tangent plane),
+    with ŝ·n̂ = 0 and |ŝ| = 1: so |f⊥| = μ f_n and f⊥ = −μ f_n PΔq/|PΔq| (backward Euler of the
+    slip rule, a return mapping; γ ≥ 0 is the slip over the size). Unlike |f⊥| = μ f_n alone
+    these equations stay solvable through f = 0, where a slider's contact breaks (event B).
+    """
+    S, F, L = interval.slide, interval.force_scale, interval.size
+    p = len(S)
+    positions, normals, T, dN = interval.geometry(rho, coordinates)
+    forces = interval.forces(positions, interval.load_factor(rho))
+    values = (positions, normals, T, dN, forces)
+    f, n, T, dN = forces[S], normals[S], T[S], dN[S]
+    f_rate = interval.base_force_rates[S]
+    # ∂f_t/∂ξ_(s,c) = C_ts ∂q_s/∂ξ_c: (p, 3, p, 2), by one batched product over s
+    dF = np.matmul(interval.slide_stiffness, np.transpose(T, (0, 2, 1))).reshape(p, p, 3, 2).transpose(1, 2, 0, 3)
+    fr = interval.frictional_rows
+    q = len(fr)
+    size = 2 * p + 4 * q
+    R = np.zeros(size)
+    J = np.zeros((size, size))
+    rate = np.zeros(size)
+    xi = np.arange(2 * p).reshape(p, 2)  # columns of ξ
+    # frictionless: f·∂q/∂ξ; its own term f·∂²q/∂ξ² = −(f·n̂)(∂q/∂ξ·∂n̂/∂ξ) once f is normal (zero on a plane)
+    fl = np.flatnonzero(interval.state.slip_dofs[S] == 2)
+    if len(fl):
+        rows = xi[fl].ravel()
+        R[rows] = np.einsum("tai,ti->ta", T[fl], f[fl]).ravel() / F
+        J[rows, : 2 * p] = np.einsum("tai,tisc->tasc", T[fl], dF[fl]).reshape(2 * len(fl), 2 * p) / F
+        own = -np.einsum("ti,ti->t", f[fl], n[fl])[:, None, None] * np.einsum("tai,tci->tac", T[fl], dN[fl]) / F
+        J[xi[fl][:, :, None], xi[fl][:, None, :]] += own
+        rate[rows] = np.einsum("tai,ti->ta", T[fl], f_rate[fl]).ravel() / F
+    if q:
+        k = np.arange(q)
+        t_rows = S[fr]
+        f, n, T, dN, dF_t, f_rate = f[fr], n[fr], T[fr], dN[fr], dF[fr], f_rate[fr]
+        B = interval.state.slip_basis[t_rows]
+        gamma, s = slips[t_rows], directions[t_rows]
+        mu = interval.mu[t_rows]
+        T_c = np.transpose(T, (0, 2, 1))  # (q, 3, 2) ∂q/∂ξ_c
+        dN_c = np.transpose(dN, (0, 2, 1))
+        gamma_col = 2 * p + k
+        s_cols = 2 * p + q + 3 * k[:, None] + np.arange(3)  # (q, 3)
+        slip_rows = xi[fr]  # (q, 2): PΔq/size − γŝ
+        friction_rows = 2 * p + 2 * k[:, None] + np.arange(2)  # (q, 2): f⊥ + μ f_n ŝ
+        plane_row, unit_row = 2 * p + 2 * q + k, 2 * p + 3 * q + k
+        f_n = np.einsum("ti,ti->t", f, n)
+        tangential = f - f_n[:, None] * n
+        step = positions[t_rows] - interval.centers(rho)[interval.state.body[t_rows]] - base[t_rows]
+        along = np.einsum("ti,ti->t", step, n)
+        R[slip_rows] = np.einsum("tai,ti->ta", B, (step - along[:, None] * n) / L - gamma[:, None] * s)
+        R[friction_rows] = np.einsum("tai,ti->ta", B, tangential + mu[:, None] * f_n[:, None] * s) / F
+        R[plane_row] = np.einsum("ti,ti->t", s, n)
+        R[unit_row] = 0.5 * (np.einsum("ti,ti->t", s, s) - 1.0)
+        # slip rows: ∂(PΔq)/∂ξ = P ∂q − (Δq·n̂) ∂n̂ − (Δq·∂n̂) n̂ on the node's own coordinates (∂q ⟂ n̂)
+        d_step = T_c - along[:, None, None] * dN_c - n[:, :, None] * np.einsum("ti,tci->tc", step, dN)[:, None, :]
+        J[slip_rows[:, :, None], xi[fr][:, None, :]] += np.einsum("tai,tic->tac", B, d_step) / L
+        J[slip_rows, gamma_col[:, None]] = -np.einsum("tai,ti->ta", B, s)
+        J[slip_rows[:, :, None], s_cols[:, None, :]] = -gamma[:, None, None] * B
+        # friction rows: ∂f⊥ = P ∂f − ((f·∂n̂) n̂ + f_n ∂n̂) (own coordinates), ∂f_n = n̂·∂f + f·∂n̂ (own)
+        normal_part = np.matmul(n[:, None, :], dF_t.reshape(q, 3, 2 * p)).reshape(q, p, 2)  # n̂·∂f: (q, p, 2)
+        d_normal = normal_part.copy()
+        d_normal[k, fr, :] += np.einsum("ti,tci->tc", f, dN)
+        d_perp = dF_t - n[:, :, None, None] * normal_part[:, None, :, :]
+        d_perp[k, :, fr, :] -= np.einsum("ti,tci->tc", f, dN)[:, None, :] * n[:, :, None] + f_n[:, None, None] * dN_c
+        d_friction = d_perp + mu[:, None, None, None] * np.einsum("ti,tsc->tisc", s, d_normal)
+        J[friction_rows, : 2 * p] = np.einsum("tai,tisc->tasc", B, d_friction).reshape(q, 2, 2 * p) / F
+        J[friction_rows[:, :, None], s_cols[:, None, :]] = (mu * f_n)[:, None, None] * B / F
+        J[plane_row[:, None], xi[fr]] = np.einsum("ti,tci->tc", s, dN)
+        J[plane_row[:, None], s_cols] = n
+        J[unit_row[:, None], s_cols] = s
+        rate_perp = f_rate - np.einsum("ti,ti->t", f_rate, n)[:, None] * n
+        rate[friction_rows] = np.einsum("tai,ti->ta", B, rate_perp + mu[:, None] * np.einsum("ti,ti->t", f_rate, n)[:, None] * s) / F
+    return values, R, J, rate

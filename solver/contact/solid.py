@@ -18,7 +18,7 @@ cone exactly: its force is on the cone, |f⊥| = μ f·n̂ (the norm form of 5.1
 friction opposes its slip, f⊥ = −μ f_n ŝ, with the slip direction ŝ an unknown: the sliders are
 advanced in steps of `step_fraction`·length (and to every event), each step solved implicitly
 (backward Euler, as a return mapping: the step's tangential displacement runs opposite the
-tangential force at its end) by Newton with the analytic Jacobian of `_Interval.slip_system`.
+tangential force at its end) by Newton with the analytic Jacobian of `solver.contact.slip.slip_system`.
 Between steps, and for the event functions' ρ-derivatives, the rates come from the same system
 linearised at the step's end.
 

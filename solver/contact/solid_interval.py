@@ -10,7 +10,7 @@ import numpy as np
 from solver.contact.configuration import _Configuration, _configuration
 from solver.contact.engine import EventType, NonConvergenceError
 from solver.contact.fields import DeferredField
-from solver.contact.slip import _cone_exit, _slip_layout, _solve_slip_system
+from solver.contact.slip import _cone_exit, _slip_layout, _solve_slip_system, slip_system
 from solver.contact.solid_state import SolidProblem, SolidState
 from solver.contact.tolerances import TOLERANCES
 
@@ -123,89 +123,6 @@ class _Interval:
         return (self.blocks.C @ (positions - self.rest).ravel() + load_factor * self.load_forces).reshape(-1, 3)
 
     # -- sliding nodes
-    def slip_system(self, rho: float, coordinates: np.ndarray, slips: np.ndarray, directions: np.ndarray, base: np.ndarray):
-        """The slip equations of a step from body-relative positions `base` (m, 3) to ρ: the geometry
-        and forces at the unknowns x = (ξ of the p sliders, two each; then the slip γ and the unit
-        slip direction ŝ (3) of the f frictional ones), the residual R, ∂R/∂x and ∂R/∂ρ (per force
-        scale or per solid size).
-
-        A frictionless slider: f·∂q/∂ξ = 0 (two rows). A frictional slider, the circular cone with
-        the slip direction an unknown (the thesis' 5.11/5.13 with ŝ free): its friction opposes its
-        slip with the full cone value, f⊥ + μ f_n ŝ = 0, and its step (body-relative, projected on
-        the tangent plane P = I − n̂n̂ᵀ at its new position) runs along ŝ, PΔq/size − γŝ = 0 (two
-        rows each, in the tangents B of its slip basis, which are independent on the tangent plane),
-        with ŝ·n̂ = 0 and |ŝ| = 1: so |f⊥| = μ f_n and f⊥ = −μ f_n PΔq/|PΔq| (backward Euler of the
-        slip rule, a return mapping; γ ≥ 0 is the slip over the size). Unlike |f⊥| = μ f_n alone
-        these equations stay solvable through f = 0, where a slider's contact breaks (event B).
-        """
-        S, F, L = self.slide, self.force_scale, self.size
-        p = len(S)
-        positions, normals, T, dN = self.geometry(rho, coordinates)
-        forces = self.forces(positions, self.load_factor(rho))
-        values = (positions, normals, T, dN, forces)
-        f, n, T, dN = forces[S], normals[S], T[S], dN[S]
-        f_rate = self.base_force_rates[S]
-        # ∂f_t/∂ξ_(s,c) = C_ts ∂q_s/∂ξ_c: (p, 3, p, 2), by one batched product over s
-        dF = np.matmul(self.slide_stiffness, np.transpose(T, (0, 2, 1))).reshape(p, p, 3, 2).transpose(1, 2, 0, 3)
-        fr = self.frictional_rows
-        q = len(fr)
-        size = 2 * p + 4 * q
-        R = np.zeros(size)
-        J = np.zeros((size, size))
-        rate = np.zeros(size)
-        xi = np.arange(2 * p).reshape(p, 2)  # columns of ξ
-        # frictionless: f·∂q/∂ξ; its own term f·∂²q/∂ξ² = −(f·n̂)(∂q/∂ξ·∂n̂/∂ξ) once f is normal (zero on a plane)
-        fl = np.flatnonzero(self.state.slip_dofs[S] == 2)
-        if len(fl):
-            rows = xi[fl].ravel()
-            R[rows] = np.einsum("tai,ti->ta", T[fl], f[fl]).ravel() / F
-            J[rows, : 2 * p] = np.einsum("tai,tisc->tasc", T[fl], dF[fl]).reshape(2 * len(fl), 2 * p) / F
-            own = -np.einsum("ti,ti->t", f[fl], n[fl])[:, None, None] * np.einsum("tai,tci->tac", T[fl], dN[fl]) / F
-            J[xi[fl][:, :, None], xi[fl][:, None, :]] += own
-            rate[rows] = np.einsum("tai,ti->ta", T[fl], f_rate[fl]).ravel() / F
-        if q:
-            k = np.arange(q)
-            t_rows = S[fr]
-            f, n, T, dN, dF_t, f_rate = f[fr], n[fr], T[fr], dN[fr], dF[fr], f_rate[fr]
-            B = self.state.slip_basis[t_rows]
-            gamma, s = slips[t_rows], directions[t_rows]
-            mu = self.mu[t_rows]
-            T_c = np.transpose(T, (0, 2, 1))  # (q, 3, 2) ∂q/∂ξ_c
-            dN_c = np.transpose(dN, (0, 2, 1))
-            gamma_col = 2 * p + k
-            s_cols = 2 * p + q + 3 * k[:, None] + np.arange(3)  # (q, 3)
-            slip_rows = xi[fr]  # (q, 2): PΔq/size − γŝ
-            friction_rows = 2 * p + 2 * k[:, None] + np.arange(2)  # (q, 2): f⊥ + μ f_n ŝ
-            plane_row, unit_row = 2 * p + 2 * q + k, 2 * p + 3 * q + k
-            f_n = np.einsum("ti,ti->t", f, n)
-            tangential = f - f_n[:, None] * n
-            step = positions[t_rows] - self.centers(rho)[self.state.body[t_rows]] - base[t_rows]
-            along = np.einsum("ti,ti->t", step, n)
-            R[slip_rows] = np.einsum("tai,ti->ta", B, (step - along[:, None] * n) / L - gamma[:, None] * s)
-            R[friction_rows] = np.einsum("tai,ti->ta", B, tangential + mu[:, None] * f_n[:, None] * s) / F
-            R[plane_row] = np.einsum("ti,ti->t", s, n)
-            R[unit_row] = 0.5 * (np.einsum("ti,ti->t", s, s) - 1.0)
-            # slip rows: ∂(PΔq)/∂ξ = P ∂q − (Δq·n̂) ∂n̂ − (Δq·∂n̂) n̂ on the node's own coordinates (∂q ⟂ n̂)
-            d_step = T_c - along[:, None, None] * dN_c - n[:, :, None] * np.einsum("ti,tci->tc", step, dN)[:, None, :]
-            J[slip_rows[:, :, None], xi[fr][:, None, :]] += np.einsum("tai,tic->tac", B, d_step) / L
-            J[slip_rows, gamma_col[:, None]] = -np.einsum("tai,ti->ta", B, s)
-            J[slip_rows[:, :, None], s_cols[:, None, :]] = -gamma[:, None, None] * B
-            # friction rows: ∂f⊥ = P ∂f − ((f·∂n̂) n̂ + f_n ∂n̂) (own coordinates), ∂f_n = n̂·∂f + f·∂n̂ (own)
-            normal_part = np.matmul(n[:, None, :], dF_t.reshape(q, 3, 2 * p)).reshape(q, p, 2)  # n̂·∂f: (q, p, 2)
-            d_normal = normal_part.copy()
-            d_normal[k, fr, :] += np.einsum("ti,tci->tc", f, dN)
-            d_perp = dF_t - n[:, :, None, None] * normal_part[:, None, :, :]
-            d_perp[k, :, fr, :] -= np.einsum("ti,tci->tc", f, dN)[:, None, :] * n[:, :, None] + f_n[:, None, None] * dN_c
-            d_friction = d_perp + mu[:, None, None, None] * np.einsum("ti,tsc->tisc", s, d_normal)
-            J[friction_rows, : 2 * p] = np.einsum("tai,tisc->tasc", B, d_friction).reshape(q, 2, 2 * p) / F
-            J[friction_rows[:, :, None], s_cols[:, None, :]] = (mu * f_n)[:, None, None] * B / F
-            J[plane_row[:, None], xi[fr]] = np.einsum("ti,tci->tc", s, dN)
-            J[plane_row[:, None], s_cols] = n
-            J[unit_row[:, None], s_cols] = s
-            rate_perp = f_rate - np.einsum("ti,ti->t", f_rate, n)[:, None] * n
-            rate[friction_rows] = np.einsum("tai,ti->ta", B, rate_perp + mu[:, None] * np.einsum("ti,ti->t", f_rate, n)[:, None] * s) / F
-        return values, R, J, rate
-
     def _unknowns(self, coordinates: np.ndarray, slips: np.ndarray, directions: np.ndarray) -> np.ndarray:
         return np.concatenate([coordinates[self.slide].ravel(), slips[self.frictional], directions[self.frictional].ravel()])
 
@@ -247,7 +164,7 @@ class _Interval:
         start = self._step_start(base)
 
         def evaluate(x):
-            values, residual, jacobian, _ = self.slip_system(rho, *self._split(x), start)
+            values, residual, jacobian, _ = slip_system(self, rho, *self._split(x), start)
             return values, residual, jacobian
 
         start_x = self._unknowns(coordinates, slips, directions)
@@ -331,7 +248,7 @@ class _Interval:
         (ṡ·(n̂ × ŝ) = 0) and only the cone's magnitude is kept, ŝ·d(f⊥ + μ f_n ŝ)/dρ = 0, as on a
         slip of fixed direction.
         """
-        _, _, jacobian, rates = self.slip_system(snap.rho, snap.coordinates, np.zeros(self.m), snap.directions, self._step_start(snap))
+        _, _, jacobian, rates = slip_system(self, snap.rho, snap.coordinates, np.zeros(self.m), snap.directions, self._step_start(snap))
         p, q = len(self.slide), len(self.frictional)
         for k in np.flatnonzero(self._apex_rows(snap)):
             t = self.frictional[k]
@@ -399,7 +316,7 @@ class _Interval:
         rates are those of a step starting at it, which differ from these by O(ρ − ρ_b)."""
         if not len(self.slide):
             return snap
-        values, _, jacobian, rates = self.slip_system(snap.rho, snap.coordinates, snap.slips, snap.directions, self._step_start(base))
+        values, _, jacobian, rates = slip_system(self, snap.rho, snap.coordinates, snap.slips, snap.directions, self._step_start(base))
         coordinate_rates, _, _ = self._split(_solve_slip_system(self.layout, jacobian, -rates))
         return self._with_rates(snap, coordinate_rates, snap.slip_rates, values[2], values[3])
 
