@@ -1,6 +1,6 @@
 """Brute-force reference for the event engine: small fixed increments with an active-set check.
 
-The slow, literal alternative to `solver.events.advance`: the fingers move by fixed increments;
+The slow, literal alternative to `solver.contact.planar.advance`: the fingers move by fixed increments;
 after each one, contact modes are corrected until no constraint is violated — a penetrating
 free node is added (sticking, projected onto the tip), a pulling node released, a stuck node whose
 force left the friction cone set sliding, a slide that reversed stuck. Events are never located,
@@ -15,7 +15,9 @@ from dataclasses import replace
 import numpy as np
 import numpy.typing as npt
 
-from solver.events import ContactProblem, ContactState, NonConvergenceError, _Interval, _Snapshot, _state_at
+from solver.contact.engine import NonConvergenceError
+from solver.contact.planar_interval import _Interval, _Snapshot, _state_at
+from solver.contact.planar_state import ContactProblem, ContactState
 
 
 def incremental_advance(
@@ -77,21 +79,21 @@ def _correct(problem: ContactProblem, interval: _Interval, state: ContactState, 
     if len(interval.free_boundary):
         points, _ = interval.free_points(snap)
         centers = interval.centers(snap.rho)
-        for k, finger in enumerate(problem.fingers):
-            if finger.tip is None:  # bonded
+        for k, finger in enumerate(problem.bodies):
+            if finger.shape is None:  # bonded
                 continue
-            gaps = finger.tip.gap(points - centers[k])
+            gaps = finger.shape.gap(points - centers[k])
             for q in np.flatnonzero(gaps < -1e-12 * size):
                 added_nodes.append(int(interval.free_boundary[q]))
                 added_fingers.append(k)
-                added_relative.append(finger.tip.project(points[q] - centers[k]))
+                added_relative.append(finger.shape.project(points[q] - centers[k]))
                 changed = True
     if not changed:
         return None
     return replace(
         state,
         nodes=np.concatenate([state.nodes[keep], np.array(added_nodes, dtype=np.int64)]),
-        finger=np.concatenate([state.finger[keep], np.array(added_fingers, dtype=np.int64)]),
+        body=np.concatenate([state.body[keep], np.array(added_fingers, dtype=np.int64)]),
         sliding=np.concatenate([sliding[keep], np.zeros(len(added_nodes), bool)]),
         slip_sign=np.concatenate([sign[keep], np.zeros(len(added_nodes))]),
         relative=np.vstack([relative[keep], np.array(added_relative).reshape(-1, 2)]),

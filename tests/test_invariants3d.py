@@ -1,4 +1,4 @@
-"""The 3D engine checks every frame before recording it (`solver.events3d.check_frame`), and the
+"""The 3D engine checks every frame before recording it (`solver.contact.solid.check_frame`), and the
 lift decision holds under refinement (issue 13).
 
 The checker is shown to pass the engine's frames and to refuse hand-broken copies of them, one
@@ -10,8 +10,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from solver.events import ContactInvariantError
-from solver.events3d import _Interval, check_frame
+from solver.contact.engine import ContactInvariantError
+from solver.contact.solid_frames import check_frame
+from solver.contact.solid_interval import _Interval
 from solver.mesh3d import sphere_mesh
 from solver.pickup import PickupParameters, grasp_problem, pick_up, resting_solid
 

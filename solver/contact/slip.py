@@ -1,0 +1,174 @@
+"""The solid engine's slip system: the sliders' equations and their Jacobian, the condensed solve, the friction cone's exit."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from solver.contact.tolerances import TOLERANCES
+
+if TYPE_CHECKING:
+    from solver.contact.solid_interval import _Interval
+
+
+@dataclass(frozen=True)
+class _SlipLayout:
+    """Where the equations and unknowns of `slip_system` sit, for `_solve_slip_system`.
+
+    local_rows: (f, 4) a frictional slider's own equations (its two slip rows, ŝ·n̂ and |ŝ|), which
+    involve only its own unknowns, local_cols: (f, 6) (its ξ, γ and ŝ); global_rows: the friction
+    rows (2f) and the frictionless sliders' rows (2g), coupled through the forces; free_cols: (2g,)
+    the frictionless sliders' ξ.
+    """
+
+    local_rows: np.ndarray
+    local_cols: np.ndarray
+    global_rows: np.ndarray
+    free_cols: np.ndarray
+
+
+def _slip_layout(p: int, frictional: np.ndarray, frictionless: np.ndarray) -> _SlipLayout:
+    """The layout of the slip system of p sliders, `frictional` and `frictionless` their positions among them."""
+    q, k = len(frictional), np.arange(len(frictional))
+    pair = np.arange(2)
+    return _SlipLayout(
+        local_rows=np.column_stack([2 * frictional, 2 * frictional + 1, 2 * p + 2 * q + k, 2 * p + 3 * q + k]).astype(np.int64),
+        local_cols=np.column_stack([2 * frictional, 2 * frictional + 1, 2 * p + k, 2 * p + q + 3 * k[:, None] + np.arange(3)]).astype(
+            np.int64
+        ),
+        global_rows=np.concatenate([(2 * p + 2 * k[:, None] + pair).ravel(), (2 * frictionless[:, None] + pair).ravel()]).astype(np.int64),
+        free_cols=(2 * frictionless[:, None] + pair).ravel().astype(np.int64),
+    )
+
+
+def _solve_slip_system(layout: _SlipLayout, jacobian: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """x with J x = rhs for J of the slip system's structure, by condensing each frictional slider's
+    four own equations: its six unknowns are a particular solution plus its equations' two-dimensional
+    null space (an SVD of its 4×6 block), which leaves a system of two unknowns per slider (2p instead
+    of 2p + 4f: 27 times fewer operations in the factorisation with every slider frictional). Falls
+    back to the full system where a slider's block is rank-deficient."""
+    q = len(layout.local_rows)
+    if q == 0:
+        return np.linalg.solve(jacobian, rhs)
+    rows, cols = layout.local_rows, layout.local_cols
+    U, S, Vt = np.linalg.svd(jacobian[rows[:, :, None], cols[:, None, :]])  # (q, 4, 4), (q, 4), (q, 6, 6)
+    if not S[:, -1].min() > TOLERANCES.null_rank * S[:, 0].max():
+        return np.linalg.solve(jacobian, rhs)
+    x = np.zeros(len(rhs))
+    x[cols] = np.einsum("qji,qj->qi", Vt[:, :4, :], np.einsum("qij,qi->qj", U, rhs[rows]) / S)
+    null = Vt[:, 4:, :]  # (q, 2, 6): each slider's null vectors
+    coupled = jacobian[layout.global_rows]
+    condensed = np.concatenate(
+        [np.einsum("gqc,qac->gqa", coupled[:, cols], null).reshape(len(layout.global_rows), 2 * q), coupled[:, layout.free_cols]],
+        axis=1,
+    )
+    amounts = np.linalg.solve(condensed, rhs[layout.global_rows] - coupled @ x)
+    x[cols] += np.einsum("qa,qac->qc", amounts[: 2 * q].reshape(q, 2), null)
+    x[layout.free_cols] = amounts[2 * q :]
+    return x
+
+
+def _cone_exit(mu: float, f_n: float, df_n: float, f_t: np.ndarray, df_t: np.ndarray) -> float | None:
+    """First s > 0 with μ(f_n + s df_n) = |f_t + s df_t| and f_n + s df_n > 0, starting inside the cone."""
+    a = mu * mu * df_n * df_n - df_t @ df_t
+    b = 2.0 * (mu * mu * f_n * df_n - f_t @ df_t)
+    c = mu * mu * f_n * f_n - f_t @ f_t
+    if not (f_n > 0 and c > 0):
+        return None
+    if abs(a) <= 1e-14 * max(abs(b), abs(c), TOLERANCES.scale_floor):
+        candidates = [-c / b] if b < 0 else []
+    else:
+        discriminant = b * b - 4.0 * a * c
+        if discriminant < 0:
+            return None
+        root = np.sqrt(discriminant)
+        q = -0.5 * (b + np.copysign(root, b))
+        candidates = [q / a, c / q] if q != 0 else [-b / (2 * a)]
+    valid = [s for s in candidates if s > 0 and f_n + s * df_n > 0]
+    return min(valid) if valid else None
+
+
+def slip_system(interval: _Interval, rho: float, coordinates: np.ndarray, slips: np.ndarray, directions: np.ndarray, base: np.ndarray):
+    """The slip equations of a step from body-relative positions `base` (m, 3) to ρ: the geometry
+    and forces at the unknowns x = (ξ of the p sliders, two each; then the slip γ and the unit
+    slip direction ŝ (3) of the f frictional ones), the residual R, ∂R/∂x and ∂R/∂ρ (per force
+    scale or per solid size).
+
+    A frictionless slider: f·∂q/∂ξ = 0 (two rows). A frictional slider, the circular cone with
+    the slip direction an unknown (the thesis' 5.11/5.13 with ŝ free): its friction opposes its
+    slip with the full cone value, f⊥ + μ f_n ŝ = 0, and its step (body-relative, projected on
+    the tangent plane P = I − n̂n̂ᵀ at its new position) runs along ŝ, PΔq/size − γŝ = 0 (two
+    rows each, in the tangents B of its slip basis, which are independent on the tangent plane),
+    with ŝ·n̂ = 0 and |ŝ| = 1: so |f⊥| = μ f_n and f⊥ = −μ f_n PΔq/|PΔq| (backward Euler of the
+    slip rule, a return mapping; γ ≥ 0 is the slip over the size). Unlike |f⊥| = μ f_n alone
+    these equations stay solvable through f = 0, where a slider's contact breaks (event B).
+    """
+    S, F, L = interval.slide, interval.force_scale, interval.size
+    p = len(S)
+    positions, normals, T, dN = interval.geometry(rho, coordinates)
+    forces = interval.forces(positions, interval.load_factor(rho))
+    values = (positions, normals, T, dN, forces)
+    f, n, T, dN = forces[S], normals[S], T[S], dN[S]
+    f_rate = interval.base_force_rates[S]
+    # ∂f_t/∂ξ_(s,c) = C_ts ∂q_s/∂ξ_c: (p, 3, p, 2), by one batched product over s
+    dF = np.matmul(interval.slide_stiffness, np.transpose(T, (0, 2, 1))).reshape(p, p, 3, 2).transpose(1, 2, 0, 3)
+    fr = interval.frictional_rows
+    q = len(fr)
+    size = 2 * p + 4 * q
+    R = np.zeros(size)
+    J = np.zeros((size, size))
+    rate = np.zeros(size)
+    xi = np.arange(2 * p).reshape(p, 2)  # columns of ξ
+    # frictionless: f·∂q/∂ξ; its own term f·∂²q/∂ξ² = −(f·n̂)(∂q/∂ξ·∂n̂/∂ξ) once f is normal (zero on a plane)
+    fl = np.flatnonzero(interval.state.slip_dofs[S] == 2)
+    if len(fl):
+        rows = xi[fl].ravel()
+        R[rows] = np.einsum("tai,ti->ta", T[fl], f[fl]).ravel() / F
+        J[rows, : 2 * p] = np.einsum("tai,tisc->tasc", T[fl], dF[fl]).reshape(2 * len(fl), 2 * p) / F
+        own = -np.einsum("ti,ti->t", f[fl], n[fl])[:, None, None] * np.einsum("tai,tci->tac", T[fl], dN[fl]) / F
+        J[xi[fl][:, :, None], xi[fl][:, None, :]] += own
+        rate[rows] = np.einsum("tai,ti->ta", T[fl], f_rate[fl]).ravel() / F
+    if q:
+        k = np.arange(q)
+        t_rows = S[fr]
+        f, n, T, dN, dF_t, f_rate = f[fr], n[fr], T[fr], dN[fr], dF[fr], f_rate[fr]
+        B = interval.state.slip_basis[t_rows]
+        gamma, s = slips[t_rows], directions[t_rows]
+        mu = interval.mu[t_rows]
+        T_c = np.transpose(T, (0, 2, 1))  # (q, 3, 2) ∂q/∂ξ_c
+        dN_c = np.transpose(dN, (0, 2, 1))
+        gamma_col = 2 * p + k
+        s_cols = 2 * p + q + 3 * k[:, None] + np.arange(3)  # (q, 3)
+        slip_rows = xi[fr]  # (q, 2): PΔq/size − γŝ
+        friction_rows = 2 * p + 2 * k[:, None] + np.arange(2)  # (q, 2): f⊥ + μ f_n ŝ
+        plane_row, unit_row = 2 * p + 2 * q + k, 2 * p + 3 * q + k
+        f_n = np.einsum("ti,ti->t", f, n)
+        tangential = f - f_n[:, None] * n
+        step = positions[t_rows] - interval.centers(rho)[interval.state.body[t_rows]] - base[t_rows]
+        along = np.einsum("ti,ti->t", step, n)
+        R[slip_rows] = np.einsum("tai,ti->ta", B, (step - along[:, None] * n) / L - gamma[:, None] * s)
+        R[friction_rows] = np.einsum("tai,ti->ta", B, tangential + mu[:, None] * f_n[:, None] * s) / F
+        R[plane_row] = np.einsum("ti,ti->t", s, n)
+        R[unit_row] = 0.5 * (np.einsum("ti,ti->t", s, s) - 1.0)
+        # slip rows: ∂(PΔq)/∂ξ = P ∂q − (Δq·n̂) ∂n̂ − (Δq·∂n̂) n̂ on the node's own coordinates (∂q ⟂ n̂)
+        d_step = T_c - along[:, None, None] * dN_c - n[:, :, None] * np.einsum("ti,tci->tc", step, dN)[:, None, :]
+        J[slip_rows[:, :, None], xi[fr][:, None, :]] += np.einsum("tai,tic->tac", B, d_step) / L
+        J[slip_rows, gamma_col[:, None]] = -np.einsum("tai,ti->ta", B, s)
+        J[slip_rows[:, :, None], s_cols[:, None, :]] = -gamma[:, None, None] * B
+        # friction rows: ∂f⊥ = P ∂f − ((f·∂n̂) n̂ + f_n ∂n̂) (own coordinates), ∂f_n = n̂·∂f + f·∂n̂ (own)
+        normal_part = np.matmul(n[:, None, :], dF_t.reshape(q, 3, 2 * p)).reshape(q, p, 2)  # n̂·∂f: (q, p, 2)
+        d_normal = normal_part.copy()
+        d_normal[k, fr, :] += np.einsum("ti,tci->tc", f, dN)
+        d_perp = dF_t - n[:, :, None, None] * normal_part[:, None, :, :]
+        d_perp[k, :, fr, :] -= np.einsum("ti,tci->tc", f, dN)[:, None, :] * n[:, :, None] + f_n[:, None, None] * dN_c
+        d_friction = d_perp + mu[:, None, None, None] * np.einsum("ti,tsc->tisc", s, d_normal)
+        J[friction_rows, : 2 * p] = np.einsum("tai,tisc->tasc", B, d_friction).reshape(q, 2, 2 * p) / F
+        J[friction_rows[:, :, None], s_cols[:, None, :]] = (mu * f_n)[:, None, None] * B / F
+        J[plane_row[:, None], xi[fr]] = np.einsum("ti,tci->tc", s, dN)
+        J[plane_row[:, None], s_cols] = n
+        J[unit_row[:, None], s_cols] = s
+        rate_perp = f_rate - np.einsum("ti,ti->t", f_rate, n)[:, None] * n
+        rate[friction_rows] = np.einsum("tai,ti->ta", B, rate_perp + mu[:, None] * np.einsum("ti,ti->t", f_rate, n)[:, None] * s) / F
+    return values, R, J, rate
