@@ -8,6 +8,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from solver.arrays import FloatArray
+
 
 @dataclass(frozen=True)
 class HalfSpace:
@@ -25,21 +27,21 @@ class HalfSpace:
         object.__setattr__(self, "normal_vector", tuple(float(v) for v in vector / np.linalg.norm(vector)))
 
     @property
-    def unit_normal(self) -> np.ndarray:
+    def unit_normal(self) -> FloatArray:
         return np.array(self.normal_vector)
 
-    def gap(self, relative: np.ndarray) -> np.ndarray:
+    def gap(self, relative: FloatArray) -> FloatArray:
         """Signed distance (k,) of points from the plane, m (negative inside the body)."""
         return relative @ self.unit_normal
 
-    def gap_rate(self, relative: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    def gap_rate(self, relative: FloatArray, rate: FloatArray) -> FloatArray:
         return rate @ self.unit_normal
 
-    def project(self, relative: np.ndarray) -> np.ndarray:
+    def project(self, relative: FloatArray) -> FloatArray:
         """The nearest points of the plane, (k, d)."""
         return relative - np.multiply.outer(relative @ self.unit_normal, self.unit_normal)
 
-    def entry_parameter(self, start: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    def entry_parameter(self, start: FloatArray, rate: FloatArray) -> FloatArray:
         """For points moving as start + rate·s (k, d), the first s > 0 at which each reaches the plane (inf: never)."""
         gap, gap_rate = start @ self.unit_normal, rate @ self.unit_normal
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -14,6 +14,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from solver.arrays import FloatArray
 from solver.halfspace import HalfSpace
 
 
@@ -30,15 +31,17 @@ class RoundTip:
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise ValueError(f"radius (m) must be positive and finite, got {self.radius}")
 
-    def gap(self, relative: np.ndarray) -> np.ndarray:
+    def gap(self, relative: FloatArray) -> FloatArray:
         """Signed distance (k,) of points (k, d) from the tip surface, positive outside."""
-        return np.linalg.norm(relative, axis=-1) - self.radius
+        gap: FloatArray = np.linalg.norm(relative, axis=-1) - self.radius
+        return gap
 
-    def gap_rate(self, relative: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    def gap_rate(self, relative: FloatArray, rate: FloatArray) -> FloatArray:
         """d(gap)/dρ (k,) of points (k, d) moving with `rate` (k, d) relative to the tip."""
-        return np.einsum("ij,ij->i", relative, rate) / np.linalg.norm(relative, axis=-1)
+        gap_rate: FloatArray = np.einsum("ij,ij->i", relative, rate) / np.linalg.norm(relative, axis=-1)
+        return gap_rate
 
-    def entry_parameter(self, start: np.ndarray, rate: np.ndarray) -> np.ndarray:
+    def entry_parameter(self, start: FloatArray, rate: FloatArray) -> FloatArray:
         """For points moving as start + rate·s (k, d), the first s > 0 at which each enters the tip (inf if never).
 
         ‖start + rate·s‖² = r² is a quadratic in s; the entering root is the smaller one.
@@ -57,30 +60,30 @@ class RoundTip:
 class CircularTip(RoundTip):
     """A semicircular (2D) fingertip of the given radius, metres; λ = polar angle θ, radians."""
 
-    def coordinate(self, relative: np.ndarray) -> np.ndarray:
+    def coordinate(self, relative: FloatArray) -> FloatArray:
         return np.arctan2(relative[..., 1], relative[..., 0])
 
-    def point(self, coordinate: np.ndarray) -> np.ndarray:
+    def point(self, coordinate: FloatArray) -> FloatArray:
         return self.radius * self.normal(coordinate)
 
-    def point_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+    def point_derivative(self, coordinate: FloatArray) -> FloatArray:
         return self.radius * self.tangent(coordinate)
 
-    def normal(self, coordinate: np.ndarray) -> np.ndarray:
+    def normal(self, coordinate: FloatArray) -> FloatArray:
         coordinate = np.asarray(coordinate, float)
         return np.stack([np.cos(coordinate), np.sin(coordinate)], axis=-1)
 
-    def tangent(self, coordinate: np.ndarray) -> np.ndarray:
+    def tangent(self, coordinate: FloatArray) -> FloatArray:
         coordinate = np.asarray(coordinate, float)
         return np.stack([-np.sin(coordinate), np.cos(coordinate)], axis=-1)
 
-    def normal_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+    def normal_derivative(self, coordinate: FloatArray) -> FloatArray:
         return self.tangent(coordinate)
 
-    def tangent_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+    def tangent_derivative(self, coordinate: FloatArray) -> FloatArray:
         return -self.normal(coordinate)
 
-    def project(self, relative: np.ndarray) -> np.ndarray:
+    def project(self, relative: FloatArray) -> FloatArray:
         """The surface point nearest to `relative` (2,)."""
         return self.radius * relative / np.linalg.norm(relative)
 
@@ -96,36 +99,37 @@ class FlatTip(HalfSpace):
     dimension: ClassVar[int] = 2
 
     @property
-    def _t(self) -> np.ndarray:
+    def _t(self) -> FloatArray:
         n = self.unit_normal
         return np.array([-n[1], n[0]])
 
-    def coordinate(self, relative: np.ndarray) -> np.ndarray:
+    def coordinate(self, relative: FloatArray) -> FloatArray:
         return relative @ self._t
 
-    def point(self, coordinate: np.ndarray) -> np.ndarray:
-        return np.multiply.outer(np.asarray(coordinate, float), self._t)
+    def point(self, coordinate: FloatArray) -> FloatArray:
+        point: FloatArray = np.multiply.outer(np.asarray(coordinate, float), self._t)
+        return point
 
-    def point_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+    def point_derivative(self, coordinate: FloatArray) -> FloatArray:
         return np.broadcast_to(self._t, np.shape(coordinate) + (2,)).copy()
 
-    def normal(self, coordinate: np.ndarray) -> np.ndarray:
+    def normal(self, coordinate: FloatArray) -> FloatArray:
         return np.broadcast_to(self.unit_normal, np.shape(coordinate) + (2,)).copy()
 
-    def tangent(self, coordinate: np.ndarray) -> np.ndarray:
+    def tangent(self, coordinate: FloatArray) -> FloatArray:
         return np.broadcast_to(self._t, np.shape(coordinate) + (2,)).copy()
 
-    def normal_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+    def normal_derivative(self, coordinate: FloatArray) -> FloatArray:
         return np.zeros(np.shape(coordinate) + (2,))
 
-    def tangent_derivative(self, coordinate: np.ndarray) -> np.ndarray:
+    def tangent_derivative(self, coordinate: FloatArray) -> FloatArray:
         return np.zeros(np.shape(coordinate) + (2,))
 
 
 TipShape = CircularTip | FlatTip
 
 
-def largest_touching_radius(point: np.ndarray, normal: np.ndarray, others: np.ndarray) -> float:
+def largest_touching_radius(point: FloatArray, normal: FloatArray, others: FloatArray) -> float:
     """The largest radius (m) of a circle touching `point` (2,) from the side of the unit `normal`
     (centre point + r·n̂) with none of the points `others` (k, 2) strictly inside it; inf if no
     radius is too large.

@@ -22,6 +22,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from solver.arrays import FloatArray
 from solver.halfspace import HalfSpace
 
 from solver.tips import RoundTip
@@ -31,19 +32,20 @@ from solver.tips import RoundTip
 class HemisphericalTip(RoundTip):
     """A rigid spherical fingertip of `radius` (m); the whole sphere is taken as the contact surface."""
 
-    def normal(self, relative: np.ndarray) -> np.ndarray:
+    def normal(self, relative: FloatArray) -> FloatArray:
         """Outward unit normals (k, 3) at surface points (k, 3)."""
-        return relative / np.linalg.norm(relative, axis=-1, keepdims=True)
+        normals: FloatArray = relative / np.linalg.norm(relative, axis=-1, keepdims=True)
+        return normals
 
-    def project(self, relative: np.ndarray) -> np.ndarray:
+    def project(self, relative: FloatArray) -> FloatArray:
         """The surface point nearest to `relative` (3,)."""
         return self.radius * relative / np.linalg.norm(relative)
 
-    def tangent_basis(self, relative: np.ndarray) -> np.ndarray:
+    def tangent_basis(self, relative: FloatArray) -> FloatArray:
         """(k, 2, 3) orthonormal tangents t̂₁, t̂₂ (t̂₁ × t̂₂ = n̂) of the sphere at surface points (k, 3)."""
         return _tangent_bases(self.normal(relative))
 
-    def slide(self, start: np.ndarray, basis: np.ndarray, coordinates: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def slide(self, start: FloatArray, basis: FloatArray, coordinates: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Slip of p points on the sphere by the gnomonic map: positions (p, 3), dposition/dξ (p, 2, 3), dnormal/dξ (p, 2, 3).
 
         start: (p, 3) relative positions at ξ = 0; basis: (p, 2, 3) tangents there; coordinates:
@@ -67,14 +69,14 @@ class Platen(HalfSpace):
     normal_vector: tuple[float, float, float]
     dimension: ClassVar[int] = 3
 
-    def normal(self, relative: np.ndarray) -> np.ndarray:
+    def normal(self, relative: FloatArray) -> FloatArray:
         return np.broadcast_to(self.unit_normal, np.shape(relative)).copy()
 
-    def tangent_basis(self, relative: np.ndarray) -> np.ndarray:
+    def tangent_basis(self, relative: FloatArray) -> FloatArray:
         """(k, 2, 3) two orthonormal in-plane unit vectors (x̂ and ŷ for a horizontal plane) for points (k, 3)."""
         return np.broadcast_to(_tangent_bases(self.unit_normal)[0], (len(relative), 2, 3)).copy()
 
-    def slide(self, start: np.ndarray, basis: np.ndarray, coordinates: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def slide(self, start: FloatArray, basis: FloatArray, coordinates: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The two in-plane translations (the d·α̂ of 5.11 with α̂ free): positions (p, 3), derivatives (p, 2, 3), zero dnormal."""
         position = start + np.einsum("pj,pji->pi", coordinates, basis)
         return position, basis.copy(), np.zeros_like(basis)
@@ -87,7 +89,7 @@ class TablePlane(Platen):
     normal_vector: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
 
-def _tangent_bases(normals: np.ndarray) -> np.ndarray:
+def _tangent_bases(normals: FloatArray) -> FloatArray:
     """(k, 2, 3) orthonormal t̂₁, t̂₂ with t̂₁ × t̂₂ = n̂ for unit normals (k, 3): t̂₁ is x̂ (ŷ where n̂
     is within 26° of ±x̂) made orthogonal to n̂ (x̂, ŷ for n̂ = ±z up to the sign of ŷ)."""
     normals = np.asarray(normals, dtype=float).reshape(-1, 3)

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver.arrays import FloatArray, IntArray
 from solver.contact.solid_state import SolidProblem, _Underconstrained
 from solver.reduced import ContactBlocks, ContactReduction
 
@@ -22,18 +23,18 @@ class _Configuration:
     """
 
     blocks: ContactBlocks
-    dofs: np.ndarray
-    load_forces: np.ndarray
-    load_modes: np.ndarray
-    deflection: np.ndarray
-    free: np.ndarray
-    free_flexibility: np.ndarray
-    free_modes: np.ndarray
-    free_deflection: np.ndarray
-    free_rest: np.ndarray
+    dofs: IntArray
+    load_forces: FloatArray
+    load_modes: FloatArray
+    deflection: FloatArray
+    free: IntArray
+    free_flexibility: FloatArray
+    free_modes: FloatArray
+    free_deflection: FloatArray
+    free_rest: FloatArray
 
 
-def _configuration(problem: SolidProblem, nodes: np.ndarray, watch: np.ndarray | None = None) -> _Configuration:
+def _configuration(problem: SolidProblem, nodes: IntArray, watch: IntArray | None = None) -> _Configuration:
     """The configuration of contact `nodes`; A events are looked for among `watch` (default: every candidate)."""
     red: ContactReduction = problem.reduction
     try:
@@ -67,7 +68,7 @@ class _Configurations:
         self.size = size
         self._recent: dict[bytes, _Configuration] = {}
 
-    def get(self, nodes: np.ndarray, watch: np.ndarray) -> _Configuration:
+    def get(self, nodes: IntArray, watch: IntArray) -> _Configuration:
         key = np.asarray(nodes, dtype=np.int64).tobytes() + b"|" + np.asarray(watch, dtype=np.int64).tobytes()
         found = self._recent.pop(key, None)
         if found is None:

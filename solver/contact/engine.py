@@ -25,6 +25,13 @@ if TYPE_CHECKING:
 EventType = Literal["A", "B", "C", "D"]
 
 
+EventLabel = tuple[EventType, int, int]
+"""An event to make: (type, node id, body index)."""
+
+EventRoot = tuple[float, EventType, int, int]
+"""A located event function root: (ρ, type, node id, body index)."""
+
+
 EVENT_ORDER = {"A": 0, "B": 1, "C": 2, "D": 3}
 
 
@@ -57,18 +64,22 @@ class ContactInvariantError(ValueError):
         self.parameter = parameter
 
 
+BodyShape = TypeVar("BodyShape", bound="TipShape | ContactShape | None", covariant=True)
+
+
 @dataclass(frozen=True)
-class Body:
+class Body(Generic[BodyShape]):
     """A rigid contact body (a fingertip, a finger's platen, the table): its shape and Coulomb coefficient μ.
 
     shape: the surface contact nodes stick to or slide on, in the body's frame: a planar
     `solver.tips.TipShape` or a solid `solver.tips3d.ContactShape`; None (planar engine only) makes
-    a bonded support whose nodes never slide and never release (glue).
+    a bonded support whose nodes never slide and never release (glue). The planar engine's bodies
+    are `Body[TipShape | None]`, the solid's `Body[ContactShape]`.
     mu: ≥ 0, 0 frictionless; np.inf (planar engine only): never slides.
     """
 
     name: str
-    shape: TipShape | ContactShape | None
+    shape: BodyShape
     mu: float = 0.0
 
     def __post_init__(self) -> None:
@@ -88,7 +99,7 @@ class ContactEvent:
     parameter: float
 
 
-def check_event_count(events: list, max_events: int) -> None:
+def check_event_count(events: Sequence[ContactEvent], max_events: int) -> None:
     """The progress guarantee of both engines: more than `max_events` events raise NonConvergenceError."""
     if len(events) > max_events:
         last = events[-1]
@@ -99,7 +110,8 @@ def check_event_count(events: list, max_events: int) -> None:
         )
 
 
-def _earliest(roots, tie: float):
+def _earliest(roots: Sequence[EventRoot], tie: float) -> tuple[list[EventLabel], float] | tuple[None, None]:
+    """The events within `tie` of the earliest root, in the order (type, body, node), and that root's ρ; (None, None) without roots."""
     if not roots:
         return None, None
     first = min(root[0] for root in roots)
@@ -173,11 +185,11 @@ class Step(Generic[S]):
     end: bool = False
 
 
-class RunEnded(Exception):
-    """Raised by an interval model to end the run cleanly: `reason` becomes `stopped`, `state` the
-    final state and `events` (made on the way to it) are kept."""
+class RunEnded(Exception, Generic[S]):
+    """Raised by an interval model to end the run cleanly: `reason` becomes `stopped`, `state` (of the
+    model's state type) the final state and `events` (made on the way to it) are kept."""
 
-    def __init__(self, reason: str, state: object, events: Sequence[ContactEvent] = ()) -> None:
+    def __init__(self, reason: str, state: S, events: Sequence[ContactEvent] = ()) -> None:
         super().__init__(reason)
         self.reason = reason
         self.state = state
@@ -272,7 +284,8 @@ def run_events(
     except AdvanceStopped as reason:
         stopped = str(reason)
     except RunEnded as ended:
-        state, stopped = ended.state, ended.reason  # type: ignore[assignment]  # the model's own state type
+        # An except clause takes no type argument (ended is a RunEnded[Any]): the model raises it with its own state.
+        state, stopped = ended.state, ended.reason
         events.extend(ended.events)
     if frames[-1] is not state or framed < len(events):
         record(state)

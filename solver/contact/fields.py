@@ -6,6 +6,7 @@ from typing import Sequence
 
 import numpy as np
 
+from solver.arrays import FloatArray, IntArray
 from solver.reduced import ContactReduction
 
 
@@ -23,11 +24,11 @@ class DeferredField:
     def __init__(
         self,
         reduction: ContactReduction,
-        dofs: np.ndarray,
-        forces: np.ndarray,
-        modes: np.ndarray,
+        dofs: IntArray,
+        forces: FloatArray,
+        modes: FloatArray,
         load_factor: float,
-        deflection: np.ndarray,
+        deflection: FloatArray,
     ) -> None:
         self.reduction = reduction
         self.dofs = dofs
@@ -35,13 +36,13 @@ class DeferredField:
         self.modes = modes
         self.load_factor = load_factor
         self.deflection = deflection
-        self._value: np.ndarray | None = None
+        self._value: FloatArray | None = None
 
     @property
     def evaluated(self) -> bool:
         return self._value is not None
 
-    def evaluate(self) -> np.ndarray:
+    def evaluate(self) -> FloatArray:
         """(n, 3) displacement field, metres (read-only)."""
         if self._value is None:
             evaluate_fields([self])
@@ -49,7 +50,7 @@ class DeferredField:
         return self._value
 
 
-def evaluate_fields(fields: Sequence[DeferredField], batch: int = 64) -> list[np.ndarray]:
+def evaluate_fields(fields: Sequence[DeferredField], batch: int = 64) -> list[FloatArray]:
     """Evaluate deferred fields over one reduction together, in blocked products with the cached K⁺
     columns of `batch` fields at a time (bounded temporary memory); (n, 3) each, read-only."""
     pending = [f for f in dict.fromkeys(fields) if not f.evaluated]

@@ -6,6 +6,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from solver.arrays import FloatArray, IntArray
 from solver.contact.configuration import _configuration
 from solver.contact.solid_frames import _candidate_points
 from solver.contact.solid_interval import _Interval, _Snapshot, _state_at
@@ -21,11 +22,11 @@ class ContactSolution:
     contact and free_points: (s, 3) their positions, m; displacements: (n, 3), m (None if not asked for).
     """
 
-    forces: np.ndarray
-    normals: np.ndarray
-    free_nodes: np.ndarray
-    free_points: np.ndarray
-    displacements: np.ndarray | None
+    forces: FloatArray
+    normals: FloatArray
+    free_nodes: IntArray
+    free_points: FloatArray
+    displacements: FloatArray | None
 
 
 def contact_solution(problem: SolidProblem, state: SolidState) -> ContactSolution:
@@ -66,20 +67,20 @@ class HeldContacts:
         self.active = np.ones(m, dtype=bool)
 
     @property
-    def nodes(self) -> np.ndarray:
+    def nodes(self) -> IntArray:
         return self.state.nodes[self.active]
 
     @property
-    def forces(self) -> np.ndarray:
+    def forces(self) -> FloatArray:
         """(a, 3) forces on the held (not released) nodes, N."""
         return self._solution[: 3 * len(self.active)].reshape(-1, 3)[self.active]
 
     @property
-    def normals(self) -> np.ndarray:
+    def normals(self) -> FloatArray:
         return self.snap.normals[self.active]
 
     @property
-    def relative(self) -> np.ndarray:
+    def relative(self) -> FloatArray:
         return self.state.relative[self.active]
 
     def release(self, node: int) -> None:
@@ -101,12 +102,12 @@ class HeldContacts:
         solution[kept] = self._base[kept] - correction
         self._solution = solution
 
-    def free_points(self) -> tuple[np.ndarray, np.ndarray]:
+    def free_points(self) -> tuple[IntArray, FloatArray]:
         """Every free candidate (s,) — the released nodes included — and its position (s, 3), m, by one
         product with the candidate rows of K⁺."""
         return _candidate_points(self.interval, self._current_snapshot(), self.nodes)
 
-    def displacements(self) -> np.ndarray:
+    def displacements(self) -> FloatArray:
         """(n, 3) displacement field, m."""
         return _state_at(self.interval, self._current_snapshot()).displacements
 

@@ -11,7 +11,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from solver.contact.engine import NonConvergenceError
+from solver.arrays import FloatArray, IntArray
+from solver.contact.engine import EventLabel, NonConvergenceError
 from solver.contact.solid_interval import _Interval, _Snapshot, _state_at
 from solver.contact.tolerances import TOLERANCES
 
@@ -24,7 +25,7 @@ class ComplementarityError(ValueError):
     """Lemke's method ended on a secondary ray: no solution was found (M is not a P-matrix here)."""
 
 
-def solve_lcp(M: np.ndarray, q: np.ndarray, max_pivots: int | None = None) -> np.ndarray:
+def solve_lcp(M: FloatArray, q: FloatArray, max_pivots: int | None = None) -> FloatArray:
     """Lemke's complementary pivoting with the covering vector 1 (Cottle, Pang & Stone, §4.4).
 
     M: (n, n), any real matrix; q: (n,). Returns z (n,) with z ≥ 0, M z + q ≥ 0, zᵀ(Mz + q) = 0
@@ -66,14 +67,14 @@ def solve_lcp(M: np.ndarray, q: np.ndarray, max_pivots: int | None = None) -> np
     return np.maximum(solution[n : 2 * n], 0.0)
 
 
-def _pivot(tableau: np.ndarray, row: int, column: int) -> None:
+def _pivot(tableau: FloatArray, row: int, column: int) -> None:
     tableau[row] /= tableau[row, column]
     factors = tableau[:, column].copy()
     factors[row] = 0.0
     tableau -= np.outer(factors, tableau[row])
 
 
-def _lexicographic_ratio(tableau: np.ndarray, candidates: np.ndarray, column: np.ndarray, n: int) -> int:
+def _lexicographic_ratio(tableau: FloatArray, candidates: IntArray, column: FloatArray, n: int) -> int:
     """Row of the minimum ratio q_i / column_i among `candidates`, ties broken on the w-columns (lexicographic rule)."""
     ratios = tableau[candidates, -1] / column[candidates]
     best = ratios.min()
@@ -86,7 +87,7 @@ def _lexicographic_ratio(tableau: np.ndarray, candidates: np.ndarray, column: np
     return int(tied[0])
 
 
-def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray):
+def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: IntArray) -> list[EventLabel]:
     """Consistent stick/slip modes at this instant for the sliders and the sticking nodes on their cones.
 
     Every such node t may slide along its slip direction ŝ_t (a slider keeps its own; a sticking
@@ -153,7 +154,7 @@ def _friction_modes(interval: _Interval, snap: _Snapshot, on_cone: np.ndarray):
             node=worst,
             event="C",
         ) from None
-    hit = []
+    hit: list[EventLabel] = []
     for t, slides in zip(rows, sliding):
         node, body = int(state.nodes[t]), int(state.body[t])
         if state.slip_dofs[t] == 0 and slides:

@@ -33,8 +33,9 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]  # threadpoolctl has no type information
 
+from solver.arrays import FloatArray
 from solver.contact.engine import AdvanceStopped, ContactEvent, ContactInvariantError, Phase, RunEnded, Step, make_phase, run_events
 from solver.contact.planar_frames import _check_frame, _node_list, nodes_inside_tip
 from solver.contact.planar_interval import FrameRates, _apply, _make_interval, _next_event, _settle, _slip_rates, _state_at
@@ -42,7 +43,7 @@ from solver.contact.planar_state import Advance, ContactProblem, ContactState, V
 from solver.contact.tolerances import TOLERANCES
 
 
-def initial_state(problem: ContactProblem, centers: np.ndarray, contacts: Sequence[Sequence[int]]) -> ContactState:
+def initial_state(problem: ContactProblem, centers: FloatArray, contacts: Sequence[Sequence[int]]) -> ContactState:
     """Undeformed object touching body k at the nodes contacts[k], all sticking, no force.
 
     A tip that overlaps the undeformed object (a boundary node other than its contacts inside it,
@@ -59,7 +60,7 @@ def initial_state(problem: ContactProblem, centers: np.ndarray, contacts: Sequen
     nodes = np.concatenate([np.asarray(c, dtype=np.int64) for c in contacts])
     body = np.concatenate([np.full(len(c), k) for k, c in enumerate(contacts)]).astype(np.int64)
     for k, tip_body in enumerate(problem.bodies):
-        if tip_body.bonded:
+        if tip_body.shape is None:  # bonded
             continue
         inside, depths = nodes_inside_tip(problem, problem.rest, centers[k], tip_body.shape, nodes[body == k])
         if len(inside):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from solver.arrays import FloatArray, IntArray
 from solver.contact.engine import ContactInvariantError
 from solver.contact.tolerances import PLANAR_INVARIANTS, InvariantTolerances
 from solver.contact.planar_interval import FrameRates, _Interval, _slip_rates
@@ -12,7 +13,7 @@ from solver.contact.planar_state import ContactProblem, ContactState
 from solver.tips import TipShape
 
 
-def _node_list(nodes: np.ndarray) -> str:
+def _node_list(nodes: IntArray) -> str:
     return ", ".join(str(int(node)) for node in nodes)
 
 
@@ -23,12 +24,12 @@ def object_size(problem: ContactProblem) -> float:
 
 def nodes_inside_tip(
     problem: ContactProblem,
-    positions: np.ndarray,
-    center: np.ndarray,
+    positions: FloatArray,
+    center: FloatArray,
     tip: TipShape,
-    contacts: np.ndarray,
+    contacts: IntArray,
     tolerances: InvariantTolerances = PLANAR_INVARIANTS,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[IntArray, FloatArray]:
     """Boundary nodes other than `contacts` that lie inside `tip` centred at `center`, and their depths (m).
 
     positions: (n, 2) current node positions, m. Inside means a gap below −tolerances.penetration·L.
@@ -39,7 +40,7 @@ def nodes_inside_tip(
     return candidates[inside], -gap[inside]
 
 
-def slip_rates(problem: ContactProblem, state: ContactState, velocities: np.ndarray) -> FrameRates:
+def slip_rates(problem: ContactProblem, state: ContactState, velocities: FloatArray) -> FrameRates:
     """The slip rates of `state`'s sliding nodes when the bodies move with `velocities` (f, 2), at
     the state's own surface coordinates (the slip equations are not re-solved)."""
     if len(state.nodes) < 2 or not state.sliding.any():
@@ -52,7 +53,7 @@ def slip_rates(problem: ContactProblem, state: ContactState, velocities: np.ndar
 def check_invariants(
     problem: ContactProblem,
     state: ContactState,
-    velocities: np.ndarray | None = None,
+    velocities: FloatArray | None = None,
     tolerances: InvariantTolerances = PLANAR_INVARIANTS,
 ) -> None:
     """Raise `ContactInvariantError` unless `state` is a mechanically valid frame.
@@ -81,7 +82,7 @@ def _check_frame(
     for t, node in enumerate(state.nodes.tolist()):
         k = int(state.body[t])
         body = problem.bodies[k]
-        if body.bonded:
+        if body.shape is None:  # bonded
             continue
         coordinate = body.shape.coordinate(state.relative[t])
         f_n = float(forces[t] @ body.shape.normal(coordinate))
@@ -100,7 +101,7 @@ def _check_frame(
             checks["cone"].append((k, node, abs(f_t) - body.mu * f_n))
     positions = problem.rest + state.displacements
     for k, body in enumerate(problem.bodies):
-        if not body.bonded:
+        if body.shape is not None:  # not bonded
             inside, depths = nodes_inside_tip(problem, positions, state.centers[k], body.shape, state.nodes[state.body == k], tolerances)
             checks["penetration"].extend((k, int(q), -depth) for q, depth in zip(inside, depths))
     describe = {

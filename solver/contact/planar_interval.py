@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Callable
+from typing import Callable, Sequence, SupportsIndex
 
 import numpy as np
 from scipy.optimize import brentq
 
-from solver.contact.engine import EVENT_ORDER, ContactEvent, EventType, NonConvergenceError, _earliest
+from solver.arrays import FloatArray, IntArray
+from solver.contact.engine import EVENT_ORDER, ContactEvent, EventLabel, EventRoot, NonConvergenceError, _earliest
 from solver.contact.planar_state import ContactProblem, ContactState
 from solver.contact.tolerances import TOLERANCES
 from solver.reduced import ContactBlocks
+from solver.tips import TipShape
 
 
 @dataclass(frozen=True, eq=False)
@@ -19,21 +21,21 @@ class _Snapshot:
     """Everything at one ρ inside an interval (fixed contact configuration)."""
 
     rho: float
-    coordinates: np.ndarray  # (p,) λ of sliding nodes
-    positions: np.ndarray  # (m, 2) contact node positions
-    forces: np.ndarray  # (m, 2)
-    coordinate_rates: np.ndarray  # (p,) dλ/dρ
-    position_rates: np.ndarray  # (m, 2)
-    force_rates: np.ndarray  # (m, 2)
+    coordinates: FloatArray  # (p,) λ of sliding nodes
+    positions: FloatArray  # (m, 2) contact node positions
+    forces: FloatArray  # (m, 2)
+    coordinate_rates: FloatArray  # (p,) dλ/dρ
+    position_rates: FloatArray  # (m, 2)
+    force_rates: FloatArray  # (m, 2)
 
 
 class _Interval:
     """The fixed contact configuration between two events, evaluated at any ρ."""
 
-    def __init__(self, problem: ContactProblem, state: ContactState, velocities: np.ndarray) -> None:
+    def __init__(self, problem: ContactProblem, state: ContactState, velocities: FloatArray) -> None:
         self.problem = problem
         self.state = state
-        self.velocities = np.asarray(velocities, dtype=float)
+        self.velocities: FloatArray = np.asarray(velocities, dtype=float)
         self.blocks: ContactBlocks = problem.reduction.blocks(state.nodes)
         m = len(state.nodes)
         self.C4 = self.blocks.C.reshape(m, 2, m, 2)
@@ -42,11 +44,11 @@ class _Interval:
         self.slide = np.flatnonzero(state.sliding)
         self.stick = np.flatnonzero(~state.sliding)
         bodies = problem.bodies
-        self.tips = [bodies[k].shape for k in state.body]
+        self.tips: list[TipShape | None] = [bodies[k].shape for k in state.body]
         self.mu = np.array([bodies[k].mu for k in state.body])
         self.bonded = np.array([bodies[k].bonded for k in state.body], dtype=bool)
         # Per body with a tip: its contact rows, and the positions of its sliding rows in `slide`.
-        self.groups = []
+        self.groups: list[tuple[TipShape, int, IntArray, IntArray]] = []
         for k, body in enumerate(bodies):
             rows = np.flatnonzero(state.body == k)
             if body.shape is None or len(rows) == 0:
@@ -71,10 +73,10 @@ class _Interval:
         self.size = float(np.ptp(problem.rest, axis=0).max())
 
     # -- kinematics
-    def centers(self, rho: float) -> np.ndarray:
+    def centers(self, rho: float) -> FloatArray:
         return self.state.centers + self.velocities * (rho - self.state.parameter)
 
-    def positions(self, rho: float, coordinates: np.ndarray) -> np.ndarray:
+    def positions(self, rho: float, coordinates: FloatArray) -> FloatArray:
         centers = self.centers(rho)
         positions = centers[self.state.body] + self.state.relative
         for tip, k, _, sliding_positions in self.groups:
@@ -82,10 +84,11 @@ class _Interval:
                 positions[self.slide[sliding_positions]] = centers[k] + tip.point(coordinates[sliding_positions])
         return positions
 
-    def forces(self, positions: np.ndarray) -> np.ndarray:
-        return (self.blocks.C @ (positions - self.rest).ravel()).reshape(-1, 2)
+    def forces(self, positions: FloatArray) -> FloatArray:
+        forces: FloatArray = (self.blocks.C @ (positions - self.rest).ravel()).reshape(-1, 2)
+        return forces
 
-    def normals_tangents(self, coordinates: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def normals_tangents(self, coordinates: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(m, 2) outward tip normals and tangents at every contact node (zeros for bonded nodes)."""
         lam = self.stick_coordinates.copy()
         lam[self.slide] = coordinates
@@ -96,7 +99,7 @@ class _Interval:
             tangents[rows] = tip.tangent(lam[rows])
         return normals, tangents
 
-    def _sliding_geometry(self, coordinates: np.ndarray):
+    def _sliding_geometry(self, coordinates: FloatArray) -> list[FloatArray]:
         """Per sliding node (p, 2): normal, tangent, dpoint/dλ, dnormal/dλ, dtangent/dλ."""
         p = len(self.slide)
         arrays = [np.zeros((p, 2)) for _ in range(5)]
@@ -110,7 +113,9 @@ class _Interval:
         return arrays
 
     # -- sliding nodes
-    def _slide_residual_jacobian(self, forces: np.ndarray, coordinates: np.ndarray):
+    def _slide_residual_jacobian(
+        self, forces: FloatArray, coordinates: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Slip equations R_k = f_k·(t̂ + sμn̂) (p,), their Jacobian in λ (p, p), weights and dpoint/dλ."""
         normal, tangent, dpoint, dnormal, dtangent = self._sliding_geometry(coordinates)
         s_mu = (self.slide_sign * self.slide_mu)[:, None]
@@ -121,9 +126,9 @@ class _Interval:
         jacobian[np.diag_indices_from(jacobian)] += np.einsum("ki,ki->k", sliding_forces, dtangent + s_mu * dnormal)
         return residual, jacobian, weights, dpoint
 
-    def solve_sliding(self, rho: float, guess: np.ndarray) -> np.ndarray:
+    def solve_sliding(self, rho: float, guess: FloatArray) -> FloatArray:
         """λ of the sliding nodes at ρ: Newton on f·(t̂ + sμn̂) = 0 from `guess`."""
-        coordinates = np.array(guess, dtype=float)
+        coordinates: FloatArray = np.array(guess, dtype=float)
         if len(self.slide) == 0:
             return coordinates
         scale = max(self.force_scale, TOLERANCES.scale_floor)
@@ -153,11 +158,11 @@ class _Interval:
         worst = int(self.state.nodes[self.slide[int(np.argmax(np.abs(residual)))]])
         raise NonConvergenceError(f"slip equations did not converge at parameter {rho:.12g} (node {worst})", node=worst, event="slide")
 
-    def snapshot(self, rho: float, guess: np.ndarray) -> _Snapshot:
+    def snapshot(self, rho: float, guess: FloatArray) -> _Snapshot:
         """The configuration at ρ, the sliding nodes' λ solved by Newton from `guess`."""
         return self.evaluate(rho, self.solve_sliding(rho, guess))
 
-    def evaluate(self, rho: float, coordinates: np.ndarray) -> _Snapshot:
+    def evaluate(self, rho: float, coordinates: FloatArray) -> _Snapshot:
         """The configuration at ρ with the sliding nodes at `coordinates` (not solved), and its rates.
 
         The rates follow from differentiating the slip equations R(λ, ρ) = 0 in ρ:
@@ -177,20 +182,21 @@ class _Interval:
         force_rates = (self.blocks.C @ position_rates.ravel()).reshape(-1, 2)
         return _Snapshot(rho, coordinates, positions, forces, coordinate_rates, position_rates, force_rates)
 
-    def boundary_displacements(self, contact_displacements: np.ndarray) -> np.ndarray:
+    def boundary_displacements(self, contact_displacements: FloatArray) -> FloatArray:
         """Displacements (b, 2) of the free boundary nodes for contact displacements (m, 2): linear."""
         delta = np.asarray(contact_displacements).ravel()
         forces = self.blocks.C @ delta
         beta = self.blocks.E.T @ delta
-        return (self.boundary_flexibility @ forces + self.boundary_modes @ beta).reshape(-1, 2)
+        displacements: FloatArray = (self.boundary_flexibility @ forces + self.boundary_modes @ beta).reshape(-1, 2)
+        return displacements
 
-    def free_points(self, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
+    def free_points(self, snap: _Snapshot) -> tuple[FloatArray, FloatArray]:
         """Positions (b, 2) of the free boundary nodes at the snapshot and their rates per unit ρ."""
         points = self.problem.rest[self.free_boundary] + self.boundary_displacements(snap.positions - self.rest)
         return points, self.boundary_displacements(snap.position_rates)
 
     # -- event functions, dimensionless, positive while the configuration is valid
-    def event_values(self, snap: _Snapshot) -> tuple[np.ndarray, list[tuple[EventType, int, int]]]:
+    def event_values(self, snap: _Snapshot) -> tuple[FloatArray, list[EventLabel]]:
         """B: f_n; C: μf_n − |f_t| (per force scale); D: s·slip rate (per size/length); A: gap (per size).
 
         Labels are (type, node id, body index).
@@ -199,7 +205,7 @@ class _Interval:
         f_n = np.einsum("ij,ij->i", snap.forces, normals) / self.force_scale
         f_t = np.einsum("ij,ij->i", snap.forces, tangents) / self.force_scale
         values: list[float] = []
-        labels: list[tuple[EventType, int, int]] = []
+        labels: list[EventLabel] = []
         nodes, bodies = self.state.nodes, self.state.body
         for t in range(len(nodes)):
             if self.bonded[t]:
@@ -209,29 +215,31 @@ class _Interval:
             if not self.state.sliding[t] and np.isfinite(self.mu[t]):
                 values.append(self.mu[t] * f_n[t] - abs(f_t[t]))
                 labels.append(("C", int(nodes[t]), int(bodies[t])))
-        for k, t in enumerate(self.slide):
-            if self.mu[t] > 0:
-                speed = np.linalg.norm(self.tips[t].point_derivative(snap.coordinates[k]))
-                values.append(self.state.slip_sign[t] * snap.coordinate_rates[k] * speed * self.length / self.size)
-                labels.append(("D", int(nodes[t]), int(bodies[t])))
+        for k, row in enumerate(self.slide):
+            if self.mu[row] > 0:
+                tip = self.tips[row]
+                assert tip is not None  # a sliding node's body is not bonded
+                speed = np.linalg.norm(tip.point_derivative(snap.coordinates[k]))
+                values.append(self.state.slip_sign[row] * snap.coordinate_rates[k] * speed * self.length / self.size)
+                labels.append(("D", int(nodes[row]), int(bodies[row])))
         if len(self.free_boundary):
             points, _ = self.free_points(snap)
             centers = self.centers(snap.rho)
             for k, body in enumerate(self.problem.bodies):
-                if body.bonded:
+                if body.shape is None:  # bonded
                     continue
                 values.extend((body.shape.gap(points - centers[k]) / self.size).tolist())
                 labels.extend(("A", int(q), k) for q in self.free_boundary)
         return np.array(values), labels
 
-    def affine_roots(self, snap: _Snapshot, horizon: float) -> list[tuple[float, EventType, int, int]]:
+    def affine_roots(self, snap: _Snapshot, horizon: float) -> list[EventRoot]:
         """Exact next roots (ρ, type, node, body) when every contact node sticks.
 
         Contact forces and free-node positions are affine in ρ: B and C have linear roots and A
         the tip's closed-form entry root (a quadratic for a circular tip).
         """
         normals, tangents = self.normals_tangents(snap.coordinates)
-        roots: list[tuple[float, EventType, int, int]] = []
+        roots: list[EventRoot] = []
         nodes, bodies = self.state.nodes, self.state.body
         for t in range(len(nodes)):
             if self.bonded[t]:
@@ -249,7 +257,7 @@ class _Interval:
             points, rates = self.free_points(snap)
             centers = self.centers(snap.rho)
             for k, body in enumerate(self.problem.bodies):
-                if body.bonded:
+                if body.shape is None:  # bonded
                     continue
                 entry = body.shape.entry_parameter(points - centers[k], rates - self.velocities[k])
                 for q in np.flatnonzero(entry <= horizon):
@@ -263,7 +271,7 @@ class FrameRates:
     s·|∂x/∂λ|·dλ/dρ (m per unit ρ, 0 when sticking), the fastest body's speed V (m per unit ρ) and
     the interval's force scale (N, see `InvariantTolerances`)."""
 
-    speeds: np.ndarray
+    speeds: FloatArray
     reference: float
     force_scale: float = 0.0
 
@@ -272,13 +280,15 @@ def _slip_rates(interval: _Interval, snap: _Snapshot) -> FrameRates:
     speeds = np.zeros(len(interval.state.nodes))
     for k, t in enumerate(interval.slide):
         if interval.mu[t] > 0:  # a frictionless node may slide either way
-            speed = np.linalg.norm(interval.tips[t].point_derivative(snap.coordinates[k]))
+            tip = interval.tips[t]
+            assert tip is not None  # a sliding node's body is not bonded
+            speed = np.linalg.norm(tip.point_derivative(snap.coordinates[k]))
             speeds[t] = interval.state.slip_sign[t] * snap.coordinate_rates[k] * speed
     reference = float(np.linalg.norm(interval.velocities, axis=1).max()) if len(interval.velocities) else 0.0
     return FrameRates(speeds, reference, interval.force_scale)
 
 
-def _make_interval(problem, state, velocities, length) -> _Interval:
+def _make_interval(problem: ContactProblem, state: ContactState, velocities: FloatArray, length: float) -> _Interval:
     interval = _Interval(problem, state, velocities)
     rates_scale = np.abs(interval.blocks.C).max() * max(np.abs(velocities).max(), TOLERANCES.scale_floor) * length
     interval.force_scale = max(np.abs(state.forces).max() if len(state.forces) else 0.0, rates_scale, TOLERANCES.scale_floor)
@@ -286,7 +296,9 @@ def _make_interval(problem, state, velocities, length) -> _Interval:
     return interval
 
 
-def _next_event(interval: _Interval, end: float, step: float, tie: float, tolerance: float):
+def _next_event(
+    interval: _Interval, end: float, step: float, tie: float, tolerance: float
+) -> tuple[list[EventLabel] | None, _Snapshot, FloatArray]:
     """Locate the first event in (ρ_l, end]; return (events or None, snapshot there, work per body)."""
     rho0 = interval.state.parameter
     start = interval.snapshot(rho0, interval.start_coordinates)
@@ -294,7 +306,7 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
     if len(interval.slide) == 0:
         roots = [r for r in interval.affine_roots(start, end - rho0) if r[0] > rho0 + tolerance]
         hit, rho_hit = _earliest(roots, tie)
-        rho_stop = rho_hit if hit else end
+        rho_stop = rho_hit if hit and rho_hit is not None else end
         final = interval.snapshot(rho_stop, start.coordinates)
         return hit, final, _trapezoid_work(interval, start, final, bodies)
     values0, labels = interval.event_values(start)
@@ -316,6 +328,7 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
                 kind, node, body = labels[index]
                 roots.append((root, kind, node, body))
             hit, rho_hit = _earliest(roots, tie)
+            assert rho_hit is not None  # `crossed` gave roots
             guess = previous.coordinates + previous.coordinate_rates * (rho_hit - previous.rho)
             final = interval.snapshot(rho_hit, guess)
             work += _simpson_work(interval, previous, final, bodies)
@@ -326,7 +339,7 @@ def _next_event(interval: _Interval, end: float, step: float, tie: float, tolera
     return None, previous, work
 
 
-def _event_function(interval: _Interval, left: _Snapshot, index: int) -> Callable[[float], float]:
+def _event_function(interval: _Interval, left: _Snapshot, index: SupportsIndex) -> Callable[[float], float]:
     def value(rho: float) -> float:
         guess = left.coordinates + left.coordinate_rates * (rho - left.rho)
         return float(interval.event_values(interval.snapshot(rho, guess))[0][index])
@@ -334,18 +347,20 @@ def _event_function(interval: _Interval, left: _Snapshot, index: int) -> Callabl
     return value
 
 
-def _trapezoid_work(interval: _Interval, a: _Snapshot, b: _Snapshot, bodies: int) -> np.ndarray:
+def _trapezoid_work(interval: _Interval, a: _Snapshot, b: _Snapshot, bodies: int) -> FloatArray:
     """Σ_t ∫ f_t·dδ_t per body; exact for an affine interval (eq. 4.12)."""
     per_node = 0.5 * np.einsum("ij,ij->i", a.forces + b.forces, b.positions - a.positions)
-    return np.bincount(interval.state.body, weights=per_node, minlength=bodies)
+    # numpy's stubs type bincount as intp, also with weights (it is float64 then).
+    return np.bincount(interval.state.body, weights=per_node, minlength=bodies)  # type: ignore[return-value]
 
 
-def _simpson_work(interval: _Interval, a: _Snapshot, b: _Snapshot, bodies: int) -> np.ndarray:
+def _simpson_work(interval: _Interval, a: _Snapshot, b: _Snapshot, bodies: int) -> FloatArray:
     mid_rho = 0.5 * (a.rho + b.rho)
     mid = interval.snapshot(mid_rho, a.coordinates + a.coordinate_rates * (mid_rho - a.rho))
     power = [np.einsum("ij,ij->i", s.forces, s.position_rates) for s in (a, mid, b)]
     per_node = (b.rho - a.rho) / 6.0 * (power[0] + 4.0 * power[1] + power[2])
-    return np.bincount(interval.state.body, weights=per_node, minlength=bodies)
+    # numpy's stubs type bincount as intp, also with weights (it is float64 then).
+    return np.bincount(interval.state.body, weights=per_node, minlength=bodies)  # type: ignore[return-value]
 
 
 def _state_at(interval: _Interval, snap: _Snapshot) -> ContactState:
@@ -363,13 +378,13 @@ def _state_at(interval: _Interval, snap: _Snapshot) -> ContactState:
     )
 
 
-def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, snap: _Snapshot, hit) -> ContactState:
+def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, snap: _Snapshot, hit: Sequence[EventLabel]) -> ContactState:
     """Make the transitions of simultaneous events; the field is continuous across them."""
     nodes, body = list(state.nodes), list(state.body)
     sliding, sign, relative = list(state.sliding), list(state.slip_sign), list(state.relative)
     forces = list(state.forces)
     normals, tangents = interval.normals_tangents(snap.coordinates)
-    remove = set()
+    remove: set[int] = set()
     for kind, node, _ in hit:
         if kind == "A":
             continue
@@ -388,6 +403,7 @@ def _apply(problem: ContactProblem, interval: _Interval, state: ContactState, sn
     for kind, node, k in hit:
         if kind == "A":
             tip = problem.bodies[k].shape
+            assert tip is not None  # A: a node reaches a tip, never a bonded support
             point = problem.rest[node] + state.displacements[node]
             nodes.append(node)
             body.append(k)
@@ -424,7 +440,13 @@ def _recompute(problem: ContactProblem, force_scale: float, state: ContactState)
     return _state_at(interval, snap)
 
 
-def _settle(problem, state, velocity_of, length, max_rounds: int | None = None):
+def _settle(
+    problem: ContactProblem,
+    state: ContactState,
+    velocity_of: Callable[[ContactState], FloatArray],
+    length: float,
+    max_rounds: int | None = None,
+) -> tuple[ContactState, list[ContactEvent], FrameRates | None]:
     """Cascade the zero-length transitions a new configuration needs at once.
 
     Returns (state, events, slip rates of the settled state or None when it has fewer than two contacts).
@@ -454,11 +476,11 @@ def _settle(problem, state, velocity_of, length, max_rounds: int | None = None):
     raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
 
 
-def _immediate(interval: _Interval, snap: _Snapshot):
+def _immediate(interval: _Interval, snap: _Snapshot) -> list[EventLabel]:
     """Transitions inconsistent from the start: value at its limit and moving the wrong way."""
     normals, tangents = interval.normals_tangents(snap.coordinates)
     scale = interval.force_scale
-    hit = []
+    hit: list[EventLabel] = []
     for t in range(len(interval.state.nodes)):
         if interval.bonded[t]:
             continue
@@ -473,18 +495,18 @@ def _immediate(interval: _Interval, snap: _Snapshot):
             dg = interval.mu[t] * df_n - (np.sign(f_t) * df_t if abs(f_t) > TOLERANCES.direction * scale else abs(df_t))
             if g <= TOLERANCES.at_limit * scale and dg < 0:
                 hit.append(("C", node, body))
-    for k, t in enumerate(interval.slide):
-        if interval.mu[t] > 0 and interval.state.slip_sign[t] * snap.coordinate_rates[k] < 0:
-            hit.append(("D", int(interval.state.nodes[t]), int(interval.state.body[t])))
+    for k, row in enumerate(interval.slide):
+        if interval.mu[row] > 0 and interval.state.slip_sign[row] * snap.coordinate_rates[k] < 0:
+            hit.append(("D", int(interval.state.nodes[row]), int(interval.state.body[row])))
     if len(interval.free_boundary):
         points, rates = interval.free_points(snap)
         centers = interval.centers(snap.rho)
-        for k, body in enumerate(interval.problem.bodies):
-            if body.bonded:
+        for k, tip_body in enumerate(interval.problem.bodies):
+            if tip_body.shape is None:  # bonded
                 continue
             relative = points - centers[k]
-            gap = body.shape.gap(relative)
-            gap_rate = body.shape.gap_rate(relative, rates - interval.velocities[k])
+            gap = tip_body.shape.gap(relative)
+            gap_rate = tip_body.shape.gap_rate(relative, rates - interval.velocities[k])
             touching = np.flatnonzero((gap <= TOLERANCES.at_limit * interval.size) & (gap_rate < 0))
             hit.extend(("A", int(interval.free_boundary[q]), k) for q in touching)
     return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))

@@ -7,10 +7,12 @@ from typing import Callable
 
 import numpy as np
 
+from solver.arrays import BoolArray, FloatArray, IntArray
 from solver.contact.engine import Body, ContactEvent
 from solver.reduced import ContactReduction
+from solver.tips import TipShape
 
-Velocities = np.ndarray | Callable[["ContactState"], np.ndarray]
+Velocities = FloatArray | Callable[["ContactState"], FloatArray]
 
 
 @dataclass(frozen=True, eq=False)
@@ -18,11 +20,11 @@ class ContactProblem:
     """What stays fixed during a grasp: the factored object, candidate boundary nodes, the bodies."""
 
     reduction: ContactReduction
-    boundary: np.ndarray
-    bodies: tuple[Body, ...]
+    boundary: IntArray
+    bodies: tuple[Body[TipShape | None], ...]
 
     @property
-    def rest(self) -> np.ndarray:
+    def rest(self) -> FloatArray:
         return self.reduction.nodes
 
     def body_index(self, name: str) -> int:
@@ -42,26 +44,28 @@ class ContactState:
     """
 
     parameter: float
-    centers: np.ndarray
-    nodes: np.ndarray
-    body: np.ndarray
-    sliding: np.ndarray
-    slip_sign: np.ndarray
-    relative: np.ndarray
-    forces: np.ndarray
-    displacements: np.ndarray
+    centers: FloatArray
+    nodes: IntArray
+    body: IntArray
+    sliding: BoolArray
+    slip_sign: FloatArray
+    relative: FloatArray
+    forces: FloatArray
+    displacements: FloatArray
 
-    def contacts_of(self, body: int) -> np.ndarray:
-        return self.nodes[self.body == body]
+    def contacts_of(self, body: int) -> IntArray:
+        nodes: IntArray = self.nodes[self.body == body]
+        return nodes
 
     def all_sliding(self, body: int) -> bool:
         """True when the body touches the object and every one of its contact nodes slides."""
         mine = self.body == body
         return bool(np.any(mine) and np.all(self.sliding[mine]))
 
-    def body_force(self, body: int) -> np.ndarray:
+    def body_force(self, body: int) -> FloatArray:
         """Total force (2,) the body exerts on the object, newtons."""
-        return self.forces[self.body == body].sum(axis=0)
+        total: FloatArray = self.forces[self.body == body].sum(axis=0)
+        return total
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,6 +81,6 @@ class Advance:
     events: tuple[ContactEvent, ...]
     frames: tuple[ContactState, ...]
     frame_events: tuple[tuple[int, ...], ...]
-    frame_work: tuple[np.ndarray, ...]
-    work: np.ndarray
+    frame_work: tuple[FloatArray, ...]
+    work: FloatArray
     stopped: str | None

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from solver.arrays import FloatArray, IntArray
 from solver.contact.tolerances import TOLERANCES
 
 if TYPE_CHECKING:
@@ -23,13 +24,18 @@ class _SlipLayout:
     the frictionless sliders' ξ.
     """
 
-    local_rows: np.ndarray
-    local_cols: np.ndarray
-    global_rows: np.ndarray
-    free_cols: np.ndarray
+    local_rows: IntArray
+    local_cols: IntArray
+    global_rows: IntArray
+    free_cols: IntArray
 
 
-def _slip_layout(p: int, frictional: np.ndarray, frictionless: np.ndarray) -> _SlipLayout:
+SlipGeometry = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+"""The geometry and forces at a step's unknowns: positions (m, 3), normals (m, 3), dposition/dξ (m, 2, 3),
+dnormal/dξ (m, 2, 3), forces (m, 3)."""
+
+
+def _slip_layout(p: int, frictional: IntArray, frictionless: IntArray) -> _SlipLayout:
     """The layout of the slip system of p sliders, `frictional` and `frictionless` their positions among them."""
     q, k = len(frictional), np.arange(len(frictional))
     pair = np.arange(2)
@@ -43,19 +49,20 @@ def _slip_layout(p: int, frictional: np.ndarray, frictionless: np.ndarray) -> _S
     )
 
 
-def _solve_slip_system(layout: _SlipLayout, jacobian: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+def _solve_slip_system(layout: _SlipLayout, jacobian: FloatArray, rhs: FloatArray) -> FloatArray:
     """x with J x = rhs for J of the slip system's structure, by condensing each frictional slider's
     four own equations: its six unknowns are a particular solution plus its equations' two-dimensional
     null space (an SVD of its 4×6 block), which leaves a system of two unknowns per slider (2p instead
     of 2p + 4f: 27 times fewer operations in the factorisation with every slider frictional). Falls
     back to the full system where a slider's block is rank-deficient."""
+    # numpy's stubs type linalg.solve of float64 arrays as floating (it is float64).
     q = len(layout.local_rows)
     if q == 0:
-        return np.linalg.solve(jacobian, rhs)
+        return np.linalg.solve(jacobian, rhs)  # type: ignore[return-value]
     rows, cols = layout.local_rows, layout.local_cols
     U, S, Vt = np.linalg.svd(jacobian[rows[:, :, None], cols[:, None, :]])  # (q, 4, 4), (q, 4), (q, 6, 6)
     if not S[:, -1].min() > TOLERANCES.null_rank * S[:, 0].max():
-        return np.linalg.solve(jacobian, rhs)
+        return np.linalg.solve(jacobian, rhs)  # type: ignore[return-value]
     x = np.zeros(len(rhs))
     x[cols] = np.einsum("qji,qj->qi", Vt[:, :4, :], np.einsum("qij,qi->qj", U, rhs[rows]) / S)
     null = Vt[:, 4:, :]  # (q, 2, 6): each slider's null vectors
@@ -70,14 +77,15 @@ def _solve_slip_system(layout: _SlipLayout, jacobian: np.ndarray, rhs: np.ndarra
     return x
 
 
-def _cone_exit(mu: float, f_n: float, df_n: float, f_t: np.ndarray, df_t: np.ndarray) -> float | None:
+def _cone_exit(mu: float, f_n: float, df_n: float, f_t: FloatArray, df_t: FloatArray) -> float | None:
     """First s > 0 with μ(f_n + s df_n) = |f_t + s df_t| and f_n + s df_n > 0, starting inside the cone."""
+    # f_t, df_t are (3,): their dot products are scalars, which numpy's stubs type as arrays (hence a, b, c).
     a = mu * mu * df_n * df_n - df_t @ df_t
     b = 2.0 * (mu * mu * f_n * df_n - f_t @ df_t)
     c = mu * mu * f_n * f_n - f_t @ f_t
     if not (f_n > 0 and c > 0):
         return None
-    if abs(a) <= 1e-14 * max(abs(b), abs(c), TOLERANCES.scale_floor):
+    if abs(a) <= 1e-14 * max(abs(b), abs(c), TOLERANCES.scale_floor):  # type: ignore[operator]
         candidates = [-c / b] if b < 0 else []
     else:
         discriminant = b * b - 4.0 * a * c
@@ -87,10 +95,12 @@ def _cone_exit(mu: float, f_n: float, df_n: float, f_t: np.ndarray, df_t: np.nda
         q = -0.5 * (b + np.copysign(root, b))
         candidates = [q / a, c / q] if q != 0 else [-b / (2 * a)]
     valid = [s for s in candidates if s > 0 and f_n + s * df_n > 0]
-    return min(valid) if valid else None
+    return min(valid) if valid else None  # type: ignore[return-value]
 
 
-def slip_system(interval: _Interval, rho: float, coordinates: np.ndarray, slips: np.ndarray, directions: np.ndarray, base: np.ndarray):
+def slip_system(
+    interval: _Interval, rho: float, coordinates: FloatArray, slips: FloatArray, directions: FloatArray, base: FloatArray
+) -> tuple[SlipGeometry, FloatArray, FloatArray, FloatArray]:
     """The slip equations of a step from body-relative positions `base` (m, 3) to ρ: the geometry
     and forces at the unknowns x = (ξ of the p sliders, two each; then the slip γ and the unit
     slip direction ŝ (3) of the f frictional ones), the residual R, ∂R/∂x and ∂R/∂ρ (per force

@@ -49,8 +49,9 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]  # threadpoolctl has no type information
 
+from solver.arrays import FloatArray, IntArray
 from solver.contact.configuration import _Configurations
 from solver.contact.engine import ContactEvent, NonConvergenceError, RunEnded, Step, make_phase, run_events
 from solver.contact.fields import DeferredField, evaluate_fields
@@ -64,9 +65,9 @@ from solver.contact.tolerances import TOLERANCES
 
 def initial_solid_state(
     problem: SolidProblem,
-    centers: np.ndarray,
+    centers: FloatArray,
     contacts: Sequence[Sequence[int]],
-    displacements: np.ndarray | None = None,
+    displacements: FloatArray | None = None,
     load_factor: float = 0.0,
     parameter: float = 0.0,
 ) -> SolidState:
@@ -105,7 +106,7 @@ def initial_solid_state(
     return _recompute(problem, 1.0, state)
 
 
-def slip_opposition(problem: SolidProblem, state: SolidState) -> np.ndarray:
+def slip_opposition(problem: SolidProblem, state: SolidState) -> FloatArray:
     """For each frictionally sliding node, cos of the angle between its tangential force and −(its slip velocity).
 
     1 means the friction force exactly opposes the slip (maximum dissipation). A slider whose
@@ -129,7 +130,7 @@ def advance_solid(
     problem: SolidProblem,
     state: SolidState,
     length: float,
-    velocities: np.ndarray,
+    velocities: FloatArray,
     *,
     load_rate: float = 0.0,
     step_fraction: float = 0.02,
@@ -201,6 +202,7 @@ class _SolidModel:
         on the way (the watch set has grown by it and the attempt must be redone)."""
         run, phase = self.run, self.run.phase
         problem, interval, start = run.problem, self.interval, self.start
+        assert interval is not None and start is not None  # kept from `begin` on
         stall = None
         try:
             hit, final = _next_event(interval, start, phase.end, phase.step, phase.tie, phase.located)
@@ -241,7 +243,9 @@ class _SolidModel:
         self.history.extend(made)
         return Step(after, made)
 
-    def _settle(self, state: SolidState, watch: np.ndarray, released: frozenset = frozenset()):
+    def _settle(
+        self, state: SolidState, watch: IntArray, released: frozenset[int] = frozenset()
+    ) -> tuple[SolidState, list[ContactEvent], IntArray, tuple[IntArray, _Interval, _Snapshot]]:
         """Settle `state` (`released`: the nodes its events just released) and keep the interval from
         it; then every free candidate is checked: one inside a body (its A event was missed: not
         watched) is returned in `missed`, the watch set grows by those within the margin.

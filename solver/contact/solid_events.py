@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from solver.contact.engine import EVENT_ORDER, NonConvergenceError, _earliest, _root
+from solver.arrays import FloatArray, IntArray
+from solver.contact.engine import EVENT_ORDER, EventLabel, NonConvergenceError, _earliest, _root
 from solver.contact.solid_interval import _Interval, _Snapshot
 from solver.contact.tolerances import TOLERANCES
 
 
-def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, tie: float, tolerance: float):
+def _next_event(
+    interval: _Interval, start: _Snapshot, end: float, step: float, tie: float, tolerance: float
+) -> tuple[list[EventLabel] | None, _Snapshot]:
     """Locate the first event in (ρ_l, end] from the snapshot at the interval's start; return (events or None, snapshot there)."""
     rho0 = interval.state.parameter
     if len(interval.slide) == 0:
         roots = [r for r in interval.affine_roots(start, end - rho0) if r[0] > rho0 + tolerance]
         hit, rho_hit = _earliest(roots, tie)
-        final = interval.snapshot(rho_hit if hit else end)
+        final = interval.snapshot(rho_hit if hit and rho_hit is not None else end)
         return hit, final
     values0 = interval.event_values(start)
     armed = values0 > TOLERANCES.arm_level
@@ -52,16 +55,16 @@ def _next_event(interval: _Interval, start: _Snapshot, end: float, step: float, 
 
 
 def _first_crossing(
-    interval,
+    interval: _Interval,
     left: _Snapshot,
-    left_values,
+    left_values: FloatArray,
     right: _Snapshot,
-    right_values,
-    crossed: np.ndarray,
-    level: np.ndarray,
+    right_values: FloatArray,
+    crossed: IntArray,
+    level: FloatArray,
     tie: float,
     tolerance: float,
-):
+) -> tuple[list[EventLabel], _Snapshot]:
     """The earliest root among the event functions that changed sign on [left, right], and its ties.
 
     The functions are the event values plus `level` (the depth below zero at which an unarmed one
@@ -108,7 +111,7 @@ def _refine(
     index: int,
     level: float,
     tolerance: float,
-):
+) -> tuple[float, _Snapshot]:
     """Root (ρ, snapshot there) of event function `index` plus `level`, positive at `left` and ≤ 0 at `right`.
 
     Newton on the analytic derivative of the event function along the sliders' step from the left

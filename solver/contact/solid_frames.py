@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import NoReturn
+
 import numpy as np
 
+from solver.arrays import FloatArray, IntArray
 from solver.contact.engine import ContactEvent, ContactInvariantError, NonConvergenceError
 from solver.contact.solid_interval import _Interval, _Snapshot
 from solver.contact.solid_state import SolidProblem, SolidState
@@ -59,7 +62,7 @@ def check_frame(problem: SolidProblem, state: SolidState, interval: _Interval, s
         )
 
 
-def _invariant_error(problem: SolidProblem, invariant: str, nodes: np.ndarray, bodies: np.ndarray, parameter: float):
+def _invariant_error(problem: SolidProblem, invariant: str, nodes: IntArray, bodies: IntArray, parameter: float) -> NoReturn:
     violations: dict[str, tuple[int, ...]] = {}
     for node, k in zip(nodes.tolist(), bodies.tolist()):
         violations.setdefault(problem.bodies[k].name, ())
@@ -96,11 +99,11 @@ def _check_progress(events: list[ContactEvent], new: int, tie: float) -> None:
         )
 
 
-def _all_watched(problem: SolidProblem, state: SolidState, watch: np.ndarray) -> bool:
+def _all_watched(problem: SolidProblem, state: SolidState, watch: IntArray) -> bool:
     return not len(np.setdiff1d(np.setdiff1d(problem.candidates, state.nodes), watch))
 
 
-def _nearest_gaps(problem: SolidProblem, nodes: np.ndarray, points: np.ndarray, centers: np.ndarray) -> np.ndarray:
+def _nearest_gaps(problem: SolidProblem, nodes: IntArray, points: FloatArray, centers: FloatArray) -> FloatArray:
     """Smallest gap (s,) of points (s, 3) of `nodes` to any body, metres (inf without bodies)."""
     gaps = np.full(len(nodes), np.inf)
     for k, body in enumerate(problem.bodies):
@@ -108,7 +111,7 @@ def _nearest_gaps(problem: SolidProblem, nodes: np.ndarray, points: np.ndarray, 
     return gaps
 
 
-def _candidate_points(interval: _Interval, snap: _Snapshot, contacts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _candidate_points(interval: _Interval, snap: _Snapshot, contacts: IntArray | None = None) -> tuple[IntArray, FloatArray]:
     """Every free candidate node (s,) — not in `contacts`, default the interval's — and its position
     (s, 3) at the snapshot, by one product with the candidate rows of K⁺ (contiguous when they are
     the reduction's prioritised rows)."""
@@ -125,7 +128,7 @@ def _candidate_points(interval: _Interval, snap: _Snapshot, contacts: np.ndarray
     return candidates[free], (problem.rest[candidates] + motion.reshape(-1, 3))[free]
 
 
-def _unwatched(interval: _Interval, snap: _Snapshot, watch: np.ndarray, margin: float) -> tuple[np.ndarray, np.ndarray]:
+def _unwatched(interval: _Interval, snap: _Snapshot, watch: IntArray, margin: float) -> tuple[IntArray, IntArray]:
     """Free candidates outside `watch`: those inside a body (missed), and those within `margin` of one."""
     free, points = _candidate_points(interval, snap)
     outside = ~np.isin(free, watch)

@@ -4,15 +4,19 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 
+from solver.arrays import BoolArray, FloatArray, IntArray
 from solver.contact.configuration import _Configuration, _configuration
-from solver.contact.engine import EventType, NonConvergenceError
+from solver.contact.engine import EventLabel, EventRoot, EventType, NonConvergenceError
 from solver.contact.fields import DeferredField
-from solver.contact.slip import _cone_exit, _slip_layout, _solve_slip_system, slip_system
+from solver.contact.slip import SlipGeometry, _cone_exit, _slip_layout, _solve_slip_system, slip_system
 from solver.contact.solid_state import SolidProblem, SolidState
 from solver.contact.tolerances import TOLERANCES
+from solver.tips3d import ContactShape
 
 log = logging.getLogger(__name__)
 
@@ -23,18 +27,18 @@ class _Snapshot:
 
     rho: float
     load_factor: float
-    coordinates: np.ndarray  # (m, 2) slip coordinates ξ from the interval's start (zero for sticking nodes), m
-    positions: np.ndarray  # (m, 3)
-    forces: np.ndarray  # (m, 3)
-    normals: np.ndarray  # (m, 3)
-    coordinate_rates: np.ndarray  # (m, 2) dξ/dρ
-    slip_rates: np.ndarray  # (m,) dγ/dρ of frictional sliders: slip speed over the solid's size (zero otherwise)
-    directions: np.ndarray  # (m, 3) unit slip directions ŝ of frictional sliders (zero otherwise)
-    position_rates: np.ndarray  # (m, 3)
-    force_rates: np.ndarray  # (m, 3)
-    normal_rates: np.ndarray  # (m, 3) dn̂/dρ (non-zero for nodes sliding on a tip)
-    modes: np.ndarray  # (r,) rigid-mode coefficients b of the field, Eᵀδ̄ + λ b_L
-    slips: np.ndarray  # (m,) γ of the frictional sliders' step from the snapshot's base (zero otherwise)
+    coordinates: FloatArray  # (m, 2) slip coordinates ξ from the interval's start (zero for sticking nodes), m
+    positions: FloatArray  # (m, 3)
+    forces: FloatArray  # (m, 3)
+    normals: FloatArray  # (m, 3)
+    coordinate_rates: FloatArray  # (m, 2) dξ/dρ
+    slip_rates: FloatArray  # (m,) dγ/dρ of frictional sliders: slip speed over the solid's size (zero otherwise)
+    directions: FloatArray  # (m, 3) unit slip directions ŝ of frictional sliders (zero otherwise)
+    position_rates: FloatArray  # (m, 3)
+    force_rates: FloatArray  # (m, 3)
+    normal_rates: FloatArray  # (m, 3) dn̂/dρ (non-zero for nodes sliding on a tip)
+    modes: FloatArray  # (r,) rigid-mode coefficients b of the field, Eᵀδ̄ + λ b_L
+    slips: FloatArray  # (m,) γ of the frictional sliders' step from the snapshot's base (zero otherwise)
 
 
 class _Interval:
@@ -44,13 +48,13 @@ class _Interval:
         self,
         problem: SolidProblem,
         state: SolidState,
-        velocities: np.ndarray,
+        velocities: FloatArray,
         load_rate: float,
         configuration: _Configuration | None = None,
     ) -> None:
         self.problem = problem
         self.state = state
-        self.velocities = np.asarray(velocities, dtype=float)
+        self.velocities: FloatArray = np.asarray(velocities, dtype=float)
         self.load_rate = float(load_rate)
         config = configuration if configuration is not None else _configuration(problem, state.nodes)
         self.config = config
@@ -73,7 +77,7 @@ class _Interval:
         # Positions of the frictional sliders within `slide` (their rows of the slip system).
         self.frictional_rows = np.flatnonzero(state.slip_dofs[self.slide] == 1)
         self.layout = _slip_layout(len(self.slide), self.frictional_rows, np.flatnonzero(state.slip_dofs[self.slide] == 2))
-        self.groups = []  # (body index, shape, sliding rows of that body)
+        self.groups: list[tuple[int, ContactShape, IntArray]] = []  # (body index, shape, sliding rows of that body)
         for k, body in enumerate(bodies):
             rows = self.slide[state.body[self.slide] == k]
             if len(rows):
@@ -92,19 +96,19 @@ class _Interval:
         self.base_force_rates = (C @ self.node_velocity.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
         self.force_scale = 1.0
         self.length = 1.0
-        self._label_kinds: np.ndarray | None = None
+        self._label_kinds: npt.NDArray[np.str_] | None = None
         # Row-major (node, [B, C]) entries of event_values: C only for sticking nodes.
         self._contact_mask = np.column_stack([np.ones(m, bool), state.slip_dofs == 0])
         self.size = float(np.ptp(problem.rest, axis=0).max())
 
     # -- kinematics
-    def centers(self, rho: float) -> np.ndarray:
+    def centers(self, rho: float) -> FloatArray:
         return self.state.centers + self.velocities * (rho - self.state.parameter)
 
     def load_factor(self, rho: float) -> float:
         return self.state.load_factor + self.load_rate * (rho - self.state.parameter)
 
-    def geometry(self, rho: float, coordinates: np.ndarray):
+    def geometry(self, rho: float, coordinates: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Positions (m, 3), normals (m, 3), dposition/dξ (m, 2, 3), dnormal/dξ (m, 2, 3)."""
         centers = self.centers(rho)
         relative = self.state.relative.copy()
@@ -119,14 +123,15 @@ class _Interval:
             normal_derivatives[rows] = normal_derivative
         return centers[self.state.body] + relative, normals, derivatives, normal_derivatives
 
-    def forces(self, positions: np.ndarray, load_factor: float) -> np.ndarray:
-        return (self.blocks.C @ (positions - self.rest).ravel() + load_factor * self.load_forces).reshape(-1, 3)
+    def forces(self, positions: FloatArray, load_factor: float) -> FloatArray:
+        forces: FloatArray = (self.blocks.C @ (positions - self.rest).ravel() + load_factor * self.load_forces).reshape(-1, 3)
+        return forces
 
     # -- sliding nodes
-    def _unknowns(self, coordinates: np.ndarray, slips: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    def _unknowns(self, coordinates: FloatArray, slips: FloatArray, directions: FloatArray) -> FloatArray:
         return np.concatenate([coordinates[self.slide].ravel(), slips[self.frictional], directions[self.frictional].ravel()])
 
-    def _split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _split(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Slip coordinates (m, 2), slips γ (m,) and slip directions (m, 3) from the unknowns x of `slip_system`."""
         p, q = len(self.slide), len(self.frictional)
         coordinates, slips, directions = np.zeros((self.m, 2)), np.zeros(self.m), np.zeros((self.m, 3))
@@ -135,7 +140,7 @@ class _Interval:
         directions[self.frictional] = x[2 * p + q :].reshape(q, 3)
         return coordinates, slips, directions
 
-    def onset_directions(self, forces: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    def onset_directions(self, forces: FloatArray, normals: FloatArray) -> FloatArray:
         """(m, 3) the direction a node starts sliding in: opposite its tangential force, or where
         that vanishes (at the cone's apex) opposite the tangential part of its sticking force rate."""
         directions = np.zeros((self.m, 3))
@@ -146,7 +151,7 @@ class _Interval:
             directions[use] = -tangential[use] / size[use, None]
         return directions
 
-    def solve_sliding(self, rho: float, base: _Snapshot | None):
+    def solve_sliding(self, rho: float, base: _Snapshot | None) -> tuple[FloatArray, FloatArray, FloatArray, SlipGeometry]:
         """Slip coordinates (m, 2), slips (m,) and slip directions (m, 3) at ρ by damped Newton on the
         step from `base` (None: the interval's start), and the geometry and forces there (positions,
         normals, derivatives, normal derivatives, forces)."""
@@ -163,16 +168,17 @@ class _Interval:
             directions = base.directions
         start = self._step_start(base)
 
-        def evaluate(x):
+        def evaluate(x: FloatArray) -> tuple[SlipGeometry, FloatArray, FloatArray]:
             values, residual, jacobian, _ = slip_system(self, rho, *self._split(x), start)
             return values, residual, jacobian
 
         start_x = self._unknowns(coordinates, slips, directions)
         # Full Newton steps first (near the cone's apex the system is ill-conditioned and a monotone
         # line search stalls where full steps converge); if they do not, a damped search from the guess.
-        best = (np.inf, None, None)
+        best: tuple[float, FloatArray | None, SlipGeometry | None] = (np.inf, None, None)
         first = evaluate(start_x)
-        initial = np.linalg.norm(first[1])
+        # The norm is a float64 (a float); numpy's stubs say floating, which max() below cannot compare with a float.
+        initial: float = np.linalg.norm(first[1])  # type: ignore[assignment]
         for damped in (False, True):
             x = start_x
             values, residual, jacobian = first
@@ -201,15 +207,17 @@ class _Interval:
                 if np.max(np.abs(shrink * step)) < 1e-15:
                     break
         if best[0] <= TOLERANCES.slip_accept:
-            return (*self._split(best[1]), best[2])
+            _, best_x, best_values = best
+            assert best_x is not None and best_values is not None  # a finite best size came with them
+            return (*self._split(best_x), best_values)
         node = int(self.state.nodes[self._row_node(int(np.argmax(np.abs(residual))))])
         raise NonConvergenceError(f"slip equations did not converge at parameter {rho:.12g} (node {node})", node=node, event="slide")
 
-    def _step_start(self, base: _Snapshot | None) -> np.ndarray:
+    def _step_start(self, base: _Snapshot | None) -> FloatArray:
         """(m, 3) body-relative positions a step from `base` starts at (None: the interval's start)."""
         return self.state.relative if base is None else base.positions - self.centers(base.rho)[self.state.body]
 
-    def _unit_directions(self, x: np.ndarray) -> np.ndarray:
+    def _unit_directions(self, x: FloatArray) -> FloatArray:
         """x with each slip direction ŝ scaled to unit length (|ŝ| = 1 is one of the equations; its
         quadratic term would otherwise make full Newton steps overshoot)."""
         p, q = len(self.slide), len(self.frictional)
@@ -225,7 +233,7 @@ class _Interval:
         row -= 2 * p
         return int(self.frictional[row // 2 if row < 2 * q else (row - 2 * q) % q])
 
-    def _start_directions(self) -> np.ndarray:
+    def _start_directions(self) -> FloatArray:
         """Slip directions (m, 3) at the interval's start: opposite the tangential force (a slider's
         force is on its cone opposite its slip, f⊥ = −μ f_n ŝ); where that force vanishes (at the
         cone's apex), the slider's own slip velocity's if it has a clear one (over 1e-9 m per unit
@@ -239,7 +247,7 @@ class _Interval:
             directions[use] = velocities[use] / speed[use, None]
         return directions
 
-    def rate_system(self, snap: _Snapshot) -> tuple[np.ndarray, np.ndarray]:
+    def rate_system(self, snap: _Snapshot) -> tuple[FloatArray, FloatArray]:
         """∂R/∂x and ∂R/∂ρ of `slip_system` for a step starting at the snapshot (Δq = 0, γ = 0): the
         rate problem there, ẋ = −J⁻¹ ∂R/∂ρ while every slider goes on sliding.
 
@@ -260,13 +268,14 @@ class _Interval:
             jacobian[pair[1], 2 * p + q + 3 * k + np.arange(3)] = np.cross(snap.normals[t], s)
         return jacobian, rates
 
-    def _apex_rows(self, snap: _Snapshot) -> np.ndarray:
+    def _apex_rows(self, snap: _Snapshot) -> BoolArray:
         """(f,) which frictional sliders are at the cone's apex, μ f_n ≤ TOLERANCES.apex of the force
         scale (as a node that has just joined with no force): their slip direction is not
         determined by their force."""
         rows = self.frictional
         f_n = np.einsum("ij,ij->i", snap.forces[rows], snap.normals[rows])
-        return self.mu[rows] * f_n <= TOLERANCES.apex * self.force_scale
+        at_apex: BoolArray = self.mu[rows] * f_n <= TOLERANCES.apex * self.force_scale
+        return at_apex
 
     def snapshot(self, rho: float, base: _Snapshot | None = None) -> _Snapshot:
         """The configuration at ρ, its sliders stepped from `base` (a snapshot at ρ_b ≤ ρ; None: the interval's start)."""
@@ -320,7 +329,9 @@ class _Interval:
         coordinate_rates, _, _ = self._split(_solve_slip_system(self.layout, jacobian, -rates))
         return self._with_rates(snap, coordinate_rates, snap.slip_rates, values[2], values[3])
 
-    def _with_rates(self, snap: _Snapshot, coordinate_rates, slip_rates, derivatives, normal_derivatives) -> _Snapshot:
+    def _with_rates(
+        self, snap: _Snapshot, coordinate_rates: FloatArray, slip_rates: FloatArray, derivatives: FloatArray, normal_derivatives: FloatArray
+    ) -> _Snapshot:
         """`snap` with the sliders' coordinate rates (m, 2) and slip rates (m,), and the node, force
         and normal rates they give (derivatives, normal_derivatives: (m, 2, 3) ∂q/∂ξ, ∂n̂/∂ξ)."""
         position_rates = self.node_velocity + np.einsum("mj,mji->mi", coordinate_rates, derivatives)
@@ -333,7 +344,7 @@ class _Interval:
             normal_rates=np.einsum("mj,mji->mi", coordinate_rates, normal_derivatives),
         )
 
-    def free_points(self, snap: _Snapshot, rows: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+    def free_points(self, snap: _Snapshot, rows: IntArray | list[int] | slice = slice(None)) -> tuple[FloatArray, FloatArray]:
         """Positions (s, 3) of the free candidate nodes (or of `rows` of them) and their rates per unit ρ.
 
         A free node moves by K⁺[:, c] f̄ + λD + Q b with b = Eᵀ δ̄ + λ b_L (5.6, 5.10).
@@ -366,13 +377,15 @@ class _Interval:
         self._label_nodes = np.concatenate([nodes[self._label_rows[:contact]], free[self._label_rows[contact:]]])
         self._label_bodies = np.concatenate([bodies[self._label_rows[:contact]], free_body]).astype(np.int64)
 
-    def label(self, index: int) -> tuple[EventType, int, int]:
+    def label(self, index: int) -> EventLabel:
         """(type, node id, body index) of entry `index` of `event_values` (fixed per interval)."""
         if self._label_kinds is None:
             self._build_labels()
-        return (str(self._label_kinds[index]), int(self._label_nodes[index]), int(self._label_bodies[index]))
+        assert self._label_kinds is not None  # built above
+        kind = cast(EventType, str(self._label_kinds[index]))  # the kinds are "A", "B", "C", "D" (_build_labels)
+        return (kind, int(self._label_nodes[index]), int(self._label_bodies[index]))
 
-    def event_values(self, snap: _Snapshot) -> np.ndarray:
+    def event_values(self, snap: _Snapshot) -> FloatArray:
         """B: f_n; C: μf_n − |f_t| (per force scale); D: slip rate (slip over the phase's length per
         size); A: gap (per size). Positive while the configuration is valid."""
         f_n = np.einsum("ij,ij->i", snap.forces, snap.normals)
@@ -409,9 +422,9 @@ class _Interval:
         size_rate = tangential @ tangential_rate / size if size > 0 else np.linalg.norm(tangential_rate)
         return float(self.mu[t] * f_n - size) / self.force_scale, float(self.mu[t] * rate_n - size_rate) / self.force_scale
 
-    def affine_roots(self, snap: _Snapshot, horizon: float) -> list[tuple[float, EventType, int, int]]:
+    def affine_roots(self, snap: _Snapshot, horizon: float) -> list[EventRoot]:
         """Exact next roots (ρ, type, node, body) when every contact node sticks (affine forces and points)."""
-        roots: list[tuple[float, EventType, int, int]] = []
+        roots: list[EventRoot] = []
         nodes, bodies = self.state.nodes, self.state.body
         for t in range(self.m):
             normal = snap.normals[t]

@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import logging
 from dataclasses import replace
+from typing import Sequence
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from solver.arrays import FloatArray, IntArray
 from solver.contact.configuration import _Configurations
-from solver.contact.engine import ContactEvent, EVENT_ORDER, NonConvergenceError, Phase
+from solver.contact.engine import ContactEvent, EVENT_ORDER, EventLabel, NonConvergenceError, Phase
 from solver.contact.modes import _friction_modes
 from solver.contact.solid_interval import _Interval, _Snapshot, _state_at
 from solver.contact.solid_state import SolidProblem, SolidState, _Underconstrained
@@ -27,17 +29,18 @@ class SolidRun:
 
     problem: SolidProblem
     configurations: _Configurations
-    velocities: np.ndarray
+    velocities: FloatArray
     load_rate: float
     phase: Phase
 
 
-def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: _Snapshot, hit) -> SolidState:
-    """Make the transitions of simultaneous events at `state` (= the snapshot's); forces are settled by `_settle`."""
+def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: _Snapshot | None, hit: Sequence[EventLabel]) -> SolidState:
+    """Make the transitions of simultaneous events at `state` (= the snapshot's, None when no event is an A);
+    forces are settled by `_settle`."""
     nodes, body = list(state.nodes), list(state.body)
     dofs, basis, relative = list(state.slip_dofs), list(state.slip_basis), list(state.relative)
     forces = list(state.forces)
-    remove = set()
+    remove: set[int] = set()
     for kind, node, k in hit:
         if kind == "A":
             continue
@@ -53,9 +56,11 @@ def _apply(problem: SolidProblem, interval: _Interval, state: SolidState, snap: 
     free_index = {int(q): i for i, q in enumerate(interval.free)}
     joining = [node for kind, node, _ in hit if kind == "A"]
     if joining:
+        assert snap is not None  # A events come with the snapshot they were found at
         _prefetch_columns(interval, snap, joining)
     for kind, node, k in hit:
         if kind == "A":
+            assert snap is not None  # as above
             shape = problem.bodies[k].shape
             point = shape.project(interval.free_points(snap, [free_index[node]])[0][0] - state.centers[k])
             frictionless = problem.bodies[k].mu == 0.0
@@ -111,7 +116,9 @@ def _recompute(problem: SolidProblem, force_scale: float, state: SolidState) -> 
     return _state_at(interval, interval.snapshot(state.parameter))
 
 
-def _settle(run: SolidRun, state: SolidState, watch: np.ndarray, released: frozenset = frozenset(), max_rounds: int | None = None):
+def _settle(
+    run: SolidRun, state: SolidState, watch: IntArray, released: frozenset[int] = frozenset(), max_rounds: int | None = None
+) -> tuple[SolidState, list[ContactEvent], IntArray, _Interval, _Snapshot]:
     """Cascade the zero-length transitions a new configuration needs at once.
 
     released: nodes the events that led here released. Returns (settled state with forces and
@@ -146,7 +153,9 @@ def _settle(run: SolidRun, state: SolidState, watch: np.ndarray, released: froze
     raise NonConvergenceError(f"zero-length events do not settle at parameter {state.parameter:.12g}")
 
 
-def _step_through(run: SolidRun, state: SolidState, watch: np.ndarray, max_step: float, error: NonConvergenceError):
+def _step_through(
+    run: SolidRun, state: SolidState, watch: IntArray, max_step: float, error: NonConvergenceError
+) -> tuple[SolidState, list[ContactEvent]]:
     """One backward-Euler step past an instant where the rate problem has no continuation (a fold of
     the sliding path, where a slider softens as it slides: stick and slip alternate, or the slip
     equations have no solution at zero length; `error` says which). Returns the state at ρ + h and
@@ -166,10 +175,12 @@ def _step_through(run: SolidRun, state: SolidState, watch: np.ndarray, max_step:
     raise error
 
 
-def _implicit_step(run: SolidRun, state: SolidState, watch: np.ndarray, h: float):
+def _implicit_step(run: SolidRun, state: SolidState, watch: IntArray, h: float) -> tuple[SolidState, list[ContactEvent]]:
     """The step from `state` (at ρ) to ρ + h with its stick/slip modes found by an active set on the
     step's end: a sticking node whose force ends outside its cone slides for the step, a slider
     whose step runs against its friction (γ < 0) sticks, until the modes repeat or hold."""
+    events: list[ContactEvent]
+    seen: set[bytes]
     current, events, seen = state, [], set()
     rho = state.parameter + h
     while True:
@@ -180,7 +191,7 @@ def _implicit_step(run: SolidRun, state: SolidState, watch: np.ndarray, h: float
         dofs = current.slip_dofs
         slide = (dofs == 0) & (interval.mu > 0) & (size > interval.mu * f_n + TOLERANCES.arm_level * interval.force_scale)
         stick = (dofs == 1) & (slips < -TOLERANCES.arm_level)
-        hit = [("C", int(current.nodes[t]), int(current.body[t])) for t in np.flatnonzero(slide)]
+        hit: list[EventLabel] = [("C", int(current.nodes[t]), int(current.body[t])) for t in np.flatnonzero(slide)]
         hit += [("D", int(current.nodes[t]), int(current.body[t])) for t in np.flatnonzero(stick)]
         if not hit:
             return _state_at(interval, interval.snapshot(rho)), events
@@ -191,7 +202,7 @@ def _implicit_step(run: SolidRun, state: SolidState, watch: np.ndarray, h: float
         events.extend(ContactEvent(kind, run.problem.bodies[body].name, node, state.parameter) for kind, node, body in hit)
 
 
-def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = frozenset()):
+def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset[int] = frozenset()) -> list[EventLabel]:
     """Transitions inconsistent from the start: value at its limit and moving the wrong way.
 
     released: nodes released (B) earlier in this cascade.
@@ -229,7 +240,7 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
     sticking = ~release & (interval.state.slip_dofs == 0)
     outside = sticking & (g < -at_limit)
     on_cone = sticking & ~outside & (g <= at_limit)
-    hit = [("B", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(release)]
+    hit: list[EventLabel] = [("B", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(release)]
     hit.extend(("C", int(nodes[t]), int(bodies[t])) for t in np.flatnonzero(outside))
     reversing = snap.slip_rates[interval.frictional] * interval.length < -TOLERANCES.rate
     if len(interval.free):
@@ -253,7 +264,7 @@ def _immediate(interval: _Interval, snap: _Snapshot, released: frozenset = froze
     return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))
 
 
-def _make_interval(run: SolidRun, state: SolidState, watch: np.ndarray) -> _Interval:
+def _make_interval(run: SolidRun, state: SolidState, watch: IntArray) -> _Interval:
     """The interval from `state`, A events looked for among `watch`, with the run's scales."""
     velocities, load_rate, length = run.velocities, run.load_rate, run.phase.length
     interval = _Interval(run.problem, state, velocities, load_rate, run.configurations.get(state.nodes, watch))
@@ -265,7 +276,7 @@ def _make_interval(run: SolidRun, state: SolidState, watch: np.ndarray) -> _Inte
     return interval
 
 
-def _rewatch(run: SolidRun, state: SolidState, watch: np.ndarray, missed: np.ndarray):
+def _rewatch(run: SolidRun, state: SolidState, watch: IntArray, missed: IntArray) -> tuple[IntArray, _Interval, _Snapshot]:
     """The interval from `state` again, watching the `missed` nodes too; (watch, interval, start snapshot)."""
     watch = np.union1d(watch, missed)
     log.debug("redoing the interval from parameter %.12g watching nodes %s", state.parameter, missed.tolist())

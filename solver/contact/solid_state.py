@@ -6,9 +6,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from solver.arrays import BoolArray, FloatArray, IntArray
 from solver.contact.engine import Body, ContactEvent
 from solver.contact.fields import DeferredField
 from solver.reduced import ContactReduction
+from solver.tips3d import ContactShape
 
 
 @dataclass(frozen=True, eq=False)
@@ -19,9 +21,9 @@ class SolidProblem:
     """
 
     reduction: ContactReduction
-    candidates: np.ndarray
-    bodies: tuple[Body, ...]
-    load: np.ndarray
+    candidates: IntArray
+    bodies: tuple[Body[ContactShape], ...]
+    load: FloatArray
 
     def __post_init__(self) -> None:
         for body in self.bodies:
@@ -29,7 +31,7 @@ class SolidProblem:
                 raise ValueError(f"body {body.name}: a solid's contact body needs a shape and a finite mu, got {body.shape}, {body.mu}")
 
     @property
-    def rest(self) -> np.ndarray:
+    def rest(self) -> FloatArray:
         return self.reduction.nodes
 
 
@@ -55,37 +57,39 @@ class SolidState:
 
     parameter: float
     load_factor: float
-    centers: np.ndarray
-    nodes: np.ndarray
-    body: np.ndarray
-    slip_dofs: np.ndarray
-    slip_basis: np.ndarray
-    relative: np.ndarray
-    forces: np.ndarray
-    displacement_field: np.ndarray | DeferredField
-    slip_velocities: np.ndarray | None = None
+    centers: FloatArray
+    nodes: IntArray
+    body: IntArray
+    slip_dofs: IntArray
+    slip_basis: FloatArray
+    relative: FloatArray
+    forces: FloatArray
+    displacement_field: FloatArray | DeferredField
+    slip_velocities: FloatArray | None = None
 
     @property
-    def displacements(self) -> np.ndarray:
+    def displacements(self) -> FloatArray:
         """(n, 3) nodal displacement field, metres."""
         field = self.displacement_field
         return field.evaluate() if isinstance(field, DeferredField) else field
 
     @property
-    def sliding(self) -> np.ndarray:
+    def sliding(self) -> BoolArray:
         return self.slip_dofs > 0
 
-    def contacts_of(self, body: int) -> np.ndarray:
-        return self.nodes[self.body == body]
+    def contacts_of(self, body: int) -> IntArray:
+        nodes: IntArray = self.nodes[self.body == body]
+        return nodes
 
     def all_sliding(self, body: int) -> bool:
         """True when the body touches the solid and every one of its contact nodes slides."""
         mine = self.body == body
         return bool(np.any(mine) and np.all(self.slip_dofs[mine] > 0))
 
-    def body_force(self, body: int) -> np.ndarray:
+    def body_force(self, body: int) -> FloatArray:
         """Total force (3,) the body exerts on the solid, newtons."""
-        return self.forces[self.body == body].sum(axis=0)
+        total: FloatArray = self.forces[self.body == body].sum(axis=0)
+        return total
 
 
 @dataclass(frozen=True, eq=False)
