@@ -38,7 +38,7 @@ from solver.contact.solid_state import SolidAdvance, SolidProblem, SolidState
 from solver.fem import GRAVITY, gravity_loads, tetrahedral_stiffness
 from solver.mesh3d import Mesh3D, graded_block_mesh, graded_hemisphere_mesh
 from solver.reduced import ContactReduction
-from solver.tips3d import HemisphericalTip, Platen, TablePlane
+from solver.tips3d import ContactShape, HemisphericalTip, Platen, TablePlane
 
 BONDED_MU = 100.0
 """Friction coefficient standing for a bonded support (its contact forces stay far inside the cone)."""
@@ -225,7 +225,7 @@ def _problem(
     E: float,
     nu: float,
     candidates: npt.NDArray[np.int64],
-    bodies: tuple[Body, ...],
+    bodies: tuple[Body[ContactShape], ...],
     load: npt.NDArray[np.float64] | None = None,
 ) -> SolidProblem:
     reduction = ContactReduction(tetrahedral_stiffness(mesh.nodes, mesh.tets, E, nu), mesh.nodes)

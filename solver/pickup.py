@@ -62,7 +62,7 @@ from solver.factorization import Backend
 from solver.fem import gravity_loads, tetrahedral_stiffness
 from solver.mesh3d import Mesh3D, closest_surface_point, distance_to_surface
 from solver.reduced import ContactReduction
-from solver.tips3d import HemisphericalTip, TablePlane
+from solver.tips3d import ContactShape, HemisphericalTip, TablePlane
 
 log = logging.getLogger(__name__)
 
@@ -197,7 +197,7 @@ class PickupResult:
     solid: RestingSolid
     finger_nodes: tuple[int, int]
     closure: ClosureResult
-    bodies: tuple[Body, Body, Body]
+    bodies: tuple[Body[ContactShape], Body[ContactShape], Body[ContactShape]]
     phases: dict[str, SolidAdvance] = field(default_factory=dict)
     lift_tests: tuple[LiftTest, ...] = ()
     lift_depth: float | None = None
@@ -277,7 +277,7 @@ def _barycentric_min(triangle: npt.NDArray[np.float64], point: npt.NDArray[np.fl
 # --------------------------------------------------------------------------- phases
 
 
-def table_body(mu_table: float) -> Body:
+def table_body(mu_table: float) -> Body[TablePlane]:
     return Body("table", TablePlane(), mu_table)
 
 
@@ -540,7 +540,7 @@ def pick_up(
     tic = time.perf_counter()
     closure = pickup_force_closure(mesh, finger_nodes, tuple(solid.table_triangle.tolist()), parameters.mu_finger, parameters.mu_table)
     timings["force_closure"] = time.perf_counter() - tic
-    bodies = cast("tuple[Body, Body, Body]", problem.bodies)  # grasp_problem's F1, F2, table
+    bodies = cast("tuple[Body[ContactShape], Body[ContactShape], Body[ContactShape]]", problem.bodies)  # grasp_problem's F1, F2, table
     result = PickupResult("no_force_closure", "", solid, finger_nodes, closure, bodies, timings=timings)
     if not closure.force_closure:
         return replace(result, reason="p_i, p_j and the table triangle are not force closure on the rigid shape")
