@@ -55,7 +55,9 @@ def build_model(scenario: Scenario) -> Model:
     material = scenario.material
     K = plane_stress_stiffness(mesh.nodes, mesh.triangles, material.E, material.nu, material.thickness)
     log.info("mesh: %d nodes, %d triangles", mesh.n_nodes, len(mesh.triangles))
-    return Model(mesh=mesh, reduction=ContactReduction(K, mesh.nodes))
+    reduction = ContactReduction(K, mesh.nodes)
+    reduction.prefetch_near(mesh.boundary)  # contacts grow into their neighbours: solve their columns together
+    return Model(mesh=mesh, reduction=reduction)
 
 
 def contact_node(mesh: Mesh2D, finger: Finger, name: str) -> int:

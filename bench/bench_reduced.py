@@ -4,8 +4,11 @@ For 2D ellipse meshes from about 200 to 50k nodes, times (each case in a fresh p
 memory is its own): mesh + stiffness assembly, the factorisation (sparse: grounded Cholesky;
 spectral: dense eigendecomposition), and `reduced_stiffness` for contact sets of 2 and 40 nodes.
 Prints a Markdown table; `--max-spectral-nodes` bounds the dense method (memory 8·(2n)² bytes).
+`--growing` times instead a contact that grows: 30 contact sets on a disk, each the last plus its next
+boundary node (as event A adds them), with and without `ContactReduction.prefetch_near` (the boundary as
+candidates), fastest of `--repeat` runs each.
 
-    .venv/bin/python -m bench.bench_reduced [--sizes 200 800 3000 12000 50000]
+    .venv/bin/python -m bench.bench_reduced [--sizes 200 800 3000 12000 50000] [--growing 8500 --repeat 5]
 """
 
 from __future__ import annotations
@@ -58,6 +61,33 @@ def run_case(target_nodes: int, method: str, factorization: str, queue) -> None:
     )
 
 
+def growing_case(target_nodes: int, repeat: int, queue) -> None:
+    from solver.fem import plane_stress_stiffness
+    from solver.mesh import ellipse_mesh
+    from solver.reduced import PREFETCH_NODES, ContactReduction
+
+    radius = 0.05
+    mesh = ellipse_mesh((radius, radius), float(np.sqrt(1.8 * np.pi * radius**2 / target_nodes)))
+    K = plane_stress_stiffness(mesh.nodes, mesh.triangles, E=2e5, nu=0.3, thickness=0.01)
+    sets = [mesh.boundary[: 2 + k] for k in range(30)]
+    row = dict(nodes=mesh.n_nodes)
+    for label, count in (("plain", 0), ("prefetch", PREFETCH_NODES)):
+        times, factor_times = [], []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            red = ContactReduction(K, mesh.nodes)
+            factored = time.perf_counter()
+            red.prefetch_near(mesh.boundary, count)
+            for contacts in sets:
+                red.reduced_stiffness(contacts)
+            times.append(time.perf_counter() - factored)
+            factor_times.append(factored - start)
+        row[label] = min(times)
+        row[f"{label}_columns"] = red._n_columns
+        row["factor"] = min(factor_times)
+    queue.put(row)
+
+
 def measure(target_nodes: int, method: str, factorization: str = "auto") -> dict:
     return in_fresh_process(run_case, target_nodes, method, factorization)
 
@@ -67,7 +97,19 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[200, 800, 3000, 12000, 50000])
     parser.add_argument("--max-spectral-nodes", type=int, default=3000)
     parser.add_argument("--superlu", action="store_true", help="also time the SuperLU fallback")
+    parser.add_argument("--growing", type=int, nargs="*", help="nodes of the disks for the growing-contact case (e.g. 8500)")
+    parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
+    if args.growing:
+        print("| nodes | factorisation s | 30 growing sets s | with prefetch s | columns solved (plain / prefetch) |")
+        print("|---:|---:|---:|---:|---:|")
+        for size in args.growing:
+            row = in_fresh_process(growing_case, size, args.repeat)
+            print(
+                f"| {row['nodes']} | {row['factor']:.3f} | {row['plain']:.3f} | {row['prefetch']:.3f} "
+                f"| {row['plain_columns']} / {row['prefetch_columns']} |"
+            )
+        return
     rows = []
     for size in args.sizes:
         cases = [("sparse", "cholmod")] + ([("sparse", "superlu")] if args.superlu else [])

@@ -38,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 import scipy.linalg as sla
 import scipy.sparse as sp
+from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
 from scipy.linalg.blas import dgemm
 
 from solver.factorization import Backend, factorize
@@ -51,6 +52,11 @@ BLOCK_CACHE_SIZE = 16
 """Contact sets whose blocks are kept (least recently used dropped first)."""
 MAX_DERIVED_CHANGES = 64
 """Node additions and removals accumulated by updating cached blocks before they are recomputed afresh."""
+PREFETCH_NODES = 15
+"""With `ContactReduction.prefetch_near`, the K⁺ columns a request needs are solved together with those of
+up to this many uncached candidate nodes nearest to the requested ones: a solve with several right-hand
+sides costs much less per column (on an 8.5k-node disk, 2 columns 4 ms, 32 columns 30 ms), and contacts
+grow into their neighbours. 15 nodes make 32 right-hand sides in 2D with the requested node's 2."""
 COLUMN_CHUNK = 64
 """Cached K⁺ columns are stored in blocks of this many, so that caching more never copies the old ones
 (and a product with the columns of one contact set reads little of the blocks it does not use)."""
@@ -119,6 +125,8 @@ class ContactReduction:
         self._row_order: npt.NDArray[np.int64] | None = None  # block row k holds natural DOF _row_order[k]
         self._row_position: npt.NDArray[np.int64] | None = None
         self._priority = 0
+        self._prefetch_candidates: npt.NDArray[np.int64] | None = None
+        self._prefetch_count = 0
         self._deflections: dict[str, npt.NDArray[np.float64]] = {}
         if method == "spectral":
             self._init_spectral(K)
@@ -182,6 +190,33 @@ class ContactReduction:
         """Compute the K⁺ columns of `dofs` not cached yet in one solve with several right-hand sides
         (a hint for DOFs about to be needed: a blocked solve costs much less per column)."""
         self._cached_slots(dofs)
+
+    def prefetch_near(self, candidates: npt.NDArray[np.int64], count: int = PREFETCH_NODES) -> None:
+        """Hint: `candidates` (node ids) may come into contact (a 2D boundary, a 3D surface). From now on
+        the K⁺ columns a request needs are solved, in the same solve, with those of the `count` uncached
+        candidates nearest (at rest) to the requested nodes. Results do not change; count = 0 switches it off."""
+        candidates = np.unique(np.asarray(candidates, dtype=np.int64))
+        if len(candidates):
+            check_contact_nodes(candidates, self.n_nodes, minimum=1)
+        if not count >= 0:
+            raise ValueError(f"count must be >= 0, got {count}")
+        self._prefetch_candidates, self._prefetch_count = candidates, int(count)
+
+    def _with_prefetch(self, new: list[int]) -> list[int]:
+        """The DOFs `new` to solve for, and those of the nearest uncached candidates (`prefetch_near`)."""
+        candidates, count, d = self._prefetch_candidates, self._prefetch_count, self.dimension
+        if candidates is None or count == 0 or not new:
+            return new
+        requested = np.unique(np.asarray(new, dtype=np.int64) // d)
+        uncached = candidates[[int(d * node) not in self._slots for node in candidates.tolist()]]
+        uncached = np.setdiff1d(uncached, requested)
+        if not len(uncached):
+            return new
+        offsets = self.nodes[uncached][:, None, :] - self.nodes[requested][None, :, :]
+        distance = np.min(np.einsum("kri,kri->kr", offsets, offsets), axis=1)
+        nearest = uncached[np.argsort(distance, kind="stable")[:count]]
+        extra = [int(dof) for dof in (d * nearest[:, None] + np.arange(d)).ravel() if int(dof) not in self._slots]
+        return new + extra
 
     def is_cached(self, dofs: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_]:
         """(k,) bool: whether the K⁺ column of each DOF is cached."""
@@ -252,9 +287,12 @@ class ContactReduction:
 
     def _cached_slots(self, dofs: npt.NDArray[np.int64]) -> list[int]:
         dofs = np.asarray(dofs, dtype=np.int64)
-        new = [int(dof) for dof in dict.fromkeys(dofs.tolist()) if dof not in self._slots]
+        new = self._with_prefetch([int(dof) for dof in dict.fromkeys(dofs.tolist()) if dof not in self._slots])
         if new:
-            computed = self._pseudo_inverse_columns(np.asarray(new))
+            # Thin products (n·d × r with r ≤ 6 rigid modes) and a multi-right-hand-side solve: threaded
+            # BLAS only synchronises, and on a loaded machine makes them many times slower.
+            with threadpool_limits(limits=1, user_api="blas"):
+                computed = self._pseudo_inverse_columns(np.asarray(new))
             if self._row_order is not None:
                 computed = computed[self._row_order]
             done = 0

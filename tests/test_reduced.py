@@ -120,6 +120,39 @@ def test_flexibility_columns_are_computed_once_per_dof(mesh, stiffness):
     assert sum(solves) == 14
 
 
+def test_prefetch_solves_the_nearest_candidates_with_a_request_and_changes_no_result(mesh, stiffness):
+    """`prefetch_near`: the columns of the PREFETCH nodes nearest to a requested candidate come with it
+    in the same solve (one solve, 2·(1 + PREFETCH) right-hand sides); a contact set that grows into
+    them needs no new solve, and its blocks equal those of a reduction without the hint."""
+    count = 5
+    plain, hinted = ContactReduction(stiffness, mesh.nodes), ContactReduction(stiffness, mesh.nodes)
+    hinted.prefetch_near(mesh.boundary, count)
+    solves = []
+    original = hinted._solve_free
+    hinted._solve_free = lambda rhs: (solves.append(rhs.shape[1]), original(rhs))[1]
+    loop = mesh.boundary
+    hinted.reduced_stiffness(loop[:2])
+    assert solves == [2 * (2 + count)]
+    distance = np.linalg.norm(mesh.nodes[loop][:, None] - mesh.nodes[loop[:2]][None], axis=2).min(axis=1)
+    nearest = loop[2:][np.argsort(distance[2:], kind="stable")[:count]]
+    assert hinted.is_cached(hinted.contact_dofs(nearest)).all()
+    grown = np.concatenate([loop[:2], nearest])
+    hinted.reduced_stiffness(grown)
+    assert len(solves) == 1, "the grown set's columns were all prefetched"
+    for contacts in (loop[:2], grown, loop[: 3 + count]):
+        assert relative_error(hinted.reduced_stiffness(contacts), plain.reduced_stiffness(contacts)) < 1e-12
+    new = np.setdiff1d(loop[: 3 + count], grown)  # the one set above that needs columns: its new nodes and 5 more
+    assert solves[1:] == [2 * (len(new) + count)]
+
+
+def test_prefetch_refuses_bad_hints(mesh, stiffness):
+    red = ContactReduction(stiffness, mesh.nodes)
+    with pytest.raises(ValueError, match="count"):
+        red.prefetch_near(mesh.boundary, -1)
+    with pytest.raises(ValueError, match="out of range"):
+        red.prefetch_near(np.array([0, mesh.n_nodes]))
+
+
 def test_a_partly_filled_column_block_never_reads_its_unfilled_columns(mesh, stiffness):
     """A block of cached columns is allocated uninitialised; a product over most of a block must not
     touch the rest (garbage times a zero weight is NaN when the garbage is NaN: a solve that failed
