@@ -92,6 +92,7 @@ nav:
   - Reference:
       - reference/index.md
       - Scenario and result format: reference/scenario-format.md
+      - Result files: reference/result-files.md
       - Command line: reference/cli.md
       - HTTP API (OpenAPI): reference/http-api.md
       - Console rules: reference/console.md
@@ -120,5 +121,6 @@ nav:
       - 2D event engine: benchmarks/events.md
       - 3D reduction: benchmarks/reduction-3d.md
       - 3D pickup: benchmarks/pickup.md
+      - Result store: benchmarks/store.md
       - Viewer: benchmarks/viewer.md
       - Console, STOP, durability: benchmarks/console.md

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import logging
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import Literal
 
-from app.results import FixedContactsResult, FrictionalPhase, FrictionalResult, PickupPhase, PickupResult, Result
+from app.results import FixedContactsResult, FrictionalPhase, FrictionalResult, PickupPhase, PickupResult, Result, ResultError
 from app.scenario import ScenarioError, load_scenario
 from app.solve import solve_result
 
@@ -17,7 +19,12 @@ log = logging.getLogger("softgrasp")
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    if argv is None:  # the program itself (the console script, python -m app.cli): the process exits on return
+        code = main(sys.argv[1:])
+        # Out of the exit's last collection, which would visit every object the imports and the solve left:
+        # 0.2-0.4 s of `softgrasp solve` (bench/bench_store.py).
+        gc.freeze()
+        return code
     if argv[:1] == ["emulate"]:  # the emulators own their whole argument list
         from hardware.emulate import main as emulate_main
 
@@ -31,7 +38,18 @@ def main(argv: list[str] | None = None) -> int:
     commands = parser.add_subparsers(dest="command", required=True)
     solve = commands.add_parser("solve", help="solve a scenario headlessly and print or save the result JSON")
     solve.add_argument("scenario", type=Path)
-    solve.add_argument("-o", "--output", type=Path, help="write the result JSON here and print a summary instead")
+    solve.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        help="write the result here (JSON summary, frames' fields in the .h5 store beside it) and print a summary",
+    )
+    export = commands.add_parser("export", help="write a result's mesh and frames as a ParaView time series (XDMF, or PVD and VTU)")
+    export.add_argument("result", type=Path, help="a result document (softgrasp solve -o)")
+    export.add_argument(
+        "--format", choices=("xdmf", "vtu"), required=True, help="xdmf: XDMF with HDF5 heavy data; vtu: PVD and one VTU per frame"
+    )
+    export.add_argument("-o", "--output", type=Path, help="the .xdmf or .pvd file to write (default: RESULT with that suffix)")
     commands.add_parser("emulate", help="run a protocol-faithful device emulator: softgrasp emulate -h")
     commands.add_parser("rig", help="dry run on the rig (check) or replay of a device log (replay): softgrasp rig -h")
     view = commands.add_parser("view", help="serve the interactive viewer (edit scenarios, step through contact events)")
@@ -47,14 +65,18 @@ def main(argv: list[str] | None = None) -> int:
     user_add.add_argument("username")
     user_add.add_argument("--role", choices=("viewer", "planner", "operator", "admin"), required=True)
     user_add.add_argument("--password-stdin", action="store_true", help="read the password from standard input")
-    from app.server.cli import add_database_arguments, add_serve_arguments
+    command = next((word for word in argv if not word.startswith("-")), None)
+    if command in (None, "serve", "user"):  # the server's module declares them; importing it (SQLAlchemy) costs 0.2 s
+        from app.server.cli import add_database_arguments, add_serve_arguments
 
-    add_serve_arguments(serve)
-    add_database_arguments(user_add)
+        add_serve_arguments(serve)
+        add_database_arguments(user_add)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.command == "solve":
         return run_solve(args.scenario, args.output)
+    if args.command == "export":
+        return run_export(args.result, args.format, args.output)
     if args.command == "view":
         return run_view(args)
     if args.command == "serve":
@@ -83,17 +105,41 @@ def run_solve(scenario_path: Path, output: Path | None) -> int:
     ) as error:  # the solver's typed failures (NonConvergenceError, ContactInvariantError, ...)
         print(f"softgrasp: cannot solve {scenario_path}: {type(error).__name__}: {_one_line(error)}", file=sys.stderr)
         return 2
-    text = json.dumps(result.model_dump(mode="json"), indent=1, allow_nan=False)
     if output is None:
-        print(text)
+        print(json.dumps(result.model_dump(mode="json"), indent=1, allow_nan=False))
         return 0
+    from app.store import write_result
+
     try:
-        output.write_text(text + "\n")
+        written = write_result(result, output)
     except OSError as error:
-        print(f"softgrasp: cannot write {output}: {error.strerror or error}", file=sys.stderr)
+        print(f"softgrasp: cannot write {output}: {_one_line(error.strerror or error)}", file=sys.stderr)
         return 2
     print(summarize(result))
     print(f"result written to {output}")
+    if written.store is not None:
+        print(f"frames' fields written to {written.store}")
+    return 0
+
+
+def run_export(result_path: Path, export_format: Literal["xdmf", "vtu"], output: Path | None) -> int:
+    """Export a result document to ParaView (`app.export`); 0 on success, 2 with one line on stderr for a
+    result that cannot be read, whose store is missing or not its own, or an export that cannot be written."""
+    from app.export import ExportError, default_export_path, export_result
+    from app.store import open_store
+
+    target = output or default_export_path(result_path, export_format)
+    try:
+        with open_store(result_path) as store:
+            written = export_result(store, export_format, target)
+            frames = store.n_frames
+    except (ResultError, ExportError) as error:
+        print(f"softgrasp: cannot export: {_one_line(error)}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"softgrasp: cannot write {target}: {_one_line(error.strerror or error)}", file=sys.stderr)
+        return 2
+    print(f"{frames} frames of {result_path} exported to {written[0]} ({written[1]})")
     return 0
 
 

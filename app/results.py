@@ -1,4 +1,4 @@
-"""Result documents (JSON, `"schema": 1`): what a solve returns, typed.
+"""Result documents (JSON): what a solve returns, typed.
 
 One model per analysis, told apart by `analysis` in the `Result` union: `FrictionalResult` (2D
 event-driven squeeze and Algorithm 1, `app.frictional`), `PickupResult` (3D, Algorithm 2,
@@ -7,13 +7,19 @@ them; the CLI, the viewer, the console and the hardware read them; `model_dump(m
 JSON document (docs/reference/scenario-format.md; its JSON Schema is `result_json_schema`). Units:
 metres, newtons, joules, square metres, seconds; positions in the solver's frame.
 
+A document comes in two forms, told apart by `"schema"`. Version 1 (`INLINE_SCHEMA_VERSION`) holds every
+frame's fields (`displacements`) inline: the form a solve returns, the console stores and `softgrasp solve`
+prints. Version 2 (`RESULT_SCHEMA_VERSION`, what `softgrasp solve -o` writes) is a summary: the same
+document without the frames' fields, which are in the HDF5 file its `store` names (`app.store`,
+docs/reference/result-files.md). Both are read.
+
 The attributes speak the code's vocabulary where the JSON keeps its historical keys: a 2D event's
 `body` and a 2D frame's `bodies` are `"finger"` and `"fingers"` in JSON (3D: `"body"`, `"bodies"`).
 
 Reading is strict as for scenarios: unknown keys, missing fields and non-finite numbers are refused, and
 so is a document whose parts disagree (an event index past the events, a frame phase without its summary,
-displacements not one per node, a trajectory that is not the tip's frame positions). `parse_result`
-raises `ResultError` naming the field.
+displacements not one per node, a trajectory that is not the tip's frame positions, fields inline in a
+summary or missing from an inline document). `parse_result` raises `ResultError` naming the field.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
-from app.scenario import SCHEMA_VERSION, Material, Point2, Point3, SolidMaterial, Strict
+from app.scenario import Material, Point2, Point3, SolidMaterial, Strict
 from hardware.errors import TrajectoryFormatError
 from hardware.trajectory import FingertipPaths
 from solver.contact.engine import EventType
@@ -41,6 +47,12 @@ PickupPhaseName = Literal["rest", "squeeze", "lift", "carry"]
 NodeId = Annotated[int, Field(ge=0)]
 EventIndex = Annotated[int, Field(ge=0)]
 Count = Annotated[int, Field(ge=0)]
+
+INLINE_SCHEMA_VERSION = 1
+"""The self-contained document: every frame's fields inline (a solve's result, the console's, `softgrasp solve`'s output)."""
+RESULT_SCHEMA_VERSION = 2
+"""The document `softgrasp solve -o` writes: a summary whose frames' fields are in the store file it names (`app.store`)."""
+SchemaVersion = Literal[1, 2]
 
 
 class ResultError(ValueError):
@@ -71,6 +83,16 @@ class ForceAlongTranslation(Record):
 
     start: float
     end: float
+
+
+class StoreReference(Record):
+    """The store file of a version-2 document (`app.store`): its name in the document's folder, its size
+    (bytes) and SHA-256 (hex), and the `id` written in it. A store that does not match is refused."""
+
+    file: str = Field(pattern=r"^[^/\\]*[^/\\.][^/\\]*$")  # a file name beside the document: no folders, not . or ..
+    size: Count
+    sha256: str = Field(pattern=r"^[0-9a-f]{64}$")
+    id: str = Field(pattern=r"^[0-9a-f]{32}$")
 
 
 class PlacedFinger(Record):
@@ -123,14 +145,15 @@ class FrictionalFrame(Record):
     and cascading events share a frame) or its end.
 
     `events` index the result's events; `bodies` (JSON `"fingers"`) are the tips present; `displacements`
-    (n, 2) m, one per node; `work` is each finger's work accumulated over the phase, J (eq. 4.12).
+    (n, 2) m, one per node (inline in a version-1 document, None in a summary: they are in its store);
+    `work` is each finger's work accumulated over the phase, J (eq. 4.12).
     """
 
     phase: FrictionalPhaseName
     parameter: float
     events: list[EventIndex]
     bodies: dict[FingerName, PlanarBody] = Field(alias="fingers")
-    displacements: list[Point2]
+    displacements: list[Point2] | None = Field(None, exclude_if=_absent_when_none)
     work: dict[FingerName, float]
 
 
@@ -150,7 +173,7 @@ class FrictionalResult(Record):
     the adversary A. `trajectories` holds each finger's tip centre at every frame it is in; `work`,
     `counts` and `force_along_translation` repeat the resistance phase's (the squeeze's without one)."""
 
-    schema_: Literal[SCHEMA_VERSION] = Field(SCHEMA_VERSION, alias="schema")
+    schema_: SchemaVersion = Field(INLINE_SCHEMA_VERSION, alias="schema")
     analysis: Literal["frictional"]
     name: str
     status: Literal["completed", "resisted", "failed"]
@@ -165,9 +188,11 @@ class FrictionalResult(Record):
     work: dict[FingerName, float]
     counts: EventCounts
     force_along_translation: dict[FingerName, ForceAlongTranslation]
+    store: StoreReference | None = Field(None, exclude_if=_absent_when_none)
 
     @model_validator(mode="after")
     def _consistent(self) -> FrictionalResult:
+        check_fields_placement(self.schema_, self.store, self.frames)
         check_frames(self.frames, len(self.events), len(self.mesh.nodes), set(self.phases), set(self.fingers))
         check_trajectories(self.trajectories, self.frames, tuple(self.fingers))
         return self
@@ -259,14 +284,15 @@ class SolidBody(Record):
 class PickupFrame(Record):
     """The configuration at one parameter value (rest: the load factor; squeeze: ρ, m; lift and carry: the
     height, m): `events` index the result's events, `bodies` are those present (no fingertips at rest),
-    `displacements` (n, 3) m, one per node."""
+    `displacements` (n, 3) m, one per node (inline in a version-1 document, None in a summary: they are in
+    its store)."""
 
     phase: PickupPhaseName
     parameter: float
     load_factor: float
     events: list[EventIndex]
     bodies: dict[BodyName, SolidBody]
-    displacements: list[Point3]
+    displacements: list[Point3] | None = Field(None, exclude_if=_absent_when_none)
 
 
 class PickupPhase(Record):
@@ -297,7 +323,7 @@ class PickupResult(Record):
     test passed, `release_height` (m) where the object left the table (None: not reached);
     `trajectories` holds F1's and F2's tip centres at every frame they are in; `timings_s` per step, s."""
 
-    schema_: Literal[SCHEMA_VERSION] = Field(SCHEMA_VERSION, alias="schema")
+    schema_: SchemaVersion = Field(INLINE_SCHEMA_VERSION, alias="schema")
     analysis: Literal["pickup"]
     name: str
     status: PickupStatus
@@ -319,9 +345,11 @@ class PickupResult(Record):
     phases: dict[PickupPhaseName, PickupPhase] = Field(min_length=1)
     summary: PickupSummary
     timings_s: dict[str, float]
+    store: StoreReference | None = Field(None, exclude_if=_absent_when_none)
 
     @model_validator(mode="after")
     def _consistent(self) -> PickupResult:
+        check_fields_placement(self.schema_, self.store, self.frames)
         check_frames(self.frames, len(self.events), len(self.mesh.nodes), set(self.phases), {*self.fingers, "table"})
         check_trajectories(self.trajectories, self.frames, ("F1", "F2"))
         return self
@@ -374,7 +402,7 @@ class FixedContactsResult(Record):
     adversary, the optimal resistance (`status` "resisted", with `resistance`) or "not_resistible";
     "completed" without an adversary."""
 
-    schema_: Literal[SCHEMA_VERSION] = Field(SCHEMA_VERSION, alias="schema")
+    schema_: SchemaVersion = Field(INLINE_SCHEMA_VERSION, alias="schema")
     analysis: Literal["fixed_contacts"]
     name: str
     mesh: PlanarMeshCounts
@@ -412,11 +440,28 @@ def check_frames(frames: Sequence[FrictionalFrame | PickupFrame], n_events: int,
             raise ValueError(f"frames.{k}.events: event {outside[0]} is not among the {n_events} events")
         if frame.phase not in phases:
             raise ValueError(f"frames.{k}.phase: '{frame.phase}' has no summary in phases")
-        if len(frame.displacements) != n_nodes:
+        if frame.displacements is not None and len(frame.displacements) != n_nodes:
             raise ValueError(f"frames.{k}.displacements: {len(frame.displacements)} rows for {n_nodes} mesh nodes")
         unknown = sorted(set(frame.bodies) - bodies)
         if unknown:
             raise ValueError(f"frames.{k}: body {unknown[0]} is not one of {sorted(bodies)}")
+
+
+def check_fields_placement(schema: int, store: StoreReference | None, frames: Sequence[FrictionalFrame | PickupFrame]) -> None:
+    """Refuse (ValueError naming the field) a version-1 document with a store or a frame without its
+    displacements, and a version-2 summary without a store or with a frame's displacements inline."""
+    if schema == INLINE_SCHEMA_VERSION:
+        if store is not None:
+            raise ValueError("store: a version-1 document holds its fields inline; a store file needs schema 2")
+        missing = next((k for k, frame in enumerate(frames) if frame.displacements is None), None)
+        if missing is not None:
+            raise ValueError(f"frames.{missing}.displacements: Field required (a version-1 document holds every frame's fields inline)")
+        return
+    if store is None:
+        raise ValueError("store: Field required (a version-2 document keeps its frames' fields in the store file it names)")
+    inline = next((k for k, frame in enumerate(frames) if frame.displacements is not None), None)
+    if inline is not None:
+        raise ValueError(f"frames.{inline}.displacements: a version-2 document keeps them in its store, not inline")
 
 
 def check_trajectories(

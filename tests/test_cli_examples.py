@@ -1,4 +1,5 @@
-"""`softgrasp solve` on every bundled example: exit 0, no traceback, a summary that tells the written status.
+"""`softgrasp solve` on every bundled example: exit 0, no traceback, a summary that tells the written status,
+the result written as its summary and store (app.store) that load back as the solve's result.
 
 Each example is solved once with `-o` (the pickup takes ~3 s), through `main` in this process (a
 traceback would be an exception here); the runs without `-o` reuse those results where a second
@@ -17,8 +18,9 @@ import pytest
 
 import app.cli
 from app.cli import main, summarize
-from app.results import parse_result
+from app.results import RESULT_SCHEMA_VERSION, parse_result
 from app.scenario import parse_scenario
+from app.store import load_result, store_path
 from solver.contact.engine import NonConvergenceError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -70,10 +72,15 @@ def test_every_example_solves_with_output_and_summarises_the_written_status(solv
     process, document = solved[name]
     assert process.returncode == 0, process.stderr
     assert "Traceback" not in process.stderr and "Traceback" not in process.stdout
-    assert document is not None and document["schema"] == 1
+    assert document is not None and document["schema"] == RESULT_SCHEMA_VERSION
     first = process.stdout.splitlines()[0]
     assert first == status_line(document) or first.startswith(status_line(document) + " — ")
-    assert process.stdout == summarize(parse_result(document)) + f"\nresult written to {process.output}\n"
+    written = f"\nresult written to {process.output}\n"
+    if document["analysis"] != "fixed_contacts":  # fixed contacts have no frames, hence no store
+        written += f"frames' fields written to {store_path(process.output)}\n"
+        assert document["store"]["file"] == f"{process.output.stem}.h5"
+    assert process.stdout == summarize(parse_result(document)) + written
+    assert summarize(load_result(process.output)) == summarize(parse_result(document))
 
 
 @pytest.mark.parametrize("name", [path.name for path in EXAMPLES])
@@ -81,14 +88,16 @@ def test_every_example_prints_its_result_without_output(solved, name, capsys, mo
     """The 2D examples are solved again in-process (0.1–0.3 s each; the engine is deterministic, so
     the status must be the written one); the pickup's result from the -o run is reused so that it is
     not solved twice: what is tested here is the printing path of the CLI."""
-    _, document = solved[name]
+    process, document = solved[name]
     if document["analysis"] == "pickup":
-        monkeypatch.setattr(app.cli, "solve_result", lambda scenario: parse_result(document))
+        monkeypatch.setattr(app.cli, "solve_result", lambda scenario: load_result(process.output))
     assert main(["solve", str(ROOT / "examples" / name)]) == 0
     captured = capsys.readouterr()
     assert "Traceback" not in captured.err
     printed = json.loads(captured.out)
     assert printed["status"] == document["status"] and printed["analysis"] == document["analysis"]
+    assert printed["schema"] == 1 and "store" not in printed  # self-contained: every frame's fields inline
+    assert all("displacements" in frame for frame in printed.get("frames", []))
 
 
 def test_pickup_summary_tells_lift_phases_and_final_forces(solved):

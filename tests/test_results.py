@@ -1,6 +1,7 @@
 """The typed results (app.results): every bundled example's result validates against its model and
 round-trips through JSON, the `analysis` tag picks the model, malformed documents are refused naming
-the field, the published JSON Schema accepts what the solver writes, and the consumers read the models.
+the field, the published JSON Schema accepts what the solver writes (version 1, fields inline) and the
+summaries `softgrasp solve -o` writes (version 2, app.store), and the consumers read the models.
 
 Each example is solved once (the pickup takes a few seconds).
 """
@@ -17,6 +18,7 @@ from pydantic import ValidationError
 
 from app.cli import main
 from app.results import (
+    INLINE_SCHEMA_VERSION,
     RESULT_ADAPTER,
     FixedContactsResult,
     FrictionalResult,
@@ -25,8 +27,9 @@ from app.results import (
     parse_result,
     result_json_schema,
 )
-from app.scenario import SCHEMA_VERSION, load_scenario
+from app.scenario import load_scenario
 from app.solve import solve_result
+from app.store import write_result
 from hardware.errors import TrajectoryFormatError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,14 +46,14 @@ def results() -> dict:
 
 @pytest.fixture(scope="module")
 def documents(results) -> dict:
-    """example name → its result document, as `softgrasp solve` writes it and the console stores it (JSON)."""
+    """example name → its result document, as `softgrasp solve` prints it and the console stores it (JSON, version 1)."""
     return {name: json.loads(json.dumps(result.model_dump(mode="json"), allow_nan=False)) for name, result in results.items()}
 
 
 @pytest.mark.parametrize("name", [path.name for path in EXAMPLES])
 def test_each_example_validates_against_its_model_and_round_trips(results, documents, name):
     result, document = results[name], documents[name]
-    assert isinstance(result, MODELS[document["analysis"]]) and document["schema"] == SCHEMA_VERSION
+    assert isinstance(result, MODELS[document["analysis"]]) and document["schema"] == INLINE_SCHEMA_VERSION
     assert type(result).model_validate(document) == result
     assert parse_result(json.dumps(document)) == result  # model → JSON text → model
     assert parse_result(json.dumps(document, indent=1)).model_dump(mode="json") == document
@@ -98,7 +101,8 @@ def changed(document: dict, change) -> dict:
             ("frictional", "phases", "squeeze", "counts", "C"),
             "phases.squeeze.counts.C: Field required",
         ),
-        (lambda d: d.update(schema=2), ("frictional", "schema"), "schema: Input should be 1"),
+        (lambda d: d.update(schema=3), ("frictional", "schema"), "schema: Input should be 1 or 2"),
+        (lambda d: d.update(schema=2), ("frictional",), "store: Field required (a version-2 document keeps its frames' fields"),
         (lambda d: d.update(dimension=2), ("frictional", "dimension"), "dimension: Extra inputs are not permitted"),
         (lambda d: d["frames"][2]["events"].append(999), ("frictional",), "frames.2.events: event 999 is not among the 38 events"),
         (lambda d: d["frames"][1]["displacements"].pop(), ("frictional",), "frames.1.displacements: 2039 rows for 2040 mesh nodes"),
@@ -141,6 +145,19 @@ def test_the_published_json_schema_validates_the_documents_the_solver_writes(doc
     assert not validator.is_valid(changed(resist, lambda d: d["frames"][3]["fingers"]["F1"].pop("position")))
     assert not validator.is_valid({**resist, "analysis": "pickup"})
     assert not validator.is_valid({**resist, "unknown": 1})
+
+
+def test_the_published_json_schema_validates_the_summaries_softgrasp_solve_writes(results, tmp_path):
+    """Version 2 (`softgrasp solve -o`, app.store): the frames without their fields, a `store` naming the file."""
+    schema, definitions = result_json_schema()
+    validator = jsonschema_rs.validator_for({**schema, "$defs": definitions})
+    for name, result in results.items():
+        path = tmp_path / name
+        write_result(result, path)
+        summary = json.loads(path.read_text())
+        assert summary["schema"] == 2 and validator.is_valid(summary), (name, next(iter(validator.iter_errors(summary)), None))
+        assert all("displacements" not in frame for frame in summary.get("frames", []))
+    assert "StoreReference" in definitions
 
 
 def test_the_fingertip_paths_are_the_frames_with_both_driven_fingers(results):
