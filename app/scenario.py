@@ -14,7 +14,7 @@ from typing import Annotated, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
 SCHEMA_VERSION = 1
-"""The version of the scenario and result formats: their `"schema"`."""
+"""The version of the scenario format: its `"schema"` (results have their own, `app.results`)."""
 
 PositiveLength = Annotated[float, Field(gt=0.0)]
 Point2 = tuple[float, float]
