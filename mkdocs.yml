@@ -122,5 +122,6 @@ nav:
       - 3D reduction: benchmarks/reduction-3d.md
       - 3D pickup: benchmarks/pickup.md
       - Result store: benchmarks/store.md
+      - Start-up: benchmarks/startup.md
       - Viewer: benchmarks/viewer.md
       - Console, STOP, durability: benchmarks/console.md

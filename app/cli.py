@@ -9,13 +9,23 @@ import logging
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-from app.results import FixedContactsResult, FrictionalPhase, FrictionalResult, PickupPhase, PickupResult, Result, ResultError
-from app.scenario import ScenarioError, load_scenario
-from app.solve import solve_result
+if TYPE_CHECKING:
+    from app.results import FixedContactsResult, FrictionalPhase, FrictionalResult, PickupPhase, PickupResult, Result
 
 log = logging.getLogger("softgrasp")
+
+
+def __getattr__(name: str) -> Any:
+    """`solve_result` (`app.solve`), imported on first use: the solver's imports (NumPy, SciPy, pydantic's
+    models) are `softgrasp solve`'s, not every command's. Tests and benchmarks replace it here."""
+    if name == "solve_result":
+        from app.solve import solve_result
+
+        globals()[name] = solve_result
+        return solve_result
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     user_add.add_argument("--role", choices=("viewer", "planner", "operator", "admin"), required=True)
     user_add.add_argument("--password-stdin", action="store_true", help="read the password from standard input")
     command = next((word for word in argv if not word.startswith("-")), None)
-    if command in (None, "serve", "user"):  # the server's module declares them; importing it (SQLAlchemy) costs 0.2 s
+    # The server's module declares them; importing it (SQLAlchemy, FastAPI) costs 0.2-0.5 s. The bare `softgrasp`
+    # (an error) declares them too: the documentation walks the parser `main([])` builds (docs/hooks.py).
+    if command in ("serve", "user") or not argv:
         from app.server.cli import add_database_arguments, add_serve_arguments
 
         add_serve_arguments(serve)
@@ -92,8 +104,11 @@ def main(argv: list[str] | None = None) -> int:
 
 def run_solve(scenario_path: Path, output: Path | None) -> int:
     """Solve a scenario file; 0 on success, 2 with one line on stderr for an invalid scenario or a solver failure."""
+    from app.scenario import ScenarioError, load_scenario
+
+    solve = sys.modules[__name__].solve_result  # through the module's `__getattr__`, or what replaced it
     try:
-        result = solve_result(load_scenario(scenario_path))
+        result = solve(load_scenario(scenario_path))
     except ScenarioError as error:
         problem = "cannot solve" if str(error).startswith("solver:") else "invalid scenario"
         print(f"softgrasp: {problem} {scenario_path}: {_one_line(error)}", file=sys.stderr)
@@ -126,6 +141,7 @@ def run_export(result_path: Path, export_format: Literal["xdmf", "vtu"], output:
     """Export a result document to ParaView (`app.export`); 0 on success, 2 with one line on stderr for a
     result that cannot be read, whose store is missing or not its own, or an export that cannot be written."""
     from app.export import ExportError, default_export_path, export_result
+    from app.results import ResultError
     from app.store import open_store
 
     target = output or default_export_path(result_path, export_format)
@@ -152,6 +168,8 @@ def summarize(result: Result) -> str:
     parameter range and event counts, and what the analysis measures (work and forces along the
     translations, Table 4.1 style, for the frictional one; lift depth, release height and the final
     finger forces for the pickup; the optimal resistance for fixed contacts)."""
+    from app.results import FixedContactsResult, PickupResult
+
     reason = "" if isinstance(result, FixedContactsResult) else result.reason
     lines = [f"{result.name or 'scenario'} ({result.analysis}): {result.status}" + (f" — {reason}" if reason else "")]
     if isinstance(result, FixedContactsResult):
@@ -171,6 +189,8 @@ def _fixed_contacts_lines(result: FixedContactsResult) -> list[str]:
 
 
 def _phase_line(phase: str, summary: FrictionalPhase | PickupPhase) -> str:
+    from app.results import PickupPhase
+
     start, end = summary.parameter_range
     counts = ", ".join(f"{kind} {count}" for kind, count in summary.counts)
     stopped = f"; stopped: {summary.stopped}" if isinstance(summary, PickupPhase) and summary.stopped else ""
@@ -217,6 +237,7 @@ def _vector(values: tuple[float, ...]) -> str:
 
 
 def run_view(args: argparse.Namespace) -> int:
+    from app.scenario import ScenarioError
     from app.viewer.server import ViewerApp, ViewerConfig
 
     config = ViewerConfig(host=args.host, port=args.port, scenario=args.scenario, run_on_start=args.run)

@@ -25,16 +25,18 @@ summary or missing from an inline document). `parse_result` raises `ResultError`
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Annotated, Any, Literal, Union
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Union
 
 from pydantic import ConfigDict, Field, TypeAdapter, ValidationError, model_validator
 
 from app.scenario import Material, Point2, Point3, SolidMaterial, Strict
 from hardware.errors import TrajectoryFormatError
-from hardware.trajectory import FingertipPaths
 from solver.contact.engine import EventType
 from solver.pickup import LiftCriterion, Status as PickupStatus
 from solver.resistance import ResistanceKind
+
+if TYPE_CHECKING:
+    from hardware.trajectory import FingertipPaths
 
 Triangle = tuple[int, int, int]
 Tetrahedron = tuple[int, int, int, int]
@@ -483,6 +485,8 @@ def check_trajectories(
 
 def fingertip_paths(frames: Sequence[FrictionalFrame | PickupFrame], motion: Literal["planar", "pickup"]) -> FingertipPaths:
     """The driven fingers' paths through the result's `frames`: see `hardware.trajectory.FingertipPaths.from_frames`."""
+    from hardware.trajectory import FingertipPaths  # the hardware's, not a solve's
+
     return FingertipPaths.from_frames(
         [(frame.phase, frame.parameter, {name: body.position for name, body in frame.bodies.items()}) for frame in frames],
         motion,

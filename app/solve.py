@@ -8,7 +8,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from app.frictional import Progress, solve_frictional
-from app.pickup import solve_pickup
 from app.results import FixedContact, FixedContactsResult, FixedResistance, PlanarMeshCounts, Result, UnitSqueeze
 from app.scenario import (
     AnyScenario,
@@ -95,6 +94,8 @@ def solve_result(scenario: AnyScenario, progress: Progress | None = None) -> Res
     to cancel the solve (the exception propagates).
     """
     if isinstance(scenario, PickupScenario):
+        from app.pickup import solve_pickup  # the 3D mesher and solver: imports a 2D solve does not need
+
         return solve_pickup(scenario, progress)
     model = build_model(scenario)
     nodes = first_contacts(scenario, model.mesh)

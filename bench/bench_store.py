@@ -2,8 +2,9 @@
 a store costs to write and read against the mesh size.
 
 1. End to end on the §5.5 example (examples/pickup_sphere.json): the wall time of `softgrasp solve ... -o`
-   as a process, and of the same command in a process that times its parts (start-up and import of the
-   CLI, the solve itself inside `main`, the rest of `main` with `write_result`, the interpreter's exit), runs
+   as a process, and of the same command in a process that times its parts (start-up and the imports: the
+   CLI, `app.solve` and what the 3D solve imports on first use, imported before it so that the solve is timed
+   alone; the solve itself inside `main`; the rest of `main` with `write_result`; the interpreter's exit), runs
    interleaved; the ratio is that process's wall time over its solve. And the version-1 document the CLI
    wrote before the store (the whole result as indented JSON), encoded from the same result.
 2. Store size and write time per frame, and frame read time at the first and the last frame, for meshes of
@@ -43,14 +44,17 @@ INSTRUMENTED_CLI = """
 import json, sys, time
 started = time.perf_counter()
 import app.cli
+solve_result, solved = app.cli.solve_result, {}  # app.solve, which the CLI imports on first use
+import app.pickup, scipy.optimize, scipy.spatial, gmsh  # what the 3D solve imports on first use: imports, not the solve
 imported = time.perf_counter()
-solve_result, solved = app.cli.solve_result, {}
 
 
 def timed(scenario):
+    before = set(sys.modules)
     start = time.perf_counter()
     solved["result"] = solve_result(scenario)
     solved["solve_s"] = time.perf_counter() - start
+    solved["imported_in_solve"] = sorted(set(sys.modules) - before)
     return solved["result"]
 
 
@@ -62,6 +66,7 @@ inline = json.dumps(result.model_dump(mode="json"), indent=1, allow_nan=False)
 encoded = time.perf_counter()
 numbers = dict(
     import_cli_s=imported - started, main_s=finished - imported, solve_s=solved["solve_s"], inline_encode_s=encoded - finished,
+    imported_in_solve=solved["imported_in_solve"],
     inline_bytes=len(inline.encode()) + 1, frames=len(result.frames), nodes=len(result.mesh.nodes), end=time.time(),
 )
 print(json.dumps(numbers), file=sys.stderr)
@@ -124,7 +129,7 @@ def end_to_end(repeats: int) -> dict:
             runs.append(instrumented_run(directory))
         reads = read_frames(directory)
         sizes = {"summary_bytes": (directory / "cli.json").stat().st_size, "store_bytes": (directory / "cli.h5").stat().st_size}
-    median = {key: statistics.median(run[key] for run in runs) for key in runs[0]}
+    median = {key: statistics.median(run[key] for run in runs) for key in runs[0] if key != "imported_in_solve"}
     ratios = [run["process_s"] / run["solve_s"] for run in runs]  # process_s is without the version-1 encoding
     return dict(cli_s=statistics.median(cli), cli_runs_s=cli, runs=runs, ratio=statistics.median(ratios), **median, **sizes, reads=reads)
 
@@ -224,7 +229,7 @@ def main() -> None:
     start_up = e2e["process_s"] - e2e["main_s"] - e2e["exit_s"]
     print(f"| `softgrasp solve -o`, process wall | {e2e['cli_s']:.2f} |")
     print(f"| the same, instrumented: process wall | {e2e['process_s']:.2f} |")
-    print(f"| — interpreter start-up and import of `app.cli` | {start_up:.2f} |")
+    print(f"| — interpreter start-up and the imports (the CLI, the solver) | {start_up:.2f} |")
     print(f"| — the solve itself (`solve_result` inside `main`) | {e2e['solve_s']:.2f} |")
     print(f"| — the rest of `main`: scenario, `write_result` (summary + store), summary | {e2e['main_s'] - e2e['solve_s']:.2f} |")
     print(f"| — interpreter exit | {e2e['exit_s']:.2f} |")

@@ -33,7 +33,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import linprog
 
 from solver.mesh3d import Mesh3D
 
@@ -117,6 +116,8 @@ def force_closure(
     rhs = np.zeros(7)
     rhs[6] = 1.0
     inequality = np.hstack([-np.eye(count), np.ones((count, 1))])  # t − λ_i ≤ 0
+    from scipy.optimize import linprog  # scipy.optimize: 0.15-0.4 s of imports, paid only by a force-closure test
+
     result = linprog(
         objective,
         A_ub=inequality,

@@ -36,7 +36,6 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import ConvexHull
 
 from solver.fem import TET_FACES, tetrahedron_volumes
 from solver.mesh import check_simplices
@@ -645,6 +644,8 @@ def _fibonacci_sphere(count: int) -> npt.NDArray[np.float64]:
 
 def _outward_hull(points: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
     """Convex-hull triangles (f, 3) of points in convex position, oriented outward."""
+    from scipy.spatial import ConvexHull  # 0.06-0.2 s of imports, not for a 2D solve (which imports this module via solver.pickup)
+
     triangles = ConvexHull(points).simplices.astype(np.int64)
     corners = points[triangles]
     normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])

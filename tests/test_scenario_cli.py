@@ -7,6 +7,7 @@ import pytest
 from app.cli import main
 from app.scenario import ScenarioError, parse_scenario
 from app.solve import build_mesh, first_contacts, solve_scenario
+from app.results import RESULT_SCHEMA_VERSION
 from solver.mesh3d import distance_to_surface
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -20,7 +21,8 @@ def test_bundled_example_solves_to_a_balanced_minimum_work_resistance(tmp_path):
     output = tmp_path / "result.json"
     assert main(["solve", str(EXAMPLES / "fixed_contacts.json"), "-o", str(output)]) == 0
     result = json.loads(output.read_text())
-    assert result["schema"] == 1 and result["status"] == "resisted"
+    assert result["schema"] == RESULT_SCHEMA_VERSION and result["status"] == "resisted"  # -o writes the summary form
+    assert not output.with_suffix(".h5").exists(), "a fixed-contacts result has no frames to store"
     resistance = result["resistance"]
     forces = np.array([resistance["forces"][name] for name in ("F1", "F2", "A")])
     np.testing.assert_allclose(forces.sum(axis=0), 0.0, atol=1e-9)

@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Callable, Generic, Literal, Protocol, Sequence, TypeVar
 
 import numpy as np
-from scipy.optimize import brentq
 
 from solver.contact.tolerances import TOLERANCES
 
@@ -130,6 +129,8 @@ def _root(function: Callable[[float], float], a: float, b: float, tolerance: flo
     """
     if function(b) > 0:
         return b
+    from scipy.optimize import brentq  # scipy.optimize: 0.15-0.4 s of imports, paid only by a run that needs a root
+
     return brentq(function, a, b, xtol=tolerance, rtol=4 * np.finfo(float).eps)
 
 

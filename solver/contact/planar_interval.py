@@ -6,7 +6,6 @@ from dataclasses import dataclass, replace
 from typing import Callable, Sequence, SupportsIndex
 
 import numpy as np
-from scipy.optimize import brentq
 
 from solver.arrays import FloatArray, IntArray
 from solver.contact.engine import EVENT_ORDER, ContactEvent, EventLabel, EventRoot, NonConvergenceError, _earliest
@@ -309,6 +308,8 @@ def _next_event(
         rho_stop = rho_hit if hit and rho_hit is not None else end
         final = interval.snapshot(rho_stop, start.coordinates)
         return hit, final, _trapezoid_work(interval, start, final, bodies)
+    from scipy.optimize import brentq  # scipy.optimize: 0.15-0.4 s of imports, paid only by a run whose contacts slide
+
     values0, labels = interval.event_values(start)
     armed = values0 > TOLERANCES.arm_level
     work = np.zeros(bodies)
