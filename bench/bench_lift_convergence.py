@@ -23,34 +23,22 @@ import argparse
 import json
 import multiprocessing
 import time
+from dataclasses import replace
 from pathlib import Path
 
-SPHERE = dict(radius=0.05, E=5e4, nu=0.03, mass=0.42)
 THESIS_RESOLUTION = 328
-PARAMETERS = dict(
-    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)),
-    tip_radius=0.02,
-    mu_finger=0.8,
-    mu_table=0.8,
-    d1=(-0.0505, 0.9570, -0.2856),
-    d2=(-0.0196, -0.9331, -0.3590),
-    s=1.0,
-    max_depth=0.025,
-    eta=0.2,
-    lift_height=0.02,
-)
 
 
 def run_case(resolution: int, placement: str, queue) -> None:
     from solver.mesh3d import sphere_mesh
-    from solver.pickup import PickupParameters, pick_up, resting_solid
+    from solver.pickup import SECTION_5_5, SECTION_5_5_SPHERE, pick_up, resting_solid
 
     start = time.perf_counter()
-    mesh = sphere_mesh(SPHERE["radius"], resolution, interior_coarsening=2.0 if resolution == THESIS_RESOLUTION else 1.0)
-    solid = resting_solid(mesh, SPHERE["E"], SPHERE["nu"], SPHERE["mass"])
+    mesh = sphere_mesh(SECTION_5_5_SPHERE["radius"], resolution, interior_coarsening=2.0 if resolution == THESIS_RESOLUTION else 1.0)
+    solid = resting_solid(mesh, SECTION_5_5_SPHERE["E"], SECTION_5_5_SPHERE["nu"], SECTION_5_5_SPHERE["mass"])
     prepared = time.perf_counter()
     row = {"resolution": resolution, "nodes": mesh.n_nodes, "prepare_s": prepared - start}
-    trial = pick_up(solid, PickupParameters(**PARAMETERS, lift_criterion="trial", placement=placement))
+    trial = pick_up(solid, replace(SECTION_5_5, lift_criterion="trial", placement=placement))
     row.update(
         status=trial.status,
         reason=trial.reason,
@@ -63,7 +51,7 @@ def run_case(resolution: int, placement: str, queue) -> None:
     )
     for criterion in ("area", "count"):
         tic = time.perf_counter()
-        held = pick_up(solid, PickupParameters(**{**PARAMETERS, "eta": 1e-9}, lift_criterion=criterion, placement=placement))
+        held = pick_up(solid, replace(SECTION_5_5, eta=1e-9, lift_criterion=criterion, placement=placement))
         valid = [test for test in held.lift_tests if test.contacts >= 3 and "underconstrained" not in test.reason]
         best = min(valid, key=lambda test: test.ratio) if valid else None
         row[criterion] = {

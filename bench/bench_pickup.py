@@ -31,20 +31,6 @@ log = logging.getLogger("bench_pickup")
 
 THESIS_RESOLUTION = 328
 """The §5.5 mesh: 328 surface vertices, interior coarsened 2× (379 nodes); finer cases use a uniform interior."""
-SPHERE = dict(radius=0.05, E=5e4, nu=0.03, mass=0.42)
-PARAMETERS = dict(
-    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)),
-    tip_radius=0.02,
-    mu_finger=0.8,
-    mu_table=0.8,
-    d1=(-0.0505, 0.9570, -0.2856),
-    d2=(-0.0196, -0.9331, -0.3590),
-    s=1.0,
-    max_depth=0.025,
-    eta=0.2,
-    lift_height=0.02,
-    placement="node",
-)
 
 
 def resolution_for(nodes: int) -> int:
@@ -55,16 +41,16 @@ def resolution_for(nodes: int) -> int:
 def run_case(resolution: int, method: str, queue) -> None:
     from solver.fem import gravity_loads, tetrahedral_stiffness
     from solver.mesh3d import sphere_mesh
-    from solver.pickup import PickupParameters, RestingSolid, pick_up, resting_solid
+    from solver.pickup import SECTION_5_5, SECTION_5_5_SPHERE, RestingSolid, pick_up, resting_solid
     from solver.reduced import ContactReduction
 
     start = time.perf_counter()
     coarsening = 2.0 if resolution == THESIS_RESOLUTION else 1.0
-    mesh = sphere_mesh(SPHERE["radius"], resolution, interior_coarsening=coarsening)
+    mesh = sphere_mesh(SECTION_5_5_SPHERE["radius"], resolution, interior_coarsening=coarsening)
     meshed = time.perf_counter()
-    solid = resting_solid(mesh, SPHERE["E"], SPHERE["nu"], SPHERE["mass"])
+    solid = resting_solid(mesh, SECTION_5_5_SPHERE["E"], SECTION_5_5_SPHERE["nu"], SECTION_5_5_SPHERE["mass"])
     if method == "spectral":
-        K = tetrahedral_stiffness(solid.mesh.nodes, solid.mesh.tets, SPHERE["E"], SPHERE["nu"])
+        K = tetrahedral_stiffness(solid.mesh.nodes, solid.mesh.tets, SECTION_5_5_SPHERE["E"], SECTION_5_5_SPHERE["nu"])
         reduction = ContactReduction(K, solid.mesh.nodes, method="spectral")
         surface = solid.mesh.surface_nodes
         reduction.prioritize_rows((3 * surface[:, None] + np.arange(3)).ravel())
@@ -74,14 +60,14 @@ def run_case(resolution: int, method: str, queue) -> None:
             solid.table_triangle,
             solid.table_height,
             reduction,
-            gravity_loads(solid.mesh.nodes, solid.mesh.tets, SPHERE["mass"]).ravel(),
+            gravity_loads(solid.mesh.nodes, solid.mesh.tets, SECTION_5_5_SPHERE["mass"]).ravel(),
             solid.mass,
             solid.surface_areas,
         )
     factored = time.perf_counter()
     stamps: list[tuple[str, float]] = []
     try:
-        result = pick_up(solid, PickupParameters(**PARAMETERS), progress=lambda phase, _: stamps.append((phase, time.perf_counter())))
+        result = pick_up(solid, SECTION_5_5, progress=lambda phase, _: stamps.append((phase, time.perf_counter())))
     except Exception as error:  # report the failure in the table instead of losing the other cases
         queue.put({"resolution": resolution, "method": method, "nodes": mesh.n_nodes, "error": str(error)})
         return

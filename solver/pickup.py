@@ -145,6 +145,23 @@ class _EngineOptions(TypedDict):
     max_events: int
 
 
+SECTION_5_5 = PickupParameters(
+    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)),
+    tip_radius=0.02,
+    mu_finger=0.8,
+    mu_table=0.8,
+    d1=(-0.0505, 0.9570, -0.2856),
+    d2=(-0.0196, -0.9331, -0.3590),
+    max_depth=0.025,
+    lift_height=0.02,
+    placement="node",
+)
+"""The thesis' §5.5 pickup (examples/pickup_sphere.json): the fingers' points and squeeze directions, the
+tips, friction and limits, with the thesis' node placement; the benchmarks and tests start from it."""
+SECTION_5_5_SPHERE = {"radius": 0.05, "E": 5e4, "nu": 0.03, "mass": 0.42}
+"""Its sphere: radius m, Young's modulus Pa, Poisson's ratio, mass kg."""
+
+
 @dataclass(frozen=True, eq=False)
 class RestingSolid:
     """The solid turned to stand on a surface triangle, with its stiffness reduction and weight.

@@ -7,28 +7,19 @@ implicit step, the event functions' rates (B, C on contacts, A on free nodes) al
 and the shapes' gap rates and slide derivatives.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from solver.contact.slip import _solve_slip_system, slip_system
 from solver.contact.solid_interval import _Interval
 from solver.mesh3d import sphere_mesh
-from solver.pickup import PickupParameters, grasp_problem, pick_up, resting_solid
+from solver.pickup import SECTION_5_5, grasp_problem, pick_up, resting_solid
 from solver.tips3d import HemisphericalTip, Platen
 
 UP = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
-PARAMETERS = PickupParameters(
-    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)),
-    tip_radius=0.02,
-    mu_finger=0.8,
-    mu_table=0.8,
-    d1=(-0.0505, 0.9570, -0.2856),
-    d2=(-0.0196, -0.9331, -0.3590),
-    max_depth=0.025,
-    lift_height=0.02,
-    lift_criterion="count",
-    placement="node",
-)
+PARAMETERS = replace(SECTION_5_5, lift_criterion="count")
 
 
 @pytest.fixture(scope="module")

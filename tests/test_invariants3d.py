@@ -14,26 +14,15 @@ from solver.contact.engine import ContactInvariantError
 from solver.contact.solid_frames import check_frame
 from solver.contact.solid_interval import _Interval
 from solver.mesh3d import sphere_mesh
-from solver.pickup import PickupParameters, grasp_problem, pick_up, resting_solid
+from solver.pickup import SECTION_5_5, grasp_problem, pick_up, resting_solid
 
 UP = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
-PARAMETERS = dict(
-    finger_points=((-0.00756, -0.0416, 0.0135), (-0.0110, 0.0529, 0.0141)),
-    tip_radius=0.02,
-    mu_finger=0.8,
-    mu_table=0.8,
-    d1=(-0.0505, 0.9570, -0.2856),
-    d2=(-0.0196, -0.9331, -0.3590),
-    max_depth=0.025,
-    lift_height=0.02,
-    placement="node",
-)
 
 
 @pytest.fixture(scope="module")
 def lifted():
     solid = resting_solid(sphere_mesh(0.05), 5e4, 0.03, 0.42)
-    parameters = PickupParameters(**PARAMETERS, lift_criterion="count")
+    parameters = replace(SECTION_5_5, lift_criterion="count")
     return solid, parameters, pick_up(solid, parameters)
 
 
@@ -119,7 +108,7 @@ def test_two_refinements_lift_at_depths_within_five_percent():
     depths = []
     for resolution, coarsening in ((328, 2.0), (500, 1.0)):
         solid = resting_solid(sphere_mesh(0.05, resolution, interior_coarsening=coarsening), 5e4, 0.03, 0.42)
-        result = pick_up(solid, PickupParameters(**{**PARAMETERS, "placement": "surface"}))
+        result = pick_up(solid, replace(SECTION_5_5, placement="surface"))
         assert result.status == "lifted", result.reason
         depths.append(result.lift_depth)
     assert abs(depths[1] - depths[0]) <= 0.05 * depths[1]
@@ -129,7 +118,7 @@ def test_the_slip_path_converges_with_the_step():
     """The sliders' implicit steps are first order in `step_fraction`: halving it twice changes the
     release height by 2 µm and then 1 µm (of 11.59 mm) and leaves every decision as it was."""
     solid = resting_solid(sphere_mesh(0.05), 5e4, 0.03, 0.42)
-    runs = [pick_up(solid, PickupParameters(**PARAMETERS, lift_criterion="count", step_fraction=step)) for step in (0.02, 0.01, 0.005)]
+    runs = [pick_up(solid, replace(SECTION_5_5, lift_criterion="count", step_fraction=step)) for step in (0.02, 0.01, 0.005)]
     kinds = [[(e.type, e.body, e.node) for phase in run.phases.values() for e in phase.events] for run in runs]
     assert kinds[0] == kinds[1] == kinds[2]
     assert runs[0].lift_depth == runs[1].lift_depth == runs[2].lift_depth
