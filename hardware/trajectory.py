@@ -196,7 +196,8 @@ class Trajectory:
             lengths = {n: math.dist(points[n][a], points[n][b]) for n in DRIVEN_FINGERS}
             longest = max(lengths.values())
             for name in DRIVEN_FINGERS:
-                speed = speed_m_s * lengths[name] / longest if longest > 0 else 0.0
+                # speed × (length / longest): the longer finger gets speed_m_s exactly ((speed × L) / L need not be speed).
+                speed = speed_m_s * (lengths[name] / longest) if longest > 0 else 0.0
                 segments[name].append(Segment(points[name][a], points[name][b], speed, paths.frames[a], paths.frames[b]))
         return cls(
             mode=mode,

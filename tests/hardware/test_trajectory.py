@@ -20,6 +20,17 @@ def test_per_interval_has_one_segment_per_pair_with_synchronised_speeds():
     assert first_f1.length_m / first_f1.speed_m_s == pytest.approx(first_f2.length_m / first_f2.speed_m_s)
 
 
+def test_the_longer_finger_moves_at_exactly_the_requested_speed():
+    """(speed × L) / L is not always speed in floating point (0.05 × 1.0245438102774347e-4 / the same is
+    0.05000000000000001): a trajectory at the rig's speed cap must not exceed it by round-off."""
+    length = 1.0245438102774347e-4
+    assert 0.05 * length / length != 0.05
+    paths = small_paths(f1=[[0.0, 0.0], [length, 0.0], [2 * length, 0.0]], f2=[[0.0, 0.01], [0.5 * length, 0.01], [length, 0.01]])
+    traj = Trajectory.from_paths(paths, mode="per_interval", speed_m_s=0.05)
+    assert [segment.speed_m_s for segment in traj.f1.segments] == [0.05, 0.05]
+    assert all(segment.speed_m_s < 0.05 for segment in traj.f2.segments)
+
+
 def test_straightened_goes_start_to_end():
     traj = Trajectory.from_paths(small_paths(), mode="straightened", speed_m_s=0.01)
     assert traj.segment_count == 1
