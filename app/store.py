@@ -257,7 +257,14 @@ def open_store(path: Path, *, verify: bool = True) -> ResultStore:
     summary = read_document(path)
     if isinstance(summary, FixedContactsResult) or summary.store is None:
         return ResultStore(path, summary, None, None)
-    reference = summary.store
+    store, file = open_store_file(path, summary.store, (len(summary.frames), *field_shape(summary)), verify=verify)
+    return ResultStore(path, summary, store, file)
+
+
+def open_store_file(path: Path, reference: StoreReference, shape: tuple[int, int, int], *, verify: bool = True) -> tuple[Path, h5py.File]:
+    """The store that the summary at `path` names by `reference`, open for reading, after the checks of
+    `open_store` (`shape`: the summary's (frames, nodes, dimension)); for a reader that has the summary's
+    parts without its typed frames (`app.lazy_result`). Returns the store's path and its open file."""
     store = path.parent / reference.file
     if not store.is_file():
         raise StoreError(f"{store}: no such file; {path} keeps its frames' fields there")
@@ -269,23 +276,23 @@ def open_store(path: Path, *, verify: bool = True) -> ResultStore:
     except OSError:
         raise StoreError(f"{store}: not an HDF5 file; {path} keeps its frames' fields there") from None
     try:
-        check_store(file, store, path, summary, reference)
+        check_store(file, store, path, shape, reference)
         if verify and file_sha256(store) != reference.sha256:
             raise StoreError(f"{store}: its SHA-256 is not the one {path} names: the file was changed or damaged")
     except BaseException:
         file.close()
         raise
-    return ResultStore(path, summary, store, file)
+    return store, file
 
 
-def check_store(file: h5py.File, store: Path, document: Path, summary: FrictionalResult | PickupResult, reference: StoreReference) -> None:
-    """Refuse (StoreError naming `store`) a store that is not of this format or not the one `document` names."""
+def check_store(file: h5py.File, store: Path, document: Path, expected: tuple[int, int, int], reference: StoreReference) -> None:
+    """Refuse (StoreError naming `store`) a store that is not of this format or not the one `document` names
+    (`expected`: its (frames, nodes, dimension))."""
     attributes = file.attrs
     if attributes.get("format") != STORE_FORMAT or attributes.get("version") != STORE_VERSION:
         raise StoreError(f"{store}: not a softgrasp result store of version {STORE_VERSION}")
     if attributes.get("id") != reference.id:
         raise StoreError(f"{store}: store id {attributes.get('id')}, not the {reference.id} {document} names: it is another result's store")
-    expected = (len(summary.frames), *field_shape(summary))
     dataset = file.get(DISPLACEMENTS)
     if not isinstance(dataset, h5py.Dataset) or dataset.shape != expected or dataset.dtype != np.float64:
         shape = getattr(dataset, "shape", None)

@@ -6,15 +6,24 @@ connected; then the size of the one websocket message that tab receives and when
 directly) and the real result of examples/pickup_sphere.json (through the session). Initial load: a bundled
 example from `ViewerApp(...)` to the scene built, and optionally (--browser N) the median of N first loads in
 a freshly launched headless Chromium, split into phases (see `browser_load`; "loaded" = the frame containing
-the complete object surface has been drawn). Prints Markdown tables. Targets (issue 5): 3D 20k-node frame
-switch < 20 ms; load < 1 s.
+the complete object surface has been drawn). Targets (issue 5): 3D 20k-node frame switch < 20 ms; load < 1 s.
 
-    .venv/bin/python -m bench.bench_viewer [--repeats 20] [--browser 5]
+A stored 20k-node pickup result (issue 15, item 3; `bench_stored`): a synthetic version-2 summary and store of
+the size a 20k-node pickup gives (`sphere_mesh(0.05, 5000, interior_coarsening=1)`: 20,092 nodes; 1,200
+frames of about 600 contacts; `tests.viewer.synthetic.write_pickup_result`), built once into --store-dir.
+First scene, server side: from `ShowResult(scenario, summary path)` submitted to the scene built (the
+summary read lazily, its store verified, the model built, the handles of frame 0 written), and with
+--browser the same until an open Chromium tab has drawn the result's surface; frame switches to frames
+spread over the whole run, each read from the store; with --api the console's result endpoints on the same
+files. Prints Markdown tables; --json writes the stored case's numbers.
+
+    .venv/bin/python -m bench.bench_viewer [--repeats 20] [--browser 5] [--stored-only] [--api] [--json bench/out/viewer.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import sys
 import tempfile
@@ -25,16 +34,18 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from app.lazy_result import open_result  # noqa: E402
 from app.scenario import load_scenario  # noqa: E402
 from app.solve import solve_scenario  # noqa: E402
-from app.viewer.commands import SelectFrame  # noqa: E402
+from app.store import read_document, store_path  # noqa: E402
+from app.viewer.commands import LoadScenario, SelectFrame, ShowResult  # noqa: E402
 from app.viewer.scene import GraspScene, ViewOptions  # noqa: E402
 from app.viewer.scene_data import FingerPose, FrameView, SceneModel  # noqa: E402
 from app.viewer.server import ViewerApp, ViewerConfig  # noqa: E402
-from app.viewer.solid import hemisphere_tip, solid_geometry  # noqa: E402
+from app.viewer.solid import hemisphere_tip, model_from_pickup_result, solid_geometry  # noqa: E402
 from tests.viewer.conftest import EXAMPLES, run_to_completion  # noqa: E402
 from tests.viewer.solves import CannedSolve  # noqa: E402
-from tests.viewer.synthetic import box_tetrahedra, frictional_document, sheet_mesh  # noqa: E402
+from tests.viewer.synthetic import box_tetrahedra, frictional_document, sheet_mesh, write_pickup_result  # noqa: E402
 from tests.viewer.wire import WireClient  # noqa: E402
 
 CHROMIUM_FLAGS = [
@@ -89,11 +100,14 @@ def solid_model(cells: int, n_frames: int) -> SceneModel:
     )
 
 
-def measure_switches(switch, tab: WireClient, n_frames: int, repeats: int) -> tuple[list[float], list[float], list[int]]:
-    """Server-side switch times (s), arrival times at the tab (s) and message sizes (bytes)."""
+def measure_switches(
+    switch, tab: WireClient, n_frames: int, repeats: int, indices: list[int] | None = None
+) -> tuple[list[float], list[float], list[int]]:
+    """Server-side switch times (s), arrival times at the tab (s) and message sizes (bytes): to frame 1, 2, ...
+    (or each of `indices`), each time back to frame 0 in between."""
     server_s, arrival_s, sizes = [], [], []
-    for r in range(repeats):
-        index = 1 + r % (n_frames - 1)
+    for r in range(repeats if indices is None else len(indices)):
+        index = 1 + r % (n_frames - 1) if indices is None else indices[r]
         start = time.perf_counter()
         switch(index)
         server_s.append(time.perf_counter() - start)
@@ -224,12 +238,236 @@ def bench_load(example: str, browser_samples: int, folder: Path) -> str:
         app.stop()
 
 
+STORED = {"radius_m": 0.05, "surface_nodes": 5000, "interior_coarsening": 1.0, "frames": 1200, "contacts_per_frame": 600, "seed": 0}
+
+
+def stored_pickup(store_dir: Path) -> Path:
+    """The synthetic 20k-node pickup result's summary in `store_dir` (written once: about 30 s, 0.6 GB)."""
+    from solver.mesh3d import sphere_mesh
+
+    document, recipe = store_dir / "pickup-20k.json", store_dir / "pickup-20k.recipe.json"
+    if document.is_file() and store_path(document).is_file() and recipe.is_file() and json.loads(recipe.read_text()) == STORED:
+        return document
+    store_dir.mkdir(parents=True, exist_ok=True)
+    mesh = sphere_mesh(STORED["radius_m"], STORED["surface_nodes"], interior_coarsening=STORED["interior_coarsening"])
+    write_pickup_result(document, mesh, STORED["frames"], STORED["contacts_per_frame"], STORED["seed"])
+    recipe.write_text(json.dumps(STORED))
+    return document
+
+
+def resident_mb() -> float:
+    """This process's resident memory, MB (VmRSS)."""
+    line = next(line for line in Path("/proc/self/status").read_text().splitlines() if line.startswith("VmRSS:"))
+    return int(line.split()[1]) / 1024
+
+
+def browser_first_scene(url: str, show, preview_vertices: int, result_vertices: int, settle_s: float = 2.0) -> float:
+    """Seconds from `show()` being called (a tab open on the viewer's preview, idle for `settle_s` after drawing it)
+    to that tab having drawn the result's surface (`result_vertices` vertices; see browser_load's "drawn")."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        chromium = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_FLAGS, timeout=30_000)
+        try:
+            page = chromium.new_page(viewport={"width": 1280, "height": 800})
+            page.add_init_script(f"window.__softgraspVertices = {preview_vertices}; ({LOADED_JS})();")
+            page.goto(url)
+            page.wait_for_function("() => window.__softgraspLoad.drawn !== undefined", timeout=60_000)
+            time.sleep(settle_s)  # the client compiles its remaining shader programs after the first draw
+            page.evaluate(f"() => {{ window.__softgraspVertices = {result_vertices}; ({LOADED_JS})(); }}")
+            origin_s = page.evaluate("() => performance.timeOrigin") / 1e3
+            start = time.time()
+            show()
+            page.wait_for_function("() => window.__softgraspLoad.drawn !== undefined", timeout=120_000)
+            drawn_ms = page.evaluate("() => window.__softgraspLoad.drawn")
+        finally:
+            chromium.close()
+    return origin_s + drawn_ms / 1e3 - start
+
+
+def bench_stored(store_dir: Path, repeats: int, browser_samples: int, folder: Path) -> dict:
+    """The stored 20k-node pickup result through the session: first scene (server, and in a browser tab) and
+    frame switches to frames spread over the run; the parts of the first scene; memory."""
+    built = time.perf_counter()
+    document = stored_pickup(store_dir)
+    numbers: dict = {"case": STORED, "fixture_s": time.perf_counter() - built}
+    numbers["summary_mb"], numbers["store_mb"] = document.stat().st_size / 1e6, store_path(document).stat().st_size / 1e6
+    started = time.perf_counter()
+    read_document(document)  # the whole summary through the result models: what the viewer no longer does
+    numbers["whole_summary_parse_s"] = time.perf_counter() - started
+    parts: dict[str, list[float]] = {"open_result_verified_s": [], "open_result_s": [], "model_s": []}
+    for _ in range(3):
+        started = time.perf_counter()
+        open_result(document).close()
+        parts["open_result_verified_s"].append(time.perf_counter() - started)
+        started = time.perf_counter()
+        result = open_result(document, verify=False)
+        parts["open_result_s"].append(time.perf_counter() - started)
+        started = time.perf_counter()
+        model_from_pickup_result(result)
+        parts["model_s"].append(time.perf_counter() - started)
+        result.close()
+    numbers.update({name: statistics.median(values) for name, values in parts.items()})
+    scenario_path = EXAMPLES / "pickup_sphere.json"
+    scenario = load_scenario(scenario_path)
+    app = ViewerApp(ViewerConfig(port=0, scenario=scenario_path, saved_dir=folder))
+    try:
+        session = app.session
+        assert session.wait_idle(60.0)
+        preview_vertices = len(session.model.geometry.rest_vertices_m)
+        tab = WireClient(app.server)
+        tab.receive()
+        before_mb = resident_mb()
+        first_scene_s = []
+        for k in range(3):
+            started = time.perf_counter()
+            session.submit(ShowResult(scenario, document, f"stored {k}"))
+            assert session.wait_idle(120.0)
+            first_scene_s.append(time.perf_counter() - started)
+            assert session.result is not None and session.model.status == "lifted", "the stored result was not shown"
+            tab.receive(quiet_s=0.3, timeout_s=30.0)
+        numbers["first_scene_server_s"] = first_scene_s
+        numbers["resident_mb_while_shown"] = resident_mb() - before_mb
+        n_frames = len(session.model.steps)
+        geometry = session.model.geometry
+        numbers["nodes"], numbers["surface_vertices"], numbers["frames"] = (
+            len(geometry.marker_nodes_m),
+            len(geometry.rest_vertices_m),
+            n_frames,
+        )
+
+        def switch(index: int) -> None:
+            session.submit(SelectFrame(index))
+            session.wait_idle()
+
+        indices = [int(k) for k in np.linspace(1, n_frames - 1, repeats)]
+        server_s, arrival_s, sizes = measure_switches(switch, tab, n_frames, repeats, indices)
+        tab.close()
+        ordered = sorted(server_s)
+        numbers["switch_server_ms"] = {
+            "median": 1e3 * statistics.median(ordered),
+            "p90": 1e3 * ordered[int(0.9 * (len(ordered) - 1))],
+            "max": 1e3 * ordered[-1],
+            "all": [1e3 * t for t in server_s],
+        }
+        numbers["switch_arrival_ms_median"] = 1e3 * statistics.median(arrival_s)
+        numbers["switch_message_mb_median"] = statistics.median(sizes) / 1e6
+        numbers["first_scene_browser_s"] = []
+        for _ in range(browser_samples):
+            session.submit(LoadScenario(f"file: {scenario_path}"))  # a tab opens on the preview, then the result is shown
+            assert session.wait_idle(60.0)
+            numbers["first_scene_browser_s"].append(
+                browser_first_scene(
+                    app.url,
+                    lambda: (session.submit(ShowResult(scenario, document, "stored, browser")), session.wait_idle(120.0)),
+                    preview_vertices,
+                    len(geometry.rest_vertices_m),
+                )
+            )
+    finally:
+        app.stop()
+    return numbers
+
+
+def bench_stored_api(document: Path, repeats: int, folder: Path) -> dict:
+    """The console's result endpoints on the stored result's files: a solved run's row pointed at them (its
+    files replaced by links to them, its SHA-256 updated), then through the ASGI test client: the first frame
+    request (which opens and verifies the result), frame k for frames spread over the run, a page of 1000
+    frames and the summary."""
+    import hashlib
+    import os
+    import sqlite3
+
+    from tests.server.console import console, fast_settings
+
+    data = folder / "console"
+    numbers: dict = {}
+    with console(fast_settings(data)) as running:
+        run_id = running.solved_run()
+        results = data / "results"
+        for name in (f"run-{run_id}.json", f"run-{run_id}.h5"):
+            (results / name).unlink()
+        os.symlink(document, results / f"run-{run_id}.json")
+        os.symlink(store_path(document), results / store_path(document).name)
+        with sqlite3.connect(data / "softgrasp.sqlite3") as connection:
+            sha256 = hashlib.sha256(document.read_bytes()).hexdigest()
+            connection.execute("UPDATE runs SET result_sha256 = ? WHERE id = ?", (sha256, run_id))
+        client, admin = running.client, running.admin
+
+        def timed(path: str, **params) -> tuple[float, int]:
+            started = time.perf_counter()
+            answer = client.get(f"/api/v1/runs/{run_id}/{path}", headers=admin, params=params)
+            assert answer.status_code == 200, answer.text
+            return time.perf_counter() - started, len(answer.content)
+
+        numbers["first_frame_request_s"] = timed("frames/0")[0]
+        n_frames = client.get(f"/api/v1/runs/{run_id}/frames", headers=admin, params={"limit": 1}).json()["count"]
+        frames = [timed(f"frames/{int(k)}") for k in np.linspace(1, n_frames - 1, repeats)]
+        ordered = sorted(t for t, _ in frames)
+        numbers["frame_ms"] = {"median": 1e3 * statistics.median(ordered), "max": 1e3 * ordered[-1]}
+        numbers["frame_mb"] = frames[0][1] / 1e6
+        page_s, page_bytes = timed("frames", offset=100, limit=1000)
+        numbers["page_of_1000_ms"], numbers["page_of_1000_mb"] = 1e3 * page_s, page_bytes / 1e6
+        summary_s, summary_bytes = timed("result")
+        numbers["summary_s"], numbers["summary_mb"] = summary_s, summary_bytes / 1e6
+    return numbers
+
+
+def stored_tables(numbers: dict) -> str:
+    first = numbers["first_scene_server_s"]
+    browser = numbers.get("first_scene_browser_s")
+    rows = [
+        "| stored pickup result | nodes | surface vertices | frames | summary MB | store MB | whole summary parse, s "
+        "| open (store verified), s | open (not verified), s | model, s | first scene (server), s | first scene (browser tab drawn), s |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        f"| synthetic, {STORED['contacts_per_frame']} contacts/frame | {numbers['nodes']:,} | {numbers['surface_vertices']:,} "
+        f"| {numbers['frames']:,} | {numbers['summary_mb']:.1f} | {numbers['store_mb']:.0f} | {numbers['whole_summary_parse_s']:.2f} "
+        f"| {numbers['open_result_verified_s']:.2f} | {numbers['open_result_s']:.2f} | {numbers['model_s']:.2f} "
+        f"| {statistics.median(first):.2f} (max {max(first):.2f}) "
+        f"| {f'{statistics.median(browser):.2f} (max {max(browser):.2f})' if browser else 'not measured (--browser)'} |",
+        "",
+        "| stored pickup result | server switch median ms | 90th percentile ms | max ms | arrived at tab median ms | message MB "
+        "| memory while shown, MB |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+        f"| frames spread over the run, each read from the store | {numbers['switch_server_ms']['median']:.2f} "
+        f"| {numbers['switch_server_ms']['p90']:.2f} | {numbers['switch_server_ms']['max']:.2f} | {numbers['switch_arrival_ms_median']:.1f} "
+        f"| {numbers['switch_message_mb_median']:.2f} | {numbers['resident_mb_while_shown']:.0f} |",
+    ]
+    api = numbers.get("api")
+    if api is not None:
+        rows += [
+            "",
+            "| console, same files | first frame request (opens, verifies), s | frame k median ms | max ms | frame k MB "
+            "| page of 1000 frames, ms | page MB | summary, s | summary MB |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+            f"| `GET .../frames/{{k}}`, `.../frames`, `.../result` | {api['first_frame_request_s']:.2f} | {api['frame_ms']['median']:.1f} "
+            f"| {api['frame_ms']['max']:.1f} | {api['frame_mb']:.2f} | {api['page_of_1000_ms']:.1f} | {api['page_of_1000_mb']:.2f} "
+            f"| {api['summary_s']:.2f} | {api['summary_mb']:.1f} |",
+        ]
+    return "\n".join(rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--browser", type=int, default=0, metavar="N", help="also time N first page loads per example in headless Chromium")
+    parser.add_argument(
+        "--store-dir", type=Path, default=Path(tempfile.gettempdir()) / "softgrasp-bench-viewer", help="the stored case's files"
+    )
+    parser.add_argument("--stored-only", action="store_true", help="only the stored 20k-node pickup result")
+    parser.add_argument("--api", action="store_true", help="also time the console's result endpoints on the stored case's files")
+    parser.add_argument("--json", type=Path, help="write the stored case's numbers here")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
+        stored = bench_stored(args.store_dir, args.repeats, args.browser, Path(folder))
+        if args.api:
+            stored["api"] = bench_stored_api(stored_pickup(args.store_dir), args.repeats, Path(folder))
+        print(stored_tables(stored), flush=True)
+        if args.json is not None:
+            args.json.write_text(json.dumps(stored, indent=1) + "\n")
+        if args.stored_only:
+            return
+        print()
         print("| case | nodes | surface vertices | server switch median ms | max ms | arrived at tab median ms | message MB |")
         print("|---|---:|---:|---:|---:|---:|---:|")
         for target in (2_000, 20_000):

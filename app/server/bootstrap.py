@@ -13,9 +13,11 @@ from app.scenario import ScenarioError, load_scenario
 from app.server.audit import audit
 from app.server.db import Database
 from app.server.models import RunRow, ScenarioRow, User, utc_now
+from app.server.run_results import RunResults
 from app.server.states import RunState
 from app.server.security import Passwords, one_time_password
 from app.server.store import move_run
+from app.stored_solve import remove_result_files
 
 log = logging.getLogger(__name__)
 
@@ -76,8 +78,9 @@ def load_examples(database: Database, examples_dir: Path) -> list[str]:
     return added
 
 
-def fail_interrupted_runs(database: Database) -> list[int]:
-    """Runs a previous server left queued or solving lost their worker: mark them failed."""
+def fail_interrupted_runs(database: Database, results: RunResults) -> list[int]:
+    """Runs a previous server left queued or solving lost their worker: mark them failed and remove the
+    result files a worker may have left (all or part of them: the run was never recorded as solved)."""
     unfinished = (RunState.QUEUED, RunState.SOLVING)
     with database.write_sessions.begin() as session:
         left = list(session.scalars(select(RunRow.id).where(RunRow.state.in_(unfinished))))
@@ -95,4 +98,6 @@ def fail_interrupted_runs(database: Database) -> list[int]:
                 outcome="failed",
                 reason="server restarted",
             )
+    for run_id in left:
+        remove_result_files(results.document(run_id))
     return left

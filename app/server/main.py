@@ -36,6 +36,7 @@ from app.server.middleware import BodyLimitMiddleware, SecurityHeadersMiddleware
 from app.server.principals import TokenCache
 from app.server.ratelimit import LoginLimits
 from app.server.rig import load_rig
+from app.server.run_results import RunResults
 from app.server.routes import approvals, audit_log, auth, executions, runs, scenarios, stop, trajectories, users
 from app.server.routes import rig as rig_routes
 from app.server.routes.common import refusal_response
@@ -87,24 +88,27 @@ def build_services(settings: ServerSettings) -> Services:
         queue_size=settings.solver_queue_size,
         limits=SolveLimits(time_limit_s=settings.solve_time_limit_s, memory_limit_mb=settings.solve_memory_limit_mb),
     )
+    results = RunResults(settings.data_dir, settings.results_dir)
     return Services(
         settings=settings,
         database=database,
         passwords=make_passwords(settings),
         rig=rig,
         board=board,
-        solver=RunSolver(database, board, pool),
+        solver=RunSolver(database, board, pool, results),
         executions=ExecutionManager(
             database, rig, board, settings.executions_dir, StopLatch(settings.data_dir / "stop-latch.json", rig.gate)
         ),
         login_limits=LoginLimits.for_settings(settings, LOGIN_WINDOW_S),
         tokens=TokenCache(settings.token_cache_ttl_s),
+        results=results,
     )
 
 
 def start_services(services: Services, announce: Callable[[str], None]) -> None:
     settings = services.settings
     settings.data_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+    settings.results_dir.mkdir(exist_ok=True, mode=0o700)
     migrate.upgrade(services.database)
     pragmas = check_durability(services.database)
     log.info("database %s ready: %s", services.database.write_engine.url.render_as_string(hide_password=True), pragmas)
@@ -112,7 +116,7 @@ def start_services(services: Services, announce: Callable[[str], None]) -> None:
     purge_expired(services.database, utc_now(), settings.idempotency_ttl_s)
     if settings.load_examples:
         bootstrap.load_examples(services.database, settings.examples_dir)
-    bootstrap.fail_interrupted_runs(services.database)
+    bootstrap.fail_interrupted_runs(services.database, services.results)
     services.executions.recover()
     services.solver.pool.start()
     if settings.viewer:
@@ -161,6 +165,7 @@ def stop_services(services: Services) -> None:
     if services.viewer is not None:
         services.viewer.stop()
     services.solver.pool.close()
+    services.results.close()
     services.rig.close()
     services.passwords.close()
     services.database.dispose()
@@ -219,7 +224,9 @@ def openapi_with_common_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
             ),
             RESULT_DOCUMENT_SCHEMA: (
                 result_json_schema,
-                'a result document ("schema": 1, see docs/reference/scenario-format.md): one of the three analyses, told apart by analysis',
+                'a result document (see docs/reference/scenario-format.md and result-files.md): "schema" 2, the summary of a run '
+                "solved by this console (its frames' fields: GET /runs/{run_id}/frames/{k}), or 1, fields inline (runs solved before); "
+                "one of the three analyses, told apart by analysis",
             ),
         }
         for name, (json_schema, description) in documents.items():

@@ -159,11 +159,19 @@ class RunRow(Base):
     phase: Mapped[str | None] = mapped_column(String(64))
     progress_fraction: Mapped[float] = mapped_column(Float, default=0.0)
     error: Mapped[str | None] = mapped_column(Text)
+    # A run solved before migration 0006: its version-1 result document. Since: None, and the result is
+    # the file pair named by result_path (relative to the data directory), its summary of result_sha256.
     result: Mapped[str | None] = mapped_column(Text)
+    result_path: Mapped[str | None] = mapped_column(String(255))
+    result_sha256: Mapped[str | None] = mapped_column(String(64))
     created_by: Mapped[int | None] = mapped_column(ForeignKey("users.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(default=utc_now)
     started_at: Mapped[datetime | None]
     finished_at: Mapped[datetime | None]
+
+    @property
+    def has_result(self) -> bool:
+        return self.result_path is not None or self.result is not None
 
     @validates("state")
     def _check_state(self, _name: str, state: RunState) -> RunState:

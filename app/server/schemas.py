@@ -178,6 +178,47 @@ class RunList(BaseModel):
     count: int
 
 
+FRAME_PAGE_MAX = 1000
+
+
+class ResultFrameSummary(BaseModel):
+    """A frame of a run's result, as the frame list gives it: its index k, phase, parameter (the phase's:
+    m of travel, or the rest phase's load factor) and the indices of its contact events in the result's `events`."""
+
+    index: int = Field(ge=0)
+    phase: str
+    parameter: float
+    events: list[int]
+
+
+class ResultFrameList(BaseModel):
+    """A page of a run's result frames (`offset`, at most `limit`) and `count`, the frames in all."""
+
+    data: list[ResultFrameSummary]
+    count: int = Field(ge=0)
+
+
+class ResultContact(BaseModel):
+    """A contact node of frame k: the body touching it (F1, F2, A or the table), stick or slide, and the force on the object there (N)."""
+
+    body: str
+    node: int = Field(ge=0)
+    mode: Literal["stick", "slide"]
+    force: list[float] = Field(description="(2,) in 2D, (3,) in 3D, N")
+
+
+class ResultFrameFields(BaseModel):
+    """Frame k of a run's result, whole: `displacements` (nodes, d) m, one row per mesh node in the mesh's
+    node order (the numbers of the result store, exactly), and its contacts."""
+
+    index: int = Field(ge=0)
+    phase: str
+    parameter: float
+    events: list[int]
+    displacements: list[list[float]]
+    contacts: list[ResultContact]
+
+
 class TrajectoryCreate(Input):
     mode: Literal["per_interval", "straightened"] = "per_interval"
     speed_m_s: Annotated[float, Field(ge=MIN_SPEED_M_S, le=1.0)] = 0.01

@@ -132,6 +132,11 @@ class ServerSettings(BaseModel):
         return self.data_dir / "executions"
 
     @property
+    def results_dir(self) -> Path:
+        """Where solved runs keep their results: `run-<id>.json` (the summary) and `run-<id>.h5` (its store)."""
+        return self.data_dir / "results"
+
+    @property
     def viewer_saved_dir(self) -> Path:
         return self.data_dir / "viewer_scenarios"
 

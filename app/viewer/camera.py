@@ -37,7 +37,7 @@ def framed_points(model: SceneModel) -> np.ndarray:
     corners of its bounding cube, and the trajectories."""
     points = [model.geometry.rest_vertices_m.astype(float)]
     cube = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
-    for name, pose in model.frames[0].fingers.items():
+    for name, pose in model.steps[0].fingers.items():
         points.append(pose.position_m + model.tips[name].radius_m * cube)
     points.extend(path.astype(float) for path in model.trajectories_m.values())
     return np.vstack(points)
@@ -50,7 +50,7 @@ def initial_view(model: SceneModel, aspect: float = ASSUMED_ASPECT) -> CameraVie
     center = 0.5 * (points.min(axis=0) + points.max(axis=0))
     up = np.array([0.0, 0.0, 1.0])
     solid = model.table_height_m is not None
-    fingers = model.frames[0].fingers
+    fingers = model.steps[0].fingers
     across = np.array([1.0, 0.0, 0.0])
     if solid and {"F1", "F2"} <= set(fingers):
         axis = fingers["F2"].position_m - fingers["F1"].position_m

@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import viser
 
+from app.lazy_result import LazyResult
 from app.results import Result
 
 
@@ -99,10 +101,11 @@ class RunProgress:
 
 @dataclass(frozen=True)
 class RunFinished:
-    """The worker's outcome: exactly one of `result`, `error` (message) or `cancelled`."""
+    """The worker's outcome: exactly one of `document` (the result's summary the worker wrote, beside its
+    store), `error` (message) or `cancelled`."""
 
     job: int
-    result: Result | None = None
+    document: Path | None = None
     error: str | None = None
     cancelled: bool = False
 
@@ -110,10 +113,11 @@ class RunFinished:
 @dataclass(frozen=True)
 class ShowResult:
     """Load `scenario` (as `label`) and replace the timeline with its stored `result`, e.g. of a run
-    the operator console solved."""
+    the operator console solved: a result document's path (read frame by frame), a typed result held in
+    memory, or a result already open (`app.lazy_result.LazyResult`, which the session then owns and closes)."""
 
     scenario: Any
-    result: Result
+    result: Result | Path | LazyResult
     label: str
 
 

@@ -312,7 +312,7 @@ class Panels:
 
     def show_model(self, model: SceneModel) -> None:
         """Timeline range and marks, plots and the event table of a newly loaded model."""
-        last = len(model.frames) - 1
+        last = len(model.steps) - 1
         self.frame.max = max(last, 1)
         self.frame.disabled = last == 0
         self.frame.value = 0
@@ -330,10 +330,10 @@ class Panels:
                 handle.data = (plots.x * 1e3, *(unit * curves.get(name, np.zeros(len(plots.x))) for name in FINGER_ORDER))
 
     def show_frame(self, model: SceneModel, index: int, status: str) -> None:
-        frame = model.frames[index]
+        step = model.steps[index]
         self.frame.value = index
         self.frame_label.content = (
-            f"**{frame.label}**  \n{frame.phase}, parameter {frame.parameter * 1e3:.4g} mm, frame {index + 1} of {len(model.frames)}"
+            f"**{step.label}**  \n{step.phase}, parameter {step.parameter * 1e3:.4g} mm, frame {index + 1} of {len(model.steps)}"
         )
         self.status.content = status
         self.events.content = event_table(model, index)

@@ -1,16 +1,19 @@
 """Scene models of 2D scenarios and their results: the planar mesh extruded to its thickness.
 
 World frame: the object plane is z = 0 .. thickness, +z up; markers, arrows and trajectories lie on the top
-face (z = thickness). A 3D adapter would fill the same `SceneModel` from a tetrahedral mesh.
+face (z = thickness). `solid.py` fills the same `SceneModel` from a tetrahedral mesh.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+from app.lazy_result import FrameHead, LazyResult
 from app.results import FixedContactsResult, FrictionalFrame, FrictionalResult
 from app.scenario import Scenario
-from app.viewer.scene_data import FingerPose, FrameView, ObjectGeometry, PlotSeries, SceneModel, TipShape, timeline
+from app.viewer.scene_data import FingerPose, FrameStep, FrameView, LazyFrames, ObjectGeometry, PlotSeries, SceneModel, TipShape, timeline
 from app.viewer.shapes import extrude_planar_mesh, half_disc_prism, rotation_about_z_wxyz
 from solver.grasp import touching_center
 from solver.mesh import Mesh2D
@@ -54,58 +57,76 @@ def aimed_pose(center_m: np.ndarray, target_m: np.ndarray) -> FingerPose:
     )
 
 
-def model_from_frictional_result(result: FrictionalResult) -> SceneModel:
-    """The scene model of a 2D frictional result (`app.frictional.frictional_result`)."""
-    thickness = result.material.thickness
-    nodes = np.asarray(result.mesh.nodes, dtype=float)
-    geometry = planar_geometry(nodes, np.asarray(result.mesh.triangles), np.asarray(result.mesh.boundary), thickness)
-    tips = planar_tips({name: spec.tip_radius for name, spec in result.fingers.items()}, thickness)
+def model_from_frictional_result(result: FrictionalResult | LazyResult) -> SceneModel:
+    """The scene model of a 2D frictional result (`app.frictional.frictional_result`), typed or read frame by
+    frame (`app.lazy_result`): the timeline from the frames' heads, each whole frame read when it is shown."""
+    source = result if isinstance(result, LazyResult) else LazyResult.of(result)
+    head, heads = source.head, source.heads
+    assert isinstance(head, FrictionalResult)
+    thickness = head.material.thickness
+    nodes = np.asarray(head.mesh.nodes, dtype=float)
+    geometry = planar_geometry(nodes, np.asarray(head.mesh.triangles), np.asarray(head.mesh.boundary), thickness)
+    tips = planar_tips({name: spec.tip_radius for name, spec in head.fingers.items()}, thickness)
     aims = {}
-    for name, spec in result.fingers.items():
-        first = next((f for f in result.frames if name in f.bodies), None)
+    for name, spec in head.fingers.items():
+        first = next((f for f in heads if name in f.bodies), None)
         if first is not None:
             aims[name] = aimed_pose(first.bodies[name].position, nodes[spec.node]).wxyz
-    labels, events = timeline(result.events, [(frame.phase, frame.events) for frame in result.frames])
+    labels, events = timeline(head.events, [(frame.phase, frame.events) for frame in heads])
     trajectories = {
         name: np.column_stack([np.asarray(points, dtype=float).reshape(-1, 2), np.full(len(points), thickness)]).astype(np.float32)
-        for name, points in result.trajectories.items()
+        for name, points in source.trajectories.items()
     }
+    steps = tuple(frame_step(frame, aims, label) for frame, label in zip(heads, labels))
     return SceneModel(
         geometry=geometry,
         tips=tips,
-        frames=tuple(frame_view(frame, aims, label) for frame, label in zip(result.frames, labels)),
+        frames=LazyFrames(len(steps), lambda k: frame_view(steps[k], source.frame(k), source.fields(k).displacements)),
         events=events,
         trajectories_m=trajectories,
-        plots=frictional_plots(result),
-        status=result.status,
-        reason=result.reason,
+        plots=frictional_plots(head, heads),
+        status=head.status,
+        reason=head.reason,
+        steps=steps,
+        largest_force_n=source.largest_contact_force(),
     )
 
 
-def frame_view(frame: FrictionalFrame, aims: dict[str, np.ndarray], label: str) -> FrameView:
-    """One frame: the tips at their centres (turned by `aims`, wxyz), the contacts of all fingers and their forces."""
+def frame_step(frame: FrameHead, aims: dict[str, np.ndarray], label: str) -> FrameStep:
+    """A frame on the timeline: the tips at their centres, turned by `aims` (wxyz)."""
+    return FrameStep(
+        label=label,
+        phase=frame.phase,
+        parameter=frame.parameter,
+        fingers={name: FingerPose(position_m=np.array([*body.position, 0.0]), wxyz=aims[name]) for name, body in frame.bodies.items()},
+        events=tuple(frame.events),
+    )
+
+
+def frame_view(step: FrameStep, frame: FrictionalFrame, displacements_m: np.ndarray) -> FrameView:
+    """One whole frame: its step, its displacements (n, 2) and the contacts of all fingers with their forces."""
     contacts = [(name, c) for name, body in frame.bodies.items() for c in body.contacts]
     forces = np.zeros((len(contacts), 3))
     if contacts:
         forces[:, :2] = [c.force for _, c in contacts]
     return FrameView(
-        label=label,
-        phase=frame.phase,
-        parameter=frame.parameter,
-        displacements_m=np.asarray(frame.displacements, dtype=float),
-        fingers={name: FingerPose(position_m=np.array([*body.position, 0.0]), wxyz=aims[name]) for name, body in frame.bodies.items()},
+        label=step.label,
+        phase=step.phase,
+        parameter=step.parameter,
+        displacements_m=displacements_m,
+        fingers=step.fingers,
         contact_nodes=np.array([c.node for _, c in contacts], dtype=np.int64),
         contact_finger=tuple(name for name, _ in contacts),
         contact_sliding=np.array([c.mode == "slide" for _, c in contacts], dtype=bool),
         contact_forces_n=forces,
-        events=tuple(frame.events),
+        events=step.events,
     )
 
 
-def frictional_plots(result: FrictionalResult) -> PlotSeries:
+def frictional_plots(result: FrictionalResult, frames: Sequence[FrameHead]) -> PlotSeries:
     """Force along each finger's phase translation and accumulated work (the engine's eq. 4.12 work of
-    each frame, carried over from phase to phase), against the parameter accumulated over phases."""
-    frames = result.frames
+    each frame, carried over from phase to phase), against the parameter accumulated over phases; `frames`
+    are the result's frames (their heads suffice)."""
     names = list(result.fingers)
     offsets, offset = {}, 0.0
     for phase, summary in result.phases.items():

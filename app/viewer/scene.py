@@ -130,8 +130,8 @@ class GraspScene:
                 for name, tip in model.tips.items()
             }
             self.reference_positions_m = {}
-            for frame in model.frames:
-                for name, pose in frame.fingers.items():
+            for step in model.steps:
+                for name, pose in step.fingers.items():
                     self.reference_positions_m.setdefault(name, pose.position_m)
             self._trajectory_scale = options.deformation_scale
             for name, path in model.trajectories_m.items():
@@ -159,7 +159,8 @@ class GraspScene:
         self.server.flush()
 
     def show(self, index: int, options: ViewOptions) -> FrameView:
-        """Display frame `index` of the loaded model: every handle written inside one atomic block."""
+        """Display frame `index` of the loaded model (reading it, for a result: `SceneModel.frames`): every
+        handle written inside one atomic block."""
         assert self.model is not None and self.surface is not None
         model = self.model
         frame = model.frames[index]

@@ -1,14 +1,19 @@
 """What the viewer draws, independent of the solver's dimension and of viser.
 
 A `SceneModel` is built once per scenario preview or result by an adapter (`planar.py` for 2D, `solid.py`
-for 3D pickups, from the result models of `app.results`). World frame: metres, +z up.
+for 3D pickups, from results read by `app.lazy_result`). World frame: metres, +z up.
+
+A model's `steps` are what the timeline, the panels and the camera need of every frame (label, phase,
+parameter, tip poses, events); its `frames` are the whole frames (fields and contacts too), which for a
+result are `LazyFrames`: built from the result when one is shown, so that a large result is never read
+whole (one frame's fields and contacts per frame change).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, overload
 
 import numpy as np
 
@@ -87,8 +92,20 @@ class FingerPose:
 
 
 @dataclass(frozen=True, eq=False)
+class FrameStep:
+    """What the timeline knows of a frame without reading its fields and contacts: its slider label, phase,
+    parameter (m of finger travel), the pose of each fingertip present and the indices of its events."""
+
+    label: str
+    phase: str
+    parameter: float
+    fingers: dict[str, FingerPose]
+    events: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
 class FrameView:
-    """One step of the timeline.
+    """One frame of the timeline, whole.
 
     Attributes:
         label: slider label, e.g. "12 · C · F2 node 431".
@@ -113,6 +130,10 @@ class FrameView:
     contact_sliding: np.ndarray
     contact_forces_n: np.ndarray
     events: tuple[int, ...] = ()
+
+    @property
+    def step(self) -> FrameStep:
+        return FrameStep(self.label, self.phase, self.parameter, self.fingers, self.events)
 
     @classmethod
     def unsolved(cls, nodes: np.ndarray, fingers: dict[str, FingerPose], placements: dict[str, int]) -> FrameView:
@@ -191,26 +212,66 @@ class PlotSeries:
     work_j: dict[str, np.ndarray]
 
 
+class LazyFrames(Sequence[FrameView]):
+    """`count` frames, frame k built by `build(k)` when it is asked for; the last one built is kept (a frame
+    change shows it and a click then picks on it). Iterating builds every frame: read `SceneModel.steps`."""
+
+    def __init__(self, count: int, build: Callable[[int], FrameView]) -> None:
+        self._count = count
+        self._build = build
+        self._kept: tuple[int, FrameView] | None = None
+
+    def __len__(self) -> int:
+        return self._count
+
+    @overload
+    def __getitem__(self, index: int) -> FrameView: ...
+    @overload
+    def __getitem__(self, index: slice) -> Sequence[FrameView]: ...
+    def __getitem__(self, index: int | slice) -> FrameView | Sequence[FrameView]:
+        if isinstance(index, slice):
+            return [self[k] for k in range(*index.indices(self._count))]
+        k = index + self._count if index < 0 else index
+        if not 0 <= k < self._count:
+            raise IndexError(f"frame {index}: the timeline has {self._count} frames")
+        if self._kept is None or self._kept[0] != k:
+            self._kept = (k, self._build(k))
+        return self._kept[1]
+
+
+def largest_force_n(frames: Sequence[FrameView]) -> float:
+    """The largest |force| at any contact of any of `frames`, N."""
+    return max((float(np.linalg.norm(f.contact_forces_n, axis=1).max(initial=0.0)) for f in frames), default=0.0)
+
+
 @dataclass(frozen=True, eq=False)
 class SceneModel:
     """Everything a timeline shows: geometry, tips, frames, events, trajectories, plots and the status line.
 
-    `force_scale_m_per_n` draws the largest force of all frames at a fifth of the object's size.
+    `steps` and `largest_force_n` (N) are derived from `frames` when not given, which reads every frame: an
+    adapter of a result passes them with `LazyFrames`. `force_scale_m_per_n` draws the largest force of all
+    frames at a fifth of the object's size.
     """
 
     geometry: ObjectGeometry
     tips: dict[str, TipShape]
-    frames: tuple[FrameView, ...]
+    frames: Sequence[FrameView]
     events: tuple[EventView, ...]
     trajectories_m: dict[str, np.ndarray]
     plots: PlotSeries | None
     status: str
     reason: str
     table_height_m: float | None = None
+    steps: tuple[FrameStep, ...] = ()
+    largest_force_n: float | None = None
     force_scale_m_per_n: float = field(init=False)
 
     def __post_init__(self) -> None:
-        largest = max((float(np.linalg.norm(f.contact_forces_n, axis=1).max(initial=0.0)) for f in self.frames), default=0.0)
+        if not self.steps:
+            object.__setattr__(self, "steps", tuple(frame.step for frame in self.frames))
+        if self.largest_force_n is None:
+            object.__setattr__(self, "largest_force_n", largest_force_n(self.frames))
+        largest = self.largest_force_n
         object.__setattr__(self, "force_scale_m_per_n", 0.2 * self.geometry.size_m / largest if largest > 0 else 0.0)
 
     def next_event_frame(self, frame: int, step: int) -> int:
@@ -223,8 +284,8 @@ class SceneModel:
 
     def phase_boundaries(self) -> set[int]:
         """Frames where a phase starts or ends."""
-        bounds = {0, len(self.frames) - 1}
-        for k in range(1, len(self.frames)):
-            if self.frames[k].phase != self.frames[k - 1].phase:
+        bounds = {0, len(self.steps) - 1}
+        for k in range(1, len(self.steps)):
+            if self.steps[k].phase != self.steps[k - 1].phase:
                 bounds |= {k - 1, k}
         return bounds

@@ -2,13 +2,16 @@
 
 `ViewerApp` is usable alone (`softgrasp view`, with a solve pool of its own: one worker, no queue, the
 limits of `ViewerConfig.solve_limits`) or started and stopped from another server's lifespan (the console
-passes its own solve pool, so the viewer's Run is queued and limited like a run of the console).
+passes its own solve pool, so the viewer's Run is queued and limited like a run of the console). A Run's
+worker writes its result into `ViewerConfig.results_dir` (by default a temporary folder, removed at stop).
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import shutil
+import tempfile
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +40,8 @@ def default_saved_dir() -> Path:
 @dataclass(frozen=True)
 class ViewerConfig:
     """Where to listen and which scenarios to offer. `port=0` lets the OS choose (see ViewerApp.port).
-    `solve_limits` bound each Run when the viewer has a solve pool of its own."""
+    `solve_limits` bound each Run when the viewer has a solve pool of its own; `results_dir` is where each
+    Run's result is written (None: a temporary folder of the viewer's, removed when it stops)."""
 
     host: str = "127.0.0.1"
     port: int = 8080
@@ -46,6 +50,7 @@ class ViewerConfig:
     saved_dir: Path = field(default_factory=default_saved_dir)
     run_on_start: bool = False
     solve_limits: SolveLimits = field(default_factory=SolveLimits)
+    results_dir: Path | None = None
 
 
 class ViewerApp:
@@ -70,7 +75,10 @@ class ViewerApp:
         if pool is None:
             pool = SolvePool(workers=1, queue_size=0, limits=config.solve_limits)
             pool.start()
-        self.session = ViewerSession(self.server, library, pool, solve)
+        self._own_results = config.results_dir is None
+        results_dir = Path(tempfile.mkdtemp(prefix="softgrasp-viewer-")) if config.results_dir is None else config.results_dir
+        results_dir.mkdir(parents=True, exist_ok=True)
+        self.session = ViewerSession(self.server, library, pool, results_dir, solve)
         labels = list(library.entries())
         preferred = f"example: {DEFAULT_EXAMPLE}"
         initial = (
@@ -96,8 +104,9 @@ class ViewerApp:
     def url(self) -> str:
         return f"http://{self.server.get_host()}:{self.port}/"
 
-    def show_result(self, scenario: AnyScenario, result: Result, label: str) -> None:
-        """Load `scenario` (as `label`) and show its stored `result` on every tab."""
+    def show_result(self, scenario: AnyScenario, result: Result | Path, label: str) -> None:
+        """Load `scenario` (as `label`) and show its stored `result` on every tab: a result document's path
+        (read frame by frame, its store beside it) or a typed result."""
         self.session.submit(ShowResult(scenario, result, label))
 
     def serve_forever(self) -> None:
@@ -117,6 +126,8 @@ class ViewerApp:
         self.server.stop()
         if self._own_pool:
             self.session.pool.close()
+        if self._own_results:
+            shutil.rmtree(self.session.results_dir, ignore_errors=True)
 
     def __enter__(self) -> "ViewerApp":
         return self

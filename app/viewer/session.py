@@ -5,7 +5,11 @@ one writer thread drains the queue, changes the state and writes the handles. Ev
 same state because all handles are shared (`server.scene`, `server.gui`).
 
 Run solves on the solve pool (`app.solve_pool`, the console's when the console started the viewer): in a
-worker process, under the pool's time and memory limits; Cancel kills that process.
+worker process, under the pool's time and memory limits; Cancel kills that process. The worker writes the
+result into `results_dir` (`app.stored_solve`), and the session reads it from there frame by frame
+(`app.lazy_result`): the shown result's summary heads stay in memory, and each frame change reads that
+frame's contacts and fields. A result replaced by another, or by a scenario's preview, is closed and,
+if it was a Run's, its files removed.
 """
 
 from __future__ import annotations
@@ -16,16 +20,20 @@ import queue
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import viser
+from pydantic import ValidationError
 
+from app.lazy_result import LazyResult, open_result
 from app.pickup import first_contact_nodes, rested_mesh
-from app.results import FrictionalResult, PickupResult, Result, ResultError, parse_result
-from app.scenario import AnyScenario, PickupScenario, ScenarioError, parse_scenario
+from app.results import FrictionalResult, PickupResult, ResultError
+from app.scenario import AnyScenario, PickupScenario, Scenario, ScenarioError, parse_scenario
 from app.solve import build_mesh, first_contacts
 from app.solve_pool import QueueFull, SolveFunction, SolveJob, SolveOutcome, SolvePool
+from app.stored_solve import SolveIntoStore, StoredOutcome, remove_result_files
 from app.viewer.camera import initial_view
 from app.viewer.commands import (
     Barrier,
@@ -60,12 +68,20 @@ log = logging.getLogger(__name__)
 
 
 class ViewerRun:
-    """One Run on the solve pool; its progress (at most every `progress_interval_s`) and its one outcome
-    come back to the session as `RunProgress` and `RunFinished` commands."""
+    """One Run on the solve pool, whose worker writes the result at `document`; its progress (at most every
+    `progress_interval_s`) and its one outcome come back to the session as `RunProgress` and `RunFinished`."""
 
-    def __init__(self, number: int, scenario: AnyScenario, submit: Callable[[Command], None], progress_interval_s: float = 0.1) -> None:
+    def __init__(
+        self,
+        number: int,
+        scenario: AnyScenario,
+        document: Path,
+        submit: Callable[[Command], None],
+        progress_interval_s: float = 0.1,
+    ) -> None:
         self.number = number
         self.scenario = scenario
+        self.document = document
         self._submit = submit
         self._interval_s = progress_interval_s
         self._last_report_s = 0.0
@@ -91,20 +107,31 @@ class ViewerRun:
             self._submit(RunFinished(self.number, error=outcome.error or "the solver gave no result"))
         else:
             try:
-                self._submit(RunFinished(self.number, result=parse_result(outcome.result_json)))
-            except ResultError as error:
-                log.error("solve %d: the result does not parse: %s", self.number, error)
-                self._submit(RunFinished(self.number, error=f"the solver's result does not parse: {error}"))
+                stored = StoredOutcome.model_validate_json(outcome.result_json)
+            except ValidationError as error:
+                log.error("solve %d: the worker's outcome does not parse: %s", self.number, error)
+                self._submit(RunFinished(self.number, error=f"the worker's outcome does not parse: {error}"))
+            else:
+                self._submit(RunFinished(self.number, document=Path(stored.document)))
 
 
 class ViewerSession:
     """Scenario, mesh, placements, shown model and frame, playback and the running solve; all written by the
-    writer thread only (start() launches it). `solve` (default `app.solve.solve_result`) runs on `pool`."""
+    writer thread only (start() launches it). `solve` (default `app.solve.solve_result`) runs on `pool`,
+    writing each Run's result into `results_dir`."""
 
-    def __init__(self, server: viser.ViserServer, library: ScenarioLibrary, pool: SolvePool, solve: SolveFunction | None = None) -> None:
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        library: ScenarioLibrary,
+        pool: SolvePool,
+        results_dir: Path,
+        solve: SolveFunction | None = None,
+    ) -> None:
         self.server = server
         self.library = library
         self.pool = pool
+        self.results_dir = results_dir
         self._solve = solve
         self._queue: queue.Queue[Command] = queue.Queue()
         self._writer = threading.Thread(target=self._loop, name="softgrasp-viewer-writer", daemon=True)
@@ -113,9 +140,10 @@ class ViewerSession:
         self.scenario: AnyScenario | None = None
         self.scenario_label: str | None = None
         self.mesh: Mesh2D | None = None
-        self.solid: tuple[Mesh3D, float] | None = None  # a pickup scenario's turned mesh and table height
+        self._solid: tuple[Mesh3D, float] | Callable[[], tuple[Mesh3D, float]] | None = None
         self.placements: dict[str, int] = {}
         self.model: SceneModel | None = None
+        self.result: LazyResult | None = None  # the result the model shows, read frame by frame
         self.frame = 0
         self.frame_changes = 0
         self.playing = False
@@ -124,6 +152,13 @@ class ViewerSession:
         self._jobs_started = 0
         self._progress_notes: dict[int, viser.NotificationHandle] = {}
         self._next_tick_s = 0.0
+
+    @property
+    def solid(self) -> tuple[Mesh3D, float] | None:
+        """A pickup scenario's turned mesh and table height; a shown result's is built from its mesh when first needed."""
+        if callable(self._solid):
+            self._solid = self._solid()
+        return self._solid
 
     # Any thread.
     def submit(self, command: Command) -> None:
@@ -167,6 +202,7 @@ class ViewerSession:
                 self._tick()
                 continue
             if isinstance(command, Stop):
+                self._keep_result(None)
                 return
             client = getattr(command, "client", None)
             try:
@@ -174,6 +210,9 @@ class ViewerSession:
             except ScenarioError as error:
                 log.info("refused %s: %s", type(command).__name__, error)
                 self.notify(client, "Refused", str(error), color="red")
+            except ResultError as error:
+                log.warning("%s: the result cannot be read: %s", type(command).__name__, error)
+                self.notify(client, "Result not shown", str(error), color="red")
             except Exception as error:
                 log.exception("viewer command %s failed", type(command).__name__)
                 self.notify(client, "Internal error", f"{type(error).__name__}; details are in the server log", color="red")
@@ -222,45 +261,96 @@ class ViewerSession:
             case RunFinished():
                 self._finished(command)
             case ShowResult(scenario=scenario, result=result, label=label):
-                self.load_scenario(scenario, label)
-                self.show_model(self.model_of_result(result, scenario))
-                self.panels.edit_line.content = f"Showing *{label}*."
+                if isinstance(result, LazyResult):
+                    source = result
+                else:
+                    source = open_result(result) if isinstance(result, Path) else LazyResult.of(result)
+                self.show_result(scenario, source, label)
 
     def load_scenario(self, scenario: AnyScenario, label: str | None) -> None:
         """Show a scenario's preview (undeformed object, tips at their first contacts); resets the timeline."""
         if isinstance(scenario, PickupScenario):
-            self._load_pickup_scenario(scenario, label)
-            return
-        mesh = build_mesh(scenario.object)
+            mesh, table_height_m = rested_mesh(scenario)
+            self._adopt_pickup_scenario(scenario, label, (mesh, table_height_m), first_contact_nodes(scenario, mesh))
+            described = f"Loaded *{label or scenario.name}* (3D pickup)."
+        else:
+            self._adopt_scenario(scenario, label, build_mesh(scenario.object))
+            described = f"Loaded *{label or scenario.name}*."
+        self.show_model(self._preview(self.scenario, self.placements))
+        self._aim_cameras()
+        self.panels.edit_line.content = described
+
+    def show_result(self, scenario: AnyScenario, result: LazyResult, label: str) -> None:
+        """Load `scenario` (as `label`) and show its `result` (which the session owns from now on). A 2D or
+        pickup result brings its mesh (a pickup's turned onto the table) and its first contacts, so the scenario
+        is not meshed again (a pickup's mesh is checked as a `Mesh3D` only once an edit needs it)."""
+        try:
+            head = result.head
+            if isinstance(head, PickupResult) and isinstance(scenario, PickupScenario):
+                mesh, table_height_m = head.mesh, head.table.height
+                placements = {name: spec.node for name, spec in head.fingers.items()}
+                self._adopt_pickup_scenario(
+                    scenario,
+                    label,
+                    lambda: (Mesh3D(np.asarray(mesh.nodes), np.asarray(mesh.tets), np.asarray(mesh.surface)), table_height_m),
+                    placements,
+                )
+            elif isinstance(head, FrictionalResult) and isinstance(scenario, Scenario):
+                mesh = Mesh2D(np.asarray(head.mesh.nodes), np.asarray(head.mesh.triangles), np.asarray(head.mesh.boundary))
+                self._adopt_scenario(scenario, label, mesh)
+            elif isinstance(scenario, PickupScenario):
+                turned, table_height_m = rested_mesh(scenario)
+                self._adopt_pickup_scenario(scenario, label, (turned, table_height_m), first_contact_nodes(scenario, turned))
+            else:
+                self._adopt_scenario(scenario, label, build_mesh(scenario.object))
+            model = self.model_of_result(result, scenario)
+        except BaseException:
+            result.close()
+            raise
+        self.show_model(model, result)
+        self._aim_cameras()
+        self.panels.edit_line.content = f"Showing *{label}*."
+
+    def _adopt_scenario(self, scenario: Scenario, label: str | None, mesh: Mesh2D) -> None:
+        """A 2D scenario, its mesh and first contacts become the session's (and the widgets')."""
         placements = first_contacts(scenario, mesh)
         self.scenario, self.scenario_label, self.mesh, self.placements = scenario, label, mesh, placements
         self.edited_since_run = False
         self.panels.show_sources(list(self.library.entries()), label)
         self.panels.show_scenario(scenario, placements)
-        self.show_model(model_from_scenario(scenario, mesh, placements))
-        self._aim_cameras()
-        self.panels.edit_line.content = f"Loaded *{label or scenario.name}*."
 
-    def _load_pickup_scenario(self, scenario: PickupScenario, label: str | None) -> None:
-        """A 3D pickup scenario: the object turned onto the table as the solve turns it, tips at their first contacts."""
-        mesh, table_height_m = rested_mesh(scenario)
-        placements = first_contact_nodes(scenario, mesh)
+    def _adopt_pickup_scenario(
+        self,
+        scenario: PickupScenario,
+        label: str | None,
+        solid: tuple[Mesh3D, float] | Callable[[], tuple[Mesh3D, float]],
+        placements: dict[str, int],
+    ) -> None:
+        """A 3D pickup scenario: the object turned onto the table as the solve turns it and the table height
+        (`solid`, or what builds them when first needed), tips at their first contacts (`placements`)."""
         self.scenario, self.scenario_label, self.mesh, self.placements = scenario, label, None, placements
-        self.solid = (mesh, table_height_m)
+        self._solid = solid
         self.edited_since_run = False
         self.panels.show_sources(list(self.library.entries()), label)
         self.panels.show_pickup_scenario(scenario, placements)
-        self.show_model(self._preview(scenario, placements))
-        self._aim_cameras()
-        self.panels.edit_line.content = f"Loaded *{label or scenario.name}* (3D pickup)."
 
-    def show_model(self, model: SceneModel) -> None:
+    def show_model(self, model: SceneModel, result: LazyResult | None = None) -> None:
+        """Show `model` from its first frame; `result`, if it is a result's, is kept open while it is shown."""
+        self._keep_result(result)
         with self.server.atomic():
             self.model = model
             self.scene.load(model, self.panels.view_options())
             self._show_placements()
             self.panels.show_model(model)
             self.show_frame(0)
+
+    def _keep_result(self, result: LazyResult | None) -> None:
+        """Hold `result` as the shown one; close the one shown before and remove its files if a Run wrote them."""
+        previous, self.result = self.result, result
+        if previous is not None and previous is not result:
+            previous.close()
+            if previous.document is not None and previous.document.parent == self.results_dir:
+                remove_result_files(previous.document)
 
     def show_frame(self, index: int) -> None:
         """Frame `index` (clamped) on the scene and the panels, in one atomic batch."""
@@ -365,7 +455,7 @@ class ViewerSession:
             described = f"{path[1]} → node {placements[path[1]]}"
         self.panels.edit_line.content = f"Edited: {described}"
         self._show_scenario_widgets()
-        if self.model is not None and self.model.frames[0].phase == "preview":
+        if self.model is not None and self.model.steps[0].phase == "preview":
             self.show_model(self._preview(scenario, placements))
         else:
             self.edited_since_run = True
@@ -404,9 +494,9 @@ class ViewerSession:
         if self.job is not None:
             raise ScenarioError("a run is already in progress; cancel it first")
         self._jobs_started += 1
-        run = ViewerRun(self._jobs_started, self.scenario, self.submit)
+        run = ViewerRun(self._jobs_started, self.scenario, self.results_dir / f"run-{self._jobs_started}.json", self.submit)
         try:
-            run.job = self.pool.submit(self.scenario, run, label=f"viewer-{run.number}", solve=self._solve)
+            run.job = self.pool.submit(self.scenario, run, label=f"viewer-{run.number}", solve=SolveIntoStore(run.document, self._solve))
         except QueueFull as full:
             raise ScenarioError(f"{full}; run again once a solve has finished") from None
         self.job = run
@@ -425,18 +515,29 @@ class ViewerSession:
         for note in self._progress_notes.values():
             note.remove()
         self._progress_notes = {}
-        if outcome.cancelled:
-            self.notify(None, "Run cancelled", "the timeline is unchanged", auto_close_seconds=4.0)
+        if outcome.cancelled or outcome.error is not None:
+            remove_result_files(job.document)  # a worker stopped after writing them
+            if outcome.cancelled:
+                self.notify(None, "Run cancelled", "the timeline is unchanged", auto_close_seconds=4.0)
+            else:
+                self.notify(None, "Run failed", outcome.error, color="red")
             self.panels.status.content = self.status_line()
             return
-        if outcome.error is not None:
-            self.notify(None, "Run failed", outcome.error, color="red")
+        assert outcome.document is not None
+        try:
+            result = open_result(outcome.document)
+            try:
+                model = self.model_of_result(result, job.scenario)
+            except BaseException:
+                result.close()
+                raise
+        except ResultError as error:
+            remove_result_files(outcome.document)
+            self.notify(None, "Run failed", f"the solver's result cannot be read: {error}", color="red")
             self.panels.status.content = self.status_line()
             return
-        assert outcome.result is not None
-        model = self.model_of_result(outcome.result, job.scenario)
         self.edited_since_run = job.scenario != self.scenario
-        self.show_model(model)
+        self.show_model(model, result)
         self.notify(
             None,
             "Solved",
@@ -445,13 +546,14 @@ class ViewerSession:
             auto_close_seconds=5.0,
         )
 
-    def model_of_result(self, result: Result, scenario: AnyScenario) -> SceneModel:
-        if isinstance(result, FrictionalResult):
+    def model_of_result(self, result: LazyResult, scenario: AnyScenario) -> SceneModel:
+        head = result.head
+        if isinstance(head, FrictionalResult):
             return model_from_frictional_result(result)
-        if isinstance(result, PickupResult):
+        if isinstance(head, PickupResult):
             return model_from_pickup_result(result)
         mesh = self.mesh if scenario.object == self.scenario.object else build_mesh(scenario.object)
-        return model_from_fixed_contacts(result, scenario, mesh, first_contacts(scenario, mesh))
+        return model_from_fixed_contacts(head, scenario, mesh, first_contacts(scenario, mesh))
 
     def notify(
         self, client: viser.ClientHandle | None, title: str, body: str, *, color: str | None = None, auto_close_seconds: float | None = 8.0

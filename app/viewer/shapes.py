@@ -91,7 +91,11 @@ def tetrahedra_surface(tetrahedra: np.ndarray, nodes_m: np.ndarray) -> np.ndarra
     faces = tetrahedra[:, local].reshape(-1, 3)
     opposite = tetrahedra[:, [0, 1, 2, 3]].reshape(-1)
     keys = np.sort(faces, axis=1)
-    _, first, counts = np.unique(keys, axis=0, return_index=True, return_counts=True)
+    if len(nodes_m) < 2**21:  # each sorted face as one int64, in the same order: a 1D sort, ten times faster than by rows
+        keys = (keys[:, 0] << 42) | (keys[:, 1] << 21) | keys[:, 2]
+        _, first, counts = np.unique(keys, return_index=True, return_counts=True)
+    else:
+        _, first, counts = np.unique(keys, axis=0, return_index=True, return_counts=True)
     once = first[counts == 1]
     surface, apex = faces[once], nodes_m[opposite[once]]
     a, b, c = nodes_m[surface[:, 0]], nodes_m[surface[:, 1]], nodes_m[surface[:, 2]]

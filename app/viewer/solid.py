@@ -6,11 +6,14 @@ World frame: the solver's (metres, +z up, the table at `table.height`). Table co
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
+from app.lazy_result import FrameHead, LazyResult
 from app.results import PickupFrame, PickupResult
 from app.scenario import PickupScenario
-from app.viewer.scene_data import FingerPose, FrameView, ObjectGeometry, PlotSeries, SceneModel, TipShape, timeline
+from app.viewer.scene_data import FingerPose, FrameStep, FrameView, LazyFrames, ObjectGeometry, PlotSeries, SceneModel, TipShape, timeline
 from app.viewer.shapes import tetrahedra_surface, vertex_normals
 from solver.mesh3d import Mesh3D
 
@@ -96,60 +99,77 @@ def tip_facing(center_m: np.ndarray, target_m: np.ndarray) -> FingerPose:
     return FingerPose(position_m=center, wxyz=wxyz)
 
 
-def pickup_frame_view(frame: PickupFrame, aims: dict[str, np.ndarray], label: str) -> FrameView:
-    """One frame of a pickup: tips are the bodies other than the table (turned by `aims`, wxyz); contacts of all bodies."""
-    contacts = [(name, c) for name, body in frame.bodies.items() for c in body.contacts]
-    forces = np.array([c.force for _, c in contacts], dtype=float).reshape(-1, 3)
-    return FrameView(
+def pickup_frame_step(frame: FrameHead, aims: dict[str, np.ndarray], label: str) -> FrameStep:
+    """A pickup frame on the timeline: tips are the bodies other than the table, turned by `aims` (wxyz)."""
+    return FrameStep(
         label=label,
         phase=frame.phase,
         parameter=frame.parameter,
-        displacements_m=np.asarray(frame.displacements, dtype=float),
         fingers={
             name: FingerPose(position_m=np.asarray(body.position, dtype=float), wxyz=aims[name])
             for name, body in frame.bodies.items()
             if name in aims
         },
-        contact_nodes=np.array([c.node for _, c in contacts], dtype=np.int64),
-        contact_finger=tuple(name for name, _ in contacts),
-        contact_sliding=np.array([c.mode == "slide" for _, c in contacts], dtype=bool),
-        contact_forces_n=forces,
         events=tuple(frame.events),
     )
 
 
-def model_from_pickup_result(result: PickupResult) -> SceneModel:
-    """The scene model of a 3D pickup result (`app.pickup.pickup_result`): the turned mesh deformed per
-    frame, hemispherical tips (each facing its finger node), the table, contacts of F1, F2 and the table,
-    their 3D forces, the tip trajectories and the events."""
-    nodes = np.asarray(result.mesh.nodes, dtype=float)
-    geometry = solid_geometry(nodes, np.asarray(result.mesh.tets, dtype=np.int64))
-    tips = {name: hemisphere_tip(spec.tip_radius) for name, spec in result.fingers.items()}
-    aims = {}
-    for name, spec in result.fingers.items():
-        first = next((f for f in result.frames if name in f.bodies), None)
-        if first is not None:
-            aims[name] = tip_facing(first.bodies[name].position, nodes[spec.node]).wxyz
-    labels, events = timeline(result.events, [(frame.phase, frame.events) for frame in result.frames])
-    return SceneModel(
-        geometry=geometry,
-        tips=tips,
-        frames=tuple(pickup_frame_view(frame, aims, label) for frame, label in zip(result.frames, labels)),
-        events=events,
-        trajectories_m={name: np.asarray(points, dtype=np.float32).reshape(-1, 3) for name, points in result.trajectories.items()},
-        plots=pickup_plots(result),
-        status=result.status,
-        reason=result.reason,
-        table_height_m=result.table.height,
+def pickup_frame_view(step: FrameStep, frame: PickupFrame, displacements_m: np.ndarray) -> FrameView:
+    """One whole pickup frame: its step, its displacements (n, 3) and the contacts of all bodies with their forces."""
+    contacts = [(name, c) for name, body in frame.bodies.items() for c in body.contacts]
+    forces = np.array([c.force for _, c in contacts], dtype=float).reshape(-1, 3)
+    return FrameView(
+        label=step.label,
+        phase=step.phase,
+        parameter=step.parameter,
+        displacements_m=displacements_m,
+        fingers=step.fingers,
+        contact_nodes=np.array([c.node for _, c in contacts], dtype=np.int64),
+        contact_finger=tuple(name for name, _ in contacts),
+        contact_sliding=np.array([c.mode == "slide" for _, c in contacts], dtype=bool),
+        contact_forces_n=forces,
+        events=step.events,
     )
 
 
-def pickup_plots(result: PickupResult) -> PlotSeries:
+def model_from_pickup_result(result: PickupResult | LazyResult) -> SceneModel:
+    """The scene model of a 3D pickup result (`app.pickup.pickup_result`), typed or read frame by frame
+    (`app.lazy_result`): the turned mesh deformed per frame, hemispherical tips (each facing its finger
+    node), the table, contacts of F1, F2 and the table, their 3D forces, the tip trajectories and the
+    events; the timeline from the frames' heads, each whole frame read when it is shown."""
+    source = result if isinstance(result, LazyResult) else LazyResult.of(result)
+    head, heads = source.head, source.heads
+    assert isinstance(head, PickupResult)
+    nodes = np.asarray(head.mesh.nodes, dtype=float)
+    geometry = solid_geometry(nodes, np.asarray(head.mesh.tets, dtype=np.int64))
+    tips = {name: hemisphere_tip(spec.tip_radius) for name, spec in head.fingers.items()}
+    aims = {}
+    for name, spec in head.fingers.items():
+        first = next((f for f in heads if name in f.bodies), None)
+        if first is not None:
+            aims[name] = tip_facing(first.bodies[name].position, nodes[spec.node]).wxyz
+    labels, events = timeline(head.events, [(frame.phase, frame.events) for frame in heads])
+    steps = tuple(pickup_frame_step(frame, aims, label) for frame, label in zip(heads, labels))
+    return SceneModel(
+        geometry=geometry,
+        tips=tips,
+        frames=LazyFrames(len(steps), lambda k: pickup_frame_view(steps[k], source.frame(k), source.fields(k).displacements)),
+        events=events,
+        trajectories_m={name: np.asarray(points, dtype=np.float32).reshape(-1, 3) for name, points in source.trajectories.items()},
+        plots=pickup_plots(head, heads),
+        status=head.status,
+        reason=head.reason,
+        table_height_m=head.table.height,
+        steps=steps,
+        largest_force_n=source.largest_contact_force(),
+    )
+
+
+def pickup_plots(result: PickupResult, frames: Sequence[FrameHead]) -> PlotSeries:
     """Per finger: its force on the object along the tip's translation over the frame's phase (N), and the
     work it has done on the object so far (J, trapezoidal sum of force · tip-centre step over the frames the
     finger is present in); against the finger travel accumulated over phases (m). The rest phase's parameter
-    is a load factor, not a travel: its frames sit at 0."""
-    frames = result.frames
+    is a load factor, not a travel: its frames sit at 0. `frames` are the result's frames (their heads suffice)."""
     names = list(result.fingers)
     offsets, offset = {}, 0.0
     for phase, summary in result.phases.items():

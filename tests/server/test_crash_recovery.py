@@ -1,9 +1,10 @@
 """kill -9 of `softgrasp serve` during an execution on the emulators (real drivers, real links):
 after restart the execution is aborted, stop reached both emulated devices before the API
-answered, and nothing acknowledged was lost from the store."""
+answered, and nothing acknowledged was lost from the store (the run's result files included)."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sqlite3
@@ -109,7 +110,10 @@ def test_kill_9_during_execution_then_restart(tmp_path):
         try:
             with httpx.Client(base_url=first.url, timeout=20.0) as client:
                 running = Console(client, [line for line in first.lines if "one-time password" in line])
-                trajectory = running.trajectory(running.solved_run(), speed_m_s=0.005)
+                run_id = running.solved_run()
+                result = client.get(f"/api/v1/runs/{run_id}/result", headers=running.admin).content
+                last_frame = client.get(f"/api/v1/runs/{run_id}/frames/{len(json.loads(result)['frames']) - 1}", headers=running.admin)
+                trajectory = running.trajectory(run_id, speed_m_s=0.005)
                 refused = running.execute(999, trajectory["sha256"], "no-approval")  # the hand is initialised first
                 assert refused.status_code == 404 and cart_lines(adept) == 0  # a refusal sends no motion
                 approval = running.approve(trajectory).json()
@@ -144,6 +148,10 @@ def test_kill_9_during_execution_then_restart(tmp_path):
                 assert len(rows) >= audit_rows + 1
                 assert any(r["action"] == "execution.aborted" and r["target_id"] == execution["id"] for r in rows)
                 assert client.get(f"/api/v1/approvals/{approval['id']}", headers=headers).json()["used_by_execution"] == execution["id"]
+                # The run solved before the kill: its result files, summary and frames as they were served.
+                assert client.get(f"/api/v1/runs/{run_id}/result", headers=headers).content == result
+                frame = client.get(f"/api/v1/runs/{run_id}/frames/{last_frame.json()['index']}", headers=headers)
+                assert frame.status_code == 200 and frame.content == last_frame.content
         finally:
             second.terminate()
     connection = sqlite3.connect(data / "softgrasp.sqlite3")

@@ -51,12 +51,13 @@ PLAN_COLUMNS = {
     ("executions", "phase"),
 }
 SPEED_COLUMNS = {("approvals", "speed_scale"), ("executions", "speed_scale")}
+RESULT_COLUMNS = {("runs", "result_path"), ("runs", "result_sha256")}
 
 
 def columns(database) -> set[tuple[str, str]]:
     with database.read_engine.connect() as connection:
         found = inspect(connection)
-        return {(table, column["name"]) for table in ("approvals", "executions") for column in found.get_columns(table)}
+        return {(table, column["name"]) for table in ("approvals", "executions", "runs") for column in found.get_columns(table)}
 
 
 def test_downgrade_one_revision_and_upgrade_again_lose_no_rows(populated_store, tmp_path):
@@ -71,8 +72,18 @@ def test_downgrade_one_revision_and_upgrade_again_lose_no_rows(populated_store, 
     database = open_database(f"sqlite:///{copy}")
     head = migrate.head_revision()
     try:
-        assert migrate.current_revision(database) == head == "0005"
-        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS | SPEED_COLUMNS <= columns(database)
+        assert migrate.current_revision(database) == head == "0006"
+        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS | SPEED_COLUMNS | RESULT_COLUMNS <= columns(database)
+        # A run solved at 0006 keeps its result in files, named in its row: none of it is in the row.
+        with sqlite3.connect(copy) as connection:
+            paths = connection.execute("SELECT id, result, result_path, result_sha256 FROM runs WHERE state = 'solved'").fetchall()
+        assert paths and all(result is None and path == f"results/run-{id_}.json" and len(sha) == 64 for id_, result, path, sha in paths)
+        migrate.downgrade(database, "-1")
+        assert migrate.current_revision(database) == "0005"
+        assert row_counts(copy) == before and not RESULT_COLUMNS & columns(database) and SPEED_COLUMNS <= columns(database)
+        migrate.upgrade(database, "0006")
+        assert RESULT_COLUMNS <= columns(database)
+        migrate.downgrade(database, "0005")
         migrate.downgrade(database, "-1")
         assert migrate.current_revision(database) == "0004"
         assert row_counts(copy) == before and not SPEED_COLUMNS & columns(database) and PLAN_COLUMNS <= columns(database)
@@ -87,7 +98,7 @@ def test_downgrade_one_revision_and_upgrade_again_lose_no_rows(populated_store, 
         migrate.upgrade(database)
         assert migrate.current_revision(database) == head
         assert row_counts(copy) == before
-        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS | SPEED_COLUMNS <= columns(database)
+        assert EXPIRY_INDEXES <= indexes(database) and PLAN_COLUMNS | SPEED_COLUMNS | RESULT_COLUMNS <= columns(database)
         assert ("executions", "uq_executions_one_per_rig") in indexes(database)
     finally:
         database.dispose()

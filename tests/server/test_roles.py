@@ -29,6 +29,8 @@ REQUIRED = {
     ("POST", "/api/v1/runs"): "planner",
     ("GET", "/api/v1/runs/{run_id}"): "viewer",
     ("GET", "/api/v1/runs/{run_id}/result"): "viewer",
+    ("GET", "/api/v1/runs/{run_id}/frames"): "viewer",
+    ("GET", "/api/v1/runs/{run_id}/frames/{k}"): "viewer",
     ("GET", "/api/v1/runs/{run_id}/scenario"): "viewer",
     ("POST", "/api/v1/runs/{run_id}/cancel"): "planner",
     ("GET", "/api/v1/runs/{run_id}/events"): "viewer",

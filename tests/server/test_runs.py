@@ -25,7 +25,8 @@ def test_a_run_solves_in_a_worker_and_streams_progress(app_console):
     assert events[-1]["state"] == "solved"
     assert [e["state"] for e in events] == sorted((e["state"] for e in events), key=["queued", "solving", "solved"].index)
     result = client.get(f"/api/v1/runs/{run_id}/result", headers=admin).json()
-    assert result["schema"] == 1 and result["status"] == "resisted" and set(result["trajectories"]) == {"F1", "F2", "A"}
+    assert result["schema"] == 2 and result["status"] == "resisted" and set(result["trajectories"]) == {"F1", "F2", "A"}
+    assert "store" in result and all("displacements" not in frame for frame in result["frames"])  # the fields: GET .../frames/{k}
     published = client.get("/api/v1/openapi.json").json()
     answer = published["paths"]["/api/v1/runs/{run_id}/result"]["get"]["responses"]["200"]["content"]["application/json"]["schema"]
     assert answer["$ref"] == "#/components/schemas/ResultDocument"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 from app.server.models import RunRow
+from app.store import load_result
 from tests.server.console import console, fast_settings
 
 
@@ -50,13 +51,14 @@ def test_a_solved_pickup_run_is_shown_in_3d(tmp_path):
 
 
 def test_a_stored_result_that_no_longer_parses_is_refused_naming_the_field(tmp_path):
+    """A run solved before results were files keeps its version-1 document in its row: served and read from there."""
     with console(fast_settings(tmp_path / "data", viewer=True)) as running:
         run_id = running.solved_run()
         with running.client.app.state.services.database.write_sessions.begin() as session:
             run = session.get(RunRow, run_id)
-            document = json.loads(run.result)
+            document = load_result(tmp_path / "data" / run.result_path).model_dump(mode="json")
             del document["frames"][3]["fingers"]["F1"]["position"]
-            run.result = json.dumps(document)
+            run.result, run.result_path, run.result_sha256 = json.dumps(document), None, None
         shown = running.client.post(f"/api/v1/runs/{run_id}/view", headers=running.admin)
         assert shown.status_code == 409, shown.text
         assert shown.json()["detail"] == f"run {run_id}'s result no longer parses: frames.3.fingers.F1.position: Field required"

@@ -20,6 +20,7 @@ from app.server.services.refusals import Reason, Refusal, not_found
 from app.server.workers.progress import ProgressBoard
 
 PathId = Annotated[int, Path(ge=1, le=2**53)]
+FrameIndex = Annotated[int, Path(ge=0, le=2**31, description="the frame's index k in the result's frames, 0 <= k < their count")]
 SpeedScaleQuery = Annotated[float, Query(ge=MIN_SPEED_SCALE, le=1.0, description="fraction of full speed the plan runs at, 0.01 <= s <= 1")]
 STREAM_POLL_S = 0.05
 STREAM_KEEPALIVE_S = 10.0

@@ -1,5 +1,5 @@
 """Runs: solve a scenario in a worker process (the rules are ``app.server.services.runs``); status,
-live progress, result, cancel, show in the viewer."""
+live progress, result (its summary, its frames page by page, one frame whole), cancel, show in the viewer."""
 
 from __future__ import annotations
 
@@ -7,13 +7,24 @@ import json
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request, Response
-from fastapi.responses import StreamingResponse
+from fastapi.responses import FileResponse, StreamingResponse
 from sqlalchemy import Connection, bindparam, func, select
 
 from app.server.deps import Planner, ReadSession, ServicesDep, Viewer, WriteSession, client_address
 from app.server.models import RunRow
-from app.server.routes.common import PathId, first_or_404, progress_stream, public_columns
-from app.server.schemas import ErrorPublic, ResultDocument, RunCreate, RunList, RunPublic, ScenarioDocument, ViewerLink
+from app.server.routes.common import FrameIndex, PathId, first_or_404, progress_stream, public_columns
+from app.server.schemas import (
+    FRAME_PAGE_MAX,
+    ErrorPublic,
+    ResultDocument,
+    ResultFrameFields,
+    ResultFrameList,
+    RunCreate,
+    RunList,
+    RunPublic,
+    ScenarioDocument,
+    ViewerLink,
+)
 from app.server.services import runs
 from app.server.services.refusals import found
 from app.server.states import RunState
@@ -65,9 +76,37 @@ def show_in_viewer(run_id: PathId, user: Viewer, services: ServicesDep, session:
 
 
 @router.get("/{run_id}/result", response_model=ResultDocument, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
-def read_result(run_id: PathId, user: Viewer, session: ReadSession) -> Response:
-    """The solver's result document (`ResultDocument`, docs/reference/scenario-format.md), exactly as stored."""
-    return Response(runs.solved(session, run_id).result, media_type="application/json")
+def read_result(run_id: PathId, user: Viewer, services: ServicesDep, session: ReadSession) -> Response:
+    """The solver's result document (`ResultDocument`, docs/reference/scenario-format.md), exactly as stored:
+    the summary (`"schema": 2`, no per-frame fields: read them with `GET .../frames/{k}`), or for a run solved
+    before results were files its version-1 document. 409 if the run has no result, or its files are missing
+    or damaged (the detail says which and how)."""
+    stored = runs.summary_file(services, session, run_id)
+    if isinstance(stored, str):
+        return Response(stored, media_type="application/json")
+    return FileResponse(stored, media_type="application/json")
+
+
+@router.get("/{run_id}/frames", response_model=ResultFrameList, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
+def list_result_frames(
+    run_id: PathId,
+    user: Viewer,
+    services: ServicesDep,
+    session: ReadSession,
+    limit: Annotated[int, Query(ge=1, le=FRAME_PAGE_MAX)] = 100,
+    offset: Annotated[int, Query(ge=0, le=2**31)] = 0,
+) -> ResultFrameList:
+    """The frames of the run's result, `limit` (at most 1000) from `offset`: each one's index, phase, parameter
+    and events; `count` is how many there are. 409 as for the result."""
+    return runs.frame_page(services, session, run_id, offset, limit)
+
+
+@router.get("/{run_id}/frames/{k}", response_model=ResultFrameFields, responses={404: {"model": ErrorPublic}, 409: {"model": ErrorPublic}})
+def read_result_frame(run_id: PathId, k: FrameIndex, user: Viewer, services: ServicesDep, session: ReadSession) -> Response:
+    """Frame k of the run's result, whole: its displacement field, one row per mesh node, exactly as in the
+    result store, and its contacts (body, node, stick or slide, force). 404 naming k when the result has
+    fewer frames; 409 as for the result."""
+    return Response(runs.frame_json(services, session, run_id, k), media_type="application/json")
 
 
 @router.get("/{run_id}/scenario", response_model=ScenarioDocument, responses={404: {"model": ErrorPublic}})

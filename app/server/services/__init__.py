@@ -8,6 +8,7 @@ responses (``app.server.routes.common``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 from app.results import Result
@@ -16,6 +17,7 @@ from app.server.db import Database
 from app.server.principals import TokenCache
 from app.server.ratelimit import LoginLimits
 from app.server.rig import Rig
+from app.server.run_results import RunResults
 from app.server.security import Passwords
 from app.server.settings import ServerSettings
 from app.server.stop_lane import StopLane
@@ -34,8 +36,9 @@ class ViewerPort(Protocol):
         """Where a browser opens the viewer."""
         ...
 
-    def show_result(self, scenario: AnyScenario, result: Result, label: str) -> None:
-        """Show ``result`` of ``scenario`` on every open viewer tab, titled ``label``."""
+    def show_result(self, scenario: AnyScenario, result: Result | Path, label: str) -> None:
+        """Show ``result`` of ``scenario`` on every open viewer tab, titled ``label``: a result document's
+        path (read frame by frame, its store beside it) or a typed result."""
         ...
 
     def stop(self) -> None: ...
@@ -52,6 +55,7 @@ class Services:
     executions: ExecutionManager
     login_limits: LoginLimits
     tokens: TokenCache
+    results: RunResults
     viewer: ViewerPort | None = None
     stop_lane: StopLane | None = None
 

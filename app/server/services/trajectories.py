@@ -9,7 +9,7 @@ import logging
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.results import ResultError, parse_result
+from app.results import ResultError
 from app.server.audit import audit
 from app.server.models import RunRow, TrajectoryRow
 from app.server.principals import Principal
@@ -40,10 +40,9 @@ def trajectory_public(row: TrajectoryRow) -> TrajectoryPublic:
     )
 
 
-def rebuild(run: RunRow, row: TrajectoryRow) -> Trajectory:
+def rebuild(services: Services, run: RunRow, row: TrajectoryRow) -> Trajectory:
     """The trajectory recomputed from the stored result (the executor runs this, not the client's copy)."""
-    assert run.result is not None
-    paths = parse_result(run.result).fingertip_paths()
+    paths = services.results.open(run).fingertip_paths()
     return Trajectory.from_paths(paths, mode=row.mode, speed_m_s=row.speed_m_s, accel_m_s2=row.accel_m_s2)  # type: ignore[arg-type]
 
 
@@ -54,12 +53,12 @@ def current_plan(
     speed_scale: float = 1.0,
 ) -> tuple[ExecutionPlan, None] | tuple[None, str]:
     """The device plan of a stored trajectory on the configured rig now at ``speed_scale``, or why there is none."""
-    if run is None or run.result is None:
+    if run is None or not run.has_result:
         return None, f"the run of trajectory {row.id} no longer exists"
     if not row.valid or row.rig != services.rig.name:
         return None, f"trajectory {row.id} is not valid for the configured rig '{services.rig.name}'"
     try:
-        trajectory = rebuild(run, row)
+        trajectory = rebuild(services, run, row)
     except (ResultError, TrajectoryFormatError) as error:
         return None, f"trajectory {row.id} cannot be rebuilt from run {run.id}: {error}"
     if trajectory.sha256() != row.sha256:
@@ -103,10 +102,10 @@ def derive(services: Services, session: Session, run_id: int, body: TrajectoryCr
     """The trajectory of a solved run (the stored one if the same was derived for this rig before), validated on the rig."""
     with services.database.read_sessions() as read:
         run = found(read, RunRow, run_id, "run")
-    if run.state is not RunState.SOLVED or run.result is None:
+    if run.state is not RunState.SOLVED or not run.has_result:
         raise conflict(f"run {run_id} is {run.state}; trajectories come from solved runs")
     try:
-        paths = parse_result(run.result).fingertip_paths()
+        paths = services.results.open(run).fingertip_paths()
         trajectory = Trajectory.from_paths(paths, mode=body.mode, speed_m_s=body.speed_m_s, accel_m_s2=body.accel_m_s2)
     except (ResultError, TrajectoryFormatError) as error:
         raise conflict(f"result of run {run_id} gives no trajectory: {error}") from None

@@ -4,31 +4,42 @@ audit row when it ends and its live progress on the board.
 A run's place in the pool is reserved before its row is written (``QueueFull`` → 429), so a full
 queue costs no write. The pool's worker moves the run from queued to solving when it takes it
 (a run cancelled meanwhile is skipped) and to solved, failed or cancelled when the solve ends.
+
+The solve's worker process writes the result itself (``app.stored_solve.SolveIntoStore``) as the
+file pair of ``RunResults.document(run_id)`` and makes it durable before it reports; the run is
+recorded as solved only then, with the summary's path and SHA-256 (never the result in the row). A
+run that ends otherwise has its files, if any were left, removed.
 """
 
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 from typing import Any
+
+from pydantic import ValidationError
 
 from app.server.audit import audit
 from app.server.db import Database
 from app.server.models import utc_now
+from app.server.run_results import RunResults
 from app.server.states import RunState
 from app.server.store import move_run
 from app.server.workers.progress import ProgressBoard
 from app.solve_pool import SolveJob, SolveOutcome, SolvePool
+from app.stored_solve import SolveIntoStore, StoredOutcome, remove_result_files
 
 UNFINISHED = (RunState.QUEUED, RunState.SOLVING)
 
 
 class RunSolver:
-    """The console's runs, solved on ``pool`` (which the viewer may share)."""
+    """The console's runs, solved on ``pool`` (which the viewer may share), their results written where ``results`` reads them."""
 
-    def __init__(self, database: Database, board: ProgressBoard, pool: SolvePool) -> None:
+    def __init__(self, database: Database, board: ProgressBoard, pool: SolvePool, results: RunResults) -> None:
         self.database = database
         self.board = board
         self.pool = pool
+        self.results = results
         self._lock = threading.Lock()
         self._jobs: dict[int, SolveJob] = {}
 
@@ -41,8 +52,9 @@ class RunSolver:
 
     def submit(self, run_id: int, document: str) -> None:
         """Queue a run whose place was reserved: its scenario document is parsed and solved in the worker."""
+        solve = SolveIntoStore(self.results.document(run_id))
         with self._lock:
-            self._jobs[run_id] = self.pool.submit(document, _RunListener(self, run_id), label=f"run-{run_id}", reserved=True)
+            self._jobs[run_id] = self.pool.submit(document, _RunListener(self, run_id), label=f"run-{run_id}", solve=solve, reserved=True)
         self.board.publish("run", run_id, state=RunState.QUEUED, phase=None, fraction=0.0)
 
     def cancel(self, run_id: int) -> bool:
@@ -69,10 +81,7 @@ class RunSolver:
         return started
 
     def _finished(self, run_id: int, outcome: SolveOutcome) -> None:
-        state = RunState(outcome.state)
-        values: dict[str, Any] = {"result": outcome.result_json, "error": outcome.error, "finished_at": utc_now()}
-        if state is RunState.SOLVED:
-            values["progress_fraction"] = 1.0
+        state, values = self._recorded(run_id, outcome)
         try:
             with self.database.write_sessions.begin() as session:
                 # A run fails or is cancelled from either state (a worker that never started it), solves only from solving.
@@ -87,11 +96,28 @@ class RunSolver:
                         target_type="run",
                         target_id=run_id,
                         outcome="ok" if state is RunState.SOLVED else "failed",
-                        error=outcome.error,
+                        error=values["error"],
                     )
+            if not moved or state is not RunState.SOLVED:
+                remove_result_files(self.results.document(run_id))
         finally:
             self._forget(run_id)
-        self.board.publish("run", run_id, state=state, error=outcome.error, fraction=1.0 if state is RunState.SOLVED else None)
+        self.board.publish("run", run_id, state=state, error=values["error"], fraction=1.0 if state is RunState.SOLVED else None)
+
+    def _recorded(self, run_id: int, outcome: SolveOutcome) -> tuple[RunState, dict[str, Any]]:
+        """The state a finished solve moves its run to and the values recorded with it."""
+        values: dict[str, Any] = {"error": outcome.error, "finished_at": utc_now()}
+        if outcome.state != RunState.SOLVED:
+            return RunState(outcome.state), values
+        try:
+            stored = StoredOutcome.model_validate_json(outcome.result_json or "")
+        except ValidationError as error:
+            return RunState.FAILED, {**values, "error": f"the solve worker's report does not parse: {error}"}
+        document = Path(stored.document)
+        if document != self.results.document(run_id).resolve():
+            return RunState.FAILED, {**values, "error": f"the solve worker wrote the result at {document}, not where run {run_id}'s goes"}
+        values.update(result_path=self.results.relative(document), result_sha256=stored.sha256, progress_fraction=1.0)
+        return RunState.SOLVED, values
 
     def _forget(self, run_id: int) -> None:
         with self._lock:
