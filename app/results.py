@@ -8,10 +8,10 @@ JSON document (docs/reference/scenario-format.md; its JSON Schema is `result_jso
 metres, newtons, joules, square metres, seconds; positions in the solver's frame.
 
 A document comes in two forms, told apart by `"schema"`. Version 1 (`INLINE_SCHEMA_VERSION`) holds every
-frame's fields (`displacements`) inline: the form a solve returns, the console stores and `softgrasp solve`
-prints. Version 2 (`RESULT_SCHEMA_VERSION`, what `softgrasp solve -o` writes) is a summary: the same
+frame's fields (`displacements`) inline: the form a solve returns and `softgrasp solve` prints. Version 2 (`RESULT_SCHEMA_VERSION`, what `softgrasp solve -o` writes) is a summary: the same
 document without the frames' fields, which are in the HDF5 file its `store` names (`app.store`,
-docs/reference/result-files.md). Both are read.
+docs/reference/result-files.md): what `softgrasp solve -o` writes, the console stores and serves and the
+viewer reads frame by frame (`app.lazy_result`). Both are read.
 
 The attributes speak the code's vocabulary where the JSON keeps its historical keys: a 2D event's
 `body` and a 2D frame's `bodies` are `"finger"` and `"fingers"` in JSON (3D: `"body"`, `"bodies"`).

@@ -24,7 +24,8 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from typing import Any, Literal, Protocol
 
-from app.results import Result
+from pydantic import BaseModel
+
 from app.scenario import AnyScenario
 
 log = logging.getLogger(__name__)
@@ -35,8 +36,9 @@ KILL_JOIN_TIMEOUT_S = 5.0
 DEFAULT_TIME_LIMIT_S = 300.0
 DEFAULT_MEMORY_LIMIT_MB = 2048
 
-SolveFunction = Callable[..., Result]
-"""``solve(scenario, progress=...)`` returning the typed result; ``progress(phase, fraction)``.
+SolveFunction = Callable[..., BaseModel]
+"""``solve(scenario, progress=...)`` returning the typed result, or a pydantic model standing for it (the
+console's ``StoredOutcome``: where the worker wrote the result); ``progress(phase, fraction)``.
 ``None`` in a job means ``app.solve.solve_result``, imported in the worker only."""
 
 OutcomeState = Literal["solved", "failed", "cancelled"]
