@@ -88,6 +88,7 @@ nav:
       - Manage users and accounts: how-to/users.md
       - Use PostgreSQL: how-to/postgresql.md
       - Use the viewer: how-to/viewer.md
+      - Plan a grasp: how-to/plan.md
       - Install from a wheel: how-to/wheel.md
   - Reference:
       - reference/index.md
@@ -121,6 +122,7 @@ nav:
       - 2D event engine: benchmarks/events.md
       - 3D reduction: benchmarks/reduction-3d.md
       - 3D pickup: benchmarks/pickup.md
+      - Grasp planning: benchmarks/plan.md
       - Result store: benchmarks/store.md
       - Start-up: benchmarks/startup.md
       - Viewer: benchmarks/viewer.md

@@ -60,6 +60,40 @@ def main(argv: list[str] | None = None) -> int:
         "--format", choices=("xdmf", "vtu"), required=True, help="xdmf: XDMF with HDF5 heavy data; vtu: PVD and one VTU per frame"
     )
     export.add_argument("-o", "--output", type=Path, help="the .xdmf or .pvd file to write (default: RESULT with that suffix)")
+    plan = commands.add_parser(
+        "plan",
+        help="screen every finger placement of a 2D scenario against its adversary, simulate the best K, rank them",
+        description="Screen every pair of boundary nodes for F1 and F2 (squeeze energies, friction cones, minimum-work "
+        "resistance W* to the scenario's adversary), simulate the best K with the event engine on Dask, print them ranked.",
+    )
+    plan.add_argument("scenario", type=Path, help="a 2D frictional scenario with an adversary")
+    plan.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        help="write the plan here (JSON summary; the pairs' metrics in the .h5 beside it; the .png quality map)",
+    )
+    plan.add_argument("--top", type=int, default=16, metavar="K", help="candidates to simulate (default 16)")
+    plan.add_argument(
+        "--band",
+        nargs=3,
+        action="append",
+        metavar=("AXIS", "MIN", "MAX"),
+        help="only boundary nodes with rest coordinate AXIS (x or y) in [MIN, MAX] m; repeat to intersect",
+    )
+    plan.add_argument(
+        "--fan", type=float, default=0.0, metavar="DEGREES", help="also screen W* against adversary directions within ±DEGREES"
+    )
+    plan.add_argument("--fan-count", type=int, default=9, metavar="N", help="directions in the fan (default 9); the score uses the worst")
+    where = plan.add_mutually_exclusive_group()
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask scheduler, tcp://HOST:8786 (default: $SOFTGRASP_DASK_SCHEDULER, else a local cluster)",
+    )
+    where.add_argument("--workers", type=int, metavar="N", help="local cluster of N worker processes (default: one per core)")
+    where.add_argument("--serial", action="store_true", help="simulate in this process, without Dask")
+    plan.add_argument("--no-figure", action="store_true", help="with -o, do not draw the quality map")
     commands.add_parser("emulate", help="run a protocol-faithful device emulator: softgrasp emulate -h")
     commands.add_parser("rig", help="dry run on the rig (check) or replay of a device log (replay): softgrasp rig -h")
     view = commands.add_parser("view", help="serve the interactive viewer (edit scenarios, step through contact events)")
@@ -89,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
         return run_solve(args.scenario, args.output)
     if args.command == "export":
         return run_export(args.result, args.format, args.output)
+    if args.command == "plan":
+        return run_plan(args)
     if args.command == "view":
         return run_view(args)
     if args.command == "serve":
@@ -156,6 +192,99 @@ def run_export(result_path: Path, export_format: Literal["xdmf", "vtu"], output:
         print(f"softgrasp: cannot write {target}: {_one_line(error.strerror or error)}", file=sys.stderr)
         return 2
     print(f"{frames} frames of {result_path} exported to {written[0]} ({written[1]})")
+    return 0
+
+
+def run_plan(args: argparse.Namespace) -> int:
+    """Plan a scenario file (`app.plan`); 0 on success, 2 with one line on stderr for an invalid scenario, a
+    plan that cannot be made (an empty band, K above the candidates, an unreachable scheduler) or a file that
+    cannot be written."""
+    from app.plan import Band, PlanError, PlanSettings
+    from app.scenario import ScenarioError, load_scenario
+
+    try:
+        bands = tuple(Band(axis, float(low), float(high)) for axis, low, high in args.band or ())
+    except ValueError:
+        print(f"softgrasp: invalid --band {' '.join(args.band[-1])}: give AXIS MIN MAX with numbers in metres", file=sys.stderr)
+        return 2
+    settings = PlanSettings(top=args.top, bands=bands, fan_half_angle_deg=args.fan, fan_count=args.fan_count)
+    try:
+        scenario = load_scenario(args.scenario)
+        return _plan(scenario, settings, args)
+    except ScenarioError as error:
+        print(f"softgrasp: invalid scenario {args.scenario}: {_one_line(error)}", file=sys.stderr)
+    except PlanError as error:
+        print(f"softgrasp: cannot plan {args.scenario}: {_one_line(error)}", file=sys.stderr)
+    except OSError as error:
+        print(f"softgrasp: cannot write {args.output}: {_one_line(error.strerror or error)}", file=sys.stderr)
+    return 2
+
+
+def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
+    import contextlib
+    import time
+
+    from app.plan import (
+        SimulationSummary,
+        load_plan,
+        plan_document,
+        rank_outcomes,
+        ranked_table,
+        screen_scenario,
+        simulate_serially,
+        write_plan,
+    )
+
+    interactive = sys.stderr.isatty()
+    resisted = 0
+
+    def progress(done: int, total: int, outcome: Any) -> None:
+        nonlocal resisted
+        resisted += outcome.status == "resisted"
+        if interactive or done == total or done % max(1, total // 10) == 0:
+            last = done == total or not interactive
+            print(
+                f"\rplan: simulated {done}/{total} candidates, {resisted} resisted", end="\n" if last else "", file=sys.stderr, flush=True
+            )
+
+    with contextlib.ExitStack() as stack:
+        client, executor, workers = None, "serial", 1
+        if not args.serial:  # connect first: an unreachable scheduler is refused before any work
+            from app.plan_dask import dask_client, scheduler_address, simulate_distributed
+
+            address = scheduler_address(args.scheduler)
+            client = stack.enter_context(dask_client(address, args.workers))
+            executor, workers = address or "local cluster", len(client.scheduler_info(n_workers=-1)["workers"])
+        screening = screen_scenario(scenario, settings)
+        print(
+            f"plan: screened {len(screening.nodes):,} pairs of {len(screening.block.nodes) - 1} candidate nodes in "
+            f"{sum(screening.seconds.values()):.3g} s, {screening.candidate_count:,} placeable; simulating the best {settings.top} "
+            f"({executor}, {workers} worker{'s' if workers > 1 else ''})",
+            file=sys.stderr,
+            flush=True,
+        )
+        candidates = screening.candidates(settings.top)
+        started = time.perf_counter()
+        if client is None:
+            outcomes = simulate_serially(screening.scenario, candidates, progress)
+        else:
+            outcomes = simulate_distributed(client, screening.scenario, candidates, progress)
+        elapsed = time.perf_counter() - started
+    simulation = SimulationSummary(
+        executor=executor,
+        workers=workers,
+        seconds=elapsed,
+        task_seconds=sum(o.seconds for o in outcomes),
+        task_cpu_seconds=sum(o.cpu_seconds for o in outcomes),
+    )
+    ranked = rank_outcomes(outcomes)
+    if args.output is None:
+        print(ranked_table(plan_document(screening, ranked, simulation, None, settings)))
+        return 0
+    written = write_plan(screening, ranked, simulation, settings, args.output, figure=not args.no_figure)
+    print(ranked_table(load_plan(written.document)))
+    figure = f", quality map in {written.figure}" if written.figure else ""
+    print(f"plan written to {written.document} (every pair's metrics in {written.store}{figure})")
     return 0
 
 
