@@ -20,8 +20,7 @@ from solver.contact.solid import advance_solid
 from solver.contact.solid_events import _next_event, _NoContinuation
 from solver.contact.tolerances import TOLERANCES
 from solver.mesh3d import sphere_mesh
-from solver.pickup import PickupParameters, grasp_problem, lift_off, place_fingers, resting_configuration, resting_solid, squeeze_state
-from tests.test_invariants3d import PARAMETERS
+from solver.pickup import SECTION_5_5, grasp_problem, lift_off, place_fingers, resting_configuration, resting_solid, squeeze_state
 
 
 class _Functions:
@@ -94,7 +93,7 @@ def test_a_path_that_stops_inside_an_interval_is_handed_over_where_it_stops():
 def fine_sphere():
     """The §5.5 set-up on a 1,000-vertex sphere, squeezed to 8.7 mm: a grasp whose trial lift passes a fold."""
     solid = resting_solid(sphere_mesh(0.05, 1000, interior_coarsening=1.0), 5e4, 0.03, 0.42)
-    parameters = PickupParameters(**PARAMETERS)
+    parameters = SECTION_5_5
     problem = grasp_problem(solid, parameters)
     surface = solid.mesh.surface_nodes
     fingers = tuple(
