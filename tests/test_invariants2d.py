@@ -2,6 +2,7 @@
 compressive, inside/on its friction cones, sliding the way its friction opposes, free of
 penetration and in equilibrium — or a typed error naming the finger and the nodes."""
 
+import copy
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -10,10 +11,11 @@ import numpy as np
 import pytest
 
 from app.frictional import run_frictional, squeeze_velocities
-from app.scenario import ScenarioError, parse_scenario
+from app.plan import candidate_scenario, plan_scenario, pristine_model
+from app.scenario import ScenarioError, load_scenario, parse_scenario
 from app.solve import build_model, first_contacts, solve_scenario
 from solver.analytic import platen_block
-from solver.contact.engine import Body, ContactInvariantError
+from solver.contact.engine import Body, ContactInvariantError, NonConvergenceError
 from solver.contact.planar import advance, initial_state
 from solver.contact.planar_frames import check_invariants
 from solver.contact.planar_state import ContactProblem
@@ -257,3 +259,37 @@ def test_bundled_2d_examples_hold_the_invariants_at_every_frame(name):
             check_invariants(problem, frame, velocities)
             sliders += int(frame.sliding.sum())
     assert sliders > 0  # not vacuous: the resistance ends with A's contacts sliding
+
+
+def _tangential_squeeze(F1: int, F2: int):
+    """The §4.4 example's squeeze with the fingers at boundary nodes F1 and F2 (as the planner moves them)."""
+    scenario = plan_scenario(load_scenario(Path(__file__).resolve().parents[1] / "examples" / "resist_convex.json"))
+    moved = candidate_scenario(scenario, F1, F2)
+    model = pristine_model(scenario)
+    red, mesh = copy.deepcopy(model.reduction), model.mesh
+    nodes = first_contacts(moved, mesh)
+    bodies = tuple(Body(n, CircularTip(getattr(moved.fingers, n).tip_radius), getattr(moved.fingers, n).mu) for n in ("F1", "F2"))
+    problem = ContactProblem(red, mesh.boundary, bodies)
+    centers = np.array([touching_center(mesh.nodes, mesh.boundary, nodes[n], bodies[k].shape.radius) for k, n in enumerate(("F1", "F2"))])
+    velocities, length = squeeze_velocities(moved, red, nodes["F1"], nodes["F2"])
+    return problem, initial_state(problem, centers, [[nodes["F1"]], [nodes["F2"]]]), length, velocities
+
+
+def test_a_frame_left_with_one_contact_is_judged_against_its_configurations_force_scale():
+    """Fingers at nodes 134 and 5 of the §4.4 disk squeeze almost along its boundary: both contacts slide at
+    once and one is released, with forces of round-off size (1e-15 N). The frame with a single contact has no
+    interval of its own; it was judged against its own round-off forces (a 3e-15 N 'cone miss' refused the run);
+    against the force scale of the configuration its events came from it is valid, and the run ends 'contact lost'."""
+    problem, state, length, velocities = _tangential_squeeze(134, 5)
+    run = advance(problem, state, length, velocities)
+    assert run.stopped == "contact lost"
+    assert len(run.state.nodes) < 2 and np.abs(run.state.forces).max(initial=0.0) < 1e-9
+
+
+def test_a_fold_of_the_sliding_path_is_a_typed_engine_error():
+    """Fingers at nodes 20 and 48: the sliders' rate system turns singular inside the squeeze. The planar engine
+    has no continuation through a fold; it says so with a NonConvergenceError naming the sliding nodes, not
+    numpy's LinAlgError."""
+    problem, state, length, velocities = _tangential_squeeze(20, 48)
+    with pytest.raises(NonConvergenceError, match="singular .* sliding nodes"):
+        advance(problem, state, length, velocities)

@@ -176,7 +176,18 @@ class _Interval:
             _, jacobian, weights, derivatives = self._slide_residual_jacobian(forces, coordinates)
             base_force_rates = (self.blocks.C @ position_rates.ravel()).reshape(-1, 2)
             residual_rates = np.einsum("kj,kj->k", base_force_rates[self.slide], weights)
-            coordinate_rates = np.linalg.solve(jacobian, -residual_rates)
+            try:
+                coordinate_rates = np.linalg.solve(jacobian, -residual_rates)
+            except np.linalg.LinAlgError:
+                # A fold of the sliding path (the slip equations' Jacobian is singular): the planar engine
+                # has no continuation through it (the solid engine steps through folds).
+                node = int(self.state.nodes[self.slide[0]]) if len(self.slide) == 1 else None
+                raise NonConvergenceError(
+                    f"the sliders' rate system is singular at parameter {rho:.12g} (a fold of the sliding path: "
+                    f"sliding nodes {[int(n) for n in self.state.nodes[self.slide]]})",
+                    node=node,
+                    event="slide",
+                ) from None
             position_rates[self.slide] += derivatives * coordinate_rates[:, None]
         force_rates = (self.blocks.C @ position_rates.ravel()).reshape(-1, 2)
         return _Snapshot(rho, coordinates, positions, forces, coordinate_rates, position_rates, force_rates)
@@ -450,15 +461,21 @@ def _settle(
 ) -> tuple[ContactState, list[ContactEvent], FrameRates | None]:
     """Cascade the zero-length transitions a new configuration needs at once.
 
-    Returns (state, events, slip rates of the settled state or None when it has fewer than two contacts).
+    Returns (state, events, slip rates of the settled state). A state left with fewer than two contacts has
+    no interval (and no slip rates): its frame is checked against the force scale of the configuration its
+    events came from (FrameRates without speeds; None if there was none), not against its own round-off forces.
     """
     events: list[ContactEvent] = []
     rounds = max_rounds or 4 * (len(state.nodes) + 5)
     seen: dict[tuple[str, int], int] = {}
+    previous: _Interval | None = None
     for _ in range(rounds):
         if len(state.nodes) < 2:
-            return state, events, None
-        interval = _make_interval(problem, state, velocity_of(state), length)
+            if previous is None:
+                return state, events, None
+            reference = float(np.linalg.norm(previous.velocities, axis=1).max()) if len(previous.velocities) else 0.0
+            return state, events, FrameRates(np.zeros(len(state.nodes)), reference, previous.force_scale)
+        interval = previous = _make_interval(problem, state, velocity_of(state), length)
         snap = interval.snapshot(state.parameter, interval.start_coordinates)
         hit = _immediate(interval, snap)
         if not hit:
