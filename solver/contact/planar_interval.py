@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Callable, Sequence, SupportsIndex
+from typing import Callable, Iterator, Sequence, SupportsIndex
 
 import numpy as np
 
@@ -205,6 +205,17 @@ class _Interval:
         points = self.problem.rest[self.free_boundary] + self.boundary_displacements(snap.positions - self.rest)
         return points, self.boundary_displacements(snap.position_rates)
 
+    def free_relative(self, snap: _Snapshot) -> Iterator[tuple[int, TipShape, FloatArray, FloatArray]]:
+        """For each body with a tip (k, its shape): the free boundary nodes' positions (b, 2) relative to its
+        centre and their rates relative to its motion, per unit ρ (nothing without free boundary nodes)."""
+        if not len(self.free_boundary):
+            return
+        points, rates = self.free_points(snap)
+        centers = self.centers(snap.rho)
+        for k, body in enumerate(self.problem.bodies):
+            if body.shape is not None:  # not bonded
+                yield k, body.shape, points - centers[k], rates - self.velocities[k]
+
     # -- event functions, dimensionless, positive while the configuration is valid
     def event_values(self, snap: _Snapshot) -> tuple[FloatArray, list[EventLabel]]:
         """B: f_n; C: μf_n − |f_t| (per force scale); D: s·slip rate (per size/length); A: gap (per size).
@@ -232,14 +243,9 @@ class _Interval:
                 speed = np.linalg.norm(tip.point_derivative(snap.coordinates[k]))
                 values.append(self.state.slip_sign[row] * snap.coordinate_rates[k] * speed * self.length / self.size)
                 labels.append(("D", int(nodes[row]), int(bodies[row])))
-        if len(self.free_boundary):
-            points, _ = self.free_points(snap)
-            centers = self.centers(snap.rho)
-            for k, body in enumerate(self.problem.bodies):
-                if body.shape is None:  # bonded
-                    continue
-                values.extend((body.shape.gap(points - centers[k]) / self.size).tolist())
-                labels.extend(("A", int(q), k) for q in self.free_boundary)
+        for k, shape, relative, _ in self.free_relative(snap):
+            values.extend((shape.gap(relative) / self.size).tolist())
+            labels.extend(("A", int(q), k) for q in self.free_boundary)
         return np.array(values), labels
 
     def affine_roots(self, snap: _Snapshot, horizon: float) -> list[EventRoot]:
@@ -263,15 +269,10 @@ class _Interval:
                     g, dg = self.mu[t] * f_n - sign * f_t, self.mu[t] * df_n - sign * df_t
                     if dg < 0 and g > 0:
                         roots.append((-g / dg, "C", int(nodes[t]), int(bodies[t])))
-        if len(self.free_boundary):
-            points, rates = self.free_points(snap)
-            centers = self.centers(snap.rho)
-            for k, body in enumerate(self.problem.bodies):
-                if body.shape is None:  # bonded
-                    continue
-                entry = body.shape.entry_parameter(points - centers[k], rates - self.velocities[k])
-                for q in np.flatnonzero(entry <= horizon):
-                    roots.append((float(entry[q]), "A", int(self.free_boundary[q]), k))
+        for k, shape, relative, relative_rate in self.free_relative(snap):
+            entry = shape.entry_parameter(relative, relative_rate)
+            for q in np.flatnonzero(entry <= horizon):
+                roots.append((float(entry[q]), "A", int(self.free_boundary[q]), k))
         return [(snap.rho + s, kind, node, body) for s, kind, node, body in roots if s <= horizon]
 
 
@@ -516,15 +517,8 @@ def _immediate(interval: _Interval, snap: _Snapshot) -> list[EventLabel]:
     for k, row in enumerate(interval.slide):
         if interval.mu[row] > 0 and interval.state.slip_sign[row] * snap.coordinate_rates[k] < 0:
             hit.append(("D", int(interval.state.nodes[row]), int(interval.state.body[row])))
-    if len(interval.free_boundary):
-        points, rates = interval.free_points(snap)
-        centers = interval.centers(snap.rho)
-        for k, tip_body in enumerate(interval.problem.bodies):
-            if tip_body.shape is None:  # bonded
-                continue
-            relative = points - centers[k]
-            gap = tip_body.shape.gap(relative)
-            gap_rate = tip_body.shape.gap_rate(relative, rates - interval.velocities[k])
-            touching = np.flatnonzero((gap <= TOLERANCES.at_limit * interval.size) & (gap_rate < 0))
-            hit.extend(("A", int(interval.free_boundary[q]), k) for q in touching)
+    for k, shape, relative, relative_rate in interval.free_relative(snap):
+        gap, gap_rate = shape.gap(relative), shape.gap_rate(relative, relative_rate)
+        touching = np.flatnonzero((gap <= TOLERANCES.at_limit * interval.size) & (gap_rate < 0))
+        hit.extend(("A", int(interval.free_boundary[q]), k) for q in touching)
     return sorted(hit, key=lambda item: (EVENT_ORDER[item[0]], item[2], item[1]))
