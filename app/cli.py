@@ -17,17 +17,6 @@ if TYPE_CHECKING:
 log = logging.getLogger("softgrasp")
 
 
-def __getattr__(name: str) -> Any:
-    """`solve_result` (`app.solve`), imported on first use: the solver's imports (NumPy, SciPy, pydantic's
-    models) are `softgrasp solve`'s, not every command's. Tests and benchmarks replace it here."""
-    if name == "solve_result":
-        from app.solve import solve_result
-
-        globals()[name] = solve_result
-        return solve_result
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 def main(argv: list[str] | None = None) -> int:
     if argv is None:  # the program itself (the console script, python -m app.cli): the process exits on return
         code = main(sys.argv[1:])
@@ -141,10 +130,10 @@ def main(argv: list[str] | None = None) -> int:
 def run_solve(scenario_path: Path, output: Path | None) -> int:
     """Solve a scenario file; 0 on success, 2 with one line on stderr for an invalid scenario or a solver failure."""
     from app.scenario import ScenarioError, load_scenario
+    from app.solve import solve_result  # the solver's imports are `softgrasp solve`'s, not every command's
 
-    solve = sys.modules[__name__].solve_result  # through the module's `__getattr__`, or what replaced it
     try:
-        result = solve(load_scenario(scenario_path))
+        result = solve_result(load_scenario(scenario_path))
     except ScenarioError as error:
         problem = "cannot solve" if str(error).startswith("solver:") else "invalid scenario"
         print(f"softgrasp: {problem} {scenario_path}: {_one_line(error)}", file=sys.stderr)

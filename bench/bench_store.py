@@ -43,8 +43,8 @@ READS = 15
 INSTRUMENTED_CLI = """
 import json, sys, time
 started = time.perf_counter()
-import app.cli
-solve_result, solved = app.cli.solve_result, {}  # app.solve, which the CLI imports on first use
+import app.cli, app.solve  # app.solve: what the CLI imports when it solves
+solve_result, solved = app.solve.solve_result, {}
 import app.pickup, scipy.optimize, scipy.spatial, gmsh  # what the 3D solve imports on first use: imports, not the solve
 imported = time.perf_counter()
 
@@ -58,7 +58,7 @@ def timed(scenario):
     return solved["result"]
 
 
-app.cli.solve_result = timed
+app.solve.solve_result = timed
 code = app.cli.main()  # from sys.argv, as the console script calls it
 finished = time.perf_counter()
 result = solved["result"]

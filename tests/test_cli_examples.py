@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-import app.cli
+import app.solve
 from app.cli import main, summarize
 from app.results import RESULT_SCHEMA_VERSION, parse_result
 from app.scenario import parse_scenario
@@ -90,7 +90,7 @@ def test_every_example_prints_its_result_without_output(solved, name, capsys, mo
     not solved twice: what is tested here is the printing path of the CLI."""
     process, document = solved[name]
     if document["analysis"] == "pickup":
-        monkeypatch.setattr(app.cli, "solve_result", lambda scenario: load_result(process.output))
+        monkeypatch.setattr(app.solve, "solve_result", lambda scenario: load_result(process.output))
     assert main(["solve", str(ROOT / "examples" / name)]) == 0
     captured = capsys.readouterr()
     assert "Traceback" not in captured.err
@@ -127,7 +127,7 @@ def test_an_unwrapped_solver_error_exits_2_with_one_line(tmp_path, capsys, monke
     def stalls(scenario):
         raise NonConvergenceError("slip equations did not converge\nat parameter 0.1 (node 7)", node=7, event="slide")
 
-    monkeypatch.setattr(app.cli, "solve_result", stalls)
+    monkeypatch.setattr(app.solve, "solve_result", stalls)
     assert main(["solve", str(ROOT / "examples" / "fixed_contacts.json"), "-o", str(tmp_path / "r.json")]) == 2
     captured = capsys.readouterr()
     assert captured.out == "" and len(captured.err.splitlines()) == 1
