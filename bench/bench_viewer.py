@@ -43,20 +43,11 @@ from app.viewer.scene import GraspScene, ViewOptions  # noqa: E402
 from app.viewer.scene_data import FingerPose, FrameView, SceneModel  # noqa: E402
 from app.viewer.server import ViewerApp, ViewerConfig  # noqa: E402
 from app.viewer.solid import hemisphere_tip, model_from_pickup_result, solid_geometry  # noqa: E402
+from tests.browser import launch_chromium  # noqa: E402
 from tests.viewer.conftest import EXAMPLES, run_to_completion  # noqa: E402
 from tests.viewer.solves import CannedSolve  # noqa: E402
 from tests.viewer.synthetic import box_tetrahedra, frictional_document, sheet_mesh, write_pickup_result  # noqa: E402
 from tests.viewer.wire import WireClient  # noqa: E402
-
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 
 def solid_model(cells: int, n_frames: int) -> SceneModel:
@@ -194,7 +185,7 @@ def browser_load(url: str, surface_vertices: int) -> dict[str, float]:
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
-        chromium = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_FLAGS, timeout=30_000)
+        chromium = launch_chromium(playwright)
         try:
             page = chromium.new_page(viewport={"width": 1280, "height": 800})
             page.add_init_script(f"window.__softgraspVertices = {surface_vertices}; ({LOADED_JS})();")
@@ -267,7 +258,7 @@ def browser_first_scene(url: str, show, preview_vertices: int, result_vertices: 
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
-        chromium = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_FLAGS, timeout=30_000)
+        chromium = launch_chromium(playwright)
         try:
             page = chromium.new_page(viewport={"width": 1280, "height": 800})
             page.add_init_script(f"window.__softgraspVertices = {preview_vertices}; ({LOADED_JS})();")

@@ -15,18 +15,9 @@ from pathlib import Path
 import httpx
 from playwright.sync_api import expect, sync_playwright
 
+from tests.browser import launch_chromium
 from tests.server.console import fast_settings, live_server
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 NEW_PASSWORD = "browser-admin-password"
 SLOW_MS = 60_000  # a solve or an execution on shared cores (Playwright's expect waits 5 s by default)
 CONFIRM_SHOT = Path("/tmp/console-confirm.png")
@@ -58,12 +49,11 @@ def shoot_element(page, locator, path: Path, margin: int = 8) -> None:
 
 
 def test_console_login_run_approve_execute_and_stop(tmp_path):
-    assert CHROMIUM.exists(), "Debian chromium is required (.ci/install installs it)"
     shots = tmp_path / "screenshots"
     shots.mkdir()
     with live_server(fast_settings(tmp_path / "data", device_time_scale=4.0)) as (url, announcements), sync_playwright() as p:
         one_time = next(a for a in announcements if "one-time password" in a).split("one-time password: ")[1].split()[0]
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS, timeout=30_000)
+        browser = launch_chromium(p)
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 900})
             page.set_default_timeout(20_000)

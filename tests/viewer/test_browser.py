@@ -12,18 +12,9 @@ import pytest
 from playwright.sync_api import sync_playwright
 
 from app.viewer.commands import EditScenario
+from tests.browser import launch_chromium
 from tests.viewer.conftest import run_to_completion
 
-CHROMIUM = Path("/usr/bin/chromium")
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 SURFACE_MOUNTED = "() => window.__viserMutable?.nodeRefFromName?.['/object/surface'] !== undefined"
 SURFACE_POSITIONS = """() => { let out = null;
   window.__viserMutable.nodeRefFromName['/object/surface'].traverse(c => { if (c.geometry && !out) out = Array.from(c.geometry.attributes.position.array.slice(0, 30)); });
@@ -55,9 +46,8 @@ def close_software_webgl_toast(page):
 
 @pytest.fixture(scope="module")
 def chromium():
-    assert CHROMIUM.exists(), "Debian's chromium is required for the browser tests: run .ci/install (apt package 'chromium')"
     with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS, timeout=30_000)
+        browser = launch_chromium(playwright)
         yield browser
         browser.close()
 
