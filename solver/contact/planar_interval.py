@@ -295,6 +295,11 @@ def _slip_rates(interval: _Interval, snap: _Snapshot) -> FrameRates:
             assert tip is not None  # a sliding node's body is not bonded
             speed = np.linalg.norm(tip.point_derivative(snap.coordinates[k]))
             speeds[t] = interval.state.slip_sign[t] * snap.coordinate_rates[k] * speed
+    return _frame_rates(interval, speeds)
+
+
+def _frame_rates(interval: _Interval, speeds: FloatArray) -> FrameRates:
+    """The frame check's rates: `speeds` (m,) with the interval's fastest body speed and force scale."""
     reference = float(np.linalg.norm(interval.velocities, axis=1).max()) if len(interval.velocities) else 0.0
     return FrameRates(speeds, reference, interval.force_scale)
 
@@ -474,8 +479,7 @@ def _settle(
         if len(state.nodes) < 2:
             if previous is None:
                 return state, events, None
-            reference = float(np.linalg.norm(previous.velocities, axis=1).max()) if len(previous.velocities) else 0.0
-            return state, events, FrameRates(np.zeros(len(state.nodes)), reference, previous.force_scale)
+            return state, events, _frame_rates(previous, np.zeros(len(state.nodes)))
         interval = previous = _make_interval(problem, state, velocity_of(state), length)
         snap = interval.snapshot(state.parameter, interval.start_coordinates)
         hit = _immediate(interval, snap)
