@@ -34,7 +34,7 @@ class _Functions:
         self.slide = np.array([0])  # sampled, as an interval with sliders
         self.force_scale = 1.0
 
-    def snapshot(self, rho, base=None):
+    def snapshot(self, rho, base=None, guess=None):
         if rho > self.solvable:
             raise NonConvergenceError(f"no slip solution at {rho}")
         return SimpleNamespace(rho=rho, forces=np.array([[0.0, 0.0, 1.0]]), normals=np.array([[0.0, 0.0, 1.0]]))

@@ -52,7 +52,7 @@ def _slip_layout(p: int, frictional: IntArray, frictionless: IntArray) -> _SlipL
 def _solve_slip_system(layout: _SlipLayout, jacobian: FloatArray, rhs: FloatArray) -> FloatArray:
     """x with J x = rhs for J of the slip system's structure, by condensing each frictional slider's
     four own equations: its six unknowns are a particular solution plus its equations' two-dimensional
-    null space (an SVD of its 4×6 block), which leaves a system of two unknowns per slider (2p instead
+    null space (a QR factorisation of its 4×6 block's transpose), which leaves a system of two unknowns per slider (2p instead
     of 2p + 4f: 27 times fewer operations in the factorisation with every slider frictional). Falls
     back to the full system where a slider's block is rank-deficient."""
     # numpy's stubs type linalg.solve of float64 arrays as floating (it is float64).
@@ -60,12 +60,15 @@ def _solve_slip_system(layout: _SlipLayout, jacobian: FloatArray, rhs: FloatArra
     if q == 0:
         return np.linalg.solve(jacobian, rhs)  # type: ignore[return-value]
     rows, cols = layout.local_rows, layout.local_cols
-    U, S, Vt = np.linalg.svd(jacobian[rows[:, :, None], cols[:, None, :]])  # (q, 4, 4), (q, 4), (q, 6, 6)
-    if not S[:, -1].min() > TOLERANCES.null_rank * S[:, 0].max():
+    # Aᵀ = QR for each slider's 4×6 block A: Q's last two columns span A's null space, and
+    # x = Q₁R⁻ᵀr solves A x = r (three times cheaper than the SVD for the same two spaces).
+    Q, R = np.linalg.qr(np.transpose(jacobian[rows[:, :, None], cols[:, None, :]], (0, 2, 1)), mode="complete")  # (q, 6, 6), (q, 6, 4)
+    diagonal = np.abs(np.diagonal(R[:, :4, :], axis1=1, axis2=2))
+    if not diagonal.min() > TOLERANCES.null_rank * diagonal.max():
         return np.linalg.solve(jacobian, rhs)  # type: ignore[return-value]
     x = np.zeros(len(rhs))
-    x[cols] = np.einsum("qji,qj->qi", Vt[:, :4, :], np.einsum("qij,qi->qj", U, rhs[rows]) / S)
-    null = Vt[:, 4:, :]  # (q, 2, 6): each slider's null vectors
+    x[cols] = np.einsum("qcj,qj->qc", Q[:, :, :4], np.linalg.solve(np.transpose(R[:, :4, :], (0, 2, 1)), rhs[rows][:, :, None])[:, :, 0])
+    null = np.transpose(Q[:, :, 4:], (0, 2, 1))  # (q, 2, 6): each slider's null vectors
     coupled = jacobian[layout.global_rows]
     condensed = np.concatenate(
         [np.einsum("gqc,qac->gqa", coupled[:, cols], null).reshape(len(layout.global_rows), 2 * q), coupled[:, layout.free_cols]],

@@ -119,8 +119,10 @@ def _refine(
     leaves it); to `tolerance` in ρ. Slip rates (D) have no cheap derivative: Brent.
     """
 
+    near: list[_Snapshot] = []  # the last snapshot on the path, with its rates along the path
+
     def at(rho: float) -> _Snapshot:
-        return interval.snapshot(rho, left)
+        return interval.snapshot(rho, left, guess=near[-1] if near else None)
 
     if interval.label(index)[0] == "D":
         rho = _root(lambda r: interval.event_value(at(r), index)[0] + level, left.rho, right.rho, tolerance)
@@ -132,7 +134,8 @@ def _refine(
         rho = lo + (hi - lo) * g_lo / (g_lo - g_hi) if g_lo > g_hi else hi
     for _ in range(200):
         snap = at(rho)
-        value, rate = interval.event_value(interval.along_path(snap, left), index)
+        near[:] = [interval.along_path(snap, left)]
+        value, rate = interval.event_value(near[0], index)
         value += level
         if value > 0:
             lo, g_lo = rho, value
@@ -147,12 +150,13 @@ def _refine(
 
 def _last_solvable(interval: _Interval, left: _Snapshot, right: float, tolerance: float) -> _Snapshot:
     """Bisect (left.ρ, right) for the last ρ where the slip system of a step from `left` still
-    solves; its snapshot (stepped from `left`, as every snapshot an event is refined on)."""
+    solves; its snapshot (stepped from `left`, as every snapshot an event is refined on; Newton
+    starts from the last solvable one, which the bisection brings ever closer)."""
     good, lo, hi = left, left.rho, right
     while hi - lo > tolerance:
         middle = 0.5 * (lo + hi)
         try:
-            good = interval.snapshot(middle, left)
+            good = interval.snapshot(middle, left, guess=None if good is left else good)
             lo = middle
         except NonConvergenceError:
             hi = middle

@@ -151,15 +151,22 @@ class _Interval:
             directions[use] = -tangential[use] / size[use, None]
         return directions
 
-    def solve_sliding(self, rho: float, base: _Snapshot | None) -> tuple[FloatArray, FloatArray, FloatArray, SlipGeometry]:
+    def solve_sliding(
+        self, rho: float, base: _Snapshot | None, guess: _Snapshot | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray, SlipGeometry]:
         """Slip coordinates (m, 2), slips (m,) and slip directions (m, 3) at ρ by damped Newton on the
         step from `base` (None: the interval's start), and the geometry and forces there (positions,
-        normals, derivatives, normal derivatives, forces)."""
+        normals, derivatives, normal derivatives, forces). Newton starts from `guess` (a solution of
+        the same step at a nearby ρ, its slip coordinates moved on by its rates) if given, else
+        from `base` and its rates."""
         zeros = np.zeros((self.m, 2))
         if len(self.slide) == 0:
             geometry = self.geometry(rho, zeros)
             return zeros, np.zeros(self.m), np.zeros((self.m, 3)), geometry + (self.forces(geometry[0], self.load_factor(rho)),)
-        if base is None:
+        if guess is not None:
+            coordinates = guess.coordinates + guess.coordinate_rates * (rho - guess.rho)
+            slips, directions = guess.slips, guess.directions
+        elif base is None:
             coordinates, slips = zeros, np.zeros(self.m)
             directions = self._start_directions()
         else:
@@ -268,18 +275,23 @@ class _Interval:
             jacobian[pair[1], 2 * p + q + 3 * k + np.arange(3)] = np.cross(snap.normals[t], s)
         return jacobian, rates
 
+    def _cone_sizes(self, snap: _Snapshot) -> FloatArray:
+        """(f,) μ f_n of the frictional sliders, per force scale."""
+        rows = self.frictional
+        sizes: FloatArray = self.mu[rows] * np.einsum("ij,ij->i", snap.forces[rows], snap.normals[rows]) / self.force_scale
+        return sizes
+
     def _apex_rows(self, snap: _Snapshot) -> BoolArray:
         """(f,) which frictional sliders are at the cone's apex, μ f_n ≤ TOLERANCES.apex of the force
         scale (as a node that has just joined with no force): their slip direction is not
         determined by their force."""
-        rows = self.frictional
-        f_n = np.einsum("ij,ij->i", snap.forces[rows], snap.normals[rows])
-        at_apex: BoolArray = self.mu[rows] * f_n <= TOLERANCES.apex * self.force_scale
+        at_apex: BoolArray = self._cone_sizes(snap) <= TOLERANCES.apex
         return at_apex
 
-    def snapshot(self, rho: float, base: _Snapshot | None = None) -> _Snapshot:
-        """The configuration at ρ, its sliders stepped from `base` (a snapshot at ρ_b ≤ ρ; None: the interval's start)."""
-        coordinates, slips, directions, (positions, normals, derivatives, normal_derivatives, forces) = self.solve_sliding(rho, base)
+    def snapshot(self, rho: float, base: _Snapshot | None = None, guess: _Snapshot | None = None) -> _Snapshot:
+        """The configuration at ρ, its sliders stepped from `base` (a snapshot at ρ_b ≤ ρ; None: the
+        interval's start), Newton started from `guess` if given (`solve_sliding`)."""
+        coordinates, slips, directions, (positions, normals, derivatives, normal_derivatives, forces) = self.solve_sliding(rho, base, guess)
         load_factor = self.load_factor(rho)
         modes = self.blocks.E.T @ (positions - self.rest).ravel() + load_factor * self.load_modes
         snap = _Snapshot(
@@ -301,13 +313,16 @@ class _Interval:
         if len(self.slide):
             jacobian, rates = self.rate_system(snap)
             coordinate_rates, slip_rates, _ = self._split(_solve_slip_system(self.layout, jacobian, -rates))
-            apex = self.frictional[self._apex_rows(snap)]
-            if len(apex):
+            cone = self._cone_sizes(snap)
+            apex = self.frictional[cone <= TOLERANCES.apex]
+            if np.any(np.abs(cone) <= TOLERANCES.apex):
                 # The direction a slider leaves the apex in is fixed by its slip, not by its
                 # (vanishing) force: the rates are those of a short step (a forward difference of
                 # the implicit solution) from the rates with the direction held, unless that step
                 # does not solve or ends on the branch where an apex slider's friction would drive
-                # its slip (γ < 0): then the rates with the direction held.
+                # its slip (γ < 0): then the rates with the direction held. Only a slider at the
+                # apex needs the step; one in tension is past its release (a snapshot beyond an
+                # event B, which only brackets it) and keeps the rates with its direction held.
                 h = TOLERANCES.apex_step * self.length
                 try:
                     stepped = self.solve_sliding(rho + h, replace(snap, coordinate_rates=coordinate_rates, slip_rates=slip_rates))

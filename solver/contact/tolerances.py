@@ -71,8 +71,8 @@ class EngineTolerances:
         joining node's (one multi-right-hand-side solve instead of one per later event).
     rigid_rank: a contact set fixes the rigid motions when the smallest singular value of its
         rigid-mode rows is above this fraction of the largest (Theorem 5.3.1).
-    null_rank: a slider's local slip equations have full rank when their smallest singular value
-        is above this fraction of the largest (the condensed slip solve).
+    null_rank: a slider's local slip equations have full rank when the smallest diagonal entry of
+        their QR factor is above this fraction of the largest (the condensed slip solve).
     """
 
     located: float = 1e-12
