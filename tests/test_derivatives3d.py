@@ -51,7 +51,8 @@ def test_the_slip_jacobian_is_the_derivative_of_the_slip_equations(sliding_inter
         def residual(vector, at=rho):
             return slip_system(interval, at, *interval._split(vector), base)[1]
 
-        _, _, jacobian, rate = slip_system(interval, rho, *interval._split(x), base)
+        _, _, blocks, rate = slip_system(interval, rho, *interval._split(x), base)
+        jacobian = blocks.dense()
         h = 1e-7
         numeric = np.column_stack([(residual(x + h * e) - residual(x - h * e)) / (2 * h) for e in np.eye(len(x))])
         assert np.abs(numeric - jacobian).max() <= 1e-6 * max(1.0, np.abs(jacobian).max())
@@ -66,13 +67,13 @@ def test_the_condensed_newton_solve_is_the_full_solve(sliding_intervals):
     for interval, snap in sliding_intervals[:4]:
         base = snap.positions - interval.centers(snap.rho)[interval.state.body]
         x = interval._unknowns(snap.coordinates, np.full(interval.m, 1e-4), snap.directions)
-        _, residual, jacobian, _ = slip_system(interval, snap.rho + 1e-4, *interval._split(x), base)
-        layout = interval.layout
+        _, residual, blocks, _ = slip_system(interval, snap.rho + 1e-4, *interval._split(x), base)
+        jacobian, layout = blocks.dense(), interval.layout
         for rows, cols in zip(layout.local_rows, layout.local_cols):
             outside = np.delete(jacobian[rows], cols, axis=1)
             assert not np.any(outside)
         dense = np.linalg.solve(jacobian, -residual)
-        condensed = _solve_slip_system(layout, jacobian, -residual)
+        condensed = _solve_slip_system(layout, blocks, -residual)
         assert np.abs(condensed - dense).max() <= 1e-8 * np.abs(dense).max()
         assert np.abs(jacobian @ condensed + residual).max() <= 1e-10 * np.abs(residual).max()
 

@@ -13,7 +13,7 @@ from solver.arrays import BoolArray, FloatArray, IntArray
 from solver.contact.configuration import _Configuration, _configuration
 from solver.contact.engine import EventLabel, EventRoot, EventType, NonConvergenceError
 from solver.contact.fields import DeferredField
-from solver.contact.slip import SlipGeometry, _cone_exit, _slip_layout, _solve_slip_system, slip_system
+from solver.contact.slip import SlipGeometry, SlipJacobian, _cone_exit, _slip_layout, _solve_slip_system, slip_system
 from solver.contact.solid_state import SolidProblem, SolidState
 from solver.contact.tolerances import TOLERANCES
 from solver.tips3d import ContactShape
@@ -76,7 +76,8 @@ class _Interval:
         self.stick = np.flatnonzero(state.slip_dofs == 0)
         # Positions of the frictional sliders within `slide` (their rows of the slip system).
         self.frictional_rows = np.flatnonzero(state.slip_dofs[self.slide] == 1)
-        self.layout = _slip_layout(len(self.slide), self.frictional_rows, np.flatnonzero(state.slip_dofs[self.slide] == 2))
+        self.frictionless_rows = np.flatnonzero(state.slip_dofs[self.slide] == 2)
+        self.layout = _slip_layout(len(self.slide), self.frictional_rows, self.frictionless_rows)
         self.groups: list[tuple[int, ContactShape, IntArray]] = []  # (body index, shape, sliding rows of that body)
         for k, body in enumerate(bodies):
             rows = self.slide[state.body[self.slide] == k]
@@ -93,7 +94,12 @@ class _Interval:
         self.slide_stiffness = np.ascontiguousarray(
             C.reshape(m, 3, m, 3)[self.slide][:, :, self.slide, :].transpose(2, 0, 1, 3).reshape(p, 3 * p, 3)
         )
-        self.base_force_rates = (C @ self.node_velocity.ravel() + self.load_rate * self.load_forces).reshape(-1, 3)
+        stick_force_rates = C @ self.node_velocity.ravel()
+        self.base_force_rates = (stick_force_rates + self.load_rate * self.load_forces).reshape(-1, 3)
+        # The forces with every node where it would be sticking are affine in ρ; only the sliders'
+        # offsets from there multiply C (its slider columns), at each evaluation of the slip system.
+        self._stick_forces = C @ (state.centers[state.body] + state.relative - self.rest).ravel(), stick_force_rates
+        self._slide_columns = np.ascontiguousarray(C[:, (3 * self.slide[:, None] + np.arange(3)).ravel()])
         self.force_scale = 1.0
         self.length = 1.0
         self._label_kinds: npt.NDArray[np.str_] | None = None
@@ -123,9 +129,15 @@ class _Interval:
             normal_derivatives[rows] = normal_derivative
         return centers[self.state.body] + relative, normals, derivatives, normal_derivatives
 
-    def forces(self, positions: FloatArray, load_factor: float) -> FloatArray:
-        forces: FloatArray = (self.blocks.C @ (positions - self.rest).ravel() + load_factor * self.load_forces).reshape(-1, 3)
-        return forces
+    def forces(self, positions: FloatArray, rho: float) -> FloatArray:
+        """(m, 3) contact forces, N, with the contact nodes at `positions` (m, 3) at ρ (5.6): C(q − q̄) + λ f_L."""
+        start, rate = self._stick_forces
+        forces = start + (rho - self.state.parameter) * rate + self.load_factor(rho) * self.load_forces
+        if len(self.slide):
+            offsets = positions[self.slide] - self.centers(rho)[self.state.body[self.slide]] - self.state.relative[self.slide]
+            forces = forces + self._slide_columns @ offsets.ravel()
+        shaped: FloatArray = forces.reshape(-1, 3)
+        return shaped
 
     # -- sliding nodes
     def _unknowns(self, coordinates: FloatArray, slips: FloatArray, directions: FloatArray) -> FloatArray:
@@ -162,7 +174,7 @@ class _Interval:
         zeros = np.zeros((self.m, 2))
         if len(self.slide) == 0:
             geometry = self.geometry(rho, zeros)
-            return zeros, np.zeros(self.m), np.zeros((self.m, 3)), geometry + (self.forces(geometry[0], self.load_factor(rho)),)
+            return zeros, np.zeros(self.m), np.zeros((self.m, 3)), geometry + (self.forces(geometry[0], rho),)
         if guess is not None:
             coordinates = guess.coordinates + guess.coordinate_rates * (rho - guess.rho)
             slips, directions = guess.slips, guess.directions
@@ -175,7 +187,7 @@ class _Interval:
             directions = base.directions
         start = self._step_start(base)
 
-        def evaluate(x: FloatArray) -> tuple[SlipGeometry, FloatArray, FloatArray]:
+        def evaluate(x: FloatArray) -> tuple[SlipGeometry, FloatArray, SlipJacobian]:
             values, residual, jacobian, _ = slip_system(self, rho, *self._split(x), start)
             return values, residual, jacobian
 
@@ -254,7 +266,7 @@ class _Interval:
             directions[use] = velocities[use] / speed[use, None]
         return directions
 
-    def rate_system(self, snap: _Snapshot) -> tuple[FloatArray, FloatArray]:
+    def rate_system(self, snap: _Snapshot) -> tuple[SlipJacobian, FloatArray]:
         """∂R/∂x and ∂R/∂ρ of `slip_system` for a step starting at the snapshot (Δq = 0, γ = 0): the
         rate problem there, ẋ = −J⁻¹ ∂R/∂ρ while every slider goes on sliding.
 
@@ -264,16 +276,20 @@ class _Interval:
         slip of fixed direction.
         """
         _, _, jacobian, rates = slip_system(self, snap.rho, snap.coordinates, np.zeros(self.m), snap.directions, self._step_start(snap))
-        p, q = len(self.slide), len(self.frictional)
-        for k in np.flatnonzero(self._apex_rows(snap)):
+        apex = np.flatnonzero(self._apex_rows(snap))
+        if not len(apex):
+            return jacobian, rates
+        p = len(self.slide)
+        coupled, own = jacobian.coupled.copy(), jacobian.own.copy()
+        for k in apex:
             t = self.frictional[k]
             s, basis = snap.directions[t], self.state.slip_basis[t]
-            pair = 2 * p + 2 * k + np.arange(2)
-            magnitude = (basis @ s) @ jacobian[pair], (basis @ s) @ rates[pair]
-            jacobian[pair[0]], rates[pair[0]] = magnitude
-            jacobian[pair[1]], rates[pair[1]] = 0.0, 0.0
-            jacobian[pair[1], 2 * p + q + 3 * k + np.arange(3)] = np.cross(snap.normals[t], s)
-        return jacobian, rates
+            pair, rows = 2 * p + 2 * k + np.arange(2), 2 * k + np.arange(2)  # its friction rows in R and in `coupled`
+            weights = basis @ s
+            coupled[rows[0]], own[k, 0], rates[pair[0]] = weights @ coupled[rows], weights @ own[k], weights @ rates[pair]
+            coupled[rows[1]], own[k, 1], rates[pair[1]] = 0.0, 0.0, 0.0
+            own[k, 1, 1:] = np.cross(snap.normals[t], s)
+        return replace(jacobian, coupled=coupled, own=own), rates
 
     def _cone_sizes(self, snap: _Snapshot) -> FloatArray:
         """(f,) μ f_n of the frictional sliders, per force scale."""
