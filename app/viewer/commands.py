@@ -23,6 +23,14 @@ class SelectFrame:
 
 
 @dataclass(frozen=True)
+class ShowEvent:
+    """Show the frame of event `index` (its # in the events table); refused on `client`'s tab if there is none."""
+
+    index: int
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
 class StepEvent:
     """Jump to the next (+1) or previous (-1) event or phase boundary."""
 
@@ -135,6 +143,7 @@ class Stop:
 
 Command = (
     SelectFrame
+    | ShowEvent
     | StepEvent
     | TogglePlay
     | SetView

@@ -23,39 +23,74 @@ from app.viewer.commands import (
     SaveScenario,
     SelectFrame,
     SetView,
+    ShowEvent,
     StepEvent,
     TogglePlay,
 )
 from app.viewer.planar import FINGER_ORDER
-from app.viewer.scene import FINGER_RGB, SLIDE_RGB, STICK_RGB, ViewOptions
-from app.viewer.scene_data import SceneModel
+from app.viewer.scene import ARROW_RGB, FINGER_RGB, SLIDE_RGB, STICK_RGB, TRAJECTORY_RGB, ViewOptions
+from app.viewer.scene_data import EVENT_NAMES, SceneModel, body_label
 
 EVENT_ROWS_SHOWN = 200
 TYPING_SETTLE_S = 0.6  # a typed value from a tab is applied once its field has been still this long
 SQUEEZE_KINDS = ("none", "stable", "pure", "given")
 ADVERSARY_KINDS = ("none", "stable", "pure", "arbitrary")
+LENGTH_STEP_M = 1e-5  # a length field shows (and steps by) 10 µm, so that a value such as 0.00068 m shows as entered
 
 
 def css(rgb: tuple[int, int, int]) -> str:
     return f"rgb({rgb[0]},{rgb[1]},{rgb[2]})"
 
 
+def swatch(rgb: tuple[int, int, int], text: str, shape: str = "50%", width: str = "0.8em", height: str = "0.8em") -> str:
+    """A coloured glyph (circle, square, bar) followed by its meaning."""
+    return (
+        f'<span style="display:inline-block;width:{width};height:{height};border-radius:{shape};'
+        f'background:{css(rgb)};margin:0 0.3em 0 0.8em;vertical-align:middle"></span>{text}'
+    )
+
+
 def legend_html(bodies: tuple[str, ...] = FINGER_ORDER) -> str:
-    """The scene legend for the drawn `bodies` (fingertips, and "table" when there is one)."""
-
-    def swatch(rgb: tuple[int, int, int], text: str, shape: str = "50%") -> str:
-        return (
-            f'<span style="display:inline-block;width:0.8em;height:0.8em;border-radius:{shape};'
-            f'background:{css(rgb)};margin:0 0.3em 0 0.8em"></span>{text}'
-        )
-
+    """The scene legend for the drawn `bodies` (fingertips, and "table" when there is one): every glyph the
+    scene draws, with what it means."""
+    fingers = tuple(name for name in bodies if name != "table")
     rows = [
         swatch(STICK_RGB, "sticking contact") + swatch(SLIDE_RGB, "sliding contact", "0"),
-        "".join(swatch(FINGER_RGB[name], "table" if name == "table" else f"tip {name}", "20%") for name in bodies),
-        "Arrows: the force on the object at each contact node, ending at the node (colour of the body); lines: "
-        "tip-centre trajectories (before a run: the planned squeeze).",
+        "".join(swatch(FINGER_RGB[name], "table" if name == "table" else f"tip {body_label(name)}", "20%") for name in bodies),
+        "".join(swatch(FINGER_RGB[name], f"first contact of {body_label(name)} (scenario)", "50%", "0.55em", "0.55em") for name in fingers),
+        "".join(swatch(ARROW_RGB[name], f"force on the object from {body_label(name)}", "0", "1.6em", "0.25em") for name in bodies),
+        "".join(swatch(TRAJECTORY_RGB[name], f"tip-centre path of {body_label(name)}", "0", "1.6em", "0.12em") for name in fingers),
+        "Arrows end at the contact node; before a run the paths are the planned squeeze.",
     ]
     return '<div style="font-size:0.8em;line-height:1.8em;padding:0 0.5em">' + "<br>".join(rows) + "</div>"
+
+
+def arrow_scale_text(metres_per_newton: float) -> str:
+    """What an arrow's length means, in newtons per centimetre of arrow (empty when there is no force)."""
+    if metres_per_newton <= 0:
+        return "*no contact force to draw*"
+    return f"Arrow scale: 1 cm of arrow = **{0.01 / metres_per_newton:.3g} N** on the object"
+
+
+EVENT_FILTER_ALL = "all"
+
+
+def event_kind_options() -> tuple[str, ...]:
+    return (EVENT_FILTER_ALL, *(f"{kind} {name}" for kind, name in EVENT_NAMES.items()))
+
+
+def event_key_markdown() -> str:
+    """The events' letters spelled out (the thesis' A–D), and the adversary's name."""
+    key = " · ".join(f"**{kind}** {name}" for kind, name in EVENT_NAMES.items())
+    return f"Key: {key}. The adversary finger is named *adversary A*."
+
+
+def frame_parameter_text(phase: str, parameter: float) -> str:
+    """A frame's parameter in its own unit: the rest phase's is a load factor (gravity applied from 0 to
+    1), every other phase's is a finger travel in mm."""
+    if phase == "rest":
+        return f"load factor {parameter:.4g}"
+    return f"parameter {parameter * 1e3:.4g} mm"
 
 
 class Panels:
@@ -90,6 +125,7 @@ class Panels:
             )
             self.outline = gui.add_checkbox("Undeformed outline", initial_value=False)
             self.legend = gui.add_html(legend_html())
+            self.arrow_scale = gui.add_markdown("")
         with tabs.add_tab("Edit", viser.Icon.PENCIL):
             self.source = gui.add_dropdown("Scenario", options=("(none)",))
             self.load = gui.add_button("Load scenario", icon=viser.Icon.FOLDER_OPEN)
@@ -107,58 +143,61 @@ class Panels:
                     self.finger_folders[name] = folder
                     self.finger_inputs[name] = {
                         "node": gui.add_number("node", initial_value=-1, step=1),
-                        "tip_radius": gui.add_number("tip radius (m)", initial_value=0.02, step=0.001),
+                        "tip_radius": gui.add_number("tip radius (m)", initial_value=0.02, step=LENGTH_STEP_M),
                         "mu": gui.add_number("μ", initial_value=0.4, step=0.05),
                     }
             with gui.add_folder("Material", expand_by_default=False):
                 self.material = {
                     "E": gui.add_number("E (Pa)", initial_value=1.0e5, step=1000.0),
                     "nu": gui.add_number("ν", initial_value=0.3, step=0.01),
-                    "thickness": gui.add_number("thickness (m)", initial_value=0.01, step=0.001),
+                    "thickness": gui.add_number("thickness (m)", initial_value=0.01, step=LENGTH_STEP_M),
                     "mass": gui.add_number("mass (kg)", initial_value=0.1, step=0.01, visible=False),
                 }
             with gui.add_folder("Squeeze", expand_by_default=False) as self.squeeze_folder:
                 self.squeeze_kind = gui.add_dropdown("kind", options=SQUEEZE_KINDS, initial_value="none")
-                self.squeeze_depth = gui.add_number("depth (m)", initial_value=0.002, step=0.0005)
-                self.squeeze_f1 = gui.add_vector2("F1 translation (m)", initial_value=(0.0, 0.0), step=0.0001)
-                self.squeeze_f2 = gui.add_vector2("F2 translation (m)", initial_value=(0.0, 0.0), step=0.0001)
+                self.squeeze_depth = gui.add_number("depth (m)", initial_value=0.002, step=LENGTH_STEP_M)
+                self.squeeze_f1 = gui.add_vector2("F1 translation (m)", initial_value=(0.0, 0.0), step=LENGTH_STEP_M)
+                self.squeeze_f2 = gui.add_vector2("F2 translation (m)", initial_value=(0.0, 0.0), step=LENGTH_STEP_M)
             with gui.add_folder("Adversary", expand_by_default=False) as self.adversary_folder:
                 self.adversary_kind = gui.add_dropdown("resist with", options=ADVERSARY_KINDS, initial_value="none")
-                self.adversary_translation = gui.add_vector2("A translation (m)", initial_value=(0.001, 0.0), step=0.0001)
+                self.adversary_translation = gui.add_vector2("A translation (m)", initial_value=(0.001, 0.0), step=LENGTH_STEP_M)
                 self.adversary_f2 = gui.add_vector2("F2 direction", initial_value=(0.0, -1.0), step=0.1)
             with gui.add_folder("Pickup (3D)", expand_by_default=False, visible=False) as self.pickup_folder:
                 self.pickup_tips = {
-                    "tip_radius": gui.add_number("tip radius, both (m)", initial_value=0.02, step=0.001),
+                    "tip_radius": gui.add_number("tip radius, both (m)", initial_value=0.02, step=LENGTH_STEP_M),
                     "mu": gui.add_number("μ_F fingertips", initial_value=0.8, step=0.05),
                 }
                 self.pickup_plan = {
                     "d1": gui.add_vector3("d̂1 F1 squeeze direction", initial_value=(0.0, 1.0, 0.0), step=0.001),
                     "d2": gui.add_vector3("d̂2 F2 squeeze direction", initial_value=(0.0, -1.0, 0.0), step=0.001),
                     "s": gui.add_number("s (F2 speed / F1)", initial_value=1.0, step=0.05, hint="the squeeze is ρ(d̂1, s·d̂2)"),
-                    "max_depth": gui.add_number("max depth ρ (m)", initial_value=0.02, step=0.001),
+                    "max_depth": gui.add_number("max depth ρ (m)", initial_value=0.02, step=LENGTH_STEP_M),
                     "eta": gui.add_number("η lift test", initial_value=0.2, step=0.05, hint="lift when |P|/|C| < η"),
-                    "lift_height": gui.add_number("lift height (m)", initial_value=0.02, step=0.001),
+                    "lift_height": gui.add_number("lift height (m)", initial_value=0.02, step=LENGTH_STEP_M),
                     "table_mu": gui.add_number("μ_P table", initial_value=0.8, step=0.05),
                 }
         with tabs.add_tab("Plots", viser.Icon.CHART_LINE):
             self.no_plots = gui.add_markdown("Plots appear after a frictional or pickup run.")
-            self.force_plot = self._plot(gui, "Force along translation (N)")
-            self.work_plot = self._plot(gui, "Accumulated work (mJ)")
+            self.force_plot = self._plot(gui, "Force along the finger's translation", "force (N)")
+            self.work_plot = self._plot(gui, "Work done on the object", "work (mJ)")
         with tabs.add_tab("Events", viser.Icon.LIST):
+            gui.add_markdown(event_key_markdown())
+            self.event_kind = gui.add_dropdown("Type", options=event_kind_options(), initial_value=EVENT_FILTER_ALL)
+            self.event_body = gui.add_dropdown("Body", options=(EVENT_FILTER_ALL,), initial_value=EVENT_FILTER_ALL)
+            self.event_number = gui.add_number("Event #", initial_value=0, min=0, step=1)
+            self.go_to_event = gui.add_button("Show its frame", hint="the frame where event # happens (the # column)")
             self.events = gui.add_markdown("No events.")
         self._bind()
 
     @staticmethod
-    def _plot(gui: viser.GuiApi, title: str) -> viser.GuiUplotHandle:
-        series = ({"label": "parameter (mm)"},) + tuple(
-            {"label": name, "stroke": css(FINGER_RGB[name]), "width": 2} for name in FINGER_ORDER
-        )
+    def _plot(gui: viser.GuiApi, title: str, y_label: str) -> viser.GuiUplotHandle:
         zeros = np.zeros(2)
         return gui.add_uplot(
-            data=(np.array([0.0, 1.0]), zeros, zeros, zeros),
-            series=series,
+            data=(np.array([0.0, 1.0]), zeros),
+            series=plot_series(("F1",)),
             title=title,
-            scales={"x": {"time": False, "auto": True}},
+            scales={"x": {"time": False, "auto": True}, "y": {"auto": True}},
+            axes=({"label": PLOT_X_LABEL}, {"label": y_label}),
             legend={"show": True},
             aspect=1.3,
             visible=False,
@@ -185,6 +224,9 @@ class Panels:
         on(self.frame, lambda client: SelectFrame(int(self.frame.value)))
         on(self.previous_event, lambda client: StepEvent(-1), click=True)
         on(self.next_event, lambda client: StepEvent(+1), click=True)
+        on(self.go_to_event, lambda client: ShowEvent(int(self.event_number.value), client), click=True)
+        for handle in (self.event_kind, self.event_body):
+            on(handle, lambda client: SetView())
         on(self.play, lambda client: TogglePlay(), click=True)
         for handle in (self.speed, self.force_scale, self.deformation_scale, self.outline, self.gizmos):
             on(handle, lambda client: SetView())
@@ -318,7 +360,14 @@ class Panels:
         self.frame.value = 0
         marks = sorted({e.frame for e in model.events})
         self.frame.marks = tuple(marks[:60]) if marks else None
-        self.legend.content = legend_html(tuple(model.tips) + (("table",) if model.table_height_m is not None else ()))
+        bodies = tuple(model.tips) + (("table",) if model.table_height_m is not None else ())
+        self.legend.content = legend_html(bodies)
+        present = tuple(
+            sorted({e.finger for e in model.events}, key=lambda name: (name not in bodies, bodies.index(name) if name in bodies else 0))
+        )
+        self.event_body.options = (EVENT_FILTER_ALL, *(body_label(name) for name in present))
+        self.event_body.value = EVENT_FILTER_ALL
+        self.event_number.max = max(len(model.events) - 1, 0)
         plots = model.plots
         self.no_plots.visible = plots is None
         for handle, curves, unit in (
@@ -326,17 +375,32 @@ class Panels:
             (self.work_plot, plots.work_j if plots else None, 1e3),
         ):
             handle.visible = plots is not None
-            if plots is not None and len(plots.x) >= 2:
-                handle.data = (plots.x * 1e3, *(unit * curves.get(name, np.zeros(len(plots.x))) for name in FINGER_ORDER))
+            if plots is not None and curves is not None and len(plots.x) >= 2:
+                names = tuple(name for name in FINGER_ORDER if name in curves)
+                values = [unit * curves[name] for name in names]
+                handle.series = plot_series(names)
+                handle.scales = {"x": {"time": False, "auto": True}, "y": {"auto": False, "range": padded_range(values)}}
+                handle.data = (plots.x * 1e3, *values)
 
     def show_frame(self, model: SceneModel, index: int, status: str) -> None:
         step = model.steps[index]
         self.frame.value = index
         self.frame_label.content = (
-            f"**{step.label}**  \n{step.phase}, parameter {step.parameter * 1e3:.4g} mm, frame {index + 1} of {len(model.steps)}"
+            f"**{step.label}**  \n{step.phase}, {frame_parameter_text(step.phase, step.parameter)}, frame {index + 1} of {len(model.steps)}"
         )
         self.status.content = status
-        self.events.content = event_table(model, index)
+        self.arrow_scale.content = arrow_scale_text(model.force_scale_m_per_n * float(self.force_scale.value))
+        self.events.content = event_table(model, index, self.event_kind_filter(), self.event_body_filter())
+
+    def event_kind_filter(self) -> str | None:
+        """The event letter the table is filtered by (None: every type)."""
+        value = str(self.event_kind.value)
+        return None if value == EVENT_FILTER_ALL else value.split(" ", 1)[0]
+
+    def event_body_filter(self) -> str | None:
+        """The body the table is filtered by, as the results name it (None: every body)."""
+        value = str(self.event_body.value)
+        return None if value == EVENT_FILTER_ALL else "A" if value == body_label("A") else value
 
     def view_options(self) -> ViewOptions:
         return ViewOptions(
@@ -362,16 +426,41 @@ def widget_value(value: Any) -> Any:
     return float(value)
 
 
-def event_table(model: SceneModel, index: int) -> str:
-    """Markdown table of the model's events; rows of the shown frame marked ▶."""
+PLOT_X_LABEL = "finger travel (mm)"
+
+
+def plot_series(names: tuple[str, ...]) -> tuple[dict, ...]:
+    """uPlot series: the x axis, then one curve per finger in `names` (its colour)."""
+    return ({"label": PLOT_X_LABEL},) + tuple({"label": body_label(name), "stroke": css(FINGER_RGB[name]), "width": 2} for name in names)
+
+
+def padded_range(curves: list[np.ndarray]) -> tuple[float, float]:
+    """A y range holding every curve with 8 % headroom above and below (uPlot's own range can cut a
+    curve's top at the frame), never empty."""
+    values = np.concatenate([np.asarray(c, dtype=float).ravel() for c in curves]) if curves else np.zeros(1)
+    values = values[np.isfinite(values)]
+    low, high = (float(values.min()), float(values.max())) if len(values) else (0.0, 1.0)
+    span = high - low if high > low else max(abs(high), 1.0)
+    return (low - 0.08 * span, high + 0.08 * span)
+
+
+def event_table(model: SceneModel, index: int, kind: str | None = None, body: str | None = None) -> str:
+    """Markdown table of the model's events, filtered by type letter `kind` and `body` (None: all); rows of
+    the shown frame marked ▶, numbered as in the whole list (the number "Show its frame" takes)."""
     if not model.events:
         return "No events."
-    rows = ["| | # | frame | type | finger | node | p (mm) | phase |", "|---|---|---|---|---|---|---|---|"]
-    for k, event in enumerate(model.events[:EVENT_ROWS_SHOWN]):
+    chosen = [(k, e) for k, e in enumerate(model.events) if (kind is None or e.kind == kind) and (body is None or e.finger == body)]
+    if not chosen:
+        return f"No events of this type and body (of {len(model.events)})."
+    rows = ["| | # | frame | event | body | node | at | phase |", "|---|---|---|---|---|---|---|---|"]
+    for k, event in chosen[:EVENT_ROWS_SHOWN]:
         mark = "▶" if event.frame == index else ""
+        name = f"{EVENT_NAMES.get(event.kind, event.kind)} ({event.kind})"
         rows.append(
-            f"| {mark} | {k} | {event.frame} | {event.kind} | {event.finger} | {event.node} | {event.parameter * 1e3:.4g} | {event.phase} |"
+            f"| {mark} | {k} | {event.frame} | {name} | {body_label(event.finger)} | {event.node} | "
+            f"{frame_parameter_text(event.phase, event.parameter)} | {event.phase} |"
         )
-    if len(model.events) > EVENT_ROWS_SHOWN:
-        rows.append(f"\n… and {len(model.events) - EVENT_ROWS_SHOWN} more")
+    rows.append(f"\n{len(chosen)} of {len(model.events)} events")
+    if len(chosen) > EVENT_ROWS_SHOWN:
+        rows[-1] += f"; the first {EVENT_ROWS_SHOWN} shown: filter by type or body"
     return "\n".join(rows)

@@ -23,6 +23,8 @@ STICK_RGB = (0, 160, 70)
 SLIDE_RGB = (225, 30, 60)
 FINGER_RGB = {"F1": (70, 120, 230), "F2": (150, 80, 210), "A": (240, 160, 30), "table": (120, 120, 120)}
 ARROW_RGB = {"F1": (30, 60, 160), "F2": (90, 40, 140), "A": (170, 100, 0), "table": (60, 60, 60)}
+TRAJECTORY_RGB = {"F1": (140, 180, 255), "F2": (205, 160, 245), "A": (255, 205, 120), "table": (190, 190, 190)}
+"""Tip paths in light shades and force arrows in dark ones of the body's colour, so the two never look alike."""
 TABLE_RGB = (235, 235, 235)
 TIP_OPACITY = 0.55  # tips and the table: translucent meshes (one shader), so markers and arrows behind them show
 
@@ -139,8 +141,8 @@ class GraspScene:
                     self.trajectories[name] = scene.add_line_segments(
                         f"/trajectories/{name}",
                         self._trajectory_segments(name, path, options.deformation_scale),
-                        colors=ARROW_RGB.get(name, (0, 0, 0)),
-                        thickness=3.0,
+                        colors=TRAJECTORY_RGB.get(name, (0, 0, 0)),
+                        thickness=2.0,
                         thickness_units="screen",
                     )
             if model.table_height_m is not None:

@@ -108,7 +108,7 @@ class FrameView:
     """One frame of the timeline, whole.
 
     Attributes:
-        label: slider label, e.g. "12 · C · F2 node 431".
+        label: slider label, e.g. "12 · stick → slip (C) · F2 node 431".
         phase: "squeeze", "resistance", "preview", ...
         parameter: the phase's parameter (m of finger travel) at this frame.
         displacements_m: (n_nodes, 2 or 3) node displacements.
@@ -151,6 +151,23 @@ class FrameView:
         )
 
 
+EVENT_NAMES = {"A": "new contact", "B": "release", "C": "stick → slip", "D": "slip → stick"}
+"""The thesis' event letters (§4.3, §5.4.2), spelled out: A a free node touches a body, B a contact lets go,
+C a sticking contact starts to slide, D a sliding contact sticks."""
+SUCCESS_STATUSES = frozenset({"completed", "resisted", "lifted"})
+"""Statuses of a run that did what was asked; every other status is a failure or a refusal, shown as a warning."""
+
+
+def body_label(body: str) -> str:
+    """How a body is named on screen: the adversary finger as "adversary A", so it is never read as event A."""
+    return "adversary A" if body == "A" else body
+
+
+def event_caption(kind: str, body: str, node: int) -> str:
+    """ "stick → slip (C) · F2 node 431": the event spelled out, its letter as the key, the body and the node."""
+    return f"{EVENT_NAMES.get(kind, kind)} ({kind}) · {body_label(body)} node {node}"
+
+
 @dataclass(frozen=True)
 class EventView:
     """A contact event: `kind` A|B|C|D, the finger, the node, its phase and parameter, and the frame showing it."""
@@ -180,7 +197,7 @@ class ResultEvent(Protocol):
 
 def timeline(events: Sequence[ResultEvent], frames: Sequence[tuple[str, Sequence[int]]]) -> tuple[list[str], tuple[EventView, ...]]:
     """The slider label of each frame, given as (phase, indices of its events), and the events, each shown
-    at the first frame listing it. Labels: "12 · C · F2 node 431" (the frame's first event, "(+k)" for
+    at the first frame listing it. Labels: "12 · stick → slip (C) · F2 node 431" (the frame's first event, "(+k)" for
     more), else the phase, with "start" or "end" at its first or last frame ("0 · squeeze start")."""
     labels, frame_of_event = [], {}
     for k, (phase, indices) in enumerate(frames):
@@ -189,7 +206,7 @@ def timeline(events: Sequence[ResultEvent], frames: Sequence[tuple[str, Sequence
         if indices:
             first = events[indices[0]]
             more = f" (+{len(indices) - 1})" if len(indices) > 1 else ""
-            labels.append(f"{k} · {first.type} · {first.body} node {first.node}{more}")
+            labels.append(f"{k} · {event_caption(first.type, first.body, first.node)}{more}")
             continue
         previous = frames[k - 1][0] if k > 0 else None
         following = frames[k + 1][0] if k + 1 < len(frames) else None

@@ -50,6 +50,7 @@ from app.viewer.commands import (
     SaveScenario,
     SelectFrame,
     SetView,
+    ShowEvent,
     StepEvent,
     Stop,
     TogglePlay,
@@ -59,7 +60,7 @@ from app.viewer.panels import Panels
 from app.viewer.picking import nearest_node, ray_surface_hit
 from app.viewer.planar import model_from_fixed_contacts, model_from_frictional_result, model_from_scenario
 from app.viewer.scene import GraspScene
-from app.viewer.scene_data import SceneModel
+from app.viewer.scene_data import SUCCESS_STATUSES, SceneModel
 from app.viewer.solid import model_from_pickup_result, model_from_pickup_scenario
 from solver.mesh import Mesh2D
 from solver.mesh3d import Mesh3D
@@ -229,6 +230,8 @@ class ViewerSession:
             case StepEvent(step=step):
                 if self.model is not None:
                     self.show_frame(self.model.next_event_frame(self.frame, step))
+            case ShowEvent(index=index, client=client):
+                self._show_event(index, client)
             case TogglePlay():
                 self._toggle_play()
             case SetView():
@@ -362,6 +365,18 @@ class ViewerSession:
             self.panels.show_frame(self.model, index, self.status_line())
         self.frame = index
         self.frame_changes += 1
+
+    def _show_event(self, index: int, client: viser.ClientHandle | None) -> None:
+        """The frame of event `index`, or a refusal naming the valid numbers."""
+        events = self.model.events if self.model is not None else ()
+        if not 0 <= index < len(events):
+            valid = f"0 to {len(events) - 1}" if events else "none: this timeline has no events"
+            self.notify(client, "No such event", f"event #{index}: the events are numbered {valid}", color="yellow", auto_close_seconds=4.0)
+            return
+        with self.server.atomic():
+            self.playing = False
+            self.panels.set_playing(False)
+            self.show_frame(events[index].frame)
 
     def status_line(self) -> str:
         model = self.model
@@ -538,13 +553,11 @@ class ViewerSession:
             return
         self.edited_since_run = job.scenario != self.scenario
         self.show_model(model, result)
-        self.notify(
-            None,
-            "Solved",
-            f"{model.status}: {model.reason} ({len(model.frames)} frames, {len(model.events)} events)",
-            color="green",
-            auto_close_seconds=5.0,
-        )
+        summary = f"{model.status}: {model.reason} ({len(model.frames)} frames, {len(model.events)} events)"
+        if model.status in SUCCESS_STATUSES:
+            self.notify(None, "Solved", summary, color="green", auto_close_seconds=5.0)
+        else:
+            self.notify(None, f"Run ended: {model.status.replace('_', ' ')}", summary, color="yellow", auto_close_seconds=None)
 
     def model_of_result(self, result: LazyResult, scenario: AnyScenario) -> SceneModel:
         head = result.head

@@ -5,6 +5,7 @@ import pytest
 
 from app.results import parse_result
 from app.viewer.planar import model_from_frictional_result
+from app.viewer.scene_data import event_caption
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +21,7 @@ def test_frames_and_events_follow_the_document(model, resist_document):
             assert model.events[index].frame == k
     first = resist_document["events"][0]
     labelled = model.frames[model.events[0].frame].label
-    assert f"{first['type']} · {first['finger']} node {first['node']}" in labelled
+    assert event_caption(first["type"], first["finger"], first["node"]) in labelled
     assert model.frames[0].label == "0 · squeeze start"
 
 

@@ -27,6 +27,7 @@ from app.viewer.commands import (
     TogglePlay,
 )
 from app.viewer.panels import TYPING_SETTLE_S
+from app.viewer.scene_data import event_caption
 from tests.viewer.conftest import EXAMPLES, run_to_completion, start_viewer
 from tests.viewer.solves import CannedSolve, GatedSolve, RecordingSolve, SlowSolve
 from tests.viewer.synthetic import frictional_document, sheet_mesh
@@ -94,7 +95,7 @@ def test_frame_handles_equal_the_frame_data(viewer, resist_document, index):
     assert session.panels.frame.value == index
     for k in frame["events"]:
         event = resist_document["events"][k]
-        assert f"{event['type']} · {event['finger']} node {event['node']}" in session.panels.frame_label.content
+        assert event_caption(event["type"], event["finger"], event["node"]) in session.panels.frame_label.content
 
 
 def test_slider_moved_from_a_tab_shows_that_frame(viewer, resist_document):
@@ -452,7 +453,7 @@ def assert_pickup_frame_shown(session, document, index):
         np.testing.assert_allclose(session.scene.trajectories[name].points[:, 0], np.array(path)[:-1], atol=1e-6)
     for k in frame["events"][:1]:
         event = document["events"][k]
-        assert f"{index} · {event['type']} · {event['body']} node {event['node']}" in session.panels.frame_label.content
+        assert f"{index} · {event_caption(event['type'], event['body'], event['node'])}" in session.panels.frame_label.content
 
 
 @pytest.mark.parametrize("which", [0, 1, 2])

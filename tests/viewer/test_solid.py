@@ -6,6 +6,7 @@ import numpy as np
 
 from app.results import parse_result
 from app.viewer.solid import model_from_pickup_result
+from app.viewer.scene_data import event_caption
 
 
 def test_labels_events_and_frames_follow_the_document(pickup_document):
@@ -14,7 +15,7 @@ def test_labels_events_and_frames_follow_the_document(pickup_document):
     for k, raw in enumerate(pickup_document["frames"]):
         if raw["events"]:
             first = pickup_document["events"][raw["events"][0]]
-            assert model.frames[k].label.startswith(f"{k} · {first['type']} · {first['body']} node {first['node']}")
+            assert model.frames[k].label.startswith(f"{k} · {event_caption(first['type'], first['body'], first['node'])}")
             assert model.events[raw["events"][0]].frame == k
     assert {e.finger for e in model.events} <= {"F1", "F2", "table"}
     rest = model.frames[0]
