@@ -82,6 +82,7 @@ class PickupHead(msgspec.Struct, frozen=True, gc=False):
     events: tuple[Index, ...]
     bodies: dict[Literal["F1", "F2", "table"], BodyHead3D]
     displacements: msgspec.Raw | None = None
+    center_of_mass: tuple[float, float, float] | None = None
 
 
 class BodyLike(Protocol):

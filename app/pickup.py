@@ -29,6 +29,7 @@ from app.results import (
 from app.scenario import BoxSolid, EllipsoidSolid, PickupScenario, ScenarioError, SphereSolid, check_placement
 from solver.contact.engine import NonConvergenceError
 from solver.contact.solid_state import SolidAdvance, SolidState
+from solver.fem import lumped_mass_fractions
 from solver.mesh3d import Mesh3D, box_mesh, distance_to_surface, ellipsoid_mesh, mesh_from_surface, sphere_mesh
 from solver.pickup import BODY_NAMES, PickupParameters, pick_up, resting_pose, resting_solid
 from solver.pickup import PickupResult as PickupRun
@@ -155,9 +156,13 @@ def contact_triangles(surface: np.ndarray, nodes: np.ndarray) -> int:
     return int(np.all(np.isin(surface, nodes), axis=1).sum())
 
 
-def pickup_frame(state: SolidState, surface: np.ndarray, phase: str, event_indices: list[int]) -> PickupFrame:
+def pickup_frame(
+    state: SolidState, surface: np.ndarray, phase: str, event_indices: list[int], mass_centre: tuple[np.ndarray, np.ndarray] | None = None
+) -> PickupFrame:
     """One frame: each body present (F1, F2 and the table; the table alone at rest) with its contacts, their
-    modes and forces and its contact triangles among the (f, 3) `surface`, and the (n, 3) displacements."""
+    modes and forces and its contact triangles among the (f, 3) `surface`, the (n, 3) displacements and,
+    given `mass_centre` (the undeformed centre of mass (3,) m and each node's mass fraction (n,)), the
+    deformed object's centre of mass."""
     bodies = {}
     for k in range(len(state.centers)):
         name = BODY_NAMES[k] if len(state.centers) == 3 else "table"
@@ -178,6 +183,7 @@ def pickup_frame(state: SolidState, surface: np.ndarray, phase: str, event_indic
         events=event_indices,
         bodies=bodies,
         displacements=state.displacements.tolist(),
+        center_of_mass=None if mass_centre is None else (mass_centre[0] + mass_centre[1] @ state.displacements).tolist(),
     )
 
 
@@ -191,6 +197,8 @@ def pickup_result(scenario: PickupScenario, run: PickupRun) -> PickupResult:
     """The result of Algorithm 2's `run` of `scenario` (docs/reference/scenario-format.md)."""
     mesh = run.solid.mesh
     surface = mesh.surface
+    fractions = lumped_mass_fractions(mesh.nodes, mesh.tets)
+    mass_centre = (fractions @ mesh.nodes, fractions)
     events: list[PickupEvent] = []
     frames: list[PickupFrame] = []
     phases: dict[str, PickupPhase] = {}
@@ -198,7 +206,7 @@ def pickup_result(scenario: PickupScenario, run: PickupRun) -> PickupResult:
         offset = len(events)
         events += [PickupEvent(type=e.type, body=e.body, node=e.node, parameter=e.parameter, phase=phase) for e in advance.events]
         frames += [
-            pickup_frame(frame, surface, phase, [offset + k for k in indices])
+            pickup_frame(frame, surface, phase, [offset + k for k in indices], mass_centre)
             for frame, indices in zip(advance.frames, advance.frame_events)
         ]
         counts = Counter(e.type for e in advance.events)

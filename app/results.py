@@ -287,7 +287,7 @@ class PickupFrame(Record):
     """The configuration at one parameter value (rest: the load factor; squeeze: ρ, m; lift and carry: the
     height, m): `events` index the result's events, `bodies` are those present (no fingertips at rest),
     `displacements` (n, 3) m, one per node (inline in a version-1 document, None in a summary: they are in
-    its store)."""
+    its store), `center_of_mass` (3,) m of the deformed object (None in results written before it was recorded)."""
 
     phase: PickupPhaseName
     parameter: float
@@ -295,6 +295,7 @@ class PickupFrame(Record):
     events: list[EventIndex]
     bodies: dict[BodyName, SolidBody]
     displacements: list[Point3] | None = Field(None, exclude_if=_absent_when_none)
+    center_of_mass: Point3 | None = Field(None, exclude_if=_absent_when_none)
 
 
 class PickupPhase(Record):

@@ -203,6 +203,19 @@ def tetrahedral_stiffness(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.i
     return assemble(element_matrices, tets, dofs_per_node=3, n_nodes=len(nodes))
 
 
+def lumped_mass_fractions(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+    """(n,) each node's share of a uniform-density solid's mass: a quarter of each of its tetrahedra's
+    volume, over the total (sums to 1). `fractions @ (nodes + u)` is the exact centre of mass for any
+    displacement u linear in each tetrahedron (the mean of a tetrahedron's vertices is its centroid)."""
+    nodes, tets = _check_tet_arrays(nodes, tets)
+    volumes = tetrahedron_volumes(nodes, tets)
+    _check_positive_volumes(volumes)
+    fractions: npt.NDArray[np.float64] = np.bincount(
+        tets.ravel(), weights=np.repeat(volumes / (4.0 * volumes.sum()), 4), minlength=len(nodes)
+    )
+    return fractions
+
+
 def gravity_loads(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64], mass: float) -> npt.NDArray[np.float64]:
     """Nodal gravity G (3n,), newtons, of a solid of uniform density (§5.2).
 
@@ -214,13 +227,8 @@ def gravity_loads(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.int64], m
     """
     if not (np.isfinite(mass) and mass > 0):
         raise ValueError(f"mass (kg) must be positive and finite, got {mass}")
-    nodes, tets = _check_tet_arrays(nodes, tets)
-    volumes = tetrahedron_volumes(nodes, tets)
-    _check_positive_volumes(volumes)
-    element_weights = mass * GRAVITY * volumes / volumes.sum()
-    nodal_weights = np.bincount(tets.ravel(), weights=np.repeat(element_weights / 4.0, 4), minlength=len(nodes))
     loads = np.zeros((len(nodes), 3))
-    loads[:, 2] = -nodal_weights
+    loads[:, 2] = -mass * GRAVITY * lumped_mass_fractions(nodes, tets)
     return loads.ravel()
 
 

@@ -31,6 +31,30 @@ class ShowEvent:
 
 
 @dataclass(frozen=True)
+class SetCamera:
+    """Turn every tab's camera to `preset` (`app.viewer.camera.PRESETS`) at the shown frame."""
+
+    preset: str
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
+class ExportView:
+    """Send `client` a PNG of its current view (rendered by its browser, `height` × `width` pixels)."""
+
+    client: viser.ClientHandle
+    height: int = 1080
+    width: int = 1440
+
+
+@dataclass(frozen=True)
+class ExportPlots:
+    """Send `client` the plotted series (per frame: phase, parameter, each finger's force and work) as CSV."""
+
+    client: viser.ClientHandle
+
+
+@dataclass(frozen=True)
 class StepEvent:
     """Jump to the next (+1) or previous (-1) event or phase boundary."""
 
@@ -144,6 +168,9 @@ class Stop:
 Command = (
     SelectFrame
     | ShowEvent
+    | SetCamera
+    | ExportView
+    | ExportPlots
     | StepEvent
     | TogglePlay
     | SetView

@@ -18,17 +18,22 @@ from app.viewer.commands import (
     Cancel,
     Command,
     EditScenario,
+    ExportPlots,
+    ExportView,
     LoadScenario,
     Run,
     SaveScenario,
     SelectFrame,
+    SetCamera,
     SetView,
     ShowEvent,
     StepEvent,
     TogglePlay,
 )
+from app.viewer.camera import OVERVIEW, available_presets
 from app.viewer.planar import FINGER_ORDER
-from app.viewer.scene import ARROW_RGB, FINGER_RGB, SLIDE_RGB, STICK_RGB, TRAJECTORY_RGB, ViewOptions
+from app.viewer.fields import FIELDS, colour_bar_html
+from app.viewer.scene import ARROW_RGB, CENTER_OF_MASS_RGB, FINGER_RGB, SLIDE_RGB, STICK_RGB, TRAJECTORY_RGB, ShownField, ViewOptions
 from app.viewer.scene_data import EVENT_NAMES, SceneModel, body_label
 
 EVENT_ROWS_SHOWN = 200
@@ -50,7 +55,7 @@ def swatch(rgb: tuple[int, int, int], text: str, shape: str = "50%", width: str 
     )
 
 
-def legend_html(bodies: tuple[str, ...] = FINGER_ORDER) -> str:
+def legend_html(bodies: tuple[str, ...] = FINGER_ORDER, center_of_mass: bool = False) -> str:
     """The scene legend for the drawn `bodies` (fingertips, and "table" when there is one): every glyph the
     scene draws, with what it means."""
     fingers = tuple(name for name in bodies if name != "table")
@@ -62,6 +67,8 @@ def legend_html(bodies: tuple[str, ...] = FINGER_ORDER) -> str:
         "".join(swatch(TRAJECTORY_RGB[name], f"tip-centre path of {body_label(name)}", "0", "1.6em", "0.12em") for name in fingers),
         "Arrows end at the contact node; before a run the paths are the planned squeeze.",
     ]
+    if center_of_mass:
+        rows.insert(-1, swatch(CENTER_OF_MASS_RGB, "the object's centre-of-mass path over the run", "0", "1.6em", "0.12em"))
     return '<div style="font-size:0.8em;line-height:1.8em;padding:0 0.5em">' + "<br>".join(rows) + "</div>"
 
 
@@ -90,7 +97,12 @@ def frame_parameter_text(phase: str, parameter: float) -> str:
     1), every other phase's is a finger travel in mm."""
     if phase == "rest":
         return f"load factor {parameter:.4g}"
-    return f"parameter {parameter * 1e3:.4g} mm"
+    return f"parameter {parameter_value_text(phase, parameter)}"
+
+
+def parameter_value_text(phase: str, parameter: float) -> str:
+    """The parameter alone, compact (the events table's column): "0.5" of load factor or "2.101 mm"."""
+    return f"{parameter:.4g}" if phase == "rest" else f"{parameter * 1e3:.4g} mm"
 
 
 class Panels:
@@ -110,6 +122,10 @@ class Panels:
         with tabs.add_tab("Timeline", viser.Icon.TIMELINE):
             self.frame = gui.add_slider("Frame", min=0, max=1, step=1, initial_value=0)
             self.frame_label = gui.add_markdown("")
+            self.camera = gui.add_dropdown("Camera", options=(OVERVIEW,), initial_value=OVERVIEW, hint="turn every tab's camera to a view")
+            self.follow_event = gui.add_checkbox(
+                "Follow the current event", initial_value=False, hint="the camera turns to each event's node"
+            )
             self.previous_event = gui.add_button("◀ previous event")
             self.play = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.next_event = gui.add_button("next event ▶")
@@ -124,8 +140,12 @@ class Panels:
                 hint="magnifies displacements and tip travel (display only)",
             )
             self.outline = gui.add_checkbox("Undeformed outline", initial_value=False)
+            self.field = gui.add_dropdown("Colour by", options=tuple(spec.label for spec in FIELDS), initial_value=FIELDS[0].label)
+            self.colour_bar = gui.add_html("")
+            self.mesh_edges = gui.add_checkbox("Mesh edges", initial_value=False)
             self.legend = gui.add_html(legend_html())
             self.arrow_scale = gui.add_markdown("")
+            self.export_view = gui.add_button("Export PNG of this view", icon=viser.Icon.PHOTO, hint="as your browser draws it")
         with tabs.add_tab("Edit", viser.Icon.PENCIL):
             self.source = gui.add_dropdown("Scenario", options=("(none)",))
             self.load = gui.add_button("Load scenario", icon=viser.Icon.FOLDER_OPEN)
@@ -180,6 +200,7 @@ class Panels:
             self.no_plots = gui.add_markdown("Plots appear after a frictional or pickup run.")
             self.force_plot = self._plot(gui, "Force along the finger's translation", "force (N)")
             self.work_plot = self._plot(gui, "Work done on the object", "work (mJ)")
+            self.export_plots = gui.add_button("Export CSV of the plotted series", icon=viser.Icon.FILE_SPREADSHEET, visible=False)
         with tabs.add_tab("Events", viser.Icon.LIST):
             gui.add_markdown(event_key_markdown())
             self.event_kind = gui.add_dropdown("Type", options=event_kind_options(), initial_value=EVENT_FILTER_ALL)
@@ -225,10 +246,14 @@ class Panels:
         on(self.previous_event, lambda client: StepEvent(-1), click=True)
         on(self.next_event, lambda client: StepEvent(+1), click=True)
         on(self.go_to_event, lambda client: ShowEvent(int(self.event_number.value), client), click=True)
+        on(self.camera, lambda client: SetCamera(str(self.camera.value), client))
+        on(self.follow_event, lambda client: SetView())
+        on(self.export_view, lambda client: ExportView(client) if client is not None else None, click=True)
+        on(self.export_plots, lambda client: ExportPlots(client) if client is not None else None, click=True)
         for handle in (self.event_kind, self.event_body):
             on(handle, lambda client: SetView())
         on(self.play, lambda client: TogglePlay(), click=True)
-        for handle in (self.speed, self.force_scale, self.deformation_scale, self.outline, self.gizmos):
+        for handle in (self.speed, self.force_scale, self.deformation_scale, self.outline, self.gizmos, self.field, self.mesh_edges):
             on(handle, lambda client: SetView())
         on(self.load, lambda client: LoadScenario(self.source.value, client), click=True)
         on(self.save, lambda client: SaveScenario(self.save_name.value, client), click=True)
@@ -360,8 +385,10 @@ class Panels:
         self.frame.value = 0
         marks = sorted({e.frame for e in model.events})
         self.frame.marks = tuple(marks[:60]) if marks else None
+        self.camera.options = available_presets(model)
+        self.camera.value = OVERVIEW
         bodies = tuple(model.tips) + (("table",) if model.table_height_m is not None else ())
-        self.legend.content = legend_html(bodies)
+        self.legend.content = legend_html(bodies, center_of_mass=model.center_of_mass_m is not None)
         present = tuple(
             sorted({e.finger for e in model.events}, key=lambda name: (name not in bodies, bodies.index(name) if name in bodies else 0))
         )
@@ -370,6 +397,7 @@ class Panels:
         self.event_number.max = max(len(model.events) - 1, 0)
         plots = model.plots
         self.no_plots.visible = plots is None
+        self.export_plots.visible = plots is not None
         for handle, curves, unit in (
             (self.force_plot, plots.force_along_translation_n if plots else None, 1.0),
             (self.work_plot, plots.work_j if plots else None, 1e3),
@@ -387,6 +415,7 @@ class Panels:
         self.frame.value = index
         self.frame_label.content = (
             f"**{step.label}**  \n{step.phase}, {frame_parameter_text(step.phase, step.parameter)}, frame {index + 1} of {len(model.steps)}"
+            + (f"  \n{lift_readout(model, index)}" if model.table_height_m is not None else "")
         )
         self.status.content = status
         self.arrow_scale.content = arrow_scale_text(model.force_scale_m_per_n * float(self.force_scale.value))
@@ -408,7 +437,23 @@ class Panels:
             deformation_scale=float(self.deformation_scale.value),
             show_outline=bool(self.outline.value),
             show_gizmos=bool(self.gizmos.value),
+            field=next(spec.key for spec in FIELDS if spec.label == self.field.value),
+            show_mesh_edges=bool(self.mesh_edges.value),
         )
+
+    def show_field(self, shown: ShownField | None) -> None:
+        """The colour bar of the field the object is coloured by (hidden when it is plain)."""
+        if shown is None:
+            self.colour_bar.content = ""
+            return
+        if shown.smallest is None or shown.largest is None:
+            spread = "no value in this frame"
+        else:
+            zero = 1e-9 * max(abs(shown.low), abs(shown.high))  # round-off of a zero value (a contact with no force yet)
+            smallest, largest = (0.0 if abs(v) < zero else v for v in (shown.smallest, shown.largest))
+            spread = f"this frame: {smallest:.4g} to {largest:.4g} {shown.spec.unit}"
+        note = f'<div style="font-size:0.75em;padding:0 0.6em;color:#555">{spread}; grey: no value</div>'
+        self.colour_bar.content = colour_bar_html(shown.low, shown.high, shown.spec.label, shown.spec.unit) + note
 
     def set_running(self, running: bool) -> None:
         self.run.disabled = running
@@ -444,6 +489,39 @@ def padded_range(curves: list[np.ndarray]) -> tuple[float, float]:
     return (low - 0.08 * span, high + 0.08 * span)
 
 
+def lift_readout(model: SceneModel, index: int) -> str:
+    """The lift of frame `index` in mm: the object's lowest point above the table (its gap; 0 while it
+    stands on it) and its centre of mass above the table."""
+    frame = model.frames[index]
+    geometry = model.geometry
+    assert model.table_height_m is not None
+    lowest = float((geometry.rest_vertices_m[:, 2] + frame.displacements_m[geometry.vertex_node, 2]).min())
+    line = f"gap to the table **{max(lowest - model.table_height_m, 0.0) * 1e3:.3g} mm**"
+    if model.node_mass_fractions is not None:
+        height = float(model.node_mass_fractions @ (geometry.marker_nodes_m[:, 2] + frame.displacements_m[:, 2]))
+        line += f", centre of mass {(height - model.table_height_m) * 1e3:.4g} mm above the table"
+    return line
+
+
+def plots_csv(model: SceneModel) -> str:
+    """The plotted series as CSV, a row per frame: frame, phase, the phase's parameter in its unit, the
+    accumulated finger travel (mm), then each finger's force along its translation (N) and work (mJ)."""
+    plots = model.plots
+    if plots is None:
+        return ""
+    names = [name for name in FINGER_ORDER if name in plots.force_along_translation_n]
+    header = ["frame", "phase", "parameter", "parameter_unit", "finger_travel_mm"]
+    header += [f"force_{name}_N" for name in names] + [f"work_{name}_mJ" for name in names]
+    lines = [",".join(header)]
+    for k, step in enumerate(model.steps):
+        value, unit = (step.parameter, "load factor") if step.phase == "rest" else (step.parameter * 1e3, "mm")
+        row = [str(k), step.phase, f"{value:.9g}", unit, f"{plots.x[k] * 1e3:.9g}"]
+        row += [f"{plots.force_along_translation_n[name][k]:.9g}" for name in names]
+        row += [f"{plots.work_j[name][k] * 1e3:.9g}" for name in names]
+        lines.append(",".join(row))
+    return "\n".join(lines) + "\n"
+
+
 def event_table(model: SceneModel, index: int, kind: str | None = None, body: str | None = None) -> str:
     """Markdown table of the model's events, filtered by type letter `kind` and `body` (None: all); rows of
     the shown frame marked ▶, numbered as in the whole list (the number "Show its frame" takes)."""
@@ -458,7 +536,7 @@ def event_table(model: SceneModel, index: int, kind: str | None = None, body: st
         name = f"{EVENT_NAMES.get(event.kind, event.kind)} ({event.kind})"
         rows.append(
             f"| {mark} | {k} | {event.frame} | {name} | {body_label(event.finger)} | {event.node} | "
-            f"{frame_parameter_text(event.phase, event.parameter)} | {event.phase} |"
+            f"{parameter_value_text(event.phase, event.parameter)} | {event.phase} |"
         )
     rows.append(f"\n{len(chosen)} of {len(model.events)} events")
     if len(chosen) > EVENT_ROWS_SHOWN:

@@ -13,6 +13,7 @@ import numpy as np
 from app.lazy_result import FrameHead, LazyResult
 from app.results import FixedContactsResult, FrictionalFrame, FrictionalResult
 from app.scenario import Scenario
+from app.viewer.fields import FieldSource
 from app.viewer.scene_data import FingerPose, FrameStep, FrameView, LazyFrames, ObjectGeometry, PlotSeries, SceneModel, TipShape, timeline
 from app.viewer.shapes import extrude_planar_mesh, half_disc_prism, rotation_about_z_wxyz
 from solver.grasp import touching_center
@@ -37,6 +38,22 @@ def planar_geometry(nodes_m: np.ndarray, triangles: np.ndarray, boundary: np.nda
         pickable_nodes=boundary,
         edge_nodes=np.stack([boundary, np.roll(boundary, -1)], axis=1),
         size_m=float(np.linalg.norm(extent)),
+    )
+
+
+def sheet_field_source(
+    geometry: ObjectGeometry, nodes_m: np.ndarray, triangles: np.ndarray, boundary: np.ndarray, E: float, nu: float, thickness_m: float
+) -> FieldSource:
+    """What colouring a drawn sheet by a field needs: its triangles, boundary loop and plane-stress material."""
+    return FieldSource(
+        np.asarray(nodes_m, dtype=float),
+        np.asarray(triangles, dtype=np.int64),
+        np.asarray(boundary, dtype=np.int64),
+        thickness_m,
+        E,
+        nu,
+        geometry.vertex_node,
+        geometry.faces,
     )
 
 
@@ -78,7 +95,9 @@ def model_from_frictional_result(result: FrictionalResult | LazyResult) -> Scene
         for name, points in source.trajectories.items()
     }
     steps = tuple(frame_step(frame, aims, label) for frame, label in zip(heads, labels))
+    triangles, boundary = np.asarray(head.mesh.triangles, dtype=np.int64), np.asarray(head.mesh.boundary, dtype=np.int64)
     return SceneModel(
+        field_source=sheet_field_source(geometry, nodes, triangles, boundary, head.material.E, head.material.nu, thickness),
         geometry=geometry,
         tips=tips,
         frames=LazyFrames(len(steps), lambda k: frame_view(steps[k], source.frame(k), source.fields(k).displacements)),
@@ -161,7 +180,9 @@ def model_from_scenario(scenario: Scenario, mesh: Mesh2D, placements: dict[str, 
         for name, node in placements.items()
     }
     frame = FrameView.unsolved(mesh.nodes, fingers, placements)
+    material = scenario.material
     return SceneModel(
+        field_source=sheet_field_source(geometry, mesh.nodes, mesh.triangles, mesh.boundary, material.E, material.nu, thickness),
         geometry=geometry,
         tips=planar_tips(radii, thickness),
         frames=(frame,),
@@ -195,6 +216,7 @@ def model_from_fixed_contacts(result: FixedContactsResult, scenario: Scenario, m
     )
     reason = f"work {result.resistance.work:.3g} J" if result.resistance is not None else ""
     return SceneModel(
+        field_source=preview.field_source,
         geometry=preview.geometry,
         tips=preview.tips,
         frames=(shown,),

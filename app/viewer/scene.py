@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
+from app.viewer.fields import FieldSpec, colormap_rgb, field_range, vertex_coloured_glb
 from app.viewer.scene_data import FrameView, SceneModel
 from app.viewer.shapes import table_slab
 
@@ -26,6 +27,8 @@ ARROW_RGB = {"F1": (30, 60, 160), "F2": (90, 40, 140), "A": (170, 100, 0), "tabl
 TRAJECTORY_RGB = {"F1": (140, 180, 255), "F2": (205, 160, 245), "A": (255, 205, 120), "table": (190, 190, 190)}
 """Tip paths in light shades and force arrows in dark ones of the body's colour, so the two never look alike."""
 TABLE_RGB = (235, 235, 235)
+CENTER_OF_MASS_RGB = (20, 20, 20)
+MESH_EDGE_RGB = (90, 90, 90)
 TIP_OPACITY = 0.55  # tips and the table: translucent meshes (one shader), so markers and arrows behind them show
 
 SurfaceClick = Callable[[viser.SceneNodePointerEvent], None]
@@ -35,17 +38,38 @@ GizmoDrag = Callable[[str, viser.TransformControlsEvent], None]
 @dataclass(frozen=True)
 class ViewOptions:
     """Display choices that do not change the data: force-arrow scale (× automatic), displacement
-    magnification (tips and trajectories move with it), the undeformed outline and the placement gizmos."""
+    magnification (tips and trajectories move with it), the undeformed outline, the placement gizmos,
+    the field the object is coloured by (`fields.FIELDS` key) and the drawn surface's mesh edges."""
 
     force_scale: float = 1.0
     deformation_scale: float = 1.0
     show_outline: bool = False
     show_gizmos: bool = False
+    field: str = "none"
+    show_mesh_edges: bool = False
+
+
+@dataclass(frozen=True)
+class ShownField:
+    """The field the object is coloured by at the shown frame: its spec, the colour range (low, high) and
+    the smallest and largest value drawn (None when the frame has none), in the field's display unit."""
+
+    spec: FieldSpec
+    low: float
+    high: float
+    smallest: float | None
+    largest: float | None
+
+
+def surface_edges(faces: np.ndarray) -> np.ndarray:
+    """(E, 2) the distinct edges of triangles (F, 3), as vertex index pairs."""
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    return np.unique(edges, axis=0)
 
 
 class GraspScene:
     """Owns every scene handle under fixed names (/object, /contacts, /forces, /fingers, /trajectories,
-    /placements, /table); never holds solver state beyond the model it draws."""
+    /placements, /table, /lift); never holds solver state beyond the model it draws."""
 
     def __init__(self, server: viser.ViserServer, on_surface_click: SurfaceClick, on_gizmo_drag: GizmoDrag) -> None:
         self.server = server
@@ -64,6 +88,11 @@ class GraspScene:
         self.tips: dict[str, viser.MeshHandle] = {}
         self.trajectories: dict[str, viser.LineSegmentsHandle] = {}
         self.table: viser.MeshHandle | None = None
+        self.center_of_mass: viser.LineSegmentsHandle | None = None
+        self.field_surface: viser.GlbHandle | None = None
+        self.mesh_edges: viser.LineSegmentsHandle | None = None
+        self._surface_edges = np.zeros((0, 2), dtype=np.int64)
+        self.shown_field: ShownField | None = None
         self.placement_markers: dict[str, viser.PointCloudHandle] = {}
         self.gizmos: dict[str, viser.TransformControlsHandle] = {}
 
@@ -74,10 +103,11 @@ class GraspScene:
         marker_size = max(0.02 * geometry.size_m, 0.6 * geometry.node_spacing_m())
         with self.server.atomic():
             handles = [*self.tips.values(), *self.trajectories.values(), *self.gizmos.values(), *self.placement_markers.values()]
-            for handle in [*handles, self.table]:
+            for handle in [*handles, self.table, self.center_of_mass, self.field_surface]:
                 if handle is not None:
                     handle.remove()
             self.tips, self.trajectories, self.gizmos, self.table, self.placement_markers = {}, {}, {}, None, {}
+            self.center_of_mass, self.field_surface, self.shown_field = None, None, None
             self.surface = scene.add_mesh_simple(
                 "/object/surface",
                 geometry.rest_vertices_m,
@@ -93,6 +123,15 @@ class GraspScene:
                 colors=EDGE_RGB,
                 thickness=1.5,
                 thickness_units="screen",
+            )
+            self._surface_edges = surface_edges(geometry.faces)
+            self.mesh_edges = scene.add_line_segments(
+                "/object/mesh_edges",
+                geometry.rest_vertices_m[self._surface_edges],
+                colors=MESH_EDGE_RGB,
+                thickness=1.0,
+                thickness_units="screen",
+                visible=options.show_mesh_edges,
             )
             self.outline = scene.add_line_segments(
                 "/object/outline",
@@ -156,6 +195,15 @@ class GraspScene:
                     cast_shadow=False,
                     receive_shadow=False,
                 )
+            if model.center_of_mass_m is not None and len(model.center_of_mass_m) >= 2:
+                path = model.center_of_mass_m.astype(np.float32)
+                self.center_of_mass = scene.add_line_segments(
+                    "/lift/center_of_mass",
+                    np.stack([path[:-1], path[1:]], axis=1),
+                    colors=CENTER_OF_MASS_RGB,
+                    thickness=2.0,
+                    thickness_units="screen",
+                )
             self.model = model
             self.show(0, options)
         self.server.flush()
@@ -170,8 +218,13 @@ class GraspScene:
         magnification = options.deformation_scale
         displacements = frame.displacements_m * magnification
         with self.server.atomic():
-            self.surface.vertices = geometry.surface_vertices_m(displacements)
+            vertices = geometry.surface_vertices_m(displacements)
+            self.surface.vertices = vertices
             self.edge.points = geometry.edge_segments_m(displacements)
+            self.mesh_edges.visible = options.show_mesh_edges
+            if options.show_mesh_edges:
+                self.mesh_edges.points = vertices[self._surface_edges]
+            self._show_field(frame, vertices, options.field)
             points = (
                 geometry.marker_positions_m(frame.contact_nodes, displacements)
                 + geometry.standoff_m() * geometry.outward[frame.contact_nodes]
@@ -202,6 +255,37 @@ class GraspScene:
                 gizmo.visible = options.show_gizmos
         self.frame_index = index
         return frame
+
+    def _show_field(self, frame: FrameView, vertices_m: np.ndarray, key: str) -> None:
+        """Colour the object by field `key` at `frame` (the plain surface when "none" or the model has no
+        field source): its values from the frame's true displacements and forces, drawn on the surface as
+        shown (`vertices_m`, (V, 3), magnified); the range is the frame's own (`shown_field`)."""
+        assert self.model is not None and self.surface is not None
+        source = self.model.field_source
+        coloured = key != "none" and source is not None
+        self.surface.visible = not coloured
+        if not coloured:
+            if self.field_surface is not None:
+                self.field_surface.visible = False
+            self.shown_field = None
+            return
+        assert source is not None
+        values = source.model.evaluate(key, frame.displacements_m, frame.contact_nodes, frame.contact_forces_n)
+        layout = source.surface.layout(values)
+        low, high = field_range(layout.values)
+        glb = vertex_coloured_glb(
+            vertices_m[layout.vertex_index], layout.faces, colormap_rgb(layout.values, low, high, no_value_rgb=OBJECT_RGB)
+        )
+        if self.field_surface is None:
+            self.field_surface = self.server.scene.add_glb("/object/field", glb, cast_shadow=False, receive_shadow=False)
+            self.field_surface.on_click(self._on_surface_click)
+        else:
+            self.field_surface.glb_data = glb
+            self.field_surface.visible = True
+        finite = layout.values[np.isfinite(layout.values)]
+        self.shown_field = ShownField(
+            values.spec, low, high, float(finite.min()) if len(finite) else None, float(finite.max()) if len(finite) else None
+        )
 
     def _trajectory_segments(self, name: str, path_m: np.ndarray, magnification: float) -> np.ndarray:
         reference = self.reference_positions_m.get(name, path_m[0])

@@ -17,6 +17,8 @@ from typing import Protocol, overload
 
 import numpy as np
 
+from app.viewer.fields import FieldSource
+
 
 @dataclass(frozen=True, eq=False)
 class ObjectGeometry:
@@ -267,7 +269,10 @@ class SceneModel:
 
     `steps` and `largest_force_n` (N) are derived from `frames` when not given, which reads every frame: an
     adapter of a result passes them with `LazyFrames`. `force_scale_m_per_n` draws the largest force of all
-    frames at a fifth of the object's size.
+    frames at a fifth of the object's size. A solid's `node_mass_fractions` (n,) (lumped from its
+    tetrahedra, summing to 1) give its centre of mass; `center_of_mass_m` (k, 3), its path over the frames
+    (from the result's frames; None for a result written before they recorded it). `field_source` is what
+    colouring by a field needs of the object (`fields.FieldSource`).
     """
 
     geometry: ObjectGeometry
@@ -281,6 +286,9 @@ class SceneModel:
     table_height_m: float | None = None
     steps: tuple[FrameStep, ...] = ()
     largest_force_n: float | None = None
+    node_mass_fractions: np.ndarray | None = None
+    center_of_mass_m: np.ndarray | None = None
+    field_source: FieldSource | None = None
     force_scale_m_per_n: float = field(init=False)
 
     def __post_init__(self) -> None:

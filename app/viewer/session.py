@@ -23,6 +23,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import imageio.v3 as iio
 import numpy as np
 import viser
 from pydantic import ValidationError
@@ -34,7 +35,7 @@ from app.scenario import AnyScenario, PickupScenario, Scenario, ScenarioError, p
 from app.solve import build_mesh, first_contacts
 from app.solve_pool import QueueFull, SolveFunction, SolveJob, SolveOutcome, SolvePool
 from app.stored_solve import SolveIntoStore, StoredOutcome, remove_result_files
-from app.viewer.camera import initial_view
+from app.viewer.camera import OVERVIEW, CameraView, event_view, magnified, preset_view
 from app.viewer.commands import (
     Barrier,
     Cancel,
@@ -49,14 +50,17 @@ from app.viewer.commands import (
     RunProgress,
     SaveScenario,
     SelectFrame,
+    SetCamera,
     SetView,
     ShowEvent,
+    ExportPlots,
+    ExportView,
     StepEvent,
     Stop,
     TogglePlay,
 )
 from app.viewer.library import ScenarioLibrary, scenario_document
-from app.viewer.panels import Panels
+from app.viewer.panels import Panels, plots_csv
 from app.viewer.picking import nearest_node, ray_surface_hit
 from app.viewer.planar import model_from_fixed_contacts, model_from_frictional_result, model_from_scenario
 from app.viewer.scene import GraspScene
@@ -66,6 +70,13 @@ from solver.mesh import Mesh2D
 from solver.mesh3d import Mesh3D
 
 log = logging.getLogger(__name__)
+
+EXPORT_TIMEOUT_S = 10.0  # a browser that has not sent its render by then has closed or hung
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    """PNG of an (h, w, 3 or 4) uint8 image."""
+    return bytes(iio.imwrite("<bytes>", np.asarray(image, dtype=np.uint8), extension=".png"))
 
 
 class ViewerRun:
@@ -232,6 +243,12 @@ class ViewerSession:
                     self.show_frame(self.model.next_event_frame(self.frame, step))
             case ShowEvent(index=index, client=client):
                 self._show_event(index, client)
+            case SetCamera(preset=preset):
+                self._aim_cameras(preset)
+            case ExportView(client=client, height=height, width=width):
+                self._export_view(client, height, width)
+            case ExportPlots(client=client):
+                self._export_plots(client)
             case TogglePlay():
                 self._toggle_play()
             case SetView():
@@ -363,6 +380,8 @@ class ViewerSession:
         with self.server.atomic():
             self.scene.show(index, self.panels.view_options())
             self.panels.show_frame(self.model, index, self.status_line())
+            self.panels.show_field(self.scene.shown_field)
+            self._follow_event(index)
         self.frame = index
         self.frame_changes += 1
 
@@ -377,6 +396,19 @@ class ViewerSession:
             self.playing = False
             self.panels.set_playing(False)
             self.show_frame(events[index].frame)
+
+    def _export_view(self, client: viser.ClientHandle, height: int, width: int) -> None:
+        """A PNG of what `client`'s browser draws from its own camera, sent to it as a download."""
+        image = client.get_render(height, width, transport_format="png", timeout=EXPORT_TIMEOUT_S)
+        name = (self.scenario.name if self.scenario is not None else None) or "scene"
+        client.send_file_download(f"{name}-frame-{self.frame}.png", png_bytes(image), save_immediately=True)
+
+    def _export_plots(self, client: viser.ClientHandle) -> None:
+        if self.model is None or self.model.plots is None:
+            self.notify(client, "Nothing to export", "plots appear after a frictional or pickup run", auto_close_seconds=4.0)
+            return
+        name = (self.scenario.name if self.scenario is not None else None) or "result"
+        client.send_file_download(f"{name}-series.csv", plots_csv(self.model).encode(), save_immediately=True)
 
     def status_line(self) -> str:
         model = self.model
@@ -419,15 +451,34 @@ class ViewerSession:
             {name: geometry.marker_nodes_m[node] for name, node in self.placements.items()}, self.panels.view_options().show_gizmos
         )
 
-    def _aim_cameras(self) -> None:
-        """Frame the loaded model (camera.initial_view) for tabs opened from now on and for the open ones."""
-        assert self.model is not None
-        view = initial_view(self.model)
+    def _aim_cameras(self, preset: str = OVERVIEW) -> None:
+        """Turn the camera of every open tab (and of tabs opened from now on) to `preset` at the shown frame
+        (`camera.preset_view`), as drawn at the current deformation magnification."""
+        if self.model is None:
+            return
+        frame = magnified(self.model, self.model.frames[self.frame], self.panels.view_options().deformation_scale)
+        self._turn_cameras(preset_view(self.model, preset, frame))
+
+    def _turn_cameras(self, view: CameraView) -> None:
+        """Every tab's camera to `view`: its up direction first, then its position, then where it looks (the
+        position setter moves the look-at point along with it)."""
+        self.server.initial_camera.up = tuple(view.up_m)
         cameras = [self.server.initial_camera, *(client.camera for client in self.server.get_clients().values())]
         for camera in cameras:
+            if camera is not self.server.initial_camera:
+                camera.up_direction = tuple(view.up_m)
             camera.fov, camera.near, camera.far = view.fov_rad, view.near_m, view.far_m
-            camera.look_at = tuple(view.look_at_m)
             camera.position = tuple(view.position_m)
+            camera.look_at = tuple(view.look_at_m)
+
+    def _follow_event(self, index: int) -> None:
+        """With "follow the current event" on, the cameras turn to the node of frame `index`'s first event."""
+        assert self.model is not None
+        step = self.model.steps[index]
+        if not (self.panels.follow_event.value and step.events):
+            return
+        frame = magnified(self.model, self.model.frames[index], self.panels.view_options().deformation_scale)
+        self._turn_cameras(event_view(self.model, frame, self.model.events[step.events[0]].node))
 
     # Editing.
     def _pick(self, command: PickOnSurface) -> None:

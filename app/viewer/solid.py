@@ -13,8 +13,10 @@ import numpy as np
 from app.lazy_result import FrameHead, LazyResult
 from app.results import PickupFrame, PickupResult
 from app.scenario import PickupScenario
+from app.viewer.fields import FieldSource
 from app.viewer.scene_data import FingerPose, FrameStep, FrameView, LazyFrames, ObjectGeometry, PlotSeries, SceneModel, TipShape, timeline
 from app.viewer.shapes import tetrahedra_surface, vertex_normals
+from solver.fem import lumped_mass_fractions
 from solver.mesh3d import Mesh3D
 
 FEATURE_ANGLE_DEG = 30.0
@@ -150,7 +152,10 @@ def model_from_pickup_result(result: PickupResult | LazyResult) -> SceneModel:
             aims[name] = tip_facing(first.bodies[name].position, nodes[spec.node]).wxyz
     labels, events = timeline(head.events, [(frame.phase, frame.events) for frame in heads])
     steps = tuple(pickup_frame_step(frame, aims, label) for frame, label in zip(heads, labels))
+    centres = [getattr(frame, "center_of_mass", None) for frame in heads]
+    tets = np.asarray(head.mesh.tets, dtype=np.int64)
     return SceneModel(
+        field_source=FieldSource(nodes, tets, None, None, head.material.E, head.material.nu, geometry.vertex_node, geometry.faces),
         geometry=geometry,
         tips=tips,
         frames=LazyFrames(len(steps), lambda k: pickup_frame_view(steps[k], source.frame(k), source.fields(k).displacements)),
@@ -162,6 +167,8 @@ def model_from_pickup_result(result: PickupResult | LazyResult) -> SceneModel:
         table_height_m=head.table.height,
         steps=steps,
         largest_force_n=source.largest_contact_force(),
+        node_mass_fractions=lumped_mass_fractions(nodes, tets),
+        center_of_mass_m=None if any(c is None for c in centres) else np.asarray(centres, dtype=float),
     )
 
 
@@ -218,7 +225,9 @@ def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D, table_hei
         start = fingers[name].position_m
         planned[name] = np.array([start, start + plan.max_depth * velocities[name]], dtype=np.float32)
     frame = FrameView.unsolved(mesh.nodes, fingers, placements)
+    material = scenario.material
     return SceneModel(
+        field_source=FieldSource(mesh.nodes, mesh.tets, None, None, material.E, material.nu, geometry.vertex_node, geometry.faces),
         geometry=geometry,
         tips={name: hemisphere_tip(radius) for name in fingers},
         frames=(frame,),
@@ -228,4 +237,5 @@ def model_from_pickup_scenario(scenario: PickupScenario, mesh: Mesh3D, table_hei
         status="not solved",
         reason="press Run",
         table_height_m=table_height_m,
+        node_mass_fractions=lumped_mass_fractions(mesh.nodes, mesh.tets),
     )

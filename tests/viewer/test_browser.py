@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from playwright.sync_api import sync_playwright
 
-from app.viewer.commands import EditScenario
+from app.viewer.commands import EditScenario, SelectFrame
 from tests.browser import launch_chromium
 from tests.viewer.conftest import run_to_completion
 
@@ -131,5 +131,84 @@ def test_browser_shows_a_3d_pickup_result(chromium, pickup_viewer, tmp_path, pic
         page.screenshot(path=str(screenshot))
         assert screenshot.stat().st_size > 20_000
         shutil.copy(screenshot, Path("/tmp") / "softgrasp_viewer_pickup_browser_test.png")
+    finally:
+        page.close()
+
+
+FIELD_MOUNTED = "() => window.__viserMutable?.nodeRefFromName?.['/object/field'] !== undefined"
+FIELD_COLOURS = """() => { let out = null;
+  window.__viserMutable.nodeRefFromName['/object/field'].traverse(c => { if (c.geometry && c.geometry.attributes.color && !out) out = Array.from(c.geometry.attributes.color.array); });
+  return out; }"""
+CAMERA = """() => { const m = window.__viserMutable; let mesh = null;
+  m.nodeRefFromName['/object/surface'].traverse(c => { if (c.geometry && !mesh) mesh = c; });
+  mesh.updateMatrixWorld(true); const p = mesh.worldToLocal(m.camera.position.clone()); return [p.x, p.y, p.z]; }"""
+
+
+def choose_in_dropdown(page, label, option):
+    """Pick `option` in the viser dropdown labelled `label`, as a user does: open it, click the option."""
+    page.get_by_label(label, exact=True).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def open_tab(page, name):
+    page.get_by_role("tab", name=name).click()
+
+
+def test_browser_colours_by_fields_turns_cameras_and_jumps_to_a_filtered_event(chromium, pickup_viewer, tmp_path, pickup_document):
+    from app.viewer.camera import magnified, preset_view
+    from app.viewer.fields import FIELDS, srgb_to_linear
+
+    session = pickup_viewer.session
+    page = chromium.new_page(viewport={"width": 1280, "height": 800})
+    page.set_default_timeout(20_000)
+    try:
+        page.goto(pickup_viewer.url)
+        page.wait_for_function(SURFACE_MOUNTED, timeout=30_000)
+        close_software_webgl_toast(page)
+        for entry in ("sticking contact", "first contact of F1", "force on the object from table", "tip-centre path of F2", "Arrow scale"):
+            page.get_by_text(entry).first.wait_for()
+        squeezed = max(k for k, f in enumerate(pickup_document["frames"]) if f["phase"] == "squeeze")
+        session.submit(SelectFrame(squeezed))
+        assert session.wait_idle()
+        for spec in FIELDS[1:]:
+            choose_in_dropdown(page, "Colour by", spec.label)
+            wait_until(lambda spec=spec: session.scene.shown_field is not None and session.scene.shown_field.spec == spec, 10.0, spec.label)
+            page.wait_for_function(FIELD_MOUNTED)
+            shown = session.scene.shown_field
+            page.get_by_text(f"{spec.label} ({spec.unit})").wait_for()
+            colours = np.reshape(page.evaluate(FIELD_COLOURS), (-1, 3))
+            source = session.model.field_source
+            assert len(colours) == (3 * len(source.surface.faces) if spec.location == "element" else len(source.vertex_node))
+            assert colours.min() >= 0 and colours.max() <= 1 and shown.largest > shown.smallest and np.ptp(colours) > 0.1, (
+                "coloured, not grey"
+            )
+            if spec.key == "displacement":
+                low_rgb = srgb_to_linear(np.array([[68, 1, 84]]))[0]
+                assert np.min(np.abs(colours - low_rgb).sum(axis=1)) < 0.02, "the least displaced vertex in the colour map's low colour"
+        page.mouse.move(5, 790)
+        page.wait_for_timeout(500)
+        page.screenshot(path=str(Path("/tmp") / "softgrasp_viewer_field.png"))
+
+        last = len(pickup_document["frames"]) - 1
+        session.submit(SelectFrame(last))
+        assert session.wait_idle()
+        choose_in_dropdown(page, "Camera", "F1 patch")
+        expected = preset_view(session.model, "F1 patch", magnified(session.model, session.model.frames[last], 1.0))
+        page.wait_for_function(
+            f"() => {{ const p = ({CAMERA})(); const e = {expected.position_m.tolist()}; return Math.hypot(p[0]-e[0], p[1]-e[1], p[2]-e[2]) < 1e-4; }}"
+        )
+        page.screenshot(path=str(Path("/tmp") / "softgrasp_viewer_f1_patch.png"))
+
+        open_tab(page, "Events")
+        choose_in_dropdown(page, "Type", "B release")
+        releases = [k for k, e in enumerate(session.model.events) if e.kind == "B"]
+        page.get_by_text(f"{len(releases)} of {len(session.model.events)} events").wait_for()
+        target = releases[len(releases) // 2]
+        number = page.get_by_label("Event #", exact=True)
+        number.fill(str(target))
+        number.press("Enter")
+        page.get_by_role("button", name="Show its frame").click()
+        wait_until(lambda: session.frame == session.model.events[target].frame, 10.0, f"the frame of event {target}")
+        page.screenshot(path=str(Path("/tmp") / "softgrasp_viewer_events.png"))
     finally:
         page.close()

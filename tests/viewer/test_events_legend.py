@@ -118,3 +118,43 @@ def test_a_failed_run_is_announced_as_a_warning_with_its_reason(tmp_path, resist
         assert final["title"] == "Solved" and final["color"] == "green"
     else:
         assert final["title"] == "Run ended: failed" and final["color"] == "yellow"
+
+
+class RecordingClient:
+    """Stands in for a browser tab: renders a known image and records the downloads it is sent."""
+
+    def __init__(self, image):
+        self.image, self.downloads = image, []
+
+    def get_render(self, height, width, **options):
+        assert (height, width) == self.image.shape[:2] and options["transport_format"] == "png"
+        return self.image
+
+    def send_file_download(self, filename, content, save_immediately=False):
+        self.downloads.append((filename, content))
+
+
+def test_the_view_and_the_plotted_series_export_as_png_and_csv(pickup_viewer):
+    import imageio.v3 as iio
+
+    from app.viewer.commands import ExportPlots, ExportView
+
+    session = pickup_viewer.session
+    image = np.random.default_rng(0).integers(0, 255, (6, 8, 3), dtype=np.uint8)
+    client = RecordingClient(image)
+    session.submit(ExportView(client, height=6, width=8))
+    session.submit(ExportPlots(client))
+    assert session.wait_idle()
+    (png_name, png), (csv_name, csv) = client.downloads
+    assert png_name.endswith(".png") and np.array_equal(iio.imread(png, extension=".png"), image), "the browser's pixels, losslessly"
+    lines = csv.decode().splitlines()
+    header = lines[0].split(",")
+    assert csv_name.endswith(".csv") and len(lines) == 1 + len(session.model.steps)
+    assert header[:5] == ["frame", "phase", "parameter", "parameter_unit", "finger_travel_mm"] and "force_A_N" not in header
+    plots = session.model.plots
+    k = len(lines) // 2
+    row = dict(zip(header, lines[1 + k].split(",")))
+    assert float(row["force_F1_N"]) == pytest.approx(plots.force_along_translation_n["F1"][k], rel=1e-8)
+    assert float(row["work_F2_mJ"]) == pytest.approx(1e3 * plots.work_j["F2"][k], rel=1e-8, abs=1e-12)
+    assert float(row["finger_travel_mm"]) == pytest.approx(1e3 * plots.x[k], rel=1e-8, abs=1e-12)
+    assert lines[1].split(",")[3] == "load factor", "the rest phase's parameter is a load factor"
