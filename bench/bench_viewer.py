@@ -38,7 +38,7 @@ from app.lazy_result import open_result  # noqa: E402
 from app.scenario import load_scenario  # noqa: E402
 from app.solve import solve_scenario  # noqa: E402
 from app.store import read_document, store_path  # noqa: E402
-from app.viewer.commands import LoadScenario, SelectFrame, ShowResult  # noqa: E402
+from app.viewer.commands import DragPlacement, LoadScenario, SelectFrame, ShowResult  # noqa: E402
 from app.viewer.scene import GraspScene, ViewOptions  # noqa: E402
 from app.viewer.scene_data import FingerPose, FrameView, SceneModel  # noqa: E402
 from app.viewer.server import ViewerApp, ViewerConfig  # noqa: E402
@@ -149,6 +149,41 @@ def bench_pickup(repeats: int, folder: Path) -> str:
     """The real examples/pickup_sphere.json result (solved once here)."""
     scenario = EXAMPLES / "pickup_sphere.json"
     return bench_session("3D pickup_sphere.json result, session", scenario, solve_scenario(load_scenario(scenario)), repeats, folder)
+
+
+def bench_drag(target_nodes: int, repeats: int, folder: Path) -> str:
+    """Live preview while dragging (issue 16, item 5): `repeats` drag steps of A over the boundary of the
+    examples/resist_convex.json sheet remeshed to about `target_nodes` nodes, each from submitting the drag
+    update to its frame written (the fixed-contact solve on the kept factorisation and the scene's frame).
+    The first step also builds and factors the sheet's model; it is reported apart."""
+    document = json.loads((EXAMPLES / "resist_convex.json").read_text())
+    x, y = np.asarray(document["object"]["vertices"]).T
+    area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+    # the mesher makes about 1.6 times the nodes of equilateral triangles of the edge length
+    document["object"]["edge_length"] = float(np.sqrt(1.6 * area / (0.866 * target_nodes)))
+    scenario = folder / "drag.json"
+    scenario.write_text(json.dumps(document))
+    app = ViewerApp(ViewerConfig(port=0, scenario=scenario, saved_dir=folder / "saved"))
+    try:
+        session = app.session
+        session.wait_idle(60.0)
+        boundary = session.mesh.boundary
+        step = max(len(boundary) // (repeats + 2), 1)
+        times = []
+        for k in range(repeats + 1):
+            node = int(boundary[(k + 1) * step % len(boundary)])
+            tic = time.perf_counter()
+            session.submit(DragPlacement("A", np.array([*(session.mesh.nodes[node] * 1.05), 0.01]), "update"))
+            session.wait_idle(60.0)
+            times.append(time.perf_counter() - tic)
+            assert session.model.status == "live preview", session.model.reason
+        later = 1e3 * np.array(times[1:])
+        return (
+            f"| drag preview, 2D sheet | {session.mesh.n_nodes} | {1e3 * times[0]:.0f} | {np.median(later):.1f} | "
+            f"{np.percentile(later, 90):.1f} | {later.max():.1f} |"
+        )
+    finally:
+        app.stop()
 
 
 def bench_solid(cells: int, repeats: int) -> str:
@@ -448,8 +483,16 @@ def main() -> None:
     parser.add_argument("--stored-only", action="store_true", help="only the stored 20k-node pickup result")
     parser.add_argument("--api", action="store_true", help="also time the console's result endpoints on the stored case's files")
     parser.add_argument("--json", type=Path, help="write the stored case's numbers here")
+    parser.add_argument("--drag-only", action="store_true", help="only the live preview while dragging (2k and 8k nodes)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
+        print("| case | nodes | first step (builds the model), ms | median ms | p90 ms | max ms |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for target in (2_000, 8_000):
+            print(bench_drag(target, args.repeats, Path(folder)), flush=True)
+        if args.drag_only:
+            return
+        print()
         stored = bench_stored(args.store_dir, args.repeats, args.browser, Path(folder))
         if args.api:
             stored["api"] = bench_stored_api(stored_pickup(args.store_dir), args.repeats, Path(folder))

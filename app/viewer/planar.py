@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from dataclasses import replace
+
 import numpy as np
 
 from app.lazy_result import FrameHead, LazyResult
@@ -192,6 +194,37 @@ def model_from_scenario(scenario: Scenario, mesh: Mesh2D, placements: dict[str, 
         status="not solved",
         reason="press Run",
     )
+
+
+def live_preview(preview: SceneModel, result: FixedContactsResult) -> SceneModel:
+    """The scene of a finger being dragged: `preview` (the scenario's one-frame model at the dragged
+    placements; its geometry and tips are kept, so the scene redraws only the frame) with the fixed-contact
+    solution there: the optimal resistance's contact forces if A is resisted, else the stable squeeze's
+    contact forces per mm of squeeze; each finger's stable (solid line) squeeze direction drawn from its tip
+    centre, a fifth of the object's size long."""
+    frame = preview.frames[0]
+    stable, pure = result.squeeze["stable"], result.squeeze["pure"]
+    if result.resistance is not None:
+        forces, what = result.resistance.forces, f"resistance to A: work {result.resistance.work:.3g} J"
+    else:
+        forces = {name: [1e-3 * f for f in force] for name, force in stable.contact_forces_per_rho.items()}
+        what = "stable squeeze: contact forces per mm" + ("; A is not resistible" if result.status == "not_resistible" else "")
+    vectors = np.zeros((len(frame.contact_finger), 3))
+    for k, name in enumerate(frame.contact_finger):
+        if name in forces:
+            vectors[k, :2] = forces[name]
+    length = 0.2 * preview.geometry.size_m
+    paths = {}
+    for k, name in enumerate(("F1", "F2")):
+        pose = frame.fingers.get(name)
+        if pose is not None:
+            direction = np.array([*stable.direction[2 * k : 2 * k + 2], 0.0])
+            paths[name] = np.array([pose.position_m, pose.position_m + length * direction], dtype=np.float32)
+    shown = replace(frame, label="live preview (fixed contacts)", phase="preview", contact_forces_n=vectors)
+    reason = (
+        f"{what}; squeeze energy U/ρ² stable {stable.energy_per_rho2:.4g}, pure {pure.energy_per_rho2:.4g} J/m² (lines: stable directions)"
+    )
+    return replace(preview, frames=(shown,), steps=(), trajectories_m=paths, status="live preview", reason=reason, largest_force_n=None)
 
 
 def model_from_fixed_contacts(result: FixedContactsResult, scenario: Scenario, mesh: Mesh2D, placements: dict[str, int]) -> SceneModel:

@@ -97,7 +97,14 @@ class GraspScene:
         self.gizmos: dict[str, viser.TransformControlsHandle] = {}
 
     def load(self, model: SceneModel, options: ViewOptions) -> None:
-        """Replace the drawn model (new mesh, tips, trajectories) and show its first frame."""
+        """Replace the drawn model (new mesh, tips, trajectories) and show its first frame. A model on the same
+        geometry and tips (the live preview of a drag) keeps the object's handles: only the trajectories are
+        redrawn."""
+        if self.model is not None and model.geometry is self.model.geometry and model.tips.keys() == self.model.tips.keys():
+            self._redraw_trajectories(model, options)
+            self.model = model
+            self.show(0, options)
+            return
         scene = self.server.scene
         geometry = model.geometry
         marker_size = max(0.02 * geometry.size_m, 0.6 * geometry.node_spacing_m())
@@ -170,20 +177,7 @@ class GraspScene:
                 )
                 for name, tip in model.tips.items()
             }
-            self.reference_positions_m = {}
-            for step in model.steps:
-                for name, pose in step.fingers.items():
-                    self.reference_positions_m.setdefault(name, pose.position_m)
-            self._trajectory_scale = options.deformation_scale
-            for name, path in model.trajectories_m.items():
-                if len(path) >= 2:
-                    self.trajectories[name] = scene.add_line_segments(
-                        f"/trajectories/{name}",
-                        self._trajectory_segments(name, path, options.deformation_scale),
-                        colors=TRAJECTORY_RGB.get(name, (0, 0, 0)),
-                        thickness=2.0,
-                        thickness_units="screen",
-                    )
+            self._redraw_trajectories(model, options)
             if model.table_height_m is not None:
                 vertices, faces = table_slab(geometry.rest_vertices_m, model.table_height_m, 3 * geometry.size_m)
                 self.table = scene.add_mesh_simple(
@@ -255,6 +249,26 @@ class GraspScene:
                 gizmo.visible = options.show_gizmos
         self.frame_index = index
         return frame
+
+    def _redraw_trajectories(self, model: SceneModel, options: ViewOptions) -> None:
+        """The tip-centre paths of `model` (replacing those drawn), about each tip's first pose."""
+        for handle in self.trajectories.values():
+            handle.remove()
+        self.trajectories = {}
+        self.reference_positions_m = {}
+        for step in model.steps:
+            for name, pose in step.fingers.items():
+                self.reference_positions_m.setdefault(name, pose.position_m)
+        self._trajectory_scale = options.deformation_scale
+        for name, path in model.trajectories_m.items():
+            if len(path) >= 2:
+                self.trajectories[name] = self.server.scene.add_line_segments(
+                    f"/trajectories/{name}",
+                    self._trajectory_segments(name, path, options.deformation_scale),
+                    colors=TRAJECTORY_RGB.get(name, (0, 0, 0)),
+                    thickness=2.0,
+                    thickness_units="screen",
+                )
 
     def _show_field(self, frame: FrameView, vertices_m: np.ndarray, key: str) -> None:
         """Colour the object by field `key` at `frame` (the plain surface when "none" or the model has no

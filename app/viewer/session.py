@@ -15,6 +15,7 @@ if it was a Run's, its files removed.
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 import logging
 import queue
 import threading
@@ -32,7 +33,7 @@ from app.lazy_result import LazyResult, open_result
 from app.pickup import first_contact_nodes, rested_mesh
 from app.results import FrictionalResult, PickupResult, ResultError
 from app.scenario import AnyScenario, PickupScenario, Scenario, ScenarioError, parse_scenario
-from app.solve import build_mesh, first_contacts
+from app.solve import Model, build_mesh, build_model, first_contacts, solve_fixed_contacts
 from app.solve_pool import QueueFull, SolveFunction, SolveJob, SolveOutcome, SolvePool
 from app.stored_solve import SolveIntoStore, StoredOutcome, remove_result_files
 from app.viewer.camera import OVERVIEW, CameraView, event_view, magnified, preset_view
@@ -62,7 +63,7 @@ from app.viewer.commands import (
 from app.viewer.library import ScenarioLibrary, scenario_document
 from app.viewer.panels import Panels, plots_csv
 from app.viewer.picking import nearest_node, ray_surface_hit
-from app.viewer.planar import model_from_fixed_contacts, model_from_frictional_result, model_from_scenario
+from app.viewer.planar import live_preview, model_from_fixed_contacts, model_from_frictional_result, model_from_scenario
 from app.viewer.scene import GraspScene
 from app.viewer.scene_data import SUCCESS_STATUSES, SceneModel
 from app.viewer.solid import model_from_pickup_result, model_from_pickup_scenario
@@ -164,6 +165,8 @@ class ViewerSession:
         self._jobs_started = 0
         self._progress_notes: dict[int, viser.NotificationHandle] = {}
         self._next_tick_s = 0.0
+        self._sheet: tuple[tuple[Any, Any], Model] | None = None  # (object, material) and its factored model
+        self._dragged_to: tuple[str, int] | None = None  # the live preview's finger and node
 
     @property
     def solid(self) -> tuple[Mesh3D, float] | None:
@@ -495,14 +498,50 @@ class ViewerSession:
         self._edit(("fingers", str(self.panels.place.value), "node"), node, command.client)
 
     def _drag(self, command: DragPlacement) -> None:
-        if command.phase != "end" or self.model is None:
+        """A placement gizmo moved: while it is dragged over a 2D sheet, the live preview at the boundary
+        node under it (`_live_preview`); when the drag ends, the edit, and for a frictional scenario its Run."""
+        if self.model is None:
             return
         geometry = self.model.geometry
         node = nearest_node(command.position_m, geometry.pickable_nodes, geometry.marker_nodes_m)
+        if command.phase != "end":
+            if isinstance(self.scenario, Scenario):
+                self._live_preview(command.finger, node)
+            return
+        self._dragged_to = None
         try:
             self._edit(("fingers", command.finger, "node"), node, command.client)
         finally:
             self._show_placements()
+        if isinstance(self.scenario, Scenario) and self.scenario.analysis == "frictional" and self.job is None:
+            self._run(command.client)
+
+    def _live_preview(self, finger: str, node: int) -> None:
+        """The fixed-contact solution with `finger` at `node` (contact forces, both squeezes, the min-work
+        resistance to A: §3.4, §4.1), from the factorisation kept for the sheet (`_sheet_model`): no worker,
+        no new mesh. The scene keeps its mesh and redraws the frame. A placement the scenario refuses shows
+        nothing new; the drag's end reports it."""
+        if self._dragged_to == (finger, node):
+            return
+        self._dragged_to = (finger, node)
+        assert isinstance(self.scenario, Scenario)
+        try:
+            scenario, placements = self._edited(("fingers", finger, "node"), node)
+        except ScenarioError:
+            return
+        assert isinstance(scenario, Scenario)
+        model = self._sheet_model(scenario)
+        preview = self._preview(scenario, placements)
+        preview = replace(preview, geometry=self.model.geometry if self.model is not None else preview.geometry)
+        self.show_model(live_preview(preview, solve_fixed_contacts(scenario, model.mesh, model.reduction, placements)))
+
+    def _sheet_model(self, scenario: Scenario) -> Model:
+        """The 2D scenario's mesh and factored reduction (`app.solve.build_model`), kept while the object and
+        material stay the same (the live preview's every step reuses them)."""
+        key = (scenario.object, scenario.material)
+        if self._sheet is None or self._sheet[0] != key:
+            self._sheet = (key, build_model(scenario))
+        return self._sheet[1]
 
     def _edit(self, path: tuple[str, ...], value: Any, client: viser.ClientHandle | None) -> None:
         """Apply one edit if the resulting scenario is valid, else revert the widgets and re-raise."""
