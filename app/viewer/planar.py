@@ -59,11 +59,18 @@ def sheet_field_source(
     )
 
 
+TIP_PROUD_FRACTION = 0.05
+"""A 2D tip stands this fraction of the sheet's thickness proud of both faces: where a magnified sheet overlaps
+a tip (Deformation ×), their top and bottom faces are then not coplanar and do not z-fight."""
+
+
 def planar_tips(radii_m: dict[str, float], thickness_m: float) -> dict[str, TipShape]:
-    """Half-disc fingertips of the given radii, as tall as the sheet."""
+    """Half-disc fingertips of the given radii, as tall as the sheet and `TIP_PROUD_FRACTION` of it more above and below."""
     tips = {}
+    proud = TIP_PROUD_FRACTION * thickness_m
     for name, radius in radii_m.items():
-        vertices, faces = half_disc_prism(radius, thickness_m)
+        vertices, faces = half_disc_prism(radius, thickness_m + 2 * proud)
+        vertices[:, 2] -= proud
         tips[name] = TipShape(vertices_m=vertices, faces=faces, radius_m=radius)
     return tips
 

@@ -13,7 +13,7 @@ from playwright.sync_api import sync_playwright
 
 from app.viewer.commands import EditScenario, SelectFrame
 from tests.browser import launch_chromium
-from tests.viewer.conftest import run_to_completion
+from tests.viewer.conftest import EXAMPLES, run_to_completion, start_viewer
 
 SURFACE_MOUNTED = "() => window.__viserMutable?.nodeRefFromName?.['/object/surface'] !== undefined"
 SURFACE_POSITIONS = """() => { let out = null;
@@ -212,3 +212,31 @@ def test_browser_colours_by_fields_turns_cameras_and_jumps_to_a_filtered_event(c
         page.screenshot(path=str(Path("/tmp") / "softgrasp_viewer_events.png"))
     finally:
         page.close()
+
+
+@pytest.mark.parametrize("example", sorted(path.name for path in EXAMPLES.glob("*.json")))
+def test_every_bundled_example_opens_with_its_legend_and_colours_by_a_field(chromium, tmp_path, example):
+    from app.viewer.fields import FIELDS
+
+    app = start_viewer(tmp_path, solve=None, scenario=EXAMPLES / example)
+    page = chromium.new_page(viewport={"width": 1280, "height": 800})
+    page.set_default_timeout(20_000)
+    try:
+        session = app.session
+        page.goto(app.url)
+        page.wait_for_function(SURFACE_MOUNTED, timeout=30_000)
+        bodies = list(session.model.tips) + (["table"] if session.model.table_height_m is not None else [])
+        page.get_by_text("sticking contact").first.wait_for()
+        legend = page.locator("div:has-text('sticking contact')").last.inner_text()
+        for name in bodies:
+            assert ("table" if name == "table" else f"tip {'adversary A' if name == 'A' else name}") in legend
+        assert "force on the object from" in legend and "tip-centre path of" in legend
+        assert len(session.model.geometry.faces) > 0 and set(session.placements) <= set(session.model.tips)
+        choose_in_dropdown(page, "Colour by", next(spec.label for spec in FIELDS if spec.key == "von_mises_nodal"))
+        page.wait_for_function(FIELD_MOUNTED)
+        page.get_by_text("von Mises stress (nodal average) (kPa)").wait_for()
+        shown = session.scene.shown_field
+        assert shown is not None and shown.largest == shown.smallest == 0.0, "a preview is unloaded: zero stress everywhere"
+    finally:
+        page.close()
+        app.stop()

@@ -62,3 +62,10 @@ def test_next_event_frame_steps_over_events_and_phase_bounds(model):
         walked.append(frame)
     assert walked == marks
     assert model.next_event_frame(marks[-1], +1) == marks[-1] and model.next_event_frame(0, -1) == 0
+
+
+def test_sheet_tips_stand_proud_of_both_faces_so_a_magnified_overlap_does_not_z_fight(model):
+    thickness = model.geometry.rest_vertices_m[:, 2].max()
+    for tip in model.tips.values():
+        z = tip.vertices_m[:, 2]
+        assert z.min() < -0.01 * thickness and z.max() > 1.01 * thickness, "no tip face coplanar with the sheet's faces"
