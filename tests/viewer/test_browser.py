@@ -185,6 +185,17 @@ def test_browser_colours_by_fields_turns_cameras_and_jumps_to_a_filtered_event(c
             if spec.key == "displacement":
                 low_rgb = srgb_to_linear(np.array([[68, 1, 84]]))[0]
                 assert np.min(np.abs(colours - low_rgb).sum(axis=1)) < 0.02, "the least displaced vertex in the colour map's low colour"
+        names = set(page.evaluate("() => Object.keys(window.__viserMutable.nodeRefFromName)"))
+        expected = {"/object/surface", "/object/field", "/object/mesh_edges", "/contacts/stick", "/contacts/slide", "/forces", "/table"}
+        expected |= (
+            {f"/fingers/{name}" for name in ("F1", "F2")} | {f"/trajectories/{name}" for name in ("F1", "F2")} | {"/lift/center_of_mass"}
+        )
+        assert expected <= names, f"drawn: {sorted(names)}"
+        material = page.evaluate(
+            """() => { let out = null; window.__viserMutable.nodeRefFromName['/object/field'].traverse(c => {
+                 if (c.material && !out) out = [c.material.vertexColors, c.material.metalness, c.material.roughness]; }); return out; }"""
+        )
+        assert material == [True, 0, 1], "vertex colours on a matte, non-metal material, like the plain surface"
         page.mouse.move(5, 790)
         page.wait_for_timeout(500)
         page.screenshot(path=str(Path("/tmp") / "softgrasp_viewer_field.png"))
