@@ -210,9 +210,8 @@ def lumped_mass_fractions(nodes: npt.NDArray[np.float64], tets: npt.NDArray[np.i
     nodes, tets = _check_tet_arrays(nodes, tets)
     volumes = tetrahedron_volumes(nodes, tets)
     _check_positive_volumes(volumes)
-    fractions: npt.NDArray[np.float64] = np.bincount(
-        tets.ravel(), weights=np.repeat(volumes / (4.0 * volumes.sum()), 4), minlength=len(nodes)
-    )
+    shares = np.repeat(volumes / (4.0 * volumes.sum()), 4)
+    fractions: npt.NDArray[np.float64] = np.bincount(tets.ravel(), weights=shares, minlength=len(nodes)).astype(np.float64)
     return fractions
 
 

@@ -29,6 +29,8 @@ from typing import Literal
 import numpy as np
 
 from solver.arrays import BoolArray, FloatArray, IntArray
+from solver.closure import pickup_force_closure
+from solver.pickup import RestingSolid, surface_vertex_normals
 from solver.reduced import ContactReduction
 
 SqueezeKind = Literal["stable", "pure"]
@@ -307,3 +309,159 @@ def _resist_one(C: FloatArray, basis: FloatArray, a: FloatArray) -> FloatArray |
     z = np.linalg.lstsq(null.T @ H @ null, -(null.T @ (H @ particular + g)), rcond=None)[0]
     solution: FloatArray = particular + null @ z
     return solution
+
+
+@dataclass(frozen=True, eq=False)
+class SurfaceBlock:
+    """K⁺ at the DOFs of the surface vertices fingertips may touch (a 3D solid).
+
+    nodes: (b,) node ids; positions: (b, 3) m; normals: (b, 3) outward unit normals at rest (area-weighted);
+    flexibility: (3b, 3b) K⁺ at their DOFs (node-major), m/N, symmetric.
+    """
+
+    nodes: IntArray
+    positions: FloatArray
+    normals: FloatArray
+    flexibility: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class SurfacePairScreen:
+    """The fixed point-contact squeeze of P pairs of surface vertices (F1 at pairs[:, 0], F2 at pairs[:, 1]).
+
+    With two point contacts the only self-equilibrated forces are equal and opposite along the line through
+    them, so C = ûûᵀ/(ûᵀAû) as in 2D (Theorem 3.3.2; û (6,) of 3.14 in three dimensions):
+
+    stable_energy, pure_energy: (P,) U/ρ² of the unit stable (3.16) and pure (3.17) squeezes, J/m²
+    squeeze_force: (P,) the stable squeeze's force on each finger per unit ρ, N/m (1/(√2 ûᵀAû))
+    squeeze_margin: (P, 2) rad, atan μ − the angle between that force and each finger's inward normal
+    admissible: (P,) both margins ≥ 0: the squeeze holds both contacts inside their friction cones
+    """
+
+    pairs: IntArray
+    stable_energy: FloatArray
+    pure_energy: FloatArray
+    squeeze_force: FloatArray
+    squeeze_margin: FloatArray
+    admissible: BoolArray
+
+
+def surface_block(red: ContactReduction, candidates: IntArray, normals: FloatArray) -> SurfaceBlock:
+    """The block of the `candidates` (surface node ids, with their (b, 3) outward unit `normals`): their K⁺ columns in one solve."""
+    if red.dimension != 3:
+        raise ValueError("surface_block: 3D reductions only")
+    candidates = np.asarray(candidates, dtype=np.int64)
+    normals = np.asarray(normals, dtype=float)
+    if normals.shape != (len(candidates), 3) or not np.allclose(np.linalg.norm(normals, axis=1), 1.0):
+        raise ValueError(f"surface_block: normals must be ({len(candidates)}, 3) unit vectors")
+    dofs = (3 * candidates[:, None] + np.arange(3)).ravel()
+    red.cache_columns(dofs)
+    flexibility = red.flexibility_block(dofs, dofs)
+    return SurfaceBlock(candidates, red.nodes[candidates].copy(), normals.copy(), 0.5 * (flexibility + flexibility.T))
+
+
+def cone_margin(forces: FloatArray, normals: FloatArray, mu: FloatArray) -> FloatArray:
+    """atan μ − the angle (rad) between each force (…, 3) a finger exerts and the inward normal −n: ≥ 0 inside the circular cone."""
+    inward = -normals
+    along = np.einsum("...i,...i->...", forces, inward)
+    across = np.linalg.norm(forces - along[..., None] * inward, axis=-1)
+    margin: FloatArray = np.arctan(mu) - np.arctan2(across, along)
+    return margin
+
+
+def screen_surface_pairs(block: SurfaceBlock, pairs: IntArray, mu: float) -> SurfacePairScreen:
+    """Every pair's squeeze quantities (`SurfacePairScreen`), in chunks of `PAIR_CHUNK`; `pairs` (P, 2) are
+    local indices into `block`, μ the fingertips' friction."""
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if np.any(pairs[:, 0] == pairs[:, 1]):
+        raise ValueError("screen_surface_pairs: a pair must be two distinct vertices")
+    parts = [_screen_surface_chunk(block, pairs[start : start + PAIR_CHUNK], mu) for start in range(0, len(pairs), PAIR_CHUNK)]
+    if not parts:
+        empty = np.zeros(0)
+        return SurfacePairScreen(pairs, empty, empty, empty, np.zeros((0, 2)), np.zeros(0, dtype=bool))
+    return SurfacePairScreen(
+        pairs=pairs,
+        stable_energy=np.concatenate([p.stable_energy for p in parts]),
+        pure_energy=np.concatenate([p.pure_energy for p in parts]),
+        squeeze_force=np.concatenate([p.squeeze_force for p in parts]),
+        squeeze_margin=np.concatenate([p.squeeze_margin for p in parts]),
+        admissible=np.concatenate([p.admissible for p in parts]),
+    )
+
+
+def _screen_surface_chunk(block: SurfaceBlock, pairs: IntArray, mu: float) -> SurfacePairScreen:
+    P = len(pairs)
+    i, j = pairs[:, 0], pairs[:, 1]
+    dofs = np.column_stack([3 * i, 3 * i + 1, 3 * i + 2, 3 * j, 3 * j + 1, 3 * j + 2])  # (P, 6), node-major
+    A = block.flexibility[dofs[:, :, None], dofs[:, None, :]]  # (P, 6, 6)
+    p_i, p_j = block.positions[i], block.positions[j]
+    separation = np.linalg.norm(p_i - p_j, axis=1)
+    u = np.concatenate([p_j - p_i, p_i - p_j], axis=1) / (np.sqrt(2.0) * separation[:, None])  # (3.14)
+    Au = np.einsum("pij,pj->pi", A, u)
+    uAu = np.einsum("pi,pi->p", u, Au)
+    AuAu = np.einsum("pi,pi->p", Au, Au)
+    margin = cone_margin(u.reshape(P, 2, 3), block.normals[np.column_stack([i, j])], np.full(2, mu))
+    return SurfacePairScreen(
+        pairs=pairs,
+        stable_energy=1.0 / (2.0 * uAu),
+        pure_energy=uAu / (2.0 * AuAu),
+        squeeze_force=1.0 / (np.sqrt(2.0) * uAu),
+        squeeze_margin=margin,
+        admissible=np.all(margin >= 0.0, axis=1),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class PickupScreen:
+    """Every reachable pair of a rested solid's surface vertices screened for the pickup (issue 17, 3D).
+
+    block: the reachable vertices' `SurfaceBlock`; screen: their unordered pairs' squeezes;
+    closure_tested: (P,) whether Algorithm 2's step-1 force-closure test was run on the pair (the admissible
+    pairs, best margin first, up to the limit); force_closure: (P,) its outcome (False where not tested);
+    order: (P,) the pairs best first: force closure, then the smaller squeeze margin (the friction left to
+    lift with), then the lower stable energy (a softer squeeze).
+    """
+
+    block: SurfaceBlock
+    screen: SurfacePairScreen
+    closure_tested: BoolArray
+    force_closure: BoolArray
+    order: IntArray
+
+
+def reachable_vertices(positions: FloatArray, normals: FloatArray, table_height: float, tip_radius: float) -> BoolArray:
+    """(b,) whether a fingertip of `tip_radius` touching each surface vertex from outside (centre p + r n̂)
+    stays clear of the table plane z = `table_height` (centre at least r above it)."""
+    clear: BoolArray = positions[:, 2] + tip_radius * normals[:, 2] >= table_height + tip_radius
+    return clear
+
+
+def screen_pickup(solid: RestingSolid, tip_radius: float, mu_finger: float, mu_table: float, closure_limit: int = 200) -> PickupScreen:
+    """Screen every pair of the rested `solid`'s reachable surface vertices (`reachable_vertices`), the
+    table's contacts excluded: the squeeze of each (`screen_surface_pairs`), then Algorithm 2's force-closure
+    test (fingers and the table triangle, `pickup_force_closure`) on the admissible pairs, best squeeze
+    margin first, up to `closure_limit` of them (one small LP each)."""
+    if not (np.isfinite(tip_radius) and tip_radius > 0):
+        raise ValueError(f"screen_pickup: tip_radius (m) must be positive and finite, got {tip_radius}")
+    if closure_limit < 0:
+        raise ValueError(f"screen_pickup: closure_limit must be >= 0, got {closure_limit}")
+    mesh = solid.mesh
+    surface = mesh.surface_nodes
+    normals = surface_vertex_normals(mesh.nodes, mesh.surface)[surface]
+    reachable = reachable_vertices(mesh.nodes[surface], normals, solid.table_height, tip_radius)
+    reachable &= ~np.isin(surface, solid.table_triangle)
+    if np.count_nonzero(reachable) < 2:
+        raise ValueError(f"screen_pickup: fewer than two surface vertices are reachable by a tip of radius {tip_radius} m above the table")
+    block = surface_block(solid.reduction, surface[reachable], normals[reachable])
+    screen = screen_surface_pairs(block, unordered_pairs(len(block.nodes)), mu_finger)
+    worst_margin = screen.squeeze_margin.min(axis=1)
+    tested = np.zeros(len(screen.pairs), dtype=bool)
+    closure = np.zeros(len(screen.pairs), dtype=bool)
+    admissible = np.flatnonzero(screen.admissible)
+    table = tuple(int(node) for node in solid.table_triangle)
+    for row in admissible[np.argsort(-worst_margin[admissible], kind="stable")][:closure_limit]:
+        fingers = (int(block.nodes[screen.pairs[row, 0]]), int(block.nodes[screen.pairs[row, 1]]))
+        closure[row] = pickup_force_closure(mesh, fingers, table, mu_finger, mu_table).force_closure  # type: ignore[arg-type]
+        tested[row] = True
+    order = np.lexsort((screen.stable_energy, -worst_margin, ~closure)).astype(np.int64)
+    return PickupScreen(block, screen, tested, closure, order)
