@@ -51,11 +51,12 @@ def main(argv: list[str] | None = None) -> int:
     export.add_argument("-o", "--output", type=Path, help="the .xdmf or .pvd file to write (default: RESULT with that suffix)")
     plan = commands.add_parser(
         "plan",
-        help="screen every finger placement of a 2D scenario against its adversary, simulate the best K, rank them",
+        help="screen every finger placement (2D against the adversary, or a 3D pickup), simulate the best K, rank them",
         description="Screen every pair of boundary nodes for F1 and F2 (squeeze energies, friction cones, minimum-work "
-        "resistance W* to the scenario's adversary), simulate the best K with the event engine on Dask, print them ranked.",
+        "resistance W* to the scenario's adversary), or of a 3D pickup's reachable surface vertices (squeeze energies, "
+        "friction cones, force closure with the table), simulate the best K with the event engine on Dask, print them ranked.",
     )
-    plan.add_argument("scenario", type=Path, help="a 2D frictional scenario with an adversary")
+    plan.add_argument("scenario", type=Path, help="a 2D frictional scenario with an adversary, or a 3D pickup")
     plan.add_argument(
         "-o",
         "--output",
@@ -68,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         nargs=3,
         action="append",
         metavar=("AXIS", "MIN", "MAX"),
-        help="only boundary nodes with rest coordinate AXIS (x or y) in [MIN, MAX] m; repeat to intersect",
+        help="only boundary nodes with rest coordinate AXIS (x or y; a pickup's rested surface: x, y or z) in [MIN, MAX] m; repeat to intersect",
     )
     plan.add_argument(
         "--fan", type=float, default=0.0, metavar="DEGREES", help="also screen W* against adversary directions within ±DEGREES"
@@ -209,10 +210,91 @@ def run_plan(args: argparse.Namespace) -> int:
     return 2
 
 
+def _simulation_client(stack: Any, args: argparse.Namespace) -> tuple[Any, str, int]:
+    """(Dask client or None, executor, workers) for --serial, --scheduler or a local cluster: connected first, so
+    that an unreachable scheduler is refused before any work."""
+    if args.serial:
+        return None, "serial", 1
+    from app.plan_dask import dask_client, scheduler_address
+
+    address = scheduler_address(args.scheduler)
+    client = stack.enter_context(dask_client(address, args.workers))
+    return client, address or "local cluster", len(client.scheduler_info(n_workers=-1)["workers"])
+
+
+def _plan_progress(success: str) -> Any:
+    """progress(done, total, outcome) printing "plan: simulated d/t candidates, n <success>" to stderr."""
+    interactive = sys.stderr.isatty()
+    counted = [0]
+
+    def progress(done: int, total: int, outcome: Any) -> None:
+        counted[0] += outcome.status == success
+        if interactive or done == total or done % max(1, total // 10) == 0:
+            last = done == total or not interactive
+            print(
+                f"\rplan: simulated {done}/{total} candidates, {counted[0]} {success}",
+                end="\n" if last else "",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    return progress
+
+
+def _plan_pickup(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
+    import contextlib
+    import time
+
+    from app.plan_pickup import (
+        pickup_plan_document,
+        pickup_ranked_table,
+        rank_pickup_outcomes,
+        screen_pickup_scenario,
+        simulate_pickup_candidate,
+    )
+
+    with contextlib.ExitStack() as stack:
+        client, executor, workers = _simulation_client(stack, args)
+        screening = screen_pickup_scenario(scenario, settings)
+        print(
+            f"plan: screened {len(screening.nodes):,} pairs of {len(screening.screen.block.nodes)} reachable surface vertices in "
+            f"{sum(screening.seconds.values()):.3g} s, {screening.candidate_count} in force closure; simulating the best {settings.top} "
+            f"({executor}, {workers} worker{'s' if workers > 1 else ''})",
+            file=sys.stderr,
+            flush=True,
+        )
+        candidates = screening.candidates(settings.top)
+        progress = _plan_progress("lifted")
+        started = time.perf_counter()
+        if client is None:
+            outcomes = []
+            for candidate in candidates:
+                outcomes.append(simulate_pickup_candidate(scenario, candidate))
+                progress(len(outcomes), len(candidates), outcomes[-1])
+        else:
+            from app.plan_dask import simulate_distributed
+
+            outcomes = simulate_distributed(client, scenario, candidates, progress)
+        elapsed = time.perf_counter() - started
+    simulation = {"executor": executor, "workers": workers, "seconds": elapsed, "task_seconds": sum(o.seconds for o in outcomes)}
+    document = pickup_plan_document(screening, rank_pickup_outcomes(outcomes), simulation)
+    print(pickup_ranked_table(document))
+    if args.output is not None:
+        from app.store import write_text
+
+        write_text(args.output, document.model_dump_json(by_alias=True, indent=1))
+        print(f"plan written to {args.output}")
+    return 0
+
+
 def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
     import contextlib
     import time
 
+    from app.scenario import PickupScenario
+
+    if isinstance(scenario, PickupScenario):
+        return _plan_pickup(scenario, settings, args)
     from app.plan import (
         SimulationSummary,
         load_plan,
@@ -224,26 +306,9 @@ def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
         write_plan,
     )
 
-    interactive = sys.stderr.isatty()
-    resisted = 0
-
-    def progress(done: int, total: int, outcome: Any) -> None:
-        nonlocal resisted
-        resisted += outcome.status == "resisted"
-        if interactive or done == total or done % max(1, total // 10) == 0:
-            last = done == total or not interactive
-            print(
-                f"\rplan: simulated {done}/{total} candidates, {resisted} resisted", end="\n" if last else "", file=sys.stderr, flush=True
-            )
-
+    progress = _plan_progress("resisted")
     with contextlib.ExitStack() as stack:
-        client, executor, workers = None, "serial", 1
-        if not args.serial:  # connect first: an unreachable scheduler is refused before any work
-            from app.plan_dask import dask_client, scheduler_address, simulate_distributed
-
-            address = scheduler_address(args.scheduler)
-            client = stack.enter_context(dask_client(address, args.workers))
-            executor, workers = address or "local cluster", len(client.scheduler_info(n_workers=-1)["workers"])
+        client, executor, workers = _simulation_client(stack, args)
         screening = screen_scenario(scenario, settings)
         print(
             f"plan: screened {len(screening.nodes):,} pairs of {len(screening.block.nodes) - 1} candidate nodes in "
@@ -257,6 +322,8 @@ def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
         if client is None:
             outcomes = simulate_serially(screening.scenario, candidates, progress)
         else:
+            from app.plan_dask import simulate_distributed
+
             outcomes = simulate_distributed(client, screening.scenario, candidates, progress)
         elapsed = time.perf_counter() - started
     simulation = SimulationSummary(

@@ -88,9 +88,9 @@ class SchedulerUnreachable(PlanError):
 
 @dataclass(frozen=True)
 class Band:
-    """Candidate nodes have their rest coordinate `axis` in [low, high] (m)."""
+    """Candidate nodes have their rest coordinate `axis` in [low, high] (m; a pickup's rested on the table)."""
 
-    axis: Literal["x", "y"]
+    axis: Literal["x", "y", "z"]  # z: 3D pickups only
     low: float
     high: float
 
@@ -181,7 +181,7 @@ class Screening:
 def plan_scenario(scenario: AnyScenario) -> Scenario:
     """The scenario if it can be planned (2D, frictional, with an adversary resisted stable or pure); else PlanError."""
     if isinstance(scenario, PickupScenario):
-        raise PlanError("analysis 'pickup': planning 3D pickups is not implemented yet; plan a 2D frictional scenario")
+        raise PlanError("analysis 'pickup': planned by app.plan_pickup, not as a 2D scenario")
     if scenario.analysis != "frictional" or scenario.adversary is None or scenario.fingers.A is None:
         raise PlanError("planning needs a frictional scenario with an adversary (analysis 'frictional', fingers.A, adversary)")
     if scenario.adversary.kind == "arbitrary":

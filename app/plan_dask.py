@@ -19,10 +19,11 @@ import logging
 import os
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import ExitStack, contextmanager
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from app.plan import Candidate, CandidateOutcome, PlanError, Progress, SchedulerUnreachable, simulate_candidate
-from app.scenario import Scenario, parse_scenario
+from app.plan_pickup import PickupOutcome, simulate_pickup_candidate
+from app.scenario import AnyScenario, PickupScenario, parse_scenario
 
 if TYPE_CHECKING:
     from distributed import Client
@@ -109,25 +110,26 @@ def _quiet_dask() -> Iterator[None]:
         logger.setLevel(level)
 
 
-def load_scenario_text(text: str) -> Scenario:
+def load_scenario_text(text: str) -> AnyScenario:
     """The scenario of a plan, parsed on a worker (a task of its own: recomputed if the worker holding it dies)."""
-    scenario = parse_scenario(text)
-    assert isinstance(scenario, Scenario)
-    return scenario
+    return parse_scenario(text)
 
 
-def simulate_task(scenario: Scenario, candidate: Candidate) -> CandidateOutcome:
-    """One candidate on a worker (`app.plan.simulate_candidate`, on the worker's model)."""
+def simulate_task(scenario: AnyScenario, candidate: Candidate) -> CandidateOutcome | PickupOutcome:
+    """One candidate on a worker, on the worker's model: Algorithm 1 for a 2D scenario
+    (`app.plan.simulate_candidate`), Algorithm 2 for a pickup (`app.plan_pickup.simulate_pickup_candidate`)."""
+    if isinstance(scenario, PickupScenario):
+        return simulate_pickup_candidate(scenario, candidate)
     return simulate_candidate(scenario, candidate)
 
 
 def simulate_distributed(
     client: Client,
-    scenario: Scenario,
+    scenario: AnyScenario,
     candidates: Sequence[Candidate],
     progress: Progress | None = None,
-    on_result: Callable[[CandidateOutcome], None] | None = None,
-) -> list[CandidateOutcome]:
+    on_result: Callable[[Any], None] | None = None,
+) -> list[Any]:
     """Every candidate as a task on the client's cluster; the outcomes in the candidates' order.
 
     progress(done, total, outcome) and on_result(outcome) are called in this process as outcomes arrive.
@@ -148,7 +150,7 @@ def simulate_distributed(
         for candidate in candidates
     ]
     position = {future.key: k for k, future in enumerate(futures)}
-    outcomes: list[CandidateOutcome | None] = [None] * len(futures)
+    outcomes: list[Any] = [None] * len(futures)
     done = 0
     for future in as_completed(futures, loop=client.loop):
         outcome = future.result()

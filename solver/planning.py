@@ -436,11 +436,14 @@ def reachable_vertices(positions: FloatArray, normals: FloatArray, table_height:
     return clear
 
 
-def screen_pickup(solid: RestingSolid, tip_radius: float, mu_finger: float, mu_table: float, closure_limit: int = 200) -> PickupScreen:
-    """Screen every pair of the rested `solid`'s reachable surface vertices (`reachable_vertices`), the
-    table's contacts excluded: the squeeze of each (`screen_surface_pairs`), then Algorithm 2's force-closure
-    test (fingers and the table triangle, `pickup_force_closure`) on the admissible pairs, best squeeze
-    margin first, up to `closure_limit` of them (one small LP each)."""
+def screen_pickup(
+    solid: RestingSolid, tip_radius: float, mu_finger: float, mu_table: float, closure_limit: int = 200, allowed: BoolArray | None = None
+) -> PickupScreen:
+    """Screen every pair of the rested `solid`'s reachable surface vertices (`reachable_vertices`; `allowed`
+    (s,) restricts the surface nodes further, in `mesh.surface_nodes` order), the table's contacts excluded:
+    the squeeze of each (`screen_surface_pairs`), then Algorithm 2's force-closure test (fingers and the
+    table triangle, `pickup_force_closure`) on the admissible pairs, best squeeze margin first, up to
+    `closure_limit` of them (one small LP each)."""
     if not (np.isfinite(tip_radius) and tip_radius > 0):
         raise ValueError(f"screen_pickup: tip_radius (m) must be positive and finite, got {tip_radius}")
     if closure_limit < 0:
@@ -450,6 +453,8 @@ def screen_pickup(solid: RestingSolid, tip_radius: float, mu_finger: float, mu_t
     normals = surface_vertex_normals(mesh.nodes, mesh.surface)[surface]
     reachable = reachable_vertices(mesh.nodes[surface], normals, solid.table_height, tip_radius)
     reachable &= ~np.isin(surface, solid.table_triangle)
+    if allowed is not None:
+        reachable &= np.asarray(allowed, dtype=bool)
     if np.count_nonzero(reachable) < 2:
         raise ValueError(f"screen_pickup: fewer than two surface vertices are reachable by a tip of radius {tip_radius} m above the table")
     block = surface_block(solid.reduction, surface[reachable], normals[reachable])

@@ -119,7 +119,7 @@ def test_bad_input_is_refused_with_one_line(scenario_file, arguments, message):
     assert err.count("\n") == 1 and message in err, err
 
 
-@pytest.mark.parametrize("example", ["fixed_contacts.json", "pickup_sphere.json"])
+@pytest.mark.parametrize("example", ["fixed_contacts.json"])
 def test_scenarios_that_cannot_be_planned_are_refused(example):
     code, _, err = run("plan", str(ROOT / "examples" / example), "--serial")
     assert code == 2 and err.startswith("softgrasp: cannot plan") and err.count("\n") == 1, err
@@ -141,3 +141,59 @@ def test_plan_help_imports_neither_numpy_nor_dask():
     assert completed.returncode == 0, completed.stderr
     assert "--top K" in completed.stdout and "--scheduler ADDRESS" in completed.stdout
     assert completed.stdout.strip().splitlines()[-1] == "[]"
+
+
+@pytest.fixture(scope="module")
+def pickup_plan(tmp_path_factory):
+    output = tmp_path_factory.mktemp("pickup") / "plan.json"
+    return run("plan", str(ROOT / "examples" / "pickup_sphere.json"), "--serial", "--top", "3", "-o", str(output)), output
+
+
+def test_a_pickup_plan_ranks_force_closure_pairs_by_their_simulated_lift(pickup_plan):
+    """Every simulated pair is in force closure with the table (Algorithm 2, step 1); lifted ones come first, by lift
+    depth; each candidate is the scenario with its fingers moved and squeezing towards each other."""
+    from app.pickup import solve_pickup
+    from app.plan_pickup import PickupPlanDocument, candidate_pickup_scenario, pristine_solid
+    from app.scenario import load_scenario
+    from solver.closure import pickup_force_closure
+
+    (code, out, err), output = pickup_plan
+    assert code == 0, err
+    document = PickupPlanDocument.model_validate_json(output.read_text())
+    assert [c.rank for c in document.candidates] == [0, 1, 2]
+    summary = document.screening
+    assert summary.pairs == summary.reachable_vertices * (summary.reachable_vertices - 1) // 2
+    assert 0 < summary.admissible <= summary.pairs and summary.force_closure <= summary.closure_tested <= 200
+    scenario = load_scenario(ROOT / "examples" / "pickup_sphere.json")
+    solid = pristine_solid(scenario)
+    table = tuple(solid.table_triangle.tolist())
+    for candidate in document.candidates:
+        fingers = (candidate.fingers["F1"], candidate.fingers["F2"])
+        assert pickup_force_closure(solid.mesh, fingers, table, scenario.fingers.mu, scenario.pickup.table_mu).force_closure
+        assert min(candidate.screened.squeeze_margin) >= 0, "the squeeze is inside both friction cones"
+    lifted = [c for c in document.candidates if c.status == "lifted"]
+    assert lifted and all(c.status == "lifted" for c in document.candidates[: len(lifted)])
+    assert [c.lift_depth for c in lifted] == sorted(c.lift_depth for c in lifted)
+    best = document.candidates[0]
+    moved = candidate_pickup_scenario(scenario, solid.mesh.nodes, best.fingers["F1"], best.fingers["F2"])
+    np.testing.assert_allclose(np.asarray(moved.pickup.d1), -np.asarray(moved.pickup.d2), atol=1e-15)
+    again = solve_pickup(moved)
+    assert again.status == "lifted" and again.lift_depth == pytest.approx(best.lift_depth, rel=1e-9), "as softgrasp solve solves it"
+    thesis = solve_pickup(scenario)
+    assert best.lift_depth < thesis.lift_depth, "the planned grasp lifts with less squeeze than the thesis' placement"
+    table_lines = out.splitlines()
+    assert table_lines[0].split()[:4] == ["rank", "F1", "F2", "status"] and len(table_lines) >= 4
+
+
+@pytest.mark.parametrize(
+    ("arguments", "message"),
+    [
+        (("--fan", "20"), "no adversary"),
+        (("--band", "z", "5", "6"), "is empty"),
+        (("--top", "100000"), "larger than the"),
+    ],
+)
+def test_bad_pickup_plans_are_refused_with_one_line(arguments, message):
+    code, out, err = run("plan", str(ROOT / "examples" / "pickup_sphere.json"), "--serial", *arguments)
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and message in err, err

@@ -95,3 +95,18 @@ def test_the_scheduler_setting_is_used_when_no_address_is_given(monkeypatch):
     assert scheduler_address("tcp://other:8786") == "tcp://other:8786"
     monkeypatch.delenv(SCHEDULER_SETTING)
     assert scheduler_address(None) is None
+
+
+def test_a_pickup_plan_on_two_workers_gives_the_serial_outcomes_bit_for_bit(client):
+    from app.plan_pickup import rank_pickup_outcomes, screen_pickup_scenario, simulate_pickup_candidate
+    from app.scenario import load_scenario
+
+    scenario = load_scenario(ROOT / "examples" / "pickup_sphere.json")
+    screening = screen_pickup_scenario(scenario, PlanSettings(top=3))
+    candidates = screening.candidates(3)
+    serial = [simulate_pickup_candidate(scenario, candidate) for candidate in candidates]
+    distributed = simulate_distributed(client, scenario, candidates)
+    assert [(o.candidate, o.status, o.reason, o.lift_depth, o.release_height, o.squeeze_force) for o in distributed] == [
+        (o.candidate, o.status, o.reason, o.lift_depth, o.release_height, o.squeeze_force) for o in serial
+    ]
+    assert [o.candidate for o in rank_pickup_outcomes(distributed)] == [o.candidate for o in rank_pickup_outcomes(serial)]
