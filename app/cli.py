@@ -222,6 +222,22 @@ def _simulation_client(stack: Any, args: argparse.Namespace) -> tuple[Any, str, 
     return client, address or "local cluster", len(client.scheduler_info(n_workers=-1)["workers"])
 
 
+def _simulate(client: Any, scenario: Any, candidates: list[Any], progress: Any, simulate: Any) -> tuple[list[Any], float]:
+    """The candidates' outcomes, by `simulate` in this process (no client) or as tasks on the client's cluster, and the wall seconds."""
+    import time
+
+    from app.plan import simulate_serially
+
+    started = time.perf_counter()
+    if client is None:
+        outcomes = simulate_serially(scenario, candidates, progress, simulate)
+    else:
+        from app.plan_dask import simulate_distributed
+
+        outcomes = simulate_distributed(client, scenario, candidates, progress)
+    return outcomes, time.perf_counter() - started
+
+
 def _plan_progress(success: str) -> Any:
     """progress(done, total, outcome) printing "plan: simulated d/t candidates, n <success>" to stderr."""
     interactive = sys.stderr.isatty()
@@ -243,7 +259,6 @@ def _plan_progress(success: str) -> Any:
 
 def _plan_pickup(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
     import contextlib
-    import time
 
     from app.plan_pickup import (
         pickup_plan_document,
@@ -263,19 +278,9 @@ def _plan_pickup(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-        candidates = screening.candidates(settings.top)
-        progress = _plan_progress("lifted")
-        started = time.perf_counter()
-        if client is None:
-            outcomes = []
-            for candidate in candidates:
-                outcomes.append(simulate_pickup_candidate(scenario, candidate))
-                progress(len(outcomes), len(candidates), outcomes[-1])
-        else:
-            from app.plan_dask import simulate_distributed
-
-            outcomes = simulate_distributed(client, scenario, candidates, progress)
-        elapsed = time.perf_counter() - started
+        outcomes, elapsed = _simulate(
+            client, scenario, screening.candidates(settings.top), _plan_progress("lifted"), simulate_pickup_candidate
+        )
     simulation = {"executor": executor, "workers": workers, "seconds": elapsed, "task_seconds": sum(o.seconds for o in outcomes)}
     document = pickup_plan_document(screening, rank_pickup_outcomes(outcomes), simulation)
     print(pickup_ranked_table(document))
@@ -289,7 +294,6 @@ def _plan_pickup(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
 
 def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
     import contextlib
-    import time
 
     from app.scenario import PickupScenario
 
@@ -302,7 +306,7 @@ def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
         rank_outcomes,
         ranked_table,
         screen_scenario,
-        simulate_serially,
+        simulate_candidate,
         write_plan,
     )
 
@@ -317,15 +321,7 @@ def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-        candidates = screening.candidates(settings.top)
-        started = time.perf_counter()
-        if client is None:
-            outcomes = simulate_serially(screening.scenario, candidates, progress)
-        else:
-            from app.plan_dask import simulate_distributed
-
-            outcomes = simulate_distributed(client, screening.scenario, candidates, progress)
-        elapsed = time.perf_counter() - started
+        outcomes, elapsed = _simulate(client, screening.scenario, screening.candidates(settings.top), progress, simulate_candidate)
     simulation = SimulationSummary(
         executor=executor,
         workers=workers,

@@ -34,7 +34,7 @@ import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal, TypeVar
 
 import h5py
 import numpy as np
@@ -74,6 +74,7 @@ SCORE = (
     "point-contact resistance), admissible (squeeze inside both cones, resistible), resistible, the rest; within a "
     "class by least W* (the fan's worst when a fan is given), then by the nodes"
 )
+T = TypeVar("T")
 CLASS_NAMES = ("holding", "admissible", "resistible", "not resistible", "not placeable")
 STATUS_ORDER = {"resisted": 0, "failed": 1, "error": 2}
 
@@ -210,8 +211,8 @@ def candidate_scenario(scenario: Scenario, F1: int, F2: int) -> Scenario:
     return scenario.model_copy(update={"fingers": moved, "squeeze": candidate_squeeze(scenario)})
 
 
-def model_key(scenario: Scenario) -> str:
-    """What a model depends on, hashed: the object and the material."""
+def model_key(scenario: AnyScenario) -> str:
+    """What a model depends on, hashed: the object and the material (of a 2D scenario or a pickup)."""
     text = json.dumps(
         {"object": scenario.object.model_dump(mode="json"), "material": scenario.material.model_dump(mode="json")}, sort_keys=True
     )
@@ -229,22 +230,32 @@ def load_blas_libraries() -> None:
         import sksparse.cholmod  # noqa: F401
 
 
+def process_cached(cache: dict[str, T], key: str, build: Callable[[], T]) -> T:
+    """`cache[key]`, built by `build()` on one BLAS thread (after `load_blas_libraries`) the first time, keeping
+    the `MODEL_CACHE_SIZE` most recently used: a process's models, one per scenario's object and material."""
+    value = cache.pop(key, None)
+    if value is None:
+        load_blas_libraries()
+        with threadpool_limits(limits=1):
+            value = build()
+        while len(cache) >= MODEL_CACHE_SIZE:
+            cache.pop(next(iter(cache)))
+    cache[key] = value
+    return value
+
+
 def pristine_model(scenario: Scenario) -> Model:
     """The scenario's mesh and factored reduction with the K⁺ columns of every boundary DOF, built once per
     process (a Dask worker keeps it for all its tasks) and never changed: each simulation works on a copy
     (`simulate_candidate`), so a result does not depend on which candidates the process simulated before."""
-    key = model_key(scenario)
-    model = _models.pop(key, None)
-    if model is None:
-        load_blas_libraries()
-        with threadpool_limits(limits=1):
-            model = build_model(scenario)
-            boundary = model.mesh.boundary
-            model.reduction.cache_columns((2 * boundary[:, None] + np.arange(2)).ravel())
-        while len(_models) >= MODEL_CACHE_SIZE:
-            _models.pop(next(iter(_models)))
-    _models[key] = model
-    return model
+
+    def build() -> Model:
+        model = build_model(scenario)
+        boundary = model.mesh.boundary
+        model.reduction.cache_columns((2 * boundary[:, None] + np.arange(2)).ravel())
+        return model
+
+    return process_cached(_models, model_key(scenario), build)
 
 
 # --------------------------------------------------------------------------- screening
@@ -383,11 +394,17 @@ def simulate_candidate(scenario: Scenario, candidate: Candidate) -> CandidateOut
     return CandidateOutcome(candidate, result.status, result.reason, dict(phase.work), counts, seconds, cpu_seconds)
 
 
-def simulate_serially(scenario: Scenario, candidates: Sequence[Candidate], progress: Progress | None = None) -> list[CandidateOutcome]:
-    """Every candidate in this process, in order; `progress(done, total, outcome)` after each."""
+def simulate_serially(
+    scenario: Any,
+    candidates: Sequence[Candidate],
+    progress: Progress | None = None,
+    simulate: Callable[[Any, Candidate], Any] | None = None,
+) -> list[Any]:
+    """Every candidate in this process, in order, by `simulate` (default `simulate_candidate`; a pickup's:
+    `app.plan_pickup.simulate_pickup_candidate`); `progress(done, total, outcome)` after each."""
     outcomes = []
     for candidate in candidates:
-        outcomes.append(simulate_candidate(scenario, candidate))
+        outcomes.append((simulate or simulate_candidate)(scenario, candidate))
         if progress is not None:
             progress(len(outcomes), len(candidates), outcomes[-1])
     return outcomes

@@ -16,8 +16,6 @@ the lift, then the screening rank: every key explicit, so a distributed run rank
 from __future__ import annotations
 
 import copy
-import hashlib
-import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -28,7 +26,7 @@ from pydantic import Field
 from threadpoolctl import threadpool_limits
 
 from app.pickup import build_solid_mesh, pickup_parameters
-from app.plan import Band, Candidate, PlanError, PlanSettings, load_blas_libraries
+from app.plan import Band, Candidate, PlanError, PlanSettings, model_key, process_cached
 from app.results import Count, NodeId, Record
 from app.scenario import PickupScenario, ScenarioError
 from solver.contact.engine import ContactInvariantError, NonConvergenceError
@@ -44,7 +42,6 @@ PICKUP_SCORE = (
     "pairs with the largest squeeze margin), then by the smaller of the two friction-cone margins of the squeeze "
     "(largest first: the friction left to lift with), then by the lower stable squeeze energy"
 )
-MODEL_CACHE_SIZE = 2
 
 
 @dataclass(frozen=True)
@@ -89,28 +86,13 @@ class PickupScreening:
 _solids: dict[str, RestingSolid] = {}
 
 
-def solid_key(scenario: PickupScenario) -> str:
-    """What a rested solid depends on, hashed: the object and the material."""
-    text = json.dumps(
-        {"object": scenario.object.model_dump(mode="json"), "material": scenario.material.model_dump(mode="json")}, sort_keys=True
-    )
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 def pristine_solid(scenario: PickupScenario) -> RestingSolid:
     """The scenario's solid turned onto the table with its factored reduction, built once per process (a Dask
     worker keeps it) and never changed: each simulation works on a copy (`simulate_pickup_candidate`)."""
-    key = solid_key(scenario)
-    solid = _solids.pop(key, None)
-    if solid is None:
-        load_blas_libraries()
-        with threadpool_limits(limits=1):
-            material = scenario.material
-            solid = resting_solid(build_solid_mesh(scenario), material.E, material.nu, material.mass)
-        while len(_solids) >= MODEL_CACHE_SIZE:
-            _solids.pop(next(iter(_solids)))
-    _solids[key] = solid
-    return solid
+    material = scenario.material
+    return process_cached(
+        _solids, model_key(scenario), lambda: resting_solid(build_solid_mesh(scenario), material.E, material.nu, material.mass)
+    )
 
 
 def band_vertices(positions: np.ndarray, bands: Sequence[Band]) -> np.ndarray:
