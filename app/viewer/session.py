@@ -402,7 +402,11 @@ class ViewerSession:
 
     def _export_view(self, client: viser.ClientHandle, height: int, width: int) -> None:
         """A PNG of what `client`'s browser draws from its own camera, sent to it as a download."""
-        image = client.get_render(height, width, transport_format="png", timeout=EXPORT_TIMEOUT_S)
+        try:
+            image = client.get_render(height, width, transport_format="png", timeout=EXPORT_TIMEOUT_S)
+        except TimeoutError:
+            self.notify(client, "Export failed", f"the browser did not send its render within {EXPORT_TIMEOUT_S:g} s", color="red")
+            return
         name = (self.scenario.name if self.scenario is not None else None) or "scene"
         client.send_file_download(f"{name}-frame-{self.frame}.png", png_bytes(image), save_immediately=True)
 

@@ -158,3 +158,26 @@ def test_the_view_and_the_plotted_series_export_as_png_and_csv(pickup_viewer):
     assert float(row["work_F2_mJ"]) == pytest.approx(1e3 * plots.work_j["F2"][k], rel=1e-8, abs=1e-12)
     assert float(row["finger_travel_mm"]) == pytest.approx(1e3 * plots.x[k], rel=1e-8, abs=1e-12)
     assert lines[1].split(",")[3] == "load factor", "the rest phase's parameter is a load factor"
+
+
+class SilentClient(RecordingClient):
+    """A tab whose browser never sends its render."""
+
+    def __init__(self):
+        super().__init__(np.zeros((6, 8, 3), dtype=np.uint8))
+        self.notes = []
+
+    def get_render(self, height, width, **options):
+        raise TimeoutError
+
+    def add_notification(self, title, body, **options):
+        self.notes.append((title, body))
+
+
+def test_an_export_the_browser_does_not_answer_is_reported_and_sends_nothing(viewer):
+    from app.viewer.commands import ExportView
+
+    client = SilentClient()
+    viewer.session.submit(ExportView(client, height=6, width=8))
+    assert viewer.session.wait_idle()
+    assert client.downloads == [] and client.notes[0][0] == "Export failed" and "did not send its render" in client.notes[0][1]
