@@ -266,6 +266,7 @@ def _plan_pickup(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
         rank_pickup_outcomes,
         screen_pickup_scenario,
         simulate_pickup_candidate,
+        write_pickup_plan,
     )
 
     with contextlib.ExitStack() as stack:
@@ -282,13 +283,15 @@ def _plan_pickup(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
             client, scenario, screening.candidates(settings.top), _plan_progress("lifted"), simulate_pickup_candidate
         )
     simulation = {"executor": executor, "workers": workers, "seconds": elapsed, "task_seconds": sum(o.seconds for o in outcomes)}
-    document = pickup_plan_document(screening, rank_pickup_outcomes(outcomes), simulation)
+    ranked = rank_pickup_outcomes(outcomes)
+    if args.output is None:
+        print(pickup_ranked_table(pickup_plan_document(screening, ranked, simulation)))
+        return 0
+    document = write_pickup_plan(screening, ranked, simulation, args.output, figure=not args.no_figure)
     print(pickup_ranked_table(document))
-    if args.output is not None:
-        from app.store import write_text
-
-        write_text(args.output, document.model_dump_json(by_alias=True, indent=1))
-        print(f"plan written to {args.output}")
+    figure = f", quality map in {args.output.parent / document.figure}" if document.figure else ""
+    assert document.store is not None
+    print(f"plan written to {args.output} (every pair's metrics in {args.output.parent / document.store.file}{figure})")
     return 0
 
 

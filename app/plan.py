@@ -582,33 +582,46 @@ def plan_document(
     )
 
 
+def screen_ranks(order: np.ndarray) -> np.ndarray:
+    """(P,) each pair's 0-based rank by the score, from `order` (P,) the pairs best first."""
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    return rank
+
+
 def write_plan_store(screening: Screening, path: Path) -> StoreReference:
     """Every screened pair's metrics into the HDF5 file `path` (docs/how-to/plan.md lists the datasets)."""
     s = screening.screen
+    rank = screen_ranks(screening.order)
+    return write_datasets_store(
+        {
+            "pairs/nodes": screening.nodes.astype(np.int64),
+            "pairs/screen_rank": rank,
+            "pairs/score_class": screening.score_class.astype(np.int8),
+            "pairs/placeable": screening.placeable,
+            "pairs/admissible": s.admissible,
+            "pairs/resistible": s.resistible,
+            "pairs/stable_energy": s.stable_energy,
+            "pairs/pure_energy": s.pure_energy,
+            "pairs/squeeze_margin": s.squeeze_margin,
+            "pairs/work": s.work,
+            "pairs/work_per_finger": s.work_per_finger,
+            "pairs/translations": s.translations,
+            "pairs/work_form": s.work_form,
+            "pairs/resistance_margin": s.resistance_margin,
+            "pairs/fan_work": screening.fan,
+            "nodes/ids": screening.block.nodes,
+            "nodes/positions": screening.block.positions,
+            "nodes/normals": screening.block.normals,
+        },
+        path,
+    )
+
+
+def write_datasets_store(datasets: dict[str, np.ndarray], path: Path) -> StoreReference:
+    """`datasets` (name: array) into the HDF5 plan store `path`, written whole beside it and then moved in place."""
     identifier = uuid.uuid4().hex
     partial = path.with_name(f".{path.name}.partial")
-    rank = np.empty(len(screening.order), dtype=np.int64)
-    rank[screening.order] = np.arange(len(screening.order))
-    datasets = {
-        "pairs/nodes": screening.nodes.astype(np.int64),
-        "pairs/screen_rank": rank,
-        "pairs/score_class": screening.score_class.astype(np.int8),
-        "pairs/placeable": screening.placeable,
-        "pairs/admissible": s.admissible,
-        "pairs/resistible": s.resistible,
-        "pairs/stable_energy": s.stable_energy,
-        "pairs/pure_energy": s.pure_energy,
-        "pairs/squeeze_margin": s.squeeze_margin,
-        "pairs/work": s.work,
-        "pairs/work_per_finger": s.work_per_finger,
-        "pairs/translations": s.translations,
-        "pairs/work_form": s.work_form,
-        "pairs/resistance_margin": s.resistance_margin,
-        "pairs/fan_work": screening.fan,
-        "nodes/ids": screening.block.nodes,
-        "nodes/positions": screening.block.positions,
-        "nodes/normals": screening.block.normals,
-    }
     try:
         with h5py.File(partial, "w") as file:
             file.attrs.update({"format": PLAN_STORE_FORMAT, "version": PLAN_STORE_VERSION, "id": identifier})
@@ -655,12 +668,18 @@ def load_plan(path: Path) -> PlanDocument:
 
 def read_pair_metrics(path: Path) -> dict[str, np.ndarray]:
     """Every dataset of the plan store beside the plan summary at `path` (checked by size, id and SHA-256), by name."""
-    document = load_plan(path)
-    store = path.parent / document.store.file
-    if not store.is_file() or store.stat().st_size != document.store.size or file_sha256(store) != document.store.sha256:
+    return read_store_datasets(path, load_plan(path).store)
+
+
+def read_store_datasets(path: Path, reference: StoreReference | None) -> dict[str, np.ndarray]:
+    """Every dataset of the plan store `reference` names, beside the summary at `path`; PlanError if it is missing or not that store."""
+    if reference is None:
+        raise PlanError(f"{path}: the plan names no store")
+    store = path.parent / reference.file
+    if not store.is_file() or store.stat().st_size != reference.size or file_sha256(store) != reference.sha256:
         raise PlanError(f"{store}: missing, or not the store {path} names")
     with h5py.File(store, "r") as file:
-        if file.attrs.get("format") != PLAN_STORE_FORMAT or file.attrs.get("id") != document.store.id:
+        if file.attrs.get("format") != PLAN_STORE_FORMAT or file.attrs.get("id") != reference.id:
             raise PlanError(f"{store}: not the plan store {path} names")
         arrays: dict[str, np.ndarray] = {}
         file.visititems(lambda name, item: arrays.__setitem__(name, item[()]) if isinstance(item, h5py.Dataset) else None)

@@ -12,10 +12,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from app.plan import CLASS_NAMES, CandidateOutcome, Screening
+
+if TYPE_CHECKING:
+    from app.plan_pickup import PickupOutcome, PickupScreening
 
 BLUE, PURPLE, AMBER, GREEN, RED, GREY = "#1f77b4", "#9467bd", "#ff9f0e", "#2ca02c", "#d62728", "#7f7f7f"
 STATUS_COLOURS = {"resisted": GREEN, "failed": RED, "error": GREY}
@@ -93,6 +97,65 @@ def draw_quality_map(screening: Screening, ranked: Sequence[CandidateOutcome], p
     right.set_ylabel("work (J)")
     right.set_title("work against rank")
     right.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def vertex_margins(screening: PickupScreening) -> np.ndarray:
+    """(b,) each reachable vertex's best squeeze margin (rad: the smaller of its pair's two) over the pairs in
+    force closure it takes part in (NaN: none)."""
+    pickup = screening.screen
+    chosen = pickup.force_closure
+    margin = pickup.screen.squeeze_margin.min(axis=1)[chosen]
+    pairs = pickup.screen.pairs[chosen]
+    best = np.full(len(pickup.block.nodes), -np.inf)
+    np.maximum.at(best, pairs[:, 0], margin)
+    np.maximum.at(best, pairs[:, 1], margin)
+    return np.where(np.isfinite(best), best, np.nan)
+
+
+def draw_pickup_quality_map(screening: PickupScreening, ranked: Sequence[PickupOutcome], path: Path) -> None:
+    """A pickup plan's figure (PNG) at `path`: the reachable surface vertices of the rested solid seen from the side
+    (x–z) and from above (x–y), coloured by their best squeeze margin in force closure (grey: none), the best
+    simulated pair drawn as the F1–F2 line; and the simulated candidates' lift depth against their screening rank."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    block = screening.screen.block
+    margins = np.degrees(vertex_margins(screening))
+    has = np.isfinite(margins)
+    figure, axes = plt.subplots(1, 3, figsize=(15, 4.8), gridspec_kw={"width_ratios": [1, 1, 1.1]})
+    points = None
+    for axis, (a, b), title in ((axes[0], (0, 2), "side (x–z)"), (axes[1], (0, 1), "from above (x–y)")):
+        axis.scatter(block.positions[~has, a], block.positions[~has, b], color="#d9d9d9", s=6)
+        points = axis.scatter(block.positions[has, a], block.positions[has, b], c=margins[has], cmap="viridis", s=14)
+        if ranked:
+            best = ranked[0].candidate
+            ids = {int(node): k for k, node in enumerate(block.nodes.tolist())}
+            ends = block.positions[[ids[best.F1], ids[best.F2]]]
+            axis.plot(ends[:, a], ends[:, b], color=RED, linewidth=2, label=f"best: F1 {best.F1}, F2 {best.F2}")
+            axis.legend(loc="lower right", fontsize=8)
+        axis.set_aspect("equal")
+        axis.set_xlabel("xyz"[a] + " (m)")
+        axis.set_ylabel("xyz"[b] + " (m)")
+        axis.set_title(f"{screening.scenario.name or 'pickup'}: {title}")
+    if points is not None:
+        figure.colorbar(points, ax=axes[1], label="best squeeze margin in force closure (°)")
+    lifted = [o for o in ranked if o.lift_depth is not None]
+    others = [o for o in ranked if o.lift_depth is None]
+    axes[2].scatter([o.candidate.screen_rank + 1 for o in lifted], [1e3 * o.lift_depth for o in lifted], color=GREEN, label="lifted")
+    if others:
+        axes[2].scatter(
+            [o.candidate.screen_rank + 1 for o in others], np.zeros(len(others)), color=GREY, marker="x", label="not lifted (at 0)"
+        )
+    axes[2].xaxis.get_major_locator().set_params(integer=True)
+    axes[2].set_xlabel("screening rank")
+    axes[2].set_ylabel("lift depth (mm)")
+    axes[2].set_title("simulated candidates (Algorithm 2)")
+    axes[2].legend(fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)

@@ -19,6 +19,7 @@ import copy
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -26,8 +27,19 @@ from pydantic import Field
 from threadpoolctl import threadpool_limits
 
 from app.pickup import build_solid_mesh, pickup_parameters
-from app.plan import Band, Candidate, PlanError, PlanSettings, model_key, process_cached
-from app.results import Count, NodeId, Record
+from app.plan import (
+    Band,
+    Candidate,
+    PlanError,
+    PlanSettings,
+    model_key,
+    process_cached,
+    read_store_datasets,
+    screen_ranks,
+    write_datasets_store,
+)
+from app.store import store_path, write_text
+from app.results import Count, NodeId, Record, StoreReference
 from app.scenario import PickupScenario, ScenarioError
 from solver.contact.engine import ContactInvariantError, NonConvergenceError
 from solver.pickup import RestingSolid, pick_up, resting_solid
@@ -240,6 +252,8 @@ class PickupPlanDocument(Record):
     screening: PickupScreeningSummary
     simulation: dict[str, float | int | str]
     candidates: list[PlannedPickup]
+    store: StoreReference | None = Field(default=None, description="every screened pair's metrics (HDF5) beside the summary")
+    figure: str | None = None
 
 
 def pickup_plan_document(
@@ -298,3 +312,50 @@ def pickup_ranked_table(document: PickupPlanDocument) -> str:
             f"{c.rank + 1:>4}  {c.fingers['F1']:>5}  {c.fingers['F2']:>5}  {c.status:<13}  {depth:>13}  {force:>8}  {c.screen_rank + 1:>6}  {c.reason}"
         )
     return "\n".join(lines)
+
+
+def write_pickup_plan(
+    screening: PickupScreening, ranked: Sequence[PickupOutcome], simulation: dict[str, float | int | str], path: Path, figure: bool = True
+) -> PickupPlanDocument:
+    """The pickup plan's summary at `path`, every screened pair's metrics in the `.h5` beside it and the quality
+    map (`.png`, `app.plan_figure.draw_pickup_quality_map`); OSError if one cannot be written."""
+    pickup, screen = screening.screen, screening.screen.screen
+    reference = write_datasets_store(
+        {
+            "pairs/nodes": screening.nodes.astype(np.int64),
+            "pairs/screen_rank": screen_ranks(pickup.order),
+            "pairs/admissible": screen.admissible,
+            "pairs/closure_tested": pickup.closure_tested,
+            "pairs/force_closure": pickup.force_closure,
+            "pairs/stable_energy": screen.stable_energy,
+            "pairs/pure_energy": screen.pure_energy,
+            "pairs/squeeze_force": screen.squeeze_force,
+            "pairs/squeeze_margin": screen.squeeze_margin,
+            "nodes/ids": pickup.block.nodes,
+            "nodes/positions": pickup.block.positions,
+            "nodes/normals": pickup.block.normals,
+        },
+        store_path(path),
+    )
+    document = pickup_plan_document(screening, ranked, simulation).model_copy(update={"store": reference})
+    if figure:
+        from app.plan_figure import draw_pickup_quality_map  # matplotlib: only when a figure is written
+
+        picture = path.with_suffix(".png") if path.suffix != ".png" else path.with_name(path.name + ".png")
+        draw_pickup_quality_map(screening, ranked, picture)
+        document = document.model_copy(update={"figure": picture.name})
+    write_text(path, document.model_dump_json(by_alias=True, indent=1))
+    return document
+
+
+def load_pickup_plan(path: Path) -> PickupPlanDocument:
+    """A pickup plan summary; PlanError if it is not one."""
+    try:
+        return PickupPlanDocument.model_validate_json(path.read_text())
+    except ValueError as error:
+        raise PlanError(f"{path}: not a pickup plan ({' '.join(str(error).split())[:200]})") from None
+
+
+def read_pickup_pair_metrics(path: Path) -> dict[str, np.ndarray]:
+    """Every dataset of the pickup plan's pairs store (checked by size, id and SHA-256), by name."""
+    return read_store_datasets(path, load_pickup_plan(path).store)

@@ -153,13 +153,23 @@ def test_a_pickup_plan_ranks_force_closure_pairs_by_their_simulated_lift(pickup_
     """Every simulated pair is in force closure with the table (Algorithm 2, step 1); lifted ones come first, by lift
     depth; each candidate is the scenario with its fingers moved and squeezing towards each other."""
     from app.pickup import solve_pickup
-    from app.plan_pickup import PickupPlanDocument, candidate_pickup_scenario, pristine_solid
+    from app.plan_pickup import PickupPlanDocument, candidate_pickup_scenario, pristine_solid, read_pickup_pair_metrics
     from app.scenario import load_scenario
     from solver.closure import pickup_force_closure
 
     (code, out, err), output = pickup_plan
     assert code == 0, err
     document = PickupPlanDocument.model_validate_json(output.read_text())
+    metrics = read_pickup_pair_metrics(output)
+    assert (
+        len(metrics["pairs/nodes"]) == document.screening.pairs
+        and int(metrics["pairs/force_closure"].sum()) == document.screening.force_closure
+    )
+    ranks = metrics["pairs/screen_rank"]
+    for candidate in document.candidates:
+        row = int(np.flatnonzero(np.all(metrics["pairs/nodes"] == [candidate.fingers["F1"], candidate.fingers["F2"]], axis=1))[0])
+        assert ranks[row] == candidate.screen_rank and metrics["pairs/stable_energy"][row] == candidate.screened.stable_energy_per_rho2
+    assert (output.parent / document.figure).stat().st_size > 20_000
     assert [c.rank for c in document.candidates] == [0, 1, 2]
     summary = document.screening
     assert summary.pairs == summary.reachable_vertices * (summary.reachable_vertices - 1) // 2
