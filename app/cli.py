@@ -92,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     view.add_argument("--port", type=int, default=8080, help="port (default 8080; 0 = any free port; a busy port moves up)")
     view.add_argument("--saved-dir", type=Path, help="directory of saved scenarios (default $XDG_DATA_HOME/softgrasp/scenarios)")
     view.add_argument("--run", action="store_true", help="solve the scenario once the viewer is up")
+    view.add_argument("--plan", type=Path, help="open a plan written by softgrasp plan -o: its candidates and quality map")
     serve = commands.add_parser("serve", help="serve the operator console (API, web console, viewer) on 127.0.0.1")
     user = commands.add_parser("user", help="manage console users: softgrasp user add NAME --role ROLE")
     user_commands = user.add_subparsers(dest="user_command", required=True)
@@ -424,7 +425,7 @@ def run_view(args: argparse.Namespace) -> int:
     from app.scenario import ScenarioError
     from app.viewer.server import ViewerApp, ViewerConfig
 
-    config = ViewerConfig(host=args.host, port=args.port, scenario=args.scenario, run_on_start=args.run)
+    config = ViewerConfig(host=args.host, port=args.port, scenario=args.scenario, run_on_start=args.run, plan=args.plan)
     if args.saved_dir is not None:
         config = replace(config, saved_dir=args.saved_dir)
     try:

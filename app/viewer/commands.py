@@ -31,6 +31,22 @@ class ShowEvent:
 
 
 @dataclass(frozen=True)
+class LoadPlan:
+    """Open the plan written at `path` (`softgrasp plan -o`): its base scenario, its candidates, its quality map."""
+
+    path: Path
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
+class LoadCandidate:
+    """Load candidate `rank` (0 best) of the open plan as the scenario, and run it."""
+
+    rank: int
+    client: viser.ClientHandle | None = None
+
+
+@dataclass(frozen=True)
 class SetCamera:
     """Turn every tab's camera to `preset` (`app.viewer.camera.PRESETS`) at the shown frame."""
 
@@ -168,6 +184,8 @@ class Stop:
 Command = (
     SelectFrame
     | ShowEvent
+    | LoadPlan
+    | LoadCandidate
     | SetCamera
     | ExportView
     | ExportPlots

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import viser
 
+from app.plan_view import PlanView
 from app.scenario import PickupScenario, Scenario
 from app.viewer.commands import (
     Cancel,
@@ -20,6 +22,8 @@ from app.viewer.commands import (
     EditScenario,
     ExportPlots,
     ExportView,
+    LoadCandidate,
+    LoadPlan,
     LoadScenario,
     Run,
     SaveScenario,
@@ -33,7 +37,17 @@ from app.viewer.commands import (
 from app.viewer.camera import OVERVIEW, available_presets
 from app.viewer.planar import FINGER_ORDER
 from app.viewer.fields import FIELDS, colour_bar_html
-from app.viewer.scene import ARROW_RGB, CENTER_OF_MASS_RGB, FINGER_RGB, SLIDE_RGB, STICK_RGB, TRAJECTORY_RGB, ShownField, ViewOptions
+from app.viewer.scene import (
+    ARROW_RGB,
+    CENTER_OF_MASS_RGB,
+    FINGER_RGB,
+    PLAN_FIELD,
+    SLIDE_RGB,
+    STICK_RGB,
+    TRAJECTORY_RGB,
+    ShownField,
+    ViewOptions,
+)
 from app.viewer.scene_data import EVENT_NAMES, SceneModel, body_label
 
 EVENT_ROWS_SHOWN = 200
@@ -80,6 +94,7 @@ def arrow_scale_text(metres_per_newton: float) -> str:
 
 
 EVENT_FILTER_ALL = "all"
+NO_PLAN = "No plan open: give a plan file (`softgrasp plan SCENARIO -o plan.json`) and *Open plan*, or start with `softgrasp view --plan plan.json`."
 
 
 def event_kind_options() -> tuple[str, ...]:
@@ -201,6 +216,12 @@ class Panels:
             self.force_plot = self._plot(gui, "Force along the finger's translation", "force (N)")
             self.work_plot = self._plot(gui, "Work done on the object", "work (mJ)")
             self.export_plots = gui.add_button("Export CSV of the plotted series", icon=viser.Icon.FILE_SPREADSHEET, visible=False)
+        with tabs.add_tab("Plan", viser.Icon.TARGET):
+            self.plan_summary = gui.add_markdown(NO_PLAN)
+            self.plan_path = gui.add_text("Plan file", initial_value="", hint="a plan written by softgrasp plan -o (its .h5 beside it)")
+            self.open_plan = gui.add_button("Open plan", icon=viser.Icon.FOLDER_OPEN)
+            self.candidate = gui.add_dropdown("Candidate", options=("(no plan)",), disabled=True)
+            self.load_candidate = gui.add_button("Load candidate and run it", icon=viser.Icon.PLAYER_PLAY, disabled=True)
         with tabs.add_tab("Events", viser.Icon.LIST):
             gui.add_markdown(event_key_markdown())
             self.event_kind = gui.add_dropdown("Type", options=event_kind_options(), initial_value=EVENT_FILTER_ALL)
@@ -247,6 +268,12 @@ class Panels:
         on(self.next_event, lambda client: StepEvent(+1), click=True)
         on(self.go_to_event, lambda client: ShowEvent(int(self.event_number.value), client), click=True)
         on(self.camera, lambda client: SetCamera(str(self.camera.value), client))
+        on(
+            self.open_plan,
+            lambda client: LoadPlan(Path(str(self.plan_path.value)), client) if str(self.plan_path.value).strip() else None,
+            click=True,
+        )
+        on(self.load_candidate, lambda client: LoadCandidate(self.candidate_rank(), client), click=True)
         on(self.follow_event, lambda client: SetView())
         on(self.export_view, lambda client: ExportView(client) if client is not None else None, click=True)
         on(self.export_plots, lambda client: ExportPlots(client) if client is not None else None, click=True)
@@ -437,9 +464,27 @@ class Panels:
             deformation_scale=float(self.deformation_scale.value),
             show_outline=bool(self.outline.value),
             show_gizmos=bool(self.gizmos.value),
-            field=next(spec.key for spec in FIELDS if spec.label == self.field.value),
+            field=next((spec.key for spec in FIELDS if spec.label == self.field.value), PLAN_FIELD.key),
             show_mesh_edges=bool(self.mesh_edges.value),
         )
+
+    def show_plan(self, plan: PlanView) -> None:
+        """The Plan tab of an open plan, and its quality map offered under *Colour by*."""
+        self.plan_path.value = str(plan.path)
+        best = "higher is better" if plan.higher_is_better else "lower is better"
+        self.plan_summary.content = (
+            f"**{plan.path.name}**: {plan.analysis} plan of *{plan.scenario.name or 'scenario'}*, "
+            f"{len(plan.candidates)} simulated candidates, best first. *Colour by → {plan.score_label}* ({plan.score_unit}, {best}) "
+            "draws its quality map; grey nodes are in no such pair."
+        )
+        self.candidate.options = tuple(row.caption for row in plan.candidates) or ("(no candidate)",)
+        self.candidate.value = self.candidate.options[0]
+        self.candidate.disabled = self.load_candidate.disabled = not plan.candidates
+        self.field.options = (*(spec.label for spec in FIELDS), plan.score_label)
+
+    def candidate_rank(self) -> int:
+        """The rank (0 best) of the candidate chosen in the Plan tab."""
+        return max(list(self.candidate.options).index(self.candidate.value), 0) if self.candidate.value in self.candidate.options else 0
 
     def show_field(self, shown: ShownField | None) -> None:
         """The colour bar of the field the object is coloured by (hidden when it is plain)."""

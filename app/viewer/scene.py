@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
-from app.viewer.fields import FieldSpec, colormap_rgb, field_range, vertex_coloured_glb
+from app.viewer.fields import FieldSpec, FieldValues, colormap_rgb, field_range, vertex_coloured_glb
 from app.viewer.scene_data import FrameView, SceneModel
 from app.viewer.shapes import table_slab
 
@@ -47,6 +47,10 @@ class ViewOptions:
     show_gizmos: bool = False
     field: str = "none"
     show_mesh_edges: bool = False
+
+
+PLAN_FIELD = FieldSpec("plan", "plan quality", "", 1.0)
+"""The open plan's quality map as a field: its values and unit come with the plan (`app.plan_view`)."""
 
 
 @dataclass(frozen=True)
@@ -93,6 +97,7 @@ class GraspScene:
         self.mesh_edges: viser.LineSegmentsHandle | None = None
         self._surface_edges = np.zeros((0, 2), dtype=np.int64)
         self.shown_field: ShownField | None = None
+        self.plan_scores: FieldValues | None = None  # the open plan's quality map, per node: the field "plan"
         self.placement_markers: dict[str, viser.PointCloudHandle] = {}
         self.gizmos: dict[str, viser.TransformControlsHandle] = {}
 
@@ -276,6 +281,8 @@ class GraspScene:
         shown (`vertices_m`, (V, 3), magnified); the range is the frame's own (`shown_field`)."""
         assert self.model is not None and self.surface is not None
         source = self.model.field_source
+        if key == PLAN_FIELD.key and (self.plan_scores is None or len(self.plan_scores.values) != len(self.model.geometry.marker_nodes_m)):
+            key = "none"  # no plan open, or one of another object
         coloured = key != "none" and source is not None
         self.surface.visible = not coloured
         if not coloured:
@@ -284,7 +291,11 @@ class GraspScene:
             self.shown_field = None
             return
         assert source is not None
-        values = source.model.evaluate(key, frame.displacements_m, frame.contact_nodes, frame.contact_forces_n)
+        if key == PLAN_FIELD.key:
+            assert self.plan_scores is not None
+            values = self.plan_scores
+        else:
+            values = source.model.evaluate(key, frame.displacements_m, frame.contact_nodes, frame.contact_forces_n)
         layout = source.surface.layout(values)
         low, high = field_range(layout.values)
         glb = vertex_coloured_glb(

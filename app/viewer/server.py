@@ -22,7 +22,7 @@ from app.resources import examples_root
 from app.results import Result
 from app.scenario import AnyScenario, load_scenario
 from app.solve_pool import SolveFunction, SolveLimits, SolvePool
-from app.viewer.commands import Run, ShowResult
+from app.viewer.commands import LoadPlan, Run, ShowResult
 from app.viewer.library import ScenarioLibrary
 from app.viewer.session import ViewerSession
 
@@ -51,13 +51,14 @@ class ViewerConfig:
     run_on_start: bool = False
     solve_limits: SolveLimits = field(default_factory=SolveLimits)
     results_dir: Path | None = None
+    plan: Path | None = None
 
 
 class ViewerApp:
     """A running viewer: the viser server, its session and writer thread. Validates `config.scenario`
     first (ScenarioError before anything listens). Use as a context manager or call stop().
 
-    Run calls `solve` (default `app.solve.solve_result`; it must be importable by name) in a worker
+    `config.plan`, a written plan, is opened once the viewer is up (`app.plan_view`). Run calls `solve` (default `app.solve.solve_result`; it must be importable by name) in a worker
     process of `pool`, or of a pool of its own that stop() closes."""
 
     def __init__(self, config: ViewerConfig, solve: SolveFunction | None = None, pool: SolvePool | None = None) -> None:
@@ -91,6 +92,8 @@ class ViewerApp:
             else None
         )
         self.session.start(initial)
+        if config.plan is not None:
+            self.session.submit(LoadPlan(config.plan))
         if config.run_on_start and initial is not None:
             self.session.submit(Run())
         self._stopped = threading.Event()

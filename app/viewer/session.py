@@ -30,6 +30,8 @@ import viser
 from pydantic import ValidationError
 
 from app.lazy_result import LazyResult, open_result
+from app.plan import PlanError
+from app.plan_view import PlanView, load_plan_view
 from app.pickup import first_contact_nodes, rested_mesh
 from app.results import FrictionalResult, PickupResult, ResultError
 from app.scenario import AnyScenario, PickupScenario, Scenario, ScenarioError, parse_scenario
@@ -51,6 +53,8 @@ from app.viewer.commands import (
     RunProgress,
     SaveScenario,
     SelectFrame,
+    LoadCandidate,
+    LoadPlan,
     SetCamera,
     SetView,
     ShowEvent,
@@ -64,7 +68,8 @@ from app.viewer.library import ScenarioLibrary, scenario_document
 from app.viewer.panels import Panels, plots_csv
 from app.viewer.picking import nearest_node, ray_surface_hit
 from app.viewer.planar import live_preview, model_from_fixed_contacts, model_from_frictional_result, model_from_scenario
-from app.viewer.scene import GraspScene
+from app.viewer.fields import FieldValues
+from app.viewer.scene import PLAN_FIELD, GraspScene
 from app.viewer.scene_data import SUCCESS_STATUSES, SceneModel
 from app.viewer.solid import model_from_pickup_result, model_from_pickup_scenario
 from solver.mesh import Mesh2D
@@ -167,6 +172,7 @@ class ViewerSession:
         self._next_tick_s = 0.0
         self._sheet: tuple[tuple[Any, Any], Model] | None = None  # (object, material) and its factored model
         self._dragged_to: tuple[str, int] | None = None  # the live preview's finger and node
+        self.plan: PlanView | None = None  # the open plan, its candidates loadable
 
     @property
     def solid(self) -> tuple[Mesh3D, float] | None:
@@ -228,6 +234,9 @@ class ViewerSession:
             except ResultError as error:
                 log.warning("%s: the result cannot be read: %s", type(command).__name__, error)
                 self.notify(client, "Result not shown", str(error), color="red")
+            except PlanError as error:
+                log.info("plan refused (%s): %s", type(command).__name__, error)
+                self.notify(client, "Plan not opened", str(error), color="red")
             except Exception as error:
                 log.exception("viewer command %s failed", type(command).__name__)
                 self.notify(client, "Internal error", f"{type(error).__name__}; details are in the server log", color="red")
@@ -248,6 +257,10 @@ class ViewerSession:
                 self._show_event(index, client)
             case SetCamera(preset=preset):
                 self._aim_cameras(preset)
+            case LoadPlan(path=path):
+                self.load_plan(path)
+            case LoadCandidate(rank=rank, client=client):
+                self._load_candidate(rank, client)
             case ExportView(client=client, height=height, width=width):
                 self._export_view(client, height, width)
             case ExportPlots(client=client):
@@ -399,6 +412,27 @@ class ViewerSession:
             self.playing = False
             self.panels.set_playing(False)
             self.show_frame(events[index].frame)
+
+    def load_plan(self, path: Path) -> None:
+        """Open a written plan (`app.plan_view`): its base scenario's preview, its candidates in the Plan tab and its
+        quality map as the field *plan*; PlanError (shown as a refusal) if it cannot be read."""
+        plan = load_plan_view(path)
+        self.load_scenario(plan.scenario, f"plan: {path.name}")
+        self.plan = plan
+        n_nodes = len(self.model.geometry.marker_nodes_m) if self.model is not None else len(plan.node_scores)
+        scores = np.full(n_nodes, np.nan)
+        scores[: min(n_nodes, len(plan.node_scores))] = plan.node_scores[:n_nodes]
+        self.scene.plan_scores = FieldValues(replace(PLAN_FIELD, label=plan.score_label, unit=plan.score_unit), scores)
+        self.panels.show_plan(plan)
+        self.panels.edit_line.content = f"Opened the plan *{path.name}* ({len(plan.candidates)} candidates)."
+
+    def _load_candidate(self, rank: int, client: viser.ClientHandle | None) -> None:
+        """Candidate `rank` of the open plan as the scenario (fingers where the plan put them), then its Run: the
+        simulated result the plan ranked."""
+        if self.plan is None:
+            raise ScenarioError("no plan is open")
+        self.load_scenario(self.plan.candidate_scenario(rank), f"plan candidate {rank + 1}")
+        self._run(client)
 
     def _export_view(self, client: viser.ClientHandle, height: int, width: int) -> None:
         """A PNG of what `client`'s browser draws from its own camera, sent to it as a download."""
