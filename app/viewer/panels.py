@@ -474,8 +474,8 @@ class Panels:
         best = "higher is better" if plan.higher_is_better else "lower is better"
         self.plan_summary.content = (
             f"**{plan.path.name}**: {plan.analysis} plan of *{plan.scenario.name or 'scenario'}*, "
-            f"{len(plan.candidates)} simulated candidates, best first. *Colour by → {plan.score_label}* ({plan.score_unit}, {best}) "
-            "draws its quality map; grey nodes are in no such pair."
+            f"{len(plan.candidates)} simulated candidates, best first. *Colour by* → {plan.score_label.replace('*', '∗')} "
+            f"({plan.score_unit}, {best}) draws its quality map as squares on the candidate nodes; grey nodes are in no such pair."
         )
         self.candidate.options = tuple(row.caption for row in plan.candidates) or ("(no candidate)",)
         self.candidate.value = self.candidate.options[0]

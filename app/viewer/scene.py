@@ -98,6 +98,7 @@ class GraspScene:
         self._surface_edges = np.zeros((0, 2), dtype=np.int64)
         self.shown_field: ShownField | None = None
         self.plan_scores: FieldValues | None = None  # the open plan's quality map, per node: the field "plan"
+        self.plan_markers: viser.PointCloudHandle | None = None
         self.placement_markers: dict[str, viser.PointCloudHandle] = {}
         self.gizmos: dict[str, viser.TransformControlsHandle] = {}
 
@@ -156,6 +157,15 @@ class GraspScene:
             empty = np.zeros((0, 3), dtype=np.float32)
             self.stick = scene.add_point_cloud(
                 "/contacts/stick", empty, colors=STICK_RGB, point_size=marker_size, point_shape="circle", precision="float32"
+            )
+            self.plan_markers = scene.add_point_cloud(
+                "/plan/quality",
+                empty,
+                colors=(0, 0, 0),
+                point_size=0.8 * marker_size,
+                point_shape="square",
+                precision="float32",
+                visible=False,
             )
             self.slide = scene.add_point_cloud(
                 "/contacts/slide", empty, colors=SLIDE_RGB, point_size=marker_size, point_shape="diamond", precision="float32"
@@ -223,7 +233,7 @@ class GraspScene:
             self.mesh_edges.visible = options.show_mesh_edges
             if options.show_mesh_edges:
                 self.mesh_edges.points = vertices[self._surface_edges]
-            self._show_field(frame, vertices, options.field)
+            self._show_field(frame, vertices, displacements, options.field)
             points = (
                 geometry.marker_positions_m(frame.contact_nodes, displacements)
                 + geometry.standoff_m() * geometry.outward[frame.contact_nodes]
@@ -275,16 +285,19 @@ class GraspScene:
                     thickness_units="screen",
                 )
 
-    def _show_field(self, frame: FrameView, vertices_m: np.ndarray, key: str) -> None:
+    def _show_field(self, frame: FrameView, vertices_m: np.ndarray, shown_displacements_m: np.ndarray, key: str) -> None:
         """Colour the object by field `key` at `frame` (the plain surface when "none" or the model has no
         field source): its values from the frame's true displacements and forces, drawn on the surface as
-        shown (`vertices_m`, (V, 3), magnified); the range is the frame's own (`shown_field`)."""
+        shown (`vertices_m`, (V, 3), and `shown_displacements_m`, (n, 2|3): magnified); the range is the
+        frame's own (`shown_field`)."""
         assert self.model is not None and self.surface is not None
         source = self.model.field_source
         if key == PLAN_FIELD.key and (self.plan_scores is None or len(self.plan_scores.values) != len(self.model.geometry.marker_nodes_m)):
             key = "none"  # no plan open, or one of another object
         coloured = key != "none" and source is not None
         self.surface.visible = not coloured
+        if self.plan_markers is not None:
+            self.plan_markers.visible = False
         if not coloured:
             if self.field_surface is not None:
                 self.field_surface.visible = False
@@ -307,6 +320,15 @@ class GraspScene:
         else:
             self.field_surface.glb_data = glb
             self.field_surface.visible = True
+        if key == PLAN_FIELD.key and self.plan_markers is not None:
+            # The quality map lives on the boundary (the candidate nodes): squares in its colours stand off the object
+            # there, where the surface's interpolation would fade it into the uncoloured interior.
+            rated = np.flatnonzero(np.isfinite(values.values))
+            geometry = self.model.geometry
+            standing = geometry.marker_positions_m(rated, shown_displacements_m) + 2 * geometry.standoff_m() * geometry.outward[rated]
+            self.plan_markers.points = standing.astype(np.float32)
+            self.plan_markers.colors = colormap_rgb(values.values[rated], low, high, no_value_rgb=OBJECT_RGB)
+            self.plan_markers.visible = True
         finite = layout.values[np.isfinite(layout.values)]
         self.shown_field = ShownField(
             values.spec, low, high, float(finite.min()) if len(finite) else None, float(finite.max()) if len(finite) else None

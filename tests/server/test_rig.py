@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 
 from hardware.adept.simple_message import Codec
@@ -74,12 +75,21 @@ def slow_console(tmp_path):
         yield running
 
 
-def stop_on_the_way(running: Console, slow_speed_m_s: float = 0.005) -> dict:
-    """Initialise the hand, start an execution and STOP it once its first step is done (arm on its way)."""
+def stop_on_the_way(running: Console, slow_speed_m_s: float = 0.005, min_travel_mm: float = 0.0) -> dict:
+    """Initialise the hand, start an execution and STOP it once its first step is done (arm on its way) and the
+    emulated arm has travelled at least `min_travel_mm` from where it started."""
     running.initialize_hand()
+    arm = simulated(running).arm
+    home = np.array([arm.pose.x_mm, arm.pose.y_mm, arm.pose.z_mm])
     slow = running.trajectory(running.solved_run(), speed_m_s=slow_speed_m_s)
     started = running.execute(running.approve(slow).json()["id"], slow["sha256"], "to-abort").json()
     wait_for(lambda: running.execution(started["id"])["phase"] is not None, 30.0, interval_s=0.005, what="the first step done")
+    wait_for(
+        lambda: np.linalg.norm(np.array([arm.pose.x_mm, arm.pose.y_mm, arm.pose.z_mm]) - home) >= min_travel_mm,
+        30.0,
+        interval_s=0.005,
+        what=f"the arm {min_travel_mm} mm on its way",
+    )
     assert running.client.post("/api/v1/stop").json()["stopped_execution_ids"] == [started["id"]]
     done = running.wait_execution(started["id"])
     assert done["state"] == "aborted", done
@@ -204,7 +214,7 @@ def test_retract_after_an_abort_brings_the_arm_and_the_finger_home(slow_console)
 def test_stop_during_a_retract_aborts_it(slow_console):
     running = slow_console
     state = simulated(running)
-    stop_on_the_way(running)
+    stop_on_the_way(running, min_travel_mm=3.0)  # a retract of 3 mm or more: at 4 mm/s the STOP lands on its way
     running.client.post("/api/v1/stop/clear", headers=running.admin, json={"reason": "checked"})
     retract = running.client.get("/api/v1/rig/retract", headers=running.admin, params={"speed_scale": 0.2}).json()
     arm_legs = [s for s in retract["steps"] if s["phase"] == "return"]

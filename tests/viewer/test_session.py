@@ -167,6 +167,10 @@ def test_valid_edits_change_the_scenario(viewer):
     session.panels.adversary_translation.value = (0.001, 0.003)
     session.panels.squeeze_kind.value = "stable"
     session.panels.squeeze_depth.value = 0.003
+    # A widget's callbacks run on viser's thread pool: under load the last edit is queued after a first wait_idle.
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and not (session.scenario.squeeze is not None and session.scenario.squeeze.depth == 0.003):
+        time.sleep(0.02)
     assert session.wait_idle()
     scenario = session.scenario
     assert scenario.fingers.F1.mu == 0.8
