@@ -135,7 +135,8 @@ def test_the_latch_survives_a_restart_and_refuses_until_cleared(tmp_path):
         assert client.post("/api/v1/stop/clear", headers=running.admin, json={"reason": "again"}).status_code == 409
         started = running.execute(approval["id"], trajectory["sha256"], "cleared")
         assert started.status_code == 201
-        assert running.wait_execution(started.json()["id"])["state"] == "succeeded"
+        done = running.wait_execution(started.json()["id"])
+        assert done["state"] == "succeeded", done
         clears = running.audit("stop.clear")
         assert [c["outcome"] for c in clears] == ["refused", "ok"]
 
