@@ -223,12 +223,14 @@ def _simulation_client(stack: Any, args: argparse.Namespace) -> tuple[Any, str, 
     return client, address or "local cluster", len(client.scheduler_info(n_workers=-1)["workers"])
 
 
-def _simulate(client: Any, scenario: Any, candidates: list[Any], progress: Any, simulate: Any) -> tuple[list[Any], float]:
-    """The candidates' outcomes, by `simulate` in this process (no client) or as tasks on the client's cluster, and the wall seconds."""
+def _simulate(where: tuple[Any, str, int], scenario: Any, candidates: list[Any], progress: Any, simulate: Any) -> tuple[list[Any], Any]:
+    """The candidates' outcomes, by `simulate` in this process or as tasks on the cluster of `where` (client or None,
+    executor, workers: `_simulation_client`), and the simulation's summary (`app.plan.SimulationSummary`)."""
     import time
 
-    from app.plan import simulate_serially
+    from app.plan import SimulationSummary, simulate_serially
 
+    client, executor, workers = where
     started = time.perf_counter()
     if client is None:
         outcomes = simulate_serially(scenario, candidates, progress, simulate)
@@ -236,7 +238,14 @@ def _simulate(client: Any, scenario: Any, candidates: list[Any], progress: Any, 
         from app.plan_dask import simulate_distributed
 
         outcomes = simulate_distributed(client, scenario, candidates, progress)
-    return outcomes, time.perf_counter() - started
+    summary = SimulationSummary(
+        executor=executor,
+        workers=workers,
+        seconds=time.perf_counter() - started,
+        task_seconds=sum(o.seconds for o in outcomes),
+        task_cpu_seconds=sum(o.cpu_seconds for o in outcomes),
+    )
+    return outcomes, summary
 
 
 def _plan_progress(success: str) -> Any:
@@ -271,7 +280,8 @@ def _plan_pickup(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
     )
 
     with contextlib.ExitStack() as stack:
-        client, executor, workers = _simulation_client(stack, args)
+        where = _simulation_client(stack, args)
+        _, executor, workers = where
         screening = screen_pickup_scenario(scenario, settings)
         print(
             f"plan: screened {len(screening.nodes):,} pairs of {len(screening.screen.block.nodes)} reachable surface vertices in "
@@ -280,10 +290,9 @@ def _plan_pickup(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-        outcomes, elapsed = _simulate(
-            client, scenario, screening.candidates(settings.top), _plan_progress("lifted"), simulate_pickup_candidate
+        outcomes, simulation = _simulate(
+            where, scenario, screening.candidates(settings.top), _plan_progress("lifted"), simulate_pickup_candidate
         )
-    simulation = {"executor": executor, "workers": workers, "seconds": elapsed, "task_seconds": sum(o.seconds for o in outcomes)}
     ranked = rank_pickup_outcomes(outcomes)
     if args.output is None:
         print(pickup_ranked_table(pickup_plan_document(screening, ranked, simulation)))
@@ -304,7 +313,6 @@ def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
     if isinstance(scenario, PickupScenario):
         return _plan_pickup(scenario, settings, args)
     from app.plan import (
-        SimulationSummary,
         load_plan,
         plan_document,
         rank_outcomes,
@@ -316,7 +324,8 @@ def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
 
     progress = _plan_progress("resisted")
     with contextlib.ExitStack() as stack:
-        client, executor, workers = _simulation_client(stack, args)
+        where = _simulation_client(stack, args)
+        _, executor, workers = where
         screening = screen_scenario(scenario, settings)
         print(
             f"plan: screened {len(screening.nodes):,} pairs of {len(screening.block.nodes) - 1} candidate nodes in "
@@ -325,14 +334,7 @@ def _plan(scenario: Any, settings: Any, args: argparse.Namespace) -> int:
             file=sys.stderr,
             flush=True,
         )
-        outcomes, elapsed = _simulate(client, screening.scenario, screening.candidates(settings.top), progress, simulate_candidate)
-    simulation = SimulationSummary(
-        executor=executor,
-        workers=workers,
-        seconds=elapsed,
-        task_seconds=sum(o.seconds for o in outcomes),
-        task_cpu_seconds=sum(o.cpu_seconds for o in outcomes),
-    )
+        outcomes, simulation = _simulate(where, screening.scenario, screening.candidates(settings.top), progress, simulate_candidate)
     ranked = rank_outcomes(outcomes)
     if args.output is None:
         print(ranked_table(plan_document(screening, ranked, simulation, None, settings)))

@@ -326,19 +326,37 @@ def screen_scenario(scenario: Scenario, settings: PlanSettings) -> Screening:
 
 def band_nodes(nodes: np.ndarray, loop: np.ndarray, bands: Sequence[Band]) -> np.ndarray:
     """The boundary nodes (loop order) inside every band; PlanError naming the band that leaves none."""
-    keep = np.ones(len(loop), dtype=bool)
+    return loop[band_mask(nodes[loop], bands, "xy", "the boundary")]
+
+
+def band_mask(positions: np.ndarray, bands: Sequence[Band], axes: str, what: str) -> np.ndarray:
+    """(k,) whether each of the positions (k, d) is inside every band, a band's axis one of `axes` ("xy" or "xyz");
+    PlanError naming a band that is malformed or leaves none of `what` (the boundary, the rested surface)."""
+    keep = np.ones(len(positions), dtype=bool)
+    named = ", ".join(axes[:-1]) + " or " + axes[-1]
     for band in bands:
-        if band.axis not in ("x", "y") or not band.low <= band.high:
-            raise PlanError(f"--band {band.axis} {band.low:g} {band.high:g}: the axis is x or y, and MIN <= MAX")
-        coordinate = nodes[loop, "xy".index(band.axis)]
+        if band.axis not in axes or not band.low <= band.high:
+            raise PlanError(f"--band {band.axis} {band.low:g} {band.high:g}: the axis is {named}, and MIN <= MAX")
+        coordinate = positions[:, axes.index(band.axis)]
         inside = (coordinate >= band.low) & (coordinate <= band.high)
         if not np.any(keep & inside):
             raise PlanError(
-                f"--band {band.axis} {band.low:g} {band.high:g} is empty: the boundary spans {band.axis} in "
+                f"--band {band.axis} {band.low:g} {band.high:g} is empty: {what} spans {band.axis} in "
                 f"[{coordinate.min():.6g}, {coordinate.max():.6g}] m" + (" (with the other bands)" if np.any(inside) else "")
             )
         keep &= inside
-    return loop[keep]
+    return keep
+
+
+def best_per_node(pairs: np.ndarray, values: np.ndarray, size: int, higher_is_better: bool) -> np.ndarray:
+    """(size,) each node's best value over the `pairs` (P, 2) of nodes (indices below `size`) it takes part in,
+    `values` (P,) one per pair; NaN for a node in none: the quality maps of the plan figure and the viewer."""
+    best = np.full(size, -np.inf if higher_is_better else np.inf)
+    reduce = np.maximum if higher_is_better else np.minimum
+    for column in (0, 1):
+        reduce.at(best, pairs[:, column], values)
+    scores: np.ndarray = np.where(np.isfinite(best), best, np.nan)
+    return scores
 
 
 def fitting_nodes(nodes: np.ndarray, loop: np.ndarray, candidates: np.ndarray, radii: tuple[float, float]) -> np.ndarray:

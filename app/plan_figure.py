@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from app.plan import CLASS_NAMES, CandidateOutcome, Screening
+from app.plan import CLASS_NAMES, CandidateOutcome, Screening, best_per_node
 
 if TYPE_CHECKING:
     from app.plan_pickup import PickupOutcome, PickupScreening
@@ -30,11 +30,8 @@ def node_scores(screening: Screening) -> tuple[np.ndarray, np.ndarray, str]:
     best_class = int(screening.score_class.min())
     chosen = (screening.score_class == best_class) & np.isfinite(screening.screen.work)
     nodes = screening.block.nodes[:-1]  # A's node is the block's last
-    best = np.full(len(nodes), np.inf)
-    pairs, work = screening.screen.pairs[chosen], screening.screen.work[chosen]
-    np.minimum.at(best, pairs[:, 0], work)
-    np.minimum.at(best, pairs[:, 1], work)
-    return nodes, np.where(np.isfinite(best), best, np.nan), CLASS_NAMES[best_class]
+    scores = best_per_node(screening.screen.pairs[chosen], screening.screen.work[chosen], len(nodes), higher_is_better=False)
+    return nodes, scores, CLASS_NAMES[best_class]
 
 
 def draw_quality_map(screening: Screening, ranked: Sequence[CandidateOutcome], path: Path) -> None:
@@ -108,11 +105,7 @@ def vertex_margins(screening: PickupScreening) -> np.ndarray:
     pickup = screening.screen
     chosen = pickup.force_closure
     margin = pickup.screen.squeeze_margin.min(axis=1)[chosen]
-    pairs = pickup.screen.pairs[chosen]
-    best = np.full(len(pickup.block.nodes), -np.inf)
-    np.maximum.at(best, pairs[:, 0], margin)
-    np.maximum.at(best, pairs[:, 1], margin)
-    return np.where(np.isfinite(best), best, np.nan)
+    return best_per_node(pickup.screen.pairs[chosen], margin, len(pickup.block.nodes), higher_is_better=True)
 
 
 def draw_pickup_quality_map(screening: PickupScreening, ranked: Sequence[PickupOutcome], path: Path) -> None:

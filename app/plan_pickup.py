@@ -28,12 +28,13 @@ from threadpoolctl import threadpool_limits
 
 from app.pickup import build_solid_mesh, pickup_parameters
 from app.plan import (
-    Band,
     Candidate,
     PlanError,
     PlanSettings,
+    SimulationSummary,
     model_key,
     process_cached,
+    band_mask,
     read_store_datasets,
     screen_ranks,
     write_datasets_store,
@@ -107,23 +108,6 @@ def pristine_solid(scenario: PickupScenario) -> RestingSolid:
     )
 
 
-def band_vertices(positions: np.ndarray, bands: Sequence[Band]) -> np.ndarray:
-    """(b,) whether each rested surface vertex (b, 3) is inside every band; PlanError naming a band that leaves none."""
-    keep = np.ones(len(positions), dtype=bool)
-    for band in bands:
-        if band.axis not in ("x", "y", "z") or not band.low <= band.high:
-            raise PlanError(f"--band {band.axis} {band.low:g} {band.high:g}: the axis is x, y or z, and MIN <= MAX")
-        coordinate = positions[:, "xyz".index(band.axis)]
-        inside = (coordinate >= band.low) & (coordinate <= band.high)
-        if not np.any(keep & inside):
-            raise PlanError(
-                f"--band {band.axis} {band.low:g} {band.high:g} is empty: the rested surface spans {band.axis} in "
-                f"[{coordinate.min():.6g}, {coordinate.max():.6g}] m" + (" (with the other bands)" if np.any(inside) else "")
-            )
-        keep &= inside
-    return keep
-
-
 def screen_pickup_scenario(scenario: PickupScenario, settings: PlanSettings) -> PickupScreening:
     """Screen every candidate pair of `scenario` (see the module docstring); PlanError for an empty band, a fan
     (the pickup has no adversary), or a `top` below 1 or above the pairs that passed the force-closure test."""
@@ -137,7 +121,7 @@ def screen_pickup_scenario(scenario: PickupScenario, settings: PlanSettings) -> 
     solid = copy.deepcopy(pristine_solid(scenario))
     built = time.perf_counter()
     surface = solid.mesh.surface_nodes
-    allowed = band_vertices(solid.mesh.nodes[surface], settings.bands)
+    allowed = band_mask(solid.mesh.nodes[surface], settings.bands, "xyz", "the rested surface")
     try:
         with threadpool_limits(limits=1):
             screen = screen_pickup(
@@ -250,15 +234,13 @@ class PickupPlanDocument(Record):
     scenario: dict
     score: str
     screening: PickupScreeningSummary
-    simulation: dict[str, float | int | str]
+    simulation: SimulationSummary
     candidates: list[PlannedPickup]
     store: StoreReference | None = Field(default=None, description="every screened pair's metrics (HDF5) beside the summary")
     figure: str | None = None
 
 
-def pickup_plan_document(
-    screening: PickupScreening, ranked: Sequence[PickupOutcome], simulation: dict[str, float | int | str]
-) -> PickupPlanDocument:
+def pickup_plan_document(screening: PickupScreening, ranked: Sequence[PickupOutcome], simulation: SimulationSummary) -> PickupPlanDocument:
     """The summary of a pickup plan: `ranked` outcomes best first."""
     screen = screening.screen.screen
     row_of = {(int(a), int(b)): row for row, (a, b) in enumerate(screening.nodes.tolist())}
@@ -315,7 +297,7 @@ def pickup_ranked_table(document: PickupPlanDocument) -> str:
 
 
 def write_pickup_plan(
-    screening: PickupScreening, ranked: Sequence[PickupOutcome], simulation: dict[str, float | int | str], path: Path, figure: bool = True
+    screening: PickupScreening, ranked: Sequence[PickupOutcome], simulation: SimulationSummary, path: Path, figure: bool = True
 ) -> PickupPlanDocument:
     """The pickup plan's summary at `path`, every screened pair's metrics in the `.h5` beside it and the quality
     map (`.png`, `app.plan_figure.draw_pickup_quality_map`); OSError if one cannot be written."""

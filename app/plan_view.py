@@ -16,9 +16,10 @@ from typing import Literal
 
 import numpy as np
 
-from app.plan import PlanError, candidate_scenario, load_plan, read_pair_metrics
-from app.plan_pickup import candidate_pickup_scenario, load_pickup_plan, pristine_solid, read_pickup_pair_metrics
-from app.scenario import AnyScenario, PickupScenario, Scenario, ScenarioError, parse_scenario
+from app.plan import PlanError, best_per_node, candidate_scenario, load_plan, read_pair_metrics
+from app.pickup import rested_mesh
+from app.plan_pickup import candidate_pickup_scenario, load_pickup_plan, read_pickup_pair_metrics
+from app.scenario import AnyScenario, PickupScenario, ScenarioError, parse_scenario
 
 
 @dataclass(frozen=True)
@@ -52,8 +53,8 @@ class PlanView:
             raise PlanError(f"candidate {rank + 1}: the plan has candidates 1 to {len(self.candidates)}")
         row = self.candidates[rank]
         if isinstance(self.scenario, PickupScenario):
-            solid = pristine_solid(self.scenario)
-            moved: AnyScenario = candidate_pickup_scenario(self.scenario, solid.mesh.nodes, row.F1, row.F2)
+            # The rested node positions only (the turned mesh the plan screened): no stiffness to factor here.
+            moved: AnyScenario = candidate_pickup_scenario(self.scenario, rested_mesh(self.scenario)[0].nodes, row.F1, row.F2)
         else:
             moved = candidate_scenario(self.scenario, row.F1, row.F2)
         return moved.model_copy(update={"name": f"{self.scenario.name or 'plan'} candidate {rank + 1}"})
@@ -65,9 +66,9 @@ def planned_row(rank: int, fingers: Mapping[str, int], status: str, outcome: str
     return PlannedRow(rank, fingers["F1"], fingers["F2"], caption)
 
 
-def load_plan_view(path: Path, n_nodes: int | None = None) -> PlanView:
+def load_plan_view(path: Path) -> PlanView:
     """The plan at `path` with its pairs' store; PlanError (naming the file) if it is not a plan, its store is not
-    its own or its scenario does not validate. `n_nodes` sizes the quality map (default: the largest node id + 1)."""
+    its own or its scenario does not validate. The quality map runs to the largest candidate node id."""
     try:
         analysis = json.loads(path.read_text()).get("analysis", "frictional")
     except (OSError, ValueError) as error:
@@ -98,13 +99,6 @@ def load_plan_view(path: Path, n_nodes: int | None = None) -> PlanView:
             label, unit, higher = "plan: least W* of its best pairs", "mJ", False
     except ScenarioError as error:
         raise PlanError(f"{path}: its scenario does not validate ({' '.join(str(error).split())})") from None
-    nodes = metrics["pairs/nodes"][chosen]
-    size = int(n_nodes if n_nodes is not None else metrics["nodes/ids"].max() + 1)
-    best = np.full(size, -np.inf if higher else np.inf)
-    for column in (0, 1):
-        (np.maximum if higher else np.minimum).at(best, nodes[:, column], values[chosen])
-    scores = np.where(np.isfinite(best), best, np.nan)
+    scores = best_per_node(metrics["pairs/nodes"][chosen], values[chosen], int(metrics["nodes/ids"].max()) + 1, higher)
     kind: Literal["frictional", "pickup"] = "pickup" if isinstance(scenario, PickupScenario) else "frictional"
-    if not isinstance(scenario, (Scenario, PickupScenario)):
-        raise PlanError(f"{path}: its scenario is neither a 2D scenario nor a pickup")
     return PlanView(path, kind, scenario, rows, scores, label, unit, higher)
