@@ -463,10 +463,10 @@ def screen_pickup(
     tested = np.zeros(len(screen.pairs), dtype=bool)
     closure = np.zeros(len(screen.pairs), dtype=bool)
     admissible = np.flatnonzero(screen.admissible)
-    table = tuple(int(node) for node in solid.table_triangle)
+    q, r, t = (int(node) for node in solid.table_triangle)
     for row in admissible[np.argsort(-worst_margin[admissible], kind="stable")][:closure_limit]:
         fingers = (int(block.nodes[screen.pairs[row, 0]]), int(block.nodes[screen.pairs[row, 1]]))
-        closure[row] = pickup_force_closure(mesh, fingers, table, mu_finger, mu_table).force_closure  # type: ignore[arg-type]
+        closure[row] = pickup_force_closure(mesh, fingers, (q, r, t), mu_finger, mu_table).force_closure
         tested[row] = True
     order = np.lexsort((screen.stable_energy, -worst_margin, ~closure)).astype(np.int64)
     return PickupScreen(block, screen, tested, closure, order)
